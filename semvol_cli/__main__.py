@@ -1,0 +1,3 @@
+from semvol_cli.cli import main
+
+main()

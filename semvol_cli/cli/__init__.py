@@ -1,0 +1,45 @@
+"""The ``semvol`` command line: one Typer app, one module per subcommand.
+
+Only Typer and Rich are imported here; each command imports what it needs when it runs, so that
+``semvol --help`` is instant.
+"""
+
+from __future__ import annotations
+
+from typing import Annotated
+
+import typer
+
+from semvol_cli import __version__
+from semvol_cli.cli import build_pvh, demo, export_mesh, inspect, mattes
+
+app = typer.Typer(
+    name="semvol",
+    help="3D skeletal pose and volumetric body shape from as few as two calibrated cameras.",
+    no_args_is_help=True,
+    add_completion=False,
+    pretty_exceptions_enable=False,
+)
+
+
+def _version(value: bool) -> None:
+    if value:
+        typer.echo(f"semvol {__version__}")
+        raise typer.Exit()
+
+
+@app.callback()
+def _root(
+    version: Annotated[bool, typer.Option("--version", callback=_version, is_eager=True,
+                                          help="Print the version and exit.")] = False,
+) -> None:
+    """semvol: capture folder -> mattes -> probabilistic visual hull -> meshes and joints."""
+
+
+for module in (inspect, mattes, build_pvh, export_mesh, demo):
+    module.register(app)
+
+
+def main() -> None:
+    """Console-script entry point."""
+    app()

@@ -1,0 +1,40 @@
+"""``semvol export-mesh``: volume store -> OBJ/PLY meshes per frame (marching cubes)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from semvol_cli.cli._common import handle_errors, parse_frames, progress_bar
+
+
+def register(app: typer.Typer) -> None:
+    app.command("export-mesh")(export_mesh)
+
+
+@handle_errors
+def export_mesh(
+    store: Annotated[Path, typer.Argument(help="A PVH store (build-pvh) or a result store (infer).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Folder to write the meshes into.")],
+    format: Annotated[str, typer.Option("--format", "-f", help="obj or ply.")] = "obj",
+    channel: Annotated[str | None, typer.Option("--channel", help="Channel to mesh (default: the first, occupancy).")] = None,
+    level: Annotated[float, typer.Option("--level", help="Iso-level of the probability.")] = 0.5,
+    smooth: Annotated[int, typer.Option("--smooth", help="Taubin smoothing iterations (0 = none).")] = 0,
+    decimate: Annotated[float, typer.Option("--decimate", help="Fraction of triangles to keep, in (0, 1].")] = 1.0,
+    frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] of the store's entries.")] = None,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
+) -> None:
+    """Extract a surface per frame by marching cubes, in world metres (CONTRACT §5)."""
+    from semvol_cli.io.stores import check_output_path, open_store
+    from semvol_cli.stages.mesh import VOLUME_STAGES, export_meshes
+    from semvol_cli.volume.mesh import MeshConfig
+
+    check_output_path(output, overwrite=overwrite)
+    cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate)
+    group = open_store(store, stage=tuple(VOLUME_STAGES))
+    positions = parse_frames(frames, group["frame_index"].shape[0])
+    with progress_bar("export-mesh", len(positions)) as advance:
+        export_meshes(store, output, format=format, channel=channel, config=cfg, positions=positions,
+                      overwrite=overwrite, advance=advance)

@@ -1,0 +1,61 @@
+"""The semvol error hierarchy.
+
+Every error that a user can cause by their input derives from :class:`SemvolError` and from the
+builtin exception that fits it, so that callers may catch either.  The CLI turns a
+``SemvolError`` into one line on stderr and exit code 1; its message must name the file at fault
+and say how to fix it.
+"""
+
+from __future__ import annotations
+
+
+class SemvolError(Exception):
+    """Base of every error semvol raises on bad input."""
+
+
+class CalibrationError(SemvolError, ValueError):
+    """A calibration file is unreadable, inconsistent or physically implausible."""
+
+
+class CaptureError(SemvolError, ValueError):
+    """A capture folder is incomplete or inconsistent (cameras, frames, clean plates)."""
+
+
+class FrameReadError(SemvolError, OSError):
+    """A video or image could not be decoded, or ended early."""
+
+
+class KeypointError(SemvolError, ValueError):
+    """A 2D keypoint file (OpenPose JSON, ...) is unreadable or malformed."""
+
+
+class StoreError(SemvolError, ValueError):
+    """A zarr store is of the wrong stage, of a newer version, or damaged."""
+
+
+class StoreNotFoundError(SemvolError, FileNotFoundError):
+    """A zarr store that a stage needs does not exist."""
+
+
+class OutputExistsError(SemvolError, FileExistsError):
+    """An output path exists and ``--overwrite`` was not given."""
+
+
+class ShapeError(SemvolError, ValueError):
+    """An array passed to a public function has the wrong shape."""
+
+
+class ConfigError(SemvolError, ValueError):
+    """An option or a configuration value is out of its valid range."""
+
+
+def check_shape(name: str, array, expected: tuple[int | None, ...]) -> None:
+    """Raise :class:`ShapeError` unless ``array.shape`` matches ``expected``.
+
+    ``None`` in ``expected`` matches any length along that axis.
+    """
+    shape = tuple(getattr(array, "shape", ()))
+    ok = len(shape) == len(expected) and all(e is None or e == s for e, s in zip(expected, shape))
+    if not ok:
+        want = "(" + ", ".join("*" if e is None else str(e) for e in expected) + ")"
+        raise ShapeError(f"{name}: expected shape {want}, got {shape}")

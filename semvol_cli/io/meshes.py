@@ -1,0 +1,36 @@
+"""Mesh file formats (CONTRACT §5): OBJ and PLY in world metres, through trimesh."""
+
+from __future__ import annotations
+
+import os
+from collections.abc import Callable
+from pathlib import Path
+
+from semvol_cli.errors import ConfigError
+
+__all__ = ["MESH_FORMATS", "write_mesh"]
+
+
+def _export(file_type: str) -> Callable[[object, Path], None]:
+    def write(mesh, path: Path) -> None:
+        tmp = path.with_name(f".{path.name}.partial")
+        mesh.export(str(tmp), file_type=file_type)
+        os.replace(tmp, path)
+
+    return write
+
+
+#: mesh writers by format name; each writes atomically (temporary name, then rename)
+MESH_FORMATS: dict[str, Callable[[object, Path], None]] = {
+    "obj": _export("obj"),
+    "ply": _export("ply"),
+}
+
+
+def write_mesh(mesh, path: Path, *, format: str) -> None:
+    """Write a trimesh mesh to ``path`` in ``format`` (``obj`` or ``ply``)."""
+    try:
+        writer = MESH_FORMATS[format.lower()]
+    except KeyError:
+        raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}") from None
+    writer(mesh, Path(path))

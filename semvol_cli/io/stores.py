@@ -1,0 +1,167 @@
+"""Zarr v3 stores passed between the stages, written atomically.
+
+Every store is a zarr group with one namespaced attribute block::
+
+    "semvol": {"format": 1, "stage": "pvh", "complete": true, "software": "semvol 0.1.0", ...}
+
+A stage writes its store under a hidden temporary name beside the target
+(``.<name>.partial``) and renames it into place only once everything is written, so a crash or a
+kill never leaves a store that looks finished. A reader checks the stage, the format version and
+the ``complete`` flag before it touches any array.
+"""
+
+from __future__ import annotations
+
+import logging
+import os
+import shutil
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
+from pathlib import Path
+from typing import Any
+
+from semvol_cli import __version__
+from semvol_cli.errors import OutputExistsError, StoreError, StoreNotFoundError
+
+__all__ = [
+    "STORE_FORMAT",
+    "STAGE_COMMANDS",
+    "check_output_path",
+    "create_store",
+    "open_store",
+    "semvol_attrs",
+]
+
+log = logging.getLogger(__name__)
+
+#: version of the store layout written by this semvol; readers refuse newer ones
+STORE_FORMAT = 1
+
+#: which command writes each kind of store (for messages)
+STAGE_COMMANDS = {
+    "mattes": "semvol mattes",
+    "labels": "semvol label",
+    "pvh": "semvol build-pvh",
+    "result": "semvol infer",
+}
+
+
+def _partial_path(path: Path) -> Path:
+    return path.with_name(f".{path.name}.partial")
+
+
+def check_output_path(path: Path, *, overwrite: bool) -> None:
+    """Refuse an existing output unless ``overwrite``.
+
+    Raises
+    ------
+    OutputExistsError
+    """
+    if path.exists() and not overwrite:
+        raise OutputExistsError(f"{path} exists; choose another output or pass --overwrite to replace it")
+
+
+@contextmanager
+def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, Any]) -> Iterator[Any]:
+    """Create a store atomically.
+
+    Yields a writable ``zarr.Group`` at a temporary path; when the block ends without an
+    exception the group is marked complete and renamed to ``path`` (replacing an existing store
+    only if ``overwrite``). On an exception the temporary store is removed and nothing at
+    ``path`` changes.
+
+    Parameters
+    ----------
+    path : Path
+        Final location of the store (a directory ending in ``.zarr`` by convention).
+    stage : str
+        The kind of store (``"mattes"``, ``"pvh"``, ...).
+    overwrite : bool
+    attrs : dict
+        Stage metadata stored in the ``semvol`` block (JSON-serialisable).
+    """
+    import zarr
+
+    path = Path(path)
+    check_output_path(path, overwrite=overwrite)
+    if not path.parent.exists():
+        path.parent.mkdir(parents=True)
+    tmp = _partial_path(path)
+    if tmp.exists():
+        log.warning("removing a stale partial store %s left by an interrupted run", tmp)
+        shutil.rmtree(tmp)
+    block = {"format": STORE_FORMAT, "stage": stage, "complete": False,
+             "software": f"semvol {__version__}", **attrs}
+    group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
+    group.attrs["semvol"] = block
+    try:
+        yield group
+        block = dict(group.attrs["semvol"])
+        block["complete"] = True
+        group.attrs["semvol"] = block
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if path.exists():
+        old = path.with_name(f".{path.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(path, old)
+        os.replace(tmp, path)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, path)
+    log.info("wrote %s store %s", stage, path)
+
+
+def semvol_attrs(group: Any) -> dict[str, Any]:
+    """The ``semvol`` attribute block of an open group."""
+    return dict(group.attrs.get("semvol", {}))
+
+
+def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r") -> Any:
+    """Open a finished store of the given stage.
+
+    Parameters
+    ----------
+    path : Path
+    stage : str or sequence of str
+        Acceptable stages.
+    mode : str
+        zarr open mode (``"r"`` by default).
+
+    Returns
+    -------
+    zarr.Group
+
+    Raises
+    ------
+    StoreNotFoundError, StoreError
+    """
+    import zarr
+
+    stages = (stage,) if isinstance(stage, str) else tuple(stage)
+    want = " or ".join(f"a {s!r} store (made by `{STAGE_COMMANDS.get(s, s)}`)" for s in stages)
+    path = Path(path)
+    if not path.exists():
+        partial = _partial_path(path)
+        hint = " (an interrupted run left only a partial store; run the stage again)" if partial.exists() else ""
+        raise StoreNotFoundError(f"{path} does not exist{hint}; this command needs {want}")
+    try:
+        group = zarr.open_group(str(path), mode=mode)
+    except Exception as exc:  # zarr raises several kinds
+        raise StoreError(f"{path} is not a zarr store ({type(exc).__name__}); this command needs {want}") from None
+    block = semvol_attrs(group)
+    if not block:
+        raise StoreError(f"{path} is a zarr store but not one written by semvol; this command needs {want}")
+    found = block.get("stage")
+    if found not in stages:
+        raise StoreError(f"{path} is a {found!r} store; this command needs {want}")
+    fmt = int(block.get("format", 0))
+    if fmt > STORE_FORMAT:
+        raise StoreError(
+            f"{path} has store format {fmt}, written by a newer semvol ({block.get('software')}); "
+            f"this semvol reads format {STORE_FORMAT} and older: upgrade semvol"
+        )
+    if not block.get("complete", False):
+        raise StoreError(f"{path} is incomplete (its stage did not finish); run the stage again")
+    return group

@@ -1,0 +1,195 @@
+"""The ``build-pvh`` stage: mattes store + calibration -> PVH store (t, channel, z, y, x).
+
+Store layout (format 1)::
+
+    pvh.zarr/
+      pvh          (t, c, z, y, x) float32  probability per channel; chunks (1, 1, nz, ny, nx)
+      origin       (t, 3) float64  world (x, y, z) of the centre of voxel [0, 0, 0], metres
+      present      (t,) bool       False where no subject was found (the volume is then zeros)
+      frame_index  (t,) int64      frame of the take each t comes from
+      attrs["semvol"]: stage "pvh", channel_names, cameras, voxel_size_m, grid_shape,
+                       grid_size_m, axes, pvh config, search box, sources
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from semvol_cli.errors import CaptureError, StoreError
+from semvol_cli.geometry.rig import Rig
+from semvol_cli.io.stores import create_store, open_store, semvol_attrs
+from semvol_cli.volume.grid import GridConfig, VoxelGrid
+from semvol_cli.volume.locate import SearchBox, SubjectLocator
+from semvol_cli.volume.pvh import PVHBuilder, PVHConfig
+
+__all__ = ["PVHStageResult", "build_pvh_store", "read_grid", "AXES_NOTE"]
+
+log = logging.getLogger(__name__)
+
+AXES_NOTE = ("volume axes (z, y, x); voxel [k, j, i] centre = origin + voxel_size_m * (i, j, k) "
+             "in world (x, y, z) metres, Z up")
+
+#: frames processed and written together (bounded memory: BLOCK x channels x grid floats)
+BLOCK = 8
+
+
+@dataclass(frozen=True, kw_only=True)
+class PVHStageResult:
+    path: Path
+    frames: int
+    present: int
+    cameras: tuple[str, ...]
+
+
+def read_grid(group, t: int) -> VoxelGrid:
+    """The voxel grid of entry ``t`` of a PVH (or result) store."""
+    block = semvol_attrs(group)
+    return VoxelGrid(origin=np.asarray(group["origin"][t]), voxel_size=float(block["voxel_size_m"]),
+                     shape=tuple(block["grid_shape"]))
+
+
+def build_pvh_store(
+    rig: Rig,
+    mattes_path: Path,
+    out: Path,
+    *,
+    views: Sequence[str],
+    grid_config: GridConfig,
+    pvh_config: PVHConfig,
+    frames: Sequence[int] | None = None,
+    search_box: SearchBox | None = None,
+    grid_like: Path | None = None,
+    overwrite: bool = False,
+    advance: Callable[[int], None] | None = None,
+    capture_path: str = "",
+) -> PVHStageResult:
+    """Build the PVH of the selected views for the selected frames and write a store.
+
+    Parameters
+    ----------
+    rig : Rig
+        Calibration of the capture (all cameras; the views are picked from it).
+    mattes_path : Path
+        A ``mattes`` store of the same capture.
+    out : Path
+        The PVH store to write.
+    views : sequence of str
+        Names of the cameras to combine.
+    grid_config, pvh_config
+        Cube size/resolution and combination options.
+    frames : sequence of int, optional
+        Positions in the mattes store (all by default).
+    search_box : SearchBox, optional
+        Where to look for the subject (around the rig by default).
+    grid_like : Path, optional
+        Another PVH store whose per-frame grids are reused (e.g. an 8-view target for a 2-view
+        input), instead of locating the subject from these views.
+    """
+    mattes = open_store(mattes_path, stage="mattes")
+    mblock = semvol_attrs(mattes)
+    m_cams = list(mblock["cameras"])
+    missing = [v for v in views if v not in m_cams]
+    if missing:
+        raise StoreError(
+            f"{mattes_path} has no mattes for camera(s) {', '.join(missing)} (it has {', '.join(m_cams)}); "
+            "rerun `semvol mattes` with those cameras"
+        )
+    sel = rig.subset(list(views))
+    sizes = {name: tuple(s) for name, s in zip(m_cams, mblock["image_sizes"])}
+    for cam in sel:
+        if tuple(cam.size) != sizes[cam.name]:
+            raise StoreError(
+                f"{mattes_path}: mattes of {cam.name!r} are {sizes[cam.name][0]}x{sizes[cam.name][1]} "
+                f"but the calibration says {cam.width}x{cam.height}; make the mattes from this capture"
+            )
+    cidx = [m_cams.index(v) for v in views]
+    marr = mattes["matte"]
+    m_frames = np.asarray(mattes["frame_index"][:])
+    positions = list(range(len(m_frames))) if frames is None else list(frames)
+    if positions and (min(positions) < 0 or max(positions) >= len(m_frames)):
+        raise CaptureError(f"--frames selects beyond the {len(m_frames)} frames of {mattes_path}")
+
+    like_origin = None
+    if grid_like is not None:
+        like = open_store(grid_like, stage="pvh")
+        lb = semvol_attrs(like)
+        if tuple(lb["grid_shape"]) != grid_config.shape or abs(lb["voxel_size_m"] - grid_config.voxel_size) > 1e-9:
+            raise StoreError(f"{grid_like}: its grid ({lb['grid_size_m']} m, {lb['grid_shape']}) differs "
+                             "from --size/--resolution; give the same grid options")
+        lf = {int(f): i for i, f in enumerate(like["frame_index"][:])}
+        lorig, lpres = like["origin"][:], like["present"][:]
+        like_origin = {}
+        for p in positions:
+            f = int(m_frames[p])
+            if f not in lf:
+                raise StoreError(f"{grid_like} has no frame {f}; build it for the same --frames")
+            like_origin[f] = lorig[lf[f]] if lpres[lf[f]] else None
+
+    builder = PVHBuilder(list(sel), pvh_config)
+    box = search_box or SearchBox.around_rig(rig)
+    locator = SubjectLocator(list(sel), box, config=pvh_config) if like_origin is None else None
+    res = grid_config.resolution
+    attrs = {
+        "channel_names": ["occupancy"],
+        "cameras": list(views),
+        "voxel_size_m": grid_config.voxel_size,
+        "grid_size_m": grid_config.size_m,
+        "grid_shape": list(grid_config.shape),
+        "axes": AXES_NOTE,
+        "pvh": pvh_config.to_dict(),
+        "grid": grid_config.to_dict(),
+        "search_box_m": box.to_list(),
+        "centre": "grid_like" if grid_like else "coarse-hull centroid",
+        "grid_like": str(grid_like) if grid_like else None,
+        "mattes": str(mattes_path),
+        "capture": capture_path,
+    }
+    n = len(positions)
+    present_count = 0
+    with create_store(out, stage="pvh", overwrite=overwrite, attrs=attrs) as g:
+        pv = g.create_array("pvh", shape=(n, 1, res, res, res), chunks=(1, 1, res, res, res),
+                            dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
+        origin = g.create_array("origin", shape=(n, 3), chunks=(max(n, 1), 3), dtype="float64",
+                                fill_value=float("nan"), dimension_names=("t", "xyz"))
+        present = g.create_array("present", shape=(n,), chunks=(max(n, 1),), dtype="bool",
+                                 fill_value=False, dimension_names=("t",))
+        findex = g.create_array("frame_index", shape=(n,), chunks=(max(n, 1),), dtype="int64",
+                                fill_value=-1, dimension_names=("t",))
+        all_origin = np.full((n, 3), np.nan)
+        all_present = np.zeros(n, dtype=bool)
+        for b0 in range(0, n, BLOCK):
+            block_pos = positions[b0:b0 + BLOCK]
+            vols = np.zeros((len(block_pos), 1, res, res, res), dtype=np.float32)
+            for bi, p in enumerate(block_pos):
+                images = [np.asarray(marr[p, c, :cam.height, :cam.width]) for c, cam in zip(cidx, sel)]
+                f = int(m_frames[p])
+                centre = None
+                if like_origin is not None:
+                    o = like_origin[f]
+                    grid = None if o is None else VoxelGrid(origin=o, voxel_size=grid_config.voxel_size,
+                                                            shape=grid_config.shape)
+                else:
+                    centre = locator.locate(images)  # type: ignore[union-attr]
+                    grid = None if centre is None else grid_config.grid_at(centre)
+                if grid is None:
+                    log.warning("frame %d: no subject in view of %s; flagged, volume left empty",
+                                f, ", ".join(views))
+                else:
+                    vols[bi] = builder.build(grid, images)
+                    all_origin[b0 + bi] = grid.origin
+                    all_present[b0 + bi] = True
+                    present_count += 1
+            pv[b0:b0 + len(block_pos)] = vols
+            if advance:
+                advance(len(block_pos))
+        origin[:] = all_origin
+        present[:] = all_present
+        findex[:] = m_frames[positions] if n else np.zeros(0, dtype=np.int64)
+    log.info("read %s (%d frames, views %s); wrote %s (%d frames, %d with a subject, %d^3 voxels of %.1f mm)",
+             mattes_path, n, ", ".join(views), out, n, present_count, res, grid_config.voxel_size * 1000)
+    return PVHStageResult(path=Path(out), frames=n, present=present_count, cameras=tuple(views))

@@ -1,0 +1,124 @@
+"""Finding the subject in the capture volume, per frame, from the mattes (pure computation).
+
+The paper leaves this to "an external process (e.g. a person tracker)". semvol builds a coarse
+visual hull of the whole search box (about 100 000 voxels of 5-12 cm) from the same views and
+mattes, keeps the 26-connected component of occupied voxels (probability >= ``threshold``) with
+the largest probability mass, and returns its probability-weighted centroid. A component smaller
+than ``min_volume_m3`` means that no subject is in view.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError
+from semvol_cli.geometry.camera import Camera
+from semvol_cli.geometry.rig import Rig
+from semvol_cli.volume.grid import VoxelGrid
+from semvol_cli.volume.pvh import PVHBuilder, PVHConfig
+
+__all__ = ["SearchBox", "SubjectLocator"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class SearchBox:
+    """Axis-aligned box of world space where the subject may be, metres.
+
+    Parameters
+    ----------
+    lo, hi : (3,) ndarray
+        Minimum and maximum corners ``(x, y, z)``.
+    """
+
+    lo: np.ndarray
+    hi: np.ndarray
+
+    def __post_init__(self) -> None:
+        lo = np.asarray(self.lo, dtype=np.float64).reshape(3)
+        hi = np.asarray(self.hi, dtype=np.float64).reshape(3)
+        if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
+            raise ConfigError(f"search box must have finite corners with hi > lo, got {lo} .. {hi}")
+        object.__setattr__(self, "lo", lo)
+        object.__setattr__(self, "hi", hi)
+
+    @classmethod
+    def parse(cls, text: str) -> SearchBox:
+        """From ``"xmin,ymin,zmin,xmax,ymax,zmax"`` in metres."""
+        try:
+            v = [float(p) for p in text.split(",")]
+        except ValueError:
+            v = []
+        if len(v) != 6:
+            raise ConfigError(f"--search-box {text!r}: give six numbers xmin,ymin,zmin,xmax,ymax,zmax (m)")
+        return cls(lo=np.array(v[:3]), hi=np.array(v[3:]))
+
+    @classmethod
+    def around_rig(cls, rig: Rig, *, height: float = 2.5) -> SearchBox:
+        """The floor area spanned by the cameras (at least 2 m square) from z = 0 to ``height``."""
+        c = rig.centers
+        target = rig.look_at_point()
+        lo = np.minimum(c[:, :2].min(axis=0), target[:2] - 1.0)
+        hi = np.maximum(c[:, :2].max(axis=0), target[:2] + 1.0)
+        return cls(lo=np.array([lo[0], lo[1], 0.0]), hi=np.array([hi[0], hi[1], height]))
+
+    def to_list(self) -> list[float]:
+        return [*map(float, self.lo), *map(float, self.hi)]
+
+
+class SubjectLocator:
+    """Per-frame subject centre from a coarse hull of the search box.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+    box : SearchBox
+    max_voxels : int
+        Budget of the coarse grid; sets its voxel size (never below 5 cm).
+    threshold : float
+        Occupancy probability for a coarse voxel to count.
+    min_volume_m3 : float
+        Smallest component that counts as a subject (an adult is about 0.07 m^3).
+    config : PVHConfig, optional
+        Combination options (shared with the fine PVH).
+    """
+
+    def __init__(self, cameras: Sequence[Camera], box: SearchBox, *, max_voxels: int = 100_000,
+                 threshold: float = 0.5, min_volume_m3: float = 0.01,
+                 config: PVHConfig | None = None) -> None:
+        extent = box.hi - box.lo
+        voxel = max(float(np.cbrt(np.prod(extent) / max_voxels)), 0.05)
+        nx, ny, nz = (int(np.ceil(e / voxel)) + 1 for e in extent)
+        self.grid = VoxelGrid(origin=box.lo, voxel_size=voxel, shape=(nz, ny, nx))
+        self.builder = PVHBuilder(cameras, config)
+        self.threshold = threshold
+        self.min_volume_m3 = min_volume_m3
+        self.box = box
+
+    def locate(self, images: Sequence[np.ndarray]) -> np.ndarray | None:
+        """World centre (3,) of the subject, or None where no subject is in view.
+
+        Parameters
+        ----------
+        images : sequence of (H, W) ndarray
+            One occupancy matte per camera (uint8 x 255 or float32).
+        """
+        from skimage.measure import label
+
+        occ = self.builder.build(self.grid, [im if im.ndim == 2 else im[..., 0] for im in images])[0]
+        mask = occ >= self.threshold
+        if not mask.any():
+            return None
+        labels, n = label(mask, connectivity=3, return_num=True)
+        mass = np.bincount(labels.ravel(), weights=occ.ravel(), minlength=n + 1)
+        mass[0] = 0.0
+        best = int(np.argmax(mass))
+        if mass[best] * self.grid.voxel_size**3 < self.min_volume_m3:
+            return None
+        k, j, i = np.nonzero(labels == best)
+        w = occ[k, j, i].astype(np.float64)
+        idx = np.stack([i, j, k], axis=1).astype(np.float64)
+        centre_idx = (idx * w[:, None]).sum(axis=0) / w.sum()
+        return self.grid.origin + centre_idx * self.grid.voxel_size

@@ -1,0 +1,143 @@
+"""Surface extraction from voxel volumes (marching cubes), smoothing and decimation.
+
+Meshes are returned in world metres (CONTRACT §5) with outward-facing triangles.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.volume.grid import VoxelGrid
+
+__all__ = ["MeshConfig", "extract_mesh", "decimate_clustering"]
+
+
+@dataclass(frozen=True, kw_only=True)
+class MeshConfig:
+    """Options of surface extraction.
+
+    Parameters
+    ----------
+    level : float
+        Iso-level of the occupancy probability (0.5 by default).
+    smooth_iterations : int
+        Taubin smoothing passes (0 = none); Taubin smoothing does not shrink the volume.
+    decimate : float
+        Fraction of triangles to keep (1.0 = all), by vertex clustering.
+    """
+
+    level: float = 0.5
+    smooth_iterations: int = 0
+    decimate: float = 1.0
+
+    def __post_init__(self) -> None:
+        if not np.isfinite(self.level):
+            raise ConfigError("iso-level must be finite")
+        if self.smooth_iterations < 0:
+            raise ConfigError("smoothing iterations must be >= 0")
+        if not 0.0 < self.decimate <= 1.0:
+            raise ConfigError(f"--decimate {self.decimate}: give the fraction of faces to keep, in (0, 1]")
+
+    def to_dict(self) -> dict[str, float | int]:
+        return {"level": self.level, "smooth_iterations": self.smooth_iterations,
+                "decimate": self.decimate}
+
+
+def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None = None):
+    """Marching-cubes surface of a volume at an iso-level, in world metres.
+
+    The volume is padded by one voxel of zeros so that the surface is closed where the subject
+    touches the grid boundary.
+
+    Parameters
+    ----------
+    volume : (nz, ny, nx) ndarray
+        Scalar field, e.g. occupancy probability.
+    grid : VoxelGrid
+        Placement of the volume in the world.
+    config : MeshConfig, optional
+
+    Returns
+    -------
+    trimesh.Trimesh or None
+        None when the level is never crossed (nothing to mesh).
+    """
+    import trimesh
+    from skimage.measure import marching_cubes
+
+    config = config or MeshConfig()
+    check_shape("volume", volume, grid.shape)
+    vol = np.pad(np.asarray(volume, dtype=np.float32), 1, mode="constant", constant_values=0.0)
+    vmin, vmax = float(vol.min()), float(vol.max())
+    if not (vmin < config.level < vmax):
+        return None
+    s = grid.voxel_size
+    verts, faces, _normals, _ = marching_cubes(vol, level=config.level, spacing=(s, s, s),
+                                               allow_degenerate=False)
+    # (z, y, x) -> world (x, y, z); minus one voxel for the padding
+    world = verts[:, ::-1] - s + grid.origin
+    mesh = trimesh.Trimesh(vertices=world, faces=faces, process=True)
+    if mesh.is_watertight and mesh.volume < 0:
+        mesh.invert()  # outward-facing triangles
+    if config.smooth_iterations:
+        trimesh.smoothing.filter_taubin(mesh, iterations=config.smooth_iterations)
+    if config.decimate < 1.0:
+        mesh = decimate_clustering(mesh, config.decimate)
+    return mesh
+
+
+def decimate_clustering(mesh, keep: float):
+    """Decimate a mesh by vertex clustering to about ``keep`` of its faces.
+
+    Vertices are merged per cubic cell (the cell size found by bisection) at the mean of their
+    positions; faces that collapse are dropped. Fast and robust, if less faithful than quadric
+    decimation.
+
+    Parameters
+    ----------
+    mesh : trimesh.Trimesh
+    keep : float
+        Target fraction of faces, in (0, 1].
+
+    Returns
+    -------
+    trimesh.Trimesh
+    """
+    import trimesh
+
+    if keep >= 1.0 or len(mesh.faces) == 0:
+        return mesh
+    target = max(int(len(mesh.faces) * keep), 4)
+    v = np.asarray(mesh.vertices)
+    f = np.asarray(mesh.faces)
+    edge = float(np.mean(np.linalg.norm(v[f[:, 0]] - v[f[:, 1]], axis=1)))
+
+    def cluster(cell: float):
+        key = np.floor((v - v.min(axis=0)) / cell).astype(np.int64)
+        _, inv = np.unique(key, axis=0, return_inverse=True)
+        inv = inv.reshape(-1)
+        n = int(inv.max()) + 1
+        counts = np.bincount(inv, minlength=n).astype(np.float64)
+        pos = np.stack([np.bincount(inv, weights=v[:, a], minlength=n) for a in range(3)], 1) / counts[:, None]
+        nf = inv[f]
+        ok = (nf[:, 0] != nf[:, 1]) & (nf[:, 1] != nf[:, 2]) & (nf[:, 0] != nf[:, 2])
+        return pos, nf[ok]
+
+    lo, hi = edge * 0.5, edge * 20.0
+    best = cluster(lo)
+    for _ in range(12):
+        mid = 0.5 * (lo + hi)
+        pos, nf = cluster(mid)
+        if len(nf) > target:
+            lo = mid
+        else:
+            hi = mid
+            best = (pos, nf)
+    pos, nf = best
+    out = trimesh.Trimesh(vertices=pos, faces=nf, process=True)
+    out.update_faces(out.unique_faces())
+    out.remove_unreferenced_vertices()
+    return out

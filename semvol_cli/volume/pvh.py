@@ -1,0 +1,358 @@
+"""The probabilistic visual hull (PVH) of Sec. 3.2, Eq. 2-4 (pure numpy + OpenCV, no file I/O).
+
+Every voxel centre is projected into each camera through its calibration (lens distortion
+included), each feature channel of the camera's image is sampled bilinearly there, and the
+per-view values are combined across cameras.
+
+Speed comes from what a static rig allows to precompute, without changing the result:
+
+* the projection is linear in the voxel indices up to the perspective divide, so the three
+  homogeneous image coordinates of all voxels are two broadcast additions of per-axis terms
+  precomputed per camera and grid shape;
+* lens distortion, a smooth function of the undistorted normalised coordinates, is tabulated
+  once per camera (one entry every ``table_step`` pixels) and read back by a bilinear lookup; the
+  table's affine index mapping is folded into the projection rows;
+* both lookups and the feature sampling use ``cv2.remap`` (bilinear, vectorised, threaded).
+
+:func:`reference_pvh` is the straightforward dense version used to check this one.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Sequence
+from dataclasses import dataclass
+from enum import Enum
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.geometry.camera import Camera
+from semvol_cli.volume.grid import VoxelGrid
+
+__all__ = [
+    "Combine",
+    "Outside",
+    "PVHConfig",
+    "CameraSampler",
+    "PVHBuilder",
+    "combine_views",
+    "reference_pvh",
+]
+
+_FAR = -1.0e5  # pixel coordinate written for points outside a camera's distortion table
+
+
+class Combine(str, Enum):
+    """How per-view probabilities are combined into one voxel value.
+
+    ``product``
+        The standard PVH: ``prod_c p_c`` (a voxel is occupied only if every view sees
+        foreground there); 0 where any view sees background, 1 where all see foreground.
+    ``paper``
+        Eq. 4 of the paper exactly as printed: ``prod_c 1 / (1 + exp(-p_c))``. As the logistic of
+        a probability in [0, 1] lies in [0.5, 0.731], the result lies in [0.5**C, 0.731**C]:
+        it never reaches 0 or 1, and its range depends on the number of cameras C.
+    """
+
+    PRODUCT = "product"
+    PAPER = "paper"
+
+
+class Outside(str, Enum):
+    """What a view contributes for a voxel that projects outside its image (or behind it).
+
+    ``empty``
+        Background: the classic visual hull, which only keeps what every camera sees.
+    ``ignore``
+        No evidence: that view is left out of the voxel's product.
+    """
+
+    EMPTY = "empty"
+    IGNORE = "ignore"
+
+
+@dataclass(frozen=True, kw_only=True)
+class PVHConfig:
+    """Options of the PVH.
+
+    Parameters
+    ----------
+    combine : Combine
+    outside : Outside
+    table_step : float
+        Spacing of the distortion table in pixels (1 to 8); bilinear table lookup is accurate to
+        a few hundredths of a pixel at the default of 2.
+    """
+
+    combine: Combine = Combine.PRODUCT
+    outside: Outside = Outside.EMPTY
+    table_step: float = 2.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "combine", Combine(self.combine))
+        object.__setattr__(self, "outside", Outside(self.outside))
+        if not 0.5 <= self.table_step <= 8:
+            raise ConfigError(f"table_step {self.table_step} px is outside 0.5-8")
+
+    def to_dict(self) -> dict[str, object]:
+        return {"combine": self.combine.value, "outside": self.outside.value,
+                "table_step": self.table_step}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, object]) -> PVHConfig:
+        return cls(combine=Combine(data["combine"]), outside=Outside(data["outside"]),
+                   table_step=float(data.get("table_step", 2.0)))  # type: ignore[arg-type]
+
+
+def combine_views(values: np.ndarray, valid: np.ndarray | None, combine: Combine) -> np.ndarray:
+    """Combine per-view probabilities along axis 0.
+
+    Parameters
+    ----------
+    values : (C, ...) ndarray
+        Per-view probabilities in [0, 1].
+    valid : (C, ...) bool ndarray or None
+        Where a view has evidence; views without it are left out of the product.
+    combine : Combine
+
+    Returns
+    -------
+    (...) ndarray
+    """
+    v = np.asarray(values, dtype=np.float32)
+    f = v if combine is Combine.PRODUCT else 1.0 / (1.0 + np.exp(-v))
+    if valid is not None:
+        f = np.where(valid, f, np.float32(1.0))
+    return np.prod(f, axis=0, dtype=np.float32)
+
+
+class CameraSampler:
+    """Precomputed projection of voxel grids into one camera.
+
+    Parameters
+    ----------
+    camera : Camera
+    table_step : float
+        Spacing of the distortion table in pixels.
+    """
+
+    def __init__(self, camera: Camera, table_step: float = 2.0) -> None:
+        import cv2  # noqa: F401  (fail early if OpenCV is missing)
+
+        self.camera = camera
+        w, h = camera.size
+        # Bounds of the image in undistorted normalised coordinates, from a dense border walk.
+        n = 256
+        border = np.concatenate([
+            np.stack([np.linspace(-0.5, w - 0.5, n), np.full(n, -0.5)], 1),
+            np.stack([np.linspace(-0.5, w - 0.5, n), np.full(n, h - 0.5)], 1),
+            np.stack([np.full(n, -0.5), np.linspace(-0.5, h - 0.5, n)], 1),
+            np.stack([np.full(n, w - 0.5), np.linspace(-0.5, h - 0.5, n)], 1),
+        ])
+        und = camera.undistort_pixels(border)
+        lo, hi = und.min(axis=0), und.max(axis=0)
+        margin = 0.02 * (hi - lo)
+        lo, hi = lo - margin, hi + margin
+        tw = int(np.ceil(w * (hi[0] - lo[0]) / max(float(np.ptp(und[:, 0])), 1e-9) / table_step)) + 2
+        th = int(np.ceil(h * (hi[1] - lo[1]) / max(float(np.ptp(und[:, 1])), 1e-9) / table_step)) + 2
+        tw, th = min(max(tw, 8), 32000), min(max(th, 8), 32000)
+        xs = np.linspace(lo[0], hi[0], tw)
+        ys = np.linspace(lo[1], hi[1], th)
+        xx, yy = np.meshgrid(xs, ys)
+        table = camera.normalized_to_pixels(np.stack([xx, yy], axis=-1)).astype(np.float32)
+        self._table = np.ascontiguousarray(table)  # (th, tw, 2) distorted pixel coordinates
+        dx = (hi[0] - lo[0]) / (tw - 1)
+        dy = (hi[1] - lo[1]) / (th - 1)
+        r, t = camera.rotation, camera.translation
+        # rows of the folded projection: table column U/W, table row V/W, depth W
+        self._rows = np.stack([(r[0] - lo[0] * r[2]) / dx, (r[1] - lo[1] * r[2]) / dy, r[2]])
+        self._offs = np.array([(t[0] - lo[0] * t[2]) / dx, (t[1] - lo[1] * t[2]) / dy, t[2]])
+        self._cache: dict[tuple[tuple[int, int, int], float], tuple[np.ndarray, np.ndarray]] = {}
+
+    def _axis_terms(self, shape: tuple[int, int, int], voxel: float):
+        key = (shape, voxel)
+        if key not in self._cache:
+            nz, ny, nx = shape
+            rows = self._rows * voxel  # (3 outputs, 3 world axes)
+            zy = (rows[:, 2, None, None] * np.arange(nz)[None, :, None]
+                  + rows[:, 1, None, None] * np.arange(ny)[None, None, :])  # (3, nz, ny)
+            xt = rows[:, 0, None] * np.arange(nx)[None, :]  # (3, nx)
+            self._cache = {key: (zy.astype(np.float64), xt.astype(np.float32))}
+        return self._cache[key]
+
+    def pixel_map(self, grid: VoxelGrid) -> np.ndarray:
+        """Distorted pixel coordinates of every voxel centre.
+
+        Parameters
+        ----------
+        grid : VoxelGrid
+
+        Returns
+        -------
+        (nz * ny, nx, 2) float32 ndarray
+            ``(x, y)`` pixels; voxels behind the camera or far outside its view get -1e5.
+        """
+        import cv2
+
+        nz, ny, nx = grid.shape
+        zy, xt = self._axis_terms(grid.shape, grid.voxel_size)
+        base = self._rows @ grid.origin + self._offs  # (3,)
+        hom = np.empty((3, nz * ny, nx), dtype=np.float32)
+        for a in range(3):
+            col = (zy[a] + base[a]).astype(np.float32).reshape(nz * ny, 1)
+            np.add(col, xt[a][None, :], out=hom[a])
+        depth = hom[2]
+        behind = depth <= 1e-6
+        np.maximum(depth, 1e-6, out=depth)
+        np.divide(hom[0], depth, out=hom[0])
+        np.divide(hom[1], depth, out=hom[1])
+        if behind.any():
+            hom[0][behind] = _FAR
+        pix = cv2.remap(self._table, hom[0], hom[1], interpolation=cv2.INTER_LINEAR,
+                        borderMode=cv2.BORDER_CONSTANT, borderValue=(_FAR, _FAR, 0, 0))
+        return pix
+
+    def inside(self, pix: np.ndarray) -> np.ndarray:
+        """(nz * ny, nx) bool: where a pixel map falls inside the image."""
+        w, h = self.camera.size
+        x, y = pix[..., 0], pix[..., 1]
+        return (x >= -0.5) & (x <= w - 0.5) & (y >= -0.5) & (y <= h - 0.5)
+
+    @staticmethod
+    def sample(image: np.ndarray, pix: np.ndarray) -> np.ndarray:
+        """Bilinear samples of an image at a pixel map (0 outside the image).
+
+        Parameters
+        ----------
+        image : (H, W) or (H, W, F) uint8 or float32 ndarray
+            uint8 images hold probabilities scaled by 255.
+        pix : (M, N, 2) float32 ndarray
+
+        Returns
+        -------
+        (F, M, N) float32 ndarray
+            Probabilities in [0, 1].
+        """
+        import cv2
+
+        img = image if image.ndim == 3 else image[:, :, None]
+        scale = np.float32(1.0 / 255.0) if img.dtype == np.uint8 else np.float32(1.0)
+        if img.dtype not in (np.uint8, np.float32):
+            img = img.astype(np.float32)
+        out = np.empty((img.shape[2],) + pix.shape[:2], dtype=np.float32)
+        for c0 in range(0, img.shape[2], 4):
+            part = np.ascontiguousarray(img[:, :, c0:c0 + 4])
+            s = cv2.remap(part, pix, None, interpolation=cv2.INTER_LINEAR,
+                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            if s.ndim == 2:
+                s = s[:, :, None]
+            np.multiply(np.moveaxis(s, 2, 0), scale, out=out[c0:c0 + s.shape[2]])
+        return out
+
+
+class PVHBuilder:
+    """Builds multi-channel PVHs of a fixed camera set.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The views to combine (at least one).
+    config : PVHConfig
+    """
+
+    def __init__(self, cameras: Sequence[Camera], config: PVHConfig | None = None) -> None:
+        if not cameras:
+            raise ConfigError("a PVH needs at least one camera")
+        self.config = config or PVHConfig()
+        self.cameras = tuple(cameras)
+        self.samplers = [CameraSampler(c, self.config.table_step) for c in self.cameras]
+
+    def build(self, grid: VoxelGrid, images: Sequence[np.ndarray]) -> np.ndarray:
+        """The PVH of one frame.
+
+        Parameters
+        ----------
+        grid : VoxelGrid
+            Where to evaluate (shape ``(nz, ny, nx)``).
+        images : sequence of ndarray
+            One feature image per camera, in the order of ``cameras``: ``(H, W)`` or
+            ``(H, W, F)``, uint8 (probability x 255) or float32 in [0, 1]; ``(W, H)`` must equal
+            the camera's size.
+
+        Returns
+        -------
+        (F, nz, ny, nx) float32 ndarray
+            Combined probability per channel.
+        """
+        if len(images) != len(self.cameras):
+            raise ShapeError(f"expected {len(self.cameras)} images (one per camera), got {len(images)}")
+        nz, ny, nx = grid.shape
+        acc: np.ndarray | None = None
+        paper = self.config.combine is Combine.PAPER
+        ignore = self.config.outside is Outside.IGNORE
+        channels = None
+        for sampler, img in zip(self.samplers, images):
+            w, h = sampler.camera.size
+            if img.shape[:2] != (h, w):
+                raise ShapeError(
+                    f"camera {sampler.camera.name!r}: image is {img.shape[1]}x{img.shape[0]}, "
+                    f"calibration says {w}x{h}"
+                )
+            f = img.shape[2] if img.ndim == 3 else 1
+            if channels is None:
+                channels = f
+            elif f != channels:
+                raise ShapeError(f"camera {sampler.camera.name!r}: {f} channels, others have {channels}")
+            pix = sampler.pixel_map(grid)
+            val = sampler.sample(img, pix)
+            if paper:
+                np.negative(val, out=val)
+                np.exp(val, out=val)
+                val += 1.0
+                np.reciprocal(val, out=val)
+            if ignore:
+                val[:, ~sampler.inside(pix)] = 1.0
+            if acc is None:
+                acc = val
+            else:
+                acc *= val
+        assert acc is not None
+        return acc.reshape(channels, nz, ny, nx)
+
+
+def reference_pvh(cameras: Sequence[Camera], images: Sequence[np.ndarray], grid: VoxelGrid,
+                  config: PVHConfig | None = None) -> np.ndarray:
+    """Straightforward dense PVH: project every voxel, sample bilinearly, combine.
+
+    Same contract as :meth:`PVHBuilder.build`; slow, and the yardstick of the tests.
+    """
+    config = config or PVHConfig()
+    pts = grid.points().reshape(-1, 3)
+    per_view = []
+    valid = []
+    for cam, img in zip(cameras, images):
+        img3 = img[:, :, None] if img.ndim == 2 else img
+        data = img3.astype(np.float64) / (255.0 if img.dtype == np.uint8 else 1.0)
+        uv, depth = cam.project(pts)
+        inside = cam.in_image(uv, depth)
+        x, y = uv[:, 0], uv[:, 1]
+        x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+        fx, fy = x - x0, y - y0
+        h, w = data.shape[:2]
+
+        def tap(yy, xx):
+            ok = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h) & (depth > 0)
+            out = np.zeros((len(xx), data.shape[2]))
+            out[ok] = data[yy[ok], xx[ok]]
+            return out
+
+        s = (tap(y0, x0) * ((1 - fx) * (1 - fy))[:, None] + tap(y0, x0 + 1) * (fx * (1 - fy))[:, None]
+             + tap(y0 + 1, x0) * ((1 - fx) * fy)[:, None] + tap(y0 + 1, x0 + 1) * (fx * fy)[:, None])
+        per_view.append(s.T)
+        valid.append(np.broadcast_to(inside, s.T.shape))
+    values = np.stack(per_view)
+    if config.outside is Outside.IGNORE:
+        out = combine_views(values, np.stack(valid), config.combine)
+    else:
+        out = combine_views(values, None, config.combine)
+    return out.reshape((-1,) + grid.shape)

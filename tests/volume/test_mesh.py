@@ -1,0 +1,57 @@
+"""Marching cubes against analytic volumes."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.volume.grid import GridConfig, VoxelGrid
+from semvol_cli.volume.mesh import MeshConfig, decimate_clustering, extract_mesh
+
+
+def sphere_volume(grid: VoxelGrid, centre, radius):
+    d = np.linalg.norm(grid.points() - np.asarray(centre), axis=-1)
+    # signed distance mapped to a soft occupancy whose 0.5 level is the sphere
+    return np.clip(0.5 - (d - radius) / grid.voxel_size, 0.0, 1.0).astype(np.float32)
+
+
+@pytest.mark.parametrize("radius", [0.3, 0.6])
+def test_sphere_volume_within_two_percent(radius):
+    grid = GridConfig(size_m=2.2, resolution=64).grid_at(np.array([0.3, -0.2, 1.0]))
+    mesh = extract_mesh(sphere_volume(grid, [0.3, -0.2, 1.0], radius), grid)
+    assert mesh.is_watertight
+    true = 4 / 3 * np.pi * radius**3
+    assert abs(mesh.volume / true - 1) < 0.02
+    # world metres: the mesh is centred where the sphere is
+    np.testing.assert_allclose(mesh.vertices.mean(axis=0), [0.3, -0.2, 1.0], atol=0.01)
+    # outward normals
+    out = mesh.triangles_center - np.array([0.3, -0.2, 1.0])
+    assert (np.einsum("ij,ij->i", out, mesh.face_normals) > 0).mean() > 0.99
+
+
+def test_surface_touching_the_boundary_is_closed():
+    grid = VoxelGrid(origin=np.zeros(3), voxel_size=0.1, shape=(10, 10, 10))
+    mesh = extract_mesh(np.ones(grid.shape, np.float32), grid)
+    assert mesh.is_watertight
+
+
+def test_smoothing_and_decimation():
+    grid = GridConfig(size_m=2.2, resolution=64).grid_at(np.zeros(3))
+    vol = sphere_volume(grid, [0, 0, 0], 0.6)
+    full = extract_mesh(vol, grid)
+    smooth = extract_mesh(vol, grid, MeshConfig(smooth_iterations=10))
+    assert abs(smooth.volume / full.volume - 1) < 0.02  # Taubin does not shrink
+    dec = decimate_clustering(full, 0.25)
+    assert 0.1 * len(full.faces) < len(dec.faces) <= 0.3 * len(full.faces)
+    r = np.linalg.norm(dec.vertices, axis=1)
+    assert np.abs(r - 0.6).max() < 0.05
+
+
+def test_empty_volume_and_bad_input():
+    grid = VoxelGrid(origin=np.zeros(3), voxel_size=0.1, shape=(8, 8, 8))
+    assert extract_mesh(np.zeros(grid.shape), grid) is None
+    with pytest.raises(ShapeError):
+        extract_mesh(np.zeros((4, 4, 4)), grid)
+    with pytest.raises(ConfigError):
+        MeshConfig(decimate=0.0)

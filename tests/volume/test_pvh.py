@@ -1,0 +1,168 @@
+"""PVH against analytic ground truth: exact masks of spheres and capsules seen by a camera ring."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from semvol_cli.errors import ShapeError
+from semvol_cli.geometry.camera import Camera
+from semvol_cli.volume.grid import GridConfig, VoxelGrid
+from semvol_cli.volume.locate import SearchBox, SubjectLocator
+from semvol_cli.volume.pvh import Combine, Outside, PVHBuilder, PVHConfig, combine_views, reference_pvh
+
+
+def ring(n: int, size=(320, 240), radius=4.0, distortion=(-0.15, 0.05, 0.001, -0.001, 0.0)):
+    cams = []
+    w, h = size
+    for k in range(n):
+        a = 2 * np.pi * k / n
+        eye = np.array([radius * np.cos(a), radius * np.sin(a), 1.6])
+        f = np.array([0.0, 0.0, 1.0]) - eye
+        f /= np.linalg.norm(f)
+        r = np.cross(f, [0.0, 0.0, 1.0])
+        r /= np.linalg.norm(r)
+        rot = np.stack([r, np.cross(f, r), f])
+        k_mat = np.array([[260.0, 0, w / 2 - 0.5], [0, 260.0, h / 2 - 0.5], [0, 0, 1]])
+        cams.append(Camera(name=f"cam_{k + 1:02d}", size=size, matrix=k_mat,
+                           distortions=np.array(distortion), rotation=rot, translation=-rot @ eye))
+    return cams
+
+
+def segment_distance(rays_o, rays_d, p0, p1):
+    """Smallest distance between rays (origin o, unit dir d) and the segment p0-p1."""
+    # sample the segment densely: exact enough at test resolutions
+    ts = np.linspace(0.0, 1.0, 64)
+    pts = p0[None] + ts[:, None] * (p1 - p0)[None]  # (S, 3)
+    rel = pts[None, :, :] - rays_o[None, None, :]  # (1, S, 3)
+    along = np.einsum("nd,msd->nms", rays_d, rel)[:, 0]  # (N, S)
+    along = np.maximum(along, 0.0)
+    closest = rays_o[None, None] + along[..., None] * rays_d[:, None, :]
+    return np.linalg.norm(closest - pts[None], axis=-1).min(axis=1)
+
+
+def capsule_mask(cam: Camera, p0, p1, radius):
+    h, w = cam.height, cam.width
+    yy, xx = np.mgrid[0:h, 0:w]
+    rays = cam.pixel_rays(np.stack([xx, yy], -1).reshape(-1, 2).astype(float))
+    d = segment_distance(cam.center, rays, np.asarray(p0, float), np.asarray(p1, float))
+    return (d <= radius).reshape(h, w)
+
+
+def capsule_occupancy(points, p0, p1, radius):
+    p0, p1 = np.asarray(p0, float), np.asarray(p1, float)
+    seg = p1 - p0
+    t = np.clip(((points - p0) @ seg) / max(seg @ seg, 1e-12), 0, 1)
+    return np.linalg.norm(points - (p0 + t[..., None] * seg), axis=-1) <= radius
+
+
+SPHERE = dict(p0=(0.1, -0.1, 1.0), p1=(0.1, -0.1, 1.0), radius=0.5)
+CAPSULE = dict(p0=(0.0, 0.0, 0.5), p1=(0.1, 0.05, 1.5), radius=0.25)
+
+
+@pytest.fixture(scope="module")
+def cams8():
+    return ring(8)
+
+
+@pytest.fixture(scope="module")
+def grid():
+    return GridConfig(size_m=2.2, resolution=64).grid_at(np.array([0.0, 0.0, 1.0]))
+
+
+def _iou(a, b):
+    return (a & b).sum() / (a | b).sum()
+
+
+@pytest.mark.parametrize("shape", [SPHERE, CAPSULE], ids=["sphere", "capsule"])
+def test_eight_view_pvh_matches_true_occupancy(cams8, grid, shape):
+    masks = [capsule_mask(c, **shape).astype(np.uint8) * 255 for c in cams8]
+    pvh = PVHBuilder(cams8).build(grid, masks)
+    assert pvh.shape == (1, 64, 64, 64)
+    truth = capsule_occupancy(grid.points(), **shape)
+    iou = _iou(pvh[0] >= 0.5, truth)
+    assert iou >= 0.9, iou
+    # the hull contains the object (no false carving) up to voxel discretisation at the surface
+    assert (pvh[0][truth] >= 0.5).mean() > 0.97
+
+
+def test_phantom_volume_grows_as_views_are_removed(cams8, grid):
+    shape = CAPSULE
+    masks = [capsule_mask(c, **shape).astype(np.uint8) * 255 for c in cams8]
+    truth = capsule_occupancy(grid.points(), **shape)
+    volumes = {}
+    for n in (8, 4, 2):
+        views = list(range(n))  # neighbouring views of the ring
+        pvh = PVHBuilder([cams8[i] for i in views]).build(grid, [masks[i] for i in views])[0] >= 0.5
+        volumes[n] = pvh.sum()
+        assert (pvh & truth).sum() >= 0.97 * truth.sum()  # a visual hull never carves the object
+    assert volumes[8] < volumes[4] < volumes[2]
+    # two neighbouring views leave a large phantom: more than 1.5x the true volume
+    assert volumes[2] > 1.5 * truth.sum()
+
+
+@pytest.mark.parametrize("combine", list(Combine))
+@pytest.mark.parametrize("outside", list(Outside))
+def test_fast_pvh_equals_dense_reference(cams8, combine, outside):
+    rng = np.random.default_rng(3)
+    import cv2
+
+    cams = cams8[:3]
+    imgs = [cv2.GaussianBlur(rng.random((c.height, c.width)).astype(np.float32), (0, 0), 4) * 4
+            for c in cams]
+    imgs = [np.clip(i - i.min(), 0, 1).astype(np.float32) for i in imgs]
+    g = GridConfig(size_m=3.0, resolution=24).grid_at(np.array([0.2, -0.3, 1.1]))
+    cfg = PVHConfig(combine=combine, outside=outside)
+    fast = PVHBuilder(cams, cfg).build(g, imgs)
+    ref = reference_pvh(cams, imgs, g, cfg)
+    diff = np.abs(fast - ref)
+    assert np.percentile(diff, 99) < 2e-3
+    assert diff.mean() < 2e-4
+
+
+def test_multichannel_and_uint8(cams8, grid):
+    masks = [capsule_mask(c, **SPHERE) for c in cams8[:4]]
+    two = [np.stack([m * 255, m * 128], -1).astype(np.uint8) for m in masks]
+    out = PVHBuilder(cams8[:4]).build(grid, two)
+    assert out.shape == (2, 64, 64, 64)
+    inside = out[0] > 0.99
+    # channel 2 is 128/255 per view, so the product of 4 views is (128/255)^4
+    np.testing.assert_allclose(out[1][inside], (128 / 255) ** 4, atol=0.01)
+
+
+def test_paper_combination_range():
+    v = np.array([[0.0, 1.0, 0.5], [0.0, 1.0, 0.5]])
+    out = combine_views(v, None, Combine.PAPER)
+    np.testing.assert_allclose(out, [0.25, (1 / (1 + np.exp(-1))) ** 2, (1 / (1 + np.exp(-0.5))) ** 2],
+                               rtol=1e-6)
+    np.testing.assert_allclose(combine_views(v, None, Combine.PRODUCT), [0, 1, 0.25])
+
+
+def test_outside_policy(cams8):
+    # a grid partly outside the first camera's view: 'ignore' keeps what the others see
+    cams = cams8[:2]
+    imgs = [np.full((c.height, c.width), 255, np.uint8) for c in cams]
+    g = VoxelGrid(origin=np.array([-6.0, -6.0, 0.0]), voxel_size=0.4, shape=(8, 30, 30))
+    empty = PVHBuilder(cams, PVHConfig(outside=Outside.EMPTY)).build(g, imgs)[0]
+    ignore = PVHBuilder(cams, PVHConfig(outside=Outside.IGNORE)).build(g, imgs)[0]
+    # 0 or 1 but for the one-pixel band at the image borders
+    assert np.isin(np.round(empty, 3), [0.0, 1.0]).mean() > 0.95
+    # 'ignore' never carves what a view cannot see (but for the border band)
+    assert (np.abs(ignore - 1.0) < 1e-5).mean() > 0.95
+    assert (ignore >= empty - 1e-6).all()
+    assert 0 < (empty == 1.0).mean() < 1
+
+
+def test_wrong_image_size_is_refused(cams8, grid):
+    with pytest.raises(ShapeError, match="cam_01"):
+        PVHBuilder(cams8[:1]).build(grid, [np.zeros((10, 10), np.uint8)])
+
+
+def test_locator_finds_the_subject_and_flags_empty_frames(cams8):
+    p0, p1 = np.array([1.0, -0.5, 0.2]), np.array([1.0, -0.5, 1.6])
+    masks = [capsule_mask(c, p0, p1, 0.25).astype(np.uint8) * 255 for c in cams8]
+    loc = SubjectLocator(cams8, SearchBox(lo=np.array([-3.0, -3, 0]), hi=np.array([3.0, 3, 2.5])))
+    centre = loc.locate(masks)
+    assert centre is not None
+    np.testing.assert_allclose(centre, (p0 + p1) / 2, atol=0.12)
+    assert loc.locate([np.zeros_like(m) for m in masks]) is None
