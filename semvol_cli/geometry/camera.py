@@ -50,18 +50,22 @@ def rodrigues_vector(rotation: np.ndarray) -> np.ndarray:
     """
     r = np.asarray(rotation, dtype=np.float64)
     check_shape("rotation", r, (3, 3))
-    cos = np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0)
-    theta = float(np.arccos(cos))
-    if theta < 1e-12:
-        return np.zeros(3)
-    if np.pi - theta < 1e-6:
-        # near 180 degrees: axis from the symmetric part
-        m = (r + np.eye(3)) / 2.0
+    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
+    cos = float(np.clip((np.trace(r) - 1.0) / 2.0, -1.0, 1.0))
+    # atan2 of (sin, cos) is well conditioned at 0 and 180 degrees, unlike arccos
+    theta = float(np.arctan2(np.linalg.norm(w) / 2.0, cos))
+    if theta < 1e-7:
+        return w / 2.0  # sin(theta) k ~ theta k
+    if np.pi - theta < 1e-3:
+        # near 180 degrees sin(theta) vanishes: the axis from the symmetric part
+        # (R + R^T) / 2 - cos(theta) I = (1 - cos(theta)) k k^T, its sign from the antisymmetric one
+        m = (r + r.T) / 2.0 - cos * np.eye(3)
         axis = m[np.argmax(np.diag(m))]
         axis = axis / np.linalg.norm(axis)
+        if axis @ w < 0:
+            axis = -axis
         return axis * theta
-    w = np.array([r[2, 1] - r[1, 2], r[0, 2] - r[2, 0], r[1, 0] - r[0, 1]])
-    return w / (2.0 * np.sin(theta)) * theta
+    return w / np.linalg.norm(w) * theta
 
 
 @dataclass(frozen=True, kw_only=True)

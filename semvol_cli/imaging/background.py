@@ -91,7 +91,8 @@ def estimate_clean_plate(frames: Iterable[np.ndarray]) -> np.ndarray:
         frame = np.asarray(frame)
         if frame.dtype != np.uint8 or frame.ndim != 3 or frame.shape[2] != 3:
             raise ShapeError(
-                f"clean plate: frame {i} must be a (H, W, 3) uint8 image, got {frame.shape} {frame.dtype}"
+                f"clean plate: frame {i} must be a (H, W, 3) uint8 image, "
+                f"got {frame.shape} {frame.dtype}"
             )
         if stack and frame.shape != stack[0].shape:
             raise ShapeError(

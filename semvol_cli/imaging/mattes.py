@@ -1,4 +1,6 @@
-"""Soft foreground occupancy mattes from a frame and a clean plate (paper Sec. 3.1), pure numpy + cv2.
+"""Soft foreground occupancy mattes from a frame and a clean plate (paper Sec. 3.1).
+
+Pure computation (numpy + cv2), no I/O.
 
 The paper approximates pixel occupancy by "a thresholded L2 distance between the two images in
 the HSV colour domain". Hue is an angle, so a plain L2 over (H, S, V) would call hue 2 deg and
@@ -76,7 +78,9 @@ class MatteConfig:
         nearly black pixels. In [0, 1); 0 disables the fade. Default 0.15.
     blur_sigma : float
         Gaussian blur (pixels, standard deviation) of frame and plate before the distance, to
-        suppress sensor noise and compression blocks. 0 disables. Default 1.
+        suppress sensor noise and compression blocks in very noisy footage. It grows the matte
+        by about ``blur_sigma`` px at high-contrast edges (a blurred edge pixel mixes foreground
+        and background colours and is far from both). Default 0 (off).
     clean_radius : int
         Radius in pixels of the grey-level opening then closing applied to the matte (removes
         specks and pinholes smaller than the disk, keeps soft edges). 0 disables. Default 2.
@@ -93,7 +97,7 @@ class MatteConfig:
     value_weight: float = 1.0
     shadow_weight: float = 0.7
     dark_value: float = 0.15
-    blur_sigma: float = 1.0
+    blur_sigma: float = 0.0
     clean_radius: int = 2
     min_area: int = 0
     max_hole_area: int = 0
@@ -101,7 +105,8 @@ class MatteConfig:
     def __post_init__(self) -> None:
         def number(name: str, lo: float, hi: float = math.inf, *, lo_open: bool = False) -> None:
             value = getattr(self, name)
-            if isinstance(value, bool) or not isinstance(value, (int, float)) or not math.isfinite(value):
+            is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
+            if not is_number or not math.isfinite(value):
                 raise ConfigError(f"matte {name}: expected a finite number, got {value!r}")
             if value < lo or (lo_open and value == lo) or value > hi:
                 left = "(" if lo_open else "["
@@ -115,7 +120,9 @@ class MatteConfig:
             if isinstance(value, float) and value.is_integer():
                 ok, value = True, int(value)
             if not ok or value < 0:
-                raise ConfigError(f"matte {name} = {value!r}: must be a whole number of pixels >= 0")
+                raise ConfigError(
+                    f"matte {name} = {value!r}: must be a whole number of pixels >= 0"
+                )
             object.__setattr__(self, name, int(value))
 
         number("threshold", 0.0, lo_open=True)
@@ -195,7 +202,8 @@ def hsv_features(image_bgr: np.ndarray, config: MatteConfig | None = None) -> np
     image = _check_image("image", image_bgr).astype(np.float32) * np.float32(1.0 / 255.0)
     if config.blur_sigma > 0:
         image = cv2.GaussianBlur(image, (0, 0), config.blur_sigma, borderType=cv2.BORDER_REFLECT)
-    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)  # float input: H in degrees [0, 360), S, V in [0, 1]
+    # float input: H in degrees [0, 360), S and V in [0, 1]
+    hsv = cv2.cvtColor(image, cv2.COLOR_BGR2HSV)
     hue, sat, val = cv2.split(hsv)
     if config.dark_value > 0:
         sat = sat * np.minimum(val * np.float32(1.0 / config.dark_value), np.float32(1.0))
@@ -241,7 +249,8 @@ def hsv_distance(
     config = config or MatteConfig()
     if frame_features.shape != plate_features.shape or frame_features.shape[-1:] != (3,):
         raise ShapeError(
-            f"features: frame {frame_features.shape} and plate {plate_features.shape} must both be (H, W, 3)"
+            f"features: frame {frame_features.shape} and plate {plate_features.shape} "
+            "must both be (H, W, 3)"
         )
     diff = frame_features - plate_features
     dv = diff[..., 2]
@@ -266,10 +275,13 @@ def occupancy_from_distance(distance: np.ndarray, config: MatteConfig | None = N
     (H, W) float32 ndarray in [0, 1]
     """
     config = config or MatteConfig()
-    z = (np.asarray(distance, np.float32) - np.float32(config.threshold)) / np.float32(config.softness)
-    sig = 0.5 * (1.0 + np.tanh(0.5 * z))  # logistic without overflow
-    sig0 = 1.0 / (1.0 + math.exp(config.threshold / config.softness))
-    p = (sig - np.float32(sig0)) / np.float32(1.0 - sig0)
+    t, s = np.float32(config.threshold), np.float32(config.softness)
+
+    def logistic(d: np.ndarray) -> np.ndarray:  # tanh form: no overflow
+        return np.float32(0.5) * (np.float32(1.0) + np.tanh(np.float32(0.5) * ((d - t) / s)))
+
+    sig0 = logistic(np.zeros((), np.float32))  # the same float32 arithmetic: p(0) is exactly 0
+    p = (logistic(np.asarray(distance, np.float32)) - sig0) / (np.float32(1.0) - sig0)
     return np.clip(p, 0.0, 1.0).astype(np.float32, copy=False)
 
 
@@ -372,7 +384,8 @@ def soft_matte(
     if plate_size != frame_size:
         raise ShapeError(
             f"clean plate is {plate_size[0]}x{plate_size[1]} but the frame is "
-            f"{frame_size[0]}x{frame_size[1]} (width x height); use a plate of the camera's frame size"
+            f"{frame_size[0]}x{frame_size[1]} (width x height); "
+            "use a plate of the camera's frame size"
         )
     plate_feat = plate.features if isinstance(plate, PlateFeatures) else hsv_features(plate, config)
     d = hsv_distance(hsv_features(frame_bgr, config), plate_feat, config)

@@ -87,12 +87,17 @@ class CaptureMeta:
             logger.warning("%s: ignoring unknown key(s) %s", source, ", ".join(unknown))
         fps = data.get("fps")
         if fps is not None:
-            if isinstance(fps, bool) or not isinstance(fps, (int, float)) or not math.isfinite(fps) or fps <= 0:
-                raise CaptureError(f"{source}: fps = {fps!r} must be a positive number of frames per second")
+            is_number = isinstance(fps, (int, float)) and not isinstance(fps, bool)
+            if not is_number or not math.isfinite(fps) or fps <= 0:
+                raise CaptureError(
+                    f"{source}: fps = {fps!r} must be a positive number of frames per second"
+                )
             fps = float(fps)
         up = data.get("up_axis", "z")
         if not isinstance(up, str) or up.lower() not in _UP_AXES:
-            raise CaptureError(f"{source}: up_axis = {up!r} must be one of {', '.join(map(repr, _UP_AXES))}")
+            raise CaptureError(
+                f"{source}: up_axis = {up!r} must be one of {', '.join(map(repr, _UP_AXES))}"
+            )
         text: dict[str, str | None] = {}
         for key in ("subject", "sequence", "notes"):
             value = data.get(key)
@@ -122,7 +127,9 @@ def read_capture_meta(path: Path) -> CaptureMeta:
     try:
         data = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise CaptureError(f"{path}: cannot read capture metadata ({exc}); fix or delete the file") from exc
+        raise CaptureError(
+            f"{path}: cannot read capture metadata ({exc}); fix or delete the file"
+        ) from exc
     return CaptureMeta.from_dict(data, source=str(path))
 
 
@@ -184,7 +191,9 @@ class Capture:
         """Frame ``index`` of camera ``name``, ``(H, W, 3) uint8`` BGR."""
         return self.source(name).read(index)
 
-    def iter_frames(self, name: str, frames: range | None = None) -> Iterator[tuple[int, np.ndarray]]:
+    def iter_frames(
+        self, name: str, frames: range | None = None
+    ) -> Iterator[tuple[int, np.ndarray]]:
         """Yield ``(index, (H, W, 3) uint8 BGR frame)`` of camera ``name``, streaming.
 
         Parameters
@@ -226,12 +235,15 @@ class Capture:
         if path is not None:
             plate = cv2.imread(str(path), cv2.IMREAD_COLOR)
             if plate is None:
-                raise FrameReadError(f"{path}: the clean plate cannot be decoded as an image; replace it")
+                raise FrameReadError(
+                    f"{path}: the clean plate cannot be decoded as an image; replace it"
+                )
             h, w = plate.shape[:2]
             if (w, h) != src.size:
                 raise CaptureError(
-                    f"{path}: clean plate is {w}x{h} but camera {name!r} has {src.size[0]}x{src.size[1]} "
-                    f"frames ({src.path.name}); save the plate at {src.size[0]}x{src.size[1]}"
+                    f"{path}: clean plate is {w}x{h} but camera {name!r} has "
+                    f"{src.size[0]}x{src.size[1]} frames ({src.path.name}); "
+                    f"save the plate at {src.size[0]}x{src.size[1]}"
                 )
         else:
             sample = plate_sample_frames(self.frames, max_frames)
@@ -307,7 +319,8 @@ def _match(cal_names: tuple[str, ...], source_names: list[str]) -> dict[str, str
         cands = [s for s in free if camera_key(s) == camera_key(cal)]
         if len(cands) > 1:
             raise CaptureError(
-                f"calibration camera {cal!r} matches several frame sources ({', '.join(cands)}); rename them"
+                f"calibration camera {cal!r} matches several frame sources "
+                f"({', '.join(cands)}); rename them"
             )
         if cands:
             mapping[cal] = cands[0]
@@ -320,7 +333,15 @@ def _fit_camera(cam: Camera, src: FrameSource, calibration: str) -> Camera:
     (cw, ch), (fw, fh) = cam.size, src.size
     if (cw, ch) == (fw, fh):
         return cam
-    where = f"camera {src.name!r}: calibration size {cw}x{ch} ({Path(calibration).name}) vs frames {fw}x{fh} ({src.path.name})"
+    where = (
+        f"camera {src.name!r}: calibration size {cw}x{ch} ({Path(calibration).name}) "
+        f"vs frames {fw}x{fh} ({src.path.name})"
+    )
+    if (cw, ch) == (fh, fw):
+        raise CaptureError(
+            f"{where}: the frames look rotated by 90 degrees; export them upright at {cw}x{ch} "
+            "or recalibrate"
+        )
     if abs(cw - fw) <= SIZE_TOLERANCE_PX and abs(ch - fh) <= SIZE_TOLERANCE_PX:
         logger.warning("%s: within %d px (codec crop or padding); keeping the intrinsics and "
                        "taking the frame size", where, SIZE_TOLERANCE_PX)
@@ -335,24 +356,27 @@ def _fit_camera(cam: Camera, src: FrameSource, calibration: str) -> Camera:
                             distortions=cam.distortions, rotation=cam.rotation,
                             translation=cam.translation, fisheye=cam.fisheye)
         return scaled
-    hint = " (the video looks rotated by 90 degrees)" if (cw, ch) == (fh, fw) else ""
     raise CaptureError(
-        f"{where}: sizes differ{hint}; recalibrate at {fw}x{fh} or export the frames at {cw}x{ch}"
+        f"{where}: sizes differ; recalibrate at {fw}x{fh} or export the frames at {cw}x{ch}"
     )
 
 
-def _select_frames(frames: range | slice | None, counts: dict[str, int], root: Path) -> tuple[int, range]:
+def _select_frames(
+    frames: range | slice | None, counts: dict[str, int], root: Path
+) -> tuple[int, range]:
     common = min(counts.values())
     if frames is None:
         if len(set(counts.values())) > 1:
             groups: dict[int, list[str]] = {}
             for name, n in counts.items():
                 groups.setdefault(n, []).append(name)
-            listing = "; ".join(f"{', '.join(names)}: {n} frames" for n, names in sorted(groups.items()))
+            listing = "; ".join(
+                f"{', '.join(names)}: {n} frames" for n, names in sorted(groups.items())
+            )
             raise CaptureError(
-                f"{root}: cameras have different frame counts ({listing}); frame i must be the same "
-                f"instant in every camera: trim the videos, or pass --frames 0:{common} to use the "
-                "common range"
+                f"{root}: cameras have different frame counts ({listing}); frame i must be the "
+                f"same instant in every camera: trim the videos, or pass --frames 0:{common} to "
+                "use the common range"
             )
         return common, range(common)
     if isinstance(frames, slice):
@@ -374,8 +398,9 @@ def _select_frames(frames: range | slice | None, counts: dict[str, int], root: P
             f"use --frames within 0:{common}"
         )
     if len(set(counts.values())) > 1:
+        listing = ", ".join(f"{n} {c}" for n, c in counts.items())
         logger.warning("%s: cameras have different frame counts (%s); using frames %d:%d as asked",
-                       root, ", ".join(f"{n} {c}" for n, c in counts.items()), frames.start, frames.stop)
+                       root, listing, frames.start, frames.stop)
     return common, frames
 
 
@@ -384,16 +409,18 @@ def _choose_fps(meta: CaptureMeta, sources: Mapping[str, FrameSource], root: Pat
     if meta.fps is not None:
         off = [n for n, r in rates.items() if abs(r - meta.fps) > 0.01 * meta.fps]
         if off:
+            said = ", ".join(f"{rates[n]:g}" for n in off)
             logger.warning("%s: capture.toml says %g fps but video(s) %s say %s; using %g", root,
-                           meta.fps, ", ".join(off), ", ".join(f"{rates[n]:g}" for n in off), meta.fps)
+                           meta.fps, ", ".join(off), said, meta.fps)
         return meta.fps
     if not rates:
         return None
     values = sorted(rates.values())
     fps = values[len(values) // 2]
     if values[-1] - values[0] > 0.01 * fps:
+        listing = ", ".join(f"{n} {r:g}" for n, r in rates.items())
         logger.warning("%s: videos have different frame rates (%s); using %g fps (set fps in "
-                       "capture.toml)", root, ", ".join(f"{n} {r:g}" for n, r in rates.items()), fps)
+                       "capture.toml)", root, listing, fps)
     return fps
 
 
@@ -413,7 +440,9 @@ def _find_backgrounds(root: Path, names: list[str]) -> dict[str, Path]:
             logger.warning("%s: no camera of this name (cameras: %s); ignored", p, ", ".join(names))
             continue
         if match in out:
-            raise CaptureError(f"camera {match!r} has two clean plates, {out[match]} and {p}; keep one")
+            raise CaptureError(
+                f"camera {match!r} has two clean plates, {out[match]} and {p}; keep one"
+            )
         out[match] = p
     return out
 
@@ -487,15 +516,18 @@ def load_capture(
         )
     for cal, src in mapping.items():
         if cal != src:
-            logger.info("calibration camera %r (%s) is %s", cal, calib_path.name, found[src].relative_to(root))
+            logger.info("calibration camera %r (%s) is %s", cal, calib_path.name,
+                        found[src].relative_to(root))
 
     sources: dict[str, FrameSource] = {}
     try:
         for cal in rig.names:
             name = mapping[cal]
             sources[name] = open_frame_source(found[name], name=name)
-        cameras = tuple(_fit_camera(rig[cal].renamed(mapping[cal]), sources[mapping[cal]], str(calib_path))
-                        for cal in rig.names)
+        cameras = tuple(
+            _fit_camera(rig[cal].renamed(mapping[cal]), sources[mapping[cal]], str(calib_path))
+            for cal in rig.names
+        )
         counts = {n: s.frame_count for n, s in sources.items()}
         common, selected = _select_frames(frames, counts, root)
         meta = read_capture_meta(root / CAPTURE_TOML)

@@ -122,7 +122,8 @@ class FrameSource(ABC):
 
     def __repr__(self) -> str:
         w, h = self.size
-        return f"{type(self).__name__}({self.name!r}, {str(self.path)!r}, {self.frame_count} frames, {w}x{h})"
+        return (f"{type(self).__name__}({self.name!r}, {str(self.path)!r}, "
+                f"{self.frame_count} frames, {w}x{h})")
 
     # ----------------------------------------------------------------- helpers
     def _range(self, start: int, stop: int | None, step: int) -> range:
@@ -148,8 +149,8 @@ class FrameSource(ABC):
         h, w = frame.shape[:2]
         if (w, h) != self.size or frame.ndim != 3 or frame.shape[2] != 3:
             raise FrameReadError(
-                f"{where}: frame {index} is {w}x{h} but the source is {self.size[0]}x{self.size[1]}; "
-                "every frame of a camera must have the same size"
+                f"{where}: frame {index} is {w}x{h} but the source is "
+                f"{self.size[0]}x{self.size[1]}; every frame of a camera must have the same size"
             )
         return frame
 
@@ -212,7 +213,8 @@ class VideoSource(FrameSource):
         self._count = count
         if count <= 0:
             self._count = self._count_by_decoding()
-            logger.info("%s: the header gives no frame count; decoded %d frames", self.path, self._count)
+            logger.info("%s: the header gives no frame count; decoded %d frames",
+                        self.path, self._count)
         elif count > 1 and not self._last_frame_decodes():
             decoded = self._count_by_decoding()
             if self.path.suffix.lower() in _ESTIMATED_COUNT_SUFFIXES and decoded > 0:
@@ -370,7 +372,8 @@ class ImageFolderSource(FrameSource):
         )
         if not images:
             raise CaptureError(
-                f"{self.path}: no .png or .jpg frame in the folder; name frames 000000.png, 000001.png, ..."
+                f"{self.path}: no .png or .jpg frame in the folder; "
+                "name frames 000000.png, 000001.png, ..."
             )
         numbered: dict[int, Path] = {}
         prefixes: set[str] = set()
@@ -378,16 +381,20 @@ class ImageFolderSource(FrameSource):
             parsed = _frame_number(p)
             if parsed is None:
                 raise CaptureError(
-                    f"{p}: the file name does not end in a frame number; name frames 000000.png, 000001.png, ..."
+                    f"{p}: the file name does not end in a frame number; "
+                    "name frames 000000.png, 000001.png, ..."
                 )
             prefix, number = parsed
             prefixes.add(prefix)
             if number in numbered:
-                raise CaptureError(f"{p}: frame {number} is also {numbered[number].name}; keep one of them")
+                raise CaptureError(
+                    f"{p}: frame {number} is also {numbered[number].name}; keep one of them"
+                )
             numbered[number] = p
         if len(prefixes) > 1:
             raise CaptureError(
-                f"{self.path}: frame file names mix prefixes {sorted(prefixes)}; keep one sequence per folder"
+                f"{self.path}: frame file names mix prefixes {sorted(prefixes)}; "
+                "keep one sequence per folder"
             )
         count = max(numbered) + 1
         if count != len(numbered):
@@ -405,7 +412,9 @@ class ImageFolderSource(FrameSource):
     def _imread(path: Path, index: int) -> np.ndarray:
         frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
         if frame is None:
-            raise FrameReadError(f"{path}: frame {index} cannot be decoded as an image; replace the file")
+            raise FrameReadError(
+                f"{path}: frame {index} cannot be decoded as an image; replace the file"
+            )
         return frame
 
     @property
@@ -467,7 +476,8 @@ def open_frame_source(path: Path, *, name: str | None = None) -> FrameSource:
         raise FrameReadError(f"{path}: no such video file or image folder")
     if path.suffix.lower() not in VIDEO_SUFFIXES:
         raise FrameReadError(
-            f"{path}: unsupported video suffix {path.suffix!r}; supported: {', '.join(VIDEO_SUFFIXES)}"
+            f"{path}: unsupported video suffix {path.suffix!r}; "
+            f"supported: {', '.join(VIDEO_SUFFIXES)}"
             " (or a folder of numbered .png/.jpg frames)"
         )
     return VideoSource(path, name=name)

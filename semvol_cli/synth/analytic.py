@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ShapeError, check_shape
+from semvol_cli.errors import ConfigError, ShapeError, check_shape
 from semvol_cli.geometry.camera import Camera
 
 __all__ = [
@@ -210,8 +210,10 @@ class CapsuleBody:
 
         Legs swing (+-24 degrees at the hip, knees bend in the swing phase, a 1.1 s stride), arms
         swing against the legs, and the whole body drifts on a bounded path across the floor
-        (about 0.6 m/s near t = 0.18 s, where it crosses the origin) while its heading turns
-        slowly.  Feet stay above the floor (z >= 0).
+        (x = 0.6 sin(1.6 (t - 0.18)) m, so about 1 m/s as it crosses the origin at t = 0.18 s;
+        about 0.35 m over the twelve frames of the example at 30 fps) while its heading turns
+        slowly about 17 degrees from +x.  The lowest point stays 5 mm above the floor, so the
+        pelvis drops as the legs spread.
 
         Parameters
         ----------
@@ -221,7 +223,7 @@ class CapsuleBody:
             Standing height in metres; every length scales with it.
         """
         if not height > 0:
-            raise ShapeError(f"height must be positive metres, got {height}")
+            raise ConfigError(f"height must be positive metres, got {height}")
         caps, head = _walking_parts(float(t), float(height))
         return cls(capsules=caps, head=head, height=float(height), time=float(t))
 
@@ -588,10 +590,10 @@ def render(
     """Render the body in front of a clean plate by exact ray casting.
 
     Each pixel-centre ray (from :meth:`Camera.pixel_rays`, so lens distortion is honoured) is
-    intersected with every part; the nearest hit is shaded (Lambert, one directional light).  Pixels
-    on the silhouette edge are anti-aliased with 2 x 2 sub-rays blended with the plate.  Floor pixels
-    near the body are darkened by a soft contact shadow, which the plate does not hold.  Gaussian
-    sensor noise is added last.
+    intersected with every part; the nearest hit is shaded (Lambert, one directional light).
+    Pixels on the silhouette edge are anti-aliased with 2 x 2 sub-rays blended with the plate.
+    Floor pixels near the body are darkened by a soft contact shadow, which the plate does not
+    hold.  Gaussian sensor noise is added last.
 
     Parameters
     ----------

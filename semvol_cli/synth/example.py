@@ -184,7 +184,9 @@ def read_occupancy_params(path: Path) -> list[CapsuleBody]:
     try:
         data = json.loads(path.read_text(encoding="utf-8"))
     except FileNotFoundError as exc:
-        raise CaptureError(f"{path}: no such file; this capture has no analytic ground truth") from exc
+        raise CaptureError(
+            f"{path}: no such file; this capture has no analytic ground truth"
+        ) from exc
     except json.JSONDecodeError as exc:
         raise CaptureError(f"{path}: not valid JSON ({exc}); regenerate the capture") from exc
     if not isinstance(data, dict) or data.get("format") != OCCUPANCY_FORMAT:

@@ -2,7 +2,8 @@
 
 The paper leaves this to "an external process (e.g. a person tracker)". semvol builds a coarse
 visual hull of the whole search box (about 100 000 voxels of 5-12 cm) from the same views and
-mattes, keeps the 26-connected component of occupied voxels (probability >= ``threshold``) with
+mattes, each matte first dilated by about the footprint of a coarse voxel (so that a coarse voxel
+counts when any part of it is foreground, which also bridges holes of dark clothes), keeps the 26-connected component of occupied voxels (probability >= ``threshold``) with
 the largest probability mass, and returns its probability-weighted centroid. A component smaller
 than ``min_volume_m3`` means that no subject is in view.
 """
@@ -96,6 +97,13 @@ class SubjectLocator:
         self.threshold = threshold
         self.min_volume_m3 = min_volume_m3
         self.box = box
+        centre = (box.lo + box.hi) / 2
+        self.kernels = []
+        for cam in cameras:
+            dist = max(float(np.linalg.norm(cam.center - centre)), 0.5)
+            footprint = cam.matrix[0, 0] * voxel / dist
+            k = int(max(1, round(0.75 * footprint))) | 1
+            self.kernels.append(np.ones((k, k), np.uint8) if k > 1 else None)
 
     def locate(self, images: Sequence[np.ndarray]) -> np.ndarray | None:
         """World centre (3,) of the subject, or None where no subject is in view.
@@ -105,9 +113,12 @@ class SubjectLocator:
         images : sequence of (H, W) ndarray
             One occupancy matte per camera (uint8 x 255 or float32).
         """
+        import cv2
         from skimage.measure import label
 
-        occ = self.builder.build(self.grid, [im if im.ndim == 2 else im[..., 0] for im in images])[0]
+        first = [im if im.ndim == 2 else np.ascontiguousarray(im[..., 0]) for im in images]
+        grown = [im if k is None else cv2.dilate(im, k) for im, k in zip(first, self.kernels)]
+        occ = self.builder.build(self.grid, grown)[0]
         mask = occ >= self.threshold
         if not mask.any():
             return None

@@ -112,7 +112,8 @@ def test_truncated_avi_says_where_it_ended(tmp_path: Path) -> None:
     data = full.read_bytes()
     cut = tmp_path / "cam02.avi"
     cut.write_bytes(data[: int(len(data) * 0.6)])  # the header still announces 30 frames
-    with pytest.raises(FrameReadError, match=r"cam02\.avi: decoding ended at frame \d+ .*30 frames.*truncated"):
+    msg = r"cam02\.avi: decoding ended at frame \d+ .*30 frames.*truncated"
+    with pytest.raises(FrameReadError, match=msg):
         open_frame_source(cut)
 
 
@@ -155,11 +156,12 @@ def test_demo_videos_decode(cam: str, width: int) -> None:
 
 @pytest.mark.skipif(not DEMO_VIDEOS.is_dir(), reason="shared Pose2Sim demo not available")
 def test_demo_vp9_truncated(tmp_path: Path) -> None:
-    # cam02.mp4 has its index (moov) before the data, so a cut file still opens and claims 100 frames
+    # cam02.mp4 has its index (moov) before the data: a cut file still opens, claiming 100 frames
     data = (DEMO_VIDEOS / "cam02.mp4").read_bytes()
     cut = tmp_path / "cam02.mp4"
     cut.write_bytes(data[: len(data) // 2])
-    with pytest.raises(FrameReadError, match=r"decoding ended at frame \d+ but the header announces 100"):
+    msg = r"decoding ended at frame \d+ but the header announces 100"
+    with pytest.raises(FrameReadError, match=msg):
         open_frame_source(cut)
 
 
@@ -208,7 +210,8 @@ def test_image_folder_bad_contents(tmp_path: Path) -> None:
         open_frame_source(dup)
     unnumbered = write_images(tmp_path / "unnumbered", [0])
     (unnumbered / "background.png").write_bytes((unnumbered / "000000.png").read_bytes())
-    with pytest.raises(CaptureError, match="background.png: the file name does not end in a frame number"):
+    msg = "background.png: the file name does not end in a frame number"
+    with pytest.raises(CaptureError, match=msg):
         open_frame_source(unnumbered)
 
 
@@ -217,7 +220,8 @@ def test_image_folder_unreadable_or_resized_frame(tmp_path: Path) -> None:
     write_images(folder, [1], size=(W + 2, H))
     (folder / "000002.png").write_bytes(b"not a png")
     src = open_frame_source(folder)
-    with pytest.raises(FrameReadError, match=r"000001\.png: frame 1 is 66x48 but the source is 64x48"):
+    msg = r"000001\.png: frame 1 is 66x48 but the source is 64x48"
+    with pytest.raises(FrameReadError, match=msg):
         src.read(1)
     with pytest.raises(FrameReadError, match=r"000002\.png: frame 2 cannot be decoded"):
         src.read(2)

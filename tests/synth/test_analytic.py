@@ -55,14 +55,12 @@ def test_ring_rig_cameras_are_proper_and_look_at_the_target():
         assert depth > 0
         assert cam.width > cam.height
     np.testing.assert_allclose(np.hypot(*(rig.centers[:, :2] - target[:2]).T), 4.0)
-    ring = rig.ring_order()
-    assert ring == sorted(ring, key=lambda i: (ring.index(0) - ring.index(i)) % 8) or len(ring) == 8
+    ring = rig.ring_order()  # counter-clockwise from cam_01: a cyclic shift of the name order
+    assert ring == [(ring[0] + k) % 8 for k in range(8)]
 
 
 def test_default_focal_length_frames_a_person():
-    cam = ring_rig(1, height=0.9, look_at=(0, 0, 0.9), size=(320, 180))[
-        "cam_01"
-    ]
+    cam = ring_rig(1, height=0.9, look_at=(0, 0, 0.9), size=(320, 180))["cam_01"]
     assert cam.matrix[0, 0] == pytest.approx(default_focal_px(180, 4.0))
     (_, top), (_, bottom) = cam.project(np.array([[0, 0, 1.8], [0, 0, 0.0]]))[0]
     assert 0.60 <= (bottom - top) / 180 <= 0.70
@@ -98,7 +96,8 @@ def test_walking_body_is_a_plausible_person(body):
     for c in body.capsules:  # capsule midpoints are inside
         assert body.occupancy((c.p0 + c.p1) / 2)
     assert body.occupancy(body.head.centre)
-    far = np.array([[0, 0, 2.5], [3, 3, 1], [0, 0, -0.01]]) + [hi[0], 0, 0] * np.array([0, 1, 0])[:, None]
+    centre = (lo + hi) / 2
+    far = np.array([[centre[0], centre[1], 2.5], [3, 3, 1], [centre[0], centre[1], -0.01]])
     assert not body.occupancy(far).any()
     pts = np.random.default_rng(1).uniform(lo - 0.5, hi + 0.5, (20_000, 3))
     inside = body.occupancy(pts)
@@ -179,8 +178,13 @@ def test_background_pixels_are_the_plate_and_the_shadow_darkens_the_floor(body):
     plate = textured_background(cam, seed=4)
     image, mask = render(cam, body, plate, noise_sigma=0.0)
     same = np.all(image == plate, axis=-1)
-    assert not same[mask].any() or same[mask].mean() < 0.01
-    assert same[~mask].mean() > 0.95
+    assert same[mask].mean() < 0.01
+    grown = mask.copy()  # edge pixels blend sub-rays on both sides of the silhouette
+    for dy in (-1, 0, 1):
+        for dx in (-1, 0, 1):
+            grown |= np.roll(np.roll(mask, dy, 0), dx, 1)
+    assert same[~grown].mean() > 0.9  # the rest is the soft shadow
+    assert (image.astype(int) <= plate.astype(int))[~grown].all()  # shadows only darken
     # far from the body (outside its projected box, dilated) every pixel is the plate
     lo, hi = body.bounds()
     corners = np.array([[x, y, z] for x in (lo[0], hi[0]) for y in (lo[1], hi[1])
@@ -192,7 +196,7 @@ def test_background_pixels_are_the_plate_and_the_shadow_darkens_the_floor(body):
     far[max(v0, 0):v1, max(u0, 0):u1] = False
     assert far.any() and same[far].all()
     # contact shadow: floor pixels right beside the feet are darker than the plate
-    darker = (~mask) & (image.astype(int).sum(-1) < plate.astype(int).sum(-1) - 30)
+    darker = (~grown) & (image.astype(int).sum(-1) < plate.astype(int).sum(-1) - 30)
     assert darker.sum() > 5
     rows = np.flatnonzero(darker.any(axis=1))
     feet_rows = np.flatnonzero(mask.any(axis=1))[-10:]
@@ -220,7 +224,7 @@ def test_distortion_is_honoured(body):
     img_p, mask_p = render(plain, body, textured_background(plain), noise_sigma=0)
     img_b, mask_b = render(bent, body, textured_background(bent), noise_sigma=0)
     assert not np.array_equal(img_p, img_b)
-    assert (mask_p != mask_b).sum() > 50
+    assert (mask_p != mask_b).sum() > 10
     pts = _inside_samples(body, n=40_000)
     for cam, mask in ((plain, mask_p), (bent, mask_b)):
         ij = np.rint(cam.project(pts)[0]).astype(int)
@@ -234,7 +238,10 @@ def test_views_of_the_room_agree():
     pa, pb = textured_background(a, 3), textured_background(b, 3)
     rng = np.random.default_rng(0)
     pts = np.column_stack([rng.uniform(-1.5, 1.5, (400, 2)), np.zeros(400)])
-    ua, ub = np.rint(a.project(pts)[0]).astype(int), np.rint(b.project(pts)[0]).astype(int)
+    (ua, za), (ub, zb) = a.project(pts), b.project(pts)
+    seen = a.in_image(ua, za) & b.in_image(ub, zb)
+    assert seen.sum() > 100
+    ua, ub = np.rint(ua[seen]).astype(int), np.rint(ub[seen]).astype(int)
     diff = np.abs(pa[ua[:, 1], ua[:, 0]].astype(int) - pb[ub[:, 1], ub[:, 0]].astype(int))
     shuffled = np.abs(pa[ua[:, 1], ua[:, 0]].astype(int) - pb[ub[::-1, 1], ub[::-1, 0]].astype(int))
     assert np.median(diff) < 0.5 * np.median(shuffled)

@@ -31,6 +31,7 @@ import numpy as np
 from semvol_cli.errors import CalibrationError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
+from semvol_cli.io.calibration.toml_format import strip_camera_prefix
 
 __all__ = ["read_opencv_yml", "write_opencv_yml", "resolve_yml_pair"]
 
@@ -64,6 +65,17 @@ def resolve_yml_pair(path: Path) -> tuple[Path, Path]:
     return pair[0], pair[1]
 
 
+def _cv_reason(exc: BaseException) -> str:
+    """The useful part of an OpenCV parser error: ``line N: reason``."""
+    while exc.__cause__ is not None and "cv2" not in type(exc).__module__:
+        exc = exc.__cause__
+    msg = " ".join(str(exc).split())
+    found = re.search(r"\((\d+)\): ([^']+)'?$", msg)
+    if found:
+        return f"line {found[1]}: {found[2]}"
+    return msg or type(exc).__name__
+
+
 class _Storage:
     """A read-only ``cv2.FileStorage`` that raises :class:`CalibrationError`."""
 
@@ -73,9 +85,10 @@ class _Storage:
         self.path = path
         try:
             self.fs = cv2.FileStorage(str(path), cv2.FILE_STORAGE_READ)
-        except Exception as exc:  # cv2.error, or SystemError wrapping it
-            reason = str(exc).strip().splitlines()[-1] if str(exc).strip() else type(exc).__name__
-            raise CalibrationError(f"{path}: not a readable OpenCV YAML file ({reason})") from exc
+        except Exception as exc:  # cv2.error, or a SystemError raised from it
+            raise CalibrationError(
+                f"{path}: not a readable OpenCV YAML file ({_cv_reason(exc)})"
+            ) from exc
         if not self.fs.isOpened():
             raise CalibrationError(f"{path}: cannot open the OpenCV YAML file")
 
@@ -180,7 +193,9 @@ def read_opencv_yml(path: Path, *, default_size: tuple[int, int] | None = None) 
             cameras.append(Camera(name=name, size=size, matrix=k, distortions=dist,
                                   rotation=rotation, translation=translation))
         except CalibrationError as exc:
-            raise CalibrationError(f"{intri_path.parent}: {exc}") from exc
+            raise CalibrationError(
+                f"{intri_path.parent}: camera {name!r}: {strip_camera_prefix(exc, name)}"
+            ) from exc
     return Rig(cameras=tuple(cameras), source=str(intri_path))
 
 

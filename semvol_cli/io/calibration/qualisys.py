@@ -39,6 +39,7 @@ import numpy as np
 from semvol_cli.errors import CalibrationError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
+from semvol_cli.io.calibration.toml_format import strip_camera_prefix
 
 __all__ = ["DISTORTION_MODES", "read_qca", "write_qca", "QUALISYS_TO_OPENCV"]
 
@@ -181,7 +182,7 @@ def _camera(element: ET.Element, name: str, where: str, distortion: str) -> Came
         return Camera(name=name, size=size, matrix=matrix, distortions=dist, rotation=rotation,
                       translation=-rotation @ centre_m)
     except CalibrationError as exc:
-        raise CalibrationError(f"{where}: {exc}") from exc
+        raise CalibrationError(f"{where}: {strip_camera_prefix(exc, name)}") from exc
 
 
 def write_qca(rig: Rig, path: Path, *, subpixels: int = _DEFAULT_SUBPIXELS) -> None:

@@ -18,7 +18,6 @@ that no TOML writer is needed.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import re
@@ -32,7 +31,7 @@ from semvol_cli.errors import CalibrationError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 
-__all__ = ["read_toml", "write_toml", "format_toml", "parse_toml"]
+__all__ = ["format_toml", "parse_toml", "read_toml", "strip_camera_prefix", "write_toml"]
 
 logger = logging.getLogger(__name__)
 
@@ -129,7 +128,14 @@ def _camera_from_table(section: str, table: dict[str, Any], source: str) -> Came
             fisheye=fisheye,
         )
     except CalibrationError as exc:
-        raise CalibrationError(f"{where}: {exc}") from exc
+        raise CalibrationError(f"{where}: {strip_camera_prefix(exc, name)}") from exc
+
+
+def strip_camera_prefix(exc: Exception, name: str) -> str:
+    """The message of a :class:`Camera` validation error without its ``camera 'name': `` head."""
+    msg = str(exc)
+    head = f"camera {name!r}: "
+    return msg[len(head):] if msg.startswith(head) else msg
 
 
 def _array(value: Any, shape: tuple[int, ...] | None, key: str, where: str) -> np.ndarray:
@@ -157,8 +163,16 @@ def _floats(values: np.ndarray) -> str:
 
 
 def _string(s: str) -> str:
-    # JSON string escapes are a subset of TOML basic-string escapes; DEL must be escaped in TOML.
-    return json.dumps(s, ensure_ascii=True).replace("\x7f", "\\u007f")
+    """A TOML basic string: quotes, backslashes and control characters escaped, UTF-8 kept."""
+    out = []
+    for ch in s:
+        if ch in '"\\':
+            out.append("\\" + ch)
+        elif ord(ch) < 0x20 or ord(ch) == 0x7F:
+            out.append(f"\\u{ord(ch):04x}")
+        else:
+            out.append(ch)
+    return '"' + "".join(out) + '"'
 
 
 def _key(s: str) -> str:

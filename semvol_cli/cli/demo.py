@@ -1,0 +1,80 @@
+"""``semvol demo``: the whole foundation pipeline on the bundled example capture."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from semvol_cli.cli._common import console, handle_errors, progress_bar
+
+
+def register(app: typer.Typer) -> None:
+    app.command("demo")(demo)
+    app.command("example-capture")(example_capture)
+
+
+def bundled_capture() -> Path:
+    """Path of the example capture shipped inside the package."""
+    from importlib.resources import files
+
+    return Path(str(files("semvol_cli") / "data" / "example_capture"))
+
+
+@handle_errors
+def demo(
+    output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the demo's stores and meshes.")] = Path("semvol-demo"),
+    cams: Annotated[int, typer.Option("--cams", help="Neighbouring views to build the PVH from.")] = 2,
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
+) -> None:
+    """Run mattes -> build-pvh -> export-mesh on the bundled example capture."""
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.stores import check_output_path
+    from semvol_cli.stages.mattes import write_mattes_store
+    from semvol_cli.stages.mesh import export_meshes
+    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    check_output_path(output, overwrite=overwrite)
+    output.mkdir(parents=True, exist_ok=True)
+    src = bundled_capture()
+    with load_capture(src) as cap:
+        mattes_path = output / "mattes.zarr"
+        with progress_bar("mattes", len(cap.frames)) as advance:
+            write_mattes_store(cap, mattes_path, config=MatteConfig(), overwrite=True, advance=advance)
+        rig = cap.rig
+    results = {}
+    for n in sorted({cams, len(rig)}):
+        views = list(rig.neighbours(n).names)
+        pvh_path = output / f"pvh_{n}cams.zarr"
+        with progress_bar(f"build-pvh ({n} views)", len(cap.frames)) as advance:
+            build_pvh_store(rig, mattes_path, pvh_path, views=views, grid_config=GridConfig(),
+                            pvh_config=PVHConfig(), overwrite=True, advance=advance,
+                            capture_path=str(src))
+        with progress_bar(f"export-mesh ({n} views)", len(cap.frames)) as advance:
+            res = export_meshes(pvh_path, output / f"meshes_{n}cams", format="obj", overwrite=True,
+                                advance=advance)
+        results[n] = res
+    for n, res in results.items():
+        console.print(f"{n} views: {len(res.written)} meshes in {res.path}")
+    console.print(f"done: {output}")
+
+
+@handle_errors
+def example_capture(
+    dest: Annotated[Path, typer.Argument(help="Folder to copy the bundled example capture into.")],
+    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace DEST if it exists.")] = False,
+) -> None:
+    """Copy the bundled example capture out, to run the stages on it by hand."""
+    import shutil
+
+    from semvol_cli.io.stores import check_output_path
+
+    check_output_path(dest, overwrite=overwrite)
+    if dest.exists():
+        shutil.rmtree(dest)
+    shutil.copytree(bundled_capture(), dest)
+    console.print(f"wrote {dest}")

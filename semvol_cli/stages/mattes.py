@@ -1,0 +1,114 @@
+"""The ``mattes`` stage: capture folder -> soft occupancy mattes store (t, camera, y, x).
+
+Store layout (format 1)::
+
+    mattes.zarr/
+      matte        (t, camera, y, x) uint8  probability x 255; chunks (1, 1, H, W); cameras with
+                                            smaller images are padded with zeros at the right/bottom
+      frame_index  (t,) int64               frame of the take each t comes from
+      attrs["semvol"]: stage "mattes", cameras, image_sizes [[w, h], ...], matte config,
+                       clean_plates {camera: file or "estimated"}, capture, calibration
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from semvol_cli.errors import FrameReadError
+from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
+from semvol_cli.io.capture import Capture
+from semvol_cli.io.stores import create_store
+
+__all__ = ["MattesResult", "write_mattes_store"]
+
+log = logging.getLogger(__name__)
+
+
+@dataclass(frozen=True, kw_only=True)
+class MattesResult:
+    path: Path
+    frames: int
+    cameras: tuple[str, ...]
+    estimated_plates: tuple[str, ...]
+
+
+def write_mattes_store(
+    capture: Capture,
+    out: Path,
+    *,
+    config: MatteConfig,
+    cameras: Sequence[str] | None = None,
+    frames: range | None = None,
+    overwrite: bool = False,
+    advance: Callable[[int], None] | None = None,
+) -> MattesResult:
+    """Compute the soft occupancy matte of every selected camera and frame and store them.
+
+    Frames are decoded in lockstep, one frame of every camera at a time, so memory stays at one
+    frame per camera whatever the length of the take.
+
+    Parameters
+    ----------
+    capture : Capture
+    out : Path
+        Store to write.
+    config : MatteConfig
+    cameras : sequence of str, optional
+        Cameras to process (all by default).
+    frames : range, optional
+        Absolute frame indices (``capture.frames`` by default).
+    """
+    names = list(capture.names if cameras is None else cameras)
+    for n in names:
+        capture.source(n)  # raises a clear error for an unknown camera
+    frames = capture.frames if frames is None else frames
+    sizes = [capture.source(n).size for n in names]
+    wmax = max(s[0] for s in sizes)
+    hmax = max(s[1] for s in sizes)
+    plates = {}
+    plate_src = {}
+    for n in names:
+        plates[n] = prepare_plate(capture.clean_plate(n), config)
+        plate_src[n] = str(capture.backgrounds[n]) if n in capture.backgrounds else "estimated"
+    attrs = {
+        "cameras": names,
+        "image_sizes": [list(s) for s in sizes],
+        "matte": config.to_dict(),
+        "clean_plates": plate_src,
+        "capture": str(capture.root),
+        "calibration": str(capture.calibration) if capture.calibration else None,
+        "fps": capture.fps,
+        "encoding": "uint8 probability x 255",
+    }
+    t_count = len(frames)
+    with create_store(out, stage="mattes", overwrite=overwrite, attrs=attrs) as g:
+        arr = g.create_array("matte", shape=(t_count, len(names), hmax, wmax),
+                             chunks=(1, 1, hmax, wmax), dtype="uint8", fill_value=0,
+                             dimension_names=("t", "camera", "y", "x"))
+        fidx = g.create_array("frame_index", shape=(t_count,), chunks=(max(t_count, 1),),
+                              dtype="int64", fill_value=-1, dimension_names=("t",))
+        iters = [capture.iter_frames(n, frames) for n in names]
+        buf = np.zeros((len(names), hmax, wmax), dtype=np.uint8)
+        done = 0
+        for t, items in enumerate(zip(*iters)):
+            for c, (n, (_, frame)) in enumerate(zip(names, items)):
+                m = quantize_matte(soft_matte(frame, plates[n], config))
+                buf[c, : m.shape[0], : m.shape[1]] = m
+            arr[t] = buf
+            done += 1
+            if advance:
+                advance(1)
+        if done != t_count:
+            raise FrameReadError(f"{capture.root}: only {done} of {t_count} frames could be read from "
+                                 "every camera; check the videos or pass --frames")
+        fidx[:] = np.asarray(list(frames), dtype=np.int64)
+    est = tuple(n for n in names if plate_src[n] == "estimated")
+    log.info("read %d frames x %d cameras from %s; wrote mattes %s (%dx%d max)%s",
+             t_count, len(names), capture.root, out, wmax, hmax,
+             f"; clean plates estimated for {', '.join(est)}" if est else "")
+    return MattesResult(path=Path(out), frames=t_count, cameras=tuple(names), estimated_plates=est)
