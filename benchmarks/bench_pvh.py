@@ -84,7 +84,7 @@ class TorchReference:
         torch = self.torch
         pts = torch.from_numpy(grid.points().reshape(-1, 3).astype(np.float32))
         acc = None
-        for cam, img in zip(self.cams, self.imgs):
+        for cam, img in zip(self.cams, self.imgs, strict=True):
             r = torch.from_numpy(cam.rotation.astype(np.float32))
             t = torch.from_numpy(cam.translation.astype(np.float32))
             pc = pts @ r.T + t

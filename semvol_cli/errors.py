@@ -55,7 +55,9 @@ def check_shape(name: str, array, expected: tuple[int | None, ...]) -> None:
     ``None`` in ``expected`` matches any length along that axis.
     """
     shape = tuple(getattr(array, "shape", ()))
-    ok = len(shape) == len(expected) and all(e is None or e == s for e, s in zip(expected, shape))
+    ok = len(shape) == len(expected) and all(
+        e is None or e == s for e, s in zip(expected, shape, strict=True)
+    )
     if not ok:
         want = "(" + ", ".join("*" if e is None else str(e) for e in expected) + ")"
         raise ShapeError(f"{name}: expected shape {want}, got {shape}")

@@ -31,8 +31,9 @@ def setup_logging(verbose: bool = False) -> None:
         lg = logging.getLogger(name)
         lg.setLevel(logging.DEBUG if verbose else logging.INFO)
         if not any(isinstance(h, RichHandler) for h in lg.handlers):
-            lg.addHandler(RichHandler(console=console, show_path=False, show_time=False,
-                                      markup=False, rich_tracebacks=False))
+            lg.addHandler(
+                RichHandler(console=console, show_path=False, show_time=False, markup=False, rich_tracebacks=False)
+            )
         lg.propagate = False
     del root
 
@@ -56,8 +57,14 @@ def handle_errors(func: F) -> F:
 @contextmanager
 def progress_bar(description: str, total: int) -> Iterator[Callable[[int], None]]:
     """A Rich progress bar on stderr; yields ``advance(n)``."""
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TimeRemainingColumn(), console=console, transient=False) as progress:
+    with Progress(
+        TextColumn("[bold]{task.description}"),
+        BarColumn(),
+        MofNCompleteColumn(),
+        TimeRemainingColumn(),
+        console=console,
+        transient=False,
+    ) as progress:
         task = progress.add_task(description, total=total)
         yield lambda n=1: progress.advance(task, n)
 

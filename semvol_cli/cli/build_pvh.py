@@ -20,16 +20,47 @@ def build_pvh(
     mattes: Annotated[Path, typer.Option("--mattes", "-m", help="Mattes store from `semvol mattes`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="PVH store to write (e.g. pvh.zarr).")],
     cams: Annotated[int | None, typer.Option("--cams", help="Use N neighbouring views around the ring.")] = None,
-    start_view: Annotated[str | None, typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera).")] = None,
+    start_view: Annotated[
+        str | None,
+        typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera)."),
+    ] = None,
     views: Annotated[str | None, typer.Option("--views", help="Use these views, by name: a,b,c.")] = None,
     size: Annotated[float, typer.Option("--size", help="Edge of the cube around the subject, metres.")] = 2.2,
     resolution: Annotated[int, typer.Option("--resolution", help="Voxels along each edge.")] = 64,
-    combine: Annotated[str, typer.Option("--combine", help="'product' of per-view probabilities (standard PVH) or 'paper' (Eq. 4 as printed: product of logistics).")] = "product",
-    outside: Annotated[str, typer.Option("--outside", help="A voxel outside a view's image is 'empty' (carved) or 'ignore' (that view is left out).")] = "empty",
-    frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] of the mattes store's frames.")] = None,
-    search_box: Annotated[str | None, typer.Option("--search-box", help="xmin,ymin,zmin,xmax,ymax,zmax (m) where the subject may be; default: the area of the rig, z 0-2.5 m.")] = None,
-    grid_like: Annotated[Path | None, typer.Option("--grid-like", help="Reuse the per-frame grids of another PVH store (e.g. the 8-view target of a 2-view input).")] = None,
-    calibration: Annotated[Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")] = None,
+    combine: Annotated[
+        str,
+        typer.Option(
+            "--combine",
+            help="'product' of per-view probabilities (standard PVH) or 'paper' "
+            "(Eq. 4 as printed: product of logistics).",
+        ),
+    ] = "product",
+    outside: Annotated[
+        str,
+        typer.Option(
+            "--outside", help="A voxel outside a view's image is 'empty' (carved) or 'ignore' (that view is left out)."
+        ),
+    ] = "empty",
+    frames: Annotated[
+        str | None, typer.Option("--frames", help="START:STOP[:STEP] of the mattes store's frames.")
+    ] = None,
+    search_box: Annotated[
+        str | None,
+        typer.Option(
+            "--search-box",
+            help="xmin,ymin,zmin,xmax,ymax,zmax (m) where the subject may be; default: the area of the rig, z 0-2.5 m.",
+        ),
+    ] = None,
+    grid_like: Annotated[
+        Path | None,
+        typer.Option(
+            "--grid-like",
+            help="Reuse the per-frame grids of another PVH store (e.g. the 8-view target of a 2-view input).",
+        ),
+    ] = None,
+    calibration: Annotated[
+        Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
+    ] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
 ) -> None:
     """Build a probabilistic visual hull per frame, in a cube centred on the subject."""
@@ -48,7 +79,8 @@ def build_pvh(
         raise ConfigError(f"{exc}; --combine takes product|paper, --outside empty|ignore") from None
     grid_cfg = GridConfig(size_m=size, resolution=resolution)
     m = open_store(mattes, stage="mattes")
-    rig = load_capture(capture, calibration=calibration).rig
+    with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
+        rig = cap.rig
     if views is not None and cams is not None:
         raise ConfigError("give --cams N or --views a,b, not both")
     if views is not None:
@@ -61,6 +93,17 @@ def build_pvh(
     positions = parse_frames(frames, n_frames)
     box = SearchBox.parse(search_box) if search_box else None
     with progress_bar("build-pvh", len(positions)) as advance:
-        build_pvh_store(rig, mattes, output, views=chosen, grid_config=grid_cfg, pvh_config=pvh_cfg,
-                        frames=positions, search_box=box, grid_like=grid_like, overwrite=overwrite,
-                        advance=advance, capture_path=str(capture))
+        build_pvh_store(
+            rig,
+            mattes,
+            output,
+            views=chosen,
+            grid_config=grid_cfg,
+            pvh_config=pvh_cfg,
+            frames=positions,
+            search_box=box,
+            grid_like=grid_like,
+            overwrite=overwrite,
+            advance=advance,
+            capture_path=str(capture),
+        )

@@ -24,7 +24,9 @@ def bundled_capture() -> Path:
 
 @handle_errors
 def demo(
-    output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the demo's stores and meshes.")] = Path("semvol-demo"),
+    output: Annotated[Path, typer.Option("--output", "-o", help="Folder for the demo's stores and meshes.")] = Path(
+        "semvol-demo"
+    ),
     cams: Annotated[int, typer.Option("--cams", help="Neighbouring views to build the PVH from.")] = 2,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
 ) -> None:
@@ -51,12 +53,19 @@ def demo(
         views = list(rig.neighbours(n).names)
         pvh_path = output / f"pvh_{n}cams.zarr"
         with progress_bar(f"build-pvh ({n} views)", len(cap.frames)) as advance:
-            build_pvh_store(rig, mattes_path, pvh_path, views=views, grid_config=GridConfig(),
-                            pvh_config=PVHConfig(), overwrite=True, advance=advance,
-                            capture_path=str(src))
+            build_pvh_store(
+                rig,
+                mattes_path,
+                pvh_path,
+                views=views,
+                grid_config=GridConfig(),
+                pvh_config=PVHConfig(),
+                overwrite=True,
+                advance=advance,
+                capture_path=str(src),
+            )
         with progress_bar(f"export-mesh ({n} views)", len(cap.frames)) as advance:
-            res = export_meshes(pvh_path, output / f"meshes_{n}cams", format="obj", overwrite=True,
-                                advance=advance)
+            res = export_meshes(pvh_path, output / f"meshes_{n}cams", format="obj", overwrite=True, advance=advance)
         results[n] = res
     for n, res in results.items():
         console.print(f"{n} views: {len(res.written)} meshes in {res.path}")

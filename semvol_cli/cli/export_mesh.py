@@ -19,7 +19,9 @@ def export_mesh(
     store: Annotated[Path, typer.Argument(help="A PVH store (build-pvh) or a result store (infer).")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Folder to write the meshes into.")],
     format: Annotated[str, typer.Option("--format", "-f", help="obj or ply.")] = "obj",
-    channel: Annotated[str | None, typer.Option("--channel", help="Channel to mesh (default: the first, occupancy).")] = None,
+    channel: Annotated[
+        str | None, typer.Option("--channel", help="Channel to mesh (default: the first, occupancy).")
+    ] = None,
     level: Annotated[float, typer.Option("--level", help="Iso-level of the probability.")] = 0.5,
     smooth: Annotated[int, typer.Option("--smooth", help="Taubin smoothing iterations (0 = none).")] = 0,
     decimate: Annotated[float, typer.Option("--decimate", help="Fraction of triangles to keep, in (0, 1].")] = 1.0,
@@ -36,5 +38,13 @@ def export_mesh(
     group = open_store(store, stage=tuple(VOLUME_STAGES))
     positions = parse_frames(frames, group["frame_index"].shape[0])
     with progress_bar("export-mesh", len(positions)) as advance:
-        export_meshes(store, output, format=format, channel=channel, config=cfg, positions=positions,
-                      overwrite=overwrite, advance=advance)
+        export_meshes(
+            store,
+            output,
+            format=format,
+            channel=channel,
+            config=cfg,
+            positions=positions,
+            overwrite=overwrite,
+            advance=advance,
+        )

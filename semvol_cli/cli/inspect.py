@@ -17,7 +17,9 @@ def register(app: typer.Typer) -> None:
 @handle_errors
 def inspect(
     capture: Annotated[Path, typer.Argument(help="Capture folder (CONTRACT §1).")],
-    calibration: Annotated[Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")] = None,
+    calibration: Annotated[
+        Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
+    ] = None,
 ) -> None:
     """Print cameras, resolution, frames, fps and the baselines between cameras."""
     import numpy as np
@@ -31,20 +33,27 @@ def inspect(
         out = Console(width=max(console.width, 140))
         out.print(f"[bold]{cap.root}[/]  calibration: {cap.calibration}")
         meta = cap.capture_meta
-        out.print(f"frames: {cap.frame_count}   fps: {cap.fps if cap.fps else 'unknown'}   "
-                  f"up axis: {meta.up_axis}   subject: {meta.subject or '-'}   sequence: {meta.sequence or '-'}")
+        out.print(
+            f"frames: {cap.frame_count}   fps: {cap.fps if cap.fps else 'unknown'}   "
+            f"up axis: {meta.up_axis}   subject: {meta.subject or '-'}   sequence: {meta.sequence or '-'}"
+        )
         t = Table(title=f"{len(rig)} cameras")
-        for col in ("camera", "source", "size", "frames", "fps", "f (px)", "distortion",
-                    "centre (m)", "plate"):
+        for col in ("camera", "source", "size", "frames", "fps", "f (px)", "distortion", "centre (m)", "plate"):
             t.add_column(col)
         for cam in rig:
             src = cap.sources[cam.name]
             c = cam.center
-            t.add_row(cam.name, src.path.name, f"{cam.width}x{cam.height}", str(src.frame_count),
-                      f"{src.fps:.2f}" if src.fps else "-", f"{cam.matrix[0, 0]:.0f}",
-                      "fisheye" if cam.fisheye else ("yes" if cam.has_distortion else "no"),
-                      f"({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f})",
-                      cap.backgrounds[cam.name].name if cam.name in cap.backgrounds else "estimated")
+            t.add_row(
+                cam.name,
+                src.path.name,
+                f"{cam.width}x{cam.height}",
+                str(src.frame_count),
+                f"{src.fps:.2f}" if src.fps else "-",
+                f"{cam.matrix[0, 0]:.0f}",
+                "fisheye" if cam.fisheye else ("yes" if cam.has_distortion else "no"),
+                f"({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f})",
+                cap.backgrounds[cam.name].name if cam.name in cap.backgrounds else "estimated",
+            )
         out.print(t)
         b = rig.baselines()
         bt = Table(title="baselines between camera centres (m)")
@@ -56,10 +65,15 @@ def inspect(
         out.print(bt)
         order = rig.ring_order()
         axes = [cam.optical_axis for cam in rig]
-        angles = [np.degrees(np.arccos(np.clip(axes[order[k]] @ axes[order[(k + 1) % len(order)]], -1, 1)))
-                  for k in range(len(order))] if len(order) > 1 else []
+        angles = (
+            [
+                np.degrees(np.arccos(np.clip(axes[order[k]] @ axes[order[(k + 1) % len(order)]], -1, 1)))
+                for k in range(len(order))
+            ]
+            if len(order) > 1
+            else []
+        )
         ring = " -> ".join(f"{rig.names[i]}" for i in order)
         out.print(f"ring order (neighbouring views for --cams): {ring}")
         if angles:
-            out.print("angle between neighbouring optical axes (deg): "
-                      + ", ".join(f"{a:.0f}" for a in angles))
+            out.print("angle between neighbouring optical axes (deg): " + ", ".join(f"{a:.0f}" for a in angles))

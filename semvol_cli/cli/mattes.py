@@ -20,13 +20,24 @@ def mattes(
     output: Annotated[Path, typer.Option("--output", "-o", help="Mattes store to write (e.g. mattes.zarr).")],
     threshold: Annotated[float, typer.Option("--threshold", help="HSV distance at which occupancy is 0.5.")] = 0.15,
     softness: Annotated[float, typer.Option("--softness", help="Width of the soft ramp around the threshold.")] = 0.03,
-    value_weight: Annotated[float, typer.Option("--value-weight", help="Weight of brightness against colour differences (<1: fewer shadows).")] = 1.0,
-    shadow_weight: Annotated[float, typer.Option("--shadow-weight", help="Extra factor on darkening (shadows), in [0, 1].")] = 0.7,
-    clean_radius: Annotated[int, typer.Option("--clean-radius", help="Morphological opening+closing radius, px (0 = off).")] = 2,
-    min_area: Annotated[int, typer.Option("--min-area", help="Erase foreground specks smaller than this many px (0 = off).")] = 0,
+    value_weight: Annotated[
+        float,
+        typer.Option("--value-weight", help="Weight of brightness against colour differences (<1: fewer shadows)."),
+    ] = 1.0,
+    shadow_weight: Annotated[
+        float, typer.Option("--shadow-weight", help="Extra factor on darkening (shadows), in [0, 1].")
+    ] = 0.7,
+    clean_radius: Annotated[
+        int, typer.Option("--clean-radius", help="Morphological opening+closing radius, px (0 = off).")
+    ] = 2,
+    min_area: Annotated[
+        int, typer.Option("--min-area", help="Erase foreground specks smaller than this many px (0 = off).")
+    ] = 0,
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
-    calibration: Annotated[Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")] = None,
+    calibration: Annotated[
+        Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
+    ] = None,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
 ) -> None:
     """Soft foreground occupancy per camera and frame, from clean-plate differences in HSV."""
@@ -36,8 +47,14 @@ def mattes(
     from semvol_cli.stages.mattes import write_mattes_store
 
     check_output_path(output, overwrite=overwrite)
-    cfg = MatteConfig(threshold=threshold, softness=softness, value_weight=value_weight,
-                      shadow_weight=shadow_weight, clean_radius=clean_radius, min_area=min_area)
+    cfg = MatteConfig(
+        threshold=threshold,
+        softness=softness,
+        value_weight=value_weight,
+        shadow_weight=shadow_weight,
+        clean_radius=clean_radius,
+        min_area=min_area,
+    )
     sel = None
     if frames is not None:
         probe = load_capture(capture, calibration=calibration, frames=slice(0, None))
@@ -45,5 +62,6 @@ def mattes(
         probe.close()
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
         with progress_bar("mattes", len(cap.frames)) as advance:
-            write_mattes_store(cap, output, config=cfg, cameras=parse_names(views),
-                               overwrite=overwrite, advance=advance)
+            write_mattes_store(
+                cap, output, config=cfg, cameras=parse_names(views), overwrite=overwrite, advance=advance
+            )

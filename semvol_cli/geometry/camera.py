@@ -112,21 +112,27 @@ class Camera:
         if r.shape == (3,):
             r = rodrigues(r)
         if r.shape != (3, 3):
-            raise CalibrationError(f"{where}: rotation must be a Rodrigues 3-vector or a 3x3 matrix")
+            raise CalibrationError(
+                f"{where}: rotation must be a Rodrigues 3-vector or a 3x3 matrix"
+            )
         if t.shape != (3,):
             raise CalibrationError(f"{where}: translation must have 3 values, got {t.size}")
         for label, arr in (("matrix", k), ("distortions", d), ("rotation", r), ("translation", t)):
             if not np.all(np.isfinite(arr)):
                 raise CalibrationError(f"{where}: {label} contains NaN or infinite values")
         if len(self.size) != 2 or min(self.size) <= 0:
-            raise CalibrationError(f"{where}: image size must be two positive integers, got {self.size}")
+            raise CalibrationError(
+                f"{where}: image size must be two positive integers, got {self.size}"
+            )
         if k[0, 0] <= 0 or k[1, 1] <= 0 or abs(k[2, 2] - 1.0) > 1e-9 or np.any(k[2, :2] != 0):
             raise CalibrationError(
                 f"{where}: intrinsic matrix is singular or not of the form "
                 "[[fx, s, cx], [0, fy, cy], [0, 0, 1]] with fx, fy > 0"
             )
         if abs(np.linalg.det(r) - 1.0) > 1e-3 or np.abs(r @ r.T - np.eye(3)).max() > 1e-3:
-            raise CalibrationError(f"{where}: rotation is not a proper rotation matrix (det {np.linalg.det(r):.4f})")
+            raise CalibrationError(
+                f"{where}: rotation is not a proper rotation matrix (det {np.linalg.det(r):.4f})"
+            )
         object.__setattr__(self, "matrix", k)
         object.__setattr__(self, "distortions", d)
         object.__setattr__(self, "rotation", r)

@@ -127,7 +127,8 @@ class Rig:
         missing = [n for n in names if n not in self.names]
         if missing:
             raise ConfigError(
-                f"no camera named {', '.join(map(repr, missing))}; this rig has {', '.join(self.names)}"
+                f"no camera named {', '.join(map(repr, missing))}; "
+                f"this rig has {', '.join(self.names)}"
             )
         return Rig(cameras=tuple(self[n] for n in names), source=self.source)
 
@@ -142,7 +143,9 @@ class Rig:
             Name of the first view; the first camera of the calibration by default.
         """
         if not 1 <= count <= len(self):
-            raise ConfigError(f"--cams {count}: this rig has {len(self)} cameras (choose 1 to {len(self)})")
+            raise ConfigError(
+                f"--cams {count}: this rig has {len(self)} cameras (choose 1 to {len(self)})"
+            )
         order = self.ring_order()
         first = 0 if start is None else self.names.index(self.subset([start]).names[0])
         pos = order.index(first)

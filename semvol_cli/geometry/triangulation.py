@@ -105,7 +105,8 @@ def reprojection_errors(cameras: Sequence[Camera], points3d: np.ndarray,
         uv, depth = cam.project(pts)
         err = np.linalg.norm(uv - pixels[i], axis=-1)
         out[i] = np.where(depth > 0, err, np.inf)
-        out[i, ~(np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(pixels[i]), axis=1))] = np.nan
+        known = np.all(np.isfinite(pts), axis=1) & np.all(np.isfinite(pixels[i]), axis=1)
+        out[i, ~known] = np.nan
     return out
 
 

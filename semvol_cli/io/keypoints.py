@@ -75,18 +75,17 @@ def read_openpose_json(path: Path, *, key: str = "pose_keypoints_2d",
             want = f"3 x {keypoints}" if keypoints is not None else "a multiple of 3"
             raise KeypointError(f"{path}: person {index}: {key!r} has {flat.size} values, "
                                 f"expected {want} (x, y, confidence)")
-        if keypoints is None and flat.size:
-            keypoints = flat.size // 3
         flats.append(flat)
-    k = keypoints or 0
+    sizes = [(i, f.size // 3) for i, f in enumerate(flats) if f.size]
+    k = keypoints if keypoints is not None else (sizes[0][1] if sizes else 0)
+    for index, size in sizes:
+        if size != k:
+            raise KeypointError(f"{path}: person {index} has {size} keypoints, person "
+                                f"{sizes[0][0]} has {k}; the file mixes skeletons")
     out = np.zeros((len(flats), k, 3))
     for index, flat in enumerate(flats):
-        if flat.size == 0:
-            continue
-        if flat.size != 3 * k:
-            raise KeypointError(f"{path}: person {index} has {flat.size // 3} keypoints, "
-                                f"person 0 has {k}; the file mixes skeletons")
-        out[index] = flat.reshape(k, 3)
+        if flat.size:
+            out[index] = flat.reshape(k, 3)
     missing = ~(out[..., 2] > 0)
     out[missing] = (np.nan, np.nan, 0.0)
     return out

@@ -95,8 +95,8 @@ def write_mattes_store(
         iters = [capture.iter_frames(n, frames) for n in names]
         buf = np.zeros((len(names), hmax, wmax), dtype=np.uint8)
         done = 0
-        for t, items in enumerate(zip(*iters)):
-            for c, (n, (_, frame)) in enumerate(zip(names, items)):
+        for t, items in enumerate(zip(*iters, strict=False)):
+            for c, (n, (_, frame)) in enumerate(zip(names, items, strict=True)):
                 m = quantize_matte(soft_matte(frame, plates[n], config))
                 buf[c, : m.shape[0], : m.shape[1]] = m
             arr[t] = buf

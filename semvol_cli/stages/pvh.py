@@ -100,7 +100,7 @@ def build_pvh_store(
             "rerun `semvol mattes` with those cameras"
         )
     sel = rig.subset(list(views))
-    sizes = {name: tuple(s) for name, s in zip(m_cams, mblock["image_sizes"])}
+    sizes = {name: tuple(s) for name, s in zip(m_cams, mblock["image_sizes"], strict=True)}
     for cam in sel:
         if tuple(cam.size) != sizes[cam.name]:
             raise StoreError(
@@ -166,7 +166,7 @@ def build_pvh_store(
             block_pos = positions[b0:b0 + BLOCK]
             vols = np.zeros((len(block_pos), 1, res, res, res), dtype=np.float32)
             for bi, p in enumerate(block_pos):
-                images = [np.asarray(marr[p, c, :cam.height, :cam.width]) for c, cam in zip(cidx, sel)]
+                images = [np.asarray(marr[p, c, :cam.height, :cam.width]) for c, cam in zip(cidx, sel, strict=True)]
                 f = int(m_frames[p])
                 centre = None
                 if like_origin is not None:

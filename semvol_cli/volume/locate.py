@@ -3,8 +3,9 @@
 The paper leaves this to "an external process (e.g. a person tracker)". semvol builds a coarse
 visual hull of the whole search box (about 100 000 voxels of 5-12 cm) from the same views and
 mattes, each matte first dilated by about the footprint of a coarse voxel (so that a coarse voxel
-counts when any part of it is foreground, which also bridges holes of dark clothes), keeps the 26-connected component of occupied voxels (probability >= ``threshold``) with
-the largest probability mass, and returns its probability-weighted centroid. A component smaller
+counts when any part of it is foreground, which also bridges holes of dark clothes), keeps the
+26-connected component of occupied voxels (probability >= ``threshold``) with the largest
+probability mass, and returns its probability-weighted centroid. A component smaller
 than ``min_volume_m3`` means that no subject is in view.
 """
 
@@ -117,7 +118,7 @@ class SubjectLocator:
         from skimage.measure import label
 
         first = [im if im.ndim == 2 else np.ascontiguousarray(im[..., 0]) for im in images]
-        grown = [im if k is None else cv2.dilate(im, k) for im, k in zip(first, self.kernels)]
+        grown = [im if k is None else cv2.dilate(im, k) for im, k in zip(first, self.kernels, strict=True)]
         occ = self.builder.build(self.grid, grown)[0]
         mask = occ >= self.threshold
         if not mask.any():

@@ -21,7 +21,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 from dataclasses import dataclass
-from enum import Enum
+from enum import StrEnum
 
 import numpy as np
 
@@ -42,7 +42,7 @@ __all__ = [
 _FAR = -1.0e5  # pixel coordinate written for points outside a camera's distortion table
 
 
-class Combine(str, Enum):
+class Combine(StrEnum):
     """How per-view probabilities are combined into one voxel value.
 
     ``product``
@@ -58,7 +58,7 @@ class Combine(str, Enum):
     PAPER = "paper"
 
 
-class Outside(str, Enum):
+class Outside(StrEnum):
     """What a view contributes for a voxel that projects outside its image (or behind it).
 
     ``empty``
@@ -291,7 +291,7 @@ class PVHBuilder:
         paper = self.config.combine is Combine.PAPER
         ignore = self.config.outside is Outside.IGNORE
         channels = None
-        for sampler, img in zip(self.samplers, images):
+        for sampler, img in zip(self.samplers, images, strict=True):
             w, h = sampler.camera.size
             if img.shape[:2] != (h, w):
                 raise ShapeError(
@@ -320,6 +320,14 @@ class PVHBuilder:
         return acc.reshape(channels, nz, ny, nx)
 
 
+def _tap(data: np.ndarray, depth: np.ndarray, yy: np.ndarray, xx: np.ndarray) -> np.ndarray:
+    h, w = data.shape[:2]
+    ok = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h) & (depth > 0)
+    out = np.zeros((len(xx), data.shape[2]))
+    out[ok] = data[yy[ok], xx[ok]]
+    return out
+
+
 def reference_pvh(cameras: Sequence[Camera], images: Sequence[np.ndarray], grid: VoxelGrid,
                   config: PVHConfig | None = None) -> np.ndarray:
     """Straightforward dense PVH: project every voxel, sample bilinearly, combine.
@@ -330,7 +338,7 @@ def reference_pvh(cameras: Sequence[Camera], images: Sequence[np.ndarray], grid:
     pts = grid.points().reshape(-1, 3)
     per_view = []
     valid = []
-    for cam, img in zip(cameras, images):
+    for cam, img in zip(cameras, images, strict=True):
         img3 = img[:, :, None] if img.ndim == 2 else img
         data = img3.astype(np.float64) / (255.0 if img.dtype == np.uint8 else 1.0)
         uv, depth = cam.project(pts)
@@ -338,16 +346,10 @@ def reference_pvh(cameras: Sequence[Camera], images: Sequence[np.ndarray], grid:
         x, y = uv[:, 0], uv[:, 1]
         x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
         fx, fy = x - x0, y - y0
-        h, w = data.shape[:2]
-
-        def tap(yy, xx):
-            ok = (xx >= 0) & (xx < w) & (yy >= 0) & (yy < h) & (depth > 0)
-            out = np.zeros((len(xx), data.shape[2]))
-            out[ok] = data[yy[ok], xx[ok]]
-            return out
-
-        s = (tap(y0, x0) * ((1 - fx) * (1 - fy))[:, None] + tap(y0, x0 + 1) * (fx * (1 - fy))[:, None]
-             + tap(y0 + 1, x0) * ((1 - fx) * fy)[:, None] + tap(y0 + 1, x0 + 1) * (fx * fy)[:, None])
+        s = (_tap(data, depth, y0, x0) * ((1 - fx) * (1 - fy))[:, None]
+             + _tap(data, depth, y0, x0 + 1) * (fx * (1 - fy))[:, None]
+             + _tap(data, depth, y0 + 1, x0) * ((1 - fx) * fy)[:, None]
+             + _tap(data, depth, y0 + 1, x0 + 1) * (fx * fy)[:, None])
         per_view.append(s.T)
         valid.append(np.broadcast_to(inside, s.T.shape))
     values = np.stack(per_view)

@@ -84,7 +84,8 @@ def test_undistort_matches_opencv():
     cam = random_camera(rng)
     pix = rng.uniform([0, 0], [1920, 1080], size=(300, 2))
     ref = cv2.undistortPoints(pix.reshape(-1, 1, 2), cam.matrix, cam.distortions,
-                              criteria=(cv2.TERM_CRITERIA_COUNT | cv2.TERM_CRITERIA_EPS, 100, 1e-15))
+                              criteria=(cv2.TERM_CRITERIA_COUNT + cv2.TERM_CRITERIA_EPS, 100,
+                                        1e-15))
     np.testing.assert_allclose(cam.undistort_pixels(pix), ref.reshape(-1, 2), atol=1e-9)
 
 

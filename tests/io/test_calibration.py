@@ -20,6 +20,7 @@ from semvol_cli.io.calibration import (
     detect_format,
     find_calibration,
     match_camera_names,
+    name_match_level,
     read_calibration,
     write_calibration,
 )
@@ -72,7 +73,7 @@ def make_rig(count: int = 3, *, seed: int = 0, prefix: str = "cam_") -> Rig:
 
 def assert_same_rig(a: Rig, b: Rig, *, atol: float = 1e-12) -> None:
     assert a.names == b.names
-    for ca, cb in zip(a, b):
+    for ca, cb in zip(a, b, strict=True):
         assert ca.size == cb.size and ca.fisheye == cb.fisheye
         np.testing.assert_allclose(cb.matrix, ca.matrix, rtol=1e-15, atol=0)
         np.testing.assert_allclose(cb.distortions, ca.distortions, rtol=1e-15, atol=0)
@@ -486,6 +487,22 @@ def test_find_calibration(tmp_path):
     one_line(info, "do not match", "cam09", "--calibration PATH")
     write_calibration(rig, tmp_path / "calibration.toml")
     assert find_calibration(tmp_path, ["cam09"]) == tmp_path / "calibration.toml"
+
+
+def test_name_match_level_prefers_closer_names(tmp_path):
+    assert name_match_level(["cam01", "cam02"], ["cam02"]) == 0
+    assert name_match_level(["Cam_01", "cam_02"], ["cam01", "CAM02"]) == 1
+    assert name_match_level(["int_cam01_img"], ["cam01"]) == 2
+    assert name_match_level(["cam01"], ["cam03"]) is None
+    assert name_match_level(["cam_01", "cam01"], ["CAM01"]) is None
+    rig = make_rig(2, prefix="cam")
+    write_qca(rig, tmp_path / "Calib.qca.txt")
+    (tmp_path / "calibration").mkdir()
+    write_calibration(Rig(cameras=tuple(c.renamed(f"int_{c.name}_img") for c in rig)),
+                      tmp_path / "calibration" / "Calib_scene.toml")
+    assert find_calibration(tmp_path, ["cam01", "cam02"]) == tmp_path / "Calib.qca.txt"
+    with pytest.raises(CaptureError, match="several"):
+        find_calibration(tmp_path, ["cam01_json", "cam02_json"])
 
 
 def test_find_calibration_opencv(tmp_path):

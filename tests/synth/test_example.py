@@ -2,11 +2,11 @@
 
 from __future__ import annotations
 
+import tomllib
 from pathlib import Path
 
 import numpy as np
 import pytest
-import tomllib
 
 from semvol_cli.errors import CaptureError, OutputExistsError
 from semvol_cli.synth.analytic import CapsuleBody, render

@@ -9,7 +9,14 @@ from semvol_cli.errors import ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
-from semvol_cli.volume.pvh import Combine, Outside, PVHBuilder, PVHConfig, combine_views, reference_pvh
+from semvol_cli.volume.pvh import (
+    Combine,
+    Outside,
+    PVHBuilder,
+    PVHConfig,
+    combine_views,
+    reference_pvh,
+)
 
 
 def ring(n: int, size=(320, 240), radius=4.0, distortion=(-0.15, 0.05, 0.001, -0.001, 0.0)):

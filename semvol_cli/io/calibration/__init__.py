@@ -34,6 +34,7 @@ __all__ = [
     "detect_format",
     "find_calibration",
     "match_camera_names",
+    "name_match_level",
     "read_calibration",
     "write_calibration",
 ]
@@ -254,6 +255,29 @@ def match_camera_names(calibration_names: Sequence[str], names: Sequence[str]) -
     return out
 
 
+def name_match_level(calibration_names: Sequence[str], names: Sequence[str]) -> int | None:
+    """How closely ``names`` match a calibration's cameras; lower is closer.
+
+    Returns
+    -------
+    int or None
+        0 if every name is a calibration camera name; 1 if every name matches one camera by
+        :func:`~semvol_cli.geometry.rig.normalize_name` (``Cam_01`` and ``cam01``); 2 if
+        :func:`match_camera_names` pairs them (:func:`camera_key`); ``None`` if they do not match.
+    """
+    if all(n in calibration_names for n in names):
+        return 0
+    loose = [normalize_name(c) for c in calibration_names]
+    if all(loose.count(normalize_name(n)) == 1 for n in names) and len(
+            {normalize_name(n) for n in names}) == len(names):
+        return 1
+    try:
+        match_camera_names(calibration_names, names)
+    except CaptureError:
+        return None
+    return 2
+
+
 # --------------------------------------------------------------------------------- lookup
 def _candidates(folder: Path) -> list[Path]:
     found: list[Path] = []
@@ -280,7 +304,8 @@ def find_calibration(folder: Path, camera_names: Sequence[str] | None = None) ->
     ``folder/calibration.toml`` if it exists; otherwise the one calibration among the TOML files
     that parse as calibrations, ``*.qca.txt``/``*.qca`` and ``intri.yml`` in ``folder`` and
     ``folder/calibration/``.  With ``camera_names`` only calibrations that have a camera for
-    every name (:func:`match_camera_names`) count.
+    every name count, and of those the ones whose names match most closely
+    (:func:`name_match_level`: exact, then ``normalize_name``, then :func:`camera_key`).
 
     Parameters
     ----------
@@ -306,15 +331,18 @@ def find_calibration(folder: Path, camera_names: Sequence[str] | None = None) ->
     candidates = _candidates(folder)
     rejected: list[str] = []
     if camera_names is not None:
-        kept = []
+        levels = {}
         for p in candidates:
             try:
-                match_camera_names(read_calibration(p, check=False).names, camera_names)
-            except (CalibrationError, CaptureError):
+                level = name_match_level(read_calibration(p, check=False).names, camera_names)
+            except CalibrationError:
+                level = None
+            if level is None:
                 rejected.append(p.name)
-                continue
-            kept.append(p)
-        candidates = kept
+            else:
+                levels[p] = level
+        best = min(levels.values(), default=None)
+        candidates = [p for p, level in levels.items() if level == best]
     if len(candidates) == 1:
         return candidates[0]
     hint = "pass --calibration PATH"
@@ -326,6 +354,6 @@ def find_calibration(folder: Path, camera_names: Sequence[str] | None = None) ->
             f"intri.yml here and in calibration/){also}; {hint}"
         )
     raise CaptureError(
-        f"{folder}: several calibrations found ({', '.join(str(p.relative_to(folder)) for p in candidates)}); "
-        f"{hint} to choose one"
+        f"{folder}: several calibrations found "
+        f"({', '.join(str(p.relative_to(folder)) for p in candidates)}); {hint} to choose one"
     )

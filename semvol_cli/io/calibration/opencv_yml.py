@@ -54,7 +54,7 @@ def resolve_yml_pair(path: Path) -> tuple[Path, Path]:
     suffix = ".yml" if path.is_dir() else path.suffix
     pair = []
     for stem in (_INTRI, _EXTRI):
-        candidates = [folder / f"{stem}{suffix}"] + [folder / f"{stem}{s}" for s in (".yml", ".yaml")]
+        candidates = [folder / f"{stem}{s}" for s in (suffix, ".yml", ".yaml")]
         found = next((c for c in candidates if c.is_file()), None)
         if found is None:
             raise CalibrationError(
@@ -131,7 +131,9 @@ class _Storage:
             return None
         value = node.real()
         if value <= 0 or value != round(value):
-            raise CalibrationError(f"{self.path}: {key!r} must be a positive whole number of pixels")
+            raise CalibrationError(
+                f"{self.path}: {key!r} must be a positive whole number of pixels"
+            )
         return int(value)
 
 

@@ -214,8 +214,9 @@ def write_qca(rig: Rig, path: Path, *, subpixels: int = _DEFAULT_SUBPIXELS) -> N
         for tag in ("fov_marker", "fov_marker_max", "fov_video", "fov_video_max"):
             ET.SubElement(el, tag, fov)
         rq = QUALISYS_TO_OPENCV @ cam.rotation
-        attrs = {axis: repr(float(v) * 1000.0) for axis, v in zip("xyz", cam.center)}
-        attrs.update({f"r{i + 1}{j + 1}": repr(float(rq[i, j])) for i in range(3) for j in range(3)})
+        attrs = {axis: repr(float(v) * 1000.0) for axis, v in zip("xyz", cam.center, strict=True)}
+        attrs.update({f"r{i + 1}{j + 1}": repr(float(rq[i, j]))
+                      for i in range(3) for j in range(3)})
         ET.SubElement(el, "transform", attrs)
         k, d = cam.matrix, cam.distortions
         ET.SubElement(el, "intrinsic", {

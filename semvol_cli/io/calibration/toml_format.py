@@ -81,7 +81,9 @@ def parse_toml(text: str, *, source: str = "<string>") -> Rig:
             continue
         cameras.append(_camera_from_table(section, table, source))
     if not cameras:
-        raise CalibrationError(f"{source}: no camera section (a table with name, size, matrix, ...)")
+        raise CalibrationError(
+            f"{source}: no camera section (a table with name, size, matrix, ...)"
+        )
     return Rig(cameras=tuple(cameras), source=source)
 
 
@@ -101,7 +103,9 @@ def _camera_from_table(section: str, table: dict[str, Any], source: str) -> Came
         raise CalibrationError(f"{where}: 'fisheye' must be true or false, got {fisheye!r}")
     size = _array(table["size"], (2,), "size", where)
     if np.any(size != np.round(size)) or np.any(size <= 0):
-        raise CalibrationError(f"{where}: size must be two positive whole numbers, got {size.tolist()}")
+        raise CalibrationError(
+            f"{where}: size must be two positive whole numbers, got {size.tolist()}"
+        )
     matrix = _array(table["matrix"], (3, 3), "matrix", where)
     dist = _array(table["distortions"], None, "distortions", where)
     allowed = (4,) if fisheye else (4, 5)

@@ -1,0 +1,75 @@
+"""Atomic, versioned zarr stores."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from semvol_cli.errors import OutputExistsError, StoreError, StoreNotFoundError
+from semvol_cli.io.stores import STORE_FORMAT, create_store, open_store
+
+
+def _write(path, value=1.0, overwrite=False, fail=False):
+    with create_store(path, stage="pvh", overwrite=overwrite, attrs={"note": "x"}) as g:
+        a = g.create_array("pvh", shape=(2, 3), chunks=(1, 3), dtype="float32", fill_value=0.0,
+                           dimension_names=("t", "x"))
+        a[0] = value
+        if fail:
+            raise RuntimeError("killed half-way")
+        a[1] = value
+
+
+def test_round_trip_and_attrs(tmp_path):
+    p = tmp_path / "s.zarr"
+    _write(p)
+    g = open_store(p, stage="pvh")
+    block = g.attrs["semvol"]
+    assert block["complete"] is True and block["format"] == STORE_FORMAT and block["note"] == "x"
+    np.testing.assert_array_equal(g["pvh"][:], np.ones((2, 3)))
+
+
+def test_failure_leaves_nothing_that_looks_finished(tmp_path):
+    p = tmp_path / "s.zarr"
+    with pytest.raises(RuntimeError):
+        _write(p, fail=True)
+    assert not p.exists()
+    assert list(tmp_path.iterdir()) == []
+    with pytest.raises(StoreNotFoundError):
+        open_store(p, stage="pvh")
+
+
+def test_failed_overwrite_keeps_the_old_store(tmp_path):
+    p = tmp_path / "s.zarr"
+    _write(p, value=1.0)
+    with pytest.raises(OutputExistsError, match="--overwrite"):
+        _write(p, value=2.0)
+    with pytest.raises(RuntimeError):
+        _write(p, value=3.0, overwrite=True, fail=True)
+    assert open_store(p, stage="pvh")["pvh"][0, 0] == 1.0
+    _write(p, value=4.0, overwrite=True)
+    assert open_store(p, stage="pvh")["pvh"][1, 0] == 4.0
+    assert sorted(x.name for x in tmp_path.iterdir()) == ["s.zarr"]
+
+
+def test_partial_store_of_a_killed_run_is_reported(tmp_path):
+    p = tmp_path / "s.zarr"
+    (tmp_path / ".s.zarr.partial").mkdir()
+    with pytest.raises(StoreNotFoundError, match="interrupted"):
+        open_store(p, stage="pvh")
+    _write(p)  # the stale partial is replaced
+    assert open_store(p, stage="pvh")
+
+
+def test_wrong_stage_and_foreign_stores(tmp_path):
+    import zarr
+
+    p = tmp_path / "s.zarr"
+    _write(p)
+    with pytest.raises(StoreError, match="'pvh' store.*semvol mattes"):
+        open_store(p, stage="mattes")
+    zarr.open_group(str(tmp_path / "plain.zarr"), mode="w")
+    with pytest.raises(StoreError, match="not one written by semvol"):
+        open_store(tmp_path / "plain.zarr", stage="pvh")
+    (tmp_path / "junk").mkdir()
+    with pytest.raises(StoreError):
+        open_store(tmp_path / "junk", stage="pvh")
