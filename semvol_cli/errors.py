@@ -29,6 +29,10 @@ class KeypointError(SemvolError, ValueError):
     """A 2D keypoint file (OpenPose JSON, ...) is unreadable or malformed."""
 
 
+class MotionError(SemvolError, ValueError):
+    """A motion file (BVH) or a joint name map is unreadable, malformed or of an unknown scheme."""
+
+
 class StoreError(SemvolError, ValueError):
     """A zarr store is of the wrong stage, of a newer version, or damaged."""
 

@@ -68,7 +68,7 @@ def rodrigues_vector(rotation: np.ndarray) -> np.ndarray:
     return w / np.linalg.norm(w) * theta
 
 
-@dataclass(frozen=True, kw_only=True)
+@dataclass(frozen=True, kw_only=True, eq=False)
 class Camera:
     """One calibrated camera.
 

@@ -440,6 +440,9 @@ def test_registry_and_detection(tmp_path):
     one_line(info, "'vicon'", "qualisys")
     with pytest.raises(CalibrationError, match="no such"):
         read_calibration(tmp_path / "missing.toml")
+    (tmp_path / "empty").mkdir()
+    with pytest.raises(CalibrationError, match="folder without intri.yml"):
+        read_calibration(tmp_path / "empty")
     with pytest.raises(CalibrationError, match="cannot write"):
         write_calibration(rig, tmp_path / "x", format="vicon")
 

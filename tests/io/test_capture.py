@@ -312,9 +312,6 @@ def test_pose2sim_demo_with_explicit_calibration(caplog) -> None:
 
 
 @pytest.mark.skipif(not DEMO.is_dir(), reason="shared Pose2Sim demo not available")
-@pytest.mark.xfail(raises=CaptureError, strict=True,
-                   reason="find_calibration also accepts calibration/Calib_scene.toml (cameras "
-                          "int_camNN_img match by camera_key) and refuses to choose")
 def test_pose2sim_demo_finds_its_calibration() -> None:
     # no calibration.toml: find_calibration must pick calibration/Calib.qca.txt
     cap = load_capture(DEMO)

@@ -126,6 +126,11 @@ def detect_format(path: Path) -> str:
             return "opencv"
         if re.search(r"^\s*\[[^\]]+\]\s*$", head, re.MULTILINE) and "matrix" in head:
             return "toml"
+    else:
+        raise CalibrationError(
+            f"{path}: a folder without intri.yml and extri.yml; pass the calibration file itself "
+            f"(supported: {_supported()})"
+        )
     raise CalibrationError(f"{path}: unknown calibration format; supported: {_supported()}")
 
 
