@@ -9,7 +9,8 @@ distortion on), it times
   ``torch.nn.functional.grid_sample`` per camera and frame (what one writes first),
 
 on the same mattes and moving per-frame grids, checks that both agree, and prints frames/s,
-voxel-projections/s (voxels x cameras x frames / s), the speed ratio and the process's peak memory.
+voxel-projections/s (voxels x cameras x frames / s: the effective rate, as semvol skips voxels
+that an earlier view has already carved), the speed ratio and the process's peak memory.
 
 Run: ``python benchmarks/bench_pvh.py [--frames 20] [--resolution 64]``
 """
@@ -59,7 +60,7 @@ def mattes_for(cams, channels: int, seed: int = 0):
         for u, v in uv[ok].astype(int):
             cv2.circle(img, (int(u), int(v)), 18, 1.0, -1)
         img = cv2.GaussianBlur(img, (0, 0), 3)
-        chans = [img] + [img * rng.uniform(0.3, 1.0, img.shape).astype(np.float32)
+        chans = [img] + [img * cv2.GaussianBlur(rng.uniform(0.3, 1.0, img.shape).astype(np.float32), (0, 0), 2)
                          for _ in range(channels - 1)]
         stack = np.stack(chans, -1) if channels > 1 else chans[0]
         out.append(np.clip(stack * 255, 0, 255).astype(np.uint8))
@@ -114,11 +115,12 @@ def main() -> None:
     import torch
 
     from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHBuilder
+    from semvol_cli.volume.pvh import PVHBuilder, as_planes
 
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--resolution", type=int, default=64)
+    ap.add_argument("--rounds", type=int, default=3)
     args = ap.parse_args()
     torch.set_num_threads(2)
     cams8 = ring(8)
@@ -137,14 +139,20 @@ def main() -> None:
             images = mattes_for(cams, ch)
             fast = PVHBuilder(cams)
             ref = TorchReference(cams, images)
+            images = [as_planes(im) for im in images]  # channels stored as planes, as the stores hold them
             fast.build(grids[0], images)  # warm-up (tables are built in __init__)
             ref.build(grids[0])
-            t0 = time.perf_counter()
-            outs = [fast.build(g, images) for g in grids]
-            t_fast = (time.perf_counter() - t0) / len(grids)
-            t0 = time.perf_counter()
-            refs = [ref.build(g) for g in grids]
-            t_ref = (time.perf_counter() - t0) / len(grids)
+            # alternate the two, several rounds, and keep each one's best round: robust to other
+            # load on the machine
+            tf, tr = [], []
+            for _ in range(args.rounds):
+                t0 = time.perf_counter()
+                outs = [fast.build(g, images) for g in grids]
+                tf.append((time.perf_counter() - t0) / len(grids))
+                t0 = time.perf_counter()
+                refs = [ref.build(g) for g in grids]
+                tr.append((time.perf_counter() - t0) / len(grids))
+            t_fast, t_ref = min(tf), min(tr)
             diff = np.abs(np.stack(outs) - np.stack(refs))
             print(f"{n:>4} {ch:>3} | {1 / t_fast:>10.1f} {nvox * n / t_fast / 1e6:>8.1f} | "
                   f"{1 / t_ref:>8.1f} {nvox * n / t_ref / 1e6:>8.1f} | {t_ref / t_fast:>7.1f}x | "

@@ -47,11 +47,19 @@ class GridConfig:
     def shape(self) -> tuple[int, int, int]:
         return (self.resolution,) * 3
 
-    def grid_at(self, centre: np.ndarray) -> VoxelGrid:
-        """The grid whose cube is centred on ``centre`` (3,) world metres."""
+    def grid_at(self, centre: np.ndarray, *, snap: bool = True) -> VoxelGrid:
+        """The grid whose cube is centred on ``centre`` (3,) world metres.
+
+        With ``snap`` the origin is rounded to the world lattice of the voxel size (the cube moves
+        by at most half a voxel): voxels of successive frames then coincide in space, and the PVH
+        can reuse cached projections.
+        """
         c = np.asarray(centre, dtype=np.float64).reshape(3)
         half = (self.resolution - 1) / 2.0 * self.voxel_size
-        return VoxelGrid(origin=c - half, voxel_size=self.voxel_size, shape=self.shape)
+        origin = c - half
+        if snap:
+            origin = np.round(origin / self.voxel_size) * self.voxel_size
+        return VoxelGrid(origin=origin, voxel_size=self.voxel_size, shape=self.shape)
 
     def to_dict(self) -> dict[str, Any]:
         return asdict(self)

@@ -35,11 +35,13 @@ __all__ = [
     "PVHConfig",
     "CameraSampler",
     "PVHBuilder",
+    "as_planes",
     "combine_views",
     "reference_pvh",
 ]
 
 _FAR = -1.0e5  # pixel coordinate written for points outside a camera's distortion table
+_SUBSET_COLS = 1024  # cv2.remap wants maps narrower than 32767: subsets are laid out in rows
 
 
 class Combine(StrEnum):
@@ -134,9 +136,12 @@ class CameraSampler:
     camera : Camera
     table_step : float
         Spacing of the distortion table in pixels.
+    cache_blocks : bool
+        Cache the pixel map of a block around lattice-aligned grids (memory: the block's voxels
+        x 8 bytes, 4 MB for a 64^3 grid).
     """
 
-    def __init__(self, camera: Camera, table_step: float = 2.0) -> None:
+    def __init__(self, camera: Camera, table_step: float = 2.0, *, cache_blocks: bool = True) -> None:
         import cv2  # noqa: F401  (fail early if OpenCV is missing)
 
         self.camera = camera
@@ -168,6 +173,9 @@ class CameraSampler:
         self._rows = np.stack([(r[0] - lo[0] * r[2]) / dx, (r[1] - lo[1] * r[2]) / dy, r[2]])
         self._offs = np.array([(t[0] - lo[0] * t[2]) / dx, (t[1] - lo[1] * t[2]) / dy, t[2]])
         self._cache: dict[tuple[tuple[int, int, int], float], tuple[np.ndarray, np.ndarray]] = {}
+        self._block: tuple[tuple[np.ndarray, float], np.ndarray] | None = None
+        self._lut: tuple[tuple, np.ndarray] | None = None
+        self.cache_blocks = cache_blocks
 
     def _axis_terms(self, shape: tuple[int, int, int], voxel: float):
         key = (shape, voxel)
@@ -183,6 +191,10 @@ class CameraSampler:
     def pixel_map(self, grid: VoxelGrid) -> np.ndarray:
         """Distorted pixel coordinates of every voxel centre.
 
+        Grids whose origin lies on the world lattice of their voxel size (as
+        :meth:`GridConfig.grid_at` makes them) are cut out of a cached map of a slightly larger
+        block, which is recomputed only when the subject leaves it.
+
         Parameters
         ----------
         grid : VoxelGrid
@@ -192,8 +204,36 @@ class CameraSampler:
         (nz * ny, nx, 2) float32 ndarray
             ``(x, y)`` pixels; voxels behind the camera or far outside its view get -1e5.
         """
-        import cv2
+        nz, ny, nx = grid.shape
+        off = self._block_offset(grid)
+        if off is None:
+            return self._dense_map(grid)
+        k, j, i = off
+        part = self._block[1][k:k + nz, j:j + ny, i:i + nx]
+        return np.ascontiguousarray(part).reshape(nz * ny, nx, 2)
 
+    def _block_offset(self, grid: VoxelGrid) -> tuple[int, int, int] | None:
+        """Offset of ``grid`` in the cached block (computing the block if needed), or None."""
+        if not self.cache_blocks:
+            return None
+        lat = grid.origin / grid.voxel_size
+        if np.abs(lat - np.round(lat)).max() > 1e-6:
+            return None
+        start = np.round(lat).astype(np.int64)[::-1]  # (k, j, i)
+        shape = np.array(grid.shape)
+        if self._block is not None:
+            (b_start, b_voxel), b_map = self._block
+            rel = start - b_start
+            if b_voxel == grid.voxel_size and (rel >= 0).all() and (rel + shape <= b_map.shape[:3]).all():
+                return tuple(int(r) for r in rel)
+        margin = max(4, int(shape.max()) // 8)
+        b_start = start - margin
+        b_shape = tuple(int(v) for v in shape + 2 * margin)
+        block = VoxelGrid(origin=b_start[::-1] * grid.voxel_size, voxel_size=grid.voxel_size, shape=b_shape)
+        self._block = ((b_start, grid.voxel_size), self._dense_map(block).reshape(b_shape + (2,)))
+        return (margin, margin, margin)
+
+    def _dense_map(self, grid: VoxelGrid) -> np.ndarray:
         nz, ny, nx = grid.shape
         zy, xt = self._axis_terms(grid.shape, grid.voxel_size)
         base = self._rows @ grid.origin + self._offs  # (3,)
@@ -201,16 +241,69 @@ class CameraSampler:
         for a in range(3):
             col = (zy[a] + base[a]).astype(np.float32).reshape(nz * ny, 1)
             np.add(col, xt[a][None, :], out=hom[a])
+        # depth is affine in the voxel indices, so its minimum over the grid is at a corner
+        all_in_front = base[2] + zy[2].min() + xt[2].min() > 1e-6
+        return self._lookup(hom, all_in_front)
+
+    def pixel_map_at(self, grid: VoxelGrid, index: np.ndarray) -> np.ndarray:
+        """Distorted pixel coordinates of some voxel centres.
+
+        Parameters
+        ----------
+        grid : VoxelGrid
+        index : (M,) int ndarray
+            Flat indices into ``grid.shape``.
+
+        Returns
+        -------
+        (R, 1024, 2) float32 ndarray
+            Entry ``i`` of the flattened first two axes belongs to ``index[i]``; entries past
+            ``M`` are padding.
+        """
+        nz, ny, nx = grid.shape
+        off = self._block_offset(grid)
+        m = len(index)
+        cols = _SUBSET_COLS
+        rows = max(1, -(-m // cols))
+        if off is not None:
+            bmap = self._block[1]
+            bz, by, bx = bmap.shape[:3]
+            key = (grid.shape, (bz, by, bx))
+            if self._lut is None or self._lut[0] != key:
+                k, j, i = np.meshgrid(np.arange(nz), np.arange(ny), np.arange(nx), indexing="ij")
+                self._lut = (key, (k * (by * bx) + j * bx + i).reshape(-1).astype(np.int64))
+            start = off[0] * (by * bx) + off[1] * bx + off[2]
+            flat = bmap.reshape(-1, 2).view(np.int64).reshape(-1)  # one 8-byte (x, y) pair each
+            out = np.zeros(rows * cols, dtype=np.int64)
+            np.take(flat, self._lut[1][index] + start, out=out[:m])
+            return out.view(np.float32).reshape(rows, cols, 2)
+        zy, xt = self._axis_terms(grid.shape, grid.voxel_size)
+        base = self._rows @ grid.origin + self._offs
+        cols = _SUBSET_COLS
+        rows = max(1, -(-m // cols))
+        row_i, col_i = np.divmod(index, nx)
+        hom = np.zeros((3, rows * cols), dtype=np.float32)
+        hom[2, m:] = 1.0  # padding: harmless points in front of the camera
+        for a in range(3):
+            hom[a, :m] = (zy[a].reshape(-1) + base[a]).astype(np.float32)[row_i] + xt[a][col_i]
+        all_in_front = base[2] + zy[2].min() + xt[2].min() > 1e-6
+        return self._lookup(hom.reshape(3, rows, cols), all_in_front)
+
+    def _lookup(self, hom: np.ndarray, all_in_front: bool) -> np.ndarray:
+        """Perspective divide of folded homogeneous coordinates (3, R, C), then the table."""
+        import cv2
+
         depth = hom[2]
-        behind = depth <= 1e-6
-        np.maximum(depth, 1e-6, out=depth)
+        behind = None
+        if not all_in_front:
+            behind = depth <= 1e-6
+            np.maximum(depth, 1e-6, out=depth)
         np.divide(hom[0], depth, out=hom[0])
         np.divide(hom[1], depth, out=hom[1])
-        if behind.any():
+        if behind is not None and behind.any():
             hom[0][behind] = _FAR
-        pix = cv2.remap(self._table, hom[0], hom[1], interpolation=cv2.INTER_LINEAR,
-                        borderMode=cv2.BORDER_CONSTANT, borderValue=(_FAR, _FAR, 0, 0))
-        return pix
+        return cv2.remap(self._table, hom[0], hom[1], interpolation=cv2.INTER_LINEAR,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=(_FAR, _FAR, 0, 0))
 
     def inside(self, pix: np.ndarray) -> np.ndarray:
         """(nz * ny, nx) bool: where a pixel map falls inside the image."""
@@ -219,13 +312,13 @@ class CameraSampler:
         return (x >= -0.5) & (x <= w - 0.5) & (y >= -0.5) & (y <= h - 0.5)
 
     @staticmethod
-    def sample(image: np.ndarray, pix: np.ndarray) -> np.ndarray:
-        """Bilinear samples of an image at a pixel map (0 outside the image).
+    def sample(planes: Sequence[np.ndarray], pix: np.ndarray) -> np.ndarray:
+        """Bilinear samples of feature planes at a pixel map (0 outside the image).
 
         Parameters
         ----------
-        image : (H, W) or (H, W, F) uint8 or float32 ndarray
-            uint8 images hold probabilities scaled by 255.
+        planes : sequence of (H, W) uint8 or float32 ndarray
+            One plane per feature channel; uint8 planes hold probabilities scaled by 255.
         pix : (M, N, 2) float32 ndarray
 
         Returns
@@ -235,19 +328,41 @@ class CameraSampler:
         """
         import cv2
 
-        img = image if image.ndim == 3 else image[:, :, None]
-        scale = np.float32(1.0 / 255.0) if img.dtype == np.uint8 else np.float32(1.0)
-        if img.dtype not in (np.uint8, np.float32):
-            img = img.astype(np.float32)
-        out = np.empty((img.shape[2],) + pix.shape[:2], dtype=np.float32)
-        for c0 in range(0, img.shape[2], 4):
-            part = np.ascontiguousarray(img[:, :, c0:c0 + 4])
-            s = cv2.remap(part, pix, None, interpolation=cv2.INTER_LINEAR,
+        out = np.empty((len(planes),) + pix.shape[:2], dtype=np.float32)
+        for k, plane in enumerate(planes):
+            s = cv2.remap(plane, pix, None, interpolation=cv2.INTER_LINEAR,
                           borderMode=cv2.BORDER_CONSTANT, borderValue=0)
-            if s.ndim == 2:
-                s = s[:, :, None]
-            np.multiply(np.moveaxis(s, 2, 0), scale, out=out[c0:c0 + s.shape[2]])
+            if plane.dtype == np.uint8:
+                np.multiply(s, np.float32(1.0 / 255.0), out=out[k])
+            else:
+                out[k] = s
         return out
+
+
+def as_planes(image: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
+    """Feature planes of one camera: ``(H, W)``, ``(H, W, F)`` or a sequence of ``(H, W)``.
+
+    Returns contiguous uint8 or float32 planes (one per channel).
+    """
+    import cv2
+
+    if isinstance(image, np.ndarray):
+        if image.ndim == 2:
+            planes = [image]
+        elif image.ndim == 3:
+            planes = list(cv2.split(image)) if image.shape[2] <= 4 else [image[:, :, k] for k in range(image.shape[2])]
+        else:
+            raise ShapeError(f"feature image: expected (H, W) or (H, W, F), got {image.shape}")
+    else:
+        planes = list(image)
+    out = []
+    for p in planes:
+        if p.ndim != 2:
+            raise ShapeError(f"feature plane: expected (H, W), got {p.shape}")
+        if p.dtype not in (np.uint8, np.float32):
+            p = p.astype(np.float32)
+        out.append(np.ascontiguousarray(p))
+    return out
 
 
 class PVHBuilder:
@@ -274,10 +389,10 @@ class PVHBuilder:
         ----------
         grid : VoxelGrid
             Where to evaluate (shape ``(nz, ny, nx)``).
-        images : sequence of ndarray
-            One feature image per camera, in the order of ``cameras``: ``(H, W)`` or
-            ``(H, W, F)``, uint8 (probability x 255) or float32 in [0, 1]; ``(W, H)`` must equal
-            the camera's size.
+        images : sequence
+            One feature image per camera, in the order of ``cameras``: ``(H, W)``,
+            ``(H, W, F)`` or a sequence of F ``(H, W)`` planes (fastest), uint8 (probability x 255)
+            or float32 in [0, 1]; ``(W, H)`` must equal the camera's size.
 
         Returns
         -------
@@ -287,37 +402,53 @@ class PVHBuilder:
         if len(images) != len(self.cameras):
             raise ShapeError(f"expected {len(self.cameras)} images (one per camera), got {len(images)}")
         nz, ny, nx = grid.shape
-        acc: np.ndarray | None = None
         paper = self.config.combine is Combine.PAPER
         ignore = self.config.outside is Outside.IGNORE
-        channels = None
-        for sampler, img in zip(self.samplers, images, strict=True):
+        planes = [as_planes(img) for img in images]
+        channels = len(planes[0])
+        for sampler, pl in zip(self.samplers, planes, strict=True):
             w, h = sampler.camera.size
-            if img.shape[:2] != (h, w):
+            if pl[0].shape != (h, w):
                 raise ShapeError(
-                    f"camera {sampler.camera.name!r}: image is {img.shape[1]}x{img.shape[0]}, "
+                    f"camera {sampler.camera.name!r}: image is {pl[0].shape[1]}x{pl[0].shape[0]}, "
                     f"calibration says {w}x{h}"
                 )
-            f = img.shape[2] if img.ndim == 3 else 1
-            if channels is None:
-                channels = f
-            elif f != channels:
-                raise ShapeError(f"camera {sampler.camera.name!r}: {f} channels, others have {channels}")
-            pix = sampler.pixel_map(grid)
-            val = sampler.sample(img, pix)
-            if paper:
-                np.negative(val, out=val)
-                np.exp(val, out=val)
-                val += 1.0
-                np.reciprocal(val, out=val)
-            if ignore:
-                val[:, ~sampler.inside(pix)] = 1.0
-            if acc is None:
-                acc = val
-            else:
-                acc *= val
-        assert acc is not None
+            if len(pl) != channels or any(p.shape != pl[0].shape for p in pl):
+                raise ShapeError(f"camera {sampler.camera.name!r}: {len(pl)} channels, the first camera has {channels}")
+        # The first view is sampled everywhere. With the product rule a voxel that is 0 in every
+        # channel stays 0, so later views only sample the voxels still alive (exact, and most
+        # of the grid is carved by the first view or two).
+        first, rest = self.samplers[0], self.samplers[1:]
+        acc = self._values(first, planes[0], first.pixel_map(grid), paper, ignore).reshape(channels, -1)
+        if paper:
+            for sampler, pl in zip(rest, planes[1:], strict=True):
+                acc *= self._values(sampler, pl, sampler.pixel_map(grid), paper, ignore).reshape(channels, -1)
+            return acc.reshape(channels, nz, ny, nx)
+        alive = np.flatnonzero(acc[0] if channels == 1 else acc.any(axis=0))
+        for sampler, pl in zip(rest, planes[1:], strict=True):
+            if alive.size == 0:
+                break
+            pix = sampler.pixel_map_at(grid, alive)
+            val = self._values(sampler, pl, pix, paper, ignore).reshape(channels, -1)[:, : alive.size]
+            for c in range(channels):
+                row = acc[c]
+                row[alive] *= val[c]
+            alive = alive[val[0] != 0 if channels == 1 else val.any(axis=0)]
         return acc.reshape(channels, nz, ny, nx)
+
+    @staticmethod
+    def _values(sampler: CameraSampler, planes: Sequence[np.ndarray], pix: np.ndarray, paper: bool,
+                ignore: bool) -> np.ndarray:
+        """Per-view factors (F, R, C) of the combination at a pixel map."""
+        val = sampler.sample(planes, pix)
+        if paper:
+            np.negative(val, out=val)
+            np.exp(val, out=val)
+            val += 1.0
+            np.reciprocal(val, out=val)
+        if ignore:
+            val[:, ~sampler.inside(pix)] = 1.0
+        return val
 
 
 def _tap(data: np.ndarray, depth: np.ndarray, yy: np.ndarray, xx: np.ndarray) -> np.ndarray:

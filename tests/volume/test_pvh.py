@@ -110,7 +110,8 @@ def test_phantom_volume_grows_as_views_are_removed(cams8, grid):
 
 @pytest.mark.parametrize("combine", list(Combine))
 @pytest.mark.parametrize("outside", list(Outside))
-def test_fast_pvh_equals_dense_reference(cams8, combine, outside):
+@pytest.mark.parametrize("aligned", [True, False], ids=["lattice", "free"])
+def test_fast_pvh_equals_dense_reference(cams8, combine, outside, aligned):
     rng = np.random.default_rng(3)
     import cv2
 
@@ -118,13 +119,18 @@ def test_fast_pvh_equals_dense_reference(cams8, combine, outside):
     imgs = [cv2.GaussianBlur(rng.random((c.height, c.width)).astype(np.float32), (0, 0), 4) * 4
             for c in cams]
     imgs = [np.clip(i - i.min(), 0, 1).astype(np.float32) for i in imgs]
-    g = GridConfig(size_m=3.0, resolution=24).grid_at(np.array([0.2, -0.3, 1.1]))
     cfg = PVHConfig(combine=combine, outside=outside)
-    fast = PVHBuilder(cams, cfg).build(g, imgs)
-    ref = reference_pvh(cams, imgs, g, cfg)
-    diff = np.abs(fast - ref)
-    assert np.percentile(diff, 99) < 2e-3
-    assert diff.mean() < 2e-4
+    builder = PVHBuilder(cams, cfg)
+    # a moving subject: successive grids reuse (lattice) or bypass (free) the cached blocks
+    for k, centre in enumerate(([0.2, -0.3, 1.1], [0.25, -0.3, 1.1], [0.9, 0.4, 1.0])):
+        g = GridConfig(size_m=3.0, resolution=24).grid_at(np.array(centre), snap=aligned)
+        lattice = g.origin / g.voxel_size
+        assert np.allclose(lattice, np.round(lattice)) == aligned or k > 0
+        fast = builder.build(g, imgs)
+        ref = reference_pvh(cams, imgs, g, cfg)
+        diff = np.abs(fast - ref)
+        assert np.percentile(diff, 99) < 2e-3
+        assert diff.mean() < 2e-4
 
 
 def test_multichannel_and_uint8(cams8, grid):
