@@ -246,7 +246,7 @@ class Capture:
                     f"save the plate at {src.size[0]}x{src.size[1]}"
                 )
         else:
-            sample = plate_sample_frames(self.frames, max_frames)
+            sample = plate_sample_frames(range(self.frame_count), max_frames)  # the whole take
             logger.warning(
                 "%s: no clean plate background/%s.png; estimating one as the temporal median of %d "
                 "frames (a subject that stays still stays in it: add an empty-scene frame there)",

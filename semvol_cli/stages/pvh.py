@@ -165,8 +165,16 @@ def build_pvh_store(
         for b0 in range(0, n, BLOCK):
             block_pos = positions[b0:b0 + BLOCK]
             vols = np.zeros((len(block_pos), 1, res, res, res), dtype=np.float32)
+            # one read per camera and block (zarr decodes the chunks concurrently); basic slicing,
+            # as zarr's integer-array selection is an order of magnitude slower
+            steps = np.diff(block_pos)
+            if len(block_pos) == 1 or (steps > 0).all() and (steps == steps[0]).all():
+                sl = slice(block_pos[0], block_pos[-1] + 1, int(steps[0]) if len(steps) else 1)
+                raw = [np.asarray(marr[sl, c]) for c in cidx]
+            else:
+                raw = [np.stack([np.asarray(marr[p, c]) for p in block_pos]) for c in cidx]
             for bi, p in enumerate(block_pos):
-                images = [np.asarray(marr[p, c, :cam.height, :cam.width]) for c, cam in zip(cidx, sel, strict=True)]
+                images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
                 f = int(m_frames[p])
                 centre = None
                 if like_origin is not None:

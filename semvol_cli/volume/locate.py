@@ -2,8 +2,9 @@
 
 The paper leaves this to "an external process (e.g. a person tracker)". semvol builds a coarse
 visual hull of the whole search box (about 100 000 voxels of 5-12 cm) from the same views and
-mattes, each matte first dilated by about the footprint of a coarse voxel (so that a coarse voxel
-counts when any part of it is foreground, which also bridges holes of dark clothes), keeps the
+mattes, each matte first shrunk to about 4 pixels per coarse voxel (a shrunk pixel is
+foreground where a tenth of its area is) and dilated by about the footprint of a coarse voxel (so that a coarse voxel counts when any part of it is foreground,
+which also bridges holes of dark clothes), keeps the
 26-connected component of occupied voxels (probability >= ``threshold``) with the largest
 probability mass, and returns its probability-weighted centroid. A component smaller
 than ``min_volume_m3`` means that no subject is in view.
@@ -92,19 +93,28 @@ class SubjectLocator:
                  config: PVHConfig | None = None) -> None:
         extent = box.hi - box.lo
         voxel = max(float(np.cbrt(np.prod(extent) / max_voxels)), 0.05)
-        nx, ny, nz = (int(np.ceil(e / voxel)) + 1 for e in extent)
-        self.grid = VoxelGrid(origin=box.lo, voxel_size=voxel, shape=(nz, ny, nx))
-        self.builder = PVHBuilder(cameras, config)
+        lo = np.floor(box.lo / voxel) * voxel  # on the lattice: projections are cached once
+        nx, ny, nz = (int(np.ceil(e / voxel)) + 1 for e in box.hi - lo)
+        self.grid = VoxelGrid(origin=lo, voxel_size=voxel, shape=(nz, ny, nx))
         self.threshold = threshold
         self.min_volume_m3 = min_volume_m3
         self.box = box
         centre = (box.lo + box.hi) / 2
-        self.kernels = []
+        # Mattes are shrunk so that a coarse voxel still spans about 4 pixels (a shrunk pixel is
+        # foreground where a tenth of its area is), then dilated by 3/4 of a coarse voxel's
+        # footprint: cheap, and a coarse voxel counts when any part of it is foreground.
+        small_cams, self._sizes, self.kernels = [], [], []
         for cam in cameras:
             dist = max(float(np.linalg.norm(cam.center - centre)), 0.5)
             footprint = cam.matrix[0, 0] * voxel / dist
-            k = int(max(1, round(0.75 * footprint))) | 1
+            shrink = max(1, int(footprint // 4))
+            w, h = max(1, round(cam.width / shrink)), max(1, round(cam.height / shrink))
+            small = cam.scaled(w / cam.width, h / cam.height)
+            small_cams.append(small)
+            self._sizes.append(None if shrink == 1 else (w, h))
+            k = int(max(1, round(0.75 * footprint / shrink))) | 1
             self.kernels.append(np.ones((k, k), np.uint8) if k > 1 else None)
+        self.builder = PVHBuilder(small_cams, config)
 
     def locate(self, images: Sequence[np.ndarray]) -> np.ndarray | None:
         """World centre (3,) of the subject, or None where no subject is in view.
@@ -118,7 +128,15 @@ class SubjectLocator:
         from skimage.measure import label
 
         first = [im if im.ndim == 2 else np.ascontiguousarray(im[..., 0]) for im in images]
-        grown = [im if k is None else cv2.dilate(im, k) for im, k in zip(first, self.kernels, strict=True)]
+        small = []
+        for im, sz in zip(first, self._sizes, strict=True):
+            if sz is not None:
+                # a shrunk pixel is foreground when over a tenth of its pixels are (area mean)
+                full = 255.0 if im.dtype == np.uint8 else 1.0
+                im = cv2.resize(im, sz, interpolation=cv2.INTER_AREA)
+                im = cv2.threshold(im, 0.1 * full, full, cv2.THRESH_BINARY)[1]
+            small.append(im)
+        grown = [im if k is None else cv2.dilate(im, k) for im, k in zip(small, self.kernels, strict=True)]
         occ = self.builder.build(self.grid, grown)[0]
         mask = occ >= self.threshold
         if not mask.any():
