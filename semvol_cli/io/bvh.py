@@ -353,7 +353,7 @@ def _locate_motion_error(path: Path, body: list[str], first: int, frames: int,
 
 @dataclass(frozen=True, kw_only=True)
 class NameMap:
-    """How the joints of one BVH naming scheme map onto the rig's bones.
+    """How the joints of one BVH naming scheme map onto the rig's bones (a TOML data file).
 
     Attributes
     ----------
@@ -362,25 +362,35 @@ class NameMap:
     description : str
         Free text.
     metres_per_unit : float
-        Scale of the file's OFFSET and position values.
-    bones : dict of str to str
-        Scheme joint name -> rig bone name.  Several scheme names may map to one bone (aliases of
-        different releases); a file uses one of them.  Unlisted joints are carried along by
-        forward kinematics but not reported.
+        Scale of the file's OFFSET and position values, metres per file unit.
+    bones : dict of str to tuple of str
+        Scheme joint name -> rig bone name(s).  Several scheme names may map to one bone (aliases
+        of different releases; a file may use only one of them), and one joint may drive several
+        bones (iClone's CC_Base_Pelvis -> LHipJoint and RHipJoint).  Unlisted joints are carried
+        along by forward kinematics but not reported.
     detect : tuple of str
-        Joint names that identify the scheme; a file is of this scheme when it has all of them.
-    fractions : dict of str to float
-        For rig bones that the scheme lacks: where the bone's head lies along the gap it fills,
-        as a fraction from the nearest mapped ancestor's head (0) to the next mapped head or end
-        site (1).  Bones not listed get fractions from the rig's own bone lengths.
+        Joint names that identify the scheme: a file is of this scheme when it has all of them.
+    tails : dict of str to (3-tuple of float or str)
+        Scheme joint name -> where the tail of its bone lies when the file gives no non-zero End
+        Site: an offset in the joint's own frame (file units) or the name of a child joint.
+    fractions : dict of str to (float, float or None)
+        Rig bone the scheme lacks -> (head, tail) position along the gap it fills, as fractions
+        from the start (0) to the end (1) of the gap; ``tail`` only matters for a bone that ends
+        a chain (toes).  Unlisted bones get fractions from the rig's own bone lengths.
+    position_channels : str
+        ``"add"`` (default): a joint's ``?position`` channels are added to its OFFSET (the
+        cgspeed and iClone convention).  ``"replace"``: they replace it (Blender's exporter).
     cmu_trial_fps : bool
         True for conversions (cgspeed) that wrote ``Frame Time: 0.0083333`` for every CMU trial:
-        the true rate of a file named ``<subject>_<trial>.bvh`` is then looked up in
-        :attr:`trial_fps`.
+        a file named ``<subject>_<trial>.bvh`` then gets its true rate from :attr:`trial_fps`.
     trial_fps : dict of str to float
-        ``"<subject>_<trial>"`` -> true frames per second, for trials whose header is wrong.
+        ``"<subject>_<trial>"`` (two-digit zero padding at least) -> true frames per second.
+    rest : str
+        Default rest pose of clips of this scheme: ``"offsets"`` (the OFFSET skeleton) or
+        ``"upright"`` (a standing frame of the clip, for schemes whose OFFSET skeleton is not a
+        human pose); see :func:`semvol_cli.synth.motion.motion_from_bvh`.
     rest_pose : str
-        What the OFFSET skeleton looks like (for documentation and logging).
+        What the OFFSET skeleton looks like, for documentation and messages.
     path : Path or None
         The TOML file it was read from.
     """
@@ -388,18 +398,28 @@ class NameMap:
     name: str
     description: str = ""
     metres_per_unit: float
-    bones: dict[str, str]
+    bones: dict[str, tuple[str, ...]]
     detect: tuple[str, ...]
-    fractions: dict[str, float] = field(default_factory=dict)
+    tails: dict[str, tuple[float, float, float] | str] = field(default_factory=dict)
+    fractions: dict[str, tuple[float, float | None]] = field(default_factory=dict)
+    position_channels: str = "add"
     cmu_trial_fps: bool = False
     trial_fps: dict[str, float] = field(default_factory=dict)
+    rest: str = "offsets"
     rest_pose: str = ""
     path: Path | None = None
 
     def matches(self, names) -> bool:
-        """Whether a file with these joint names is of this scheme."""
+        """Whether a file with these joint names is of this scheme (has every ``detect`` name)."""
         have = set(names)
         return bool(self.detect) and all(n in have for n in self.detect)
+
+
+_MAPS_DIR = "bvh_maps"
+
+
+def _builtin_dir() -> Path:
+    return Path(str(files("semvol_cli") / "data" / _MAPS_DIR))
 
 
 def _expand_trials(path: Path, table: dict) -> dict[str, float]:
@@ -413,24 +433,51 @@ def _expand_trials(path: Path, table: dict) -> dict[str, float]:
                 for trial in range(int(lo), int(hi or lo) + 1):
                     out[f"{int(subject):02d}_{trial:02d}"] = fps
         except (KeyError, TypeError, ValueError) as exc:
-            raise MotionError(f"{path}: [trial_fps.{subject}] needs fps = <number> and "
+            raise MotionError(f"{path}: [trial_fps] {subject} needs fps = <number> and "
                               f"trials = \"1-3,5\" ({exc})") from None
     return out
+
+
+def _read_toml(path: Path, what: str) -> dict:
+    try:
+        return tomllib.loads(path.read_text(encoding="utf-8"))
+    except (OSError, UnicodeDecodeError) as exc:
+        raise MotionError(f"{path}: cannot read the {what} ({exc})") from exc
+    except tomllib.TOMLDecodeError as exc:
+        raise MotionError(f"{path}: not valid TOML ({exc}); fix the {what}") from exc
+
+
+def _parse_tail(value) -> tuple[float, float, float] | str:
+    if isinstance(value, str):
+        return value
+    vec = tuple(float(v) for v in value)
+    if len(vec) != 3 or not all(np.isfinite(vec)):
+        raise ValueError(f"a tail is a joint name or 3 numbers, got {value!r}")
+    return vec  # type: ignore[return-value]
+
+
+def _parse_fraction(value) -> tuple[float, float | None]:
+    if isinstance(value, int | float):
+        return float(value), None
+    head, tail = (float(v) for v in value)
+    return head, tail
 
 
 def read_name_map(path: Path) -> NameMap:
     """Read a name-map TOML file.
 
-    The format (see ``docs/motion.md``)::
+    The format (``docs/motion.md`` has the details)::
 
         [scheme]
         name = "my_scheme"
         metres_per_unit = 0.01
-        detect = ["pelvis", "thigh_l"]      # all must be present
+        detect = ["pelvis", "thigh_l"]      # all must be present for auto-detection
         [bones]                            # scheme joint = rig bone
         pelvis = "Hips"
         thigh_l = "LeftUpLeg"
-        [fractions]                        # optional
+        [tails]                            # optional: leaf tails without End Sites
+        head = [0.0, 19.5, 1.0]
+        [fractions]                        # optional: where derived bones start
         Spine = 0.5
 
     Raises
@@ -439,38 +486,52 @@ def read_name_map(path: Path) -> NameMap:
         If the file is not TOML or lacks ``[scheme]``/``[bones]`` entries of the right types.
     """
     path = Path(path)
-    try:
-        doc = tomllib.loads(path.read_text(encoding="utf-8"))
-    except (OSError, UnicodeDecodeError) as exc:
-        raise MotionError(f"{path}: cannot read the name map ({exc})") from exc
-    except tomllib.TOMLDecodeError as exc:
-        raise MotionError(f"{path}: not valid TOML ({exc}); fix the name map") from exc
+    doc = _read_toml(path, "name map")
     scheme = doc.get("scheme", {})
-    bones = doc.get("bones", {})
-    fractions = doc.get("fractions", {})
     try:
-        scale = float(scheme["metres_per_unit"])
         name = str(scheme["name"])
-        detect = tuple(str(n) for n in scheme.get("detect", ()))
+        scale = float(scheme["metres_per_unit"])
         if not (np.isfinite(scale) and scale > 0):
             raise ValueError("metres_per_unit must be > 0")
-        if not bones or not all(isinstance(v, str) for v in bones.values()):
-            raise ValueError("[bones] must map scheme joint names to rig bone names (strings)")
-        fractions = {str(k): float(v) for k, v in fractions.items()}
+        detect = tuple(str(n) for n in scheme.get("detect", ()))
+        bones = {str(k): (v,) if isinstance(v, str) else tuple(v)
+                 for k, v in doc.get("bones", {}).items()}
+        if not bones or not all(v and all(isinstance(b, str) for b in v)
+                                for v in bones.values()):
+            raise ValueError("[bones] must map scheme joint names to rig bone names (a string "
+                             "or a list of strings)")
+        tails = {str(k): _parse_tail(v) for k, v in doc.get("tails", {}).items()}
+        fractions = {str(k): _parse_fraction(v) for k, v in doc.get("fractions", {}).items()}
+        rest = str(scheme.get("rest", "offsets"))
+        if rest not in ("offsets", "upright"):
+            raise ValueError(f"rest must be 'offsets' or 'upright', got {rest!r}")
+        mode = str(scheme.get("position_channels", "add"))
+        if mode not in ("add", "replace"):
+            raise ValueError(f"position_channels must be 'add' or 'replace', got {mode!r}")
     except (KeyError, TypeError, ValueError) as exc:
         raise MotionError(f"{path}: bad name map ({exc}); it needs [scheme] name, "
-                          "metres_per_unit, detect and a [bones] table") from None
+                          "metres_per_unit, detect and a [bones] table (docs/motion.md)") from None
+    trial_fps: dict[str, float] = {}
+    table = scheme.get("trial_fps_table")
+    if table:
+        candidates = [path.parent / str(table), _builtin_dir() / str(table)]
+        found = next((c for c in candidates if c.is_file()), None)
+        if found is None:
+            raise MotionError(f"{path}: trial_fps_table {table!r} not found beside the map or "
+                              "among the built-in maps")
+        trial_fps.update(_expand_trials(found, _read_toml(found, "trial table").get(
+            "trial_fps", {})))
+    trial_fps.update(_expand_trials(path, doc.get("trial_fps", {})))
     return NameMap(
         name=name, description=str(scheme.get("description", "")), metres_per_unit=scale,
-        bones=dict(bones), detect=detect, fractions=fractions,
-        cmu_trial_fps=bool(scheme.get("cmu_trial_fps", False)),
-        trial_fps=_expand_trials(path, doc.get("trial_fps", {})),
-        rest_pose=str(scheme.get("rest_pose", "")), path=path,
+        bones=dict(bones), detect=detect, tails=tails, fractions=fractions,
+        position_channels=mode, cmu_trial_fps=bool(scheme.get("cmu_trial_fps", False)),
+        trial_fps=trial_fps, rest=rest, rest_pose=str(scheme.get("rest_pose", "")), path=path,
     )
 
 
 def builtin_name_maps() -> dict[str, NameMap]:
-    """The name maps shipped in ``semvol_cli/data/bvh_maps``, by scheme name."""
-    folder = Path(str(files("semvol_cli") / "data" / "bvh_maps"))
-    maps = [read_name_map(p) for p in sorted(folder.glob("*.toml"))]
+    """The name maps shipped in ``semvol_cli/data/bvh_maps`` (files not starting with ``_``)."""
+    maps = [read_name_map(p) for p in sorted(_builtin_dir().glob("*.toml"))
+            if not p.name.startswith("_")]
     return {m.name: m for m in maps}
