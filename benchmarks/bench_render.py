@@ -9,14 +9,16 @@ with lens distortion, and turned about its vertical axis from frame to frame.  F
 * ``frame``: camera-frames/s of a whole frame: rasterize, per-pixel textured albedo, shading,
   the floor shadow (its floor map built once per frame and shared by the cameras), compositing
   over a clean plate and sensor noise; ``+jpeg`` adds a JPEG round trip;
-* the silhouette against a reference painted with ``cv2.fillPoly`` (front faces, 1/256-pixel
-  vertex positions): IoU, pixels only in one of them, and the reference's own time;
+* the silhouette against a reference painted with ``cv2.fillPoly`` (front faces one by one,
+  1/256-pixel vertex positions), at the same resolution and at 4x sampled at the pixel centres:
+  IoU, pixels only in one of them, and the reference's own rate;
 * the time of four ways to keep the nearest fragment per pixel on the same fragments (the
   rasterizer uses the first): an argsort of a (pixel, depth) int64 key, ``np.minimum.at`` into a
   depth buffer, ``np.lexsort`` and an argsort by depth followed by ``np.unique``.
 
-All timings are one process on one core; the machine's load average is printed before and
-after, since other work on the same cores slows it.  ``--parallel 2`` also runs the raster
+All timings are one process on one core (OpenCV's thread pool is set to one thread: on a busy
+2-core machine its threads slowed cv2.remap and cv2.resize several times); the machine's load
+average is printed before and after, since other work on the same cores slows it.  ``--parallel 2`` also runs the raster
 benchmark in two processes at once and prints their summed throughput.
 
 Run: ``python benchmarks/bench_render.py [--seconds 2] [--parallel 2]``
@@ -127,8 +129,14 @@ def bench_frame(size, seconds: float, with_jpeg: bool) -> float:
     return rate(one, seconds)
 
 
-def fillpoly_reference(cam, verts, faces):
-    """Front faces painted with cv2.fillPoly at 1/256 pixel; (mask, seconds)."""
+def fillpoly_reference(cam, verts, faces, scale: int = 1):
+    """Front faces painted one by one with cv2.fillPoly at 1/256 pixel; (mask, seconds).
+
+    One call per triangle: a single call with every triangle fills with the even-odd rule, so
+    overlapping front faces (an arm before the chest) would cancel out.  With ``scale`` > 1 it
+    paints at ``scale`` times the resolution and samples the pixel centres, which shrinks
+    OpenCV's habit of also filling the pixels an edge passes near to 1 / (2 scale) pixel.
+    """
     import cv2
 
     t0 = time.perf_counter()
@@ -136,25 +144,30 @@ def fillpoly_reference(cam, verts, faces):
     p = uv[faces]
     e1, e2 = p[:, 1] - p[:, 0], p[:, 2] - p[:, 0]
     front = (e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0] < 0) & (z[faces] > 0.05).all(axis=1)
-    pts = np.rint(p[front] * 256).astype(np.int32)
-    mask = np.zeros((cam.height, cam.width), np.uint8)
-    cv2.fillPoly(mask, list(pts), 1, lineType=cv2.LINE_8, shift=8)
-    return mask.astype(bool), time.perf_counter() - t0
+    pts = np.rint(p[front] * 256 * scale).astype(np.int32)
+    mask = np.zeros((cam.height * scale, cam.width * scale), np.uint8)
+    for tri in pts:
+        cv2.fillPoly(mask, [tri], 1, lineType=cv2.LINE_8, shift=8)
+    return mask[::scale, ::scale].astype(bool), time.perf_counter() - t0
 
 
 def compare_fillpoly(size):
+    """Worst IoU at 1x and 4x, mean pixels only in ours / only in the 4x reference, refs/s."""
     from semvol_cli.synth.raster import rasterize
 
     verts, faces, _ = load_body()
-    ious, only_ours, only_ref, secs = [], 0, 0, []
+    iou1, iou4, only_ours, only_ref, secs = [], [], 0, 0, []
     for cam in cameras(size):
         ours = rasterize(cam, verts, faces).mask
         ref, dt = fillpoly_reference(cam, verts, faces)
-        ious.append((ours & ref).sum() / (ours | ref).sum())
-        only_ours += int((ours & ~ref).sum())
-        only_ref += int((ref & ~ours).sum())
+        fine, _ = fillpoly_reference(cam, verts, faces, scale=4)
+        iou1.append((ours & ref).sum() / (ours | ref).sum())
+        iou4.append((ours & fine).sum() / (ours | fine).sum())
+        only_ours += int((ours & ~fine).sum())
+        only_ref += int((fine & ~ours).sum())
         secs.append(dt)
-    return min(ious), only_ours / 8, only_ref / 8, 1.0 / np.mean(secs)
+    n = len(secs)
+    return min(iou1), min(iou4), only_ours / n, only_ref / n, 1.0 / np.mean(secs)
 
 
 def compare_resolvers(size, repeats: int = 20):
@@ -218,15 +231,17 @@ def main(argv=None) -> int:
     verts, faces, _ = load_body()
     print(f"body: {len(verts)} vertices, {len(faces)} triangles; 8-camera ring, distortion on")
     print(f"load average before: {os.getloadavg()[0]:.2f} ({os.cpu_count()} cores)")
-    print(f"{'size':>10} {'raster/s':>9} {'frame/s':>8} {'+jpeg/s':>8} {'IoU fillPoly':>13} "
-          f"{'px only ours':>13} {'px only ref':>12} {'fillPoly/s':>11}")
+    print("camera-frames/s; silhouette vs cv2.fillPoly: worst IoU over the 8 cameras painted at")
+    print("1x and at 4x resolution, mean pixels only in ours / only in the 4x reference")
+    print(f"{'size':>10} {'raster/s':>9} {'frame/s':>8} {'+jpeg/s':>8} {'IoU 1x':>7} "
+          f"{'IoU 4x':>7} {'only ours':>10} {'only ref':>9} {'fillPoly/s':>11}")
     for size in SIZES:
         r = bench_raster(size, args.seconds)
         f = bench_frame(size, args.seconds, False)
         j = bench_frame(size, args.seconds, True)
-        iou, ours, ref, fp_rate = compare_fillpoly(size)
-        print(f"{size[0]:>5}x{size[1]:<4} {r:9.1f} {f:8.1f} {j:8.1f} {iou:13.4f} {ours:13.1f} "
-              f"{ref:12.1f} {fp_rate:11.1f}")
+        iou1, iou4, ours, ref, fp_rate = compare_fillpoly(size)
+        print(f"{size[0]:>5}x{size[1]:<4} {r:9.1f} {f:8.1f} {j:8.1f} {iou1:7.4f} {iou4:7.4f} "
+              f"{ours:10.1f} {ref:9.1f} {fp_rate:11.1f}")
     print("nearest-fragment resolution (ms per camera-frame, same fragments):")
     for size in SIZES[1:]:
         n, times = compare_resolvers(size)
