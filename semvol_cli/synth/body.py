@@ -31,6 +31,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, ShapeError, check_shape
 from semvol_cli.io.body import BONE_NAMES, BodyAssets, load_body_assets
+from semvol_cli.joints import JOINT_NAMES, JOINTS26
 
 __all__ = [
     "BONE_NAMES",
@@ -48,21 +49,6 @@ __all__ = [
 log = logging.getLogger(__name__)
 
 #: CONTRACT §4: (joint name, bone, "head" or "tail"), in CSV order
-JOINTS26: tuple[tuple[str, str, str], ...] = (
-    ("Hips", "Hips", "head"), ("LowerBack", "LowerBack", "head"), ("Spine1", "Spine1", "head"),
-    ("Neck", "Neck", "head"), ("Head", "Head", "head"), ("HeadEnd", "Head", "tail"),
-    ("LeftUpLeg", "LeftUpLeg", "head"), ("LeftLeg", "LeftLeg", "head"), ("LeftFoot", "LeftFoot", "head"),
-    ("LeftToeBase", "LeftToeBase", "head"), ("LeftToeEnd", "LeftToeBase", "tail"),
-    ("RightUpLeg", "RightUpLeg", "head"), ("RightLeg", "RightLeg", "head"), ("RightFoot", "RightFoot", "head"),
-    ("RightToeBase", "RightToeBase", "head"), ("RightToeEnd", "RightToeBase", "tail"),
-    ("LeftShoulder", "LeftShoulder", "head"), ("LeftArm", "LeftArm", "head"),
-    ("LeftForeArm", "LeftForeArm", "head"), ("LeftHand", "LeftHand", "head"),
-    ("LeftHandEnd", "LeftFingerBase", "tail"),
-    ("RightShoulder", "RightShoulder", "head"), ("RightArm", "RightArm", "head"),
-    ("RightForeArm", "RightForeArm", "head"), ("RightHand", "RightHand", "head"),
-    ("RightHandEnd", "RightFingerBase", "tail"),
-)  # fmt: skip
-JOINT_NAMES: tuple[str, ...] = tuple(j[0] for j in JOINTS26)
 _J_BONE = np.array([BONE_NAMES.index(b) for _, b, _ in JOINTS26])
 _J_TAIL = np.array([end == "tail" for _, _, end in JOINTS26])
 

@@ -31,6 +31,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, MotionError
 from semvol_cli.io.bvh import BvhFile, NameMap, builtin_name_maps, read_bvh, read_name_map
+from semvol_cli.joints import JOINTS26
 
 __all__ = [
     "BONE_NAMES",
@@ -86,17 +87,6 @@ _PARENT = {b: p for b, p, _, _ in RIG_BONES}
 _NEXT = {b: c for b, _, c, _ in RIG_BONES}
 _LENGTH = {b: n for b, _, _, n in RIG_BONES}
 
-#: CONTRACT §4, in CSV order: (joint, bone, "head" or "tail")
-_JOINTS26: tuple[tuple[str, str, str], ...] = tuple(
-    (name, name, "head") if ":" not in name else (name.split(":")[0], name.split(":")[1], "tail")
-    for name in (
-        "Hips", "LowerBack", "Spine1", "Neck", "Head", "HeadEnd:Head", "LeftUpLeg", "LeftLeg",
-        "LeftFoot", "LeftToeBase", "LeftToeEnd:LeftToeBase", "RightUpLeg", "RightLeg", "RightFoot",
-        "RightToeBase", "RightToeEnd:RightToeBase", "LeftShoulder", "LeftArm", "LeftForeArm",
-        "LeftHand", "LeftHandEnd:LeftFingerBase", "RightShoulder", "RightArm", "RightForeArm",
-        "RightHand", "RightHandEnd:RightFingerBase",
-    )
-)  # fmt: skip
 
 #: BVH (Y up) -> world (Z up): (x, y, z) -> (x, -z, y); det = +1
 BVH_TO_WORLD = np.array([[1.0, 0.0, 0.0], [0.0, 0.0, -1.0], [0.0, 1.0, 0.0]])
@@ -465,8 +455,8 @@ class MotionClip:
         On the mocap skeleton: joints that the scheme places at one point coincide (cgspeed
         MotionBuilder: Hips = LowerBack, Spine1 = Neck = LeftShoulder = RightShoulder).
         """
-        cols = [self.bone_index(bone) for _, bone, _ in _JOINTS26]
-        is_tail = np.array([end == "tail" for _, _, end in _JOINTS26])
+        cols = [self.bone_index(bone) for _, bone, _ in JOINTS26]
+        is_tail = np.array([end == "tail" for _, _, end in JOINTS26])
         return np.where(is_tail[None, :, None], self.tails[:, cols], self.heads[:, cols])
 
 

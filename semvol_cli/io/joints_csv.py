@@ -1,0 +1,88 @@
+"""Joints CSV (CONTRACT §3): one row per frame, ``frame`` then x, y, z of the 26 joints in metres.
+
+A joint that could not be estimated is written as three empty fields and read back as NaN.
+"""
+
+from __future__ import annotations
+
+import csv
+import math
+import os
+from pathlib import Path
+
+import numpy as np
+
+from semvol_cli.errors import CaptureError, check_shape
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+
+__all__ = ["joints_header", "read_joints_csv", "write_joints_csv"]
+
+
+def joints_header() -> list[str]:
+    """The CONTRACT §3 header: ``frame, Hips_x, Hips_y, Hips_z, ...``."""
+    return ["frame"] + [f"{j}_{a}" for j in JOINT_NAMES for a in "xyz"]
+
+
+def write_joints_csv(path: Path, frames: np.ndarray, joints: np.ndarray, *, precision: int = 6) -> None:
+    """Write joints, atomically (temporary name, then rename).
+
+    Parameters
+    ----------
+    path : Path
+    frames : (T,) int array_like
+        Frame index of each row (from 0).
+    joints : (T, 26, 3) ndarray
+        World positions in metres; NaN where unknown.
+    precision : int
+        Decimals (6 = micrometres).
+    """
+    frames = np.asarray(frames)
+    joints = np.asarray(joints, dtype=np.float64)
+    check_shape("joints", joints, (len(frames), N_JOINTS, 3))
+    path = Path(path)
+    tmp = path.with_name(f".{path.name}.partial")
+    with open(tmp, "w", newline="") as fh:
+        w = csv.writer(fh)
+        w.writerow(joints_header())
+        for f, row in zip(frames, joints.reshape(len(frames), -1), strict=True):
+            w.writerow([int(f)] + ["" if math.isnan(v) else f"{v:.{precision}f}" for v in row])
+    os.replace(tmp, path)
+
+
+def read_joints_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
+    """Read a joints CSV.
+
+    Returns
+    -------
+    frames : (T,) int64 ndarray
+    joints : (T, 26, 3) float64 ndarray
+        NaN where a joint is missing.
+
+    Raises
+    ------
+    CaptureError
+        On a wrong header, a short row or a non-number, naming the file and line.
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise CaptureError(f"{path}: cannot read the joints CSV ({exc.strerror})") from None
+    want = joints_header()
+    if not rows or [c.strip() for c in rows[0]] != want:
+        raise CaptureError(f"{path}: header must be 'frame,Hips_x,Hips_y,Hips_z,...' with the 26 joints "
+                           "of CONTRACT §4 in order")
+    frames, values = [], []
+    for n, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        if len(row) != len(want):
+            raise CaptureError(f"{path}:{n}: {len(row)} fields, expected {len(want)}")
+        try:
+            frames.append(int(row[0]))
+            values.append([float(v) if v.strip() else math.nan for v in row[1:]])
+        except ValueError:
+            raise CaptureError(f"{path}:{n}: not a number; fields are a frame index and metres") from None
+    j = np.array(values, dtype=np.float64).reshape(-1, N_JOINTS, 3)
+    return np.array(frames, dtype=np.int64), j
