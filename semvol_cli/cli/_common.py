@@ -9,7 +9,8 @@ import functools
 import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
-from typing import Any, TypeVar
+from pathlib import Path
+from typing import Annotated, Any, TypeVar
 
 import typer
 from rich.console import Console
@@ -19,6 +20,13 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from semvol_cli.errors import ConfigError, SemvolError
 
 console = Console(stderr=True)
+
+#: options shared by several commands
+CaptureArg = Annotated[Path, typer.Argument(help="Capture folder (CONTRACT §1).")]
+CalibrationOpt = Annotated[
+    Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
+]
+OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="Replace the output if it exists.")]
 log = logging.getLogger("semvol")
 
 F = TypeVar("F", bound=Callable[..., Any])

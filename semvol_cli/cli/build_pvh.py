@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import handle_errors, parse_frames, parse_names, progress_bar
+from semvol_cli.cli._common import (
+    CalibrationOpt,
+    CaptureArg,
+    OverwriteOpt,
+    handle_errors,
+    parse_frames,
+    parse_names,
+    progress_bar,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -16,7 +24,7 @@ def register(app: typer.Typer) -> None:
 
 @handle_errors
 def build_pvh(
-    capture: Annotated[Path, typer.Argument(help="Capture folder (CONTRACT §1).")],
+    capture: CaptureArg,
     mattes: Annotated[Path, typer.Option("--mattes", "-m", help="Mattes store from `semvol mattes`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="PVH store to write (e.g. pvh.zarr).")],
     cams: Annotated[int | None, typer.Option("--cams", help="Use N neighbouring views around the ring.")] = None,
@@ -58,10 +66,8 @@ def build_pvh(
             help="Reuse the per-frame grids of another PVH store (e.g. the 8-view target of a 2-view input).",
         ),
     ] = None,
-    calibration: Annotated[
-        Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
-    ] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
+    calibration: CalibrationOpt = None,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """Build a probabilistic visual hull per frame, in a cube centred on the subject."""
     from semvol_cli.errors import ConfigError

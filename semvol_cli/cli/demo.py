@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import console, handle_errors, progress_bar
+from semvol_cli.cli._common import OverwriteOpt, console, handle_errors, progress_bar
 
 
 def register(app: typer.Typer) -> None:
@@ -28,7 +28,7 @@ def demo(
         "semvol-demo"
     ),
     cams: Annotated[int, typer.Option("--cams", help="Neighbouring views to build the PVH from.")] = 2,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """Run mattes -> build-pvh -> export-mesh on the bundled example capture."""
     from semvol_cli.imaging.mattes import MatteConfig
@@ -75,7 +75,7 @@ def demo(
 @handle_errors
 def example_capture(
     dest: Annotated[Path, typer.Argument(help="Folder to copy the bundled example capture into.")],
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace DEST if it exists.")] = False,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """Copy the bundled example capture out, to run the stages on it by hand."""
     import shutil

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import handle_errors, parse_frames, progress_bar
+from semvol_cli.cli._common import OverwriteOpt, handle_errors, parse_frames, progress_bar
 
 
 def register(app: typer.Typer) -> None:
@@ -26,7 +26,7 @@ def export_mesh(
     smooth: Annotated[int, typer.Option("--smooth", help="Taubin smoothing iterations (0 = none).")] = 0,
     decimate: Annotated[float, typer.Option("--decimate", help="Fraction of triangles to keep, in (0, 1].")] = 1.0,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] of the store's entries.")] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """Extract a surface per frame by marching cubes, in world metres (CONTRACT §5)."""
     from semvol_cli.io.stores import check_output_path, open_store

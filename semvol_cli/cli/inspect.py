@@ -2,12 +2,9 @@
 
 from __future__ import annotations
 
-from pathlib import Path
-from typing import Annotated
-
 import typer
 
-from semvol_cli.cli._common import console, handle_errors
+from semvol_cli.cli._common import CalibrationOpt, CaptureArg, console, handle_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -16,10 +13,8 @@ def register(app: typer.Typer) -> None:
 
 @handle_errors
 def inspect(
-    capture: Annotated[Path, typer.Argument(help="Capture folder (CONTRACT §1).")],
-    calibration: Annotated[
-        Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
-    ] = None,
+    capture: CaptureArg,
+    calibration: CalibrationOpt = None,
 ) -> None:
     """Print cameras, resolution, frames, fps and the baselines between cameras."""
     import numpy as np

@@ -7,7 +7,15 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import handle_errors, parse_frames, parse_names, progress_bar
+from semvol_cli.cli._common import (
+    CalibrationOpt,
+    CaptureArg,
+    OverwriteOpt,
+    handle_errors,
+    parse_frames,
+    parse_names,
+    progress_bar,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -16,7 +24,7 @@ def register(app: typer.Typer) -> None:
 
 @handle_errors
 def mattes(
-    capture: Annotated[Path, typer.Argument(help="Capture folder (CONTRACT §1).")],
+    capture: CaptureArg,
     output: Annotated[Path, typer.Option("--output", "-o", help="Mattes store to write (e.g. mattes.zarr).")],
     threshold: Annotated[float, typer.Option("--threshold", help="HSV distance at which occupancy is 0.5.")] = 0.15,
     softness: Annotated[float, typer.Option("--softness", help="Width of the soft ramp around the threshold.")] = 0.03,
@@ -35,10 +43,8 @@ def mattes(
     ] = 0,
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
-    calibration: Annotated[
-        Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
-    ] = None,
-    overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it exists.")] = False,
+    calibration: CalibrationOpt = None,
+    overwrite: OverwriteOpt = False,
 ) -> None:
     """Soft foreground occupancy per camera and frame, from clean-plate differences in HSV."""
     from semvol_cli.imaging.mattes import MatteConfig
