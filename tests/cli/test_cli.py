@@ -296,3 +296,21 @@ def test_bad_options(stores, capture, tmp_path):
     assert "cam_99" in msg
     msg = one_line_error(run("export-mesh", stores / "pvh.zarr", "-o", tmp_path / "m", "--frames", "5:9"))
     assert "--frames" in msg
+
+
+def test_frame_without_subject_is_flagged(stores, capture, tmp_path):
+    import zarr
+
+    m = tmp_path / "m.zarr"
+    shutil.copytree(stores / "mattes.zarr", m)
+    g = zarr.open_group(str(m), mode="r+")
+    g["matte"][1] = 0  # nobody in view at frame 1
+    r = run("build-pvh", capture, "--mattes", m, "--cams", "4", "-o", tmp_path / "p.zarr")
+    assert r.exit_code == 0, r.output
+    assert "frame 1" in " ".join(r.output.split())
+    p = zarr.open_group(str(tmp_path / "p.zarr"), mode="r")
+    assert list(p["present"][:]) == [True, False, True]
+    assert np.isnan(p["origin"][1]).all() and p["pvh"][1].max() == 0
+    r = run("export-mesh", tmp_path / "p.zarr", "-o", tmp_path / "meshes")
+    assert r.exit_code == 0, r.output
+    assert sorted(f.name for f in (tmp_path / "meshes").glob("*.obj")) == ["frame_000000.obj", "frame_000002.obj"]
