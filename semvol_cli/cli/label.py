@@ -1,0 +1,97 @@
+"""``semvol label``: capture folder (+ 2D detections, + mattes) -> semantic joint labels store."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from semvol_cli.cli._common import (
+    CalibrationOpt,
+    CaptureArg,
+    OverwriteOpt,
+    handle_errors,
+    parse_frames,
+    parse_names,
+    progress_bar,
+)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("label")(label)
+
+
+@handle_errors
+def label(
+    capture: CaptureArg,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Labels store to write (e.g. labels.zarr).")],
+    detector: Annotated[
+        str, typer.Option("--detector", help="Backend: 'keypoints' imports existing detections.")
+    ] = "keypoints",
+    keypoints: Annotated[
+        Path | None,
+        typer.Option(
+            "--keypoints",
+            help="Detections folder: one folder (per-frame JSON) or JSON file per camera "
+            "(default CAPTURE/pose, else CAPTURE/keypoints).",
+        ),
+    ] = None,
+    keypoint_format: Annotated[
+        str,
+        typer.Option(
+            "--keypoint-format",
+            help="auto|body25|body25b|coco18|coco17|halpe26|semvol26 (auto: from the keypoint count).",
+        ),
+    ] = "auto",
+    mattes: Annotated[
+        Path | None,
+        typer.Option("--mattes", "-m", help="Mattes store: labels only on the subject, who is chosen by it."),
+    ] = None,
+    beliefs: Annotated[bool, typer.Option("--beliefs", help="Also store the 26 belief maps (float16).")] = False,
+    belief_scale: Annotated[
+        float | None,
+        typer.Option("--belief-scale", help="Resolution of stored belief maps (default: longer side 256 px)."),
+    ] = None,
+    sigma: Annotated[
+        float, typer.Option("--sigma", help="Belief Gaussian sigma as a fraction of the person's size.")
+    ] = 0.03,
+    min_belief: Annotated[
+        float, typer.Option("--min-belief", help="Pixels with a lower best belief are background.")
+    ] = 0.05,
+    no_limbs: Annotated[
+        bool, typer.Option("--no-limbs", help="Point Gaussians only (no half-bone ridges).")
+    ] = False,
+    preview: Annotated[
+        Path | None, typer.Option("--preview", help="Write overlay PNGs here: <camera>/<frame>.png.")
+    ] = None,
+    views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
+    frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
+    calibration: CalibrationOpt = None,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Semantic 2D joint labels per camera and frame (Eq. 1), and the 26 keypoints."""
+    from semvol_cli.detectors import create_detector
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.detections import default_detections_dir
+    from semvol_cli.io.stores import check_output_path
+    from semvol_cli.stages.label import write_label_store
+
+    check_output_path(output, overwrite=overwrite)
+    sel = None
+    if frames is not None:
+        probe = load_capture(capture, calibration=calibration, frames=slice(0, None))
+        sel = parse_frames(frames, probe.frame_count)
+        probe.close()
+    options = {}
+    if detector == "keypoints":
+        options = {"keypoints_dir": keypoints or default_detections_dir(capture),
+                   "keypoint_format": keypoint_format}
+    backend = create_detector(detector, **options)
+    with load_capture(capture, calibration=calibration, frames=sel) as cap:
+        with progress_bar("label", len(cap.frames)) as advance:
+            write_label_store(
+                cap, mattes, output, backend=backend, beliefs=beliefs, belief_scale=belief_scale,
+                sigma_rel=sigma, min_belief=min_belief, limbs=not no_limbs, cameras=parse_names(views),
+                overwrite=overwrite, advance=advance, preview_dir=preview,
+            )

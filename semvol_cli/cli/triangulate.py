@@ -1,0 +1,66 @@
+"""``semvol triangulate``: labels store keypoints -> joints CSV (the triangulation baseline)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from semvol_cli.cli._common import (
+    CalibrationOpt,
+    CaptureArg,
+    OverwriteOpt,
+    handle_errors,
+    parse_frames,
+    parse_names,
+)
+
+
+def register(app: typer.Typer) -> None:
+    app.command("triangulate")(triangulate)
+
+
+@handle_errors
+def triangulate(
+    capture: CaptureArg,
+    labels: Annotated[Path, typer.Option("--labels", "-l", help="Labels store from `semvol label`.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Joints CSV to write (CONTRACT §3).")],
+    cams: Annotated[int | None, typer.Option("--cams", help="Use N neighbouring views around the ring.")] = None,
+    start_view: Annotated[
+        str | None,
+        typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera)."),
+    ] = None,
+    views: Annotated[str | None, typer.Option("--views", help="Use these views, by name: a,b,c.")] = None,
+    min_conf: Annotated[float, typer.Option("--min-conf", help="Ignore detections below this confidence.")] = 0.3,
+    threshold_px: Annotated[
+        float, typer.Option("--threshold-px", help="RANSAC inlier reprojection error (more than 2 views), px.")
+    ] = 15.0,
+    frames: Annotated[
+        str | None, typer.Option("--frames", help="START:STOP[:STEP] of the labels store's frames.")
+    ] = None,
+    calibration: CalibrationOpt = None,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Triangulate the labelled 2D joints (confidence-weighted DLT, RANSAC over >2 views)."""
+    from semvol_cli.errors import ConfigError
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.stores import check_output_path, open_store
+    from semvol_cli.stages.triangulate import summary_path, triangulate_label_store
+
+    check_output_path(output, overwrite=overwrite)
+    check_output_path(summary_path(output), overwrite=overwrite)
+    if views is not None and cams is not None:
+        raise ConfigError("give --cams N or --views a,b, not both")
+    g = open_store(labels, stage="labels")
+    with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
+        rig = cap.rig
+    if views is not None:
+        chosen = parse_names(views)
+    elif cams is not None:
+        chosen = list(rig.neighbours(cams, start_view).names)
+    else:
+        chosen = None
+    positions = parse_frames(frames, g["frame_index"].shape[0])
+    triangulate_label_store(rig, labels, output, views=chosen, min_conf=min_conf,
+                            threshold_px=threshold_px, positions=positions, overwrite=overwrite)

@@ -1,0 +1,213 @@
+"""The triangulation baseline: labels store keypoints + calibration -> joints CSV (CONTRACT §3).
+
+Each joint of each frame is triangulated from the views where its confidence is at least
+``min_conf``: confidence-weighted DLT from 2 views, and from more than 2 the RANSAC of
+:func:`~semvol_cli.geometry.triangulation.triangulate_ransac` (every pair of views proposes a
+point; the pair that most views agree with within ``threshold_px`` defines the inliers, which
+are refitted).  This is what Pose2Sim or anipose do with the same detections, without their
+temporal filtering; it is the reference that the volumetric network has to beat.
+
+Beside the CSV, ``<csv>.json`` holds the per-joint reprojection errors (pixels, over the views
+used) and how many frames and views each joint got.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import os
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.geometry.rig import Rig
+from semvol_cli.geometry.triangulation import (
+    reprojection_errors,
+    triangulate_dlt,
+    triangulate_ransac,
+)
+from semvol_cli.io.joints_csv import write_joints_csv
+from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+
+__all__ = ["TriangulationResult", "summary_path", "triangulate_keypoints", "triangulate_label_store"]
+
+log = logging.getLogger(__name__)
+
+#: frames triangulated together (memory: BLOCK x 26 x views x 8 floats per pair of views)
+BLOCK = 512
+
+
+@dataclass(frozen=True, kw_only=True)
+class TriangulationResult:
+    path: Path
+    summary_path: Path
+    frames: int
+    views: tuple[str, ...]
+    summary: dict[str, Any]
+
+
+def summary_path(csv_path: Path) -> Path:
+    """``joints.csv`` -> ``joints.csv.json``."""
+    csv_path = Path(csv_path)
+    return csv_path.with_name(csv_path.name + ".json")
+
+
+def triangulate_keypoints(rig: Rig, keypoints: np.ndarray, *, min_conf: float = 0.3,
+                          threshold_px: float = 15.0) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Triangulate the 26 joints of every frame from every camera of ``rig``.
+
+    Parameters
+    ----------
+    rig : Rig
+        ``C`` cameras, in the order of the keypoints' camera axis.
+    keypoints : (T, C, 26, 3) ndarray
+        ``x, y`` in pixels and confidence; NaN where missing.
+    min_conf : float
+        Views below this confidence are not used.
+    threshold_px : float
+        RANSAC inlier threshold (used with more than 2 views).
+
+    Returns
+    -------
+    joints : (T, 26, 3) ndarray
+        World positions in metres; NaN where fewer than 2 views agree.
+    errors : (T, C, 26) ndarray
+        Reprojection error of each view used, pixels; NaN for views not used.
+    used : (T, C, 26) bool ndarray
+        The views each joint was triangulated from.
+    """
+    kp = np.asarray(keypoints, dtype=np.float64)
+    cams = list(rig)
+    c = len(cams)
+    if kp.ndim != 4 or kp.shape[1:] != (c, N_JOINTS, 3):
+        raise ConfigError(f"keypoints: expected (T, {c}, {N_JOINTS}, 3), got {kp.shape}")
+    if c < 2:
+        raise ConfigError(f"triangulation needs at least 2 views, got {c}")
+    if not 0 <= min_conf <= 1:
+        raise ConfigError(f"--min-conf {min_conf}: a confidence in [0, 1]")
+    t_count = kp.shape[0]
+    joints = np.full((t_count, N_JOINTS, 3), np.nan)
+    errors = np.full((t_count, c, N_JOINTS), np.nan)
+    used = np.zeros((t_count, c, N_JOINTS), dtype=bool)
+    for t0 in range(0, t_count, BLOCK):
+        block = kp[t0:t0 + BLOCK]
+        n = block.shape[0] * N_JOINTS
+        pixels = block[..., :2].transpose(1, 0, 2, 3).reshape(c, n, 2)
+        conf = block[..., 2].transpose(1, 0, 2).reshape(c, n)
+        weights = np.where((conf >= min_conf) & (conf > 0) & np.isfinite(pixels).all(-1), conf, 0)
+        if c > 2:
+            pts, inliers = triangulate_ransac(cams, pixels, weights, threshold_px=threshold_px)
+        else:
+            pts = triangulate_dlt(cams, pixels, weights)
+            inliers = (weights > 0) & np.isfinite(pts).all(axis=1)[None, :]
+        err = np.where(inliers, reprojection_errors(cams, pts, pixels), np.nan)
+        m = block.shape[0]
+        joints[t0:t0 + m] = pts.reshape(m, N_JOINTS, 3)
+        errors[t0:t0 + m] = err.reshape(c, m, N_JOINTS).transpose(1, 0, 2)
+        used[t0:t0 + m] = inliers.reshape(c, m, N_JOINTS).transpose(1, 0, 2)
+    return joints, errors, used
+
+
+def _stats(values: np.ndarray) -> dict[str, float | None]:
+    v = values[np.isfinite(values)]
+    if v.size == 0:
+        return {"median_px": None, "p90_px": None, "mean_px": None}
+    return {"median_px": round(float(np.median(v)), 3), "p90_px": round(float(np.percentile(v, 90)), 3),
+            "mean_px": round(float(v.mean()), 3)}
+
+
+def _summary(joints: np.ndarray, errors: np.ndarray, used: np.ndarray) -> dict[str, Any]:
+    per_joint = {}
+    for j, name in enumerate(JOINT_NAMES):
+        ok = np.isfinite(joints[:, j]).all(axis=1)
+        views = used[:, :, j].sum(axis=1)
+        per_joint[name] = {"frames": int(ok.sum()),
+                           "views_mean": round(float(views[ok].mean()), 3) if ok.any() else None,
+                           **_stats(errors[:, :, j])}
+    ok = np.isfinite(joints).all(axis=-1)
+    return {"overall": {"joint_frames": int(ok.sum()), "of": int(ok.size), **_stats(errors)},
+            "per_joint": per_joint}
+
+
+def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequence[str] | None = None,
+                            min_conf: float = 0.3, threshold_px: float = 15.0,
+                            positions: Sequence[int] | None = None, overwrite: bool = False,
+                            ) -> TriangulationResult:
+    """Triangulate a labels store's keypoints and write a joints CSV and its summary.
+
+    Parameters
+    ----------
+    rig : Rig
+        The capture's calibration (cameras named as in the store, sized as the frames).
+    labels : Path
+        A ``labels`` store (``semvol label``).
+    out : Path
+        The joints CSV to write; the summary goes to :func:`summary_path`.
+    views : sequence of str, optional
+        Cameras to use (all of the store's by default); at least 2.
+    min_conf, threshold_px : float
+        See :func:`triangulate_keypoints`.
+    positions : sequence of int, optional
+        Entries ``t`` of the store to triangulate (all by default).
+    overwrite : bool
+
+    Raises
+    ------
+    StoreError
+        If the store lacks a view or was made on frames of another size.
+    """
+    out = Path(out)
+    check_output_path(out, overwrite=overwrite)
+    check_output_path(summary_path(out), overwrite=overwrite)
+    g = open_store(labels, stage="labels")
+    block = semvol_attrs(g)
+    stored = list(block["cameras"])
+    chosen = list(stored if views is None else views)
+    if len(chosen) < 2:
+        raise ConfigError(f"triangulation needs at least 2 views, got {', '.join(chosen) or 'none'}")
+    absent = [v for v in chosen if v not in stored]
+    if absent:
+        raise StoreError(f"{labels}: no labels for view(s) {', '.join(absent)} (it has "
+                         f"{', '.join(stored)}); label them with `semvol label`")
+    sub = rig.subset(chosen)
+    sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
+    for cam in sub:
+        if sizes[cam.name] != cam.size:
+            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} "
+                             f"frames but the calibration fits {cam.size}; label this capture again")
+    cols = [stored.index(v) for v in chosen]
+    t_all = g["frame_index"].shape[0]
+    pos = list(range(t_all)) if positions is None else list(positions)
+    kp = np.asarray(g["keypoints"][:], dtype=np.float64)[pos][:, cols]
+    frame_index = np.asarray(g["frame_index"][:])[pos]
+    joints, errors, used = triangulate_keypoints(sub, kp, min_conf=min_conf,
+                                                 threshold_px=threshold_px)
+    summary = {
+        "labels": str(labels), "views": chosen, "min_conf": min_conf,
+        "threshold_px": threshold_px, "method": "ransac" if len(chosen) > 2 else "dlt",
+        "frames": len(pos), "detector": block.get("detector", {}).get("name"),
+        **_summary(joints, errors, used),
+    }
+    write_joints_csv(out, frame_index, joints)
+    spath = summary_path(out)
+    tmp = spath.with_name(f".{spath.name}.partial")
+    tmp.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
+    os.replace(tmp, spath)
+    _log_summary(summary)
+    return TriangulationResult(path=out, summary_path=spath, frames=len(pos), views=tuple(chosen),
+                               summary=summary)
+
+
+def _log_summary(summary: dict[str, Any]) -> None:
+    o = summary["overall"]
+    log.info("triangulated %d of %d joint-frames from %s (%s); reprojection median %s px, "
+             "90th percentile %s px", o["joint_frames"], o["of"], ", ".join(summary["views"]),
+             summary["method"], o["median_px"], o["p90_px"])
+    medians = ", ".join(f"{name} {s['median_px']}" for name, s in summary["per_joint"].items()
+                        if s["median_px"] is not None)
+    log.info("median reprojection per joint (px): %s", medians or "none")
