@@ -11,7 +11,7 @@ from typing import Annotated
 import typer
 
 from semvol_cli import __version__
-from semvol_cli.cli import build_pvh, demo, export_mesh, inspect, label, mattes, triangulate
+from semvol_cli.cli import build_pvh, demo, export_mesh, inspect, label, mattes, synth, triangulate
 
 app = typer.Typer(
     name="semvol",
@@ -37,7 +37,7 @@ def _root(
     """semvol: capture folder -> mattes -> probabilistic visual hull -> meshes and joints."""
 
 
-for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate):
+for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth):
     module.register(app)
 
 

@@ -82,7 +82,9 @@ class CaptureMeta:
     @classmethod
     def from_dict(cls, data: Mapping[str, Any], *, source: str = CAPTURE_TOML) -> CaptureMeta:
         """Validate a parsed ``capture.toml``; unknown keys are logged and ignored."""
-        unknown = sorted(set(data) - {"fps", "up_axis", "subject", "sequence", "notes"})
+        # [synth] records how a synthetic capture was made (semvol synth); other tools may add
+        # tables of their own, which are kept out of the way with a warning
+        unknown = sorted(set(data) - {"fps", "up_axis", "subject", "sequence", "notes", "synth"})
         if unknown:
             logger.warning("%s: ignoring unknown key(s) %s", source, ", ".join(unknown))
         fps = data.get("fps")

@@ -8,6 +8,7 @@ World frame as in CONTRACT §2: metres, right-handed, Z up, floor at z = 0.  Cam
 from __future__ import annotations
 
 from collections.abc import Sequence
+from typing import Any
 
 import numpy as np
 
@@ -15,7 +16,19 @@ from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 
-__all__ = ["look_at_rotation", "ring_rig", "default_focal_px"]
+__all__ = [
+    "RIG_KINDS",
+    "default_focal_px",
+    "focal_from_fov",
+    "h36m_rig",
+    "look_at_rotation",
+    "random_distortion",
+    "ring_rig",
+    "totalcapture_rig",
+]
+
+#: the built-in studio layouts of :func:`totalcapture_rig` and :func:`h36m_rig`
+RIG_KINDS = ("ring8", "h36m4")
 
 #: height of the person that :func:`default_focal_px` frames, in metres
 _FRAMED_HEIGHT_M = 1.8
@@ -159,3 +172,186 @@ def ring_rig(
             )
         )
     return Rig(cameras=tuple(cameras), source="<ring_rig>")
+
+
+# ------------------------------------------------------------------------------------ studios
+def focal_from_fov(width: int, fov_deg: float) -> float:
+    """Focal length in pixels of a pinhole camera ``width`` pixels wide with horizontal FOV ``fov_deg``.
+
+    ``f = (width / 2) / tan(fov / 2)``; e.g. 502 px for 65 degrees at 640 px.
+    """
+    if not 1.0 <= fov_deg <= 170.0:
+        raise ConfigError(f"horizontal field of view {fov_deg} deg is outside 1-170 deg")
+    return 0.5 * width / np.tan(np.deg2rad(fov_deg) / 2.0)
+
+
+def random_distortion(rng: np.random.Generator) -> np.ndarray:
+    """Mild radial-tangential lens distortion of a studio camera (OpenCV ``k1, k2, p1, p2, k3``).
+
+    ``k1`` in [-0.15, -0.03] (barrel: up to about 7 % at the corners of a 65-degree lens),
+    ``k2`` in ``[k1**2 / 2, k1**2 / 2 + 0.03]``, ``p1, p2`` in +-0.001, ``k3 = 0``.  With
+    ``k2 > 0.45 k1**2`` the radial map ``r (1 + k1 r^2 + k2 r^4)`` increases for every ``r``, so a
+    point far outside the field of view never folds back into the image (which would make the
+    rasterizer draw phantom triangles).
+    """
+    k1 = rng.uniform(-0.15, -0.03)
+    k2 = 0.5 * k1 * k1 + rng.uniform(0.0, 0.03)
+    return np.array([k1, k2, rng.uniform(-1e-3, 1e-3), rng.uniform(-1e-3, 1e-3), 0.0])
+
+
+def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
+    if isinstance(rng, np.random.Generator):
+        return rng
+    if rng is not None and (not isinstance(rng, (int, np.integer)) or rng < 0):
+        raise ConfigError(f"rig seed must be a non-negative integer or a numpy Generator, got {rng!r}")
+    return np.random.default_rng(rng)
+
+
+def _size(size: Sequence[int], where: str) -> tuple[int, int]:
+    try:
+        w, h = (int(size[0]), int(size[1]))
+    except (TypeError, ValueError, IndexError):
+        raise ConfigError(f"{where}: size must be (width, height) in pixels, got {size!r}") from None
+    if not (16 <= w <= 8192 and 16 <= h <= 8192):
+        raise ConfigError(f"{where}: size {w}x{h} is outside 16-8192 pixels per side")
+    return w, h
+
+
+def _studio_camera(name: str, center: np.ndarray, target: np.ndarray, size: tuple[int, int],
+                   fov_deg: float, rng: np.random.Generator, distortion: Any) -> Camera:
+    w, h = size
+    f = focal_from_fov(w, fov_deg)
+    aspect = 1.0 + rng.uniform(-2e-3, 2e-3)  # pixels are nearly, not exactly, square
+    cx = (w - 1) / 2.0 + rng.uniform(-0.01, 0.01) * w
+    cy = (h - 1) / 2.0 + rng.uniform(-0.01, 0.01) * h
+    k = np.array([[f, 0.0, cx], [0.0, f * aspect, cy], [0.0, 0.0, 1.0]])
+    if distortion is True:
+        dist = random_distortion(rng)
+    elif distortion is False or distortion is None:
+        dist = np.zeros(5)
+    else:
+        dist = np.asarray(distortion, dtype=np.float64).reshape(-1)
+    r = look_at_rotation(center, target)
+    return Camera(name=name, size=size, matrix=k, distortions=dist, rotation=r,
+                  translation=-r @ center)
+
+
+def totalcapture_rig(
+    rng: np.random.Generator | int | None = 0,
+    size: Sequence[int] = (640, 360),
+    *,
+    n: int = 8,
+    distortion: bool | Sequence[float] = True,
+    radius: tuple[float, float] = (3.0, 5.0),
+    height: tuple[float, float] = (1.5, 2.5),
+    fov_deg: tuple[float, float] = (60.0, 70.0),
+    look_at: Sequence[float] = (0.0, 0.0, 1.0),
+) -> Rig:
+    """A TotalCapture-like studio: ``n`` cameras on a rough ring, all looking in.
+
+    TotalCapture (Trumble et al. 2017) has 8 HD cameras around a 4 x 6 m capture area, about
+    2 m up.  Here camera ``i`` sits at azimuth ``360 i / n`` degrees from +x plus a random offset
+    of the whole ring and +-8 degrees of jitter, at a horizontal distance drawn in ``radius`` from
+    the vertical axis through ``look_at``, at a height drawn in ``height``; it looks at
+    ``look_at`` moved by up to 0.15 m horizontally and 0.1 m vertically.  The focal length gives
+    a horizontal field of view drawn in ``fov_deg`` (60-70 degrees: ``f`` = 457-554 px at
+    640 px), pixels are square to 0.2 %, and the principal point is within 1 % of the image
+    centre.  With ``distortion=True`` each camera draws its own mild lens distortion
+    (:func:`random_distortion`).
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or int or None
+        The only source of randomness (a seed is turned into a generator); the same seed gives the
+        same rig.
+    size : (int, int)
+        Image width and height in pixels.
+    n : int
+        Number of cameras.
+    distortion : bool or sequence of float
+        True: random mild distortion per camera; False: none; a sequence: these OpenCV
+        coefficients for every camera.
+    radius, height, fov_deg : (float, float)
+        Ranges of the horizontal distance (m), height above the floor (m) and horizontal field of
+        view (degrees).
+    look_at : (3,) sequence of float
+        Centre of the capture area in world metres (Z up).
+
+    Returns
+    -------
+    Rig
+        Cameras ``cam_01`` ... counter-clockwise seen from above.
+    """
+    g = _rng(rng)
+    if not 1 <= n <= 64:
+        raise ConfigError(f"totalcapture_rig: n must lie in 1-64 cameras, got {n}")
+    if not 0 < radius[0] <= radius[1] or not 0 < height[0] <= height[1]:
+        raise ConfigError(f"totalcapture_rig: radius {radius} and height {height} must be positive ranges")
+    wh = _size(size, "totalcapture_rig")
+    centre = np.asarray(look_at, dtype=np.float64).reshape(3)
+    offset = g.uniform(0.0, 2.0 * np.pi)
+    cameras = []
+    for i in range(n):
+        az = offset + 2.0 * np.pi * i / n + np.deg2rad(g.uniform(-8.0, 8.0))
+        rad, z = g.uniform(*radius), g.uniform(*height)
+        center = np.array([centre[0] + rad * np.cos(az), centre[1] + rad * np.sin(az), z])
+        target = centre + np.array([g.uniform(-0.15, 0.15), g.uniform(-0.15, 0.15),
+                                    g.uniform(-0.1, 0.1)])
+        cameras.append(_studio_camera(f"cam_{i + 1:02d}", center, target, wh,
+                                      g.uniform(*fov_deg), g, distortion))
+    return Rig(cameras=tuple(cameras), source="<totalcapture_rig>")
+
+
+def h36m_rig(
+    rng: np.random.Generator | int | None = 0,
+    size: Sequence[int] = (640, 360),
+    *,
+    distortion: bool | Sequence[float] = True,
+    room_m: float = 6.0,
+    height: tuple[float, float] = (1.5, 1.8),
+    fov_deg: tuple[float, float] = (50.0, 58.0),
+    look_at: Sequence[float] = (0.0, 0.0, 1.0),
+) -> Rig:
+    """A Human3.6M-like studio: 4 cameras in the corners of a square room, looking at its centre.
+
+    Human3.6M (Ionescu et al. 2014) has 4 cameras near the corners of a room of about 6 x 6 m,
+    1.5-1.8 m up, with narrower lenses than TotalCapture (about 50 degrees horizontally at its
+    1000 px width).  Here camera ``i`` sits in corner ``i`` (counter-clockwise from +x +y), 0.2-0.4
+    m in from both walls of a ``room_m`` square centred on ``look_at``, at a height drawn in
+    ``height``, looking at ``look_at`` moved by up to 0.15 m; field of view in ``fov_deg``;
+    distortion, aspect and principal point as in :func:`totalcapture_rig`.
+
+    Parameters
+    ----------
+    rng : numpy.random.Generator or int or None
+        Source of randomness (or its seed).
+    size : (int, int)
+        Image width and height in pixels.
+    distortion : bool or sequence of float
+        As for :func:`totalcapture_rig`.
+    room_m : float
+        Side of the square room in metres.
+    height, fov_deg : (float, float)
+        Ranges of the camera height (m) and horizontal field of view (degrees).
+    look_at : (3,) sequence of float
+        Centre of the room at the height the cameras aim at, world metres.
+
+    Returns
+    -------
+    Rig
+        Cameras ``cam_01`` ... ``cam_04``.
+    """
+    g = _rng(rng)
+    if not 2.0 <= room_m <= 13.0:
+        raise ConfigError(f"h36m_rig: room_m {room_m} m is outside 2-13 m")
+    wh = _size(size, "h36m_rig")
+    centre = np.asarray(look_at, dtype=np.float64).reshape(3)
+    cameras = []
+    for i, (sx, sy) in enumerate(((1, 1), (-1, 1), (-1, -1), (1, -1))):
+        inset = g.uniform(0.2, 0.4, 2)
+        center = np.array([centre[0] + sx * (room_m / 2 - inset[0]),
+                           centre[1] + sy * (room_m / 2 - inset[1]), g.uniform(*height)])
+        target = centre + np.array([g.uniform(-0.15, 0.15), g.uniform(-0.15, 0.15), 0.0])
+        cameras.append(_studio_camera(f"cam_{i + 1:02d}", center, target, wh,
+                                      g.uniform(*fov_deg), g, distortion))
+    return Rig(cameras=tuple(cameras), source="<h36m_rig>")

@@ -164,7 +164,7 @@ def test_export_mesh(stores, tmp_path, fmt):
 def test_demo_and_example_capture(tmp_path):
     r = run("demo", "-o", tmp_path / "demo")
     assert r.exit_code == 0, r.output
-    assert len(list((tmp_path / "demo" / "meshes_2cams").glob("*.obj"))) == 12
+    assert len(list((tmp_path / "demo" / "meshes_2cams").glob("*.obj"))) == 30
     r = run("example-capture", tmp_path / "ex")
     assert r.exit_code == 0 and (tmp_path / "ex" / "calibration.toml").exists()
 

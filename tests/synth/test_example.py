@@ -19,7 +19,6 @@ from semvol_cli.synth.rigs import ring_rig
 
 cv2 = pytest.importorskip("cv2")
 
-BUNDLED = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
 SIZE = (64, 36)
 
 
@@ -114,10 +113,5 @@ def test_read_occupancy_params_names_the_problem(tmp_path):
         read_occupancy_params(bad)
 
 
-@pytest.mark.skipif(not BUNDLED.is_dir(), reason="the bundled example capture is not generated")
-def test_bundled_example_capture():
-    names = [f"cam_{i:02d}" for i in range(1, 9)]
-    _check_layout(BUNDLED, names, 12, (320, 180))
-    total = sum(p.stat().st_size for p in BUNDLED.rglob("*") if p.is_file())
-    assert total < 2.5e6
-    assert len(read_occupancy_params(BUNDLED)) == 12
+# The bundled example capture is a `semvol synth` capture now (examples/make_example_capture.py);
+# tests/cli/test_synth_cli.py::test_bundled_example_capture_is_synthetic checks it.
