@@ -12,6 +12,11 @@ on the same mattes and moving per-frame grids, checks that both agree, and print
 voxel-projections/s (voxels x cameras x frames / s: the effective rate, as semvol skips voxels
 that an earlier view has already carved), the speed ratio and the process's peak memory.
 
+Then it times what ``semvol build-pvh --semantic`` adds (:class:`~semvol_cli.volume.semantic.
+SemanticPVHBuilder`, real use: occupancy + 10 part channels, or + the dual label channel), from
+label images that cut the same mattes into horizontal bands of ten joints: the per-view planes
+(label smoothing) and the build, against the occupancy alone.
+
 Run: ``python benchmarks/bench_pvh.py [--frames 20] [--resolution 64]``
 """
 
@@ -121,6 +126,7 @@ def main() -> None:
     ap.add_argument("--frames", type=int, default=20)
     ap.add_argument("--resolution", type=int, default=64)
     ap.add_argument("--rounds", type=int, default=3)
+    ap.add_argument("--no-semantic", action="store_true", help="skip the semantic-channel table")
     args = ap.parse_args()
     torch.set_num_threads(2)
     cams8 = ring(8)
@@ -157,7 +163,52 @@ def main() -> None:
             print(f"{n:>4} {ch:>3} | {1 / t_fast:>10.1f} {nvox * n / t_fast / 1e6:>8.1f} | "
                   f"{1 / t_ref:>8.1f} {nvox * n / t_ref / 1e6:>8.1f} | {t_ref / t_fast:>7.1f}x | "
                   f"{diff.max():>10.4f} {np.percentile(diff, 99.9):>8.5f}")
+    if not args.no_semantic:
+        semantic_table(cams8, grids, args.rounds)
     print(f"peak RSS of this process: {peak_rss_mib():.0f} MiB")
+
+
+def band_labels(matte: np.ndarray) -> np.ndarray:
+    """Labels of ten joints (one per group) in horizontal bands over the matte's foreground."""
+    from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES
+
+    codes = np.array([JOINT_NAMES.index(js[0]) + 1 for _, js in JOINT_GROUPS], np.uint8)
+    rows = np.flatnonzero((matte >= 128).any(axis=1))
+    band = np.clip((np.arange(matte.shape[0]) - rows[0]) * len(codes) // max(np.ptp(rows), 1), 0, len(codes) - 1)
+    return np.where(matte >= 128, codes[band][:, None], 0).astype(np.uint8)
+
+
+def semantic_table(cams8, grids, rounds: int) -> None:
+    from semvol_cli.volume.semantic import SemanticConfig, SemanticPVHBuilder
+
+    print("\nsemantic channels (SemanticPVHBuilder; planes = per-view label smoothing, ms per frame)")
+    print(f"{'cams':>4} {'form':>6} {'combine':>8} {'ch':>3} | {'planes ms':>9} {'build ms':>9} {'fps':>6} | "
+          f"{'occupancy-only fps':>18}")
+    for n in (2, 4, 8):
+        cams = cams8[:n]
+        mattes = mattes_for(cams, 1)
+        labels = [band_labels(m) for m in mattes]
+        occ_only = SemanticPVHBuilder(cams)
+        t_occ = np.inf
+        for _ in range(rounds):
+            t0 = time.perf_counter()
+            for g in grids:
+                occ_only.build(g, mattes)
+            t_occ = min(t_occ, time.perf_counter() - t0)
+        for form, combine in (("parts", "mean"), ("parts", "product"), ("dual", "mean")):
+            b = SemanticPVHBuilder(cams, semantic=SemanticConfig(form=form, combine=combine))
+            best_p, best_b = np.inf, np.inf
+            for _ in range(rounds):
+                t0 = time.perf_counter()
+                planes = [b.planes(g, mattes, labels) for g in grids]
+                t1 = time.perf_counter()
+                for g, pl in zip(grids, planes, strict=True):
+                    b.build_from_planes(g, mattes, pl)
+                t2 = time.perf_counter()
+                best_p, best_b = min(best_p, t1 - t0), min(best_b, t2 - t1)
+            k = len(grids)
+            print(f"{n:>4} {form:>6} {combine:>8} {len(b.channel_names):>3} | {best_p / k * 1e3:>9.1f} "
+                  f"{best_b / k * 1e3:>9.1f} {k / (best_p + best_b):>6.1f} | {k / t_occ:>18.1f}")
 
 
 if __name__ == "__main__":

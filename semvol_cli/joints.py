@@ -5,7 +5,7 @@ A joint named after a bone is that bone's head; an ``...End`` joint is the tail 
 
 from __future__ import annotations
 
-__all__ = ["JOINTS26", "JOINT_NAMES", "N_JOINTS"]
+__all__ = ["JOINTS26", "JOINT_GROUPS", "JOINT_NAMES", "N_JOINTS"]
 
 #: (joint, rig bone, "head" or "tail"), in CSV order
 JOINTS26: tuple[tuple[str, str, str], ...] = (
@@ -25,3 +25,23 @@ JOINTS26: tuple[tuple[str, str, str], ...] = (
 
 JOINT_NAMES: tuple[str, ...] = tuple(j[0] for j in JOINTS26)
 N_JOINTS = len(JOINTS26)
+
+#: Body parts of the semantic PVH (``semvol build-pvh --semantic parts``): (name, joints), a
+#: partition of the 26 joints. A joint's label covers the half of each bone at it nearest to it
+#: (docs/labels.md), so a group covers its joints' half-bones: ``left_upper_arm`` runs from the
+#: middle of the clavicle to the middle of the forearm, ``left_forearm_hand`` from there to the
+#: fingertips, ``left_thigh`` from the middle of the pelvis bone to the middle of the shin,
+#: ``left_shin_foot`` from there to the toes; ``head`` is the skull and the upper half of the
+#: neck; ``torso`` the rest (pelvis, spine, lower neck, clavicles).
+JOINT_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
+    ("head", ("Head", "HeadEnd")),
+    ("torso", ("Hips", "LowerBack", "Spine1", "Neck", "LeftShoulder", "RightShoulder")),
+    ("left_upper_arm", ("LeftArm", "LeftForeArm")),
+    ("left_forearm_hand", ("LeftHand", "LeftHandEnd")),
+    ("right_upper_arm", ("RightArm", "RightForeArm")),
+    ("right_forearm_hand", ("RightHand", "RightHandEnd")),
+    ("left_thigh", ("LeftUpLeg", "LeftLeg")),
+    ("left_shin_foot", ("LeftFoot", "LeftToeBase", "LeftToeEnd")),
+    ("right_thigh", ("RightUpLeg", "RightLeg")),
+    ("right_shin_foot", ("RightFoot", "RightToeBase", "RightToeEnd")),
+)

@@ -11,7 +11,19 @@ from typing import Annotated
 import typer
 
 from semvol_cli import __version__
-from semvol_cli.cli import build_pvh, demo, export_mesh, inspect, label, mattes, synth, triangulate
+from semvol_cli.cli import (
+    build_pvh,
+    demo,
+    export_joints,
+    export_mesh,
+    infer,
+    inspect,
+    label,
+    mattes,
+    synth,
+    train,
+    triangulate,
+)
 
 app = typer.Typer(
     name="semvol",
@@ -37,7 +49,8 @@ def _root(
     """semvol: capture folder -> mattes -> probabilistic visual hull -> meshes and joints."""
 
 
-for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth):
+for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train, infer,
+               export_joints):
     module.register(app)
 
 

@@ -1,4 +1,4 @@
-"""``semvol build-pvh``: mattes -> multi-channel probabilistic visual hull store."""
+"""``semvol build-pvh``: mattes (+ joint labels) -> multi-channel probabilistic visual hull store."""
 
 from __future__ import annotations
 
@@ -66,6 +66,26 @@ def build_pvh(
             help="Reuse the per-frame grids of another PVH store (e.g. the 8-view target of a 2-view input).",
         ),
     ] = None,
+    labels: Annotated[
+        Path | None,
+        typer.Option("--labels", "-l", help="Labels store from `semvol label` (for --semantic dual|parts)."),
+    ] = None,
+    semantic: Annotated[
+        str | None,
+        typer.Option(
+            "--semantic",
+            help="Semantic channels after occupancy: 'none', 'dual' (the paper's one joint-label channel) "
+            "or 'parts' (one channel per body part). Default: none.",
+        ),
+    ] = None,
+    semantic_combine: Annotated[
+        str | None,
+        typer.Option(
+            "--semantic-combine",
+            help="How views combine the semantic channels: 'mean' (occupancy x the views' average; dual: "
+            "majority vote) or 'product' (every view must agree). Default: mean.",
+        ),
+    ] = None,
     calibration: CalibrationOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -77,12 +97,35 @@ def build_pvh(
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.locate import SearchBox
     from semvol_cli.volume.pvh import Combine, Outside, PVHConfig
+    from semvol_cli.volume.semantic import (
+        DEFAULT_SEMANTIC,
+        DEFAULT_SEMANTIC_COMBINE,
+        SemanticCombine,
+        SemanticConfig,
+        SemanticForm,
+    )
 
     check_output_path(output, overwrite=overwrite)
     try:
         pvh_cfg = PVHConfig(combine=Combine(combine), outside=Outside(outside))
     except ValueError as exc:
         raise ConfigError(f"{exc}; --combine takes product|paper, --outside empty|ignore") from None
+    choices = {"--semantic": (semantic, SemanticForm, DEFAULT_SEMANTIC),
+               "--semantic-combine": (semantic_combine, SemanticCombine, DEFAULT_SEMANTIC_COMBINE)}
+    picked = {}
+    for flag, (value, kind, default) in choices.items():
+        try:
+            picked[flag] = kind(value or default)
+        except ValueError:
+            raise ConfigError(f"{flag} {value!r}: choose {'|'.join(k.value for k in kind)}") from None
+    sem_cfg = SemanticConfig(form=picked["--semantic"], combine=picked["--semantic-combine"])
+    if sem_cfg.form is SemanticForm.NONE:
+        if labels is not None:
+            raise ConfigError(f"--labels {labels} needs --semantic parts or --semantic dual (the default is none)")
+        if semantic_combine is not None:
+            raise ConfigError("--semantic-combine applies to the semantic channels; add --semantic parts or dual")
+    elif labels is None:
+        raise ConfigError(f"--semantic {sem_cfg.form.value} needs --labels labels.zarr (from `semvol label`)")
     grid_cfg = GridConfig(size_m=size, resolution=resolution)
     m = open_store(mattes, stage="mattes")
     with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
@@ -112,4 +155,6 @@ def build_pvh(
             overwrite=overwrite,
             advance=advance,
             capture_path=str(capture),
+            labels_path=labels,
+            semantic=sem_cfg,
         )

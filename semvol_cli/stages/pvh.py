@@ -8,7 +8,10 @@ Store layout (format 1)::
       present      (t,) bool       False where no subject was found (the volume is then zeros)
       frame_index  (t,) int64      frame of the take each t comes from
       attrs["semvol"]: stage "pvh", channel_names, cameras, voxel_size_m, grid_shape,
-                       grid_size_m, axes, pvh config, search box, sources
+                       grid_size_m, axes, pvh config, semantic config, search box, sources
+
+Channels: ``occupancy``, then the semantic channels of ``--semantic`` (``label`` for the dual
+form, ``part:<group>`` per joint group for the parts form; docs/pvh.md).
 """
 
 from __future__ import annotations
@@ -20,12 +23,13 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, StoreError
+from semvol_cli.errors import CaptureError, ConfigError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.io.stores import create_store, open_store, semvol_attrs
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
-from semvol_cli.volume.pvh import PVHBuilder, PVHConfig
+from semvol_cli.volume.pvh import PVHConfig
+from semvol_cli.volume.semantic import SemanticConfig, SemanticForm, SemanticPVHBuilder
 
 __all__ = ["PVHStageResult", "build_pvh_store", "read_grid", "AXES_NOTE"]
 
@@ -36,6 +40,8 @@ AXES_NOTE = ("volume axes (z, y, x); voxel [k, j, i] centre = origin + voxel_siz
 
 #: frames processed and written together (bounded memory: BLOCK x channels x grid floats)
 BLOCK = 8
+#: ... and at most this many bytes of volumes per block (many channels, fine grids)
+BLOCK_BYTES = 1 << 27
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -53,6 +59,54 @@ def read_grid(group, t: int) -> VoxelGrid:
                      shape=tuple(block["grid_shape"]))
 
 
+def _format_frames(frames: Sequence[int]) -> str:
+    text = ", ".join(str(f) for f in frames[:5])
+    return text + (f" and {len(frames) - 5} more" if len(frames) > 5 else "")
+
+
+class _Labels:
+    """The label images of the selected views and frames, from a ``labels`` store."""
+
+    def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int]) -> None:
+        self.group = open_store(path, stage="labels")
+        block = semvol_attrs(self.group)
+        names = list(block.get("cameras", []))
+        missing = [c.name for c in cameras if c.name not in names]
+        if missing:
+            raise StoreError(f"{path} has no labels for camera(s) {', '.join(missing)} (it has "
+                             f"{', '.join(names)}); run `semvol label` on this capture with those cameras")
+        sizes = {n: tuple(sz) for n, sz in zip(names, block.get("image_sizes", []), strict=False)}
+        for cam in cameras:
+            if sizes.get(cam.name) != tuple(cam.size):
+                w, h = sizes.get(cam.name, ("?", "?"))
+                raise StoreError(f"{path}: labels of {cam.name!r} are {w}x{h} but the calibration says "
+                                 f"{cam.width}x{cam.height}; label this capture's frames")
+        index = {int(f): t for t, f in enumerate(self.group["frame_index"][:])}
+        absent = [int(f) for f in frames if int(f) not in index]
+        if absent:
+            raise StoreError(f"{path} has no labels for frame(s) {_format_frames(absent)} of the mattes; "
+                             "run `semvol label` with the same --frames, or restrict --frames")
+        self.path = path
+        self.index = index
+        self.cols = [names.index(c.name) for c in cameras]
+        self.array = self.group["labels"]
+
+    def read(self, frames: Sequence[int]) -> list[np.ndarray]:
+        """Per camera, ``(len(frames), H, W)`` uint8 labels (padded to the store's largest frame)."""
+        return _read_block(self.array, [self.index[int(f)] for f in frames], self.cols)
+
+
+def _read_block(arr, positions: Sequence[int], cols: Sequence[int]) -> list[np.ndarray]:
+    """One read per camera of ``arr[positions, col]`` (zarr decodes the chunks concurrently);
+    basic slicing where the positions are evenly spaced, as zarr's integer-array selection is an
+    order of magnitude slower."""
+    steps = np.diff(positions)
+    if len(positions) == 1 or (steps > 0).all() and (steps == steps[0]).all():
+        sl = slice(positions[0], positions[-1] + 1, int(steps[0]) if len(steps) else 1)
+        return [np.asarray(arr[sl, c]) for c in cols]
+    return [np.stack([np.asarray(arr[p, c]) for p in positions]) for c in cols]
+
+
 def build_pvh_store(
     rig: Rig,
     mattes_path: Path,
@@ -67,6 +121,8 @@ def build_pvh_store(
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
     capture_path: str = "",
+    labels_path: Path | None = None,
+    semantic: SemanticConfig | None = None,
 ) -> PVHStageResult:
     """Build the PVH of the selected views for the selected frames and write a store.
 
@@ -89,7 +145,18 @@ def build_pvh_store(
     grid_like : Path, optional
         Another PVH store whose per-frame grids are reused (e.g. an 8-view target for a 2-view
         input), instead of locating the subject from these views.
+    labels_path : Path, optional
+        A ``labels`` store (`semvol label`) of the same capture covering the cameras and frames;
+        needed by the semantic forms.
+    semantic : SemanticConfig, optional
+        Semantic channels (none by default).
     """
+    semantic = semantic or SemanticConfig()
+    if semantic.form is not SemanticForm.NONE and labels_path is None:
+        raise ConfigError(f"--semantic {semantic.form.value} needs --labels labels.zarr (from `semvol label`)")
+    if semantic.form is SemanticForm.NONE and labels_path is not None:
+        raise ConfigError(f"--labels {labels_path} is used only by the semantic channels; "
+                          "add --semantic parts or --semantic dual")
     mattes = open_store(mattes_path, stage="mattes")
     mblock = semvol_attrs(mattes)
     m_cams = list(mblock["cameras"])
@@ -130,18 +197,23 @@ def build_pvh_store(
                 raise StoreError(f"{grid_like} has no frame {f}; build it for the same --frames")
             like_origin[f] = lorig[lf[f]] if lpres[lf[f]] else None
 
-    builder = PVHBuilder(list(sel), pvh_config)
+    labels = None
+    if semantic.form is not SemanticForm.NONE:
+        labels = _Labels(Path(labels_path), list(sel), [int(m_frames[p]) for p in positions])
+    builder = SemanticPVHBuilder(list(sel), pvh_config, semantic)
+    nch = len(builder.channel_names)
     box = search_box or SearchBox.around_rig(rig)
     locator = SubjectLocator(list(sel), box, config=pvh_config) if like_origin is None else None
     res = grid_config.resolution
     attrs = {
-        "channel_names": ["occupancy"],
+        "channel_names": builder.channel_names,
         "cameras": list(views),
         "voxel_size_m": grid_config.voxel_size,
         "grid_size_m": grid_config.size_m,
         "grid_shape": list(grid_config.shape),
         "axes": AXES_NOTE,
         "pvh": pvh_config.to_dict(),
+        "semantic": semantic.to_dict() | {"labels": str(labels_path) if labels_path else None},
         "grid": grid_config.to_dict(),
         "search_box_m": box.to_list(),
         "centre": "grid_like" if grid_like else "coarse-hull centroid",
@@ -152,7 +224,7 @@ def build_pvh_store(
     n = len(positions)
     present_count = 0
     with create_store(out, stage="pvh", overwrite=overwrite, attrs=attrs) as g:
-        pv = g.create_array("pvh", shape=(n, 1, res, res, res), chunks=(1, 1, res, res, res),
+        pv = g.create_array("pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
                             dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
         origin = g.create_array("origin", shape=(n, 3), chunks=(max(n, 1), 3), dtype="float64",
                                 fill_value=float("nan"), dimension_names=("t", "xyz"))
@@ -162,17 +234,13 @@ def build_pvh_store(
                                 fill_value=-1, dimension_names=("t",))
         all_origin = np.full((n, 3), np.nan)
         all_present = np.zeros(n, dtype=bool)
-        for b0 in range(0, n, BLOCK):
-            block_pos = positions[b0:b0 + BLOCK]
-            vols = np.zeros((len(block_pos), 1, res, res, res), dtype=np.float32)
-            # one read per camera and block (zarr decodes the chunks concurrently); basic slicing,
-            # as zarr's integer-array selection is an order of magnitude slower
-            steps = np.diff(block_pos)
-            if len(block_pos) == 1 or (steps > 0).all() and (steps == steps[0]).all():
-                sl = slice(block_pos[0], block_pos[-1] + 1, int(steps[0]) if len(steps) else 1)
-                raw = [np.asarray(marr[sl, c]) for c in cidx]
-            else:
-                raw = [np.stack([np.asarray(marr[p, c]) for p in block_pos]) for c in cidx]
+        step = max(1, min(BLOCK, BLOCK_BYTES // (nch * res**3 * 4)))
+        for b0 in range(0, n, step):
+            block_pos = positions[b0:b0 + step]
+            vols = np.zeros((len(block_pos), nch, res, res, res), dtype=np.float32)
+            raw = _read_block(marr, block_pos, cidx)
+            block_frames = [int(m_frames[p]) for p in block_pos]
+            raw_labels = labels.read(block_frames) if labels is not None else None
             for bi, p in enumerate(block_pos):
                 images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
                 f = int(m_frames[p])
@@ -188,7 +256,9 @@ def build_pvh_store(
                     log.warning("frame %d: no subject in view of %s; flagged, volume left empty",
                                 f, ", ".join(views))
                 else:
-                    vols[bi] = builder.build(grid, images)
+                    labs = None if raw_labels is None else [
+                        raw_labels[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
+                    vols[bi] = builder.build(grid, images, labs)
                     all_origin[b0 + bi] = grid.origin
                     all_present[b0 + bi] = True
                     present_count += 1
@@ -198,6 +268,7 @@ def build_pvh_store(
         origin[:] = all_origin
         present[:] = all_present
         findex[:] = m_frames[positions] if n else np.zeros(0, dtype=np.int64)
-    log.info("read %s (%d frames, views %s); wrote %s (%d frames, %d with a subject, %d^3 voxels of %.1f mm)",
-             mattes_path, n, ", ".join(views), out, n, present_count, res, grid_config.voxel_size * 1000)
+    log.info("read %s (%d frames, views %s)%s; wrote %s (%d frames, %d with a subject, %d^3 voxels of %.1f mm, "
+             "channels %s)", mattes_path, n, ", ".join(views), f" and {labels_path}" if labels else "", out, n,
+             present_count, res, grid_config.voxel_size * 1000, ", ".join(builder.channel_names))
     return PVHStageResult(path=Path(out), frames=n, present=present_count, cameras=tuple(views))

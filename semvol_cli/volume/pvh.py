@@ -38,6 +38,7 @@ __all__ = [
     "as_planes",
     "combine_views",
     "reference_pvh",
+    "reference_samples",
 ]
 
 _FAR = -1.0e5  # pixel coordinate written for points outside a camera's distortion table
@@ -338,6 +339,28 @@ class CameraSampler:
                 out[k] = s
         return out
 
+    @staticmethod
+    def sample_nearest(plane: np.ndarray, pix: np.ndarray) -> np.ndarray:
+        """Nearest-neighbour samples of a categorical plane at a pixel map, values unchanged.
+
+        The pixel nearest to ``(x, y)`` is ``(rint(x), rint(y))`` (halves round to even, as
+        ``cv2.remap`` does); points whose nearest pixel is outside the image get 0.
+
+        Parameters
+        ----------
+        plane : (H, W) uint8 ndarray
+            E.g. joint labels.
+        pix : (M, N, 2) float32 ndarray
+
+        Returns
+        -------
+        (M, N) uint8 ndarray
+        """
+        import cv2
+
+        return cv2.remap(plane, pix, None, interpolation=cv2.INTER_NEAREST,
+                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+
 
 def as_planes(image: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:
     """Feature planes of one camera: ``(H, W)``, ``(H, W, F)`` or a sequence of ``(H, W)``.
@@ -459,6 +482,45 @@ def _tap(data: np.ndarray, depth: np.ndarray, yy: np.ndarray, xx: np.ndarray) ->
     return out
 
 
+def reference_samples(camera: Camera, image: np.ndarray, points: np.ndarray, *,
+                      nearest: bool = False) -> tuple[np.ndarray, np.ndarray]:
+    """Straightforward per-view samples: full projection model, explicit interpolation.
+
+    Parameters
+    ----------
+    camera : Camera
+    image : (H, W) or (H, W, F) ndarray
+        uint8 (probability x 255) or float.
+    points : (N, 3) ndarray
+        World points, metres.
+    nearest : bool
+        Nearest neighbour (``rint`` of the pixel coordinates) and raw values, instead of
+        bilinear interpolation of probabilities.
+
+    Returns
+    -------
+    values : (F, N) float64 ndarray
+        Probabilities in [0, 1] (bilinear), or the raw values of the nearest pixel; 0 outside.
+    inside : (N,) bool ndarray
+        Where the point projects into the image, in front of the camera.
+    """
+    img3 = image[:, :, None] if image.ndim == 2 else image
+    uv, depth = camera.project(points)
+    inside = camera.in_image(uv, depth)
+    x, y = uv[:, 0], uv[:, 1]
+    if nearest:
+        return _tap(img3.astype(np.float64), depth, np.rint(y).astype(np.int64),
+                    np.rint(x).astype(np.int64)).T, inside
+    data = img3.astype(np.float64) / (255.0 if image.dtype == np.uint8 else 1.0)
+    x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
+    fx, fy = x - x0, y - y0
+    s = (_tap(data, depth, y0, x0) * ((1 - fx) * (1 - fy))[:, None]
+         + _tap(data, depth, y0, x0 + 1) * (fx * (1 - fy))[:, None]
+         + _tap(data, depth, y0 + 1, x0) * ((1 - fx) * fy)[:, None]
+         + _tap(data, depth, y0 + 1, x0 + 1) * (fx * fy)[:, None])
+    return s.T, inside
+
+
 def reference_pvh(cameras: Sequence[Camera], images: Sequence[np.ndarray], grid: VoxelGrid,
                   config: PVHConfig | None = None) -> np.ndarray:
     """Straightforward dense PVH: project every voxel, sample bilinearly, combine.
@@ -470,19 +532,9 @@ def reference_pvh(cameras: Sequence[Camera], images: Sequence[np.ndarray], grid:
     per_view = []
     valid = []
     for cam, img in zip(cameras, images, strict=True):
-        img3 = img[:, :, None] if img.ndim == 2 else img
-        data = img3.astype(np.float64) / (255.0 if img.dtype == np.uint8 else 1.0)
-        uv, depth = cam.project(pts)
-        inside = cam.in_image(uv, depth)
-        x, y = uv[:, 0], uv[:, 1]
-        x0, y0 = np.floor(x).astype(np.int64), np.floor(y).astype(np.int64)
-        fx, fy = x - x0, y - y0
-        s = (_tap(data, depth, y0, x0) * ((1 - fx) * (1 - fy))[:, None]
-             + _tap(data, depth, y0, x0 + 1) * (fx * (1 - fy))[:, None]
-             + _tap(data, depth, y0 + 1, x0) * ((1 - fx) * fy)[:, None]
-             + _tap(data, depth, y0 + 1, x0 + 1) * (fx * fy)[:, None])
-        per_view.append(s.T)
-        valid.append(np.broadcast_to(inside, s.T.shape))
+        s, inside = reference_samples(cam, img, pts)
+        per_view.append(s)
+        valid.append(np.broadcast_to(inside, s.shape))
     values = np.stack(per_view)
     if config.outside is Outside.IGNORE:
         out = combine_views(values, np.stack(valid), config.combine)

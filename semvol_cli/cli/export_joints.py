@@ -1,0 +1,29 @@
+"""``semvol export-joints``: result store -> joints CSV (CONTRACT §3) or OpenSim TRC."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from semvol_cli.cli._common import OverwriteOpt, handle_errors
+
+
+def register(app: typer.Typer) -> None:
+    app.command("export-joints")(export_joints)
+
+
+@handle_errors
+def export_joints(
+    store: Annotated[Path, typer.Argument(help="A result store from `semvol infer`.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="File to write (joints.csv or joints.trc).")],
+    raw: Annotated[bool, typer.Option("--raw", help="The per-frame joints, before the temporal LSTM.")] = False,
+    format: Annotated[str, typer.Option("--format", "-f", help="csv (CONTRACT §3) or trc (OpenSim, Y up).")] = "csv",
+    fps: Annotated[float | None, typer.Option("--fps", help="Frame rate for TRC (default: the capture's).")] = None,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Write the estimated 3D joints (world metres) as CSV or TRC."""
+    from semvol_cli.stages.export_joints import export_joints as run
+
+    run(store, output, raw=raw, format=format, fps=fps, overwrite=overwrite)

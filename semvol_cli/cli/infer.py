@@ -1,0 +1,72 @@
+"""``semvol infer``: capture folder or PVH store + trained model -> result store (volume, joints)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from semvol_cli.cli._common import CalibrationOpt, OverwriteOpt, handle_errors, parse_names, progress_bar
+
+
+def register(app: typer.Typer) -> None:
+    app.command("infer")(infer)
+
+
+@handle_errors
+def infer(
+    input: Annotated[Path, typer.Argument(help="A capture folder (mattes and PVH are made for the chosen views) "
+                                               "or a PVH store from `semvol build-pvh`.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Result store to write (e.g. result.zarr).")],
+    model: Annotated[Path | None, typer.Option("--model", help="A `semvol train` run folder or its model.pt.")] = None,
+    cams: Annotated[int | None, typer.Option("--cams", help="N neighbouring views (capture input).")] = None,
+    start_view: Annotated[str | None, typer.Option("--start-view", help="First view for --cams.")] = None,
+    views: Annotated[str | None, typer.Option("--views", help="These views, by name: a,b (capture input).")] = None,
+    device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
+    calibration: CalibrationOpt = None,
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Refine the PVH and estimate the 26 joints of every frame with a trained model."""
+    import tempfile
+
+    from semvol_cli.errors import ConfigError
+    from semvol_cli.io.stores import check_output_path, open_store
+    from semvol_cli.stages.infer import infer_store, load_trained
+
+    check_output_path(output, overwrite=overwrite)
+    loaded = load_trained(model, device=device)
+    is_store = (input / "zarr.json").is_file()
+    if is_store:
+        if cams is not None or views is not None:
+            raise ConfigError("--cams/--views apply to a capture folder; a PVH store already has its views")
+        n = open_store(input, stage="pvh")["frame_index"].shape[0]
+        with progress_bar("infer", n) as advance:
+            infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance)
+        return
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.stages.mattes import write_mattes_store
+    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    if views is not None and cams is not None:
+        raise ConfigError("give --cams N or --views a,b, not both")
+    with load_capture(input, calibration=calibration) as cap:
+        rig, fps, n = cap.rig, cap.fps, len(cap.frames)
+        chosen = parse_names(views) if views is not None else list(rig.neighbours(cams or 2, start_view).names)
+        rig.subset(chosen)
+        output.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
+            mattes = Path(tmp) / "mattes.zarr"
+            with progress_bar("mattes", n) as advance:
+                write_mattes_store(cap, mattes, config=MatteConfig(), cameras=chosen, advance=advance)
+            grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
+            pvh_cfg = PVHConfig.from_dict(loaded.pvh) if loaded.pvh else PVHConfig()
+            pvh = Path(tmp) / "pvh.zarr"
+            with progress_bar(f"build-pvh ({len(chosen)} views)", n) as advance:
+                build_pvh_store(rig, mattes, pvh, views=chosen, grid_config=grid, pvh_config=pvh_cfg,
+                                advance=advance, capture_path=str(input))
+            with progress_bar("infer", n) as advance:
+                infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance)

@@ -1,0 +1,92 @@
+"""``semvol train``: synthetic captures -> training pairs -> a trained volumetric model (run folder)."""
+
+from __future__ import annotations
+
+from pathlib import Path
+from typing import Annotated
+
+import typer
+
+from semvol_cli.cli._common import OverwriteOpt, console, handle_errors, progress_bar
+
+
+def register(app: typer.Typer) -> None:
+    app.command("train")(train)
+
+
+def _ints(flag: str, text: str) -> tuple[int, ...]:
+    from semvol_cli.errors import ConfigError
+
+    try:
+        out = tuple(int(t) for t in text.split(",") if t.strip())
+    except ValueError:
+        raise ConfigError(f"{flag} {text!r}: give integers separated by commas") from None
+    if not out:
+        raise ConfigError(f"{flag} needs at least one integer")
+    return out
+
+
+@handle_errors
+def train(
+    data: Annotated[Path, typer.Argument(help="A `semvol synth dataset` folder, a capture folder, a folder of "
+                                              "captures, or a folder of pair stores.")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Run folder (checkpoints, config, curves).")],
+    preset: Annotated[str, typer.Option("--preset", help="Model size: cpu or paper.")] = "cpu",
+    model_json: Annotated[Path | None, typer.Option("--model-json", help="JSON of model config fields that "
+                                                                         "override the preset.")] = None,
+    epochs: Annotated[str, typer.Option("--epochs", help="Epochs per phase: N, or ENCODER,GAN,LSTM.")] = "5,20,5",
+    batch: Annotated[int | None, typer.Option("--batch", help="Batch size (default: the preset's).")] = None,
+    phase: Annotated[str, typer.Option("--phase", help="all, encoder, gan or lstm (or a comma list).")] = "all",
+    cams: Annotated[str, typer.Option("--cams", help="Input camera counts, e.g. 2,4.")] = "2,4",
+    starts: Annotated[int, typer.Option("--starts", help="Start views per camera count in the pairs.")] = 4,
+    pairs: Annotated[Path | None, typer.Option("--pairs", help="Pair-store cache folder (default RUN/pairs; "
+                                                               "complete stores are reused).")] = None,
+    steps_per_epoch: Annotated[int | None, typer.Option("--steps-per-epoch", help="Cap batches per epoch.")] = None,
+    seed: Annotated[int, typer.Option("--seed", help="Seed of weights, sample order and rotations.")] = 0,
+    resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --output from its checkpoint.")] = False,
+    device: Annotated[str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda.")] = "auto",
+    overwrite: OverwriteOpt = False,
+) -> None:
+    """Train the dual-loss GAN on PVH pairs: encoder, then encoder-decoder + discriminator, then LSTM."""
+    import json
+
+    from semvol_cli.errors import ConfigError
+    from semvol_cli.models import ModelConfig, get_preset
+    from semvol_cli.stages.pairs import PairsConfig, build_pairs
+    from semvol_cli.stages.train import PHASES, TrainOptions, _check_run_dir
+    from semvol_cli.stages.train import train as run_train
+
+    config = get_preset(preset)
+    if model_json is not None:
+        try:
+            extra = json.loads(Path(model_json).read_text())
+        except (OSError, ValueError) as exc:
+            raise ConfigError(f"--model-json {model_json}: cannot read a JSON object ({exc})") from None
+        config = ModelConfig.from_dict(config.to_dict() | extra)
+    ep = _ints("--epochs", epochs)
+    if len(ep) == 1:
+        ep = ep * 3
+    if len(ep) != 3:
+        raise ConfigError(f"--epochs {epochs!r}: give N or ENCODER,GAN,LSTM")
+    phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
+    options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=_ints("--cams", cams), seed=seed,
+                           device=device, steps_per_epoch=steps_per_epoch)
+    if not resume:
+        _check_run_dir(output, resume, overwrite)
+    stores = sorted(data.glob("*.zarr")) if data.is_dir() else []
+    if stores and not (data / "dataset.toml").exists() and not (data / "calibration.toml").exists():
+        pair_paths = stores
+    else:
+        cache = pairs or output / "pairs"
+        pcfg = PairsConfig(cams=options.cams, starts=starts, resolution=config.grid)
+        from semvol_cli.stages.pairs import find_sources
+
+        n = len(find_sources(data))
+        with progress_bar("training pairs", n) as advance:
+            pair_paths = list(build_pairs(data, cache, config=pcfg, advance=advance).stores)
+    total = sum(options.epochs_of(p) for p in options.phases)
+    with progress_bar("train (epochs)", total) as advance:
+        res = run_train(pair_paths, output, config=config, options=options, resume=resume, overwrite=overwrite,
+                        data_info={"data": str(data)}, advance=lambda *_: advance(1))
+    console.print(f"trained {res.steps} steps; validation MPJPE {res.final_mpjpe_mm:.1f} mm; model: "
+                  f"{output / 'model.pt'}")

@@ -1,0 +1,75 @@
+"""OpenSim TRC marker files, laid out as Pose2Sim writes them (tab-separated, metres, Y up).
+
+Header (five lines)::
+
+    PathFileType  4  (X/Y/Z)  <file name>
+    DataRate  CameraRate  NumFrames  NumMarkers  Units  OrigDataRate  OrigDataStartFrame  OrigNumFrames
+    <fps>  <fps>  <N>  <M>  m  <fps>  <first frame>  <N>
+    Frame#  Time  <marker 1>  ''  ''  <marker 2> ...
+    ''  ''  X1  Y1  Z1  X2 ...
+
+then one row per frame: ``Frame#`` (the take's frame index + 1), ``Time`` (``Frame# / fps``, as in
+Pose2Sim's files) and X, Y, Z per marker. OpenSim is Y up; semvol's world is Z up, so a world point
+``(x, y, z)`` is written as ``(y, z, x)`` (Pose2Sim's convention). Missing values are ``NaN``.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+from collections.abc import Sequence
+from pathlib import Path
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError, check_shape
+
+__all__ = ["write_trc", "zup_to_trc"]
+
+
+def zup_to_trc(points: np.ndarray) -> np.ndarray:
+    """World ``(..., 3)`` Z-up ``(x, y, z)`` -> TRC Y-up ``(y, z, x)``."""
+    p = np.asarray(points)
+    return p[..., [1, 2, 0]]
+
+
+def write_trc(path: Path, frames: np.ndarray, points: np.ndarray, names: Sequence[str], *, fps: float,
+              precision: int = 6) -> None:
+    """Write markers to a TRC file, atomically.
+
+    Parameters
+    ----------
+    path : Path
+    frames : (T,) int array_like
+        Frame index of each row (from 0).
+    points : (T, M, 3) ndarray
+        World (x, y, z) metres, Z up; NaN where unknown.
+    names : sequence of str
+        The M marker names.
+    fps : float
+        Frames per second (``DataRate``).
+    """
+    frames = np.asarray(frames, dtype=np.int64)
+    pts = np.asarray(points, dtype=np.float64)
+    check_shape("markers", pts, (len(frames), len(names), 3))
+    if not (math.isfinite(fps) and fps > 0):
+        raise ConfigError(f"TRC: frame rate must be positive, got {fps}; pass --fps")
+    pts = zup_to_trc(pts)
+    path = Path(path)
+    n, m = len(frames), len(names)
+    rate = f"{fps:g}"
+    lines = [
+        "\t".join(["PathFileType", "4", "(X/Y/Z)", path.name]),
+        "\t".join(["DataRate", "CameraRate", "NumFrames", "NumMarkers", "Units", "OrigDataRate",
+                   "OrigDataStartFrame", "OrigNumFrames"]),
+        "\t".join([rate, rate, str(n), str(m), "m", rate, str(int(frames[0]) if n else 0), str(n)]),
+        "\t".join(["Frame#", "Time"] + [f"{nm}\t\t" for nm in names]),
+        "\t".join(["", ""] + [f"{a}{i + 1}" for i in range(m) for a in "XYZ"]),
+    ]
+    for f, row in zip(frames, pts.reshape(n, -1), strict=True):
+        k = int(f) + 1
+        vals = ["NaN" if math.isnan(v) else f"{v:.{precision}f}" for v in row]
+        lines.append("\t".join([str(k), repr(k / fps)] + vals))
+    tmp = path.with_name(f".{path.name}.partial")
+    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
+    os.replace(tmp, path)

@@ -1,0 +1,55 @@
+"""The ``export-joints`` stage: a ``result`` store -> joints CSV (CONTRACT §3) or OpenSim TRC."""
+
+from __future__ import annotations
+
+import logging
+from pathlib import Path
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError
+
+__all__ = ["JOINT_FORMATS", "export_joints"]
+
+log = logging.getLogger(__name__)
+
+JOINT_FORMATS = ("csv", "trc")
+
+
+def export_joints(store: Path, out: Path, *, raw: bool = False, format: str = "csv", fps: float | None = None,
+                  overwrite: bool = False) -> Path:
+    """Write the joints of a result store.
+
+    Parameters
+    ----------
+    store : Path
+        A ``result`` store (`semvol infer`).
+    out : Path
+        The file to write.
+    raw : bool
+        The per-frame joints from the bottleneck instead of the LSTM-smoothed ones.
+    format : str
+        ``csv`` (CONTRACT §3) or ``trc`` (OpenSim/Pose2Sim, Y up).
+    fps : float, optional
+        Frame rate for TRC (the store's, else 30).
+    """
+    from semvol_cli.io.joints_csv import write_joints_csv
+    from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+    from semvol_cli.io.trc import write_trc
+    from semvol_cli.joints import JOINT_NAMES
+
+    fmt = format.lower()
+    if fmt not in JOINT_FORMATS:
+        raise ConfigError(f"--format {format!r}: choose {' or '.join(JOINT_FORMATS)}")
+    out = Path(out)
+    check_output_path(out, overwrite=overwrite)
+    g = open_store(store, stage="result")
+    joints = np.asarray(g["joints_raw" if raw else "joints"][:])
+    frames = np.asarray(g["frame_index"][:])
+    if fmt == "csv":
+        write_joints_csv(out, frames, joints)
+    else:
+        rate = fps or semvol_attrs(g).get("fps") or 30.0
+        write_trc(out, frames, joints, JOINT_NAMES, fps=float(rate))
+    log.info("read %s (%d frames); wrote %s joints to %s", store, len(frames), "raw" if raw else "smoothed", out)
+    return out

@@ -1,0 +1,310 @@
+"""Training pairs for the volumetric network: synthetic capture -> one ``pairs`` store per capture.
+
+For each capture (a ``semvol synth`` folder with ``joints3d.csv``), :func:`build_pair_store`
+
+1. computes the soft mattes of every camera (:func:`~semvol_cli.stages.mattes.write_mattes_store`);
+2. builds the *target* PVH from all cameras (the high camera count hull, centred per frame);
+3. builds the *input* PVHs from ``C`` neighbouring views for each ``C`` in ``config.cams`` and
+   several start views, on the SAME per-frame grids as the target (``grid_like``);
+4. normalises the ground-truth joints to each frame's grid
+   (:func:`~semvol_cli.models.augment.normalize_joints`),
+
+and stores them together. Store layout (format 1, stage ``"pairs"``)::
+
+    NAME.zarr/
+      target       (t, c, z, y, x) uint8     target PVH, probability x 255
+      inputs       (v, t, c, z, y, x) uint8  one input PVH per variant (cams, start view), same grids
+      joints       (t, 26, 3) float32        ground truth in normalised grid coordinates (NaN: unknown)
+      joints_world (t, 26, 3) float64        the same in world metres
+      origin       (t, 3) float64            world centre of voxel [0, 0, 0] (NaN where absent)
+      present      (t,) bool                 the target found the subject
+      frame_index  (t,) int64
+      attrs["semvol"]: stage "pairs", variants [{cams, start, views}], cameras (target views),
+                       voxel_size_m, grid_size_m, grid_shape, channel_names, pairs (config),
+                       capture, split, subject, sequence, fps
+
+:func:`build_pairs` does this for a ``semvol synth dataset`` folder (with its ``dataset.toml``
+split) or a list of capture folders, into a cache folder: a store under its final name is
+complete (stores are written atomically), so an interrupted run resumes where it stopped.
+"""
+
+from __future__ import annotations
+
+import logging
+import shutil
+import tomllib
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from semvol_cli.errors import CaptureError, ConfigError, StoreError
+
+__all__ = ["PAIRS_STAGE", "PairSource", "PairsConfig", "build_pair_store", "build_pairs", "find_sources"]
+
+log = logging.getLogger(__name__)
+
+PAIRS_STAGE = "pairs"
+
+
+@dataclass(frozen=True, kw_only=True)
+class PairsConfig:
+    """What the pair stores hold.
+
+    Parameters
+    ----------
+    cams : tuple of int
+        Camera counts of the input PVHs (2 and 4: the paper's 2 -> 8 and 4 -> 8 models).
+        Counts not below the rig's camera count are skipped.
+    starts : int
+        Start views per camera count, evenly spaced around the ring (capped at the camera count).
+    size_m, resolution : float, int
+        The per-frame cube: edge in metres and voxels per edge (the network's ``grid``).
+    combine, outside : str
+        PVH options (``docs/pvh.md``).
+    """
+
+    cams: tuple[int, ...] = (2, 4)
+    starts: int = 4
+    size_m: float = 2.2
+    resolution: int = 32
+    combine: str = "product"
+    outside: str = "empty"
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "cams", tuple(int(c) for c in self.cams))
+        if not self.cams or min(self.cams) < 1:
+            raise ConfigError(f"pairs: --cams needs camera counts >= 1, got {list(self.cams)}")
+        if self.starts < 1:
+            raise ConfigError(f"pairs: starts must be >= 1, got {self.starts}")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"cams": list(self.cams), "starts": self.starts, "size_m": self.size_m,
+                "resolution": self.resolution, "combine": self.combine, "outside": self.outside}
+
+
+@dataclass(frozen=True, kw_only=True)
+class PairSource:
+    """One capture to turn into a pair store: its folder, store name and split."""
+
+    capture: Path
+    name: str
+    split: str = "train"
+    subject: str | None = None
+    sequence: str | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class PairStores:
+    """Result of :func:`build_pairs`: the stores, and how many were built and reused."""
+
+    stores: tuple[Path, ...]
+    built: int
+    reused: int
+    splits: dict[str, list[Path]] = field(default_factory=dict)
+
+
+def find_sources(data: Path | Sequence[Path]) -> list[PairSource]:
+    """The captures of a dataset folder (its ``dataset.toml`` split) or of a list of capture folders.
+
+    A capture folder (with ``calibration.toml``) given alone is one training source; a folder
+    without ``dataset.toml`` whose sub-folders are captures gives each of them (split ``train``).
+    """
+    paths = [Path(data)] if isinstance(data, (str, Path)) else [Path(p) for p in data]
+    out: list[PairSource] = []
+    for p in paths:
+        meta = p / "dataset.toml"
+        if meta.is_file():
+            toml = tomllib.loads(meta.read_text(encoding="utf-8"))
+            if not toml.get("complete", False):
+                raise CaptureError(f"{meta} says the dataset is incomplete; finish it with `semvol synth dataset`")
+            for c in toml.get("captures", []):
+                out.append(PairSource(capture=p / c["path"], name=str(c["path"]).replace("/", "__"),
+                                      split=str(c.get("split", "train")), subject=c.get("subject"),
+                                      sequence=c.get("sequence")))
+        elif (p / "calibration.toml").is_file():
+            out.append(PairSource(capture=p, name=p.name))
+        elif p.is_dir() and any((q / "calibration.toml").is_file() for q in p.iterdir() if q.is_dir()):
+            out.extend(PairSource(capture=q, name=q.name) for q in sorted(p.iterdir())
+                       if (q / "calibration.toml").is_file())
+        else:
+            raise CaptureError(f"{p} is neither a `semvol synth dataset` folder (dataset.toml) nor a capture "
+                               "folder (calibration.toml); give one of those")
+    names = [s.name for s in out]
+    if len(set(names)) != len(names):
+        raise ConfigError("pairs: two captures have the same folder name; give captures with distinct names")
+    for s in out:
+        if not (s.capture / "joints3d.csv").is_file():
+            raise CaptureError(f"{s.capture} has no joints3d.csv (ground truth); training needs synthetic "
+                               "captures from `semvol synth`")
+    return out
+
+
+def _quantize(v: np.ndarray) -> np.ndarray:
+    return np.clip(np.rint(v * 255.0), 0, 255).astype(np.uint8)
+
+
+def variant_views(rig, config: PairsConfig) -> list[dict[str, Any]]:
+    """Input variants ``[{cams, start, views}]`` of a rig: ``starts`` start views per camera count."""
+    n = len(rig)
+    order = [rig.names[i] for i in rig.ring_order()]
+    out = []
+    for c in config.cams:
+        if c >= n:
+            log.warning("pairs: --cams %d is not fewer than the rig's %d cameras; skipped", c, n)
+            continue
+        k = min(config.starts, n)
+        for s in sorted({round(i * n / k) % n for i in range(k)}):
+            start = order[s]
+            out.append({"cams": c, "start": start, "views": list(rig.neighbours(c, start).names)})
+    if not out:
+        raise ConfigError(f"pairs: no camera count in {list(config.cams)} is below the rig's {n} cameras")
+    return out
+
+
+def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work: Path | None = None,
+                     advance: Callable[[int], None] | None = None) -> Path:
+    """Build the pair store of one capture (module notes), atomically.
+
+    Parameters
+    ----------
+    source : PairSource
+    out : Path
+        The store to write (replaced if it exists).
+    config : PairsConfig
+    work : Path, optional
+        Folder for the intermediate mattes and PVH stores (beside ``out`` by default; removed after).
+    advance : callable, optional
+        Called with 1 per PVH built.
+    """
+    import torch
+
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.joints_csv import read_joints_csv
+    from semvol_cli.io.stores import create_store, open_store, semvol_attrs
+    from semvol_cli.models.augment import normalize_joints
+    from semvol_cli.stages.mattes import write_mattes_store
+    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    out = Path(out)
+    work = Path(work) if work else out.with_name(f".{out.name}.work")
+    shutil.rmtree(work, ignore_errors=True)
+    work.mkdir(parents=True)
+    try:
+        grid = GridConfig(size_m=config.size_m, resolution=config.resolution)
+        pvh_cfg = PVHConfig(combine=config.combine, outside=config.outside)
+        with load_capture(source.capture) as cap:
+            rig = cap.rig
+            fps = cap.fps
+            write_mattes_store(cap, work / "mattes.zarr", config=MatteConfig())
+        target_path = work / "target.zarr"
+        build_pvh_store(rig, work / "mattes.zarr", target_path, views=list(rig.names), grid_config=grid,
+                        pvh_config=pvh_cfg, capture_path=str(source.capture))
+        if advance:
+            advance(1)
+        variants = variant_views(rig, config)
+        tgt = open_store(target_path, stage="pvh")
+        tb = semvol_attrs(tgt)
+        frames = np.asarray(tgt["frame_index"][:])
+        origin = np.asarray(tgt["origin"][:])
+        present = np.asarray(tgt["present"][:])
+        gt_frames, gt = read_joints_csv(source.capture / "joints3d.csv")
+        lookup = {int(f): i for i, f in enumerate(gt_frames)}
+        missing = [int(f) for f in frames if int(f) not in lookup]
+        if missing:
+            raise CaptureError(f"{source.capture / 'joints3d.csv'} has no row for frame(s) {missing[:5]}; "
+                               "regenerate the capture")
+        world = gt[[lookup[int(f)] for f in frames]]
+        norm = normalize_joints(torch.from_numpy(world), torch.from_numpy(origin), grid.voxel_size,
+                                grid.resolution).numpy().astype(np.float32)
+        norm[~present] = np.nan
+        t, g = len(frames), grid.resolution
+        nch = len(tb["channel_names"])
+        attrs = {"variants": variants, "cameras": list(rig.names), "voxel_size_m": grid.voxel_size,
+                 "grid_size_m": grid.size_m, "grid_shape": list(grid.shape), "channel_names": tb["channel_names"],
+                 "pairs": config.to_dict(), "pvh": pvh_cfg.to_dict(), "capture": str(source.capture),
+                 "split": source.split, "subject": source.subject, "sequence": source.sequence, "fps": fps,
+                 "encoding": "volumes uint8 probability x 255; joints normalised: (p - centre) / (size / 2)"}
+        with create_store(out, stage=PAIRS_STAGE, overwrite=True, attrs=attrs) as grp:
+            grp.create_array("target", shape=(t, nch, g, g, g), chunks=(1, nch, g, g, g), dtype="uint8",
+                             fill_value=0, dimension_names=("t", "c", "z", "y", "x"))[:] = _quantize(tgt["pvh"][:])
+            inputs = grp.create_array("inputs", shape=(len(variants), t, nch, g, g, g),
+                                      chunks=(1, 1, nch, g, g, g), dtype="uint8", fill_value=0,
+                                      dimension_names=("v", "t", "c", "z", "y", "x"))
+            for vi, var in enumerate(variants):
+                p = work / f"input_{vi}.zarr"
+                build_pvh_store(rig, work / "mattes.zarr", p, views=var["views"], grid_config=grid,
+                                pvh_config=pvh_cfg, grid_like=target_path, capture_path=str(source.capture))
+                inputs[vi] = _quantize(open_store(p, stage="pvh")["pvh"][:])
+                shutil.rmtree(p)
+                if advance:
+                    advance(1)
+            for name, data, dims in (("joints", norm, ("t", "joint", "xyz")),
+                                     ("joints_world", world, ("t", "joint", "xyz")),
+                                     ("origin", origin, ("t", "xyz")), ("present", present, ("t",)),
+                                     ("frame_index", frames, ("t",))):
+                grp.create_array(name, shape=data.shape, chunks=data.shape if t else (1,) * data.ndim,
+                                 dtype=data.dtype, dimension_names=dims)[:] = data
+    finally:
+        shutil.rmtree(work, ignore_errors=True)
+    log.info("wrote pairs %s: %d frames (%d with a subject), %d input variants", out, t, int(present.sum()),
+             len(variants))
+    return out
+
+
+def _reusable(path: Path, config: PairsConfig) -> bool:
+    from semvol_cli.io.stores import open_store, semvol_attrs
+
+    if not path.exists():
+        return False
+    try:
+        block = semvol_attrs(open_store(path, stage=PAIRS_STAGE))
+    except StoreError:
+        return False
+    if block.get("pairs") != config.to_dict():
+        raise ConfigError(f"{path} holds pairs of other options ({block.get('pairs')}); use another --pairs "
+                          "folder or delete it")
+    return True
+
+
+def build_pairs(data: Path | Sequence[Path], out_dir: Path, *, config: PairsConfig,
+                advance: Callable[[int], None] | None = None) -> PairStores:
+    """Build (or reuse) the pair store of every capture of ``data`` under ``out_dir``.
+
+    Parameters
+    ----------
+    data : Path or sequence of Path
+        A ``semvol synth dataset`` folder, a capture folder, a folder of captures, or a list of them.
+    out_dir : Path
+        Cache folder: ``out_dir/<name>.zarr`` per capture (``<subject>__<sequence>`` in a dataset).
+    config : PairsConfig
+    advance : callable, optional
+        Called with 1 per capture done (built or reused).
+
+    Returns
+    -------
+    PairStores
+    """
+    sources = find_sources(data)
+    out_dir = Path(out_dir)
+    out_dir.mkdir(parents=True, exist_ok=True)
+    stores, built, reused = [], 0, 0
+    splits: dict[str, list[Path]] = {}
+    for s in sources:
+        path = out_dir / f"{s.name}.zarr"
+        if _reusable(path, config):
+            reused += 1
+        else:
+            build_pair_store(s, path, config=config)
+            built += 1
+        stores.append(path)
+        splits.setdefault(s.split, []).append(path)
+        if advance:
+            advance(1)
+    log.info("pairs in %s: %d built, %d reused", out_dir, built, reused)
+    return PairStores(stores=tuple(stores), built=built, reused=reused, splits=splits)

@@ -1,0 +1,449 @@
+"""The ``train`` stage: pair stores -> a run folder with checkpoints, config and curves (paper Sec. 4).
+
+Schedule (``phases``, in this order):
+
+1. ``encoder`` -- the encoder alone as a pose regressor on the joint loss
+   (:func:`~semvol_cli.models.encoder_pretrain_step`);
+2. ``gan`` -- the whole generator on the dual loss, alternating with the discriminator
+   (:func:`~semvol_cli.models.train_step`), the encoder initialised by phase 1;
+3. ``lstm`` -- the temporal LSTM on windows of ``T`` frames of raw joints from the fixed generator
+   (:func:`~semvol_cli.models.temporal_step`).
+
+Each phase starts with fresh Adam optimisers. Every sample is rotated by a random angle about the
+vertical axis (a window by one angle, its grid offsets with it). Run folder::
+
+    RUN/
+      config.json       model config, training options, data, grid (written at the start)
+      checkpoint.pt     everything to resume: weights, optimisers, RNG, phase, epoch, history
+      model.pt          weights + config + grid, what `semvol infer --model RUN` reads
+      history.csv       one row per epoch: losses, validation MPJPE (mm), volume MSE, seconds
+      curves.png        loss and validation MPJPE per epoch
+
+Both ``.pt`` files are written at the end of every epoch under a temporary name and renamed, so a
+run killed at any moment leaves the last finished epoch. Determinism: the order of the samples and
+the rotation angles of epoch ``e`` of phase ``p`` come from a generator seeded by
+``(seed, p, e)``, so a resumed run repeats exactly the epochs the uninterrupted run would have.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import time
+from collections.abc import Callable, Sequence
+from dataclasses import asdict, dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from semvol_cli.errors import ConfigError, OutputExistsError
+from semvol_cli.models import (
+    ModelConfig,
+    build_model,
+    encoder_pretrain_step,
+    make_optimizers,
+    mpjpe_mm,
+    shift_to_reference,
+    temporal_step,
+    train_step,
+    volume_mse,
+)
+from semvol_cli.stages.curves import write_curves_png, write_history_csv
+from semvol_cli.stages.pair_dataset import (
+    PairDataset,
+    SequenceDataset,
+    StoreData,
+    load_pairs,
+    random_angles,
+    rotate_batch,
+)
+
+__all__ = ["PHASES", "CHECKPOINT", "MODEL_FILE", "TrainOptions", "TrainResult", "resolve_device", "train"]
+
+log = logging.getLogger(__name__)
+
+PHASES = ("encoder", "gan", "lstm")
+CHECKPOINT = "checkpoint.pt"
+MODEL_FILE = "model.pt"
+CHECKPOINT_FORMAT = 1
+#: validation groups: the dataset's held-out splits, or "val" for a held-out fraction
+VAL_SPLITS = ("test_seen", "test_unseen")
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainOptions:
+    """How to train (the network's sizes are the :class:`~semvol_cli.models.ModelConfig`).
+
+    Parameters
+    ----------
+    phases : tuple of str
+        Phases to run, a subsequence of :data:`PHASES`.
+    epochs : tuple of int
+        Epochs of ``encoder``, ``gan`` and ``lstm``.
+    batch_size : int, optional
+        ``config.batch_size`` by default.
+    cams : tuple of int
+        Input camera counts to train on (variants of the pair stores).
+    seed : int
+    device : str
+        ``auto`` (CUDA when present), ``cpu`` or ``cuda``.
+    steps_per_epoch : int, optional
+        Cap on the batches of an epoch (an epoch is one pass over the samples by default).
+    val_fraction : float
+        Without a dataset split: the share of captures (or, with one capture, of its last frames)
+        held out for validation.
+    val_max : int
+        At most this many validation samples (evenly spaced), to keep validation cheap.
+    rotate : bool
+        Random rotation about the vertical axis.
+    adversarial : bool
+        The discriminator in phase ``gan`` (False: dual loss alone).
+    """
+
+    phases: tuple[str, ...] = PHASES
+    epochs: tuple[int, int, int] = (5, 20, 5)
+    batch_size: int | None = None
+    cams: tuple[int, ...] = (2, 4)
+    seed: int = 0
+    device: str = "auto"
+    steps_per_epoch: int | None = None
+    val_fraction: float = 0.2
+    val_max: int = 256
+    rotate: bool = True
+    adversarial: bool = True
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "phases", tuple(self.phases))
+        object.__setattr__(self, "epochs", tuple(int(e) for e in self.epochs))
+        object.__setattr__(self, "cams", tuple(int(c) for c in self.cams))
+        bad = [p for p in self.phases if p not in PHASES]
+        if bad or not self.phases:
+            raise ConfigError(f"--phase {','.join(self.phases)}: choose all or one of {', '.join(PHASES)}")
+        if list(self.phases) != [p for p in PHASES if p in self.phases]:
+            raise ConfigError(f"phases must run in the order {', '.join(PHASES)}")
+        if len(self.epochs) != 3 or min(self.epochs) < 0:
+            raise ConfigError(f"--epochs: give one count >= 0 or three (encoder,gan,lstm), got {list(self.epochs)}")
+        if self.batch_size is not None and self.batch_size < 1:
+            raise ConfigError(f"--batch must be >= 1, got {self.batch_size}")
+        if self.device not in ("auto", "cpu", "cuda"):
+            raise ConfigError(f"--device {self.device!r}: choose auto, cpu or cuda")
+        if not 0.0 < self.val_fraction < 1.0:
+            raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+
+    def epochs_of(self, phase: str) -> int:
+        return self.epochs[PHASES.index(phase)]
+
+    def to_dict(self) -> dict[str, Any]:
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in asdict(self).items()}
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainResult:
+    run_dir: Path
+    history: list[dict[str, Any]] = field(default_factory=list)
+    steps: int = 0
+    resumed_from: tuple[str, int] | None = None
+
+    @property
+    def final_mpjpe_mm(self) -> float:
+        vals = [r["val_mpjpe_mm"] for r in self.history if r.get("val_mpjpe_mm") is not None]
+        return float(vals[-1]) if vals else math.nan
+
+
+def resolve_device(name: str) -> torch.device:
+    """``auto`` -> CUDA when available, else CPU."""
+    if name == "auto":
+        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
+    if name == "cuda" and not torch.cuda.is_available():
+        raise ConfigError("--device cuda: no CUDA device is available here; use --device cpu or auto")
+    return torch.device(name)
+
+
+def _split(stores: Sequence[StoreData], fraction: float) -> tuple[list[tuple[int, int]], dict[str, list]]:
+    """Training frames and validation groups ``{name: [(store, t)]}``."""
+    frames = {si: [(si, t) for t in range(len(s.present))] for si, s in enumerate(stores)}
+    held = [si for si, s in enumerate(stores) if s.split in VAL_SPLITS]
+    if held:
+        train = [f for si, s in enumerate(stores) if s.split == "train" for f in frames[si]]
+        groups = {name: [f for si in held if stores[si].split == name for f in frames[si]] for name in VAL_SPLITS}
+        return train, {k: v for k, v in groups.items() if v}
+    if len(stores) >= 2:
+        k = max(1, round(fraction * len(stores)))
+        val = [f for si in range(len(stores) - k, len(stores)) for f in frames[si]]
+        train = [f for si in range(len(stores) - k) for f in frames[si]]
+        return train, {"val": val}
+    n = len(stores[0].present)
+    cut = n - max(1, round(fraction * n))
+    return frames[0][:cut], {"val": frames[0][cut:]}
+
+
+def _epoch_generator(seed: int, phase: str, epoch: int) -> torch.Generator:
+    g = torch.Generator()
+    g.manual_seed(int(np.random.SeedSequence([seed, PHASES.index(phase), epoch]).generate_state(1)[0]))
+    return g
+
+
+def _atomic_save(obj: Any, path: Path) -> None:
+    tmp = path.with_name(f".{path.name}.partial")
+    torch.save(obj, tmp)
+    os.replace(tmp, path)
+
+
+def _subsample(n: int, cap: int) -> list[int]:
+    return list(range(n)) if n <= cap else [int(i) for i in np.linspace(0, n - 1, cap).round()]
+
+
+@torch.no_grad()
+def _validate(model, phase: str, groups: dict[str, Any], *, unit_m: float, device, batch: int,
+              cap: int) -> dict[str, float]:
+    """Validation MPJPE (mm) per group and overall (frame-weighted), and the volume MSE."""
+    model.eval()
+    out: dict[str, float] = {}
+    tot_err = tot_raw = tot_vol = 0.0
+    tot_n = 0
+    for name, ds in groups.items():
+        idx = _subsample(len(ds), cap)
+        err = raw_err = vol = 0.0
+        n = 0
+        for b0 in range(0, len(idx), batch):
+            items = idx[b0:b0 + batch]
+            if phase == "lstm":
+                x, j, off = (t.to(device) for t in ds.batch(items))
+                b, t = x.shape[:2]
+                raw = model.generator.joints(x.reshape(b * t, *x.shape[2:])).reshape(b, t, -1, 3)
+                raw, j = shift_to_reference(raw, off), shift_to_reference(j, off)
+                smooth = model.temporal(raw)
+                err += float(mpjpe_mm(smooth, j, unit_m=unit_m)) * len(items)
+                raw_err += float(mpjpe_mm(raw, j, unit_m=unit_m)) * len(items)
+            else:
+                x, y, j = (t.to(device) for t in ds.batch(items))
+                if phase == "encoder":
+                    pred = model.generator.joints(x)
+                else:
+                    res = model.generator(x)
+                    pred = res.joints
+                    vol += float(volume_mse(res.volume, y)) * len(items)
+                err += float(mpjpe_mm(pred, j, unit_m=unit_m)) * len(items)
+            n += len(items)
+        if n:
+            out[f"val_{name}_mpjpe_mm"] = err / n
+            tot_err, tot_raw, tot_vol, tot_n = tot_err + err, tot_raw + raw_err, tot_vol + vol, tot_n + n
+    if tot_n:
+        out["val_mpjpe_mm"] = tot_err / tot_n
+        if phase == "lstm":
+            out["val_raw_mpjpe_mm"] = tot_raw / tot_n
+        if phase == "gan":
+            out["val_volume_mse"] = tot_vol / tot_n
+    if len(groups) == 1:
+        out.pop(f"val_{next(iter(groups))}_mpjpe_mm", None)
+    return out
+
+
+def _rng_state() -> dict[str, Any]:
+    state: dict[str, Any] = {"torch": torch.get_rng_state()}
+    if torch.cuda.is_available():
+        state["cuda"] = torch.cuda.get_rng_state_all()
+    return state
+
+
+def _set_rng_state(state: dict[str, Any]) -> None:
+    torch.set_rng_state(state["torch"])
+    if "cuda" in state and torch.cuda.is_available():
+        torch.cuda.set_rng_state_all(state["cuda"])
+
+
+def _check_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> dict[str, Any] | None:
+    ckpt = run_dir / CHECKPOINT
+    if resume:
+        if ckpt.exists():
+            return torch.load(ckpt, map_location="cpu", weights_only=True)
+        log.info("%s: no checkpoint yet; starting from the beginning", run_dir)
+        return None
+    if any((run_dir / n).exists() for n in (CHECKPOINT, "config.json")) and not overwrite:
+        raise OutputExistsError(f"{run_dir} already holds a run; pass --resume to continue it or --overwrite "
+                                "to start again")
+    for name in (CHECKPOINT, MODEL_FILE, "history.csv", "curves.png", "config.json"):
+        (run_dir / name).unlink(missing_ok=True)
+    return None
+
+
+def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options: TrainOptions,
+          resume: bool = False, overwrite: bool = False, data_info: dict[str, Any] | None = None,
+          stop_after_steps: int | None = None, advance: Callable[[str, int, int], None] | None = None,
+          ) -> TrainResult:
+    """Train the volumetric model on pair stores (module notes).
+
+    Parameters
+    ----------
+    pairs : sequence of Path
+        ``pairs`` stores (:func:`~semvol_cli.stages.pairs.build_pairs`); their ``split`` attribute
+        (from ``dataset.toml``) picks the validation data, else ``options.val_fraction``.
+    run_dir : Path
+    config : ModelConfig
+        ``grid`` must equal the pairs' resolution; the channel counts follow the pairs.
+    options : TrainOptions
+    resume : bool
+        Continue from ``run_dir/checkpoint.pt`` (its model config wins; the phases and epochs may
+        be extended).
+    overwrite : bool
+        Start again in a ``run_dir`` that holds a run.
+    data_info : dict, optional
+        Recorded in ``config.json`` (e.g. the dataset folder).
+    stop_after_steps : int, optional
+        Raise :class:`KeyboardInterrupt` after this many optimiser steps of this call, as a kill
+        would (for tests of resuming).
+    advance : callable, optional
+        ``advance(phase, epoch, epochs)`` after each epoch.
+
+    Returns
+    -------
+    TrainResult
+    """
+    run_dir = Path(run_dir)
+    ckpt = _check_run_dir(run_dir, resume, overwrite)
+    stores = load_pairs(pairs)
+    if not stores:
+        raise ConfigError("no training pairs; give a dataset folder or captures")
+    ref = stores[0]
+    grid, nch = ref.target.shape[-1], ref.target.shape[1]
+    if ckpt is not None:
+        saved = ModelConfig.from_dict(ckpt["config"])
+        config = saved
+    elif config.in_channels != nch or config.out_channels != nch:
+        config = config.replace(in_channels=nch, out_channels=nch)
+    if config.grid != grid:
+        raise ConfigError(f"the model's grid is {config.grid}³ but the pairs are {grid}³; build the pairs with "
+                          f"--resolution {config.grid}")
+    device = resolve_device(options.device)
+    batch = options.batch_size or config.batch_size
+    unit_m = ref.grid_size_m / 2.0
+    train_frames, val_frames = _split(stores, options.val_fraction)
+    cams = options.cams
+    frame_ds = PairDataset(stores, cams=cams, frames=train_frames)
+    val_pairs = {k: PairDataset(stores, cams=cams, frames=v) for k, v in val_frames.items()}
+    seq_ds = SequenceDataset(stores, window=config.window, cams=cams, frames=train_frames)
+    val_seqs = {k: SequenceDataset(stores, window=config.window, cams=cams, frames=v)
+                for k, v in val_frames.items()}
+    if len(frame_ds) == 0:
+        raise ConfigError(f"no training frames with {'/'.join(map(str, cams))} cameras in the pairs; check --cams")
+    run_dir.mkdir(parents=True, exist_ok=True)
+    grid_info = {"size_m": ref.grid_size_m, "resolution": grid, "voxel_size_m": ref.voxel_size_m,
+                 "channel_names": list(ref.channel_names)}
+    from semvol_cli.io.stores import open_store, semvol_attrs
+
+    pvh_info = semvol_attrs(open_store(ref.path, stage="pairs")).get("pvh", {})
+    meta = {"model": config.to_dict(), "train": options.to_dict(), "grid": grid_info, "pvh": pvh_info,
+            "data": (data_info or {}) | {"pairs": [str(p) for p in pairs], "train_samples": len(frame_ds),
+                                          "val_samples": {k: len(v) for k, v in val_pairs.items()}},
+            "device": str(device), "torch": torch.__version__}
+    tmp = run_dir / ".config.json.partial"
+    tmp.write_text(json.dumps(meta, indent=2))
+    os.replace(tmp, run_dir / "config.json")
+
+    model = build_model(config, seed=options.seed).to(device)
+    history: list[dict[str, Any]] = []
+    done: list[str] = []
+    cur_phase, cur_epoch, steps, resumed = None, 0, 0, None
+    opt_state = None
+    if ckpt is not None:
+        model.load_state_dict(ckpt["model"])
+        history, done = list(ckpt["history"]), list(ckpt["phases_done"])
+        cur_phase, cur_epoch, steps = ckpt["phase"], int(ckpt["epoch"]), int(ckpt["steps"])
+        opt_state = ckpt["optimizers"]
+        _set_rng_state(ckpt["rng"])
+        resumed = (cur_phase, cur_epoch)
+        log.info("resuming %s after epoch %d of phase %s", run_dir, cur_epoch, cur_phase)
+    this_call = 0
+    for phase in options.phases:
+        n_epochs = options.epochs_of(phase)
+        if phase in done:
+            continue
+        opts = make_optimizers(model)
+        start = 0
+        if phase == cur_phase and opt_state is not None:
+            start = cur_epoch
+            for name, o in zip(opts._fields, opts, strict=True):
+                o.load_state_dict(opt_state[name])
+        for epoch in range(start, n_epochs):
+            t0 = time.perf_counter()
+            gen = _epoch_generator(options.seed, phase, epoch)
+            ds = seq_ds if phase == "lstm" else frame_ds
+            if len(ds) == 0:
+                log.warning("phase %s: no window of %d consecutive frames; skipped", phase, config.window)
+                break
+            order = torch.randperm(len(ds), generator=gen).tolist()
+            batches = [order[i:i + batch] for i in range(0, len(order), batch)]
+            if options.steps_per_epoch:
+                batches = batches[:options.steps_per_epoch]
+            sums: dict[str, float] = {}
+            for items in batches:
+                angles = random_angles(len(items), gen) if options.rotate else torch.zeros(len(items),
+                                                                                         dtype=torch.float64)
+                losses = _step(model, opts, phase, ds, items, angles, device, options.adversarial)
+                for k, v in losses.items():
+                    sums[k] = sums.get(k, 0.0) + v
+                steps += 1
+                this_call += 1
+                if stop_after_steps is not None and this_call >= stop_after_steps:
+                    raise KeyboardInterrupt(f"stopped after {this_call} steps (stop_after_steps)")
+            row: dict[str, Any] = {"phase": phase, "epoch": epoch + 1, "steps": steps}
+            row |= {f"train_{k}": v / len(batches) for k, v in sums.items()}
+            row |= _validate(model, phase, val_seqs if phase == "lstm" else val_pairs, unit_m=unit_m,
+                             device=device, batch=batch, cap=options.val_max)
+            row["seconds"] = time.perf_counter() - t0
+            history.append(row)
+            log.info("%s epoch %d/%d: loss %.4g, validation MPJPE %s mm", phase, epoch + 1, n_epochs,
+                     row.get("train_loss", math.nan), f"{row['val_mpjpe_mm']:.1f}" if "val_mpjpe_mm" in row else "-")
+            finished = done + [phase] if epoch + 1 == n_epochs else done
+            _save(run_dir, model, opts, phase=phase, epoch=epoch + 1, done=finished, steps=steps, history=history,
+                  config=config, options=options, grid=grid_info, pvh=pvh_info)
+            if advance:
+                advance(phase, epoch + 1, n_epochs)
+        done.append(phase)
+    return TrainResult(run_dir=run_dir, history=history, steps=steps, resumed_from=resumed)
+
+
+def _step(model, opts, phase: str, ds, items, angles, device, adversarial: bool) -> dict[str, float]:
+    """One optimiser step of ``phase`` on samples ``items``, rotated by ``angles``."""
+    if phase == "lstm":
+        x, j, off = ds.batch(items)
+        b, t = x.shape[:2]
+        rep = angles.repeat_interleave(t)
+        xr, jr = rotate_batch(rep, x.reshape(b * t, *x.shape[2:]), j.reshape(b * t, -1, 3))
+        (off_r,) = rotate_batch(angles, offsets=off)
+        model.generator.eval()
+        model.temporal.train()
+        with torch.no_grad():
+            raw = model.generator.joints(xr.to(device)).reshape(b, t, -1, 3)
+        loss = temporal_step(model, opts.temporal, raw, jr.reshape(b, t, -1, 3).to(device),
+                             offsets=off_r.to(device))
+        return {"loss": loss, "joints": loss}
+    x, y, j = ds.batch(items)
+    x, y, j = rotate_batch(angles, x, y, j)
+    x, y, j = x.to(device), y.to(device), j.to(device)
+    if phase == "encoder":
+        model.generator.train()
+        loss = encoder_pretrain_step(model, opts.generator, x, j)
+        return {"loss": loss, "joints": loss}
+    model.train()
+    return train_step(model, opts, x, y, j, adversarial=adversarial)
+
+
+def _save(run_dir: Path, model, opts, *, phase: str, epoch: int, done: list[str], steps: int,
+          history: list[dict[str, Any]], config: ModelConfig, options: TrainOptions, grid: dict[str, Any],
+          pvh: dict[str, Any]) -> None:
+    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
+    common = {"format": CHECKPOINT_FORMAT, "config": config.to_dict(), "grid": grid, "pvh": pvh,
+              "cams": list(options.cams), "phases_done": list(done), "phase": phase, "epoch": epoch}
+    _atomic_save(common | {"kind": "semvol-checkpoint", "model": state, "steps": steps, "history": history,
+                           "optimizers": {n: o.state_dict() for n, o in zip(opts._fields, opts, strict=True)},
+                           "rng": _rng_state(), "options": options.to_dict()}, run_dir / CHECKPOINT)
+    _atomic_save(common | {"kind": "semvol-volumetric-model", "model": state,
+                           "val_mpjpe_mm": history[-1].get("val_mpjpe_mm") if history else None},
+                 run_dir / MODEL_FILE)
+    write_history_csv(run_dir / "history.csv", history)
+    write_curves_png(run_dir / "curves.png", history)

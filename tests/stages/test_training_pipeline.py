@@ -1,0 +1,173 @@
+"""Training pairs, the trainer (schedule, checkpoints, resume), inference and joint export.
+
+Everything runs on two tiny synthetic captures (4 cameras, 160x90, 6 frames) and a 16³ model.
+"""
+
+from __future__ import annotations
+
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from semvol_cli.cli import app
+from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.models import (
+    ModelConfig,
+    build_model,
+    denormalize_joints,
+    encoder_pretrain_step,
+    make_optimizers,
+    train_step,
+)
+from semvol_cli.stages.pair_dataset import PairDataset, SequenceDataset, load_pairs, rotate_batch
+from semvol_cli.stages.pairs import PairsConfig, build_pairs
+from semvol_cli.stages.synth import write_synth_capture
+from semvol_cli.stages.train import TrainOptions, train
+from semvol_cli.synth.config import SynthConfig
+
+pytest.importorskip("cv2")
+runner = CliRunner()
+EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+TINY = ModelConfig(grid=16, enc_filters=(4, 4, 8, 8, 8), dec_filters=(8, 8, 8, 4, 4), latent=8, lstm_hidden=16,
+                   disc_filters=(4, 8, 8), window=3, learning_rate=3e-3, batch_size=4)
+PAIRS = PairsConfig(cams=(2,), starts=2, resolution=16)
+#: the 21 joints that lie inside the body (not the five end joints)
+INNER = [i for i in range(26) if i not in (5, 10, 15, 20, 25)]
+
+
+def run(*args):
+    return runner.invoke(app, [str(a) for a in args])
+
+
+@pytest.fixture(scope="module")
+def captures(tmp_path_factory) -> list[Path]:
+    root = tmp_path_factory.mktemp("caps")
+    return [write_synth_capture(SynthConfig(seed=s, rig="ring4", size=(160, 90), max_frames=6, grid_resolution=16,
+                                            supersample=1, masks=False), root / f"cap{s}").path for s in (1, 2)]
+
+
+@pytest.fixture(scope="module")
+def pairs(captures, tmp_path_factory) -> list[Path]:
+    return list(build_pairs(captures, tmp_path_factory.mktemp("pairs"), config=PAIRS).stores)
+
+
+@pytest.fixture(scope="module")
+def run_dir(pairs, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("runs") / "run"
+    train(pairs, out, config=TINY, options=TrainOptions(epochs=(1, 1, 1), cams=(2,), seed=0))
+    return out
+
+
+def test_pair_stores_hold_aligned_inputs_targets_and_joints(pairs, captures):
+    stores = load_pairs(pairs)
+    s = stores[0]
+    assert s.inputs.shape == (2, 6, 1, 16, 16, 16) and s.target.shape == (6, 1, 16, 16, 16)
+    assert s.cams == (2, 2) and s.present.sum() >= 4
+    _, world = read_joints_csv(captures[0] / "joints3d.csv")
+    ok = s.present
+    back = denormalize_joints(torch.from_numpy(s.joints[ok].astype(np.float64)), torch.from_numpy(s.origin[ok]),
+                              s.voxel_size_m, 16).numpy()
+    np.testing.assert_allclose(back, world[ok], atol=1e-5)
+    # the 2-view input hull contains the target hull (same grid, fewer views carve less)
+    assert (s.inputs[:, ok].astype(int) >= s.target[ok][None].astype(int) - 2).mean() > 0.99
+    again = build_pairs(captures, pairs[0].parent, config=PAIRS)
+    assert (again.built, again.reused) == (0, 2)
+
+
+def test_rotation_keeps_the_true_joints_inside_the_rotated_target(pairs):
+    ds = PairDataset(load_pairs(pairs))
+    x, y, j = ds.batch(range(len(ds)))
+    g = torch.Generator().manual_seed(3)
+    angles = torch.rand(len(ds), generator=g, dtype=torch.float64) * 2 * math.pi
+    xr, yr, jr = rotate_batch(angles, x, y, j)
+
+    def occupancy_at(vol, pts):
+        grid = pts[:, :, None, None, :].to(vol.dtype)
+        return torch.nn.functional.grid_sample(vol, grid, align_corners=False).reshape(len(vol), -1)
+
+    before = occupancy_at(y, j)[:, INNER]
+    after = occupancy_at(yr, jr)[:, INNER]
+    inside = before > 0.3  # (a capture whose trousers match the floor loses its hips from the hull)
+    assert inside.float().mean() > 0.4
+    assert (after[inside] > 0.2).float().mean() > 0.95
+    assert (after - before).abs().mean() < 0.05
+    assert torch.allclose(jr[..., 2], j[..., 2]) and not torch.allclose(jr, j)
+
+
+def test_sequence_windows_skip_frames_without_a_subject(pairs):
+    stores = load_pairs(pairs)
+    seq = SequenceDataset(stores, window=3)
+    for si, _vi, t0 in seq.index:
+        assert stores[si].present[t0:t0 + 3].all()
+    x, j, off = seq.batch([0])
+    assert x.shape == (1, 3, 1, 16, 16, 16) and j.shape == (1, 3, 26, 3) and off.shape == (1, 3, 3)
+
+
+def test_a_tiny_model_overfits_a_tiny_pair_set(pairs):
+    ds = PairDataset(load_pairs(pairs))
+    x, y, j = ds.batch(range(4))
+    model = build_model(TINY, seed=0)
+    opts = make_optimizers(model)
+    model.train()
+    first = train_step(model, opts, x, y, j, adversarial=False)
+    for _ in range(24):
+        last = train_step(model, opts, x, y, j, adversarial=False)
+    assert last["loss"] < first["loss"] / 10 and last["joints"] < first["joints"] / 10
+    assert last["volume"] < first["volume"]
+    model.eval()
+    before = encoder_pretrain_step(model, opts.generator, x, j)  # phase 1 also fits
+    assert math.isfinite(before)
+
+
+def test_resume_after_an_interrupted_run_gives_the_same_result(pairs, tmp_path):
+    opts = TrainOptions(epochs=(2, 2, 0), cams=(2,), seed=1, batch_size=4, phases=("encoder", "gan"))
+    whole = train(pairs, tmp_path / "whole", config=TINY, options=opts)
+    with pytest.raises(KeyboardInterrupt):
+        train(pairs, tmp_path / "cut", config=TINY, options=opts, stop_after_steps=7)  # mid gan epoch 1
+    assert (tmp_path / "cut" / "checkpoint.pt").is_file()
+    resumed = train(pairs, tmp_path / "cut", config=TINY, options=opts, resume=True)
+    assert resumed.resumed_from is not None and resumed.resumed_from[0] == "encoder"
+    assert [r["phase"] for r in resumed.history] == ["encoder", "encoder", "gan", "gan"]
+    assert resumed.final_mpjpe_mm == pytest.approx(whole.final_mpjpe_mm, rel=1e-3)
+    head = (tmp_path / "cut" / "history.csv").read_text().splitlines()
+    assert head[0].startswith("phase,epoch,steps,train_loss") and len(head) == 5
+    assert (tmp_path / "cut" / "curves.png").stat().st_size > 1000
+    with pytest.raises(Exception, match="--resume"):
+        train(pairs, tmp_path / "cut", config=TINY, options=opts)
+
+
+def test_infer_on_the_example_and_export(run_dir, tmp_path):
+    res = run("infer", EXAMPLE, "-o", tmp_path / "result.zarr", "--model", run_dir, "--cams", "2")
+    assert res.exit_code == 0, res.output
+    res = run("export-joints", tmp_path / "result.zarr", "-o", tmp_path / "joints.csv")
+    assert res.exit_code == 0, res.output
+    frames, joints = read_joints_csv(tmp_path / "joints.csv")
+    assert joints.shape == (30, 26, 3) and np.isfinite(joints).all()
+    res = run("export-joints", tmp_path / "result.zarr", "-o", tmp_path / "raw.trc", "--raw", "-f", "trc")
+    assert res.exit_code == 0, res.output
+    lines = (tmp_path / "raw.trc").read_text().splitlines()
+    assert lines[0].split("\t")[:3] == ["PathFileType", "4", "(X/Y/Z)"] and len(lines) == 5 + 30
+    import zarr
+
+    raw = zarr.open_group(str(tmp_path / "result.zarr"))["joints_raw"][0, 0]
+    assert [float(v) for v in lines[5].split("\t")[2:5]] == pytest.approx([raw[1], raw[2], raw[0]], abs=1e-6)
+    res = run("export-mesh", tmp_path / "result.zarr", "-o", tmp_path / "meshes", "--level", "0.05")
+    assert res.exit_code == 0, res.output
+    assert (tmp_path / "meshes" / "export-mesh.json").is_file()
+
+
+def test_bad_inputs_exit_1_with_one_line(run_dir, pairs, tmp_path):
+    res = run("infer", EXAMPLE, "-o", tmp_path / "r.zarr")
+    assert res.exit_code == 1 and "semvol train" in res.output and len(res.output.strip().splitlines()) == 1
+    res = run("infer", pairs[0], "-o", tmp_path / "r.zarr", "--model", run_dir)
+    assert res.exit_code == 1 and "'pairs' store" in res.output
+    res = run("infer", EXAMPLE, "-o", tmp_path / "r.zarr", "--model", tmp_path / "nothing")
+    assert res.exit_code == 1 and "does not exist" in res.output
+    res = run("export-joints", pairs[0], "-o", tmp_path / "j.csv")
+    assert res.exit_code == 1 and "'result' store" in res.output
+    res = run("train", pairs[0].parent, "-o", run_dir, "--preset", "nope")
+    assert res.exit_code == 1 and "preset" in res.output
