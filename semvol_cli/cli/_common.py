@@ -27,6 +27,11 @@ CalibrationOpt = Annotated[
     Path | None, typer.Option("--calibration", help="Calibration file, if not CAPTURE/calibration.toml.")
 ]
 OverwriteOpt = Annotated[bool, typer.Option("--overwrite", help="Replace the output if it exists.")]
+CamsOpt = Annotated[int | None, typer.Option("--cams", help="Use N neighbouring views around the ring.")]
+StartViewOpt = Annotated[
+    str | None, typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera).")
+]
+ViewsOpt = Annotated[str | None, typer.Option("--views", help="Use these views, by name: a,b,c.")]
 log = logging.getLogger("semvol")
 
 F = TypeVar("F", bound=Callable[..., Any])
@@ -99,6 +104,25 @@ def parse_frames(text: str | None, count: int) -> range:
     if step <= 0 or start < 0 or stop > count or start >= stop:
         raise ConfigError(f"--frames {text!r} does not fit a take of {count} frames (0:{count})")
     return range(start, stop, step)
+
+
+def choose_views(rig, cams: int | None, start_view: str | None, views: str | None,
+                 *, default: int | None = None) -> list[str] | None:
+    """The views picked by ``--cams N [--start-view NAME]`` or ``--views a,b``.
+
+    Without either: ``default`` neighbouring views, or None (all) when ``default`` is None.
+    Unknown names and out-of-range counts raise :class:`ConfigError`.
+    """
+    if views is not None and cams is not None:
+        raise ConfigError("give --cams N or --views a,b, not both")
+    if views is not None:
+        names = parse_names(views)
+        rig.subset(names)  # raises for unknown names
+        return names
+    n = cams if cams is not None else default
+    if n is None:
+        return None
+    return list(rig.neighbours(n, start_view).names)
 
 
 def parse_names(text: str | None) -> list[str] | None:

@@ -9,11 +9,14 @@ import typer
 
 from semvol_cli.cli._common import (
     CalibrationOpt,
+    CamsOpt,
     CaptureArg,
     OverwriteOpt,
+    StartViewOpt,
+    ViewsOpt,
+    choose_views,
     handle_errors,
     parse_frames,
-    parse_names,
     progress_bar,
 )
 
@@ -27,12 +30,9 @@ def build_pvh(
     capture: CaptureArg,
     mattes: Annotated[Path, typer.Option("--mattes", "-m", help="Mattes store from `semvol mattes`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="PVH store to write (e.g. pvh.zarr).")],
-    cams: Annotated[int | None, typer.Option("--cams", help="Use N neighbouring views around the ring.")] = None,
-    start_view: Annotated[
-        str | None,
-        typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera)."),
-    ] = None,
-    views: Annotated[str | None, typer.Option("--views", help="Use these views, by name: a,b,c.")] = None,
+    cams: CamsOpt = None,
+    start_view: StartViewOpt = None,
+    views: ViewsOpt = None,
     size: Annotated[float, typer.Option("--size", help="Edge of the cube around the subject, metres.")] = 2.2,
     resolution: Annotated[int, typer.Option("--resolution", help="Voxels along each edge.")] = 64,
     combine: Annotated[
@@ -130,14 +130,7 @@ def build_pvh(
     m = open_store(mattes, stage="mattes")
     with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
         rig = cap.rig
-    if views is not None and cams is not None:
-        raise ConfigError("give --cams N or --views a,b, not both")
-    if views is not None:
-        chosen = parse_names(views)
-    elif cams is not None:
-        chosen = list(rig.neighbours(cams, start_view).names)
-    else:
-        chosen = list(rig.names)
+    chosen = choose_views(rig, cams, start_view, views) or list(rig.names)
     n_frames = m["frame_index"].shape[0]
     positions = parse_frames(frames, n_frames)
     box = SearchBox.parse(search_box) if search_box else None

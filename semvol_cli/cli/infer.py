@@ -7,7 +7,16 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import CalibrationOpt, OverwriteOpt, handle_errors, parse_names, progress_bar
+from semvol_cli.cli._common import (
+    CalibrationOpt,
+    CamsOpt,
+    OverwriteOpt,
+    StartViewOpt,
+    ViewsOpt,
+    choose_views,
+    handle_errors,
+    progress_bar,
+)
 
 
 def register(app: typer.Typer) -> None:
@@ -20,9 +29,9 @@ def infer(
                                                "or a PVH store from `semvol build-pvh`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Result store to write (e.g. result.zarr).")],
     model: Annotated[Path | None, typer.Option("--model", help="A `semvol train` run folder or its model.pt.")] = None,
-    cams: Annotated[int | None, typer.Option("--cams", help="N neighbouring views (capture input).")] = None,
-    start_view: Annotated[str | None, typer.Option("--start-view", help="First view for --cams.")] = None,
-    views: Annotated[str | None, typer.Option("--views", help="These views, by name: a,b (capture input).")] = None,
+    cams: CamsOpt = None,
+    start_view: StartViewOpt = None,
+    views: ViewsOpt = None,
     device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
     calibration: CalibrationOpt = None,
     overwrite: OverwriteOpt = False,
@@ -51,12 +60,9 @@ def infer(
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.pvh import PVHConfig
 
-    if views is not None and cams is not None:
-        raise ConfigError("give --cams N or --views a,b, not both")
     with load_capture(input, calibration=calibration) as cap:
         rig, fps, n = cap.rig, cap.fps, len(cap.frames)
-        chosen = parse_names(views) if views is not None else list(rig.neighbours(cams or 2, start_view).names)
-        rig.subset(chosen)
+        chosen = choose_views(rig, cams, start_view, views, default=2)
         output.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
             mattes = Path(tmp) / "mattes.zarr"

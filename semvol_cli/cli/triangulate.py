@@ -9,11 +9,14 @@ import typer
 
 from semvol_cli.cli._common import (
     CalibrationOpt,
+    CamsOpt,
     CaptureArg,
     OverwriteOpt,
+    StartViewOpt,
+    ViewsOpt,
+    choose_views,
     handle_errors,
     parse_frames,
-    parse_names,
 )
 
 
@@ -26,12 +29,9 @@ def triangulate(
     capture: CaptureArg,
     labels: Annotated[Path, typer.Option("--labels", "-l", help="Labels store from `semvol label`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Joints CSV to write (CONTRACT §3).")],
-    cams: Annotated[int | None, typer.Option("--cams", help="Use N neighbouring views around the ring.")] = None,
-    start_view: Annotated[
-        str | None,
-        typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera)."),
-    ] = None,
-    views: Annotated[str | None, typer.Option("--views", help="Use these views, by name: a,b,c.")] = None,
+    cams: CamsOpt = None,
+    start_view: StartViewOpt = None,
+    views: ViewsOpt = None,
     min_conf: Annotated[float, typer.Option("--min-conf", help="Ignore detections below this confidence.")] = 0.3,
     threshold_px: Annotated[
         float, typer.Option("--threshold-px", help="RANSAC inlier reprojection error (more than 2 views), px.")
@@ -43,24 +43,16 @@ def triangulate(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Triangulate the labelled 2D joints (confidence-weighted DLT, RANSAC over >2 views)."""
-    from semvol_cli.errors import ConfigError
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path, open_store
     from semvol_cli.stages.triangulate import summary_path, triangulate_label_store
 
     check_output_path(output, overwrite=overwrite)
     check_output_path(summary_path(output), overwrite=overwrite)
-    if views is not None and cams is not None:
-        raise ConfigError("give --cams N or --views a,b, not both")
     g = open_store(labels, stage="labels")
     with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
         rig = cap.rig
-    if views is not None:
-        chosen = parse_names(views)
-    elif cams is not None:
-        chosen = list(rig.neighbours(cams, start_view).names)
-    else:
-        chosen = None
+    chosen = choose_views(rig, cams, start_view, views)
     positions = parse_frames(frames, g["frame_index"].shape[0])
     triangulate_label_store(rig, labels, output, views=chosen, min_conf=min_conf,
                             threshold_px=threshold_px, positions=positions, overwrite=overwrite)

@@ -250,7 +250,8 @@ def test_bad_options(synth, synth_labels, tmp_path):
                                             tmp_path / "j.csv", "--views", "cam_01,cam_02", "--cams", "2"))
     assert "does not exist" in one_line_error(
         run("triangulate", synth, "--labels", tmp_path / "none.zarr", "-o", tmp_path / "j.csv"))
-    assert "no labels for view(s) x" in one_line_error(
+    # a view the calibration does not have is refused before the labels are read
+    assert "no camera named 'x'" in one_line_error(
         run("triangulate", synth, "--labels", labels, "-o", tmp_path / "j.csv", "--views", "cam_01,x"))
 
 
