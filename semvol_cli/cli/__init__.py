@@ -22,6 +22,7 @@ from semvol_cli.cli import (
     mattes,
     synth,
     train,
+    train_labeller,
     triangulate,
 )
 
@@ -49,7 +50,7 @@ def _root(
     """semvol: capture folder -> mattes -> probabilistic visual hull -> meshes and joints."""
 
 
-for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train, infer,
+for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train, infer,
                export_joints):
     module.register(app)
 

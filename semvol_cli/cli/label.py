@@ -27,8 +27,12 @@ def label(
     capture: CaptureArg,
     output: Annotated[Path, typer.Option("--output", "-o", help="Labels store to write (e.g. labels.zarr).")],
     detector: Annotated[
-        str, typer.Option("--detector", help="Backend: 'keypoints' imports existing detections.")
+        str, typer.Option("--detector", help="Backend: 'keypoints' imports existing detections, 'cpm' is the "
+                          "built-in CNN.")
     ] = "keypoints",
+    model: Annotated[
+        Path | None, typer.Option("--model", help="cpm weights from `semvol train-labeller` (default: packaged).")
+    ] = None,
     keypoints: Annotated[
         Path | None,
         typer.Option(
@@ -87,6 +91,8 @@ def label(
     if detector == "keypoints":
         options = {"keypoints_dir": keypoints or default_detections_dir(capture),
                    "keypoint_format": keypoint_format}
+    elif detector == "cpm":
+        options = {"model": model}
     backend = create_detector(detector, **options)
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
         with progress_bar("label", len(cap.frames)) as advance:

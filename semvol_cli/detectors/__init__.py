@@ -87,6 +87,7 @@ class Detector(Protocol):
 #: ``{name: "module:factory" or factory}``; the factory takes the backend's keyword options
 DETECTORS: dict[str, str | Callable[..., Detector]] = {
     "keypoints": "semvol_cli.detectors.keypoints:KeypointFileDetector",
+    "cpm": "semvol_cli.detectors.cpm:CPMDetector",
 }
 
 

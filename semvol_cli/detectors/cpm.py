@@ -1,0 +1,360 @@
+"""The ``cpm`` backend: the built-in convolutional pose machine (:mod:`.cpm_model`) on person crops.
+
+Per image:
+
+1. **Person box**: the box of the matte's pixels >= 0.5 when a matte is given.  Without one
+   the network first runs on the whole image (padded to a square) and the box of its confident
+   keypoints (peak >= :data:`BOX_MIN_CONF`, grown by :data:`KEYPOINT_BOX_GROWTH`) is used for a
+   second, final pass; with fewer than 4 confident keypoints the first pass is kept.
+2. **Crop**: a square centred on the box, of side ``(1 + 2 margin)`` times its longer side
+   (``margin`` 0.15), resized to ``input_size`` (64 px by default) by one affine warp; outside
+   the image it is padded with black.
+3. **Network** -> 26 joint maps on the ``input_size / 4`` grid.
+4. **Keypoints**: each map's peak refined by a parabola per axis
+   (:func:`~semvol_cli.detectors.cpm_model.decode_peaks`), mapped back to full-frame pixels;
+   confidence = the peak value in [0, 1].  A peak that falls outside the frame is reported
+   missing.
+5. **Belief maps** resampled (bilinearly) from the crop to a frame-covering grid whose cell is at
+   most half a map cell, and zero outside the crop.
+
+Weights files (``torch.save`` of a dict, read with ``weights_only=True``)::
+
+    {"format": 1, "kind": "semvol-cpm", "config": CPMConfig.to_dict(), "state_dict": ...,
+     "meta": {...training summary...}}
+
+The packaged default is ``semvol_cli/data/models/cpm_default.pt`` (docs/labels.md says how it was
+trained); ``semvol train-labeller`` writes new ones.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import logging
+import os
+from collections.abc import Mapping, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import cv2
+import numpy as np
+import torch
+
+from semvol_cli.detectors import Detection
+from semvol_cli.detectors.cpm_model import CPM, STRIDE, CPMConfig, decode_peaks, normalise_images
+from semvol_cli.errors import ConfigError, SemvolError, check_shape
+from semvol_cli.joints import N_JOINTS
+
+__all__ = [
+    "BOX_MIN_CONF", "CPMDetector", "CPMPredictor", "CropResult", "DEFAULT_WEIGHTS", "KEYPOINT_BOX_GROWTH",
+    "WEIGHTS_FORMAT", "WeightsError", "crop_transform", "load_cpm", "matte_box", "save_cpm", "square_box",
+]
+
+log = logging.getLogger(__name__)
+
+#: the packaged default weights
+DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "models" / "cpm_default.pt"
+WEIGHTS_FORMAT = 1
+_KIND = "semvol-cpm"
+#: keypoints with at least this peak define the person box of the second pass
+BOX_MIN_CONF = 0.3
+#: the box of keypoints is grown by this fraction of its longer side per side (keypoints lie
+#: inside the body, the silhouette reaches beyond them)
+KEYPOINT_BOX_GROWTH = 0.05
+_TRAIN_HINT = ("train one with `semvol train-labeller DATASET -o cpm.pt` on a `semvol synth dataset` "
+               "and pass it with --model")
+
+
+class WeightsError(SemvolError, ValueError):
+    """A cpm weights file is missing, unreadable or not a cpm model."""
+
+
+# ------------------------------------------------------------------------------------ weights
+def save_cpm(path: Path, model: CPM, *, meta: Mapping[str, Any] | None = None) -> None:
+    """Write ``model``'s config and weights to ``path`` atomically (temporary file + rename).
+
+    Parameters
+    ----------
+    path : Path
+    model : CPM
+    meta : mapping, optional
+        JSON-like summary stored beside the weights (training data, metrics).
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
+    blob = {"format": WEIGHTS_FORMAT, "kind": _KIND, "config": model.config.to_dict(), "state_dict": state,
+            "meta": dict(meta or {})}
+    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
+    torch.save(blob, tmp)
+    os.replace(tmp, path)
+
+
+def load_cpm(path: Path | None = None) -> tuple[CPM, dict[str, Any]]:
+    """Read a weights file (the packaged default when ``path`` is None).
+
+    Returns
+    -------
+    model : CPM
+        In eval mode.
+    meta : dict
+        The stored summary, plus ``path`` and ``sha256`` of the file.
+
+    Raises
+    ------
+    WeightsError
+        If the file is absent (saying how to train one), unreadable or not a cpm model.
+    """
+    p = DEFAULT_WEIGHTS if path is None else Path(path)
+    if not p.is_file():
+        what = "the packaged cpm weights" if path is None else "cpm weights"
+        raise WeightsError(f"{p}: {what} not found; {_TRAIN_HINT}")
+    try:
+        blob = torch.load(p, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
+        raise WeightsError(f"{p}: not a readable cpm weights file ({type(exc).__name__}); {_TRAIN_HINT}") from None
+    if not isinstance(blob, dict) or blob.get("kind") != _KIND:
+        raise WeightsError(f"{p}: not a cpm weights file (written by `semvol train-labeller`); {_TRAIN_HINT}")
+    if int(blob.get("format", 0)) > WEIGHTS_FORMAT:
+        raise WeightsError(f"{p}: cpm weights format {blob['format']} is newer than this semvol reads "
+                           f"({WEIGHTS_FORMAT}); upgrade semvol")
+    try:
+        model = CPM(CPMConfig.from_dict(blob["config"]))
+        model.load_state_dict(blob["state_dict"])
+    except (ConfigError, KeyError, RuntimeError) as exc:
+        raise WeightsError(f"{p}: cpm weights do not fit their config ({str(exc).splitlines()[0]}); "
+                           "retrain with `semvol train-labeller`") from None
+    model.eval()
+    meta = dict(blob.get("meta") or {})
+    meta["path"] = str(p)
+    meta["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
+    return model, meta
+
+
+# ------------------------------------------------------------------------------------ crops
+def matte_box(matte: np.ndarray, *, threshold: float = 0.5) -> tuple[float, float, float, float] | None:
+    """Box ``(x0, y0, x1, y1)`` (pixel centres, inclusive) of the matte's pixels >= threshold."""
+    m = np.asarray(matte) >= threshold
+    if not m.any():
+        return None
+    ys = np.flatnonzero(m.any(axis=1))
+    xs = np.flatnonzero(m.any(axis=0))
+    return float(xs[0]), float(ys[0]), float(xs[-1]), float(ys[-1])
+
+
+def square_box(box: Sequence[float], *, margin: float) -> tuple[float, float, float]:
+    """Square around a box: ``(cx, cy, side)`` with side = longer side x (1 + 2 margin), >= 8 px."""
+    x0, y0, x1, y1 = (float(v) for v in box)
+    side = max(x1 - x0, y1 - y0, 8.0) * (1.0 + 2.0 * margin)
+    return 0.5 * (x0 + x1), 0.5 * (y0 + y1), side
+
+
+def crop_transform(cx: float, cy: float, side: float, size: int, *, angle_deg: float = 0.0,
+                   flip: bool = False) -> np.ndarray:
+    """Affine map from full-frame pixels to crop pixels.
+
+    The square of side ``side`` centred on ``(cx, cy)`` (rotated by ``angle_deg`` and mirrored
+    if ``flip``) becomes the ``size x size`` crop; pixel centres map to pixel centres (the crop
+    pixel ``(size - 1) / 2`` is the centre).
+
+    Returns
+    -------
+    (2, 3) float64 ndarray
+        ``crop = A @ (x, y, 1)``.
+    """
+    s = size / side
+    a = np.deg2rad(angle_deg)
+    rot = s * np.array([[np.cos(a), np.sin(a)], [-np.sin(a), np.cos(a)]])
+    if flip:
+        rot[0] *= -1.0
+    c = (size - 1) / 2.0
+    t = np.array([c, c]) - rot @ np.array([cx, cy])
+    return np.hstack([rot, t[:, None]])
+
+
+def _invert(a: np.ndarray) -> np.ndarray:
+    return cv2.invertAffineTransform(a)
+
+
+@dataclass(frozen=True, kw_only=True)
+class CropResult:
+    """One forward pass on one crop.
+
+    Attributes
+    ----------
+    keypoints : (26, 3) ndarray
+        Full-frame ``x, y`` and peak value; NaN, NaN, 0 where missing.
+    maps : (26, m, m) float32 ndarray
+        Joint maps of the last stage on the crop's output grid, clipped to [0, 1].
+    transform : (2, 3) ndarray
+        Full-frame -> crop pixels.
+    """
+
+    keypoints: np.ndarray
+    maps: np.ndarray
+    transform: np.ndarray
+
+
+class CPMPredictor:
+    """A loaded :class:`~semvol_cli.detectors.cpm_model.CPM` with its cropping and decoding.
+
+    Parameters
+    ----------
+    model : CPM
+    """
+
+    def __init__(self, model: CPM) -> None:
+        self.model = model.eval()
+        self.config: CPMConfig = model.config
+
+    def crop(self, image: np.ndarray, transform: np.ndarray) -> np.ndarray:
+        """The ``(S, S, 3) uint8`` crop of ``image`` under ``transform`` (black padding)."""
+        s = self.config.input_size
+        return cv2.warpAffine(image, transform, (s, s), flags=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                              borderValue=(0, 0, 0))
+
+    @torch.inference_mode()
+    def maps(self, crops: np.ndarray) -> np.ndarray:
+        """Final-stage joint maps of ``(N, S, S, 3) uint8`` crops -> ``(N, 26, m, m)`` float32 in [0, 1]."""
+        out = self.model(normalise_images(crops))[-1][:, :N_JOINTS]
+        return out.clamp_(0.0, 1.0).numpy()
+
+    def predict_box(self, image: np.ndarray, box: Sequence[float] | None) -> CropResult:
+        """One pass on the crop around ``box`` (``x0, y0, x1, y1``; None: the whole image).
+
+        Parameters
+        ----------
+        image : (H, W, 3) uint8 ndarray
+            BGR.
+        box : (4,) sequence of float or None
+
+        Returns
+        -------
+        CropResult
+        """
+        check_shape("image", image, (None, None, 3))
+        h, w = image.shape[:2]
+        if box is None:
+            box = (0.0, 0.0, w - 1.0, h - 1.0)
+            cx, cy, side = square_box(box, margin=0.0)
+        else:
+            cx, cy, side = square_box(box, margin=self.config.margin)
+        a = crop_transform(cx, cy, side, self.config.input_size)
+        maps = self.maps(self.crop(image, a)[None])[0]
+        kp = decode_peaks(maps)
+        inv = _invert(a)
+        xy = kp[:, :2] @ inv[:, :2].T + inv[:, 2]
+        out = np.column_stack([xy, kp[:, 2]])
+        outside = ~((xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] <= h - 0.5))
+        out[outside] = (np.nan, np.nan, 0.0)
+        return CropResult(keypoints=out, maps=maps, transform=a)
+
+    def predict(self, image: np.ndarray, matte: np.ndarray | None = None) -> CropResult:
+        """Keypoints of the subject: crop by the matte, else two passes (module docstring)."""
+        if matte is not None:
+            check_shape("matte", matte, image.shape[:2])
+            box = matte_box(matte)
+            return self.predict_box(image, box)
+        first = self.predict_box(image, None)
+        kp = first.keypoints
+        ok = kp[:, 2] >= BOX_MIN_CONF
+        if ok.sum() < 4:
+            return first
+        lo, hi = kp[ok, :2].min(axis=0), kp[ok, :2].max(axis=0)
+        g = KEYPOINT_BOX_GROWTH * float(max(hi - lo))
+        return self.predict_box(image, (lo[0] - g, lo[1] - g, hi[0] + g, hi[1] + g))
+
+    def frame_beliefs(self, result: CropResult, size: tuple[int, int]) -> np.ndarray:
+        """Resample a crop's maps onto a grid covering the frame (zero outside the crop).
+
+        Parameters
+        ----------
+        result : CropResult
+        size : (int, int)
+            Frame width and height.
+
+        Returns
+        -------
+        (26, h, w) float32 ndarray
+            Cell ``i`` at full-frame ``(i + 0.5) W / w - 0.5``; the grid's cell is at most half a
+            map cell (and never finer than the frame).
+        """
+        w_img, h_img = size
+        a = result.transform
+        crop_px_per_frame_px = float(np.sqrt(abs(np.linalg.det(a[:, :2]))))
+        scale = min(1.0, 2.0 * crop_px_per_frame_px / STRIDE)
+        w, h = max(1, round(w_img * scale)), max(1, round(h_img * scale))
+        # grid cell (u, v) -> frame pixel -> crop pixel -> map cell
+        fx, fy = w_img / w, h_img / h
+        to_frame = np.array([[fx, 0.0, 0.5 * fx - 0.5], [0.0, fy, 0.5 * fy - 0.5], [0.0, 0.0, 1.0]])
+        to_crop = np.vstack([a, [0.0, 0.0, 1.0]])
+        to_map = np.array([[1.0 / STRIDE, 0.0, 0.5 / STRIDE - 0.5], [0.0, 1.0 / STRIDE, 0.5 / STRIDE - 0.5],
+                           [0.0, 0.0, 1.0]])
+        m = (to_map @ to_crop @ to_frame)[:2]
+        out = np.empty((N_JOINTS, h, w), dtype=np.float32)
+        for j in range(N_JOINTS):
+            out[j] = cv2.warpAffine(result.maps[j], m, (w, h), flags=cv2.INTER_LINEAR | cv2.WARP_INVERSE_MAP,
+                                    borderMode=cv2.BORDER_CONSTANT, borderValue=0.0)
+        return out
+
+
+class CPMDetector:
+    """The ``cpm`` backend of ``semvol label`` (module docstring).
+
+    Parameters
+    ----------
+    model : Path, optional
+        A weights file from ``semvol train-labeller`` (the packaged default otherwise).
+    threads : int, optional
+        torch CPU threads (``torch.set_num_threads``); left as it is when None.
+    beliefs : bool
+        Return the belief maps too (the label stage then takes the labels from them, the paper's
+        Eq. 1); only the keypoints otherwise (the stage renders maps from them).
+    """
+
+    name = "cpm"
+    needs_frames = True
+
+    def __init__(self, *, model: Path | None = None, threads: int | None = None, beliefs: bool = True) -> None:
+        self.model_path = None if model is None else Path(model)
+        self.threads = threads
+        self.beliefs = bool(beliefs)
+        self.predictor: CPMPredictor | None = None
+        self.meta: dict[str, Any] = {}
+
+    def prepare(self, *, cameras: Sequence[str], sizes: Mapping[str, tuple[int, int]],
+                frames: Sequence[int]) -> None:
+        """Load the weights (once)."""
+        if self.predictor is None:
+            if self.threads:
+                torch.set_num_threads(int(self.threads))
+            model, self.meta = load_cpm(self.model_path)
+            self.predictor = CPMPredictor(model)
+            log.info("cpm: %s (input %d px, %d stages)", self.meta["path"], model.config.input_size,
+                     model.config.stages)
+
+    def detect(self, frame: np.ndarray | None, *, camera: str, index: int,
+               matte: np.ndarray | None = None) -> Detection:
+        """Keypoints (26, 3) and belief maps of the subject in ``frame`` (``(H, W, 3) uint8`` BGR)."""
+        if self.predictor is None:
+            self.prepare(cameras=[camera], sizes={}, frames=[index])
+        if frame is None:
+            raise ConfigError("the cpm detector needs the frames")
+        image = np.asarray(frame)
+        if image.ndim == 2:
+            image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
+        res = self.predictor.predict(image, matte)
+        h, w = image.shape[:2]
+        beliefs = self.predictor.frame_beliefs(res, (w, h)) if self.beliefs else None
+        found = bool(np.any(res.keypoints[:, 2] >= BOX_MIN_CONF))
+        return Detection(keypoints=res.keypoints.astype(np.float32), beliefs=beliefs, people=int(found), dropped=0)
+
+    def describe(self) -> dict[str, Any]:
+        d: dict[str, Any] = {"name": self.name, "model": self.meta.get("path"), "sha256": self.meta.get("sha256"),
+                             "beliefs": self.beliefs}
+        if self.predictor is not None:
+            d["config"] = self.predictor.config.to_dict()
+        for k in ("trained", "val_pck"):
+            if k in self.meta:
+                d[k] = self.meta[k]
+        return d

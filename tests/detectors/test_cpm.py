@@ -1,0 +1,252 @@
+"""The built-in ``cpm`` detector: model shapes, peak decoding and crops against analytic truth, a
+tiny CPM that learns on a tiny synthetic capture, the backend, the CLIs and missing weights."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+import torch
+from typer.testing import CliRunner
+
+from semvol_cli.cli import app
+from semvol_cli.detectors import create_detector
+from semvol_cli.detectors.cpm import (
+    DEFAULT_WEIGHTS,
+    CPMDetector,
+    CPMPredictor,
+    WeightsError,
+    crop_transform,
+    load_cpm,
+    save_cpm,
+)
+from semvol_cli.detectors.cpm_model import CPM, FLIP_PERMUTATION, CPMConfig, cpm_loss, decode_peaks
+from semvol_cli.errors import ConfigError
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.stages.evaluate_labeller import evaluate_labeller, pck
+from semvol_cli.stages.train_labeller import TrainLabellerConfig, make_example, train_labeller
+
+runner = CliRunner()
+EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+TINY = CPMConfig(input_size=32, backbone=(8, 16, 16), stage_channels=16, stages=2, sigma_px=1.5)
+
+
+def test_model_shapes_and_config_round_trip():
+    cfg = CPMConfig(input_size=32, backbone=(4, 8, 8), stage_channels=8, stages=3)
+    out = CPM(cfg)(torch.zeros(2, 3, 32, 32))
+    assert len(out) == 3
+    assert all(o.shape == (2, N_JOINTS + 1, 8, 8) for o in out)
+    assert CPMConfig.from_dict(cfg.to_dict()) == cfg
+    with pytest.raises(ConfigError):
+        CPM(cfg)(torch.zeros(1, 3, 16, 16))
+    with pytest.raises(ConfigError):
+        CPMConfig(input_size=30)
+    with pytest.raises(ConfigError):
+        CPMConfig.from_dict({"input_size": 32, "colour": 1})
+    loss = cpm_loss(out, torch.zeros_like(out[0]))
+    assert loss.ndim == 0 and float(loss.detach()) >= 0
+
+
+def test_flip_permutation_swaps_left_and_right():
+    perm = FLIP_PERMUTATION
+    assert all(perm[perm[j]] == j for j in range(N_JOINTS))
+    li, ri = JOINT_NAMES.index("LeftHand"), JOINT_NAMES.index("RightHand")
+    assert perm[li] == ri and perm[JOINT_NAMES.index("Neck")] == JOINT_NAMES.index("Neck")
+
+
+def test_decode_peaks_finds_sub_cell_gaussian_centres():
+    rng = np.random.default_rng(1)
+    true = rng.uniform(4, 27, size=(N_JOINTS, 2))  # crop pixels of a 32-px crop (8x8 maps)
+    cells = (np.arange(8) + 0.5) * 4 - 0.5
+    gy, gx = np.meshgrid(cells, cells, indexing="ij")
+    maps = np.exp(-((gx[None] - true[:, 0, None, None]) ** 2 + (gy[None] - true[:, 1, None, None]) ** 2)
+                  / (2 * 5.0**2))
+    kp = decode_peaks(0.9 * maps)
+    assert np.abs(kp[:, :2] - true).max() < 1.0
+    assert np.allclose(kp[:, 2], 0.9, atol=0.15)
+    empty = decode_peaks(np.zeros((N_JOINTS, 8, 8)))
+    assert np.isnan(empty[:, :2]).all() and (empty[:, 2] == 0).all()
+
+
+def test_crop_transform_maps_the_box_centre_to_the_crop_centre_and_flips():
+    a = crop_transform(100.0, 50.0, 40.0, 32)
+    assert np.allclose(a @ [100, 50, 1], [15.5, 15.5])
+    assert np.allclose(a @ [120, 50, 1] - a @ [100, 50, 1], [16, 0])
+    f = crop_transform(100.0, 50.0, 40.0, 32, flip=True)
+    assert np.allclose(f @ [120, 50, 1] - f @ [100, 50, 1], [-16, 0])
+
+
+def test_pck_counts_visible_joints_within_a_tenth_of_the_diagonal():
+    uv = np.zeros((N_JOINTS, 2))
+    uv[:, 0] = np.linspace(0, 30, N_JOINTS)
+    uv[:, 1] = np.linspace(0, 40, N_JOINTS)  # diagonal 50 px -> 5 px
+    vis = np.ones(N_JOINTS, bool)
+    vis[3] = False
+    pred = np.column_stack([uv + [4.9, 0], np.ones(N_JOINTS)])
+    pred[0, 0] += 0.2
+    pred[1, :2] = np.nan
+    ok, counted, thr = pck(pred, uv, vis)
+    assert thr == pytest.approx(5.0)
+    assert counted.sum() == N_JOINTS - 1
+    assert not ok[0] and not ok[1] and not ok[3] and ok[2] and ok[4:].all()
+
+
+@pytest.fixture(scope="module")
+def tiny_capture(tmp_path_factory) -> Path:
+    from semvol_cli.stages.synth import write_synth_capture
+    from semvol_cli.synth.config import SynthConfig
+
+    dest = tmp_path_factory.mktemp("cpm") / "tiny"
+    cfg = SynthConfig(rig="ring4", size=(160, 90), max_frames=4, seed=5, grid_resolution=8, supersample=1)
+    write_synth_capture(cfg, dest)
+    return dest
+
+
+@pytest.fixture(scope="module")
+def tiny_models(tiny_capture, tmp_path_factory) -> tuple[Path, Path, list[dict]]:
+    folder = tmp_path_factory.mktemp("models")
+    torch.manual_seed(0)
+    untrained = folder / "untrained.pt"
+    save_cpm(untrained, CPM(TINY).eval())
+    trained = folder / "trained.pt"
+    res = train_labeller([tiny_capture], trained, model_config=TINY,
+                         config=TrainLabellerConfig(epochs=20, batch=8, lr=5e-3, val_fraction=0.0, seed=0))
+    return untrained, trained, res.history
+
+
+def _loss(path: Path, capture: Path) -> float:
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.joints2d_csv import read_joints2d_csv
+
+    model, _ = load_cpm(path)
+    total = []
+    with load_capture(capture) as cap, torch.inference_mode():
+        for name in cap.names:
+            fr, uv, _ = read_joints2d_csv(capture / "ground_truth" / "joints2d" / f"{name}.csv")
+            ex = [make_example(cap.read(name, int(f)), u, model.config) for f, u in zip(fr, uv, strict=True)]
+            x = torch.from_numpy(np.stack([e[0] for e in ex])).permute(0, 3, 1, 2).float() / 255 - 0.5
+            y = torch.from_numpy(np.stack([e[1] for e in ex]))
+            total.append(float(cpm_loss(model(x)[-1:], y)))
+    return float(np.mean(total))
+
+
+def test_a_tiny_cpm_learns_on_a_tiny_synthetic_capture(tiny_capture, tiny_models):
+    untrained, trained, history = tiny_models
+    assert len(history) == 20 and history[-1]["train_loss"] < 0.5 * history[0]["train_loss"]
+    before, after = _loss(untrained, tiny_capture), _loss(trained, tiny_capture)
+    assert after < 0.7 * before, (before, after)
+    for side in (".json", ".csv"):
+        assert trained.with_suffix(side).is_file()
+
+
+class _Oracle:
+    """A backend that returns the ground-truth joints of the capture (confidence 1)."""
+
+    name, needs_frames = "oracle", True
+
+    def __init__(self, root: Path) -> None:
+        from semvol_cli.io.joints2d_csv import read_joints2d_csv
+
+        self.uv = {}
+        for f in sorted((root / "ground_truth" / "joints2d").glob("*.csv")):
+            fr, uv, _ = read_joints2d_csv(f)
+            self.uv[f.stem] = dict(zip(fr.tolist(), uv, strict=True))
+
+    def prepare(self, **_):
+        pass
+
+    def detect(self, frame, *, camera, index, matte=None):
+        from semvol_cli.detectors import Detection
+
+        uv = self.uv[camera][index]
+        return Detection(keypoints=np.column_stack([uv, np.isfinite(uv).all(axis=1)]))
+
+    def describe(self):
+        return {"name": self.name}
+
+
+def test_evaluation_of_a_perfect_detector_is_perfect(tiny_capture):
+    ev = evaluate_labeller([tiny_capture], _Oracle(tiny_capture), use_matte=True)
+    assert ev.images == 16 and ev.joints > 100
+    assert ev.pck == 1.0 and ev.label_accuracy == pytest.approx(1.0, abs=1e-3) and ev.label_pixels > 1000
+
+
+def test_backend_returns_keypoints_and_beliefs_inside_the_image(tiny_capture, tiny_models):
+    from semvol_cli.io.capture import load_capture
+
+    det = create_detector("cpm", model=tiny_models[1])
+    assert det.needs_frames
+    with load_capture(tiny_capture) as cap:
+        image = cap.read(cap.names[0], 0)
+    h, w = image.shape[:2]
+    for matte in (None, np.ones((h, w), np.float32)):
+        d = det.detect(image, camera="cam_01", index=0, matte=matte)
+        kp = d.keypoints
+        assert kp.shape == (N_JOINTS, 3)
+        ok = np.isfinite(kp[:, :2]).all(axis=1)
+        assert ok.any()
+        assert (kp[ok, 0] >= -0.5).all() and (kp[ok, 0] <= w - 0.5).all()
+        assert (kp[ok, 1] >= -0.5).all() and (kp[ok, 1] <= h - 0.5).all()
+        assert ((kp[:, 2] >= 0) & (kp[:, 2] <= 1)).all()
+        assert d.beliefs.shape[0] == N_JOINTS and d.beliefs.min() >= 0 and d.beliefs.max() <= 1
+    assert det.describe()["name"] == "cpm"
+
+
+def test_predictor_keypoints_follow_the_map_peaks_back_to_the_frame():
+    """A crop's map peak maps back through the inverse crop transform (analytic check)."""
+    pred = CPMPredictor(CPM(TINY))
+    image = np.zeros((90, 160, 3), np.uint8)
+    res = pred.predict_box(image, (60.0, 20.0, 90.0, 70.0))
+    a = np.vstack([res.transform, [0, 0, 1]])
+    fin = np.isfinite(res.keypoints[:, :2]).all(axis=1)
+    crop_xy = (a @ np.column_stack([res.keypoints[fin, :2], np.ones(fin.sum())]).T).T[:, :2]
+    assert np.allclose(crop_xy, decode_peaks(res.maps)[fin, :2], atol=1e-6)
+
+
+def test_missing_weights_say_how_to_train(tmp_path, monkeypatch):
+    with pytest.raises(WeightsError, match="train-labeller"):
+        CPMDetector(model=tmp_path / "none.pt").prepare(cameras=["a"], sizes={"a": (8, 8)}, frames=[0])
+    monkeypatch.setattr("semvol_cli.detectors.cpm.DEFAULT_WEIGHTS", tmp_path / "cpm_default.pt")
+    with pytest.raises(WeightsError, match="packaged cpm weights not found.*train-labeller"):
+        load_cpm(None)
+    bad = tmp_path / "bad.pt"
+    bad.write_bytes(b"not a model")
+    with pytest.raises(WeightsError, match="not a readable cpm weights file"):
+        load_cpm(bad)
+    r = runner.invoke(app, ["label", str(EXAMPLE), "-o", str(tmp_path / "l.zarr"), "--detector", "cpm",
+                            "--model", str(tmp_path / "none.pt"), "--frames", "0:1"])
+    assert r.exit_code == 1 and "train-labeller" in " ".join(r.output.split())
+
+
+def test_train_labeller_cli_writes_weights_config_and_curves(tiny_capture, tmp_path):
+    out = tmp_path / "m.pt"
+    args = ["train-labeller", str(tiny_capture), "-o", str(out), "--epochs", "1", "--batch", "16",
+            "--input-size", "32", "--stages", "2", "--val-fraction", "0.3"]
+    r = runner.invoke(app, args)
+    assert r.exit_code == 0, r.output
+    assert out.is_file() and out.with_suffix(".json").is_file()
+    rows = out.with_suffix(".csv").read_text().splitlines()
+    assert rows[0].startswith("epoch,") and len(rows) == 2
+    model, meta = load_cpm(out)
+    assert model.config.input_size == 32 and "val_pck" in meta
+    r = runner.invoke(app, args)
+    assert r.exit_code == 1 and "--overwrite" in r.output
+    r = runner.invoke(app, ["train-labeller", str(tmp_path / "nothing"), "-o", str(tmp_path / "x.pt")])
+    assert r.exit_code == 1 and "no such folder" in r.output
+
+
+@pytest.mark.skipif(not DEFAULT_WEIGHTS.is_file(), reason="packaged cpm weights not built")
+def test_label_cli_with_the_packaged_cpm_writes_a_labels_store(tmp_path):
+    import zarr
+
+    out = tmp_path / "labels.zarr"
+    r = runner.invoke(app, ["label", str(EXAMPLE), "-o", str(out), "--detector", "cpm", "--frames", "0:2",
+                            "--views", "cam_01,cam_02", "--beliefs"])
+    assert r.exit_code == 0, r.output
+    g = zarr.open_group(str(out), mode="r")
+    kp = g["keypoints"][:]
+    assert kp.shape == (2, 2, N_JOINTS, 3)
+    assert g["labels"].shape == (2, 2, 180, 320) and g["labels"][:].max() > 0
+    assert g.attrs["semvol"]["detector"]["name"] == "cpm"
+    assert DEFAULT_WEIGHTS.stat().st_size < 3_000_000
