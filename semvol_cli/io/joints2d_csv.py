@@ -21,6 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import CaptureError, check_shape
+from semvol_cli.io.joints_csv import data_rows
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
 __all__ = ["joints2d_header", "read_joints2d_csv", "write_joints2d_csv"]
@@ -80,22 +81,9 @@ def read_joints2d_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     CaptureError
         On a wrong header, a short row or a non-number, naming the file and line.
     """
-    path = Path(path)
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise CaptureError(f"{path}: cannot read the 2D joints CSV ({exc.strerror})") from None
-    want = joints2d_header()
-    if not rows or [c.strip() for c in rows[0]] != want:
-        raise CaptureError(f"{path}: header must be 'frame,Hips_u,Hips_v,Hips_visible,...' with the 26 "
-                           "joints of CONTRACT §4 in order")
     frames, uv, vis = [], [], []
-    for n, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
-        if len(row) != len(want):
-            raise CaptureError(f"{path}:{n}: {len(row)} fields, expected {len(want)}")
+    for n, row in data_rows(path, joints2d_header(), what="2D joints CSV",
+                            header_hint="frame,Hips_u,Hips_v,Hips_visible,..."):
         try:
             frames.append(int(row[0]))
             vals = row[1:]

@@ -15,7 +15,7 @@ import numpy as np
 from semvol_cli.errors import CaptureError, check_shape
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
-__all__ = ["joints_header", "read_joints_csv", "write_joints_csv"]
+__all__ = ["data_rows", "joints_header", "read_joints_csv", "write_joints_csv"]
 
 
 def joints_header() -> list[str]:
@@ -49,6 +49,33 @@ def write_joints_csv(path: Path, frames: np.ndarray, joints: np.ndarray, *, prec
     os.replace(tmp, path)
 
 
+def data_rows(path: Path, header: list[str], *, what: str, header_hint: str) -> list[tuple[int, list[str]]]:
+    """The data rows of a per-frame joints CSV, with their line numbers, after checking the header.
+
+    Raises
+    ------
+    CaptureError
+        If the file cannot be read, the header differs from ``header`` or a row has the wrong
+        number of fields, naming the file (and line).
+    """
+    path = Path(path)
+    try:
+        with open(path, newline="") as fh:
+            rows = list(csv.reader(fh))
+    except OSError as exc:
+        raise CaptureError(f"{path}: cannot read the {what} ({exc.strerror})") from None
+    if not rows or [c.strip() for c in rows[0]] != header:
+        raise CaptureError(f"{path}: header must be '{header_hint}' with the 26 joints of CONTRACT §4 in order")
+    out = []
+    for n, row in enumerate(rows[1:], start=2):
+        if not row:
+            continue
+        if len(row) != len(header):
+            raise CaptureError(f"{path}:{n}: {len(row)} fields, expected {len(header)}")
+        out.append((n, row))
+    return out
+
+
 def read_joints_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     """Read a joints CSV.
 
@@ -63,22 +90,9 @@ def read_joints_csv(path: Path) -> tuple[np.ndarray, np.ndarray]:
     CaptureError
         On a wrong header, a short row or a non-number, naming the file and line.
     """
-    path = Path(path)
-    try:
-        with open(path, newline="") as fh:
-            rows = list(csv.reader(fh))
-    except OSError as exc:
-        raise CaptureError(f"{path}: cannot read the joints CSV ({exc.strerror})") from None
-    want = joints_header()
-    if not rows or [c.strip() for c in rows[0]] != want:
-        raise CaptureError(f"{path}: header must be 'frame,Hips_x,Hips_y,Hips_z,...' with the 26 joints "
-                           "of CONTRACT §4 in order")
     frames, values = [], []
-    for n, row in enumerate(rows[1:], start=2):
-        if not row:
-            continue
-        if len(row) != len(want):
-            raise CaptureError(f"{path}:{n}: {len(row)} fields, expected {len(want)}")
+    for n, row in data_rows(path, joints_header(), what="joints CSV",
+                            header_hint="frame,Hips_x,Hips_y,Hips_z,..."):
         try:
             frames.append(int(row[0]))
             values.append([float(v) if v.strip() else math.nan for v in row[1:]])
