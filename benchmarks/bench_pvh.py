@@ -132,7 +132,10 @@ def main() -> None:
     cams8 = ring(8)
     cfg = GridConfig(size_m=2.2, resolution=args.resolution)
     rng = np.random.default_rng(1)
-    centres = [np.array([0.0, 0.0, 0.95]) + rng.normal(0, 0.1, 3) for _ in range(args.frames)]
+    # a performer walking across the capture area at 1.4 m/s filmed at 60 fps, with 5 mm of
+    # frame-to-frame jitter in the located centre
+    start, step = np.array([-0.3, -0.2, 0.95]), np.array([1.4, 0.5, 0.0]) / np.hypot(1.4, 0.5) * 1.4 / 60
+    centres = [start + k * step + rng.normal(0, 0.005, 3) for k in range(args.frames)]
     grids = [cfg.grid_at(c) for c in centres]
     nvox = args.resolution**3
     print(f"PVH benchmark: {args.resolution}^3 voxels, 1920x1080 mattes, {args.frames} frames, "
