@@ -222,17 +222,21 @@ class CameraSampler:
             return None
         start = np.round(lat).astype(np.int64)[::-1]  # (k, j, i)
         shape = np.array(grid.shape)
+        margin = max(4, int(shape.max()) // 8)
+        lead = np.zeros(3, dtype=np.int64)
         if self._block is not None:
             (b_start, b_voxel), b_map = self._block
             rel = start - b_start
             if b_voxel == grid.voxel_size and (rel >= 0).all() and (rel + shape <= b_map.shape[:3]).all():
                 return tuple(int(r) for r in rel)
-        margin = max(4, int(shape.max()) // 8)
-        b_start = start - margin
+            if b_voxel == grid.voxel_size:
+                # the subject left the block: leave more room on the side it is moving to
+                lead = np.where(rel + shape > b_map.shape[:3], margin // 2, np.where(rel < 0, -(margin // 2), 0))
+        b_start = start - margin + lead
         b_shape = tuple(int(v) for v in shape + 2 * margin)
         block = VoxelGrid(origin=b_start[::-1] * grid.voxel_size, voxel_size=grid.voxel_size, shape=b_shape)
         self._block = ((b_start, grid.voxel_size), self._dense_map(block).reshape(b_shape + (2,)))
-        return (margin, margin, margin)
+        return tuple(int(v) for v in start - b_start)
 
     def _dense_map(self, grid: VoxelGrid) -> np.ndarray:
         nz, ny, nx = grid.shape
@@ -447,7 +451,10 @@ class PVHBuilder:
             for sampler, pl in zip(rest, planes[1:], strict=True):
                 acc *= self._values(sampler, pl, sampler.pixel_map(grid), paper, ignore).reshape(channels, -1)
             return acc.reshape(channels, nz, ny, nx)
-        alive = np.flatnonzero(acc[0] if channels == 1 else acc.any(axis=0))
+        # factors are >= 0, so a voxel is carved exactly where the bits of its float are all 0;
+        # scanning them as int32 is twice as fast as a float comparison (-0.0 merely stays alive)
+        bits = acc.view(np.int32)
+        alive = np.flatnonzero(bits[0] if channels == 1 else bits.any(axis=0))
         for sampler, pl in zip(rest, planes[1:], strict=True):
             if alive.size == 0:
                 break
