@@ -11,24 +11,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from semvol_cli.cli import app
-
-runner = CliRunner()
-
-
-def run(*args: str):
-    return runner.invoke(app, [str(a) for a in args])
-
-
-def one_line_error(result) -> str:
-    assert result.exit_code == 1, (result.exit_code, result.output)
-    lines = [ln for ln in result.output.splitlines() if ln.strip().startswith("error:")]
-    assert len(lines) == 1, result.output
-    text = " ".join(result.output.split())
-    assert "Traceback" not in result.output
-    return text
+from semvol_cli.testing import one_line_error
+from semvol_cli.testing import run_cli as run
 
 
 @pytest.fixture(scope="module")

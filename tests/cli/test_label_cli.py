@@ -9,12 +9,10 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from semvol_cli.cli import app
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
-
-runner = CliRunner()
+from semvol_cli.testing import one_line_error
+from semvol_cli.testing import run_cli as run
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
 DEMO = SHARED / "pose2sim-demo"
@@ -26,16 +24,8 @@ FRAMES = 3
 SIZE = (320, 180)
 
 
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
-def one_line_error(result) -> str:
-    assert result.exit_code == 1, (result.exit_code, result.output)
-    lines = [ln for ln in result.output.splitlines() if ln.strip().startswith("error:")]
-    assert len(lines) == 1, result.output
-    assert "Traceback" not in result.output
-    return " ".join(result.output.split())
 
 
 def posed_joints() -> np.ndarray:

@@ -5,12 +5,11 @@ from __future__ import annotations
 
 import numpy as np
 import pytest
-from typer.testing import CliRunner
 
-from semvol_cli.cli import app
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES, N_JOINTS
+from semvol_cli.testing import one_line_error
+from semvol_cli.testing import run_cli as run
 
-runner = CliRunner()
 FRAMES, SIZE = 3, (192, 108)
 
 #: the example body's parts and the joint whose label each one carries
@@ -25,16 +24,8 @@ GROUP_OF = {j: name for name, joints in JOINT_GROUPS for j in joints}
 PART_NAMES = [f"part:{n}" for n, _ in JOINT_GROUPS]
 
 
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
-def one_line_error(result) -> str:
-    assert result.exit_code == 1, (result.exit_code, result.output)
-    lines = [ln for ln in result.output.splitlines() if ln.strip().startswith("error:")]
-    assert len(lines) == 1, result.output
-    assert "Traceback" not in result.output
-    return " ".join(result.output.split())
 
 
 def exact_labels(cam, body) -> np.ndarray:

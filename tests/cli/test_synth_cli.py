@@ -9,25 +9,16 @@ import tomllib
 from pathlib import Path
 
 import pytest
-from typer.testing import CliRunner
 
-from semvol_cli.cli import app
 from semvol_cli.synth.config import DEFAULT_MOTION
+from semvol_cli.testing import one_line_error
+from semvol_cli.testing import run_cli as run
 
-runner = CliRunner()
 SMALL = ("--rig", "ring4", "--size", "96x54", "--frames", "2", "--no-masks")
 
 
-def run(*args):
-    return runner.invoke(app, [str(a) for a in args])
 
 
-def one_line_error(result) -> str:
-    assert result.exit_code == 1, (result.exit_code, result.output)
-    lines = [ln for ln in result.output.splitlines() if ln.strip().startswith("error:")]
-    assert len(lines) == 1, result.output
-    assert "Traceback" not in result.output
-    return " ".join(result.output.split())
 
 
 def test_help_is_instant_and_lists_the_commands():

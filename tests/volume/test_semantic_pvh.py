@@ -10,6 +10,7 @@ from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.imaging.semantic import gate_labels, part_planes
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES, N_JOINTS
+from semvol_cli.testing import camera_ring as ring
 from semvol_cli.volume.grid import GridConfig
 from semvol_cli.volume.pvh import Combine, Outside, PVHBuilder, PVHConfig
 from semvol_cli.volume.semantic import (
@@ -30,22 +31,6 @@ def label(joint: str) -> int:
     return JOINT_NAMES.index(joint) + 1
 
 
-def ring(n: int, size=(320, 240), radius=4.0, distortion=(-0.15, 0.05, 0.001, -0.001, 0.0)):
-    """The camera ring of tests/volume/test_pvh.py."""
-    cams = []
-    w, h = size
-    for k in range(n):
-        a = 2 * np.pi * k / n
-        eye = np.array([radius * np.cos(a), radius * np.sin(a), 1.6])
-        f = np.array([0.0, 0.0, 1.0]) - eye
-        f /= np.linalg.norm(f)
-        r = np.cross(f, [0.0, 0.0, 1.0])
-        r /= np.linalg.norm(r)
-        rot = np.stack([r, np.cross(f, r), f])
-        k_mat = np.array([[260.0, 0, w / 2 - 0.5], [0, 260.0, h / 2 - 0.5], [0, 0, 1]])
-        cams.append(Camera(name=f"cam_{k + 1:02d}", size=size, matrix=k_mat,
-                           distortions=np.array(distortion), rotation=rot, translation=-rot @ eye))
-    return cams
 
 
 def ray_segment(o, d, p0, p1):
