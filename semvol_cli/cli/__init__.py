@@ -14,6 +14,7 @@ from semvol_cli import __version__
 from semvol_cli.cli import (
     build_pvh,
     demo,
+    evaluate,
     export_joints,
     export_mesh,
     infer,
@@ -51,7 +52,7 @@ def _root(
 
 
 for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train, infer,
-               export_joints):
+               export_joints, evaluate):
     module.register(app)
 
 

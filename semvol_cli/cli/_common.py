@@ -15,6 +15,7 @@ from typing import Annotated, Any, TypeVar
 import typer
 from rich.console import Console
 from rich.logging import RichHandler
+from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
 from semvol_cli.errors import ConfigError, SemvolError
@@ -61,7 +62,7 @@ def handle_errors(func: F) -> F:
             return func(*args, **kwargs)
         except SemvolError as exc:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            console.print(f"[bold red]error:[/] {msg}", highlight=False, soft_wrap=True)
+            console.print(f"[bold red]error:[/] {escape(msg)}", highlight=False, soft_wrap=True)
             raise typer.Exit(1) from None
 
     return wrapper  # type: ignore[return-value]

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import logging
 from pathlib import Path
 from typing import Annotated
 
@@ -17,6 +18,8 @@ from semvol_cli.cli._common import (
     progress_bar,
 )
 
+log = logging.getLogger(__name__)
+
 
 def register(app: typer.Typer) -> None:
     app.command("label")(label)
@@ -27,9 +30,10 @@ def label(
     capture: CaptureArg,
     output: Annotated[Path, typer.Option("--output", "-o", help="Labels store to write (e.g. labels.zarr).")],
     detector: Annotated[
-        str, typer.Option("--detector", help="Backend: 'keypoints' imports existing detections, 'cpm' is the "
-                          "built-in CNN.")
-    ] = "keypoints",
+        str, typer.Option("--detector", help="Backend: 'cpm' is the built-in CNN, 'keypoints' imports existing "
+                          "detections, 'mediapipe' is BlazePose (optional extra); 'auto': keypoints when --keypoints "
+                          "is given or CAPTURE/pose or CAPTURE/keypoints exists, else cpm.")
+    ] = "auto",
     model: Annotated[
         Path | None, typer.Option("--model", help="cpm weights from `semvol train-labeller` (default: packaged).")
     ] = None,
@@ -87,6 +91,11 @@ def label(
         probe = load_capture(capture, calibration=calibration, frames=slice(0, None))
         sel = parse_frames(frames, probe.frame_count)
         probe.close()
+    if detector == "auto":
+        found = keypoints is not None or default_detections_dir(capture).is_dir()
+        detector = "keypoints" if found else "cpm"
+        log.info("--detector auto: %s", f"importing the detections in {keypoints or default_detections_dir(capture)}"
+                 if found else "no detections found beside the capture; running the built-in cpm")
     options = {}
     if detector == "keypoints":
         options = {"keypoints_dir": keypoints or default_detections_dir(capture),

@@ -88,6 +88,7 @@ class Detector(Protocol):
 DETECTORS: dict[str, str | Callable[..., Detector]] = {
     "keypoints": "semvol_cli.detectors.keypoints:KeypointFileDetector",
     "cpm": "semvol_cli.detectors.cpm:CPMDetector",
+    "mediapipe": "semvol_cli.detectors.mediapipe_pose:MediaPipeDetector",
 }
 
 

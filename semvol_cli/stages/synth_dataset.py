@@ -98,6 +98,8 @@ PRESETS = {
     "tiny": DatasetPreset(name="tiny", frames=4, rig="ring4", size=(160, 90), grid_resolution=32, supersample=1,
                           train_sequences=1, test_sequences=1, masks=False),
     "small": DatasetPreset(name="small", frames=60, size=(320, 180), train_sequences=4, test_sequences=3),
+    # what the shipped volumetric model trains on (docs/training.md): every sequence, 32^3 occupancy
+    "compact": DatasetPreset(name="compact", frames=90, size=(320, 180), grid_resolution=32, supersample=1),
     "medium": DatasetPreset(name="medium", frames=150),
     "large": DatasetPreset(name="large", frames=900),
 }

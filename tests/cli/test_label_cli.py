@@ -322,3 +322,14 @@ def test_pose2sim_triangulation_agrees_with_pose2sim(pose2sim):
     # differently and uses its own /64 distortion; with its calibration a third agree to < 1 mm)
     assert np.nanmedian(gaps) < 0.04 and np.nanpercentile(gaps, 90) < 0.10
     assert np.isfinite(gaps).mean() > 0.95
+
+
+def test_auto_detector_runs_cpm_without_detections(synth, tmp_path):
+    """Without --detector, a capture with no detections beside it is labelled by the built-in cpm."""
+    from semvol_cli.io.stores import open_store, semvol_attrs
+
+    bare = tmp_path / "bare"
+    shutil.copytree(synth, bare, ignore=shutil.ignore_patterns("pose", "keypoints"))
+    r = run("label", bare, "-o", tmp_path / "l.zarr", "--frames", "0:2")
+    assert r.exit_code == 0, r.output
+    assert "cpm" in str(semvol_attrs(open_store(tmp_path / "l.zarr", stage="labels")))

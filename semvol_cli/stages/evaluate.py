@@ -1,0 +1,854 @@
+"""The ``evaluate`` stage: result stores (`semvol infer`) + ground truth -> metrics, tables and plots.
+
+For each result store:
+
+* **Ground truth** is the capture the store was made from — the ``capture`` recorded in its
+  attributes (copied from its PVH store), else in its source PVH store — or the capture given
+  with ``--truth``. The capture must hold ``joints3d.csv`` (CONTRACT §3) with a row for every
+  frame of the store; ``ground_truth/occupancy.zarr`` (synthetic captures) adds the IoU.
+* **Pose**: MPJPE, PA-MPJPE and PCK (:mod:`semvol_cli.metrics.pose`) of ``joints`` (after the
+  LSTM) and ``joints_raw`` over the frames where the store found the subject (``present``);
+  frames without a subject are counted, not scored.
+* **Volume MSE** of the refined occupancy (channel 0) against a *reference*: the all-camera PVH
+  on the same per-frame grids, given (``reference_pvh``) or built from the capture with all its
+  cameras (:func:`~semvol_cli.stages.pvh.build_pvh_store` with the store's grids and PVH
+  options). The input PVH (the store's ``source_pvh`` when it still exists, else rebuilt with
+  the store's cameras from the mattes made for the reference) is scored the same way, for
+  comparison.
+* **IoU** of the refined occupancy (``>= 0.5``) against the true occupancy resampled onto each
+  frame's grid (:func:`~semvol_cli.metrics.volume.resample_volume`, trilinear by default) and
+  taken at 0.5.
+
+Output folder (written under ``.OUT.partial`` and renamed when complete)::
+
+    OUT/
+      metrics.json                 everything: inputs, options, per store per frame / per joint /
+                                   overall for joints and joints_raw, volume metrics, pooled totals
+      summary.md                   Markdown tables: one row per store + all frames pooled
+      <store>/per_frame_error.png  MPJPE per frame (joints and joints_raw)
+      <store>/per_joint_error.png  MPJPE per joint
+      <store>/volumes_f<frame>.png input PVH / refined / truth (/ reference) MIPs, front and side
+      <store>/joints_f<frame>_<camera>.png
+                                   true and estimated joints reprojected on the camera image
+      <store>/reference_pvh.zarr   the built reference (only with keep_reference)
+
+docs/evaluation.md describes the metrics and files.
+"""
+
+from __future__ import annotations
+
+import json
+import logging
+import math
+import os
+import shutil
+import time
+from collections.abc import Callable, Iterator, Sequence
+from contextlib import AbstractContextManager, ExitStack, contextmanager
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from semvol_cli.errors import (
+    CalibrationError,
+    CaptureError,
+    ConfigError,
+    FrameReadError,
+    StoreError,
+)
+from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
+from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, to_probability, volume_mse
+
+__all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs"]
+
+log = logging.getLogger(__name__)
+
+Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None]]]
+RESULT_ARRAYS = ("volume", "joints", "joints_raw", "origin", "present", "frame_index")
+#: frames rendered when none are chosen
+DEFAULT_RENDERS = 3
+_TRUE_COLOUR = (40, 170, 40)
+_EST_COLOUR = (40, 40, 220)
+_RAW_COLOUR = (0, 140, 255)
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvaluateOptions:
+    """Options of :func:`evaluate`.
+
+    Parameters
+    ----------
+    thresholds_mm : tuple of float
+        PCK thresholds in millimetres.
+    reference : bool or None
+        Build the all-camera reference PVH from the capture when no reference store is given:
+        True (the capture must allow it), False (no volume MSE without a given reference), None
+        (when the capture has a calibration and frames; the default).
+    resample : ResampleMethod
+        Sampling of the true occupancy onto the result grids.
+    iou_threshold : float
+        Occupancy threshold of the refined volume (and of the truth's voxel fractions).
+    frames : tuple of int, optional
+        Take frames (``frame_index`` values) to render; by default three spread over the frames
+        with a subject.
+    camera : str, optional
+        Camera for the joint reprojection (default: the store's first input camera).
+    plots : bool
+        Write the PNG plots.
+    keep_reference : bool
+        Keep a built reference PVH in the output (``<store>/reference_pvh.zarr``) for reuse
+        with ``--reference-pvh``.
+    """
+
+    thresholds_mm: tuple[float, ...] = DEFAULT_PCK_MM
+    reference: bool | None = None
+    resample: ResampleMethod = ResampleMethod.TRILINEAR
+    iou_threshold: float = 0.5
+    frames: tuple[int, ...] | None = None
+    camera: str | None = None
+    plots: bool = True
+    keep_reference: bool = False
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "resample", ResampleMethod(self.resample))
+        if not self.thresholds_mm or any(not (t > 0 and math.isfinite(t)) for t in self.thresholds_mm):
+            raise ConfigError(f"--pck {list(self.thresholds_mm)}: give positive thresholds in mm, e.g. 50,100,150")
+        if not 0.0 < self.iou_threshold <= 1.0:
+            raise ConfigError(f"IoU threshold {self.iou_threshold} must lie in (0, 1]")
+
+    def to_dict(self) -> dict[str, Any]:
+        return {"thresholds_mm": list(self.thresholds_mm), "reference": self.reference,
+                "resample": self.resample.value, "iou_threshold": self.iou_threshold,
+                "frames": None if self.frames is None else list(self.frames), "camera": self.camera,
+                "plots": self.plots, "keep_reference": self.keep_reference}
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvaluationInput:
+    """One store to evaluate, with its ground truth and reference (None: found / built)."""
+
+    result: Path
+    truth: Path | None = None
+    reference_pvh: Path | None = None
+
+
+@dataclass(frozen=True, kw_only=True)
+class EvaluationResult:
+    """What :func:`evaluate` wrote."""
+
+    path: Path
+    metrics: dict[str, Any]
+    written: tuple[Path, ...] = field(default_factory=tuple)
+
+
+# ------------------------------------------------------------------------------ input pairing
+def _assign(values: Sequence[str], results: Sequence[Path], option: str) -> list[Path | None]:
+    """Spread ``--truth``/``--reference-pvh`` values over the stores (module notes of pair_inputs)."""
+    n = len(results)
+    if not values:
+        return [None] * n
+    keys = {Path(r).resolve(): i for i, r in enumerate(results)}
+    mapped: dict[int, Path] = {}
+    plain: list[Path] = []
+    for v in values:
+        left, sep, right = v.partition("=")
+        idx = keys.get(Path(left).resolve()) if sep else None
+        if idx is not None:
+            if idx in mapped:
+                raise ConfigError(f"{option} names {left} twice; give one {option} per store")
+            mapped[idx] = Path(right)
+        else:
+            plain.append(Path(v))
+    if mapped and plain:
+        raise ConfigError(f"{option}: give every value as STORE=PATH or none of them (got {', '.join(values)})")
+    if mapped:
+        return [mapped.get(i) for i in range(n)]
+    if len(plain) == 1:
+        return [plain[0]] * n
+    if len(plain) == n:
+        return list(plain)
+    raise ConfigError(f"{option} given {len(plain)} times for {n} stores: give one for all, one per store in "
+                      f"order, or STORE=PATH pairs")
+
+
+def pair_inputs(results: Sequence[Path], *, truths: Sequence[str] = (), references: Sequence[str] = (),
+                ) -> list[EvaluationInput]:
+    """Match ``--truth`` captures and ``--reference-pvh`` stores to result stores.
+
+    Each option may be absent (truth: the capture recorded in the store; reference: built),
+    given once (for every store), given once per store (in the order of the stores), or given
+    as ``STORE=PATH`` pairs (stores not named keep the default).
+    """
+    if not results:
+        raise ConfigError("give at least one result store (from `semvol infer`)")
+    t = _assign(truths, results, "--truth")
+    r = _assign(references, results, "--reference-pvh")
+    return [EvaluationInput(result=Path(res), truth=t[i], reference_pvh=r[i]) for i, res in enumerate(results)]
+
+
+# --------------------------------------------------------------------------------- helpers
+@contextmanager
+def _no_progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
+    yield lambda n=1: None
+
+
+def _clean(obj: Any) -> Any:
+    """JSON-ready: NaN/inf -> None, numpy scalars -> Python, Paths -> str."""
+    if isinstance(obj, dict):
+        return {str(k): _clean(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_clean(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _clean(obj.tolist())
+    if isinstance(obj, (np.bool_, bool)):
+        return bool(obj)
+    if isinstance(obj, (np.integer, int)):
+        return int(obj)
+    if isinstance(obj, (np.floating, float)):
+        return float(obj) if math.isfinite(float(obj)) else None
+    if isinstance(obj, Path):
+        return str(obj)
+    return obj
+
+
+def _mean(values: Sequence[float] | np.ndarray) -> float:
+    v = np.asarray(values, dtype=np.float64)
+    v = v[np.isfinite(v)]
+    return float(v.mean()) if v.size else math.nan
+
+
+def _write_png(path: Path, image: np.ndarray) -> Path:
+    import cv2
+
+    ok, buf = cv2.imencode(".png", image)
+    if not ok:
+        raise FrameReadError(f"{path}: OpenCV could not encode the plot")
+    path.write_bytes(buf.tobytes())
+    return path
+
+
+def _frame_list(frames: np.ndarray) -> str:
+    f = [int(x) for x in frames]
+    return ", ".join(map(str, f[:5])) + (f" and {len(f) - 5} more" if len(f) > 5 else "")
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Truth:
+    capture: Path
+    source: str  # "recorded" or "given"
+    joints_csv: Path
+    joints: np.ndarray  # (t, 26, 3) aligned with the store's frames
+    occupancy: Path | None
+    sequence: str
+
+
+def _recorded_capture(store: Path, block: dict[str, Any]) -> Path | None:
+    from semvol_cli.io.stores import open_store, semvol_attrs
+
+    if block.get("capture"):
+        return Path(block["capture"])
+    src = block.get("source_pvh")
+    if src and Path(src).exists():
+        try:
+            cap = semvol_attrs(open_store(Path(src), stage="pvh")).get("capture")
+        except StoreError:
+            return None
+        return Path(cap) if cap else None
+    return None
+
+
+def _find_truth(store: Path, block: dict[str, Any], frames: np.ndarray, given: Path | None) -> _Truth:
+    from semvol_cli.io.capture import CAPTURE_TOML, read_capture_meta
+    from semvol_cli.io.joints_csv import read_joints_csv
+
+    if given is not None:
+        capture, source = Path(given), "given"
+        if not capture.is_dir():
+            raise CaptureError(f"--truth {capture}: no such capture folder; give the capture {store} was made from")
+    else:
+        capture, source = _recorded_capture(store, block), "recorded"
+        if capture is None:
+            raise CaptureError(f"{store} records no capture folder; pass --truth CAPTURE_DIR (the capture it was "
+                               "made from)")
+        if not capture.is_dir():
+            raise CaptureError(f"{store} was made from {capture}, which does not exist here; pass --truth "
+                               "CAPTURE_DIR")
+    csv = capture / "joints3d.csv"
+    if not csv.is_file():
+        raise CaptureError(f"{capture} has no joints3d.csv (ground-truth joints, CONTRACT §3); evaluate needs a "
+                           "capture with ground truth, e.g. from `semvol synth capture`")
+    gt_frames, gt = read_joints_csv(csv)
+    lookup = {int(f): i for i, f in enumerate(gt_frames)}
+    missing = np.array([int(f) for f in frames if int(f) not in lookup])
+    if missing.size:
+        raise CaptureError(f"{csv} has no row for frame(s) {_frame_list(missing)} of {store}; pass --truth with "
+                           "the capture the store was made from")
+    joints = gt[[lookup[int(f)] for f in frames]] if len(frames) else np.zeros((0, 26, 3))
+    occ = capture / "ground_truth" / "occupancy.zarr"
+    meta = read_capture_meta(capture / CAPTURE_TOML)
+    return _Truth(capture=capture, source=source, joints_csv=csv, joints=joints,
+                  occupancy=occ if occ.exists() else None, sequence=meta.sequence or capture.name)
+
+
+class _Volumes:
+    """Per-frame volumes of a pvh/result/occupancy store, looked up by take frame."""
+
+    def __init__(self, path: Path, stage: str, array: str) -> None:
+        from semvol_cli.io.stores import open_store, semvol_attrs
+
+        self.path = path
+        self.group = open_store(path, stage=stage)
+        self.block = semvol_attrs(self.group)
+        self.array = self.group[array]
+        self.origin = np.asarray(self.group["origin"][:])
+        self.present = np.asarray(self.group["present"][:]).astype(bool)
+        self.frames = np.asarray(self.group["frame_index"][:])
+        self.index = {int(f): i for i, f in enumerate(self.frames)}
+        self.voxel_size = float(self.block["voxel_size_m"])
+        self.shape = tuple(int(s) for s in self.block["grid_shape"])
+
+    def require(self, frames: np.ndarray, store: Path, fix: str) -> None:
+        missing = np.array([int(f) for f in frames if int(f) not in self.index])
+        if missing.size:
+            raise StoreError(f"{self.path} has no frame(s) {_frame_list(missing)} of {store}; {fix}")
+
+    def grid(self, frame: int):
+        from semvol_cli.volume.grid import VoxelGrid
+
+        i = self.index[int(frame)]
+        if not self.present[i]:
+            return None
+        return VoxelGrid(origin=self.origin[i], voxel_size=self.voxel_size, shape=self.shape)
+
+    def read(self, frame: int) -> np.ndarray:
+        """Channel 0 of the frame as probability, ``(Z, Y, X)`` float32."""
+        v = np.asarray(self.array[self.index[int(frame)]])
+        return to_probability(v[0] if v.ndim == 4 else v)
+
+
+def _check_same_grids(vol: _Volumes, result: _Volumes, store: Path, option: str) -> None:
+    if vol.shape != result.shape or abs(vol.voxel_size - result.voxel_size) > 1e-9:
+        raise StoreError(f"{vol.path}: its grid ({vol.shape}, {vol.voxel_size * 1000:.1f} mm voxels) is not that of "
+                         f"{store} ({result.shape}, {result.voxel_size * 1000:.1f} mm); {option}")
+    for f in result.frames:
+        i, j = vol.index[int(f)], result.index[int(f)]
+        if result.present[j] and vol.present[i] and not np.allclose(vol.origin[i], result.origin[j], atol=1e-6):
+            raise StoreError(f"{vol.path}: frame {int(f)} is on another grid than in {store} (origin "
+                             f"{np.round(vol.origin[i], 4).tolist()} vs {np.round(result.origin[j], 4).tolist()}); "
+                             f"{option}")
+
+
+# ------------------------------------------------------------------------ building references
+def _load_capture(capture: Path, required: bool, what: str):
+    from semvol_cli.io.capture import load_capture
+
+    try:
+        return load_capture(capture)
+    except (CaptureError, CalibrationError, FrameReadError) as exc:
+        if required:
+            raise
+        log.warning("%s: the capture cannot be loaded, so %s: skipped (%s)", capture, what, str(exc).splitlines()[0])
+        return None
+
+
+def _grid_like_store(result: _Volumes, path: Path) -> Path:
+    """A bare ``pvh`` store holding only the result's per-frame grids (for ``grid_like``)."""
+    from semvol_cli.io.stores import create_store
+
+    n = len(result.frames)
+    attrs = {"voxel_size_m": result.voxel_size, "grid_shape": list(result.shape),
+             "grid_size_m": result.block.get("grid_size_m", result.voxel_size * result.shape[0]),
+             "note": "per-frame grids of a result store, for semvol evaluate"}
+    with create_store(path, stage="pvh", overwrite=True, attrs=attrs) as g:
+        for name, data, dims in (("origin", result.origin, ("t", "xyz")), ("present", result.present, ("t",)),
+                                 ("frame_index", result.frames, ("t",))):
+            g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim, dtype=data.dtype,
+                           dimension_names=dims)[:] = data
+    return path
+
+
+def _build_pvhs(cap, result: _Volumes, work: Path, reference_out: Path | None, input_out: Path | None,
+                progress: Progress) -> None:
+    """Mattes of the result's frames, then the all-camera reference and/or the input-camera PVH."""
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.stages.mattes import write_mattes_store
+    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    frames = [int(f) for f in result.frames]
+    if not frames:
+        return
+    lo, hi = min(frames), max(frames)
+    if hi >= cap.frame_count:
+        raise CaptureError(f"{cap.root} has {cap.frame_count} frames but {result.path} holds frame {hi}; pass "
+                           "--truth with the capture the store was made from")
+    steps = np.diff(frames)
+    span = range(lo, hi + 1, int(steps[0])) if len(steps) and (steps == steps[0]).all() and steps[0] > 0 \
+        else range(lo, hi + 1)
+    positions = [span.index(f) for f in frames]
+    block = result.block
+    grid = GridConfig(size_m=float(block.get("grid_size_m", result.voxel_size * result.shape[0])),
+                      resolution=int(result.shape[0]))
+    pvh_cfg = PVHConfig.from_dict(block["pvh"]) if block.get("pvh") else PVHConfig()
+    rig = cap.rig
+    views: dict[str, list[str]] = {}
+    if reference_out is not None:
+        views["reference"] = list(rig.names)
+    if input_out is not None:
+        cams = [c for c in block.get("cameras", []) if c in rig.names]
+        if cams:
+            views["input"] = cams
+        else:
+            log.warning("%s: its cameras %s are not in %s; the input PVH is not rebuilt", result.path,
+                        block.get("cameras"), cap.calibration)
+    if not views:
+        return
+    needed = [c for c in rig.names if any(c in v for v in views.values())]
+    mattes = work / "mattes.zarr"
+    with progress("mattes", len(span)) as advance:
+        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=needed, frames=span, overwrite=True,
+                           advance=advance)
+    like = _grid_like_store(result, work / "grids.zarr")
+    for key, out in (("reference", reference_out), ("input", input_out)):
+        if out is None or key not in views:
+            continue
+        with progress(f"{key} PVH ({len(views[key])} views)", len(positions)) as advance:
+            build_pvh_store(rig, mattes, out, views=views[key], grid_config=grid, pvh_config=pvh_cfg,
+                            frames=positions, grid_like=like, overwrite=True, advance=advance,
+                            capture_path=str(cap.root))
+
+
+# ---------------------------------------------------------------------------------- one store
+@dataclass(kw_only=True)
+class _StoreEval:
+    name: str
+    record: dict[str, Any]
+    pose: dict[str, PoseSummary]
+    volume_errors: dict[str, np.ndarray]  # per scored frame: "mse", "iou"
+    written: list[Path]
+
+
+def _choose_render_frames(result: _Volumes, scored: np.ndarray, options: EvaluateOptions, store: Path) -> list[int]:
+    if options.frames is not None:
+        missing = [f for f in options.frames if f not in result.index]
+        if missing:
+            raise ConfigError(f"--frames {','.join(map(str, missing))}: {store} has no such frame (it holds "
+                              f"{_frame_list(result.frames)})")
+        return list(options.frames)
+    pool = result.frames[scored] if scored.any() else result.frames
+    if not len(pool):
+        return []
+    idx = np.unique(np.round(np.linspace(0, len(pool) - 1, min(DEFAULT_RENDERS, len(pool)))).astype(int))
+    return [int(pool[i]) for i in idx]
+
+
+def _score_volumes(name: str, result: _Volumes, occ: _Volumes | None, reference: _Volumes | None,
+                   source_pvh: _Volumes | None, render: Sequence[int], options: EvaluateOptions, progress: Progress,
+                   ) -> tuple[dict[str, np.ndarray], dict[int, np.ndarray]]:
+    """Per frame of the result: volume MSE and IoU of the refined and input volumes, IoU of the reference;
+    the resampled truth of the rendered frames."""
+    per: dict[str, np.ndarray] = {k: np.full(len(result.frames), np.nan) for k in
+                                  ("mse", "iou", "input_mse", "input_iou", "reference_iou")}
+    truth_vols: dict[int, np.ndarray] = {}
+    with progress(f"volumes {name}", len(result.frames)) as advance:
+        for t, f in enumerate(result.frames):
+            f = int(f)
+            grid = result.grid(f)
+            if grid is None:
+                advance(1)
+                continue
+            vol = result.read(f)
+            true = None
+            if occ is not None and occ.grid(f) is not None:
+                true = resample_volume(occ.read(f), occ.grid(f), grid, method=options.resample)
+                per["iou"][t] = iou(vol, true, threshold=options.iou_threshold)
+                if f in render:
+                    truth_vols[f] = true
+            ref = reference.read(f) if reference is not None and reference.grid(f) is not None else None
+            if ref is not None:
+                per["mse"][t] = volume_mse(vol, ref)
+                if true is not None:
+                    per["reference_iou"][t] = iou(ref, true, threshold=options.iou_threshold)
+            if source_pvh is not None and source_pvh.grid(f) is not None:
+                inp_vol = source_pvh.read(f)
+                if ref is not None:
+                    per["input_mse"][t] = volume_mse(inp_vol, ref)
+                if true is not None:
+                    per["input_iou"][t] = iou(inp_vol, true, threshold=options.iou_threshold)
+            advance(1)
+    return per, truth_vols
+
+
+def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, options: EvaluateOptions,
+                    progress: Progress) -> _StoreEval:
+    from semvol_cli.io.stores import open_store, semvol_attrs
+    from semvol_cli.joints import JOINT_NAMES
+
+    store = inp.result
+    g = open_store(store, stage="result")
+    block = semvol_attrs(g)
+    missing = [a for a in RESULT_ARRAYS if a not in g]
+    if missing:
+        raise StoreError(f"{store} lacks array(s) {', '.join(missing)}; rerun `semvol infer`")
+    result = _Volumes(store, "result", "volume")
+    frames = result.frames
+    truth = _find_truth(store, block, frames, inp.truth)
+    est = {"joints": np.asarray(g["joints"][:]), "joints_raw": np.asarray(g["joints_raw"][:])}
+    has_truth = np.isfinite(truth.joints).all(axis=-1).any(axis=-1) if len(frames) else np.zeros(0, bool)
+    scored = result.present & has_truth
+    pose = {k: summarize_pose(v[scored], truth.joints[scored], thresholds_mm=options.thresholds_mm)
+            for k, v in est.items()}
+    log.info("read %s (%d frames, %d with a subject) and %s", store, len(frames), int(result.present.sum()),
+             truth.joints_csv)
+
+    # ----- volumes: true occupancy, reference, input PVH
+    occ = None
+    if truth.occupancy is not None:
+        occ = _Volumes(truth.occupancy, "occupancy", "occupancy")
+        occ.require(frames, store, "regenerate the capture or pass --truth with the store's capture")
+    store_dir = out_dir / name
+    store_dir.mkdir(parents=True, exist_ok=True)
+    reference, ref_source = None, None
+    if inp.reference_pvh is not None:
+        reference = _Volumes(Path(inp.reference_pvh), "pvh", "pvh")
+        fix = "build the reference with `semvol build-pvh --grid-like` on the result's PVH store"
+        reference.require(frames, store, fix)
+        _check_same_grids(reference, result, store, fix)
+        ref_source = "given"
+    source_pvh = None
+    src = block.get("source_pvh")
+    if src and Path(src).exists():
+        try:
+            source_pvh = _Volumes(Path(src), "pvh", "pvh")
+            source_pvh.require(frames, store, "")
+            _check_same_grids(source_pvh, result, store, "")
+        except StoreError as exc:
+            log.warning("%s: its source PVH is not usable (%s)", store, str(exc).splitlines()[0])
+            source_pvh = None
+    want_ref = reference is None and options.reference is not False
+    want_input = source_pvh is None and want_ref  # from the reference's mattes, at little extra cost
+    with ExitStack() as stack:
+        cap = None
+        if want_ref or want_input or options.plots:
+            skipped = [w for w, on in (("the reference PVH", want_ref), ("the input PVH", want_input),
+                                       ("the joint reprojection", options.plots)) if on]
+            cap = _load_capture(truth.capture, required=reference is None and options.reference is True,
+                                what=", ".join(skipped))
+            if cap is not None:
+                stack.callback(cap.close)
+        render = _choose_render_frames(result, scored, options, store) if options.plots else []
+        cam_name = _choose_camera(cap, block, options) if options.plots else None
+        built_ref = store_dir / "reference_pvh.zarr"
+        built_input = work / f"{name}_input_pvh.zarr"
+        if cap is not None and (want_ref or want_input):
+            _build_pvhs(cap, result, work, built_ref if want_ref else None, built_input if want_input else None,
+                        progress)
+            if want_ref and built_ref.exists():
+                reference, ref_source = _Volumes(built_ref, "pvh", "pvh"), "built"
+            if want_input and built_input.exists():
+                source_pvh = _Volumes(built_input, "pvh", "pvh")
+
+        per, truth_vols = _score_volumes(name, result, occ, reference, source_pvh, render, options, progress)
+        sel = {k: v[scored] for k, v in per.items()}
+
+        written: list[Path] = []
+        if options.plots:
+            written += _plots(name, store_dir, result, frames, scored, pose, render, truth_vols, reference,
+                              source_pvh, cap, cam_name, est, truth.joints, progress)
+    ref_cameras = reference.block.get("cameras") if reference is not None else None
+    if ref_source == "built" and not options.keep_reference:
+        reference = None
+        shutil.rmtree(built_ref, ignore_errors=True)
+    if not any(store_dir.iterdir()):
+        store_dir.rmdir()  # no plots, no kept reference
+
+    ref_path = (Path(inp.reference_pvh) if ref_source == "given" else
+                (Path(name) / "reference_pvh.zarr" if ref_source == "built" and options.keep_reference else None))
+    scored_frames = frames[scored]
+    record = {
+        "name": name, "result": str(store), "sequence": truth.sequence,
+        "capture": str(truth.capture), "truth": truth.source, "joints3d": str(truth.joints_csv),
+        "occupancy": str(truth.occupancy) if truth.occupancy else None,
+        "reference_pvh": {"source": ref_source, "path": str(ref_path) if ref_path else None,
+                          "cameras": ref_cameras},
+        "input_pvh": {"source": None if source_pvh is None else ("source_pvh" if src and source_pvh.path == Path(src)
+                                                                   else "rebuilt"),
+                      "cameras": block.get("cameras")},
+        "cameras": block.get("cameras"),
+        "model": (block.get("model") or {}).get("path"),
+        "frames": {"total": len(frames), "present": int(result.present.sum()), "scored": int(scored.sum()),
+                   "absent": [int(f) for f in frames[~result.present]], "scored_frame_index": scored_frames},
+        "joints": pose["joints"].to_dict(JOINT_NAMES),
+        "joints_raw": pose["joints_raw"].to_dict(JOINT_NAMES),
+        "volume": {
+            "channel": (block.get("channel_names") or ["occupancy"])[0],
+            "mse": _mean(sel["mse"]), "mse_x1e3": _mean(sel["mse"]) * 1e3, "iou": _mean(sel["iou"]),
+            "iou_threshold": options.iou_threshold, "resample": options.resample.value,
+            "input_pvh_mse": _mean(sel["input_mse"]), "input_pvh_iou": _mean(sel["input_iou"]),
+            "reference_pvh_iou": _mean(sel["reference_iou"]),
+            "per_frame": {k: sel[k] for k in sel},
+        },
+        "plots": [str(p.relative_to(out_dir)) for p in written],
+    }
+    return _StoreEval(name=name, record=record, pose=pose, volume_errors=sel, written=written)
+
+
+# --------------------------------------------------------------------------------------- plots
+def _choose_camera(cap, block: dict[str, Any], options: EvaluateOptions) -> str | None:
+    """The camera of the joint reprojection: ``--camera``, else the store's first input camera."""
+    if cap is None:
+        return None
+    names = list(cap.rig.names)
+    if options.camera is not None:
+        if options.camera not in names:
+            raise ConfigError(f"--camera {options.camera}: {cap.root} has cameras {', '.join(names)}")
+        return options.camera
+    return next((c for c in block.get("cameras", []) if c in names), names[0])
+
+
+def _plots(name, store_dir, result, frames, scored, pose, render, truth_vols, reference, source_pvh, cap, cam_name,
+           est, truth_joints, progress) -> list[Path]:
+    from semvol_cli.imaging.plots import bar_chart, legend, line_chart, tile, titled, volume_mip
+    from semvol_cli.joints import JOINT_NAMES
+
+    written = []
+    x = frames[scored].astype(np.float64)
+    img = line_chart(x, [("joints", np.asarray(pose["joints"].mpjpe("frame")), _EST_COLOUR),
+                         ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("frame")), _RAW_COLOUR)],
+                     title=f"{name}: MPJPE per frame", xlabel="frame", ylabel="mm")
+    written.append(_write_png(store_dir / "per_frame_error.png", img))
+    img = bar_chart(list(JOINT_NAMES), [("joints", np.asarray(pose["joints"].mpjpe("joint")), _EST_COLOUR),
+                                        ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("joint")), _RAW_COLOUR)],
+                    title=f"{name}: MPJPE per joint", xlabel="mm")
+    written.append(_write_png(store_dir / "per_joint_error.png", img))
+
+    with progress(f"renders {name}", len(render)) as advance:
+        for f in render:
+            t = result.index[f]
+            grid = result.grid(f)
+            cols = []
+            panels = [("input PVH", source_pvh), ("refined", result), ("truth", None), ("reference PVH", reference)]
+            for title, src in panels:
+                if title == "truth":
+                    vol = truth_vols.get(f)
+                elif src is not None and grid is not None and src.grid(f) is not None:
+                    vol = src.read(f)
+                else:
+                    vol = None
+                if vol is None:
+                    if title == "reference PVH":
+                        continue
+                    vol = np.zeros(result.shape, np.float32)
+                    title += " (n/a)"
+                front, side = volume_mip(vol, axis="y"), volume_mip(vol, axis="x")
+                cols.append(titled(tile([[front], [side]], gap=2), title))
+            img = titled(tile([cols]), f"{name} frame {f}: max. projections, front (x, z) over side (y, z); "
+                                       "0 black, 1 yellow")
+            written.append(_write_png(store_dir / f"volumes_f{f:04d}.png", img))
+            if cap is not None and cam_name is not None:
+                cam = cap.rig[cam_name]
+                image = cap.read(cam_name, f)
+                img = _reprojection(image, cam, truth_joints[t], est["joints"][t], est["joints_raw"][t])
+                legend(img, [("truth", _TRUE_COLOUR), ("joints", _EST_COLOUR), ("joints_raw", _RAW_COLOUR)],
+                       x=8, y=img.shape[0] - 8)
+                written.append(_write_png(store_dir / f"joints_f{f:04d}_{cam_name}.png",
+                                          titled(img, f"{name} frame {f}, camera {cam_name}")))
+            advance(1)
+    log.info("drew %d plots of %s", len(written), name)
+    return written
+
+
+def _reprojection(image: np.ndarray, cam, truth: np.ndarray, joints: np.ndarray, raw: np.ndarray, *,
+                  side: int = 480) -> np.ndarray:
+    """The three skeletons projected on the camera image, cropped around them and scaled so that the
+    crop's longer side is ``side`` pixels."""
+    import cv2
+
+    from semvol_cli.imaging.plots import draw_skeleton
+
+    projected = []
+    for pts in (truth, raw, joints):
+        uv, depth = cam.project(np.asarray(pts, dtype=np.float64))
+        projected.append(np.where((depth > 0)[:, None], uv, np.nan))
+    h, w = image.shape[:2]
+    box = np.concatenate(projected)
+    box = box[np.isfinite(box).all(axis=1)]
+    box = box[(box[:, 0] > -w) & (box[:, 0] < 2 * w) & (box[:, 1] > -h) & (box[:, 1] < 2 * h)]
+    if len(box):
+        lo, hi = box.min(axis=0), box.max(axis=0)
+        pad = 0.25 * float((hi - lo).max()) + 20
+        x0, y0 = (max(0, int(v)) for v in np.floor(lo - pad))
+        x1, y1 = min(w, int(np.ceil(hi[0] + pad))), min(h, int(np.ceil(hi[1] + pad)))
+        if x1 - x0 < 8 or y1 - y0 < 8:
+            x0, y0, x1, y1 = 0, 0, w, h
+    else:
+        x0, y0, x1, y1 = 0, 0, w, h
+    crop = image[y0:y1, x0:x1]
+    s = side / max(crop.shape[:2])
+    out = cv2.resize(crop, (max(1, round(crop.shape[1] * s)), max(1, round(crop.shape[0] * s))),
+                     interpolation=cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA)
+    offset = np.array([x0, y0], dtype=np.float64)
+    # the truth last and thin, so that it shows over estimates close to it
+    for k, colour, marker in ((1, _RAW_COLOUR, "cross"), (2, _EST_COLOUR, "cross"), (0, _TRUE_COLOUR, "dot")):
+        out = draw_skeleton(out, (projected[k] - offset + 0.5) * s - 0.5, colour, marker=marker,
+                            thickness=1 if k == 0 else None)
+    return out
+
+
+# ------------------------------------------------------------------------------------ reports
+def _pose_row(p: dict[str, Any], keys: list[str]) -> list[str]:
+    def num(v, fmt="{:.1f}"):
+        return "–" if v is None or not math.isfinite(v) else fmt.format(v)
+
+    return [num(p["mpjpe_mm"]), num(p["pa_mpjpe_mm"])] + [num(100 * p["pck"][k]) for k in keys]
+
+
+def _summary_md(metrics: dict[str, Any]) -> str:
+    keys = [f"{t:g}" for t in metrics["options"]["thresholds_mm"]]
+
+    def num(v, fmt):
+        return "–" if v is None or not (isinstance(v, (int, float)) and math.isfinite(v)) else fmt.format(v)
+
+    head = ["store", "sequence", "frames", "MPJPE (mm)", "PA-MPJPE (mm)"] + [f"PCK@{k} (%)" for k in keys]
+    lines = ["# semvol evaluate", "", f"Written {metrics['created']} by {metrics['software']}.", "",
+             "## Joints after the LSTM (`joints`) and volumes", "",
+             "| " + " | ".join(head + ["volume MSE ×10⁻³", "IoU"]) + " |",
+             "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2 + 2)) + "|"]
+    rows = [(s["name"], s["sequence"], s["frames"]["scored"], s["joints"], s["volume"]) for s in metrics["stores"]]
+    o = metrics["overall"]
+    rows.append(("**all (pooled frames)**", "", o["frames_scored"], o["joints"], o["volume"]))
+    for name, seq, n, pj, vol in rows:
+        lines.append("| " + " | ".join([name, seq, str(n)] + _pose_row(pj, keys) +
+                                       [num(vol["mse_x1e3"], "{:.3f}"), num(vol["iou"], "{:.3f}")]) + " |")
+    lines += ["", "## Raw joints (`joints_raw`, before the LSTM)", "",
+              "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
+    rows = [(s["name"], s["sequence"], s["frames"]["scored"], s["joints_raw"]) for s in metrics["stores"]]
+    rows.append(("**all (pooled frames)**", "", o["frames_scored"], o["joints_raw"]))
+    for name, seq, n, pj in rows:
+        lines.append("| " + " | ".join([name, seq, str(n)] + _pose_row(pj, keys)) + " |")
+    lines += ["", "## Inputs", ""]
+    for s in metrics["stores"]:
+        ref = s["reference_pvh"]
+        ref_txt = {"given": f"given: {ref['path']}", "built": "built from the capture with all cameras"
+                   + (f" (kept: {ref['path']})" if ref["path"] else "")}.get(ref["source"], "none (no volume MSE)")
+        v = s["volume"]
+        occ = f"`{s['occupancy']}`" if s["occupancy"] else "none (no IoU)"
+        in_mse = None if v["input_pvh_mse"] is None else v["input_pvh_mse"] * 1e3
+        lines += [f"- **{s['name']}**: `{s['result']}` against `{s['capture']}` ({s['truth']}); "
+                  f"{s['frames']['total']} frames, {s['frames']['present']} with a subject, {s['frames']['scored']} "
+                  f"scored; reference PVH: {ref_txt}; true occupancy: {occ}; input PVH: MSE ×10⁻³ "
+                  f"{num(in_mse, '{:.3f}')}, IoU {num(v['input_pvh_iou'], '{:.3f}')}; reference PVH IoU "
+                  f"{num(v['reference_pvh_iou'], '{:.3f}')}"]
+        if s["plots"]:
+            lines.append("  - plots: " + ", ".join(f"[{Path(p).name}]({p})" for p in s["plots"]))
+    lines += ["", "MPJPE and PA-MPJPE in millimetres over the frames with a subject; PCK: share of the joints within "
+              "each distance; volume MSE of the refined occupancy against the all-camera PVH on the same grids; IoU "
+              f"at {metrics['options']['iou_threshold']} against the true occupancy "
+              f"({metrics['options']['resample']} resampling). See docs/evaluation.md.", ""]
+    return "\n".join(lines)
+
+
+def _unique_names(paths: Sequence[Path]) -> list[str]:
+    out: list[str] = []
+    for p in paths:
+        base = Path(p).name.removesuffix(".zarr") or "result"
+        name, k = base, 2
+        while name in out:
+            name, k = f"{base}-{k}", k + 1
+        out.append(name)
+    return out
+
+
+def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateOptions | None = None,
+             overwrite: bool = False, progress: Progress | None = None) -> EvaluationResult:
+    """Evaluate result stores against their ground truth and write the report folder (module notes).
+
+    Parameters
+    ----------
+    inputs : sequence of EvaluationInput
+        The stores, with optional ``--truth`` capture and ``--reference-pvh`` store each
+        (:func:`pair_inputs`).
+    out : Path
+        Output folder (created; replaced only with ``overwrite``).
+    options : EvaluateOptions, optional
+    overwrite : bool
+    progress : callable, optional
+        ``progress(description, total)`` returning a context manager that yields
+        ``advance(n)`` (e.g. :func:`semvol_cli.cli._common.progress_bar`).
+
+    Returns
+    -------
+    EvaluationResult
+
+    Raises
+    ------
+    StoreError, StoreNotFoundError
+        A store of another stage, incomplete, or on other grids than its reference.
+    CaptureError
+        Missing ground truth, or frames of the store that the capture lacks.
+    ConfigError, OutputExistsError
+    """
+    from semvol_cli import __version__
+    from semvol_cli.io.stores import check_output_path
+
+    options = options or EvaluateOptions()
+    progress = progress or _no_progress
+    out = Path(out)
+    check_output_path(out, overwrite=overwrite)
+    if not inputs:
+        raise ConfigError("give at least one result store (from `semvol infer`)")
+    names = _unique_names([i.result for i in inputs])
+    tmp = out.with_name(f".{out.name}.partial")
+    if tmp.exists():
+        log.warning("removing %s left by an interrupted run", tmp)
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    work = tmp / ".work"
+    work.mkdir()
+    try:
+        evals = [_evaluate_store(inp, name, tmp, work, options, progress)
+                 for inp, name in zip(inputs, names, strict=True)]
+        shutil.rmtree(work, ignore_errors=True)
+        from semvol_cli.joints import JOINT_NAMES
+
+        overall: dict[str, Any] = {"frames_scored": sum(e.record["frames"]["scored"] for e in evals)}
+        for key in ("joints", "joints_raw"):
+            d = PoseSummary.concatenate([e.pose[key] for e in evals]).to_dict(JOINT_NAMES)
+            d.pop("per_frame")
+            overall[key] = d
+        vol = {k: np.concatenate([e.volume_errors[k] for e in evals]) for k in evals[0].volume_errors}
+        overall["volume"] = {"mse": _mean(vol["mse"]), "mse_x1e3": _mean(vol["mse"]) * 1e3, "iou": _mean(vol["iou"]),
+                             "input_pvh_mse": _mean(vol["input_mse"]), "input_pvh_iou": _mean(vol["input_iou"]),
+                             "reference_pvh_iou": _mean(vol["reference_iou"])}
+        overall["mean_of_stores"] = {
+            "mpjpe_mm": _mean([e.record["joints"]["mpjpe_mm"] for e in evals]),
+            "pa_mpjpe_mm": _mean([e.record["joints"]["pa_mpjpe_mm"] for e in evals]),
+            "raw_mpjpe_mm": _mean([e.record["joints_raw"]["mpjpe_mm"] for e in evals]),
+            "volume_mse_x1e3": _mean([e.record["volume"]["mse_x1e3"] for e in evals]),
+            "iou": _mean([e.record["volume"]["iou"] for e in evals])}
+        metrics = _clean({
+            "software": f"semvol {__version__}", "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
+            "output": str(out), "options": options.to_dict(),
+            "units": {"mpjpe_mm": "millimetres", "pck": "fraction of joints with a known truth (0-1)",
+                      "mse": "mean squared occupancy-probability difference per voxel (dimensionless)",
+                      "iou": "intersection over union of occupied voxels (0-1)"},
+            "stores": [e.record for e in evals], "overall": overall})
+        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+        (tmp / "summary.md").write_text(_summary_md(metrics), encoding="utf-8")
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    if out.exists():
+        old = out.with_name(f".{out.name}.old")
+        shutil.rmtree(old, ignore_errors=True)
+        os.replace(out, old)
+        os.replace(tmp, out)
+        shutil.rmtree(old, ignore_errors=True)
+    else:
+        os.replace(tmp, out)
+    written = [out / "metrics.json", out / "summary.md"] + [out / p for e in evals for p in e.record["plots"]]
+    log.info("wrote %s: metrics.json, summary.md and %d plots for %d store(s)", out, len(written) - 2, len(evals))
+    return EvaluationResult(path=out, metrics=metrics, written=tuple(written))
