@@ -25,8 +25,9 @@ def register(app: typer.Typer) -> None:
 
 @handle_errors
 def infer(
-    input: Annotated[Path, typer.Argument(help="A capture folder (mattes and PVH are made for the chosen views) "
-                                               "or a PVH store from `semvol build-pvh`.")],
+    input: Annotated[Path, typer.Argument(help="A capture folder (mattes, labels for a model with semantic "
+                                               "channels, and PVH are made for the chosen views) or a PVH store "
+                                               "from `semvol build-pvh`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="Result store to write (e.g. result.zarr).")],
     model: Annotated[Path | None, typer.Option("--model", help="A `semvol train` run folder or its model.pt.")] = None,
     cams: CamsOpt = None,
@@ -36,12 +37,16 @@ def infer(
     calibration: CalibrationOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Refine the PVH and estimate the 26 joints of every frame with a trained model."""
+    """Refine the PVH and estimate the 26 joints of every frame with a trained model.
+
+    From a capture, the PVH is made as the model's training pairs were: its PVH options and, for a
+    model trained with semantic channels, labels of the chosen views by the same labeller.
+    """
     import tempfile
 
     from semvol_cli.errors import ConfigError
     from semvol_cli.io.stores import check_output_path, open_store
-    from semvol_cli.stages.infer import infer_store, load_trained
+    from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite)
     loaded = load_trained(model, device=device)
@@ -53,26 +58,13 @@ def infer(
         with progress_bar("infer", n) as advance:
             infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance)
         return
-    from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.stages.mattes import write_mattes_store
-    from semvol_cli.stages.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
 
     with load_capture(input, calibration=calibration) as cap:
-        rig, fps, n = cap.rig, cap.fps, len(cap.frames)
-        chosen = choose_views(rig, cams, start_view, views, default=2)
+        fps, n = cap.fps, len(cap.frames)
+        chosen = choose_views(cap.rig, cams, start_view, views, default=2)
         output.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
-            mattes = Path(tmp) / "mattes.zarr"
-            with progress_bar("mattes", n) as advance:
-                write_mattes_store(cap, mattes, config=MatteConfig(), cameras=chosen, advance=advance)
-            grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
-            pvh_cfg = PVHConfig.from_dict(loaded.pvh) if loaded.pvh else PVHConfig()
-            pvh = Path(tmp) / "pvh.zarr"
-            with progress_bar(f"build-pvh ({len(chosen)} views)", n) as advance:
-                build_pvh_store(rig, mattes, pvh, views=chosen, grid_config=grid, pvh_config=pvh_cfg,
-                                advance=advance, capture_path=str(input))
+            pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress_bar)
             with progress_bar("infer", n) as advance:
                 infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance)

@@ -41,10 +41,20 @@ def train(
     starts: Annotated[int, typer.Option("--starts", help="Start views per camera count in the pairs.")] = 4,
     pairs: Annotated[Path | None, typer.Option("--pairs", help="Pair-store cache folder (default RUN/pairs; "
                                                                "complete stores are reused).")] = None,
+    semantic: Annotated[str | None, typer.Option(
+        "--semantic", help="Semantic channels of the pairs after occupancy: none, dual (one joint-label channel) "
+                           "or parts (one per body part). Default: none.")] = None,
+    semantic_combine: Annotated[str | None, typer.Option(
+        "--semantic-combine", help="How views combine the semantic channels: mean or product. Default: mean.")] = None,
+    labels_detector: Annotated[str | None, typer.Option(
+        "--labels-detector", help="Labeller of the semantic channels: cpm (packaged weights) or truth (the "
+                                  "synthetic 2D ground truth, an upper bound). Default: cpm.")] = None,
     steps_per_epoch: Annotated[int | None, typer.Option("--steps-per-epoch", help="Cap batches per epoch.")] = None,
     seed: Annotated[int, typer.Option("--seed", help="Seed of weights, sample order and rotations.")] = 0,
     resume: Annotated[bool, typer.Option("--resume", help="Continue the run in --output from its checkpoint.")] = False,
     device: Annotated[str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda.")] = "auto",
+    lr_schedule: Annotated[str, typer.Option("--lr-schedule", help="cosine (decays within each phase) or "
+                                                                   "constant.")] = "cosine",
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Train the dual-loss GAN on PVH pairs: encoder, then encoder-decoder + discriminator, then LSTM."""
@@ -70,19 +80,33 @@ def train(
         raise ConfigError(f"--epochs {epochs!r}: give N or ENCODER,GAN,LSTM")
     phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
     options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=_ints("--cams", cams), seed=seed,
-                           device=device, steps_per_epoch=steps_per_epoch)
+                           device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule)
+    semantic_opts = {"--semantic": semantic, "--semantic-combine": semantic_combine,
+                     "--labels-detector": labels_detector}
+    given = [flag for flag, v in semantic_opts.items() if v is not None]
+    extra = [f for f in given if f != "--semantic"]
+    if (semantic or "none") == "none" and extra:
+        raise ConfigError(f"{' and '.join(extra)} {'applies' if len(extra) == 1 else 'apply'} to the semantic "
+                          "channels; add --semantic parts or --semantic dual")
+    sem = {k: v for k, v in (("semantic", semantic), ("semantic_combine", semantic_combine),
+                             ("detector", labels_detector)) if v is not None}
+    pcfg = PairsConfig(cams=options.cams, starts=starts, resolution=config.grid, **sem)
     if not resume:
         _check_run_dir(output, resume, overwrite)
     stores = sorted(data.glob("*.zarr")) if data.is_dir() else []
     if stores and not (data / "dataset.toml").exists() and not (data / "calibration.toml").exists():
+        if given:
+            raise ConfigError(f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to building pairs; "
+                              f"the pair stores in {data} already have their channels (give the dataset folder "
+                              "to build others)")
         pair_paths = stores
     else:
         cache = pairs or output / "pairs"
-        pcfg = PairsConfig(cams=options.cams, starts=starts, resolution=config.grid)
+        from semvol_cli.stages.distributed import main_first
         from semvol_cli.stages.pairs import find_sources
 
         n = len(find_sources(data))
-        with progress_bar("training pairs", n) as advance:
+        with main_first(options.device), progress_bar("training pairs", n) as advance:  # rank 0 builds them
             pair_paths = list(build_pairs(data, cache, config=pcfg, advance=advance).stores)
     total = sum(options.epochs_of(p) for p in options.phases)
     with progress_bar("train (epochs)", total) as advance:

@@ -14,21 +14,36 @@ Store layout (format 1, stage ``"result"``)::
 
 Absent frames keep zeros and NaN joints; the LSTM smooths each run of consecutive present frames
 on its own. ``semvol export-mesh`` and ``semvol export-joints`` read it.
+
+The model's PVH options (``pvh`` of ``model.pt``, copied from its training pairs: combine,
+outside, ``semantic`` {form, combine, ...} and, with semantic channels, ``labels`` {detector, ...})
+say how its input is made. :func:`build_capture_pvh` makes it from a capture (mattes, labels of
+the chosen views by the same labeller, PVH); :func:`infer_store` refuses a PVH store made
+otherwise, naming the ``build-pvh`` options that make the right one (:func:`rebuild_hint`).
 """
 
 from __future__ import annotations
 
 import logging
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from semvol_cli.errors import ConfigError, StoreError
 
-__all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "infer_store", "load_trained", "resolve_model_path"]
+if TYPE_CHECKING:
+    from semvol_cli.io.capture import Capture
+    from semvol_cli.volume.semantic import SemanticConfig
+
+__all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "infer_store", "load_trained",
+           "model_labeller", "model_semantic", "rebuild_hint", "resolve_model_path"]
+
+#: ``progress(description, total)`` -> a context manager giving ``advance(n)`` (or None)
+Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
 
 log = logging.getLogger(__name__)
 
@@ -90,11 +105,149 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     if not isinstance(data, dict) or data.get("kind") not in ("semvol-volumetric-model", "semvol-checkpoint"):
         raise ConfigError(f"{path} is not a semvol model file; give a `semvol train` run folder")
     dev = resolve_device(device)
-    net = build_model(ModelConfig.from_dict(data["config"]))
+    config = ModelConfig.from_dict(data["config"])
+    loaded_pvh = dict(data.get("pvh") or {})
+    semantic = _semantic_of(loaded_pvh)
+    want = 1 + len(semantic.channel_names())
+    if "semantic" in loaded_pvh and config.in_channels != want:
+        raise ConfigError(f"{path}: the model reads {config.in_channels} channel(s) but its PVH options "
+                          f"(--semantic {semantic.form.value}) make {want}; the file is inconsistent, retrain it")
+    net = build_model(config)
     net.load_state_dict(data["model"])
     net.to(dev).eval()
-    return LoadedModel(model=net, path=path, grid=dict(data["grid"]), pvh=dict(data.get("pvh") or {}),
+    return LoadedModel(model=net, path=path, grid=dict(data["grid"]), pvh=loaded_pvh,
                        phases_done=tuple(data.get("phases_done", ())), device=dev)
+
+
+def _semantic_of(pvh: dict[str, Any]) -> SemanticConfig:
+    from semvol_cli.volume.semantic import SemanticConfig
+
+    return SemanticConfig.from_dict(pvh.get("semantic") or {"form": "none"})
+
+
+def model_semantic(loaded: LoadedModel) -> SemanticConfig:
+    """The semantic channel options the model was trained with (form ``none`` for older models)."""
+    return _semantic_of(loaded.pvh)
+
+
+def model_labeller(loaded: LoadedModel) -> str | None:
+    """The labeller of the model's semantic channels (:mod:`semvol_cli.stages.labellers`), None without."""
+    from semvol_cli.volume.semantic import SemanticForm
+
+    if model_semantic(loaded).form is SemanticForm.NONE:
+        return None
+    return str((loaded.pvh.get("labels") or {}).get("detector") or "cpm")
+
+
+def _channel_names(loaded: LoadedModel) -> list[str]:
+    names = loaded.grid.get("channel_names") or ["occupancy", *model_semantic(loaded).channel_names()]
+    return list(names)[:loaded.model.config.in_channels]
+
+
+def rebuild_hint(loaded: LoadedModel) -> str:
+    """The ``semvol build-pvh`` options that make a PVH store this model reads."""
+    opts = [f"--size {loaded.grid['size_m']:g}", f"--resolution {int(loaded.grid['resolution'])}"]
+    if loaded.pvh.get("combine"):
+        opts += [f"--combine {loaded.pvh['combine']}", f"--outside {loaded.pvh.get('outside', 'empty')}"]
+    sem = model_semantic(loaded)
+    labeller = model_labeller(loaded)
+    if labeller is None:
+        return f"`semvol build-pvh {' '.join(opts)}`"
+    opts += [f"--semantic {sem.form.value}", f"--semantic-combine {sem.combine.value}", "--labels LABELS"]
+    made = (f"LABELS from `semvol label --detector {labeller} --mattes MATTES`" if labeller != "truth" else
+            "LABELS of the ground-truth 2D joints")
+    return f"`semvol build-pvh {' '.join(opts)}` ({made}), or give the capture folder to `semvol infer`"
+
+
+def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> None:
+    """Refuse a PVH store on another grid, with other channels or made with other options."""
+    from semvol_cli.volume.semantic import SemanticForm
+
+    res = int(loaded.grid["resolution"])
+    hint = rebuild_hint(loaded)
+    if tuple(block["grid_shape"]) != (res,) * 3 or abs(float(block["grid_size_m"]) - loaded.grid["size_m"]) > 1e-6:
+        raise StoreError(f"{path}: its grid ({block['grid_size_m']} m, {block['grid_shape']}) is not the model's "
+                         f"({loaded.grid['size_m']} m, {res}³); rebuild it with {hint}")
+    names, want = list(block["channel_names"]), _channel_names(loaded)
+    problems = []
+    if names[:len(want)] != want:
+        problems.append(f"channels {', '.join(names)} (the model reads {', '.join(want)})")
+    sem = model_semantic(loaded)
+    if sem.form is not SemanticForm.NONE:
+        have = block.get("semantic") or {}
+        if (have.get("form"), have.get("combine")) != (sem.form.value, sem.combine.value) and not problems:
+            problems.append(f"semantic {have.get('form')}/{have.get('combine')} (the model's: "
+                            f"{sem.form.value}/{sem.combine.value})")
+    have_pvh, want_pvh = block.get("pvh") or {}, loaded.pvh
+    for key in ("combine", "outside"):
+        if key in want_pvh and key in have_pvh and have_pvh[key] != want_pvh[key]:
+            problems.append(f"--{key} {have_pvh[key]} (the model's: {want_pvh[key]})")
+    if problems:
+        raise StoreError(f"{path} has {'; '.join(problems)}; rebuild it with {hint}")
+
+
+def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
+                      progress: Progress | None = None) -> Path:
+    """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
+    labels by the model's labeller when it has semantic channels, and their PVH on the model's
+    grid with its options.
+
+    Parameters
+    ----------
+    cap : Capture
+    views : sequence of str
+        The cameras to use.
+    work : Path
+        A folder for the intermediate stores (``mattes.zarr``, ``labels.zarr``, ``pvh.zarr``).
+    loaded : LoadedModel
+    progress : callable, optional
+        ``progress(description, total)``: a context manager giving ``advance(n)`` per step.
+
+    Returns
+    -------
+    Path
+        ``work / "pvh.zarr"``.
+    """
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.io.stores import open_store, semvol_attrs
+    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import make_labeller
+    from semvol_cli.stages.mattes import write_mattes_store
+    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    def steps(description: str, total: int):
+        return progress(description, total) if progress else nullcontext(None)
+
+    work = Path(work)
+    views, n = list(views), len(cap.frames)
+    mattes = work / "mattes.zarr"
+    with steps("mattes", n) as advance:
+        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance)
+    labeller = model_labeller(loaded)
+    labels = None
+    if labeller is not None:
+        labels = work / "labels.zarr"
+        with steps(f"label ({labeller})", n) as advance:
+            write_label_store(cap, mattes, labels, backend=make_labeller(labeller, capture_root=cap.root),
+                              cameras=views, advance=advance)
+        _warn_other_weights(loaded, semvol_attrs(open_store(labels, stage="labels")).get("detector") or {})
+    grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
+    pvh_cfg = PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
+    pvh = work / "pvh.zarr"
+    with steps(f"build-pvh ({len(views)} views)", n) as advance:
+        build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
+                        capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded))
+    return pvh
+
+
+def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:
+    trained = (loaded.pvh.get("labels") or {}).get("sha256")
+    if trained and used.get("sha256") and used["sha256"] != trained:
+        log.warning("the model was trained on labels of %s weights %s (sha256 %.12s), these come from %s "
+                    "(sha256 %.12s); its semantic channels may differ", used.get("name"),
+                    loaded.pvh["labels"].get("model"), trained, used.get("model"), used["sha256"])
 
 
 def _segments(present: np.ndarray) -> list[tuple[int, int]]:
@@ -115,7 +268,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     Parameters
     ----------
     pvh_path : Path
-        A ``pvh`` store on the model's grid (resolution and cube size) and channels.
+        A ``pvh`` store on the model's grid (resolution and cube size), with its channels and PVH
+        options (refused otherwise, with the ``build-pvh`` options to rebuild it).
     out : Path
     loaded : LoadedModel
     fps : float, optional
@@ -133,14 +287,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     net = loaded.model
     cfg = net.config
     res = int(loaded.grid["resolution"])
-    if tuple(block["grid_shape"]) != (res,) * 3 or abs(float(block["grid_size_m"]) - loaded.grid["size_m"]) > 1e-6:
-        raise StoreError(f"{pvh_path}: its grid ({block['grid_size_m']} m, {block['grid_shape']}) is not the model's "
-                         f"({loaded.grid['size_m']} m, {res}³); rebuild it with --size {loaded.grid['size_m']} "
-                         f"--resolution {res}")
+    _check_pvh_store(block, Path(pvh_path), loaded)
     names = list(block["channel_names"])
-    if len(names) < cfg.in_channels:
-        raise StoreError(f"{pvh_path} has {len(names)} channel(s) but the model reads {cfg.in_channels}; build the "
-                         "PVH with the model's channels")
     pv = src["pvh"]
     origin = np.asarray(src["origin"][:])
     present = np.asarray(src["present"][:])

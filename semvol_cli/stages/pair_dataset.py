@@ -7,33 +7,44 @@
   ``(inputs (T, C, G, G, G), joints (T, 26, 3), offsets (T, 3))``, where ``offsets`` are the
   frames' grid centres in units of half the cube edge (:func:`~semvol_cli.models.shift_to_reference`).
 
-The stores are read into memory once (uint8, 32 KiB per volume at 32³); the rotation augmentation
-is applied by the training loop on whole batches (:func:`rotate_batch`), not here.
+:func:`load_pairs` reads the volumes (uint8, 32 KiB per volume and channel at 32³) into memory
+when they fit :data:`MEMORY_BUDGET`, else opens them *lazily*: the volumes stay in the zarr arrays
+(one frame per chunk) and each sample reads its own chunks, so a large pair set needs no RAM for
+its volumes; the small per-frame arrays (joints, origins, flags) are always in memory. Both modes
+give the same samples. The rotation augmentation is applied by the training loop on whole batches
+(:func:`rotate_batch`), not here.
 """
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
 
 from semvol_cli.errors import ConfigError, StoreError
 
-__all__ = ["PairDataset", "SequenceDataset", "StoreData", "load_pairs", "rotate_batch"]
+__all__ = ["MEMORY_BUDGET", "PairDataset", "SequenceDataset", "StoreData", "load_pairs", "rotate_batch"]
+
+log = logging.getLogger(__name__)
+
+#: volumes (uint8 bytes, all stores together) up to this are read into memory, larger sets lazily
+MEMORY_BUDGET = 4 << 30
 
 
 @dataclass(frozen=True, kw_only=True)
 class StoreData:
-    """One pair store in memory."""
+    """One pair store: the volumes in memory, or (``lazy``) the store's zarr arrays, read on indexing."""
 
     path: Path
     split: str
-    inputs: np.ndarray  # (V, T, C, G, G, G) uint8
-    target: np.ndarray  # (T, C, G, G, G) uint8
+    inputs: Any  # (V, T, C, G, G, G) uint8: ndarray, or zarr array when lazy
+    target: Any  # (T, C, G, G, G) uint8: ndarray, or zarr array when lazy
     joints: np.ndarray  # (T, 26, 3) float32
     origin: np.ndarray  # (T, 3) float64
     present: np.ndarray  # (T,) bool
@@ -42,6 +53,7 @@ class StoreData:
     voxel_size_m: float
     grid_size_m: float
     channel_names: tuple[str, ...]
+    lazy: bool = False
 
     @property
     def offsets(self) -> np.ndarray:
@@ -51,22 +63,52 @@ class StoreData:
         return centre / (self.grid_size_m / 2.0)
 
 
-def load_pairs(paths: Sequence[Path]) -> list[StoreData]:
-    """Read pair stores into memory; they must share one grid and channel list."""
+def _volume_bytes(group) -> int:
+    return sum(int(np.prod(group[k].shape)) * np.dtype(group[k].dtype).itemsize for k in ("inputs", "target"))
+
+
+def load_pairs(paths: Sequence[Path], *, lazy: bool | None = None,
+               memory_budget: int = MEMORY_BUDGET) -> list[StoreData]:
+    """Open pair stores; they must share one grid and channel list.
+
+    Parameters
+    ----------
+    paths : sequence of Path
+        ``pairs`` stores.
+    lazy : bool, optional
+        True: leave the volumes in the stores and read them per sample; False: read them into
+        memory; None (default): lazily when their total size exceeds ``memory_budget``.
+    memory_budget : int
+        Bytes (uint8 volumes of all stores together) for the automatic choice.
+
+    Returns
+    -------
+    list of StoreData
+    """
     from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.stages.pairs import PAIRS_STAGE
 
+    groups = [(Path(p), open_store(Path(p), stage=PAIRS_STAGE)) for p in paths]
+    total = sum(_volume_bytes(g) for _, g in groups)
+    if lazy is None:
+        lazy = total > memory_budget
+        log.info("pairs: %.2f GiB of volumes in %d store(s) %s the %.2f GiB budget: %s", total / 2**30, len(groups),
+                 "exceed" if lazy else "fit", memory_budget / 2**30,
+                 "read from the stores per batch (lazy)" if lazy else "read into memory")
+    else:
+        log.info("pairs: %.2f GiB of volumes in %d store(s): %s", total / 2**30, len(groups),
+                 "read from the stores per batch (lazy)" if lazy else "read into memory")
     out = []
-    for p in paths:
-        g = open_store(Path(p), stage=PAIRS_STAGE)
+    for p, g in groups:
         b = semvol_attrs(g)
-        out.append(StoreData(path=Path(p), split=str(b.get("split") or "train"), inputs=np.asarray(g["inputs"][:]),
-                             target=np.asarray(g["target"][:]), joints=np.asarray(g["joints"][:]),
-                             origin=np.asarray(g["origin"][:]), present=np.asarray(g["present"][:]),
-                             frame_index=np.asarray(g["frame_index"][:]),
+        inputs, target = (g["inputs"], g["target"]) if lazy else (np.asarray(g["inputs"][:]),
+                                                                 np.asarray(g["target"][:]))
+        out.append(StoreData(path=p, split=str(b.get("split") or "train"), inputs=inputs, target=target,
+                             joints=np.asarray(g["joints"][:]), origin=np.asarray(g["origin"][:]),
+                             present=np.asarray(g["present"][:]), frame_index=np.asarray(g["frame_index"][:]),
                              cams=tuple(int(v["cams"]) for v in b["variants"]),
                              voxel_size_m=float(b["voxel_size_m"]), grid_size_m=float(b["grid_size_m"]),
-                             channel_names=tuple(b["channel_names"])))
+                             channel_names=tuple(b["channel_names"]), lazy=bool(lazy)))
     if out:
         ref = out[0]
         for s in out[1:]:
@@ -77,8 +119,9 @@ def load_pairs(paths: Sequence[Path]) -> list[StoreData]:
     return out
 
 
-def _u8(a: np.ndarray) -> torch.Tensor:
-    return torch.from_numpy(a.astype(np.float32) / np.float32(255.0))
+def _u8(a) -> torch.Tensor:
+    """uint8 volumes (an ndarray, or what indexing a zarr array gives) -> float32 in [0, 1]."""
+    return torch.from_numpy(np.asarray(a).astype(np.float32) / np.float32(255.0))
 
 
 class PairDataset(torch.utils.data.Dataset):

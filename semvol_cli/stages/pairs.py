@@ -3,10 +3,15 @@
 For each capture (a ``semvol synth`` folder with ``joints3d.csv``), :func:`build_pair_store`
 
 1. computes the soft mattes of every camera (:func:`~semvol_cli.stages.mattes.write_mattes_store`);
-2. builds the *target* PVH from all cameras (the high camera count hull, centred per frame);
-3. builds the *input* PVHs from ``C`` neighbouring views for each ``C`` in ``config.cams`` and
-   several start views, on the SAME per-frame grids as the target (``grid_like``);
-4. normalises the ground-truth joints to each frame's grid
+2. with semantic channels (``config.semantic`` ``dual`` or ``parts``), labels every camera once
+   (:func:`~semvol_cli.stages.label.write_label_store` with the labeller ``config.detector``,
+   :mod:`semvol_cli.stages.labellers`, gated by the mattes);
+3. builds the *target* PVH from all cameras (the high camera count hull, centred per frame), with
+   the semantic channels of all cameras' labels;
+4. builds the *input* PVHs from ``C`` neighbouring views for each ``C`` in ``config.cams`` and
+   several start views, on the SAME per-frame grids as the target (``grid_like``), their
+   semantic channels from those views' labels only;
+5. normalises the ground-truth joints to each frame's grid
    (:func:`~semvol_cli.models.augment.normalize_joints`),
 
 and stores them together. Store layout (format 1, stage ``"pairs"``)::
@@ -21,7 +26,12 @@ and stores them together. Store layout (format 1, stage ``"pairs"``)::
       frame_index  (t,) int64
       attrs["semvol"]: stage "pairs", variants [{cams, start, views}], cameras (target views),
                        voxel_size_m, grid_size_m, grid_shape, channel_names, pairs (config),
-                       capture, split, subject, sequence, fps
+                       pvh {combine, outside, table_step, semantic {form, combine, ...},
+                       labels {detector, ...} (semantic forms only)}, capture, split, subject,
+                       sequence, fps
+
+The ``pvh`` block is what ``semvol train`` records in the run (``config.json``, ``model.pt``) and
+``semvol infer`` builds its PVH with.
 
 :func:`build_pairs` does this for a ``semvol synth dataset`` folder (with its ``dataset.toml``
 split) or a list of capture folders, into a cache folder: a store under its final name is
@@ -36,11 +46,14 @@ import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError, StoreError
+
+if TYPE_CHECKING:
+    from semvol_cli.volume.semantic import SemanticConfig
 
 __all__ = ["PAIRS_STAGE", "PairSource", "PairsConfig", "build_pair_store", "build_pairs", "find_sources"]
 
@@ -64,6 +77,15 @@ class PairsConfig:
         The per-frame cube: edge in metres and voxels per edge (the network's ``grid``).
     combine, outside : str
         PVH options (``docs/pvh.md``).
+    semantic : str
+        Semantic channels after ``occupancy``: ``none`` (default), ``dual`` (one joint-label
+        channel) or ``parts`` (one channel per joint group of
+        :data:`~semvol_cli.joints.JOINT_GROUPS`) (``docs/pvh.md``, "Semantic channels").
+    semantic_combine : str
+        How the views' semantic evidence combines: ``mean`` (default) or ``product``.
+    detector : str
+        Labeller of the semantic forms (:mod:`semvol_cli.stages.labellers`): ``cpm`` (default,
+        the packaged weights) or ``truth`` (the synthetic capture's 2D ground truth, an upper bound).
     """
 
     cams: tuple[int, ...] = (2, 4)
@@ -72,17 +94,42 @@ class PairsConfig:
     resolution: int = 32
     combine: str = "product"
     outside: str = "empty"
+    semantic: str = "none"
+    semantic_combine: str = "mean"
+    detector: str = "cpm"
 
     def __post_init__(self) -> None:
+        from semvol_cli.stages.labellers import check_labeller
+        from semvol_cli.volume.semantic import SemanticCombine, SemanticForm
+
         object.__setattr__(self, "cams", tuple(int(c) for c in self.cams))
         if not self.cams or min(self.cams) < 1:
             raise ConfigError(f"pairs: --cams needs camera counts >= 1, got {list(self.cams)}")
         if self.starts < 1:
             raise ConfigError(f"pairs: starts must be >= 1, got {self.starts}")
+        for flag, name, kind in (("--semantic", "semantic", SemanticForm),
+                                 ("--semantic-combine", "semantic_combine", SemanticCombine)):
+            try:
+                object.__setattr__(self, name, kind(getattr(self, name)).value)
+            except ValueError:
+                raise ConfigError(f"{flag} {getattr(self, name)!r}: choose {'|'.join(k.value for k in kind)}") from None
+        check_labeller(self.detector)
+
+    def semantic_config(self) -> SemanticConfig:
+        """The :class:`~semvol_cli.volume.semantic.SemanticConfig` of the PVHs."""
+        from semvol_cli.volume.semantic import SemanticConfig
+
+        return SemanticConfig(form=self.semantic, combine=self.semantic_combine)
 
     def to_dict(self) -> dict[str, Any]:
-        return {"cams": list(self.cams), "starts": self.starts, "size_m": self.size_m,
-                "resolution": self.resolution, "combine": self.combine, "outside": self.outside}
+        """The options that make a pair store (``semantic_combine`` and ``detector`` only with
+        semantic channels: they change nothing without)."""
+        d: dict[str, Any] = {"cams": list(self.cams), "starts": self.starts, "size_m": self.size_m,
+                             "resolution": self.resolution, "combine": self.combine, "outside": self.outside,
+                             "semantic": self.semantic}
+        if self.semantic != "none":
+            d |= {"semantic_combine": self.semantic_combine, "detector": self.detector}
+        return d
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -146,6 +193,20 @@ def _quantize(v: np.ndarray) -> np.ndarray:
     return np.clip(np.rint(v * 255.0), 0, 255).astype(np.uint8)
 
 
+#: float32 bytes of PVH volumes quantised at once when copying into a pair store
+COPY_BYTES = 1 << 26
+
+
+def _copy_quantized(src, dst, prefix: tuple[int, ...] = ()) -> None:
+    """``dst[prefix + (t,)] = quantize(src[t])`` for every frame ``t``, a bounded block at a time."""
+    t = src.shape[0]
+    per_frame = max(1, int(np.prod(src.shape[1:])) * 4)
+    step = max(1, COPY_BYTES // per_frame)
+    for b0 in range(0, t, step):
+        b1 = min(t, b0 + step)
+        dst[prefix + (slice(b0, b1),)] = _quantize(np.asarray(src[b0:b1]))
+
+
 def variant_views(rig, config: PairsConfig) -> list[dict[str, Any]]:
     """Input variants ``[{cams, start, views}]`` of a rig: ``starts`` start views per camera count."""
     n = len(rig)
@@ -175,7 +236,8 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
         The store to write (replaced if it exists).
     config : PairsConfig
     work : Path, optional
-        Folder for the intermediate mattes and PVH stores (beside ``out`` by default; removed after).
+        Folder for the intermediate mattes, labels and PVH stores (beside ``out`` by default;
+        removed after).
     advance : callable, optional
         Called with 1 per PVH built.
     """
@@ -186,10 +248,13 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     from semvol_cli.io.joints_csv import read_joints_csv
     from semvol_cli.io.stores import create_store, open_store, semvol_attrs
     from semvol_cli.models.augment import normalize_joints
+    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import make_labeller
     from semvol_cli.stages.mattes import write_mattes_store
     from semvol_cli.stages.pvh import build_pvh_store
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.pvh import PVHConfig
+    from semvol_cli.volume.semantic import SemanticForm
 
     out = Path(out)
     work = Path(work) if work else out.with_name(f".{out.name}.work")
@@ -198,13 +263,23 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     try:
         grid = GridConfig(size_m=config.size_m, resolution=config.resolution)
         pvh_cfg = PVHConfig(combine=config.combine, outside=config.outside)
+        semantic = config.semantic_config()
+        labels_path, labeller = None, None
         with load_capture(source.capture) as cap:
             rig = cap.rig
             fps = cap.fps
             write_mattes_store(cap, work / "mattes.zarr", config=MatteConfig())
+            if semantic.form is not SemanticForm.NONE:
+                labels_path = work / "labels.zarr"
+                labeller = make_labeller(config.detector, capture_root=source.capture)
+                write_label_store(cap, work / "mattes.zarr", labels_path, backend=labeller)
+        pvh_info: dict[str, Any] = pvh_cfg.to_dict() | {"semantic": semantic.to_dict()}
+        if labeller is not None:
+            pvh_info["labels"] = {"detector": config.detector} | labeller.describe()
+        pvh_opts = {"grid_config": grid, "pvh_config": pvh_cfg, "capture_path": str(source.capture),
+                    "labels_path": labels_path, "semantic": semantic}
         target_path = work / "target.zarr"
-        build_pvh_store(rig, work / "mattes.zarr", target_path, views=list(rig.names), grid_config=grid,
-                        pvh_config=pvh_cfg, capture_path=str(source.capture))
+        build_pvh_store(rig, work / "mattes.zarr", target_path, views=list(rig.names), **pvh_opts)
         if advance:
             advance(1)
         variants = variant_views(rig, config)
@@ -227,20 +302,20 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
         nch = len(tb["channel_names"])
         attrs = {"variants": variants, "cameras": list(rig.names), "voxel_size_m": grid.voxel_size,
                  "grid_size_m": grid.size_m, "grid_shape": list(grid.shape), "channel_names": tb["channel_names"],
-                 "pairs": config.to_dict(), "pvh": pvh_cfg.to_dict(), "capture": str(source.capture),
+                 "pairs": config.to_dict(), "pvh": pvh_info, "capture": str(source.capture),
                  "split": source.split, "subject": source.subject, "sequence": source.sequence, "fps": fps,
                  "encoding": "volumes uint8 probability x 255; joints normalised: (p - centre) / (size / 2)"}
         with create_store(out, stage=PAIRS_STAGE, overwrite=True, attrs=attrs) as grp:
-            grp.create_array("target", shape=(t, nch, g, g, g), chunks=(1, nch, g, g, g), dtype="uint8",
-                             fill_value=0, dimension_names=("t", "c", "z", "y", "x"))[:] = _quantize(tgt["pvh"][:])
+            target = grp.create_array("target", shape=(t, nch, g, g, g), chunks=(1, nch, g, g, g), dtype="uint8",
+                                      fill_value=0, dimension_names=("t", "c", "z", "y", "x"))
+            _copy_quantized(tgt["pvh"], target)
             inputs = grp.create_array("inputs", shape=(len(variants), t, nch, g, g, g),
                                       chunks=(1, 1, nch, g, g, g), dtype="uint8", fill_value=0,
                                       dimension_names=("v", "t", "c", "z", "y", "x"))
             for vi, var in enumerate(variants):
                 p = work / f"input_{vi}.zarr"
-                build_pvh_store(rig, work / "mattes.zarr", p, views=var["views"], grid_config=grid,
-                                pvh_config=pvh_cfg, grid_like=target_path, capture_path=str(source.capture))
-                inputs[vi] = _quantize(open_store(p, stage="pvh")["pvh"][:])
+                build_pvh_store(rig, work / "mattes.zarr", p, views=var["views"], grid_like=target_path, **pvh_opts)
+                _copy_quantized(open_store(p, stage="pvh")["pvh"], inputs, (vi,))
                 shutil.rmtree(p)
                 if advance:
                     advance(1)
@@ -252,9 +327,16 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
                                  dtype=data.dtype, dimension_names=dims)[:] = data
     finally:
         shutil.rmtree(work, ignore_errors=True)
-    log.info("wrote pairs %s: %d frames (%d with a subject), %d input variants", out, t, int(present.sum()),
-             len(variants))
+    log.info("wrote pairs %s: %d frames (%d with a subject), %d input variants, channels %s", out, t,
+             int(present.sum()), len(variants), ", ".join(tb["channel_names"]))
     return out
+
+
+def _stored_options(block: dict[str, Any]) -> dict[str, Any]:
+    """The ``pairs`` options of a store; stores from before the semantic options have none."""
+    stored = dict(block.get("pairs") or {})
+    stored.setdefault("semantic", "none")
+    return stored
 
 
 def _reusable(path: Path, config: PairsConfig) -> bool:
@@ -266,9 +348,11 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
         block = semvol_attrs(open_store(path, stage=PAIRS_STAGE))
     except StoreError:
         return False
-    if block.get("pairs") != config.to_dict():
-        raise ConfigError(f"{path} holds pairs of other options ({block.get('pairs')}); use another --pairs "
-                          "folder or delete it")
+    stored, wanted = _stored_options(block), config.to_dict()
+    if stored != wanted:
+        diff = ", ".join(f"{k} {stored.get(k, '-')} (asked: {wanted.get(k, '-')})"
+                         for k in sorted(stored.keys() | wanted.keys()) if stored.get(k) != wanted.get(k))
+        raise ConfigError(f"{path} holds pairs of other options: {diff}; use another --pairs folder or delete it")
     return True
 
 

@@ -23,6 +23,12 @@ Both ``.pt`` files are written at the end of every epoch under a temporary name 
 run killed at any moment leaves the last finished epoch. Determinism: the order of the samples and
 the rotation angles of epoch ``e`` of phase ``p`` come from a generator seeded by
 ``(seed, p, e)``, so a resumed run repeats exactly the epochs the uninterrupted run would have.
+
+Under ``torchrun`` (:mod:`~semvol_cli.stages.distributed`) every process runs :func:`train`:
+``batch_size`` is per rank (global batch = ``world_size x batch_size``), each rank takes its
+strided share of every global batch of the epoch's order, the networks of the phase are wrapped
+in ``DistributedDataParallel``, and rank 0 alone checks and writes the run folder and validates
+(the other ranks receive its validation figures, so every rank returns the same history).
 """
 
 from __future__ import annotations
@@ -53,6 +59,16 @@ from semvol_cli.models import (
     volume_mse,
 )
 from semvol_cli.stages.curves import write_curves_png, write_history_csv
+from semvol_cli.stages.distributed import (
+    DistContext,
+    global_batches,
+    main_first,
+    prepare_model,
+    resolve_device,
+    setup,
+    shutdown,
+    wrap_for_phase,
+)
 from semvol_cli.stages.pair_dataset import (
     PairDataset,
     SequenceDataset,
@@ -72,6 +88,7 @@ MODEL_FILE = "model.pt"
 CHECKPOINT_FORMAT = 1
 #: validation groups: the dataset's held-out splits, or "val" for a held-out fraction
 VAL_SPLITS = ("test_seen", "test_unseen")
+LR_SCHEDULES = ("cosine", "constant")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -102,6 +119,12 @@ class TrainOptions:
         Random rotation about the vertical axis.
     adversarial : bool
         The discriminator in phase ``gan`` (False: dual loss alone).
+    lr_schedule : str
+        ``cosine`` (default): within each phase the learning rate falls from the preset's along a
+        half cosine to ``lr_floor`` times it at the phase's last step; ``constant``: the preset's
+        throughout. The rate of a step depends only on (phase, epoch, batch), so resuming repeats it.
+    lr_floor : float
+        Final fraction of the learning rate of the ``cosine`` schedule.
     """
 
     phases: tuple[str, ...] = PHASES
@@ -115,6 +138,8 @@ class TrainOptions:
     val_max: int = 256
     rotate: bool = True
     adversarial: bool = True
+    lr_schedule: str = "cosine"
+    lr_floor: float = 0.05
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "phases", tuple(self.phases))
@@ -133,6 +158,16 @@ class TrainOptions:
             raise ConfigError(f"--device {self.device!r}: choose auto, cpu or cuda")
         if not 0.0 < self.val_fraction < 1.0:
             raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
+        if self.lr_schedule not in LR_SCHEDULES:
+            raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: choose {' or '.join(LR_SCHEDULES)}")
+        if not 0.0 <= self.lr_floor <= 1.0:
+            raise ConfigError(f"lr_floor must be in [0, 1], got {self.lr_floor}")
+
+    def lr_factor(self, progress: float) -> float:
+        """Learning-rate multiplier at ``progress`` in [0, 1) through a phase."""
+        if self.lr_schedule == "constant":
+            return 1.0
+        return self.lr_floor + (1.0 - self.lr_floor) * 0.5 * (1.0 + math.cos(math.pi * min(max(progress, 0.0), 1.0)))
 
     def epochs_of(self, phase: str) -> int:
         return self.epochs[PHASES.index(phase)]
@@ -152,15 +187,6 @@ class TrainResult:
     def final_mpjpe_mm(self) -> float:
         vals = [r["val_mpjpe_mm"] for r in self.history if r.get("val_mpjpe_mm") is not None]
         return float(vals[-1]) if vals else math.nan
-
-
-def resolve_device(name: str) -> torch.device:
-    """``auto`` -> CUDA when available, else CPU."""
-    if name == "auto":
-        return torch.device("cuda" if torch.cuda.is_available() else "cpu")
-    if name == "cuda" and not torch.cuda.is_available():
-        raise ConfigError("--device cuda: no CUDA device is available here; use --device cpu or auto")
-    return torch.device(name)
 
 
 def _split(stores: Sequence[StoreData], fraction: float) -> tuple[list[tuple[int, int]], dict[str, list]]:
@@ -302,9 +328,38 @@ def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options:
     Returns
     -------
     TrainResult
+
+    Notes
+    -----
+    Under ``torchrun`` every rank calls this with the same arguments; ``options.batch_size`` is
+    the batch of one rank. The process group is joined here (or before, by
+    :func:`~semvol_cli.stages.distributed.main_first`) and destroyed on return.
     """
-    run_dir = Path(run_dir)
-    ckpt = _check_run_dir(run_dir, resume, overwrite)
+    ctx = setup(options.device)
+    try:
+        result = _train(ctx, Path(run_dir), pairs, config=config, options=options, resume=resume,
+                        overwrite=overwrite, data_info=data_info, stop_after_steps=stop_after_steps, advance=advance)
+        ctx.barrier()  # every rank returns once rank 0 has written the run folder
+        return result
+    finally:
+        shutdown()
+
+
+def _resume_point(ckpt: dict[str, Any] | None) -> tuple | None:
+    return None if ckpt is None else (ckpt["phase"], int(ckpt["epoch"]), int(ckpt["steps"]))
+
+
+def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: ModelConfig, options: TrainOptions,
+           resume: bool, overwrite: bool, data_info: dict[str, Any] | None, stop_after_steps: int | None,
+           advance: Callable[[str, int, int], None] | None) -> TrainResult:
+    with main_first(options.device):
+        ckpt = _check_run_dir(run_dir, resume, overwrite) if ctx.is_main else None
+    if not ctx.is_main and resume:
+        ckpt = _check_run_dir(run_dir, resume, overwrite)
+    point = ctx.broadcast(_resume_point(ckpt))
+    if _resume_point(ckpt) != point:
+        raise ConfigError(f"rank {ctx.rank} finds the checkpoint of {run_dir} at {_resume_point(ckpt)}, rank 0 at "
+                          f"{point}: put the run folder on a file system that every node shares")
     stores = load_pairs(pairs)
     if not stores:
         raise ConfigError("no training pairs; give a dataset folder or captures")
@@ -318,7 +373,7 @@ def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options:
     if config.grid != grid:
         raise ConfigError(f"the model's grid is {config.grid}³ but the pairs are {grid}³; build the pairs with "
                           f"--resolution {config.grid}")
-    device = resolve_device(options.device)
+    device = ctx.device
     batch = options.batch_size or config.batch_size
     unit_m = ref.grid_size_m / 2.0
     train_frames, val_frames = _split(stores, options.val_fraction)
@@ -330,21 +385,26 @@ def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options:
                 for k, v in val_frames.items()}
     if len(frame_ds) == 0:
         raise ConfigError(f"no training frames with {'/'.join(map(str, cams))} cameras in the pairs; check --cams")
-    run_dir.mkdir(parents=True, exist_ok=True)
+    if len(frame_ds) < ctx.world_size:
+        raise ConfigError(f"{len(frame_ds)} training samples for {ctx.world_size} processes: start fewer processes")
     grid_info = {"size_m": ref.grid_size_m, "resolution": grid, "voxel_size_m": ref.voxel_size_m,
                  "channel_names": list(ref.channel_names)}
     from semvol_cli.io.stores import open_store, semvol_attrs
 
     pvh_info = semvol_attrs(open_store(ref.path, stage="pairs")).get("pvh", {})
-    meta = {"model": config.to_dict(), "train": options.to_dict(), "grid": grid_info, "pvh": pvh_info,
-            "data": (data_info or {}) | {"pairs": [str(p) for p in pairs], "train_samples": len(frame_ds),
-                                          "val_samples": {k: len(v) for k, v in val_pairs.items()}},
-            "device": str(device), "torch": torch.__version__}
-    tmp = run_dir / ".config.json.partial"
-    tmp.write_text(json.dumps(meta, indent=2))
-    os.replace(tmp, run_dir / "config.json")
+    if ctx.is_main:
+        run_dir.mkdir(parents=True, exist_ok=True)
+        meta = {"model": config.to_dict(), "train": options.to_dict(), "grid": grid_info, "pvh": pvh_info,
+                "data": (data_info or {}) | {"pairs": [str(p) for p in pairs], "train_samples": len(frame_ds),
+                                              "val_samples": {k: len(v) for k, v in val_pairs.items()}},
+                "device": str(device), "torch": torch.__version__}
+        if ctx.distributed:
+            meta["distributed"] = ctx.info() | {"batch_per_rank": batch, "global_batch": batch * ctx.world_size}
+        tmp = run_dir / ".config.json.partial"
+        tmp.write_text(json.dumps(meta, indent=2))
+        os.replace(tmp, run_dir / "config.json")
 
-    model = build_model(config, seed=options.seed).to(device)
+    model = prepare_model(build_model(config, seed=options.seed).to(device), ctx)
     history: list[dict[str, Any]] = []
     done: list[str] = []
     cur_phase, cur_epoch, steps, resumed = None, 0, 0, None
@@ -368,6 +428,8 @@ def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options:
             start = cur_epoch
             for name, o in zip(opts._fields, opts, strict=True):
                 o.load_state_dict(opt_state[name])
+        ctx.sync_module(model)  # rank 0's weights and BatchNorm statistics on every rank
+        nets = wrap_for_phase(model, phase, ctx, adversarial=options.adversarial)
         for epoch in range(start, n_epochs):
             t0 = time.perf_counter()
             gen = _epoch_generator(options.seed, phase, epoch)
@@ -376,14 +438,20 @@ def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options:
                 log.warning("phase %s: no window of %d consecutive frames; skipped", phase, config.window)
                 break
             order = torch.randperm(len(ds), generator=gen).tolist()
-            batches = [order[i:i + batch] for i in range(0, len(order), batch)]
+            batches = global_batches(order, batch, ctx.world_size)
             if options.steps_per_epoch:
                 batches = batches[:options.steps_per_epoch]
             sums: dict[str, float] = {}
-            for items in batches:
-                angles = random_angles(len(items), gen) if options.rotate else torch.zeros(len(items),
+            per_epoch = max(1, len(batches))
+            for bi, group in enumerate(batches):
+                factor = options.lr_factor((epoch * per_epoch + bi) / (n_epochs * per_epoch))
+                for o in opts:
+                    for pg in o.param_groups:
+                        pg["lr"] = config.learning_rate * factor
+                angles = random_angles(len(group), gen) if options.rotate else torch.zeros(len(group),
                                                                                          dtype=torch.float64)
-                losses = _step(model, opts, phase, ds, items, angles, device, options.adversarial)
+                items, angles = ctx.share(group), angles[ctx.rank::ctx.world_size]
+                losses = _step(model, nets, opts, phase, ds, items, angles, device, options.adversarial)
                 for k, v in losses.items():
                     sums[k] = sums.get(k, 0.0) + v
                 steps += 1
@@ -391,24 +459,31 @@ def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options:
                 if stop_after_steps is not None and this_call >= stop_after_steps:
                     raise KeyboardInterrupt(f"stopped after {this_call} steps (stop_after_steps)")
             row: dict[str, Any] = {"phase": phase, "epoch": epoch + 1, "steps": steps}
-            row |= {f"train_{k}": v / len(batches) for k, v in sums.items()}
-            row |= _validate(model, phase, val_seqs if phase == "lstm" else val_pairs, unit_m=unit_m,
-                             device=device, batch=batch, cap=options.val_max)
+            row |= {f"train_{k}": v / len(batches) for k, v in ctx.mean(sums).items()}
+            val = _validate(model, phase, val_seqs if phase == "lstm" else val_pairs, unit_m=unit_m,
+                            device=device, batch=batch, cap=options.val_max) if ctx.is_main else None
+            row |= ctx.broadcast(val)
             row["seconds"] = time.perf_counter() - t0
             history.append(row)
             log.info("%s epoch %d/%d: loss %.4g, validation MPJPE %s mm", phase, epoch + 1, n_epochs,
                      row.get("train_loss", math.nan), f"{row['val_mpjpe_mm']:.1f}" if "val_mpjpe_mm" in row else "-")
             finished = done + [phase] if epoch + 1 == n_epochs else done
-            _save(run_dir, model, opts, phase=phase, epoch=epoch + 1, done=finished, steps=steps, history=history,
-                  config=config, options=options, grid=grid_info, pvh=pvh_info)
+            if ctx.is_main:
+                _save(run_dir, model, opts, phase=phase, epoch=epoch + 1, done=finished, steps=steps,
+                      history=history, config=config, options=options, grid=grid_info, pvh=pvh_info)
             if advance:
                 advance(phase, epoch + 1, n_epochs)
+        del nets  # DDP wrappers hold hooks on the parameters: one phase's only
         done.append(phase)
     return TrainResult(run_dir=run_dir, history=history, steps=steps, resumed_from=resumed)
 
 
-def _step(model, opts, phase: str, ds, items, angles, device, adversarial: bool) -> dict[str, float]:
-    """One optimiser step of ``phase`` on samples ``items``, rotated by ``angles``."""
+def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial: bool) -> dict[str, float]:
+    """One optimiser step of ``phase`` on samples ``items``, rotated by ``angles``.
+
+    ``model`` sets the modes and runs the fixed generator of phase ``lstm``; the update steps call
+    ``nets`` (:func:`~semvol_cli.stages.distributed.wrap_for_phase`: ``model`` itself in one process).
+    """
     if phase == "lstm":
         x, j, off = ds.batch(items)
         b, t = x.shape[:2]
@@ -419,7 +494,7 @@ def _step(model, opts, phase: str, ds, items, angles, device, adversarial: bool)
         model.temporal.train()
         with torch.no_grad():
             raw = model.generator.joints(xr.to(device)).reshape(b, t, -1, 3)
-        loss = temporal_step(model, opts.temporal, raw, jr.reshape(b, t, -1, 3).to(device),
+        loss = temporal_step(nets, opts.temporal, raw, jr.reshape(b, t, -1, 3).to(device),
                              offsets=off_r.to(device))
         return {"loss": loss, "joints": loss}
     x, y, j = ds.batch(items)
@@ -427,10 +502,10 @@ def _step(model, opts, phase: str, ds, items, angles, device, adversarial: bool)
     x, y, j = x.to(device), y.to(device), j.to(device)
     if phase == "encoder":
         model.generator.train()
-        loss = encoder_pretrain_step(model, opts.generator, x, j)
+        loss = encoder_pretrain_step(nets, opts.generator, x, j)
         return {"loss": loss, "joints": loss}
     model.train()
-    return train_step(model, opts, x, y, j, adversarial=adversarial)
+    return train_step(nets, opts, x, y, j, adversarial=adversarial)
 
 
 def _save(run_dir: Path, model, opts, *, phase: str, epoch: int, done: list[str], steps: int,

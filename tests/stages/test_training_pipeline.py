@@ -1,6 +1,7 @@
 """Training pairs, the trainer (schedule, checkpoints, resume), inference and joint export.
 
-Everything runs on two tiny synthetic captures (4 cameras, 160x90, 6 frames) and a 16³ model.
+Everything runs on two tiny synthetic captures (4 cameras, 160x90, 6 frames) and a 16³ model
+(fixtures in ``conftest.py``).
 """
 
 from __future__ import annotations
@@ -16,7 +17,6 @@ from typer.testing import CliRunner
 from semvol_cli.cli import app
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.models import (
-    ModelConfig,
     build_model,
     denormalize_joints,
     encoder_pretrain_step,
@@ -24,17 +24,12 @@ from semvol_cli.models import (
     train_step,
 )
 from semvol_cli.stages.pair_dataset import PairDataset, SequenceDataset, load_pairs, rotate_batch
-from semvol_cli.stages.pairs import PairsConfig, build_pairs
-from semvol_cli.stages.synth import write_synth_capture
+from semvol_cli.stages.pairs import build_pairs
 from semvol_cli.stages.train import TrainOptions, train
-from semvol_cli.synth.config import SynthConfig
 
 pytest.importorskip("cv2")
 runner = CliRunner()
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
-TINY = ModelConfig(grid=16, enc_filters=(4, 4, 8, 8, 8), dec_filters=(8, 8, 8, 4, 4), latent=8, lstm_hidden=16,
-                   disc_filters=(4, 8, 8), window=3, learning_rate=3e-3, batch_size=4)
-PAIRS = PairsConfig(cams=(2,), starts=2, resolution=16)
 #: the 21 joints that lie inside the body (not the five end joints)
 INNER = [i for i in range(26) if i not in (5, 10, 15, 20, 25)]
 
@@ -44,25 +39,13 @@ def run(*args):
 
 
 @pytest.fixture(scope="module")
-def captures(tmp_path_factory) -> list[Path]:
-    root = tmp_path_factory.mktemp("caps")
-    return [write_synth_capture(SynthConfig(seed=s, rig="ring4", size=(160, 90), max_frames=6, grid_resolution=16,
-                                            supersample=1, masks=False), root / f"cap{s}").path for s in (1, 2)]
-
-
-@pytest.fixture(scope="module")
-def pairs(captures, tmp_path_factory) -> list[Path]:
-    return list(build_pairs(captures, tmp_path_factory.mktemp("pairs"), config=PAIRS).stores)
-
-
-@pytest.fixture(scope="module")
-def run_dir(pairs, tmp_path_factory) -> Path:
+def run_dir(pairs, tiny_model_config, tmp_path_factory) -> Path:
     out = tmp_path_factory.mktemp("runs") / "run"
-    train(pairs, out, config=TINY, options=TrainOptions(epochs=(1, 1, 1), cams=(2,), seed=0))
+    train(pairs, out, config=tiny_model_config, options=TrainOptions(epochs=(1, 1, 1), cams=(2,), seed=0))
     return out
 
 
-def test_pair_stores_hold_aligned_inputs_targets_and_joints(pairs, captures):
+def test_pair_stores_hold_aligned_inputs_targets_and_joints(pairs, captures, pairs_config):
     stores = load_pairs(pairs)
     s = stores[0]
     assert s.inputs.shape == (2, 6, 1, 16, 16, 16) and s.target.shape == (6, 1, 16, 16, 16)
@@ -74,7 +57,7 @@ def test_pair_stores_hold_aligned_inputs_targets_and_joints(pairs, captures):
     np.testing.assert_allclose(back, world[ok], atol=1e-5)
     # the 2-view input hull contains the target hull (same grid, fewer views carve less)
     assert (s.inputs[:, ok].astype(int) >= s.target[ok][None].astype(int) - 2).mean() > 0.99
-    again = build_pairs(captures, pairs[0].parent, config=PAIRS)
+    again = build_pairs(captures, pairs[0].parent, config=pairs_config)
     assert (again.built, again.reused) == (0, 2)
 
 
@@ -107,10 +90,10 @@ def test_sequence_windows_skip_frames_without_a_subject(pairs):
     assert x.shape == (1, 3, 1, 16, 16, 16) and j.shape == (1, 3, 26, 3) and off.shape == (1, 3, 3)
 
 
-def test_a_tiny_model_overfits_a_tiny_pair_set(pairs):
+def test_a_tiny_model_overfits_a_tiny_pair_set(pairs, tiny_model_config):
     ds = PairDataset(load_pairs(pairs))
     x, y, j = ds.batch(range(4))
-    model = build_model(TINY, seed=0)
+    model = build_model(tiny_model_config, seed=0)
     opts = make_optimizers(model)
     model.train()
     first = train_step(model, opts, x, y, j, adversarial=False)
@@ -123,13 +106,14 @@ def test_a_tiny_model_overfits_a_tiny_pair_set(pairs):
     assert math.isfinite(before)
 
 
-def test_resume_after_an_interrupted_run_gives_the_same_result(pairs, tmp_path):
+def test_resume_after_an_interrupted_run_gives_the_same_result(pairs, tiny_model_config, tmp_path):
+    tiny = tiny_model_config
     opts = TrainOptions(epochs=(2, 2, 0), cams=(2,), seed=1, batch_size=4, phases=("encoder", "gan"))
-    whole = train(pairs, tmp_path / "whole", config=TINY, options=opts)
+    whole = train(pairs, tmp_path / "whole", config=tiny, options=opts)
     with pytest.raises(KeyboardInterrupt):
-        train(pairs, tmp_path / "cut", config=TINY, options=opts, stop_after_steps=7)  # mid gan epoch 1
+        train(pairs, tmp_path / "cut", config=tiny, options=opts, stop_after_steps=7)  # mid gan epoch 1
     assert (tmp_path / "cut" / "checkpoint.pt").is_file()
-    resumed = train(pairs, tmp_path / "cut", config=TINY, options=opts, resume=True)
+    resumed = train(pairs, tmp_path / "cut", config=tiny, options=opts, resume=True)
     assert resumed.resumed_from is not None and resumed.resumed_from[0] == "encoder"
     assert [r["phase"] for r in resumed.history] == ["encoder", "encoder", "gan", "gan"]
     assert resumed.final_mpjpe_mm == pytest.approx(whole.final_mpjpe_mm, rel=1e-3)
@@ -137,7 +121,7 @@ def test_resume_after_an_interrupted_run_gives_the_same_result(pairs, tmp_path):
     assert head[0].startswith("phase,epoch,steps,train_loss") and len(head) == 5
     assert (tmp_path / "cut" / "curves.png").stat().st_size > 1000
     with pytest.raises(Exception, match="--resume"):
-        train(pairs, tmp_path / "cut", config=TINY, options=opts)
+        train(pairs, tmp_path / "cut", config=tiny, options=opts)
 
 
 def test_infer_on_the_example_and_export(run_dir, tmp_path):

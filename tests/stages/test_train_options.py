@@ -1,0 +1,56 @@
+"""Training options: the learning-rate schedule and refused values."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+import torch
+
+from semvol_cli.errors import ConfigError
+from semvol_cli.stages.train import TrainOptions, train
+from semvol_cli.testing import one_line_error, run_cli
+
+
+@pytest.mark.parametrize("floor", [0.05, 0.0, 0.5, 1.0])
+def test_cosine_falls_monotonically_from_one_to_the_floor(floor):
+    opts = TrainOptions(lr_schedule="cosine", lr_floor=floor)
+    assert opts.lr_factor(0.0) == pytest.approx(1.0)
+    assert opts.lr_factor(1.0) == pytest.approx(floor)
+    assert opts.lr_factor(0.5) == pytest.approx((1.0 + floor) / 2)
+    assert opts.lr_factor(0.25) == pytest.approx(floor + (1 - floor) * (1 + math.cos(math.pi / 4)) / 2)
+    values = np.array([opts.lr_factor(p) for p in np.linspace(0.0, 1.0, 101)])
+    assert (np.diff(values) <= 1e-12).all() and values.min() >= floor - 1e-12 and values.max() <= 1 + 1e-12
+    assert opts.lr_factor(-0.5) == pytest.approx(1.0) and opts.lr_factor(1.5) == pytest.approx(floor)
+
+
+def test_the_default_is_cosine_and_constant_is_one_throughout():
+    assert TrainOptions().lr_schedule == "cosine" and TrainOptions().lr_factor(1.0) < 1.0
+    opts = TrainOptions(lr_schedule="constant")
+    assert all(opts.lr_factor(p) == 1.0 for p in np.linspace(0.0, 1.0, 11))
+
+
+def test_unknown_schedules_and_floors_are_refused():
+    with pytest.raises(ConfigError, match="cosine or constant"):
+        TrainOptions(lr_schedule="step")
+    for floor in (-0.1, 1.5):
+        with pytest.raises(ConfigError, match="lr_floor"):
+            TrainOptions(lr_floor=floor)
+
+
+def test_the_cli_refuses_an_unknown_schedule_in_one_line(tmp_path):
+    res = run_cli("train", tmp_path, "-o", tmp_path / "run", "--lr-schedule", "linear")
+    assert "--lr-schedule 'linear'" in one_line_error(res)
+    assert not (tmp_path / "run").exists()
+
+
+def test_training_sets_the_rate_of_the_schedule(pairs, tiny_model_config, tmp_path):
+    lr = tiny_model_config.learning_rate
+    for schedule, factor in (("cosine", 0.05 + 0.95 * (1 + math.cos(0.75 * math.pi)) / 2), ("constant", 1.0)):
+        opts = TrainOptions(phases=("encoder",), epochs=(2, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=2,
+                            lr_schedule=schedule)
+        train(pairs, tmp_path / schedule, config=tiny_model_config, options=opts)
+        ckpt = torch.load(tmp_path / schedule / "checkpoint.pt", map_location="cpu", weights_only=True)
+        # the last step is step 3 of 4: progress 3/4
+        assert ckpt["optimizers"]["generator"]["param_groups"][0]["lr"] == pytest.approx(lr * factor)
