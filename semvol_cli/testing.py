@@ -5,11 +5,16 @@ Nothing here is imported by the tool itself.
 
 from __future__ import annotations
 
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
+
 import numpy as np
 
 from semvol_cli.geometry.camera import Camera
 
-__all__ = ["camera_ring", "one_line_error", "run_cli"]
+__all__ = ["camera_ring", "one_line_error", "result_store_from_truth", "run_cli", "truth_joints", "truth_volumes",
+           "write_volume_store"]
 
 
 def run_cli(*args: object):
@@ -53,3 +58,119 @@ def camera_ring(n: int, size: tuple[int, int] = (320, 240), radius: float = 4.0,
         cams.append(Camera(name=f"cam_{k + 1:02d}", size=size, matrix=k_mat,
                            distortions=np.array(distortion), rotation=rot, translation=-rot @ eye))
     return cams
+
+
+def truth_joints(capture: Path, frames: Sequence[int]) -> np.ndarray:
+    """The true joints of ``frames`` from ``capture/joints3d.csv``, ``(T, 26, 3)`` in metres."""
+    from semvol_cli.io.joints_csv import read_joints_csv
+
+    csv_frames, joints = read_joints_csv(Path(capture) / "joints3d.csv")
+    row = {int(f): i for i, f in enumerate(csv_frames)}
+    return joints[[row[int(f)] for f in frames]]
+
+
+def truth_volumes(capture: Path, frames: Sequence[int], *, resolution: int = 24, size_m: float = 2.2,
+                  shift: float = 0.0) -> tuple[np.ndarray, np.ndarray]:
+    """A capture's true occupancy resampled onto per-frame result grids.
+
+    Each frame's grid is a ``size_m`` cube of ``resolution``³ voxels centred on the centre of the
+    truth's own grid plus ``shift`` metres on every axis (a shift moves it off the truth's lattice).
+
+    Returns
+    -------
+    volume : (T, 1, R, R, R) float32 ndarray
+        Occupancy probability, trilinearly resampled from ``ground_truth/occupancy.zarr``.
+    origin : (T, 3) float64 ndarray
+        Grid origins in metres.
+    """
+    from semvol_cli.io.stores import open_store, semvol_attrs
+    from semvol_cli.metrics.volume import resample_volume
+    from semvol_cli.volume.grid import GridConfig, VoxelGrid
+
+    occ = open_store(Path(capture) / "ground_truth" / "occupancy.zarr", stage="occupancy")
+    b = semvol_attrs(occ)
+    cfg = GridConfig(size_m=size_m, resolution=resolution)
+    vols, origins = [], []
+    for f in frames:
+        src = VoxelGrid(origin=occ["origin"][f], voxel_size=b["voxel_size_m"], shape=tuple(b["grid_shape"]))
+        g = cfg.grid_at(src.centre + shift)
+        origins.append(g.origin)
+        vols.append(resample_volume(occ["occupancy"][f], src, g))
+    return np.stack(vols)[:, None], np.stack(origins)
+
+
+def write_volume_store(path: Path, stage: str, volume: np.ndarray, origin: np.ndarray, frames: Sequence[int], *,
+                       joints: tuple[np.ndarray, np.ndarray] | None = None, present: Sequence[bool] | None = None,
+                       capture: Path | None = None, size_m: float = 2.2, attrs: dict[str, Any] | None = None) -> Path:
+    """A ``result`` (or ``pvh``) store holding the given arrays, as `semvol infer` (`build-pvh`) lays it out.
+
+    Parameters
+    ----------
+    path : Path
+    stage : str
+        ``"result"`` (array ``volume``, plus ``joints`` and ``joints_raw``) or ``"pvh"`` (array ``pvh``).
+    volume : (T, C, R, R, R) ndarray
+        Stored as float32.
+    origin : (T, 3) ndarray
+        Grid origins in metres.
+    frames : sequence of int
+        ``frame_index``.
+    joints : pair of (T, 26, 3) ndarray
+        ``joints`` and ``joints_raw`` (result stores only).
+    present : sequence of bool, optional
+        Default: every frame.
+    capture : Path, optional
+        Recorded as the ``capture`` attribute.
+    size_m : float
+        Side of the grid cubes in metres.
+    attrs : dict, optional
+        Replace or add attributes of the ``semvol`` block (defaults: one ``occupancy`` channel,
+        cameras ``cam_01`` and ``cam_02``, default PVH options).
+    """
+    from semvol_cli.io.stores import create_store
+    from semvol_cli.volume.pvh import PVHConfig
+
+    n, res = len(frames), volume.shape[-1]
+    block = {"channel_names": ["occupancy"], "voxel_size_m": size_m / res, "grid_size_m": size_m,
+             "grid_shape": [res] * 3, "cameras": ["cam_01", "cam_02"], "pvh": PVHConfig().to_dict(),
+             "capture": None if capture is None else str(capture)} | (attrs or {})
+    present = np.ones(n, bool) if present is None else np.asarray(present)
+    arrays = {"origin": origin, "present": present, "frame_index": np.asarray(frames, np.int64)}
+    if stage == "result":
+        arrays |= {"joints": joints[0], "joints_raw": joints[1]}
+    with create_store(path, stage=stage, overwrite=True, attrs=block) as g:
+        name = "volume" if stage == "result" else "pvh"
+        g.create_array(name, shape=volume.shape, chunks=(1, 1) + volume.shape[2:], dtype="float32")[:] = volume
+        for k, v in arrays.items():
+            g.create_array(k, shape=v.shape, chunks=v.shape, dtype=v.dtype)[:] = v
+    return path
+
+
+def result_store_from_truth(path: Path, capture: Path, frames: Sequence[int], *, offset=(0.0, 0.0, 0.0),
+                            raw_offset=None, stage: str = "result", resolution: int = 24, shift: float = 0.0,
+                            attrs: dict[str, Any] | None = None) -> Path:
+    """A store made from a capture's ground truth, with known answers for ``semvol evaluate``.
+
+    The joints are the true joints plus ``offset`` (``joints_raw``: plus ``raw_offset``, by default
+    ``offset``), in metres, so MPJPE is ``|offset|`` and PA-MPJPE 0; the volume is the true
+    occupancy resampled onto the store's grids (:func:`truth_volumes`), so the IoU is 1. The store
+    records ``capture`` as its ground truth.
+
+    Parameters
+    ----------
+    path, capture : Path
+        The store to write and the capture (with ``joints3d.csv`` and ``ground_truth/occupancy.zarr``).
+    frames : sequence of int
+    offset, raw_offset : (3,) array-like
+    stage : str
+        ``"result"``, or ``"pvh"`` for a PVH store of the same volumes (no joints).
+    resolution : int
+    shift : float
+    attrs : dict, optional
+        As in :func:`write_volume_store`.
+    """
+    volume, origin = truth_volumes(capture, frames, resolution=resolution, shift=shift)
+    gt = truth_joints(capture, frames)
+    raw = offset if raw_offset is None else raw_offset
+    return write_volume_store(path, stage, volume, origin, frames, capture=capture, attrs=attrs,
+                              joints=(gt + np.asarray(offset), gt + np.asarray(raw)))

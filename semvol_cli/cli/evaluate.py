@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import OverwriteOpt, console, handle_errors, progress_bar
+from semvol_cli.cli._common import OverwriteOpt, console, handle_errors, parse_frames, progress_bar
 
 
 class Resample(StrEnum):
@@ -35,6 +35,17 @@ def _numbers(text: str | None, option: str, kind: type) -> tuple | None:
     return vals
 
 
+def _render_frames(text: str | None, stores: list[Path]) -> tuple[int, ...] | range | None:
+    """``--frames``: comma-separated take frames, or ``START:STOP[:STEP]`` or ``all`` (:func:`parse_frames`)
+    over the take frames up to the last one the stores hold; a range renders each store's frames inside it."""
+    if text is None or (":" not in text and text.strip() != "all"):
+        return _numbers(text, "--frames", int)
+    from semvol_cli.io.stores import open_store
+
+    held = [open_store(s, stage="result")["frame_index"][:] for s in stores]
+    return parse_frames(text, max((int(f.max()) + 1 for f in held if f.size), default=0))
+
+
 @handle_errors
 def evaluate(
     stores: Annotated[list[Path], typer.Argument(help="Result stores from `semvol infer`.")],
@@ -54,8 +65,8 @@ def evaluate(
     resample: Annotated[Resample, typer.Option(
         "--resample", help="Sampling of the true occupancy onto the result grids.")] = Resample.trilinear,
     frames: Annotated[str | None, typer.Option(
-        "--frames", help="Take frames to render, e.g. 0,15,29 (default: three spread over the frames with a "
-                         "subject).")] = None,
+        "--frames", help="Take frames to render, e.g. 0,15,29, or the store's frames in START:STOP[:STEP], e.g. "
+                         "0:30:10 (default: three spread over the frames with a subject).")] = None,
     camera: Annotated[str | None, typer.Option(
         "--camera", help="Camera for the joint reprojection (default: the store's first input camera).")] = None,
     plots: Annotated[bool, typer.Option("--plots/--no-plots", help="Write the PNG plots.")] = True,
@@ -69,7 +80,7 @@ def evaluate(
     check_output_path(output, overwrite=overwrite)
     inputs = pair_inputs(stores, truths=truth or (), references=reference_pvh or ())
     options = EvaluateOptions(thresholds_mm=_numbers(pck, "--pck", float), reference=reference,
-                              resample=resample.value, frames=_numbers(frames, "--frames", int), camera=camera,
+                              resample=resample.value, frames=_render_frames(frames, stores), camera=camera,
                               plots=plots, keep_reference=keep_reference)
     res = run(inputs, output, options=options, overwrite=overwrite, progress=progress_bar)
     o = res.metrics["overall"]

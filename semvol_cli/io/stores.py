@@ -13,7 +13,6 @@ the ``complete`` flag before it touches any array.
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
@@ -22,6 +21,7 @@ from typing import Any
 
 from semvol_cli import __version__
 from semvol_cli.errors import OutputExistsError, StoreError, StoreNotFoundError
+from semvol_cli.io.atomic import replace_dir
 
 __all__ = [
     "STORE_FORMAT",
@@ -102,14 +102,7 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if path.exists():
-        old = path.with_name(f".{path.name}.old")
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(path, old)
-        os.replace(tmp, path)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, path)
+    replace_dir(tmp, path)
     log.info("wrote %s store %s", stage, path)
 
 

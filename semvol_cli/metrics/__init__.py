@@ -9,38 +9,8 @@
 docs/evaluation.md defines every metric.
 """
 
-from semvol_cli.metrics.pose import (
-    DEFAULT_PCK_MM,
-    PoseSummary,
-    joint_errors_mm,
-    mpjpe,
-    pa_joint_errors_mm,
-    pa_mpjpe,
-    pck,
-    procrustes_align,
-    summarize_pose,
-)
-from semvol_cli.metrics.volume import (
-    ResampleMethod,
-    iou,
-    resample_volume,
-    to_probability,
-    volume_mse,
-)
+from semvol_cli.metrics import pose, volume
+from semvol_cli.metrics.pose import *  # noqa: F403 (the names in pose.__all__)
+from semvol_cli.metrics.volume import *  # noqa: F403 (the names in volume.__all__)
 
-__all__ = [
-    "DEFAULT_PCK_MM",
-    "PoseSummary",
-    "ResampleMethod",
-    "iou",
-    "joint_errors_mm",
-    "mpjpe",
-    "pa_joint_errors_mm",
-    "pa_mpjpe",
-    "pck",
-    "procrustes_align",
-    "resample_volume",
-    "summarize_pose",
-    "to_probability",
-    "volume_mse",
-]
+__all__ = sorted([*pose.__all__, *volume.__all__])

@@ -32,6 +32,8 @@ Output folder (written under ``.OUT.partial`` and renamed when complete)::
                                    true and estimated joints reprojected on the camera image
       <store>/reference_pvh.zarr   the built reference (only with keep_reference)
 
+This module reads the stores and the ground truth, builds the references and computes the
+metrics; :mod:`semvol_cli.stages.evaluate_report` writes ``summary.md`` and the plots.
 docs/evaluation.md describes the metrics and files.
 """
 
@@ -40,11 +42,10 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import shutil
 import time
 from collections.abc import Callable, Iterator, Sequence
-from contextlib import AbstractContextManager, ExitStack, contextmanager
+from contextlib import ExitStack, contextmanager
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -58,20 +59,18 @@ from semvol_cli.errors import (
     FrameReadError,
     StoreError,
 )
+from semvol_cli.io.atomic import replace_dir
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, to_probability, volume_mse
+from semvol_cli.stages.evaluate_report import Progress, summary_markdown, write_plots
 
 __all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs"]
 
 log = logging.getLogger(__name__)
 
-Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None]]]
 RESULT_ARRAYS = ("volume", "joints", "joints_raw", "origin", "present", "frame_index")
 #: frames rendered when none are chosen
 DEFAULT_RENDERS = 3
-_TRUE_COLOUR = (40, 170, 40)
-_EST_COLOUR = (40, 40, 220)
-_RAW_COLOUR = (0, 140, 255)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -90,9 +89,10 @@ class EvaluateOptions:
         Sampling of the true occupancy onto the result grids.
     iou_threshold : float
         Occupancy threshold of the refined volume (and of the truth's voxel fractions).
-    frames : tuple of int, optional
-        Take frames (``frame_index`` values) to render; by default three spread over the frames
-        with a subject.
+    frames : tuple of int or range, optional
+        Take frames (``frame_index`` values) to render: every listed frame must be in each store;
+        a range renders each store's frames that lie in it (at least one must). By default three
+        spread over the frames with a subject.
     camera : str, optional
         Camera for the joint reprojection (default: the store's first input camera).
     plots : bool
@@ -106,7 +106,7 @@ class EvaluateOptions:
     reference: bool | None = None
     resample: ResampleMethod = ResampleMethod.TRILINEAR
     iou_threshold: float = 0.5
-    frames: tuple[int, ...] | None = None
+    frames: tuple[int, ...] | range | None = None
     camera: str | None = None
     plots: bool = True
     keep_reference: bool = False
@@ -119,9 +119,14 @@ class EvaluateOptions:
             raise ConfigError(f"IoU threshold {self.iou_threshold} must lie in (0, 1]")
 
     def to_dict(self) -> dict[str, Any]:
+        frames: str | list[int] | None = None  # a range as "START:STOP:STEP"
+        if isinstance(self.frames, range):
+            frames = _range_text(self.frames)
+        elif self.frames is not None:
+            frames = list(self.frames)
         return {"thresholds_mm": list(self.thresholds_mm), "reference": self.reference,
                 "resample": self.resample.value, "iou_threshold": self.iou_threshold,
-                "frames": None if self.frames is None else list(self.frames), "camera": self.camera,
+                "frames": frames, "camera": self.camera,
                 "plots": self.plots, "keep_reference": self.keep_reference}
 
 
@@ -219,14 +224,8 @@ def _mean(values: Sequence[float] | np.ndarray) -> float:
     return float(v.mean()) if v.size else math.nan
 
 
-def _write_png(path: Path, image: np.ndarray) -> Path:
-    import cv2
-
-    ok, buf = cv2.imencode(".png", image)
-    if not ok:
-        raise FrameReadError(f"{path}: OpenCV could not encode the plot")
-    path.write_bytes(buf.tobytes())
-    return path
+def _range_text(frames: range) -> str:
+    return f"{frames.start}:{frames.stop}:{frames.step}"
 
 
 def _frame_list(frames: np.ndarray) -> str:
@@ -432,6 +431,12 @@ class _StoreEval:
 
 
 def _choose_render_frames(result: _Volumes, scored: np.ndarray, options: EvaluateOptions, store: Path) -> list[int]:
+    if isinstance(options.frames, range):
+        inside = [int(f) for f in result.frames if int(f) in options.frames]
+        if not inside:
+            raise ConfigError(f"--frames {_range_text(options.frames)}: {store} holds none of these frames (it holds "
+                              f"{_frame_list(result.frames)})")
+        return inside
     if options.frames is not None:
         missing = [f for f in options.frames if f not in result.index]
         if missing:
@@ -556,8 +561,10 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
 
         written: list[Path] = []
         if options.plots:
-            written += _plots(name, store_dir, result, frames, scored, pose, render, truth_vols, reference,
-                              source_pvh, cap, cam_name, est, truth.joints, progress)
+            written += write_plots(store_dir, name, frames=frames, scored=scored, pose=pose, render=render,
+                                   result=result, truth_volumes=truth_vols, reference=reference,
+                                   source_pvh=source_pvh, capture=cap, camera=cam_name, estimates=est,
+                                   truth_joints=truth.joints, progress=progress)
     ref_cameras = reference.block.get("cameras") if reference is not None else None
     if ref_source == "built" and not options.keep_reference:
         reference = None
@@ -596,7 +603,7 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
     return _StoreEval(name=name, record=record, pose=pose, volume_errors=sel, written=written)
 
 
-# --------------------------------------------------------------------------------------- plots
+# ------------------------------------------------------------------------------- render choices
 def _choose_camera(cap, block: dict[str, Any], options: EvaluateOptions) -> str | None:
     """The camera of the joint reprojection: ``--camera``, else the store's first input camera."""
     if cap is None:
@@ -609,148 +616,6 @@ def _choose_camera(cap, block: dict[str, Any], options: EvaluateOptions) -> str 
     return next((c for c in block.get("cameras", []) if c in names), names[0])
 
 
-def _plots(name, store_dir, result, frames, scored, pose, render, truth_vols, reference, source_pvh, cap, cam_name,
-           est, truth_joints, progress) -> list[Path]:
-    from semvol_cli.imaging.plots import bar_chart, legend, line_chart, tile, titled, volume_mip
-    from semvol_cli.joints import JOINT_NAMES
-
-    written = []
-    x = frames[scored].astype(np.float64)
-    img = line_chart(x, [("joints", np.asarray(pose["joints"].mpjpe("frame")), _EST_COLOUR),
-                         ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("frame")), _RAW_COLOUR)],
-                     title=f"{name}: MPJPE per frame", xlabel="frame", ylabel="mm")
-    written.append(_write_png(store_dir / "per_frame_error.png", img))
-    img = bar_chart(list(JOINT_NAMES), [("joints", np.asarray(pose["joints"].mpjpe("joint")), _EST_COLOUR),
-                                        ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("joint")), _RAW_COLOUR)],
-                    title=f"{name}: MPJPE per joint", xlabel="mm")
-    written.append(_write_png(store_dir / "per_joint_error.png", img))
-
-    with progress(f"renders {name}", len(render)) as advance:
-        for f in render:
-            t = result.index[f]
-            grid = result.grid(f)
-            cols = []
-            panels = [("input PVH", source_pvh), ("refined", result), ("truth", None), ("reference PVH", reference)]
-            for title, src in panels:
-                if title == "truth":
-                    vol = truth_vols.get(f)
-                elif src is not None and grid is not None and src.grid(f) is not None:
-                    vol = src.read(f)
-                else:
-                    vol = None
-                if vol is None:
-                    if title == "reference PVH":
-                        continue
-                    vol = np.zeros(result.shape, np.float32)
-                    title += " (n/a)"
-                front, side = volume_mip(vol, axis="y"), volume_mip(vol, axis="x")
-                cols.append(titled(tile([[front], [side]], gap=2), title))
-            img = titled(tile([cols]), f"{name} frame {f}: max. projections, front (x, z) over side (y, z); "
-                                       "0 black, 1 yellow")
-            written.append(_write_png(store_dir / f"volumes_f{f:04d}.png", img))
-            if cap is not None and cam_name is not None:
-                cam = cap.rig[cam_name]
-                image = cap.read(cam_name, f)
-                img = _reprojection(image, cam, truth_joints[t], est["joints"][t], est["joints_raw"][t])
-                legend(img, [("truth", _TRUE_COLOUR), ("joints", _EST_COLOUR), ("joints_raw", _RAW_COLOUR)],
-                       x=8, y=img.shape[0] - 8)
-                written.append(_write_png(store_dir / f"joints_f{f:04d}_{cam_name}.png",
-                                          titled(img, f"{name} frame {f}, camera {cam_name}")))
-            advance(1)
-    log.info("drew %d plots of %s", len(written), name)
-    return written
-
-
-def _reprojection(image: np.ndarray, cam, truth: np.ndarray, joints: np.ndarray, raw: np.ndarray, *,
-                  side: int = 480) -> np.ndarray:
-    """The three skeletons projected on the camera image, cropped around them and scaled so that the
-    crop's longer side is ``side`` pixels."""
-    import cv2
-
-    from semvol_cli.imaging.plots import draw_skeleton
-
-    projected = []
-    for pts in (truth, raw, joints):
-        uv, depth = cam.project(np.asarray(pts, dtype=np.float64))
-        projected.append(np.where((depth > 0)[:, None], uv, np.nan))
-    h, w = image.shape[:2]
-    box = np.concatenate(projected)
-    box = box[np.isfinite(box).all(axis=1)]
-    box = box[(box[:, 0] > -w) & (box[:, 0] < 2 * w) & (box[:, 1] > -h) & (box[:, 1] < 2 * h)]
-    if len(box):
-        lo, hi = box.min(axis=0), box.max(axis=0)
-        pad = 0.25 * float((hi - lo).max()) + 20
-        x0, y0 = (max(0, int(v)) for v in np.floor(lo - pad))
-        x1, y1 = min(w, int(np.ceil(hi[0] + pad))), min(h, int(np.ceil(hi[1] + pad)))
-        if x1 - x0 < 8 or y1 - y0 < 8:
-            x0, y0, x1, y1 = 0, 0, w, h
-    else:
-        x0, y0, x1, y1 = 0, 0, w, h
-    crop = image[y0:y1, x0:x1]
-    s = side / max(crop.shape[:2])
-    out = cv2.resize(crop, (max(1, round(crop.shape[1] * s)), max(1, round(crop.shape[0] * s))),
-                     interpolation=cv2.INTER_LINEAR if s > 1 else cv2.INTER_AREA)
-    offset = np.array([x0, y0], dtype=np.float64)
-    # the truth last and thin, so that it shows over estimates close to it
-    for k, colour, marker in ((1, _RAW_COLOUR, "cross"), (2, _EST_COLOUR, "cross"), (0, _TRUE_COLOUR, "dot")):
-        out = draw_skeleton(out, (projected[k] - offset + 0.5) * s - 0.5, colour, marker=marker,
-                            thickness=1 if k == 0 else None)
-    return out
-
-
-# ------------------------------------------------------------------------------------ reports
-def _pose_row(p: dict[str, Any], keys: list[str]) -> list[str]:
-    def num(v, fmt="{:.1f}"):
-        return "–" if v is None or not math.isfinite(v) else fmt.format(v)
-
-    return [num(p["mpjpe_mm"]), num(p["pa_mpjpe_mm"])] + [num(100 * p["pck"][k]) for k in keys]
-
-
-def _summary_md(metrics: dict[str, Any]) -> str:
-    keys = [f"{t:g}" for t in metrics["options"]["thresholds_mm"]]
-
-    def num(v, fmt):
-        return "–" if v is None or not (isinstance(v, (int, float)) and math.isfinite(v)) else fmt.format(v)
-
-    head = ["store", "sequence", "frames", "MPJPE (mm)", "PA-MPJPE (mm)"] + [f"PCK@{k} (%)" for k in keys]
-    lines = ["# semvol evaluate", "", f"Written {metrics['created']} by {metrics['software']}.", "",
-             "## Joints after the LSTM (`joints`) and volumes", "",
-             "| " + " | ".join(head + ["volume MSE ×10⁻³", "IoU"]) + " |",
-             "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2 + 2)) + "|"]
-    rows = [(s["name"], s["sequence"], s["frames"]["scored"], s["joints"], s["volume"]) for s in metrics["stores"]]
-    o = metrics["overall"]
-    rows.append(("**all (pooled frames)**", "", o["frames_scored"], o["joints"], o["volume"]))
-    for name, seq, n, pj, vol in rows:
-        lines.append("| " + " | ".join([name, seq, str(n)] + _pose_row(pj, keys) +
-                                       [num(vol["mse_x1e3"], "{:.3f}"), num(vol["iou"], "{:.3f}")]) + " |")
-    lines += ["", "## Raw joints (`joints_raw`, before the LSTM)", "",
-              "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
-    rows = [(s["name"], s["sequence"], s["frames"]["scored"], s["joints_raw"]) for s in metrics["stores"]]
-    rows.append(("**all (pooled frames)**", "", o["frames_scored"], o["joints_raw"]))
-    for name, seq, n, pj in rows:
-        lines.append("| " + " | ".join([name, seq, str(n)] + _pose_row(pj, keys)) + " |")
-    lines += ["", "## Inputs", ""]
-    for s in metrics["stores"]:
-        ref = s["reference_pvh"]
-        ref_txt = {"given": f"given: {ref['path']}", "built": "built from the capture with all cameras"
-                   + (f" (kept: {ref['path']})" if ref["path"] else "")}.get(ref["source"], "none (no volume MSE)")
-        v = s["volume"]
-        occ = f"`{s['occupancy']}`" if s["occupancy"] else "none (no IoU)"
-        in_mse = None if v["input_pvh_mse"] is None else v["input_pvh_mse"] * 1e3
-        lines += [f"- **{s['name']}**: `{s['result']}` against `{s['capture']}` ({s['truth']}); "
-                  f"{s['frames']['total']} frames, {s['frames']['present']} with a subject, {s['frames']['scored']} "
-                  f"scored; reference PVH: {ref_txt}; true occupancy: {occ}; input PVH: MSE ×10⁻³ "
-                  f"{num(in_mse, '{:.3f}')}, IoU {num(v['input_pvh_iou'], '{:.3f}')}; reference PVH IoU "
-                  f"{num(v['reference_pvh_iou'], '{:.3f}')}"]
-        if s["plots"]:
-            lines.append("  - plots: " + ", ".join(f"[{Path(p).name}]({p})" for p in s["plots"]))
-    lines += ["", "MPJPE and PA-MPJPE in millimetres over the frames with a subject; PCK: share of the joints within "
-              "each distance; volume MSE of the refined occupancy against the all-camera PVH on the same grids; IoU "
-              f"at {metrics['options']['iou_threshold']} against the true occupancy "
-              f"({metrics['options']['resample']} resampling). See docs/evaluation.md.", ""]
-    return "\n".join(lines)
-
-
 def _unique_names(paths: Sequence[Path]) -> list[str]:
     out: list[str] = []
     for p in paths:
@@ -760,6 +625,28 @@ def _unique_names(paths: Sequence[Path]) -> list[str]:
             name, k = f"{base}-{k}", k + 1
         out.append(name)
     return out
+
+
+def _pool(evals: Sequence[_StoreEval]) -> dict[str, Any]:
+    """Totals over all stores: pose and volume metrics of the pooled frames, and the mean of the stores."""
+    from semvol_cli.joints import JOINT_NAMES
+
+    overall: dict[str, Any] = {"frames_scored": sum(e.record["frames"]["scored"] for e in evals)}
+    for key in ("joints", "joints_raw"):
+        d = PoseSummary.concatenate([e.pose[key] for e in evals]).to_dict(JOINT_NAMES)
+        d.pop("per_frame")
+        overall[key] = d
+    vol = {k: np.concatenate([e.volume_errors[k] for e in evals]) for k in evals[0].volume_errors}
+    overall["volume"] = {"mse": _mean(vol["mse"]), "mse_x1e3": _mean(vol["mse"]) * 1e3, "iou": _mean(vol["iou"]),
+                         "input_pvh_mse": _mean(vol["input_mse"]), "input_pvh_iou": _mean(vol["input_iou"]),
+                         "reference_pvh_iou": _mean(vol["reference_iou"])}
+    overall["mean_of_stores"] = {
+        "mpjpe_mm": _mean([e.record["joints"]["mpjpe_mm"] for e in evals]),
+        "pa_mpjpe_mm": _mean([e.record["joints"]["pa_mpjpe_mm"] for e in evals]),
+        "raw_mpjpe_mm": _mean([e.record["joints_raw"]["mpjpe_mm"] for e in evals]),
+        "volume_mse_x1e3": _mean([e.record["volume"]["mse_x1e3"] for e in evals]),
+        "iou": _mean([e.record["volume"]["iou"] for e in evals])}
+    return overall
 
 
 def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateOptions | None = None,
@@ -812,23 +699,7 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
         evals = [_evaluate_store(inp, name, tmp, work, options, progress)
                  for inp, name in zip(inputs, names, strict=True)]
         shutil.rmtree(work, ignore_errors=True)
-        from semvol_cli.joints import JOINT_NAMES
-
-        overall: dict[str, Any] = {"frames_scored": sum(e.record["frames"]["scored"] for e in evals)}
-        for key in ("joints", "joints_raw"):
-            d = PoseSummary.concatenate([e.pose[key] for e in evals]).to_dict(JOINT_NAMES)
-            d.pop("per_frame")
-            overall[key] = d
-        vol = {k: np.concatenate([e.volume_errors[k] for e in evals]) for k in evals[0].volume_errors}
-        overall["volume"] = {"mse": _mean(vol["mse"]), "mse_x1e3": _mean(vol["mse"]) * 1e3, "iou": _mean(vol["iou"]),
-                             "input_pvh_mse": _mean(vol["input_mse"]), "input_pvh_iou": _mean(vol["input_iou"]),
-                             "reference_pvh_iou": _mean(vol["reference_iou"])}
-        overall["mean_of_stores"] = {
-            "mpjpe_mm": _mean([e.record["joints"]["mpjpe_mm"] for e in evals]),
-            "pa_mpjpe_mm": _mean([e.record["joints"]["pa_mpjpe_mm"] for e in evals]),
-            "raw_mpjpe_mm": _mean([e.record["joints_raw"]["mpjpe_mm"] for e in evals]),
-            "volume_mse_x1e3": _mean([e.record["volume"]["mse_x1e3"] for e in evals]),
-            "iou": _mean([e.record["volume"]["iou"] for e in evals])}
+        overall = _pool(evals)
         metrics = _clean({
             "software": f"semvol {__version__}", "created": time.strftime("%Y-%m-%dT%H:%M:%S%z"),
             "output": str(out), "options": options.to_dict(),
@@ -837,18 +708,11 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
                       "iou": "intersection over union of occupied voxels (0-1)"},
             "stores": [e.record for e in evals], "overall": overall})
         (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-        (tmp / "summary.md").write_text(_summary_md(metrics), encoding="utf-8")
+        (tmp / "summary.md").write_text(summary_markdown(metrics), encoding="utf-8")
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    if out.exists():
-        old = out.with_name(f".{out.name}.old")
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(out, old)
-        os.replace(tmp, out)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, out)
+    replace_dir(tmp, out)
     written = [out / "metrics.json", out / "summary.md"] + [out / p for e in evals for p in e.record["plots"]]
     log.info("wrote %s: metrics.json, summary.md and %d plots for %d store(s)", out, len(written) - 2, len(evals))
     return EvaluationResult(path=out, metrics=metrics, written=tuple(written))

@@ -30,7 +30,6 @@ of its own copy of the scene: the output is bit-identical to one worker's).
 from __future__ import annotations
 
 import logging
-import os
 import shutil
 import time
 from collections.abc import Callable, Iterator
@@ -41,6 +40,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import CaptureError, OutputExistsError
+from semvol_cli.io.atomic import replace_dir
 from semvol_cli.synth.config import SynthConfig
 from semvol_cli.synth.scene import SynthScene, build_scene
 
@@ -162,17 +162,6 @@ def check_capture_dest(dest: Path, overwrite: bool) -> None:
     if not looks:
         raise OutputExistsError(f"{dest} exists and is not a capture folder; semvol will not replace it, "
                                 "choose another output")
-
-
-def _commit(tmp: Path, dest: Path) -> None:
-    if dest.exists():
-        old = dest.with_name(f".{dest.name}.old")
-        shutil.rmtree(old, ignore_errors=True)
-        os.replace(dest, old)
-        os.replace(tmp, dest)
-        shutil.rmtree(old, ignore_errors=True)
-    else:
-        os.replace(tmp, dest)
 
 
 def _write_lighting(path: Path, rows: list[tuple[float, ...]]) -> None:
@@ -327,7 +316,7 @@ def write_synth_capture(
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
         raise
-    _commit(tmp, dest)
+    replace_dir(tmp, dest)
     secs = time.perf_counter() - t0
     if clipped.any():
         log.warning("%s: the body leaves the %.1f m occupancy cube in %d of %d frames; raise --grid-size",

@@ -5,45 +5,18 @@ from __future__ import annotations
 import json
 from pathlib import Path
 
-import numpy as np
 import pytest
 
-from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.stores import create_store, open_store, semvol_attrs
-from semvol_cli.metrics import resample_volume
-from semvol_cli.testing import one_line_error, run_cli
-from semvol_cli.volume.grid import GridConfig, VoxelGrid
+from semvol_cli.testing import one_line_error, result_store_from_truth, run_cli
 
 pytest.importorskip("cv2")
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
 FRAMES = [0, 1, 2]
 
 
-def _store(path: Path, stage: str, *, offset=(0.0, 0.0, 0.02), res: int = 16) -> Path:
-    """A store on the truth: joints = truth + offset (20 mm), volume = true occupancy resampled."""
-    occ = open_store(EXAMPLE / "ground_truth" / "occupancy.zarr", stage="occupancy")
-    b = semvol_attrs(occ)
-    cfg = GridConfig(size_m=2.2, resolution=res)
-    vols, origins = [], []
-    for f in FRAMES:
-        src = VoxelGrid(origin=occ["origin"][f], voxel_size=b["voxel_size_m"], shape=tuple(b["grid_shape"]))
-        g = cfg.grid_at(src.centre)
-        origins.append(g.origin)
-        vols.append(resample_volume(occ["occupancy"][f], src, g))
-    gt = read_joints_csv(EXAMPLE / "joints3d.csv")[1][FRAMES] + np.asarray(offset)
-    arrays = {"origin": np.stack(origins), "present": np.ones(len(FRAMES), bool),
-              "frame_index": np.array(FRAMES, np.int64)}
-    if stage == "result":
-        arrays |= {"joints": gt, "joints_raw": gt}
-    attrs = {"channel_names": ["occupancy"], "voxel_size_m": cfg.voxel_size, "grid_size_m": 2.2,
-             "grid_shape": [res] * 3, "cameras": ["cam_03", "cam_04"], "capture": str(EXAMPLE)}
-    with create_store(path, stage=stage, overwrite=True, attrs=attrs) as g:
-        vol = np.stack(vols)[:, None]
-        g.create_array("volume" if stage == "result" else "pvh", shape=vol.shape, chunks=(1, 1, res, res, res),
-                       dtype="float32")[:] = vol
-        for k, v in arrays.items():
-            g.create_array(k, shape=v.shape, chunks=v.shape, dtype=v.dtype)[:] = v
-    return path
+def _store(path: Path, stage: str) -> Path:
+    """A store on the truth: joints = truth + 20 mm, volume = true occupancy resampled on 16³ grids."""
+    return result_store_from_truth(path, EXAMPLE, FRAMES, offset=(0.0, 0.0, 0.02), stage=stage, resolution=16)
 
 
 @pytest.fixture(scope="module")
@@ -69,6 +42,20 @@ def test_evaluate_writes_the_report(result, tmp_path):
     assert "--overwrite" in one_line_error(run_cli("evaluate", result, "-o", out, "--no-plots"))
     assert run_cli("evaluate", result, "-o", out, "--no-plots", "--no-reference", "--overwrite").exit_code == 0
     assert not (out / "take").exists()
+
+
+def test_evaluate_frame_ranges(result, tmp_path):
+    for text, rendered in (("0:3:2", [0, 2]), ("1:", [1, 2]), ("all", [0, 1, 2])):
+        out = tmp_path / text.replace(":", "_")
+        r = run_cli("evaluate", result, "-o", out, "--no-reference", "--frames", text, "--camera", "cam_05")
+        assert r.exit_code == 0, r.output
+        assert sorted(p.name for p in (out / "take").glob("volumes_*.png")) == [f"volumes_f{f:04d}.png"
+                                                                               for f in rendered], text
+    # the stop is checked against the last frame the stores hold (2); the syntax as in the other commands
+    assert "does not fit a take of 3 frames" in one_line_error(run_cli("evaluate", result, "-o", tmp_path / "x",
+                                                                       "--frames", "0:9"))
+    assert "START:STOP" in one_line_error(run_cli("evaluate", result, "-o", tmp_path / "x", "--frames", "a:b"))
+    assert not (tmp_path / "x").exists()
 
 
 def test_evaluate_one_line_errors(result, tmp_path):

@@ -6,6 +6,7 @@ occupancy resampled onto the result grids: MPJPE must equal the offset, PA-MPJPE
 
 from __future__ import annotations
 
+import functools
 import json
 import math
 import shutil
@@ -15,63 +16,25 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import CaptureError, ConfigError, StoreError
-from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.stores import create_store, open_store, semvol_attrs
-from semvol_cli.metrics import resample_volume
+from semvol_cli.io.stores import open_store
 from semvol_cli.stages.evaluate import EvaluateOptions, EvaluationInput, evaluate, pair_inputs
-from semvol_cli.volume.grid import GridConfig, VoxelGrid
-from semvol_cli.volume.pvh import PVHConfig
+from semvol_cli.testing import truth_joints, truth_volumes, write_volume_store
 
 cv2 = pytest.importorskip("cv2")
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
 FRAMES = (0, 1, 2, 3)
-RES = 24
 OFFSET = np.array([0.006, 0.0, 0.008])  # 10 mm
 RAW_OFFSET = np.array([0.0, 0.036, 0.048])  # 60 mm
-
-
-def true_volumes(frames=FRAMES, res=RES, shift=0.05):
-    """Per-frame result grids (shifted off the truth's lattice) and the truth resampled onto them."""
-    occ = open_store(EXAMPLE / "ground_truth" / "occupancy.zarr", stage="occupancy")
-    b = semvol_attrs(occ)
-    cfg = GridConfig(size_m=2.2, resolution=res)
-    vols, origins = [], []
-    for f in frames:
-        src = VoxelGrid(origin=occ["origin"][f], voxel_size=b["voxel_size_m"], shape=tuple(b["grid_shape"]))
-        g = cfg.grid_at(src.centre + shift)
-        origins.append(g.origin)
-        vols.append(resample_volume(occ["occupancy"][f], src, g))
-    return np.stack(vols)[:, None], np.stack(origins), cfg
-
-
-def write_store(path: Path, stage: str, volume: np.ndarray, origin: np.ndarray, frames, *, attrs=None,
-                joints=None, present=None) -> Path:
-    """A result (or pvh) store of the given arrays."""
-    n, res = len(frames), volume.shape[-1]
-    block = {"channel_names": ["occupancy"], "voxel_size_m": 2.2 / res, "grid_size_m": 2.2, "grid_shape": [res] * 3,
-             "cameras": ["cam_01", "cam_02"], "pvh": PVHConfig().to_dict(), "capture": str(EXAMPLE)} | (attrs or {})
-    present = np.ones(n, bool) if present is None else np.asarray(present)
-    arrays = {"origin": origin, "present": present, "frame_index": np.asarray(frames, np.int64)}
-    if stage == "result":
-        arrays |= {"joints": joints[0], "joints_raw": joints[1]}
-    with create_store(path, stage=stage, overwrite=True, attrs=block) as g:
-        name = "volume" if stage == "result" else "pvh"
-        g.create_array(name, shape=volume.shape, chunks=(1, 1) + volume.shape[2:], dtype="float32")[:] = volume
-        for k, v in arrays.items():
-            g.create_array(k, shape=v.shape, chunks=v.shape, dtype=v.dtype)[:] = v
-    return path
-
-
-def truth_joints(frames=FRAMES):
-    f, j = read_joints_csv(EXAMPLE / "joints3d.csv")
-    return j[list(frames)]
+#: a result (or pvh) store of the given arrays that records the example as its capture
+write_store = functools.partial(write_volume_store, capture=EXAMPLE)
 
 
 @pytest.fixture(scope="module")
 def made(tmp_path_factory):
     root = tmp_path_factory.mktemp("eval")
-    vol, origin, _ = true_volumes()
-    gt = truth_joints()
+    # result grids shifted off the truth's lattice, the truth resampled onto them
+    vol, origin = truth_volumes(EXAMPLE, FRAMES, resolution=24, shift=0.05)
+    gt = truth_joints(EXAMPLE, FRAMES)
     store = write_store(root / "res.zarr", "result", vol, origin, FRAMES, joints=(gt + OFFSET, gt + RAW_OFFSET))
     return root, store, vol, origin, gt
 
@@ -178,6 +141,14 @@ def test_absent_frames_are_counted_not_scored(made, tmp_path):
     assert v["mse"] > 0 and len(v["per_frame"]["mse"]) == 3 and None not in v["per_frame"]["mse"]
 
 
+def test_frame_range_renders_the_frames_inside(made, tmp_path):
+    _, store, *_ = made
+    r = evaluate(pair_inputs([store]), tmp_path / "o", options=EvaluateOptions(reference=False, frames=range(1, 9, 2)))
+    assert r.metrics["options"]["frames"] == "1:9:2"
+    assert sorted(p.name for p in (tmp_path / "o" / "res").glob("volumes_*.png")) == ["volumes_f0001.png",
+                                                                                   "volumes_f0003.png"]
+
+
 def test_explicit_truth_without_occupancy(made, tmp_path):
     _, _, vol, origin, gt = made
     cap = tmp_path / "cap"
@@ -208,6 +179,8 @@ def test_bad_inputs(made, tmp_path):
         evaluate(pair_inputs([pvh]), tmp_path / "o")
     with pytest.raises(ConfigError, match="has no such frame"):
         evaluate(pair_inputs([store]), tmp_path / "o", options=EvaluateOptions(reference=False, frames=(7,)))
+    with pytest.raises(ConfigError, match=r"--frames 10:20:1: .*holds none of these frames \(it holds 0, 1, 2, 3\)"):
+        evaluate(pair_inputs([store]), tmp_path / "o", options=EvaluateOptions(reference=False, frames=range(10, 20)))
     assert not (tmp_path / "o").exists()
 
 
