@@ -55,6 +55,8 @@ def train(
     device: Annotated[str, typer.Option("--device", help="auto (CUDA when present), cpu or cuda.")] = "auto",
     lr_schedule: Annotated[str, typer.Option("--lr-schedule", help="cosine (decays within each phase) or "
                                                                    "constant.")] = "cosine",
+    shift: Annotated[int, typer.Option("--shift", help="Random translation of each sample by up to this many "
+                                                       "voxels per axis (encoder and gan phases).")] = 3,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Train the dual-loss GAN on PVH pairs: encoder, then encoder-decoder + discriminator, then LSTM."""
@@ -80,7 +82,8 @@ def train(
         raise ConfigError(f"--epochs {epochs!r}: give N or ENCODER,GAN,LSTM")
     phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
     options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=_ints("--cams", cams), seed=seed,
-                           device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule)
+                           device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule,
+                           shift_voxels=shift)
     semantic_opts = {"--semantic": semantic, "--semantic-combine": semantic_combine,
                      "--labels-detector": labels_detector}
     given = [flag for flag, v in semantic_opts.items() if v is not None]

@@ -22,6 +22,14 @@ above: +x turns towards +y) maps a joint ``p`` to ``R_θ p`` and a volume ``V`` 
 angles resample trilinearly (:func:`torch.nn.functional.affine_grid` / ``grid_sample``), with the
 corners that come from outside the cube empty. The same angle is applied to the input volume,
 the target volume and the joints of a sample.
+
+Translation
+-----------
+At inference the cube is centred on the hull of the few views, which lies 0.1-0.3 m from where
+the all-view hull puts it (phantom volume pulls the centroid), while training pairs share the
+all-view grids. :func:`shift_volume` / :func:`shift_joints` move a sample's input, target and
+joints together by whole voxels (exact, no resampling), so that the network sees the body at
+varied places in the cube.
 """
 
 from __future__ import annotations
@@ -33,8 +41,8 @@ import torch.nn.functional as F
 
 from semvol_cli.errors import ShapeError
 
-__all__ = ["denormalize_joints", "normalize_joints", "random_vertical_rotation", "rotate_joints",
-           "rotate_volume"]
+__all__ = ["denormalize_joints", "normalize_joints", "random_shifts", "random_vertical_rotation", "rotate_joints",
+           "rotate_volume", "shift_joints", "shift_volume"]
 
 _EXACT_TOL = 1e-9
 
@@ -193,3 +201,53 @@ def random_vertical_rotation(inputs: torch.Tensor, target: torch.Tensor | None, 
             None if target is None else rotate_volume(target, angles),
             None if joints is None else rotate_joints(joints, angles),
             angles)
+
+
+def shift_volume(volume: torch.Tensor, shifts: torch.Tensor) -> torch.Tensor:
+    """Translate each sample's volume by whole voxels, filling what enters with zeros.
+
+    Parameters
+    ----------
+    volume : (B, C, n, n, n) tensor
+        ``(z, y, x)`` voxel order (module notes).
+    shifts : (B, 3) integer tensor
+        Voxels along ``(x, y, z)``: the content at index ``i`` moves to ``i + shift``.
+
+    Returns
+    -------
+    (B, C, n, n, n) tensor
+    """
+    if volume.dim() != 5 or shifts.shape != (volume.shape[0], 3):
+        raise ShapeError(f"shift_volume: volume (B, C, n, n, n) and shifts (B, 3), got {tuple(volume.shape)} and "
+                         f"{tuple(shifts.shape)}")
+    out = torch.zeros_like(volume)
+    n = volume.shape[2:]  # (D, H, W) = (z, y, x)
+    for b, s in enumerate(shifts.tolist()):
+        dst, src = [], []
+        for size, d in zip(n, (s[2], s[1], s[0]), strict=True):  # z, y, x
+            d = max(-size, min(size, int(d)))
+            dst.append(slice(max(d, 0), size + min(d, 0)))
+            src.append(slice(max(-d, 0), size - max(d, 0)))
+        out[b][(slice(None), *dst)] = volume[b][(slice(None), *src)]
+    return out
+
+
+def shift_joints(joints: torch.Tensor, shifts: torch.Tensor, resolution: int) -> torch.Tensor:
+    """Normalised joints moved with :func:`shift_volume` (one voxel = ``2 / resolution``).
+
+    Parameters
+    ----------
+    joints : (B, J, 3) tensor
+    shifts : (B, 3) integer tensor
+        Voxels along ``(x, y, z)``.
+    resolution : int
+    """
+    if joints.dim() != 3 or shifts.shape != (joints.shape[0], 3):
+        raise ShapeError(f"shift_joints: joints (B, J, 3) and shifts (B, 3), got {tuple(joints.shape)} and "
+                         f"{tuple(shifts.shape)}")
+    return joints + (2.0 / resolution) * shifts.to(joints.dtype)[:, None, :]
+
+
+def random_shifts(batch: int, max_voxels: int, generator: torch.Generator | None = None) -> torch.Tensor:
+    """``(batch, 3)`` integer voxel shifts, uniform in ``[-max_voxels, max_voxels]`` per axis."""
+    return torch.randint(-max_voxels, max_voxels + 1, (batch, 3), generator=generator)

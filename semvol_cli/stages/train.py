@@ -58,6 +58,7 @@ from semvol_cli.models import (
     train_step,
     volume_mse,
 )
+from semvol_cli.models.augment import random_shifts, shift_joints, shift_volume
 from semvol_cli.stages.curves import write_curves_png, write_history_csv
 from semvol_cli.stages.distributed import (
     DistContext,
@@ -125,6 +126,11 @@ class TrainOptions:
         throughout. The rate of a step depends only on (phase, epoch, batch), so resuming repeats it.
     lr_floor : float
         Final fraction of the learning rate of the ``cosine`` schedule.
+    shift_voxels : int
+        Random translation of each sample (input, target and joints together) by up to this many
+        whole voxels per axis in phases ``encoder`` and ``gan`` (0: none). At inference the cube is
+        centred on the few views' hull, 0.1-0.3 m from the all-view grids the pairs share
+        (:mod:`semvol_cli.models.augment`); 3 voxels of a 2.2 m, 32³ cube are 0.21 m.
     """
 
     phases: tuple[str, ...] = PHASES
@@ -140,6 +146,7 @@ class TrainOptions:
     adversarial: bool = True
     lr_schedule: str = "cosine"
     lr_floor: float = 0.05
+    shift_voxels: int = 3
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "phases", tuple(self.phases))
@@ -160,6 +167,8 @@ class TrainOptions:
             raise ConfigError(f"val_fraction must be in (0, 1), got {self.val_fraction}")
         if self.lr_schedule not in LR_SCHEDULES:
             raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: choose {' or '.join(LR_SCHEDULES)}")
+        if self.shift_voxels < 0:
+            raise ConfigError(f"--shift must be >= 0 voxels, got {self.shift_voxels}")
         if not 0.0 <= self.lr_floor <= 1.0:
             raise ConfigError(f"lr_floor must be in [0, 1], got {self.lr_floor}")
 
@@ -450,8 +459,12 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
                         pg["lr"] = config.learning_rate * factor
                 angles = random_angles(len(group), gen) if options.rotate else torch.zeros(len(group),
                                                                                          dtype=torch.float64)
+                shifts = None
+                if options.shift_voxels and phase != "lstm":
+                    shifts = random_shifts(len(group), options.shift_voxels, gen)[ctx.rank::ctx.world_size]
                 items, angles = ctx.share(group), angles[ctx.rank::ctx.world_size]
-                losses = _step(model, nets, opts, phase, ds, items, angles, device, options.adversarial)
+                losses = _step(model, nets, opts, phase, ds, items, angles, device, options.adversarial,
+                               shifts=shifts)
                 for k, v in losses.items():
                     sums[k] = sums.get(k, 0.0) + v
                 steps += 1
@@ -478,8 +491,10 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     return TrainResult(run_dir=run_dir, history=history, steps=steps, resumed_from=resumed)
 
 
-def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial: bool) -> dict[str, float]:
-    """One optimiser step of ``phase`` on samples ``items``, rotated by ``angles``.
+def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial: bool,
+          shifts: torch.Tensor | None = None) -> dict[str, float]:
+    """One optimiser step of ``phase`` on samples ``items``, rotated by ``angles`` (then moved by
+    ``shifts`` voxels, phases ``encoder`` and ``gan``).
 
     ``model`` sets the modes and runs the fixed generator of phase ``lstm``; the update steps call
     ``nets`` (:func:`~semvol_cli.stages.distributed.wrap_for_phase`: ``model`` itself in one process).
@@ -499,6 +514,8 @@ def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial:
         return {"loss": loss, "joints": loss}
     x, y, j = ds.batch(items)
     x, y, j = rotate_batch(angles, x, y, j)
+    if shifts is not None:
+        x, y, j = shift_volume(x, shifts), shift_volume(y, shifts), shift_joints(j, shifts, x.shape[-1])
     x, y, j = x.to(device), y.to(device), j.to(device)
     if phase == "encoder":
         model.generator.train()

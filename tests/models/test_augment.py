@@ -128,3 +128,28 @@ def test_rotation_shape_errors():
         rotate_joints(torch.zeros(2, 26), 0.1)
     with pytest.raises(ShapeError, match="joints batch"):
         random_vertical_rotation(torch.zeros(2, 1, 8, 8, 8), None, torch.zeros(3, 26, 3))
+
+
+def test_shift_moves_volume_and_joints_together():
+    """A voxel marked at a joint's cell stays under the joint after a whole-voxel shift."""
+    from semvol_cli.models.augment import random_shifts, shift_joints, shift_volume
+
+    n = 8
+    vol = torch.zeros(2, 1, n, n, n)
+    idx = torch.tensor([[1, 2, 3], [6, 5, 4]])  # (i, j, k) = (x, y, z) voxel indices
+    for b, (i, j, k) in enumerate(idx.tolist()):
+        vol[b, 0, k, j, i] = 1.0
+    joints = ((2 * idx + 1) / n - 1).to(torch.float64)[:, None, :]  # voxel centres, normalised
+    shifts = torch.tensor([[2, -1, 3], [-6, 0, 1]])
+    out = shift_volume(vol, shifts)
+    moved = shift_joints(joints, shifts, n)
+    # sample 0: the marked voxel is at (3, 1, 6) and the joint at its centre
+    assert out[0, 0, 6, 1, 3] == 1.0 and out[0].sum() == 1.0
+    np.testing.assert_allclose(moved[0, 0].numpy(), ((2 * np.array([3, 1, 6]) + 1) / n - 1))
+    # sample 1: x 6 - 6 = 0 stays inside; nothing wraps around
+    assert out[1, 0, 5, 5, 0] == 1.0 and out[1].sum() == 1.0
+    # a shift past the edge empties the volume instead of wrapping
+    gone = shift_volume(vol, torch.tensor([[7, 0, 0], [0, 0, -n]]))
+    assert gone.sum() == 0.0
+    s = random_shifts(1000, 3, torch.Generator().manual_seed(0))
+    assert s.shape == (1000, 3) and s.min() == -3 and s.max() == 3
