@@ -174,3 +174,19 @@ def result_store_from_truth(path: Path, capture: Path, frames: Sequence[int], *,
     raw = offset if raw_offset is None else raw_offset
     return write_volume_store(path, stage, volume, origin, frames, capture=capture, attrs=attrs,
                               joints=(gt + np.asarray(offset), gt + np.asarray(raw)))
+
+
+def mocap_folder(tmp_root: Path) -> Path:
+    """``../shared/mocap`` beside the repository when it has its MANIFEST, else three copies of the
+    bundled walk in ``tmp_root`` (a folder of BVH files the dataset builder accepts)."""
+    import shutil
+
+    from semvol_cli.synth.config import DEFAULT_MOTION
+
+    shared = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
+    if (shared / "MANIFEST.csv").is_file():
+        return shared
+    tmp_root.mkdir(parents=True, exist_ok=True)
+    for name in ("a_walk.bvh", "b_walk.bvh", "c_walk.bvh"):
+        shutil.copy(DEFAULT_MOTION, tmp_root / name)
+    return tmp_root

@@ -108,10 +108,13 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     config = ModelConfig.from_dict(data["config"])
     loaded_pvh = dict(data.get("pvh") or {})
     semantic = _semantic_of(loaded_pvh)
-    want = 1 + len(semantic.channel_names())
-    if "semantic" in loaded_pvh and config.in_channels != want:
-        raise ConfigError(f"{path}: the model reads {config.in_channels} channel(s) but its PVH options "
-                          f"(--semantic {semantic.form.value}) make {want}; the file is inconsistent, retrain it")
+    made = ["occupancy", *semantic.channel_names()]
+    # a model trained on some of the pairs' channels (`TrainOptions.channels`) records them in its grid
+    reads = list((data.get("grid") or {}).get("channel_names") or made)
+    if "semantic" in loaded_pvh and (config.in_channels != len(reads) or not set(reads) <= set(made)):
+        raise ConfigError(f"{path}: the model reads {config.in_channels} channel(s) ({', '.join(reads)}) but its PVH "
+                          f"options (--semantic {semantic.form.value}) make {', '.join(made)}; the file is "
+                          "inconsistent, retrain it")
     net = build_model(config)
     net.load_state_dict(data["model"])
     net.to(dev).eval()
@@ -170,7 +173,7 @@ def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> 
                          f"({loaded.grid['size_m']} m, {res}³); rebuild it with {hint}")
     names, want = list(block["channel_names"]), _channel_names(loaded)
     problems = []
-    if names[:len(want)] != want:
+    if not set(want) <= set(names):
         problems.append(f"channels {', '.join(names)} (the model reads {', '.join(want)})")
     sem = model_semantic(loaded)
     if sem.form is not SemanticForm.NONE:
@@ -289,6 +292,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     res = int(loaded.grid["resolution"])
     _check_pvh_store(block, Path(pvh_path), loaded)
     names = list(block["channel_names"])
+    reads = [names.index(c) for c in _channel_names(loaded)]  # the model's channels, by name
+    prefix = reads == list(range(len(reads)))
     pv = src["pvh"]
     origin = np.asarray(src["origin"][:])
     present = np.asarray(src["present"][:])
@@ -296,7 +301,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     n = len(frames)
     vs = float(block["voxel_size_m"])
     keep = {k: v for k, v in block.items() if k not in ("format", "stage", "complete", "software")}
-    attrs = keep | {"channel_names": names[:cfg.out_channels], "source_pvh": str(pvh_path), "fps": fps,
+    attrs = keep | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
+                    "source_pvh": str(pvh_path), "fps": fps,
                     "model": {"path": str(loaded.path), "config": cfg.to_dict(),
                               "phases_done": list(loaded.phases_done)},
                     "joints_units": "world metres (x, y, z), Z up; NaN where absent"}
@@ -311,7 +317,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                 b1 = min(n, b0 + CHUNK)
                 sel = np.flatnonzero(present[b0:b1]) + b0
                 if len(sel):
-                    x = torch.from_numpy(np.asarray(pv[b0:b1, :cfg.in_channels], dtype=np.float32)[sel - b0])
+                    block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
+                    x = torch.from_numpy(np.asarray(block_in, dtype=np.float32)[sel - b0])
                     o = net.generator(x.to(loaded.device))
                     vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
                     vol[sel - b0] = o.volume.cpu().numpy()

@@ -33,6 +33,7 @@ in ``DistributedDataParallel``, and rank 0 alone checks and writes the run folde
 
 from __future__ import annotations
 
+import dataclasses
 import json
 import logging
 import math
@@ -131,6 +132,14 @@ class TrainOptions:
         whole voxels per axis in phases ``encoder`` and ``gan`` (0: none). At inference the cube is
         centred on the few views' hull, 0.1-0.3 m from the all-view grids the pairs share
         (:mod:`semvol_cli.models.augment`); 3 voxels of a 2.2 m, 32³ cube are 0.21 m.
+    channels : tuple of str, optional
+        Names of the pairs' channels that the network reads and reconstructs (input and target
+        alike), e.g. the semantic channels alone; all of them by default. The run records them
+        as ``grid.channel_names``, and ``infer`` feeds the same channels of a PVH store.
+    init_from : str, optional
+        A run folder or ``model.pt`` whose weights and model config start this run (fine-tuning
+        on other pairs); the phases run from there with fresh optimisers. Not used when resuming
+        from a checkpoint.
     """
 
     phases: tuple[str, ...] = PHASES
@@ -147,9 +156,17 @@ class TrainOptions:
     lr_schedule: str = "cosine"
     lr_floor: float = 0.05
     shift_voxels: int = 3
+    channels: tuple[str, ...] | None = None
+    init_from: str | None = None
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "phases", tuple(self.phases))
+        if self.channels is not None:
+            object.__setattr__(self, "channels", tuple(str(c) for c in self.channels))
+            if not self.channels or len(set(self.channels)) != len(self.channels):
+                raise ConfigError(f"channels {list(self.channels)}: give one or more distinct channel names")
+        if self.init_from is not None:
+            object.__setattr__(self, "init_from", str(self.init_from))
         object.__setattr__(self, "epochs", tuple(int(e) for e in self.epochs))
         object.__setattr__(self, "cams", tuple(int(c) for c in self.cams))
         bad = [p for p in self.phases if p not in PHASES]
@@ -354,6 +371,47 @@ def train(pairs: Sequence[Path], run_dir: Path, *, config: ModelConfig, options:
         shutdown()
 
 
+class _ChannelView:
+    """Channels ``index`` of a lazily read volume array (axis -4 of what indexing returns)."""
+
+    def __init__(self, array: Any, index: Sequence[int]) -> None:
+        self.array, self.index = array, list(index)
+        shape = list(array.shape)
+        shape[-4] = len(self.index)
+        self.shape, self.dtype = tuple(shape), array.dtype
+
+    def __getitem__(self, key: Any) -> np.ndarray:
+        return np.asarray(self.array[key])[..., self.index, :, :, :]
+
+
+def _select_channels(stores: Sequence[StoreData], names: Sequence[str]) -> list[StoreData]:
+    """The stores restricted to the channels ``names``, in that order (``TrainOptions.channels``)."""
+    out = []
+    for s in stores:
+        missing = [n for n in names if n not in s.channel_names]
+        if missing:
+            raise ConfigError(f"{s.path} has no channel {', '.join(missing)} (it has {', '.join(s.channel_names)}); "
+                              "build the pairs with the --semantic form that makes it")
+        idx = [s.channel_names.index(n) for n in names]
+        if s.lazy:
+            inputs, target = _ChannelView(s.inputs, idx), _ChannelView(s.target, idx)
+        else:
+            inputs, target = s.inputs[:, :, idx], s.target[:, idx]
+        out.append(dataclasses.replace(s, inputs=inputs, target=target, channel_names=tuple(names)))
+    return out
+
+
+def _load_init(path: Path) -> dict[str, Any]:
+    """The weights, config and grid of ``TrainOptions.init_from`` (a run folder or its ``model.pt``)."""
+    file = path / MODEL_FILE if path.is_dir() else path
+    if not file.is_file():
+        raise ConfigError(f"init_from {path}: no such model; give a `semvol train` run folder or its {MODEL_FILE}")
+    data = torch.load(file, map_location="cpu", weights_only=True)
+    if not isinstance(data, dict) or not {"model", "config"} <= data.keys():
+        raise ConfigError(f"init_from {file} is not a semvol model file; give a `semvol train` run folder")
+    return data
+
+
 def _resume_point(ckpt: dict[str, Any] | None) -> tuple | None:
     return None if ckpt is None else (ckpt["phase"], int(ckpt["epoch"]), int(ckpt["steps"]))
 
@@ -372,11 +430,20 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     stores = load_pairs(pairs)
     if not stores:
         raise ConfigError("no training pairs; give a dataset folder or captures")
+    if options.channels is not None:
+        stores = _select_channels(stores, options.channels)
     ref = stores[0]
     grid, nch = ref.target.shape[-1], ref.target.shape[1]
+    init = _load_init(Path(options.init_from)) if ckpt is None and options.init_from is not None else None
     if ckpt is not None:
         saved = ModelConfig.from_dict(ckpt["config"])
         config = saved
+    elif init is not None:
+        config = ModelConfig.from_dict(init["config"])
+        names = (init.get("grid") or {}).get("channel_names")
+        if config.in_channels != nch or (names is not None and list(names) != list(ref.channel_names)):
+            raise ConfigError(f"init_from {options.init_from} reads channels {', '.join(names or ['?'])} but the "
+                              f"pairs give {', '.join(ref.channel_names)}; build the pairs as the model's were")
     elif config.in_channels != nch or config.out_channels != nch:
         config = config.replace(in_channels=nch, out_channels=nch)
     if config.grid != grid:
@@ -426,6 +493,9 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
         _set_rng_state(ckpt["rng"])
         resumed = (cur_phase, cur_epoch)
         log.info("resuming %s after epoch %d of phase %s", run_dir, cur_epoch, cur_phase)
+    elif init is not None:
+        model.load_state_dict(init["model"])
+        log.info("%s starts from the weights of %s", run_dir, options.init_from)
     this_call = 0
     for phase in options.phases:
         n_epochs = options.epochs_of(phase)

@@ -12,6 +12,7 @@ import pytest
 from semvol_cli.errors import ConfigError, OutputExistsError
 from semvol_cli.stages.synth_dataset import PRESETS, group_of, plan_dataset, write_dataset
 from semvol_cli.synth.config import DEFAULT_MOTION
+from semvol_cli.testing import mocap_folder
 
 SHARED_MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
 
@@ -19,12 +20,7 @@ SHARED_MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
 @pytest.fixture(scope="module")
 def mocap(tmp_path_factory) -> Path:
     """The shared mocap folder (with its MANIFEST) when present, else copies of the bundled clip."""
-    if (SHARED_MOCAP / "MANIFEST.csv").is_file():
-        return SHARED_MOCAP
-    root = tmp_path_factory.mktemp("mocap")
-    for name in ("a_walk.bvh", "b_walk.bvh", "c_walk.bvh"):
-        shutil.copy(DEFAULT_MOTION, root / name)
-    return root
+    return mocap_folder(tmp_path_factory.mktemp("mocap"))
 
 
 @pytest.fixture(scope="module")
@@ -125,7 +121,7 @@ def test_bad_inputs(tmp_path, mocap):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ConfigError, match="no .bvh files"):
         plan_dataset(tmp_path / "x", tmp_path / "empty")
-    assert set(PRESETS) == {"tiny", "small", "medium", "large"}
+    assert set(PRESETS) == {"tiny", "small", "compact", "medium", "large"}
 
 
 def test_without_a_manifest_every_clip_is_one_group(tmp_path):

@@ -1,0 +1,32 @@
+"""Fixtures of the benchmark tests: the ``benchmarks/paper_tables.py`` script as a module, a mocap folder."""
+
+from __future__ import annotations
+
+import importlib.util
+import sys
+from pathlib import Path
+from types import ModuleType
+
+import pytest
+
+from semvol_cli.testing import mocap_folder
+
+ROOT = Path(__file__).resolve().parents[2]
+
+
+@pytest.fixture(scope="session")
+def paper_tables() -> ModuleType:
+    """``benchmarks/paper_tables.py`` imported (the script is not part of the package)."""
+    name = "paper_tables_script"
+    if name not in sys.modules:
+        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / "paper_tables.py")
+        module = importlib.util.module_from_spec(spec)
+        sys.modules[name] = module  # dataclasses look their module up while the class is made
+        spec.loader.exec_module(module)
+    return sys.modules[name]
+
+
+@pytest.fixture(scope="session")
+def mocap(tmp_path_factory) -> Path:
+    """The shared mocap folder (with its MANIFEST) when present, else copies of the bundled walk."""
+    return mocap_folder(tmp_path_factory.mktemp("mocap"))

@@ -1,0 +1,71 @@
+"""``benchmarks/paper_tables.py`` at the ``tiny`` scale end to end: four tables with numbers, runs reused.
+
+The tiny scale (``ring4`` rig, 4-frame captures, a 16³ network, 1-2 steps per epoch) says nothing
+about accuracy; it checks that every row is trained, inferred, evaluated and tabulated, that the
+rows needing the train hooks say so until ``stages/train.py`` has them, and that a second call
+reuses every run and evaluation.
+"""
+
+from __future__ import annotations
+
+import math
+import re
+import time
+
+import pytest
+
+from semvol_cli.stages import tables as tb
+
+HOOK_ROWS = {"t2_joint2d": "channels", "t4_finetune": "init_from"}
+
+
+def _mean_cell(md: str, label: str, cams: str) -> list[str]:
+    """The Mean cells of the Markdown rows starting with ``label`` and showing ``cams`` cameras."""
+    out = []
+    for line in md.splitlines():
+        cells = [c.strip() for c in line.strip("|").split("|")]
+        if len(cells) == 11 and cells[0] == label and cells[1] == cams:
+            out.append(cells[8])
+    return out
+
+
+@pytest.mark.slow
+def test_tiny_scale_makes_the_four_tables_and_reuses_its_runs(paper_tables, mocap, tmp_path):
+    out = tmp_path / "tables"
+    scale = paper_tables.SCALES["tiny"]
+    assert scale.steps_per_epoch <= 2
+    # one torch thread: on a busy 2-core machine two made the tiny steps several times slower
+    opts = paper_tables.Options(out=out, scale=scale, mocap=mocap, device="cpu", threads=1)
+    t0 = time.perf_counter()
+    first = paper_tables.run_tables(opts, command="test")
+    t_first = time.perf_counter() - t0
+
+    md = (out / "tables.md").read_text(encoding="utf-8")
+    for title in ("Table 1", "Table 2", "Table 3", "Table 3b", "Table 4", "Targets"):
+        assert f"### {title}" in md
+    hooks = paper_tables.train_hooks()
+    rows = first["rows"]
+    assert set(rows) == set(tb.all_rows())
+    for key, row in rows.items():
+        if key in HOOK_ROWS and not hooks[HOOK_ROWS[key]]:
+            assert row["status"] == f"needs train hook (TrainOptions.{HOOK_ROWS[key]})", key
+            continue
+        assert row["status"] == tb.OK, (key, row["status"])
+        assert math.isfinite(row["cells"]["mean"]), key
+        spec = tb.all_rows()[key]
+        mean = _mean_cell(md, spec.label, "4 (all)" if spec.cams in ("all", "4") else spec.cams)  # ring4
+        assert mean and all(re.match(r"^\d+\.\d+", m) for m in mean), (key, mean)
+    # the 2-cam input of Table 3 is a 2-view hull: further from the all-camera PVH than the all-camera PVH itself
+    assert rows["t3_input_2"]["cells"]["mean"] > 0 == rows["t3_input_4"]["cells"]["mean"]  # 4 = all cams here
+    assert 0 < rows["t1_tri_2"]["detail"]["coverage"] <= 1
+    assert (out / "evals" / "gan__main__c2" / "eval" / "metrics.json").is_file()
+    assert first["runs"] and all(r["this_call"] for r in first["runs"].values())
+
+    markers = {p: p.stat().st_mtime_ns for p in (out / "runs").glob(f"*/{paper_tables.MARKER}")}
+    t0 = time.perf_counter()
+    second = paper_tables.run_tables(opts, command="test")
+    t_second = time.perf_counter() - t0
+    assert not any(r["this_call"] for r in second["runs"].values())
+    assert {p: p.stat().st_mtime_ns for p in markers} == markers
+    assert {k: r["cells"] for k, r in second["rows"].items()} == {k: r["cells"] for k, r in rows.items()}
+    assert t_second < max(10.0, t_first / 4), (t_first, t_second)
