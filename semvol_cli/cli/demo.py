@@ -30,7 +30,8 @@ def demo(
     cams: Annotated[int, typer.Option("--cams", help="Neighbouring views to build the PVH from.")] = 2,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Run mattes -> build-pvh -> export-mesh on the bundled example capture."""
+    """Run mattes -> build-pvh -> export-mesh, then the packaged network (infer, joints CSV, refined meshes), on
+    the bundled example capture."""
     from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path
@@ -69,7 +70,33 @@ def demo(
         results[n] = res
     for n, res in results.items():
         console.print(f"{n} views: {len(res.written)} meshes in {res.path}")
+    _demo_network(src, output, cams)
     console.print(f"done: {output}")
+
+
+def _demo_network(src: Path, output: Path, cams: int) -> None:
+    """The packaged volumetric model on ``cams`` views: result store, joints CSV, refined meshes."""
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.stages.export_joints import export_joints
+    from semvol_cli.stages.infer import DEFAULT_MODEL, build_capture_pvh, infer_store, load_trained
+    from semvol_cli.stages.mesh import export_meshes
+
+    if not DEFAULT_MODEL.is_file():
+        console.print("no packaged volumetric model in this install: skipped infer (see docs/training.md)")
+        return
+    loaded = load_trained(None)
+    result = output / "result.zarr"
+    with load_capture(src) as cap:
+        views = list(cap.rig.neighbours(cams).names)
+        work = output / "infer"
+        work.mkdir(exist_ok=True)
+        pvh = build_capture_pvh(cap, views, work, loaded=loaded, progress=progress_bar)
+        with progress_bar(f"infer ({cams} views)", len(cap.frames)) as advance:
+            infer_store(pvh, result, loaded=loaded, overwrite=True, fps=cap.fps, advance=advance)
+    joints = export_joints(result, output / "joints.csv", overwrite=True)
+    with progress_bar("export-mesh (refined)", len(cap.frames)) as advance:
+        res = export_meshes(result, output / "meshes_refined", format="obj", overwrite=True, advance=advance)
+    console.print(f"network ({cams} views): joints in {joints}, {len(res.written)} refined meshes in {res.path}")
 
 
 @handle_errors

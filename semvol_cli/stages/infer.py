@@ -47,7 +47,7 @@ Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | N
 
 log = logging.getLogger(__name__)
 
-#: the packaged default model (not shipped yet)
+#: the packaged default model (``cpu`` preset, occupancy input; docs/training.md "The shipped default model")
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "volumetric_default.pt"
 #: frames run through the generator at once
 CHUNK = 16
@@ -78,7 +78,7 @@ def resolve_model_path(model: Path | None) -> Path:
         if DEFAULT_MODEL.is_file():
             return DEFAULT_MODEL
         raise ConfigError("no trained model: pass --model RUN_DIR (train one with `semvol train DATASET -o RUN_DIR`; "
-                          "no packaged default model ships yet)")
+                          "the packaged default model is missing from this install)")
     model = Path(model)
     if model.is_dir():
         if not (model / MODEL_FILE).is_file():

@@ -150,6 +150,14 @@ def test_demo_and_example_capture(tmp_path):
     r = run("demo", "-o", tmp_path / "demo")
     assert r.exit_code == 0, r.output
     assert len(list((tmp_path / "demo" / "meshes_2cams").glob("*.obj"))) == 30
+    from semvol_cli.stages.infer import DEFAULT_MODEL
+
+    if DEFAULT_MODEL.is_file():  # the packaged network ran too: joints and refined meshes
+        from semvol_cli.io.joints_csv import read_joints_csv
+
+        frames, joints = read_joints_csv(tmp_path / "demo" / "joints.csv")
+        assert joints.shape == (30, 26, 3) and np.isfinite(joints).all()
+        assert len(list((tmp_path / "demo" / "meshes_refined").glob("*.obj"))) == 30
     r = run("example-capture", tmp_path / "ex")
     assert r.exit_code == 0 and (tmp_path / "ex" / "calibration.toml").exists()
 
