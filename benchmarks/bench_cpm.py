@@ -7,7 +7,7 @@
   with the true silhouette as the matte (one pass on its box) and once without a matte (a
   whole-image pass, then one on the box of its keypoints);
 * **speed**: ``CPMDetector.detect`` (crop, network, peaks, belief maps resampled to the frame)
-  on the first images of the set, with ``torch.set_num_threads(T)`` for each ``--threads``;
+  on the first images of the set, with ``CPMDetector(threads=T)`` for each ``--threads``;
   images/s by wall clock and by CPU time of this process (the rate on idle cores).  Wall-clock
   rates depend on what else runs on the machine: the load average is printed.
 
@@ -69,7 +69,7 @@ def main(argv=None) -> int:
     speed = {}
     for threads in args.threads:
         torch.set_num_threads(threads)
-        det = CPMDetector(model=args.model)
+        det = CPMDetector(model=args.model, threads=threads)  # the detector's passes default to 1 thread
         det.prepare(cameras=["c"], sizes={"c": (w, h)}, frames=[0])
         for mode in ("with_matte", "no_matte"):
             m = None

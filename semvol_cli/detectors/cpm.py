@@ -17,6 +17,11 @@ Per image:
 5. **Belief maps** resampled (bilinearly) from the crop to a frame-covering grid whose cell is at
    most half a map cell, and zero outside the crop.
 
+The network passes run on :data:`INFERENCE_THREADS` torch thread(s) by default, whatever torch's
+global setting (restored after each pass): one 64-px crop is far too small a job to share, and
+on a loaded 2-core machine two OpenMP threads ran it about 20 times slower than one (47 s against
+2 s for 720 crops). Thread counts do not change the maps (measured bit for bit).
+
 Weights files (``torch.save`` of a dict, read with ``weights_only=True``)::
 
     {"format": 1, "kind": "semvol-cpm", "config": CPMConfig.to_dict(), "state_dict": ...,
@@ -31,7 +36,8 @@ from __future__ import annotations
 import hashlib
 import logging
 import os
-from collections.abc import Mapping, Sequence
+from collections.abc import Iterator, Mapping, Sequence
+from contextlib import contextmanager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -46,8 +52,9 @@ from semvol_cli.errors import ConfigError, SemvolError, check_shape
 from semvol_cli.joints import N_JOINTS
 
 __all__ = [
-    "BOX_MIN_CONF", "CPMDetector", "CPMPredictor", "CropResult", "DEFAULT_WEIGHTS", "KEYPOINT_BOX_GROWTH",
-    "WEIGHTS_FORMAT", "WeightsError", "crop_transform", "load_cpm", "matte_box", "save_cpm", "square_box",
+    "BOX_MIN_CONF", "CPMDetector", "CPMPredictor", "CropResult", "DEFAULT_WEIGHTS", "INFERENCE_THREADS",
+    "KEYPOINT_BOX_GROWTH", "WEIGHTS_FORMAT", "WeightsError", "crop_transform", "load_cpm", "matte_box",
+    "save_cpm", "square_box", "torch_threads",
 ]
 
 log = logging.getLogger(__name__)
@@ -61,12 +68,31 @@ BOX_MIN_CONF = 0.3
 #: the box of keypoints is grown by this fraction of its longer side per side (keypoints lie
 #: inside the body, the silhouette reaches beyond them)
 KEYPOINT_BOX_GROWTH = 0.05
+#: torch threads of the inference passes by default (module notes)
+INFERENCE_THREADS = 1
 _TRAIN_HINT = ("train one with `semvol train-labeller DATASET -o cpm.pt` on a `semvol synth dataset` "
                "and pass it with --model")
 
 
 class WeightsError(SemvolError, ValueError):
     """A cpm weights file is missing, unreadable or not a cpm model."""
+
+
+@contextmanager
+def torch_threads(threads: int | None) -> Iterator[None]:
+    """Run the block on ``threads`` torch CPU threads, restoring the previous count after (None: as is)."""
+    if not threads:
+        yield
+        return
+    before = torch.get_num_threads()
+    if before == threads:
+        yield
+        return
+    torch.set_num_threads(int(threads))
+    try:
+        yield
+    finally:
+        torch.set_num_threads(before)
 
 
 # ------------------------------------------------------------------------------------ weights
@@ -201,11 +227,15 @@ class CPMPredictor:
     Parameters
     ----------
     model : CPM
+    threads : int, optional
+        torch CPU threads of the network passes (scoped, see :func:`torch_threads`); None: torch's
+        current setting.
     """
 
-    def __init__(self, model: CPM) -> None:
+    def __init__(self, model: CPM, *, threads: int | None = INFERENCE_THREADS) -> None:
         self.model = model.eval()
         self.config: CPMConfig = model.config
+        self.threads = threads
 
     def crop(self, image: np.ndarray, transform: np.ndarray) -> np.ndarray:
         """The ``(S, S, 3) uint8`` crop of ``image`` under ``transform`` (black padding)."""
@@ -216,7 +246,8 @@ class CPMPredictor:
     @torch.inference_mode()
     def maps(self, crops: np.ndarray) -> np.ndarray:
         """Final-stage joint maps of ``(N, S, S, 3) uint8`` crops -> ``(N, 26, m, m)`` float32 in [0, 1]."""
-        out = self.model(normalise_images(crops))[-1][:, :N_JOINTS]
+        with torch_threads(self.threads):
+            out = self.model(normalise_images(crops))[-1][:, :N_JOINTS]
         return out.clamp_(0.0, 1.0).numpy()
 
     def predict_box(self, image: np.ndarray, box: Sequence[float] | None) -> CropResult:
@@ -306,7 +337,8 @@ class CPMDetector:
     model : Path, optional
         A weights file from ``semvol train-labeller`` (the packaged default otherwise).
     threads : int, optional
-        torch CPU threads (``torch.set_num_threads``); left as it is when None.
+        torch CPU threads of the network passes, :data:`INFERENCE_THREADS` by default (scoped:
+        torch's setting is restored after each pass, module notes); None: torch's current setting.
     beliefs : bool
         Return the belief maps too (the label stage then takes the labels from them, the paper's
         Eq. 1); only the keypoints otherwise (the stage renders maps from them).
@@ -315,7 +347,8 @@ class CPMDetector:
     name = "cpm"
     needs_frames = True
 
-    def __init__(self, *, model: Path | None = None, threads: int | None = None, beliefs: bool = True) -> None:
+    def __init__(self, *, model: Path | None = None, threads: int | None = INFERENCE_THREADS,
+                 beliefs: bool = True) -> None:
         self.model_path = None if model is None else Path(model)
         self.threads = threads
         self.beliefs = bool(beliefs)
@@ -326,10 +359,8 @@ class CPMDetector:
                 frames: Sequence[int]) -> None:
         """Load the weights (once)."""
         if self.predictor is None:
-            if self.threads:
-                torch.set_num_threads(int(self.threads))
             model, self.meta = load_cpm(self.model_path)
-            self.predictor = CPMPredictor(model)
+            self.predictor = CPMPredictor(model, threads=self.threads)
             log.info("cpm: %s (input %d px, %d stages)", self.meta["path"], model.config.input_size,
                      model.config.stages)
 

@@ -236,12 +236,25 @@ def labels_from_beliefs(beliefs: np.ndarray, *, min_belief: float = DEFAULT_MIN_
 
     best = np.zeros((out_h, out_w), dtype=np.float32)
     labels = np.zeros((out_h, out_w), dtype=np.uint8)
+    # the matte gates everything outside the box of its pixels >= 0.5 (or NaN) to background:
+    # compare the upsampled maps inside that box only (the same labels, a fraction of the work)
+    rows, cols = slice(None), slice(None)
+    if matte is not None:
+        check_shape("matte", matte, labels.shape)
+        keep = ~(np.asarray(matte) < 0.5)
+        ys = np.flatnonzero(keep.any(axis=1))
+        if ys.size == 0:
+            return labels
+        xs = np.flatnonzero(keep[ys[0]:ys[-1] + 1].any(axis=0))
+        rows, cols = slice(int(ys[0]), int(ys[-1]) + 1), slice(int(xs[0]), int(xs[-1]) + 1)
+    win_best, win_labels = best[rows, cols], labels[rows, cols]
+    better = np.empty(win_best.shape, dtype=bool)
     for j in range(N_JOINTS):
         up = cv2.resize(np.ascontiguousarray(b[j], dtype=np.float32), (out_w, out_h),
-                        interpolation=cv2.INTER_LINEAR)
-        better = up > best
-        best[better] = up[better]
-        labels[better] = j + 1
+                        interpolation=cv2.INTER_LINEAR)[rows, cols]
+        np.greater(up, win_best, out=better)
+        np.copyto(win_labels, j + 1, where=better)
+        np.fmax(win_best, up, out=win_best)  # = up where better (fmax keeps best over a NaN)
     return _gate(labels, best, min_belief, matte)
 
 

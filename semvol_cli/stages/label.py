@@ -56,6 +56,8 @@ log = logging.getLogger(__name__)
 BELIEF_MAX_SIDE = 256
 #: smallest Gaussian sigma, pixels
 MIN_SIGMA_PX = 1.0
+#: frames of labels written to the store at once
+LABEL_BLOCK = 8
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -97,11 +99,28 @@ class _Mattes:
                              "`semvol mattes` with the same --frames, or restrict --frames")
         self.col = {c: names.index(c) for c in cameras}
         self.index, self.sizes = index, sizes
+        self.array = self.group["matte"]  # opening it reads its metadata: once, not per image
+        cols = sorted(self.col.values())
+        # the cameras' columns as one slice when they are contiguous (the usual case: all of them)
+        self._cols = slice(cols[0], cols[-1] + 1) if cols == list(range(cols[0], cols[-1] + 1)) else None
 
     def read(self, camera: str, frame: int) -> np.ndarray:
+        """The ``(H, W)`` float32 matte in [0, 1] of one camera and frame."""
         w, h = self.sizes[camera]
-        m = self.group["matte"][self.index[frame], self.col[camera], :h, :w]
+        m = self.array[self.index[frame], self.col[camera], :h, :w]
         return np.asarray(m, dtype=np.float32) / 255.0
+
+    def read_frame(self, frame: int) -> dict[str, np.ndarray]:
+        """The mattes of every camera at ``frame`` (as :meth:`read`), from one store read (zarr
+        decodes the cameras' chunks concurrently)."""
+        if self._cols is None:
+            return {c: self.read(c, frame) for c in self.col}
+        raw = np.asarray(self.array[self.index[frame], self._cols])
+        out = {}
+        for c, col in self.col.items():
+            w, h = self.sizes[c]
+            out[c] = np.asarray(raw[col - self._cols.start, :h, :w], dtype=np.float32) / 255.0
+        return out
 
 
 def _frames_lockstep(capture: Capture, names: Sequence[str], frames: range, decode: bool,
@@ -242,32 +261,45 @@ def write_label_store(
                                      fill_value=0.0,
                                      dimension_names=("t", "camera", "joint", "y", "x"))
         decode = backend.needs_frames or preview_dir is not None
-        buf = np.zeros((c_count, hmax, wmax), dtype=np.uint8)
+        # labels are written LABEL_BLOCK frames at a time (zarr writes the chunks concurrently);
+        # belief maps (large) one frame of every camera at a time
+        step = max(1, min(LABEL_BLOCK, t_count))
+        buf = np.zeros((step, c_count, hmax, wmax), dtype=np.uint8)
+        bel_buf = np.zeros((c_count, N_JOINTS, *bshape), dtype=np.float16) if bel_arr is not None else None
+        t0 = 0
         for t, (f, images) in enumerate(_frames_lockstep(capture, names, frames, decode)):
-            buf[:] = 0
+            row = buf[t - t0]
+            row[:] = 0
+            if bel_buf is not None:
+                bel_buf[:] = 0
+            frame_mattes = mattes.read_frame(f) if mattes else {}
             for c, (n, image) in enumerate(zip(names, images, strict=True)):
                 w, h = sizes[n]
-                matte = mattes.read(n, f) if mattes else None
+                matte = frame_mattes.get(n)
                 det = backend.detect(image, camera=n, index=f, matte=matte)
                 kp, lab, maps = _label_one(det, (w, h), matte, sigma_rel=sigma_rel,
                                            min_belief=min_belief, limbs=limbs, scale=scale)
                 keypoints[t, c] = kp
                 people[t, c] = det.people
-                buf[c, :h, :w] = lab
+                row[c, :h, :w] = lab
                 s = stats[n]
                 s["several"] += det.people > 1
                 s["dropped"] += det.dropped
                 s["no_subject"] += not np.any(kp[:, 2] > 0)
-                if bel_arr is not None and maps is not None:
+                if bel_buf is not None and maps is not None:
                     hb, wb = max(1, round(h * scale)), max(1, round(w * scale))
-                    full = np.zeros((N_JOINTS, *bshape), dtype=np.float16)
-                    full[:, :hb, :wb] = _resize_maps(maps, (hb, wb))
-                    bel_arr[t, c] = full
+                    bel_buf[c, :, :hb, :wb] = _resize_maps(maps, (hb, wb))
                 if preview_dir is not None and image is not None:
                     _write_preview(Path(preview_dir) / n / f"{f:06d}.png", image, lab, kp)
-            lab_arr[t] = buf
+            if bel_buf is not None:
+                bel_arr[t] = bel_buf
+            if t + 1 - t0 == step:
+                lab_arr[t0:t + 1] = buf
+                t0 = t + 1
             if advance:
                 advance(1)
+        if t0 < t_count:  # the last, partial block (_frames_lockstep raises if frames are missing)
+            lab_arr[t0:] = buf[:t_count - t0]
         g.create_array("keypoints", data=keypoints, chunks=(min(max(t_count, 1), 1024), c_count,
                                                              N_JOINTS, 3),
                        dimension_names=("t", "camera", "joint", "value"))

@@ -204,6 +204,39 @@ def test_predictor_keypoints_follow_the_map_peaks_back_to_the_frame():
     assert np.allclose(crop_xy, decode_peaks(res.maps)[fin, :2], atol=1e-6)
 
 
+def test_network_passes_run_on_their_own_thread_count_and_leave_torchs_alone(tmp_path):
+    """Inference runs on INFERENCE_THREADS torch threads (None: torch's), restoring the caller's count."""
+    from semvol_cli.detectors.cpm import INFERENCE_THREADS
+
+    torch.manual_seed(0)
+    model = CPM(TINY).eval()
+    seen: list[int] = []
+    forward = model.forward
+
+    def counting(x):
+        seen.append(torch.get_num_threads())
+        return forward(x)
+
+    model.forward = counting
+    image = np.random.default_rng(0).integers(0, 255, (90, 160, 3), dtype=np.uint8)
+    before = torch.get_num_threads()
+    torch.set_num_threads(3)
+    try:
+        own = CPMPredictor(model).predict_box(image, (60.0, 20.0, 90.0, 70.0))
+        assert seen == [INFERENCE_THREADS] == [1] and torch.get_num_threads() == 3
+        torchs = CPMPredictor(model, threads=None).predict_box(image, (60.0, 20.0, 90.0, 70.0))
+        assert seen[-1] == 3
+        np.testing.assert_allclose(own.maps, torchs.maps, atol=1e-6)
+        np.testing.assert_allclose(own.keypoints, torchs.keypoints, atol=1e-4)
+        path = tmp_path / "tiny.pt"
+        save_cpm(path, CPM(TINY).eval())
+        det = CPMDetector(model=path, threads=2)
+        det.detect(image, camera="c", index=0, matte=None)
+        assert det.predictor.threads == 2 and torch.get_num_threads() == 3
+    finally:
+        torch.set_num_threads(before)
+
+
 def test_missing_weights_say_how_to_train(tmp_path, monkeypatch):
     with pytest.raises(WeightsError, match="train-labeller"):
         CPMDetector(model=tmp_path / "none.pt").prepare(cameras=["a"], sizes={"a": (8, 8)}, frames=[0])

@@ -136,6 +136,38 @@ def test_labels_upsampled_from_low_resolution_maps():
     assert np.all(up[:, :7] == 4) and np.all(up[:, 9:] == 10)
 
 
+def _upsampled_labels(beliefs, size, min_belief, matte):
+    """Eq. 1 on the whole frame: every map upsampled, the first best joint (if above 0), then the gates."""
+    w, h = size
+    up = np.stack([cv2.resize(m, (w, h), interpolation=cv2.INTER_LINEAR) for m in beliefs.astype(np.float32)])
+    best = np.nan_to_num(up, nan=-1.0).max(axis=0)
+    labels = np.where(best > 0, np.nan_to_num(up, nan=-1.0).argmax(axis=0) + 1, 0).astype(np.uint8)
+    labels[np.maximum(best, 0) < min_belief] = 0
+    labels[np.asarray(matte) < 0.5] = 0
+    return labels
+
+
+@pytest.mark.parametrize("min_belief", [0.05, 0.0])
+def test_upsampled_labels_inside_a_matte_equal_the_whole_frame_computation(min_belief):
+    """Only the box of the matte's foreground is compared: the labels are those of the whole frame."""
+    rng = np.random.default_rng(3)
+    b = (rng.random((N_JOINTS, 9, 13)) * (rng.random((N_JOINTS, 1, 1)) > 0.3)).astype(np.float32)
+    b[:, :4] = 0.0
+    b[2, 5, 5] = b[3, 5, 5] = 0.7  # a tie goes to the lower index
+    b[6, 6, 6] = np.nan
+    matte = np.zeros((30, 40), np.float32)
+    matte[8:25, 12:31] = 0.8
+    matte[27, 35] = np.nan  # not below 0.5: kept, outside the box of the pixels >= 0.5
+    labels = labels_from_beliefs(b, min_belief=min_belief, matte=matte, size=(40, 30))
+    np.testing.assert_array_equal(labels, _upsampled_labels(b, (40, 30), min_belief, matte))
+    assert labels[8:25, 12:31].any() and labels[27, 35] > 0
+    assert np.count_nonzero(labels[:8]) + np.count_nonzero(labels[25:]) == 1
+    empty = labels_from_beliefs(b, matte=np.zeros((30, 40)), size=(40, 30))
+    assert empty.shape == (30, 40) and empty.dtype == np.uint8 and not empty.any()
+    with pytest.raises(ShapeError):
+        labels_from_beliefs(b, matte=np.ones((30, 41)), size=(40, 30))
+
+
 def test_fused_labels_equal_argmax_of_the_maps():
     kp = skeleton()
     kp[:, 2] = np.random.default_rng(0).uniform(0.2, 1.0, N_JOINTS)
