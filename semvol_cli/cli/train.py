@@ -57,6 +57,9 @@ def train(
                                                                    "constant.")] = "cosine",
     shift: Annotated[int, typer.Option("--shift", help="Random translation of each sample by up to this many "
                                                        "voxels per axis (encoder and gan phases).")] = 3,
+    init_from: Annotated[Path | None, typer.Option(
+        "--init-from", help="Start from the weights of another run (its folder or model.pt): fine-tuning. "
+                            "Fresh optimisers; ignored with --resume.")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Train the dual-loss GAN on PVH pairs: encoder, then encoder-decoder + discriminator, then LSTM."""
@@ -83,7 +86,7 @@ def train(
     phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
     options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=_ints("--cams", cams), seed=seed,
                            device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule,
-                           shift_voxels=shift)
+                           shift_voxels=shift, init_from=init_from)
     semantic_opts = {"--semantic": semantic, "--semantic-combine": semantic_combine,
                      "--labels-detector": labels_detector}
     given = [flag for flag, v in semantic_opts.items() if v is not None]
