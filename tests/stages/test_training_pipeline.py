@@ -144,9 +144,14 @@ def test_infer_on_the_example_and_export(run_dir, tmp_path):
     assert (tmp_path / "meshes" / "export-mesh.json").is_file()
 
 
-def test_bad_inputs_exit_1_with_one_line(run_dir, pairs, tmp_path):
+def test_bad_inputs_exit_1_with_one_line(run_dir, pairs, tmp_path, monkeypatch):
+    import semvol_cli.stages.infer as infer_stage
+
+    # an install without the packaged model: no --model is refused, saying how to get one
+    monkeypatch.setattr(infer_stage, "DEFAULT_MODEL", tmp_path / "missing.pt")
     res = run("infer", EXAMPLE, "-o", tmp_path / "r.zarr")
     assert res.exit_code == 1 and "semvol train" in res.output and len(res.output.strip().splitlines()) == 1
+    monkeypatch.undo()
     res = run("infer", pairs[0], "-o", tmp_path / "r.zarr", "--model", run_dir)
     assert res.exit_code == 1 and "'pairs' store" in res.output
     res = run("infer", EXAMPLE, "-o", tmp_path / "r.zarr", "--model", tmp_path / "nothing")
