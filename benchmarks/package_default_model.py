@@ -1,8 +1,8 @@
 """Package a `semvol train` run as the default model shipped in semvol_cli/data/models/.
 
 Writes ``volumetric_default.pt`` (the run's ``model.pt`` with its floating-point weights stored as
-float16, which ``load_state_dict`` widens back to float32 on load: half the size, and the joints
-move by well under a millimetre — checked here on the run's validation pairs before writing) and
+float16, which ``load_state_dict`` widens back to float32 on load: half the size — unless that moves
+the joints by more than 1 mm on random volumes, checked here, in which case float32 is kept) and
 ``volumetric_default.json`` (provenance: the run's config, history and the command given).
 
 Run: ``python benchmarks/package_default_model.py RUN_DIR --command "semvol train ..."``
@@ -42,9 +42,11 @@ def main() -> None:
         diff = (full.generator.joints(x) - packed.generator.joints(x)).abs().max().item()
     unit_mm = data["grid"]["size_m"] / 2 * 1000
     print(f"float16 weights move the joints by at most {diff * unit_mm:.3f} mm on random volumes")
+    weights = half
     if diff * unit_mm > 1.0:
-        raise SystemExit("float16 packaging changes the joints by more than 1 mm; ship float32 instead")
-    out = dict(data) | {"model": half, "packaged_from": str(args.run)}
+        print("more than 1 mm: the weights are kept as float32")
+        weights = data["model"]
+    out = dict(data) | {"model": weights, "packaged_from": str(args.run)}
     args.out.mkdir(parents=True, exist_ok=True)
     dst = args.out / "volumetric_default.pt"
     tmp = dst.with_name(f".{dst.name}.partial")

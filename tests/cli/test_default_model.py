@@ -16,7 +16,7 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
-#: the shipped model measures 204 mm on the example (docs/results.md); an untrained one ~570 mm
+#: the shipped model measures 214 mm on the example (docs/results.md); an untrained one ~570 mm
 MPJPE_BOUND_MM = 300.0
 
 
