@@ -121,7 +121,7 @@ def test_bad_inputs(tmp_path, mocap):
     (tmp_path / "empty").mkdir()
     with pytest.raises(ConfigError, match="no .bvh files"):
         plan_dataset(tmp_path / "x", tmp_path / "empty")
-    assert set(PRESETS) == {"tiny", "small", "compact", "medium", "large"}
+    assert {"tiny", "small", "compact", "medium", "large"} <= set(PRESETS)  # scripts may register more
 
 
 def test_without_a_manifest_every_clip_is_one_group(tmp_path):
