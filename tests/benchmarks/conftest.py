@@ -14,12 +14,11 @@ from semvol_cli.testing import mocap_folder
 ROOT = Path(__file__).resolve().parents[2]
 
 
-@pytest.fixture(scope="session")
-def paper_tables() -> ModuleType:
-    """``benchmarks/paper_tables.py`` imported (the script is not part of the package)."""
-    name = "paper_tables_script"
+def import_script(filename: str) -> ModuleType:
+    """``benchmarks/<filename>`` imported as a module (the scripts are not part of the package)."""
+    name = f"{Path(filename).stem}_script"
     if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / "paper_tables.py")
+        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / filename)
         module = importlib.util.module_from_spec(spec)
         sys.modules[name] = module  # dataclasses look their module up while the class is made
         spec.loader.exec_module(module)
@@ -27,6 +26,18 @@ def paper_tables() -> ModuleType:
 
 
 @pytest.fixture(scope="session")
+def paper_tables() -> ModuleType:
+    """``benchmarks/paper_tables.py`` imported."""
+    return import_script("paper_tables.py")
+
+
+@pytest.fixture(scope="session")
 def mocap(tmp_path_factory) -> Path:
     """The shared mocap folder (with its MANIFEST) when present, else copies of the bundled walk."""
     return mocap_folder(tmp_path_factory.mktemp("mocap"))
+
+
+@pytest.fixture(scope="session")
+def pose2sim_script() -> ModuleType:
+    """``benchmarks/pose2sim_agreement.py`` imported."""
+    return import_script("pose2sim_agreement.py")

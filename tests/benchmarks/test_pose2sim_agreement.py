@@ -4,9 +4,7 @@ estimated clean plates)."""
 
 from __future__ import annotations
 
-import importlib.util
 import json
-import sys
 from pathlib import Path
 from types import ModuleType
 
@@ -34,15 +32,9 @@ def needs_demo(test):
 
 
 @pytest.fixture(scope="module")
-def script() -> ModuleType:
-    """The script imported as a module (it is not part of the package)."""
-    name = "pose2sim_agreement_script"
-    if name not in sys.modules:
-        spec = importlib.util.spec_from_file_location(name, ROOT / "benchmarks" / "pose2sim_agreement.py")
-        module = importlib.util.module_from_spec(spec)
-        sys.modules[name] = module  # dataclasses look their module up while the class is made
-        spec.loader.exec_module(module)
-    return sys.modules[name]
+def script(pose2sim_script) -> ModuleType:
+    """The script imported as a module (it is not part of the package; conftest.py)."""
+    return pose2sim_script
 
 
 def test_measured_joints_of_body25b(script):
