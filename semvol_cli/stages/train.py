@@ -583,16 +583,19 @@ def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial:
                              offsets=off_r.to(device))
         return {"loss": loss, "joints": loss}
     x, y, j = ds.batch(items)
+    if phase == "encoder":
+        y = None  # the encoder alone reads no target volume: neither rotate nor move it
     x, y, j = rotate_batch(angles, x, y, j)
     if shifts is not None:
-        x, y, j = shift_volume(x, shifts), shift_volume(y, shifts), shift_joints(j, shifts, x.shape[-1])
-    x, y, j = x.to(device), y.to(device), j.to(device)
+        x, j = shift_volume(x, shifts), shift_joints(j, shifts, x.shape[-1])
+        y = None if y is None else shift_volume(y, shifts)
+    x, j = x.to(device), j.to(device)
     if phase == "encoder":
         model.generator.train()
         loss = encoder_pretrain_step(nets, opts.generator, x, j)
         return {"loss": loss, "joints": loss}
     model.train()
-    return train_step(nets, opts, x, y, j, adversarial=adversarial)
+    return train_step(nets, opts, x, y.to(device), j, adversarial=adversarial)
 
 
 def _save(run_dir: Path, model, opts, *, phase: str, epoch: int, done: list[str], steps: int,
