@@ -11,7 +11,12 @@
   images/s by wall clock and by CPU time of this process (the rate on idle cores).  Wall-clock
   rates depend on what else runs on the machine: the load average is printed.
 
-Run: ``python benchmarks/bench_cpm.py DATASET [--model cpm.pt] [--frame-step 4] [--threads 1 2]``
+Every capture's cameras are scored together: with ``--sides auto`` (the default, as ``semvol
+label``) a detector that orders left and right by image position has them made consistent across
+the views and with the body first (:mod:`semvol_cli.geometry.sides`), what a labels store holds.
+The PCK ignoring left/right identity (a joint may match its mirror joint) is printed beside it.
+
+Run: ``python benchmarks/bench_cpm.py DATASET [--model cpm.pt] [--frame-step 4] [--threads 1 2] [--sides auto]``
 """
 
 from __future__ import annotations
@@ -35,6 +40,8 @@ def main(argv=None) -> int:
     ap.add_argument("--threads", type=int, nargs="+", default=[2, 1])
     ap.add_argument("--speed-images", type=int, default=60)
     ap.add_argument("--json", type=Path, default=None, help="also write the figures here")
+    ap.add_argument("--sides", default="auto", choices=["auto", "resolve", "keep"],
+                    help="left/right made consistent across each capture's cameras before scoring (as `semvol label`)")
     args = ap.parse_args(argv)
     sys.path.insert(0, str(ROOT))
     import torch
@@ -50,12 +57,13 @@ def main(argv=None) -> int:
     torch.set_num_threads(args.threads[0])
     for use_matte in (True, False):
         ev = evaluate_labeller(caps, CPMDetector(model=args.model), frame_step=args.frame_step,
-                               use_matte=use_matte)
+                               use_matte=use_matte, sides=args.sides)
         key = "with_matte" if use_matte else "no_matte"
         report[key] = ev.to_dict()
         la = "n/a" if ev.label_accuracy is None else f"{100 * ev.label_accuracy:.1f} %"
         print(f"{key:10s}: {ev.images} images, PCK@0.1 {100 * ev.pck:.1f} % of {ev.joints} visible joints, "
-              f"label accuracy inside the matte {la}")
+              f"label accuracy inside the matte {la}; sides resolved across views: {ev.sides_resolved}; "
+              f"PCK ignoring left/right identity {100 * ev.pck_any_side:.1f} %")
         worst = sorted(ev.pck_per_joint.items(), key=lambda kv: kv[1])[:5]
         print("            worst joints: " + ", ".join(f"{n} {100 * v:.0f} %" for n, v in worst))
     images = []

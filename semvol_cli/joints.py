@@ -5,7 +5,7 @@ A joint named after a bone is that bone's head; an ``...End`` joint is the tail 
 
 from __future__ import annotations
 
-__all__ = ["JOINTS26", "JOINT_GROUPS", "JOINT_NAMES", "N_JOINTS"]
+__all__ = ["JOINTS26", "JOINT_GROUPS", "JOINT_NAMES", "MIRROR", "N_JOINTS", "SIDE_CHAINS", "SIDE_PAIRS"]
 
 #: (joint, rig bone, "head" or "tail"), in CSV order
 JOINTS26: tuple[tuple[str, str, str], ...] = (
@@ -45,3 +45,28 @@ JOINT_GROUPS: tuple[tuple[str, tuple[str, ...]], ...] = (
     ("right_thigh", ("RightUpLeg", "RightLeg")),
     ("right_shin_foot", ("RightFoot", "RightToeBase", "RightToeEnd")),
 )
+
+
+def _mirror() -> tuple[int, ...]:
+    out = []
+    for name in JOINT_NAMES:
+        if name.startswith("Left"):
+            out.append(JOINT_NAMES.index("Right" + name[4:]))
+        elif name.startswith("Right"):
+            out.append(JOINT_NAMES.index("Left" + name[5:]))
+        else:
+            out.append(JOINT_NAMES.index(name))
+    return tuple(out)
+
+
+#: ``MIRROR[j]`` is joint ``j``'s mirror joint (Left <-> Right; itself on the midline)
+MIRROR: tuple[int, ...] = _mirror()
+#: (left, right) joint indices of every mirrored pair, in joint order of the left one
+SIDE_PAIRS: tuple[tuple[int, int], ...] = tuple(
+    (j, MIRROR[j]) for j, name in enumerate(JOINT_NAMES) if name.startswith("Left"))
+#: the limb chains that a detector may swap as a whole: name -> (left joints, right joints), root first
+SIDE_CHAINS: dict[str, tuple[tuple[int, ...], tuple[int, ...]]] = {
+    name: (tuple(JOINT_NAMES.index("Left" + p) for p in parts), tuple(JOINT_NAMES.index("Right" + p) for p in parts))
+    for name, parts in (("legs", ("UpLeg", "Leg", "Foot", "ToeBase", "ToeEnd")),
+                        ("arms", ("Shoulder", "Arm", "ForeArm", "Hand", "HandEnd")))
+}

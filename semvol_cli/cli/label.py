@@ -73,6 +73,11 @@ def label(
     preview: Annotated[
         Path | None, typer.Option("--preview", help="Write overlay PNGs here: <camera>/<frame>.png.")
     ] = None,
+    sides: Annotated[
+        str, typer.Option("--sides", help="Left/right limbs made consistent across cameras and with the body: "
+                          "auto (when the detector orders them by image position, as the built-in cpm), "
+                          "resolve (always) or keep.")
+    ] = "auto",
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
     calibration: CalibrationOpt = None,
@@ -108,5 +113,5 @@ def label(
             write_label_store(
                 cap, mattes, output, backend=backend, beliefs=beliefs, belief_scale=belief_scale,
                 sigma_rel=sigma, min_belief=min_belief, limbs=not no_limbs, cameras=parse_names(views),
-                overwrite=overwrite, advance=advance, preview_dir=preview,
+                overwrite=overwrite, advance=advance, preview_dir=preview, sides=sides,
             )

@@ -38,6 +38,10 @@ def train_labeller(
     sigma: Annotated[
         float | None, typer.Option("--sigma", help="Target Gaussian sigma in crop pixels (default input size / 25.6).")
     ] = None,
+    sides: Annotated[
+        str, typer.Option("--sides", help="Meaning of the Left/Right maps: image (per limb, by image x; the "
+                          "performer's sides come from several views) or body (the performer's own).")
+    ] = "image",
     init: Annotated[
         Path | None, typer.Option("--init", help="Start from these cpm weights (fine-tune) instead of random.")
     ] = None,
@@ -57,7 +61,7 @@ def train_labeller(
     check_output_path(output, overwrite=overwrite)
     cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
                               max_minutes=max_minutes)
-    model_cfg = CPMConfig(input_size=input_size, stages=stages,
+    model_cfg = CPMConfig(input_size=input_size, stages=stages, sides=sides,
                           sigma_px=sigma if sigma is not None else input_size / 25.6)
     if threads:
         import torch

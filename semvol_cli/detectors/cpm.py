@@ -9,7 +9,9 @@ Per image:
 2. **Crop**: a square centred on the box, of side ``(1 + 2 margin)`` times its longer side
    (``margin`` 0.15), resized to ``input_size`` (64 px by default) by one affine warp; outside
    the image it is padded with black.
-3. **Network** -> 26 joint maps on the ``input_size / 4`` grid.
+3. **Network** -> 26 joint maps on the ``input_size / 4`` grid; left and right maps that peak
+   at the same place are pulled apart
+   (:func:`~semvol_cli.imaging.side_peaks.separate_merged_sides`).
 4. **Keypoints**: each map's peak refined by a parabola per axis
    (:func:`~semvol_cli.detectors.cpm_model.decode_peaks`), mapped back to full-frame pixels;
    confidence = the peak value in [0, 1].  A peak that falls outside the frame is reported
@@ -49,6 +51,7 @@ import torch
 from semvol_cli.detectors import Detection
 from semvol_cli.detectors.cpm_model import CPM, STRIDE, CPMConfig, decode_peaks, normalise_images
 from semvol_cli.errors import ConfigError, SemvolError, check_shape
+from semvol_cli.imaging.side_peaks import separate_merged_sides
 from semvol_cli.joints import N_JOINTS
 
 __all__ = [
@@ -230,12 +233,16 @@ class CPMPredictor:
     threads : int, optional
         torch CPU threads of the network passes (scoped, see :func:`torch_threads`); None: torch's
         current setting.
+    separate_sides : bool
+        Pull apart left and right maps that peak at the same place
+        (:func:`~semvol_cli.imaging.side_peaks.separate_merged_sides`) before decoding.
     """
 
-    def __init__(self, model: CPM, *, threads: int | None = INFERENCE_THREADS) -> None:
+    def __init__(self, model: CPM, *, threads: int | None = INFERENCE_THREADS, separate_sides: bool = True) -> None:
         self.model = model.eval()
         self.config: CPMConfig = model.config
         self.threads = threads
+        self.separate_sides = bool(separate_sides)
 
     def crop(self, image: np.ndarray, transform: np.ndarray) -> np.ndarray:
         """The ``(S, S, 3) uint8`` crop of ``image`` under ``transform`` (black padding)."""
@@ -272,6 +279,8 @@ class CPMPredictor:
             cx, cy, side = square_box(box, margin=self.config.margin)
         a = crop_transform(cx, cy, side, self.config.input_size)
         maps = self.maps(self.crop(image, a)[None])[0]
+        if self.separate_sides:
+            maps = separate_merged_sides(maps).maps
         kp = decode_peaks(maps)
         inv = _invert(a)
         xy = kp[:, :2] @ inv[:, :2].T + inv[:, 2]
@@ -342,16 +351,19 @@ class CPMDetector:
     beliefs : bool
         Return the belief maps too (the label stage then takes the labels from them, the paper's
         Eq. 1); only the keypoints otherwise (the stage renders maps from them).
+    separate_sides : bool
+        See :class:`CPMPredictor`.
     """
 
     name = "cpm"
     needs_frames = True
 
     def __init__(self, *, model: Path | None = None, threads: int | None = INFERENCE_THREADS,
-                 beliefs: bool = True) -> None:
+                 beliefs: bool = True, separate_sides: bool = True) -> None:
         self.model_path = None if model is None else Path(model)
         self.threads = threads
         self.beliefs = bool(beliefs)
+        self.separate_sides = bool(separate_sides)
         self.predictor: CPMPredictor | None = None
         self.meta: dict[str, Any] = {}
 
@@ -360,7 +372,7 @@ class CPMDetector:
         """Load the weights (once)."""
         if self.predictor is None:
             model, self.meta = load_cpm(self.model_path)
-            self.predictor = CPMPredictor(model, threads=self.threads)
+            self.predictor = CPMPredictor(model, threads=self.threads, separate_sides=self.separate_sides)
             log.info("cpm: %s (input %d px, %d stages)", self.meta["path"], model.config.input_size,
                      model.config.stages)
 
@@ -380,9 +392,16 @@ class CPMDetector:
         found = bool(np.any(res.keypoints[:, 2] >= BOX_MIN_CONF))
         return Detection(keypoints=res.keypoints.astype(np.float32), beliefs=beliefs, people=int(found), dropped=0)
 
+    @property
+    def sides(self) -> str:
+        """What the Left/Right keypoints mean (:class:`~semvol_cli.detectors.cpm_model.CPMConfig`
+        ``sides``); ``"body"`` until the weights are loaded by :meth:`prepare`."""
+        return self.predictor.config.sides if self.predictor is not None else "body"
+
     def describe(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"name": self.name, "model": self.meta.get("path"), "sha256": self.meta.get("sha256"),
-                             "beliefs": self.beliefs}
+        d: dict[str, Any] = {"name": self.name, "sides": self.sides, "model": self.meta.get("path"),
+                             "sha256": self.meta.get("sha256"), "beliefs": self.beliefs,
+                             "separate_sides": self.separate_sides}
         if self.predictor is not None:
             d["config"] = self.predictor.config.to_dict()
         for k in ("trained", "val_pck"):

@@ -28,29 +28,21 @@ import torch
 from torch import nn
 
 from semvol_cli.errors import ConfigError, check_shape
-from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.joints import MIRROR, N_JOINTS, SIDE_CHAINS
 
-__all__ = ["CPM", "CPMConfig", "FLIP_PERMUTATION", "STRIDE", "cpm_loss", "decode_peaks", "normalise_images"]
+__all__ = [
+    "CPM", "CPMConfig", "FLIP_PERMUTATION", "SIDES", "STRIDE", "cpm_loss", "decode_peaks", "image_sides",
+    "normalise_images",
+]
 
 #: output stride of the network (crop pixels per map cell)
 STRIDE = 4
-
-
-def _flip_permutation() -> tuple[int, ...]:
-    """Index of each joint's mirror joint (Left <-> Right), for horizontal flips."""
-    out = []
-    for name in JOINT_NAMES:
-        if name.startswith("Left"):
-            out.append(JOINT_NAMES.index("Right" + name[4:]))
-        elif name.startswith("Right"):
-            out.append(JOINT_NAMES.index("Left" + name[5:]))
-        else:
-            out.append(JOINT_NAMES.index(name))
-    return tuple(out)
+#: meanings of the Left/Right channels (:class:`CPMConfig` ``sides``)
+SIDES = ("body", "image")
 
 
 #: ``FLIP_PERMUTATION[j]`` is the joint that ``j`` becomes in a horizontally mirrored image
-FLIP_PERMUTATION: tuple[int, ...] = _flip_permutation()
+FLIP_PERMUTATION: tuple[int, ...] = MIRROR
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -73,6 +65,13 @@ class CPMConfig:
         Targets include the half-bone ridges (docs/labels.md), so that argmax labels tile the limbs.
     margin : float
         The crop's square side is the person box's longer side times ``1 + 2 margin``.
+    sides : {"image", "body"}
+        What the network's Left and Right channels mean.  ``"body"``: the performer's left and
+        right (the classic targets; a network that cannot tell front from back then hedges and
+        puts both limbs in both maps).  ``"image"``: per limb chain, ``Left*`` is the chain lying
+        more to the image's right (its joints' mean x; where a performer facing the camera has
+        their left), ``Right*`` the other: the targets are then a function of the image, and the
+        performer's own left is recovered from several views (:mod:`semvol_cli.geometry.sides`).
     """
 
     input_size: int = 64
@@ -82,8 +81,11 @@ class CPMConfig:
     sigma_px: float = 2.5
     limbs: bool = True
     margin: float = 0.15
+    sides: str = "body"
 
     def __post_init__(self) -> None:
+        if self.sides not in SIDES:
+            raise ConfigError(f"cpm sides {self.sides!r} must be one of {', '.join(SIDES)}")
         if self.input_size < 16 or self.input_size % STRIDE:
             raise ConfigError(f"cpm input_size {self.input_size} must be a multiple of {STRIDE}, at least 16")
         if len(self.backbone) != 3 or min(self.backbone) < 1 or self.stage_channels < 1:
@@ -172,6 +174,33 @@ class CPM(nn.Module):
         for stage in self.refine:
             out.append(stage(torch.cat([feats, out[-1]], dim=1)))
         return out
+
+
+def image_sides(x: np.ndarray) -> np.ndarray:
+    """The permutation that turns performer's sides into the ``"image"`` convention (:class:`CPMConfig`).
+
+    Parameters
+    ----------
+    x : (26,) ndarray
+        The joints' image x (NaN where unknown), performer's left and right.
+
+    Returns
+    -------
+    (26,) int ndarray
+        ``perm`` such that ``keypoints[perm]`` holds, per limb chain
+        (:data:`~semvol_cli.joints.SIDE_CHAINS`), in its ``Left`` rows the chain whose joints'
+        mean x is the larger (the image's right); a chain with no joint known on both sides
+        keeps its order.
+    """
+    xs = np.asarray(x, dtype=np.float64)
+    check_shape("x", xs, (N_JOINTS,))
+    perm = np.arange(N_JOINTS)
+    for lefts, rights in SIDE_CHAINS.values():
+        lo, ro = list(lefts), list(rights)
+        both = np.isfinite(xs[lo]) & np.isfinite(xs[ro])
+        if both.any() and xs[lo][both].mean() < xs[ro][both].mean():
+            perm[lo], perm[ro] = ro, lo
+    return perm
 
 
 def normalise_images(crops: np.ndarray) -> torch.Tensor:

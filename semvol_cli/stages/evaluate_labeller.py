@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import check_shape
+from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.imaging.joint_maps import (
     DEFAULT_MIN_BELIEF,
     DEFAULT_SIGMA_REL,
@@ -110,6 +110,14 @@ class LabellerEvaluation:
     seconds : float
         Detection time (``detect`` calls only, no decoding).
     images_per_s : float
+    alpha : float
+    use_matte : bool
+    captures : list of str
+    pck_any_side : float
+        PCK where a joint also counts as correct at its mirror joint's truth (left/right
+        identity ignored): how well the detector localises, whatever the side.
+    sides_resolved : bool
+        The left/right limbs were made consistent across views before scoring.
     """
 
     images: int
@@ -123,6 +131,8 @@ class LabellerEvaluation:
     alpha: float = 0.1
     use_matte: bool = True
     captures: list[str] = field(default_factory=list)
+    pck_any_side: float = float("nan")
+    sides_resolved: bool = False
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -152,6 +162,7 @@ def evaluate_labeller(
     sigma_rel: float = DEFAULT_SIGMA_REL,
     min_belief: float = DEFAULT_MIN_BELIEF,
     max_images: int | None = None,
+    sides: str = "auto",
     advance: Callable[[int], None] | None = None,
 ) -> LabellerEvaluation:
     """Score a detector backend on captures with 2D ground truth (module docstring).
@@ -174,6 +185,10 @@ def evaluate_labeller(
         Label rendering of keypoint-only detections and of the ground truth.
     max_images : int, optional
         Stop after this many images (spread over the captures by ``frame_step``).
+    sides : {"auto", "resolve", "keep"}
+        As the label stage (:func:`~semvol_cli.stages.label.write_label_store`): make the left and
+        right limbs consistent across each capture's cameras before scoring (``"auto"``: when the
+        detector orders them by image position).  What a user's labels store holds.
     advance : callable, optional
         Called with 1 per image.
 
@@ -183,26 +198,37 @@ def evaluate_labeller(
     """
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.joints2d_csv import read_joints2d_csv
+    from semvol_cli.joints import MIRROR, SIDE_CHAINS
+    from semvol_cli.stages.label import SIDES_MODES, swap_permutation
 
+    if sides not in SIDES_MODES:
+        raise ConfigError(f"sides {sides!r}: choose one of {', '.join(SIDES_MODES)}")
     correct = np.zeros(N_JOINTS, dtype=np.int64)
     counted = np.zeros(N_JOINTS, dtype=np.int64)
+    any_side = np.zeros(N_JOINTS, dtype=np.int64)
     lab_ok = lab_n = 0
     have_masks = True
     n_img, seconds = 0, 0.0
     prepared = False
+    resolved_any = False
     for root in (Path(c) for c in captures):
+        if max_images is not None and n_img >= max_images:
+            break
         with load_capture(root) as cap:
             names = [n for n in cap.names if cameras is None or n in cameras]
             if not prepared:
                 detector.prepare(cameras=names, sizes={n: cap.source(n).size for n in names}, frames=list(cap.frames))
                 prepared = True
-            for name in names:
-                size = cap.source(name).size
-                fr, uv, vis = read_joints2d_csv(root / "ground_truth" / "joints2d" / f"{name}.csv")
-                for k in range(0, len(fr), frame_step):
-                    if max_images is not None and n_img >= max_images:
-                        break
-                    f = int(fr[k])
+            truth = {n: read_joints2d_csv(root / "ground_truth" / "joints2d" / f"{n}.csv") for n in names}
+            rows = list(range(0, len(truth[names[0]][0]), frame_step))
+            if max_images is not None:
+                rows = rows[:max(0, -(-(max_images - n_img) // len(names)))]
+            kps = np.full((len(rows), len(names), N_JOINTS, 3), np.nan)
+            labs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+            for i, k in enumerate(rows):
+                for c, name in enumerate(names):
+                    size = cap.source(name).size
+                    f = int(truth[name][0][k])
                     image = cap.read(name, f)
                     mask = _read_mask(root, name, f, size)
                     have_masks &= mask is not None
@@ -214,24 +240,46 @@ def evaluate_labeller(
                         from semvol_cli.imaging.joint_maps import belief_peaks
 
                         kp = belief_peaks(det.beliefs, size=size)
-                    ok, cnt, _ = pck(kp, uv[k], vis[k], alpha=alpha)
-                    correct += ok
-                    counted += cnt
+                    kps[i, c] = kp
                     if mask is not None:
-                        gt_lab = ground_truth_labels(uv[k], size, matte=mask, sigma_rel=sigma_rel,
-                                                     min_belief=min_belief)
                         if det.beliefs is not None:
                             lab = labels_from_beliefs(det.beliefs, min_belief=min_belief, matte=mask, size=size)
                         else:
                             k3 = np.asarray(kp, dtype=np.float64)
                             lab = labels_from_keypoints(k3, size, sigma_px=max(1.0, sigma_rel * person_scale_px(k3)),
                                                         min_belief=min_belief, matte=mask)
-                        inside = mask >= 0.5
-                        lab_ok += int((lab[inside] == gt_lab[inside]).sum())
-                        lab_n += int(inside.sum())
+                        labs[(i, c)] = (lab, mask)
                     n_img += 1
                     if advance:
                         advance(1)
+            swaps = np.zeros((len(rows), len(names), len(SIDE_CHAINS)), dtype=bool)
+            if len(names) >= 2 and (sides == "resolve" or (sides == "auto" and getattr(detector, "sides", "body")
+                                                          == "image")):
+                from semvol_cli.geometry.sides import resolve_sides
+
+                res = resolve_sides([cap.rig[n] for n in names], kps)
+                kps, swaps = res.keypoints, res.swaps
+                resolved_any = True
+            mirror = list(MIRROR)
+            for i, k in enumerate(rows):
+                for c, name in enumerate(names):
+                    uv, vis = truth[name][1][k], truth[name][2][k]
+                    ok, cnt, thr = pck(kps[i, c], uv, vis, alpha=alpha)
+                    correct += ok
+                    counted += cnt
+                    ok_m, _, _ = pck(kps[i, c][mirror], uv, vis, alpha=alpha)
+                    any_side += ok | ok_m
+                    if (i, c) in labs:
+                        lab, mask = labs[(i, c)]
+                        if swaps[i, c].any():
+                            lut = np.arange(256, dtype=np.uint8)
+                            lut[1:N_JOINTS + 1] = swap_permutation(swaps[i, c]) + 1
+                            lab = lut[lab]
+                        gt_lab = ground_truth_labels(uv, cap.source(name).size, matte=mask, sigma_rel=sigma_rel,
+                                                     min_belief=min_belief)
+                        inside = mask >= 0.5
+                        lab_ok += int((lab[inside] == gt_lab[inside]).sum())
+                        lab_n += int(inside.sum())
     with np.errstate(invalid="ignore", divide="ignore"):
         per = correct / counted
     return LabellerEvaluation(
@@ -240,4 +288,5 @@ def evaluate_labeller(
         label_accuracy=(lab_ok / lab_n) if (have_masks and lab_n) else None, label_pixels=lab_n,
         seconds=seconds, images_per_s=n_img / seconds if seconds > 0 else float("nan"), alpha=alpha,
         use_matte=use_matte, captures=[str(c) for c in captures],
+        pck_any_side=float(any_side.sum() / max(1, counted.sum())), sides_resolved=resolved_any,
     )

@@ -17,7 +17,7 @@ Store layout (format 1)::
                        label_encoding, detector {name, keypoint_format, mapping, sources, ...},
                        belief {sigma_rel, limbs, limb_falloff, min_belief, truncate_sigma},
                        belief_scale, people {camera: {several, dropped, no_subject}}, mattes,
-                       capture, calibration, fps
+                       capture, calibration, fps, sides {detector, resolved, ...}
 """
 
 from __future__ import annotations
@@ -31,7 +31,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.detectors import Detection, Detector, create_detector
-from semvol_cli.errors import FrameReadError, StoreError
+from semvol_cli.errors import ConfigError, FrameReadError, StoreError
 from semvol_cli.imaging.joint_maps import (
     DEFAULT_MIN_BELIEF,
     DEFAULT_SIGMA_REL,
@@ -46,9 +46,9 @@ from semvol_cli.imaging.joint_maps import (
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.stores import create_store, open_store, semvol_attrs
-from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
-__all__ = ["LabelsResult", "default_belief_scale", "write_label_store"]
+__all__ = ["LabelsResult", "SIDES_MODES", "default_belief_scale", "swap_permutation", "write_label_store"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +58,8 @@ BELIEF_MAX_SIDE = 256
 MIN_SIGMA_PX = 1.0
 #: frames of labels written to the store at once
 LABEL_BLOCK = 8
+#: the ``sides`` options of :func:`write_label_store`
+SIDES_MODES = ("auto", "resolve", "keep")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -167,6 +169,7 @@ def write_label_store(
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
     preview_dir: Path | None = None,
+    sides: str = "auto",
 ) -> LabelsResult:
     """Label every selected frame and camera and write a ``labels`` store.
 
@@ -205,6 +208,12 @@ def write_label_store(
         Called with 1 after each frame (progress).
     preview_dir : Path, optional
         Write ``<camera>/<frame>.png`` overlays (longer side at most 960 px).
+    sides : {"auto", "resolve", "keep"}
+        Make the left and right limbs consistent across the cameras and with the body
+        (:func:`~semvol_cli.geometry.sides.resolve_sides`; keypoints, labels and belief maps of the
+        swapped views are exchanged before the store is finished).  ``"auto"``: when the detector
+        reports image-ordered sides (the ``cpm`` weights trained with ``--sides image``) and at
+        least 2 cameras are labelled; ``"resolve"``: always (2+ cameras); ``"keep"``: never.
 
     Raises
     ------
@@ -213,6 +222,8 @@ def write_label_store(
     StoreError
         Mattes that do not cover the cameras and frames.
     """
+    if sides not in SIDES_MODES:
+        raise ConfigError(f"--sides {sides!r}: choose one of {', '.join(SIDES_MODES)}")
     names = list(capture.names if cameras is None else cameras)
     for n in names:
         capture.source(n)
@@ -300,6 +311,15 @@ def write_label_store(
                 advance(1)
         if t0 < t_count:  # the last, partial block (_frames_lockstep raises if frames are missing)
             lab_arr[t0:] = buf[:t_count - t0]
+        detector_sides = getattr(backend, "sides", "body")
+        side_info: dict[str, Any] = {"detector": detector_sides, "resolved": False}
+        if sides == "resolve" or (sides == "auto" and detector_sides == "image"):
+            if c_count >= 2:
+                side_info = _resolve_store_sides(capture, names, keypoints, lab_arr, bel_arr)
+                side_info["detector"] = detector_sides
+            else:
+                log.warning("labels: one camera only, the detector's left and right limbs are kept as they are "
+                            "(%s sides)", detector_sides)
         g.create_array("keypoints", data=keypoints, chunks=(min(max(t_count, 1), 1024), c_count,
                                                              N_JOINTS, 3),
                        dimension_names=("t", "camera", "joint", "value"))
@@ -309,11 +329,57 @@ def write_label_store(
         block = dict(g.attrs["semvol"])
         block["detector"] = backend.describe()
         block["people"] = stats
+        block["sides"] = side_info
         g.attrs["semvol"] = block
     _log_people(stats, t_count)
     return LabelsResult(path=Path(out), frames=t_count, cameras=tuple(names),
                         dropped={n: s["dropped"] for n, s in stats.items()},
                         no_subject={n: s["no_subject"] for n, s in stats.items()})
+
+
+def swap_permutation(bits: np.ndarray) -> np.ndarray:
+    """Joint permutation that exchanges the flagged chains of :data:`~semvol_cli.joints.SIDE_CHAINS`.
+
+    Parameters
+    ----------
+    bits : (K,) bool ndarray
+
+    Returns
+    -------
+    (26,) int ndarray
+    """
+    perm = np.arange(N_JOINTS)
+    for bit, (lefts, rights) in zip(np.asarray(bits, dtype=bool), SIDE_CHAINS.values(), strict=True):
+        if bit:
+            perm[list(lefts)], perm[list(rights)] = list(rights), list(lefts)
+    return perm
+
+
+def _resolve_store_sides(capture: Capture, names: Sequence[str], keypoints: np.ndarray, lab_arr: Any,
+                         bel_arr: Any) -> dict[str, Any]:
+    """Resolve the sides (:mod:`semvol_cli.geometry.sides`) and rewrite the swapped views in place."""
+    from semvol_cli.geometry.sides import resolve_sides
+
+    cams = [capture.rig[n] for n in names]
+    res = resolve_sides(cams, keypoints)
+    keypoints[:] = res.keypoints.astype(np.float32)
+    t_idx, c_idx = np.nonzero(res.swaps.any(axis=2))
+    for t, c in zip(t_idx.tolist(), c_idx.tolist(), strict=True):
+        perm = swap_permutation(res.swaps[t, c])
+        lut = np.arange(256, dtype=np.uint8)
+        lut[1:N_JOINTS + 1] = (perm + 1).astype(np.uint8)
+        lab_arr[t, c] = lut[np.asarray(lab_arr[t, c])]
+        if bel_arr is not None:
+            bel_arr[t, c] = np.asarray(bel_arr[t, c])[perm]
+    score = res.handedness
+    info = {"resolved": True, "chains": list(res.chains),
+            "swapped_view_frames": {k: round(float(res.swaps[..., i].mean()), 4) for i, k in enumerate(res.chains)},
+            "handedness_median_m": {k: (round(float(np.nanmedian(score[:, i])), 4)
+                                        if np.isfinite(score[:, i]).any() else None)
+                                    for i, k in enumerate(res.chains)}}
+    log.info("labels: sides resolved over %d cameras; swapped %s of the view-frames", len(names),
+             ", ".join(f"{k} {100 * v:.0f} %" for k, v in info["swapped_view_frames"].items()))
+    return info
 
 
 def _label_one(det: Detection, size: tuple[int, int], matte: np.ndarray | None, *,

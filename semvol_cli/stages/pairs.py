@@ -353,6 +353,16 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
         diff = ", ".join(f"{k} {stored.get(k, '-')} (asked: {wanted.get(k, '-')})"
                          for k in sorted(stored.keys() | wanted.keys()) if stored.get(k) != wanted.get(k))
         raise ConfigError(f"{path} holds pairs of other options: {diff}; use another --pairs folder or delete it")
+    made_with = ((block.get("pvh") or {}).get("labels") or {}).get("sha256")
+    if made_with and config.semantic != "none" and config.detector == "cpm":
+        import hashlib
+
+        from semvol_cli.detectors.cpm import DEFAULT_WEIGHTS
+
+        now = hashlib.sha256(DEFAULT_WEIGHTS.read_bytes()).hexdigest() if DEFAULT_WEIGHTS.is_file() else None
+        if now is not None and now != made_with:
+            raise ConfigError(f"{path} holds pairs labelled by other cpm weights (sha256 {made_with[:12]}, the "
+                              f"packaged ones are {now[:12]}); use another --pairs folder or delete it")
     return True
 
 

@@ -460,9 +460,11 @@ def capture_views(rig: Any, count: int) -> list[str]:
 def prepare_test_capture(job: TestCaptureJob) -> dict[str, Any]:
     """Mattes and labels of every camera, input and reference PVHs, triangulations (:class:`TestCaptureJob`).
 
-    Every output is skipped when it exists (stores are written atomically; a triangulation is
-    complete once its ``.json`` summary exists). Returns the paths made, keyed ``pvh_<C>``,
-    ``ref_<C>`` (the input itself for all cameras) and ``tri_<C>``, and ``views_<C>``.
+    The inputs and the triangulation of ``C`` cameras read labels made from those ``C`` views
+    only (``labels_c<C>.zarr``), as ``semvol infer --cams C`` makes them.  Every output is
+    skipped when it exists (stores are written atomically; a triangulation is complete once its
+    ``.json`` summary exists). Returns the paths made, keyed ``pvh_<C>``, ``ref_<C>`` (the input
+    itself for all cameras) and ``tri_<C>``, and ``views_<C>``.
     """
     from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
@@ -487,15 +489,27 @@ def prepare_test_capture(job: TestCaptureJob) -> dict[str, Any]:
             write_mattes_store(cap, mattes, config=MatteConfig())
         if job.labeller is not None and not labels.exists():
             write_label_store(cap, mattes, labels, backend=make_labeller(job.labeller, capture_root=cap.root))
+        n = len(rig)
+        # a subset's labels come from its own views only: the label stage makes left and right
+        # consistent across the views it is given, and C cameras must not borrow the others'
+        subset_labels: dict[int, Path] = {}
+        for c in sorted({min(int(c), n) for c in (*job.cams, *job.triangulate)}):
+            if job.labeller is None or c >= n:
+                subset_labels[c] = labels
+                continue
+            subset_labels[c] = out / f"labels_c{c}.zarr"
+            if not subset_labels[c].exists():
+                write_label_store(cap, mattes, subset_labels[c], cameras=capture_views(rig, c),
+                                  backend=make_labeller(job.labeller, capture_root=cap.root))
     semantic = pcfg.semantic_config() if job.labeller is not None else SemanticConfig()
     opts = {"grid_config": GridConfig(size_m=pcfg.size_m, resolution=pcfg.resolution),
             "pvh_config": PVHConfig(combine=pcfg.combine, outside=pcfg.outside), "capture_path": str(job.capture)}
-    n = len(rig)
     for c in sorted({min(int(c), n) for c in job.cams}):
         views = capture_views(rig, c)
         pvh = out / f"pvh_c{c}.zarr"
         if not pvh.exists():
-            sem = {"labels_path": labels, "semantic": semantic} if semantic.form is not SemanticForm.NONE else {}
+            sem = ({"labels_path": subset_labels[c], "semantic": semantic}
+                   if semantic.form is not SemanticForm.NONE else {})
             build_pvh_store(rig, mattes, pvh, views=views, **opts, **sem)
         ref = pvh if c >= n else out / f"ref_c{c}.zarr"
         if not ref.exists():
@@ -506,7 +520,7 @@ def prepare_test_capture(job: TestCaptureJob) -> dict[str, Any]:
             raise ValueError("triangulation needs a labeller")
         csv = out / f"tri_c{c}.csv"
         if not summary_path(csv).exists():
-            triangulate_label_store(rig, labels, csv, views=capture_views(rig, c), overwrite=True)
+            triangulate_label_store(rig, subset_labels[c], csv, views=capture_views(rig, c), overwrite=True)
         made[f"tri_{c}"] = csv
     return made
 

@@ -276,7 +276,7 @@ def make_example(image: np.ndarray, uv: np.ndarray, config: Any, *, rng: np.rand
         Full-frame -> crop pixels (as flipped, if it was).
     """
     from semvol_cli.detectors.cpm import crop_transform, square_box
-    from semvol_cli.detectors.cpm_model import FLIP_PERMUTATION, STRIDE
+    from semvol_cli.detectors.cpm_model import FLIP_PERMUTATION, STRIDE, image_sides
     from semvol_cli.imaging.joint_maps import belief_maps
 
     cx, cy, side = square_box(joint_box(uv), margin=config.margin)
@@ -304,6 +304,8 @@ def make_example(image: np.ndarray, uv: np.ndarray, config: Any, *, rng: np.rand
     xy = uv @ a[:, :2].T + a[:, 2]
     if flip:
         xy = xy[list(FLIP_PERMUTATION)]
+    if config.sides == "image":
+        xy = xy[image_sides(xy[:, 0])]
     kp = np.column_stack([xy, np.isfinite(xy).all(axis=1).astype(np.float64)])
     maps = belief_maps(kp, (s, s), sigma_px=config.sigma_px, limbs=config.limbs, scale=1.0 / STRIDE)
     target = np.concatenate([maps, 1.0 - maps.max(axis=0, keepdims=True)], axis=0)
@@ -330,7 +332,8 @@ def _evaluate(model: Any, captures: list[Any], val: list[Sample], config: Any, m
               ) -> dict[str, float]:
     import torch
 
-    from semvol_cli.detectors.cpm_model import cpm_loss, decode_peaks, normalise_images
+    from semvol_cli.detectors.cpm_model import cpm_loss, decode_peaks, image_sides, normalise_images
+    from semvol_cli.imaging.side_peaks import separate_merged_sides
     from semvol_cli.stages.evaluate_labeller import pck
 
     if not val:
@@ -349,10 +352,11 @@ def _evaluate(model: Any, captures: list[Any], val: list[Sample], config: Any, m
             losses.append(float(cpm_loss(out[-1:], y)) * len(batch))
             maps = out[-1][:, :N_JOINTS].clamp(0, 1).numpy()
             for s, (_, _, a), m in zip(batch, ex, maps, strict=True):
-                kp = decode_peaks(m)
+                kp = decode_peaks(separate_merged_sides(m).maps)
                 inv = np.linalg.inv(np.vstack([a, [0, 0, 1]]))[:2]
                 pred = np.column_stack([kp[:, :2] @ inv[:, :2].T + inv[:, 2], kp[:, 2]])
-                ok, cnt, _ = pck(pred, s.uv, s.visible)
+                perm = image_sides(s.uv[:, 0]) if config.sides == "image" else np.arange(N_JOINTS)
+                ok, cnt, _ = pck(pred, s.uv[perm], s.visible[perm])
                 hits += int(ok.sum())
                 counted += int(cnt.sum())
     model.train()

@@ -194,3 +194,15 @@ def test_a_pvh_store_of_other_semantic_or_hull_options_is_refused(run_dir, tmp_p
         with pytest.raises(StoreError, match="--semantic-combine mean") as err:
             _check_pvh_store(good | change, tmp_path / "p.zarr", loaded)
         assert said in str(err.value)
+
+
+def test_a_cached_store_labelled_by_other_cpm_weights_is_refused(dual, capture, tmp_path, monkeypatch):
+    import semvol_cli.detectors.cpm as cpm
+
+    other = tmp_path / "other_cpm.pt"
+    other.write_bytes(cpm.DEFAULT_WEIGHTS.read_bytes() + b"\0")  # any other bytes: another sha256
+    monkeypatch.setattr(cpm, "DEFAULT_WEIGHTS", other)
+    with pytest.raises(ConfigError, match="other cpm weights"):
+        build_pairs([capture], dual.parent, config=DUAL)
+    monkeypatch.undo()
+    assert build_pairs([capture], dual.parent, config=DUAL).reused == 1
