@@ -39,6 +39,10 @@ def triangulate(
     frames: Annotated[
         str | None, typer.Option("--frames", help="START:STOP[:STEP] of the labels store's frames.")
     ] = None,
+    resolve_sides: Annotated[
+        bool, typer.Option("--resolve-sides", help="First make left and right consistent across the views and "
+                           "with the body (for detections that swap them, e.g. OpenPose on back views).")
+    ] = False,
     calibration: CalibrationOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -55,4 +59,5 @@ def triangulate(
     chosen = choose_views(rig, cams, start_view, views)
     positions = parse_frames(frames, g["frame_index"].shape[0])
     triangulate_label_store(rig, labels, output, views=chosen, min_conf=min_conf,
-                            threshold_px=threshold_px, positions=positions, overwrite=overwrite)
+                            threshold_px=threshold_px, positions=positions, overwrite=overwrite,
+                            resolve_sides=resolve_sides)

@@ -137,7 +137,7 @@ def _summary(joints: np.ndarray, errors: np.ndarray, used: np.ndarray) -> dict[s
 def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequence[str] | None = None,
                             min_conf: float = 0.3, threshold_px: float = 15.0,
                             positions: Sequence[int] | None = None, overwrite: bool = False,
-                            ) -> TriangulationResult:
+                            resolve_sides: bool = False) -> TriangulationResult:
     """Triangulate a labels store's keypoints and write a joints CSV and its summary.
 
     Parameters
@@ -155,6 +155,10 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     positions : sequence of int, optional
         Entries ``t`` of the store to triangulate (all by default).
     overwrite : bool
+    resolve_sides : bool
+        First make the left and right limbs consistent across the chosen views and with the body
+        (:func:`~semvol_cli.geometry.sides.resolve_sides`), for detections that swap them in some
+        views (OpenPose on back views; a store labelled with ``--sides keep``).
 
     Raises
     ------
@@ -185,12 +189,22 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     pos = list(range(t_all)) if positions is None else list(positions)
     kp = np.asarray(g["keypoints"][:], dtype=np.float64)[pos][:, cols]
     frame_index = np.asarray(g["frame_index"][:])[pos]
+    swapped = None
+    if resolve_sides:
+        from semvol_cli.geometry.sides import resolve_sides as resolve
+
+        res = resolve(list(sub), kp, min_conf=min_conf, threshold_px=threshold_px)
+        kp = res.keypoints
+        swapped = {k: round(float(res.swaps[..., i].mean()), 4) for i, k in enumerate(res.chains)}
+        log.info("triangulate: sides resolved over %d views; swapped %s of the view-frames", len(chosen),
+                 ", ".join(f"{k} {100 * v:.0f} %" for k, v in swapped.items()))
     joints, errors, used = triangulate_keypoints(sub, kp, min_conf=min_conf,
                                                  threshold_px=threshold_px)
     summary = {
         "labels": str(labels), "views": chosen, "min_conf": min_conf,
         "threshold_px": threshold_px, "method": "ransac" if len(chosen) > 2 else "dlt",
         "frames": len(pos), "detector": block.get("detector", {}).get("name"),
+        "sides": {"store": block.get("sides"), "resolved_here": resolve_sides, "swapped_view_frames": swapped},
         **_summary(joints, errors, used),
     }
     write_joints_csv(out, frame_index, joints)

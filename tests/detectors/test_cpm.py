@@ -172,6 +172,31 @@ def test_evaluation_of_a_perfect_detector_is_perfect(tiny_capture):
     assert ev.pck == 1.0 and ev.label_accuracy == pytest.approx(1.0, abs=1e-3) and ev.label_pixels > 1000
 
 
+class _SwappingOracle(_Oracle):
+    """The ground truth with the legs swapped in every other camera, reporting image-ordered sides."""
+
+    sides = "image"
+
+    def detect(self, frame, *, camera, index, matte=None):
+        from semvol_cli.stages.label import swap_permutation
+
+        det = super().detect(frame, camera=camera, index=index, matte=matte)
+        if int(camera[-1]) % 2:
+            det.keypoints[:] = det.keypoints[swap_permutation(np.array([True, False]))]
+        return det
+
+
+def test_evaluation_resolves_the_sides_of_an_image_sided_detector(tiny_capture):
+    resolved = evaluate_labeller([tiny_capture], _SwappingOracle(tiny_capture), use_matte=True)
+    kept = evaluate_labeller([tiny_capture], _SwappingOracle(tiny_capture), use_matte=True, sides="keep")
+    assert resolved.sides_resolved and not kept.sides_resolved
+    assert resolved.pck == 1.0 and resolved.label_accuracy == pytest.approx(1.0, abs=1e-3)
+    # kept: the swapped legs miss where the two legs are apart, but every joint is at one of the sides
+    assert kept.pck < 0.97 and kept.pck_any_side == 1.0 and kept.label_accuracy < 0.99
+    with pytest.raises(ConfigError):
+        evaluate_labeller([tiny_capture], _Oracle(tiny_capture), sides="maybe")
+
+
 def test_backend_returns_keypoints_and_beliefs_inside_the_image(tiny_capture, tiny_models):
     from semvol_cli.io.capture import load_capture
 

@@ -165,3 +165,24 @@ def test_one_camera_warns_and_keeps_its_sides(captures, tmp_path, stores, caplog
     c = stores["keep"]["cameras"].index("cam_02")
     np.testing.assert_array_equal(got["keypoints"][:, 0], stores["keep"]["keypoints"][:, c])
     np.testing.assert_array_equal(got["labels"][:, 0], stores["keep"]["labels"][:, c])
+
+
+def test_triangulate_resolves_the_sides_of_a_kept_store(stores, captures, tmp_path):
+    """``semvol triangulate --resolve-sides`` on a store labelled with ``--sides keep``: the true 3D
+    joints, where the swapped views alone give wrong knees and hands."""
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.joints_csv import read_joints_csv
+    from semvol_cli.stages.triangulate import triangulate_label_store
+
+    cap = captures[0]
+    with load_capture(cap) as c:
+        write_label_store(c, None, tmp_path / "keep.zarr", backend=SwappingTruth(capture_root=cap), sides="keep")
+        rig = c.rig
+    _, truth = read_joints_csv(cap / "joints3d.csv")
+    errs = {}
+    for flag in (False, True):
+        out = tmp_path / f"tri_{flag}.csv"
+        triangulate_label_store(rig, tmp_path / "keep.zarr", out, resolve_sides=flag)
+        frames, joints = read_joints_csv(out)
+        errs[flag] = np.nanmax(np.linalg.norm(joints - truth[frames], axis=-1))
+    assert errs[True] < 1e-3 < 0.05 < errs[False]
