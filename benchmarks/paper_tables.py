@@ -179,6 +179,7 @@ SOURCES: dict[str, Source] = {
     "t1_tri_all": Source(kind="tri", data="main", cams=ALL),
     "t1_encoder": _pose("enc_lstm", 2, "joints_raw"),
     "t1_ours_2": _pose("gan", 2),
+    "t1_ours_all": _pose("gan", ALL),
     "t2_encoder": _pose("enc_lstm", 2, "joints_raw"),
     "t2_encoder_lstm": _pose("enc_lstm", 2),
     "t2_autoenc_lstm": _pose("autoenc", 2),

@@ -108,6 +108,8 @@ TABLES: tuple[TableSpec, ...] = (
                     paper=_p(42.0, 120.5, 59.8, 58.4, 162.1, 103.4, 85.4), paper_label="Encoder of Tab. 2 (8-cam PVH)"),
             RowSpec(key="t1_ours_2", label="Ours: dual-loss GAN + LSTM", cams="2",
                     paper=_p(9.2, 30.3, 15.2, 13.3, 41.7, 25.3, 21.4), paper_label="Proposed DualLoss GAN, 2 cams"),
+            RowSpec(key="t1_ours_all", label="Ours, the same model fed all cameras", cams="all",
+                    paper=_p(8.2, 30.5, 15.0, 10.2, 40.8, 24.7, 20.7), paper_label="GAN8cam of Tab. 2"),
         ),
         notes=("The paper's other rows (2D Matte-LSTM 121.1, 3D-PVH 70.0, AutoEnc 35.5, Fusion-RPSM 29 mm mean, all "
                "with 8 cameras) are methods we do not reimplement.",
@@ -333,6 +335,9 @@ CHECKS: tuple[Check, ...] = (
           factor=2.0, paper="the issue's target"),
     Check(name="2-camera model vs all-camera triangulation", better="t1_ours_2", worse="t1_tri_all",
           paper="21.4 vs 80.1 (Tri-CPM-LSTM, 8 cams)"),
+    Check(name="2-camera model within 15 % of the same model fed all cameras", better="t1_ours_2",
+          worse="t1_ours_all", factor=1 / 1.15,
+          paper="the issue's target; the paper: 2 cams 21.4 vs 8 cams 20.7 (Tab. 2)"),
     Check(name="temporal LSTM: EncoderLSTM < Encoder", better="t2_encoder_lstm", worse="t2_encoder",
           paper="58.4 < 85.4"),
     Check(name="decoder + dual loss: AutoEncLSTM < EncoderLSTM", better="t2_autoenc_lstm", worse="t2_encoder_lstm",

@@ -117,7 +117,7 @@ def test_the_published_numbers_are_those_of_the_papers_tables():
                     found = True
         assert found, f"{spec.key}: {vals} not in a line of the paper with {word!r}"
         checked += 1
-    assert checked == 18
+    assert checked == 19
 
 
 def test_every_row_has_a_source_and_every_source_a_row(paper_tables):
