@@ -13,6 +13,8 @@ For each preset it times, on CUDA when present and otherwise on the CPU with ``-
 The PVH store is the bundled synthetic example's (8 cameras, 320 x 180) for two neighbouring views,
 repeated to ``--frames`` frames. The weights are the packaged default model's when it exists and
 the preset is ``cpu`` (``--model`` for another), otherwise random: speed does not depend on them.
+A semantic model's PVH store holds its channels too (the example's views labelled by its labeller
+before the timing).
 
 Run: ``python benchmarks/bench_infer.py [--presets cpu,paper] [--frames 300] [--threads 2] [--capture]``
 """
@@ -29,25 +31,23 @@ import numpy as np
 import torch
 
 
-def _pvh_store(work: Path, frames: int) -> tuple[Path, Path]:
-    """A 2-view 32^3 PVH store of the example capture, tiled to ``frames`` frames."""
-    from semvol_cli.imaging.mattes import MatteConfig
+def _pvh_store(work: Path, frames: int, loaded) -> tuple[Path, Path]:
+    """A 2-view 32^3 PVH store of the example capture as ``loaded`` reads it (occupancy, and the
+    labels' semantic channels for a semantic model), tiled to ``frames`` frames."""
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import create_store, open_store, semvol_attrs
-    from semvol_cli.stages.mattes import write_mattes_store
-    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.stages.infer import build_capture_pvh
     from semvol_cli.synth.example import write_example_capture
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
 
-    cap_dir = write_example_capture(work / "capture", n_frames=30)
+    work.mkdir(parents=True, exist_ok=True)
+    cap_dir = work / "capture"
+    if not cap_dir.exists():
+        write_example_capture(cap_dir, n_frames=30)
     with load_capture(cap_dir) as cap:
         views = list(cap.rig.neighbours(2, cap.rig.names[0]).names)
-        write_mattes_store(cap, work / "mattes.zarr", config=MatteConfig(), cameras=views)
-        build_pvh_store(cap.rig, work / "mattes.zarr", work / "pvh30.zarr", views=views,
-                        grid_config=GridConfig(size_m=2.2, resolution=32), pvh_config=PVHConfig(),
-                        capture_path=str(cap_dir))
-    src = open_store(work / "pvh30.zarr", stage="pvh")
+        (work / "made").mkdir(exist_ok=True)
+        made = build_capture_pvh(cap, views, work / "made", loaded=loaded)
+    src = open_store(made, stage="pvh")
     block = semvol_attrs(src)
     reps = -(-frames // src["pvh"].shape[0])
     data = {k: np.concatenate([np.asarray(src[k][:])] * reps)[:frames] for k in ("pvh", "origin", "present")}
@@ -61,7 +61,7 @@ def _pvh_store(work: Path, frames: int) -> tuple[Path, Path]:
     return out, cap_dir
 
 
-def _loaded(preset: str, model: Path | None, device: torch.device, pvh_block: dict):
+def _loaded(preset: str, model: Path | None, device: torch.device):
     from semvol_cli.models import build_model
     from semvol_cli.stages.infer import DEFAULT_MODEL, LoadedModel, load_trained
 
@@ -70,8 +70,7 @@ def _loaded(preset: str, model: Path | None, device: torch.device, pvh_block: di
         return load_trained(path, device=device.type), f"weights {path.name}"
     net = build_model(preset, grid=32).to(device).eval()
     grid = {"size_m": 2.2, "resolution": 32, "voxel_size_m": 2.2 / 32, "channel_names": ["occupancy"]}
-    pvh = {k: pvh_block[k] for k in ("combine", "outside") if k in pvh_block}
-    return LoadedModel(model=net, path=Path(f"random-{preset}"), grid=grid, pvh=pvh, phases_done=(),
+    return LoadedModel(model=net, path=Path(f"random-{preset}"), grid=grid, pvh={}, phases_done=(),
                        device=device), "random weights"
 
 
@@ -97,12 +96,10 @@ def main() -> None:
           f"chunks of {CHUNK}")
     with tempfile.TemporaryDirectory() as tmp:
         work = Path(tmp)
-        pvh, cap_dir = _pvh_store(work, args.frames)
-        src = open_store(pvh, stage="pvh")
-        block = semvol_attrs(src)
-        vols = torch.from_numpy(np.asarray(src["pvh"][:], dtype=np.float32))
         for preset in args.presets.split(","):
-            loaded, what = _loaded(preset, args.model if preset == "cpu" else None, device, block)
+            loaded, what = _loaded(preset, args.model if preset == "cpu" else None, device)
+            pvh, cap_dir = _pvh_store(work / preset, args.frames, loaded)
+            vols = torch.from_numpy(np.asarray(open_store(pvh, stage="pvh")["pvh"][:], dtype=np.float32))
             net = loaded.model
             best = {"store": np.inf, "forward": np.inf, "capture": np.inf}
             for r in range(args.rounds):

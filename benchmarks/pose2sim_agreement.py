@@ -163,8 +163,9 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
         A store is rebuilt when it is missing, of other frames, or made from a rebuilt input.
     """
     from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.stages.infer import infer_store
+    from semvol_cli.stages.infer import infer_store, model_labeller, model_semantic
     from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import make_labeller
     from semvol_cli.stages.mattes import write_mattes_store
     from semvol_cli.stages.pvh import build_pvh_store
     from semvol_cli.stages.triangulate import summary_path, triangulate_label_store
@@ -195,18 +196,29 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
         cap, p, config=MatteConfig(), overwrite=True))
     step("triangulation", tri, None, ("labels",), lambda p: triangulate_label_store(
         cap.rig, labels, p, min_conf=min_conf, threshold_px=threshold_px, overwrite=True))
-    # the model's grid and PVH options, as build_capture_pvh takes them
+    # the model's grid, PVH options and semantic channels, as build_capture_pvh takes them: a
+    # semantic model's channels come from its own labeller on the view set's views (labelled and
+    # their sides resolved together, as `semvol infer --cams 2` does), not from the OpenPose import
     grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
     pvh_cfg = PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
+    semantic, labeller = model_semantic(loaded), model_labeller(loaded)
+    form = "" if labeller is None else f"{semantic.form.value}_{labeller}_"
     results_dir = work / model_tag(loaded.path)
     results_dir.mkdir(exist_ok=True)
     pvh, results = {}, {}
     for vs in sets:
-        pvh[vs.name] = work / f"pvh_{vs.tag}.zarr"
+        pvh[vs.name] = work / f"pvh_{form}{vs.tag}.zarr"
         results[vs.name] = results_dir / f"result_{vs.tag}.zarr"
-        step(f"pvh {vs.name}", pvh[vs.name], "pvh", ("mattes",), lambda p, vs=vs: build_pvh_store(
-            cap.rig, mattes, p, views=list(vs.views), grid_config=grid, pvh_config=pvh_cfg,
-            capture_path=str(cap.root), overwrite=True))
+        own = None
+        if labeller is not None:
+            own = work / f"labels_{labeller}_{vs.tag}.zarr"
+            step(f"labels {labeller} {vs.name}", own, "labels", ("mattes",), lambda p, vs=vs: write_label_store(
+                cap, mattes, p, backend=make_labeller(labeller, capture_root=cap.root), cameras=list(vs.views),
+                overwrite=True))
+        step(f"pvh {vs.name}", pvh[vs.name], "pvh", ("mattes", f"labels {labeller} {vs.name}"),
+             lambda p, vs=vs, own=own: build_pvh_store(
+                 cap.rig, mattes, p, views=list(vs.views), grid_config=grid, pvh_config=pvh_cfg,
+                 capture_path=str(cap.root), overwrite=True, labels_path=own, semantic=semantic))
         step(f"infer {vs.name}", results[vs.name], "result", (f"pvh {vs.name}",), lambda p, vs=vs: infer_store(
             pvh[vs.name], p, loaded=loaded, overwrite=True, fps=cap.fps))
     return Stores(labels=labels, mattes=mattes, triangulation=tri, view_sets=tuple(sets), pvh=pvh,

@@ -26,6 +26,34 @@ def _ints(flag: str, text: str) -> tuple[int, ...]:
     return out
 
 
+#: the semantic form of a new run's pairs: ``parts`` beat occupancy alone at equal training
+#: (docs/results.md, "Which semantic channels")
+DEFAULT_TRAIN_SEMANTIC = "parts"
+
+
+def _run_semantic(output: Path, resume: bool, combine: str | None,
+                  detector: str | None) -> tuple[str, str | None, str | None]:
+    """``(semantic, combine, detector)`` when ``--semantic`` is not given: the resumed run's own
+    (from its ``config.json``), else :data:`DEFAULT_TRAIN_SEMANTIC`."""
+    import json
+
+    from semvol_cli.errors import ConfigError
+
+    meta_path = output / "config.json"
+    if not (resume and meta_path.is_file()):
+        return DEFAULT_TRAIN_SEMANTIC, combine, detector
+    try:
+        pvh = json.loads(meta_path.read_text(encoding="utf-8")).get("pvh") or {}
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"{meta_path}: cannot read the run's config ({exc}); give --semantic") from None
+    sem = pvh.get("semantic") or {"form": "none"}
+    form = str(sem.get("form", "none"))
+    if form == "none":
+        return form, combine, detector
+    return (form, combine or sem.get("combine"),
+            detector or (pvh.get("labels") or {}).get("detector"))
+
+
 @handle_errors
 def train(
     data: Annotated[Path, typer.Argument(help="A `semvol synth dataset` folder, a capture folder, a folder of "
@@ -43,7 +71,7 @@ def train(
                                                                "complete stores are reused).")] = None,
     semantic: Annotated[str | None, typer.Option(
         "--semantic", help="Semantic channels of the pairs after occupancy: none, dual (one joint-label channel) "
-                           "or parts (one per body part). Default: none.")] = None,
+                           "or parts (one per body part). Default: parts (a resumed run: its own).")] = None,
     semantic_combine: Annotated[str | None, typer.Option(
         "--semantic-combine", help="How views combine the semantic channels: mean or product. Default: mean.")] = None,
     labels_detector: Annotated[str | None, typer.Option(
@@ -90,8 +118,11 @@ def train(
     semantic_opts = {"--semantic": semantic, "--semantic-combine": semantic_combine,
                      "--labels-detector": labels_detector}
     given = [flag for flag, v in semantic_opts.items() if v is not None]
+    if semantic is None:  # a resumed run keeps its own channels; a new one gets the default form
+        semantic, semantic_combine, labels_detector = _run_semantic(output, resume, semantic_combine,
+                                                                    labels_detector)
     extra = [f for f in given if f != "--semantic"]
-    if (semantic or "none") == "none" and extra:
+    if semantic == "none" and extra:
         raise ConfigError(f"{' and '.join(extra)} {'applies' if len(extra) == 1 else 'apply'} to the semantic "
                           "channels; add --semantic parts or --semantic dual")
     sem = {k: v for k, v in (("semantic", semantic), ("semantic_combine", semantic_combine),

@@ -148,7 +148,9 @@ def test_shared_mattes_give_the_pvh_that_infer_builds(demo_run):
     import zarr
 
     out, _, _, direct = demo_run
-    ours = zarr.open_group(str(out / "cache" / "frames_0-100-40" / "pvh_cam01-cam02.zarr"), mode="r")
+    made = sorted((out / "cache" / "frames_0-100-40").glob("pvh_*cam01-cam02.zarr"))
+    assert len(made) == 1, made  # named by the model's semantic form and labeller, if any
+    ours = zarr.open_group(str(made[0]), mode="r")
     theirs = zarr.open_group(str(direct), mode="r")
     np.testing.assert_array_equal(ours["frame_index"][:], theirs["frame_index"][:])
     np.testing.assert_allclose(ours["origin"][:], theirs["origin"][:], atol=1e-9)

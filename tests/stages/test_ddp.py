@@ -151,7 +151,7 @@ def test_torchrun_two_processes_match_one_process_of_the_global_batch(captures, 
     model_json.write_text(json.dumps(tiny_model_config.to_dict()))
     run = tmp_path / "run"
     common = ["-o", run, "--model-json", model_json, "--epochs", "1", "--batch", "2", "--steps-per-epoch", "2",
-              "--cams", "2", "--starts", "2", "--seed", "3", "--device", "cpu"]
+              "--cams", "2", "--starts", "2", "--seed", "3", "--device", "cpu", "--semantic", "none"]
     # encoder and GAN; rank 0 builds the pairs while rank 1 waits
     first = _launch(data, *common, "--phase", "encoder,gan", cwd=tmp_path)
     assert first.returncode == 0, first.stdout[-3000:] + first.stderr[-3000:]

@@ -143,7 +143,8 @@ def test_bad_pairs_options_are_refused(tmp_path):
     det = GroundTruthDetector(capture_root=tmp_path)
     with pytest.raises(CaptureError, match="ground_truth/joints2d"):
         det.prepare(cameras=["cam_01"], sizes={"cam_01": (160, 90)}, frames=[0])
-    msg = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", "--semantic-combine", "product"))
+    msg = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", "--semantic", "none",
+                                 "--semantic-combine", "product"))
     assert "--semantic parts" in msg
     msg = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", "--semantic", "all"))
     assert "none|dual|parts" in msg
