@@ -157,12 +157,7 @@ def test_demo_and_example_capture(tmp_path):
 
         frames, joints = read_joints_csv(tmp_path / "demo" / "joints.csv")
         assert joints.shape == (30, 26, 3) and np.isfinite(joints).all()
-        # a mesh for every frame whose refined occupancy reaches the 0.5 level; the others are listed
-        # (the shipped model's soft volume leaves 1 of the 30 frames below it, docs/results.md)
-        written = sorted((tmp_path / "demo" / "meshes_refined").glob("*.obj"))
-        meta = json.loads((tmp_path / "demo" / "meshes_refined" / "export-mesh.json").read_text())
-        assert len(meta["written"]) == len(written) >= 27
-        assert len(written) + len(meta["skipped_frames"]) == 30
+        assert len(list((tmp_path / "demo" / "meshes_refined").glob("*.obj"))) == 30
     r = run("example-capture", tmp_path / "ex")
     assert r.exit_code == 0 and (tmp_path / "ex" / "calibration.toml").exists()
 
