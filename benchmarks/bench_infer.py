@@ -88,7 +88,7 @@ def main() -> None:
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.stores import open_store, semvol_attrs
+    from semvol_cli.io.stores import open_store
     from semvol_cli.stages.infer import CHUNK, build_capture_pvh, infer_store
 
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"{args.threads} threads"
