@@ -3,9 +3,9 @@
 Builds (or reuses) the pair stores of a ``semvol synth dataset`` with the ``--semantic`` form, then
 trains the encoder phase twice from the same seed, on the same samples, rotations and schedule:
 once on every channel of the pairs (occupancy + semantic), once on the occupancy channel alone
-(``TrainOptions.channels``). Prints the validation MPJPE (mm) after every epoch of both, the
-measurement behind ``semvol train``'s default ``--semantic parts`` (docs/results.md, "Which
-semantic channels").
+(``TrainOptions.channels``). Prints the validation MPJPE (mm) after every epoch of both: the
+joint half of the measurement behind ``semvol train``'s default (docs/results.md, "Which
+semantic channels"; the volume half is Table 3 of ``paper_tables.py``).
 
 Run: ``python benchmarks/semantic_ablation.py DATASET OUT [--pairs DIR] [--semantic parts]
 [--epochs 8] [--steps 500] [--cams 2] [--starts 4] [--seed 0] [--threads 1]``

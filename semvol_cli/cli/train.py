@@ -39,19 +39,19 @@ def _run_semantic(output: Path, resume: bool, combine: str | None,
     import json
 
     from semvol_cli.errors import ConfigError
+    from semvol_cli.volume.semantic import SemanticConfig, SemanticForm
 
     meta_path = output / "config.json"
     if not (resume and meta_path.is_file()):
         return DEFAULT_TRAIN_SEMANTIC, combine, detector
     try:
         pvh = json.loads(meta_path.read_text(encoding="utf-8")).get("pvh") or {}
-    except (OSError, ValueError) as exc:
+        sem = SemanticConfig.from_dict(pvh.get("semantic") or {"form": "none"})  # as infer reads a model's
+    except (OSError, ValueError, TypeError, AttributeError) as exc:
         raise ConfigError(f"{meta_path}: cannot read the run's config ({exc}); give --semantic") from None
-    sem = pvh.get("semantic") or {"form": "none"}
-    form = str(sem.get("form", "none"))
-    if form == "none":
-        return form, combine, detector
-    return (form, combine or sem.get("combine"),
+    if sem.form is SemanticForm.NONE:
+        return sem.form.value, combine, detector
+    return (sem.form.value, combine or sem.combine.value,
             detector or (pvh.get("labels") or {}).get("detector"))
 
 

@@ -42,3 +42,8 @@ def test_an_unreadable_run_config_is_one_clear_error(tmp_path):
     (run / "config.json").write_text("{not json")
     with pytest.raises(ConfigError, match="config.json.*--semantic"):
         _run_semantic(run, True, None, None)
+
+
+def test_a_recorded_unknown_form_is_one_clear_error(tmp_path):
+    with pytest.raises(ConfigError, match="config.json.*--semantic"):
+        _run_semantic(_run(tmp_path, {"semantic": {"form": "both"}}), True, None, None)
