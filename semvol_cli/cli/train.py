@@ -89,6 +89,9 @@ def train(
     init_from: Annotated[Path | None, typer.Option(
         "--init-from", help="Start from the weights of another run (its folder or model.pt): fine-tuning. "
                             "Fresh optimisers; ignored with --resume.")] = None,
+    pairs_memory: Annotated[float, typer.Option(
+        "--pairs-memory", help="GiB of pair volumes read into memory; larger sets are read from the stores per "
+                               "batch (slower).")] = 4.0,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Train the dual-loss GAN on PVH pairs: encoder, then encoder-decoder + discriminator, then LSTM."""
@@ -115,7 +118,8 @@ def train(
     phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
     options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=_ints("--cams", cams), seed=seed,
                            device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule,
-                           shift_voxels=shift, init_from=init_from)
+                           shift_voxels=shift, init_from=init_from,
+                           pairs_memory_gib=pairs_memory)
     semantic_opts = {"--semantic": semantic, "--semantic-combine": semantic_combine,
                      "--labels-detector": labels_detector}
     given = [flag for flag, v in semantic_opts.items() if v is not None]

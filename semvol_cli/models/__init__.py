@@ -18,7 +18,7 @@ from semvol_cli.models.augment import (
     rotate_joints,
     rotate_volume,
 )
-from semvol_cli.models.config import LAMBDA_ON, PRESETS, ModelConfig, get_preset
+from semvol_cli.models.config import LAMBDA_ON, PRESETS, TRAINING_FIELDS, VOLUME_LOSSES, ModelConfig, get_preset
 from semvol_cli.models.discriminator import Discriminator
 from semvol_cli.models.generator import Decoder, Encoder, EncoderOutput, Generator, GeneratorOutput
 from semvol_cli.models.losses import (
@@ -29,6 +29,7 @@ from semvol_cli.models.losses import (
     generator_adversarial_loss,
     joint_mse,
     mpjpe_mm,
+    volume_bce,
     volume_mse,
 )
 from semvol_cli.models.summary import LayerRow, layer_table
@@ -44,10 +45,11 @@ from semvol_cli.models.training import (
 )
 
 __all__ = [
-    "LAMBDA_ON", "PRESETS", "Decoder", "Discriminator", "DualLoss", "Encoder", "EncoderOutput", "Generator",
-    "GeneratorOutput", "JointLSTM", "LayerRow", "ModelConfig", "Optimizers", "VolumetricModel", "build_model",
+    "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "Decoder", "Discriminator", "DualLoss", "Encoder",
+    "EncoderOutput", "Generator", "GeneratorOutput", "JointLSTM", "LayerRow", "ModelConfig", "Optimizers",
+    "VolumetricModel", "build_model",
     "denormalize_joints", "discriminator_loss", "dual_loss", "dual_loss_for", "encoder_pretrain_step",
     "generator_adversarial_loss", "get_preset", "joint_mse", "layer_table", "make_optimizers", "mpjpe_mm",
     "normalize_joints", "random_vertical_rotation", "rotate_joints", "rotate_volume", "shift_to_reference",
-    "smooth_sequence", "temporal_step", "train_step", "volume_mse",
+    "smooth_sequence", "temporal_step", "train_step", "volume_bce", "volume_mse",
 ]

@@ -24,10 +24,15 @@ from typing import Any
 
 from semvol_cli.errors import ConfigError
 
-__all__ = ["LAMBDA_ON", "PRESETS", "ModelConfig", "get_preset"]
+__all__ = ["LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "ModelConfig", "get_preset"]
 
 #: which term of the dual loss (Eq. 5) ``lambda_`` multiplies
 LAMBDA_ON = ("joints", "volume")
+#: the volume term ``L_PVH`` of the dual loss: the paper's squared error, or binary cross-entropy
+VOLUME_LOSSES = ("mse", "bce")
+#: fields of :class:`ModelConfig` that shape the training (losses, optimiser), not the network
+TRAINING_FIELDS = ("lambda_", "lambda_on", "joint_loss_scale", "volume_loss", "occupancy_weight", "adv_weight",
+                   "learning_rate", "batch_size")
 
 
 def _ints(name: str, value: Any) -> tuple[int, ...]:
@@ -89,6 +94,17 @@ class ModelConfig:
         normalised grid units (one unit is half the cube edge); the default 1100 turns them into
         millimetres for the default 2.2 m cube, the unit in which the paper's λ = 1e-3 balances
         the two terms. 1.0 keeps normalised units; 1.1 gives metres.
+    volume_loss : {"mse", "bce"}
+        ``L_PVH``: ``"mse"`` (default, the paper's Eq. 5) is the squared error of the occupancy
+        probabilities; ``"bce"`` the binary cross-entropy of the generator's logits against the
+        target probabilities, whose gradient does not vanish where the sigmoid saturates (a voxel
+        predicted empty that the target fills), so sparse volumes are not under-predicted.
+    occupancy_weight : float
+        Weight of channel 0 (occupancy) in ``L_PVH`` next to 1 for each semantic channel:
+        ``L_PVH = (1/C) (w MSE_0 + sum_{c>0} MSE_c)``. 1 (default) is the plain mean over the
+        channels; ``C`` (11 for ``parts``) makes the occupancy term count as much as in an
+        occupancy-only model, the semantic channels coming on top at ``1/C`` each. No effect with
+        one channel.
     adv_weight : float
         Weight of the generator's adversarial term added to the dual loss (not given in the
         paper; 1e-3 puts it about a tenth of a converged volume MSE).
@@ -118,6 +134,8 @@ class ModelConfig:
     lambda_: float = 1e-3
     lambda_on: str = "joints"
     joint_loss_scale: float = 1100.0
+    volume_loss: str = "mse"
+    occupancy_weight: float = 1.0
     adv_weight: float = 1e-3
     learning_rate: float = 2e-4
     batch_size: int = 32
@@ -164,7 +182,10 @@ class ModelConfig:
         if self.lambda_on not in LAMBDA_ON:
             raise ConfigError(f"model config: lambda_on must be one of {', '.join(LAMBDA_ON)}, "
                               f"got {self.lambda_on!r}")
-        for name in ("lambda_", "adv_weight", "leaky_slope"):
+        if self.volume_loss not in VOLUME_LOSSES:
+            raise ConfigError(f"model config: volume_loss must be one of {', '.join(VOLUME_LOSSES)}, "
+                              f"got {self.volume_loss!r}")
+        for name in ("lambda_", "adv_weight", "leaky_slope", "occupancy_weight"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"model config: {name} must be finite and >= 0, got {v}")
@@ -233,6 +254,11 @@ class ModelConfig:
                 except (TypeError, ValueError) as exc:
                     raise ConfigError(f"model config: {k} must be a number, got {v!r}") from exc
         return cls(**kw)
+
+    def with_training_fields_of(self, other: ModelConfig) -> ModelConfig:
+        """This network's sizes with ``other``'s loss weights and optimiser settings
+        (:data:`TRAINING_FIELDS`): what fine-tuning from a trained model uses."""
+        return self.replace(**{k: getattr(other, k) for k in TRAINING_FIELDS})
 
     def replace(self, **changes: Any) -> ModelConfig:
         """A copy with ``changes`` applied (and validated)."""

@@ -33,10 +33,10 @@ import torch
 import torch.nn.functional as F
 
 from semvol_cli.errors import ConfigError, ShapeError
-from semvol_cli.models.config import LAMBDA_ON, ModelConfig
+from semvol_cli.models.config import LAMBDA_ON, VOLUME_LOSSES, ModelConfig
 
 __all__ = ["DualLoss", "discriminator_loss", "dual_loss", "dual_loss_for", "generator_adversarial_loss", "joint_mse",
-           "mpjpe_mm", "volume_mse"]
+           "mpjpe_mm", "volume_bce", "volume_mse"]
 
 
 class DualLoss(NamedTuple):
@@ -47,7 +47,8 @@ class DualLoss(NamedTuple):
     total : tensor
         What is minimised: ``volume + λ joints`` or ``joints + λ volume``.
     volume : tensor
-        ``L_PVH``: mean squared error of occupancy probabilities over all voxels and channels.
+        ``L_PVH``: mean squared error of occupancy probabilities over all voxels and channels
+        (occupancy weighted by ``occupancy_weight``, :func:`volume_mse`).
     joints : tensor
         ``L_joint``: mean squared error of the joint coordinates times ``joint_scale²``.
     """
@@ -57,8 +58,8 @@ class DualLoss(NamedTuple):
     joints: torch.Tensor
 
 
-def volume_mse(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
-    """``L_PVH``: mean over all ``B x C x D x H x W`` of ``(pred - target)²``.
+def volume_mse(pred: torch.Tensor, target: torch.Tensor, *, occupancy_weight: float = 1.0) -> torch.Tensor:
+    """``L_PVH``: mean over all ``B x C x D x H x W`` of ``(pred - target)²``, channel 0 weighted.
 
     Parameters
     ----------
@@ -66,10 +67,45 @@ def volume_mse(pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
         Occupancy probabilities (``sigmoid`` of the generator's logits).
     target : (B, C, D, H, W) tensor
         High camera count PVH.
+    occupancy_weight : float
+        ``w``: the squared errors of channel 0 (occupancy) count ``w`` times, those of the other
+        channels once, and the sum is divided by the voxel count of all ``C`` channels:
+        ``(1/C) (w MSE_0 + sum_{c>0} MSE_c)``. 1 gives the plain mean; with ``C = 1`` it is
+        ignored (the plain mean).
     """
     if pred.shape != target.shape:
         raise ShapeError(f"volume_mse: prediction {tuple(pred.shape)} and target {tuple(target.shape)} differ")
-    return F.mse_loss(pred, target)
+    if pred.ndim != 5:
+        raise ShapeError(f"volume_mse: expected (B, C, D, H, W) volumes, got {tuple(pred.shape)}")
+    if occupancy_weight == 1.0 or pred.shape[1] == 1:
+        return F.mse_loss(pred, target)
+    return _weighted((pred - target).pow(2).mean(dim=(0, 2, 3, 4)), occupancy_weight)
+
+
+def _weighted(per_channel: torch.Tensor, occupancy_weight: float) -> torch.Tensor:
+    weights = torch.ones_like(per_channel)
+    weights[0] = float(occupancy_weight)
+    return (per_channel * weights).sum() / per_channel.numel()
+
+
+def volume_bce(logits: torch.Tensor, target: torch.Tensor, *, occupancy_weight: float = 1.0) -> torch.Tensor:
+    """``L_PVH`` as binary cross-entropy of logits against target probabilities, channel 0 weighted.
+
+    Parameters
+    ----------
+    logits : (B, C, D, H, W) tensor
+        The generator's volume logits (before the sigmoid).
+    target : (B, C, D, H, W) tensor
+        High camera count PVH, probabilities in [0, 1].
+    occupancy_weight : float
+        As :func:`volume_mse`.
+    """
+    if logits.shape != target.shape:
+        raise ShapeError(f"volume_bce: logits {tuple(logits.shape)} and target {tuple(target.shape)} differ")
+    if logits.ndim != 5:
+        raise ShapeError(f"volume_bce: expected (B, C, D, H, W) volumes, got {tuple(logits.shape)}")
+    per = F.binary_cross_entropy_with_logits(logits, target, reduction="none").mean(dim=(0, 2, 3, 4))
+    return _weighted(per, 1.0 if logits.shape[1] == 1 else occupancy_weight)
 
 
 def joint_mse(pred: torch.Tensor, target: torch.Tensor, *, scale: float = 1.0) -> torch.Tensor:
@@ -96,7 +132,8 @@ def joint_mse(pred: torch.Tensor, target: torch.Tensor, *, scale: float = 1.0) -
 
 def dual_loss(pred_volume: torch.Tensor, target_volume: torch.Tensor, pred_joints: torch.Tensor,
               target_joints: torch.Tensor, *, lambda_: float = 1e-3, lambda_on: str = "joints",
-              joint_scale: float = 1100.0) -> DualLoss:
+              joint_scale: float = 1100.0, occupancy_weight: float = 1.0, volume_loss: str = "mse",
+              pred_logits: torch.Tensor | None = None) -> DualLoss:
     """Eq. 5: volume MSE against the high camera count PVH plus joint MSE, one of them scaled by λ.
 
     Parameters
@@ -111,20 +148,37 @@ def dual_loss(pred_volume: torch.Tensor, target_volume: torch.Tensor, pred_joint
         The term λ multiplies (module docstring).
     joint_scale : float
         See :func:`joint_mse`.
+    occupancy_weight : float
+        See :func:`volume_mse`.
+    volume_loss : {"mse", "bce"}
+        ``L_PVH`` as :func:`volume_mse` of ``pred_volume``, or :func:`volume_bce` of ``pred_logits``.
+    pred_logits : (B, C, D, H, W) tensor, optional
+        The logits whose sigmoid is ``pred_volume``; needed for ``"bce"``.
     """
     if lambda_on not in LAMBDA_ON:
         raise ConfigError(f"dual_loss: lambda_on must be one of {', '.join(LAMBDA_ON)}, got {lambda_on!r}")
-    v = volume_mse(pred_volume, target_volume)
+    if volume_loss not in VOLUME_LOSSES:
+        raise ConfigError(f"dual_loss: volume_loss must be one of {', '.join(VOLUME_LOSSES)}, got {volume_loss!r}")
+    if volume_loss == "bce":
+        if pred_logits is None:
+            raise ConfigError("dual_loss: volume_loss 'bce' needs pred_logits")
+        v = volume_bce(pred_logits, target_volume, occupancy_weight=occupancy_weight)
+    else:
+        v = volume_mse(pred_volume, target_volume, occupancy_weight=occupancy_weight)
     j = joint_mse(pred_joints, target_joints, scale=joint_scale)
     total = v + lambda_ * j if lambda_on == "joints" else j + lambda_ * v
     return DualLoss(total=total, volume=v, joints=j)
 
 
 def dual_loss_for(config: ModelConfig, pred_volume: torch.Tensor, target_volume: torch.Tensor,
-                  pred_joints: torch.Tensor, target_joints: torch.Tensor) -> DualLoss:
-    """:func:`dual_loss` with λ, its term and the joint scale taken from ``config``."""
+                  pred_joints: torch.Tensor, target_joints: torch.Tensor, *,
+                  pred_logits: torch.Tensor | None = None) -> DualLoss:
+    """:func:`dual_loss` with λ, its term, the joint scale, the volume loss and the occupancy weight
+    taken from ``config``."""
     return dual_loss(pred_volume, target_volume, pred_joints, target_joints, lambda_=config.lambda_,
-                     lambda_on=config.lambda_on, joint_scale=config.joint_loss_scale)
+                     lambda_on=config.lambda_on, joint_scale=config.joint_loss_scale,
+                     occupancy_weight=config.occupancy_weight, volume_loss=config.volume_loss,
+                     pred_logits=pred_logits)
 
 
 def discriminator_loss(real_logits: torch.Tensor, fake_logits: torch.Tensor) -> torch.Tensor:

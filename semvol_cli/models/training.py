@@ -155,7 +155,7 @@ def train_step(model: VolumetricModel, opts: Optimizers, inputs: torch.Tensor, t
         finally:
             d.requires_grad_(True)
         adv_value = float(adv.detach())
-    dual = dual_loss_for(cfg, fake, target, out.joints, joints)
+    dual = dual_loss_for(cfg, fake, target, out.joints, joints, pred_logits=out.logits)
     loss_g = dual.total if adv is None else dual.total + cfg.adv_weight * adv
     opts.generator.zero_grad(set_to_none=True)
     loss_g.backward()

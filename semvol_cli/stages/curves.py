@@ -14,7 +14,7 @@ import numpy as np
 __all__ = ["write_curves_png", "write_history_csv"]
 
 _BASE = ["phase", "epoch", "steps", "train_loss", "train_volume", "train_joints", "train_adv", "train_disc",
-         "val_mpjpe_mm", "val_raw_mpjpe_mm", "val_volume_mse", "seconds"]
+         "val_mpjpe_mm", "val_raw_mpjpe_mm", "val_volume_mse", "val_volume_iou", "seconds"]
 _COLOURS = {"encoder": (200, 120, 0), "gan": (0, 140, 0), "lstm": (0, 0, 200)}
 
 

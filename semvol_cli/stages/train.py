@@ -72,6 +72,7 @@ from semvol_cli.stages.distributed import (
     wrap_for_phase,
 )
 from semvol_cli.stages.pair_dataset import (
+    MEMORY_BUDGET,
     PairDataset,
     SequenceDataset,
     StoreData,
@@ -137,9 +138,14 @@ class TrainOptions:
         alike), e.g. the semantic channels alone; all of them by default. The run records them
         as ``grid.channel_names``, and ``infer`` feeds the same channels of a PVH store.
     init_from : str, optional
-        A run folder or ``model.pt`` whose weights and model config start this run (fine-tuning
-        on other pairs); the phases run from there with fresh optimisers. Not used when resuming
-        from a checkpoint.
+        A run folder or ``model.pt`` whose weights and network sizes start this run (fine-tuning
+        on other pairs, or with other loss weights); the phases run from there with fresh
+        optimisers, and the losses and optimiser settings (:data:`~semvol_cli.models.TRAINING_FIELDS`)
+        are this run's ``config``'s. Not used when resuming from a checkpoint.
+    pairs_memory_gib : float
+        Pair volumes up to this many GiB (uint8, all stores together) are read into memory, larger
+        sets from the stores per batch (:func:`~semvol_cli.stages.pair_dataset.load_pairs`), which
+        is slower (about 3x per step on CPU).
     """
 
     phases: tuple[str, ...] = PHASES
@@ -158,6 +164,7 @@ class TrainOptions:
     shift_voxels: int = 3
     channels: tuple[str, ...] | None = None
     init_from: str | None = None
+    pairs_memory_gib: float = MEMORY_BUDGET / 2**30
 
     def __post_init__(self) -> None:
         object.__setattr__(self, "phases", tuple(self.phases))
@@ -186,6 +193,8 @@ class TrainOptions:
             raise ConfigError(f"--lr-schedule {self.lr_schedule!r}: choose {' or '.join(LR_SCHEDULES)}")
         if self.shift_voxels < 0:
             raise ConfigError(f"--shift must be >= 0 voxels, got {self.shift_voxels}")
+        if not (math.isfinite(self.pairs_memory_gib) and self.pairs_memory_gib >= 0):
+            raise ConfigError(f"--pairs-memory must be >= 0 GiB, got {self.pairs_memory_gib}")
         if not 0.0 <= self.lr_floor <= 1.0:
             raise ConfigError(f"lr_floor must be in [0, 1], got {self.lr_floor}")
 
@@ -252,11 +261,12 @@ def _subsample(n: int, cap: int) -> list[int]:
 @torch.no_grad()
 def _validate(model, phase: str, groups: dict[str, Any], *, unit_m: float, device, batch: int,
               cap: int) -> dict[str, float]:
-    """Validation MPJPE (mm) per group and overall (frame-weighted), and the volume MSE."""
+    """Validation MPJPE (mm) per group and overall (frame-weighted), the volume MSE and the IoU of
+    the refined occupancy with the target's (both at 0.5, pooled over the samples)."""
     model.eval()
     out: dict[str, float] = {}
     tot_err = tot_raw = tot_vol = 0.0
-    tot_n = 0
+    tot_n = inter = union = 0
     for name, ds in groups.items():
         idx = _subsample(len(ds), cap)
         err = raw_err = vol = 0.0
@@ -279,6 +289,9 @@ def _validate(model, phase: str, groups: dict[str, Any], *, unit_m: float, devic
                     res = model.generator(x)
                     pred = res.joints
                     vol += float(volume_mse(res.volume, y)) * len(items)
+                    a, b_ = res.volume[:, 0] >= 0.5, y[:, 0] >= 0.5
+                    inter += int((a & b_).sum())
+                    union += int((a | b_).sum())
                 err += float(mpjpe_mm(pred, j, unit_m=unit_m)) * len(items)
             n += len(items)
         if n:
@@ -290,6 +303,7 @@ def _validate(model, phase: str, groups: dict[str, Any], *, unit_m: float, devic
             out["val_raw_mpjpe_mm"] = tot_raw / tot_n
         if phase == "gan":
             out["val_volume_mse"] = tot_vol / tot_n
+            out["val_volume_iou"] = inter / union if union else math.nan
     if len(groups) == 1:
         out.pop(f"val_{next(iter(groups))}_mpjpe_mm", None)
     return out
@@ -427,7 +441,7 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     if _resume_point(ckpt) != point:
         raise ConfigError(f"rank {ctx.rank} finds the checkpoint of {run_dir} at {_resume_point(ckpt)}, rank 0 at "
                           f"{point}: put the run folder on a file system that every node shares")
-    stores = load_pairs(pairs)
+    stores = load_pairs(pairs, memory_budget=int(options.pairs_memory_gib * 2**30))
     if not stores:
         raise ConfigError("no training pairs; give a dataset folder or captures")
     if options.channels is not None:
@@ -438,8 +452,8 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     if ckpt is not None:
         saved = ModelConfig.from_dict(ckpt["config"])
         config = saved
-    elif init is not None:
-        config = ModelConfig.from_dict(init["config"])
+    elif init is not None:  # the init model's network, this run's losses and optimiser settings
+        config = ModelConfig.from_dict(init["config"]).with_training_fields_of(config)
         names = (init.get("grid") or {}).get("channel_names")
         if config.in_channels != nch or (names is not None and list(names) != list(ref.channel_names)):
             raise ConfigError(f"init_from {options.init_from} reads channels {', '.join(names or ['?'])} but the "

@@ -7,7 +7,7 @@ import json
 import pytest
 
 from semvol_cli.errors import ConfigError
-from semvol_cli.models import PRESETS, ModelConfig, get_preset
+from semvol_cli.models import PRESETS, TRAINING_FIELDS, ModelConfig, get_preset
 
 
 def test_paper_preset_is_the_papers_network():
@@ -55,6 +55,9 @@ def test_from_dict_takes_defaults_and_lists():
     ({"lambda_on": "both"}, "lambda_on"),
     ({"lambda_": -1.0}, "lambda_"),
     ({"joint_loss_scale": 0.0}, "joint_loss_scale"),
+    ({"occupancy_weight": -1.0}, "occupancy_weight"),
+    ({"volume_loss": "l1"}, "volume_loss"),
+    ({"occupancy_weight": float("nan")}, "occupancy_weight"),
     ({"in_channels": 0}, "in_channels"),
     ({"grid": 4, "strides": (1, 1, 1, 1, 1)}, "too small"),
     ({"enc_filters": ()}, "at least one"),
@@ -83,3 +86,13 @@ def test_config_is_frozen_and_keyword_only():
         ModelConfig(1)  # type: ignore[misc]
     with pytest.raises(AttributeError):
         PRESETS["cpu"].grid = 16  # type: ignore[misc]
+
+
+def test_training_fields_come_from_the_other_config_and_sizes_stay():
+    net = PRESETS["cpu"].replace(in_channels=11, out_channels=11)
+    other = PRESETS["paper"].replace(occupancy_weight=11.0, adv_weight=0.0, learning_rate=3e-4, lambda_=2e-3)
+    cfg = net.with_training_fields_of(other)
+    assert (cfg.enc_filters, cfg.in_channels, cfg.latent) == (net.enc_filters, 11, net.latent)
+    assert all(getattr(cfg, k) == getattr(other, k) for k in TRAINING_FIELDS)
+    assert (cfg.occupancy_weight, cfg.adv_weight, cfg.learning_rate) == (11.0, 0.0, 3e-4)
+    assert ModelConfig.from_dict(cfg.to_dict()) == cfg

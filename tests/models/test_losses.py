@@ -16,6 +16,7 @@ from semvol_cli.models import (
     generator_adversarial_loss,
     joint_mse,
     mpjpe_mm,
+    volume_bce,
     volume_mse,
 )
 
@@ -89,3 +90,43 @@ def test_mpjpe():
     tgt[1] = 0.0
     assert float(mpjpe_mm(pred, tgt)) == pytest.approx(0.0)  # only the finite frame counts
     assert math.isnan(float(mpjpe_mm(pred[:1], tgt[:1])))
+
+
+def test_the_occupancy_weight_scales_channel_0_only():
+    pv = torch.zeros(2, 3, 4, 4, 4)
+    tv = torch.zeros(2, 3, 4, 4, 4)
+    tv[:, 0] = 0.5  # occupancy off by 0.5 everywhere: MSE_0 = 0.25
+    tv[:, 2] = 0.1  # a semantic channel off by 0.1: MSE_2 = 0.01
+    assert float(volume_mse(pv, tv)) == pytest.approx((0.25 + 0.01) / 3)
+    assert float(volume_mse(pv, tv, occupancy_weight=3.0)) == pytest.approx((3 * 0.25 + 0.01) / 3)
+    assert float(volume_mse(pv, tv, occupancy_weight=0.0)) == pytest.approx(0.01 / 3)
+    # one channel: the weight does not apply
+    assert float(volume_mse(pv[:, :1], tv[:, :1], occupancy_weight=7.0)) == pytest.approx(0.25)
+    pj, tj = torch.zeros(2, 26, 3), torch.zeros(2, 26, 3)
+    d = dual_loss(pv, tv, pj, tj, occupancy_weight=3.0)
+    assert float(d.volume) == pytest.approx((3 * 0.25 + 0.01) / 3)
+    with pytest.raises(ShapeError):
+        volume_mse(pv[0], tv[0])
+
+
+def test_the_bce_volume_loss_reads_logits_and_weights_occupancy():
+    logits = torch.zeros(1, 2, 2, 2, 2)  # probability 0.5 everywhere
+    target = torch.zeros(1, 2, 2, 2, 2)
+    target[:, 0] = 1.0
+    ln2 = math.log(2.0)
+    assert float(volume_bce(logits, target)) == pytest.approx(ln2)
+    logits[:, 0] = 20.0  # occupancy right and confident: its term vanishes, the other stays ln 2
+    assert float(volume_bce(logits, target, occupancy_weight=5.0)) == pytest.approx(ln2 / 2, rel=1e-6)
+    logits[:, 0] = -20.0  # confidently wrong: BCE keeps a gradient where the sigmoid is flat, MSE does not
+    lg = logits.clone().requires_grad_(True)
+    volume_bce(lg, target).backward()
+    lm = logits.clone().requires_grad_(True)
+    volume_mse(torch.sigmoid(lm), target).backward()
+    assert float(lg.grad[:, 0].abs().mean()) > 1e4 * float(lm.grad[:, 0].abs().mean())
+    pj = tj = torch.zeros(1, 26, 3)
+    d = dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="bce", pred_logits=logits)
+    assert float(d.volume) == pytest.approx(float(volume_bce(logits, target)))
+    with pytest.raises(ConfigError, match="pred_logits"):
+        dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="bce")
+    with pytest.raises(ConfigError, match="volume_loss"):
+        dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="l1")

@@ -65,6 +65,23 @@ def test_tiny_model_overfits_a_tiny_set(tiny_config):
     assert float(mpjpe_mm(out.joints, joints, unit_m=1.1)) < 100  # from ~600 mm at start
 
 
+def test_the_bce_volume_loss_trains_the_volume_from_the_logits(tiny_config):
+    from semvol_cli.models import volume_bce
+
+    inputs, target, joints = tiny_set()
+    model = build_model(tiny_config(volume_loss="bce"), seed=0).train()
+    opts = make_optimizers(model)
+    with torch.no_grad():
+        first = float(volume_mse(model(inputs).volume, target))
+    hist = [train_step(model, opts, inputs, target, joints, adversarial=False) for _ in range(60)]
+    with torch.no_grad():
+        out = model(inputs)
+    # the reported volume term is the cross-entropy of the logits, and it fell
+    assert hist[-1]["volume"] < hist[0]["volume"]
+    assert float(volume_mse(out.volume, target)) < first / 4
+    assert float(volume_bce(out.logits, target)) < hist[0]["volume"]
+
+
 def test_alternating_updates_keep_the_other_network_fixed(tiny_config):
     inputs, target, joints = tiny_set()
     model = build_model(tiny_config(), seed=1).train()

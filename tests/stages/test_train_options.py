@@ -54,3 +54,24 @@ def test_training_sets_the_rate_of_the_schedule(pairs, tiny_model_config, tmp_pa
         ckpt = torch.load(tmp_path / schedule / "checkpoint.pt", map_location="cpu", weights_only=True)
         # the last step is step 3 of 4: progress 3/4
         assert ckpt["optimizers"]["generator"]["param_groups"][0]["lr"] == pytest.approx(lr * factor)
+
+
+def test_init_from_keeps_the_network_and_takes_this_runs_losses(pairs, tiny_model_config, tmp_path, caplog):
+    from semvol_cli.models import PRESETS
+
+    base = TrainOptions(phases=("encoder",), epochs=(1, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=2)
+    train(pairs, tmp_path / "a", config=tiny_model_config, options=base)
+    # another network size (the cpu preset, 32³) with other loss weights: the sizes come from run a
+    other = PRESETS["cpu"].replace(occupancy_weight=5.0, adv_weight=0.0, learning_rate=3e-4)
+    opts = TrainOptions(phases=("gan",), epochs=(0, 1, 0), cams=(2,), batch_size=2, steps_per_epoch=2,
+                        init_from=str(tmp_path / "a"), pairs_memory_gib=0.0)
+    with caplog.at_level("INFO", logger="semvol_cli.stages.pair_dataset"):
+        res = train(pairs, tmp_path / "b", config=other, options=opts)
+    assert "lazy" in caplog.text  # a zero budget reads the volumes per batch
+    saved = torch.load(tmp_path / "b" / "model.pt", map_location="cpu", weights_only=True)["config"]
+    assert (saved["grid"], saved["enc_filters"]) == (tiny_model_config.grid, list(tiny_model_config.enc_filters))
+    assert (saved["occupancy_weight"], saved["adv_weight"], saved["learning_rate"]) == (5.0, 0.0, 3e-4)
+    row = res.history[-1]
+    assert row["phase"] == "gan" and 0.0 <= row["val_volume_iou"] <= 1.0 and row["val_volume_mse"] > 0
+    with pytest.raises(ConfigError, match="pairs-memory"):
+        TrainOptions(pairs_memory_gib=-1.0)
