@@ -107,7 +107,9 @@ class ModelConfig:
         one channel.
     adv_weight : float
         Weight of the generator's adversarial term added to the dual loss (not given in the
-        paper; 1e-3 puts it about a tenth of a converged volume MSE).
+        paper). The term ``-log D(G(x))`` stays at 4-6 while the discriminator wins, so 1e-4
+        puts it near a converged ``L_PVH`` (2e-4-2e-3); 1e-3 made it 3-15 times ``L_PVH`` and
+        the refined occupancy faded (``docs/model.md``, "The adversarial objective").
     learning_rate : float
         Adam learning rate of the generator, discriminator and LSTM (trainer default).
     batch_size : int
@@ -136,7 +138,7 @@ class ModelConfig:
     joint_loss_scale: float = 1100.0
     volume_loss: str = "mse"
     occupancy_weight: float = 1.0
-    adv_weight: float = 1e-3
+    adv_weight: float = 1e-4
     learning_rate: float = 2e-4
     batch_size: int = 32
 

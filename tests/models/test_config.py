@@ -96,3 +96,12 @@ def test_training_fields_come_from_the_other_config_and_sizes_stay():
     assert all(getattr(cfg, k) == getattr(other, k) for k in TRAINING_FIELDS)
     assert (cfg.occupancy_weight, cfg.adv_weight, cfg.learning_rate) == (11.0, 0.0, 3e-4)
     assert ModelConfig.from_dict(cfg.to_dict()) == cfg
+
+
+def test_the_example_parts_loss_file_is_a_valid_override():
+    from pathlib import Path
+
+    path = Path(__file__).resolve().parents[2] / "examples" / "parts_loss.json"
+    cfg = ModelConfig.from_dict(PRESETS["cpu"].to_dict() | json.loads(path.read_text()))
+    assert (cfg.volume_loss, cfg.occupancy_weight) == ("bce", 11.0)
+    assert cfg.enc_filters == PRESETS["cpu"].enc_filters  # the loss only: the network is the preset's
