@@ -472,8 +472,8 @@ class Bench:
         if marker.is_file():
             done = json.loads(marker.read_text(encoding="utf-8"))
             if done.get("schedule") != schedule:
-                raise ConfigError(f"{run_dir} was trained with another schedule (scale, epochs, steps or data); delete "
-                                  "it to retrain, or use another output folder")
+                raise ConfigError(f"{run_dir} was trained with another schedule (scale, epochs, steps, model config "
+                                  "or data); delete it to retrain, or use another output folder")
             self._runs[name] = run_dir
             self.run_info[name] = {k: done.get(k) for k in ("steps", "seconds", "finished", "final_mpjpe_mm")} | {
                 "this_call": False}

@@ -27,9 +27,8 @@ def _ints(flag: str, text: str) -> tuple[int, ...]:
 
 
 #: the semantic form of a new run's pairs: ``parts`` gives better joints than occupancy alone at
-#: equal training but, at the lengths measured, a refined occupancy too weak to mesh
-#: (docs/results.md, "Which semantic channels"), so occupancy alone stays the default
-DEFAULT_TRAIN_SEMANTIC = "none"
+#: equal training (docs/results.md, "Which semantic channels"), and the shipped model reads it
+DEFAULT_TRAIN_SEMANTIC = "parts"
 
 
 def _run_semantic(output: Path, resume: bool, combine: str | None,
@@ -72,7 +71,7 @@ def train(
                                                                "complete stores are reused).")] = None,
     semantic: Annotated[str | None, typer.Option(
         "--semantic", help="Semantic channels of the pairs after occupancy: none, dual (one joint-label channel) "
-                           "or parts (one per body part). Default: none (a resumed run: its own).")] = None,
+                           "or parts (one per body part). Default: parts (a resumed run: its own).")] = None,
     semantic_combine: Annotated[str | None, typer.Option(
         "--semantic-combine", help="How views combine the semantic channels: mean or product. Default: mean.")] = None,
     labels_detector: Annotated[str | None, typer.Option(

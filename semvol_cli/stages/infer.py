@@ -61,6 +61,7 @@ class LoadedModel:
     pvh: dict[str, Any]
     phases_done: tuple[str, ...]
     device: Any
+    cams: tuple[int, ...] = ()  # input camera counts of its training pairs (empty: not recorded)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -119,7 +120,8 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     net.load_state_dict(data["model"])
     net.to(dev).eval()
     return LoadedModel(model=net, path=path, grid=dict(data["grid"]), pvh=loaded_pvh,
-                       phases_done=tuple(data.get("phases_done", ())), device=dev)
+                       phases_done=tuple(data.get("phases_done", ())), device=dev,
+                       cams=tuple(int(c) for c in data.get("cams") or ()))
 
 
 def _semantic_of(pvh: dict[str, Any]) -> SemanticConfig:
@@ -245,6 +247,15 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     return pvh
 
 
+def _warn_other_camera_count(block: dict[str, Any], path: Path, loaded: LoadedModel) -> None:
+    """A warning when the PVH has another number of views than the model's training inputs."""
+    n = len(block.get("cameras") or ())
+    if loaded.cams and n and n not in loaded.cams:
+        log.warning("%s has %d views but %s was trained on %s-camera inputs only: its joints and refined volume "
+                    "may be worse than with %s views (with more views, mesh the input PVH itself; docs/results.md)",
+                    path, n, loaded.path.name, "/".join(map(str, loaded.cams)), "/".join(map(str, loaded.cams)))
+
+
 def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:
     trained = (loaded.pvh.get("labels") or {}).get("sha256")
     if trained and used.get("sha256") and used["sha256"] != trained:
@@ -291,6 +302,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     cfg = net.config
     res = int(loaded.grid["resolution"])
     _check_pvh_store(block, Path(pvh_path), loaded)
+    _warn_other_camera_count(block, Path(pvh_path), loaded)
     names = list(block["channel_names"])
     reads = [names.index(c) for c in _channel_names(loaded)]  # the model's channels, by name
     prefix = reads == list(range(len(reads)))

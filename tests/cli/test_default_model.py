@@ -16,8 +16,9 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
-#: the shipped model measures 214 mm on the example (docs/results.md); an untrained one ~570 mm
-MPJPE_BOUND_MM = 300.0
+#: the shipped model measures 101 mm on the example (docs/results.md; the earlier occupancy-only
+#: model 214 mm); an untrained one ~570 mm
+MPJPE_BOUND_MM = 150.0
 
 
 def test_infer_without_model_writes_26_joints_near_the_truth(tmp_path):

@@ -18,10 +18,10 @@ def _run(tmp_path, pvh):
 
 
 def test_a_new_run_gets_the_measured_default(tmp_path):
-    assert DEFAULT_TRAIN_SEMANTIC == "none"
-    assert _run_semantic(tmp_path / "new", False, None, None) == ("none", None, None)
+    assert DEFAULT_TRAIN_SEMANTIC == "parts"
+    assert _run_semantic(tmp_path / "new", False, None, None) == ("parts", None, None)
     # --resume of a folder with no run yet starts a new one
-    assert _run_semantic(tmp_path / "new", True, None, None) == ("none", None, None)
+    assert _run_semantic(tmp_path / "new", True, None, None) == ("parts", None, None)
 
 
 def test_a_resumed_run_keeps_its_own_channels_and_labeller(tmp_path):

@@ -160,3 +160,15 @@ def test_bad_inputs_exit_1_with_one_line(run_dir, pairs, tmp_path, monkeypatch):
     assert res.exit_code == 1 and "'result' store" in res.output
     res = run("train", pairs[0].parent, "-o", run_dir, "--preset", "nope")
     assert res.exit_code == 1 and "preset" in res.output
+
+
+def test_infer_warns_when_the_view_count_differs_from_training(run_dir, caplog):
+    from semvol_cli.stages.infer import _warn_other_camera_count, load_trained
+
+    loaded = load_trained(run_dir, device="cpu")
+    assert loaded.cams == (2,)  # the run's pairs had 2-camera inputs only
+    with caplog.at_level("WARNING", logger="semvol_cli.stages.infer"):
+        _warn_other_camera_count({"cameras": ["a", "b"]}, Path("p.zarr"), loaded)
+        assert caplog.text == ""
+        _warn_other_camera_count({"cameras": ["a", "b", "c", "d"]}, Path("p.zarr"), loaded)
+    assert "4 views" in caplog.text and "2-camera inputs only" in caplog.text
