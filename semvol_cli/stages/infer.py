@@ -47,7 +47,8 @@ Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | N
 
 log = logging.getLogger(__name__)
 
-#: the packaged default model (``cpu`` preset, occupancy input; docs/training.md "The shipped default model")
+#: the packaged default model (``cpu`` preset, occupancy + ``parts`` input; docs/training.md,
+#: "The shipped default model")
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "volumetric_default.pt"
 #: frames run through the generator at once
 CHUNK = 16
