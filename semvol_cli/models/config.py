@@ -99,12 +99,12 @@ class ModelConfig:
         probabilities; ``"bce"`` the binary cross-entropy of the generator's logits against the
         target probabilities, whose gradient does not vanish where the sigmoid saturates (a voxel
         predicted empty that the target fills), so sparse volumes are not under-predicted.
-    occupancy_weight : float
+    occupancy_weight : float, optional
         Weight of channel 0 (occupancy) in ``L_PVH`` next to 1 for each semantic channel:
-        ``L_PVH = (1/C) (w MSE_0 + sum_{c>0} MSE_c)``. 1 (default) is the plain mean over the
-        channels; ``C`` (11 for ``parts``) makes the occupancy term count as much as in an
-        occupancy-only model, the semantic channels coming on top at ``1/C`` each. No effect with
-        one channel.
+        ``L_PVH = (1/C) (w MSE_0 + sum_{c>0} MSE_c)``. None (default) means ``w = C``
+        (:attr:`occupancy_weight_value`; 11 for ``parts``): the occupancy term counts as much as
+        in an occupancy-only model, the semantic channels come on top at ``1/C`` each. 1 is the
+        plain mean over the channels. No effect with one channel.
     adv_weight : float
         Weight of the generator's adversarial term added to the dual loss (not given in the
         paper). The term ``-log D(G(x))`` stays at 4-6 while the discriminator wins, so 1e-4
@@ -137,7 +137,7 @@ class ModelConfig:
     lambda_on: str = "joints"
     joint_loss_scale: float = 1100.0
     volume_loss: str = "mse"
-    occupancy_weight: float = 1.0
+    occupancy_weight: float | None = None
     adv_weight: float = 1e-4
     learning_rate: float = 2e-4
     batch_size: int = 32
@@ -187,7 +187,13 @@ class ModelConfig:
         if self.volume_loss not in VOLUME_LOSSES:
             raise ConfigError(f"model config: volume_loss must be one of {', '.join(VOLUME_LOSSES)}, "
                               f"got {self.volume_loss!r}")
-        for name in ("lambda_", "adv_weight", "leaky_slope", "occupancy_weight"):
+        if self.occupancy_weight is not None:
+            w = float(self.occupancy_weight)
+            if not (math.isfinite(w) and w >= 0):
+                raise ConfigError(f"model config: occupancy_weight must be finite and >= 0 (or null: the channel "
+                                  f"count), got {w}")
+            object.__setattr__(self, "occupancy_weight", w)
+        for name in ("lambda_", "adv_weight", "leaky_slope"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"model config: {name} must be finite and >= 0, got {v}")
@@ -211,6 +217,11 @@ class ModelConfig:
     def code_dim(self) -> int:
         """Length of the bottleneck code, ``78 + e``."""
         return self.joint_dim + self.latent
+
+    @property
+    def occupancy_weight_value(self) -> float:
+        """The occupancy weight ``L_PVH`` uses: :attr:`occupancy_weight`, or the output channel count."""
+        return float(self.out_channels) if self.occupancy_weight is None else float(self.occupancy_weight)
 
     @property
     def bottleneck_grid(self) -> int:
@@ -239,7 +250,12 @@ class ModelConfig:
         kw: dict[str, Any] = {}
         for k, v in data.items():
             default = known[k].default
-            if isinstance(default, tuple):
+            if default is None:  # an optional number
+                try:
+                    kw[k] = None if v is None else float(v)
+                except (TypeError, ValueError) as exc:
+                    raise ConfigError(f"model config: {k} must be a number or null, got {v!r}") from exc
+            elif isinstance(default, tuple):
                 kw[k] = _ints(k, v)
             elif isinstance(default, bool) or isinstance(default, str):
                 kw[k] = v

@@ -177,7 +177,7 @@ def dual_loss_for(config: ModelConfig, pred_volume: torch.Tensor, target_volume:
     taken from ``config``."""
     return dual_loss(pred_volume, target_volume, pred_joints, target_joints, lambda_=config.lambda_,
                      lambda_on=config.lambda_on, joint_scale=config.joint_loss_scale,
-                     occupancy_weight=config.occupancy_weight, volume_loss=config.volume_loss,
+                     occupancy_weight=config.occupancy_weight_value, volume_loss=config.volume_loss,
                      pred_logits=pred_logits)
 
 

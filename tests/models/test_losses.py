@@ -130,3 +130,20 @@ def test_the_bce_volume_loss_reads_logits_and_weights_occupancy():
         dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="bce")
     with pytest.raises(ConfigError, match="volume_loss"):
         dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="l1")
+
+
+def test_the_default_occupancy_weight_is_the_channel_count():
+    from semvol_cli.models import ModelConfig
+
+    pv, tv = torch.zeros(2, 3, 4, 4, 4), torch.zeros(2, 3, 4, 4, 4)
+    tv[:, 0] = 0.5
+    tv[:, 2] = 0.1
+    pj = tj = torch.zeros(2, 26, 3)
+    cfg = ModelConfig(grid=16, in_channels=3, out_channels=3)
+    assert cfg.occupancy_weight is None and cfg.occupancy_weight_value == 3.0
+    d = dual_loss_for(cfg, pv, tv, pj, tj)
+    assert float(d.volume) == pytest.approx((3 * 0.25 + 0.01) / 3)  # occupancy as in a 1-channel model
+    plain = dual_loss_for(cfg.replace(occupancy_weight=1.0), pv, tv, pj, tj)
+    assert float(plain.volume) == pytest.approx((0.25 + 0.01) / 3)
+    assert ModelConfig.from_dict(cfg.to_dict()).occupancy_weight is None
+    assert ModelConfig.from_dict({"occupancy_weight": 4}).occupancy_weight == 4.0
