@@ -252,9 +252,10 @@ def _warn_other_camera_count(block: dict[str, Any], path: Path, loaded: LoadedMo
     """A warning when the PVH has another number of views than the model's training inputs."""
     n = len(block.get("cameras") or ())
     if loaded.cams and n and n not in loaded.cams:
+        trained = "/".join(map(str, loaded.cams))
         log.warning("%s has %d views but %s was trained on %s-camera inputs only: its joints and refined volume "
                     "may be worse than with %s views (with more views, mesh the input PVH itself; docs/results.md)",
-                    path, n, loaded.path.name, "/".join(map(str, loaded.cams)), "/".join(map(str, loaded.cams)))
+                    path, n, loaded.path.name, trained, trained)
 
 
 def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:

@@ -145,7 +145,7 @@ class TrainOptions:
     pairs_memory_gib : float
         Pair volumes up to this many GiB (uint8, all stores together) are read into memory, larger
         sets from the stores per batch (:func:`~semvol_cli.stages.pair_dataset.load_pairs`), which
-        is slower (about 3x per step on CPU).
+        is slower (docs/training.md gives the GAN step times measured both ways).
     """
 
     phases: tuple[str, ...] = PHASES
