@@ -162,7 +162,7 @@ class Source:
     data: str
     cams: int | str
     run: str | None = None
-    key: str = "joints"  # joints / joints_raw, or a volume.per_frame key
+    key: str = "joints"  # joints / joints_lstm / joints_raw, or a volume.per_frame key
     scale: float = 1.0
 
 
@@ -176,18 +176,21 @@ def _vol(key: str, cams: int | str, scale: float = 1.0) -> Source:
 
 SOURCES: dict[str, Source] = {
     "t1_tri_2": Source(kind="tri", data="main", cams=2),
+    "t1_tri_smooth_2": Source(kind="tri", data="main", cams=2, key="smoothed"),
     "t1_tri_all": Source(kind="tri", data="main", cams=ALL),
     "t1_encoder": _pose("enc_lstm", 2, "joints_raw"),
+    "t1_ours_net_2": _pose("gan", 2, "joints_lstm"),
     "t1_ours_2": _pose("gan", 2),
     "t1_ours_all": _pose("gan", ALL),
+    "t1_ours_net_all": _pose("gan", ALL, "joints_lstm"),
     "t2_encoder": _pose("enc_lstm", 2, "joints_raw"),
-    "t2_encoder_lstm": _pose("enc_lstm", 2),
-    "t2_autoenc_lstm": _pose("autoenc", 2),
-    "t2_joint2d": _pose("j2d", 2),
-    "t2_occ_joint2d": _pose("occ_j2d", 2),
-    "t2_gan_all": _pose("gan", ALL),
-    "t2_gan_4": _pose("gan", 4),
-    "t2_gan_2": _pose("gan", 2),
+    "t2_encoder_lstm": _pose("enc_lstm", 2, "joints_lstm"),
+    "t2_autoenc_lstm": _pose("autoenc", 2, "joints_lstm"),
+    "t2_joint2d": _pose("j2d", 2, "joints_lstm"),
+    "t2_occ_joint2d": _pose("occ_j2d", 2, "joints_lstm"),
+    "t2_gan_all": _pose("gan", ALL, "joints_lstm"),
+    "t2_gan_4": _pose("gan", 4, "joints_lstm"),
+    "t2_gan_2": _pose("gan", 2, "joints_lstm"),
     "t3_input_2": _vol("input_mse", 2, 1e3),
     "t3_input_4": _vol("input_mse", 4, 1e3),
     "t3_ours_2": _vol("mse", 2, 1e3),
@@ -197,9 +200,9 @@ SOURCES: dict[str, Source] = {
     "t3b_ours_2": _vol("iou", 2),
     "t3b_ours_4": _vol("iou", 4),
     "t3b_reference": _vol("reference_iou", 2),
-    "t4_h36m_only": _pose("h36m_only", 2, data="h36m"),
-    "t4_direct": _pose("gan", 2, data="h36m"),
-    "t4_finetune": _pose("h36m_ft", 2, data="h36m"),
+    "t4_h36m_only": _pose("h36m_only", 2, "joints_lstm", data="h36m"),
+    "t4_direct": _pose("gan", 2, "joints_lstm", data="h36m"),
+    "t4_finetune": _pose("h36m_ft", 2, "joints_lstm", data="h36m"),
 }
 
 
@@ -527,7 +530,7 @@ class Bench:
         folder = self.out / "evals" / f"{run}__{data}__c{c}"
         st = (run_dir / MODEL_FILE).stat()
         stamp = {"model": str(run_dir / MODEL_FILE), "size": st.st_size, "mtime_ns": st.st_mtime_ns,
-                 "captures": sorted(prep), "plots": self.opts.plots}
+                 "captures": sorted(prep), "plots": self.opts.plots, "joints": "fused with the 2D detections"}
         done, metrics_path = folder / "done.json", folder / "eval" / "metrics.json"
         results = {name: folder / "results" / f"{name}.zarr" for name in prep}
         if not (done.is_file() and metrics_path.is_file() and json.loads(done.read_text()).get("stamp") == stamp):
@@ -575,13 +578,19 @@ class Bench:
     def _triangulation_row(self, key: str, s: Source) -> tb.RowResult:
         import numpy as np
 
+        from semvol_cli.geometry.fusion import FusionConfig, fill_gaps, smooth_joints
+        from semvol_cli.io.capture import CAPTURE_TOML, read_capture_meta
         from semvol_cli.io.joints_csv import read_joints_csv
+        from semvol_cli.stages.fuse import ASSUMED_FPS
 
         ds, prep = self.dataset(s.data), self.test_prep(s.data)
         c = self.cams(s.data, s.cams)
         contrib, cover = [], []
         for name, made in prep.items():
             f_est, est = read_joints_csv(made[f"tri_{c}"])
+            if s.key == "smoothed":  # as `semvol infer` smooths the fused joints, scored where triangulated
+                fps = read_capture_meta(Path(made["capture"]) / CAPTURE_TOML).fps or ASSUMED_FPS
+                est = np.where(np.isfinite(est), smooth_joints(fill_gaps(est), FusionConfig().smooth_s * fps), np.nan)
             f_gt, gt = read_joints_csv(Path(made["capture"]) / "joints3d.csv")
             index = {int(f): i for i, f in enumerate(f_gt)}
             keep = [i for i, f in enumerate(f_est) if int(f) in index]

@@ -18,7 +18,10 @@ def register(app: typer.Typer) -> None:
 def export_joints(
     store: Annotated[Path, typer.Argument(help="A result store from `semvol infer`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="File to write (joints.csv or joints.trc).")],
-    raw: Annotated[bool, typer.Option("--raw", help="The per-frame joints, before the temporal LSTM.")] = False,
+    joints: Annotated[str, typer.Option("--joints", help="final (fused with the 2D detections, the default), lstm "
+                                        "(the network's after the LSTM) or raw (per frame, before the "
+                                        "LSTM).")] = "final",
+    raw: Annotated[bool, typer.Option("--raw", help="Same as --joints raw.")] = False,
     format: Annotated[str, typer.Option("--format", "-f", help="csv (CONTRACT §3) or trc (OpenSim, Y up).")] = "csv",
     fps: Annotated[float | None, typer.Option("--fps", help="Frame rate for TRC (default: the capture's).")] = None,
     overwrite: OverwriteOpt = False,
@@ -26,4 +29,4 @@ def export_joints(
     """Write the estimated 3D joints (world metres) as CSV or TRC."""
     from semvol_cli.stages.export_joints import export_joints as run
 
-    run(store, output, raw=raw, format=format, fps=fps, overwrite=overwrite)
+    run(store, output, which="raw" if raw else joints, format=format, fps=fps, overwrite=overwrite)

@@ -35,29 +35,48 @@ def infer(
     views: ViewsOpt = None,
     device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
     calibration: CalibrationOpt = None,
+    fuse: Annotated[bool, typer.Option("--fuse/--no-fuse", help="Fuse the network's joints with the views' 2D "
+                                       "detections and smooth them in time (the result's `joints`; "
+                                       "`joints_lstm` keeps the network's). docs/model.md, \"Fusing with the 2D "
+                                       "detections\".")] = True,
+    fuse_weight: Annotated[float, typer.Option("--fuse-weight", min=1e-6, help="How much the fusion trusts the "
+                                               "network against the detections' rays (per m²).")] = 0.1,
+    smooth_s: Annotated[float, typer.Option("--smooth-s", min=0.0, help="Gaussian smoothing of the fused joints' "
+                                            "tracks, standard deviation in seconds (0: none).")] = 0.067,
+    labels: Annotated[Path | None, typer.Option("--labels", help="With a PVH store: the labels store of its views "
+                                                "to fuse with (default: the one its semantic channels were made "
+                                                "from).")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Refine the PVH and estimate the 26 joints of every frame with a trained model.
 
     From a capture, the PVH is made as the model's training pairs were: its PVH options and, for a
-    model trained with semantic channels, labels of the chosen views by the same labeller.
+    model trained with semantic channels, labels of the chosen views by the same labeller. The
+    final joints fuse the network's with those 2D detections (``--no-fuse`` keeps the network's).
     """
     import tempfile
 
     from semvol_cli.errors import ConfigError
+    from semvol_cli.geometry.fusion import FusionConfig
     from semvol_cli.io.stores import check_output_path, open_store
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite)
+    fusion = FusionConfig(prior_weight=fuse_weight, smooth_s=smooth_s) if fuse else None
     loaded = load_trained(model, device=device)
     is_store = (input / "zarr.json").is_file()
     if is_store:
         if cams is not None or views is not None:
             raise ConfigError("--cams/--views apply to a capture folder; a PVH store already has its views")
         n = open_store(input, stage="pvh")["frame_index"].shape[0]
+        if labels is not None and fuse:
+            open_store(labels, stage="labels")
         with progress_bar("infer", n) as advance:
-            infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance)
+            infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance, fusion=fusion,
+                        labels=labels)
         return
+    if labels is not None:
+        raise ConfigError("--labels applies to a PVH store; from a capture folder infer labels the chosen views itself")
     from semvol_cli.io.capture import load_capture
 
     with load_capture(input, calibration=calibration) as cap:
@@ -65,6 +84,9 @@ def infer(
         chosen = choose_views(cap.rig, cams, start_view, views, default=2)
         output.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
-            pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress_bar)
+            pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress_bar,
+                                    label_for_fusion=fusion is not None)
+            made = Path(tmp) / "labels.zarr"
             with progress_bar("infer", n) as advance:
-                infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance)
+                infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance, fusion=fusion,
+                            labels=made if made.exists() else None, rig=cap.rig)

@@ -6,9 +6,11 @@ For each result store:
   attributes (copied from its PVH store), else in its source PVH store — or the capture given
   with ``--truth``. The capture must hold ``joints3d.csv`` (CONTRACT §3) with a row for every
   frame of the store; ``ground_truth/occupancy.zarr`` (synthetic captures) adds the IoU.
-* **Pose**: MPJPE, PA-MPJPE and PCK (:mod:`semvol_cli.metrics.pose`) of ``joints`` (after the
-  LSTM) and ``joints_raw`` over the frames where the store found the subject (``present``);
-  frames without a subject are counted, not scored.
+* **Pose**: MPJPE, PA-MPJPE and PCK (:mod:`semvol_cli.metrics.pose`) of ``joints`` (the final
+  ones: fused with the 2D detections, :mod:`semvol_cli.stages.fuse`), ``joints_lstm`` (the
+  network's after the LSTM; ``joints`` in a store made before the fusion) and ``joints_raw``
+  over the frames where the store found the subject (``present``); frames without a subject
+  are counted, not scored.
 * **Volume MSE** of the refined occupancy (channel 0) against a *reference*: the all-camera PVH
   on the same per-frame grids, given (``reference_pvh``) or built from the capture with all its
   cameras (:func:`~semvol_cli.stages.pvh.build_pvh_store` with the store's grids and PVH
@@ -23,7 +25,7 @@ Output folder (written under ``.OUT.partial`` and renamed when complete)::
 
     OUT/
       metrics.json                 everything: inputs, options, per store per frame / per joint /
-                                   overall for joints and joints_raw, volume metrics, pooled totals
+                                   overall for joints, joints_lstm and joints_raw, volume metrics, pooled totals
       summary.md                   Markdown tables: one row per store + all frames pooled
       <store>/per_frame_error.png  MPJPE per frame (joints and joints_raw)
       <store>/per_joint_error.png  MPJPE per joint
@@ -501,7 +503,8 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
     result = _Volumes(store, "result", "volume")
     frames = result.frames
     truth = _find_truth(store, block, frames, inp.truth)
-    est = {"joints": np.asarray(g["joints"][:]), "joints_raw": np.asarray(g["joints_raw"][:])}
+    est = {"joints": np.asarray(g["joints"][:]), "joints_raw": np.asarray(g["joints_raw"][:]),
+           "joints_lstm": np.asarray(g["joints_lstm" if "joints_lstm" in g else "joints"][:])}
     has_truth = np.isfinite(truth.joints).all(axis=-1).any(axis=-1) if len(frames) else np.zeros(0, bool)
     scored = result.present & has_truth
     pose = {k: summarize_pose(v[scored], truth.joints[scored], thresholds_mm=options.thresholds_mm)
@@ -590,6 +593,8 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
                    "absent": [int(f) for f in frames[~result.present]], "scored_frame_index": scored_frames},
         "joints": pose["joints"].to_dict(JOINT_NAMES),
         "joints_raw": pose["joints_raw"].to_dict(JOINT_NAMES),
+        "joints_lstm": pose["joints_lstm"].to_dict(JOINT_NAMES),
+        "fusion": block.get("fusion"),
         "volume": {
             "channel": (block.get("channel_names") or ["occupancy"])[0],
             "mse": _mean(sel["mse"]), "mse_x1e3": _mean(sel["mse"]) * 1e3, "iou": _mean(sel["iou"]),
@@ -632,7 +637,7 @@ def _pool(evals: Sequence[_StoreEval]) -> dict[str, Any]:
     from semvol_cli.joints import JOINT_NAMES
 
     overall: dict[str, Any] = {"frames_scored": sum(e.record["frames"]["scored"] for e in evals)}
-    for key in ("joints", "joints_raw"):
+    for key in ("joints", "joints_raw", "joints_lstm"):
         d = PoseSummary.concatenate([e.pose[key] for e in evals]).to_dict(JOINT_NAMES)
         d.pop("per_frame")
         overall[key] = d
@@ -644,6 +649,7 @@ def _pool(evals: Sequence[_StoreEval]) -> dict[str, Any]:
         "mpjpe_mm": _mean([e.record["joints"]["mpjpe_mm"] for e in evals]),
         "pa_mpjpe_mm": _mean([e.record["joints"]["pa_mpjpe_mm"] for e in evals]),
         "raw_mpjpe_mm": _mean([e.record["joints_raw"]["mpjpe_mm"] for e in evals]),
+        "lstm_mpjpe_mm": _mean([e.record["joints_lstm"]["mpjpe_mm"] for e in evals]),
         "volume_mse_x1e3": _mean([e.record["volume"]["mse_x1e3"] for e in evals]),
         "iou": _mean([e.record["volume"]["iou"] for e in evals])}
     return overall

@@ -35,6 +35,7 @@ Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None]]]
 _TRUE_COLOUR = (40, 170, 40)
 _EST_COLOUR = (40, 40, 220)
 _RAW_COLOUR = (0, 140, 255)
+_LSTM_COLOUR = (200, 120, 0)
 
 
 class VolumeSource(Protocol):
@@ -71,7 +72,7 @@ def summary_markdown(metrics: dict[str, Any]) -> str:
 
     head = ["store", "sequence", "frames", "MPJPE (mm)", "PA-MPJPE (mm)"] + [f"PCK@{k} (%)" for k in keys]
     lines = ["# semvol evaluate", "", f"Written {metrics['created']} by {metrics['software']}.", "",
-             "## Joints after the LSTM (`joints`) and volumes", "",
+             "## Final joints (`joints`: fused with the 2D detections where the store did) and volumes", "",
              "| " + " | ".join(head + ["volume MSE ×10⁻³", "IoU"]) + " |",
              "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2 + 2)) + "|"]
     rows = [(s["name"], s["sequence"], s["frames"]["scored"], s["joints"], s["volume"]) for s in metrics["stores"]]
@@ -80,12 +81,14 @@ def summary_markdown(metrics: dict[str, Any]) -> str:
     for name, seq, n, pj, vol in rows:
         lines.append("| " + " | ".join([name, seq, str(n)] + _pose_row(pj, keys) +
                                        [num(vol["mse_x1e3"], "{:.3f}"), num(vol["iou"], "{:.3f}")]) + " |")
-    lines += ["", "## Raw joints (`joints_raw`, before the LSTM)", "",
-              "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
-    rows = [(s["name"], s["sequence"], s["frames"]["scored"], s["joints_raw"]) for s in metrics["stores"]]
-    rows.append(("**all (pooled frames)**", "", o["frames_scored"], o["joints_raw"]))
-    for name, seq, n, pj in rows:
-        lines.append("| " + " | ".join([name, seq, str(n)] + _pose_row(pj, keys)) + " |")
+    for key, title in (("joints_lstm", "The network's joints (`joints_lstm`, after the LSTM, before the fusion)"),
+                       ("joints_raw", "Raw joints (`joints_raw`, before the LSTM)")):
+        lines += ["", f"## {title}", "",
+                  "| " + " | ".join(head) + " |", "|" + "|".join(["---"] * 2 + ["---:"] * (len(head) - 2)) + "|"]
+        rows = [(s["name"], s["sequence"], s["frames"]["scored"], s[key]) for s in metrics["stores"]]
+        rows.append(("**all (pooled frames)**", "", o["frames_scored"], o[key]))
+        for name, seq, n, pj in rows:
+            lines.append("| " + " | ".join([name, seq, str(n)] + _pose_row(pj, keys)) + " |")
     lines += ["", "## Inputs", ""]
     for s in metrics["stores"]:
         ref = s["reference_pvh"]
@@ -239,7 +242,7 @@ def write_plots(store_dir: Path, name: str, *, frames: np.ndarray, scored: np.nd
     scored : (T,) bool ndarray
         Frames scored by ``pose``.
     pose : mapping
-        ``"joints"`` and ``"joints_raw"`` summaries over the scored frames.
+        ``"joints"``, ``"joints_lstm"`` and ``"joints_raw"`` summaries over the scored frames.
     render : sequence of int
         Take frames to render (volumes and, with a ``capture`` and ``camera``, reprojections).
     result, reference, source_pvh : VolumeSource
@@ -267,10 +270,12 @@ def write_plots(store_dir: Path, name: str, *, frames: np.ndarray, scored: np.nd
     written = []
     x = frames[scored].astype(np.float64)
     img = line_chart(x, [("joints", np.asarray(pose["joints"].mpjpe("frame")), _EST_COLOUR),
+                         ("joints_lstm", np.asarray(pose["joints_lstm"].mpjpe("frame")), _LSTM_COLOUR),
                          ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("frame")), _RAW_COLOUR)],
                      title=f"{name}: MPJPE per frame", xlabel="frame", ylabel="mm")
     written.append(_write_png(store_dir / "per_frame_error.png", img))
     img = bar_chart(list(JOINT_NAMES), [("joints", np.asarray(pose["joints"].mpjpe("joint")), _EST_COLOUR),
+                                        ("joints_lstm", np.asarray(pose["joints_lstm"].mpjpe("joint")), _LSTM_COLOUR),
                                         ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("joint")), _RAW_COLOUR)],
                     title=f"{name}: MPJPE per joint", xlabel="mm")
     written.append(_write_png(store_dir / "per_joint_error.png", img))

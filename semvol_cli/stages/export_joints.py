@@ -9,14 +9,16 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError
 
-__all__ = ["JOINT_FORMATS", "export_joints"]
+__all__ = ["JOINT_FORMATS", "JOINT_KINDS", "export_joints"]
 
 log = logging.getLogger(__name__)
 
 JOINT_FORMATS = ("csv", "trc")
+#: ``--joints`` choices and the result store's array of each
+JOINT_KINDS = {"final": "joints", "lstm": "joints_lstm", "raw": "joints_raw"}
 
 
-def export_joints(store: Path, out: Path, *, raw: bool = False, format: str = "csv", fps: float | None = None,
+def export_joints(store: Path, out: Path, *, which: str = "final", format: str = "csv", fps: float | None = None,
                   overwrite: bool = False) -> Path:
     """Write the joints of a result store.
 
@@ -26,8 +28,10 @@ def export_joints(store: Path, out: Path, *, raw: bool = False, format: str = "c
         A ``result`` store (`semvol infer`).
     out : Path
         The file to write.
-    raw : bool
-        The per-frame joints from the bottleneck instead of the LSTM-smoothed ones.
+    which : {"final", "lstm", "raw"}
+        ``joints`` (fused with the 2D detections where `semvol infer` did), ``joints_lstm`` (the
+        network's after the LSTM; ``joints`` of a store from before the fusion) or ``joints_raw``
+        (per frame, from the bottleneck).
     format : str
         ``csv`` (CONTRACT §3) or ``trc`` (OpenSim/Pose2Sim, Y up).
     fps : float, optional
@@ -41,15 +45,20 @@ def export_joints(store: Path, out: Path, *, raw: bool = False, format: str = "c
     fmt = format.lower()
     if fmt not in JOINT_FORMATS:
         raise ConfigError(f"--format {format!r}: choose {' or '.join(JOINT_FORMATS)}")
+    if which not in JOINT_KINDS:
+        raise ConfigError(f"--joints {which!r}: choose {', '.join(JOINT_KINDS)}")
     out = Path(out)
     check_output_path(out, overwrite=overwrite)
     g = open_store(store, stage="result")
-    joints = np.asarray(g["joints_raw" if raw else "joints"][:])
+    name = JOINT_KINDS[which]
+    if name == "joints_lstm" and name not in g:
+        name = "joints"  # a store from before the fusion: its joints are the LSTM's
+    joints = np.asarray(g[name][:])
     frames = np.asarray(g["frame_index"][:])
     if fmt == "csv":
         write_joints_csv(out, frames, joints)
     else:
         rate = fps or semvol_attrs(g).get("fps") or 30.0
         write_trc(out, frames, joints, JOINT_NAMES, fps=float(rate))
-    log.info("read %s (%d frames); wrote %s joints to %s", store, len(frames), "raw" if raw else "smoothed", out)
+    log.info("read %s (%d frames); wrote its %s (%s joints) to %s", store, len(frames), name, which, out)
     return out

@@ -5,15 +5,20 @@ Store layout (format 1, stage ``"result"``)::
     result.zarr/
       volume       (t, c, z, y, x) float32  refined occupancy (the generator's sigmoid output)
       joints_raw   (t, 26, 3) float64       joints read from the bottleneck, world metres
-      joints       (t, 26, 3) float64       the same after the temporal LSTM (causal window T)
+      joints_lstm  (t, 26, 3) float64       the same after the temporal LSTM (causal window T)
+      joints       (t, 26, 3) float64       the final joints: joints_lstm fused with the views' 2D
+                                            detections and smoothed (:mod:`semvol_cli.stages.fuse`),
+                                            or joints_lstm itself where there are none
       origin       (t, 3) float64           world centre of voxel [0, 0, 0] (NaN where absent)
       present      (t,) bool
       frame_index  (t,) int64
       attrs["semvol"]: the PVH store's (channel_names, voxel_size_m, grid_shape, cameras, ...) plus
-                       model {path, config, phases_done}, source_pvh, fps
+                       model {path, config, phases_done}, source_pvh, fps, fusion {applied, ...}
 
 Absent frames keep zeros and NaN joints; the LSTM smooths each run of consecutive present frames
-on its own. ``semvol export-mesh`` and ``semvol export-joints`` read it.
+on its own. The fusion reads the labels store the PVH's semantic channels were made from (or the
+one given) and the capture's calibration; a store made before the fusion existed has ``joints``
+= the LSTM's and no ``joints_lstm``. ``semvol export-mesh`` and ``semvol export-joints`` read it.
 
 The model's PVH options (``pvh`` of ``model.pt``, copied from its training pairs: combine,
 outside, ``semantic`` {form, combine, ...} and, with semantic channels, ``labels`` {detector, ...})
@@ -34,8 +39,10 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.geometry.fusion import FusionConfig, segments
 
 if TYPE_CHECKING:
+    from semvol_cli.geometry.rig import Rig
     from semvol_cli.io.capture import Capture
     from semvol_cli.volume.semantic import SemanticConfig
 
@@ -193,7 +200,7 @@ def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> 
 
 
 def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
-                      progress: Progress | None = None) -> Path:
+                      progress: Progress | None = None, label_for_fusion: bool = False) -> Path:
     """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
     labels by the model's labeller when it has semantic channels, and their PVH on the model's
     grid with its options.
@@ -208,6 +215,9 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     loaded : LoadedModel
     progress : callable, optional
         ``progress(description, total)``: a context manager giving ``advance(n)`` per step.
+    label_for_fusion : bool
+        Label the views with the default detector (``work / "labels.zarr"``) for the fusion of the
+        joints even when the model has no semantic channels.
 
     Returns
     -------
@@ -233,12 +243,17 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance)
     labeller = model_labeller(loaded)
     labels = None
-    if labeller is not None:
-        labels = work / "labels.zarr"
-        with steps(f"label ({labeller})", n) as advance:
-            write_label_store(cap, mattes, labels, backend=make_labeller(labeller, capture_root=cap.root),
+    if labeller is not None or label_for_fusion:
+        from semvol_cli.stages.labellers import DEFAULT_LABELLER
+
+        name = labeller or DEFAULT_LABELLER
+        made = work / "labels.zarr"
+        with steps(f"label ({name})", n) as advance:
+            write_label_store(cap, mattes, made, backend=make_labeller(name, capture_root=cap.root),
                               cameras=views, advance=advance)
-        _warn_other_weights(loaded, semvol_attrs(open_store(labels, stage="labels")).get("detector") or {})
+        if labeller is not None:
+            labels = made
+            _warn_other_weights(loaded, semvol_attrs(open_store(labels, stage="labels")).get("detector") or {})
     grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
     pvh_cfg = PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
     pvh = work / "pvh.zarr"
@@ -266,19 +281,10 @@ def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:
                     loaded.pvh["labels"].get("model"), trained, used.get("model"), used["sha256"])
 
 
-def _segments(present: np.ndarray) -> list[tuple[int, int]]:
-    out, start = [], None
-    for i, p in enumerate(list(present) + [False]):
-        if p and start is None:
-            start = i
-        elif not p and start is not None:
-            out.append((start, i))
-            start = None
-    return out
-
-
 def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bool = False,
-                fps: float | None = None, advance: Callable[[int], None] | None = None) -> InferResult:
+                fps: float | None = None, advance: Callable[[int], None] | None = None,
+                fusion: FusionConfig | None = FusionConfig(), labels: Path | None = None,
+                rig: Rig | None = None) -> InferResult:
     """Run the model on every frame of a PVH store and write a result store (module notes).
 
     Parameters
@@ -292,6 +298,15 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         Recorded for ``export-joints --format trc``.
     advance : callable, optional
         Called with the number of frames done after each chunk.
+    fusion : FusionConfig or None
+        How ``joints`` fuses the LSTM's joints with the views' 2D detections; None writes the
+        LSTM's (``semvol infer --no-fuse``).
+    labels : Path, optional
+        The labels store of the detections (default: the one the PVH's semantic channels were
+        made from; without one, ``joints`` is the LSTM's and the log says so).
+    rig : Rig, optional
+        The capture's calibration sized as the labelled frames (default: the calibration of the
+        capture the PVH store records).
     """
     import torch
 
@@ -305,6 +320,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     res = int(loaded.grid["resolution"])
     _check_pvh_store(block, Path(pvh_path), loaded)
     _warn_other_camera_count(block, Path(pvh_path), loaded)
+    if fusion is not None and labels is not None:
+        open_store(labels, stage="labels")  # refuse a wrong --labels before the network runs
     names = list(block["channel_names"])
     reads = [names.index(c) for c in _channel_names(loaded)]  # the model's channels, by name
     prefix = reads == list(range(len(reads)))
@@ -342,17 +359,59 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                     advance(b1 - b0)
         smooth = np.full_like(norm, np.nan)
         half = vs * res / 2.0
-        for s0, s1 in _segments(present):
+        for s0, s1 in segments(present):
             seg_o = torch.from_numpy(origin[s0:s1])
             offsets = (seg_o + vs * (res - 1) / 2.0) / half
             sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
             smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
             raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
         net.temporal.float().to(loaded.device)
-        for name, data, dims in (("joints_raw", raw, ("t", "joint", "xyz")), ("joints", smooth, ("t", "joint", "xyz")),
+        final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps)
+        g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record}
+        for name, data, dims in (("joints_raw", raw, ("t", "joint", "xyz")),
+                                 ("joints_lstm", smooth, ("t", "joint", "xyz")),
+                                 ("joints", final, ("t", "joint", "xyz")),
                                  ("origin", origin, ("t", "xyz")), ("present", present, ("t",)),
                                  ("frame_index", frames, ("t",))):
             g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim, dtype=data.dtype,
                            dimension_names=dims)[:] = data
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
+
+
+def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any], *, fusion: FusionConfig | None,
+                  labels: Path | None, rig: Rig | None, fps: float | None) -> tuple[np.ndarray, dict[str, Any]]:
+    """``joints`` of the result store and the ``fusion`` record of its attrs."""
+    from semvol_cli.stages.fuse import fuse_with_labels, labels_for_fusion
+
+    if fusion is None:
+        log.info("joints: the LSTM's (fusion with the 2D detections switched off)")
+        return smooth, {"applied": False, "reason": "switched off (--no-fuse)"}
+    given = labels is not None
+    labels = Path(labels) if given else labels_for_fusion(block)
+    if labels is None:
+        log.info("joints: the LSTM's (the PVH records no 2D detections to fuse with; pass --labels LABELS)")
+        return smooth, {"applied": False, "reason": "no labels store"}
+    if rig is None:
+        rig = _recorded_rig(block, required=given)
+        if rig is None:
+            return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
+    views = list(block.get("cameras") or ())
+    res = fuse_with_labels(smooth, frames, labels=labels, rig=rig, views=views, config=fusion, fps=fps)
+    return res.joints, {"applied": True, **res.record}
+
+
+def _recorded_rig(block: dict[str, Any], *, required: bool) -> Rig | None:
+    """The calibration of the capture a PVH store records, sized as its frames (None if gone)."""
+    from semvol_cli.io.capture import load_capture
+
+    capture = block.get("capture")
+    if not capture or not Path(capture).is_dir():
+        msg = (f"the PVH store records no capture folder ({capture or 'none'}) whose calibration the fusion "
+               "with the 2D detections needs")
+        if required:
+            raise StoreError(f"{msg}; run `semvol infer` on the capture folder instead")
+        log.warning("joints: the LSTM's, not fused: %s", msg)
+        return None
+    with load_capture(Path(capture), frames=slice(0, 1)) as cap:
+        return cap.rig

@@ -29,10 +29,12 @@ from semvol_cli.detectors import DETECTORS, Detection, Detector, create_detector
 from semvol_cli.errors import CaptureError, ConfigError
 from semvol_cli.joints import N_JOINTS
 
-__all__ = ["GroundTruthDetector", "TRUTH", "check_labeller", "labeller_names", "make_labeller"]
+__all__ = ["DEFAULT_LABELLER", "GroundTruthDetector", "TRUTH", "check_labeller", "labeller_names", "make_labeller"]
 
 #: the ground-truth labeller's name
 TRUTH = "truth"
+#: the labeller of a real capture (and of ``semvol infer``'s fusion when the model has none)
+DEFAULT_LABELLER = "cpm"
 
 
 def labeller_names() -> list[str]:

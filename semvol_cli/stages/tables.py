@@ -102,17 +102,23 @@ TABLES: tuple[TableSpec, ...] = (
         key="1", title="Table 1: pose error against other approaches (paper Tab. 1)", unit="MPJPE (mm)", digits=1,
         rows=(
             RowSpec(key="t1_tri_2", label="Triangulation of cpm detections (DLT)", cams="2"),
+            RowSpec(key="t1_tri_smooth_2", label="the same, smoothed in time as the fused joints", cams="2"),
             RowSpec(key="t1_tri_all", label="Triangulation of cpm detections (RANSAC)", cams="all",
                     paper=_p(45.7, 102.8, 71.9, 57.8, 142.9, 59.6, 80.1), paper_label="Tri-CPM-LSTM, 8 cams"),
             RowSpec(key="t1_encoder", label="PVH-only encoder (occupancy, per frame)", cams="2",
                     paper=_p(42.0, 120.5, 59.8, 58.4, 162.1, 103.4, 85.4), paper_label="Encoder of Tab. 2 (8-cam PVH)"),
-            RowSpec(key="t1_ours_2", label="Ours: dual-loss GAN + LSTM", cams="2",
+            RowSpec(key="t1_ours_net_2", label="Ours: dual-loss GAN + LSTM (the network alone)", cams="2",
                     paper=_p(9.2, 30.3, 15.2, 13.3, 41.7, 25.3, 21.4), paper_label="Proposed DualLoss GAN, 2 cams"),
-            RowSpec(key="t1_ours_all", label="Ours, the same model fed all cameras", cams="all",
+            RowSpec(key="t1_ours_2", label="Ours, fused with the 2D detections (`semvol infer` default)", cams="2"),
+            RowSpec(key="t1_ours_net_all", label="Ours, the network alone fed all cameras", cams="all",
                     paper=_p(8.2, 30.5, 15.0, 10.2, 40.8, 24.7, 20.7), paper_label="GAN8cam of Tab. 2"),
+            RowSpec(key="t1_ours_all", label="Ours, fed all cameras and fused with their detections", cams="all"),
         ),
         notes=("The paper's other rows (2D Matte-LSTM 121.1, 3D-PVH 70.0, AutoEnc 35.5, Fusion-RPSM 29 mm mean, all "
                "with 8 cameras) are methods we do not reimplement.",
+               "The fused rows are beyond the paper: the network's joints fused with the same views' 2D detections "
+               "and smoothed in time (docs/model.md, \"Fusing with the 2D detections\"); Table 2 scores the "
+               "networks alone.",
                "Triangulated joints seen by fewer than 2 agreeing views are missing; their MPJPE is over the joints "
                "triangulated (the share is in `tables.json`, `coverage`), which flatters the baseline.")),
     TableSpec(
@@ -256,13 +262,14 @@ def pose_contributions(metrics: Mapping[str, Any], places: Mapping[str, tuple[st
     places : dict
         ``(split, group)`` of each store, keyed by its result path (as given to ``evaluate``, or
         resolved), its capture path or its name.
-    joints : {"joints", "joints_raw"}
-        After the LSTM, or per frame.
+    joints : {"joints", "joints_lstm", "joints_raw"}
+        The final (fused) joints, the network's after the LSTM (``joints`` of a store from before
+        the fusion), or per frame.
     """
     out = []
     for rec in metrics.get("stores", []):
         place = _record_place(rec, places)
-        pose = rec.get(joints) or {}
+        pose = rec.get(joints) or (rec.get("joints") if joints == "joints_lstm" else None) or {}
         m, n = pose.get("mpjpe_mm"), pose.get("joints_scored")
         if place is None or m is None or not n:
             continue
@@ -333,11 +340,19 @@ class Check:
 CHECKS: tuple[Check, ...] = (
     Check(name="2-camera model vs 2-camera triangulation, >= 2x lower MPJPE", better="t1_ours_2", worse="t1_tri_2",
           factor=2.0, paper="the issue's target"),
+    Check(name="2-camera model vs 2-camera triangulation, lower MPJPE", better="t1_ours_2", worse="t1_tri_2",
+          paper="the volumetric network issue's target"),
+    Check(name="2-camera model vs 2-camera triangulation smoothed the same way, lower MPJPE", better="t1_ours_2",
+          worse="t1_tri_smooth_2", paper="beyond the paper: the fusion's smoothing given to the baseline too"),
+    Check(name="2-camera network alone vs 2-camera triangulation, lower MPJPE", better="t1_ours_net_2",
+          worse="t1_tri_2", paper="the paper's network: 21.4 (its triangulation baseline used 8 cams)"),
     Check(name="2-camera model vs all-camera triangulation", better="t1_ours_2", worse="t1_tri_all",
           paper="21.4 vs 80.1 (Tri-CPM-LSTM, 8 cams)"),
-    Check(name="2-camera model within 15 % of the same model fed all cameras", better="t1_ours_2",
-          worse="t1_ours_all", factor=1 / 1.15,
+    Check(name="2-camera network within 15 % of the same network fed all cameras", better="t1_ours_net_2",
+          worse="t1_ours_net_all", factor=1 / 1.15,
           paper="the issue's target; the paper: 2 cams 21.4 vs 8 cams 20.7 (Tab. 2)"),
+    Check(name="2-camera result within 15 % of the result from all cameras (both fused)", better="t1_ours_2",
+          worse="t1_ours_all", factor=1 / 1.15, paper="beyond the paper: what a user gains from more cameras"),
     Check(name="temporal LSTM: EncoderLSTM < Encoder", better="t2_encoder_lstm", worse="t2_encoder",
           paper="58.4 < 85.4"),
     Check(name="decoder + dual loss: AutoEncLSTM < EncoderLSTM", better="t2_autoenc_lstm", worse="t2_encoder_lstm",

@@ -43,6 +43,12 @@ def test_pose_and_volume_contributions_read_an_evaluate_report():
     assert pose["mean"] == pytest.approx((20 * 52 + 40 * 26) / 78)
     raw = tb.cells(tb.pose_contributions(metrics, places, joints="joints_raw"))
     assert raw["mean"] == pytest.approx(30.0) and raw["unseen_W2"] is None
+    # a report from before the fusion has no joints_lstm: its joints are the network's
+    net = tb.cells(tb.pose_contributions(metrics, places, joints="joints_lstm"))
+    assert net["mean"] == pytest.approx(pose["mean"])
+    metrics["stores"][0]["joints_lstm"] = {"mpjpe_mm": 50.0, "joints_scored": 52}
+    net = tb.cells(tb.pose_contributions(metrics, places, joints="joints_lstm"))
+    assert net["seen_W2"] == pytest.approx(50.0) and net["unseen_W2"] == pytest.approx(40.0)
     mse = tb.cells(tb.volume_contributions(metrics, places, key="mse", scale=1e3))
     assert mse["seen_W2"] == pytest.approx(20.0) and mse["mean"] == pytest.approx(20.0)  # (10 + 30 + 20) / 3
     iou = tb.cells(tb.volume_contributions(metrics, places, key="iou"))
@@ -75,14 +81,16 @@ def test_checks_compare_means_with_their_factor_and_skip_rows_without_numbers():
 
 
 def test_markdown_shows_ours_with_the_papers_number_and_each_status():
-    res = {"t1_ours_2": tb.RowResult(key="t1_ours_2", cells={k: None for k in tb.CELL_KEYS} | {"mean": 12.345,
-                                                                                               "seen_W2": 8.0}),
+    res = {"t1_ours_net_2": tb.RowResult(key="t1_ours_net_2", cells={k: None for k in tb.CELL_KEYS}
+                                         | {"mean": 12.345, "seen_W2": 8.0}),
            "t2_joint2d": tb.RowResult(key="t2_joint2d", status="needs train hook (TrainOptions.channels)")}
     md = tb.render_markdown(res, tables=("1", "2"), cams={"all": "8 (all)"}, checks=tb.target_checks(res),
                             header=["HEADER"], footer=["FOOTER"])
     assert "### Table 1" in md and "### Table 2" in md and "### Table 3" not in md and "### Table 4" not in md
     ours = next(line for line in md.splitlines() if line.startswith("| Ours: dual-loss GAN"))
     assert "| 8.0 (9.2) |" in ours and "| 12.3 (21.4) |" in ours and ours.endswith("| ok |")
+    fused = next(line for line in md.splitlines() if line.startswith("| Ours, fused with the 2D detections"))
+    assert fused.endswith("| not run |") and "(" not in fused.split("|")[3]  # beyond the paper: no number of its
     tri = next(line for line in md.splitlines() if line.startswith("| Triangulation of cpm detections (RANSAC)"))
     assert "| 8 (all) |" in tri and tri.endswith("| not run |") and "– (80.1)" in tri
     assert "needs train hook (TrainOptions.channels) |" in md and "HEADER" in md and md.rstrip().endswith("FOOTER")

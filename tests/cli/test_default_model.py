@@ -16,9 +16,10 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
-#: the shipped model measures 101 mm on the example (docs/results.md; the earlier occupancy-only
-#: model 214 mm); an untrained one ~570 mm
+#: the shipped model's network measures 101 mm on the example (docs/results.md; the earlier
+#: occupancy-only model 214 mm), fused with the cpm detections 59 mm; an untrained one ~570 mm
 MPJPE_BOUND_MM = 150.0
+FUSED_BOUND_MM = 80.0
 
 
 def test_infer_without_model_writes_26_joints_near_the_truth(tmp_path):
@@ -37,3 +38,35 @@ def test_infer_without_model_writes_26_joints_near_the_truth(tmp_path):
     assert mpjpe < MPJPE_BOUND_MM, f"MPJPE {mpjpe:.1f} mm"
     # the pelvis (the cube's anchor) is found much better than the extremities
     assert float(err_mm[:, 0].mean()) < mpjpe
+
+
+def _mpjpe_mm(joints: np.ndarray, truth: np.ndarray) -> float:
+    return float(1000 * np.linalg.norm(joints - truth, axis=-1).mean())
+
+
+def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off(tmp_path):
+    import zarr
+
+    from semvol_cli.io.stores import semvol_attrs
+
+    _, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
+    r = run("infer", EXAMPLE, "-o", tmp_path / "fused.zarr")
+    assert r.exit_code == 0, r.output
+    g = zarr.open_group(str(tmp_path / "fused.zarr"), mode="r")
+    record = semvol_attrs(g)["fusion"]
+    assert record["applied"] is True and record["views"] == ["cam_01", "cam_02"] and record["detector"] == "cpm"
+    assert record["fps_assumed"] is False and record["sigma_frames"] == pytest.approx(0.067 * 30, rel=0.01)
+    fused, net = _mpjpe_mm(g["joints"][:], truth), _mpjpe_mm(g["joints_lstm"][:], truth)
+    assert fused < FUSED_BOUND_MM and fused < 0.8 * net, (fused, net)
+    r = run("export-joints", tmp_path / "fused.zarr", "-o", tmp_path / "lstm.csv", "--joints", "lstm")
+    assert r.exit_code == 0, r.output
+    np.testing.assert_allclose(read_joints_csv(tmp_path / "lstm.csv")[1], g["joints_lstm"][:], atol=1e-6)
+
+    r = run("infer", EXAMPLE, "-o", tmp_path / "net.zarr", "--no-fuse")
+    assert r.exit_code == 0, r.output
+    h = zarr.open_group(str(tmp_path / "net.zarr"), mode="r")
+    assert semvol_attrs(h)["fusion"]["applied"] is False
+    np.testing.assert_array_equal(h["joints"][:], h["joints_lstm"][:])
+    np.testing.assert_allclose(h["joints_lstm"][:], g["joints_lstm"][:], atol=1e-9)  # the fusion leaves them
+    r = run("export-joints", tmp_path / "net.zarr", "-o", tmp_path / "x.csv", "--joints", "best")
+    assert r.exit_code == 1 and "--joints 'best'" in r.output

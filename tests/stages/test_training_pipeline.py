@@ -137,7 +137,10 @@ def test_infer_on_the_example_and_export(run_dir, tmp_path):
     assert lines[0].split("\t")[:3] == ["PathFileType", "4", "(X/Y/Z)"] and len(lines) == 5 + 30
     import zarr
 
-    raw = zarr.open_group(str(tmp_path / "result.zarr"))["joints_raw"][0, 0]
+    g = zarr.open_group(str(tmp_path / "result.zarr"))
+    raw = g["joints_raw"][0, 0]
+    # an occupancy-only model: infer labels the views with the default detector for the fusion alone
+    assert g.attrs["semvol"]["fusion"]["applied"] is True and g.attrs["semvol"]["fusion"]["detector"] == "cpm"
     assert [float(v) for v in lines[5].split("\t")[2:5]] == pytest.approx([raw[1], raw[2], raw[0]], abs=1e-6)
     res = run("export-mesh", tmp_path / "result.zarr", "-o", tmp_path / "meshes", "--level", "0.05")
     assert res.exit_code == 0, res.output
@@ -172,3 +175,55 @@ def test_infer_warns_when_the_view_count_differs_from_training(run_dir, caplog):
         assert caplog.text == ""
         _warn_other_camera_count({"cameras": ["a", "b", "c", "d"]}, Path("p.zarr"), loaded)
     assert "4 views" in caplog.text and "2-camera inputs only" in caplog.text
+
+
+def test_infer_on_a_pvh_store_fuses_with_the_given_labels_only(run_dir, captures, tmp_path):
+    """An occupancy PVH records no labels: its joints are the LSTM's unless ``--labels`` is given;
+    with the ground-truth 2D joints as detections the fused joints are far closer to the truth."""
+    import zarr
+
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.stores import semvol_attrs
+    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import GroundTruthDetector
+    from semvol_cli.stages.mattes import write_mattes_store
+    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.testing import truth_joints
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    capture, views = captures[0], ["cam_01", "cam_02"]
+    with load_capture(capture) as cap:
+        write_mattes_store(cap, tmp_path / "mattes.zarr", config=MatteConfig(), cameras=views)
+        write_label_store(cap, tmp_path / "mattes.zarr", tmp_path / "labels.zarr",
+                          backend=GroundTruthDetector(capture_root=capture), cameras=views)
+        rig = cap.rig
+    build_pvh_store(rig, tmp_path / "mattes.zarr", tmp_path / "pvh.zarr", views=views,
+                    grid_config=GridConfig(size_m=2.2, resolution=16), pvh_config=PVHConfig(),
+                    capture_path=str(capture))
+    res = run("infer", tmp_path / "pvh.zarr", "-o", tmp_path / "plain.zarr", "--model", run_dir)
+    assert res.exit_code == 0, res.output
+    g = zarr.open_group(str(tmp_path / "plain.zarr"), mode="r")
+    assert semvol_attrs(g)["fusion"] == {"applied": False, "reason": "no labels store"}
+    np.testing.assert_array_equal(g["joints"][:], g["joints_lstm"][:])
+
+    res = run("infer", tmp_path / "pvh.zarr", "-o", tmp_path / "fused.zarr", "--model", run_dir,
+              "--labels", tmp_path / "labels.zarr", "--smooth-s", "0")
+    assert res.exit_code == 0, res.output
+    h = zarr.open_group(str(tmp_path / "fused.zarr"), mode="r")
+    rec = semvol_attrs(h)["fusion"]
+    assert rec["applied"] is True and rec["views"] == views and rec["sigma_frames"] == 0
+    present = np.asarray(h["present"][:])
+    truth = truth_joints(capture, np.asarray(h["frame_index"][:]))[present]
+    err = {k: 1000 * np.linalg.norm(np.asarray(h[k][:])[present] - truth, axis=-1) for k in ("joints", "joints_lstm")}
+    # exact 2D joints seen by both views: the fused joints are their triangulation, up to the
+    # network's pull (lam = 0.1) and the views' occlusions of the truth labeller (kept at confidence 1)
+    assert np.median(err["joints"]) < 30.0 and np.median(err["joints"]) < 0.2 * np.median(err["joints_lstm"])
+    np.testing.assert_allclose(h["joints_lstm"][:], g["joints_lstm"][:], atol=1e-9)
+
+    # a store of another stage as --labels: one line, exit 1, nothing written
+    res = run("infer", tmp_path / "pvh.zarr", "-o", tmp_path / "x.zarr", "--model", run_dir,
+              "--labels", tmp_path / "mattes.zarr")
+    assert res.exit_code == 1 and "'labels' store" in res.output and len(res.output.strip().splitlines()) == 1
+    assert not (tmp_path / "x.zarr").exists()

@@ -1,0 +1,131 @@
+"""The joints ``semvol infer`` writes last: the network's fused with the views' 2D detections.
+
+:func:`fuse_with_labels` reads a ``labels`` store's keypoints of the result's views, turns them
+into rays with the capture's calibration and solves :func:`~semvol_cli.geometry.fusion.fuse_joints`
+around the network's LSTM joints, then smooths the tracks in time
+(:func:`~semvol_cli.geometry.fusion.smooth_joints`). :func:`labels_for_fusion` finds the labels
+store a PVH store was made from (its semantic channels record it).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from semvol_cli.errors import StoreError
+from semvol_cli.geometry.fusion import FusionConfig, fuse_joints, smooth_joints
+
+if TYPE_CHECKING:
+    from semvol_cli.geometry.rig import Rig
+
+__all__ = ["FusionResult", "fuse_with_labels", "labels_for_fusion"]
+
+log = logging.getLogger(__name__)
+
+#: frame rate assumed for ``smooth_s`` when neither the capture nor the store has one
+ASSUMED_FPS = 30.0
+
+
+@dataclass(frozen=True, kw_only=True)
+class FusionResult:
+    joints: np.ndarray  # (T, 26, 3) world metres
+    record: dict[str, Any]  # what the result store's attrs keep under "fusion"
+
+
+def labels_for_fusion(block: dict[str, Any]) -> Path | None:
+    """The labels store a PVH store's semantic channels were made from, if it still exists."""
+    path = (block.get("semantic") or {}).get("labels")
+    if not path:
+        return None
+    path = Path(path)
+    return path if (path / "zarr.json").is_file() else None
+
+
+def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig: Rig, views: Sequence[str],
+                     config: FusionConfig | None = None, fps: float | None = None) -> FusionResult:
+    """Fuse the network's joints with the detections of ``views`` in a labels store.
+
+    Parameters
+    ----------
+    prior : (T, 26, 3) ndarray
+        The network's joints (after the LSTM) in world metres; NaN where absent.
+    frames : (T,) ndarray of int
+        Their frame indices; a frame the labels store lacks keeps the network's joints.
+    labels : Path
+        A ``labels`` store with the views (``semvol label``).
+    rig : Rig
+        The capture's calibration, sized as the labelled frames.
+    views : sequence of str
+        The result's cameras; those the store has are used.
+    config : FusionConfig, optional
+    fps : float, optional
+        For ``config.smooth_s`` (default: the labels store's, else :data:`ASSUMED_FPS`).
+
+    Raises
+    ------
+    StoreError
+        If the store has none of the views or was labelled on frames of another size.
+    """
+    from semvol_cli.io.stores import open_store, semvol_attrs
+
+    config = config or FusionConfig()
+    prior = np.asarray(prior, dtype=np.float64)
+    frames = np.asarray(frames)
+    g = open_store(labels, stage="labels")
+    block = semvol_attrs(g)
+    stored = list(block["cameras"])
+    used = [v for v in views if v in stored]
+    if not used:
+        raise StoreError(f"{labels} has labels of {', '.join(stored)} but the result's views are "
+                         f"{', '.join(views)}; pass the labels store of those views")
+    sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
+    cams = list(rig.subset(used))
+    for cam in cams:
+        if sizes[cam.name] != cam.size:
+            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
+                             f"calibration fits {cam.size}; label this capture again")
+    lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
+    rows = np.array([lookup.get(int(f), -1) for f in frames], dtype=np.int64)
+    kp_all = np.asarray(g["keypoints"][:], dtype=np.float64)[:, [stored.index(v) for v in used]]
+    t, j = prior.shape[:2]
+    kp = np.full((t, len(used), j, 3), np.nan)
+    kp[rows >= 0] = kp_all[rows[rows >= 0]]
+    directions = np.full((t, len(used), j, 3), np.nan)
+    for i, cam in enumerate(cams):
+        px = kp[:, i, :, :2].reshape(-1, 2)
+        ok = np.all(np.isfinite(px), axis=1)
+        d = np.full((px.shape[0], 3), np.nan)
+        if np.any(ok):
+            d[ok] = cam.pixel_rays(px[ok])
+        directions[:, i] = d.reshape(t, j, 3)
+    conf = kp[..., 2]
+    centres = np.stack([cam.center for cam in cams])
+    fused = fuse_joints(prior, centres, directions, conf, prior_weight=config.prior_weight,
+                        min_confidence=config.min_confidence)
+    fps = fps or block.get("fps")
+    rate = float(fps) if fps else ASSUMED_FPS
+    sigma = config.smooth_s * rate
+    fused = smooth_joints(fused, sigma)
+    counted = np.isfinite(conf) & (conf >= config.min_confidence) & np.all(np.isfinite(prior), axis=-1)[:, None]
+    n_rays = counted.sum(axis=1)  # (T, J)
+    known = np.all(np.isfinite(prior), axis=-1)
+    share = {k: round(float(np.mean(n_rays[known] == k)), 4) if known.any() else None
+             for k in range(len(used) + 1)}
+    moved = np.linalg.norm(fused - prior, axis=-1)[known]
+    record = {"labels": str(labels), "views": used, "config": config.to_dict(),
+              "fps_for_smoothing": rate, "fps_assumed": not fps, "sigma_frames": round(sigma, 4),
+              "detector": (block.get("detector") or {}).get("name"),
+              "rays_per_joint_share": {str(k): v for k, v in share.items()},
+              "moved_median_m": round(float(np.median(moved)), 4) if moved.size else None}
+    log.info("fused the joints with %s detections of %s from %s: %s of the joint-frames had 2+ rays, the joints "
+             "moved a median %.1f mm; smoothed over %.2f frames (sigma)", record["detector"] or "2D",
+             ", ".join(used), labels, f"{100 * sum(v or 0 for k, v in share.items() if k >= 2):.0f} %",
+             1000 * (record["moved_median_m"] or 0.0), sigma)
+    if not fps:
+        log.info("no frame rate known: smoothing assumed %g fps", ASSUMED_FPS)
+    return FusionResult(joints=fused, record=record)

@@ -1,0 +1,140 @@
+"""Fusing network joints with detection rays, against closed-form answers."""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from semvol_cli.errors import ConfigError
+from semvol_cli.geometry.fusion import FusionConfig, fill_gaps, fuse_joints, segments, smooth_joints
+
+
+def _rays(point: np.ndarray, centres: np.ndarray) -> np.ndarray:
+    d = point[None] - centres
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def _one(prior, centres, dirs, conf, **kw):
+    """fuse_joints on a single joint of a single frame."""
+    v = len(centres)
+    return fuse_joints(np.asarray(prior, float).reshape(1, 1, 3), centres, np.asarray(dirs, float).reshape(1, v, 1, 3),
+                       np.asarray(conf, float).reshape(1, v, 1), **kw)[0, 0]
+
+
+CENTRES = np.array([[4.0, 0.0, 1.5], [0.0, 4.0, 1.5]])
+TRUE = np.array([0.1, -0.2, 1.0])
+
+
+def test_two_rays_through_a_point_pull_the_prior_onto_it_as_the_closed_form_says():
+    prior = TRUE + np.array([0.08, -0.05, 0.06])
+    dirs = _rays(TRUE, CENTRES)
+    lam = 0.1
+    got = _one(prior, CENTRES, dirs, [1.0, 1.0], prior_weight=lam)
+    # M_v (X - c_v) = 0 for the true point, so X* = X + lam (sum M_v + lam I)^-1 (P - X)
+    a = sum(np.eye(3) - np.outer(d, d) for d in dirs) + lam * np.eye(3)
+    np.testing.assert_allclose(got, TRUE + lam * np.linalg.solve(a, prior - TRUE), atol=1e-12)
+    assert np.linalg.norm(got - TRUE) < 0.2 * np.linalg.norm(prior - TRUE)
+    tiny = _one(prior, CENTRES, dirs, [1.0, 1.0], prior_weight=1e-8)
+    np.testing.assert_allclose(tiny, TRUE, atol=1e-6)  # the triangulation
+
+
+def test_one_ray_moves_the_prior_onto_it_at_the_priors_depth():
+    prior = TRUE + np.array([0.0, 0.1, 0.05])
+    d = _rays(TRUE, CENTRES[:1])[0]
+    got = _one(prior, CENTRES[:1], d, [1.0], prior_weight=1e-9)
+    foot = CENTRES[0] + d * np.dot(prior - CENTRES[0], d)  # closest point of the ray to the prior
+    np.testing.assert_allclose(got, foot, atol=1e-6)
+    lam = 0.5  # along the ray the prior's; across it the weighted mean of ray (weight 1) and prior (lam)
+    got = _one(prior, CENTRES[:1], d, [1.0], prior_weight=lam)
+    np.testing.assert_allclose(got, foot + lam / (1 + lam) * (prior - foot), atol=1e-12)
+
+
+def test_missing_or_weak_detections_leave_the_prior_and_absent_joints_stay_nan():
+    prior = TRUE + 0.1
+    dirs = _rays(TRUE, CENTRES)
+    np.testing.assert_allclose(_one(prior, CENTRES, np.full((2, 3), np.nan), [1.0, 1.0]), prior, atol=1e-12)
+    np.testing.assert_allclose(_one(prior, CENTRES, dirs, [0.2, 0.25], min_confidence=0.3), prior, atol=1e-12)
+    np.testing.assert_allclose(_one(prior, CENTRES, dirs, [np.nan, 0.0]), prior, atol=1e-12)
+    assert np.isnan(_one(np.full(3, np.nan), CENTRES, dirs, [1.0, 1.0])).all()
+
+
+def test_confidence_weights_the_rays():
+    # two rays that disagree: the fused point leans towards the confident one
+    other = TRUE + np.array([0.0, 0.0, 0.2])
+    dirs = np.stack([_rays(TRUE, CENTRES[:1])[0], _rays(other, CENTRES[1:])[0]])
+    prior = (TRUE + other) / 2
+    got = _one(prior, CENTRES, dirs, [0.9, 0.3], prior_weight=1e-3)
+    assert np.linalg.norm(got - TRUE) < np.linalg.norm(got - other)
+    got = _one(prior, CENTRES, dirs, [0.3, 0.9], prior_weight=1e-3)
+    assert np.linalg.norm(got - other) < np.linalg.norm(got - TRUE)
+
+
+def test_fusion_of_noisy_rays_beats_both_inputs_on_average():
+    rng = np.random.default_rng(3)
+    t, j = 200, 26
+    truth = rng.normal(scale=0.4, size=(t, j, 3)) + np.array([0, 0, 1.0])
+    prior = truth + rng.normal(scale=0.06, size=truth.shape)  # a network ~10 cm off
+    dirs = np.stack([_rays_many(truth, c, rng, 0.004) for c in CENTRES], axis=1)  # rays ~1.5 cm off at 4 m
+    fused = fuse_joints(prior, CENTRES, dirs, np.ones((t, 2, j)), prior_weight=0.1)
+    tri = fuse_joints(prior, CENTRES, dirs, np.ones((t, 2, j)), prior_weight=1e-9)
+    err = {k: np.linalg.norm(v - truth, axis=-1).mean() for k, v in (("net", prior), ("fused", fused), ("tri", tri))}
+    assert err["fused"] < err["tri"] < err["net"]
+
+
+def _rays_many(points: np.ndarray, centre: np.ndarray, rng, angle_sd: float) -> np.ndarray:
+    d = points - centre
+    d = d / np.linalg.norm(d, axis=-1, keepdims=True) + rng.normal(scale=angle_sd, size=points.shape)
+    return d / np.linalg.norm(d, axis=-1, keepdims=True)
+
+
+def test_fuse_joints_checks_shapes_and_weight():
+    with pytest.raises(ValueError, match="directions"):
+        fuse_joints(np.zeros((2, 26, 3)), CENTRES, np.zeros((2, 3, 26, 3)), np.ones((2, 2, 26)))
+    with pytest.raises(ValueError, match="confidence"):
+        fuse_joints(np.zeros((2, 26, 3)), CENTRES, np.zeros((2, 2, 26, 3)), np.ones((2, 26)))
+    with pytest.raises(ConfigError, match="prior_weight"):
+        fuse_joints(np.zeros((2, 26, 3)), CENTRES, np.zeros((2, 2, 26, 3)), np.ones((2, 2, 26)), prior_weight=0)
+
+
+def test_segments_are_the_runs_of_true():
+    assert segments(np.array([0, 1, 1, 0, 1, 0, 0, 1, 1, 1], bool)) == [(1, 3), (4, 5), (7, 10)]
+    assert segments(np.zeros(3, bool)) == [] and segments(np.ones(2, bool)) == [(0, 2)]
+
+
+def test_smoothing_keeps_constant_and_linear_tracks_and_lowers_noise():
+    t = np.arange(40, dtype=float)
+    line = np.stack([0.01 * t, -0.02 * t, np.ones_like(t)], axis=-1)[:, None].repeat(3, axis=1)
+    sm = smooth_joints(line, 2.0)
+    np.testing.assert_allclose(sm[6:-6], line[6:-6], atol=1e-12)  # symmetric kernel: linear in, linear out
+    const = np.ones((10, 2, 3))
+    np.testing.assert_allclose(smooth_joints(const, 3.0), const)  # edges padded with their values
+    noisy = line + np.random.default_rng(0).normal(scale=0.02, size=line.shape)
+    assert np.abs(smooth_joints(noisy, 2.0) - line).mean() < 0.6 * np.abs(noisy - line).mean()
+    np.testing.assert_array_equal(smooth_joints(noisy, 0.0), noisy)
+
+
+def test_smoothing_does_not_cross_absent_frames():
+    x = np.zeros((12, 1, 3))
+    x[7:] = 1.0
+    x[6] = np.nan  # absent frame between two runs
+    sm = smooth_joints(x, 2.0)
+    assert np.isnan(sm[6]).all()
+    np.testing.assert_allclose(sm[:6], 0.0)
+    np.testing.assert_allclose(sm[7:], 1.0)
+
+
+@pytest.mark.parametrize("kw", [{"prior_weight": 0.0}, {"prior_weight": float("nan")}, {"min_confidence": 1.5},
+                                {"smooth_s": -0.1}])
+def test_fusion_config_refuses_bad_values(kw):
+    with pytest.raises(ConfigError):
+        FusionConfig(**kw)
+
+
+def test_fill_gaps_interpolates_each_coordinate_and_holds_the_edges():
+    x = np.full((6, 2, 3), np.nan)
+    x[1, 0] = 1.0
+    x[4, 0] = 4.0
+    got = fill_gaps(x)
+    np.testing.assert_allclose(got[:, 0, 0], [1.0, 1.0, 2.0, 3.0, 4.0, 4.0])
+    assert np.isnan(got[:, 1]).all()  # never seen: stays missing
+    np.testing.assert_array_equal(got[[1, 4], 0], x[[1, 4], 0])  # the known frames are kept
