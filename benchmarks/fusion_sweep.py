@@ -55,6 +55,8 @@ def main() -> None:
     ap.add_argument("out", type=Path, help="the output folder of benchmarks/paper_tables.py")
     ap.add_argument("--weights", default="0.01,0.03,0.1,0.3,1", help="λ values, comma-separated")
     ap.add_argument("--smooth", default="0,0.033,0.067,0.1", help="smoothing σ in seconds, comma-separated")
+    ap.add_argument("--agree", default="0,0.05,0.1,0.15,0.2", help="ray agreement gates in metres (at the default "
+                    "λ and σ), comma-separated")
     args = ap.parse_args()
     items = load(args.out)
     weights = [float(v) for v in args.weights.split(",")]
@@ -63,20 +65,25 @@ def main() -> None:
     def mpjpe(joints: np.ndarray, truth: np.ndarray) -> float:
         return float(1000 * np.nanmean(np.linalg.norm(joints - truth, axis=-1)))
 
+    def score(cfg: FusionConfig) -> float:
+        return float(np.mean([mpjpe(fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"],
+                                                     views=it["views"], config=cfg, fps=it["fps"]).joints, it["truth"])
+                              for it in items]))
+
     net = np.mean([mpjpe(it["prior"], it["truth"]) for it in items])
     print(f"{len(items)} held-out captures, 2 cameras; the network alone (LSTM): {net:.1f} mm")
+    agree = FusionConfig().agree_m
+    print(f"\nλ against σ, rays agreeing within {agree:g} m (the default):")
     print("| λ \\ σ (s) | " + " | ".join(f"{s:g}" for s in smooth) + " |")
     print("|---|" + "---:|" * len(smooth))
     for w in weights:
-        cells = []
-        for s in smooth:
-            cfg = FusionConfig(prior_weight=w, smooth_s=s)
-            errs = [mpjpe(fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"],
-                                           views=it["views"], config=cfg, fps=it["fps"]).joints, it["truth"])
-                    for it in items]
-            cells.append(f"{np.mean(errs):.1f}")
+        cells = [f"{score(FusionConfig(prior_weight=w, smooth_s=s)):.1f}" for s in smooth]
         print(f"| {w:g} | " + " | ".join(cells) + " |", flush=True)
-
+    gates = [float(v) for v in args.agree.split(",")]
+    print("\nthe agreement gate (m; 0: none) at the default λ and σ:")
+    print("| gate | " + " | ".join(f"{g:g}" for g in gates) + " |")
+    print("|---|" + "---:|" * len(gates))
+    print("| MPJPE (mm) | " + " | ".join(f"{score(FusionConfig(agree_m=g)):.1f}" for g in gates) + " |")
 
 if __name__ == "__main__":
     import logging

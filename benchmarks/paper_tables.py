@@ -520,6 +520,7 @@ class Bench:
     def evaluation(self, run: str, data: str, cams: int | str) -> tuple[dict[str, Any], dict[str, tuple[str, str]]]:
         """``metrics.json`` of ``run`` on the held-out captures of ``data`` with ``cams`` input cameras, and
         the (split, group) of each result store. Reused while the run's ``model.pt`` is unchanged."""
+        from semvol_cli.geometry.fusion import FusionConfig
         from semvol_cli.stages.train import MODEL_FILE
 
         c = self.cams(data, cams)
@@ -530,7 +531,8 @@ class Bench:
         folder = self.out / "evals" / f"{run}__{data}__c{c}"
         st = (run_dir / MODEL_FILE).stat()
         stamp = {"model": str(run_dir / MODEL_FILE), "size": st.st_size, "mtime_ns": st.st_mtime_ns,
-                 "captures": sorted(prep), "plots": self.opts.plots, "joints": "fused with the 2D detections"}
+                 "captures": sorted(prep), "plots": self.opts.plots,
+                 "fusion": FusionConfig().to_dict()}
         done, metrics_path = folder / "done.json", folder / "eval" / "metrics.json"
         results = {name: folder / "results" / f"{name}.zarr" for name in prep}
         if not (done.is_file() and metrics_path.is_file() and json.loads(done.read_text()).get("stamp") == stamp):

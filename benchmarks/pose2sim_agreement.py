@@ -220,7 +220,7 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
                  cap.rig, mattes, p, views=list(vs.views), grid_config=grid, pvh_config=pvh_cfg,
                  capture_path=str(cap.root), overwrite=True, labels_path=own, semantic=semantic))
         step(f"infer {vs.name}", results[vs.name], "result", (f"pvh {vs.name}",), lambda p, vs=vs: infer_store(
-            pvh[vs.name], p, loaded=loaded, overwrite=True, fps=cap.fps))
+            pvh[vs.name], p, loaded=loaded, overwrite=True, fps=cap.fps, rig=cap.rig))
     return Stores(labels=labels, mattes=mattes, triangulation=tri, view_sets=tuple(sets), pvh=pvh,
                   results=results, seconds=seconds, rebuilt=tuple(rebuilt))
 
@@ -525,7 +525,8 @@ def evaluate(cap, stores: Stores, *, min_conf: float = MIN_CONF) -> dict[str, An
     from semvol_cli.io.joints_csv import read_joints_csv
     from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.joints import JOINT_NAMES
-    from semvol_cli.stages.triangulate import summary_path
+    from semvol_cli.stages.fuse import fuse_with_labels
+    from semvol_cli.stages.triangulate import summary_path, triangulate_keypoints
 
     lab = open_store(stores.labels, stage="labels")
     block = semvol_attrs(lab)
@@ -548,8 +549,25 @@ def evaluate(cap, stores: Stores, *, min_conf: float = MIN_CONF) -> dict[str, An
         res = open_store(stores.results[vs.name], stage="result")
         ours = np.asarray(res["joints"][:])
         raw = np.asarray(res["joints_raw"][:])
+        net = np.asarray(res["joints_lstm" if "joints_lstm" in res else "joints"][:])
         rep = reprojection_stats(cap.rig, names, ours, kp, joints=measured, min_conf=min_conf)
+        # what `semvol infer --labels` gives: the network's joints fused with the OpenPose detections of the views
+        op = fuse_with_labels(net, np.asarray(res["frame_index"][:]), labels=stores.labels, rig=cap.rig,
+                              views=list(vs.views), fps=cap.fps)
+        rep_op = reprojection_stats(cap.rig, names, op.joints, kp, joints=measured, min_conf=min_conf)
+        # the baseline a Pose2Sim user has with these views alone: triangulating their OpenPose detections
+        cols = [names.index(v) for v in vs.views]
+        tri_vs, _, _ = triangulate_keypoints(cap.rig.subset(list(vs.views)), kp[:, cols], min_conf=min_conf,
+                                             threshold_px=THRESHOLD_PX)
+        rep_tri = reprojection_stats(cap.rig, names, tri_vs, kp, joints=measured, min_conf=min_conf)
         sets[vs.name] = {
+            "triangulation_of_views": {"reprojection": strip(rep_tri),
+                                       "agreement": {k: v for k, v in agreement_mm(tri_vs, tri, joints=measured).items()
+                                                     if k != "per_joint_mm"}},
+            "with_openpose": {"reprojection": strip(rep_op),
+                              "agreement": {k: v for k, v in agreement_mm(op.joints, tri, joints=measured).items()
+                                            if k != "per_joint_mm"},
+                              "fusion": op.record},
             "views": list(vs.views),
             "present": int(np.asarray(res["present"][:]).sum()),
             "reprojection": strip(rep),
@@ -558,6 +576,9 @@ def evaluate(cap, stores: Stores, *, min_conf: float = MIN_CONF) -> dict[str, An
             "agreement": agreement_mm(ours, tri, joints=measured),
             "agreement_raw": {k: v for k, v in agreement_mm(raw, tri, joints=measured).items()
                               if k != "per_joint_mm"},
+            "agreement_network": {k: v for k, v in agreement_mm(net, tri, joints=measured).items()
+                                  if k != "per_joint_mm"},
+            "fusion": semvol_attrs(res).get("fusion"),
             "hull": hull_stats(open_store(stores.pvh[vs.name], stage="pvh"), tri, joints=measured),
         }
     tri_summary = json.loads(summary_path(stores.triangulation).read_text(encoding="utf-8"))
@@ -611,23 +632,42 @@ def results_markdown(results: dict[str, Any]) -> str:
     lines.append(row(f"triangulation, {len(names)} views (the floor)", tri["reprojection"]))
     for name, s in sets.items():
         lines.append(row(f"ours, {name}", s["reprojection"], s["views"] if len(s["views"]) < len(names) else ()))
+    for key, label in (("triangulation_of_views", "OpenPose triangulated from"), ("with_openpose",
+                                                                                "ours fused with OpenPose")):
+        for name, s in sets.items():
+            if key in s and len(s["views"]) < len(names):
+                lines.append(row(f"{label} {name}", s[key]["reprojection"], s["views"]))
     lines += ["", "\\* a camera the model saw (pairs). The triangulation is scored on every confident detection, "
               f"also those its RANSAC rejected; on the views it kept (all 26 joints): median "
               f"{_num(tri['inlier_views']['median_px'])} px, 90th percentile {_num(tri['inlier_views']['p90_px'])} "
               f"px; {tri['joint_frames']} of {tri['of']} joint-frames triangulated.", "",
-              "## Agreement with the triangulation (mm, our joints after the LSTM)", "",
-              "| view set | frames | MPJPE | median | 90th pct | PA-MPJPE | MPJPE all 26 | raw MPJPE "
-              "| mean offset x, y, z | input hull: present, m³ | reference joints in the hull |",
-              "|---|---:|---:|---:|---:|---:|---:|---:|---|---|---:|"]
+              "## Agreement with the triangulation (mm, our final joints: fused with the cpm's detections)", "",
+              "| view set | frames | MPJPE | median | 90th pct | PA-MPJPE | MPJPE all 26 | network alone "
+              "| raw MPJPE | mean offset x, y, z | input hull: present, m³ | reference joints in the hull |",
+              "|---|---:|---:|---:|---:|---:|---:|---:|---:|---|---|---:|"]
     for name, s in sets.items():
         a, h = s["agreement"], s["hull"]
         off = ", ".join(_num(v, "{:.0f}") for v in a["offset_mm"]) if a["offset_mm"] else "–"
         lines.append(f"| {name} | {a['frames']} | {_num(a['mpjpe_mm'])} | {_num(a['median_mm'])} | "
                      f"{_num(a['p90_mm'])} | {_num(a['pa_mpjpe_mm'])} | {_num(a['mpjpe_all26_mm'])} | "
+                     f"{_num((s.get('agreement_network') or {}).get('mpjpe_mm'))} | "
                      f"{_num(s['agreement_raw']['mpjpe_mm'])} "
                      f"| {off} | {h['present']}/{h['frames']}, {_num(h['volume_m3_median'], '{:.3f}')} | "
                      f"{_num(None if h['joints_inside'] is None else 100 * h['joints_inside'], '{:.0f}')} % |")
+    for key, label in (("triangulation_of_views", "OpenPose triangulated from these views alone"),
+                       ("with_openpose", "ours fused with OpenPose")):
+        for name, s in sets.items():
+            if key not in s or (key == "triangulation_of_views" and len(s["views"]) == len(names)):
+                continue
+            a = s[key]["agreement"]
+            lines.append(f"| {name}, {label} | {a['frames']} | {_num(a['mpjpe_mm'])} | "
+                         f"{_num(a['median_mm'])} | {_num(a['p90_mm'])} | {_num(a['pa_mpjpe_mm'])} | "
+                         f"{_num(a['mpjpe_all26_mm'])} | – | – | – | – | – |")
     lines += ["", "MPJPE, median, 90th percentile, PA-MPJPE and the offset over the measured joints; "
+              "'network alone': the LSTM's joints before the fusion (`joints_lstm`); 'fused with OpenPose': the "
+              "same joints fused with the OpenPose detections of the view set's cameras instead (`semvol infer "
+              "--labels`), which the reference triangulates too, so that row is not independent of it — the "
+              "reprojection into the cameras outside the view set (no *) is; "
               "'raw': before the LSTM; hull: frames with a subject, median occupied volume (≥ 0.5; an adult is "
               "about 0.07 m³) and the share of the triangulated measured joints within one voxel of it.", "",
               "## Per joint", "",

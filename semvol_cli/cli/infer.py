@@ -41,11 +41,14 @@ def infer(
                                        "detections\".")] = True,
     fuse_weight: Annotated[float, typer.Option("--fuse-weight", min=1e-6, help="How much the fusion trusts the "
                                                "network against the detections' rays (per m²).")] = 0.1,
+    fuse_agree: Annotated[float, typer.Option("--fuse-agree", min=0.0, help="A detection's ray counts only where it "
+                                              "passes within this many metres of at least half of the other "
+                                              "views' rays (0: no check).")] = 0.1,
     smooth_s: Annotated[float, typer.Option("--smooth-s", min=0.0, help="Gaussian smoothing of the fused joints' "
                                             "tracks, standard deviation in seconds (0: none).")] = 0.067,
-    labels: Annotated[Path | None, typer.Option("--labels", help="With a PVH store: the labels store of its views "
-                                                "to fuse with (default: the one its semantic channels were made "
-                                                "from).")] = None,
+    labels: Annotated[Path | None, typer.Option("--labels", help="The labels store to fuse with, e.g. your own "
+                                                "detections imported by `semvol label --detector openpose` (default: "
+                                                "the labels the model's semantic channels are made from).")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Refine the PVH and estimate the 26 joints of every frame with a trained model.
@@ -62,7 +65,7 @@ def infer(
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite)
-    fusion = FusionConfig(prior_weight=fuse_weight, smooth_s=smooth_s) if fuse else None
+    fusion = FusionConfig(prior_weight=fuse_weight, agree_m=fuse_agree, smooth_s=smooth_s) if fuse else None
     loaded = load_trained(model, device=device)
     is_store = (input / "zarr.json").is_file()
     if is_store:
@@ -75,8 +78,8 @@ def infer(
             infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance, fusion=fusion,
                         labels=labels)
         return
-    if labels is not None:
-        raise ConfigError("--labels applies to a PVH store; from a capture folder infer labels the chosen views itself")
+    if labels is not None and fuse:
+        open_store(labels, stage="labels")
     from semvol_cli.io.capture import load_capture
 
     with load_capture(input, calibration=calibration) as cap:
@@ -85,8 +88,8 @@ def infer(
         output.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
             pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress_bar,
-                                    label_for_fusion=fusion is not None)
+                                    label_for_fusion=fusion is not None and labels is None)
             made = Path(tmp) / "labels.zarr"
             with progress_bar("infer", n) as advance:
                 infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance, fusion=fusion,
-                            labels=made if made.exists() else None, rig=cap.rig)
+                            labels=labels or (made if made.exists() else None), rig=cap.rig)

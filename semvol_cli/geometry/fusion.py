@@ -13,7 +13,10 @@ point that best agrees with both, in metres:
 
 the confidence-weighted squared distances from the rays of the views' detections (camera centre
 ``o_v``, unit direction ``d_v``) plus ``λ`` times the squared distance from the network's joint.
-It is a 3×3 linear system per joint and frame. With no detection the joint is the network's;
+It is a 3×3 linear system per joint and frame. A ray counts only where it passes within
+``agree_m`` of at least half of the joint's other rays (:func:`consistent_rays`): wrong
+detections rarely meet, so a detector that fails on some footage (the packaged cpm on real
+video) falls back to the network instead of dragging it away. With no detection the joint is the network's;
 with one it is moved onto that ray at the network's depth; with two it is near their
 triangulation, pulled towards the network where the rays are nearly parallel. ``λ`` is the
 ratio of the variances: ``λ = c σ_ray² / σ_net²`` for rays ``σ_ray`` off the true joint and a
@@ -32,7 +35,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
 
-__all__ = ["FusionConfig", "fill_gaps", "fuse_joints", "segments", "smooth_joints"]
+__all__ = ["FusionConfig", "consistent_rays", "fill_gaps", "fuse_joints", "segments", "smooth_joints"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -46,6 +49,9 @@ class FusionConfig:
         network more. Measured in docs/model.md.
     min_confidence : float
         Detections below this confidence are not used (the triangulation baseline's threshold).
+    agree_m : float
+        A ray counts only where it passes within this many metres of at least half of the
+        joint's other rays (:func:`consistent_rays`); 0 switches the check off.
     smooth_s : float
         Standard deviation in seconds of the Gaussian smoothing of each joint's track after the
         fusion; 0 switches it off.
@@ -53,6 +59,7 @@ class FusionConfig:
 
     prior_weight: float = 0.1
     min_confidence: float = 0.3
+    agree_m: float = 0.1
     smooth_s: float = 0.067
 
     def __post_init__(self) -> None:
@@ -60,16 +67,60 @@ class FusionConfig:
             raise ConfigError(f"fusion prior weight must be > 0 (got {self.prior_weight})")
         if not 0 <= self.min_confidence <= 1:
             raise ConfigError(f"fusion min_confidence must be in [0, 1] (got {self.min_confidence})")
+        if not np.isfinite(self.agree_m) or self.agree_m < 0:
+            raise ConfigError(f"fusion agree_m must be >= 0 metres (got {self.agree_m})")
         if not np.isfinite(self.smooth_s) or self.smooth_s < 0:
             raise ConfigError(f"fusion smooth_s must be >= 0 seconds (got {self.smooth_s})")
 
     def to_dict(self) -> dict[str, float]:
-        return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence,
+        return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence, "agree_m": self.agree_m,
                 "smooth_s": self.smooth_s}
 
 
+def _line_gaps(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:
+    """Distance between the lines ``o1 + s d1`` and ``o2 + t d2`` (unit ``d``; ``(..., 3)``)."""
+    w = o2 - o1
+    n = np.cross(d1, d2)
+    nn = np.linalg.norm(n, axis=-1)
+    skew = np.abs(np.sum(w * n, axis=-1)) / np.maximum(nn, 1e-12)
+    parallel = np.linalg.norm(w - np.sum(w * d1, axis=-1, keepdims=True) * d1, axis=-1)
+    return np.where(nn > 1e-9, skew, parallel)
+
+
+def consistent_rays(centres: np.ndarray, directions: np.ndarray, use: np.ndarray, agree_m: float) -> np.ndarray:
+    """Which rays pass within ``agree_m`` metres of at least half of the point's other usable rays.
+
+    "Half" is rounded up and at least one: of 2 rays each needs the other, of 4 each needs 2 of
+    the other 3, of 8 each needs 4 of 7 — so two wrong detections that happen to meet do not
+    outvote the rest, and a ray with no usable partner does not count.
+
+    Parameters
+    ----------
+    centres : (V, 3) ndarray
+    directions : (T, V, J, 3) ndarray
+        Unit directions (values where ``use`` is False are ignored).
+    use : (T, V, J) bool ndarray
+        The usable rays.
+    agree_m : float
+        Metres; the distance is between the infinite lines.
+
+    Returns
+    -------
+    (T, V, J) bool ndarray
+    """
+    d = np.where(use[..., None], directions, 0.0)
+    partners = np.zeros(use.shape, dtype=np.int64)
+    for a in range(len(centres)):
+        for b in range(a + 1, len(centres)):
+            meet = use[:, a] & use[:, b] & (_line_gaps(centres[a], d[:, a], centres[b], d[:, b]) <= agree_m)
+            partners[:, a] += meet
+            partners[:, b] += meet
+    others = use.sum(axis=1, keepdims=True) - 1
+    return use & (partners >= np.maximum(1, (others + 1) // 2))
+
+
 def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, confidence: np.ndarray, *,
-                prior_weight: float = 0.1, min_confidence: float = 0.0) -> np.ndarray:
+                prior_weight: float = 0.1, min_confidence: float = 0.0, agree_m: float | None = None) -> np.ndarray:
     """The points closest to the detections' rays and to the network's joints (module docstring).
 
     Parameters
@@ -86,6 +137,9 @@ def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     prior_weight : float
         ``λ`` (> 0).
     min_confidence : float
+    agree_m : float, optional
+        When given (> 0), a ray counts only where :func:`consistent_rays` says it agrees with
+        half of the others.
 
     Returns
     -------
@@ -105,14 +159,15 @@ def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     if not np.isfinite(prior_weight) or prior_weight <= 0:
         raise ConfigError(f"prior_weight must be > 0 (got {prior_weight})")
     known = np.all(np.isfinite(prior), axis=-1)
+    use = (np.all(np.isfinite(directions), axis=-1) & np.isfinite(confidence) & (confidence >= min_confidence)
+           & (confidence > 0) & known[:, None])
+    if agree_m:
+        use = consistent_rays(centres, directions, use, float(agree_m))
     a = np.broadcast_to(prior_weight * np.eye(3), (t, j, 3, 3)).copy()
     b = prior_weight * np.where(known[..., None], prior, 0.0)
     for i in range(v):
-        d = directions[:, i]
-        c = confidence[:, i]
-        use = np.all(np.isfinite(d), axis=-1) & np.isfinite(c) & (c >= min_confidence) & (c > 0) & known
-        w = np.where(use, c, 0.0)
-        d = np.where(use[..., None], d, 0.0)
+        w = np.where(use[:, i], confidence[:, i], 0.0)
+        d = np.where(use[:, i, ..., None], directions[:, i], 0.0)
         m = np.eye(3) - d[..., :, None] * d[..., None, :]  # projector orthogonal to the ray
         a += w[..., None, None] * m
         b += w[..., None] * (m @ centres[i])

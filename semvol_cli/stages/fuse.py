@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from semvol_cli.errors import StoreError
-from semvol_cli.geometry.fusion import FusionConfig, fuse_joints, smooth_joints
+from semvol_cli.geometry.fusion import FusionConfig, consistent_rays, fuse_joints, smooth_joints
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -105,13 +105,15 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
         directions[:, i] = d.reshape(t, j, 3)
     conf = kp[..., 2]
     centres = np.stack([cam.center for cam in cams])
-    fused = fuse_joints(prior, centres, directions, conf, prior_weight=config.prior_weight,
-                        min_confidence=config.min_confidence)
+    counted = (np.all(np.isfinite(directions), axis=-1) & np.isfinite(conf) & (conf >= config.min_confidence)
+               & (conf > 0) & np.all(np.isfinite(prior), axis=-1)[:, None])
+    if config.agree_m:
+        counted = consistent_rays(centres, directions, counted, config.agree_m)
+    fused = fuse_joints(prior, centres, directions, np.where(counted, conf, 0.0), prior_weight=config.prior_weight)
     fps = fps or block.get("fps")
     rate = float(fps) if fps else ASSUMED_FPS
     sigma = config.smooth_s * rate
     fused = smooth_joints(fused, sigma)
-    counted = np.isfinite(conf) & (conf >= config.min_confidence) & np.all(np.isfinite(prior), axis=-1)[:, None]
     n_rays = counted.sum(axis=1)  # (T, J)
     known = np.all(np.isfinite(prior), axis=-1)
     share = {k: round(float(np.mean(n_rays[known] == k)), 4) if known.any() else None
@@ -120,10 +122,10 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     record = {"labels": str(labels), "views": used, "config": config.to_dict(),
               "fps_for_smoothing": rate, "fps_assumed": not fps, "sigma_frames": round(sigma, 4),
               "detector": (block.get("detector") or {}).get("name"),
-              "rays_per_joint_share": {str(k): v for k, v in share.items()},
+              "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()},
               "moved_median_m": round(float(np.median(moved)), 4) if moved.size else None}
-    log.info("fused the joints with %s detections of %s from %s: %s of the joint-frames had 2+ rays, the joints "
-             "moved a median %.1f mm; smoothed over %.2f frames (sigma)", record["detector"] or "2D",
+    log.info("fused the joints with %s detections of %s from %s: %s of the joint-frames had 2+ agreeing rays, "
+             "the joints moved a median %.1f mm; smoothed over %.2f frames (sigma)", record["detector"] or "2D",
              ", ".join(used), labels, f"{100 * sum(v or 0 for k, v in share.items() if k >= 2):.0f} %",
              1000 * (record["moved_median_m"] or 0.0), sigma)
     if not fps:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError
-from semvol_cli.geometry.fusion import FusionConfig, fill_gaps, fuse_joints, segments, smooth_joints
+from semvol_cli.geometry.fusion import FusionConfig, consistent_rays, fill_gaps, fuse_joints, segments, smooth_joints
 
 
 def _rays(point: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -124,7 +124,7 @@ def test_smoothing_does_not_cross_absent_frames():
 
 
 @pytest.mark.parametrize("kw", [{"prior_weight": 0.0}, {"prior_weight": float("nan")}, {"min_confidence": 1.5},
-                                {"smooth_s": -0.1}])
+                                {"agree_m": -1.0}, {"smooth_s": -0.1}])
 def test_fusion_config_refuses_bad_values(kw):
     with pytest.raises(ConfigError):
         FusionConfig(**kw)
@@ -138,3 +138,49 @@ def test_fill_gaps_interpolates_each_coordinate_and_holds_the_edges():
     np.testing.assert_allclose(got[:, 0, 0], [1.0, 1.0, 2.0, 3.0, 4.0, 4.0])
     assert np.isnan(got[:, 1]).all()  # never seen: stays missing
     np.testing.assert_array_equal(got[[1, 4], 0], x[[1, 4], 0])  # the known frames are kept
+
+
+def test_rays_agree_when_their_lines_pass_within_the_gate():
+    dirs = _rays(TRUE, CENTRES)
+    off = _rays(TRUE + np.array([0.0, 0.0, 0.3]), CENTRES[1:])[0]  # view 2 sees a point 30 cm higher
+    d = np.stack([np.stack([dirs[0], dirs[1]]), np.stack([dirs[0], off])])[:, :, None]  # (2 frames, 2 views, 1, 3)
+    use = np.ones((2, 2, 1), bool)
+    got = consistent_rays(CENTRES, d, use, 0.1)
+    np.testing.assert_array_equal(got[:, :, 0], [[True, True], [False, False]])
+    # the lines of frame 1 pass at most 0.3 m apart: a 0.35 m gate accepts them
+    assert consistent_rays(CENTRES, d, use, 0.35)[1].all()
+    # a ray with no usable partner does not agree
+    assert not consistent_rays(CENTRES, d, np.array([[[True], [False]]] * 2), 10.0).any()
+    # parallel lines: their distance
+    par = np.array([[[[0.0, 0.0, 1.0]], [[0.0, 0.0, 1.0]]]])
+    c2 = np.array([[0.0, 0.0, 0.0], [0.05, 0.0, 0.0]])
+    assert consistent_rays(c2, par, np.ones((1, 2, 1), bool), 0.06).all()
+    assert not consistent_rays(c2, par, np.ones((1, 2, 1), bool), 0.04).any()
+
+
+def test_disagreeing_detections_leave_the_prior_with_the_gate():
+    prior = TRUE + 0.05
+    dirs = np.stack([_rays(TRUE, CENTRES[:1])[0], _rays(TRUE + np.array([0.0, 0.0, 0.5]), CENTRES[1:])[0]])
+    gated = _one(prior, CENTRES, dirs, [1.0, 1.0], agree_m=0.1)
+    np.testing.assert_allclose(gated, prior, atol=1e-12)
+    assert np.linalg.norm(_one(prior, CENTRES, dirs, [1.0, 1.0]) - prior) > 0.05  # without it: dragged away
+    good = _rays(TRUE, CENTRES)
+    np.testing.assert_allclose(_one(prior, CENTRES, good, [1.0, 1.0], agree_m=0.1),
+                               _one(prior, CENTRES, good, [1.0, 1.0]), atol=1e-12)
+
+
+def test_a_ray_needs_half_of_the_other_rays_to_agree():
+    ring = np.array([[4.0, 0.0, 1.5], [0.0, 4.0, 1.5], [-4.0, 0.0, 1.5], [0.0, -4.0, 1.5]])
+    other = TRUE + np.array([0.0, 0.0, 0.6])
+    # 3 views: two see the joint, the third sees something 60 cm higher
+    d3 = np.concatenate([_rays(TRUE, ring[:2]), _rays(other, ring[2:3])])[None, :, None]
+    got = consistent_rays(ring[:3], d3, np.ones((1, 3, 1), bool), 0.1)[0, :, 0]
+    np.testing.assert_array_equal(got, [True, True, False])  # 1 of 2 others is enough
+    # 4 views in two agreeing pairs that disagree with each other: each has 1 of 3, not 2
+    d4 = np.concatenate([_rays(TRUE, ring[:2]), _rays(other, ring[2:])])[None, :, None]
+    assert not consistent_rays(ring, d4, np.ones((1, 4, 1), bool), 0.1).any()
+    # 3 of 4 agree: those three count; a missing fourth view leaves 3 usable, 1 of 2 others is enough
+    d4[0, 3, 0] = _rays(TRUE, ring[3:])[0]
+    d4[0, 2, 0] = _rays(other, ring[2:3])[0]
+    np.testing.assert_array_equal(consistent_rays(ring, d4, np.ones((1, 4, 1), bool), 0.1)[0, :, 0],
+                                  [True, True, False, True])
