@@ -61,7 +61,8 @@ def infer(
 
     from semvol_cli.errors import ConfigError
     from semvol_cli.geometry.fusion import FusionConfig
-    from semvol_cli.io.stores import check_output_path, open_store
+    from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+    from semvol_cli.stages.fuse import check_labels_views
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite)
@@ -71,20 +72,21 @@ def infer(
     if is_store:
         if cams is not None or views is not None:
             raise ConfigError("--cams/--views apply to a capture folder; a PVH store already has its views")
-        n = open_store(input, stage="pvh")["frame_index"].shape[0]
+        src = open_store(input, stage="pvh")
+        n = src["frame_index"].shape[0]
         if labels is not None and fuse:
-            open_store(labels, stage="labels")
+            check_labels_views(labels, list(semvol_attrs(src).get("cameras") or ()))
         with progress_bar("infer", n) as advance:
             infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance, fusion=fusion,
                         labels=labels)
         return
-    if labels is not None and fuse:
-        open_store(labels, stage="labels")
     from semvol_cli.io.capture import load_capture
 
     with load_capture(input, calibration=calibration) as cap:
         fps, n = cap.fps, len(cap.frames)
         chosen = choose_views(cap.rig, cams, start_view, views, default=2)
+        if labels is not None and fuse:
+            check_labels_views(labels, chosen)
         output.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
             pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress_bar,

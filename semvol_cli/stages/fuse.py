@@ -23,7 +23,7 @@ from semvol_cli.geometry.fusion import FusionConfig, consistent_rays, fuse_joint
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
 
-__all__ = ["FusionResult", "fuse_with_labels", "labels_for_fusion"]
+__all__ = ["FusionResult", "check_labels_views", "fuse_with_labels", "labels_for_fusion"]
 
 log = logging.getLogger(__name__)
 
@@ -44,6 +44,18 @@ def labels_for_fusion(block: dict[str, Any]) -> Path | None:
         return None
     path = Path(path)
     return path if (path / "zarr.json").is_file() else None
+
+
+def check_labels_views(labels: Path, views: Sequence[str]) -> list[str]:
+    """The ``views`` a labels store has (a :class:`StoreError` naming them if it has none)."""
+    from semvol_cli.io.stores import open_store, semvol_attrs
+
+    stored = list(semvol_attrs(open_store(labels, stage="labels"))["cameras"])
+    used = [v for v in views if v in stored]
+    if not used:
+        raise StoreError(f"{labels} has labels of {', '.join(stored)} but the result's views are "
+                         f"{', '.join(views)}; pass the labels store of those views")
+    return used
 
 
 def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig: Rig, views: Sequence[str],
@@ -79,10 +91,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     g = open_store(labels, stage="labels")
     block = semvol_attrs(g)
     stored = list(block["cameras"])
-    used = [v for v in views if v in stored]
-    if not used:
-        raise StoreError(f"{labels} has labels of {', '.join(stored)} but the result's views are "
-                         f"{', '.join(views)}; pass the labels store of those views")
+    used = check_labels_views(labels, views)
     sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
     cams = list(rig.subset(used))
     for cam in cams:

@@ -17,7 +17,7 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
 #: the shipped model's network measures 101 mm on the example (docs/results.md; the earlier
-#: occupancy-only model 214 mm), fused with the cpm detections 59 mm; an untrained one ~570 mm
+#: occupancy-only model 214 mm), fused with the cpm detections 62 mm; an untrained one ~570 mm
 MPJPE_BOUND_MM = 150.0
 FUSED_BOUND_MM = 80.0
 
@@ -70,3 +70,32 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
     np.testing.assert_allclose(h["joints_lstm"][:], g["joints_lstm"][:], atol=1e-9)  # the fusion leaves them
     r = run("export-joints", tmp_path / "net.zarr", "-o", tmp_path / "x.csv", "--joints", "best")
     assert r.exit_code == 1 and "--joints 'best'" in r.output
+
+
+def test_infer_fuses_with_a_given_labels_store_of_the_capture(tmp_path):
+    """``--labels`` from a capture: the exact 2D joints of the synthetic example as detections
+    bring the joints close to the truth (the network ~100 mm off pulls them by lam / (lam + 1))."""
+    import zarr
+
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.stores import semvol_attrs
+    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import GroundTruthDetector
+
+    with load_capture(EXAMPLE) as cap:
+        write_label_store(cap, None, tmp_path / "truth.zarr", backend=GroundTruthDetector(capture_root=EXAMPLE),
+                          cameras=["cam_01", "cam_02"])
+    r = run("infer", EXAMPLE, "-o", tmp_path / "r.zarr", "--labels", tmp_path / "truth.zarr")
+    assert r.exit_code == 0, r.output
+    g = zarr.open_group(str(tmp_path / "r.zarr"), mode="r")
+    record = semvol_attrs(g)["fusion"]
+    assert record["detector"] == "truth" and record["labels"] == str(tmp_path / "truth.zarr")
+    _, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
+    assert _mpjpe_mm(g["joints"][:], truth) < 30.0 < _mpjpe_mm(g["joints_lstm"][:], truth)
+    # a labels store without the chosen views: one line, exit 1, nothing written
+    with load_capture(EXAMPLE) as cap:
+        write_label_store(cap, None, tmp_path / "other.zarr", backend=GroundTruthDetector(capture_root=EXAMPLE),
+                          cameras=["cam_05"])
+    r = run("infer", EXAMPLE, "-o", tmp_path / "x.zarr", "--labels", tmp_path / "other.zarr")
+    assert r.exit_code == 1 and "cam_05" in r.output and not (tmp_path / "x.zarr").exists()
+    assert len(r.output.strip().splitlines()) == 1  # refused before any work
