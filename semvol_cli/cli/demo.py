@@ -92,7 +92,7 @@ def _demo_network(src: Path, output: Path, cams: int) -> None:
         work.mkdir(exist_ok=True)
         pvh = build_capture_pvh(cap, views, work, loaded=loaded, progress=progress_bar)
         with progress_bar(f"infer ({cams} views)", len(cap.frames)) as advance:
-            infer_store(pvh, result, loaded=loaded, overwrite=True, fps=cap.fps, advance=advance)
+            infer_store(pvh, result, loaded=loaded, overwrite=True, fps=cap.fps, advance=advance, rig=cap.rig)
     joints = export_joints(result, output / "joints.csv", overwrite=True)
     with progress_bar("export-mesh (refined)", len(cap.frames)) as advance:
         res = export_meshes(result, output / "meshes_refined", format="obj", overwrite=True, advance=advance)
