@@ -47,9 +47,22 @@ def load(out: Path, cams: int = 2) -> list[dict]:
     return items
 
 
+def mpjpe_mm(joints: np.ndarray, truth: np.ndarray) -> float:
+    """Mean joint error over the frames and joints both have, mm."""
+    return float(1000 * np.nanmean(np.linalg.norm(joints - truth, axis=-1)))
+
+
+def capture_errors(items: list[dict], config) -> dict[str, float]:
+    """MPJPE (mm) of each capture of :func:`load` with its joints fused as ``config`` says."""
+    from semvol_cli.stages.fuse import fuse_with_labels
+
+    return {it["name"]: mpjpe_mm(fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"],
+                                                  views=it["views"], config=config, fps=it["fps"]).joints, it["truth"])
+            for it in items}
+
+
 def main() -> None:
     from semvol_cli.geometry.fusion import FusionConfig
-    from semvol_cli.stages.fuse import fuse_with_labels
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", type=Path, help="the output folder of benchmarks/paper_tables.py")
@@ -62,15 +75,10 @@ def main() -> None:
     weights = [float(v) for v in args.weights.split(",")]
     smooth = [float(v) for v in args.smooth.split(",")]
 
-    def mpjpe(joints: np.ndarray, truth: np.ndarray) -> float:
-        return float(1000 * np.nanmean(np.linalg.norm(joints - truth, axis=-1)))
-
     def score(cfg: FusionConfig) -> float:
-        return float(np.mean([mpjpe(fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"],
-                                                     views=it["views"], config=cfg, fps=it["fps"]).joints, it["truth"])
-                              for it in items]))
+        return float(np.mean(list(capture_errors(items, cfg).values())))
 
-    net = np.mean([mpjpe(it["prior"], it["truth"]) for it in items])
+    net = np.mean([mpjpe_mm(it["prior"], it["truth"]) for it in items])
     print(f"{len(items)} held-out captures, 2 cameras; the network alone (LSTM): {net:.1f} mm")
     agree = FusionConfig().agree_m
     print(f"\nλ against σ, rays agreeing within {agree:g} m (the default):")
@@ -84,6 +92,7 @@ def main() -> None:
     print("| gate | " + " | ".join(f"{g:g}" for g in gates) + " |")
     print("|---|" + "---:|" * len(gates))
     print("| MPJPE (mm) | " + " | ".join(f"{score(FusionConfig(agree_m=g)):.1f}" for g in gates) + " |")
+
 
 if __name__ == "__main__":
     import logging

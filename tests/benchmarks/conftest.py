@@ -32,6 +32,12 @@ def paper_tables() -> ModuleType:
 
 
 @pytest.fixture(scope="session")
+def fusion_sweep() -> ModuleType:
+    """``benchmarks/fusion_sweep.py`` imported."""
+    return import_script("fusion_sweep.py")
+
+
+@pytest.fixture(scope="session")
 def mocap(tmp_path_factory) -> Path:
     """The shared mocap folder (with its MANIFEST) when present, else copies of the bundled walk."""
     return mocap_folder(tmp_path_factory.mktemp("mocap"))

@@ -11,6 +11,7 @@ from __future__ import annotations
 import math
 import re
 import time
+from pathlib import Path
 
 import pytest
 
@@ -30,7 +31,7 @@ def _mean_cell(md: str, label: str, cams: str) -> list[str]:
 
 
 @pytest.mark.slow
-def test_tiny_scale_makes_the_four_tables_and_reuses_its_runs(paper_tables, mocap, tmp_path):
+def test_tiny_scale_makes_the_four_tables_and_reuses_its_runs(paper_tables, fusion_sweep, mocap, tmp_path):
     out = tmp_path / "tables"
     scale = paper_tables.SCALES["tiny"]
     assert scale.steps_per_epoch <= 2
@@ -59,6 +60,21 @@ def test_tiny_scale_makes_the_four_tables_and_reuses_its_runs(paper_tables, moca
     assert rows["t3_input_2"]["cells"]["mean"] > 0 == rows["t3_input_4"]["cells"]["mean"]  # 4 = all cams here
     assert 0 < rows["t1_tri_2"]["detail"]["coverage"] <= 1
     assert (out / "evals" / "gan__main__c2" / "eval" / "metrics.json").is_file()
+    # the fused row is `semvol infer`'s fusion: benchmarks/fusion_sweep.py re-fuses the stores' network
+    # joints with the same labels and gets every store's evaluated MPJPE back
+    import json
+
+    import numpy as np
+
+    from semvol_cli.geometry.fusion import FusionConfig
+
+    items = fusion_sweep.load(out)
+    metrics = json.loads((out / "evals" / "gan__main__c2" / "eval" / "metrics.json").read_text(encoding="utf-8"))
+    evaluated = {Path(r["result"]).stem: r["joints"]["mpjpe_mm"] for r in metrics["stores"]}
+    again = fusion_sweep.capture_errors(items, FusionConfig())
+    assert set(again) == set(evaluated) and again
+    np.testing.assert_allclose([again[k] for k in sorted(again)], [evaluated[k] for k in sorted(again)], rtol=1e-6)
+    assert rows["t1_ours_2"]["cells"]["mean"] != rows["t1_ours_net_2"]["cells"]["mean"]  # the fusion did something
     assert first["runs"] and all(r["this_call"] for r in first["runs"].values())
 
     markers = {p: p.stat().st_mtime_ns for p in (out / "runs").glob(f"*/{paper_tables.MARKER}")}
