@@ -17,8 +17,9 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from semvol_cli.errors import StoreError
+from semvol_cli.errors import StoreError, check_shape
 from semvol_cli.geometry.fusion import FusionConfig, consistent_rays, fuse_joints, smooth_joints
+from semvol_cli.joints import N_JOINTS
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -87,7 +88,9 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
 
     config = config or FusionConfig()
     prior = np.asarray(prior, dtype=np.float64)
+    check_shape("prior", prior, (None, N_JOINTS, 3))
     frames = np.asarray(frames)
+    check_shape("frames", frames, (prior.shape[0],))
     g = open_store(labels, stage="labels")
     block = semvol_attrs(g)
     stored = list(block["cameras"])
