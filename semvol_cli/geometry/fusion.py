@@ -35,7 +35,8 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
 
-__all__ = ["FusionConfig", "consistent_rays", "fill_gaps", "fuse_joints", "segments", "smooth_joints"]
+__all__ = ["FusionConfig", "consistent_rays", "fill_gaps", "fuse_joints", "segments", "smooth_joints",
+           "usable_rays"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -119,6 +120,22 @@ def consistent_rays(centres: np.ndarray, directions: np.ndarray, use: np.ndarray
     return use & (partners >= np.maximum(1, (others + 1) // 2))
 
 
+def usable_rays(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, confidence: np.ndarray, *,
+                min_confidence: float = 0.0, agree_m: float | None = None) -> np.ndarray:
+    """The rays :func:`fuse_joints` counts, ``(T, V, J)`` bool (shapes as there).
+
+    A ray counts where its direction and confidence are finite, the confidence is positive and
+    ``>= min_confidence``, the joint's prior is known and, with ``agree_m`` (> 0), it agrees with
+    half of the joint's other usable rays (:func:`consistent_rays`).
+    """
+    known = np.all(np.isfinite(prior), axis=-1)
+    use = (np.all(np.isfinite(directions), axis=-1) & np.isfinite(confidence) & (confidence >= min_confidence)
+           & (confidence > 0) & known[:, None])
+    if agree_m:
+        use = consistent_rays(centres, directions, use, float(agree_m))
+    return use
+
+
 def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, confidence: np.ndarray, *,
                 prior_weight: float = 0.1, min_confidence: float = 0.0, agree_m: float | None = None) -> np.ndarray:
     """The points closest to the detections' rays and to the network's joints (module docstring).
@@ -159,10 +176,7 @@ def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     if not np.isfinite(prior_weight) or prior_weight <= 0:
         raise ConfigError(f"prior_weight must be > 0 (got {prior_weight})")
     known = np.all(np.isfinite(prior), axis=-1)
-    use = (np.all(np.isfinite(directions), axis=-1) & np.isfinite(confidence) & (confidence >= min_confidence)
-           & (confidence > 0) & known[:, None])
-    if agree_m:
-        use = consistent_rays(centres, directions, use, float(agree_m))
+    use = usable_rays(prior, centres, directions, confidence, min_confidence=min_confidence, agree_m=agree_m)
     a = np.broadcast_to(prior_weight * np.eye(3), (t, j, 3, 3)).copy()
     b = prior_weight * np.where(known[..., None], prior, 0.0)
     for i in range(v):

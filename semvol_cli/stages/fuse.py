@@ -18,7 +18,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from semvol_cli.errors import StoreError, check_shape
-from semvol_cli.geometry.fusion import FusionConfig, consistent_rays, fuse_joints, smooth_joints
+from semvol_cli.geometry.fusion import FusionConfig, fuse_joints, smooth_joints, usable_rays
 from semvol_cli.joints import N_JOINTS
 
 if TYPE_CHECKING:
@@ -117,10 +117,8 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
         directions[:, i] = d.reshape(t, j, 3)
     conf = kp[..., 2]
     centres = np.stack([cam.center for cam in cams])
-    counted = (np.all(np.isfinite(directions), axis=-1) & np.isfinite(conf) & (conf >= config.min_confidence)
-               & (conf > 0) & np.all(np.isfinite(prior), axis=-1)[:, None])
-    if config.agree_m:
-        counted = consistent_rays(centres, directions, counted, config.agree_m)
+    counted = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence,
+                          agree_m=config.agree_m)
     fused = fuse_joints(prior, centres, directions, np.where(counted, conf, 0.0), prior_weight=config.prior_weight)
     fps = fps or block.get("fps")
     rate = float(fps) if fps else ASSUMED_FPS
