@@ -76,18 +76,9 @@ def infer(
         n = src["frame_index"].shape[0]
         if labels is not None and fuse:
             check_labels_views(labels, list(semvol_attrs(src).get("cameras") or ()))
-        rig = None
-        if fuse and calibration is not None:  # the fusion's rays: the recorded capture with this calibration
-            from semvol_cli.io.capture import load_capture
-
-            recorded = semvol_attrs(src).get("capture")
-            if not recorded:
-                raise ConfigError(f"{input} records no capture folder; --calibration needs one (or pass --no-fuse)")
-            with load_capture(Path(recorded), calibration=calibration, frames=slice(0, 1)) as cap:
-                rig = cap.rig
         with progress_bar("infer", n) as advance:
             infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance, fusion=fusion,
-                        labels=labels, rig=rig)
+                        labels=labels, calibration=calibration)
         return
     from semvol_cli.io.capture import load_capture
 

@@ -284,7 +284,7 @@ def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:
 def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bool = False,
                 fps: float | None = None, advance: Callable[[int], None] | None = None,
                 fusion: FusionConfig | None = FusionConfig(), labels: Path | None = None,
-                rig: Rig | None = None) -> InferResult:
+                rig: Rig | None = None, calibration: Path | None = None) -> InferResult:
     """Run the model on every frame of a PVH store and write a result store (module notes).
 
     Parameters
@@ -307,6 +307,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     rig : Rig, optional
         The capture's calibration sized as the labelled frames (default: the calibration of the
         capture the PVH store records).
+    calibration : Path, optional
+        Without ``rig``: the calibration file of the recorded capture, if not its own.
     """
     import torch
 
@@ -366,7 +368,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
             smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
             raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
         net.temporal.float().to(loaded.device)
-        final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps)
+        final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
+                                      calibration=calibration)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record}
         for name, data, dims in (("joints_raw", raw, ("t", "joint", "xyz")),
                                  ("joints_lstm", smooth, ("t", "joint", "xyz")),
@@ -380,7 +383,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
 
 
 def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any], *, fusion: FusionConfig | None,
-                  labels: Path | None, rig: Rig | None, fps: float | None) -> tuple[np.ndarray, dict[str, Any]]:
+                  labels: Path | None, rig: Rig | None, fps: float | None,
+                  calibration: Path | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """``joints`` of the result store and the ``fusion`` record of its attrs."""
     from semvol_cli.stages.fuse import fuse_with_labels, labels_for_fusion
 
@@ -393,7 +397,7 @@ def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any],
         log.info("joints: the LSTM's (the PVH records no 2D detections to fuse with; pass --labels LABELS)")
         return smooth, {"applied": False, "reason": "no labels store"}
     if rig is None:
-        rig = _recorded_rig(block, required=given)
+        rig = _recorded_rig(block, required=given or calibration is not None, calibration=calibration)
         if rig is None:
             return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
     views = list(block.get("cameras") or ())
@@ -401,7 +405,7 @@ def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any],
     return res.joints, {"applied": True, **res.record}
 
 
-def _recorded_rig(block: dict[str, Any], *, required: bool) -> Rig | None:
+def _recorded_rig(block: dict[str, Any], *, required: bool, calibration: Path | None = None) -> Rig | None:
     """The calibration of the capture a PVH store records, sized as its frames (None if gone)."""
     from semvol_cli.io.capture import load_capture
 
@@ -413,5 +417,5 @@ def _recorded_rig(block: dict[str, Any], *, required: bool) -> Rig | None:
             raise StoreError(f"{msg}; run `semvol infer` on the capture folder instead")
         log.warning("joints: the LSTM's, not fused: %s", msg)
         return None
-    with load_capture(Path(capture), frames=slice(0, 1)) as cap:
+    with load_capture(Path(capture), calibration=calibration, frames=slice(0, 1)) as cap:
         return cap.rig
