@@ -25,6 +25,7 @@ def load(out: Path, cams: int = 2) -> list[dict]:
 
     from semvol_cli.io.capture import CAPTURE_TOML, load_capture, read_capture_meta
     from semvol_cli.io.joints_csv import read_joints_csv
+    from semvol_cli.stages.infer import lstm_joints_name
 
     results = sorted((out / "evals" / f"gan__main__c{cams}" / "results").glob("*.zarr"))
     if not results:
@@ -40,7 +41,7 @@ def load(out: Path, cams: int = 2) -> list[dict]:
         index = {int(f): i for i, f in enumerate(f_gt)}
         with load_capture(capture, frames=slice(0, 1)) as cap:
             rig = cap.rig
-        items.append({"name": store.stem, "prior": np.asarray(g["joints_lstm" if "joints_lstm" in g else "joints"][:]),
+        items.append({"name": store.stem, "prior": np.asarray(g[lstm_joints_name(g)][:]),
                       "frames": frames, "truth": gt[[index[int(f)] for f in frames]], "labels": labels, "rig": rig,
                       "views": list(block["cameras"]),
                       "fps": read_capture_meta(capture / CAPTURE_TOML).fps})

@@ -526,6 +526,7 @@ def evaluate(cap, stores: Stores, *, min_conf: float = MIN_CONF) -> dict[str, An
     from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.joints import JOINT_NAMES
     from semvol_cli.stages.fuse import fuse_with_labels
+    from semvol_cli.stages.infer import lstm_joints_name
     from semvol_cli.stages.triangulate import summary_path, triangulate_keypoints
 
     lab = open_store(stores.labels, stage="labels")
@@ -549,7 +550,7 @@ def evaluate(cap, stores: Stores, *, min_conf: float = MIN_CONF) -> dict[str, An
         res = open_store(stores.results[vs.name], stage="result")
         ours = np.asarray(res["joints"][:])
         raw = np.asarray(res["joints_raw"][:])
-        net = np.asarray(res["joints_lstm" if "joints_lstm" in res else "joints"][:])
+        net = np.asarray(res[lstm_joints_name(res)][:])
         rep = reprojection_stats(cap.rig, names, ours, kp, joints=measured, min_conf=min_conf)
         # what `semvol infer --labels` gives: the network's joints fused with the OpenPose detections of the views
         op = fuse_with_labels(net, np.asarray(res["frame_index"][:]), labels=stores.labels, rig=cap.rig,

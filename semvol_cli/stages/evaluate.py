@@ -493,6 +493,7 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
                     progress: Progress) -> _StoreEval:
     from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.joints import JOINT_NAMES
+    from semvol_cli.stages.infer import lstm_joints_name
 
     store = inp.result
     g = open_store(store, stage="result")
@@ -504,7 +505,7 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
     frames = result.frames
     truth = _find_truth(store, block, frames, inp.truth)
     est = {"joints": np.asarray(g["joints"][:]), "joints_raw": np.asarray(g["joints_raw"][:]),
-           "joints_lstm": np.asarray(g["joints_lstm" if "joints_lstm" in g else "joints"][:])}
+           "joints_lstm": np.asarray(g[lstm_joints_name(g)][:])}
     has_truth = np.isfinite(truth.joints).all(axis=-1).any(axis=-1) if len(frames) else np.zeros(0, bool)
     scored = result.present & has_truth
     pose = {k: summarize_pose(v[scored], truth.joints[scored], thresholds_mm=options.thresholds_mm)

@@ -41,6 +41,7 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str =
     from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
     from semvol_cli.io.trc import write_trc
     from semvol_cli.joints import JOINT_NAMES
+    from semvol_cli.stages.infer import lstm_joints_name
 
     fmt = format.lower()
     if fmt not in JOINT_FORMATS:
@@ -50,9 +51,7 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str =
     out = Path(out)
     check_output_path(out, overwrite=overwrite)
     g = open_store(store, stage="result")
-    name = JOINT_KINDS[which]
-    if name == "joints_lstm" and name not in g:
-        name = "joints"  # a store from before the fusion: its joints are the LSTM's
+    name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]
     joints = np.asarray(g[name][:])
     frames = np.asarray(g["frame_index"][:])
     if fmt == "csv":

@@ -47,7 +47,7 @@ if TYPE_CHECKING:
     from semvol_cli.volume.semantic import SemanticConfig
 
 __all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "infer_store", "load_trained",
-           "model_labeller", "model_semantic", "rebuild_hint", "resolve_model_path"]
+           "lstm_joints_name", "model_labeller", "model_semantic", "rebuild_hint", "resolve_model_path"]
 
 #: ``progress(description, total)`` -> a context manager giving ``advance(n)`` (or None)
 Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
@@ -77,6 +77,12 @@ class InferResult:
     path: Path
     frames: int
     present: int
+
+
+def lstm_joints_name(group: Any) -> str:
+    """The array of a result store that holds the network's joints after the LSTM: ``joints_lstm``,
+    or ``joints`` in a store written before the fusion (whose joints are the LSTM's)."""
+    return "joints_lstm" if "joints_lstm" in group else "joints"
 
 
 def resolve_model_path(model: Path | None) -> Path:
