@@ -47,11 +47,15 @@ def labels_for_fusion(block: dict[str, Any]) -> Path | None:
     return path if (path / "zarr.json").is_file() else None
 
 
-def check_labels_views(labels: Path, views: Sequence[str]) -> list[str]:
-    """The ``views`` a labels store has (a :class:`StoreError` naming them if it has none)."""
+def check_labels_views(labels: Path, views: Sequence[str], *, stored: Sequence[str] | None = None) -> list[str]:
+    """The ``views`` a labels store has (a :class:`StoreError` naming them if it has none).
+
+    ``stored``: the store's cameras when the caller has already opened it.
+    """
     from semvol_cli.io.stores import open_store, semvol_attrs
 
-    stored = list(semvol_attrs(open_store(labels, stage="labels"))["cameras"])
+    if stored is None:
+        stored = list(semvol_attrs(open_store(labels, stage="labels"))["cameras"])
     used = [v for v in views if v in stored]
     if not used:
         raise StoreError(f"{labels} has labels of {', '.join(stored)} but the result's views are "
@@ -94,7 +98,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     g = open_store(labels, stage="labels")
     block = semvol_attrs(g)
     stored = list(block["cameras"])
-    used = check_labels_views(labels, views)
+    used = check_labels_views(labels, views, stored=stored)
     sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
     cams = list(rig.subset(used))
     for cam in cams:

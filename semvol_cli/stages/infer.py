@@ -328,8 +328,10 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     res = int(loaded.grid["resolution"])
     _check_pvh_store(block, Path(pvh_path), loaded)
     _warn_other_camera_count(block, Path(pvh_path), loaded)
-    if fusion is not None and labels is not None:
-        open_store(labels, stage="labels")  # refuse a wrong --labels before the network runs
+    if fusion is not None and labels is not None:  # refuse a wrong --labels before the network runs
+        from semvol_cli.stages.fuse import check_labels_views
+
+        check_labels_views(labels, list(block.get("cameras") or ()))
     names = list(block["channel_names"])
     reads = [names.index(c) for c in _channel_names(loaded)]  # the model's channels, by name
     prefix = reads == list(range(len(reads)))
