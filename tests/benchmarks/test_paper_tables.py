@@ -10,7 +10,6 @@ from __future__ import annotations
 
 import math
 import re
-import time
 from pathlib import Path
 
 import pytest
@@ -37,9 +36,7 @@ def test_tiny_scale_makes_the_four_tables_and_reuses_its_runs(paper_tables, fusi
     assert scale.steps_per_epoch <= 2
     # one torch thread: on a busy 2-core machine two made the tiny steps several times slower
     opts = paper_tables.Options(out=out, scale=scale, mocap=mocap, device="cpu", threads=1)
-    t0 = time.perf_counter()
     first = paper_tables.run_tables(opts, command="test")
-    t_first = time.perf_counter() - t0
 
     md = (out / "tables.md").read_text(encoding="utf-8")
     for title in ("Table 1", "Table 2", "Table 3", "Table 3b", "Table 4", "Targets"):
@@ -77,11 +74,15 @@ def test_tiny_scale_makes_the_four_tables_and_reuses_its_runs(paper_tables, fusi
     assert rows["t1_ours_2"]["cells"]["mean"] != rows["t1_ours_net_2"]["cells"]["mean"]  # the fusion did something
     assert first["runs"] and all(r["this_call"] for r in first["runs"].values())
 
-    markers = {p: p.stat().st_mtime_ns for p in (out / "runs").glob(f"*/{paper_tables.MARKER}")}
-    t0 = time.perf_counter()
+    # the second call reuses every run, store and evaluation: nothing below the runs, the test and
+    # transfer sets or the evaluations is written again (checked by the files, not by the clock)
+    def written() -> dict[Path, int]:
+        kept = [d for d in out.iterdir() if d.is_dir()]
+        return {f: f.stat().st_mtime_ns for d in kept for f in d.rglob("*") if f.is_file()}
+
+    before = written()
+    assert any(paper_tables.MARKER == f.name for f in before)
     second = paper_tables.run_tables(opts, command="test")
-    t_second = time.perf_counter() - t0
     assert not any(r["this_call"] for r in second["runs"].values())
-    assert {p: p.stat().st_mtime_ns for p in markers} == markers
+    assert written() == before
     assert {k: r["cells"] for k, r in second["rows"].items()} == {k: r["cells"] for k, r in rows.items()}
-    assert t_second < max(10.0, t_first / 4), (t_first, t_second)
