@@ -33,7 +33,10 @@ def train_labeller(
     max_minutes: Annotated[
         float | None, typer.Option("--max-minutes", help="Stop after this long (the learning rate decays to it).")
     ] = None,
-    input_size: Annotated[int, typer.Option("--input-size", help="Crop side in pixels (multiple of 4).")] = 64,
+    input_size: Annotated[
+        int | None, typer.Option("--input-size", help="Crop side in pixels, a multiple of 4 (default 64; with "
+                                 "--init the weights' own, another fine-tunes them at that size).")
+    ] = None,
     stages: Annotated[int, typer.Option("--stages", help="CPM stages (intermediate supervision on each).")] = 3,
     sigma: Annotated[
         float | None, typer.Option("--sigma", help="Target Gaussian sigma in crop pixels (default input size / 25.6).")
@@ -61,8 +64,9 @@ def train_labeller(
     check_output_path(output, overwrite=overwrite)
     cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
                               max_minutes=max_minutes)
-    model_cfg = CPMConfig(input_size=input_size, stages=stages, sides=sides,
-                          sigma_px=sigma if sigma is not None else input_size / 25.6)
+    size = input_size or 64
+    model_cfg = CPMConfig(input_size=size, stages=stages, sides=sides,
+                          sigma_px=sigma if sigma is not None else size / 25.6)
     if threads:
         import torch
 
@@ -72,7 +76,8 @@ def train_labeller(
         c.close()
     total = epochs * math.ceil(len(samples) * (1 - val_fraction) / batch)
     with progress_bar("train-labeller", total) as advance:
-        res = run(inputs, output, model_config=model_cfg, config=cfg, init=init, overwrite=overwrite,
+        res = run(inputs, output, model_config=model_cfg, config=cfg, init=init, input_size=input_size,
+                  overwrite=overwrite,
                   advance=advance)
     pck = res.val_pck
     console.print(f"{res.path}: {res.epochs} epochs, {res.steps} steps, {res.seconds / 60:.1f} min"

@@ -20,7 +20,7 @@ The module holds no I/O: weights files, cropping and the ``cpm`` backend are in
 from __future__ import annotations
 
 from collections.abc import Mapping, Sequence
-from dataclasses import asdict, dataclass, fields
+from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
 
 import numpy as np
@@ -151,6 +151,26 @@ class CPM(nn.Module):
                           _block(sc, sc, dilation=8), nn.Conv2d(sc, k, 1))
             for _ in range(cfg.stages - 1)
         )
+
+    def resized(self, input_size: int) -> CPM:
+        """The same weights for crops of ``input_size`` pixels (the network is fully convolutional).
+
+        The target sigma scales with the crop (``sigma_px * input_size / old``), so that a
+        fine-tune at the new size (``semvol train-labeller --init W --input-size N``) keeps the
+        maps' width relative to the body. Without a fine-tune the maps are those of a body drawn
+        larger than in training (docs/labels.md measures what that costs).
+
+        Returns
+        -------
+        CPM
+            A new module (``self`` is unchanged); in the mode of ``self``.
+        """
+        cfg = self.config
+        if input_size == cfg.input_size:
+            return self
+        new = type(self)(replace(cfg, input_size=int(input_size), sigma_px=cfg.sigma_px * input_size / cfg.input_size))
+        new.load_state_dict(self.state_dict())
+        return new.train(self.training)
 
     def forward(self, images: torch.Tensor) -> list[torch.Tensor]:
         """Belief maps of every stage.

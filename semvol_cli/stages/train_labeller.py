@@ -399,6 +399,7 @@ def train_labeller(
     model_config: Any = None,
     config: TrainLabellerConfig | None = None,
     init: Path | None = None,
+    input_size: int | None = None,
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
 ) -> TrainLabellerResult:
@@ -415,6 +416,9 @@ def train_labeller(
     config : TrainLabellerConfig, optional
     init : Path, optional
         Start from these weights (fine-tuning) instead of a random initialisation.
+    input_size : int, optional
+        With ``init``: fine-tune at this crop size (:meth:`CPM.resized
+        <semvol_cli.detectors.cpm_model.CPM.resized>`) instead of the weights' own.
     overwrite : bool
         Replace an existing ``out``.
     advance : callable, optional
@@ -449,6 +453,10 @@ def train_labeller(
     train, val = _split(samples, len(roots), cfg.val_fraction, rng)
     if init is not None:
         model, init_meta = load_cpm(init)
+        if input_size is not None and input_size != model.config.input_size:
+            log.info("train-labeller: fine-tuning %s's %d-px weights at %d px", init, model.config.input_size,
+                     input_size)
+            model = model.resized(input_size)
     else:
         model, init_meta = CPM(model_config or CPMConfig()), None
     mcfg = model.config

@@ -140,6 +140,30 @@ def test_a_tiny_cpm_learns_on_a_tiny_synthetic_capture(tiny_capture, tiny_models
         assert trained.with_suffix(side).is_file()
 
 
+def test_resized_keeps_the_weights_and_scales_the_target_sigma():
+    torch.manual_seed(3)
+    model = CPM(TINY).eval()
+    big = model.resized(48)
+    assert big is not model and model.config.input_size == 32 and big.config.input_size == 48
+    assert big.config.sigma_px == pytest.approx(TINY.sigma_px * 1.5)
+    assert big.config.backbone == TINY.backbone and not big.training
+    for k, v in model.state_dict().items():
+        assert torch.equal(v, big.state_dict()[k]), k
+    assert big(torch.zeros(1, 3, 48, 48))[-1].shape == (1, N_JOINTS + 1, 12, 12)
+    assert model.resized(32) is model
+
+
+def test_train_labeller_fine_tunes_weights_at_another_input_size(tiny_capture, tiny_models, tmp_path):
+    _, trained, _ = tiny_models
+    out = tmp_path / "big.pt"
+    res = train_labeller([tiny_capture], out, init=trained, input_size=48,
+                         config=TrainLabellerConfig(epochs=1, batch=8, lr=1e-3, val_fraction=0.0, seed=0))
+    model, meta = load_cpm(out)
+    assert model.config.input_size == 48 and res.steps > 0
+    assert model.config.sigma_px == pytest.approx(TINY.sigma_px * 1.5)
+    assert model(torch.zeros(1, 3, 48, 48))[-1].shape[-1] == 12
+
+
 class _Oracle:
     """A backend that returns the ground-truth joints of the capture (confidence 1)."""
 
