@@ -62,6 +62,68 @@ def capture_errors(items: list[dict], config) -> dict[str, float]:
             for it in items}
 
 
+BREAKDOWN_GROUPS = (
+    ("torso and head", ("Hips", "LowerBack", "Spine1", "Neck", "Head", "HeadEnd", "LeftShoulder", "RightShoulder")),
+    ("hips to feet", ("LeftUpLeg", "LeftLeg", "LeftFoot", "LeftToeBase", "LeftToeEnd", "RightUpLeg", "RightLeg",
+                      "RightFoot", "RightToeBase", "RightToeEnd")),
+    ("shoulders (Arm)", ("LeftArm", "RightArm")),
+    ("elbows (ForeArm)", ("LeftForeArm", "RightForeArm")),
+    ("wrists and hand ends", ("LeftHand", "LeftHandEnd", "RightHand", "RightHandEnd")),
+)
+
+
+def breakdown(items: list[dict], config) -> list[dict]:
+    """Where the fused error comes from, per joint group (rows of :data:`BREAKDOWN_GROUPS`).
+
+    Per group: the median 2D error (px) of the views' detections against the true joints'
+    projections, the share of joint-frames with 0 / 1 / 2+ agreeing rays and the fused MPJPE
+    (mm) of each, and the network's MPJPE.
+    """
+    import zarr
+
+    from semvol_cli.geometry.fusion import usable_rays
+    from semvol_cli.joints import JOINT_NAMES
+    from semvol_cli.stages.fuse import fuse_with_labels
+
+    px_err, rays, fused_err, net_err = [], [], [], []
+    for it in items:
+        g = zarr.open_group(str(it["labels"]), mode="r")
+        stored = list(g.attrs["semvol"]["cameras"])
+        lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
+        kp = np.asarray(g["keypoints"][:], dtype=np.float64)[[lookup[int(f)] for f in it["frames"]]]
+        kp = kp[:, [stored.index(v) for v in it["views"]]]
+        cams = list(it["rig"].subset(it["views"]))
+        t = kp.shape[0]
+        dirs = np.full(kp.shape[:3] + (3,), np.nan)
+        for i, cam in enumerate(cams):
+            uv = kp[:, i, :, :2].reshape(-1, 2)
+            ok = np.all(np.isfinite(uv), axis=1)
+            d = np.full((uv.shape[0], 3), np.nan)
+            d[ok] = cam.pixel_rays(uv[ok])
+            dirs[:, i] = d.reshape(t, -1, 3)
+        truth_px = np.stack([cam.project(it["truth"])[0] for cam in cams], axis=1)
+        px_err.append(np.linalg.norm(kp[..., :2] - truth_px, axis=-1))  # (T, V, J), NaN where missed
+        rays.append(usable_rays(it["prior"], np.stack([c.center for c in cams]), dirs, kp[..., 2],
+                                min_confidence=config.min_confidence, agree_m=config.agree_m).sum(axis=1))
+        fused = fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"], views=it["views"],
+                                 config=config, fps=it["fps"]).joints
+        fused_err.append(np.linalg.norm(fused - it["truth"], axis=-1))
+        net_err.append(np.linalg.norm(it["prior"] - it["truth"], axis=-1))
+    px, n, fe, ne = (np.concatenate(a) for a in (px_err, rays, fused_err, net_err))
+    rows = []
+    for label, names in BREAKDOWN_GROUPS:
+        cols = [JOINT_NAMES.index(name) for name in names]
+        counts = np.minimum(n[:, cols], 2)
+        row = {"group": label, "detection_median_px": float(np.nanmedian(px[:, :, cols])),
+               "network_mm": 1000 * float(ne[:, cols].mean()), "fused_mm": 1000 * float(fe[:, cols].mean())}
+        for k in (0, 1, 2):
+            m = counts == k
+            row[f"share_{k}"] = float(m.mean())
+            row[f"fused_{k}_mm"] = 1000 * float(fe[:, cols][m].mean()) if m.any() else None
+        rows.append(row)
+    return rows
+
+
 def main() -> None:
     from semvol_cli.geometry.fusion import FusionConfig
 
@@ -71,6 +133,8 @@ def main() -> None:
     ap.add_argument("--smooth", default="0,0.033,0.067,0.1", help="smoothing σ in seconds, comma-separated")
     ap.add_argument("--agree", default="0,0.05,0.1,0.15,0.2", help="ray agreement gates in metres (at the default "
                     "λ and σ), comma-separated")
+    ap.add_argument("--breakdown", action="store_true", help="also print where the fused error comes from, "
+                    "per joint group (detection error, agreeing rays)")
     args = ap.parse_args()
     items = load(args.out)
     weights = [float(v) for v in args.weights.split(",")]
@@ -93,6 +157,20 @@ def main() -> None:
     print("| gate | " + " | ".join(f"{g:g}" for g in gates) + " |")
     print("|---|" + "---:|" * len(gates))
     print("| MPJPE (mm) | " + " | ".join(f"{score(FusionConfig(agree_m=g)):.1f}" for g in gates) + " |")
+    if args.breakdown:
+        print("\nwhere the fused error comes from (default fusion; detections of the 2 views against the true "
+              "joints' projections):")
+        print("| joints | detection median (px) | network (mm) | fused (mm) | 2+ agreeing rays: share, fused (mm) "
+              "| 1 ray | none: share, fused (mm) |")
+        print("|---|---:|---:|---:|---:|---:|---:|")
+
+        def cell(share: float, mm: float | None) -> str:
+            return f"{100 * share:.0f} %" + ("" if mm is None else f", {mm:.1f}")
+
+        for r in breakdown(items, FusionConfig()):
+            print(f"| {r['group']} | {r['detection_median_px']:.1f} | {r['network_mm']:.1f} | {r['fused_mm']:.1f} | "
+                  f"{cell(r['share_2'], r['fused_2_mm'])} | {cell(r['share_1'], r['fused_1_mm'])} | "
+                  f"{cell(r['share_0'], r['fused_0_mm'])} |")
 
 
 if __name__ == "__main__":
