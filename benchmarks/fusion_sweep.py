@@ -129,7 +129,8 @@ def main() -> None:
 
     ap = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
     ap.add_argument("out", type=Path, help="the output folder of benchmarks/paper_tables.py")
-    ap.add_argument("--weights", default="0.01,0.03,0.1,0.3,1", help="λ values, comma-separated")
+    ap.add_argument("--weights", default="auto,0.01,0.03,0.1,0.3,1", help="λ values (auto: estimated per take), "
+                    "comma-separated")
     ap.add_argument("--smooth", default="0,0.033,0.067,0.1", help="smoothing σ in seconds, comma-separated")
     ap.add_argument("--agree", default="0,0.05,0.1,0.15,0.2", help="ray agreement gates in metres (at the default "
                     "λ and σ), comma-separated")
@@ -137,7 +138,7 @@ def main() -> None:
                     "per joint group (detection error, agreeing rays)")
     args = ap.parse_args()
     items = load(args.out)
-    weights = [float(v) for v in args.weights.split(",")]
+    weights = [v if v == "auto" else float(v) for v in args.weights.split(",")]
     smooth = [float(v) for v in args.smooth.split(",")]
 
     def score(cfg: FusionConfig) -> float:
@@ -151,7 +152,8 @@ def main() -> None:
     print("|---|" + "---:|" * len(smooth))
     for w in weights:
         cells = [f"{score(FusionConfig(prior_weight=w, smooth_s=s)):.1f}" for s in smooth]
-        print(f"| {w:g} | " + " | ".join(cells) + " |", flush=True)
+        label = w if isinstance(w, str) else f"{w:g}"
+        print(f"| {label} | " + " | ".join(cells) + " |", flush=True)
     gates = [float(v) for v in args.agree.split(",")]
     print("\nthe agreement gate (m; 0: none) at the default λ and σ:")
     print("| gate | " + " | ".join(f"{g:g}" for g in gates) + " |")

@@ -19,6 +19,22 @@ from semvol_cli.cli._common import (
 )
 
 
+def parse_fuse_weight(text: str) -> float | str:
+    """``--fuse-weight``: ``auto`` or a number > 0."""
+    from semvol_cli.errors import ConfigError
+    from semvol_cli.geometry.fusion import AUTO
+
+    if text.strip().lower() == AUTO:
+        return AUTO
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"--fuse-weight {text!r}: give a number > 0 (per m²) or {AUTO}") from None
+    if not value > 0 or value == float("inf"):
+        raise ConfigError(f"--fuse-weight {text!r}: give a number > 0 (per m²) or {AUTO}")
+    return value
+
+
 def register(app: typer.Typer) -> None:
     app.command("infer")(infer)
 
@@ -39,8 +55,9 @@ def infer(
                                        "detections and smooth them in time (the result's `joints`; "
                                        "`joints_lstm` keeps the network's). docs/model.md, \"Fusing with the 2D "
                                        "detections\".")] = True,
-    fuse_weight: Annotated[float, typer.Option("--fuse-weight", min=1e-6, help="How much the fusion trusts the "
-                                               "network against the detections' rays (per m²).")] = 0.1,
+    fuse_weight: Annotated[str, typer.Option("--fuse-weight", help="How much the fusion trusts the network "
+                                             "against the detections' rays (per m², > 0), or auto: estimated "
+                                             "per take from how well the rays agree.")] = "auto",
     fuse_agree: Annotated[float, typer.Option("--fuse-agree", min=0.0, help="A detection's ray counts only where it "
                                               "passes within this many metres of at least half of the other "
                                               "views' rays (0: no check).")] = 0.1,
@@ -66,7 +83,8 @@ def infer(
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite)
-    fusion = FusionConfig(prior_weight=fuse_weight, agree_m=fuse_agree, smooth_s=smooth_s) if fuse else None
+    fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s)
+              if fuse else None)
     loaded = load_trained(model, device=device)
     is_store = (input / "zarr.json").is_file()
     if is_store:

@@ -20,8 +20,12 @@ video) falls back to the network instead of dragging it away. With no detection 
 with one it is moved onto that ray at the network's depth; with two it is near their
 triangulation, pulled towards the network where the rays are nearly parallel. ``λ`` is the
 ratio of the variances: ``λ = c σ_ray² / σ_net²`` for rays ``σ_ray`` off the true joint and a
-network ``σ_net`` off it (docs/model.md, "Fusing with the 2D detections", for the measurement
-that chose the default).
+network ``σ_net`` off it. By default (``prior_weight="auto"``) it is estimated per take from
+the take itself (:func:`estimate_prior_weight`): ``σ_ray`` from how far the agreeing rays miss
+their own triangulation, ``σ_net`` from how far the network's joints are from it, less the
+triangulation's own spread; so a detector better than the network (OpenPose on real video)
+is trusted more, and one worse less. docs/model.md, "Fusing with the 2D detections", has the
+measurements.
 
 :func:`smooth_joints` then low-pass filters each joint's track with a Gaussian in time
 (centred: the tool is offline), over each run of frames with a subject on its own.
@@ -29,14 +33,24 @@ that chose the default).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
 
-__all__ = ["FusionConfig", "consistent_rays", "fill_gaps", "fuse_joints", "segments", "smooth_joints",
-           "usable_rays"]
+__all__ = ["AUTO", "FusionConfig", "PriorWeightEstimate", "consistent_rays", "estimate_prior_weight", "fill_gaps",
+           "fuse_joints", "segments", "smooth_joints", "usable_rays"]
+
+#: ``FusionConfig.prior_weight`` meaning "estimate it per take" (:func:`estimate_prior_weight`)
+AUTO = "auto"
+#: the estimate is clipped to this range (per m², relative to a confidence-1 ray)
+AUTO_RANGE = (1e-4, 10.0)
+#: with fewer joint-frames of 2+ counted rays than this, ``"auto"`` falls back to :data:`FALLBACK_WEIGHT`
+AUTO_MIN_SAMPLES = 20
+#: the fixed weight measured best on the held-out synthetic captures (docs/model.md)
+FALLBACK_WEIGHT = 0.1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -45,9 +59,10 @@ class FusionConfig:
 
     Parameters
     ----------
-    prior_weight : float
+    prior_weight : float or "auto"
         ``λ`` of the module docstring (per m², relative to a confidence-1 ray); larger trusts the
-        network more. Measured in docs/model.md.
+        network more. ``"auto"`` (the default) estimates it per take
+        (:func:`estimate_prior_weight`). Measured in docs/model.md.
     min_confidence : float
         Detections below this confidence are not used (the triangulation baseline's threshold).
     agree_m : float
@@ -58,14 +73,18 @@ class FusionConfig:
         fusion; 0 switches it off.
     """
 
-    prior_weight: float = 0.1
+    prior_weight: float | str = AUTO
     min_confidence: float = 0.3
     agree_m: float = 0.1
     smooth_s: float = 0.067
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.prior_weight) or self.prior_weight <= 0:
-            raise ConfigError(f"fusion prior weight must be > 0 (got {self.prior_weight})")
+        w = self.prior_weight
+        if isinstance(w, str):
+            if w != AUTO:
+                raise ConfigError(f"fusion prior weight must be a number > 0 or {AUTO!r} (got {w!r})")
+        elif isinstance(w, bool) or not np.isfinite(w) or w <= 0:
+            raise ConfigError(f"fusion prior weight must be > 0 or {AUTO!r} (got {w})")
         if not 0 <= self.min_confidence <= 1:
             raise ConfigError(f"fusion min_confidence must be in [0, 1] (got {self.min_confidence})")
         if not np.isfinite(self.agree_m) or self.agree_m < 0:
@@ -73,7 +92,7 @@ class FusionConfig:
         if not np.isfinite(self.smooth_s) or self.smooth_s < 0:
             raise ConfigError(f"fusion smooth_s must be >= 0 seconds (got {self.smooth_s})")
 
-    def to_dict(self) -> dict[str, float]:
+    def to_dict(self) -> dict[str, float | str]:
         return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence, "agree_m": self.agree_m,
                 "smooth_s": self.smooth_s}
 
@@ -188,6 +207,126 @@ def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     out = np.linalg.solve(a, b[..., None])[..., 0]
     out[~known] = np.nan
     return out
+
+
+@dataclass(frozen=True, kw_only=True)
+class PriorWeightEstimate:
+    """What :func:`estimate_prior_weight` measured on one take.
+
+    Attributes
+    ----------
+    weight : float
+        ``λ = σ_ray² / σ_net²``, clipped to :data:`AUTO_RANGE`; :data:`FALLBACK_WEIGHT` when
+        ``samples < AUTO_MIN_SAMPLES``.
+    sigma_ray_m, sigma_net_m : float or None
+        Metres, per axis: the rays' spread about the joints, the network's (None without samples).
+    samples : int
+        Joint-frames with 2 or more counted rays.
+    fallback : bool
+        Too few samples: the weight is :data:`FALLBACK_WEIGHT`.
+    """
+
+    weight: float
+    sigma_ray_m: float | None
+    sigma_net_m: float | None
+    samples: int
+    fallback: bool
+
+    def to_dict(self) -> dict[str, float | int | bool | None]:
+        def r(v: float | None) -> float | None:
+            return None if v is None else round(float(v), 6)
+
+        return {"weight": r(self.weight), "sigma_ray_m": r(self.sigma_ray_m), "sigma_net_m": r(self.sigma_net_m),
+                "samples": self.samples, "fallback": self.fallback}
+
+
+def _chi2_3_cdf(x: float) -> float:
+    return math.erf(math.sqrt(x / 2.0)) - math.sqrt(2.0 * x / math.pi) * math.exp(-x / 2.0)
+
+
+def _trimmed_chi2_mean(keep: float) -> float:
+    """Mean of a chi-square of 3 degrees of freedom below its ``keep`` quantile (3 for ``keep = 1``)."""
+    if keep >= 1.0:
+        return 3.0
+    lo, hi = 0.0, 100.0
+    for _ in range(100):  # the quantile, by bisection
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if _chi2_3_cdf(mid) < keep else (lo, mid)
+    q = 0.5 * (lo + hi)
+    cdf5 = _chi2_3_cdf(q) - (q / 2.0) ** 1.5 * math.exp(-q / 2.0) / math.gamma(2.5)
+    return 3.0 * cdf5 / keep  # x f_3(x) = 3 f_5(x)
+
+
+def estimate_prior_weight(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, weights: np.ndarray, *,
+                          trim: float = 0.9) -> PriorWeightEstimate:
+    """``λ`` for one take from the take itself: the rays' spread against the network's.
+
+    Model: each counted ray misses the true joint by a perpendicular offset of ``σ_ray`` per
+    axis (scaled by ``1 / sqrt(c)`` for confidence ``c``), the network's joint is off by
+    ``σ_net`` per axis. Over the joint-frames with ``n >= 2`` counted rays:
+
+    * the rays' own triangulation ``X_tri`` (the fusion without the prior) leaves a weighted
+      residual ``Σ c ‖P (X_tri - o)‖²`` of expectation ``(2n - 3) σ_ray²``, which gives ``σ_ray²``;
+    * ``‖X_tri - X_net‖²`` has expectation ``3 σ_net² + σ_ray² tr(A⁻¹)`` (``A = Σ c P``, the
+      triangulation's own spread), which gives ``σ_net²`` (the largest ``1 - trim`` of these
+      are left out -- a wrong detection that two views share is not the network's error -- and
+      the mean of the rest scaled as a chi-square of 3 degrees of freedom would be);
+
+    and ``λ = σ_ray² / σ_net²``, the weight that makes the fusion the maximum-likelihood point.
+
+    Parameters
+    ----------
+    prior : (T, J, 3) ndarray
+        The network's joints, world metres; NaN where absent.
+    centres : (V, 3) ndarray
+    directions : (T, V, J, 3) ndarray
+        Unit ray directions (ignored where ``weights`` is 0).
+    weights : (T, V, J) ndarray
+        The rays' weights in the fusion (confidence where counted, 0 elsewhere).
+    trim : float
+        Share of the joint-frames kept for ``σ_net`` (those closest to the network), in (0, 1].
+
+    Returns
+    -------
+    PriorWeightEstimate
+    """
+    prior = np.asarray(prior, dtype=np.float64)
+    check_shape("prior", prior, (None, None, 3))
+    t, j = prior.shape[:2]
+    centres = np.asarray(centres, dtype=np.float64)
+    check_shape("centres", centres, (None, 3))
+    v = centres.shape[0]
+    directions = np.asarray(directions, dtype=np.float64)
+    check_shape("directions", directions, (t, v, j, 3))
+    weights = np.asarray(weights, dtype=np.float64)
+    check_shape("weights", weights, (t, v, j))
+    if not 0 < trim <= 1:
+        raise ConfigError(f"trim must be in (0, 1] (got {trim})")
+    w = np.where(np.isfinite(weights) & (weights > 0), weights, 0.0)
+    n = (w > 0).sum(axis=1)
+    sel = (n >= 2) & np.all(np.isfinite(prior), axis=-1)
+    samples = int(sel.sum())
+    if samples < AUTO_MIN_SAMPLES:
+        return PriorWeightEstimate(weight=FALLBACK_WEIGHT, sigma_ray_m=None, sigma_net_m=None, samples=samples,
+                                   fallback=True)
+    w, d = w.transpose(1, 0, 2)[:, sel], np.where((w > 0)[..., None], directions, 0.0).transpose(1, 0, 2, 3)[:, sel]
+    proj = np.eye(3) - d[..., :, None] * d[..., None, :]  # (V, S, 3, 3)
+    a = np.einsum("vs,vsab->sab", w, proj)
+    b = np.einsum("vs,vsab,vb->sa", w, proj, centres)
+    tri = np.linalg.solve(a, b[..., None])[..., 0]
+    miss = np.einsum("vsab,vsb->vsa", proj, tri[None] - centres[:, None])
+    rss = np.einsum("vs,vsa,vsa->s", w, miss, miss)
+    var_ray = float(rss.sum() / (2 * n[sel] - 3).sum())
+    spread = np.trace(np.linalg.inv(a), axis1=-2, axis2=-1)
+    gap2 = np.sum((tri - prior[sel]) ** 2, axis=-1)
+    keep = gap2 <= np.quantile(gap2, trim)
+    # the kept gaps' mean, scaled back to the whole distribution's (as if a scaled chi-square of 3)
+    mean_gap2 = gap2[keep].mean() * 3.0 / _trimmed_chi2_mean(trim)
+    var_net = float(max((mean_gap2 - var_ray * spread.mean()) / 3.0, 1e-8))
+    lo, hi = AUTO_RANGE
+    weight = float(np.clip(var_ray / var_net, lo, hi)) if var_ray > 0 else lo
+    return PriorWeightEstimate(weight=weight, sigma_ray_m=float(np.sqrt(var_ray)), sigma_net_m=float(np.sqrt(var_net)),
+                               samples=samples, fallback=False)
 
 
 def segments(present: np.ndarray) -> list[tuple[int, int]]:

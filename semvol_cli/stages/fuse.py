@@ -18,7 +18,14 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 
 from semvol_cli.errors import StoreError, check_shape
-from semvol_cli.geometry.fusion import FusionConfig, fuse_joints, smooth_joints, usable_rays
+from semvol_cli.geometry.fusion import (
+    AUTO,
+    FusionConfig,
+    estimate_prior_weight,
+    fuse_joints,
+    smooth_joints,
+    usable_rays,
+)
 from semvol_cli.joints import N_JOINTS
 
 if TYPE_CHECKING:
@@ -123,7 +130,10 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     centres = np.stack([cam.center for cam in cams])
     counted = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence,
                           agree_m=config.agree_m)
-    fused = fuse_joints(prior, centres, directions, np.where(counted, conf, 0.0), prior_weight=config.prior_weight)
+    weights = np.where(counted, conf, 0.0)
+    estimate = estimate_prior_weight(prior, centres, directions, weights) if config.prior_weight == AUTO else None
+    weight = estimate.weight if estimate is not None else float(config.prior_weight)
+    fused = fuse_joints(prior, centres, directions, weights, prior_weight=weight)
     fps = fps or block.get("fps")
     rate = float(fps) if fps else ASSUMED_FPS
     sigma = config.smooth_s * rate
@@ -133,7 +143,8 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     share = {k: round(float(np.mean(n_rays[known] == k)), 4) if known.any() else None
              for k in range(len(used) + 1)}
     moved = np.linalg.norm(fused - prior, axis=-1)[known]
-    record = {"labels": str(labels), "views": used, "config": config.to_dict(),
+    record = {"labels": str(labels), "views": used, "config": config.to_dict(), "prior_weight": round(weight, 6),
+              "prior_weight_estimate": estimate.to_dict() if estimate is not None else None,
               "fps_for_smoothing": rate, "fps_assumed": not fps, "sigma_frames": round(sigma, 4),
               "detector": (block.get("detector") or {}).get("name"),
               "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()},
@@ -142,6 +153,14 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
              "the joints moved a median %.1f mm; smoothed over %.2f frames (sigma)", record["detector"] or "2D",
              ", ".join(used), labels, f"{100 * sum(v or 0 for k, v in share.items() if k >= 2):.0f} %",
              1000 * (record["moved_median_m"] or 0.0), sigma)
+    if estimate is not None:
+        if estimate.fallback:
+            log.info("fusion weight: %d joint-frames with 2+ agreeing rays are too few to estimate it; used %g",
+                     estimate.samples, weight)
+        else:
+            log.info("fusion weight %.3g estimated from %d joint-frames: the rays' spread %.1f mm, the network's "
+                     "%.1f mm (per axis)", weight, estimate.samples, 1000 * estimate.sigma_ray_m,
+                     1000 * estimate.sigma_net_m)
     if not fps:
         log.info("no frame rate known: smoothing assumed %g fps", ASSUMED_FPS)
     return FusionResult(joints=fused, record=record)

@@ -6,7 +6,17 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError
-from semvol_cli.geometry.fusion import FusionConfig, consistent_rays, fill_gaps, fuse_joints, segments, smooth_joints
+from semvol_cli.geometry.fusion import (
+    AUTO,
+    FALLBACK_WEIGHT,
+    FusionConfig,
+    consistent_rays,
+    estimate_prior_weight,
+    fill_gaps,
+    fuse_joints,
+    segments,
+    smooth_joints,
+)
 
 
 def _rays(point: np.ndarray, centres: np.ndarray) -> np.ndarray:
@@ -184,3 +194,63 @@ def test_a_ray_needs_half_of_the_other_rays_to_agree():
     d4[0, 2, 0] = _rays(other, ring[2:3])[0]
     np.testing.assert_array_equal(consistent_rays(ring, d4, np.ones((1, 4, 1), bool), 0.1)[0, :, 0],
                                   [True, True, False, True])
+
+
+def _noisy_take(sigma_ray: float, sigma_net: float, *, views: int = 2, t: int = 200, j: int = 26, seed: int = 0):
+    """Joints near the origin seen by ``views`` ring cameras; rays off by ``sigma_ray`` per perpendicular axis,
+    the network's joints off by ``sigma_net`` per axis."""
+    rng = np.random.default_rng(seed)
+    ang = np.deg2rad(np.arange(views) * 45.0)
+    centres = np.column_stack([4 * np.cos(ang), 4 * np.sin(ang), np.full(views, 1.5)])
+    truth = rng.normal(0, 0.3, (t, j, 3)) + [0, 0, 1.0]
+    dirs = np.empty((t, views, j, 3))
+    for v, c in enumerate(centres):
+        # aim each ray at a point displaced perpendicular to the line of sight
+        d0 = truth - c
+        d0 /= np.linalg.norm(d0, axis=-1, keepdims=True)
+        off = rng.normal(0, sigma_ray, (t, j, 3))
+        off -= np.sum(off * d0, axis=-1, keepdims=True) * d0
+        d = truth + off - c
+        dirs[:, v] = d / np.linalg.norm(d, axis=-1, keepdims=True)
+    prior = truth + rng.normal(0, sigma_net, truth.shape)
+    return truth, prior, centres, dirs
+
+
+@pytest.mark.parametrize(("sigma_ray", "sigma_net", "views"), [(0.02, 0.1, 2), (0.005, 0.3, 2), (0.03, 0.03, 4)])
+def test_the_estimated_weight_recovers_the_simulated_spreads(sigma_ray, sigma_net, views):
+    truth, prior, centres, dirs = _noisy_take(sigma_ray, sigma_net, views=views)
+    est = estimate_prior_weight(prior, centres, dirs, np.ones(dirs.shape[:3]), trim=0.9)
+    assert not est.fallback and est.samples == truth.shape[0] * truth.shape[1]
+    assert est.sigma_ray_m == pytest.approx(sigma_ray, rel=0.05)
+    assert est.sigma_net_m == pytest.approx(sigma_net, rel=0.1)
+    assert est.weight == pytest.approx((sigma_ray / sigma_net) ** 2, rel=0.25)
+
+
+def test_the_estimated_weight_is_near_the_best_fixed_one():
+    truth, prior, centres, dirs = _noisy_take(0.01, 0.2, seed=1)
+    conf = np.ones(dirs.shape[:3])
+    est = estimate_prior_weight(prior, centres, dirs, conf)
+
+    def err(w):
+        return float(np.mean(np.linalg.norm(fuse_joints(prior, centres, dirs, conf, prior_weight=w) - truth, axis=-1)))
+
+    grid = {w: err(w) for w in (1e-4, 3e-4, 1e-3, 3e-3, 1e-2, 3e-2, 0.1, 0.3, 1.0)}
+    best = min(grid.values())
+    assert err(est.weight) <= 1.02 * best, (est, grid)
+    assert err(est.weight) < 0.8 * grid[FALLBACK_WEIGHT]  # a better detector than the default assumes: used
+
+
+def test_too_few_agreeing_rays_fall_back_to_the_fixed_weight():
+    truth, prior, centres, dirs = _noisy_take(0.01, 0.1, t=2, j=5)
+    conf = np.ones(dirs.shape[:3])
+    conf[:, 1] = 0.0  # one view counts: no triangulation to measure against
+    est = estimate_prior_weight(prior, centres, dirs, conf)
+    assert est.fallback and est.weight == FALLBACK_WEIGHT and est.samples == 0 and est.sigma_ray_m is None
+
+
+def test_fusion_config_takes_auto_or_a_positive_number():
+    assert FusionConfig().prior_weight == AUTO and FusionConfig().to_dict()["prior_weight"] == AUTO
+    assert FusionConfig(prior_weight=0.3).prior_weight == 0.3
+    for bad in ("fixed", 0.0, -1.0, float("nan"), True):
+        with pytest.raises(ConfigError, match="prior weight"):
+            FusionConfig(prior_weight=bad)
