@@ -155,6 +155,21 @@ def usable_rays(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     return use
 
 
+def _checked_rays(prior, centres, directions, confidence, name: str):
+    """The four ray arrays as float64, shapes checked: (T, J, 3), (V, 3), (T, V, J, 3), (T, V, J)."""
+    prior = np.asarray(prior, dtype=np.float64)
+    check_shape("prior", prior, (None, None, 3))
+    t, j = prior.shape[:2]
+    centres = np.asarray(centres, dtype=np.float64)
+    check_shape("centres", centres, (None, 3))
+    v = centres.shape[0]
+    directions = np.asarray(directions, dtype=np.float64)
+    check_shape("directions", directions, (t, v, j, 3))
+    confidence = np.asarray(confidence, dtype=np.float64)
+    check_shape(name, confidence, (t, v, j))
+    return prior, centres, directions, confidence
+
+
 def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, confidence: np.ndarray, *,
                 prior_weight: float = 0.1, min_confidence: float = 0.0, agree_m: float | None = None) -> np.ndarray:
     """The points closest to the detections' rays and to the network's joints (module docstring).
@@ -182,16 +197,9 @@ def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     (T, J, 3) ndarray
         Fused joints in world metres.
     """
-    prior = np.asarray(prior, dtype=np.float64)
-    check_shape("prior", prior, (None, None, 3))
+    prior, centres, directions, confidence = _checked_rays(prior, centres, directions, confidence, "confidence")
     t, j = prior.shape[:2]
-    centres = np.asarray(centres, dtype=np.float64)
-    check_shape("centres", centres, (None, 3))
     v = centres.shape[0]
-    directions = np.asarray(directions, dtype=np.float64)
-    check_shape("directions", directions, (t, v, j, 3))
-    confidence = np.asarray(confidence, dtype=np.float64)
-    check_shape("confidence", confidence, (t, v, j))
     if not np.isfinite(prior_weight) or prior_weight <= 0:
         raise ConfigError(f"prior_weight must be > 0 (got {prior_weight})")
     known = np.all(np.isfinite(prior), axis=-1)
@@ -290,16 +298,7 @@ def estimate_prior_weight(prior: np.ndarray, centres: np.ndarray, directions: np
     -------
     PriorWeightEstimate
     """
-    prior = np.asarray(prior, dtype=np.float64)
-    check_shape("prior", prior, (None, None, 3))
-    t, j = prior.shape[:2]
-    centres = np.asarray(centres, dtype=np.float64)
-    check_shape("centres", centres, (None, 3))
-    v = centres.shape[0]
-    directions = np.asarray(directions, dtype=np.float64)
-    check_shape("directions", directions, (t, v, j, 3))
-    weights = np.asarray(weights, dtype=np.float64)
-    check_shape("weights", weights, (t, v, j))
+    prior, centres, directions, weights = _checked_rays(prior, centres, directions, weights, "weights")
     if not 0 < trim <= 1:
         raise ConfigError(f"trim must be in (0, 1] (got {trim})")
     w = np.where(np.isfinite(weights) & (weights > 0), weights, 0.0)
