@@ -66,6 +66,14 @@ def main(argv=None) -> int:
               f"PCK ignoring left/right identity {100 * ev.pck_any_side:.1f} %")
         worst = sorted(ev.pck_per_joint.items(), key=lambda kv: kv[1])[:5]
         print("            worst joints: " + ", ".join(f"{n} {100 * v:.0f} %" for n, v in worst))
+        px = ev.error_px_median_per_joint
+        groups = {"torso": ("Hips", "Spine1", "Neck", "Head", "LeftShoulder", "RightShoulder"),
+                  "legs": ("LeftLeg", "LeftFoot", "RightLeg", "RightFoot"), "shoulders": ("LeftArm", "RightArm"),
+                  "elbows": ("LeftForeArm", "RightForeArm"), "wrists": ("LeftHand", "RightHand"),
+                  "hand ends": ("LeftHandEnd", "RightHandEnd")}
+        print(f"            error of the detected visible joints: median {ev.error_px_median:.2f} px, 90th "
+              f"percentile {ev.error_px_p90:.2f} px; medians " +
+              ", ".join(f"{g} {sum(px[n] for n in names) / len(names):.2f}" for g, names in groups.items()))
     images = []
     with load_capture(caps[0]) as cap:
         for name in cap.names:

@@ -118,6 +118,11 @@ class LabellerEvaluation:
         identity ignored): how well the detector localises, whatever the side.
     sides_resolved : bool
         The left/right limbs were made consistent across views before scoring.
+    error_px_median, error_px_p90 : float
+        Pixel distance of the counted visible joints that were detected from their truth (the
+        precision PCK hides: at 0.1 of a 150-px box PCK forgives 21 px).
+    error_px_median_per_joint : dict
+        ``{joint name: median px}`` (NaN where never detected while visible).
     """
 
     images: int
@@ -133,6 +138,9 @@ class LabellerEvaluation:
     captures: list[str] = field(default_factory=list)
     pck_any_side: float = float("nan")
     sides_resolved: bool = False
+    error_px_median: float = float("nan")
+    error_px_p90: float = float("nan")
+    error_px_median_per_joint: dict[str, float] = field(default_factory=dict)
 
     def to_dict(self) -> dict[str, Any]:
         return {k: getattr(self, k) for k in self.__dataclass_fields__}
@@ -207,6 +215,7 @@ def evaluate_labeller(
     counted = np.zeros(N_JOINTS, dtype=np.int64)
     any_side = np.zeros(N_JOINTS, dtype=np.int64)
     lab_ok = lab_n = 0
+    errors: list[np.ndarray] = []  # (26,) px per counted image, NaN where not counted
     have_masks = True
     n_img, seconds = 0, 0.0
     prepared = False
@@ -269,6 +278,8 @@ def evaluate_labeller(
                     counted += cnt
                     ok_m, _, _ = pck(kps[i, c][mirror], uv, vis, alpha=alpha)
                     any_side += ok | ok_m
+                    dist = np.linalg.norm(kps[i, c, :, :2] - uv, axis=-1)
+                    errors.append(np.where(cnt.astype(bool) & np.isfinite(dist), dist, np.nan))
                     if (i, c) in labs:
                         lab, mask = labs[(i, c)]
                         if swaps[i, c].any():
@@ -282,6 +293,11 @@ def evaluate_labeller(
                         lab_n += int(inside.sum())
     with np.errstate(invalid="ignore", divide="ignore"):
         per = correct / counted
+    err = np.array(errors).reshape(-1, N_JOINTS)
+    found = np.isfinite(err)
+
+    def _median(values: np.ndarray) -> float:
+        return float(np.median(values)) if values.size else float("nan")
     return LabellerEvaluation(
         images=n_img, pck=float(correct.sum() / max(1, counted.sum())),
         pck_per_joint={n: float(v) for n, v in zip(JOINT_NAMES, per, strict=True)}, joints=int(counted.sum()),
@@ -289,4 +305,7 @@ def evaluate_labeller(
         seconds=seconds, images_per_s=n_img / seconds if seconds > 0 else float("nan"), alpha=alpha,
         use_matte=use_matte, captures=[str(c) for c in captures],
         pck_any_side=float(any_side.sum() / max(1, counted.sum())), sides_resolved=resolved_any,
+        error_px_median=_median(err[found]),
+        error_px_p90=float(np.percentile(err[found], 90)) if found.any() else float("nan"),
+        error_px_median_per_joint={n: _median(err[:, j][found[:, j]]) for j, n in enumerate(JOINT_NAMES)},
     )

@@ -194,6 +194,7 @@ def test_evaluation_of_a_perfect_detector_is_perfect(tiny_capture):
     ev = evaluate_labeller([tiny_capture], _Oracle(tiny_capture), use_matte=True)
     assert ev.images == 16 and ev.joints > 100
     assert ev.pck == 1.0 and ev.label_accuracy == pytest.approx(1.0, abs=1e-3) and ev.label_pixels > 1000
+    assert ev.error_px_median == pytest.approx(0.0, abs=1e-3) and ev.error_px_p90 == pytest.approx(0.0, abs=1e-3)
 
 
 class _SwappingOracle(_Oracle):
@@ -217,6 +218,8 @@ def test_evaluation_resolves_the_sides_of_an_image_sided_detector(tiny_capture):
     assert resolved.pck == 1.0 and resolved.label_accuracy == pytest.approx(1.0, abs=1e-3)
     # kept: the swapped legs miss where the two legs are apart, but every joint is at one of the sides
     assert kept.pck < 0.97 and kept.pck_any_side == 1.0 and kept.label_accuracy < 0.99
+    assert resolved.error_px_median == pytest.approx(0.0, abs=1e-3)
+    assert kept.error_px_p90 > 1.0 and kept.error_px_median_per_joint["LeftFoot"] > 1.0  # the swapped legs
     with pytest.raises(ConfigError):
         evaluate_labeller([tiny_capture], _Oracle(tiny_capture), sides="maybe")
 
