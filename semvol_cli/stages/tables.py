@@ -391,6 +391,11 @@ def _num(v: float | None, digits: int) -> str:
     return "–" if v is None or not math.isfinite(v) else f"{v:.{digits}f}"
 
 
+def _value(v: float) -> str:
+    """A target's value: one decimal from 10 up (72.0, not 72), three significant digits below."""
+    return f"{v:.1f}" if abs(v) >= 10 else f"{v:.3g}"
+
+
 def _cell(ours: float | None, paper: float | None, digits: int) -> str:
     text = _num(ours, digits)
     return text if paper is None else f"{text} ({_num(paper, digits)})"
@@ -433,7 +438,7 @@ def render_markdown(results: Mapping[str, RowResult], *, tables: Sequence[str] |
         parts += ["### Targets", "", "| Check | Ours (ratio) | Paper | Met |", "|---|---|---|---|"]
         for c in checks:
             b, w = c.get("better_value"), c.get("worse_value")
-            ours = "–" if b is None or w is None else f"{b:.3g} vs {w:.3g} ({c['ratio']:.2f}x)"
+            ours = "–" if b is None or w is None else f"{_value(b)} vs {_value(w)} ({c['ratio']:.2f}x)"
             met = {True: "yes", False: "**no**", None: "–"}[c.get("met")]
             parts.append(f"| {c['name']} | {ours} | {c.get('paper', '')} | {met} |")
         parts.append("")
