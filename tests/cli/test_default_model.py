@@ -16,7 +16,7 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
-#: the shipped model's network measures 101 mm on the example (docs/results.md; the earlier
+#: the shipped model's network measures 105 mm on the example (docs/results.md; the earlier
 #: occupancy-only model 214 mm), fused with the cpm detections 62 mm; an untrained one ~570 mm
 MPJPE_BOUND_MM = 150.0
 FUSED_BOUND_MM = 80.0
@@ -56,6 +56,10 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
     record = semvol_attrs(g)["fusion"]
     assert record["applied"] is True and record["views"] == ["cam_01", "cam_02"] and record["detector"] == "cpm"
     assert record["fps_assumed"] is False and record["sigma_frames"] == pytest.approx(0.067 * 30, rel=0.01)
+    # the weight was estimated from the take (auto, the default): rays far tighter than the network
+    est = record["prior_weight_estimate"]
+    assert record["config"]["prior_weight"] == "auto" and est["fallback"] is False and est["samples"] > 100
+    assert 0 < est["sigma_ray_m"] < est["sigma_net_m"] and record["prior_weight"] == pytest.approx(est["weight"])
     fused, net = _mpjpe_mm(g["joints"][:], truth), _mpjpe_mm(g["joints_lstm"][:], truth)
     assert fused < FUSED_BOUND_MM and fused < 0.8 * net, (fused, net)
     r = run("export-joints", tmp_path / "fused.zarr", "-o", tmp_path / "lstm.csv", "--joints", "lstm")
@@ -70,6 +74,10 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
     np.testing.assert_allclose(h["joints_lstm"][:], g["joints_lstm"][:], atol=1e-9)  # the fusion leaves them
     r = run("export-joints", tmp_path / "net.zarr", "-o", tmp_path / "x.csv", "--joints", "best")
     assert r.exit_code == 1 and "--joints 'best'" in r.output
+    for bad in ("often", "0", "-1"):
+        r = run("infer", EXAMPLE, "-o", tmp_path / "bad.zarr", "--fuse-weight", bad)
+        assert r.exit_code == 1 and f"--fuse-weight {bad!r}" in r.output and "auto" in r.output, r.output
+        assert not (tmp_path / "bad.zarr").exists()
 
 
 def test_infer_fuses_with_a_given_labels_store_of_the_capture(tmp_path):
