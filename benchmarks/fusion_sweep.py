@@ -79,31 +79,18 @@ def breakdown(items: list[dict], config) -> list[dict]:
     projections, the share of joint-frames with 0 / 1 / 2+ agreeing rays and the fused MPJPE
     (mm) of each, and the network's MPJPE.
     """
-    import zarr
-
     from semvol_cli.geometry.fusion import usable_rays
     from semvol_cli.joints import JOINT_NAMES
-    from semvol_cli.stages.fuse import fuse_with_labels
+    from semvol_cli.stages.fuse import detection_rays, fuse_with_labels
 
     px_err, rays, fused_err, net_err = [], [], [], []
     for it in items:
-        g = zarr.open_group(str(it["labels"]), mode="r")
-        stored = list(g.attrs["semvol"]["cameras"])
-        lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
-        kp = np.asarray(g["keypoints"][:], dtype=np.float64)[[lookup[int(f)] for f in it["frames"]]]
-        kp = kp[:, [stored.index(v) for v in it["views"]]]
-        cams = list(it["rig"].subset(it["views"]))
-        t = kp.shape[0]
-        dirs = np.full(kp.shape[:3] + (3,), np.nan)
-        for i, cam in enumerate(cams):
-            uv = kp[:, i, :, :2].reshape(-1, 2)
-            ok = np.all(np.isfinite(uv), axis=1)
-            d = np.full((uv.shape[0], 3), np.nan)
-            d[ok] = cam.pixel_rays(uv[ok])
-            dirs[:, i] = d.reshape(t, -1, 3)
+        det = detection_rays(it["labels"], rig=it["rig"], views=it["views"], frames=it["frames"])
+        kp = det.keypoints
+        cams = list(it["rig"].subset(det.views))
         truth_px = np.stack([cam.project(it["truth"])[0] for cam in cams], axis=1)
         px_err.append(np.linalg.norm(kp[..., :2] - truth_px, axis=-1))  # (T, V, J), NaN where missed
-        rays.append(usable_rays(it["prior"], np.stack([c.center for c in cams]), dirs, kp[..., 2],
+        rays.append(usable_rays(it["prior"], det.centres, det.directions, kp[..., 2],
                                 min_confidence=config.min_confidence, agree_m=config.agree_m).sum(axis=1))
         fused = fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"], views=it["views"],
                                  config=config, fps=it["fps"]).joints

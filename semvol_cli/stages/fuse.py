@@ -31,7 +31,8 @@ from semvol_cli.joints import N_JOINTS
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
 
-__all__ = ["FusionResult", "check_labels_views", "fuse_with_labels", "labels_for_fusion"]
+__all__ = ["DetectionRays", "FusionResult", "check_labels_views", "detection_rays", "fuse_with_labels",
+           "labels_for_fusion"]
 
 log = logging.getLogger(__name__)
 
@@ -70,6 +71,55 @@ def check_labels_views(labels: Path, views: Sequence[str], *, stored: Sequence[s
     return used
 
 
+@dataclass(frozen=True, kw_only=True)
+class DetectionRays:
+    """The rays of a labels store's detections (:func:`detection_rays`)."""
+
+    views: list[str]  # the views used, in the caller's order
+    keypoints: np.ndarray  # (T, V, 26, 3) pixels x, y and confidence; NaN rows for frames the store lacks
+    centres: np.ndarray  # (V, 3) camera centres, world metres
+    directions: np.ndarray  # (T, V, 26, 3) unit world directions through the (undistorted) detections; NaN where none
+    block: dict[str, Any]  # the store's semvol attributes
+
+
+def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.ndarray) -> DetectionRays:
+    """The detections of ``views`` in a labels store at ``frames``, as world rays.
+
+    Raises
+    ------
+    StoreError
+        If the store has none of the views or was labelled on frames of another size.
+    """
+    from semvol_cli.io.stores import open_store, semvol_attrs
+
+    g = open_store(labels, stage="labels")
+    block = semvol_attrs(g)
+    stored = list(block["cameras"])
+    used = check_labels_views(labels, views, stored=stored)
+    sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
+    cams = list(rig.subset(used))
+    for cam in cams:
+        if sizes[cam.name] != cam.size:
+            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
+                             f"calibration fits {cam.size}; label this capture again")
+    lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
+    rows = np.array([lookup.get(int(f), -1) for f in np.asarray(frames)], dtype=np.int64)
+    kp_all = np.asarray(g["keypoints"][:], dtype=np.float64)[:, [stored.index(v) for v in used]]
+    t = len(rows)
+    kp = np.full((t, len(used), N_JOINTS, 3), np.nan)
+    kp[rows >= 0] = kp_all[rows[rows >= 0]]
+    directions = np.full((t, len(used), N_JOINTS, 3), np.nan)
+    for i, cam in enumerate(cams):
+        px = kp[:, i, :, :2].reshape(-1, 2)
+        ok = np.all(np.isfinite(px), axis=1)
+        d = np.full((px.shape[0], 3), np.nan)
+        if np.any(ok):
+            d[ok] = cam.pixel_rays(px[ok])
+        directions[:, i] = d.reshape(t, N_JOINTS, 3)
+    return DetectionRays(views=used, keypoints=kp, centres=np.stack([cam.center for cam in cams]),
+                         directions=directions, block=block)
+
+
 def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig: Rig, views: Sequence[str],
                      config: FusionConfig | None = None, fps: float | None = None) -> FusionResult:
     """Fuse the network's joints with the detections of ``views`` in a labels store.
@@ -95,39 +145,14 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     StoreError
         If the store has none of the views or was labelled on frames of another size.
     """
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
     config = config or FusionConfig()
     prior = np.asarray(prior, dtype=np.float64)
     check_shape("prior", prior, (None, N_JOINTS, 3))
     frames = np.asarray(frames)
     check_shape("frames", frames, (prior.shape[0],))
-    g = open_store(labels, stage="labels")
-    block = semvol_attrs(g)
-    stored = list(block["cameras"])
-    used = check_labels_views(labels, views, stored=stored)
-    sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
-    cams = list(rig.subset(used))
-    for cam in cams:
-        if sizes[cam.name] != cam.size:
-            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
-                             f"calibration fits {cam.size}; label this capture again")
-    lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
-    rows = np.array([lookup.get(int(f), -1) for f in frames], dtype=np.int64)
-    kp_all = np.asarray(g["keypoints"][:], dtype=np.float64)[:, [stored.index(v) for v in used]]
-    t, j = prior.shape[:2]
-    kp = np.full((t, len(used), j, 3), np.nan)
-    kp[rows >= 0] = kp_all[rows[rows >= 0]]
-    directions = np.full((t, len(used), j, 3), np.nan)
-    for i, cam in enumerate(cams):
-        px = kp[:, i, :, :2].reshape(-1, 2)
-        ok = np.all(np.isfinite(px), axis=1)
-        d = np.full((px.shape[0], 3), np.nan)
-        if np.any(ok):
-            d[ok] = cam.pixel_rays(px[ok])
-        directions[:, i] = d.reshape(t, j, 3)
-    conf = kp[..., 2]
-    centres = np.stack([cam.center for cam in cams])
+    rays = detection_rays(labels, rig=rig, views=views, frames=frames)
+    used, centres, directions, block = rays.views, rays.centres, rays.directions, rays.block
+    conf = rays.keypoints[..., 2]
     counted = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence,
                           agree_m=config.agree_m)
     weights = np.where(counted, conf, 0.0)
