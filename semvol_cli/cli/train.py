@@ -91,6 +91,8 @@ def train(
     pairs_memory: Annotated[float, typer.Option(
         "--pairs-memory", help="GiB of pair volumes read into memory; larger sets are read from the stores per "
                                "batch (slower).")] = 4.0,
+    workers: Annotated[int, typer.Option("--workers", help="Processes that build missing pair stores (one thread "
+                                                           "each).")] = 1,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Train the dual-loss GAN on PVH pairs: encoder, then encoder-decoder + discriminator, then LSTM."""
@@ -148,7 +150,7 @@ def train(
 
         n = len(find_sources(data))
         with main_first(options.device), progress_bar("training pairs", n) as advance:  # rank 0 builds them
-            pair_paths = list(build_pairs(data, cache, config=pcfg, advance=advance).stores)
+            pair_paths = list(build_pairs(data, cache, config=pcfg, advance=advance, workers=workers).stores)
     total = sum(options.epochs_of(p) for p in options.phases)
     with progress_bar("train (epochs)", total) as advance:
         res = run_train(pair_paths, output, config=config, options=options, resume=resume, overwrite=overwrite,

@@ -55,15 +55,20 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import (
-    CalibrationError,
-    CaptureError,
     ConfigError,
-    FrameReadError,
     StoreError,
 )
 from semvol_cli.io.atomic import replace_dir
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
-from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, to_probability, volume_mse
+from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
+from semvol_cli.stages.evaluate_inputs import (
+    Volumes,
+    build_pvhs,
+    check_same_grids,
+    find_truth,
+    frame_list,
+    load_capture_or_skip,
+)
 from semvol_cli.stages.evaluate_report import Progress, summary_markdown, write_plots
 
 __all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs"]
@@ -230,198 +235,6 @@ def _range_text(frames: range) -> str:
     return f"{frames.start}:{frames.stop}:{frames.step}"
 
 
-def _frame_list(frames: np.ndarray) -> str:
-    f = [int(x) for x in frames]
-    return ", ".join(map(str, f[:5])) + (f" and {len(f) - 5} more" if len(f) > 5 else "")
-
-
-@dataclass(frozen=True, kw_only=True)
-class _Truth:
-    capture: Path
-    source: str  # "recorded" or "given"
-    joints_csv: Path
-    joints: np.ndarray  # (t, 26, 3) aligned with the store's frames
-    occupancy: Path | None
-    sequence: str
-
-
-def _recorded_capture(store: Path, block: dict[str, Any]) -> Path | None:
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
-    if block.get("capture"):
-        return Path(block["capture"])
-    src = block.get("source_pvh")
-    if src and Path(src).exists():
-        try:
-            cap = semvol_attrs(open_store(Path(src), stage="pvh")).get("capture")
-        except StoreError:
-            return None
-        return Path(cap) if cap else None
-    return None
-
-
-def _find_truth(store: Path, block: dict[str, Any], frames: np.ndarray, given: Path | None) -> _Truth:
-    from semvol_cli.io.capture import CAPTURE_TOML, read_capture_meta
-    from semvol_cli.io.joints_csv import read_joints_csv
-
-    if given is not None:
-        capture, source = Path(given), "given"
-        if not capture.is_dir():
-            raise CaptureError(f"--truth {capture}: no such capture folder; give the capture {store} was made from")
-    else:
-        capture, source = _recorded_capture(store, block), "recorded"
-        if capture is None:
-            raise CaptureError(f"{store} records no capture folder; pass --truth CAPTURE_DIR (the capture it was "
-                               "made from)")
-        if not capture.is_dir():
-            raise CaptureError(f"{store} was made from {capture}, which does not exist here; pass --truth "
-                               "CAPTURE_DIR")
-    csv = capture / "joints3d.csv"
-    if not csv.is_file():
-        raise CaptureError(f"{capture} has no joints3d.csv (ground-truth joints, CONTRACT §3); evaluate needs a "
-                           "capture with ground truth, e.g. from `semvol synth capture`")
-    gt_frames, gt = read_joints_csv(csv)
-    lookup = {int(f): i for i, f in enumerate(gt_frames)}
-    missing = np.array([int(f) for f in frames if int(f) not in lookup])
-    if missing.size:
-        raise CaptureError(f"{csv} has no row for frame(s) {_frame_list(missing)} of {store}; pass --truth with "
-                           "the capture the store was made from")
-    joints = gt[[lookup[int(f)] for f in frames]] if len(frames) else np.zeros((0, 26, 3))
-    occ = capture / "ground_truth" / "occupancy.zarr"
-    meta = read_capture_meta(capture / CAPTURE_TOML)
-    return _Truth(capture=capture, source=source, joints_csv=csv, joints=joints,
-                  occupancy=occ if occ.exists() else None, sequence=meta.sequence or capture.name)
-
-
-class _Volumes:
-    """Per-frame volumes of a pvh/result/occupancy store, looked up by take frame."""
-
-    def __init__(self, path: Path, stage: str, array: str) -> None:
-        from semvol_cli.io.stores import open_store, semvol_attrs
-
-        self.path = path
-        self.group = open_store(path, stage=stage)
-        self.block = semvol_attrs(self.group)
-        self.array = self.group[array]
-        self.origin = np.asarray(self.group["origin"][:])
-        self.present = np.asarray(self.group["present"][:]).astype(bool)
-        self.frames = np.asarray(self.group["frame_index"][:])
-        self.index = {int(f): i for i, f in enumerate(self.frames)}
-        self.voxel_size = float(self.block["voxel_size_m"])
-        self.shape = tuple(int(s) for s in self.block["grid_shape"])
-
-    def require(self, frames: np.ndarray, store: Path, fix: str) -> None:
-        missing = np.array([int(f) for f in frames if int(f) not in self.index])
-        if missing.size:
-            raise StoreError(f"{self.path} has no frame(s) {_frame_list(missing)} of {store}; {fix}")
-
-    def grid(self, frame: int):
-        from semvol_cli.volume.grid import VoxelGrid
-
-        i = self.index[int(frame)]
-        if not self.present[i]:
-            return None
-        return VoxelGrid(origin=self.origin[i], voxel_size=self.voxel_size, shape=self.shape)
-
-    def read(self, frame: int) -> np.ndarray:
-        """Channel 0 of the frame as probability, ``(Z, Y, X)`` float32."""
-        v = np.asarray(self.array[self.index[int(frame)]])
-        return to_probability(v[0] if v.ndim == 4 else v)
-
-
-def _check_same_grids(vol: _Volumes, result: _Volumes, store: Path, option: str) -> None:
-    if vol.shape != result.shape or abs(vol.voxel_size - result.voxel_size) > 1e-9:
-        raise StoreError(f"{vol.path}: its grid ({vol.shape}, {vol.voxel_size * 1000:.1f} mm voxels) is not that of "
-                         f"{store} ({result.shape}, {result.voxel_size * 1000:.1f} mm); {option}")
-    for f in result.frames:
-        i, j = vol.index[int(f)], result.index[int(f)]
-        if result.present[j] and vol.present[i] and not np.allclose(vol.origin[i], result.origin[j], atol=1e-6):
-            raise StoreError(f"{vol.path}: frame {int(f)} is on another grid than in {store} (origin "
-                             f"{np.round(vol.origin[i], 4).tolist()} vs {np.round(result.origin[j], 4).tolist()}); "
-                             f"{option}")
-
-
-# ------------------------------------------------------------------------ building references
-def _load_capture(capture: Path, required: bool, what: str):
-    from semvol_cli.io.capture import load_capture
-
-    try:
-        return load_capture(capture)
-    except (CaptureError, CalibrationError, FrameReadError) as exc:
-        if required:
-            raise
-        log.warning("%s: the capture cannot be loaded, so %s: skipped (%s)", capture, what, str(exc).splitlines()[0])
-        return None
-
-
-def _grid_like_store(result: _Volumes, path: Path) -> Path:
-    """A bare ``pvh`` store holding only the result's per-frame grids (for ``grid_like``)."""
-    from semvol_cli.io.stores import create_store
-
-    n = len(result.frames)
-    attrs = {"voxel_size_m": result.voxel_size, "grid_shape": list(result.shape),
-             "grid_size_m": result.block.get("grid_size_m", result.voxel_size * result.shape[0]),
-             "note": "per-frame grids of a result store, for semvol evaluate"}
-    with create_store(path, stage="pvh", overwrite=True, attrs=attrs) as g:
-        for name, data, dims in (("origin", result.origin, ("t", "xyz")), ("present", result.present, ("t",)),
-                                 ("frame_index", result.frames, ("t",))):
-            g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim, dtype=data.dtype,
-                           dimension_names=dims)[:] = data
-    return path
-
-
-def _build_pvhs(cap, result: _Volumes, work: Path, reference_out: Path | None, input_out: Path | None,
-                progress: Progress) -> None:
-    """Mattes of the result's frames, then the all-camera reference and/or the input-camera PVH."""
-    from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.stages.mattes import write_mattes_store
-    from semvol_cli.stages.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
-
-    frames = [int(f) for f in result.frames]
-    if not frames:
-        return
-    lo, hi = min(frames), max(frames)
-    if hi >= cap.frame_count:
-        raise CaptureError(f"{cap.root} has {cap.frame_count} frames but {result.path} holds frame {hi}; pass "
-                           "--truth with the capture the store was made from")
-    steps = np.diff(frames)
-    span = range(lo, hi + 1, int(steps[0])) if len(steps) and (steps == steps[0]).all() and steps[0] > 0 \
-        else range(lo, hi + 1)
-    positions = [span.index(f) for f in frames]
-    block = result.block
-    grid = GridConfig(size_m=float(block.get("grid_size_m", result.voxel_size * result.shape[0])),
-                      resolution=int(result.shape[0]))
-    pvh_cfg = PVHConfig.from_dict(block["pvh"]) if block.get("pvh") else PVHConfig()
-    rig = cap.rig
-    views: dict[str, list[str]] = {}
-    if reference_out is not None:
-        views["reference"] = list(rig.names)
-    if input_out is not None:
-        cams = [c for c in block.get("cameras", []) if c in rig.names]
-        if cams:
-            views["input"] = cams
-        else:
-            log.warning("%s: its cameras %s are not in %s; the input PVH is not rebuilt", result.path,
-                        block.get("cameras"), cap.calibration)
-    if not views:
-        return
-    needed = [c for c in rig.names if any(c in v for v in views.values())]
-    mattes = work / "mattes.zarr"
-    with progress("mattes", len(span)) as advance:
-        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=needed, frames=span, overwrite=True,
-                           advance=advance)
-    like = _grid_like_store(result, work / "grids.zarr")
-    for key, out in (("reference", reference_out), ("input", input_out)):
-        if out is None or key not in views:
-            continue
-        with progress(f"{key} PVH ({len(views[key])} views)", len(positions)) as advance:
-            build_pvh_store(rig, mattes, out, views=views[key], grid_config=grid, pvh_config=pvh_cfg,
-                            frames=positions, grid_like=like, overwrite=True, advance=advance,
-                            capture_path=str(cap.root))
-
-
 # ---------------------------------------------------------------------------------- one store
 @dataclass(kw_only=True)
 class _StoreEval:
@@ -432,18 +245,18 @@ class _StoreEval:
     written: list[Path]
 
 
-def _choose_render_frames(result: _Volumes, scored: np.ndarray, options: EvaluateOptions, store: Path) -> list[int]:
+def _choose_render_frames(result: Volumes, scored: np.ndarray, options: EvaluateOptions, store: Path) -> list[int]:
     if isinstance(options.frames, range):
         inside = [int(f) for f in result.frames if int(f) in options.frames]
         if not inside:
             raise ConfigError(f"--frames {_range_text(options.frames)}: {store} holds none of these frames (it holds "
-                              f"{_frame_list(result.frames)})")
+                              f"{frame_list(result.frames)})")
         return inside
     if options.frames is not None:
         missing = [f for f in options.frames if f not in result.index]
         if missing:
             raise ConfigError(f"--frames {','.join(map(str, missing))}: {store} has no such frame (it holds "
-                              f"{_frame_list(result.frames)})")
+                              f"{frame_list(result.frames)})")
         return list(options.frames)
     pool = result.frames[scored] if scored.any() else result.frames
     if not len(pool):
@@ -452,8 +265,8 @@ def _choose_render_frames(result: _Volumes, scored: np.ndarray, options: Evaluat
     return [int(pool[i]) for i in idx]
 
 
-def _score_volumes(name: str, result: _Volumes, occ: _Volumes | None, reference: _Volumes | None,
-                   source_pvh: _Volumes | None, render: Sequence[int], options: EvaluateOptions, progress: Progress,
+def _score_volumes(name: str, result: Volumes, occ: Volumes | None, reference: Volumes | None,
+                   source_pvh: Volumes | None, render: Sequence[int], options: EvaluateOptions, progress: Progress,
                    ) -> tuple[dict[str, np.ndarray], dict[int, np.ndarray]]:
     """Per frame of the result: volume MSE and IoU of the refined and input volumes, IoU of the reference;
     the resampled truth of the rendered frames."""
@@ -501,9 +314,9 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
     missing = [a for a in RESULT_ARRAYS if a not in g]
     if missing:
         raise StoreError(f"{store} lacks array(s) {', '.join(missing)}; rerun `semvol infer`")
-    result = _Volumes(store, "result", "volume")
+    result = Volumes(store, "result", "volume")
     frames = result.frames
-    truth = _find_truth(store, block, frames, inp.truth)
+    truth = find_truth(store, block, frames, inp.truth)
     est = {"joints": np.asarray(g["joints"][:]), "joints_raw": np.asarray(g["joints_raw"][:]),
            "joints_lstm": np.asarray(g[lstm_joints_name(g)][:])}
     has_truth = np.isfinite(truth.joints).all(axis=-1).any(axis=-1) if len(frames) else np.zeros(0, bool)
@@ -516,24 +329,24 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
     # ----- volumes: true occupancy, reference, input PVH
     occ = None
     if truth.occupancy is not None:
-        occ = _Volumes(truth.occupancy, "occupancy", "occupancy")
+        occ = Volumes(truth.occupancy, "occupancy", "occupancy")
         occ.require(frames, store, "regenerate the capture or pass --truth with the store's capture")
     store_dir = out_dir / name
     store_dir.mkdir(parents=True, exist_ok=True)
     reference, ref_source = None, None
     if inp.reference_pvh is not None:
-        reference = _Volumes(Path(inp.reference_pvh), "pvh", "pvh")
+        reference = Volumes(Path(inp.reference_pvh), "pvh", "pvh")
         fix = "build the reference with `semvol build-pvh --grid-like` on the result's PVH store"
         reference.require(frames, store, fix)
-        _check_same_grids(reference, result, store, fix)
+        check_same_grids(reference, result, store, fix)
         ref_source = "given"
     source_pvh = None
     src = block.get("source_pvh")
     if src and Path(src).exists():
         try:
-            source_pvh = _Volumes(Path(src), "pvh", "pvh")
+            source_pvh = Volumes(Path(src), "pvh", "pvh")
             source_pvh.require(frames, store, "")
-            _check_same_grids(source_pvh, result, store, "")
+            check_same_grids(source_pvh, result, store, "")
         except StoreError as exc:
             log.warning("%s: its source PVH is not usable (%s)", store, str(exc).splitlines()[0])
             source_pvh = None
@@ -544,7 +357,7 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
         if want_ref or want_input or options.plots:
             skipped = [w for w, on in (("the reference PVH", want_ref), ("the input PVH", want_input),
                                        ("the joint reprojection", options.plots)) if on]
-            cap = _load_capture(truth.capture, required=reference is None and options.reference is True,
+            cap = load_capture_or_skip(truth.capture, required=reference is None and options.reference is True,
                                 what=", ".join(skipped))
             if cap is not None:
                 stack.callback(cap.close)
@@ -553,12 +366,12 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
         built_ref = store_dir / "reference_pvh.zarr"
         built_input = work / f"{name}_input_pvh.zarr"
         if cap is not None and (want_ref or want_input):
-            _build_pvhs(cap, result, work, built_ref if want_ref else None, built_input if want_input else None,
+            build_pvhs(cap, result, work, built_ref if want_ref else None, built_input if want_input else None,
                         progress)
             if want_ref and built_ref.exists():
-                reference, ref_source = _Volumes(built_ref, "pvh", "pvh"), "built"
+                reference, ref_source = Volumes(built_ref, "pvh", "pvh"), "built"
             if want_input and built_input.exists():
-                source_pvh = _Volumes(built_input, "pvh", "pvh")
+                source_pvh = Volumes(built_input, "pvh", "pvh")
 
         per, truth_vols = _score_volumes(name, result, occ, reference, source_pvh, render, options, progress)
         sel = {k: v[scored] for k, v in per.items()}

@@ -39,7 +39,7 @@ _LSTM_COLOUR = (200, 120, 0)
 
 
 class VolumeSource(Protocol):
-    """Per-frame volumes of a store, looked up by take frame (``evaluate._Volumes``)."""
+    """Per-frame volumes of a store, looked up by take frame (``evaluate_inputs.Volumes``)."""
 
     index: dict[int, int]
     shape: tuple[int, ...]

@@ -367,7 +367,7 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
 
 
 def build_pairs(data: Path | Sequence[Path], out_dir: Path, *, config: PairsConfig,
-                advance: Callable[[int], None] | None = None) -> PairStores:
+                advance: Callable[[int], None] | None = None, workers: int = 1) -> PairStores:
     """Build (or reuse) the pair store of every capture of ``data`` under ``out_dir``.
 
     Parameters
@@ -379,26 +379,41 @@ def build_pairs(data: Path | Sequence[Path], out_dir: Path, *, config: PairsConf
     config : PairsConfig
     advance : callable, optional
         Called with 1 per capture done (built or reused).
+    workers : int
+        Captures built at once, each in its own process on one thread (1: in this process).
 
     Returns
     -------
     PairStores
     """
+    from semvol_cli.stages.jobs import run_jobs
+
+    if workers < 1:
+        raise ConfigError(f"--workers must be >= 1, got {workers}")
     sources = find_sources(data)
     out_dir = Path(out_dir)
     out_dir.mkdir(parents=True, exist_ok=True)
-    stores, built, reused = [], 0, 0
+    stores, todo = [], []
     splits: dict[str, list[Path]] = {}
     for s in sources:
         path = out_dir / f"{s.name}.zarr"
         if _reusable(path, config):
-            reused += 1
+            if advance:
+                advance(1)
         else:
-            build_pair_store(s, path, config=config)
-            built += 1
+            todo.append(((s, path), {"config": config}))
         stores.append(path)
         splits.setdefault(s.split, []).append(path)
-        if advance:
-            advance(1)
+    if todo:
+        log.info("pairs in %s: building %d of %d stores in %d process(es)", out_dir, len(todo), len(stores),
+                 min(workers, len(todo)))
+        if workers > 1:
+            run_jobs(build_pair_store, todo, workers=workers, advance=advance)
+        else:  # in this process, with its own thread settings
+            for args, kwargs in todo:
+                build_pair_store(*args, **kwargs)
+                if advance:
+                    advance(1)
+    built, reused = len(todo), len(stores) - len(todo)
     log.info("pairs in %s: %d built, %d reused", out_dir, built, reused)
     return PairStores(stores=tuple(stores), built=built, reused=reused, splits=splits)

@@ -15,6 +15,7 @@ import torch
 from typer.testing import CliRunner
 
 from semvol_cli.cli import app
+from semvol_cli.errors import ConfigError
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.models import (
     build_model,
@@ -59,6 +60,18 @@ def test_pair_stores_hold_aligned_inputs_targets_and_joints(pairs, captures, pai
     assert (s.inputs[:, ok].astype(int) >= s.target[ok][None].astype(int) - 2).mean() > 0.99
     again = build_pairs(captures, pairs[0].parent, config=pairs_config)
     assert (again.built, again.reused) == (0, 2)
+
+
+def test_pair_stores_built_in_two_processes_equal_those_of_one(pairs, captures, pairs_config, tmp_path):
+    done = []
+    two = build_pairs(captures, tmp_path / "two", config=pairs_config, workers=2, advance=done.append)
+    assert (two.built, two.reused, len(done)) == (2, 0, 2)
+    for one, other in zip(load_pairs(pairs), load_pairs(list(two.stores)), strict=True):
+        np.testing.assert_array_equal(one.inputs, other.inputs)
+        np.testing.assert_array_equal(one.target, other.target)
+        np.testing.assert_array_equal(one.joints, other.joints)
+    with pytest.raises(ConfigError, match="--workers"):
+        build_pairs(captures, tmp_path / "none", config=pairs_config, workers=0)
 
 
 def test_rotation_keeps_the_true_joints_inside_the_rotated_target(pairs):
