@@ -63,6 +63,9 @@ def infer(
                                               "views' rays (0: no check).")] = 0.1,
     smooth_s: Annotated[float, typer.Option("--smooth-s", min=0.0, help="Gaussian smoothing of the fused joints' "
                                             "tracks, standard deviation in seconds (0: none).")] = 0.067,
+    fuse_sides: Annotated[str, typer.Option("--fuse-sides", help="prior: exchange a view's left and right limbs "
+                                            "where that brings their triangulation nearer the network's joints; "
+                                            "labels: keep the labels store's sides.")] = "prior",
     labels: Annotated[Path | None, typer.Option("--labels", help="The labels store to fuse with, e.g. your own "
                                                 "detections imported by `semvol label --detector openpose` (default: "
                                                 "the labels the model's semantic channels are made from).")] = None,
@@ -77,14 +80,16 @@ def infer(
     import tempfile
 
     from semvol_cli.errors import ConfigError
-    from semvol_cli.geometry.fusion import FusionConfig
+    from semvol_cli.geometry.fusion import FUSION_SIDES, FusionConfig
     from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
     from semvol_cli.stages.fuse import check_labels_views
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite)
-    fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s)
-              if fuse else None)
+    if fuse_sides not in FUSION_SIDES:
+        raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
+    fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
+                           sides=fuse_sides) if fuse else None)
     loaded = load_trained(model, device=device)
     is_store = (input / "zarr.json").is_file()
     if is_store:

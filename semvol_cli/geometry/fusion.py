@@ -40,8 +40,8 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
 
-__all__ = ["AUTO", "FusionConfig", "PriorWeightEstimate", "consistent_rays", "estimate_prior_weight", "fill_gaps",
-           "fuse_joints", "segments", "smooth_joints", "usable_rays"]
+__all__ = ["AUTO", "FUSION_SIDES", "PRIOR_SIDE_CHAINS", "FusionConfig", "PriorWeightEstimate", "consistent_rays",
+           "estimate_prior_weight", "fill_gaps", "fuse_joints", "segments", "smooth_joints", "usable_rays"]
 
 #: ``FusionConfig.prior_weight`` meaning "estimate it per take" (:func:`estimate_prior_weight`)
 AUTO = "auto"
@@ -49,6 +49,12 @@ AUTO = "auto"
 AUTO_RANGE = (1e-4, 10.0)
 #: with fewer joint-frames of 2+ counted rays than this, ``"auto"`` falls back to :data:`FALLBACK_WEIGHT`
 AUTO_MIN_SAMPLES = 20
+#: the ``FusionConfig.sides`` choices
+FUSION_SIDES = ("prior", "labels")
+#: the limb chains that ``sides="prior"`` decides: the arms, which 2 views resolve worst by
+#: themselves; the legs' own resolution (knees and feet give the body's facing) beat the network's
+#: joints on the held-out captures (docs/model.md, "Which limb is which")
+PRIOR_SIDE_CHAINS = ("arms",)
 #: the fixed weight measured best on the held-out synthetic captures (docs/model.md)
 FALLBACK_WEIGHT = 0.1
 
@@ -71,12 +77,19 @@ class FusionConfig:
     smooth_s : float
         Standard deviation in seconds of the Gaussian smoothing of each joint's track after the
         fusion; 0 switches it off.
+    sides : {"prior", "labels"}
+        ``"prior"``: before the fusion, each frame's left and right arms of the views are
+        exchanged where that brings their triangulation clearly nearer the network's joints
+        (:func:`~semvol_cli.geometry.sides.prior_swaps` over :data:`PRIOR_SIDE_CHAINS`; with 2
+        views every assignment, with more only left and right in 3D); ``"labels"``: the labels
+        store's sides as they are.
     """
 
     prior_weight: float | str = AUTO
     min_confidence: float = 0.3
     agree_m: float = 0.1
     smooth_s: float = 0.067
+    sides: str = "prior"
 
     def __post_init__(self) -> None:
         w = self.prior_weight
@@ -91,10 +104,12 @@ class FusionConfig:
             raise ConfigError(f"fusion agree_m must be >= 0 metres (got {self.agree_m})")
         if not np.isfinite(self.smooth_s) or self.smooth_s < 0:
             raise ConfigError(f"fusion smooth_s must be >= 0 seconds (got {self.smooth_s})")
+        if self.sides not in FUSION_SIDES:
+            raise ConfigError(f"fusion sides must be {' or '.join(FUSION_SIDES)} (got {self.sides!r})")
 
     def to_dict(self) -> dict[str, float | str]:
         return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence, "agree_m": self.agree_m,
-                "smooth_s": self.smooth_s}
+                "smooth_s": self.smooth_s, "sides": self.sides}
 
 
 def _line_gaps(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:

@@ -27,7 +27,9 @@ triangulation and every semantic channel built from it.  Geometry can repair it:
 
 With 2 views, step 1 can only see a swap that moves a joint off the epipolar line: two cameras
 at the same height see left and right hips at the same height and cannot tell a swap there
-(the handedness and the temporal path still apply).
+(the handedness and the temporal path still apply).  A 3D estimate of the joints, such as the
+volumetric network's, can see it: :func:`prior_swaps` chooses, per frame and chain, the
+assignment of the views whose triangulation lies nearest that estimate.
 """
 
 from __future__ import annotations
@@ -44,10 +46,13 @@ from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.triangulation import reprojection_errors, triangulate_dlt, triangulate_ransac
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
-__all__ = ["MAX_EXHAUSTIVE", "SideResolution", "apply_swaps", "handedness", "resolve_sides", "view_swaps"]
+__all__ = ["MAX_EXHAUSTIVE", "MAX_PRIOR_VIEWS", "SideResolution", "apply_swaps", "handedness", "prior_swaps",
+           "resolve_sides", "view_swaps"]
 
 #: views searched exhaustively (2^(C-1) assignments per frame and chain); greedy beyond
 MAX_EXHAUSTIVE = 12
+#: views up to which :func:`prior_swaps` tries every assignment (2^C per frame and chain)
+MAX_PRIOR_VIEWS = 2
 _J = {n: i for i, n in enumerate(JOINT_NAMES)}
 #: joints whose left-right offset scores each chain's handedness
 _SCORE_PARTS = {"legs": ("UpLeg", "Leg"), "arms": ("Shoulder", "Arm")}
@@ -312,3 +317,87 @@ def resolve_sides(cameras: Sequence[Camera], keypoints: np.ndarray, *, min_conf:
     out = apply_swaps(kp, swaps)
     score = np.where(flip, -score, score)
     return SideResolution(keypoints=out, swaps=swaps, handedness=score, chains=tuple(SIDE_CHAINS))
+
+
+def prior_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, prior: np.ndarray, *,
+                chains: Sequence[str] | None = None, min_conf: float = 0.3, clip_m: float = 0.3,
+                margin_m: float = 0.1, max_views: int = MAX_PRIOR_VIEWS) -> np.ndarray:
+    """Per frame and limb chain, the view swaps whose triangulation lies nearest a 3D prior.
+
+    Where the views' own geometry cannot tell a swap (two cameras whose baseline runs along the
+    body's left-right axis: module docstring), a 3D estimate of the joints can: a swapped view
+    moves the chain's triangulated joints along the epipolar lines, by as far as the limbs are
+    apart in depth.  For every frame and chain of :data:`~semvol_cli.joints.SIDE_CHAINS` each
+    assignment (which views' left and right chains to exchange) is triangulated
+    (confidence-weighted DLT) and costs the sum over the chain's joints of
+    ``min(|X - prior|, clip_m)`` (``clip_m / 2`` for a joint it cannot triangulate); the
+    cheapest wins, but the detections as they are (already resolved by the views' own geometry)
+    win unless another assignment is cheaper by more than ``margin_m``.  Up to ``max_views`` views every one of
+    the ``2^C`` assignments is tried; with more, the views' agreement among themselves
+    (:func:`resolve_sides`) is the better judge of their relative swaps (one wrong view of many
+    hardly moves a triangulation), so only exchanging every view or none is tried: the chain's
+    left and right in 3D.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        ``C`` cameras in the order of the keypoints' view axis.
+    keypoints : (T, C, 26, 3) ndarray
+        Pixels and confidence (NaN where missing).
+    prior : (T, 26, 3) ndarray
+        The 3D estimate (e.g. the volumetric network's joints), world metres; NaN where unknown.
+    chains : sequence of str, optional
+        The chains to decide (names of :data:`~semvol_cli.joints.SIDE_CHAINS`); all by default.
+    min_conf : float
+        Detections below this confidence are ignored.
+    clip_m : float
+        Largest cost of one joint, metres: a wrong detection costs no more than this.
+    margin_m : float
+        How much cheaper (metres, summed over the chain's joints) another assignment must be
+        than the detections as they are.
+    max_views : int
+        Views up to which every assignment is tried.
+
+    Returns
+    -------
+    (T, C, K) bool ndarray
+        Swaps to apply to ``keypoints`` (:func:`apply_swaps`).
+    """
+    kp = _check(cameras, keypoints)
+    t_count, c = kp.shape[:2]
+    prior = np.asarray(prior, dtype=np.float64)
+    if prior.shape != (t_count, N_JOINTS, 3):
+        raise ConfigError(f"prior: expected ({t_count}, {N_JOINTS}, 3) for keypoints {kp.shape}, got {prior.shape}")
+    if not (np.isfinite(clip_m) and clip_m > 0):
+        raise ConfigError(f"clip_m must be > 0 metres (got {clip_m})")
+    if not (np.isfinite(margin_m) and margin_m >= 0):
+        raise ConfigError(f"margin_m must be >= 0 metres (got {margin_m})")
+    chosen = tuple(SIDE_CHAINS) if chains is None else tuple(chains)
+    unknown = [k for k in chosen if k not in SIDE_CHAINS]
+    if unknown:
+        raise ConfigError(f"chains: unknown {', '.join(map(repr, unknown))}; choose from {', '.join(SIDE_CHAINS)}")
+    out = np.zeros((t_count, c, len(SIDE_CHAINS)), dtype=bool)
+    if c < 2 or t_count == 0:
+        return out
+    cams = list(cameras)
+    hypotheses = list(product((False, True), repeat=c)) if c <= max_views else [(False,) * c, (True,) * c]
+    for k, (name, (lefts, rights)) in enumerate(SIDE_CHAINS.items()):
+        if name not in chosen:
+            continue
+        keep, swap = list(lefts) + list(rights), list(rights) + list(lefts)
+        for h, bits in enumerate(hypotheses):  # the first: no swap
+            pix = np.stack([kp[:, v][:, swap if b else keep] for v, b in enumerate(bits)])  # (C, T, 2n, 3)
+            w = np.where((pix[..., 2] >= min_conf) & np.isfinite(pix[..., :2]).all(-1), pix[..., 2], 0.0)
+            flat = np.where(w[..., None] > 0, pix[..., :2], np.nan).reshape(c, -1, 2)
+            with warnings.catch_warnings():
+                warnings.simplefilter("ignore", RuntimeWarning)
+                pts = triangulate_dlt(cams, flat, w.reshape(c, -1))
+            gap = np.linalg.norm(pts.reshape(t_count, len(keep), 3) - prior[:, keep], axis=-1)
+            cost = np.where(np.isfinite(gap), np.minimum(gap, clip_m), clip_m / 2).sum(axis=1)
+            if h == 0:
+                best = cost - margin_m
+                continue
+            better = cost < best - 1e-12
+            best = np.where(better, cost, best)
+            out[better, :, k] = bits
+    return out

@@ -20,13 +20,15 @@ import numpy as np
 from semvol_cli.errors import StoreError, check_shape
 from semvol_cli.geometry.fusion import (
     AUTO,
+    PRIOR_SIDE_CHAINS,
     FusionConfig,
     estimate_prior_weight,
     fuse_joints,
     smooth_joints,
     usable_rays,
 )
-from semvol_cli.joints import N_JOINTS
+from semvol_cli.geometry.sides import apply_swaps, prior_swaps
+from semvol_cli.joints import N_JOINTS, SIDE_CHAINS
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -152,7 +154,15 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     check_shape("frames", frames, (prior.shape[0],))
     rays = detection_rays(labels, rig=rig, views=views, frames=frames)
     used, centres, directions, block = rays.views, rays.centres, rays.directions, rays.block
-    conf = rays.keypoints[..., 2]
+    keypoints = rays.keypoints
+    sides: dict[str, Any] = {"mode": config.sides}
+    if config.sides == "prior":
+        swaps = prior_swaps(list(rig.subset(used)), keypoints, prior, chains=PRIOR_SIDE_CHAINS,
+                            min_conf=config.min_confidence)
+        keypoints, directions = apply_swaps(keypoints, swaps), apply_swaps(directions, swaps)
+        sides |= {"chains": list(SIDE_CHAINS), "swapped_share": [round(float(x), 4) for x in swaps.mean(axis=(0, 1))],
+                  "frames_changed": [int(x) for x in swaps.any(axis=1).sum(axis=0)]}
+    conf = keypoints[..., 2]
     counted = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence,
                           agree_m=config.agree_m)
     weights = np.where(counted, conf, 0.0)
@@ -172,7 +182,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
               "prior_weight_estimate": estimate.to_dict() if estimate is not None else None,
               "fps_for_smoothing": rate, "fps_assumed": not fps, "sigma_frames": round(sigma, 4),
               "detector": (block.get("detector") or {}).get("name"),
-              "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()},
+              "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()}, "sides": sides,
               "moved_median_m": round(float(np.median(moved)), 4) if moved.size else None}
     log.info("fused the joints with %s detections of %s from %s: %s of the joint-frames had 2+ agreeing rays, "
              "the joints moved a median %.1f mm; smoothed over %.2f frames (sigma)", record["detector"] or "2D",
@@ -186,6 +196,9 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
             log.info("fusion weight %.3g estimated from %d joint-frames: the rays' spread %.1f mm, the network's "
                      "%.1f mm (per axis)", weight, estimate.samples, 1000 * estimate.sigma_ray_m,
                      1000 * estimate.sigma_net_m)
+    if config.sides == "prior" and any(sides["frames_changed"]):
+        log.info("sides: %s of the frames had limb chains exchanged in some view to agree with the network",
+                 ", ".join(f"{k} {n}" for k, n in zip(sides["chains"], sides["frames_changed"], strict=True)))
     if not fps:
         log.info("no frame rate known: smoothing assumed %g fps", ASSUMED_FPS)
     return FusionResult(joints=fused, record=record)

@@ -78,6 +78,31 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
         r = run("infer", EXAMPLE, "-o", tmp_path / "bad.zarr", "--fuse-weight", bad)
         assert r.exit_code == 1 and f"--fuse-weight {bad!r}" in r.output and "auto" in r.output, r.output
         assert not (tmp_path / "bad.zarr").exists()
+    r = run("infer", EXAMPLE, "-o", tmp_path / "bad.zarr", "--fuse-sides", "mirror")
+    assert r.exit_code == 1 and "--fuse-sides 'mirror'" in r.output and not (tmp_path / "bad.zarr").exists()
+
+
+def test_the_network_decides_which_limb_is_which_where_two_views_cannot(tmp_path):
+    """The example's 2 views resolve left and right by themselves less well than the network's
+    joints do (docs/model.md): the default (``--fuse-sides prior``) exchanges some frames' arms
+    and legs and lands nearer the truth than the labels' own sides."""
+    import zarr
+
+    from semvol_cli.io.stores import semvol_attrs
+
+    _, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
+    errors = {}
+    for sides in ("prior", "labels"):
+        r = run("infer", EXAMPLE, "-o", tmp_path / f"{sides}.zarr", "--fuse-sides", sides)
+        assert r.exit_code == 0, r.output
+        g = zarr.open_group(str(tmp_path / f"{sides}.zarr"), mode="r")
+        record = semvol_attrs(g)["fusion"]["sides"]
+        assert record["mode"] == sides
+        errors[sides] = _mpjpe_mm(g["joints"][:], truth)
+    assert record.keys() == {"mode"}
+    prior = semvol_attrs(zarr.open_group(str(tmp_path / "prior.zarr"), mode="r"))["fusion"]["sides"]
+    assert prior["chains"] == ["legs", "arms"] and sum(prior["frames_changed"]) > 0
+    assert errors["prior"] < errors["labels"] - 0.5, errors
 
 
 def test_infer_fuses_with_a_given_labels_store_of_the_capture(tmp_path):

@@ -134,7 +134,7 @@ def test_smoothing_does_not_cross_absent_frames():
 
 
 @pytest.mark.parametrize("kw", [{"prior_weight": 0.0}, {"prior_weight": float("nan")}, {"min_confidence": 1.5},
-                                {"agree_m": -1.0}, {"smooth_s": -0.1}])
+                                {"agree_m": -1.0}, {"smooth_s": -0.1}, {"sides": "mirror"}])
 def test_fusion_config_refuses_bad_values(kw):
     with pytest.raises(ConfigError):
         FusionConfig(**kw)

@@ -12,7 +12,14 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError
-from semvol_cli.geometry.sides import MAX_EXHAUSTIVE, apply_swaps, handedness, resolve_sides, view_swaps
+from semvol_cli.geometry.sides import (
+    MAX_EXHAUSTIVE,
+    apply_swaps,
+    handedness,
+    prior_swaps,
+    resolve_sides,
+    view_swaps,
+)
 from semvol_cli.joints import JOINT_NAMES, MIRROR, N_JOINTS, SIDE_CHAINS
 from semvol_cli.testing import camera_ring
 
@@ -281,3 +288,66 @@ def test_views_and_frames_with_nothing_seen_resolve_without_warnings(walk):
     np.testing.assert_array_equal(res.swaps, swaps)
     np.testing.assert_array_equal(res.keypoints[[0, 1, 3]], kp[[0, 1, 3]])
     np.testing.assert_array_equal(res.keypoints[2, :3], kp[2, :3])
+
+
+# ----------------------------------------------------------------------------- from a 3D prior
+def test_swaps_are_undone_by_a_noisy_3d_prior_even_where_the_views_cannot_tell(walk):
+    """Two cameras, random swaps of each view (both: left and right exchanged in 3D), a prior
+    3 cm off per axis; 90 degrees apart and on the body's left-right axis, where
+    :func:`view_swaps` is blind."""
+    rng = np.random.default_rng(7)
+    prior = walk + rng.normal(0, 0.03, walk.shape)
+    ring = camera_ring(4)
+    for cams in (rig(2), [ring[1], ring[3]]):
+        kp = project(cams, walk)
+        swaps = rng.random((len(walk), 2, K)) < 0.5
+        swaps[0] = True
+        assert (swaps[..., 0] != swaps[..., 1]).any()
+        wrong = apply_swaps(kp, swaps)
+        np.testing.assert_array_equal(prior_swaps(cams, wrong, prior), swaps)
+        np.testing.assert_array_equal(apply_swaps(wrong, prior_swaps(cams, wrong, prior)), kp)
+        assert not prior_swaps(cams, kp, prior).any()
+
+
+def test_with_more_views_the_prior_decides_left_and_right_in_3d_only(walk):
+    cams = camera_ring(4)
+    kp = project(cams, walk)
+    rng = np.random.default_rng(3)
+    prior = walk + rng.normal(0, 0.03, walk.shape)
+    flips = rng.random((len(walk), 1, K)) < 0.5
+    flips[0] = True
+    every = np.broadcast_to(flips, (len(walk), 4, K))
+    np.testing.assert_array_equal(prior_swaps(cams, apply_swaps(kp, every), prior), every)
+    one = np.zeros((len(walk), 4, K), bool)
+    one[:, 2] = True  # a single view's swap is left to resolve_sides
+    assert not prior_swaps(cams, apply_swaps(kp, one), prior).any()
+    assert prior_swaps(cams, apply_swaps(kp, one), prior, max_views=4).any()
+
+
+def test_prior_swaps_keeps_the_detections_where_the_prior_cannot_decide(walk):
+    cams = rig(2)
+    kp = project(cams, walk)
+    assert not prior_swaps(cams, kp, np.full_like(walk, np.nan)).any()  # no prior: every hypothesis ties
+    assert not prior_swaps(cams[:1], kp[:, :1], walk).any()  # one view: nothing to triangulate
+    with pytest.raises(ConfigError, match="prior"):
+        prior_swaps(cams, kp, walk[:, :5])
+    with pytest.raises(ConfigError, match="clip_m"):
+        prior_swaps(cams, kp, walk, clip_m=0)
+
+
+def test_prior_swaps_decides_the_chains_asked_and_keeps_the_detections_within_the_margin(walk):
+    cams = rig(2)
+    kp = project(cams, walk)
+    prior = walk + np.random.default_rng(5).normal(0, 0.03, walk.shape)
+    swaps = np.zeros((len(walk), 2, K), bool)
+    swaps[:, 1] = True  # the second view's arms and legs exchanged in every frame
+    wrong = apply_swaps(kp, swaps)
+    arms = prior_swaps(cams, wrong, prior, chains=("arms",))
+    assert not arms[..., 0].any()  # the legs are left as they are
+    np.testing.assert_array_equal(arms[..., 1], swaps[..., 1])
+    # a wrong view moves the chain's 10 joints by far less than 100 m: within the margin, kept
+    assert not prior_swaps(cams, wrong, prior, margin_m=100.0).any()
+    with pytest.raises(ConfigError, match="chains"):
+        prior_swaps(cams, wrong, prior, chains=("tails",))
+    with pytest.raises(ConfigError, match="margin_m"):
+        prior_swaps(cams, wrong, prior, margin_m=-1.0)
