@@ -81,8 +81,9 @@ class FusionConfig:
         ``"prior"``: before the fusion, each frame's left and right arms of the views are
         exchanged where that brings their triangulation clearly nearer the network's joints
         (:func:`~semvol_cli.geometry.sides.prior_swaps` over :data:`PRIOR_SIDE_CHAINS`; with 2
-        views every assignment, with more only left and right in 3D); ``"labels"``: the labels
-        store's sides as they are.
+        views every assignment, with more only left and right in 3D), for labels whose sides
+        are image-ordered (the cpm's; a detector's own body sides are kept); ``"labels"``: the
+        labels store's sides as they are.
     """
 
     prior_weight: float | str = AUTO

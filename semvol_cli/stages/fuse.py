@@ -122,6 +122,33 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
                          directions=directions, block=block)
 
 
+def _prior_sides(config: FusionConfig, block: dict[str, Any], rig: Rig, views: Sequence[str],
+                 keypoints: np.ndarray, prior: np.ndarray) -> tuple[dict[str, Any], np.ndarray | None]:
+    """``FusionConfig.sides == "prior"``: the network's joints choose the views' arms
+    (:func:`~semvol_cli.geometry.sides.prior_swaps`) where the labeller cannot tell left from
+    right by itself (its sides are image-ordered, the packaged cpm's: ``sides.detector`` of the
+    labels store is ``"image"``). A detector that names the performer's own sides (OpenPose,
+    MMPose, BlazePose: ``"body"``) is left alone: on real footage it is far more often right than
+    a network 30-50 cm off (the Pose2Sim take, docs/model.md, "Which limb is which").
+
+    Returns the record (``mode``, ``applied``, and the reason or the swap counts) and the
+    ``(T, V, K)`` swaps to apply, or None.
+    """
+    record: dict[str, Any] = {"mode": config.sides, "applied": False}
+    if config.sides != "prior":
+        return record, None
+    detector_sides = (block.get("sides") or {}).get("detector", "body")
+    if detector_sides != "image":
+        record["reason"] = f"the labeller's sides are its own ({detector_sides}), not image-ordered"
+        return record, None
+    swaps = prior_swaps(list(rig.subset(views)), keypoints, prior, chains=PRIOR_SIDE_CHAINS,
+                        min_conf=config.min_confidence)
+    record |= {"applied": True, "chains": list(SIDE_CHAINS),
+               "swapped_share": [round(float(x), 4) for x in swaps.mean(axis=(0, 1))],
+               "frames_changed": [int(x) for x in swaps.any(axis=1).sum(axis=0)]}
+    return record, swaps
+
+
 def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig: Rig, views: Sequence[str],
                      config: FusionConfig | None = None, fps: float | None = None) -> FusionResult:
     """Fuse the network's joints with the detections of ``views`` in a labels store.
@@ -155,13 +182,9 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     rays = detection_rays(labels, rig=rig, views=views, frames=frames)
     used, centres, directions, block = rays.views, rays.centres, rays.directions, rays.block
     keypoints = rays.keypoints
-    sides: dict[str, Any] = {"mode": config.sides}
-    if config.sides == "prior":
-        swaps = prior_swaps(list(rig.subset(used)), keypoints, prior, chains=PRIOR_SIDE_CHAINS,
-                            min_conf=config.min_confidence)
+    sides, swaps = _prior_sides(config, block, rig, used, keypoints, prior)
+    if swaps is not None:
         keypoints, directions = apply_swaps(keypoints, swaps), apply_swaps(directions, swaps)
-        sides |= {"chains": list(SIDE_CHAINS), "swapped_share": [round(float(x), 4) for x in swaps.mean(axis=(0, 1))],
-                  "frames_changed": [int(x) for x in swaps.any(axis=1).sum(axis=0)]}
     conf = keypoints[..., 2]
     counted = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence,
                           agree_m=config.agree_m)
@@ -196,7 +219,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
             log.info("fusion weight %.3g estimated from %d joint-frames: the rays' spread %.1f mm, the network's "
                      "%.1f mm (per axis)", weight, estimate.samples, 1000 * estimate.sigma_ray_m,
                      1000 * estimate.sigma_net_m)
-    if config.sides == "prior" and any(sides["frames_changed"]):
+    if sides["applied"] and any(sides["frames_changed"]):
         log.info("sides: %s of the frames had limb chains exchanged in some view to agree with the network",
                  ", ".join(f"{k} {n}" for k, n in zip(sides["chains"], sides["frames_changed"], strict=True)))
     if not fps:

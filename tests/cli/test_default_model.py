@@ -97,11 +97,10 @@ def test_the_network_decides_which_limb_is_which_where_two_views_cannot(tmp_path
         assert r.exit_code == 0, r.output
         g = zarr.open_group(str(tmp_path / f"{sides}.zarr"), mode="r")
         record = semvol_attrs(g)["fusion"]["sides"]
-        assert record["mode"] == sides
+        assert record["mode"] == sides and record["applied"] is (sides == "prior")
         errors[sides] = _mpjpe_mm(g["joints"][:], truth)
-    assert record.keys() == {"mode"}
     prior = semvol_attrs(zarr.open_group(str(tmp_path / "prior.zarr"), mode="r"))["fusion"]["sides"]
-    assert prior["chains"] == ["legs", "arms"] and sum(prior["frames_changed"]) > 0
+    assert prior["chains"] == ["legs", "arms"] and prior["frames_changed"][0] == 0 < prior["frames_changed"][1]
     assert errors["prior"] < errors["labels"] - 0.5, errors
 
 
@@ -125,6 +124,9 @@ def test_infer_fuses_with_a_given_labels_store_of_the_capture(tmp_path):
     assert record["detector"] == "truth" and record["labels"] == str(tmp_path / "truth.zarr")
     _, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
     assert _mpjpe_mm(g["joints"][:], truth) < 30.0 < _mpjpe_mm(g["joints_lstm"][:], truth)
+    # a labeller that names the performer's own sides is not second-guessed by the network
+    assert record["sides"]["mode"] == "prior" and record["sides"]["applied"] is False
+    assert "its own (body)" in record["sides"]["reason"]
     # a labels store without the chosen views: one line, exit 1, nothing written
     with load_capture(EXAMPLE) as cap:
         write_label_store(cap, None, tmp_path / "other.zarr", backend=GroundTruthDetector(capture_root=EXAMPLE),
