@@ -16,8 +16,8 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
-#: the shipped model's network measures 105 mm on the example (docs/results.md; the earlier
-#: occupancy-only model 214 mm), fused with the cpm detections 62 mm; an untrained one ~570 mm
+#: the shipped model's network measures 104 mm on the example (docs/results.md; the earlier
+#: occupancy-only model 214 mm), fused with the cpm detections 62.5 mm; an untrained one ~570 mm
 MPJPE_BOUND_MM = 150.0
 FUSED_BOUND_MM = 80.0
 
