@@ -332,11 +332,11 @@ def prior_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, prior: np.ndar
     (confidence-weighted DLT) and costs the sum over the chain's joints of
     ``min(|X - prior|, clip_m)`` (``clip_m / 2`` for a joint it cannot triangulate); the
     cheapest wins, but the detections as they are (already resolved by the views' own geometry)
-    win unless another assignment is cheaper by more than ``margin_m``.  Up to ``max_views`` views every one of
-    the ``2^C`` assignments is tried; with more, the views' agreement among themselves
-    (:func:`resolve_sides`) is the better judge of their relative swaps (one wrong view of many
-    hardly moves a triangulation), so only exchanging every view or none is tried: the chain's
-    left and right in 3D.
+    win unless another assignment is cheaper by more than ``margin_m``.  Up to ``max_views``
+    views every one of the ``2^C`` assignments is tried; with more, the views' agreement among
+    themselves (:func:`resolve_sides`) is the better judge of their relative swaps (one wrong
+    view of many hardly moves a triangulation), so only exchanging every view or none is tried:
+    the chain's left and right in 3D.
 
     Parameters
     ----------
