@@ -88,6 +88,10 @@ def train(
     init_from: Annotated[Path | None, typer.Option(
         "--init-from", help="Start from the weights of another run (its folder or model.pt): fine-tuning. "
                             "Fresh optimisers; ignored with --resume.")] = None,
+    joint_head: Annotated[str | None, typer.Option(
+        "--joint-head", help="How the encoder reads the joints: linear (the paper's) or soft_argmax (score maps); "
+                             "with --init-from it replaces the init model's head. Default: the preset's "
+                             "(linear) or the init model's.")] = None,
     pairs_memory: Annotated[float, typer.Option(
         "--pairs-memory", help="GiB of pair volumes read into memory; larger sets are read from the stores per "
                                "batch (slower).")] = 4.0,
@@ -111,6 +115,8 @@ def train(
         except (OSError, ValueError) as exc:
             raise ConfigError(f"--model-json {model_json}: cannot read a JSON object ({exc})") from None
         config = ModelConfig.from_dict(config.to_dict() | extra)
+    if joint_head is not None:
+        config = config.replace(joint_head=joint_head)
     ep = _ints("--epochs", epochs)
     if len(ep) == 1:
         ep = ep * 3
@@ -119,7 +125,7 @@ def train(
     phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
     options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=_ints("--cams", cams), seed=seed,
                            device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule,
-                           shift_voxels=shift, init_from=init_from,
+                           shift_voxels=shift, init_from=init_from, joint_head=joint_head,
                            pairs_memory_gib=pairs_memory)
     semantic_opts = {"--semantic": semantic, "--semantic-combine": semantic_combine,
                      "--labels-detector": labels_detector}

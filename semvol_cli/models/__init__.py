@@ -18,9 +18,25 @@ from semvol_cli.models.augment import (
     rotate_joints,
     rotate_volume,
 )
-from semvol_cli.models.config import LAMBDA_ON, PRESETS, TRAINING_FIELDS, VOLUME_LOSSES, ModelConfig, get_preset
+from semvol_cli.models.config import (
+    JOINT_HEADS,
+    LAMBDA_ON,
+    PRESETS,
+    TRAINING_FIELDS,
+    VOLUME_LOSSES,
+    ModelConfig,
+    get_preset,
+)
 from semvol_cli.models.discriminator import Discriminator
-from semvol_cli.models.generator import Decoder, Encoder, EncoderOutput, Generator, GeneratorOutput
+from semvol_cli.models.generator import (
+    Decoder,
+    Encoder,
+    EncoderOutput,
+    Generator,
+    GeneratorOutput,
+    soft_argmax3d,
+    switch_joint_head,
+)
 from semvol_cli.models.losses import (
     DualLoss,
     discriminator_loss,
@@ -45,11 +61,12 @@ from semvol_cli.models.training import (
 )
 
 __all__ = [
-    "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "Decoder", "Discriminator", "DualLoss", "Encoder",
-    "EncoderOutput", "Generator", "GeneratorOutput", "JointLSTM", "LayerRow", "ModelConfig", "Optimizers",
-    "VolumetricModel", "build_model",
+    "JOINT_HEADS", "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "Decoder", "Discriminator",
+    "DualLoss", "Encoder", "EncoderOutput", "Generator", "GeneratorOutput", "JointLSTM", "LayerRow", "ModelConfig",
+    "Optimizers", "VolumetricModel", "build_model",
     "denormalize_joints", "discriminator_loss", "dual_loss", "dual_loss_for", "encoder_pretrain_step",
     "generator_adversarial_loss", "get_preset", "joint_mse", "layer_table", "make_optimizers", "mpjpe_mm",
     "normalize_joints", "random_vertical_rotation", "rotate_joints", "rotate_volume", "shift_to_reference",
-    "smooth_sequence", "temporal_step", "train_step", "volume_bce", "volume_mse",
+    "smooth_sequence", "soft_argmax3d", "switch_joint_head", "temporal_step", "train_step", "volume_bce",
+    "volume_mse",
 ]

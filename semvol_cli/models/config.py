@@ -24,12 +24,16 @@ from typing import Any
 
 from semvol_cli.errors import ConfigError
 
-__all__ = ["LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "ModelConfig", "get_preset"]
+__all__ = ["JOINT_HEADS", "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "ModelConfig", "get_preset"]
 
 #: which term of the dual loss (Eq. 5) ``lambda_`` multiplies
 LAMBDA_ON = ("joints", "volume")
 #: the volume term ``L_PVH`` of the dual loss: the paper's squared error, or binary cross-entropy
 VOLUME_LOSSES = ("mse", "bce")
+#: the ``soft_argmax`` joint head reads the deepest encoder map with at least this edge (voxels)
+MIN_HEATMAP_EDGE = 8
+#: how the encoder computes the joints of the bottleneck (:class:`ModelConfig` ``joint_head``)
+JOINT_HEADS = ("linear", "soft_argmax")
 #: fields of :class:`ModelConfig` that shape the training (losses, optimiser), not the network
 TRAINING_FIELDS = ("lambda_", "lambda_on", "joint_loss_scale", "volume_loss", "occupancy_weight", "adv_weight",
                    "learning_rate", "batch_size")
@@ -114,6 +118,14 @@ class ModelConfig:
         Adam learning rate of the generator, discriminator and LSTM (trainer default).
     batch_size : int
         Trainer default batch size (32 in the paper).
+    joint_head : {"linear", "soft_argmax"}
+        How the encoder fills the joint part of the bottleneck. ``"linear"`` (the paper's): the
+        bottleneck's linear layer outputs the 78 joint coordinates with the latent.
+        ``"soft_argmax"``: a small convolutional head on the encoder map of
+        :attr:`heatmap_layer` (8³ for the presets) gives one 3D score map per joint, and each
+        joint is the soft-argmax (the softmax-weighted mean voxel centre) of its map; the linear
+        layer then outputs only the latent. The joints still are the first 78 units of the code
+        that the decoder reads. docs/model.md ("The joint head") has the measurements.
     """
 
     in_channels: int = 1
@@ -141,6 +153,7 @@ class ModelConfig:
     adv_weight: float = 1e-4
     learning_rate: float = 2e-4
     batch_size: int = 32
+    joint_head: str = "linear"
 
     def __post_init__(self) -> None:
         for name in ("enc_filters", "dec_filters", "enc_kernels", "dec_kernels", "skips", "strides",
@@ -184,6 +197,13 @@ class ModelConfig:
         if self.lambda_on not in LAMBDA_ON:
             raise ConfigError(f"model config: lambda_on must be one of {', '.join(LAMBDA_ON)}, "
                               f"got {self.lambda_on!r}")
+        if self.joint_head not in JOINT_HEADS:
+            raise ConfigError(f"model config: joint_head must be one of {', '.join(JOINT_HEADS)}, "
+                              f"got {self.joint_head!r}")
+        if self.joint_head == "soft_argmax" and self.heatmap_layer < 0:
+            raise ConfigError(f"model config: joint_head soft_argmax needs an encoder map of at least "
+                              f"{MIN_HEATMAP_EDGE}³ voxels; the grid {self.grid} with strides {list(self.strides)} "
+                              "has none")
         if self.volume_loss not in VOLUME_LOSSES:
             raise ConfigError(f"model config: volume_loss must be one of {', '.join(VOLUME_LOSSES)}, "
                               f"got {self.volume_loss!r}")
@@ -227,6 +247,17 @@ class ModelConfig:
     def bottleneck_grid(self) -> int:
         """Edge in voxels of the last encoder map."""
         return self.grid // math.prod(self.strides)
+
+    @property
+    def heatmap_layer(self) -> int:
+        """The encoder layer whose map the ``soft_argmax`` joint head reads: the deepest one with
+        an edge of at least :data:`MIN_HEATMAP_EDGE` voxels (-1 where none has)."""
+        edge, best = self.grid, -1
+        for i, s in enumerate(self.strides):
+            edge //= s
+            if edge >= MIN_HEATMAP_EDGE:
+                best = i
+        return best
 
     @property
     def bottleneck_features(self) -> int:

@@ -33,7 +33,8 @@ from torch import nn
 from semvol_cli.errors import ShapeError
 from semvol_cli.models.config import ModelConfig
 
-__all__ = ["Decoder", "Encoder", "EncoderOutput", "Generator", "GeneratorOutput", "check_volume"]
+__all__ = ["Decoder", "Encoder", "EncoderOutput", "Generator", "GeneratorOutput", "check_volume", "soft_argmax3d",
+           "switch_joint_head"]
 
 
 def check_volume(name: str, x: torch.Tensor, channels: int, grid: int) -> None:
@@ -95,8 +96,39 @@ class GeneratorOutput(NamedTuple):
         return torch.sigmoid(self.logits)
 
 
+def soft_argmax3d(scores: torch.Tensor) -> torch.Tensor:
+    """The softmax-weighted mean voxel centre of each score map, in normalised grid coordinates.
+
+    Parameters
+    ----------
+    scores : (B, J, D, H, W) tensor
+        Unnormalised scores over ``(z, y, x)`` cells spanning the cube [-1, 1]³ edge to edge.
+
+    Returns
+    -------
+    (B, J, 3) tensor
+        ``(x, y, z)``; cell ``i`` of ``n`` along an axis has its centre at ``(2 i + 1) / n - 1``
+        (the convention of :mod:`semvol_cli.models.augment`).
+    """
+    if scores.dim() != 5:
+        raise ShapeError(f"soft_argmax3d: expected scores (B, J, D, H, W), got {tuple(scores.shape)}")
+    b, j, d, h, w = scores.shape
+    p = torch.softmax(scores.reshape(b, j, -1).float(), dim=-1).reshape(b, j, d, h, w)
+
+    def centres(n: int) -> torch.Tensor:
+        return (2 * torch.arange(n, device=scores.device, dtype=p.dtype) + 1) / n - 1
+
+    x = (p.sum(dim=(2, 3)) * centres(w)).sum(-1)
+    y = (p.sum(dim=(2, 4)) * centres(h)).sum(-1)
+    z = (p.sum(dim=(3, 4)) * centres(d)).sum(-1)
+    return torch.stack([x, y, z], dim=-1).to(scores.dtype)
+
+
 class Encoder(nn.Module):
-    """Strided 3D convolutions and the linear bottleneck carrying the pose.
+    """Strided 3D convolutions and the bottleneck carrying the pose.
+
+    With ``config.joint_head == "soft_argmax"`` the joints come from per-joint score maps on an
+    intermediate encoder map (:func:`soft_argmax3d`) and the linear layer gives the latent only.
 
     Parameters
     ----------
@@ -113,8 +145,17 @@ class Encoder(nn.Module):
                                         nn.BatchNorm3d(f), nn.ReLU(inplace=True)))
             c = f
         self.layers = nn.ModuleList(layers)
-        #: the bottleneck: its first 3 * n_joints outputs are the joints
-        self.bottleneck = nn.Linear(config.bottleneck_features, config.code_dim)
+        if config.joint_head == "soft_argmax":
+            c = config.enc_filters[config.heatmap_layer]
+            #: one score map per joint on the map of encoder layer ``config.heatmap_layer``
+            self.heatmap = nn.Sequential(nn.Conv3d(c, c, 3, padding=1, bias=False), nn.BatchNorm3d(c),
+                                         nn.ReLU(inplace=True), nn.Conv3d(c, config.n_joints, 1))
+            #: the bottleneck's linear part: the latent only
+            self.bottleneck = nn.Linear(config.bottleneck_features, config.latent)
+        else:
+            self.heatmap = None
+            #: the bottleneck: its first 3 * n_joints outputs are the joints
+            self.bottleneck = nn.Linear(config.bottleneck_features, config.code_dim)
 
     def forward(self, x: torch.Tensor) -> EncoderOutput:
         """Encode ``x`` (B, C_in, G, G, G) into the code and the per-layer maps."""
@@ -125,7 +166,11 @@ class Encoder(nn.Module):
         for layer in self.layers:
             h = layer(h)
             maps.append(h)
-        code = self.bottleneck(h.flatten(1))
+        if self.heatmap is None:
+            code = self.bottleneck(h.flatten(1))
+        else:
+            joints = soft_argmax3d(self.heatmap(maps[cfg.heatmap_layer]))
+            code = torch.cat([joints.flatten(1), self.bottleneck(h.flatten(1))], dim=1)
         joints = code[:, : cfg.joint_dim].reshape(-1, cfg.n_joints, 3)
         return EncoderOutput(code=code, joints=joints, latent=code[:, cfg.joint_dim:], skips=tuple(maps))
 
@@ -211,3 +256,41 @@ class Generator(nn.Module):
     def joints(self, x: torch.Tensor) -> torch.Tensor:
         """Only the encoder: joints (B, n_joints, 3) of ``x``, without running the decoder."""
         return self.encoder(x).joints
+
+
+def switch_joint_head(state: dict[str, torch.Tensor], *, source: ModelConfig,
+                      fresh: dict[str, torch.Tensor]) -> dict[str, torch.Tensor]:
+    """A trained model's weights for a copy of it with the other joint head (fine-tuning).
+
+    Parameters
+    ----------
+    state : dict
+        The trained model's ``state_dict`` (network of ``source``; a :class:`Generator`'s or a
+        whole model's).
+    source : ModelConfig
+        Its configuration.
+    fresh : dict
+        The ``state_dict`` of a newly built model that differs from ``source`` only in
+        ``joint_head``: its own weights are kept for the joint head that ``state`` lacks.
+
+    Returns
+    -------
+    dict
+        Every weight of ``state`` that the new model has, the bottleneck's latent rows kept
+        (a linear head's joint rows are dropped; a new linear head's joint rows start fresh).
+    """
+    out = dict(fresh)
+    j = source.joint_dim
+    for key, value in state.items():
+        if key not in out:
+            continue
+        if "encoder.bottleneck." in key and value.shape != out[key].shape:
+            if value.shape[0] == out[key].shape[0] + j:  # linear -> soft_argmax: the latent rows
+                value = value[j:]
+            elif value.shape[0] + j == out[key].shape[0]:  # soft_argmax -> linear: fresh joint rows
+                value = torch.cat([out[key][:j], value])
+        if value.shape != out[key].shape:
+            raise ShapeError(f"switch_joint_head: {key} is {tuple(value.shape)} in the trained model and "
+                             f"{tuple(out[key].shape)} in the new one; only the joint head may differ")
+        out[key] = value
+    return out

@@ -40,8 +40,16 @@ def layer_table(config: ModelConfig) -> list[LayerRow]:
     for i, (layer, m) in enumerate(zip(g.encoder.layers, enc.skips, strict=True)):
         tag = f"enc{i} conv{config.enc_kernels[i]} s{config.strides[i]}" + (" [skip]" if config.skips[i] else "")
         rows.append(LayerRow(tag, tuple(m.shape[1:]), _params(layer)))
-    rows.append(LayerRow(f"bottleneck linear ({config.joint_dim} joints + {config.latent} latent)",
-                         tuple(enc.code.shape[1:]), _params(g.encoder.bottleneck)))
+    if g.encoder.heatmap is None:
+        rows.append(LayerRow(f"bottleneck linear ({config.joint_dim} joints + {config.latent} latent)",
+                             tuple(enc.code.shape[1:]), _params(g.encoder.bottleneck)))
+    else:
+        k = config.heatmap_layer
+        scores = g.encoder.heatmap(enc.skips[k])
+        rows.append(LayerRow(f"joint head on enc{k}: conv3 + BN + ReLU, conv1 (scores)", tuple(scores.shape[1:]),
+                             _params(g.encoder.heatmap)))
+        rows.append(LayerRow(f"bottleneck: soft-argmax ({config.joint_dim} joints) + linear ({config.latent} "
+                             "latent)", tuple(enc.code.shape[1:]), _params(g.encoder.bottleneck)))
     dec = g.decoder
     gb = config.bottleneck_grid
     rows.append(LayerRow("expand linear + BN + ReLU", (config.enc_filters[-1], gb, gb, gb),

@@ -49,12 +49,14 @@ import torch
 
 from semvol_cli.errors import ConfigError, OutputExistsError
 from semvol_cli.models import (
+    JOINT_HEADS,
     ModelConfig,
     build_model,
     encoder_pretrain_step,
     make_optimizers,
     mpjpe_mm,
     shift_to_reference,
+    switch_joint_head,
     temporal_step,
     train_step,
     volume_mse,
@@ -142,6 +144,12 @@ class TrainOptions:
         on other pairs, or with other loss weights); the phases run from there with fresh
         optimisers, and the losses and optimiser settings (:data:`~semvol_cli.models.TRAINING_FIELDS`)
         are this run's ``config``'s. Not used when resuming from a checkpoint.
+    joint_head : str, optional
+        With ``init_from``: give the network this joint head
+        (:data:`~semvol_cli.models.JOINT_HEADS`) instead of the init model's; its new weights start
+        fresh and every other weight is the init model's
+        (:func:`~semvol_cli.models.switch_joint_head`). Without ``init_from`` the run's ``config``
+        says the head.
     pairs_memory_gib : float
         Pair volumes up to this many GiB (uint8, all stores together) are read into memory, larger
         sets from the stores per batch (:func:`~semvol_cli.stages.pair_dataset.load_pairs`), which
@@ -164,6 +172,7 @@ class TrainOptions:
     shift_voxels: int = 3
     channels: tuple[str, ...] | None = None
     init_from: str | None = None
+    joint_head: str | None = None
     pairs_memory_gib: float = MEMORY_BUDGET / 2**30
 
     def __post_init__(self) -> None:
@@ -174,6 +183,8 @@ class TrainOptions:
                 raise ConfigError(f"channels {list(self.channels)}: give one or more distinct channel names")
         if self.init_from is not None:
             object.__setattr__(self, "init_from", str(self.init_from))
+        if self.joint_head is not None and self.joint_head not in JOINT_HEADS:
+            raise ConfigError(f"--joint-head {self.joint_head!r}: choose {' or '.join(JOINT_HEADS)}")
         object.__setattr__(self, "epochs", tuple(int(e) for e in self.epochs))
         object.__setattr__(self, "cams", tuple(int(c) for c in self.cams))
         bad = [p for p in self.phases if p not in PHASES]
@@ -453,7 +464,10 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
         saved = ModelConfig.from_dict(ckpt["config"])
         config = saved
     elif init is not None:  # the init model's network, this run's losses and optimiser settings
-        config = ModelConfig.from_dict(init["config"]).with_training_fields_of(config)
+        init_config = ModelConfig.from_dict(init["config"])
+        config = init_config.with_training_fields_of(config)
+        if options.joint_head is not None:
+            config = config.replace(joint_head=options.joint_head)
         names = (init.get("grid") or {}).get("channel_names")
         if config.in_channels != nch or (names is not None and list(names) != list(ref.channel_names)):
             raise ConfigError(f"init_from {options.init_from} reads channels {', '.join(names or ['?'])} but the "
@@ -508,7 +522,12 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
         resumed = (cur_phase, cur_epoch)
         log.info("resuming %s after epoch %d of phase %s", run_dir, cur_epoch, cur_phase)
     elif init is not None:
-        model.load_state_dict(init["model"])
+        state = init["model"]
+        if config.joint_head != init_config.joint_head:
+            state = switch_joint_head(state, source=init_config, fresh=model.state_dict())
+            log.info("%s: the joint head is %s (the init model's: %s)", run_dir, config.joint_head,
+                     init_config.joint_head)
+        model.load_state_dict(state)
         log.info("%s starts from the weights of %s", run_dir, options.init_from)
     this_call = 0
     for phase in options.phases:

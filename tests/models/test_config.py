@@ -105,3 +105,18 @@ def test_the_example_parts_loss_file_is_a_valid_override():
     cfg = ModelConfig.from_dict(PRESETS["cpu"].to_dict() | json.loads(path.read_text()))
     assert (cfg.volume_loss, cfg.occupancy_weight) == ("bce", 11.0)
     assert cfg.enc_filters == PRESETS["cpu"].enc_filters  # the loss only: the network is the preset's
+
+
+def test_joint_head_values_and_the_map_it_needs():
+    from semvol_cli.models import PRESETS, ModelConfig
+
+    assert ModelConfig().joint_head == "linear"
+    assert ModelConfig.from_dict(PRESETS["cpu"].to_dict()).joint_head == "linear"  # old files load
+    cfg = ModelConfig.from_dict(PRESETS["cpu"].to_dict() | {"joint_head": "soft_argmax"})
+    assert cfg.joint_head == "soft_argmax" and cfg.heatmap_layer == 3
+    with pytest.raises(ConfigError, match="joint_head must be one of linear, soft_argmax"):
+        ModelConfig(joint_head="mlp")
+    # a 16³ grid downsampled at every layer has no 8³ map after the first
+    assert ModelConfig(grid=32, strides=(2, 2, 2, 2, 2)).heatmap_layer == 1
+    with pytest.raises(ConfigError, match="needs an encoder map of at least 8"):
+        ModelConfig(grid=8, strides=(2, 1, 1, 1, 1), joint_head="soft_argmax")

@@ -152,3 +152,103 @@ def test_seed_gives_identical_weights_and_outputs(tiny_config):
         assert torch.equal(a(x).logits, b(x).logits) and torch.equal(a(x).joints, b(x).joints)
         assert not torch.equal(a(x).joints, c(x).joints)
     assert all(torch.equal(p, q) for p, q in zip(a.state_dict().values(), b.state_dict().values(), strict=True))
+
+
+# ----------------------------------------------------------------- the soft-argmax joint head
+def test_soft_argmax_of_a_peaked_map_is_its_cell_centre_and_of_a_flat_map_the_cube_centre():
+    from semvol_cli.models import soft_argmax3d
+
+    scores = torch.zeros(2, 3, 4, 8, 6)  # (z, y, x) = 4, 8, 6 cells
+    scores[0, 0, 1, 5, 2] = 60.0  # z 1 of 4, y 5 of 8, x 2 of 6
+    scores[0, 1, 3, 0, 5] = 60.0
+    out = soft_argmax3d(scores)
+    centre = lambda i, n: (2 * i + 1) / n - 1  # noqa: E731
+    torch.testing.assert_close(out[0, 0], torch.tensor([centre(2, 6), centre(5, 8), centre(1, 4)]))
+    torch.testing.assert_close(out[0, 1], torch.tensor([centre(5, 6), centre(0, 8), centre(3, 4)]))
+    torch.testing.assert_close(out[1], torch.zeros(3, 3), atol=1e-6, rtol=0)  # flat: the mean of the centres
+    # two equal peaks: their midpoint
+    two = torch.zeros(1, 1, 4, 4, 4)
+    two[0, 0, 0, 0, 0] = two[0, 0, 0, 0, 3] = 60.0
+    torch.testing.assert_close(soft_argmax3d(two)[0, 0], torch.tensor([0.0, centre(0, 4), centre(0, 4)]))
+    with pytest.raises(ShapeError):
+        soft_argmax3d(torch.zeros(2, 3, 4, 4))
+
+
+@pytest.mark.parametrize("name", ["cpu", "paper"])
+def test_soft_argmax_head_shapes_and_the_joints_in_the_bottleneck(name):
+    cfg = PRESETS[name].replace(joint_head="soft_argmax", in_channels=2, out_channels=2)
+    assert cfg.heatmap_layer == 3  # the 8³ map of the 32³ presets
+    g = Generator(cfg).eval()
+    seen = {}
+    g.encoder.heatmap.register_forward_hook(lambda m, i, o: seen.setdefault("scores", o.detach().clone()))
+    with torch.no_grad():
+        enc = g.encoder(torch.rand(1, 2, 32, 32, 32))
+        out = g(torch.rand(1, 2, 32, 32, 32))
+    assert seen["scores"].shape == (1, 26, 8, 8, 8)
+    assert enc.code.shape == (1, cfg.code_dim) and out.latent.shape == (1, cfg.latent)
+    assert g.encoder.bottleneck.out_features == cfg.latent
+    torch.testing.assert_close(enc.joints, enc.code[:, :78].reshape(1, 26, 3), rtol=0, atol=0)
+    assert float(out.joints.abs().max()) < 1.0  # inside the cube
+    rows = layer_table(cfg)
+    assert rows[6].shape == (26, 8, 8, 8) and rows[7].shape == (cfg.code_dim,)
+    assert sum(r.params for r in rows) == build_model(cfg).parameter_counts()["total"]
+    assert out.logits.shape == (1, 2, 32, 32, 32)
+
+
+def test_soft_argmax_joints_follow_the_score_maps_and_feed_the_decoder(tiny_config):
+    from semvol_cli.models import soft_argmax3d
+
+    cfg = tiny_config(joint_head="soft_argmax")
+    g = Generator(cfg).eval()
+    x = torch.rand(2, 1, 16, 16, 16)
+    with torch.no_grad():
+        base = g(x)
+        maps = g.encoder(x).skips[cfg.heatmap_layer]
+        torch.testing.assert_close(base.joints, soft_argmax3d(g.encoder.heatmap(maps)))
+        # a large score for joint 7 at one cell puts joint 7 (and only it) at that cell's centre
+        hook = g.encoder.heatmap.register_forward_hook(
+            lambda m, i, o: o.index_put_((torch.tensor([0, 1]), torch.tensor([7, 7]), torch.tensor([0, 0]),
+                                          torch.tensor([1, 1]), torch.tensor([6, 6])), torch.tensor(1e4)))
+        moved = g(x)
+        hook.remove()
+    n = 8  # the 8³ map of the 16³ tiny grid
+    torch.testing.assert_close(moved.joints[:, 7], torch.tensor([[13 / n - 1, 3 / n - 1, 1 / n - 1]] * 2))
+    others = [j for j in range(26) if j != 7]
+    torch.testing.assert_close(moved.joints[:, others], base.joints[:, others], rtol=0, atol=0)
+    assert not torch.equal(moved.logits, base.logits)  # the decoder reads the joints
+    # the gradient of the joints reaches the head and the encoder, not the decoder or the latent layer
+    g.zero_grad()
+    g(x).joints.sum().backward()
+    assert all(p.grad is None for p in g.decoder.parameters())
+    grad = g.encoder.bottleneck.weight.grad
+    assert grad is None or torch.count_nonzero(grad) == 0
+    assert g.encoder.heatmap[0].weight.grad is not None and g.encoder.layers[0][0].weight.grad is not None
+
+
+def test_switching_the_joint_head_keeps_every_other_weight(tiny_config):
+    from semvol_cli.models import switch_joint_head
+
+    lin_cfg = tiny_config()
+    lin = build_model(lin_cfg, seed=1)
+    sa = build_model(tiny_config(joint_head="soft_argmax"), seed=2)
+    fresh = {k: v.clone() for k, v in sa.state_dict().items()}
+    state = switch_joint_head(lin.state_dict(), source=lin_cfg, fresh=sa.state_dict())
+    sa.load_state_dict(state)
+    for key, value in sa.state_dict().items():
+        if "encoder.heatmap." in key:
+            torch.testing.assert_close(value, fresh[key], rtol=0, atol=0)  # new: its own start
+        elif key.endswith("encoder.bottleneck.weight") or key.endswith("encoder.bottleneck.bias"):
+            torch.testing.assert_close(value, lin.state_dict()[key][78:], rtol=0, atol=0)  # the latent rows
+        else:
+            torch.testing.assert_close(value, lin.state_dict()[key], rtol=0, atol=0)
+    # and back: the latent rows return, the joint rows start fresh
+    back = build_model(lin_cfg, seed=3)
+    fresh_back = {k: v.clone() for k, v in back.state_dict().items()}
+    state = switch_joint_head(sa.state_dict(), source=tiny_config(joint_head="soft_argmax"), fresh=back.state_dict())
+    w = state["generator.encoder.bottleneck.weight"]
+    torch.testing.assert_close(w[:78], fresh_back["generator.encoder.bottleneck.weight"][:78], rtol=0, atol=0)
+    torch.testing.assert_close(w[78:], lin.state_dict()["generator.encoder.bottleneck.weight"][78:], rtol=0, atol=0)
+    # another network size is refused
+    other = build_model(tiny_config(enc_filters=(4, 4, 8, 8, 16), dec_filters=(16, 8, 8, 4, 4)))
+    with pytest.raises(ShapeError, match="only the joint head"):
+        switch_joint_head(lin.state_dict(), source=lin_cfg, fresh=other.state_dict())

@@ -75,3 +75,32 @@ def test_init_from_keeps_the_network_and_takes_this_runs_losses(pairs, tiny_mode
     assert row["phase"] == "gan" and 0.0 <= row["val_volume_iou"] <= 1.0 and row["val_volume_mse"] > 0
     with pytest.raises(ConfigError, match="pairs-memory"):
         TrainOptions(pairs_memory_gib=-1.0)
+
+
+def test_init_from_can_switch_the_joint_head(pairs, tiny_model_config, tmp_path, caplog):
+    from semvol_cli.stages.infer import load_trained
+
+    base = TrainOptions(phases=("encoder",), epochs=(1, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=2)
+    train(pairs, tmp_path / "a", config=tiny_model_config, options=base)
+    opts = TrainOptions(phases=("encoder",), epochs=(1, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=1,
+                        init_from=str(tmp_path / "a"), joint_head="soft_argmax")
+    with caplog.at_level("INFO", logger="semvol_cli.stages.train"):
+        res = train(pairs, tmp_path / "b", config=tiny_model_config, options=opts)
+    assert "the joint head is soft_argmax (the init model's: linear)" in caplog.text
+    assert np.isfinite(res.history[-1]["val_mpjpe_mm"])
+    a = torch.load(tmp_path / "a" / "model.pt", map_location="cpu", weights_only=True)
+    b = torch.load(tmp_path / "b" / "model.pt", map_location="cpu", weights_only=True)
+    assert b["config"]["joint_head"] == "soft_argmax" and a["config"]["joint_head"] == "linear"
+    # the decoder was not trained in the encoder phase: it is run a's, unchanged
+    dec = [k for k in a["model"] if k.startswith("generator.decoder.") and "num_batches" not in k]
+    assert dec and all(torch.equal(a["model"][k], b["model"][k]) for k in dec)
+    loaded = load_trained(tmp_path / "b", device="cpu")
+    assert loaded.model.config.joint_head == "soft_argmax" and loaded.model.generator.encoder.heatmap is not None
+    with pytest.raises(ConfigError, match="--joint-head 'mlp'"):
+        TrainOptions(joint_head="mlp")
+
+
+def test_the_cli_refuses_an_unknown_joint_head_in_one_line(tmp_path):
+    res = run_cli("train", tmp_path, "-o", tmp_path / "run", "--joint-head", "mlp")
+    assert "joint_head must be one of linear, soft_argmax" in one_line_error(res)
+    assert not (tmp_path / "run").exists()
