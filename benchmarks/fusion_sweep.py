@@ -3,7 +3,8 @@
 Reads what ``benchmarks/paper_tables.py OUT`` left: the 2-camera result stores of the shipped
 model (``OUT/evals/gan__main__c2/results``) and the labels of the same 2 views
 (``OUT/test/<set>/<capture>/labels_c2.zarr``), re-fuses the network's joints (``joints_lstm``, or
-``joints`` of a store made before the fusion) with every ``(λ, σ)`` of the grid and prints the
+``joints`` of a store made before the fusion) with every ``(λ, σ)`` of the grid, the agreement
+gates and the gap fill settings, and prints the
 mean MPJPE over the captures (mm) against their true joints::
 
     python benchmarks/fusion_sweep.py /work/tables
@@ -121,6 +122,9 @@ def main() -> None:
     ap.add_argument("--smooth", default="0,0.033,0.067,0.1", help="smoothing σ in seconds, comma-separated")
     ap.add_argument("--agree", default="0,0.05,0.1,0.15,0.2", help="ray agreement gates in metres (at the default "
                     "λ and σ), comma-separated")
+    ap.add_argument("--gap-fill", default="0,0.2,1,3", help="gap fill spans in seconds (at the default λ and σ), "
+                    "comma-separated")
+    ap.add_argument("--lone-ray", default="0,0.2,0.3,0.5", help="lone ray distances in metres, comma-separated")
     ap.add_argument("--breakdown", action="store_true", help="also print where the fused error comes from, "
                     "per joint group (detection error, agreeing rays)")
     args = ap.parse_args()
@@ -146,6 +150,14 @@ def main() -> None:
     print("| gate | " + " | ".join(f"{g:g}" for g in gates) + " |")
     print("|---|" + "---:|" * len(gates))
     print("| MPJPE (mm) | " + " | ".join(f"{score(FusionConfig(agree_m=g)):.1f}" for g in gates) + " |")
+    spans = [float(v) for v in args.gap_fill.split(",")]
+    lone = [float(v) for v in args.lone_ray.split(",")]
+    print("\nthe gap fill (s; 0: off) against the lone ray distance (m; 0: off) at the default λ, σ and gate:")
+    print("| gap fill \\ lone ray | " + " | ".join(f"{m:g}" for m in lone) + " |")
+    print("|---|" + "---:|" * len(lone))
+    for g in spans:
+        cells = [f"{score(FusionConfig(gap_fill_s=g, lone_ray_m=m)):.1f}" for m in lone]
+        print(f"| {g:g} | " + " | ".join(cells) + " |", flush=True)
     if args.breakdown:
         print("\nwhere the fused error comes from (default fusion; detections of the 2 views against the true "
               "joints' projections):")

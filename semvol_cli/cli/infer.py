@@ -66,6 +66,12 @@ def infer(
     fuse_sides: Annotated[str, typer.Option("--fuse-sides", help="prior: exchange a view's left and right limbs "
                                             "where that brings their triangulation nearer the network's joints; "
                                             "labels: keep the labels store's sides.")] = "prior",
+    gap_fill_s: Annotated[float, typer.Option("--gap-fill-s", min=0.0, help="Joint-frames without 2 agreeing rays "
+                                              "are fused around the network's joint corrected by the fusion's "
+                                              "offset in frames up to this many seconds away (0: off).")] = 1.0,
+    lone_ray_m: Annotated[float, typer.Option("--lone-ray-m", min=0.0, help="There, the one detection ray "
+                                              "nearest that corrected joint counts if it passes within this many "
+                                              "metres of it (0: off).")] = 0.3,
     labels: Annotated[Path | None, typer.Option("--labels", help="The labels store to fuse with, e.g. your own "
                                                 "detections imported by `semvol label --detector openpose` (default: "
                                                 "the labels the model's semantic channels are made from).")] = None,
@@ -89,7 +95,7 @@ def infer(
     if fuse_sides not in FUSION_SIDES:
         raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
     fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
-                           sides=fuse_sides) if fuse else None)
+                           sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
     loaded = load_trained(model, device=device)
     is_store = (input / "zarr.json").is_file()
     if is_store:

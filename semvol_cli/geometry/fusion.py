@@ -29,6 +29,13 @@ measurements.
 
 :func:`smooth_joints` then low-pass filters each joint's track with a Gaussian in time
 (centred: the tool is offline), over each run of frames with a subject on its own.
+
+Where a joint has no agreeing rays in a frame (two views that disagree, or only one view that
+sees it) the network's joint alone is a poor answer, but the same joint a few frames away
+usually had agreeing rays, and the network's error changes slowly. :func:`correct_prior` adds to
+the network's joint the fusion's offset (fused minus network) interpolated in time from those
+frames, and :func:`lone_ray_weights` lets the one usable ray nearest that corrected joint count
+there when it passes close to it, before those joint-frames are fused again.
 """
 
 from __future__ import annotations
@@ -41,7 +48,8 @@ import numpy as np
 from semvol_cli.errors import ConfigError, check_shape
 
 __all__ = ["AUTO", "FUSION_SIDES", "PRIOR_SIDE_CHAINS", "FusionConfig", "PriorWeightEstimate", "consistent_rays",
-           "estimate_prior_weight", "fill_gaps", "fuse_joints", "segments", "smooth_joints", "usable_rays"]
+           "correct_prior", "estimate_prior_weight", "fill_gaps", "fuse_joints", "lone_ray_weights", "ray_distances",
+           "segments", "smooth_joints", "trusted_joints", "usable_rays"]
 
 #: ``FusionConfig.prior_weight`` meaning "estimate it per take" (:func:`estimate_prior_weight`)
 AUTO = "auto"
@@ -57,6 +65,10 @@ FUSION_SIDES = ("prior", "labels")
 PRIOR_SIDE_CHAINS = ("arms",)
 #: the fixed weight measured best on the held-out synthetic captures (docs/model.md)
 FALLBACK_WEIGHT = 0.1
+#: the gap fill corrects a joint only where at least this share of its frames had 2 agreeing
+#: rays (:func:`trusted_joints`): a detector that fails on the footage leaves few, and their
+#: offsets would spread its errors over the take (docs/model.md, "Joint-frames without agreeing rays")
+GAP_FILL_MIN_SHARE = 0.5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -84,6 +96,14 @@ class FusionConfig:
         views every assignment, with more only left and right in 3D), for labels whose sides
         are image-ordered (the cpm's; a detector's own body sides are kept); ``"labels"``: the
         labels store's sides as they are.
+    gap_fill_s : float
+        Joint-frames with fewer than 2 agreeing rays are fused again around the network's joint
+        corrected by the fusion's offset in the nearest frames that had them
+        (:func:`correct_prior`), up to this many seconds away; 0 switches it off.
+    lone_ray_m : float
+        In those joint-frames, where no ray counts, the usable ray nearest the corrected joint
+        counts if it passes within this many metres of it (:func:`lone_ray_weights`); 0
+        switches it off.
     """
 
     prior_weight: float | str = AUTO
@@ -91,6 +111,8 @@ class FusionConfig:
     agree_m: float = 0.1
     smooth_s: float = 0.067
     sides: str = "prior"
+    gap_fill_s: float = 1.0
+    lone_ray_m: float = 0.3
 
     def __post_init__(self) -> None:
         w = self.prior_weight
@@ -107,10 +129,15 @@ class FusionConfig:
             raise ConfigError(f"fusion smooth_s must be >= 0 seconds (got {self.smooth_s})")
         if self.sides not in FUSION_SIDES:
             raise ConfigError(f"fusion sides must be {' or '.join(FUSION_SIDES)} (got {self.sides!r})")
+        if not np.isfinite(self.gap_fill_s) or self.gap_fill_s < 0:
+            raise ConfigError(f"fusion gap_fill_s must be >= 0 seconds (got {self.gap_fill_s})")
+        if not np.isfinite(self.lone_ray_m) or self.lone_ray_m < 0:
+            raise ConfigError(f"fusion lone_ray_m must be >= 0 metres (got {self.lone_ray_m})")
 
     def to_dict(self) -> dict[str, float | str]:
         return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence, "agree_m": self.agree_m,
-                "smooth_s": self.smooth_s, "sides": self.sides}
+                "smooth_s": self.smooth_s, "sides": self.sides, "gap_fill_s": self.gap_fill_s,
+                "lone_ray_m": self.lone_ray_m}
 
 
 def _line_gaps(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:
@@ -231,6 +258,121 @@ def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     out = np.linalg.solve(a, b[..., None])[..., 0]
     out[~known] = np.nan
     return out
+
+
+def correct_prior(prior: np.ndarray, fused: np.ndarray, good: np.ndarray, *, max_gap_frames: float) -> np.ndarray:
+    """The network's joints plus the fusion's offset, interpolated in time from the good frames.
+
+    For each joint the offset ``fused − prior`` of the frames where ``good`` holds is linearly
+    interpolated over the others (and held beyond the first and last good frame); a frame more
+    than ``max_gap_frames`` from every good frame of its joint keeps the prior as it is.
+
+    Parameters
+    ----------
+    prior : (T, J, 3) ndarray
+        The network's joints, metres; NaN where absent (NaN in the output too).
+    fused : (T, J, 3) ndarray
+        The fused joints of the same frames, metres.
+    good : (T, J) bool ndarray
+        The joint-frames whose offset is trusted (2 or more agreeing rays).
+    max_gap_frames : float
+        Frames (>= 0).
+
+    Returns
+    -------
+    (T, J, 3) ndarray
+        Metres; equal to ``fused`` where ``good`` holds.
+    """
+    prior = np.asarray(prior, dtype=np.float64)
+    check_shape("prior", prior, (None, None, 3))
+    t, j = prior.shape[:2]
+    fused = np.asarray(fused, dtype=np.float64)
+    check_shape("fused", fused, (t, j, 3))
+    good = np.asarray(good, dtype=bool)
+    check_shape("good", good, (t, j))
+    if not np.isfinite(max_gap_frames) or max_gap_frames < 0:
+        raise ConfigError(f"max_gap_frames must be >= 0 (got {max_gap_frames})")
+    delta = fused - prior
+    good = good & np.all(np.isfinite(delta), axis=-1)
+    out = prior.copy()
+    frames = np.arange(t)
+    for k in range(j):
+        at = np.flatnonzero(good[:, k])
+        if at.size == 0:
+            continue
+        offset = np.stack([np.interp(frames, at, delta[at, k, c]) for c in range(3)], axis=-1)
+        nearest = np.abs(frames[:, None] - at[None, :]).min(axis=1)
+        out[:, k] += np.where((nearest <= max_gap_frames)[:, None], offset, 0.0)
+    return out
+
+
+def trusted_joints(good: np.ndarray, known: np.ndarray, *, min_share: float = GAP_FILL_MIN_SHARE) -> np.ndarray:
+    """The joints whose fusion offset :func:`correct_prior` may spread, ``(J,)`` bool.
+
+    A joint is trusted where ``good`` holds in at least ``min_share`` of the frames where it is
+    ``known`` (and in one at least).
+
+    Parameters
+    ----------
+    good, known : (T, J) bool ndarray
+    min_share : float
+        In [0, 1].
+    """
+    good, known = np.asarray(good, dtype=bool), np.asarray(known, dtype=bool)
+    check_shape("good", good, (None, None))
+    check_shape("known", known, good.shape)
+    if not 0 <= min_share <= 1:
+        raise ConfigError(f"min_share must be in [0, 1] (got {min_share})")
+    n_good = (good & known).sum(axis=0)
+    return (n_good > 0) & (n_good >= min_share * known.sum(axis=0))
+
+
+def ray_distances(points: np.ndarray, centres: np.ndarray, directions: np.ndarray) -> np.ndarray:
+    """Distance (metres) of each joint from each view's ray, ``(T, V, J)``.
+
+    ``points`` is ``(T, J, 3)``, ``centres`` ``(V, 3)``, ``directions`` ``(T, V, J, 3)`` unit
+    vectors; NaN where a direction or a point is.
+    """
+    w = points[:, None] - centres[None, :, None, :]
+    along = np.sum(w * directions, axis=-1, keepdims=True)
+    return np.linalg.norm(w - along * directions, axis=-1)
+
+
+def lone_ray_weights(reference: np.ndarray, centres: np.ndarray, directions: np.ndarray, confidence: np.ndarray,
+                     usable: np.ndarray, counted: np.ndarray, *, within_m: float) -> np.ndarray:
+    """Ray weights where, in each joint-frame with no counted ray, the usable ray nearest
+    ``reference`` counts too if it passes within ``within_m`` metres of it.
+
+    Parameters
+    ----------
+    reference : (T, J, 3) ndarray
+        The joints the rays are judged against (:func:`correct_prior`), metres.
+    centres : (V, 3) ndarray
+    directions : (T, V, J, 3) ndarray
+    confidence : (T, V, J) ndarray
+    usable : (T, V, J) bool ndarray
+        Rays with a detection of enough confidence (:func:`usable_rays` without ``agree_m``).
+    counted : (T, V, J) bool ndarray
+        Rays that count already (:func:`usable_rays` with it).
+    within_m : float
+
+    Returns
+    -------
+    (T, V, J) ndarray
+        The confidence where a ray counts, else 0.
+    """
+    reference, centres, directions, confidence = _checked_rays(reference, centres, directions, confidence,
+                                                               "confidence")
+    check_shape("usable", usable, confidence.shape)
+    check_shape("counted", counted, confidence.shape)
+    weights = np.where(counted, confidence, 0.0)
+    dist = np.where(usable, ray_distances(reference, centres, np.where(usable[..., None], directions, 0.0)), np.inf)
+    best = np.argmin(dist, axis=1)  # (T, J)
+    best_dist = np.take_along_axis(dist, best[:, None], axis=1)[:, 0]
+    lone = ~counted.any(axis=1) & (best_dist <= within_m)
+    tt, jj = np.nonzero(lone)
+    weights[tt, best[tt, jj], jj] = confidence[tt, best[tt, jj], jj]
+    return weights
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -20,15 +20,19 @@ import numpy as np
 from semvol_cli.errors import StoreError, check_shape
 from semvol_cli.geometry.fusion import (
     AUTO,
+    GAP_FILL_MIN_SHARE,
     PRIOR_SIDE_CHAINS,
     FusionConfig,
+    correct_prior,
     estimate_prior_weight,
     fuse_joints,
+    lone_ray_weights,
     smooth_joints,
+    trusted_joints,
     usable_rays,
 )
 from semvol_cli.geometry.sides import apply_swaps, prior_swaps
-from semvol_cli.joints import N_JOINTS, SIDE_CHAINS
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -194,10 +198,12 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     fused = fuse_joints(prior, centres, directions, weights, prior_weight=weight)
     fps = fps or block.get("fps")
     rate = float(fps) if fps else ASSUMED_FPS
-    sigma = config.smooth_s * rate
-    fused = smooth_joints(fused, sigma)
     n_rays = counted.sum(axis=1)  # (T, J)
     known = np.all(np.isfinite(prior), axis=-1)
+    fused, gaps = _fill_gaps(config, fused, prior, n_rays >= 2, known, rate, centres, directions, conf, counted,
+                             weight)
+    sigma = config.smooth_s * rate
+    fused = smooth_joints(fused, sigma)
     share = {k: round(float(np.mean(n_rays[known] == k)), 4) if known.any() else None
              for k in range(len(used) + 1)}
     moved = np.linalg.norm(fused - prior, axis=-1)[known]
@@ -206,6 +212,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
               "fps_for_smoothing": rate, "fps_assumed": not fps, "sigma_frames": round(sigma, 4),
               "detector": (block.get("detector") or {}).get("name"),
               "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()}, "sides": sides,
+              "gap_fill": gaps,
               "moved_median_m": round(float(np.median(moved)), 4) if moved.size else None}
     log.info("fused the joints with %s detections of %s from %s: %s of the joint-frames had 2+ agreeing rays, "
              "the joints moved a median %.1f mm; smoothed over %.2f frames (sigma)", record["detector"] or "2D",
@@ -222,6 +229,38 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     if sides["applied"] and any(sides["frames_changed"]):
         log.info("sides: %s of the frames had limb chains exchanged in some view to agree with the network",
                  ", ".join(f"{k} {n}" for k, n in zip(sides["chains"], sides["frames_changed"], strict=True)))
+    if gaps.get("filled_share"):
+        log.info("gap fill: %.1f %% of the joint-frames had fewer than 2 agreeing rays and were fused around the "
+                 "network's joints corrected by the nearest fused frames; a lone ray counted in %.1f %%",
+                 100 * gaps["filled_share"], 100 * gaps["lone_ray_share"])
+    if gaps.get("joints_not_trusted"):
+        log.info("gap fill: left out %s (fewer than %.0f %% of their frames had 2 agreeing rays)",
+                 ", ".join(gaps["joints_not_trusted"]), 100 * GAP_FILL_MIN_SHARE)
     if not fps:
         log.info("no frame rate known: smoothing assumed %g fps", ASSUMED_FPS)
     return FusionResult(joints=fused, record=record)
+
+
+def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, good: np.ndarray, known: np.ndarray,
+               rate: float, centres: np.ndarray, directions: np.ndarray, conf: np.ndarray, counted: np.ndarray,
+               weight: float) -> tuple[np.ndarray, dict[str, Any]]:
+    """``FusionConfig.gap_fill_s`` and ``lone_ray_m``: re-fuse the joint-frames without 2 agreeing rays
+    of the joints :func:`~semvol_cli.geometry.fusion.trusted_joints` trusts."""
+    if config.gap_fill_s <= 0:
+        return fused, {"applied": False}
+    trusted = trusted_joints(good, known)  # (J,)
+    gaps = known & ~good & trusted[None, :]
+    record = {"applied": True, "filled_share": 0.0, "lone_ray_share": 0.0,
+              "joints_not_trusted": [JOINT_NAMES[k] for k in np.flatnonzero(~trusted & known.any(axis=0))]}
+    if not gaps.any():
+        return fused, record
+    reference = correct_prior(prior, fused, good & known, max_gap_frames=config.gap_fill_s * rate)
+    weights = np.where(counted, conf, 0.0)
+    if config.lone_ray_m > 0:
+        usable = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence)
+        weights = lone_ray_weights(reference, centres, directions, conf, usable, counted, within_m=config.lone_ray_m)
+    again = fuse_joints(reference, centres, directions, weights, prior_weight=weight)
+    lone = gaps & ~counted.any(axis=1) & (weights > 0).any(axis=1)
+    n = max(int(known.sum()), 1)
+    record |= {"filled_share": round(float(gaps.sum()) / n, 4), "lone_ray_share": round(float(lone.sum()) / n, 4)}
+    return np.where(gaps[..., None], again, fused), record

@@ -17,7 +17,7 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
 #: the shipped model's network measures 104 mm on the example (docs/results.md; the earlier
-#: occupancy-only model 214 mm), fused with the cpm detections 62.5 mm; an untrained one ~570 mm
+#: occupancy-only model 214 mm), fused with the cpm detections 59.0 mm; an untrained one ~570 mm
 MPJPE_BOUND_MM = 150.0
 FUSED_BOUND_MM = 80.0
 
@@ -62,6 +62,14 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
     assert 0 < est["sigma_ray_m"] < est["sigma_net_m"] and record["prior_weight"] == pytest.approx(est["weight"])
     fused, net = _mpjpe_mm(g["joints"][:], truth), _mpjpe_mm(g["joints_lstm"][:], truth)
     assert fused < FUSED_BOUND_MM and fused < 0.8 * net, (fused, net)
+    # the gap fill re-fused a few joint-frames (59.0 against 62.5 mm without it, docs/model.md)
+    gap = record["gap_fill"]
+    assert gap["applied"] is True and 0 < gap["lone_ray_share"] <= gap["filled_share"] < 0.2, gap
+    r = run("infer", EXAMPLE, "-o", tmp_path / "nofill.zarr", "--gap-fill-s", "0")
+    assert r.exit_code == 0, r.output
+    k = zarr.open_group(str(tmp_path / "nofill.zarr"), mode="r")
+    assert semvol_attrs(k)["fusion"]["gap_fill"] == {"applied": False}
+    assert fused < _mpjpe_mm(k["joints"][:], truth) - 1.0
     r = run("export-joints", tmp_path / "fused.zarr", "-o", tmp_path / "lstm.csv", "--joints", "lstm")
     assert r.exit_code == 0, r.output
     np.testing.assert_allclose(read_joints_csv(tmp_path / "lstm.csv")[1], g["joints_lstm"][:], atol=1e-6)

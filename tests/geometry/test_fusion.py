@@ -5,17 +5,21 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.geometry.fusion import (
     AUTO,
     FALLBACK_WEIGHT,
     FusionConfig,
     consistent_rays,
+    correct_prior,
     estimate_prior_weight,
     fill_gaps,
     fuse_joints,
+    lone_ray_weights,
+    ray_distances,
     segments,
     smooth_joints,
+    trusted_joints,
 )
 
 
@@ -134,7 +138,8 @@ def test_smoothing_does_not_cross_absent_frames():
 
 
 @pytest.mark.parametrize("kw", [{"prior_weight": 0.0}, {"prior_weight": float("nan")}, {"min_confidence": 1.5},
-                                {"agree_m": -1.0}, {"smooth_s": -0.1}, {"sides": "mirror"}])
+                                {"agree_m": -1.0}, {"smooth_s": -0.1}, {"sides": "mirror"}, {"gap_fill_s": -1.0},
+                                {"lone_ray_m": float("nan")}])
 def test_fusion_config_refuses_bad_values(kw):
     with pytest.raises(ConfigError):
         FusionConfig(**kw)
@@ -254,3 +259,73 @@ def test_fusion_config_takes_auto_or_a_positive_number():
     for bad in ("fixed", 0.0, -1.0, float("nan"), True):
         with pytest.raises(ConfigError, match="prior weight"):
             FusionConfig(prior_weight=bad)
+
+
+def test_correct_prior_interpolates_the_fusions_offset_over_the_gaps():
+    t = 10
+    prior = np.zeros((t, 2, 3))
+    prior[:, :, 0] = np.arange(t)[:, None]  # the network moves along x
+    offset = np.zeros((t, 2, 3))
+    offset[:, 0, 1] = np.linspace(0.0, 0.9, t)  # its error on y grows linearly
+    fused = prior + offset
+    good = np.zeros((t, 2), bool)
+    good[[2, 7], 0] = True  # joint 0: trusted in frames 2 and 7 only; joint 1: never
+    got = correct_prior(prior, fused, good, max_gap_frames=100)
+    np.testing.assert_allclose(got[2:8, 0], fused[2:8, 0], atol=1e-12)  # linear between the good frames
+    np.testing.assert_allclose(got[:2, 0, 1], offset[2, 0, 1])  # held before the first
+    np.testing.assert_allclose(got[8:, 0, 1], offset[7, 0, 1])  # and after the last
+    np.testing.assert_allclose(got[:, 0, 0], prior[:, 0, 0])
+    np.testing.assert_array_equal(got[:, 1], prior[:, 1])  # no good frame: the prior
+    near = correct_prior(prior, fused, good, max_gap_frames=1)  # frames 0, 4, 5, 9 are 2+ frames away
+    np.testing.assert_array_equal(near[[0, 4, 5, 9], 0], prior[[0, 4, 5, 9], 0])
+    np.testing.assert_allclose(near[[1, 3, 6, 8], 0], got[[1, 3, 6, 8], 0], atol=1e-12)
+    prior[3, 0] = np.nan
+    assert np.isnan(correct_prior(prior, fused, good, max_gap_frames=100)[3, 0]).all()
+    with pytest.raises(ShapeError):
+        correct_prior(prior, fused[:, :1], good, max_gap_frames=1)
+
+
+def test_ray_distances_are_the_perpendicular_distances():
+    d = _rays(TRUE, CENTRES)[None, :, None]  # (1, 2, 1, 3)
+    p = (TRUE + np.array([0.0, 0.0, 0.2]))[None, None]
+    got = ray_distances(p, CENTRES, d)[0, :, 0]
+    # both rays are nearly horizontal through TRUE; a point 0.2 m above is that far from each, less the tilt
+    for v in range(2):
+        w = p[0, 0] - CENTRES[v]
+        np.testing.assert_allclose(got[v], np.linalg.norm(np.cross(w, d[0, v, 0])), atol=1e-12)
+    np.testing.assert_allclose(ray_distances(TRUE[None, None], CENTRES, d), 0.0, atol=1e-12)
+
+
+def test_a_lone_ray_counts_only_near_the_corrected_joint_and_where_none_counts():
+    other = TRUE + np.array([0.0, 0.0, 0.5])
+    near = np.stack([_rays(TRUE, CENTRES[:1])[0], _rays(other, CENTRES[1:])[0]])  # view 0 right, view 1 wrong
+    dirs = np.stack([near, _rays(TRUE, CENTRES)])[:, :, None]  # frame 0: disagreeing; frame 1: agreeing
+    conf = np.full((2, 2, 1), 0.8)
+    usable = np.ones((2, 2, 1), bool)
+    counted = consistent_rays(CENTRES, dirs, usable, 0.1)
+    np.testing.assert_array_equal(counted[:, :, 0], [[False, False], [True, True]])
+    ref = np.stack([TRUE + np.array([0.0, 0.05, 0.03]), TRUE])[:, None]  # about 6 cm from the right ray
+    w = lone_ray_weights(ref, CENTRES, dirs, conf, usable, counted, within_m=0.3)
+    np.testing.assert_allclose(w[:, :, 0], [[0.8, 0.0], [0.8, 0.8]])  # frame 0: the ray through TRUE alone
+    far = lone_ray_weights(ref, CENTRES, dirs, conf, usable, counted, within_m=0.01)
+    np.testing.assert_allclose(far[:, :, 0], [[0.0, 0.0], [0.8, 0.8]])  # both rays further than 1 cm
+    # a ray without a usable detection never counts
+    only = lone_ray_weights(ref, CENTRES, dirs, conf, usable & np.array([False, True])[None, :, None], counted,
+                            within_m=0.3)
+    np.testing.assert_allclose(only[0, :, 0], [0.0, 0.0])  # view 1's ray is 0.5 m off: too far
+    fused = fuse_joints(ref, CENTRES, dirs, w, prior_weight=0.1)
+    assert np.linalg.norm(fused[0, 0] - TRUE) < np.linalg.norm(ref[0, 0] - TRUE)  # pulled onto the right ray
+
+
+def test_a_joint_is_trusted_when_half_of_its_known_frames_are_good():
+    good = np.zeros((10, 4), bool)
+    known = np.ones((10, 4), bool)
+    good[:5, 0] = True  # 5 of 10: trusted
+    good[:4, 1] = True  # 4 of 10: not
+    good[:2, 2] = True
+    known[4:, 2] = False  # 2 of its 4 known frames: trusted
+    # joint 3: never good
+    np.testing.assert_array_equal(trusted_joints(good, known), [True, False, True, False])
+    np.testing.assert_array_equal(trusted_joints(good, known, min_share=0.0), [True, True, True, False])
+    with pytest.raises(ConfigError):
+        trusted_joints(good, known, min_share=1.5)
