@@ -72,6 +72,9 @@ def infer(
     lone_ray_m: Annotated[float, typer.Option("--lone-ray-m", min=0.0, help="There, the one detection ray "
                                               "nearest that corrected joint counts if it passes within this many "
                                               "metres of it (0: off).")] = 0.3,
+    tta: Annotated[int, typer.Option("--tta", help="Test-time augmentation: average the network over this many "
+                                     "quarter turns of the input about the vertical (1 to 4; N times the "
+                                     "network's time).")] = 1,
     labels: Annotated[Path | None, typer.Option("--labels", help="The labels store to fuse with, e.g. your own "
                                                 "detections imported by `semvol label --detector openpose` (default: "
                                                 "the labels the model's semantic channels are made from).")] = None,
@@ -92,6 +95,8 @@ def infer(
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite)
+    if not 1 <= tta <= 4:
+        raise ConfigError(f"--tta {tta}: give 1 to 4 quarter turns")
     if fuse_sides not in FUSION_SIDES:
         raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
     fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
@@ -107,7 +112,7 @@ def infer(
             check_labels_views(labels, list(semvol_attrs(src).get("cameras") or ()))
         with progress_bar("infer", n) as advance:
             infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance, fusion=fusion,
-                        labels=labels, calibration=calibration)
+                        labels=labels, calibration=calibration, turns=tta)
         return
     from semvol_cli.io.capture import load_capture
 
@@ -123,4 +128,4 @@ def infer(
             made = Path(tmp) / "labels.zarr"
             with progress_bar("infer", n) as advance:
                 infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance, fusion=fusion,
-                            labels=labels or (made if made.exists() else None), rig=cap.rig)
+                            labels=labels or (made if made.exists() else None), rig=cap.rig, turns=tta)

@@ -14,6 +14,7 @@ See ``docs/model.md``.
 from semvol_cli.models.augment import (
     denormalize_joints,
     normalize_joints,
+    quarter_turn_average,
     random_vertical_rotation,
     rotate_joints,
     rotate_volume,
@@ -66,7 +67,7 @@ __all__ = [
     "Optimizers", "VolumetricModel", "build_model",
     "denormalize_joints", "discriminator_loss", "dual_loss", "dual_loss_for", "encoder_pretrain_step",
     "generator_adversarial_loss", "get_preset", "joint_mse", "layer_table", "make_optimizers", "mpjpe_mm",
-    "normalize_joints", "random_vertical_rotation", "rotate_joints", "rotate_volume", "shift_to_reference",
-    "smooth_sequence", "soft_argmax3d", "switch_joint_head", "temporal_step", "train_step", "volume_bce",
-    "volume_mse",
+    "normalize_joints", "quarter_turn_average", "random_vertical_rotation", "rotate_joints", "rotate_volume",
+    "shift_to_reference", "smooth_sequence", "soft_argmax3d", "switch_joint_head", "temporal_step", "train_step",
+    "volume_bce", "volume_mse",
 ]

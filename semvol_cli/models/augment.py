@@ -41,8 +41,8 @@ import torch.nn.functional as F
 
 from semvol_cli.errors import ShapeError
 
-__all__ = ["denormalize_joints", "normalize_joints", "random_shifts", "random_vertical_rotation", "rotate_joints",
-           "rotate_volume", "shift_joints", "shift_volume"]
+__all__ = ["denormalize_joints", "normalize_joints", "quarter_turn_average", "random_shifts",
+           "random_vertical_rotation", "rotate_joints", "rotate_volume", "shift_joints", "shift_volume"]
 
 _EXACT_TOL = 1e-9
 
@@ -251,3 +251,38 @@ def shift_joints(joints: torch.Tensor, shifts: torch.Tensor, resolution: int) ->
 def random_shifts(batch: int, max_voxels: int, generator: torch.Generator | None = None) -> torch.Tensor:
     """``(batch, 3)`` integer voxel shifts, uniform in ``[-max_voxels, max_voxels]`` per axis."""
     return torch.randint(-max_voxels, max_voxels + 1, (batch, 3), generator=generator)
+
+
+def quarter_turn_average(generator, x: torch.Tensor, turns: int) -> tuple[torch.Tensor, torch.Tensor]:
+    """Test-time augmentation: the generator's output averaged over quarter turns about the vertical.
+
+    The input is turned by ``0, 90, … (turns − 1) × 90°`` (exact voxel permutations,
+    :func:`rotate_volume`), each output volume and set of joints is turned back, and the
+    ``turns`` results are averaged. The network was trained on inputs at every angle about the
+    vertical, so each turn is an equally valid view of the same body.
+
+    Parameters
+    ----------
+    generator : callable
+        ``generator(x)`` returns an object with ``volume`` ``(B, C_out, n, n, n)`` and ``joints``
+        ``(B, J, 3)`` in normalised grid coordinates (:class:`~semvol_cli.models.Generator`).
+    x : (B, C_in, n, n, n) tensor
+    turns : int
+        1 to 4 (1: the generator as it is).
+
+    Returns
+    -------
+    volume : (B, C_out, n, n, n) tensor
+    joints : (B, J, 3) tensor
+    """
+    if not 1 <= int(turns) <= 4:
+        raise ShapeError(f"quarter_turn_average: turns must be 1 to 4, got {turns}")
+    volume = joints = None
+    for k in range(int(turns)):
+        angle = k * math.pi / 2
+        o = generator(rotate_volume(x, angle) if k else x)
+        v = rotate_volume(o.volume, -angle) if k else o.volume
+        j = rotate_joints(o.joints, -angle) if k else o.joints
+        volume = v if volume is None else volume + v
+        joints = j if joints is None else joints + j
+    return volume / turns, joints / turns

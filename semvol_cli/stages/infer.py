@@ -290,7 +290,7 @@ def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:
 def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bool = False,
                 fps: float | None = None, advance: Callable[[int], None] | None = None,
                 fusion: FusionConfig | None = FusionConfig(), labels: Path | None = None,
-                rig: Rig | None = None, calibration: Path | None = None) -> InferResult:
+                rig: Rig | None = None, calibration: Path | None = None, turns: int = 1) -> InferResult:
     """Run the model on every frame of a PVH store and write a result store (module notes).
 
     Parameters
@@ -315,11 +315,18 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         capture the PVH store records).
     calibration : Path, optional
         Without ``rig``: the calibration file of the recorded capture, if not its own.
+    turns : int
+        Test-time augmentation: the network's volume and joints averaged over this many quarter
+        turns of the input about the vertical (1 to 4; :func:`~semvol_cli.models.quarter_turn_average`),
+        ``turns`` times the network's time.
     """
     import torch
 
     from semvol_cli.io.stores import create_store, open_store, semvol_attrs
-    from semvol_cli.models import denormalize_joints, smooth_sequence
+    from semvol_cli.models import denormalize_joints, quarter_turn_average, smooth_sequence
+
+    if not 1 <= int(turns) <= 4:
+        raise ConfigError(f"--tta {turns}: give 1 to 4 quarter turns")
 
     src = open_store(pvh_path, stage="pvh")
     block = semvol_attrs(src)
@@ -345,7 +352,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     attrs = keep | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
                     "source_pvh": str(pvh_path), "fps": fps,
                     "model": {"path": str(loaded.path), "config": cfg.to_dict(),
-                              "phases_done": list(loaded.phases_done)},
+                              "phases_done": list(loaded.phases_done), "quarter_turns": int(turns)},
                     "joints_units": "world metres (x, y, z), Z up; NaN where absent"}
     raw = np.full((n, cfg.n_joints, 3), np.nan)
     with create_store(out, stage="result", overwrite=overwrite, attrs=attrs) as g:
@@ -360,11 +367,11 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                 if len(sel):
                     block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
                     x = torch.from_numpy(np.asarray(block_in, dtype=np.float32)[sel - b0])
-                    o = net.generator(x.to(loaded.device))
+                    volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), int(turns))
                     vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
-                    vol[sel - b0] = o.volume.cpu().numpy()
+                    vol[sel - b0] = volume.cpu().numpy()
                     g_res[b0:b1] = vol
-                    norm[sel] = o.joints.cpu().double().numpy()
+                    norm[sel] = joints.cpu().double().numpy()
                 if advance:
                     advance(b1 - b0)
         smooth = np.full_like(norm, np.nan)

@@ -86,6 +86,24 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
         r = run("infer", EXAMPLE, "-o", tmp_path / "bad.zarr", "--fuse-weight", bad)
         assert r.exit_code == 1 and f"--fuse-weight {bad!r}" in r.output and "auto" in r.output, r.output
         assert not (tmp_path / "bad.zarr").exists()
+    for bad in ("0", "5"):
+        r = run("infer", EXAMPLE, "-o", tmp_path / "bad.zarr", "--tta", bad)
+        assert r.exit_code == 1 and f"--tta {bad}" in r.output and "1 to 4" in r.output, r.output
+        assert not (tmp_path / "bad.zarr").exists()
+
+
+def test_quarter_turn_tta_averages_the_network(tmp_path):
+    import zarr
+
+    from semvol_cli.io.stores import semvol_attrs
+
+    _, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
+    r = run("infer", EXAMPLE, "-o", tmp_path / "tta.zarr", "--tta", "4")
+    assert r.exit_code == 0, r.output
+    g = zarr.open_group(str(tmp_path / "tta.zarr"), mode="r")
+    assert semvol_attrs(g)["model"]["quarter_turns"] == 4
+    # the network alone: 104.2 mm without, 97.0 with 4 turns (docs/model.md, "Test-time augmentation")
+    assert _mpjpe_mm(g["joints_lstm"][:], truth) < 102.0
     r = run("infer", EXAMPLE, "-o", tmp_path / "bad.zarr", "--fuse-sides", "mirror")
     assert r.exit_code == 1 and "--fuse-sides 'mirror'" in r.output and not (tmp_path / "bad.zarr").exists()
 

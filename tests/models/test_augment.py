@@ -12,6 +12,7 @@ from semvol_cli.errors import ShapeError
 from semvol_cli.models import (
     denormalize_joints,
     normalize_joints,
+    quarter_turn_average,
     random_vertical_rotation,
     rotate_joints,
     rotate_volume,
@@ -153,3 +154,34 @@ def test_shift_moves_volume_and_joints_together():
     assert gone.sum() == 0.0
     s = random_shifts(1000, 3, torch.Generator().manual_seed(0))
     assert s.shape == (1000, 3) and s.min() == -3 and s.max() == 3
+
+
+class _Out:
+    def __init__(self, volume: torch.Tensor, joints: torch.Tensor) -> None:
+        self.volume, self.joints = volume, joints
+
+
+def test_quarter_turn_average_of_an_equivariant_net_is_the_net_and_cancels_a_fixed_bias():
+    joints = random_joints(2, seed=11)
+    vol = blob_volume(joints)
+
+    def equivariant(x):  # reads the joints off the blobs: turning the input turns the output
+        return _Out(x, centroids(x))
+
+    v1, j1 = quarter_turn_average(equivariant, vol, 1)
+    for turns in (2, 4):
+        v, j = quarter_turn_average(equivariant, vol, turns)
+        torch.testing.assert_close(v, v1, atol=1e-12, rtol=0)
+        torch.testing.assert_close(j, j1, atol=1e-12, rtol=0)
+    bias = torch.tensor([0.1, -0.05, 0.02], dtype=torch.float64)
+
+    def biased(x):  # always off by the same vector in its own frame
+        return _Out(x, centroids(x) + bias)
+
+    _, j4 = quarter_turn_average(biased, vol, 4)  # the 4 turned-back biases cancel but for z
+    torch.testing.assert_close(j4 - j1, bias.new_tensor([0.0, 0.0, 0.02]).expand_as(j1), atol=1e-12, rtol=0)
+    _, j2 = quarter_turn_average(biased, vol, 2)  # 0 and 90 degrees: the mean of bias and bias turned back by 90
+    back = bias.new_tensor([(0.1 + -0.05) / 2, (-0.05 - 0.1) / 2, 0.02])
+    torch.testing.assert_close(j2 - j1, back.expand_as(j1), atol=1e-12, rtol=0)
+    with pytest.raises(ShapeError):
+        quarter_turn_average(equivariant, vol, 5)
