@@ -301,7 +301,9 @@ def correct_prior(prior: np.ndarray, fused: np.ndarray, good: np.ndarray, *, max
         if at.size == 0:
             continue
         offset = np.stack([np.interp(frames, at, delta[at, k, c]) for c in range(3)], axis=-1)
-        nearest = np.abs(frames[:, None] - at[None, :]).min(axis=1)
+        nxt = np.minimum(np.searchsorted(at, frames), at.size - 1)  # the first good frame at or after
+        prev = np.maximum(nxt - 1, 0)
+        nearest = np.minimum(np.abs(at[nxt] - frames), np.abs(frames - at[prev]))  # O(T log T), long takes too
         out[:, k] += np.where((nearest <= max_gap_frames)[:, None], offset, 0.0)
     return out
 
