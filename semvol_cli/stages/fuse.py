@@ -201,7 +201,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     n_rays = counted.sum(axis=1)  # (T, J)
     known = np.all(np.isfinite(prior), axis=-1)
     fused, gaps = _fill_gaps(config, fused, prior, n_rays >= 2, known, rate, centres, directions, conf, counted,
-                             weight)
+                             weights, weight)
     sigma = config.smooth_s * rate
     fused = smooth_joints(fused, sigma)
     share = {k: round(float(np.mean(n_rays[known] == k)), 4) if known.any() else None
@@ -243,7 +243,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
 
 def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, good: np.ndarray, known: np.ndarray,
                rate: float, centres: np.ndarray, directions: np.ndarray, conf: np.ndarray, counted: np.ndarray,
-               weight: float) -> tuple[np.ndarray, dict[str, Any]]:
+               weights: np.ndarray, weight: float) -> tuple[np.ndarray, dict[str, Any]]:
     """``FusionConfig.gap_fill_s`` and ``lone_ray_m``: re-fuse the joint-frames without 2 agreeing rays
     of the joints :func:`~semvol_cli.geometry.fusion.trusted_joints` trusts."""
     if config.gap_fill_s <= 0:
@@ -254,8 +254,7 @@ def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, good:
               "joints_not_trusted": [JOINT_NAMES[k] for k in np.flatnonzero(~trusted & known.any(axis=0))]}
     if not gaps.any():
         return fused, record
-    reference = correct_prior(prior, fused, good & known, max_gap_frames=config.gap_fill_s * rate)
-    weights = np.where(counted, conf, 0.0)
+    reference = correct_prior(prior, fused, good, max_gap_frames=config.gap_fill_s * rate)
     if config.lone_ray_m > 0:
         usable = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence)
         weights = lone_ray_weights(reference, centres, directions, conf, usable, counted, within_m=config.lone_ray_m)
