@@ -3,7 +3,7 @@
 The paper leaves this to "an external process (e.g. a person tracker)". semvol builds a coarse
 visual hull of the whole search box (about 100 000 voxels of 5-12 cm) from the same views and
 mattes. Each matte is first shrunk to about 4 pixels per coarse voxel (a shrunk pixel is
-foreground where a tenth of its area is) and dilated by about the footprint of a coarse voxel,
+foreground where a tenth of its area has probability >= 0.5) and dilated by about the footprint of a coarse voxel,
 so that a coarse voxel counts when any part of it is foreground (this also bridges holes left by
 dark clothes). The 26-connected component of occupied voxels (probability >= ``threshold``) with
 the largest probability mass is the subject, and its probability-weighted centroid the centre. A
@@ -131,10 +131,13 @@ class SubjectLocator:
         small = []
         for im, sz in zip(first, self._sizes, strict=True):
             if sz is not None:
-                # a shrunk pixel is foreground when over a tenth of its pixels are (area mean)
-                full = 255.0 if im.dtype == np.uint8 else 1.0
-                im = cv2.resize(im, sz, interpolation=cv2.INTER_AREA)
-                im = cv2.threshold(im, 0.1 * full, full, cv2.THRESH_BINARY)[1]
+                # a shrunk pixel is foreground when over a tenth of its pixels are foreground
+                # (p >= 0.5; the area mean of the soft matte itself would count a background
+                # of p = 0.1-0.25, common with noisy plates, as foreground everywhere)
+                full = 255 if im.dtype == np.uint8 else 1.0
+                fg = (im >= 0.5 * full).astype(np.float32)
+                share = cv2.resize(fg, sz, interpolation=cv2.INTER_AREA)
+                im = np.where(share > 0.1, full, 0).astype(im.dtype)
             small.append(im)
         grown = [im if k is None else cv2.dilate(im, k) for im, k in zip(small, self.kernels, strict=True)]
         occ = self.builder.build(self.grid, grown)[0]

@@ -163,3 +163,20 @@ def test_locator_finds_the_subject_and_flags_empty_frames(cams8):
     assert centre is not None
     np.testing.assert_allclose(centre, (p0 + p1) / 2, atol=0.12)
     assert loc.locate([np.zeros_like(m) for m in masks]) is None
+
+
+@pytest.mark.parametrize("scale", [1, 3])
+def test_locator_ignores_a_soft_background_at_any_image_size(cams8, scale):
+    """A matte whose background is p = 0.2 (a noisy plate) locates the subject as a clean one.
+
+    At 3x the image size the mattes are shrunk before the coarse hull; shrinking the soft
+    values themselves made the whole background foreground and put the centre metres away.
+    """
+    cams = [c.scaled(scale, scale) for c in cams8[:2]] if scale != 1 else cams8[:2]
+    p0, p1 = np.array([0.3, -0.2, 0.2]), np.array([0.3, -0.2, 1.6])
+    masks = [np.where(capsule_mask(c, p0, p1, 0.25), 255, 51).astype(np.uint8) for c in cams]
+    loc = SubjectLocator(cams, SearchBox(lo=np.array([-3.0, -3, 0]), hi=np.array([3.0, 3, 2.5])))
+    assert (loc._sizes[0] is None) == (scale == 1)  # the shrinking path is the one under test at 3x
+    centre = loc.locate(masks)
+    assert centre is not None
+    np.testing.assert_allclose(centre, (p0 + p1) / 2, atol=0.15)
