@@ -703,10 +703,11 @@ def _run_tables(opts: Options, command: str, t0: float, started: str) -> dict[st
     info = machine()
     sc = opts.scale
     main_set = bench._data["main"].path if "main" in bench._data else "-"
+    main_preset = bench._data["main"].identity["preset"] if "main" in bench._data else sc.dataset
     model = sc.model + (f" + {json.dumps(sc.model_overrides)}" if sc.model_overrides else "")
     steps = ", ".join(f"{k} {v:.0f} s" for k, v in bench.times.items()) or "everything reused"
     hooks = ", ".join(f"`{k}` {'present' if v else 'missing'}" for k, v in bench.hooks.items())
-    header = [f"Scale `{sc.name}`: main set `{main_set}` (preset `{sc.dataset}`), Table 4 set preset "
+    header = [f"Scale `{sc.name}`: main set `{main_set}` (preset `{main_preset}`), Table 4 set preset "
               f"`{sc.h36m.name}`; model `{model}`; epochs (encoder, gan, lstm) {list(sc.epochs)}, "
               f"{sc.steps_per_epoch or 'all'} steps per epoch, fine-tuning {list(sc.finetune_epochs)}; training "
               f"captures {sc.train_captures or 'all'}, held-out captures scored {sc.test_captures or 'all'}, "

@@ -17,7 +17,7 @@ synth_app = typer.Typer(
     pretty_exceptions_enable=False,
 )
 
-PRESET_NAMES = ("tiny", "small", "compact", "medium", "large")
+PRESET_NAMES = ("tiny", "small", "compact", "compact-hd", "medium", "large")
 
 
 def register(app: typer.Typer) -> None:
@@ -105,7 +105,8 @@ def dataset(
         Path, typer.Option("--mocap", help="Folder of BVH files, optionally with a MANIFEST.csv (file, action).")
     ],
     size_preset: Annotated[
-        str, typer.Option("--size-preset", help="tiny (tests), small, compact (the shipped model), medium or large.")
+        str, typer.Option("--size-preset", help="tiny (tests), small, compact (the shipped model), compact-hd "
+                          "(compact at 640x360), medium or large.")
     ] = "small",
     seed: Annotated[int, typer.Option("--seed", help="Seeds subjects, studio and captures.")] = 0,
     workers: Annotated[int, typer.Option("--workers", help="Captures rendered at once, in separate processes.")] = 1,

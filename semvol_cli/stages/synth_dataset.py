@@ -100,6 +100,8 @@ PRESETS = {
     "small": DatasetPreset(name="small", frames=60, size=(320, 180), train_sequences=4, test_sequences=3),
     # what the shipped volumetric model trains on (docs/training.md): every sequence, 32^3 occupancy
     "compact": DatasetPreset(name="compact", frames=90, size=(320, 180), grid_resolution=32, supersample=1),
+    # the same plan (subjects, clips, rig, seeds) rendered at twice the image size (docs/labels.md)
+    "compact-hd": DatasetPreset(name="compact-hd", frames=90, size=(640, 360), grid_resolution=32, supersample=1),
     "medium": DatasetPreset(name="medium", frames=150),
     "large": DatasetPreset(name="large", frames=900),
 }

@@ -58,6 +58,15 @@ def test_plan_of_the_shared_mocap_follows_totalcapture(tmp_path):
     assert all(0 <= c.start <= plan.clip_frames[c.clip] - c.frames for c in plan.captures)
 
 
+def test_the_hd_preset_is_the_compact_plan_at_twice_the_image_size(tmp_path, mocap):
+    compact = plan_dataset(tmp_path / "a", mocap, preset="compact", seed=0)
+    hd = plan_dataset(tmp_path / "b", mocap, preset="compact-hd", seed=0)
+    assert hd.preset.size == (640, 360) and compact.preset.size == (320, 180)
+    assert hd.captures == compact.captures and hd.subjects == compact.subjects
+    assert {k: v for k, v in vars(hd.preset).items() if k not in ("name", "size")} == {
+        k: v for k, v in vars(compact.preset).items() if k not in ("name", "size")}
+
+
 def test_subjects_are_distinct(dataset):
     plan, _ = dataset
     heights = sorted(s["body_shape"]["height_m"] for s in plan.subjects)
