@@ -243,7 +243,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
 
 def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, good: np.ndarray, known: np.ndarray,
                rate: float, centres: np.ndarray, directions: np.ndarray, conf: np.ndarray, counted: np.ndarray,
-               weights: np.ndarray, weight: float) -> tuple[np.ndarray, dict[str, Any]]:
+               weights: np.ndarray, prior_weight: float) -> tuple[np.ndarray, dict[str, Any]]:
     """``FusionConfig.gap_fill_s`` and ``lone_ray_m``: re-fuse the joint-frames without 2 agreeing rays
     of the joints :func:`~semvol_cli.geometry.fusion.trusted_joints` trusts."""
     if config.gap_fill_s <= 0:
@@ -258,7 +258,7 @@ def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, good:
     if config.lone_ray_m > 0:
         usable = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence)
         weights = lone_ray_weights(reference, centres, directions, conf, usable, counted, within_m=config.lone_ray_m)
-    again = fuse_joints(reference, centres, directions, weights, prior_weight=weight)
+    again = fuse_joints(reference, centres, directions, weights, prior_weight=prior_weight)
     lone = gaps & ~counted.any(axis=1) & (weights > 0).any(axis=1)
     n = max(int(known.sum()), 1)
     record |= {"filled_share": round(float(gaps.sum()) / n, 4), "lone_ray_share": round(float(lone.sum()) / n, 4)}

@@ -3,9 +3,9 @@
 The paper leaves this to "an external process (e.g. a person tracker)". semvol builds a coarse
 visual hull of the whole search box (about 100 000 voxels of 5-12 cm) from the same views and
 mattes. Each matte is first shrunk to about 4 pixels per coarse voxel (a shrunk pixel is
-foreground where a tenth of its area has probability >= 0.5) and dilated by about the footprint of a coarse voxel,
-so that a coarse voxel counts when any part of it is foreground (this also bridges holes left by
-dark clothes). The 26-connected component of occupied voxels (probability >= ``threshold``) with
+foreground where a tenth of its area has probability >= 0.5) and dilated by about the footprint
+of a coarse voxel, so that a coarse voxel counts when any part of it is foreground (this also
+bridges holes left by dark clothes). The 26-connected component of occupied voxels (probability >= ``threshold``) with
 the largest probability mass is the subject, and its probability-weighted centroid the centre. A
 component smaller than ``min_volume_m3`` means that no subject is in view.
 """
