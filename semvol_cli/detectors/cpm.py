@@ -56,7 +56,7 @@ from semvol_cli.joints import N_JOINTS
 
 __all__ = [
     "BOX_MIN_CONF", "CPMDetector", "CPMPredictor", "CropResult", "DEFAULT_WEIGHTS", "INFERENCE_THREADS",
-    "KEYPOINT_BOX_GROWTH", "WEIGHTS_FORMAT", "WeightsError", "crop_transform", "load_cpm", "matte_box",
+    "KEYPOINT_BOX_GROWTH", "PACKAGED_NAME", "WEIGHTS_FORMAT", "WeightsError", "crop_transform", "load_cpm", "matte_box",
     "save_cpm", "square_box", "torch_threads",
 ]
 
@@ -64,6 +64,8 @@ log = logging.getLogger(__name__)
 
 #: the packaged default weights
 DEFAULT_WEIGHTS = Path(__file__).resolve().parents[1] / "data" / "models" / "cpm_default.pt"
+#: how stores and summaries name the packaged weights (their sha256 identifies them)
+PACKAGED_NAME = "semvol_cli/data/models/cpm_default.pt (packaged)"
 WEIGHTS_FORMAT = 1
 _KIND = "semvol-cpm"
 #: keypoints with at least this peak define the person box of the second pass
@@ -127,7 +129,9 @@ def load_cpm(path: Path | None = None) -> tuple[CPM, dict[str, Any]]:
     model : CPM
         In eval mode.
     meta : dict
-        The stored summary, plus ``path`` and ``sha256`` of the file.
+        The stored summary, plus ``path`` and ``sha256`` of the file and ``recorded``, the name
+        that stores and run summaries keep (:data:`PACKAGED_NAME` for the packaged weights, whose
+        absolute path only holds on the machine that ran; the real path otherwise).
 
     Raises
     ------
@@ -156,8 +160,16 @@ def load_cpm(path: Path | None = None) -> tuple[CPM, dict[str, Any]]:
     model.eval()
     meta = dict(blob.get("meta") or {})
     meta["path"] = str(p)
+    meta["recorded"] = PACKAGED_NAME if _is_packaged(p) else str(p)
     meta["sha256"] = hashlib.sha256(p.read_bytes()).hexdigest()
     return model, meta
+
+
+def _is_packaged(path: Path) -> bool:
+    try:
+        return path.resolve() == DEFAULT_WEIGHTS.resolve()
+    except OSError:
+        return False
 
 
 # ------------------------------------------------------------------------------------ crops
@@ -399,7 +411,7 @@ class CPMDetector:
         return self.predictor.config.sides if self.predictor is not None else "body"
 
     def describe(self) -> dict[str, Any]:
-        d: dict[str, Any] = {"name": self.name, "sides": self.sides, "model": self.meta.get("path"),
+        d: dict[str, Any] = {"name": self.name, "sides": self.sides, "model": self.meta.get("recorded"),
                              "sha256": self.meta.get("sha256"), "beliefs": self.beliefs,
                              "separate_sides": self.separate_sides}
         if self.predictor is not None:

@@ -468,7 +468,7 @@ def train_labeller(
              len(train), len(val), total)
     summary: dict[str, Any] = {
         "model": str(out), "model_config": mcfg.to_dict(), "train_config": asdict(cfg),
-        "init": init_meta and init_meta.get("path"), "captures": [str(r) for r in roots],
+        "init": init_meta and init_meta.get("recorded"), "captures": [str(r) for r in roots],
         "train_images": len(train), "val_images": len(val), "torch_threads": torch.get_num_threads(),
     }
     history: list[dict[str, float]] = []

@@ -14,6 +14,7 @@ from semvol_cli.cli import app
 from semvol_cli.detectors import create_detector
 from semvol_cli.detectors.cpm import (
     DEFAULT_WEIGHTS,
+    PACKAGED_NAME,
     CPMDetector,
     CPMPredictor,
     WeightsError,
@@ -334,4 +335,18 @@ def test_label_cli_with_the_packaged_cpm_writes_a_labels_store(tmp_path):
     assert kp.shape == (2, 2, N_JOINTS, 3)
     assert g["labels"].shape == (2, 2, 180, 320) and g["labels"][:].max() > 0
     assert g.attrs["semvol"]["detector"]["name"] == "cpm"
+    # the packaged weights are recorded by a name that holds on any machine, a given file by its path
+    assert g.attrs["semvol"]["detector"]["model"] == PACKAGED_NAME
     assert DEFAULT_WEIGHTS.stat().st_size < 3_000_000
+
+
+def test_weights_are_recorded_by_their_path_unless_they_are_the_packaged_ones(tmp_path):
+    import shutil
+
+    assert load_cpm()[1]["recorded"] == PACKAGED_NAME
+    assert load_cpm(DEFAULT_WEIGHTS.parent / ".." / "models" / DEFAULT_WEIGHTS.name)[1]["recorded"] == PACKAGED_NAME
+    copy = tmp_path / "copy.pt"
+    shutil.copy(DEFAULT_WEIGHTS, copy)
+    model, meta = load_cpm(copy)
+    assert meta["recorded"] == str(copy) == meta["path"]
+    assert meta["sha256"] == load_cpm()[1]["sha256"]
