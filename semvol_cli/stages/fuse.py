@@ -200,8 +200,9 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     rate = float(fps) if fps else ASSUMED_FPS
     n_rays = counted.sum(axis=1)  # (T, J)
     known = np.all(np.isfinite(prior), axis=-1)
-    fused, gaps = _fill_gaps(config, fused, prior, n_rays >= 2, known, rate, centres, directions, conf, counted,
-                             weights, weight)
+    fused, gaps = _fill_gaps(config, fused, prior, good=n_rays >= 2, known=known, rate=rate,
+                             rays=_CountedRays(centres=centres, directions=directions, confidence=conf,
+                                               counted=counted, weights=weights), prior_weight=weight)
     sigma = config.smooth_s * rate
     fused = smooth_joints(fused, sigma)
     share = {k: round(float(np.mean(n_rays[known] == k)), 4) if known.any() else None
@@ -241,11 +242,23 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     return FusionResult(joints=fused, record=record)
 
 
-def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, good: np.ndarray, known: np.ndarray,
-               rate: float, centres: np.ndarray, directions: np.ndarray, conf: np.ndarray, counted: np.ndarray,
-               weights: np.ndarray, prior_weight: float) -> tuple[np.ndarray, dict[str, Any]]:
+@dataclass(frozen=True, kw_only=True)
+class _CountedRays:
+    """The rays :func:`fuse_with_labels` fused: ``(V, 3)`` centres, ``(T, V, 26, 3)`` directions,
+    ``(T, V, 26)`` confidences, which of them counted (passed the agreement test) and their weights."""
+
+    centres: np.ndarray
+    directions: np.ndarray
+    confidence: np.ndarray
+    counted: np.ndarray
+    weights: np.ndarray
+
+
+def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, *, good: np.ndarray, known: np.ndarray,
+               rate: float, rays: _CountedRays, prior_weight: float) -> tuple[np.ndarray, dict[str, Any]]:
     """``FusionConfig.gap_fill_s`` and ``lone_ray_m``: re-fuse the joint-frames without 2 agreeing rays
-    of the joints :func:`~semvol_cli.geometry.fusion.trusted_joints` trusts."""
+    (``good`` False) of the joints :func:`~semvol_cli.geometry.fusion.trusted_joints` trusts, around
+    the network's joints corrected by the fused frames nearby (``rate`` frames per second)."""
     if config.gap_fill_s <= 0:
         return fused, {"applied": False}
     trusted = trusted_joints(good, known)  # (J,)
@@ -255,11 +268,14 @@ def _fill_gaps(config: FusionConfig, fused: np.ndarray, prior: np.ndarray, good:
     if not gaps.any():
         return fused, record
     reference = correct_prior(prior, fused, good, max_gap_frames=config.gap_fill_s * rate)
+    weights = rays.weights
     if config.lone_ray_m > 0:
-        usable = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence)
-        weights = lone_ray_weights(reference, centres, directions, conf, usable, counted, within_m=config.lone_ray_m)
-    again = fuse_joints(reference, centres, directions, weights, prior_weight=prior_weight)
-    lone = gaps & ~counted.any(axis=1) & (weights > 0).any(axis=1)
+        usable = usable_rays(prior, rays.centres, rays.directions, rays.confidence,
+                             min_confidence=config.min_confidence)
+        weights = lone_ray_weights(reference, rays.centres, rays.directions, rays.confidence, usable, rays.counted,
+                                   within_m=config.lone_ray_m)
+    again = fuse_joints(reference, rays.centres, rays.directions, weights, prior_weight=prior_weight)
+    lone = gaps & ~rays.counted.any(axis=1) & (weights > 0).any(axis=1)
     n = max(int(known.sum()), 1)
     record |= {"filled_share": round(float(gaps.sum()) / n, 4), "lone_ray_share": round(float(lone.sum()) / n, 4)}
     return np.where(gaps[..., None], again, fused), record
