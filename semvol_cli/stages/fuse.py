@@ -37,13 +37,20 @@ from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
 
-__all__ = ["DetectionRays", "FusionResult", "check_labels_views", "detection_rays", "fuse_with_labels",
-           "labels_for_fusion"]
+__all__ = ["LOW_AGREEMENT_SHARE", "DetectionRays", "FusionResult", "check_labels_views", "detection_rays",
+           "fuse_with_labels", "labels_for_fusion"]
 
 log = logging.getLogger(__name__)
 
 #: frame rate assumed for ``smooth_s`` when neither the capture nor the store has one
 ASSUMED_FPS = 30.0
+
+#: below this share of the joint-frames with 2+ agreeing rays the detections are probably wrong
+#: for the footage and :func:`fuse_with_labels` warns. Measured (docs/model.md, "When the views'
+#: detections disagree"): 0.88-0.99 for the packaged cpm on 2 views of the synthetic held-out
+#: captures and 0.90-0.95 for OpenPose on 2 views of the real Pose2Sim take, 0.05-0.11 for the
+#: packaged cpm on the same pairs.
+LOW_AGREEMENT_SHARE = 0.5
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -208,17 +215,25 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     share = {k: round(float(np.mean(n_rays[known] == k)), 4) if known.any() else None
              for k in range(len(used) + 1)}
     moved = np.linalg.norm(fused - prior, axis=-1)[known]
+    agreeing = float(np.mean(n_rays[known] >= 2)) if known.any() else None
+    low = agreeing is not None and agreeing < LOW_AGREEMENT_SHARE
     record = {"labels": str(labels), "views": used, "config": config.to_dict(), "prior_weight": round(weight, 6),
               "prior_weight_estimate": estimate.to_dict() if estimate is not None else None,
               "fps_for_smoothing": rate, "fps_assumed": not fps, "sigma_frames": round(sigma, 4),
               "detector": (block.get("detector") or {}).get("name"),
-              "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()}, "sides": sides,
+              "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()},
+              "low_agreement": low, "sides": sides,
               "gap_fill": gaps,
               "moved_median_m": round(float(np.median(moved)), 4) if moved.size else None}
     log.info("fused the joints with %s detections of %s from %s: %s of the joint-frames had 2+ agreeing rays, "
              "the joints moved a median %.1f mm; smoothed over %.2f frames (sigma)", record["detector"] or "2D",
              ", ".join(used), labels, f"{100 * sum(v or 0 for k, v in share.items() if k >= 2):.0f} %",
              1000 * (record["moved_median_m"] or 0.0), sigma)
+    if low:
+        log.warning("%s: the detections of %s agree (2+ rays within %g m) for only %.0f %% of the joint-frames "
+                    "(on footage they suit, over 90 %%), so they are probably wrong here and the joints are mostly "
+                    "the network's: import your own detections (`semvol label --keypoints DIR`) and pass them "
+                    "with --labels", labels, ", ".join(used), config.agree_m, 100 * agreeing)
     if estimate is not None:
         if estimate.fallback:
             log.info("fusion weight: %d joint-frames with 2+ agreeing rays are too few to estimate it; used %g",

@@ -55,6 +55,7 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
     g = zarr.open_group(str(tmp_path / "fused.zarr"), mode="r")
     record = semvol_attrs(g)["fusion"]
     assert record["applied"] is True and record["views"] == ["cam_01", "cam_02"] and record["detector"] == "cpm"
+    assert record["low_agreement"] is False  # the cpm suits these (synthetic) frames: no warning
     assert record["fps_assumed"] is False and record["sigma_frames"] == pytest.approx(0.067 * 30, rel=0.01)
     # the weight was estimated from the take (auto, the default): rays far tighter than the network
     est = record["prior_weight_estimate"]
