@@ -16,8 +16,8 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
-#: the shipped model's network measures 104 mm on the example (docs/results.md; the earlier
-#: occupancy-only model 214 mm), fused with the cpm detections 59.0 mm; an untrained one ~570 mm
+#: the shipped model's network measures 103 mm on the example (docs/results.md; the earlier
+#: occupancy-only model 214 mm), fused with the cpm detections 58.0 mm; an untrained one ~570 mm
 MPJPE_BOUND_MM = 150.0
 FUSED_BOUND_MM = 80.0
 
@@ -63,7 +63,7 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
     assert 0 < est["sigma_ray_m"] < est["sigma_net_m"] and record["prior_weight"] == pytest.approx(est["weight"])
     fused, net = _mpjpe_mm(g["joints"][:], truth), _mpjpe_mm(g["joints_lstm"][:], truth)
     assert fused < FUSED_BOUND_MM and fused < 0.8 * net, (fused, net)
-    # the gap fill re-fused a few joint-frames (59.0 against 62.5 mm without it, docs/model.md)
+    # the gap fill re-fused a few joint-frames (59.0 against 62.5 mm without it when measured, docs/model.md)
     gap = record["gap_fill"]
     assert gap["applied"] is True and 0 < gap["lone_ray_share"] <= gap["filled_share"] < 0.2, gap
     r = run("infer", EXAMPLE, "-o", tmp_path / "nofill.zarr", "--gap-fill-s", "0")

@@ -23,7 +23,7 @@ from semvol_cli.detectors.cpm import (
     save_cpm,
 )
 from semvol_cli.detectors.cpm_model import CPM, FLIP_PERMUTATION, CPMConfig, cpm_loss, decode_peaks
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.stages.evaluate_labeller import evaluate_labeller, pck
 from semvol_cli.stages.train_labeller import TrainLabellerConfig, make_example, train_labeller
@@ -350,3 +350,26 @@ def test_weights_are_recorded_by_their_path_unless_they_are_the_packaged_ones(tm
     model, meta = load_cpm(copy)
     assert meta["recorded"] == str(copy) == meta["path"]
     assert meta["sha256"] == load_cpm()[1]["sha256"]
+
+
+def test_matte_box_keeps_the_subject_and_its_cut_off_parts_and_leaves_stray_regions_out():
+    from semvol_cli.detectors.cpm import MATTE_BOX_GROWTH, matte_box
+
+    m = np.zeros((180, 320), np.float32)
+    assert matte_box(m) is None
+    m[60:100, 140:170] = 0.9  # the upper body, 30 x 40 px
+    assert matte_box(m) == (140.0, 60.0, 169.0, 99.0)
+    m[100:140, 150:160] = 0.8  # the legs, cut off at the waist: a tenth of the body's area or more
+    m[155:160, 152:157] = 0.8  # a foot the matte cut off, 15 px below the legs
+    m[5, 310] = 1.0  # a stray pixel
+    m[87:92, 314:320] = 0.7  # a lit object at the frame's edge (used to stretch the box to x = 319)
+    m[20:30, 40:50] = 0.3  # soft background below the threshold
+    assert matte_box(m) == (140.0, 60.0, 169.0, 159.0)
+    # the reach: a part within it joins, and what joins brings more in reach (a chain)
+    m[70:75, 80:85] = 0.8
+    assert matte_box(m)[0] == 140.0  # 56 px to the left: beyond 1.5 x the 30-px width
+    m[70:75, 100:105] = 0.8  # 36 px: within reach, and it brings the part at 80 in reach
+    assert MATTE_BOX_GROWTH == 1.5 and matte_box(m) == (80.0, 60.0, 169.0, 159.0)
+    assert matte_box(m, grow=0.25) == (140.0, 60.0, 169.0, 159.0)
+    with pytest.raises(ShapeError):
+        matte_box(np.zeros((2, 3, 4)))

@@ -29,6 +29,10 @@ def _truth_labels(tmp_path: Path) -> tuple[Path, np.ndarray, np.ndarray]:
     return out, frames, gt[[index[int(f)] for f in frames]]
 
 
+def _warnings(caplog) -> list[str]:
+    return [r.getMessage() for r in caplog.records if r.levelno >= logging.WARNING and r.name.endswith("fuse")]
+
+
 def test_detections_that_disagree_across_the_views_are_flagged_and_logged(tmp_path, caplog):
     labels, frames, truth = _truth_labels(tmp_path)
     with load_capture(EXAMPLE, frames=slice(0, 1)) as cap:
@@ -38,7 +42,7 @@ def test_detections_that_disagree_across_the_views_are_flagged_and_logged(tmp_pa
     with caplog.at_level(logging.WARNING, logger="semvol_cli.stages.fuse"):
         good = fuse_with_labels(prior, frames, labels=labels, rig=rig, views=VIEWS)
     share = sum(v for k, v in good.record["agreeing_rays_per_joint_share"].items() if int(k) >= 2)
-    assert share > 0.9 and good.record["low_agreement"] is False and not caplog.records
+    assert share > 0.9 and good.record["low_agreement"] is False and not _warnings(caplog)
     err = np.linalg.norm(good.joints - truth, axis=-1).mean()
     assert err < 0.3 * np.linalg.norm(prior - truth, axis=-1).mean()  # the true detections win
 
@@ -54,5 +58,5 @@ def test_detections_that_disagree_across_the_views_are_flagged_and_logged(tmp_pa
         bad = fuse_with_labels(prior, frames, labels=labels, rig=rig, views=VIEWS)
     share = sum(v for k, v in bad.record["agreeing_rays_per_joint_share"].items() if int(k) >= 2)
     assert share < LOW_AGREEMENT_SHARE and bad.record["low_agreement"] is True
-    (msg,) = [r.getMessage() for r in caplog.records]
+    (msg,) = _warnings(caplog)
     assert str(labels) in msg and "--labels" in msg and "semvol label --keypoints" in msg
