@@ -16,10 +16,10 @@ semantic pairs, ``--semantic``, ``parts`` by default) are trained once; the runs
 first phase continue from a copy of its checkpoint (``semvol train --resume`` adds the later
 phases): ``enc_lstm`` (+ LSTM: the Encoder row is its per-frame joints, EncoderLSTM its smoothed
 ones), ``autoenc`` (+ encoder-decoder without discriminator + LSTM), ``occ_j2d`` (the same on the
-semantic pairs), ``gan`` (+ the GAN phase + LSTM: "ours"). ``j2d`` (the semantic channels alone)
-needs ``TrainOptions.channels`` and ``h36m_ft`` (fine-tuning) ``TrainOptions.init_from``; until
-``semvol_cli/stages/train.py`` has them those rows say "needs train hook". Table 4 trains on a
-second set rendered with the ``h36m4`` rig (other subjects, another studio: seed 1).
+semantic pairs), ``gan`` (+ the GAN phase + LSTM: "ours"). ``j2d`` reads the semantic channels
+alone (``TrainOptions.channels``) and ``h36m_ft`` fine-tunes ``gan`` (``TrainOptions.init_from``).
+Table 4 trains on a second set rendered with the ``h36m4`` rig (other subjects, another studio:
+seed 1).
 
 Held-out captures (``OUT/test/DATA_SEMANTIC/NAME``): mattes and cpm labels of every camera, the input PVHs
 of 2, 4 and all neighbouring cameras from the calibration's first camera on their own per-frame
@@ -126,8 +126,8 @@ class RunSpec:
     """One training run: its data (``main`` or ``h36m``), pairs (``semantic``), phases and options.
 
     ``branch``: continue from that run's checkpoint (its encoder phase); ``init``: start from that
-    run's ``model.pt`` (needs ``TrainOptions.init_from``); ``semantic_only``: train on the
-    semantic channels alone (needs ``TrainOptions.channels``).
+    run's ``model.pt`` (``TrainOptions.init_from``); ``semantic_only``: train on the semantic
+    channels alone (``TrainOptions.channels``).
     """
 
     data: str
@@ -206,18 +206,6 @@ SOURCES: dict[str, Source] = {
 }
 
 
-class NeedsHook(Exception):
-    """A row whose run needs a ``TrainOptions`` field that ``stages/train.py`` lacks."""
-
-
-def train_hooks() -> dict[str, bool]:
-    """Which of the two ``TrainOptions`` hooks (``/tmp/notes/train_hooks.patch``) exist."""
-    from semvol_cli.stages.train import TrainOptions
-
-    names = {f.name for f in dataclasses.fields(TrainOptions)}
-    return {"channels": "channels" in names, "init_from": "init_from" in names}
-
-
 # ------------------------------------------------------------------------------------ options
 @dataclass(frozen=True, kw_only=True)
 class Options:
@@ -289,7 +277,6 @@ class Bench:
         self.opts = opts
         self.out = opts.out
         self.model = get_preset(opts.scale.model).replace(**opts.scale.model_overrides)
-        self.hooks = train_hooks()
         self.progress = opts.progress or _no_progress
         self._data: dict[str, DataSet] = {}
         self._pairs: dict[tuple[str, bool], list[Path]] = {}
@@ -465,10 +452,6 @@ class Bench:
             self._runs[name] = given
             self.run_info[name] = {"given": str(given), "this_call": False}
             return given
-        if spec.semantic_only and not self.hooks["channels"]:
-            raise NeedsHook("needs train hook (TrainOptions.channels)")
-        if spec.init and not self.hooks["init_from"]:
-            raise NeedsHook("needs train hook (TrainOptions.init_from)")
         run_dir = self.out / "runs" / name
         marker = run_dir / MARKER
         schedule = json.loads(json.dumps(self.schedule(name), default=str))
@@ -689,8 +672,6 @@ def _run_tables(opts: Options, command: str, t0: float, started: str) -> dict[st
     for key in keys:
         try:
             results[key] = bench.row(key)
-        except NeedsHook as exc:
-            results[key] = tb.RowResult(key=key, status=str(exc))
         except SemvolError as exc:
             log.error("row %s failed: %s", key, exc)
             results[key] = tb.RowResult(key=key, status=f"failed: {str(exc).splitlines()[0]}")
@@ -706,7 +687,6 @@ def _run_tables(opts: Options, command: str, t0: float, started: str) -> dict[st
     main_preset = bench._data["main"].identity["preset"] if "main" in bench._data else sc.dataset
     model = sc.model + (f" + {json.dumps(sc.model_overrides)}" if sc.model_overrides else "")
     steps = ", ".join(f"{k} {v:.0f} s" for k, v in bench.times.items()) or "everything reused"
-    hooks = ", ".join(f"`{k}` {'present' if v else 'missing'}" for k, v in bench.hooks.items())
     header = [f"Scale `{sc.name}`: main set `{main_set}` (preset `{main_preset}`), Table 4 set preset "
               f"`{sc.h36m.name}`; model `{model}`; epochs (encoder, gan, lstm) {list(sc.epochs)}, "
               f"{sc.steps_per_epoch or 'all'} steps per epoch, fine-tuning {list(sc.finetune_epochs)}; training "
@@ -715,7 +695,7 @@ def _run_tables(opts: Options, command: str, t0: float, started: str) -> dict[st
               "", f"Command: `{command}`" if command else "",
               f"Machine: {info['host']}, {info['platform']}, {info['cpus']} CPUs, torch {info['torch']} "
               f"({info['threads']} threads), device `{opts.device}`{', ' + info['cuda'] if info['cuda'] else ''}.",
-              f"Started {started}; this call took {seconds:.0f} s ({steps}). Train hooks: {hooks}."]
+              f"Started {started}; this call took {seconds:.0f} s ({steps})."]
     footer = ["### Runs", "",
               "Training time includes loading the pairs and the validation after every epoch; a branch's steps "
               "include its root's.", "",
@@ -734,7 +714,7 @@ def _run_tables(opts: Options, command: str, t0: float, started: str) -> dict[st
     md = tb.render_markdown(results, tables=opts.tables, cams=cams, checks=checks, header=header, footer=footer)
     (opts.out / "tables.md").write_text(md, encoding="utf-8")
     out = {"scale": dataclasses.asdict(sc), "tables": list(opts.tables), "command": command, "machine": info,
-           "started": started, "seconds": round(seconds, 2), "hooks": bench.hooks,
+           "started": started, "seconds": round(seconds, 2),
            "datasets": {k: str(v.path) for k, v in bench._data.items()},
            "times_s": {k: round(v, 2) for k, v in bench.times.items()},
            "rows": {k: r.to_dict() for k, r in results.items()}, "checks": checks, "runs": bench.run_info}

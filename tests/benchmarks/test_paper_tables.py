@@ -16,8 +16,6 @@ import pytest
 
 from semvol_cli.stages import tables as tb
 
-HOOK_ROWS = {"t2_joint2d": "channels", "t4_finetune": "init_from"}
-
 
 def _mean_cell(md: str, label: str, cams: str) -> list[str]:
     """The Mean cells of the Markdown rows starting with ``label`` and showing ``cams`` cameras."""
@@ -41,13 +39,9 @@ def test_tiny_scale_makes_the_four_tables_and_reuses_its_runs(paper_tables, fusi
     md = (out / "tables.md").read_text(encoding="utf-8")
     for title in ("Table 1", "Table 2", "Table 3", "Table 3b", "Table 4", "Targets"):
         assert f"### {title}" in md
-    hooks = paper_tables.train_hooks()
     rows = first["rows"]
     assert set(rows) == set(tb.all_rows())
     for key, row in rows.items():
-        if key in HOOK_ROWS and not hooks[HOOK_ROWS[key]]:
-            assert row["status"] == f"needs train hook (TrainOptions.{HOOK_ROWS[key]})", key
-            continue
         assert row["status"] == tb.OK, (key, row["status"])
         assert math.isfinite(row["cells"]["mean"]), key
         spec = tb.all_rows()[key]
