@@ -1,9 +1,8 @@
 """``benchmarks/paper_tables.py`` at the ``tiny`` scale end to end: four tables with numbers, runs reused.
 
 The tiny scale (``ring4`` rig, 4-frame captures, a 16³ network, 1-2 steps per epoch) says nothing
-about accuracy; it checks that every row is trained, inferred, evaluated and tabulated, that the
-rows needing the train hooks say so until ``stages/train.py`` has them, and that a second call
-reuses every run and evaluation.
+about accuracy; it checks that every row is trained, inferred, evaluated and tabulated, and that a
+second call reuses every run and evaluation.
 """
 
 from __future__ import annotations

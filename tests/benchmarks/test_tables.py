@@ -70,7 +70,7 @@ def test_checks_compare_means_with_their_factor_and_skip_rows_without_numbers():
     res = {"t1_ours_2": tb.RowResult(key="t1_ours_2", cells={"mean": 30.0}),
            "t1_tri_2": tb.RowResult(key="t1_tri_2", cells={"mean": 59.0}),
            "t1_tri_all": tb.RowResult(key="t1_tri_all", cells={"mean": 31.0}),
-           "t2_joint2d": tb.RowResult(key="t2_joint2d", status="needs train hook (TrainOptions.channels)")}
+           "t2_joint2d": tb.RowResult(key="t2_joint2d", status="failed: no pairs")}
     checks = {c["name"]: c for c in tb.target_checks(res)}
     two = checks["2-camera model vs 2-camera triangulation, >= 2x lower MPJPE"]
     assert two["met"] is False and two["ratio"] == pytest.approx(59 / 30)  # 1.97x: not 2x
@@ -83,7 +83,7 @@ def test_checks_compare_means_with_their_factor_and_skip_rows_without_numbers():
 def test_markdown_shows_ours_with_the_papers_number_and_each_status():
     res = {"t1_ours_net_2": tb.RowResult(key="t1_ours_net_2", cells={k: None for k in tb.CELL_KEYS}
                                          | {"mean": 12.345, "seen_W2": 8.0}),
-           "t2_joint2d": tb.RowResult(key="t2_joint2d", status="needs train hook (TrainOptions.channels)")}
+           "t2_joint2d": tb.RowResult(key="t2_joint2d", status="failed: no pairs")}
     md = tb.render_markdown(res, tables=("1", "2"), cams={"all": "8 (all)"}, checks=tb.target_checks(res),
                             header=["HEADER"], footer=["FOOTER"])
     assert "### Table 1" in md and "### Table 2" in md and "### Table 3" not in md and "### Table 4" not in md
@@ -93,7 +93,7 @@ def test_markdown_shows_ours_with_the_papers_number_and_each_status():
     assert fused.endswith("| not run |") and "(" not in fused.split("|")[3]  # beyond the paper: no number of its
     tri = next(line for line in md.splitlines() if line.startswith("| Triangulation of cpm detections (RANSAC)"))
     assert "| 8 (all) |" in tri and tri.endswith("| not run |") and "– (80.1)" in tri
-    assert "needs train hook (TrainOptions.channels) |" in md and "HEADER" in md and md.rstrip().endswith("FOOTER")
+    assert "failed: no pairs |" in md and "HEADER" in md and md.rstrip().endswith("FOOTER")
     assert "### Table 3b" in tb.render_markdown({}, tables=("3",))
 
 
