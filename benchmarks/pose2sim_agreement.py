@@ -163,14 +163,12 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
         A store is rebuilt when it is missing, of other frames, or made from a rebuilt input.
     """
     from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.stages.infer import infer_store, model_labeller, model_semantic
+    from semvol_cli.stages.infer import infer_store, model_labeller, model_pvh_options, model_semantic
     from semvol_cli.stages.label import write_label_store
     from semvol_cli.stages.labellers import make_labeller
     from semvol_cli.stages.mattes import write_mattes_store
     from semvol_cli.stages.pvh import build_pvh_store
     from semvol_cli.stages.triangulate import summary_path, triangulate_label_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
 
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
@@ -199,8 +197,7 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
     # the model's grid, PVH options and semantic channels, as build_capture_pvh takes them: a
     # semantic model's channels come from its own labeller on the view set's views (labelled and
     # their sides resolved together, as `semvol infer --cams 2` does), not from the OpenPose import
-    grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
-    pvh_cfg = PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
+    grid, pvh_cfg = model_pvh_options(loaded)
     semantic, labeller = model_semantic(loaded), model_labeller(loaded)
     form = "" if labeller is None else f"{semantic.form.value}_{labeller}_"
     results_dir = work / model_tag(loaded.path)

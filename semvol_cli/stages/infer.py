@@ -44,10 +44,13 @@ from semvol_cli.geometry.fusion import FusionConfig, segments
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
     from semvol_cli.io.capture import Capture
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
     from semvol_cli.volume.semantic import SemanticConfig
 
 __all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "infer_store", "load_trained",
-           "lstm_joints_name", "model_labeller", "model_semantic", "rebuild_hint", "resolve_model_path"]
+           "lstm_joints_name", "model_labeller", "model_pvh_options", "model_semantic", "rebuild_hint",
+           "resolve_model_path"]
 
 #: ``progress(description, total)`` -> a context manager giving ``advance(n)`` (or None)
 Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
@@ -205,6 +208,16 @@ def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> 
         raise StoreError(f"{path} has {'; '.join(problems)}; rebuild it with {hint}")
 
 
+def model_pvh_options(loaded: LoadedModel) -> tuple[GridConfig, PVHConfig]:
+    """The grid (cube size, resolution) and PVH options of the model's training inputs, which a PVH
+    store it reads must be built with (:func:`build_capture_pvh`, ``benchmarks/pose2sim_agreement.py``)."""
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
+    return grid, PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
+
+
 def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
                       progress: Progress | None = None, label_for_fusion: bool = False) -> Path:
     """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
@@ -236,8 +249,6 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     from semvol_cli.stages.labellers import make_labeller
     from semvol_cli.stages.mattes import write_mattes_store
     from semvol_cli.stages.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
 
     def steps(description: str, total: int):
         return progress(description, total) if progress else nullcontext(None)
@@ -260,8 +271,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         if labeller is not None:
             labels = made
             _warn_other_weights(loaded, semvol_attrs(open_store(labels, stage="labels")).get("detector") or {})
-    grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
-    pvh_cfg = PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
+    grid, pvh_cfg = model_pvh_options(loaded)
     pvh = work / "pvh.zarr"
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
         build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
