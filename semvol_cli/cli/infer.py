@@ -15,6 +15,7 @@ from semvol_cli.cli._common import (
     ViewsOpt,
     choose_views,
     handle_errors,
+    parse_frames,
     progress_bar,
 )
 
@@ -49,6 +50,10 @@ def infer(
     cams: CamsOpt = None,
     start_view: StartViewOpt = None,
     views: ViewsOpt = None,
+    frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take (a capture "
+                                               "folder; default: all). The fusion smooths over the same seconds "
+                                               "whatever STEP; the LSTM, trained on consecutive frames, sees "
+                                               "motion STEP times faster.")] = None,
     device: Annotated[str, typer.Option("--device", help="auto, cpu or cuda.")] = "auto",
     calibration: CalibrationOpt = None,
     fuse: Annotated[bool, typer.Option("--fuse/--no-fuse", help="Fuse the network's joints with the views' 2D "
@@ -106,6 +111,9 @@ def infer(
     if is_store:
         if cams is not None or views is not None:
             raise ConfigError("--cams/--views apply to a capture folder; a PVH store already has its views")
+        if frames is not None:
+            raise ConfigError("--frames applies to a capture folder; a PVH store already has its frames (build "
+                              "one of fewer with `semvol build-pvh --frames`)")
         src = open_store(input, stage="pvh")
         n = src["frame_index"].shape[0]
         if labels is not None and fuse:
@@ -116,7 +124,11 @@ def infer(
         return
     from semvol_cli.io.capture import load_capture
 
-    with load_capture(input, calibration=calibration) as cap:
+    sel = None
+    if frames is not None:
+        with load_capture(input, calibration=calibration, frames=slice(0, None)) as probe:
+            sel = parse_frames(frames, probe.frame_count)
+    with load_capture(input, calibration=calibration, frames=sel) as cap:
         fps, n = cap.fps, len(cap.frames)
         chosen = choose_views(cap.rig, cams, start_view, views, default=2)
         if labels is not None and fuse:

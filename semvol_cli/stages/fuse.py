@@ -38,7 +38,7 @@ if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
 
 __all__ = ["LOW_AGREEMENT_SHARE", "DetectionRays", "FusionResult", "check_labels_views", "detection_rays",
-           "fuse_with_labels", "labels_for_fusion"]
+           "frame_step", "fuse_with_labels", "labels_for_fusion"]
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +57,14 @@ LOW_AGREEMENT_SHARE = 0.5
 class FusionResult:
     joints: np.ndarray  # (T, 26, 3) world metres
     record: dict[str, Any]  # what the result store's attrs keep under "fusion"
+
+
+def frame_step(frames: np.ndarray) -> int:
+    """The take's frames between consecutive entries of ``frames`` (the median spacing, at least 1):
+    3 for a result of ``--frames 0:300:3``."""
+    d = np.diff(np.asarray(frames, dtype=np.int64))
+    d = d[d > 0]
+    return max(int(np.median(d)), 1) if d.size else 1
 
 
 def labels_for_fusion(block: dict[str, Any]) -> Path | None:
@@ -205,6 +213,8 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     fused = fuse_joints(prior, centres, directions, weights, prior_weight=weight)
     fps = fps or block.get("fps")
     rate = float(fps) if fps else ASSUMED_FPS
+    step = frame_step(frames)
+    rate /= step  # entries per second: a take read every STEP-th frame is smoothed over the same seconds
     n_rays = counted.sum(axis=1)  # (T, J)
     known = np.all(np.isfinite(prior), axis=-1)
     fused, gaps = _fill_gaps(config, fused, prior, good=n_rays >= 2, known=known, rate=rate,
@@ -219,7 +229,8 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     low = agreeing is not None and agreeing < LOW_AGREEMENT_SHARE
     record = {"labels": str(labels), "views": used, "config": config.to_dict(), "prior_weight": round(weight, 6),
               "prior_weight_estimate": estimate.to_dict() if estimate is not None else None,
-              "fps_for_smoothing": rate, "fps_assumed": not fps, "sigma_frames": round(sigma, 4),
+              "fps_for_smoothing": rate * step, "fps_assumed": not fps, "frame_step": step,
+              "sigma_frames": round(sigma, 4),
               "detector": (block.get("detector") or {}).get("name"),
               "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()},
               "low_agreement": low, "sides": sides,

@@ -161,3 +161,18 @@ def test_infer_fuses_with_a_given_labels_store_of_the_capture(tmp_path):
     r = run("infer", EXAMPLE, "-o", tmp_path / "x.zarr", "--labels", tmp_path / "other.zarr")
     assert r.exit_code == 1 and "cam_05" in r.output and not (tmp_path / "x.zarr").exists()
     assert len(r.output.strip().splitlines()) == 1  # refused before any work
+
+
+def test_infer_on_a_range_of_the_takes_frames(tmp_path):
+    """``--frames`` from a capture: only those frames are read, labelled, refined and fused."""
+    import zarr
+
+    r = run("infer", EXAMPLE, "-o", tmp_path / "r.zarr", "--frames", "4:20:3")
+    assert r.exit_code == 0, r.output
+    g = zarr.open_group(str(tmp_path / "r.zarr"), mode="r")
+    assert list(g["frame_index"][:]) == [4, 7, 10, 13, 16, 19]
+    assert g["joints"].shape == (6, N_JOINTS, 3) and np.isfinite(g["joints"][:]).all()
+    f_gt, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
+    assert _mpjpe_mm(g["joints"][:], truth[[list(f_gt).index(f) for f in (4, 7, 10, 13, 16, 19)]]) < FUSED_BOUND_MM
+    r = run("infer", EXAMPLE, "-o", tmp_path / "x.zarr", "--frames", "40:50")
+    assert r.exit_code == 1 and "--frames" in r.output and not (tmp_path / "x.zarr").exists()

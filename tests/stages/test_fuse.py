@@ -6,11 +6,12 @@ import logging
 from pathlib import Path
 
 import numpy as np
+import pytest
 import zarr
 
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.stages.fuse import LOW_AGREEMENT_SHARE, fuse_with_labels
+from semvol_cli.stages.fuse import LOW_AGREEMENT_SHARE, frame_step, fuse_with_labels
 from semvol_cli.stages.label import write_label_store
 from semvol_cli.stages.labellers import make_labeller
 
@@ -60,3 +61,15 @@ def test_detections_that_disagree_across_the_views_are_flagged_and_logged(tmp_pa
     assert share < LOW_AGREEMENT_SHARE and bad.record["low_agreement"] is True
     (msg,) = _warnings(caplog)
     assert str(labels) in msg and "--labels" in msg and "semvol label --keypoints" in msg
+
+
+def test_a_strided_take_is_smoothed_over_the_same_seconds(tmp_path):
+    labels, frames, truth = _truth_labels(tmp_path)
+    with load_capture(EXAMPLE, frames=slice(0, 1)) as cap:
+        rig, fps = cap.rig, cap.fps
+    every = fuse_with_labels(truth, frames, labels=labels, rig=rig, views=VIEWS, fps=fps).record
+    third = fuse_with_labels(truth[::3], frames[::3], labels=labels, rig=rig, views=VIEWS, fps=fps).record
+    assert every["frame_step"] == 1 and third["frame_step"] == 3
+    assert every["sigma_frames"] == round(0.067 * fps, 4)
+    assert third["sigma_frames"] * 3 == pytest.approx(every["sigma_frames"])
+    assert frame_step(np.array([5, 6, 8, 9, 10])) == 1 and frame_step(np.array([7])) == 1
