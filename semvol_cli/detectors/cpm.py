@@ -183,13 +183,13 @@ def matte_box(matte: np.ndarray, *, threshold: float = 0.5,
 
     The subject is every 8-connected region of pixels ``>= threshold`` of at least
     :data:`MATTE_BOX_MIN_SHARE` of the largest one's area (the legs of a costume that the matte cut
-    at the waist are such regions) together with every smaller region that meets their box grown
-    left and right by ``grow`` times its width and up and down by ``grow`` times its height (the
-    feet or a hand that a matte too weak on the costume cut off), repeated until no more join.
-    Small regions elsewhere (noise, a lit object at the frame's edge) are left out: one stray
-    pixel used to stretch the box, and the crop, over the whole frame (20 of 3 600 computed mattes
-    of the held-out synthetic captures, every third frame of their 8 cameras, were so stretched).
-    None when no pixel reaches ``threshold``.
+    at the waist are such regions) together with every smaller region within ``grow`` times their
+    box's width left and right, and ``grow`` times its height up and down, of the box of what is
+    joined so far (the feet or a hand that a matte too weak on the costume cut off), repeated until
+    no more join. Small regions elsewhere (noise, a lit object at the frame's edge) are left out:
+    one stray pixel used to stretch the box, and the crop, over the whole frame (51 of the 10 800
+    computed mattes of the held-out synthetic captures were so stretched). None when no pixel
+    reaches ``threshold``.
     """
     check_shape("matte", np.asarray(matte), (None, None))
     m = np.asarray(matte) >= threshold
@@ -200,9 +200,11 @@ def matte_box(matte: np.ndarray, *, threshold: float = 0.5,
     x1, y1 = x0 + stats[1:, cv2.CC_STAT_WIDTH] - 1, y0 + stats[1:, cv2.CC_STAT_HEIGHT] - 1
     area = stats[1:, cv2.CC_STAT_AREA]
     member = area >= MATTE_BOX_MIN_SHARE * area.max()
+    # the reach comes from the large regions' box alone, so that what joins cannot widen it
+    gx = grow * (x1[member].max() - x0[member].min() + 1)
+    gy = grow * (y1[member].max() - y0[member].min() + 1)
     while True:
         bx0, by0, bx1, by1 = x0[member].min(), y0[member].min(), x1[member].max(), y1[member].max()
-        gx, gy = grow * (bx1 - bx0 + 1), grow * (by1 - by0 + 1)
         meets = (x1 >= bx0 - gx) & (x0 <= bx1 + gx) & (y1 >= by0 - gy) & (y0 <= by1 + gy)
         if not np.any(meets & ~member):
             return float(bx0), float(by0), float(bx1), float(by1)
