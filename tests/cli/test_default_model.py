@@ -17,7 +17,7 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 pytestmark = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged default model")
 
 #: the shipped model's network measures 103 mm on the example (docs/results.md; the earlier
-#: occupancy-only model 214 mm), fused with the cpm detections 58.0 mm; an untrained one ~570 mm
+#: occupancy-only model 214 mm), fused with the cpm detections 57.9 mm; an untrained one ~570 mm
 MPJPE_BOUND_MM = 150.0
 FUSED_BOUND_MM = 80.0
 
