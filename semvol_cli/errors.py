@@ -45,6 +45,11 @@ class OutputExistsError(SemvolError, FileExistsError):
     """An output path exists and ``--overwrite`` was not given."""
 
 
+class OutputPathError(SemvolError, OSError):
+    """An output cannot be written where it was asked for (its folder is a file, or a file is where
+    a folder goes, or the reverse)."""
+
+
 class ShapeError(SemvolError, ValueError):
     """An array passed to a public function has the wrong shape."""
 

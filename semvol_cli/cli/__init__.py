@@ -56,6 +56,16 @@ for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate
     module.register(app)
 
 
+#: OpenCV's and FFmpeg's own console messages, set before cv2 is imported (a user's environment wins):
+#: on a damaged video they print decoder lines ("[mjpeg @ 0x...] overread 8") before semvol's one-line
+#: error that names the file and the fix
+QUIET_OPENCV = {"OPENCV_LOG_LEVEL": "ERROR", "OPENCV_FFMPEG_LOGLEVEL": "-8"}
+
+
 def main() -> None:
     """Console-script entry point."""
+    import os
+
+    for key, value in QUIET_OPENCV.items():
+        os.environ.setdefault(key, value)
     app()

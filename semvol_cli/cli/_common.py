@@ -133,4 +133,7 @@ def parse_names(text: str | None) -> list[str] | None:
     names = [t.strip() for t in text.split(",") if t.strip()]
     if not names:
         raise ConfigError("--views needs at least one camera name")
+    repeated = sorted({n for n in names if names.count(n) > 1})
+    if repeated:
+        raise ConfigError(f"--views {text!r} names {', '.join(repeated)} more than once; give each camera once")
     return names

@@ -41,7 +41,7 @@ def demo(
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.pvh import PVHConfig
 
-    check_output_path(output, overwrite=overwrite)
+    check_output_path(output, overwrite=overwrite, folder=True)
     output.mkdir(parents=True, exist_ok=True)
     src = bundled_capture()
     with load_capture(src) as cap:
@@ -109,7 +109,7 @@ def example_capture(
 
     from semvol_cli.io.stores import check_output_path
 
-    check_output_path(dest, overwrite=overwrite)
+    check_output_path(dest, overwrite=overwrite, folder=True)
     if dest.exists():
         shutil.rmtree(dest)
     shutil.copytree(bundled_capture(), dest)

@@ -99,7 +99,7 @@ def infer(
     from semvol_cli.stages.fuse import check_labels_views
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
-    check_output_path(output, overwrite=overwrite)
+    check_output_path(output, overwrite=overwrite, folder=True)
     if not 1 <= tta <= 4:
         raise ConfigError(f"--tta {tta}: give 1 to 4 quarter turns")
     if fuse_sides not in FUSION_SIDES:
@@ -114,7 +114,7 @@ def infer(
         if frames is not None:
             raise ConfigError("--frames applies to a capture folder; a PVH store already has its frames (build "
                               "one of fewer with `semvol build-pvh --frames`)")
-        src = open_store(input, stage="pvh")
+        src = open_store(input, stage="pvh", arrays=("pvh",))
         n = src["frame_index"].shape[0]
         if labels is not None and fuse:
             check_labels_views(labels, list(semvol_attrs(src).get("cameras") or ()))

@@ -90,7 +90,7 @@ def label(
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.stages.label import write_label_store
 
-    check_output_path(output, overwrite=overwrite)
+    check_output_path(output, overwrite=overwrite, folder=True)
     sel = None
     if frames is not None:
         probe = load_capture(capture, calibration=calibration, frames=slice(0, None))

@@ -51,8 +51,8 @@ def triangulate(
     from semvol_cli.io.stores import check_output_path, open_store
     from semvol_cli.stages.triangulate import summary_path, triangulate_label_store
 
-    check_output_path(output, overwrite=overwrite)
-    check_output_path(summary_path(output), overwrite=overwrite)
+    check_output_path(output, overwrite=overwrite, folder=False)
+    check_output_path(summary_path(output), overwrite=overwrite, folder=False)
     g = open_store(labels, stage="labels")
     with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
         rig = cap.rig

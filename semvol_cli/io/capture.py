@@ -36,7 +36,7 @@ from semvol_cli.imaging.background import (
     plate_sample_frames,
 )
 from semvol_cli.io.calibration import camera_key, find_calibration, read_calibration
-from semvol_cli.io.frames import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FrameSource, open_frame_source
+from semvol_cli.io.frames import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FrameSource, open_frame_source, truncated_image
 
 __all__ = [
     "CAPTURE_TOML",
@@ -235,7 +235,10 @@ class Capture:
             return self._plates[name]
         path = self.backgrounds.get(name)
         if path is not None:
-            plate = cv2.imread(str(path), cv2.IMREAD_COLOR)
+            data = np.fromfile(str(path), dtype=np.uint8)
+            if data.size and truncated_image(data):
+                raise FrameReadError(f"{path}: the clean plate is cut short (its image data ends early); replace it")
+            plate = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
             if plate is None:
                 raise FrameReadError(
                     f"{path}: the clean plate cannot be decoded as an image; replace it"
@@ -490,6 +493,10 @@ def load_capture(
     root = Path(root)
     if not root.is_dir():
         raise CaptureError(f"{root}: no such capture folder")
+    if (root / "zarr.json").is_file() or root.suffix == ".zarr":
+        what = "a zarr store" if (root / "zarr.json").is_file() else "a damaged zarr store (no zarr.json)"
+        raise CaptureError(f"{root} is {what}, not a capture folder; give the capture folder (videos/ or images/ "
+                           "and a calibration) here, or a store this command reads")
     found = discover_sources(root)
     if not found:
         raise CaptureError(

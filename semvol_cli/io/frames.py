@@ -31,6 +31,7 @@ __all__ = [
     "ImageFolderSource",
     "VideoSource",
     "open_frame_source",
+    "truncated_image",
 ]
 
 logger = logging.getLogger(__name__)
@@ -410,7 +411,14 @@ class ImageFolderSource(FrameSource):
 
     @staticmethod
     def _imread(path: Path, index: int) -> np.ndarray:
-        frame = cv2.imread(str(path), cv2.IMREAD_COLOR)
+        try:
+            data = np.fromfile(str(path), dtype=np.uint8)
+        except OSError as exc:
+            raise FrameReadError(f"{path}: frame {index} cannot be read ({exc.strerror}); replace the file") from None
+        if data.size and truncated_image(data):
+            raise FrameReadError(f"{path}: frame {index} is cut short (its image data ends early, as in an "
+                                 "interrupted copy); replace the file")
+        frame = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None
         if frame is None:
             raise FrameReadError(
                 f"{path}: frame {index} cannot be decoded as an image; replace the file"
@@ -481,3 +489,18 @@ def open_frame_source(path: Path, *, name: str | None = None) -> FrameSource:
             " (or a folder of numbered .png/.jpg frames)"
         )
     return VideoSource(path, name=name)
+
+
+#: how far from a file's end its end-of-image marker may lie (trailing padding some writers add)
+_END_MARKER_TAIL = 64
+
+
+def truncated_image(data: np.ndarray) -> bool:
+    """Whether JPEG or PNG bytes end before their end-of-image marker (a decoder fills the missing
+    rows with grey and only warns, so a half-copied frame would pass as an image)."""
+    head, tail = data[:8].tobytes(), data[-_END_MARKER_TAIL:].tobytes()
+    if head[:2] == b"\xff\xd8":
+        return b"\xff\xd9" not in tail
+    if head == b"\x89PNG\r\n\x1a\n":
+        return b"IEND" not in tail
+    return False

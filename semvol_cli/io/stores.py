@@ -20,11 +20,12 @@ from pathlib import Path
 from typing import Any
 
 from semvol_cli import __version__
-from semvol_cli.errors import OutputExistsError, StoreError, StoreNotFoundError
+from semvol_cli.errors import OutputExistsError, OutputPathError, StoreError, StoreNotFoundError
 from semvol_cli.io.atomic import replace_dir
 
 __all__ = [
     "STORE_FORMAT",
+    "STAGE_ARRAYS",
     "STAGE_COMMANDS",
     "check_output_path",
     "create_store",
@@ -45,20 +46,45 @@ STAGE_COMMANDS = {
     "result": "semvol infer",
 }
 
+#: the arrays every store of a stage has (a store without one is damaged)
+STAGE_ARRAYS = {
+    "mattes": ("frame_index", "matte"),
+    "labels": ("frame_index", "keypoints"),
+    "pvh": ("frame_index", "origin", "present"),  # a grids-only store (evaluate's --grid-like) has no pvh
+    "result": ("frame_index", "joints", "volume", "origin", "present"),
+}
+
 
 def _partial_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
-def check_output_path(path: Path, *, overwrite: bool) -> None:
-    """Refuse an existing output unless ``overwrite``.
+def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None) -> None:
+    """Refuse an output that cannot be written: an existing one unless ``overwrite``, one whose
+    folder (or a folder above it) is a file, and, with ``folder`` given, a file where the command
+    writes a folder (``folder=True``: stores, mesh and report folders) or the reverse.
 
     Raises
     ------
     OutputExistsError
+    OutputPathError
     """
-    if path.exists() and not overwrite:
+    path = Path(path)
+    for parent in path.parents:
+        if parent.exists():
+            if not parent.is_dir():
+                raise OutputPathError(f"{path}: {parent} is a file, not a folder; choose an output inside a folder")
+            break
+    if not path.exists():
+        return
+    if not overwrite:
         raise OutputExistsError(f"{path} exists; choose another output or pass --overwrite to replace it")
+    if folder is True and not path.is_dir():
+        raise OutputPathError(f"{path} is a file and this command writes a folder there; choose another output "
+                              "(--overwrite replaces only what this command writes)")
+    if folder is False and path.is_dir():
+        raise OutputPathError(f"{path} is a folder and this command writes a file there; choose another output "
+                              "(--overwrite replaces only what this command writes)")
 
 
 @contextmanager
@@ -83,7 +109,7 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
     import zarr
 
     path = Path(path)
-    check_output_path(path, overwrite=overwrite)
+    check_output_path(path, overwrite=overwrite, folder=True)
     if not path.parent.exists():
         path.parent.mkdir(parents=True)
     tmp = _partial_path(path)
@@ -111,7 +137,7 @@ def semvol_attrs(group: Any) -> dict[str, Any]:
     return dict(group.attrs.get("semvol", {}))
 
 
-def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r") -> Any:
+def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", arrays: Sequence[str] = ()) -> Any:
     """Open a finished store of the given stage.
 
     Parameters
@@ -121,6 +147,9 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r") -> An
         Acceptable stages.
     mode : str
         zarr open mode (``"r"`` by default).
+    arrays : sequence of str
+        Arrays the caller reads beyond :data:`STAGE_ARRAYS` (``("pvh",)`` for the volumes of a
+        ``pvh`` store, which a grids-only one lacks).
 
     Returns
     -------
@@ -157,4 +186,8 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r") -> An
         )
     if not block.get("complete", False):
         raise StoreError(f"{path} is incomplete (its stage did not finish); run the stage again")
+    missing = [a for a in (*STAGE_ARRAYS.get(found, ()), *arrays) if a not in group]
+    if missing:
+        raise StoreError(f"{path} is a damaged {found!r} store: it has no {', '.join(missing)} array; make it "
+                         f"again with `{STAGE_COMMANDS.get(found, found)}`")
     return group

@@ -504,7 +504,7 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
     options = options or EvaluateOptions()
     progress = progress or _no_progress
     out = Path(out)
-    check_output_path(out, overwrite=overwrite)
+    check_output_path(out, overwrite=overwrite, folder=True)
     if not inputs:
         raise ConfigError("give at least one result store (from `semvol infer`)")
     names = _unique_names([i.result for i in inputs])

@@ -48,16 +48,24 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str =
         raise ConfigError(f"--format {format!r}: choose {' or '.join(JOINT_FORMATS)}")
     if which not in JOINT_KINDS:
         raise ConfigError(f"--joints {which!r}: choose {', '.join(JOINT_KINDS)}")
+    if fps is not None and not (np.isfinite(fps) and fps > 0):
+        raise ConfigError(f"--fps {fps:g}: give the take's frame rate, a number > 0")
     out = Path(out)
-    check_output_path(out, overwrite=overwrite)
+    check_output_path(out, overwrite=overwrite, folder=False)
     g = open_store(store, stage="result")
     name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]
     joints = np.asarray(g[name][:])
     frames = np.asarray(g["frame_index"][:])
+    if frames.size and not np.isfinite(joints).any():
+        log.warning("%s has no %s joints in any of its %d frames (no subject found, or a damaged store): the "
+                    "file's fields are empty", store, which, len(frames))
     if fmt == "csv":
         write_joints_csv(out, frames, joints)
     else:
-        rate = fps or semvol_attrs(g).get("fps") or 30.0
+        rate = fps or semvol_attrs(g).get("fps")
+        if not rate:
+            rate = 30.0
+            log.warning("%s records no frame rate: the TRC says 30 fps; pass --fps for the take's", store)
         write_trc(out, frames, joints, JOINT_NAMES, fps=float(rate))
     log.info("read %s (%d frames); wrote its %s (%s joints) to %s", store, len(frames), name, which, out)
     return out

@@ -338,7 +338,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     if not 1 <= int(turns) <= 4:
         raise ConfigError(f"--tta {turns}: give 1 to 4 quarter turns")
 
-    src = open_store(pvh_path, stage="pvh")
+    src = open_store(pvh_path, stage="pvh", arrays=("pvh",))
     block = semvol_attrs(src)
     net = loaded.model
     cfg = net.config
@@ -357,6 +357,11 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     present = np.asarray(src["present"][:])
     frames = np.asarray(src["frame_index"][:])
     n = len(frames)
+    bad = np.flatnonzero(present & ~np.all(np.isfinite(origin), axis=-1))
+    if bad.size:
+        more = f" and {bad.size - 1} more" if bad.size > 1 else ""
+        raise StoreError(f"{pvh_path}: the grid origin of frame {int(frames[bad[0]])}{more} is not finite; the "
+                         "store is damaged: build it again with `semvol build-pvh`")
     vs = float(block["voxel_size_m"])
     keep = {k: v for k, v in block.items() if k not in ("format", "stage", "complete", "software")}
     attrs = keep | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
@@ -376,7 +381,12 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                 sel = np.flatnonzero(present[b0:b1]) + b0
                 if len(sel):
                     block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
-                    x = torch.from_numpy(np.asarray(block_in, dtype=np.float32)[sel - b0])
+                    x_np = np.asarray(block_in, dtype=np.float32)[sel - b0]
+                    if not np.isfinite(x_np).all():
+                        first = int(frames[sel[np.flatnonzero(~np.isfinite(x_np).reshape(len(sel), -1).all(1))[0]]])
+                        raise StoreError(f"{pvh_path}: frame {first} has values that are not finite (NaN or "
+                                         "infinite); the store is damaged: build it again with `semvol build-pvh`")
+                    x = torch.from_numpy(x_np)
                     volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), int(turns))
                     vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
                     vol[sel - b0] = volume.cpu().numpy()
@@ -401,8 +411,10 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                                  ("joints", final, ("t", "joint", "xyz")),
                                  ("origin", origin, ("t", "xyz")), ("present", present, ("t",)),
                                  ("frame_index", frames, ("t",))):
+            # float arrays read NaN ("absent") where a chunk file is lost, not a joint at the world origin
+            fill = np.nan if np.issubdtype(data.dtype, np.floating) else 0
             g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim, dtype=data.dtype,
-                           dimension_names=dims)[:] = data
+                           fill_value=fill, dimension_names=dims)[:] = data
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
 

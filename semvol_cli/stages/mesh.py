@@ -12,9 +12,9 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, StoreError
 from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
-from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+from semvol_cli.io.stores import STAGE_COMMANDS, check_output_path, open_store, semvol_attrs
 from semvol_cli.stages.pvh import read_grid
 from semvol_cli.volume.mesh import MeshConfig, extract_mesh
 
@@ -70,6 +70,7 @@ def export_meshes(
         raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}")
     group = open_store(store, stage=tuple(VOLUME_STAGES))
     block = semvol_attrs(group)
+    group = open_store(store, stage=block["stage"], arrays=(VOLUME_STAGES[block["stage"]],))
     arr = group[VOLUME_STAGES[block["stage"]]]
     names = list(block["channel_names"])
     ch = names[0] if channel is None else channel
@@ -84,7 +85,7 @@ def export_meshes(
     frame_index = np.asarray(group["frame_index"][:])
 
     out_dir = Path(out_dir)
-    check_output_path(out_dir, overwrite=overwrite)
+    check_output_path(out_dir, overwrite=overwrite, folder=True)
     tmp = out_dir.with_name(f".{out_dir.name}.partial")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)
@@ -95,7 +96,14 @@ def export_meshes(
             f = int(frame_index[p])
             mesh = None
             if present[p]:
-                mesh = extract_mesh(np.asarray(arr[p, c]), read_grid(group, p), config)
+                volume = np.asarray(arr[p, c])
+                origin = np.asarray(group["origin"][p])
+                if not (np.isfinite(volume).all() and np.isfinite(origin).all()):
+                    what = "volume" if np.isfinite(origin).all() else "grid origin"
+                    again = STAGE_COMMANDS.get(block["stage"], "its stage")
+                    raise StoreError(f"{store}: frame {f} has a {what} that is not finite (NaN or infinite); the store "
+                                     f"is damaged: make it again with `{again}`")
+                mesh = extract_mesh(volume, read_grid(group, p), config)
             if mesh is None or len(mesh.faces) == 0:
                 skipped.append(f)
                 log.warning("frame %d: nothing at level %.2f of %r; no mesh written", f, config.level, ch)

@@ -166,8 +166,8 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
         If the store lacks a view or was made on frames of another size.
     """
     out = Path(out)
-    check_output_path(out, overwrite=overwrite)
-    check_output_path(summary_path(out), overwrite=overwrite)
+    check_output_path(out, overwrite=overwrite, folder=False)
+    check_output_path(summary_path(out), overwrite=overwrite, folder=False)
     g = open_store(labels, stage="labels")
     block = semvol_attrs(g)
     stored = list(block["cameras"])
@@ -178,6 +178,10 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     if absent:
         raise StoreError(f"{labels}: no labels for view(s) {', '.join(absent)} (it has "
                          f"{', '.join(stored)}); label them with `semvol label`")
+    unknown = [v for v in chosen if v not in rig.names]
+    if unknown:
+        raise StoreError(f"{labels}: its view(s) {', '.join(unknown)} are not cameras of the calibration "
+                         f"({', '.join(rig.names)}); pass the labels store of this capture, or --views")
     sub = rig.subset(chosen)
     sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
     for cam in sub:
@@ -189,6 +193,11 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     pos = list(range(t_all)) if positions is None else list(positions)
     kp = np.asarray(g["keypoints"][:], dtype=np.float64)[pos][:, cols]
     frame_index = np.asarray(g["frame_index"][:])[pos]
+    confident = np.isfinite(kp[..., :2]).all(axis=-1) & (kp[..., 2] >= min_conf)  # (T, V, 26)
+    if not (confident.sum(axis=1) >= 2).any():
+        raise StoreError(f"{labels}: no joint has detections of confidence >= {min_conf:g} in 2 of the views "
+                         f"{', '.join(chosen)} in any frame, so there is nothing to triangulate; check the detections "
+                         "(`semvol label --preview DIR`) or lower --min-conf")
     swapped = None
     if resolve_sides:
         from semvol_cli.geometry.sides import resolve_sides as resolve

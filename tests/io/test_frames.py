@@ -14,6 +14,7 @@ from semvol_cli.io.frames import (
     ImageFolderSource,
     VideoSource,
     open_frame_source,
+    truncated_image,
 )
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"
@@ -232,3 +233,18 @@ def test_video_in_copied_location_keeps_name(mp4: Path, tmp_path: Path) -> None:
     shutil.copy(mp4, copy)
     src = open_frame_source(copy, name="cam07")
     assert src.name == "cam07" and src.frame_count == 20
+
+
+@pytest.mark.parametrize("suffix", [".jpg", ".png"])
+def test_an_image_cut_short_is_refused_not_read_grey(tmp_path: Path, suffix: str) -> None:
+    """A decoder fills a truncated JPEG's missing rows with grey and only warns: refuse it by name."""
+    folder = write_images(tmp_path / "cam01", range(3), pattern="{:06d}" + suffix)
+    src = open_frame_source(folder)
+    assert src.read(1).shape == (H, W, 3)
+    data = (folder / f"000001{suffix}").read_bytes()
+    (folder / f"000001{suffix}").write_bytes(data[: len(data) // 2])
+    with pytest.raises(FrameReadError, match=r"000001\.(jpg|png): frame 1 is cut short"):
+        open_frame_source(folder).read(1)
+    assert truncated_image(np.frombuffer(data, np.uint8)) is False
+    # trailing padding after the end marker, as some writers add, is fine
+    assert truncated_image(np.frombuffer(data + b"\0" * 16, np.uint8)) is False

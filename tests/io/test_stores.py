@@ -11,6 +11,9 @@ from semvol_cli.io.stores import STORE_FORMAT, create_store, open_store
 
 def _write(path, value=1.0, overwrite=False, fail=False):
     with create_store(path, stage="pvh", overwrite=overwrite, attrs={"note": "x"}) as g:
+        for name, shape, dtype in (("frame_index", (2,), "int64"), ("origin", (2, 3), "float64"),
+                                   ("present", (2,), "bool")):
+            g.create_array(name, shape=shape, dtype=dtype, fill_value=0)
         a = g.create_array("pvh", shape=(2, 3), chunks=(1, 3), dtype="float32", fill_value=0.0,
                            dimension_names=("t", "x"))
         a[0] = value
@@ -73,3 +76,35 @@ def test_wrong_stage_and_foreign_stores(tmp_path):
     (tmp_path / "junk").mkdir()
     with pytest.raises(StoreError):
         open_store(tmp_path / "junk", stage="pvh")
+
+
+def test_outputs_that_cannot_be_written_are_refused_before_any_work(tmp_path):
+    from semvol_cli.errors import OutputPathError
+    from semvol_cli.io.stores import check_output_path
+
+    (tmp_path / "afile").write_text("x")
+    with pytest.raises(OutputPathError, match="afile is a file, not a folder"):
+        check_output_path(tmp_path / "afile" / "deeper" / "out.zarr", overwrite=True)
+    with pytest.raises(OutputPathError, match="writes a folder there"):
+        check_output_path(tmp_path / "afile", overwrite=True, folder=True)
+    (tmp_path / "adir").mkdir()
+    with pytest.raises(OutputPathError, match="writes a file there"):
+        check_output_path(tmp_path / "adir", overwrite=True, folder=False)
+    with pytest.raises(OutputExistsError):
+        check_output_path(tmp_path / "adir", overwrite=False, folder=True)
+    check_output_path(tmp_path / "adir", overwrite=True, folder=True)
+    check_output_path(tmp_path / "new" / "x.zarr", overwrite=False, folder=True)  # a missing folder is made later
+
+
+def test_a_store_without_one_of_its_stages_arrays_is_damaged(tmp_path):
+    import shutil
+
+    p = tmp_path / "m.zarr"
+    with create_store(p, stage="mattes", overwrite=False, attrs={}) as g:
+        g.create_array("frame_index", shape=(2,), dtype="int64", fill_value=0)[:] = [0, 1]
+        g.create_array("matte", shape=(2, 1, 4, 4), dtype="uint8", fill_value=0)
+    assert open_store(p, stage="mattes") is not None
+    shutil.rmtree(p / "matte")
+    with pytest.raises(StoreError, match="damaged 'mattes' store: it has no matte array; make it again with "
+                                         "`semvol mattes`"):
+        open_store(p, stage="mattes")

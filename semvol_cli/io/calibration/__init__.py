@@ -294,7 +294,7 @@ def _candidates(folder: Path) -> list[Path]:
                 found.append(p)
             elif p.is_file() and p.name.lower() in ("intri.yml", "intri.yaml"):
                 found.append(p)
-            elif _is_toml(p):
+            elif _is_toml(p) and p.name.lower() != "capture.toml":  # the capture's metadata, never a calibration
                 try:
                     read_toml(p)
                 except CalibrationError:

@@ -1,0 +1,103 @@
+"""Damaged and degenerate inputs a user may hand the CLI: one line naming the file and the fix,
+exit 1, nothing written (found by a hostile-input review of 2026-12-22)."""
+
+from __future__ import annotations
+
+import logging
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zarr
+
+from semvol_cli.io.capture import load_capture
+from semvol_cli.stages.infer import DEFAULT_MODEL
+from semvol_cli.stages.label import write_label_store
+from semvol_cli.stages.labellers import make_labeller
+from semvol_cli.testing import one_line_error
+from semvol_cli.testing import run_cli as run
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+
+
+@pytest.fixture(scope="module")
+def stores(tmp_path_factory) -> dict[str, Path]:
+    """A PVH store on the packaged model's grid, its result, and a truth labels store (4 frames)."""
+    from semvol_cli.stages.infer import build_capture_pvh, load_trained
+
+    if not DEFAULT_MODEL.is_file():
+        pytest.skip("no packaged default model")
+    root = tmp_path_factory.mktemp("bad_input")
+    with load_capture(EXAMPLE, frames=slice(0, 4)) as cap:
+        pvh = build_capture_pvh(cap, ["cam_01", "cam_02"], root, loaded=load_trained(None))
+        write_label_store(cap, None, root / "truth.zarr", backend=make_labeller("truth", capture_root=EXAMPLE),
+                          cameras=["cam_01", "cam_02"])
+    r = run("infer", pvh, "-o", root / "result.zarr")
+    assert r.exit_code == 0, r.output
+    return {"pvh": pvh, "result": root / "result.zarr", "labels": root / "truth.zarr"}
+
+
+def _copy(src: Path, dst: Path) -> zarr.Group:
+    shutil.copytree(src, dst)
+    return zarr.open_group(str(dst), mode="r+")
+
+
+def test_non_finite_pvh_values_or_origins_are_refused(stores, tmp_path):
+    _copy(stores["pvh"], tmp_path / "nan.zarr")["pvh"][1] = np.nan
+    msg = one_line_error(run("infer", tmp_path / "nan.zarr", "-o", tmp_path / "r.zarr"))
+    assert "nan.zarr: frame 1 has values that are not finite" in msg and "semvol build-pvh" in msg
+    assert not (tmp_path / "r.zarr").exists()
+    g = _copy(stores["pvh"], tmp_path / "orig.zarr")
+    origin = g["origin"][:]
+    origin[2] = np.nan
+    g["origin"][:] = origin
+    msg = one_line_error(run("infer", tmp_path / "orig.zarr", "-o", tmp_path / "r.zarr"))
+    assert "the grid origin of frame 2 is not finite" in msg and not (tmp_path / "r.zarr").exists()
+    msg = one_line_error(run("export-mesh", tmp_path / "orig.zarr", "-o", tmp_path / "meshes"))
+    assert "frame 2 has a grid origin that is not finite" in msg and not (tmp_path / "meshes").exists()
+
+
+def test_a_result_store_missing_an_array_or_its_chunks(stores, tmp_path):
+    shutil.rmtree(_copy(stores["result"], tmp_path / "r.zarr").store.root / "joints")
+    msg = one_line_error(run("export-joints", tmp_path / "r.zarr", "-o", tmp_path / "j.csv"))
+    assert "damaged 'result' store: it has no joints array" in msg and "semvol infer" in msg
+    # a lost chunk reads as absent joints (empty fields), not as joints at the world origin
+    shutil.rmtree(_copy(stores["result"], tmp_path / "c.zarr").store.root / "joints" / "c")
+    r = run("export-joints", tmp_path / "c.zarr", "-o", tmp_path / "c.csv")
+    assert r.exit_code == 0 and "no final joints in any of its 4 frames" in " ".join(r.output.split())
+    assert (tmp_path / "c.csv").read_text().splitlines()[1] == "0" + "," * 78
+
+
+def test_labels_without_any_detection_are_refused_by_triangulate(stores, tmp_path):
+    g = _copy(stores["labels"], tmp_path / "none.zarr")
+    g["keypoints"][:] = np.nan
+    msg = one_line_error(run("triangulate", EXAMPLE, "--labels", tmp_path / "none.zarr", "-o", tmp_path / "t.csv"))
+    assert "none.zarr: no joint has detections" in msg and "nothing to triangulate" in msg
+    assert not (tmp_path / "t.csv").exists()
+
+
+def test_outputs_inside_a_file_and_a_file_where_a_folder_goes(stores, tmp_path):
+    (tmp_path / "afile").write_text("x")
+    for args in (("export-joints", stores["result"]), ("export-mesh", stores["result"]),
+                 ("infer", stores["pvh"]), ("mattes", EXAMPLE, "--frames", "0:2")):
+        msg = one_line_error(run(*args, "-o", tmp_path / "afile" / "out"))
+        assert "afile is a file, not a folder" in msg, args
+    msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "afile", "--overwrite"))
+    assert "is a file and this command writes a folder there" in msg
+    assert (tmp_path / "afile").read_text() == "x" and not list(tmp_path.glob(".afile*"))
+
+
+def test_option_and_path_mistakes(stores, tmp_path, caplog):
+    msg = one_line_error(run("infer", EXAMPLE, "--views", "cam_01,cam_01", "-o", tmp_path / "r.zarr"))
+    assert "--views 'cam_01,cam_01' names cam_01 more than once" in msg
+    msg = one_line_error(run("mattes", stores["pvh"], "-o", tmp_path / "m.zarr"))
+    assert "is a zarr store, not a capture folder" in msg
+    msg = one_line_error(run("export-joints", stores["result"], "-o", tmp_path / "j.trc", "-f", "trc", "--fps", "0"))
+    assert "--fps 0: give the take's frame rate" in msg
+    # a capture without a calibration: the error alone (capture.toml is not probed as a calibration)
+    cap = tmp_path / "nocal"
+    shutil.copytree(EXAMPLE, cap, ignore=shutil.ignore_patterns("calibration.toml", "ground_truth"))
+    with caplog.at_level(logging.WARNING):
+        msg = one_line_error(run("inspect", cap))
+    assert "no calibration found" in msg and not [r for r in caplog.records if "capture.toml" in r.getMessage()]
