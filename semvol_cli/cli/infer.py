@@ -124,10 +124,7 @@ def infer(
         return
     from semvol_cli.io.capture import load_capture
 
-    sel = None
-    if frames is not None:
-        with load_capture(input, calibration=calibration, frames=slice(0, None)) as probe:
-            sel = parse_frames(frames, probe.frame_count)
+    sel = None if frames is None else (lambda n: parse_frames(frames, n))
     with load_capture(input, calibration=calibration, frames=sel) as cap:
         fps, n = cap.fps, len(cap.frames)
         chosen = choose_views(cap.rig, cams, start_view, views, default=2)

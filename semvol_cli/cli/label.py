@@ -91,11 +91,7 @@ def label(
     from semvol_cli.stages.label import write_label_store
 
     check_output_path(output, overwrite=overwrite, folder=True)
-    sel = None
-    if frames is not None:
-        probe = load_capture(capture, calibration=calibration, frames=slice(0, None))
-        sel = parse_frames(frames, probe.frame_count)
-        probe.close()
+    sel = None if frames is None else (lambda n: parse_frames(frames, n))
     if detector == "auto":
         found = keypoints is not None or default_detections_dir(capture).is_dir()
         detector = "keypoints" if found else "cpm"

@@ -61,11 +61,7 @@ def mattes(
         clean_radius=clean_radius,
         min_area=min_area,
     )
-    sel = None
-    if frames is not None:
-        probe = load_capture(capture, calibration=calibration, frames=slice(0, None))
-        sel = parse_frames(frames, probe.frame_count)
-        probe.close()
+    sel = None if frames is None else (lambda n: parse_frames(frames, n))
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
         with progress_bar("mattes", len(cap.frames)) as advance:
             write_mattes_store(

@@ -18,7 +18,7 @@ from __future__ import annotations
 import logging
 import math
 import tomllib
-from collections.abc import Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -367,9 +367,11 @@ def _fit_camera(cam: Camera, src: FrameSource, calibration: str) -> Camera:
 
 
 def _select_frames(
-    frames: range | slice | None, counts: dict[str, int], root: Path
+    frames: range | slice | Callable[[int], range] | None, counts: dict[str, int], root: Path
 ) -> tuple[int, range]:
     common = min(counts.values())
+    if callable(frames):
+        frames = frames(common)
     if frames is None:
         if len(set(counts.values())) > 1:
             groups: dict[int, list[str]] = {}
@@ -456,7 +458,7 @@ def load_capture(
     root: Path,
     *,
     calibration: Path | None = None,
-    frames: range | slice | None = None,
+    frames: range | slice | Callable[[int], range] | None = None,
 ) -> Capture:
     """Load and check a capture folder (CONTRACT §1).
 
@@ -471,7 +473,8 @@ def load_capture(
         Frames to process (absolute indices). Without it every camera must have the same number
         of frames. With it, cameras may differ in length as long as every selected frame exists in
         every camera; a slice is resolved against the common number of frames (``slice(0, None)``
-        is the common range).
+        is the common range), and so is a function of that number that returns the range (how
+        the CLI applies ``--frames START:STOP[:STEP]`` without opening the capture twice).
 
     Returns
     -------

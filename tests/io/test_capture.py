@@ -317,3 +317,17 @@ def test_pose2sim_demo_finds_its_calibration() -> None:
     cap = load_capture(DEMO)
     assert cap.calibration is not None and cap.calibration.name == "Calib.qca.txt"
     assert cap.names == ("cam01", "cam02", "cam03", "cam04") and cap.frame_count == 100
+
+
+def test_frames_may_be_chosen_from_the_common_frame_count_without_a_second_load():
+    from semvol_cli.io.capture import load_capture
+
+    example = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+    seen = []
+
+    def pick(n: int) -> range:
+        seen.append(n)
+        return range(1, n, 7)
+
+    with load_capture(example, frames=pick) as cap:
+        assert list(cap.frames) == [1, 8, 15, 22, 29] and seen == [30]
