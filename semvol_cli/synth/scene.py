@@ -31,7 +31,7 @@ import numpy as np
 from semvol_cli.errors import CaptureError, ConfigError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.joints import N_JOINTS
-from semvol_cli.synth.appearance import Appearance, Lighting
+from semvol_cli.synth.appearance import Appearance
 from semvol_cli.synth.config import DEFAULT_MOTION, RING, SynthConfig, stream
 from semvol_cli.synth.ground_truth import (
     VISIBILITY_TOLERANCE_M,
@@ -39,6 +39,7 @@ from semvol_cli.synth.ground_truth import (
     joint_visibility,
     occupancy_of,
 )
+from semvol_cli.synth.lighting import Lighting
 from semvol_cli.volume.grid import VoxelGrid
 
 __all__ = [
@@ -79,7 +80,7 @@ class TakeLighting:
     @classmethod
     def draw(cls, rng: np.random.Generator, amount: float) -> TakeLighting:
         """A random base lighting (:func:`random_lighting`) and random slow changes."""
-        from semvol_cli.synth.appearance import random_lighting
+        from semvol_cli.synth.lighting import random_lighting
 
         base = random_lighting(rng)
         return cls(base=base, amount=float(amount),
@@ -267,7 +268,7 @@ class SynthScene:
         cameras : range, optional
             Camera indices into the rig; all by default.
         """
-        from semvol_cli.synth.appearance import (
+        from semvol_cli.synth.lighting import (
             add_sensor_noise,
             compose,
             floor_shadow,

@@ -13,23 +13,25 @@ import pytest
 
 from semvol_cli.errors import ConfigError, MotionError
 from semvol_cli.io.bvh import builtin_name_maps, read_bvh, read_name_map
+from semvol_cli.synth.kinematics import (
+    forward_kinematics,
+    local_transforms,
+    matrix_from_quat,
+    quat_from_matrix,
+    quat_slerp,
+    resample_local,
+    resample_times,
+    tpose_frame0,
+    true_fps,
+)
 from semvol_cli.synth.motion import (
     BONE_NAMES,
     BVH_TO_WORLD,
     RIG_BONES,
     detect_scheme,
-    forward_kinematics,
     load_motion,
-    local_transforms,
-    matrix_from_quat,
     motion_from_bvh,
-    quat_from_matrix,
-    quat_slerp,
-    resample_local,
-    resample_times,
     standing_height,
-    tpose_frame0,
-    true_fps,
 )
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared"

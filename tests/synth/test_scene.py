@@ -10,9 +10,9 @@ import trimesh
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.camera import Camera
-from semvol_cli.synth.appearance import Lighting, floor_shadow
 from semvol_cli.synth.config import SynthConfig, stream
 from semvol_cli.synth.ground_truth import joint_visibility, occupancy_of
+from semvol_cli.synth.lighting import Lighting, floor_shadow
 from semvol_cli.synth.raster import rasterize
 from semvol_cli.synth.rigs import focal_from_fov, h36m_rig, look_at_rotation, random_distortion, totalcapture_rig
 from semvol_cli.synth.scene import TakeLighting, build_scene, floor_map, shadow_factor
