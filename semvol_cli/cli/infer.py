@@ -96,12 +96,12 @@ def infer(
     from semvol_cli.errors import ConfigError
     from semvol_cli.geometry.fusion import FUSION_SIDES, FusionConfig
     from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+    from semvol_cli.models.augment import check_quarter_turns
     from semvol_cli.stages.fuse import check_labels_views
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite, folder=True)
-    if not 1 <= tta <= 4:
-        raise ConfigError(f"--tta {tta}: give 1 to 4 quarter turns")
+    check_quarter_turns(tta, name="--tta")
     if fuse_sides not in FUSION_SIDES:
         raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
     fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,

@@ -39,7 +39,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from semvol_cli.errors import ShapeError
+from semvol_cli.errors import ConfigError, ShapeError
 
 __all__ = ["denormalize_joints", "normalize_joints", "quarter_turn_average", "random_shifts",
            "random_vertical_rotation", "rotate_joints", "rotate_volume", "shift_joints", "shift_volume"]
@@ -253,6 +253,17 @@ def random_shifts(batch: int, max_voxels: int, generator: torch.Generator | None
     return torch.randint(-max_voxels, max_voxels + 1, (batch, 3), generator=generator)
 
 
+def check_quarter_turns(turns, *, name: str = "turns") -> int:
+    """``turns`` as an int if it is 1 to 4, else a :class:`~semvol_cli.errors.ConfigError` naming ``name``."""
+    try:
+        value = int(turns)
+    except (TypeError, ValueError):
+        value = 0
+    if value != turns or not 1 <= value <= 4:
+        raise ConfigError(f"{name} {turns}: give 1 to 4 quarter turns")
+    return value
+
+
 def quarter_turn_average(generator, x: torch.Tensor, turns: int) -> tuple[torch.Tensor, torch.Tensor]:
     """Test-time augmentation: the generator's output averaged over quarter turns about the vertical.
 
@@ -275,10 +286,9 @@ def quarter_turn_average(generator, x: torch.Tensor, turns: int) -> tuple[torch.
     volume : (B, C_out, n, n, n) tensor
     joints : (B, J, 3) tensor
     """
-    if not 1 <= int(turns) <= 4:
-        raise ShapeError(f"quarter_turn_average: turns must be 1 to 4, got {turns}")
+    turns = check_quarter_turns(turns)
     volume = joints = None
-    for k in range(int(turns)):
+    for k in range(turns):
         angle = k * math.pi / 2
         o = generator(rotate_volume(x, angle) if k else x)
         v = rotate_volume(o.volume, -angle) if k else o.volume

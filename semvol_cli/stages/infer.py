@@ -334,9 +334,9 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
 
     from semvol_cli.io.stores import create_store, open_store, semvol_attrs
     from semvol_cli.models import denormalize_joints, quarter_turn_average, smooth_sequence
+    from semvol_cli.models.augment import check_quarter_turns
 
-    if not 1 <= int(turns) <= 4:
-        raise ConfigError(f"--tta {turns}: give 1 to 4 quarter turns")
+    turns = check_quarter_turns(turns, name="--tta")
 
     src = open_store(pvh_path, stage="pvh", arrays=("pvh",))
     block = semvol_attrs(src)
@@ -367,7 +367,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     attrs = keep | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
                     "source_pvh": str(pvh_path), "fps": fps,
                     "model": {"path": str(loaded.path), "config": cfg.to_dict(),
-                              "phases_done": list(loaded.phases_done), "quarter_turns": int(turns)},
+                              "phases_done": list(loaded.phases_done), "quarter_turns": turns},
                     "joints_units": "world metres (x, y, z), Z up; NaN where absent"}
     raw = np.full((n, cfg.n_joints, 3), np.nan)
     with create_store(out, stage="result", overwrite=overwrite, attrs=attrs) as g:
@@ -387,7 +387,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                         raise StoreError(f"{pvh_path}: frame {first} has values that are not finite (NaN or "
                                          "infinite); the store is damaged: build it again with `semvol build-pvh`")
                     x = torch.from_numpy(x_np)
-                    volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), int(turns))
+                    volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), turns)
                     vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
                     vol[sel - b0] = volume.cpu().numpy()
                     g_res[b0:b1] = vol
