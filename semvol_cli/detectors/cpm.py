@@ -52,6 +52,7 @@ from semvol_cli.detectors import Detection
 from semvol_cli.detectors.cpm_model import CPM, STRIDE, CPMConfig, decode_peaks, normalise_images
 from semvol_cli.errors import ConfigError, SemvolError, check_shape
 from semvol_cli.imaging.side_peaks import separate_merged_sides
+from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.joints import N_JOINTS
 
 __all__ = [
@@ -146,12 +147,8 @@ def load_cpm(path: Path | None = None) -> tuple[CPM, dict[str, Any]]:
     if not p.is_file():
         what = "the packaged cpm weights" if path is None else "cpm weights"
         raise WeightsError(f"{p}: {what} not found; {_TRAIN_HINT}")
-    try:
-        blob = torch.load(p, map_location="cpu", weights_only=True)
-    except Exception as exc:  # noqa: BLE001 - any unpickling failure is a bad file
-        raise WeightsError(f"{p}: not a readable cpm weights file ({type(exc).__name__}); {_TRAIN_HINT}") from None
-    if not isinstance(blob, dict) or blob.get("kind") != _KIND:
-        raise WeightsError(f"{p}: not a cpm weights file (written by `semvol train-labeller`); {_TRAIN_HINT}")
+    blob = read_torch_file(p, kinds=(_KIND,), what="a cpm weights file (written by `semvol train-labeller`)",
+                           fix=_TRAIN_HINT, error=WeightsError)
     if int(blob.get("format", 0)) > WEIGHTS_FORMAT:
         raise WeightsError(f"{p}: cpm weights format {blob['format']} is newer than this semvol reads "
                            f"({WEIGHTS_FORMAT}); upgrade semvol")

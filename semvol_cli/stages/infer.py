@@ -109,19 +109,14 @@ def resolve_model_path(model: Path | None) -> Path:
 
 def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     """Load a trained model (:func:`resolve_model_path`) onto ``device`` in eval mode."""
-    import torch
 
+    from semvol_cli.io.torch_files import read_torch_file
     from semvol_cli.models import ModelConfig, build_model
     from semvol_cli.stages.train import resolve_device
 
     path = resolve_model_path(model)
-    try:
-        data = torch.load(path, map_location="cpu", weights_only=True)
-    except Exception as exc:  # torch raises many kinds
-        raise ConfigError(f"{path} is not a semvol model file ({type(exc).__name__}); give a `semvol train` "
-                          "run folder") from None
-    if not isinstance(data, dict) or data.get("kind") not in ("semvol-volumetric-model", "semvol-checkpoint"):
-        raise ConfigError(f"{path} is not a semvol model file; give a `semvol train` run folder")
+    data = read_torch_file(path, kinds=("semvol-volumetric-model", "semvol-checkpoint"), what="a semvol model file",
+                           fix="give a `semvol train` run folder or its model.pt")
     dev = resolve_device(device)
     config = ModelConfig.from_dict(data["config"])
     loaded_pvh = dict(data.get("pvh") or {})

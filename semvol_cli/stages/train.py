@@ -48,6 +48,7 @@ import numpy as np
 import torch
 
 from semvol_cli.errors import ConfigError, OutputExistsError
+from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.models import (
     JOINT_HEADS,
     ModelConfig,
@@ -337,7 +338,8 @@ def _check_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> dict[str, An
     ckpt = run_dir / CHECKPOINT
     if resume:
         if ckpt.exists():
-            return torch.load(ckpt, map_location="cpu", weights_only=True)
+            return read_torch_file(ckpt, kinds=("semvol-checkpoint",), what="a semvol training checkpoint",
+                                   fix="pass --overwrite instead of --resume to start the run again")
         log.info("%s: no checkpoint yet; starting from the beginning", run_dir)
         return None
     if any((run_dir / n).exists() for n in (CHECKPOINT, "config.json")) and not overwrite:
@@ -430,10 +432,12 @@ def _load_init(path: Path) -> dict[str, Any]:
     """The weights, config and grid of ``TrainOptions.init_from`` (a run folder or its ``model.pt``)."""
     file = path / MODEL_FILE if path.is_dir() else path
     if not file.is_file():
-        raise ConfigError(f"init_from {path}: no such model; give a `semvol train` run folder or its {MODEL_FILE}")
-    data = torch.load(file, map_location="cpu", weights_only=True)
-    if not isinstance(data, dict) or not {"model", "config"} <= data.keys():
-        raise ConfigError(f"init_from {file} is not a semvol model file; give a `semvol train` run folder")
+        raise ConfigError(f"--init-from {path}: no such model; give a `semvol train` run folder or its {MODEL_FILE}")
+    data = read_torch_file(file, kinds=("semvol-volumetric-model", "semvol-checkpoint"),
+                           what="a semvol model file", fix="give --init-from a `semvol train` run folder or its "
+                           f"{MODEL_FILE}")
+    if not {"model", "config"} <= data.keys():
+        raise ConfigError(f"--init-from {file} is not a complete semvol model file; give a `semvol train` run folder")
     return data
 
 
@@ -470,7 +474,7 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
             config = config.replace(joint_head=options.joint_head)
         names = (init.get("grid") or {}).get("channel_names")
         if config.in_channels != nch or (names is not None and list(names) != list(ref.channel_names)):
-            raise ConfigError(f"init_from {options.init_from} reads channels {', '.join(names or ['?'])} but the "
+            raise ConfigError(f"--init-from {options.init_from} reads channels {', '.join(names or ['?'])} but the "
                               f"pairs give {', '.join(ref.channel_names)}; build the pairs as the model's were")
     elif config.in_channels != nch or config.out_channels != nch:
         config = config.replace(in_channels=nch, out_channels=nch)

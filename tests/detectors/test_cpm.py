@@ -298,7 +298,7 @@ def test_missing_weights_say_how_to_train(tmp_path, monkeypatch):
         load_cpm(None)
     bad = tmp_path / "bad.pt"
     bad.write_bytes(b"not a model")
-    with pytest.raises(WeightsError, match="not a readable cpm weights file"):
+    with pytest.raises(WeightsError, match="is not a cpm weights file.*unreadable.*train-labeller"):
         load_cpm(bad)
     r = runner.invoke(app, ["label", str(EXAMPLE), "-o", str(tmp_path / "l.zarr"), "--detector", "cpm",
                             "--model", str(tmp_path / "none.pt"), "--frames", "0:1"])

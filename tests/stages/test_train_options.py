@@ -104,3 +104,28 @@ def test_the_cli_refuses_an_unknown_joint_head_in_one_line(tmp_path):
     res = run_cli("train", tmp_path, "-o", tmp_path / "run", "--joint-head", "mlp")
     assert "joint_head must be one of linear, soft_argmax" in one_line_error(res)
     assert not (tmp_path / "run").exists()
+
+
+def test_init_from_a_missing_or_foreign_model_is_refused_before_any_run_is_written(pairs, tiny_model_config,
+                                                                                   tmp_path):
+    junk = tmp_path / "junk"
+    junk.mkdir()
+    (junk / "model.pt").write_bytes(b"not a checkpoint")
+    for init, message in ((tmp_path / "nothing", "no such model"), (junk, "is not a semvol model file")):
+        opts = TrainOptions(phases=("encoder",), epochs=(1, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=1,
+                            init_from=str(init))
+        with pytest.raises(ConfigError, match=f"{init}.*{message}") as info:
+            train(pairs, tmp_path / "run", config=tiny_model_config, options=opts)
+        assert "--init-from" in str(info.value)
+        assert not (tmp_path / "run" / "model.pt").exists()
+
+
+def test_resume_from_a_damaged_checkpoint_is_refused_and_keeps_it(pairs, tiny_model_config, tmp_path):
+    opts = TrainOptions(phases=("encoder",), epochs=(1, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=1)
+    train(pairs, tmp_path / "run", config=tiny_model_config, options=opts)
+    ckpt = tmp_path / "run" / "checkpoint.pt"
+    ckpt.write_bytes(ckpt.read_bytes()[:1000])
+    damaged = ckpt.read_bytes()
+    with pytest.raises(ConfigError, match="checkpoint.pt is not a semvol training checkpoint.*--overwrite"):
+        train(pairs, tmp_path / "run", config=tiny_model_config, options=opts, resume=True)
+    assert ckpt.read_bytes() == damaged
