@@ -238,98 +238,40 @@ WITHIN_PX = THRESHOLD_PX
 
 
 def _stats(values: np.ndarray) -> dict[str, Any]:
-    v = np.asarray(values, dtype=np.float64)
-    v = v[~np.isnan(v)]
-    if v.size == 0:
-        return {"median_px": None, "p90_px": None, "within": None, "n": 0}
-    return {"median_px": round(float(np.median(v)), 2), "p90_px": round(float(np.percentile(v, 90)), 2),
-            "within": round(float((v <= WITHIN_PX).mean()), 3), "n": int(v.size)}
+    from semvol_cli.metrics.reprojection import pixel_summary
+
+    return pixel_summary(values, within_px=WITHIN_PX)
 
 
 def reprojection_stats(rig, names: Sequence[str], joints3d: np.ndarray, keypoints: np.ndarray, *,
                        joints: Sequence[int], min_conf: float = MIN_CONF) -> dict[str, Any]:
-    """Reprojection error of 3D joints against 2D detections, per camera and pooled.
-
-    Parameters
-    ----------
-    rig : Rig
-        Holds the cameras ``names`` (with lens distortion).
-    names : sequence of str
-        The cameras of the keypoints' camera axis.
-    joints3d : (T, 26, 3) ndarray
-        World metres; NaN where missing (not counted).
-    keypoints : (T, C, 26, 3) ndarray
-        Detections: ``x, y`` pixels and confidence.
-    joints : sequence of int
-        The joints scored.
-    min_conf : float
-        Detections with confidence at or below this are not scored.
+    """Reprojection error of 3D joints against 2D detections, per camera and pooled
+    (:func:`semvol_cli.metrics.reprojection.reprojection_errors_px` on ``joints``).
 
     Returns
     -------
     dict
-        ``{camera: {median_px, p90_px, within, n}, ..., "all": {...}, "errors": (T, C, J) ndarray}``
-        (``within``: the share within :data:`WITHIN_PX`); a point behind a camera counts as an
-        infinite error.
+        ``{camera: {n, mean_px, median_px, p90_px, within}, ..., "all": {...}, "errors": (T, C, J) ndarray}``
+        (``within``: the share within :data:`WITHIN_PX`).
     """
-    from semvol_cli.errors import check_shape
-    from semvol_cli.geometry.triangulation import reprojection_errors
+    from semvol_cli.metrics.reprojection import reprojection_errors_px
 
-    pts = np.asarray(joints3d, dtype=np.float64)
-    kp = np.asarray(keypoints, dtype=np.float64)
-    check_shape("joints3d", pts, (None, 26, 3))
-    check_shape("keypoints", kp, (pts.shape[0], len(names), 26, 3))
-    cams = [rig[n] for n in names]
-    t, c = pts.shape[0], len(names)
-    pixels = kp[..., :2].transpose(1, 0, 2, 3).reshape(c, t * 26, 2)
-    err = reprojection_errors(cams, pts.reshape(t * 26, 3), pixels).reshape(c, t, 26).transpose(1, 0, 2)
-    err = np.where(kp[..., 2] > min_conf, err, np.nan)[:, :, list(joints)]
+    err = reprojection_errors_px([rig[n] for n in names], joints3d, keypoints, min_conf=min_conf)[:, :, list(joints)]
     out: dict[str, Any] = {name: _stats(err[:, i]) for i, name in enumerate(names)}
     out["all"] = _stats(err)
     out["errors"] = err
     return out
 
 
-def _mm(v: float) -> float | None:
-    return None if not math.isfinite(v) else round(float(v), 1)
-
-
 def agreement_mm(ours: np.ndarray, reference: np.ndarray, *, joints: Sequence[int]) -> dict[str, Any]:
-    """How far our joints are from the reference joints, millimetres.
+    """:func:`semvol_cli.metrics.reprojection.agreement_mm` over ``joints``, plus ``mpjpe_all26_mm``."""
+    from semvol_cli.metrics.pose import mpjpe
+    from semvol_cli.metrics.reprojection import agreement_mm as agreement
 
-    Parameters
-    ----------
-    ours, reference : (T, 26, 3) ndarray
-        World metres; NaN where missing (pairs with a missing side are not counted).
-    joints : sequence of int
-        The joints of the headline figures (all 26 are given per joint).
-
-    Returns
-    -------
-    dict
-        ``mpjpe_mm``, ``median_mm``, ``p90_mm``, ``pa_mpjpe_mm`` (per-frame similarity alignment)
-        and ``offset_mm`` (mean of ours - reference, x y z) over ``joints``; ``mpjpe_all26_mm``;
-        ``per_joint_mm`` (MPJPE of each of the 26); ``frames`` (with at least one pair).
-    """
-    from semvol_cli.joints import JOINT_NAMES
-    from semvol_cli.metrics.pose import joint_errors_mm, mpjpe, pa_mpjpe
-
-    idx = list(joints)
-    err = joint_errors_mm(ours[:, idx], reference[:, idx])
-    ok = np.isfinite(err)
-    diff = (ours[:, idx] - reference[:, idx])[ok] * 1000.0
-    per_joint = mpjpe(ours, reference, axis="joint")
-    return {
-        "frames": int(ok.any(axis=1).sum()),
-        "pairs": int(ok.sum()),
-        "mpjpe_mm": _mm(mpjpe(ours[:, idx], reference[:, idx])),
-        "median_mm": _mm(float(np.median(err[ok]))) if ok.any() else None,
-        "p90_mm": _mm(float(np.percentile(err[ok], 90))) if ok.any() else None,
-        "pa_mpjpe_mm": _mm(pa_mpjpe(ours[:, idx], reference[:, idx])),
-        "offset_mm": [_mm(v) for v in diff.mean(axis=0)] if len(diff) else None,
-        "mpjpe_all26_mm": _mm(mpjpe(ours, reference)),
-        "per_joint_mm": {name: _mm(v) for name, v in zip(JOINT_NAMES, per_joint, strict=True)},
-    }
+    out = agreement(ours, reference, joints=joints)
+    all26 = mpjpe(ours, reference)
+    out["mpjpe_all26_mm"] = round(float(all26), 1) if math.isfinite(all26) else None
+    return out
 
 
 def hull_stats(pvh_group, reference: np.ndarray, *, joints: Sequence[int], level: float = 0.5) -> dict[str, Any]:

@@ -35,4 +35,8 @@ semvol infer "$CAPTURE" --cams 2 --labels "$OUT/openpose.zarr" --frames "$FRAMES
 semvol export-joints "$OUT/result.zarr" -o "$OUT/joints.trc" --format trc --overwrite
 semvol export-joints "$OUT/result.zarr" -o "$OUT/joints.csv" --overwrite
 semvol export-mesh "$OUT/result.zarr" -o "$OUT/meshes" --format obj --overwrite
-echo "wrote $OUT: openpose.zarr, triangulated_4views.csv, result.zarr, joints.trc, joints.csv, meshes/"
+
+# 6. how good is it, without 3D ground truth: the reprojection error in the 2 cameras infer did not
+#    see, against triangulating the 2 it saw, and the distance to the 4-view triangulation
+semvol evaluate-2d "$OUT/result.zarr" --labels "$OUT/openpose.zarr" -o "$OUT/evaluate_2d" --overwrite
+echo "wrote $OUT: openpose.zarr, triangulated_4views.csv, result.zarr, joints.trc, joints.csv, meshes/, evaluate_2d/"

@@ -15,6 +15,7 @@ from semvol_cli.cli import (
     build_pvh,
     demo,
     evaluate,
+    evaluate_2d,
     export_joints,
     export_mesh,
     infer,
@@ -52,7 +53,7 @@ def _root(
 
 
 for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train, infer,
-               export_joints, evaluate):
+               export_joints, evaluate, evaluate_2d):
     module.register(app)
 
 

@@ -7,11 +7,29 @@ run never leaves a finished-looking output. This module holds that last step.
 
 from __future__ import annotations
 
+import logging
 import os
 import shutil
 from pathlib import Path
 
-__all__ = ["replace_dir"]
+__all__ = ["partial_dir", "replace_dir"]
+
+log = logging.getLogger(__name__)
+
+
+def partial_dir(dest: Path) -> Path:
+    """A fresh, empty ``.<name>.partial`` folder beside ``dest`` to write an output into.
+
+    A stale one left by an interrupted run is removed first (and logged); finish with
+    :func:`replace_dir`, or delete the folder on failure.
+    """
+    dest = Path(dest)
+    tmp = dest.with_name(f".{dest.name}.partial")
+    if tmp.exists():
+        log.warning("removing %s left by an interrupted run", tmp)
+        shutil.rmtree(tmp)
+    tmp.mkdir(parents=True)
+    return tmp
 
 
 def replace_dir(tmp: Path, dest: Path) -> None:

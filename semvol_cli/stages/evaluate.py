@@ -58,7 +58,7 @@ from semvol_cli.errors import (
     ConfigError,
     StoreError,
 )
-from semvol_cli.io.atomic import replace_dir
+from semvol_cli.io.atomic import partial_dir, replace_dir
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
 from semvol_cli.stages.evaluate_inputs import (
@@ -71,7 +71,7 @@ from semvol_cli.stages.evaluate_inputs import (
 )
 from semvol_cli.stages.evaluate_report import Progress, summary_markdown, write_plots
 
-__all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs"]
+__all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs", "unique_names"]
 
 log = logging.getLogger(__name__)
 
@@ -435,7 +435,8 @@ def _choose_camera(cap, block: dict[str, Any], options: EvaluateOptions) -> str 
     return next((c for c in block.get("cameras", []) if c in names), names[0])
 
 
-def _unique_names(paths: Sequence[Path]) -> list[str]:
+def unique_names(paths: Sequence[Path]) -> list[str]:
+    """A name per store for the report (its folder name without ``.zarr``; ``-2``, ``-3`` for repeats)."""
     out: list[str] = []
     for p in paths:
         base = Path(p).name.removesuffix(".zarr") or "result"
@@ -507,12 +508,8 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
     check_output_path(out, overwrite=overwrite, folder=True)
     if not inputs:
         raise ConfigError("give at least one result store (from `semvol infer`)")
-    names = _unique_names([i.result for i in inputs])
-    tmp = out.with_name(f".{out.name}.partial")
-    if tmp.exists():
-        log.warning("removing %s left by an interrupted run", tmp)
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
+    names = unique_names([i.result for i in inputs])
+    tmp = partial_dir(out)
     work = tmp / ".work"
     work.mkdir()
     try:

@@ -80,7 +80,8 @@ def find_truth(store: Path, block: dict[str, Any], frames: np.ndarray, given: Pa
     csv = capture / "joints3d.csv"
     if not csv.is_file():
         raise CaptureError(f"{capture} has no joints3d.csv (ground-truth joints, CONTRACT §3); evaluate needs a "
-                           "capture with ground truth, e.g. from `semvol synth capture`")
+                           "capture with ground truth, e.g. from `semvol synth capture`; for a take without it, "
+                           "use `semvol evaluate-2d` with its 2D detections")
     gt_frames, gt = read_joints_csv(csv)
     lookup = {int(f): i for i, f in enumerate(gt_frames)}
     missing = np.array([int(f) for f in frames if int(f) not in lookup])

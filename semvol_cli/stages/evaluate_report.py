@@ -26,7 +26,8 @@ import numpy as np
 from semvol_cli.errors import FrameReadError
 from semvol_cli.metrics.pose import PoseSummary
 
-__all__ = ["Progress", "VolumeSource", "reprojection_image", "summary_markdown", "volumes_image", "write_plots"]
+__all__ = ["Progress", "VolumeSource", "reprojection_image", "summary_markdown", "volumes_image", "write_plots",
+           "write_png"]
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +113,8 @@ def summary_markdown(metrics: dict[str, Any]) -> str:
 
 
 # ----------------------------------------------------------------------------------------- plots
-def _write_png(path: Path, image: np.ndarray) -> Path:
+def write_png(path: Path, image: np.ndarray) -> Path:
+    """Write a BGR image as PNG (a :class:`~semvol_cli.errors.FrameReadError` if OpenCV cannot encode it)."""
     import cv2
 
     ok, buf = cv2.imencode(".png", image)
@@ -273,18 +275,18 @@ def write_plots(store_dir: Path, name: str, *, frames: np.ndarray, scored: np.nd
                          ("joints_lstm", np.asarray(pose["joints_lstm"].mpjpe("frame")), _LSTM_COLOUR),
                          ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("frame")), _RAW_COLOUR)],
                      title=f"{name}: MPJPE per frame", xlabel="frame", ylabel="mm")
-    written.append(_write_png(store_dir / "per_frame_error.png", img))
+    written.append(write_png(store_dir / "per_frame_error.png", img))
     img = bar_chart(list(JOINT_NAMES), [("joints", np.asarray(pose["joints"].mpjpe("joint")), _EST_COLOUR),
                                         ("joints_lstm", np.asarray(pose["joints_lstm"].mpjpe("joint")), _LSTM_COLOUR),
                                         ("joints_raw", np.asarray(pose["joints_raw"].mpjpe("joint")), _RAW_COLOUR)],
                     title=f"{name}: MPJPE per joint", xlabel="mm")
-    written.append(_write_png(store_dir / "per_joint_error.png", img))
+    written.append(write_png(store_dir / "per_joint_error.png", img))
 
     with progress(f"renders {name}", len(render)) as advance:
         for f in render:
             t = result.index[f]
             img = volumes_image(name, f, _panels(f, result, truth_volumes, reference, source_pvh), result.shape)
-            written.append(_write_png(store_dir / f"volumes_f{f:04d}.png", img))
+            written.append(write_png(store_dir / f"volumes_f{f:04d}.png", img))
             if capture is not None and camera is not None:
                 cam = capture.rig[camera]
                 image = capture.read(camera, f)
@@ -292,7 +294,7 @@ def write_plots(store_dir: Path, name: str, *, frames: np.ndarray, scored: np.nd
                                          estimates["joints_raw"][t])
                 legend(img, [("truth", _TRUE_COLOUR), ("joints", _EST_COLOUR), ("joints_raw", _RAW_COLOUR)],
                        x=8, y=img.shape[0] - 8)
-                written.append(_write_png(store_dir / f"joints_f{f:04d}_{camera}.png",
+                written.append(write_png(store_dir / f"joints_f{f:04d}_{camera}.png",
                                           titled(img, f"{name} frame {f}, camera {camera}")))
             advance(1)
     log.info("drew %d plots of %s", len(written), name)

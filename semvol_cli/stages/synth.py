@@ -40,7 +40,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import CaptureError, OutputExistsError
-from semvol_cli.io.atomic import replace_dir
+from semvol_cli.io.atomic import partial_dir, replace_dir
 from semvol_cli.synth.config import SynthConfig
 from semvol_cli.synth.scene import SynthScene, build_scene
 
@@ -247,11 +247,7 @@ def write_synth_capture(
                            name_map=Path(config.name_map) if config.name_map else None, fps=config.fps)
     scene = build_scene(config, clip=clip, room_plates=room_plates)
     n, names = scene.n_frames, scene.rig.names
-    tmp = dest.with_name(f".{dest.name}.partial")
-    if tmp.exists():
-        log.warning("removing %s left by an interrupted run", tmp)
-        shutil.rmtree(tmp)
-    tmp.mkdir(parents=True)
+    tmp = partial_dir(dest)
     try:
         write_calibration(scene.rig, tmp / "calibration.toml")
         ext, params = _image_format(config)

@@ -44,3 +44,12 @@ def test_the_walkthrough_runs_on_the_real_demo_and_agrees_with_the_triangulation
     # cam01+cam02 fused with their OpenPose detections: 53.7 mm from the 4-view triangulation over
     # the 100 frames (docs/results_real.md); the network alone is over 400 mm
     assert np.nanmean(err) < 0.1, np.nanmean(err)
+    # step 6: the held-out check agrees with the figure above and names the 2 unseen cameras
+    import json
+
+    s = json.loads((out / "evaluate_2d" / "metrics.json").read_text())["stores"][0]
+    assert s["input_views"] == ["cam01", "cam02"] and s["held_out_views"] == ["cam03", "cam04"]
+    assert sorted(s["scored_joints"]) == sorted(MEASURED)
+    assert abs(s["estimates"]["joints"]["agreement"]["mpjpe_mm"] - 1000 * np.nanmean(err)) < 0.5
+    held = s["estimates"]["joints"]["reprojection"]["held_out"]
+    assert held["n"] > 0 and held["median_px"] < 60

@@ -1,0 +1,132 @@
+"""`semvol evaluate-2d` on the bundled example against its exact 2D truth: known answers."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import zarr
+
+from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.stages.evaluate_2d import Evaluate2DOptions, evaluate_2d, scored_joints
+from semvol_cli.testing import one_line_error, run_cli, truth_joints
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+FRAMES = range(0, 8)
+
+
+@pytest.fixture(scope="module")
+def take(tmp_path_factory):
+    """Exact labels (the capture's 2D truth) of 8 frames of the 8 cameras, and a 2-camera result fused with them."""
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import GroundTruthDetector
+
+    root = tmp_path_factory.mktemp("evaluate_2d")
+    labels = root / "truth_labels.zarr"
+    with load_capture(EXAMPLE) as cap:
+        write_label_store(cap, None, labels, backend=GroundTruthDetector(capture_root=EXAMPLE), frames=FRAMES)
+    result = root / "result.zarr"
+    r = run_cli("infer", EXAMPLE, "--cams", "2", "--frames", f"{FRAMES.start}:{FRAMES.stop}", "--labels", labels,
+                "-o", result)
+    assert r.exit_code == 0, r.output
+    return root, labels, result
+
+
+def _copy_with_joints(result: Path, dest: Path, joints: np.ndarray) -> Path:
+    shutil.copytree(result, dest)
+    zarr.open_group(str(dest), mode="r+")["joints"][:] = joints.astype(np.float32)
+    return dest
+
+
+def test_true_joints_reproject_onto_exact_labels_and_a_shift_is_measured_in_mm(take, tmp_path):
+    root, labels, result = take
+    truth = truth_joints(EXAMPLE, FRAMES)
+    exact = _copy_with_joints(result, tmp_path / "exact.zarr", truth)
+    shifted = _copy_with_joints(result, tmp_path / "shifted.zarr", truth + np.array([0.0, 0.06, 0.0]))
+    res = evaluate_2d([exact, shifted, result], tmp_path / "out", labels=labels)
+    metrics = json.loads((tmp_path / "out" / "metrics.json").read_text())
+    assert metrics == json.loads(json.dumps(res.metrics))
+    ex, sh, ours = metrics["stores"]
+    assert ex["input_views"] == ["cam_01", "cam_02"] and len(ex["held_out_views"]) == 6
+    assert len(ex["scored_joints"]) == 26 and ex["frames"] == len(FRAMES)
+    rep = ex["estimates"]["joints"]["reprojection"]
+    assert rep["held_out"]["median_px"] < 0.01 and rep["held_out"]["n"] > 0.9 * 6 * 26 * len(FRAMES)
+    # the reference (8 exact views) and the baseline (2 exact views) are the truth itself
+    assert ex["estimates"]["joints"]["agreement"]["mpjpe_mm"] < 0.5
+    assert ex["estimates"]["baseline"]["agreement"]["mpjpe_mm"] < 0.5
+    assert ex["reference"]["reprojection"]["all"]["median_px"] < 0.01
+    a = sh["estimates"]["joints"]["agreement"]
+    assert a["mpjpe_mm"] == pytest.approx(60.0, abs=0.5) and a["offset_mm"][1] == pytest.approx(60.0, abs=0.5)
+    assert a["pa_mpjpe_mm"] < 0.5
+    assert sh["estimates"]["joints"]["reprojection"]["held_out"]["median_px"] > 3.0
+    # the real result: its network is worse than the exact triangulation, the fusion in between
+    est = ours["estimates"]
+    assert set(est) == {"joints", "network", "raw", "baseline"}
+    assert est["baseline"]["agreement"]["mpjpe_mm"] < est["joints"]["agreement"]["mpjpe_mm"] < \
+        est["network"]["agreement"]["mpjpe_mm"]
+    files = {p.name for p in (tmp_path / "out" / "exact").iterdir()}
+    assert {"overlay_cam_01.png", "overlay_cam_08.png", "overlay_montage.png", "held_out_per_joint.png"} <= files
+    text = (tmp_path / "out" / "summary.md").read_text()
+    assert "## shifted" in text and "held-out median" in text
+
+
+def test_the_labels_recorded_by_the_fusion_are_the_default_and_missing_ones_are_named(take, tmp_path):
+    root, labels, result = take
+    res = evaluate_2d([result], tmp_path / "a", options=Evaluate2DOptions(plots=False))
+    assert res.metrics["stores"][0]["labels"] == str(labels) and res.metrics["stores"][0]["plots"] == []
+    bare = tmp_path / "bare.zarr"
+    shutil.copytree(result, bare)
+    g = zarr.open_group(str(bare), mode="r+")
+    block = dict(g.attrs["semvol"])
+    block.pop("fusion", None)
+    block.pop("semantic", None)
+    g.attrs["semvol"] = block
+    with pytest.raises(StoreError, match="pass --labels"):
+        evaluate_2d([bare], tmp_path / "b")
+    assert not (tmp_path / "b").exists() and not (tmp_path / ".b.partial").exists()
+
+
+def test_labels_without_the_results_frames_and_bad_options_are_refused(take, tmp_path):
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import GroundTruthDetector
+
+    root, labels, result = take
+    few = tmp_path / "few.zarr"
+    with load_capture(EXAMPLE) as cap:
+        write_label_store(cap, None, few, backend=GroundTruthDetector(capture_root=EXAMPLE), frames=range(0, 4),
+                          cameras=["cam_01", "cam_02", "cam_03"])
+    with pytest.raises(StoreError, match="no labels of frame.*4"):
+        evaluate_2d([result], tmp_path / "c", labels=few)
+    with pytest.raises(ConfigError, match="--overlay-frame 99"):
+        evaluate_2d([result], tmp_path / "d", labels=labels, options=Evaluate2DOptions(overlay_frame=99))
+    for kwargs, message in (({"min_conf": 1.0}, "--min-conf"), ({"threshold_px": 0.0}, "--threshold-px"),
+                            ({"within_px": float("nan")}, "--within-px")):
+        with pytest.raises(ConfigError, match=message):
+            Evaluate2DOptions(**kwargs)
+    out = one_line_error(run_cli("evaluate-2d", result, "-o", tmp_path / "e", "--min-conf", "2"))
+    assert "--min-conf 2.0" in out
+    (tmp_path / "f").mkdir()
+    (tmp_path / "f" / "keep.txt").write_text("mine")
+    out = one_line_error(run_cli("evaluate-2d", result, "-o", tmp_path / "f"))
+    assert "--overwrite" in out and (tmp_path / "f" / "keep.txt").read_text() == "mine"
+
+
+def test_the_cli_reports_the_held_out_error_and_the_baseline(take, tmp_path):
+    root, labels, result = take
+    r = run_cli("evaluate-2d", result, "-o", tmp_path / "cli", "--labels", labels, "--no-plots")
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert "median reprojection error" in text and "held-out views" in text and "triangulating the input" in text
+    assert (tmp_path / "cli" / "summary.md").is_file()
+
+
+def test_scored_joints_leave_out_what_a_keypoint_format_derives():
+    assert scored_joints({"name": "cpm"}) == list(range(26))
+    body25 = scored_joints({"name": "keypoints", "keypoint_format": "body25b"})
+    assert 10 < len(body25) < 26
+    assert scored_joints({"keypoint_format": "body25b"}, all_joints=True) == list(range(26))
