@@ -53,7 +53,8 @@ def setup_logging(verbose: bool = False) -> None:
 
 
 def handle_errors(func: F) -> F:
-    """Turn a :class:`SemvolError` into one line on stderr and exit code 1."""
+    """Turn a :class:`SemvolError`, or an ``OSError`` of the file system, into one line on stderr and exit
+    code 1."""
 
     @functools.wraps(func)
     def wrapper(*args: Any, **kwargs: Any) -> Any:
@@ -62,8 +63,12 @@ def handle_errors(func: F) -> F:
             return func(*args, **kwargs)
         except SemvolError as exc:
             msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-            console.print(f"[bold red]error:[/] {escape(msg)}", highlight=False, soft_wrap=True)
-            raise typer.Exit(1) from None
+        except OSError as exc:  # the file system refused: a missing or read-only folder, a full disk
+            where = f"{exc.filename}: " if exc.filename else ""
+            msg = (f"{where}{exc.strerror or exc} ({type(exc).__name__}); check the path, its permissions and the "
+                   "free disk space")
+        console.print(f"[bold red]error:[/] {escape(msg)}", highlight=False, soft_wrap=True)
+        raise typer.Exit(1) from None
 
     return wrapper  # type: ignore[return-value]
 

@@ -1,8 +1,10 @@
-"""Atomic replacement of output folders.
+"""Atomic outputs: files and folders written under a temporary name, then renamed into place.
 
-The stages write an output (a store, a capture, an evaluation report) under a hidden temporary
-name beside its target and move it into place only once it is complete, so that an interrupted
-run never leaves a finished-looking output. This module holds that last step.
+The stages write an output (a store, a capture, an evaluation report, a CSV) under a hidden
+temporary name beside its target (``.<name>.partial``) and move it into place only once it is
+complete, so that an interrupted run never leaves a finished-looking output. This module holds
+those steps: :func:`atomic_file` and :func:`write_text` for files, :func:`partial_dir` and
+:func:`replace_dir` for folders.
 """
 
 from __future__ import annotations
@@ -10,11 +12,40 @@ from __future__ import annotations
 import logging
 import os
 import shutil
+from collections.abc import Iterator
+from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["partial_dir", "replace_dir"]
+__all__ = ["atomic_file", "partial_dir", "replace_dir", "write_text"]
 
 log = logging.getLogger(__name__)
+
+
+@contextmanager
+def atomic_file(path: Path) -> Iterator[Path]:
+    """Yield a temporary path beside ``path`` to write the file to; rename it to ``path`` when the
+    block ends, or remove it if the block raises. Missing parent folders are created.
+
+    Examples
+    --------
+    >>> with atomic_file(out) as tmp:  # doctest: +SKIP
+    ...     tmp.write_bytes(data)
+    """
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    tmp = path.with_name(f".{path.name}.partial")
+    try:
+        yield tmp
+        os.replace(tmp, path)
+    except BaseException:
+        tmp.unlink(missing_ok=True)
+        raise
+
+
+def write_text(path: Path, text: str) -> None:
+    """Write a UTF-8 text file atomically (:func:`atomic_file`)."""
+    with atomic_file(path) as tmp:
+        tmp.write_text(text, encoding="utf-8")
 
 
 def partial_dir(dest: Path) -> Path:

@@ -15,12 +15,12 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
 from semvol_cli.errors import CaptureError, check_shape
+from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.joints_csv import data_rows
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
@@ -52,9 +52,7 @@ def write_joints2d_csv(path: Path, frames: np.ndarray, uv: np.ndarray, visible: 
     vis = np.asarray(visible, dtype=bool)
     check_shape("uv", uv, (len(frames), N_JOINTS, 2))
     check_shape("visible", vis, (len(frames), N_JOINTS))
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_file(Path(path)) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(joints2d_header())
         for f, row, v in zip(frames, uv, vis, strict=True):
@@ -63,7 +61,6 @@ def write_joints2d_csv(path: Path, frames: np.ndarray, uv: np.ndarray, visible: 
                 ok = math.isfinite(u) and math.isfinite(vv)
                 out += [f"{u:.{precision}f}" if ok else "", f"{vv:.{precision}f}" if ok else "", int(seen and ok)]
             w.writerow(out)
-    os.replace(tmp, path)
 
 
 def read_joints2d_csv(path: Path) -> tuple[np.ndarray, np.ndarray, np.ndarray]:

@@ -7,12 +7,12 @@ from __future__ import annotations
 
 import csv
 import math
-import os
 from pathlib import Path
 
 import numpy as np
 
 from semvol_cli.errors import CaptureError, check_shape
+from semvol_cli.io.atomic import atomic_file
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
 __all__ = ["data_rows", "joints_header", "read_joints_csv", "write_joints_csv"]
@@ -39,14 +39,11 @@ def write_joints_csv(path: Path, frames: np.ndarray, joints: np.ndarray, *, prec
     frames = np.asarray(frames)
     joints = np.asarray(joints, dtype=np.float64)
     check_shape("joints", joints, (len(frames), N_JOINTS, 3))
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial")
-    with open(tmp, "w", newline="") as fh:
+    with atomic_file(Path(path)) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(joints_header())
         for f, row in zip(frames, joints.reshape(len(frames), -1), strict=True):
             w.writerow([int(f)] + ["" if math.isnan(v) else f"{v:.{precision}f}" for v in row])
-    os.replace(tmp, path)
 
 
 def data_rows(path: Path, header: list[str], *, what: str, header_hint: str) -> list[tuple[int, list[str]]]:

@@ -36,7 +36,6 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
 from collections.abc import Callable
 from pathlib import Path
@@ -45,6 +44,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import KeypointError
+from semvol_cli.io.atomic import write_text
 
 __all__ = [
     "FRAME_FILE_READERS",
@@ -443,7 +443,4 @@ def write_openpose_json(path: Path, people: np.ndarray, *, keypoint_format: str 
     doc: dict[str, Any] = {"version": 1.3, "people": rows}
     if keypoint_format is not None:
         doc["keypoint_format"] = keypoint_format
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(json.dumps(doc), encoding="utf-8")
-    os.replace(tmp, path)
+    write_text(Path(path), json.dumps(doc))

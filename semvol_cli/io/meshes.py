@@ -2,20 +2,19 @@
 
 from __future__ import annotations
 
-import os
 from collections.abc import Callable
 from pathlib import Path
 
 from semvol_cli.errors import ConfigError
+from semvol_cli.io.atomic import atomic_file
 
 __all__ = ["MESH_FORMATS", "write_mesh"]
 
 
 def _export(file_type: str) -> Callable[[object, Path], None]:
     def write(mesh, path: Path) -> None:
-        tmp = path.with_name(f".{path.name}.partial")
-        mesh.export(str(tmp), file_type=file_type)
-        os.replace(tmp, path)
+        with atomic_file(path) as tmp:
+            mesh.export(str(tmp), file_type=file_type)
 
     return write
 

@@ -22,6 +22,7 @@ from typing import Any
 from semvol_cli import __version__
 from semvol_cli.errors import OutputExistsError, OutputPathError, StoreError, StoreNotFoundError
 from semvol_cli.io.atomic import replace_dir
+from semvol_cli.io.checked_store import CheckedGroup
 
 __all__ = [
     "STORE_FORMAT",
@@ -153,7 +154,9 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
 
     Returns
     -------
-    zarr.Group
+    CheckedGroup
+        The zarr group, whose arrays raise a :class:`StoreError` naming the store when a chunk
+        cannot be decoded (:mod:`semvol_cli.io.checked_store`).
 
     Raises
     ------
@@ -190,4 +193,4 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
     if missing:
         raise StoreError(f"{path} is a damaged {found!r} store: it has no {', '.join(missing)} array; make it "
                          f"again with `{STAGE_COMMANDS.get(found, found)}`")
-    return group
+    return CheckedGroup(group, path=path, command=STAGE_COMMANDS.get(found, found))

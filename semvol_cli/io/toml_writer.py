@@ -107,9 +107,6 @@ def dumps(data: Mapping[str, Any]) -> str:
 
 def write_toml_file(path: Path, data: Mapping[str, Any]) -> None:
     """Write :func:`dumps` of ``data`` to ``path`` atomically (temporary name, then rename)."""
-    import os
+    from semvol_cli.io.atomic import write_text
 
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text(dumps(data), encoding="utf-8")
-    os.replace(tmp, path)
+    write_text(Path(path), dumps(data))

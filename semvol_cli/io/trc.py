@@ -16,13 +16,13 @@ Pose2Sim's files) and X, Y, Z per marker. OpenSim is Y up; semvol's world is Z u
 from __future__ import annotations
 
 import math
-import os
 from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.io.atomic import write_text
 
 __all__ = ["write_trc", "zup_to_trc"]
 
@@ -70,6 +70,4 @@ def write_trc(path: Path, frames: np.ndarray, points: np.ndarray, names: Sequenc
         k = int(f) + 1
         vals = ["NaN" if math.isnan(v) else f"{v:.{precision}f}" for v in row]
         lines.append("\t".join([str(k), repr(k / fps)] + vals))
-    tmp = path.with_name(f".{path.name}.partial")
-    tmp.write_text("\n".join(lines) + "\n", encoding="utf-8")
-    os.replace(tmp, path)
+    write_text(path, "\n".join(lines) + "\n")

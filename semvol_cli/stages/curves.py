@@ -11,6 +11,8 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli.io.atomic import atomic_file
+
 __all__ = ["write_curves_png", "write_history_csv"]
 
 _BASE = ["phase", "epoch", "steps", "train_loss", "train_volume", "train_joints", "train_adv", "train_disc",
@@ -25,10 +27,8 @@ def _columns(rows: Sequence[dict[str, Any]]) -> list[str]:
 
 def write_history_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
     """One row per epoch (columns :data:`_BASE` then any per-split columns), atomically."""
-    path = Path(path)
-    tmp = path.with_name(f".{path.name}.partial")
     cols = _columns(rows)
-    with open(tmp, "w", newline="") as fh:
+    with atomic_file(Path(path)) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(cols)
         for r in rows:
@@ -38,7 +38,6 @@ def write_history_csv(path: Path, rows: Sequence[dict[str, Any]]) -> None:
                 vals.append("" if v is None or (isinstance(v, float) and math.isnan(v)) else
                             (f"{v:.6g}" if isinstance(v, float) else v))
             w.writerow(vals)
-    os.replace(tmp, path)
 
 
 def _panel(img: np.ndarray, x0: int, w: int, h: int, rows, key: str, title: str, log: bool) -> None:

@@ -113,6 +113,10 @@ def export_meshes(
                 written.append(out_dir / name)
             if advance:
                 advance(1)
+        if pos and not written:
+            raise StoreError(f"{store}: no frame has anything at level {config.level:g} of {ch!r} (every frame "
+                             f"{'has no subject' if not present[pos].any() else 'is empty there'}); no mesh written"
+                             + ("" if not out_dir.exists() else f" and {out_dir} left as it was"))
         meta = {"source": str(store), "source_stage": block["stage"], "channel": ch, "format": fmt,
                 "mesh": config.to_dict(), "units": "metres, world frame of the calibration (Z up)",
                 "written": [p.name for p in written], "skipped_frames": skipped}

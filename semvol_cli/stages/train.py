@@ -48,6 +48,7 @@ import numpy as np
 import torch
 
 from semvol_cli.errors import ConfigError, OutputExistsError
+from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.models import (
     JOINT_HEADS,
@@ -261,9 +262,8 @@ def _epoch_generator(seed: int, phase: str, epoch: int) -> torch.Generator:
 
 
 def _atomic_save(obj: Any, path: Path) -> None:
-    tmp = path.with_name(f".{path.name}.partial")
-    torch.save(obj, tmp)
-    os.replace(tmp, path)
+    with atomic_file(path) as tmp:
+        torch.save(obj, tmp)
 
 
 def _subsample(n: int, cap: int) -> list[int]:

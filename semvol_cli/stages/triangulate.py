@@ -15,7 +15,7 @@ from __future__ import annotations
 
 import json
 import logging
-import os
+import math
 from collections.abc import Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -30,11 +30,13 @@ from semvol_cli.geometry.triangulation import (
     triangulate_dlt,
     triangulate_ransac,
 )
+from semvol_cli.io.atomic import write_text
 from semvol_cli.io.joints_csv import write_joints_csv
 from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
-__all__ = ["TriangulationResult", "summary_path", "triangulate_keypoints", "triangulate_label_store"]
+__all__ = ["TriangulationResult", "check_triangulation_options", "summary_path", "triangulate_keypoints",
+           "triangulate_label_store"]
 
 log = logging.getLogger(__name__)
 
@@ -55,6 +57,14 @@ def summary_path(csv_path: Path) -> Path:
     """``joints.csv`` -> ``joints.csv.json``."""
     csv_path = Path(csv_path)
     return csv_path.with_name(csv_path.name + ".json")
+
+
+def check_triangulation_options(*, min_conf: float, threshold_px: float) -> None:
+    """Refuse a confidence outside [0, 1] or a non-positive RANSAC threshold, naming the option."""
+    if not (math.isfinite(min_conf) and 0 <= min_conf <= 1):
+        raise ConfigError(f"--min-conf {min_conf}: give a confidence in [0, 1]")
+    if not (math.isfinite(threshold_px) and threshold_px > 0):
+        raise ConfigError(f"--threshold-px {threshold_px}: give a reprojection error in pixels > 0")
 
 
 def triangulate_keypoints(rig: Rig, keypoints: np.ndarray, *, min_conf: float = 0.3,
@@ -88,8 +98,7 @@ def triangulate_keypoints(rig: Rig, keypoints: np.ndarray, *, min_conf: float = 
         raise ConfigError(f"keypoints: expected (T, {c}, {N_JOINTS}, 3), got {kp.shape}")
     if c < 2:
         raise ConfigError(f"triangulation needs at least 2 views, got {c}")
-    if not 0 <= min_conf <= 1:
-        raise ConfigError(f"--min-conf {min_conf}: a confidence in [0, 1]")
+    check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
     t_count = kp.shape[0]
     joints = np.full((t_count, N_JOINTS, 3), np.nan)
     errors = np.full((t_count, c, N_JOINTS), np.nan)
@@ -165,6 +174,7 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     StoreError
         If the store lacks a view or was made on frames of another size.
     """
+    check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
     out = Path(out)
     check_output_path(out, overwrite=overwrite, folder=False)
     check_output_path(summary_path(out), overwrite=overwrite, folder=False)
@@ -218,9 +228,7 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     }
     write_joints_csv(out, frame_index, joints)
     spath = summary_path(out)
-    tmp = spath.with_name(f".{spath.name}.partial")
-    tmp.write_text(json.dumps(summary, indent=1) + "\n", encoding="utf-8")
-    os.replace(tmp, spath)
+    write_text(spath, json.dumps(summary, indent=1) + "\n")
     _log_summary(summary)
     return TriangulationResult(path=out, summary_path=spath, frames=len(pos), views=tuple(chosen),
                                summary=summary)

@@ -12,7 +12,11 @@ import numpy as np
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.volume.grid import VoxelGrid
 
-__all__ = ["MeshConfig", "extract_mesh", "decimate_clustering"]
+__all__ = ["MAX_SMOOTH_ITERATIONS", "MeshConfig", "extract_mesh", "decimate_clustering"]
+
+
+#: more Taubin passes than this take minutes per frame and flatten the body's detail
+MAX_SMOOTH_ITERATIONS = 1000
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -22,9 +26,10 @@ class MeshConfig:
     Parameters
     ----------
     level : float
-        Iso-level of the occupancy probability (0.5 by default).
+        Iso-level of the occupancy probability, in (0, 1) (0.5 by default).
     smooth_iterations : int
-        Taubin smoothing passes (0 = none); Taubin smoothing does not shrink the volume.
+        Taubin smoothing passes (0 = none, at most :data:`MAX_SMOOTH_ITERATIONS`); Taubin
+        smoothing does not shrink the volume.
     decimate : float
         Fraction of triangles to keep (1.0 = all), by vertex clustering.
     """
@@ -34,10 +39,12 @@ class MeshConfig:
     decimate: float = 1.0
 
     def __post_init__(self) -> None:
-        if not np.isfinite(self.level):
-            raise ConfigError("iso-level must be finite")
-        if self.smooth_iterations < 0:
-            raise ConfigError("smoothing iterations must be >= 0")
+        if not (np.isfinite(self.level) and 0.0 < self.level < 1.0):
+            raise ConfigError(f"--level {self.level}: the iso-level of a probability; give a number in (0, 1) "
+                              "(0.5 by default)")
+        if not 0 <= self.smooth_iterations <= MAX_SMOOTH_ITERATIONS:
+            raise ConfigError(f"--smooth {self.smooth_iterations}: give 0 (no smoothing) to "
+                              f"{MAX_SMOOTH_ITERATIONS} Taubin iterations (10-50 are typical)")
         if not 0.0 < self.decimate <= 1.0:
             raise ConfigError(f"--decimate {self.decimate}: give the fraction of faces to keep, in (0, 1]")
 

@@ -101,3 +101,69 @@ def test_option_and_path_mistakes(stores, tmp_path, caplog):
     with caplog.at_level(logging.WARNING):
         msg = one_line_error(run("inspect", cap))
     assert "no calibration found" in msg and not [r for r in caplog.records if "capture.toml" in r.getMessage()]
+
+
+def _damage_a_chunk(store: Path, array: str, dest: Path) -> Path:
+    import os
+
+    shutil.copytree(store, dest)
+    chunks = sorted(p for p in (dest / array).rglob("*") if p.is_file() and p.name != "zarr.json")
+    os.truncate(chunks[len(chunks) // 2], 7)  # a truncated copy or a full disk
+    return dest
+
+
+def test_a_damaged_chunk_is_named_with_its_store_and_array_and_the_stage_that_remakes_it(stores, tmp_path):
+    cases = (("result", "joints", ("export-joints", "{s}", "-o", tmp_path / "j.csv"), "semvol infer"),
+             ("pvh", "pvh", ("infer", "{s}", "-o", tmp_path / "r.zarr"), "semvol build-pvh"),
+             ("labels", "keypoints", ("triangulate", EXAMPLE, "-l", "{s}", "-o", tmp_path / "t.csv"),
+              "semvol label"))
+    for key, array, args, remake in cases:
+        bad = _damage_a_chunk(stores[key], array, tmp_path / f"bad_{key}.zarr")
+        r = run(*[str(a).replace("{s}", str(bad)) for a in args])
+        out = one_line_error(r)
+        assert f"its '{array}' array is damaged" in out and str(bad) in out and remake in out, out
+        assert "Task was destroyed" not in r.output and "Event loop is closed" not in r.output
+    assert not (tmp_path / "j.csv").exists() and not (tmp_path / "r.zarr").exists()
+
+
+def test_exported_joints_go_into_a_new_folder_and_an_unwritable_one_is_one_line(stores, tmp_path):
+    r = run("export-joints", stores["result"], "-o", tmp_path / "new" / "deeper" / "j.csv")
+    assert r.exit_code == 0, r.output
+    assert (tmp_path / "new" / "deeper" / "j.csv").is_file()
+    assert not list((tmp_path / "new" / "deeper").glob(".*partial"))
+    if not Path("/proc/self").is_dir():
+        pytest.skip("needs Linux /proc, where no folder can be made even by root")
+    out = one_line_error(run("export-joints", stores["result"], "-o", "/proc/semvol-nope/j.csv", "--format", "trc"))
+    assert "/proc/semvol-nope" in out and "check the path" in out
+
+
+def test_export_mesh_refuses_levels_outside_a_probability_and_keeps_a_good_folder(stores, tmp_path):
+    good = tmp_path / "meshes"
+    r = run("export-mesh", stores["result"], "-o", good)
+    assert r.exit_code == 0, r.output
+    before = sorted(p.name for p in good.iterdir())
+    assert any(n.endswith(".obj") for n in before)
+    for level in ("0", "1", "-1", "2", "nan"):
+        out = one_line_error(run("export-mesh", stores["result"], "-o", good, "--overwrite", "--level", level))
+        assert "--level" in out and "(0, 1)" in out
+    for smooth in ("-3", "100000"):
+        out = one_line_error(run("export-mesh", stores["result"], "-o", good, "--overwrite", "--smooth", smooth))
+        assert f"--smooth {smooth}" in out
+    assert sorted(p.name for p in good.iterdir()) == before
+
+
+def test_a_store_with_nothing_at_the_level_writes_no_empty_folder(stores, tmp_path):
+    empty = tmp_path / "empty.zarr"
+    shutil.copytree(stores["result"], empty)
+    zarr.open_group(str(empty), mode="r+")["volume"][:] = 0
+    out = one_line_error(run("export-mesh", empty, "-o", tmp_path / "m"))
+    assert "no mesh written" in out and not (tmp_path / "m").exists()
+
+
+def test_triangulate_names_bad_confidence_and_threshold_options(stores, tmp_path):
+    for option, value in (("--min-conf", "nan"), ("--min-conf", "2"), ("--threshold-px", "0"),
+                          ("--threshold-px", "-5")):
+        out = one_line_error(run("triangulate", EXAMPLE, "-l", stores["labels"], "-o", tmp_path / "t.csv",
+                                 option, value))
+        assert f"{option} {float(value)}" in out and "labels" not in out.split("error:")[1][:20]
+    assert not (tmp_path / "t.csv").exists()
