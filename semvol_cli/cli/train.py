@@ -108,12 +108,16 @@ def train(
     from semvol_cli.stages.train import PHASES, TrainOptions, _check_run_dir
     from semvol_cli.stages.train import train as run_train
 
+    _check_run_folders(output, pairs)
     config = get_preset(preset)
     if model_json is not None:
         try:
             extra = json.loads(Path(model_json).read_text())
         except (OSError, ValueError) as exc:
             raise ConfigError(f"--model-json {model_json}: cannot read a JSON object ({exc})") from None
+        if not isinstance(extra, dict):
+            raise ConfigError(f"--model-json {model_json}: give a JSON object of model fields, e.g. "
+                              '{"latent": 100}, not a JSON ' + type(extra).__name__)
         config = ModelConfig.from_dict(config.to_dict() | extra)
     if joint_head is not None:
         config = config.replace(joint_head=joint_head)
@@ -161,5 +165,25 @@ def train(
     with progress_bar("train (epochs)", total) as advance:
         res = run_train(pair_paths, output, config=config, options=options, resume=resume, overwrite=overwrite,
                         data_info={"data": str(data)}, advance=lambda *_: advance(1))
-    console.print(f"trained {res.steps} steps; validation MPJPE {res.final_mpjpe_mm:.1f} mm; model: "
-                  f"{output / 'model.pt'}")
+    model = output / "model.pt"
+    if res.steps == 0:
+        if not model.is_file():
+            raise ConfigError(f"{output}: no step was trained and no model written; check --epochs and --phase")
+        console.print(f"{output} had already trained its phases: nothing left to do; model: {model}")
+        return
+    console.print(f"trained {res.steps} steps; validation MPJPE {res.final_mpjpe_mm:.1f} mm; model: {model}")
+
+
+def _check_run_folders(output: Path, pairs: Path | None) -> None:
+    """Refuse a run folder or pairs cache that is a file, lies inside one, or is a capture or dataset."""
+    from semvol_cli.errors import OutputPathError
+    from semvol_cli.io.stores import check_output_path
+
+    for option, path in (("--output", output), ("--pairs", pairs)):
+        if path is None:
+            continue
+        check_output_path(path, overwrite=True, folder=True)
+        marker = next((n for n in ("calibration.toml", "capture.toml", "dataset.toml") if (path / n).exists()), None)
+        if marker is not None:
+            raise OutputPathError(f"{option} {path} is a capture or dataset folder (it holds {marker}); train writes "
+                                  "its own files there: choose another folder")

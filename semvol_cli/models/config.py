@@ -40,11 +40,17 @@ TRAINING_FIELDS = ("lambda_", "lambda_on", "joint_loss_scale", "volume_loss", "o
 
 
 def _ints(name: str, value: Any) -> tuple[int, ...]:
+    bad = ConfigError(f"model config: {name} must be a list of integers, got {value!r}")
+    if isinstance(value, (str, bytes, dict)):
+        raise bad
     try:
-        out = tuple(int(v) for v in value)
-    except TypeError as exc:
-        raise ConfigError(f"model config: {name} must be a list of integers, got {value!r}") from exc
-    return out
+        items = list(value)
+    except TypeError:
+        raise bad from None
+    if not all(isinstance(v, (int, float)) and not isinstance(v, bool) and math.isfinite(v) and float(v).is_integer()
+               for v in items):
+        raise bad
+    return tuple(int(v) for v in items)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -288,7 +294,13 @@ class ModelConfig:
                     raise ConfigError(f"model config: {k} must be a number or null, got {v!r}") from exc
             elif isinstance(default, tuple):
                 kw[k] = _ints(k, v)
-            elif isinstance(default, bool) or isinstance(default, str):
+            elif isinstance(default, bool):
+                if not isinstance(v, bool):
+                    raise ConfigError(f"model config: {k} must be true or false, got {v!r}")
+                kw[k] = v
+            elif isinstance(default, str):
+                if not isinstance(v, str):
+                    raise ConfigError(f"model config: {k} must be a string, got {v!r}")
                 kw[k] = v
             elif isinstance(default, int):
                 if isinstance(v, float) and not v.is_integer():

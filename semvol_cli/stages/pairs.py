@@ -339,6 +339,18 @@ def _stored_options(block: dict[str, Any]) -> dict[str, Any]:
     return stored
 
 
+def _unfinished_pairs(path: Path) -> bool:
+    """Whether ``path`` is a pair store whose build did not finish (its ``complete`` flag unset)."""
+    import json
+
+    try:
+        meta = json.loads((path / "zarr.json").read_text(encoding="utf-8"))
+        block = meta["attributes"]["semvol"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return False
+    return isinstance(block, dict) and block.get("stage") == PAIRS_STAGE and not block.get("complete", False)
+
+
 def _reusable(path: Path, config: PairsConfig) -> bool:
     from semvol_cli.io.stores import open_store, semvol_attrs
 
@@ -346,8 +358,11 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
         return False
     try:
         block = semvol_attrs(open_store(path, stage=PAIRS_STAGE))
-    except StoreError:
-        return False
+    except StoreError as exc:
+        if _unfinished_pairs(path):
+            return False  # an interrupted build of this very store: build it again
+        raise ConfigError(f"{path} is not a finished pair store ({exc}); semvol will not replace it: move it or "
+                          "use another --pairs folder") from None
     stored, wanted = _stored_options(block), config.to_dict()
     if stored != wanted:
         diff = ", ".join(f"{k} {stored.get(k, '-')} (asked: {wanted.get(k, '-')})"

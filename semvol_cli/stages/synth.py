@@ -151,8 +151,11 @@ def check_capture_dest(dest: Path, overwrite: bool) -> None:
 
     Raises
     ------
-    OutputExistsError
+    OutputExistsError, OutputPathError
     """
+    from semvol_cli.io.stores import check_output_path
+
+    check_output_path(dest, overwrite=True, folder=True)  # a file on the way, or a file there
     if not dest.exists():
         return
     if not overwrite:

@@ -333,6 +333,9 @@ def capture_config(plan: DatasetPlan, c: PlannedCapture) -> Any:
 
 # ------------------------------------------------------------------------------------ writing
 def _check_existing(plan: DatasetPlan, overwrite: bool) -> None:
+    from semvol_cli.io.stores import check_output_path
+
+    check_output_path(plan.out, overwrite=True, folder=True)  # a file on the way, or a file there
     path = plan.out / DATASET_TOML
     if not path.is_file():
         if plan.out.exists() and any(plan.out.iterdir()) and not overwrite:

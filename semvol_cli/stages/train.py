@@ -196,6 +196,14 @@ class TrainOptions:
             raise ConfigError(f"phases must run in the order {', '.join(PHASES)}")
         if len(self.epochs) != 3 or min(self.epochs) < 0:
             raise ConfigError(f"--epochs: give one count >= 0 or three (encoder,gan,lstm), got {list(self.epochs)}")
+        if not any(self.epochs_of(p) for p in self.phases):
+            raise ConfigError(f"--epochs {','.join(map(str, self.epochs))}: the phases {', '.join(self.phases)} get no "
+                              "epoch, so there is nothing to train; give at least one epoch to a phase")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"--seed {self.seed}: give an integer >= 0")
+        if self.steps_per_epoch is not None and self.steps_per_epoch < 1:
+            raise ConfigError(f"--steps-per-epoch {self.steps_per_epoch}: give 1 or more batches (leave it out for "
+                              "whole epochs)")
         if self.batch_size is not None and self.batch_size < 1:
             raise ConfigError(f"--batch must be >= 1, got {self.batch_size}")
         if self.device not in ("auto", "cpu", "cuda"):
@@ -342,7 +350,10 @@ def _check_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> dict[str, An
                                    fix="pass --overwrite instead of --resume to start the run again")
         log.info("%s: no checkpoint yet; starting from the beginning", run_dir)
         return None
-    if any((run_dir / n).exists() for n in (CHECKPOINT, "config.json")) and not overwrite:
+    if (run_dir / "config.json").exists() and not (run_dir / CHECKPOINT).exists() \
+            and not (run_dir / MODEL_FILE).exists():
+        log.info("%s holds a run that never finished an epoch; starting it again", run_dir)
+    elif any((run_dir / n).exists() for n in (CHECKPOINT, "config.json")) and not overwrite:
         raise OutputExistsError(f"{run_dir} already holds a run; pass --resume to continue it or --overwrite "
                                 "to start again")
     for name in (CHECKPOINT, MODEL_FILE, "history.csv", "curves.png", "config.json"):
@@ -500,6 +511,16 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     from semvol_cli.io.stores import open_store, semvol_attrs
 
     pvh_info = semvol_attrs(open_store(ref.path, stage="pairs")).get("pvh", {})
+    if options.shift_voxels * 2 >= grid:
+        raise ConfigError(f"--shift {options.shift_voxels}: shifts of up to half the {grid}-voxel grid move the body "
+                          f"out of it; give fewer voxels (3 by default)")
+    if config.n_joints != ref.joints.shape[-2]:
+        raise ConfigError(f"model config: n_joints {config.n_joints} but the pairs hold {ref.joints.shape[-2]} joints "
+                          "per frame; leave n_joints out")
+    left = [p for p in options.phases if options.epochs_of(p) and p not in (ckpt or {}).get("phases_done", ())]
+    if ckpt is None and left == ["lstm"] and len(seq_ds) == 0:
+        raise ConfigError(f"--phase lstm: the pairs have no window of {config.window} consecutive training frames, "
+                          "so there is nothing to train; give sequences of at least that many frames")
     if ctx.is_main:
         run_dir.mkdir(parents=True, exist_ok=True)
         meta = {"model": config.to_dict(), "train": options.to_dict(), "grid": grid_info, "pvh": pvh_info,

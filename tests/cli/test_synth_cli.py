@@ -123,3 +123,19 @@ def test_bundled_example_capture_is_synthetic():
     assert (root / "joints3d.csv").is_file() and (root / "ground_truth" / "occupancy.zarr").is_dir()
     total = sum(p.stat().st_size for p in root.rglob("*") if p.is_file())
     assert total < 3.0e6
+
+
+def test_outputs_inside_a_file_or_onto_a_file_are_refused_before_rendering(tmp_path):
+    a_file = tmp_path / "joints.csv"
+    a_file.write_text("mine")
+    out = one_line_error(run("synth", "capture", "-o", a_file / "take", *SMALL))
+    assert f"{a_file} is a file" in out
+    out = one_line_error(run("synth", "capture", "-o", a_file, *SMALL, "--overwrite"))
+    assert "writes a folder" in out
+    bvh_dir = tmp_path / "mocap"
+    bvh_dir.mkdir()
+    shutil.copy(DEFAULT_MOTION, bvh_dir / DEFAULT_MOTION.name)
+    for target in (a_file, a_file / "ds"):
+        out = one_line_error(run("synth", "dataset", target, "--mocap", bvh_dir, "--size-preset", "tiny"))
+        assert str(a_file) in out and "file" in out
+    assert a_file.read_text() == "mine"

@@ -7,6 +7,7 @@ import math
 import numpy as np
 import pytest
 import torch
+import zarr
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.stages.train import TrainOptions, train
@@ -129,3 +130,70 @@ def test_resume_from_a_damaged_checkpoint_is_refused_and_keeps_it(pairs, tiny_mo
     with pytest.raises(ConfigError, match="checkpoint.pt is not a semvol training checkpoint.*--overwrite"):
         train(pairs, tmp_path / "run", config=tiny_model_config, options=opts, resume=True)
     assert ckpt.read_bytes() == damaged
+
+
+def test_nonsense_options_are_refused_before_a_run_folder_is_made(tmp_path):
+    for kwargs, message in (({"seed": -1}, "--seed -1"), ({"steps_per_epoch": 0}, "--steps-per-epoch 0"),
+                            ({"steps_per_epoch": -1}, "--steps-per-epoch -1"),
+                            ({"epochs": (0, 0, 0)}, "nothing to train"),
+                            ({"phases": ("lstm",), "epochs": (3, 3, 0)}, "nothing to train")):
+        with pytest.raises(ConfigError, match=message):
+            TrainOptions(**kwargs)
+    for args, message in ((("--seed", "-1"), "--seed -1"), (("--epochs", "0"), "nothing to train"),
+                          (("--steps-per-epoch", "0"), "--steps-per-epoch 0")):
+        out = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", *args))
+        assert message in out
+    assert not (tmp_path / "run").exists()
+
+
+def test_model_json_of_the_wrong_types_is_one_line_naming_the_key(tmp_path):
+    cases = (("[1, 2]", "give a JSON object"), ('{"enc_filters": "abc"}', "enc_filters must be a list of integers"),
+             ('{"skips": "yes"}', "skips must be a list of integers"), ('{"enc_filters": [8, 1.5]}', "enc_filters"),
+             ('{"joint_head": 3}', "joint_head must be a string"))
+    for text, message in cases:
+        path = tmp_path / "m.json"
+        path.write_text(text)
+        out = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", "--model-json", path))
+        assert message in out, out
+
+
+def test_an_output_or_pairs_folder_that_is_a_file_or_a_capture_is_refused(tmp_path):
+    a_file = tmp_path / "joints.csv"
+    a_file.write_text("mine")
+    (tmp_path / "cap").mkdir()
+    (tmp_path / "cap" / "calibration.toml").write_text("")
+    for args, message in ((("-o", a_file), "is a file"), (("-o", a_file / "run"), "is a file"),
+                          (("-o", tmp_path / "run", "--pairs", a_file), "is a file"),
+                          (("-o", tmp_path / "cap"), "is a capture or dataset folder"),
+                          (("-o", tmp_path / "run", "--pairs", tmp_path / "cap"), "--pairs")):
+        out = one_line_error(run_cli("train", tmp_path, *args))
+        assert message in out, out
+    assert a_file.read_text() == "mine" and sorted(p.name for p in (tmp_path / "cap").iterdir()) == ["calibration.toml"]
+
+
+def test_options_that_need_the_data_are_refused_before_the_run_is_written(pairs, tiny_model_config, tmp_path):
+    base = {"phases": ("encoder",), "epochs": (1, 0, 0), "cams": (2,), "batch_size": 2, "steps_per_epoch": 1}
+    with pytest.raises(ConfigError, match="--shift 8"):
+        train(pairs, tmp_path / "a", config=tiny_model_config, options=TrainOptions(**base, shift_voxels=8))
+    with pytest.raises(ConfigError, match="n_joints 5"):
+        train(pairs, tmp_path / "a", config=tiny_model_config.replace(n_joints=5), options=TrainOptions(**base))
+    assert not (tmp_path / "a").exists()
+    # a run that failed before its first epoch does not block the same command
+    (tmp_path / "b").mkdir()
+    (tmp_path / "b" / "config.json").write_text("{}")
+    res = train(pairs, tmp_path / "b", config=tiny_model_config, options=TrainOptions(**base))
+    assert res.steps == 1 and (tmp_path / "b" / "model.pt").is_file()
+
+
+def test_a_store_of_another_stage_in_the_pairs_folder_is_not_replaced(captures, pairs_config, tmp_path):
+    from semvol_cli.stages.pairs import build_pairs
+
+    folder = tmp_path / "pairs"
+    made = build_pairs(captures, folder, config=pairs_config).stores
+    victim = made[0]
+    block = zarr.open_group(str(victim), mode="r+")
+    attrs = dict(block.attrs["semvol"])
+    block.attrs["semvol"] = attrs | {"stage": "pvh"}
+    with pytest.raises(ConfigError, match="is not a finished pair store.*will not replace it"):
+        build_pairs(captures, folder, config=pairs_config)
+    assert dict(zarr.open_group(str(victim), mode="r").attrs["semvol"])["stage"] == "pvh"
