@@ -105,7 +105,7 @@ def build_pvh(
         SemanticForm,
     )
 
-    check_output_path(output, overwrite=overwrite, folder=True)
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:pvh")
     try:
         pvh_cfg = PVHConfig(combine=Combine(combine), outside=Outside(outside))
     except ValueError as exc:

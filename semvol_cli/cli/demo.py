@@ -107,9 +107,9 @@ def example_capture(
     """Copy the bundled example capture out, to run the stages on it by hand."""
     import shutil
 
-    from semvol_cli.io.stores import check_output_path
+    from semvol_cli.stages.synth import check_capture_dest
 
-    check_output_path(dest, overwrite=overwrite, folder=True)
+    check_capture_dest(dest, overwrite)  # --overwrite replaces only a capture folder
     if dest.exists():
         shutil.rmtree(dest)
     shutil.copytree(bundled_capture(), dest)

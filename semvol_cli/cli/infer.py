@@ -100,7 +100,7 @@ def infer(
     from semvol_cli.stages.fuse import check_labels_views
     from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
 
-    check_output_path(output, overwrite=overwrite, folder=True)
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
     check_quarter_turns(tta, name="--tta")
     if fuse_sides not in FUSION_SIDES:
         raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")

@@ -90,7 +90,7 @@ def label(
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.stages.label import write_label_store
 
-    check_output_path(output, overwrite=overwrite, folder=True)
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:labels")
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
     if detector == "auto":
         found = keypoints is not None or default_detections_dir(capture).is_dir()

@@ -52,7 +52,7 @@ def mattes(
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.stages.mattes import write_mattes_store
 
-    check_output_path(output, overwrite=overwrite, folder=True)
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:mattes")
     cfg = MatteConfig(
         threshold=threshold,
         softness=softness,

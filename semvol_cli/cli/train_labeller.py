@@ -61,7 +61,7 @@ def train_labeller(
     )
     from semvol_cli.stages.train_labeller import train_labeller as run
 
-    check_output_path(output, overwrite=overwrite, folder=False)
+    check_output_path(output, overwrite=overwrite, folder=False, replaces=(".pt",))
     cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
                               max_minutes=max_minutes)
     size = input_size or 64

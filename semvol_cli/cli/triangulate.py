@@ -52,8 +52,8 @@ def triangulate(
     from semvol_cli.stages.triangulate import check_triangulation_options, summary_path, triangulate_label_store
 
     check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
-    check_output_path(output, overwrite=overwrite, folder=False)
-    check_output_path(summary_path(output), overwrite=overwrite, folder=False)
+    check_output_path(output, overwrite=overwrite, folder=False, replaces=(".csv",))
+    check_output_path(summary_path(output), overwrite=overwrite, folder=False, replaces=(".json",))
     g = open_store(labels, stage="labels")
     with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
         rig = cap.rig

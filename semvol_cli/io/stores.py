@@ -60,10 +60,40 @@ def _partial_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
-def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None) -> None:
+#: what ``check_output_path(replaces=...)`` lets ``--overwrite`` replace: a folder holding this file
+REPLACEABLE_FOLDERS = {"meshes": "export-mesh.json", "report": "metrics.json"}
+
+
+def _replaceable(path: Path, replaces: str | tuple[str, ...]) -> tuple[bool, str]:
+    """Whether an existing ``path`` is an output of the kind ``replaces`` (and that kind in words)."""
+    import json
+
+    if isinstance(replaces, tuple):  # file suffixes
+        return path.suffix.lower() in replaces, f"a {' or '.join(s.lstrip('.').upper() for s in replaces)} file"
+    if path.is_dir() and not any(path.iterdir()):
+        return True, "an empty folder"
+    if replaces.startswith("store:"):
+        stage = replaces.split(":", 1)[1]
+        try:
+            block = json.loads((path / "zarr.json").read_text(encoding="utf-8"))["attributes"]["semvol"]
+        except (OSError, ValueError, KeyError, TypeError):
+            return False, f"a {stage!r} store"
+        return isinstance(block, dict) and block.get("stage") == stage, f"a {stage!r} store"
+    marker = REPLACEABLE_FOLDERS[replaces]
+    return (path / marker).is_file(), f"a {replaces} folder (one with {marker})"
+
+
+def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None,
+                      replaces: str | tuple[str, ...] | None = None) -> None:
     """Refuse an output that cannot be written: an existing one unless ``overwrite``, one whose
     folder (or a folder above it) is a file, and, with ``folder`` given, a file where the command
     writes a folder (``folder=True``: stores, mesh and report folders) or the reverse.
+
+    With ``replaces``, ``overwrite`` replaces only an output of that kind, so that a mistyped
+    ``-o`` never deletes a capture, a project folder or the command's own input:
+    ``"store:<stage>"`` (a semvol store of that stage), ``"meshes"`` or ``"report"`` (a folder
+    holding :data:`REPLACEABLE_FOLDERS`' file), or a tuple of file suffixes (``(".csv", ".trc")``).
+    An empty folder is always replaceable.
 
     Raises
     ------
@@ -86,6 +116,11 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
     if folder is False and path.is_dir():
         raise OutputPathError(f"{path} is a folder and this command writes a file there; choose another output "
                               "(--overwrite replaces only what this command writes)")
+    if replaces is not None:
+        ok, what = _replaceable(path, replaces)
+        if not ok:
+            raise OutputExistsError(f"{path} exists and is not {what}; semvol will not replace it (--overwrite "
+                                    "replaces only what this command writes): choose another output")
 
 
 @contextmanager
@@ -110,7 +145,7 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
     import zarr
 
     path = Path(path)
-    check_output_path(path, overwrite=overwrite, folder=True)
+    check_output_path(path, overwrite=overwrite, folder=True, replaces=f"store:{stage}")
     if not path.parent.exists():
         path.parent.mkdir(parents=True)
     tmp = _partial_path(path)

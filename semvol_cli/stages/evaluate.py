@@ -505,7 +505,7 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
     options = options or EvaluateOptions()
     progress = progress or _no_progress
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=True)
+    check_output_path(out, overwrite=overwrite, folder=True, replaces="report")
     if not inputs:
         raise ConfigError("give at least one result store (from `semvol infer`)")
     names = unique_names([i.result for i in inputs])

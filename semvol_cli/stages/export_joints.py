@@ -51,7 +51,7 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str =
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise ConfigError(f"--fps {fps:g}: give the take's frame rate, a number > 0")
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=False)
+    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv", ".trc"))
     g = open_store(store, stage="result")
     name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]
     joints = np.asarray(g[name][:])

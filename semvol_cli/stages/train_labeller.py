@@ -442,7 +442,7 @@ def train_labeller(
     from semvol_cli.io.stores import check_output_path
 
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=False)
+    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".pt",))
     cfg = config or TrainLabellerConfig()
     roots = find_captures(inputs)
     captures, samples = load_samples(roots)

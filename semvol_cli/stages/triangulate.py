@@ -176,8 +176,8 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     """
     check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=False)
-    check_output_path(summary_path(out), overwrite=overwrite, folder=False)
+    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv",))
+    check_output_path(summary_path(out), overwrite=overwrite, folder=False, replaces=(".json",))
     g = open_store(labels, stage="labels")
     block = semvol_attrs(g)
     stored = list(block["cameras"])

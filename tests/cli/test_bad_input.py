@@ -167,3 +167,34 @@ def test_triangulate_names_bad_confidence_and_threshold_options(stores, tmp_path
                                  option, value))
         assert f"{option} {float(value)}" in out and "labels" not in out.split("error:")[1][:20]
     assert not (tmp_path / "t.csv").exists()
+
+
+def test_overwrite_replaces_only_what_the_command_writes(stores, tmp_path):
+    capture = tmp_path / "capture"
+    shutil.copytree(EXAMPLE, capture)
+    project = tmp_path / "project"
+    project.mkdir()
+    shutil.copytree(stores["result"], project / "result.zarr")
+    pvh = tmp_path / "pvh.zarr"
+    shutil.copytree(stores["pvh"], pvh)
+    before = {p: sorted(q.name for q in p.iterdir()) for p in (capture, project, pvh)}
+    calib = (capture / "calibration.toml").read_text()
+    cases = (("export-mesh", stores["result"], "-o", capture), ("export-mesh", project / "result.zarr", "-o", project),
+             ("export-mesh", pvh, "-o", pvh), ("infer", pvh, "-o", pvh),
+             ("evaluate", project / "result.zarr", "-o", project, "--no-plots"),
+             ("evaluate-2d", project / "result.zarr", "-o", project / "result.zarr", "--labels", stores["labels"]),
+             ("export-joints", stores["result"], "-o", capture / "calibration.toml"),
+             ("triangulate", EXAMPLE, "-l", stores["labels"], "-o", capture / "calibration.toml"),
+             ("example-capture", project))
+    for args in cases:
+        out = one_line_error(run(*args, "--overwrite"))
+        assert "semvol will not replace it" in out, (args, out)
+    assert {p: sorted(q.name for q in p.iterdir()) for p in before} == before
+    assert (capture / "calibration.toml").read_text() == calib
+    # an output of the command's own kind is still replaced
+    r = run("export-joints", stores["result"], "-o", tmp_path / "j.csv")
+    assert r.exit_code == 0 and run("export-joints", stores["result"], "-o", tmp_path / "j.csv",
+                                    "--overwrite").exit_code == 0
+    assert run("export-mesh", stores["result"], "-o", tmp_path / "m").exit_code == 0
+    r = run("export-mesh", stores["result"], "-o", tmp_path / "m", "--overwrite")
+    assert r.exit_code == 0, r.output
