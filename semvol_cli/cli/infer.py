@@ -63,18 +63,18 @@ def infer(
     fuse_weight: Annotated[str, typer.Option("--fuse-weight", help="How much the fusion trusts the network "
                                              "against the detections' rays (per m², > 0), or auto: estimated "
                                              "per take from how well the rays agree.")] = "auto",
-    fuse_agree: Annotated[float, typer.Option("--fuse-agree", min=0.0, help="A detection's ray counts only where it "
+    fuse_agree: Annotated[float, typer.Option("--fuse-agree", help="A detection's ray counts only where it "
                                               "passes within this many metres of at least half of the other "
                                               "views' rays (0: no check).")] = 0.1,
-    smooth_s: Annotated[float, typer.Option("--smooth-s", min=0.0, help="Gaussian smoothing of the fused joints' "
+    smooth_s: Annotated[float, typer.Option("--smooth-s", help="Gaussian smoothing of the fused joints' "
                                             "tracks, standard deviation in seconds (0: none).")] = 0.067,
     fuse_sides: Annotated[str, typer.Option("--fuse-sides", help="prior: exchange a view's left and right limbs "
                                             "where that brings their triangulation nearer the network's joints; "
                                             "labels: keep the labels store's sides.")] = "prior",
-    gap_fill_s: Annotated[float, typer.Option("--gap-fill-s", min=0.0, help="Joint-frames without 2 agreeing rays "
+    gap_fill_s: Annotated[float, typer.Option("--gap-fill-s", help="Joint-frames without 2 agreeing rays "
                                               "are fused around the network's joint corrected by the fusion's "
                                               "offset in frames up to this many seconds away (0: off).")] = 1.0,
-    lone_ray_m: Annotated[float, typer.Option("--lone-ray-m", min=0.0, help="There, the one detection ray "
+    lone_ray_m: Annotated[float, typer.Option("--lone-ray-m", help="There, the one detection ray "
                                               "nearest that corrected joint counts if it passes within this many "
                                               "metres of it (0: off).")] = 0.3,
     tta: Annotated[int, typer.Option("--tta", help="Test-time augmentation: average the network over this many "

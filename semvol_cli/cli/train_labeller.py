@@ -37,7 +37,8 @@ def train_labeller(
         int | None, typer.Option("--input-size", help="Crop side in pixels, a multiple of 4 (default 64; with "
                                  "--init the weights' own, another fine-tunes them at that size).")
     ] = None,
-    stages: Annotated[int, typer.Option("--stages", help="CPM stages (intermediate supervision on each).")] = 3,
+    stages: Annotated[int | None, typer.Option("--stages", help="CPM stages (intermediate supervision on each; "
+                                                                "default 3, with --init the weights').")] = None,
     sigma: Annotated[
         float | None, typer.Option("--sigma", help="Target Gaussian sigma in crop pixels (default input size / 25.6).")
     ] = None,
@@ -53,6 +54,7 @@ def train_labeller(
 ) -> None:
     """Train the built-in cpm joint detector (semvol label --detector cpm) on synthetic captures."""
     from semvol_cli.detectors.cpm_model import CPMConfig
+    from semvol_cli.errors import ConfigError
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.stages.train_labeller import (
         TrainLabellerConfig,
@@ -64,10 +66,14 @@ def train_labeller(
     check_output_path(output, overwrite=overwrite, folder=False, replaces=(".pt",))
     cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
                               max_minutes=max_minutes)
-    size = input_size or 64
-    model_cfg = CPMConfig(input_size=size, stages=stages, sides=sides,
+    size = 64 if input_size is None else input_size
+    model_cfg = CPMConfig(input_size=size, stages=3 if stages is None else stages, sides=sides,
                           sigma_px=sigma if sigma is not None else size / 25.6)
-    if threads:
+    if init is not None and stages is None:
+        model_cfg = None  # the weights' own architecture
+    if threads is not None:
+        if threads < 1:
+            raise ConfigError(f"--threads {threads}: give 1 or more CPU threads (or leave it out)")
         import torch
 
         torch.set_num_threads(threads)

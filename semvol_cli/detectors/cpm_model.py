@@ -19,6 +19,7 @@ The module holds no I/O: weights files, cropping and the ``cpm`` backend are in
 
 from __future__ import annotations
 
+import math
 from collections.abc import Mapping, Sequence
 from dataclasses import asdict, dataclass, fields, replace
 from typing import Any
@@ -37,6 +38,8 @@ __all__ = [
 
 #: output stride of the network (crop pixels per map cell)
 STRIDE = 4
+#: the largest crop side accepted (a 96-px crop is the packaged default)
+MAX_INPUT_SIZE = 1024
 #: meanings of the Left/Right channels (:class:`CPMConfig` ``sides``)
 SIDES = ("body", "image")
 
@@ -86,14 +89,18 @@ class CPMConfig:
     def __post_init__(self) -> None:
         if self.sides not in SIDES:
             raise ConfigError(f"cpm sides {self.sides!r} must be one of {', '.join(SIDES)}")
-        if self.input_size < 16 or self.input_size % STRIDE:
-            raise ConfigError(f"cpm input_size {self.input_size} must be a multiple of {STRIDE}, at least 16")
+        if not 16 <= self.input_size <= MAX_INPUT_SIZE or self.input_size % STRIDE:
+            raise ConfigError(f"--input-size {self.input_size}: give a crop side in pixels, a multiple of {STRIDE} "
+                              f"from 16 to {MAX_INPUT_SIZE}")
         if len(self.backbone) != 3 or min(self.backbone) < 1 or self.stage_channels < 1:
             raise ConfigError(f"cpm backbone {self.backbone} needs 3 positive channel counts")
         if not 1 <= self.stages <= 8:
-            raise ConfigError(f"cpm stages {self.stages} must lie in 1-8")
-        if not self.sigma_px > 0 or not 0 <= self.margin <= 1:
-            raise ConfigError(f"cpm sigma_px {self.sigma_px} must be > 0 and margin {self.margin} in [0, 1]")
+            raise ConfigError(f"--stages {self.stages}: give 1 to 8 CPM stages")
+        if not (math.isfinite(self.sigma_px) and 0 < self.sigma_px <= self.input_size / 4):
+            raise ConfigError(f"--sigma {self.sigma_px}: give a target spread in crop pixels, above 0 and at most a "
+                              f"quarter of the {self.input_size}-px crop")
+        if not 0 <= self.margin <= 1:
+            raise ConfigError(f"cpm margin {self.margin} must lie in [0, 1]")
         object.__setattr__(self, "backbone", tuple(int(c) for c in self.backbone))
 
     @property

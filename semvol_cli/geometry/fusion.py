@@ -53,6 +53,11 @@ __all__ = ["AUTO", "FUSION_SIDES", "PRIOR_SIDE_CHAINS", "FusionConfig", "PriorWe
 
 #: ``FusionConfig.prior_weight`` meaning "estimate it per take" (:func:`estimate_prior_weight`)
 AUTO = "auto"
+#: upper bounds of the fusion's options (a longer smoothing flattens any motion; beyond them the
+#: kernels grow with the value)
+MAX_SMOOTH_S = 10.0
+MAX_GAP_FILL_S = 60.0
+MAX_DISTANCE_M = 10.0
 #: the estimate is clipped to this range (per m², relative to a confidence-1 ray)
 AUTO_RANGE = (1e-4, 10.0)
 #: with fewer joint-frames of 2+ counted rays than this, ``"auto"`` falls back to :data:`FALLBACK_WEIGHT`
@@ -118,21 +123,20 @@ class FusionConfig:
         w = self.prior_weight
         if isinstance(w, str):
             if w != AUTO:
-                raise ConfigError(f"fusion prior weight must be a number > 0 or {AUTO!r} (got {w!r})")
+                raise ConfigError(f"--fuse-weight {w!r}: give a number > 0 (per m²) or {AUTO}")
         elif isinstance(w, bool) or not np.isfinite(w) or w <= 0:
-            raise ConfigError(f"fusion prior weight must be > 0 or {AUTO!r} (got {w})")
+            raise ConfigError(f"--fuse-weight {w}: give a number > 0 (per m²) or {AUTO}")
         if not 0 <= self.min_confidence <= 1:
-            raise ConfigError(f"fusion min_confidence must be in [0, 1] (got {self.min_confidence})")
-        if not np.isfinite(self.agree_m) or self.agree_m < 0:
-            raise ConfigError(f"fusion agree_m must be >= 0 metres (got {self.agree_m})")
-        if not np.isfinite(self.smooth_s) or self.smooth_s < 0:
-            raise ConfigError(f"fusion smooth_s must be >= 0 seconds (got {self.smooth_s})")
+            raise ConfigError(f"fusion min_confidence {self.min_confidence}: give a confidence in [0, 1]")
+        # (option, value, unit, upper bound): the bounds keep the smoothing kernels and searches finite
+        for option, value, unit, most in (("--fuse-agree", self.agree_m, "metres", MAX_DISTANCE_M),
+                                          ("--smooth-s", self.smooth_s, "seconds", MAX_SMOOTH_S),
+                                          ("--gap-fill-s", self.gap_fill_s, "seconds", MAX_GAP_FILL_S),
+                                          ("--lone-ray-m", self.lone_ray_m, "metres", MAX_DISTANCE_M)):
+            if not (np.isfinite(value) and 0 <= value <= most):
+                raise ConfigError(f"{option} {value}: give {unit} from 0 (off) to {most:g}")
         if self.sides not in FUSION_SIDES:
-            raise ConfigError(f"fusion sides must be {' or '.join(FUSION_SIDES)} (got {self.sides!r})")
-        if not np.isfinite(self.gap_fill_s) or self.gap_fill_s < 0:
-            raise ConfigError(f"fusion gap_fill_s must be >= 0 seconds (got {self.gap_fill_s})")
-        if not np.isfinite(self.lone_ray_m) or self.lone_ray_m < 0:
-            raise ConfigError(f"fusion lone_ray_m must be >= 0 metres (got {self.lone_ray_m})")
+            raise ConfigError(f"--fuse-sides {self.sides!r}: choose {' or '.join(FUSION_SIDES)}")
 
     def to_dict(self) -> dict[str, float | str]:
         return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence, "agree_m": self.agree_m,

@@ -601,6 +601,11 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
                     raise KeyboardInterrupt(f"stopped after {this_call} steps (stop_after_steps)")
             row: dict[str, Any] = {"phase": phase, "epoch": epoch + 1, "steps": steps}
             row |= {f"train_{k}": v / len(batches) for k, v in ctx.mean(sums).items()}
+            if not math.isfinite(row.get("train_loss", 0.0)):
+                kept = f"; {run_dir} keeps its last checkpoint" if (run_dir / CHECKPOINT).exists() else ""
+                raise ConfigError(f"training diverged in {phase} epoch {epoch + 1} (loss {row['train_loss']}){kept}; "
+                                  f"lower the learning rate (--model-json '{{\"learning_rate\": ...}}', it was "
+                                  f"{config.learning_rate:g})")
             val = _validate(model, phase, val_seqs if phase == "lstm" else val_pairs, unit_m=unit_m,
                             device=device, batch=batch, cap=options.val_max) if ctx.is_main else None
             row |= ctx.broadcast(val)

@@ -93,10 +93,16 @@ class TrainLabellerConfig:
     max_minutes: float | None = None
 
     def __post_init__(self) -> None:
-        if self.epochs < 1 or self.batch < 1:
-            raise ConfigError(f"--epochs {self.epochs} and --batch {self.batch} must be at least 1")
-        if not self.lr > 0:
-            raise ConfigError(f"--lr {self.lr} must be positive")
+        for option, value in (("--epochs", self.epochs), ("--batch", self.batch)):
+            if value < 1:
+                raise ConfigError(f"{option} {value}: give 1 or more")
+        if not (math.isfinite(self.lr) and 0 < self.lr <= 1):
+            raise ConfigError(f"--lr {self.lr}: give a learning rate in (0, 1] (2e-3 by default)")
+        if isinstance(self.seed, bool) or not isinstance(self.seed, int) or self.seed < 0:
+            raise ConfigError(f"--seed {self.seed}: give an integer >= 0")
+        if self.max_minutes is not None and not (math.isfinite(self.max_minutes) and self.max_minutes > 0):
+            raise ConfigError(f"--max-minutes {self.max_minutes}: give a positive number of minutes (or leave it "
+                              "out)")
         if not 0 <= self.val_fraction < 1:
             raise ConfigError(f"--val-fraction {self.val_fraction} must lie in [0, 1)")
         if not 0 <= self.zoom_out <= 1:
@@ -182,13 +188,19 @@ def find_captures(paths: Sequence[Path], *, split: str = "train") -> list[Path]:
             for sub in sorted(q for q in p.iterdir() if q.is_dir() and not q.name.startswith(".")):
                 walk(sub, depth + 1)
 
+    seen: set[Path] = set()
     for path in paths:
         path = Path(path)
+        if path.resolve() in seen:
+            raise CaptureError(f"{path} is given twice; give each capture or dataset once")
+        seen.add(path.resolve())
         if not path.is_dir():
             raise CaptureError(f"{path}: no such folder; give capture folders or a `semvol synth dataset` folder")
         before = len(found)
         walk(path, 0)
-        if len(found) == before:
+        got, earlier = found[before:], {q.resolve() for q in found[:before]}
+        found[before:] = [q for q in got if q.resolve() not in earlier]  # a capture also inside a dataset given
+        if not got:
             raise CaptureError(f"{path}: no capture with ground_truth/joints2d/ (split {split!r}) found; make "
                                "one with `semvol synth dataset` or `semvol synth capture`")
     return found
@@ -452,7 +464,16 @@ def train_labeller(
     torch.manual_seed(cfg.seed)
     train, val = _split(samples, len(roots), cfg.val_fraction, rng)
     if init is not None:
-        model, init_meta = load_cpm(init)
+        from semvol_cli.detectors.cpm import WeightsError
+
+        try:
+            model, init_meta = load_cpm(init)
+        except WeightsError as exc:  # the shared hint says `--model`, label's option
+            raise WeightsError(str(exc).replace("pass it with --model", "pass it with --init")) from None
+        asked = model_config.stages if model_config is not None else None
+        if asked is not None and asked != model.config.stages:
+            raise ConfigError(f"--stages {asked}: {init} has {model.config.stages} stages, and fine-tuning keeps "
+                              "them; leave --stages out or train from scratch without --init")
         if input_size is not None and input_size != model.config.input_size:
             log.info("train-labeller: fine-tuning %s's %d-px weights at %d px", init, model.config.input_size,
                      input_size)
@@ -502,6 +523,10 @@ def train_labeller(
                     break
             row: dict[str, float] = {"epoch": epoch, "steps": step, "seconds": round(time.perf_counter() - t0, 1),
                                      "lr": lr, "train_loss": run_loss / max(1, b + 1)}
+            if not math.isfinite(row["train_loss"]):
+                kept = f"; {out} keeps epoch {epoch - 1}'s weights" if epoch > 1 else ""
+                raise ConfigError(f"training diverged in epoch {epoch} (loss {row['train_loss']}){kept}; lower --lr "
+                                  f"(it was {cfg.lr:g})")
             row.update(_evaluate(model, captures, val, mcfg, cfg.val_images))
             history.append(row)
             log.info("epoch %d/%d: loss %.4f%s, %.0f s", epoch, cfg.epochs, row["train_loss"],

@@ -198,3 +198,12 @@ def test_overwrite_replaces_only_what_the_command_writes(stores, tmp_path):
     assert run("export-mesh", stores["result"], "-o", tmp_path / "m").exit_code == 0
     r = run("export-mesh", stores["result"], "-o", tmp_path / "m", "--overwrite")
     assert r.exit_code == 0, r.output
+
+
+def test_infer_options_out_of_range_are_one_line_with_exit_1(stores, tmp_path):
+    for args, message in ((("--device", "foo"), "--device 'foo'"), (("--smooth-s", "1e9"), "--smooth-s 1000000000.0"),
+                          (("--fuse-agree", "-1"), "--fuse-agree -1.0"), (("--gap-fill-s", "nan"), "--gap-fill-s nan"),
+                          (("--lone-ray-m", "inf"), "--lone-ray-m inf")):
+        out = one_line_error(run("infer", stores["pvh"], "-o", tmp_path / "r.zarr", *args))
+        assert message in out, out
+    assert not (tmp_path / "r.zarr").exists()

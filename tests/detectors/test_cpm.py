@@ -373,3 +373,44 @@ def test_matte_box_keeps_the_subject_and_its_cut_off_parts_and_leaves_stray_regi
     assert matte_box(m, grow=0.25) == (140.0, 60.0, 169.0, 159.0)
     with pytest.raises(ShapeError):
         matte_box(np.zeros((2, 3, 4)))
+
+
+def test_train_labeller_refuses_nonsense_options_in_one_line_naming_them(tmp_path):
+    from semvol_cli.testing import one_line_error
+
+    for args, message in ((("--seed", "-1"), "--seed -1"), (("--max-minutes", "0"), "--max-minutes 0"),
+                          (("--max-minutes", "nan"), "--max-minutes nan"), (("--threads", "-1"), "--threads -1"),
+                          (("--threads", "0"), "--threads 0"), (("--input-size", "0"), "--input-size 0"),
+                          (("--input-size", "100000"), "--input-size 100000"), (("--lr", "1e30"), "--lr 1e+30"),
+                          (("--sigma", "1e9"), "--sigma 1000000000.0"), (("--stages", "0"), "--stages 0"),
+                          (("--epochs", "0"), "--epochs 0: give 1 or more")):
+        out = one_line_error(runner.invoke(app, ["train-labeller", str(tmp_path), "-o", str(tmp_path / "m.pt"),
+                                                 *args]))
+        assert message in out, out
+        assert "--batch" not in out
+    assert not (tmp_path / "m.pt").exists()
+
+
+def test_train_labeller_stops_on_a_diverged_loss_and_names_its_inputs(tiny_capture, tmp_path, monkeypatch):
+    import semvol_cli.detectors.cpm_model as cpm_model
+    from semvol_cli.testing import one_line_error
+
+    base = ["train-labeller", str(tiny_capture), "--epochs", "1", "--batch", "16", "--input-size", "32",
+            "--stages", "1"]
+    out = one_line_error(runner.invoke(app, [*base[:2], str(tiny_capture), *base[2:], "-o", str(tmp_path / "a.pt")]))
+    assert "given twice" in out
+    real = cpm_model.cpm_loss
+    monkeypatch.setattr(cpm_model, "cpm_loss", lambda pred, target: real(pred, target) * float("nan"))
+    out = one_line_error(runner.invoke(app, [*base, "-o", str(tmp_path / "b.pt")]))
+    assert "training diverged in epoch 1" in out and "lower --lr" in out
+    assert not (tmp_path / "b.pt").exists()
+    monkeypatch.undo()
+    first = tmp_path / "c.pt"
+    assert runner.invoke(app, [*base, "-o", str(first)]).exit_code == 0
+    out = one_line_error(runner.invoke(app, [*base[:-2], "--stages", "2", "--init", str(first),
+                                             "-o", str(tmp_path / "d.pt")]))
+    assert "--stages 2" in out and "1 stages" in out
+    junk = tmp_path / "junk.pt"
+    junk.write_bytes(b"junk")
+    out = one_line_error(runner.invoke(app, [*base[:-2], "--init", str(junk), "-o", str(tmp_path / "e.pt")]))
+    assert "--init" in out and "--model" not in out

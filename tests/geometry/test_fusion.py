@@ -257,8 +257,19 @@ def test_fusion_config_takes_auto_or_a_positive_number():
     assert FusionConfig().prior_weight == AUTO and FusionConfig().to_dict()["prior_weight"] == AUTO
     assert FusionConfig(prior_weight=0.3).prior_weight == 0.3
     for bad in ("fixed", 0.0, -1.0, float("nan"), True):
-        with pytest.raises(ConfigError, match="prior weight"):
+        with pytest.raises(ConfigError, match="--fuse-weight"):
             FusionConfig(prior_weight=bad)
+
+
+def test_fusion_distances_and_times_are_finite_and_bounded_by_option_name():
+    for field, option in (("agree_m", "--fuse-agree"), ("smooth_s", "--smooth-s"), ("gap_fill_s", "--gap-fill-s"),
+                          ("lone_ray_m", "--lone-ray-m")):
+        assert FusionConfig(**{field: 0.0}).to_dict()[field] == 0.0
+        for bad in (-1.0, float("nan"), float("inf"), 1e9):
+            with pytest.raises(ConfigError, match=f"^{option} "):
+                FusionConfig(**{field: bad})
+    with pytest.raises(ConfigError, match="--fuse-sides"):
+        FusionConfig(sides="both")
 
 
 def test_correct_prior_interpolates_the_fusions_offset_over_the_gaps():

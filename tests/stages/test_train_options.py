@@ -197,3 +197,22 @@ def test_a_store_of_another_stage_in_the_pairs_folder_is_not_replaced(captures, 
     with pytest.raises(ConfigError, match="is not a finished pair store.*will not replace it"):
         build_pairs(captures, folder, config=pairs_config)
     assert dict(zarr.open_group(str(victim), mode="r").attrs["semvol"])["stage"] == "pvh"
+
+
+def test_a_diverged_loss_stops_the_run_and_keeps_the_last_checkpoint(pairs, tiny_model_config, tmp_path,
+                                                                      monkeypatch):
+    import semvol_cli.stages.train as train_module
+
+    opts = TrainOptions(phases=("encoder",), epochs=(2, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=1)
+    real, calls = train_module._step, []
+
+    def nan_in_epoch_2(*args, **kwargs):
+        calls.append(1)
+        out = real(*args, **kwargs)
+        return out | {"loss": float("nan")} if len(calls) > 1 else out
+
+    monkeypatch.setattr(train_module, "_step", nan_in_epoch_2)
+    with pytest.raises(ConfigError, match="diverged in encoder epoch 2.*keeps its last checkpoint"):
+        train(pairs, tmp_path / "run", config=tiny_model_config, options=opts)
+    ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", map_location="cpu", weights_only=True)
+    assert ckpt["epoch"] == 1 and all(np.isfinite(r["train_loss"]) for r in ckpt["history"])
