@@ -32,18 +32,39 @@ def demo(
 ) -> None:
     """Run mattes -> build-pvh -> export-mesh, then the packaged network (infer, joints CSV, refined meshes), on
     the bundled example capture."""
-    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.errors import ConfigError
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path
+
+    check_output_path(output, overwrite=overwrite, folder=True)
+    src = bundled_capture()
+    with load_capture(src, frames=slice(0, 1)) as cap:
+        if not 2 <= cams <= len(cap.rig):
+            raise ConfigError(f"--cams {cams}: give 2 to {len(cap.rig)} views (the example has {len(cap.rig)} "
+                              "cameras; the network needs 2 or more)")
+    made = not output.exists()
+    output.mkdir(parents=True, exist_ok=True)
+    try:
+        _demo(src, output, cams)
+    except BaseException:
+        if made:  # a failed or interrupted demo leaves nothing that looks like its output
+            import shutil
+
+            shutil.rmtree(output, ignore_errors=True)
+        raise
+    console.print(f"done: {output}")
+
+
+def _demo(src: Path, output: Path, cams: int) -> None:
+    """The demo's stages, into ``output``."""
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.io.capture import load_capture
     from semvol_cli.stages.mattes import write_mattes_store
     from semvol_cli.stages.mesh import export_meshes
     from semvol_cli.stages.pvh import build_pvh_store
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.pvh import PVHConfig
 
-    check_output_path(output, overwrite=overwrite, folder=True)
-    output.mkdir(parents=True, exist_ok=True)
-    src = bundled_capture()
     with load_capture(src) as cap:
         mattes_path = output / "mattes.zarr"
         with progress_bar("mattes", len(cap.frames)) as advance:
@@ -71,7 +92,6 @@ def demo(
     for n, res in results.items():
         console.print(f"{n} views: {len(res.written)} meshes in {res.path}")
     _demo_network(src, output, cams)
-    console.print(f"done: {output}")
 
 
 def _demo_network(src: Path, output: Path, cams: int) -> None:

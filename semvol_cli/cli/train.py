@@ -109,6 +109,8 @@ def train(
     from semvol_cli.stages.train import train as run_train
 
     _check_run_folders(output, pairs)
+    if resume and overwrite:
+        raise ConfigError("--resume continues the run in --output and --overwrite starts it again: give one")
     config = get_preset(preset)
     if model_json is not None:
         try:
@@ -166,10 +168,12 @@ def train(
         res = run_train(pair_paths, output, config=config, options=options, resume=resume, overwrite=overwrite,
                         data_info={"data": str(data)}, advance=lambda *_: advance(1))
     model = output / "model.pt"
-    if res.steps == 0:
+    if res.new_steps == 0:
         if not model.is_file():
             raise ConfigError(f"{output}: no step was trained and no model written; check --epochs and --phase")
-        console.print(f"{output} had already trained its phases: nothing left to do; model: {model}")
+        console.print(f"{output} had already trained its phases: nothing left to do (a larger --epochs does not "
+                      f"reopen a finished phase: train on with `--init-from {output}` into a new folder); model: "
+                      f"{model}", highlight=False)
         return
     console.print(f"trained {res.steps} steps; validation MPJPE {res.final_mpjpe_mm:.1f} mm; model: {model}")
 

@@ -228,4 +228,35 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
     if missing:
         raise StoreError(f"{path} is a damaged {found!r} store: it has no {', '.join(missing)} array; make it "
                          f"again with `{STAGE_COMMANDS.get(found, found)}`")
+    _check_shapes(group, path, found, block)
     return CheckedGroup(group, path=path, command=STAGE_COMMANDS.get(found, found))
+
+
+#: per-frame arrays whose trailing shape is fixed: (name, trailing shape; -1 any, "cameras" the store's count)
+_TRAILING = {"joints": (26, 3), "joints_raw": (26, 3), "joints_lstm": (26, 3), "origin": (3,),
+             "keypoints": ("cameras", 26, 3), "present": ()}
+_PER_FRAME = ("present", "origin", "joints", "joints_raw", "joints_lstm", "volume", "pvh", "keypoints", "matte")
+
+
+def _check_shapes(group: Any, path: Path, stage: str, block: dict[str, Any]) -> None:
+    """Refuse a store whose per-frame arrays disagree with its ``frame_index`` or their fixed shapes."""
+    if "frame_index" not in group:
+        return
+    frames = group["frame_index"].shape[0]
+    cameras = len(block.get("cameras") or ())
+    for name in _PER_FRAME:
+        if name not in group:
+            continue
+        shape = tuple(group[name].shape)
+        want = _TRAILING.get(name)
+        expected = None
+        if not shape or shape[0] != frames:
+            expected = f"{frames} frames first (its frame_index)"
+        elif want is not None:
+            trailing = tuple(cameras if w == "cameras" else w for w in want)
+            unknown_cameras = bool(want) and want[0] == "cameras" and not cameras  # no count recorded
+            if shape[1:] != trailing and not (unknown_cameras and shape[2:] == trailing[1:]):
+                expected = f"(frames, {', '.join(map(str, trailing))})" if trailing else "(frames,)"
+        if expected is not None:
+            raise StoreError(f"{path} is a damaged {stage!r} store: {name} has shape {shape}, expected "
+                             f"{expected}; make it again with `{STAGE_COMMANDS.get(stage, stage)}`")

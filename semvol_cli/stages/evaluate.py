@@ -166,7 +166,10 @@ def _assign(values: Sequence[str], results: Sequence[Path], option: str) -> list
     plain: list[Path] = []
     for v in values:
         left, sep, right = v.partition("=")
-        idx = keys.get(Path(left).resolve()) if sep else None
+        idx = keys.get(Path(left).resolve()) if sep and left else None
+        if sep and idx is None and not Path(v).exists():
+            raise ConfigError(f"{option} {v}: {left or '(nothing)'} is not one of the stores given "
+                              f"({', '.join(str(r) for r in results)}); give STORE=PATH with one of them")
         if idx is not None:
             if idx in mapped:
                 raise ConfigError(f"{option} names {left} twice; give one {option} per store")
@@ -195,6 +198,11 @@ def pair_inputs(results: Sequence[Path], *, truths: Sequence[str] = (), referenc
     """
     if not results:
         raise ConfigError("give at least one result store (from `semvol infer`)")
+    seen: set[Path] = set()
+    for res in results:
+        if Path(res).resolve() in seen:
+            raise ConfigError(f"{res} is given twice; give each result store once")
+        seen.add(Path(res).resolve())
     t = _assign(truths, results, "--truth")
     r = _assign(references, results, "--reference-pvh")
     return [EvaluationInput(result=Path(res), truth=t[i], reference_pvh=r[i]) for i, res in enumerate(results)]

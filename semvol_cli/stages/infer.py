@@ -109,6 +109,7 @@ def resolve_model_path(model: Path | None) -> Path:
 
 def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     """Load a trained model (:func:`resolve_model_path`) onto ``device`` in eval mode."""
+    import torch
 
     from semvol_cli.io.torch_files import read_torch_file
     from semvol_cli.models import ModelConfig, build_model
@@ -128,8 +129,17 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
         raise ConfigError(f"{path}: the model reads {config.in_channels} channel(s) ({', '.join(reads)}) but its PVH "
                           f"options (--semantic {semantic.form.value}) make {', '.join(made)}; the file is "
                           "inconsistent, retrain it")
+    bad = [k for k, v in data["model"].items() if torch.is_tensor(v) and v.is_floating_point()
+           and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise ConfigError(f"{path}: {len(bad)} weight tensor(s) are not finite (e.g. {bad[0]}): a diverged run; "
+                          "train it again with a lower learning rate")
     net = build_model(config)
-    net.load_state_dict(data["model"])
+    try:
+        net.load_state_dict(data["model"])
+    except RuntimeError as exc:  # missing, unexpected or mis-shaped weights
+        raise ConfigError(f"{path}: its weights do not fit its own config ({str(exc).splitlines()[0]}); the file "
+                          "is damaged or hand-edited: retrain it") from None
     net.to(dev).eval()
     return LoadedModel(model=net, path=path, grid=dict(data["grid"]), pvh=loaded_pvh,
                        phases_done=tuple(data.get("phases_done", ())), device=dev,

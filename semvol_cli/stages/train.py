@@ -238,6 +238,7 @@ class TrainResult:
     history: list[dict[str, Any]] = field(default_factory=list)
     steps: int = 0
     resumed_from: tuple[str, int] | None = None
+    new_steps: int = 0  # the steps of this call (``steps`` counts a resumed run's earlier ones too)
 
     @property
     def final_mpjpe_mm(self) -> float:
@@ -477,6 +478,11 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     init = _load_init(Path(options.init_from)) if ckpt is None and options.init_from is not None else None
     if ckpt is not None:
         saved = ModelConfig.from_dict(ckpt["config"])
+        asked = config.replace(in_channels=saved.in_channels, out_channels=saved.out_channels)
+        differ = [k for k, v in asked.to_dict().items() if saved.to_dict().get(k) != v]
+        if differ:
+            log.warning("%s: a resumed run keeps its own model config; ignoring the asked %s", run_dir,
+                        ", ".join(f"{k} {asked.to_dict()[k]} (the run's: {saved.to_dict().get(k)})" for k in differ))
         config = saved
     elif init is not None:  # the init model's network, this run's losses and optimiser settings
         init_config = ModelConfig.from_dict(init["config"])
@@ -621,7 +627,7 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
                 advance(phase, epoch + 1, n_epochs)
         del nets  # DDP wrappers hold hooks on the parameters: one phase's only
         done.append(phase)
-    return TrainResult(run_dir=run_dir, history=history, steps=steps, resumed_from=resumed)
+    return TrainResult(run_dir=run_dir, history=history, steps=steps, resumed_from=resumed, new_steps=this_call)
 
 
 def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial: bool,

@@ -177,6 +177,9 @@ def find_captures(paths: Sequence[Path], *, split: str = "train") -> list[Path]:
                 meta = tomllib.loads((p / "dataset.toml").read_text(encoding="utf-8"))
             except (OSError, tomllib.TOMLDecodeError) as exc:
                 raise CaptureError(f"{p / 'dataset.toml'}: unreadable ({exc}); regenerate the dataset") from None
+            if not meta.get("complete", False):
+                raise CaptureError(f"{p / 'dataset.toml'} says the dataset is incomplete; finish it with `semvol "
+                                   "synth dataset` (the same command resumes it)")
             for rel in meta.get("split", {}).get(split, []):
                 if _is_capture(p / rel):
                     found.append(p / rel)

@@ -137,8 +137,8 @@ class SynthConfig:
         if not (RING.fullmatch(self.rig) or self.rig == "h36m4" or _looks_like_path(self.rig)):
             raise bad(f"unknown rig {self.rig!r}; use ring8 (or ringN), h36m4 or the path of a "
                       "calibration file")
-        if RING.fullmatch(self.rig) and not 1 <= int(self.rig[4:]) <= 64:
-            raise bad(f"rig {self.rig!r}: a ring has 1-64 cameras")
+        if RING.fullmatch(self.rig) and not 2 <= int(self.rig[4:]) <= 64:
+            raise bad(f"rig {self.rig!r}: a ring has 2-64 cameras")
         if self.size is not None:
             try:
                 w, h = (int(self.size[0]), int(self.size[1]))

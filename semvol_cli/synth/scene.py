@@ -351,6 +351,13 @@ def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
                                   "a size of the same aspect or none")
             cams.append(cam.scaled(sx, sy))
         rig = Rig(cameras=tuple(cams), source=rig.source)
+    for cam in rig:
+        if not (16 <= cam.width <= 8192 and 16 <= cam.height <= 8192):
+            raise ConfigError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height} px, outside the 16-8192 px a "
+                              "synthetic capture renders; give --size WIDTHxHEIGHT of the same aspect")
+    if len(rig) < 2:
+        raise ConfigError(f"{path} has {len(rig)} camera; a capture needs 2 or more to be of use (the PVH, the "
+                          "triangulation and the network all need 2 views)")
     info.update(file=str(path), sha256=_sha256(path) if path.is_file() else None)
     return rig, info
 

@@ -207,3 +207,18 @@ def test_infer_options_out_of_range_are_one_line_with_exit_1(stores, tmp_path):
         out = one_line_error(run("infer", stores["pvh"], "-o", tmp_path / "r.zarr", *args))
         assert message in out, out
     assert not (tmp_path / "r.zarr").exists()
+
+
+def test_a_model_with_non_finite_weights_is_refused(stores, tmp_path):
+    import torch
+
+    data = torch.load(DEFAULT_MODEL, map_location="cpu", weights_only=True)
+    name = next(k for k, v in data["model"].items() if v.is_floating_point() and v.numel() > 1)
+    data["model"][name] = data["model"][name].clone().fill_(float("nan"))
+    torch.save(data, tmp_path / "diverged.pt")
+    out = one_line_error(run("infer", stores["pvh"], "-o", tmp_path / "r.zarr", "--model", tmp_path / "diverged.pt"))
+    assert "not finite" in out and "diverged" in out and not (tmp_path / "r.zarr").exists()
+    del data["model"][name]
+    torch.save(data, tmp_path / "cut.pt")
+    out = one_line_error(run("infer", stores["pvh"], "-o", tmp_path / "r.zarr", "--model", tmp_path / "cut.pt"))
+    assert "do not fit its own config" in out

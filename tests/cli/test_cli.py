@@ -162,6 +162,21 @@ def test_demo_and_example_capture(tmp_path):
     assert r.exit_code == 0 and (tmp_path / "ex" / "calibration.toml").exists()
 
 
+def test_demo_checks_cams_first_and_a_failed_demo_leaves_no_folder(tmp_path, monkeypatch):
+    for bad in ("0", "1", "9"):
+        r = run("demo", "-o", tmp_path / "d", "--cams", bad)
+        assert r.exit_code == 1 and f"--cams {bad}" in r.output and not (tmp_path / "d").exists()
+
+    def fail(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr("semvol_cli.cli.demo._demo_network", fail)
+    r = run("demo", "-o", tmp_path / "d")
+    assert r.exit_code != 0 and not (tmp_path / "d").exists()
+    monkeypatch.undo()
+    assert run("demo", "-o", tmp_path / "d", "--cams", "2").exit_code == 0
+
+
 # --------------------------------------------------------------------------- bad input
 def _drop_section(toml: Path, name: str) -> None:
     text = toml.read_text()

@@ -139,3 +139,18 @@ def test_outputs_inside_a_file_or_onto_a_file_are_refused_before_rendering(tmp_p
         out = one_line_error(run("synth", "dataset", target, "--mocap", bvh_dir, "--size-preset", "tiny"))
         assert str(a_file) in out and "file" in out
     assert a_file.read_text() == "mine"
+
+
+def test_a_calibration_rig_of_huge_frames_or_one_camera_is_refused(tmp_path):
+    import re
+
+    from semvol_cli.testing import one_line_error as one_line
+
+    example = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture" / "calibration.toml"
+    huge = tmp_path / "huge.toml"
+    huge.write_text(re.sub(r"size = \[[^\]]*\]", "size = [ 100000.0, 50000.0 ]", example.read_text()))
+    out = one_line(run("synth", "capture", "-o", tmp_path / "a", "--rig", huge, "--frames", "2", "--no-masks"))
+    assert "100000x50000" in out and "--size" in out
+    out = one_line(run("synth", "capture", "-o", tmp_path / "b", "--rig", "ring1", "--frames", "2"))
+    assert "2-64 cameras" in out
+    assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()

@@ -414,3 +414,13 @@ def test_train_labeller_stops_on_a_diverged_loss_and_names_its_inputs(tiny_captu
     junk.write_bytes(b"junk")
     out = one_line_error(runner.invoke(app, [*base[:-2], "--init", str(junk), "-o", str(tmp_path / "e.pt")]))
     assert "--init" in out and "--model" not in out
+
+
+def test_train_labeller_refuses_an_unfinished_dataset(tmp_path):
+    from semvol_cli.testing import one_line_error
+
+    ds = tmp_path / "ds"
+    ds.mkdir()
+    (ds / "dataset.toml").write_text('complete = false\n[split]\ntrain = ["S1/x"]\n')
+    out = one_line_error(runner.invoke(app, ["train-labeller", str(ds), "-o", str(tmp_path / "m.pt")]))
+    assert "incomplete" in out and "semvol synth dataset" in out

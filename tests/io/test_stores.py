@@ -108,3 +108,27 @@ def test_a_store_without_one_of_its_stages_arrays_is_damaged(tmp_path):
     with pytest.raises(StoreError, match="damaged 'mattes' store: it has no matte array; make it again with "
                                          "`semvol mattes`"):
         open_store(p, stage="mattes")
+
+
+def test_per_frame_arrays_that_disagree_with_the_frames_are_a_damaged_store(tmp_path):
+    import numpy as np
+
+    from semvol_cli.io.stores import create_store, open_store
+
+    def make(name, **arrays):
+        with create_store(tmp_path / name, stage="result", overwrite=False, attrs={"cameras": ["a", "b"]}) as g:
+            base = {"frame_index": np.arange(4), "joints": np.zeros((4, 26, 3), np.float32),
+                    "volume": np.zeros((4, 1, 2, 2, 2), np.float32), "origin": np.zeros((4, 3)),
+                    "present": np.ones(4, bool)} | arrays
+            for k, v in base.items():
+                g.create_array(k, data=v)
+        return tmp_path / name
+
+    open_store(make("good.zarr"), stage="result")
+    cases = (("few.zarr", {"frame_index": np.arange(2)}, "present has shape (4,), expected 2 frames"),
+             ("ten.zarr", {"joints": np.zeros((4, 10, 3), np.float32)}, "expected (frames, 26, 3)"),
+             ("raw.zarr", {"joints_raw": np.zeros((3, 26, 3), np.float32)}, "joints_raw"))
+    for name, arrays, message in cases:
+        with pytest.raises(StoreError, match="damaged 'result' store") as info:
+            open_store(make(name, **arrays), stage="result")
+        assert message in str(info.value) and "semvol infer" in str(info.value)

@@ -197,6 +197,12 @@ def test_pair_inputs(tmp_path):
         pair_inputs([a, b], truths=[f"{a}=x", "y"])
     with pytest.raises(ConfigError, match="at least one"):
         pair_inputs([])
+    with pytest.raises(ConfigError, match="given twice"):
+        pair_inputs([a, a])
+    with pytest.raises(ConfigError, match="is not one of the stores given"):
+        pair_inputs([a, b], truths=[f"{tmp_path / 'other.zarr'}=cap"])
+    with pytest.raises(ConfigError, match="is not one of the stores given"):
+        pair_inputs([a, b], truths=["=cap"])
 
 
 def test_two_stores_pool(made, tmp_path):

@@ -216,3 +216,15 @@ def test_a_diverged_loss_stops_the_run_and_keeps_the_last_checkpoint(pairs, tiny
         train(pairs, tmp_path / "run", config=tiny_model_config, options=opts)
     ckpt = torch.load(tmp_path / "run" / "checkpoint.pt", map_location="cpu", weights_only=True)
     assert ckpt["epoch"] == 1 and all(np.isfinite(r["train_loss"]) for r in ckpt["history"])
+
+
+def test_a_resumed_finished_run_trains_nothing_and_says_so(pairs, tiny_model_config, tmp_path, caplog):
+    opts = TrainOptions(phases=("encoder",), epochs=(1, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=1)
+    first = train(pairs, tmp_path / "run", config=tiny_model_config, options=opts)
+    assert first.new_steps == first.steps == 1
+    with caplog.at_level("WARNING", logger="semvol_cli.stages.train"):
+        again = train(pairs, tmp_path / "run", config=tiny_model_config.replace(latent=7), options=opts, resume=True)
+    assert again.new_steps == 0 and again.steps == 1
+    assert "keeps its own model config" in caplog.text and "latent 7" in caplog.text
+    out = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", "--resume", "--overwrite"))
+    assert "--resume" in out and "--overwrite" in out
