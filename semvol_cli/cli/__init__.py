@@ -63,10 +63,18 @@ for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate
 QUIET_OPENCV = {"OPENCV_LOG_LEVEL": "ERROR", "OPENCV_FFMPEG_LOGLEVEL": "-8"}
 
 
+def _terminated(signum: int, frame: object) -> None:
+    """SIGTERM (``kill``, ``timeout``, a batch scheduler) as Ctrl-C: the stages' clean-up runs (partial
+    stores and work folders are removed) before the process ends."""
+    raise KeyboardInterrupt(f"signal {signum}")
+
+
 def main() -> None:
     """Console-script entry point."""
     import os
+    import signal
 
     for key, value in QUIET_OPENCV.items():
         os.environ.setdefault(key, value)
+    signal.signal(signal.SIGTERM, _terminated)
     app()

@@ -77,7 +77,7 @@ def evaluate(
     from semvol_cli.stages.evaluate import EvaluateOptions, pair_inputs
     from semvol_cli.stages.evaluate import evaluate as run
 
-    check_output_path(output, overwrite=overwrite, folder=True, replaces="report")
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="report", inputs=stores)
     inputs = pair_inputs(stores, truths=truth or (), references=reference_pvh or ())
     options = EvaluateOptions(thresholds_mm=_numbers(pck, "--pck", float), reference=reference,
                               resample=resample.value, frames=_render_frames(frames, stores), camera=camera,

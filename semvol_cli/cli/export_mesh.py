@@ -33,7 +33,7 @@ def export_mesh(
     from semvol_cli.stages.mesh import VOLUME_STAGES, export_meshes
     from semvol_cli.volume.mesh import MeshConfig
 
-    check_output_path(output, overwrite=overwrite, folder=True, replaces="meshes")
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
     cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate)
     group = open_store(store, stage=tuple(VOLUME_STAGES))
     positions = parse_frames(frames, group["frame_index"].shape[0])

@@ -84,7 +84,7 @@ def _replaceable(path: Path, replaces: str | tuple[str, ...]) -> tuple[bool, str
 
 
 def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None,
-                      replaces: str | tuple[str, ...] | None = None) -> None:
+                      replaces: str | tuple[str, ...] | None = None, inputs: Sequence[Path] = ()) -> None:
     """Refuse an output that cannot be written: an existing one unless ``overwrite``, one whose
     folder (or a folder above it) is a file, and, with ``folder`` given, a file where the command
     writes a folder (``folder=True``: stores, mesh and report folders) or the reverse.
@@ -93,7 +93,8 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
     ``-o`` never deletes a capture, a project folder or the command's own input:
     ``"store:<stage>"`` (a semvol store of that stage), ``"meshes"`` or ``"report"`` (a folder
     holding :data:`REPLACEABLE_FOLDERS`' file), or a tuple of file suffixes (``(".csv", ".trc")``).
-    An empty folder is always replaceable.
+    An empty folder is always replaceable. An existing output that is or holds one of ``inputs``
+    is never replaced.
 
     Raises
     ------
@@ -116,6 +117,12 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
     if folder is False and path.is_dir():
         raise OutputPathError(f"{path} is a folder and this command writes a file there; choose another output "
                               "(--overwrite replaces only what this command writes)")
+    here = path.resolve()
+    for source in inputs:
+        source = Path(source).resolve()
+        if source == here or here in source.parents:
+            raise OutputPathError(f"{path} is or holds the input {source}; choose another output (replacing it "
+                                  "would delete the input)")
     if replaces is not None:
         ok, what = _replaceable(path, replaces)
         if not ok:

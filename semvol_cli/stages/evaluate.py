@@ -513,7 +513,8 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
     options = options or EvaluateOptions()
     progress = progress or _no_progress
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=True, replaces="report")
+    check_output_path(out, overwrite=overwrite, folder=True, replaces="report",
+                      inputs=[p for i in inputs for p in (i.result, i.truth, i.reference_pvh) if p is not None])
     if not inputs:
         raise ConfigError("give at least one result store (from `semvol infer`)")
     names = unique_names([i.result for i in inputs])

@@ -282,7 +282,8 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
 
     options = options or Evaluate2DOptions()
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=True, replaces="report")
+    check_output_path(out, overwrite=overwrite, folder=True, replaces="report",
+                      inputs=[*results, *(p for p in (labels, capture) if p is not None)])
     if not results:
         raise ConfigError("give at least one result store (from `semvol infer`)")
     tmp = partial_dir(out)

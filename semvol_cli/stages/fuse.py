@@ -125,6 +125,16 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
                              f"calibration fits {cam.size}; label this capture again")
     lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
     rows = np.array([lookup.get(int(f), -1) for f in np.asarray(frames)], dtype=np.int64)
+    if len(rows) and not (rows >= 0).any():
+        from semvol_cli.stages.evaluate_inputs import frame_list
+
+        held = np.asarray(g["frame_index"][:])
+        raise StoreError(f"{labels} labels frames {frame_list(held) if held.size else 'none'} but this take is "
+                         f"frames {frame_list(np.asarray(frames))}: none in common; label these frames (`semvol label "
+                         "--frames`) or drop --labels")
+    if (rows < 0).any():
+        log.warning("%s holds labels of %d of the %d frames; the others are fused without detections", labels,
+                    int((rows >= 0).sum()), len(rows))
     kp_all = np.asarray(g["keypoints"][:], dtype=np.float64)[:, [stored.index(v) for v in used]]
     t = len(rows)
     kp = np.full((t, len(used), N_JOINTS, 3), np.nan)

@@ -85,7 +85,7 @@ def export_meshes(
     frame_index = np.asarray(group["frame_index"][:])
 
     out_dir = Path(out_dir)
-    check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes")
+    check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
     tmp = out_dir.with_name(f".{out_dir.name}.partial")
     shutil.rmtree(tmp, ignore_errors=True)
     tmp.mkdir(parents=True)

@@ -301,7 +301,7 @@ def plan_dataset(out: Path, mocap: Path, *, preset: str = "small", seed: int = 0
     train = _take_in_turn([s for s in seqs if not s.held_out], p.train_sequences)
     test = _take_in_turn([s for s in seqs if s.held_out], p.test_sequences)
     used = [s for s in seqs if s in train or s in test]
-    lengths = {s.clip: load_motion(mocap / s.clip, fps=30.0).n_frames for s in used}
+    lengths = {s.clip: _dataset_motion(load_motion, mocap / s.clip).n_frames for s in used}
     captures = []
     for qi, s in enumerate(used):
         subjects = SUBJECTS if s.held_out else TRAIN_SUBJECTS
@@ -354,6 +354,19 @@ def _check_existing(plan: DatasetPlan, overwrite: bool) -> None:
             "clips); rerun with the same options to resume, pass --overwrite to replace it, or choose another folder")
 
 
+def _dataset_motion(load_motion: Callable[..., Any], path: Path) -> Any:
+    """A clip of the mocap folder at 30 fps; a clip of an unknown skeleton is named with the dataset's fix."""
+    from semvol_cli.errors import MotionError
+
+    try:
+        return load_motion(path, fps=30.0)
+    except MotionError as exc:
+        text = str(exc).replace("write a name map TOML (docs/motion.md) and pass it with --bvh-map",
+                                "a dataset reads the known schemes only: move the file out of --mocap, or render it "
+                                "alone with `semvol synth capture --bvh-map`")
+        raise MotionError(text) from None
+
+
 def _clip_loader(plan: DatasetPlan) -> Callable[[str], Any]:
     from semvol_cli.synth.motion import load_motion
 
@@ -362,7 +375,7 @@ def _clip_loader(plan: DatasetPlan) -> Callable[[str], Any]:
     def get(clip: str) -> Any:
         if clip not in cache:
             cache.clear()  # captures come clip by clip: keep one
-            cache[clip] = load_motion(plan.mocap / clip, fps=30.0)
+            cache[clip] = _dataset_motion(load_motion, plan.mocap / clip)
         return cache[clip]
 
     return get

@@ -222,3 +222,42 @@ def test_a_model_with_non_finite_weights_is_refused(stores, tmp_path):
     torch.save(data, tmp_path / "cut.pt")
     out = one_line_error(run("infer", stores["pvh"], "-o", tmp_path / "r.zarr", "--model", tmp_path / "cut.pt"))
     assert "do not fit its own config" in out
+
+
+def test_labels_of_other_frames_than_the_take_are_refused_by_infer(stores, tmp_path):
+    with load_capture(EXAMPLE) as cap:
+        write_label_store(cap, None, tmp_path / "later.zarr", backend=make_labeller("truth", capture_root=EXAMPLE),
+                          cameras=["cam_01", "cam_02"], frames=range(10, 13))
+    out = one_line_error(run("infer", stores["pvh"], "-o", tmp_path / "r.zarr", "--labels", tmp_path / "later.zarr"))
+    assert "none in common" in out and "10, 11, 12" in out and "0, 1, 2, 3" in out
+    assert not (tmp_path / "r.zarr").exists()
+
+
+def test_an_input_inside_the_output_folder_is_never_replaced(stores, tmp_path):
+    folder = tmp_path / "mm"
+    assert run("export-mesh", stores["result"], "-o", folder, "--frames", "0:2").exit_code == 0
+    shutil.copytree(stores["result"], folder / "r.zarr")
+    out = one_line_error(run("export-mesh", folder / "r.zarr", "-o", folder, "--overwrite"))
+    assert "holds the input" in out and (folder / "r.zarr" / "zarr.json").is_file()
+
+
+@pytest.mark.skipif(not hasattr(__import__("signal"), "SIGTERM") or shutil.which("semvol") is None,
+                    reason="needs POSIX signals and the semvol console script")
+def test_sigterm_cleans_up_like_ctrl_c(tmp_path):
+    import signal
+    import subprocess
+    import time
+
+    out = tmp_path / "run" / "r.zarr"
+    out.parent.mkdir()
+    proc = subprocess.Popen(["semvol", "infer", str(EXAMPLE), "-o", str(out)], stdout=subprocess.DEVNULL,
+                            stderr=subprocess.DEVNULL)
+    deadline = time.monotonic() + 120
+    while not list(out.parent.glob(".semvol-infer-*")) and time.monotonic() < deadline and proc.poll() is None:
+        time.sleep(0.05)
+    if proc.poll() is not None:
+        pytest.skip("infer finished before it could be interrupted")
+    proc.send_signal(signal.SIGTERM)
+    proc.wait(timeout=120)
+    assert proc.returncode != 0
+    assert not list(out.parent.iterdir()), sorted(p.name for p in out.parent.iterdir())

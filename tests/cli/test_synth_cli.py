@@ -154,3 +154,17 @@ def test_a_calibration_rig_of_huge_frames_or_one_camera_is_refused(tmp_path):
     out = one_line(run("synth", "capture", "-o", tmp_path / "b", "--rig", "ring1", "--frames", "2"))
     assert "2-64 cameras" in out
     assert not (tmp_path / "a").exists() and not (tmp_path / "b").exists()
+
+
+def test_a_dataset_clip_of_an_unknown_skeleton_gets_the_datasets_fix(tmp_path):
+    from semvol_cli.testing import one_line_error as one_line
+
+    mocap = tmp_path / "mocap"
+    mocap.mkdir()
+    (mocap / "odd.bvh").write_text(
+        "HIERARCHY\nROOT Pelvis\n{\n  OFFSET 0 0 0\n  CHANNELS 6 Xposition Yposition Zposition Zrotation Xrotation "
+        "Yrotation\n  JOINT Chest\n  {\n    OFFSET 0 10 0\n    CHANNELS 3 Zrotation Xrotation Yrotation\n"
+        "    End Site\n    {\n      OFFSET 0 10 0\n    }\n  }\n}\nMOTION\nFrames: 2\nFrame Time: 0.033333\n"
+        + "0 0 0 0 0 0 0 0 0\n" * 2)
+    out = one_line(run("synth", "dataset", tmp_path / "ds", "--mocap", mocap, "--size-preset", "tiny", "--dry-run"))
+    assert "odd.bvh" in out and "move the file out of --mocap" in out and "pass it with --bvh-map" not in out
