@@ -22,7 +22,8 @@ def export_joints(
                                         "(the network's after the LSTM) or raw (per frame, before the "
                                         "LSTM).")] = "final",
     raw: Annotated[bool, typer.Option("--raw", help="Same as --joints raw.")] = False,
-    format: Annotated[str, typer.Option("--format", "-f", help="csv (CONTRACT §3) or trc (OpenSim, Y up).")] = "csv",
+    format: Annotated[str | None, typer.Option("--format", "-f", help="csv (CONTRACT §3) or trc (OpenSim, Y up); "
+                                               "default: the file's suffix.")] = None,
     fps: Annotated[float | None, typer.Option("--fps", help="Frame rate for TRC (default: the capture's).")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:

@@ -18,11 +18,9 @@ def _ints(flag: str, text: str) -> tuple[int, ...]:
     from semvol_cli.errors import ConfigError
 
     try:
-        out = tuple(int(t) for t in text.split(",") if t.strip())
+        out = tuple(int(t) for t in text.split(","))
     except ValueError:
-        raise ConfigError(f"{flag} {text!r}: give integers separated by commas") from None
-    if not out:
-        raise ConfigError(f"{flag} needs at least one integer")
+        raise ConfigError(f"{flag} {text!r}: give integers separated by commas, e.g. {flag} 2,4") from None
     return out
 
 
@@ -108,6 +106,8 @@ def train(
     from semvol_cli.stages.train import PHASES, TrainOptions, _check_run_dir
     from semvol_cli.stages.train import train as run_train
 
+    if Path(output).resolve() == Path.cwd().resolve():
+        raise ConfigError(f"--output {str(output)!r} is the current folder; give the run a folder of its own")
     _check_run_folders(output, pairs)
     if resume and overwrite:
         raise ConfigError("--resume continues the run in --output and --overwrite starts it again: give one")
@@ -129,7 +129,10 @@ def train(
     if len(ep) != 3:
         raise ConfigError(f"--epochs {epochs!r}: give N or ENCODER,GAN,LSTM")
     phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
-    options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=_ints("--cams", cams), seed=seed,
+    cam_counts = _ints("--cams", cams)
+    if len(set(cam_counts)) != len(cam_counts):
+        raise ConfigError(f"--cams {cams!r}: give each camera count once")
+    options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=cam_counts, seed=seed,
                            device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule,
                            shift_voxels=shift, init_from=init_from, joint_head=joint_head,
                            pairs_memory_gib=pairs_memory)

@@ -64,6 +64,8 @@ def train_labeller(
     from semvol_cli.stages.train_labeller import train_labeller as run
 
     check_output_path(output, overwrite=overwrite, folder=False, replaces=(".pt",))
+    for side in (".json", ".csv"):  # the summary and the curve written beside the weights
+        check_output_path(output.with_suffix(side), overwrite=overwrite, folder=False, replaces=(side,))
     cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
                               max_minutes=max_minutes)
     size = 64 if input_size is None else input_size

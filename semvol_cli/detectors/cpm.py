@@ -37,7 +37,6 @@ from __future__ import annotations
 
 import hashlib
 import logging
-import os
 from collections.abc import Iterator, Mapping, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -116,14 +115,13 @@ def save_cpm(path: Path, model: CPM, *, meta: Mapping[str, Any] | None = None) -
     meta : mapping, optional
         JSON-like summary stored beside the weights (training data, metrics).
     """
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
+    from semvol_cli.io.atomic import atomic_file
+
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     blob = {"format": WEIGHTS_FORMAT, "kind": _KIND, "config": model.config.to_dict(), "state_dict": state,
             "meta": dict(meta or {})}
-    tmp = path.with_name(f".{path.name}.tmp{os.getpid()}")
-    torch.save(blob, tmp)
-    os.replace(tmp, path)
+    with atomic_file(Path(path)) as tmp:
+        torch.save(blob, tmp)
 
 
 def load_cpm(path: Path | None = None) -> tuple[CPM, dict[str, Any]]:

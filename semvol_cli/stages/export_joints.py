@@ -18,8 +18,8 @@ JOINT_FORMATS = ("csv", "trc")
 JOINT_KINDS = {"final": "joints", "lstm": "joints_lstm", "raw": "joints_raw"}
 
 
-def export_joints(store: Path, out: Path, *, which: str = "final", format: str = "csv", fps: float | None = None,
-                  overwrite: bool = False) -> Path:
+def export_joints(store: Path, out: Path, *, which: str = "final", format: str | None = None,
+                  fps: float | None = None, overwrite: bool = False) -> Path:
     """Write the joints of a result store.
 
     Parameters
@@ -32,8 +32,9 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str =
         ``joints`` (fused with the 2D detections where `semvol infer` did), ``joints_lstm`` (the
         network's after the LSTM; ``joints`` of a store from before the fusion) or ``joints_raw``
         (per frame, from the bottleneck).
-    format : str
-        ``csv`` (CONTRACT §3) or ``trc`` (OpenSim/Pose2Sim, Y up).
+    format : str, optional
+        ``csv`` (CONTRACT §3) or ``trc`` (OpenSim/Pose2Sim, Y up); by default the file's suffix
+        (``.trc``: trc, else csv). A format that contradicts a ``.csv``/``.trc`` suffix is refused.
     fps : float, optional
         Frame rate for TRC (the store's, else 30).
     """
@@ -43,14 +44,19 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str =
     from semvol_cli.joints import JOINT_NAMES
     from semvol_cli.stages.infer import lstm_joints_name
 
-    fmt = format.lower()
+    out = Path(out)
+    suffix = out.suffix.lower().lstrip(".")
+    fmt = (format or ("trc" if suffix == "trc" else "csv")).lower()
     if fmt not in JOINT_FORMATS:
         raise ConfigError(f"--format {format!r}: choose {' or '.join(JOINT_FORMATS)}")
+    if suffix in JOINT_FORMATS and suffix != fmt:
+        raise ConfigError(f"--format {fmt} but {out} is named .{suffix}; name the file .{fmt} or leave --format out")
+    if fps is not None and fmt == "csv":
+        log.warning("--fps applies to TRC only; the CSV is per frame (CONTRACT §3)")
     if which not in JOINT_KINDS:
         raise ConfigError(f"--joints {which!r}: choose {', '.join(JOINT_KINDS)}")
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise ConfigError(f"--fps {fps:g}: give the take's frame rate, a number > 0")
-    out = Path(out)
     check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv", ".trc"))
     g = open_store(store, stage="result")
     name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]

@@ -34,7 +34,6 @@ import csv
 import json
 import logging
 import math
-import os
 import time
 import tomllib
 from collections.abc import Callable, Sequence
@@ -392,19 +391,15 @@ def _time_progress(t0: float, limit: float | None) -> float:
 
 
 def _write_side_files(out: Path, summary: dict[str, Any], history: list[dict[str, float]]) -> None:
-    js = out.with_suffix(".json")
-    tmp = js.with_name(f".{js.name}.tmp{os.getpid()}")
-    tmp.write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-    os.replace(tmp, js)
-    cs = out.with_suffix(".csv")
-    tmp = cs.with_name(f".{cs.name}.tmp{os.getpid()}")
+    from semvol_cli.io.atomic import atomic_file, write_text
+
+    write_text(out.with_suffix(".json"), json.dumps(summary, indent=2) + "\n")
     keys = ["epoch", "steps", "seconds", "lr", "train_loss", "val_loss", "val_pck"]
-    with open(tmp, "w", newline="", encoding="utf-8") as fh:
+    with atomic_file(out.with_suffix(".csv")) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
         w = csv.writer(fh)
         w.writerow(keys)
         for row in history:
             w.writerow([f"{row[k]:.6g}" if isinstance(row.get(k), float) else row.get(k, "") for k in keys])
-    os.replace(tmp, cs)
 
 
 def train_labeller(
@@ -458,6 +453,8 @@ def train_labeller(
 
     out = Path(out)
     check_output_path(out, overwrite=overwrite, folder=False, replaces=(".pt",))
+    for side in (".json", ".csv"):  # the summary and the curve written beside the weights
+        check_output_path(out.with_suffix(side), overwrite=overwrite, folder=False, replaces=(side,))
     cfg = config or TrainLabellerConfig()
     roots = find_captures(inputs)
     captures, samples = load_samples(roots)

@@ -133,7 +133,7 @@ def test_exported_joints_go_into_a_new_folder_and_an_unwritable_one_is_one_line(
     assert not list((tmp_path / "new" / "deeper").glob(".*partial"))
     if not Path("/proc/self").is_dir():
         pytest.skip("needs Linux /proc, where no folder can be made even by root")
-    out = one_line_error(run("export-joints", stores["result"], "-o", "/proc/semvol-nope/j.csv", "--format", "trc"))
+    out = one_line_error(run("export-joints", stores["result"], "-o", "/proc/semvol-nope/j.trc"))
     assert "/proc/semvol-nope" in out and "check the path" in out
 
 
@@ -261,3 +261,11 @@ def test_sigterm_cleans_up_like_ctrl_c(tmp_path):
     proc.wait(timeout=120)
     assert proc.returncode != 0
     assert not list(out.parent.iterdir()), sorted(p.name for p in out.parent.iterdir())
+
+
+def test_export_joints_takes_the_format_from_the_suffix_and_refuses_a_contradiction(stores, tmp_path):
+    assert run("export-joints", stores["result"], "-o", tmp_path / "j.trc").exit_code == 0
+    assert (tmp_path / "j.trc").read_text().startswith("PathFileType")
+    for name, fmt in (("a.trc", "csv"), ("b.csv", "trc")):
+        out = one_line_error(run("export-joints", stores["result"], "-o", tmp_path / name, "-f", fmt))
+        assert f"--format {fmt}" in out and not (tmp_path / name).exists()

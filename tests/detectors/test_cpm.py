@@ -424,3 +424,15 @@ def test_train_labeller_refuses_an_unfinished_dataset(tmp_path):
     (ds / "dataset.toml").write_text('complete = false\n[split]\ntrain = ["S1/x"]\n')
     out = one_line_error(runner.invoke(app, ["train-labeller", str(ds), "-o", str(tmp_path / "m.pt")]))
     assert "incomplete" in out and "semvol synth dataset" in out
+
+
+def test_train_labeller_checks_the_files_it_writes_beside_the_weights(tmp_path):
+    from semvol_cli.testing import one_line_error
+
+    (tmp_path / "w.csv").write_text("mine")
+    out = one_line_error(runner.invoke(app, ["train-labeller", str(tmp_path), "-o", str(tmp_path / "w.pt")]))
+    assert "w.csv exists" in out and (tmp_path / "w.csv").read_text() == "mine"
+    (tmp_path / "x.json").mkdir()
+    out = one_line_error(runner.invoke(app, ["train-labeller", str(tmp_path), "-o", str(tmp_path / "x.pt"),
+                                             "--overwrite"]))
+    assert "x.json is a folder" in out

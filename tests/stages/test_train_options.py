@@ -228,3 +228,12 @@ def test_a_resumed_finished_run_trains_nothing_and_says_so(pairs, tiny_model_con
     assert "keeps its own model config" in caplog.text and "latent 7" in caplog.text
     out = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", "--resume", "--overwrite"))
     assert "--resume" in out and "--overwrite" in out
+
+
+def test_camera_counts_and_the_run_folder_are_checked(tmp_path, monkeypatch):
+    for cams in ("2,,4", "2,2", "two"):
+        out = one_line_error(run_cli("train", tmp_path, "-o", tmp_path / "run", "--cams", cams))
+        assert "--cams" in out
+    monkeypatch.chdir(tmp_path)
+    out = one_line_error(run_cli("train", tmp_path, "-o", ""))
+    assert "current folder" in out
