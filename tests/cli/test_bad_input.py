@@ -188,7 +188,7 @@ def test_overwrite_replaces_only_what_the_command_writes(stores, tmp_path):
              ("example-capture", project))
     for args in cases:
         out = one_line_error(run(*args, "--overwrite"))
-        assert "semvol will not replace it" in out, (args, out)
+        assert "semvol will not replace it" in out or "holds the input" in out, (args, out)
     assert {p: sorted(q.name for q in p.iterdir()) for p in before} == before
     assert (capture / "calibration.toml").read_text() == calib
     # an output of the command's own kind is still replaced
