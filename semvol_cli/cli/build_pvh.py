@@ -105,7 +105,8 @@ def build_pvh(
         SemanticForm,
     )
 
-    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:pvh")
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:pvh",
+                      inputs=[p for p in (mattes, grid_like, capture) if p is not None])
     try:
         pvh_cfg = PVHConfig(combine=Combine(combine), outside=Outside(outside))
     except ValueError as exc:

@@ -109,7 +109,11 @@ def _demo_network(src: Path, output: Path, cams: int) -> None:
     with load_capture(src) as cap:
         views = list(cap.rig.neighbours(cams).names)
         work = output / "infer"
-        work.mkdir(exist_ok=True)
+        if work.exists():  # the demo's own work folder, from an earlier run into this output
+            import shutil
+
+            shutil.rmtree(work)
+        work.mkdir()
         pvh = build_capture_pvh(cap, views, work, loaded=loaded, progress=progress_bar)
         with progress_bar(f"infer ({cams} views)", len(cap.frames)) as advance:
             infer_store(pvh, result, loaded=loaded, overwrite=True, fps=cap.fps, advance=advance, rig=cap.rig)

@@ -45,7 +45,7 @@ def evaluate_2d(
     from semvol_cli.stages.evaluate_2d import evaluate_2d as run
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="report",
-                      inputs=[*stores, *(p for p in (labels, capture) if p is not None)])
+                      inputs=[*stores, *(p for p in (labels, capture, calibration) if p is not None)])
     options = Evaluate2DOptions(min_conf=min_conf, threshold_px=threshold_px, within_px=within_px,
                                 all_joints=all_joints, overlay_frame=overlay_frame, plots=plots)
     with progress_bar("evaluate-2d", len(stores)) as advance:

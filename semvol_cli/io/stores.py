@@ -60,6 +60,10 @@ def _partial_path(path: Path) -> Path:
     return path.with_name(f".{path.name}.partial")
 
 
+#: suffixes of the files a capture or a take's detections are made of: ``--overwrite`` never replaces
+#: one with a file of another kind
+INPUT_SUFFIXES = frozenset({".toml", ".txt", ".yml", ".yaml", ".xml", ".json", ".csv", ".bvh", ".mp4", ".avi",
+                            ".mov", ".mkv", ".png", ".jpg", ".jpeg", ".zarr"})
 #: what ``check_output_path(replaces=...)`` lets ``--overwrite`` replace: a folder holding this file
 REPLACEABLE_FOLDERS = {"meshes": "export-mesh.json", "report": "metrics.json"}
 
@@ -68,8 +72,13 @@ def _replaceable(path: Path, replaces: str | tuple[str, ...]) -> tuple[bool, str
     """Whether an existing ``path`` is an output of the kind ``replaces`` (and that kind in words)."""
     import json
 
-    if isinstance(replaces, tuple):  # file suffixes
-        return path.suffix.lower() in replaces, f"a {' or '.join(s.lstrip('.').upper() for s in replaces)} file"
+    if isinstance(replaces, tuple):  # file suffixes; another name is replaced unless it may be an input
+        suffix = path.suffix.lower()
+        what = f"a {' or '.join(s.lstrip('.').upper() for s in replaces)} file"
+        if suffix in INPUT_SUFFIXES and suffix not in replaces:
+            what += f" (a {suffix} file may be a capture's calibration, video, image or detections)"
+            return False, what
+        return True, what
     if path.is_dir() and not any(path.iterdir()):
         return True, "an empty folder"
     if replaces.startswith("store:"):
@@ -92,7 +101,8 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
     With ``replaces``, ``overwrite`` replaces only an output of that kind, so that a mistyped
     ``-o`` never deletes a capture, a project folder or the command's own input:
     ``"store:<stage>"`` (a semvol store of that stage), ``"meshes"`` or ``"report"`` (a folder
-    holding :data:`REPLACEABLE_FOLDERS`' file), or a tuple of file suffixes (``(".csv", ".trc")``).
+    holding :data:`REPLACEABLE_FOLDERS`' file), or a tuple of file suffixes (``(".csv", ".trc")``: a file
+    of those, or of a suffix no input has, :data:`INPUT_SUFFIXES`).
     An empty folder is always replaceable. An existing output that is or holds one of ``inputs``
     is never replaced.
 

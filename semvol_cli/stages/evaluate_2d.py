@@ -24,7 +24,8 @@ Output folder (written under ``.OUT.partial`` and renamed when complete)::
       metrics.json                   inputs, options, and per store every figure above
       summary.md                     one table per store
       <store>/overlay_<camera>.png   detections, reference and our joints on one frame, per camera
-      <store>/held_out_per_joint.png median reprojection error per joint (ours and the baseline)
+      <store>/held_out_per_joint.png median reprojection error per joint (ours and the baseline;
+                                     input_views_per_joint.png when no labelled camera is held out)
 """
 
 from __future__ import annotations
@@ -41,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, StoreError
+from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError
 from semvol_cli.io.atomic import partial_dir, replace_dir
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
@@ -129,11 +130,31 @@ def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibratio
     from semvol_cli.io.capture import load_capture
     from semvol_cli.stages.evaluate_inputs import recorded_capture
 
+    if capture is not None and not Path(capture).is_dir():
+        raise CaptureError(f"--capture {capture}: no such capture folder; give the capture {store} was made from")
     root = Path(capture) if capture is not None else recorded_capture(store, block)
     if root is None or not root.is_dir():
         where = f"{root}, which does not exist here" if root is not None else "no capture folder"
         raise CaptureError(f"{store} records {where}; pass --capture CAPTURE_DIR (the capture it was made from)")
     return load_capture(root, calibration=calibration, frames=slice(0, None))
+
+
+def _recorded_inputs(results: Sequence[Path]) -> list[Path]:
+    """The labels stores and captures the result stores record (best effort: unreadable ones are skipped)."""
+    from semvol_cli.io.stores import open_store, semvol_attrs
+    from semvol_cli.stages.evaluate_inputs import recorded_capture
+
+    out: list[Path] = []
+    for store in results:
+        try:
+            block = semvol_attrs(open_store(Path(store), stage="result"))
+        except (SemvolError, OSError):
+            continue
+        for p in ((block.get("fusion") or {}).get("labels"), (block.get("semantic") or {}).get("labels"),
+                  recorded_capture(Path(store), block)):
+            if p:
+                out.append(Path(p))
+    return out
 
 
 def _positions(frames: np.ndarray, of: np.ndarray, store: Path, labels: Path) -> np.ndarray:
@@ -197,6 +218,18 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
             raise CaptureError(f"{labels} labels camera(s) {', '.join(missing)} that {cap.root} lacks; pass the "
                                "capture (--capture) and labels of the same take")
         rig = cap.rig.subset(names)
+        sizes = dict(zip(names, (tuple(int(v) for v in s) for s in lab_block.get("image_sizes") or ()), strict=False))
+        for cam in rig:
+            if cam.name in sizes and sizes[cam.name] != tuple(cam.size):
+                raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
+                                 f"calibration of {cap.root} fits {tuple(cam.size)}: labels and capture are of "
+                                 "different takes; pass the labels and capture (--capture) of the same take")
+        labelled_from = lab_block.get("capture")
+        if labelled_from and Path(labelled_from).resolve() != Path(cap.root).resolve():
+            log.warning("%s was labelled from %s, not %s: check they are the same take", labels, labelled_from,
+                        cap.root)
+        if not np.isfinite(estimates["joints"]).any():
+            log.warning("%s has no joints in any frame (no subject found): nothing to score", store)
         labelled_views = [v for v in views if v in names]
         tri = dict(min_conf=options.min_conf, threshold_px=options.threshold_px)
         if len(labelled_views) >= 2:
@@ -213,6 +246,7 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
                         "3 or more)", labels, len(names))
         record: dict[str, Any] = {
             "store": str(store), "name": name, "labels": str(labels), "capture": str(cap.root),
+            "calibration": str(cap.calibration) if cap.calibration else None,
             "detector": (lab_block.get("detector") or {}).get("name"), "input_views": views,
             "held_out_views": [n for n in names if n not in views], "frames": int(len(frames)),
             "present": int(np.asarray(g["present"][:]).sum()),
@@ -230,9 +264,18 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
             record["estimates"][key] = entry
         if reference is not None:
             rep, _ = _score(rig, names, views, reference, kp, scored, options)
+            known = int(np.isfinite(reference[:, scored]).all(-1).sum())
             record["reference"] = {"what": f"triangulation of the detections of all {len(names)} cameras",
-                                   "reprojection": rep,
-                                   "joint_frames": int(np.isfinite(reference[:, scored]).all(-1).sum())}
+                                   "reprojection": rep, "joint_frames": known}
+            if known == 0:
+                log.warning("%s: the reference triangulation has no joint (no 2 views agree within --threshold-px "
+                            "%g): no agreement figures", labels, options.threshold_px)
+        else:
+            record["no_reference"] = f"only {len(names)} labelled cameras (the reference needs 3 or more)"
+        if not record["held_out_views"]:
+            record["no_held_out"] = ("every labelled camera is an input view: the reprojection is on the views the "
+                                     "result was made from, and the reference triangulates the detections it was "
+                                     "fused with (a consistency check, not an independent one)")
         if options.plots:
             record["plots"] = write_plots(out_dir / name, name, cap, rig=rig, names=names, views=views,
                                           frames=frames, present=np.asarray(g["present"][:], dtype=bool),
@@ -282,10 +325,16 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
 
     options = options or Evaluate2DOptions()
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=True, replaces="report",
-                      inputs=[*results, *(p for p in (labels, capture) if p is not None)])
     if not results:
         raise ConfigError("give at least one result store (from `semvol infer`)")
+    seen: set[Path] = set()
+    for res in results:
+        if Path(res).resolve() in seen:
+            raise ConfigError(f"{res} is given twice; give each result store once")
+        seen.add(Path(res).resolve())
+    check_output_path(out, overwrite=overwrite, folder=True, replaces="report",
+                      inputs=[*results, *(p for p in (labels, capture, calibration) if p is not None),
+                              *_recorded_inputs(results)])
     tmp = partial_dir(out)
     try:
         records = []

@@ -49,6 +49,9 @@ def summary_markdown(metrics: dict[str, Any]) -> str:
                   "| estimate | input median (px) | held-out median (px) | held-out p90 (px) | "
                   f"held-out ≤{within} px | MPJPE vs reference (mm) | PA-MPJPE (mm) |",
                   "|---|---:|---:|---:|---:|---:|---:|"]
+        for key in ("no_held_out", "no_reference"):
+            if key in s:
+                lines += [f"**Note:** {s[key]}.", ""]
         rows = [(metrics["estimates"][k], e) for k, e in s["estimates"].items()]
         if "reference" in s:
             rows.append((s["reference"]["what"] + " (reference)", {"reprojection": s["reference"]["reprojection"]}))
@@ -177,9 +180,10 @@ def write_plots(folder: Path, name: str, cap, *, rig, names: Sequence[str], view
     series = [(title, np.array([np.nan if per_joint[k][n] is None else per_joint[k][n] for n in labels]), colour)
               for k, title, colour in (("joints", "ours", OURS_COLOUR), ("baseline", "baseline", BASELINE_COLOUR))
               if k in per_joint]
-    where = "held-out" if record["held_out_views"] else "all"
+    where = "held-out" if record["held_out_views"] else "input (no held-out)"
     chart = bar_chart(labels, series, title=f"{name}: median reprojection error per joint, {where} views",
                       xlabel="pixels")
-    write_png(folder / "held_out_per_joint.png", chart)
-    written.append(f"{name}/held_out_per_joint.png")
+    chart_name = "held_out_per_joint.png" if record["held_out_views"] else "input_views_per_joint.png"
+    write_png(folder / chart_name, chart)
+    written.append(f"{name}/{chart_name}")
     return written

@@ -269,3 +269,13 @@ def test_export_joints_takes_the_format_from_the_suffix_and_refuses_a_contradict
     for name, fmt in (("a.trc", "csv"), ("b.csv", "trc")):
         out = one_line_error(run("export-joints", stores["result"], "-o", tmp_path / name, "-f", fmt))
         assert f"--format {fmt}" in out and not (tmp_path / name).exists()
+
+
+def test_a_file_output_without_a_known_suffix_is_replaced_but_never_an_input_kind(stores, tmp_path):
+    for _ in range(2):
+        r = run("export-joints", stores["result"], "-o", tmp_path / "joints", "-f", "csv", "--overwrite")
+        assert r.exit_code == 0, r.output
+    (tmp_path / "notes.txt").write_text("a Qualisys calibration, perhaps")
+    out = one_line_error(run("export-joints", stores["result"], "-o", tmp_path / "notes.txt", "-f", "csv",
+                             "--overwrite"))
+    assert "may be a capture's" in out and (tmp_path / "notes.txt").read_text().startswith("a Qualisys")

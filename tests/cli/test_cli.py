@@ -175,6 +175,8 @@ def test_demo_checks_cams_first_and_a_failed_demo_leaves_no_folder(tmp_path, mon
     assert r.exit_code != 0 and not (tmp_path / "d").exists()
     monkeypatch.undo()
     assert run("demo", "-o", tmp_path / "d", "--cams", "2").exit_code == 0
+    r = run("demo", "-o", tmp_path / "d", "--overwrite")  # the same folder again
+    assert r.exit_code == 0, r.output
 
 
 # --------------------------------------------------------------------------- bad input

@@ -130,3 +130,52 @@ def test_scored_joints_leave_out_what_a_keypoint_format_derives():
     body25 = scored_joints({"name": "keypoints", "keypoint_format": "body25b"})
     assert 10 < len(body25) < 26
     assert scored_joints({"keypoint_format": "body25b"}, all_joints=True) == list(range(26))
+
+
+def test_labels_and_capture_of_other_takes_and_missing_views_are_said(take, tmp_path):
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.stages.labellers import GroundTruthDetector
+
+    root, labels, result = take
+    # labels of the 2 input views only: no held-out view and no reference, and the report says so
+    two = tmp_path / "two.zarr"
+    with load_capture(EXAMPLE) as cap:
+        write_label_store(cap, None, two, backend=GroundTruthDetector(capture_root=EXAMPLE), frames=FRAMES,
+                          cameras=["cam_01", "cam_02"])
+    res = evaluate_2d([result], tmp_path / "a", labels=two)
+    s = res.metrics["stores"][0]
+    assert s["held_out_views"] == [] and "no_held_out" in s and "no_reference" in s
+    text = (tmp_path / "a" / "summary.md").read_text()
+    assert "every labelled camera is an input view" in text and "only 2 labelled cameras" in text
+    assert (tmp_path / "a" / "result" / "input_views_per_joint.png").is_file()
+    # labels made on frames of another size than the capture's calibration
+    g = zarr.open_group(str(two), mode="r+")
+    block = dict(g.attrs["semvol"])
+    g.attrs["semvol"] = block | {"image_sizes": [[640, 360]] * 2}
+    with pytest.raises(StoreError, match="different takes"):
+        evaluate_2d([result], tmp_path / "b", labels=two)
+    with pytest.raises(ConfigError, match="given twice"):
+        evaluate_2d([result, result], tmp_path / "c", labels=labels)
+    from semvol_cli.errors import CaptureError
+
+    with pytest.raises(CaptureError, match="--capture .*nowhere: no such capture folder"):
+        evaluate_2d([result], tmp_path / "d", labels=labels, capture=tmp_path / "nowhere")
+
+
+def test_overwrite_never_deletes_a_recorded_labels_store_inside_the_report(take, tmp_path):
+    root, labels, result = take
+    report = tmp_path / "report"
+    evaluate_2d([result], report, labels=labels, options=Evaluate2DOptions(plots=False))
+    inner = report / "labels.zarr"
+    shutil.copytree(labels, inner)
+    mine = tmp_path / "mine.zarr"
+    shutil.copytree(result, mine)
+    g = zarr.open_group(str(mine), mode="r+")
+    block = dict(g.attrs["semvol"])
+    g.attrs["semvol"] = block | {"fusion": dict(block.get("fusion") or {}) | {"labels": str(inner)}}
+    from semvol_cli.errors import OutputPathError
+
+    with pytest.raises(OutputPathError, match="holds the input"):
+        evaluate_2d([mine], report, overwrite=True)
+    assert (inner / "zarr.json").is_file()
