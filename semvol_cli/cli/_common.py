@@ -121,6 +121,8 @@ def choose_views(rig, cams: int | None, start_view: str | None, views: str | Non
     """
     if views is not None and cams is not None:
         raise ConfigError("give --cams N or --views a,b, not both")
+    if start_view is not None and (views is not None or (cams is None and default is None)):
+        raise ConfigError(f"--start-view {start_view} applies with --cams N (the first of N neighbouring views)")
     if views is not None:
         names = parse_names(views)
         rig.subset(names)  # raises for unknown names

@@ -279,3 +279,12 @@ def test_a_file_output_without_a_known_suffix_is_replaced_but_never_an_input_kin
     out = one_line_error(run("export-joints", stores["result"], "-o", tmp_path / "notes.txt", "-f", "csv",
                              "--overwrite"))
     assert "may be a capture's" in out and (tmp_path / "notes.txt").read_text().startswith("a Qualisys")
+
+
+def test_start_view_without_cams_is_refused_where_it_would_be_ignored(stores, tmp_path):
+    out = one_line_error(run("triangulate", EXAMPLE, "-l", stores["labels"], "-o", tmp_path / "t.csv",
+                             "--start-view", "cam_02"))
+    assert "--start-view cam_02 applies with --cams" in out
+    out = one_line_error(run("triangulate", EXAMPLE, "-l", stores["labels"], "-o", tmp_path / "t.csv",
+                             "--start-view", "cam_02", "--views", "cam_01,cam_02"))
+    assert "--start-view" in out
