@@ -73,8 +73,37 @@ def main() -> None:
     """Console-script entry point."""
     import os
     import signal
+    import sys
 
     for key, value in QUIET_OPENCV.items():
         os.environ.setdefault(key, value)
     signal.signal(signal.SIGTERM, _terminated)
-    app()
+    sys.exit(run_command_line(sys.argv[1:]))
+
+
+def run_command_line(argv: list[str]) -> int:
+    """Run ``semvol ARGV`` and return its exit code, with a usage error (an unknown option, a value of the
+    wrong type, a missing argument) as one ``error:`` line and code 1, like every other bad input."""
+    from rich.markup import escape
+    from typer.main import get_command
+
+    from semvol_cli.cli._common import console
+
+    try:
+        code = get_command(app).main(args=argv, prog_name="semvol", standalone_mode=False)
+    except Exception as exc:  # the CLI library's own exceptions, told apart by their interface
+        ctx = getattr(exc, "ctx", None)
+        if type(exc).__name__ == "NoArgsIsHelpError" and ctx is not None:
+            print(ctx.get_help())
+            return 0
+        if getattr(exc, "exit_code", None) == 2 and hasattr(exc, "format_message"):
+            where = ctx.command_path if ctx is not None else "semvol"
+            msg = " ".join(exc.format_message().split())
+            console.print(f"[bold red]error:[/] {escape(msg)} (see `{where} --help`)", highlight=False,
+                          soft_wrap=True)
+            return 1
+        if type(exc).__name__ == "Abort":  # Ctrl-C or SIGTERM, after the stages' clean-up
+            console.print("aborted", highlight=False)
+            return 130
+        raise
+    return code if isinstance(code, int) else 0

@@ -324,3 +324,21 @@ def test_frame_without_subject_is_flagged(stores, capture, tmp_path):
     r = run("export-mesh", tmp_path / "p.zarr", "-o", tmp_path / "meshes")
     assert r.exit_code == 0, r.output
     assert sorted(f.name for f in (tmp_path / "meshes").glob("*.obj")) == ["frame_000000.obj", "frame_000002.obj"]
+
+
+def test_usage_errors_are_one_line_and_exit_1_from_the_console_entry_point(tmp_path):
+    def semvol(*args):
+        return subprocess.run([sys.executable, "-m", "semvol_cli", *map(str, args)], capture_output=True, text=True,
+                              timeout=120)
+
+    for args, message in ((("infer", tmp_path, "-o", tmp_path / "r.zarr", "--tta", "abc"), "'--tta'"),
+                          (("evaluate", tmp_path, "-o", tmp_path / "e", "--resample", "foo"), "'--resample'"),
+                          (("infer",), "Missing argument"), (("nosuchcmd",), "No such command")):
+        r = semvol(*args)
+        lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+        assert r.returncode == 1 and len(lines) == 1 and lines[0].startswith("error:") and message in lines[0], r
+        assert "--help" in lines[0]
+    r = semvol()
+    assert r.returncode == 0 and "Usage" in r.stdout
+    r = semvol("--version")
+    assert r.returncode == 0 and r.stdout.startswith("semvol ")
