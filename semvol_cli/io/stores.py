@@ -31,6 +31,7 @@ __all__ = [
     "check_output_path",
     "create_store",
     "open_store",
+    "recorded_path",
     "semvol_attrs",
 ]
 
@@ -90,6 +91,11 @@ def _replaceable(path: Path, replaces: str | tuple[str, ...]) -> tuple[bool, str
         return isinstance(block, dict) and block.get("stage") == stage, f"a {stage!r} store"
     marker = REPLACEABLE_FOLDERS[replaces]
     return (path / marker).is_file(), f"a {replaces} folder (one with {marker})"
+
+
+def recorded_path(path: Path | str | None) -> str | None:
+    """``path`` as a store records it: absolute, so that a later command run from another folder finds it."""
+    return None if path is None or str(path) == "" else str(Path(path).absolute())
 
 
 def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None,

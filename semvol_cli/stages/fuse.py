@@ -203,6 +203,8 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     StoreError
         If the store has none of the views or was labelled on frames of another size.
     """
+    from semvol_cli.io.stores import recorded_path
+
     config = config or FusionConfig()
     prior = np.asarray(prior, dtype=np.float64)
     check_shape("prior", prior, (None, N_JOINTS, 3))
@@ -237,7 +239,8 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     moved = np.linalg.norm(fused - prior, axis=-1)[known]
     agreeing = float(np.mean(n_rays[known] >= 2)) if known.any() else None
     low = agreeing is not None and agreeing < LOW_AGREEMENT_SHARE
-    record = {"labels": str(labels), "views": used, "config": config.to_dict(), "prior_weight": round(weight, 6),
+    record = {"labels": recorded_path(labels), "views": used, "config": config.to_dict(),
+              "prior_weight": round(weight, 6),
               "prior_weight_estimate": estimate.to_dict() if estimate is not None else None,
               "fps_for_smoothing": rate * step, "fps_assumed": not fps, "frame_step": step,
               "sigma_frames": round(sigma, 4),

@@ -337,7 +337,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     """
     import torch
 
-    from semvol_cli.io.stores import create_store, open_store, semvol_attrs
+    from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
     from semvol_cli.models import denormalize_joints, quarter_turn_average, smooth_sequence
     from semvol_cli.models.augment import check_quarter_turns
 
@@ -370,7 +370,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     vs = float(block["voxel_size_m"])
     keep = {k: v for k, v in block.items() if k not in ("format", "stage", "complete", "software")}
     attrs = keep | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
-                    "source_pvh": str(pvh_path), "fps": fps,
+                    "source_pvh": recorded_path(pvh_path), "fps": fps,
                     "model": {"path": str(loaded.path), "config": cfg.to_dict(),
                               "phases_done": list(loaded.phases_done), "quarter_turns": turns},
                     "joints_units": "world metres (x, y, z), Z up; NaN where absent"}

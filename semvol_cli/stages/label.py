@@ -45,7 +45,7 @@ from semvol_cli.imaging.joint_maps import (
 )
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.detections import default_detections_dir, format_frames
-from semvol_cli.io.stores import create_store, open_store, semvol_attrs
+from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
 __all__ = ["LabelsResult", "SIDES_MODES", "default_belief_scale", "swap_permutation", "write_label_store"]
@@ -254,8 +254,8 @@ def write_label_store(
         "belief": {"sigma_rel": sigma_rel, "limbs": limbs, "limb_falloff": LIMB_FALLOFF,
                    "min_belief": min_belief, "truncate_sigma": TRUNCATE},
         "belief_scale": scale,
-        "mattes": str(mattes_store) if mattes_store else None,
-        "capture": str(capture.root),
+        "mattes": recorded_path(mattes_store),
+        "capture": recorded_path(capture.root),
         "calibration": str(capture.calibration) if capture.calibration else None,
         "fps": capture.fps,
     }

@@ -22,7 +22,7 @@ import numpy as np
 from semvol_cli.errors import FrameReadError
 from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
 from semvol_cli.io.capture import Capture
-from semvol_cli.io.stores import create_store
+from semvol_cli.io.stores import create_store, recorded_path
 
 __all__ = ["MattesResult", "write_mattes_store"]
 
@@ -80,7 +80,7 @@ def write_mattes_store(
         "image_sizes": [list(s) for s in sizes],
         "matte": config.to_dict(),
         "clean_plates": plate_src,
-        "capture": str(capture.root),
+        "capture": recorded_path(capture.root),
         "calibration": str(capture.calibration) if capture.calibration else None,
         "fps": capture.fps,
         "encoding": "uint8 probability x 255",

@@ -246,7 +246,7 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.joints_csv import read_joints_csv
-    from semvol_cli.io.stores import create_store, open_store, semvol_attrs
+    from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
     from semvol_cli.models.augment import normalize_joints
     from semvol_cli.stages.label import write_label_store
     from semvol_cli.stages.labellers import make_labeller
@@ -302,7 +302,7 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
         nch = len(tb["channel_names"])
         attrs = {"variants": variants, "cameras": list(rig.names), "voxel_size_m": grid.voxel_size,
                  "grid_size_m": grid.size_m, "grid_shape": list(grid.shape), "channel_names": tb["channel_names"],
-                 "pairs": config.to_dict(), "pvh": pvh_info, "capture": str(source.capture),
+                 "pairs": config.to_dict(), "pvh": pvh_info, "capture": recorded_path(source.capture),
                  "split": source.split, "subject": source.subject, "sequence": source.sequence, "fps": fps,
                  "encoding": "volumes uint8 probability x 255; joints normalised: (p - centre) / (size / 2)"}
         with create_store(out, stage=PAIRS_STAGE, overwrite=True, attrs=attrs) as grp:

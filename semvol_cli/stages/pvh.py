@@ -25,7 +25,7 @@ import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError, StoreError
 from semvol_cli.geometry.rig import Rig
-from semvol_cli.io.stores import create_store, open_store, semvol_attrs
+from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import PVHConfig
@@ -213,13 +213,13 @@ def build_pvh_store(
         "grid_shape": list(grid_config.shape),
         "axes": AXES_NOTE,
         "pvh": pvh_config.to_dict(),
-        "semantic": semantic.to_dict() | {"labels": str(labels_path) if labels_path else None},
+        "semantic": semantic.to_dict() | {"labels": recorded_path(labels_path)},
         "grid": grid_config.to_dict(),
         "search_box_m": box.to_list(),
         "centre": "grid_like" if grid_like else "coarse-hull centroid",
         "grid_like": str(grid_like) if grid_like else None,
-        "mattes": str(mattes_path),
-        "capture": capture_path,
+        "mattes": recorded_path(mattes_path),
+        "capture": recorded_path(capture_path),
     }
     n = len(positions)
     present_count = 0

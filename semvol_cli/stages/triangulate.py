@@ -32,7 +32,7 @@ from semvol_cli.geometry.triangulation import (
 )
 from semvol_cli.io.atomic import write_text
 from semvol_cli.io.joints_csv import write_joints_csv
-from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+from semvol_cli.io.stores import check_output_path, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
 __all__ = ["TriangulationResult", "check_triangulation_options", "summary_path", "triangulate_keypoints",
@@ -220,7 +220,7 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     joints, errors, used = triangulate_keypoints(sub, kp, min_conf=min_conf,
                                                  threshold_px=threshold_px)
     summary = {
-        "labels": str(labels), "views": chosen, "min_conf": min_conf,
+        "labels": recorded_path(labels), "views": chosen, "min_conf": min_conf,
         "threshold_px": threshold_px, "method": "ransac" if len(chosen) > 2 else "dlt",
         "frames": len(pos), "detector": block.get("detector", {}).get("name"),
         "sides": {"store": block.get("sides"), "resolved_here": resolve_sides, "swapped_view_frames": swapped},

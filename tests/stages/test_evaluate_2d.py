@@ -179,3 +179,20 @@ def test_overwrite_never_deletes_a_recorded_labels_store_inside_the_report(take,
     with pytest.raises(OutputPathError, match="holds the input"):
         evaluate_2d([mine], report, overwrite=True)
     assert (inner / "zarr.json").is_file()
+
+
+def test_stores_record_absolute_paths_so_another_folder_finds_them(tmp_path, monkeypatch):
+    import os
+
+    work = tmp_path / "work"
+    work.mkdir()
+    monkeypatch.chdir(work)
+    rel = os.path.relpath(EXAMPLE, work)
+    assert run_cli("label", rel, "-o", "labels.zarr", "--frames", "0:3").exit_code == 0
+    r = run_cli("infer", rel, "--cams", "2", "--frames", "0:3", "--labels", "labels.zarr", "-o", "result.zarr")
+    assert r.exit_code == 0, r.output
+    block = dict(zarr.open_group("result.zarr", mode="r").attrs["semvol"])
+    assert Path(block["capture"]).is_absolute() and Path(block["fusion"]["labels"]).is_absolute()
+    monkeypatch.chdir(tmp_path)
+    res = evaluate_2d([work / "result.zarr"], tmp_path / "out", options=Evaluate2DOptions(plots=False))
+    assert res.metrics["stores"][0]["held_out_views"]
