@@ -70,3 +70,16 @@ def check_shape(name: str, array, expected: tuple[int | None, ...]) -> None:
     if not ok:
         want = "(" + ", ".join("*" if e is None else str(e) for e in expected) + ")"
         raise ShapeError(f"{name}: expected shape {want}, got {shape}")
+
+
+def check_distinct(paths, *, what: str, error: type[SemvolError] = ConfigError) -> None:
+    """Raise ``error`` naming the first of ``paths`` given twice (compared resolved), e.g. the same store listed
+    twice on a command line; ``what`` says what each should be ("result store")."""
+    from pathlib import Path
+
+    seen: set = set()
+    for path in paths:
+        key = Path(path).resolve()
+        if key in seen:
+            raise error(f"{path} is given twice; give each {what} once")
+        seen.add(key)

@@ -54,10 +54,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import (
-    ConfigError,
-    StoreError,
-)
+from semvol_cli.errors import ConfigError, StoreError, check_distinct
 from semvol_cli.io.atomic import partial_dir, replace_dir
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
@@ -198,11 +195,7 @@ def pair_inputs(results: Sequence[Path], *, truths: Sequence[str] = (), referenc
     """
     if not results:
         raise ConfigError("give at least one result store (from `semvol infer`)")
-    seen: set[Path] = set()
-    for res in results:
-        if Path(res).resolve() in seen:
-            raise ConfigError(f"{res} is given twice; give each result store once")
-        seen.add(Path(res).resolve())
+    check_distinct(results, what="result store")
     t = _assign(truths, results, "--truth")
     r = _assign(references, results, "--reference-pvh")
     return [EvaluationInput(result=Path(res), truth=t[i], reference_pvh=r[i]) for i, res in enumerate(results)]

@@ -42,7 +42,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError
+from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError, check_distinct
 from semvol_cli.io.atomic import partial_dir, replace_dir
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
@@ -327,11 +327,7 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
     out = Path(out)
     if not results:
         raise ConfigError("give at least one result store (from `semvol infer`)")
-    seen: set[Path] = set()
-    for res in results:
-        if Path(res).resolve() in seen:
-            raise ConfigError(f"{res} is given twice; give each result store once")
-        seen.add(Path(res).resolve())
+    check_distinct(results, what="result store")
     check_output_path(out, overwrite=overwrite, folder=True, replaces="report",
                       inputs=[*results, *(p for p in (labels, capture, calibration) if p is not None),
                               *_recorded_inputs(results)])

@@ -43,7 +43,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError
+from semvol_cli.errors import CaptureError, ConfigError, check_distinct
 from semvol_cli.joints import N_JOINTS
 
 __all__ = [
@@ -190,12 +190,9 @@ def find_captures(paths: Sequence[Path], *, split: str = "train") -> list[Path]:
             for sub in sorted(q for q in p.iterdir() if q.is_dir() and not q.name.startswith(".")):
                 walk(sub, depth + 1)
 
-    seen: set[Path] = set()
+    check_distinct(paths, what="capture or dataset", error=CaptureError)
     for path in paths:
         path = Path(path)
-        if path.resolve() in seen:
-            raise CaptureError(f"{path} is given twice; give each capture or dataset once")
-        seen.add(path.resolve())
         if not path.is_dir():
             raise CaptureError(f"{path}: no such folder; give capture folders or a `semvol synth dataset` folder")
         before = len(found)
