@@ -33,6 +33,7 @@ __all__ = [
     "open_store",
     "recorded_path",
     "semvol_attrs",
+    "stored_block",
 ]
 
 log = logging.getLogger(__name__)
@@ -69,9 +70,20 @@ INPUT_SUFFIXES = frozenset({".toml", ".txt", ".yml", ".yaml", ".xml", ".json", "
 REPLACEABLE_FOLDERS = {"meshes": "export-mesh.json", "report": "metrics.json"}
 
 
+def stored_block(path: Path) -> dict[str, Any] | None:
+    """The ``semvol`` attribute block in a store's ``zarr.json``, read as JSON without opening the store
+    (so also of an incomplete or foreign one); None when there is none."""
+    import json
+
+    try:
+        block = json.loads((Path(path) / "zarr.json").read_text(encoding="utf-8"))["attributes"]["semvol"]
+    except (OSError, ValueError, KeyError, TypeError):
+        return None
+    return block if isinstance(block, dict) else None
+
+
 def _replaceable(path: Path, replaces: str | tuple[str, ...]) -> tuple[bool, str]:
     """Whether an existing ``path`` is an output of the kind ``replaces`` (and that kind in words)."""
-    import json
 
     if isinstance(replaces, tuple):  # file suffixes; another name is replaced unless it may be an input
         suffix = path.suffix.lower()
@@ -84,11 +96,8 @@ def _replaceable(path: Path, replaces: str | tuple[str, ...]) -> tuple[bool, str
         return True, "an empty folder"
     if replaces.startswith("store:"):
         stage = replaces.split(":", 1)[1]
-        try:
-            block = json.loads((path / "zarr.json").read_text(encoding="utf-8"))["attributes"]["semvol"]
-        except (OSError, ValueError, KeyError, TypeError):
-            return False, f"a {stage!r} store"
-        return isinstance(block, dict) and block.get("stage") == stage, f"a {stage!r} store"
+        block = stored_block(path)
+        return block is not None and block.get("stage") == stage, f"a {stage!r} store"
     marker = REPLACEABLE_FOLDERS[replaces]
     return (path / marker).is_file(), f"a {replaces} folder (one with {marker})"
 

@@ -341,14 +341,10 @@ def _stored_options(block: dict[str, Any]) -> dict[str, Any]:
 
 def _unfinished_pairs(path: Path) -> bool:
     """Whether ``path`` is a pair store whose build did not finish (its ``complete`` flag unset)."""
-    import json
+    from semvol_cli.io.stores import stored_block
 
-    try:
-        meta = json.loads((path / "zarr.json").read_text(encoding="utf-8"))
-        block = meta["attributes"]["semvol"]
-    except (OSError, ValueError, KeyError, TypeError):
-        return False
-    return isinstance(block, dict) and block.get("stage") == PAIRS_STAGE and not block.get("complete", False)
+    block = stored_block(path)
+    return block is not None and block.get("stage") == PAIRS_STAGE and not block.get("complete", False)
 
 
 def _reusable(path: Path, config: PairsConfig) -> bool:
