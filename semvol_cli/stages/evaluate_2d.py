@@ -169,8 +169,8 @@ def _positions(frames: np.ndarray, of: np.ndarray, store: Path, labels: Path) ->
 
 
 def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp: np.ndarray, scored: list[int],
-           options: Evaluate2DOptions) -> tuple[dict[str, Any], np.ndarray]:
-    """Reprojection figures of one estimate; also the (T, C, J) errors of the scored joints."""
+           options: Evaluate2DOptions) -> dict[str, Any]:
+    """Reprojection figures of one estimate."""
     err = reprojection_errors_px([rig[n] for n in names], est, kp, min_conf=options.min_conf)[:, :, scored]
     inside = [i for i, n in enumerate(names) if n in views]
     held = [i for i, n in enumerate(names) if n not in views]
@@ -182,7 +182,7 @@ def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp:
     pool = err[:, held] if held else err
     out["per_joint_median_px"] = {JOINT_NAMES[j]: pixel_summary(pool[:, :, k])["median_px"]
                                   for k, j in enumerate(scored)}
-    return out, err
+    return out
 
 
 def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | None, capture: Path | None,
@@ -208,10 +208,6 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
         estimates["network"] = np.asarray(g[lstm_joints_name(g)][:], dtype=np.float64)
     if "joints_raw" in g:
         estimates["raw"] = np.asarray(g["joints_raw"][:], dtype=np.float64)
-    for key, value in estimates.items():
-        if value.shape != (len(frames), 26, 3):
-            raise StoreError(f"{store}: {key} has shape {value.shape}, not ({len(frames)}, 26, 3); the store is "
-                             "damaged; run `semvol infer` again")
     with _rig_of(store, block, capture, calibration) as cap:
         missing = [n for n in names if n not in cap.rig.names]
         if missing:
@@ -255,15 +251,14 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
                                   for i, n in enumerate(names)},
             "estimates": {}, "plots": [],
         }
-        errors = {}
         for key, est in estimates.items():
-            rep, errors[key] = _score(rig, names, views, est, kp, scored, options)
+            rep = _score(rig, names, views, est, kp, scored, options)
             entry = {"reprojection": rep}
             if reference is not None:
                 entry["agreement"] = agreement_mm(est, reference, joints=scored)
             record["estimates"][key] = entry
         if reference is not None:
-            rep, _ = _score(rig, names, views, reference, kp, scored, options)
+            rep = _score(rig, names, views, reference, kp, scored, options)
             known = int(np.isfinite(reference[:, scored]).all(-1).sum())
             record["reference"] = {"what": f"triangulation of the detections of all {len(names)} cameras",
                                    "reprojection": rep, "joint_frames": known}
