@@ -131,15 +131,10 @@ def example_capture(
     """Copy the bundled example capture out, to run the stages on it by hand."""
     import shutil
 
-    from semvol_cli.io.atomic import partial_dir, replace_dir
+    from semvol_cli.io.atomic import atomic_dir
     from semvol_cli.stages.synth import check_capture_dest
 
     check_capture_dest(dest, overwrite)  # --overwrite replaces only a capture folder
-    tmp = partial_dir(dest)
-    try:
+    with atomic_dir(dest) as tmp:  # the old capture goes only once the new one is complete
         shutil.copytree(bundled_capture(), tmp, dirs_exist_ok=True)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    replace_dir(tmp, dest)  # the old capture goes only once the new one is complete
     console.print(f"wrote {dest}")

@@ -3,8 +3,8 @@
 The stages write an output (a store, a capture, an evaluation report, a CSV) under a hidden
 temporary name beside its target (``.<name>.partial``) and move it into place only once it is
 complete, so that an interrupted run never leaves a finished-looking output. This module holds
-those steps: :func:`atomic_file` and :func:`write_text` for files, :func:`partial_dir` and
-:func:`replace_dir` for folders.
+those steps: :func:`atomic_file` and :func:`write_text` for files, :func:`atomic_dir` (made of
+:func:`partial_dir` and :func:`replace_dir`) for folders.
 """
 
 from __future__ import annotations
@@ -16,7 +16,7 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_file", "partial_dir", "replace_dir", "write_text"]
+__all__ = ["atomic_dir", "atomic_file", "partial_dir", "replace_dir", "write_text"]
 
 log = logging.getLogger(__name__)
 
@@ -87,3 +87,17 @@ def replace_dir(tmp: Path, dest: Path) -> None:
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, dest)
+
+
+@contextmanager
+def atomic_dir(dest: Path) -> Iterator[Path]:
+    """Yield a fresh temporary folder beside ``dest`` (:func:`partial_dir`) to write an output folder
+    into; when the block ends it replaces ``dest`` (:func:`replace_dir`), and if the block raises it is
+    removed and ``dest`` is left as it was."""
+    tmp = partial_dir(dest)
+    try:
+        yield tmp
+    except BaseException:
+        shutil.rmtree(tmp, ignore_errors=True)
+        raise
+    replace_dir(tmp, dest)

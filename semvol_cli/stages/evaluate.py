@@ -41,7 +41,6 @@ docs/evaluation.md describes the metrics and files.
 
 from __future__ import annotations
 
-import json
 import logging
 import math
 import shutil
@@ -55,7 +54,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import ConfigError, StoreError, check_distinct
-from semvol_cli.io.atomic import partial_dir, replace_dir
+from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
 from semvol_cli.stages.evaluate_inputs import (
@@ -66,7 +65,7 @@ from semvol_cli.stages.evaluate_inputs import (
     frame_list,
     load_capture_or_skip,
 )
-from semvol_cli.stages.evaluate_report import Progress, summary_markdown, write_plots
+from semvol_cli.stages.evaluate_report import Progress, summary_markdown, write_plots, write_report
 
 __all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs", "unique_names"]
 
@@ -511,10 +510,9 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
     if not inputs:
         raise ConfigError("give at least one result store (from `semvol infer`)")
     names = unique_names([i.result for i in inputs])
-    tmp = partial_dir(out)
-    work = tmp / ".work"
-    work.mkdir()
-    try:
+    with atomic_dir(out) as tmp:
+        work = tmp / ".work"
+        work.mkdir()
         evals = [_evaluate_store(inp, name, tmp, work, options, progress)
                  for inp, name in zip(inputs, names, strict=True)]
         shutil.rmtree(work, ignore_errors=True)
@@ -526,12 +524,7 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
                       "mse": "mean squared occupancy-probability difference per voxel (dimensionless)",
                       "iou": "intersection over union of occupied voxels (0-1)"},
             "stores": [e.record for e in evals], "overall": overall})
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-        (tmp / "summary.md").write_text(summary_markdown(metrics), encoding="utf-8")
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    replace_dir(tmp, out)
+        write_report(tmp, metrics, summary_markdown(metrics))
     written = [out / "metrics.json", out / "summary.md"] + [out / p for e in evals for p in e.record["plots"]]
     log.info("wrote %s: metrics.json, summary.md and %d plots for %d store(s)", out, len(written) - 2, len(evals))
     return EvaluationResult(path=out, metrics=metrics, written=tuple(written))

@@ -30,10 +30,8 @@ Output folder (written under ``.OUT.partial`` and renamed when complete)::
 
 from __future__ import annotations
 
-import json
 import logging
 import math
-import shutil
 import time
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -43,7 +41,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError, check_distinct
-from semvol_cli.io.atomic import partial_dir, replace_dir
+from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
 
@@ -317,6 +315,7 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.stages.evaluate import unique_names
     from semvol_cli.stages.evaluate_2d_report import summary_markdown
+    from semvol_cli.stages.evaluate_report import write_report
 
     options = options or Evaluate2DOptions()
     out = Path(out)
@@ -326,8 +325,7 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
     check_output_path(out, overwrite=overwrite, folder=True, replaces="report",
                       inputs=[*results, *(p for p in (labels, capture, calibration) if p is not None),
                               *_recorded_inputs(results)])
-    tmp = partial_dir(out)
-    try:
+    with atomic_dir(out) as tmp:
         records = []
         for store, name in zip(results, unique_names(results), strict=True):
             records.append(_evaluate_store(Path(store), name, tmp, labels=labels, capture=capture,
@@ -339,12 +337,7 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
                    "units": {"px": "pixels of the camera's image", "mm": "millimetres",
                              "within": "share of the errors within options.within_px (0-1)"},
                    "estimates": dict(ESTIMATES), "stores": records}
-        (tmp / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n", encoding="utf-8")
-        (tmp / "summary.md").write_text(summary_markdown(metrics), encoding="utf-8")
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    replace_dir(tmp, out)
+        write_report(tmp, metrics, summary_markdown(metrics))
     log.info("wrote %s: metrics.json, summary.md and %d plots for %d store(s)", out,
              sum(len(r["plots"]) for r in records), len(records))
     return Evaluate2DResult(path=out, metrics=metrics)

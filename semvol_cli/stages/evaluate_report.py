@@ -27,7 +27,7 @@ from semvol_cli.errors import FrameReadError
 from semvol_cli.metrics.pose import PoseSummary
 
 __all__ = ["Progress", "VolumeSource", "reprojection_image", "summary_markdown", "volumes_image", "write_plots",
-           "write_png"]
+           "write_png", "write_report"]
 
 log = logging.getLogger(__name__)
 
@@ -113,6 +113,14 @@ def summary_markdown(metrics: dict[str, Any]) -> str:
 
 
 # ----------------------------------------------------------------------------------------- plots
+def write_report(folder: Path, metrics: dict[str, Any], markdown: str) -> None:
+    """``metrics.json`` (strict JSON: undefined values must already be None) and ``summary.md`` of a report."""
+    import json
+
+    (folder / "metrics.json").write_text(json.dumps(metrics, indent=1, allow_nan=False) + "\n", encoding="utf-8")
+    (folder / "summary.md").write_text(markdown, encoding="utf-8")
+
+
 def write_png(path: Path, image: np.ndarray) -> Path:
     """Write a BGR image as PNG (a :class:`~semvol_cli.errors.FrameReadError` if OpenCV cannot encode it)."""
     import cv2

@@ -4,8 +4,6 @@ from __future__ import annotations
 
 import json
 import logging
-import os
-import shutil
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -13,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
 from semvol_cli.io.stores import STAGE_COMMANDS, check_output_path, open_store, semvol_attrs
 from semvol_cli.stages.pvh import read_grid
@@ -86,12 +85,9 @@ def export_meshes(
 
     out_dir = Path(out_dir)
     check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
-    tmp = out_dir.with_name(f".{out_dir.name}.partial")
-    shutil.rmtree(tmp, ignore_errors=True)
-    tmp.mkdir(parents=True)
     written: list[Path] = []
     skipped: list[int] = []
-    try:
+    with atomic_dir(out_dir) as tmp:
         for p in pos:
             f = int(frame_index[p])
             mesh = None
@@ -121,12 +117,6 @@ def export_meshes(
                 "mesh": config.to_dict(), "units": "metres, world frame of the calibration (Z up)",
                 "written": [p.name for p in written], "skipped_frames": skipped}
         (tmp / "export-mesh.json").write_text(json.dumps(meta, indent=2))
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    if out_dir.exists():
-        shutil.rmtree(out_dir)
-    os.replace(tmp, out_dir)
     log.info("read %s (%d frames, channel %r); wrote %d %s meshes to %s%s", store, len(pos), ch,
              len(written), fmt.upper(), out_dir, f", {len(skipped)} frames empty" if skipped else "")
     return MeshExportResult(path=out_dir, written=tuple(written), skipped=tuple(skipped))

@@ -30,7 +30,6 @@ of its own copy of the scene: the output is bit-identical to one worker's).
 from __future__ import annotations
 
 import logging
-import shutil
 import time
 from collections.abc import Callable, Iterator
 from dataclasses import dataclass
@@ -40,7 +39,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import CaptureError, OutputExistsError
-from semvol_cli.io.atomic import partial_dir, replace_dir
+from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.synth.config import SynthConfig
 from semvol_cli.synth.scene import SynthScene, build_scene
 
@@ -250,8 +249,7 @@ def write_synth_capture(
                            name_map=Path(config.name_map) if config.name_map else None, fps=config.fps)
     scene = build_scene(config, clip=clip, room_plates=room_plates)
     n, names = scene.n_frames, scene.rig.names
-    tmp = partial_dir(dest)
-    try:
+    with atomic_dir(dest) as tmp:
         write_calibration(scene.rig, tmp / "calibration.toml")
         ext, params = _image_format(config)
         import cv2
@@ -312,10 +310,6 @@ def write_synth_capture(
         record = _capture_toml(scene, n)
         record["synth"]["occupancy"]["clipped_frames"] = int(clipped.sum())
         write_toml_file(tmp / "capture.toml", record)
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    replace_dir(tmp, dest)
     secs = time.perf_counter() - t0
     if clipped.any():
         log.warning("%s: the body leaves the %.1f m occupancy cube in %d of %d frames; raise --grid-size",
