@@ -55,17 +55,15 @@ def train_labeller(
     """Train the built-in cpm joint detector (semvol label --detector cpm) on synthetic captures."""
     from semvol_cli.detectors.cpm_model import CPMConfig
     from semvol_cli.errors import ConfigError
-    from semvol_cli.io.stores import check_output_path
     from semvol_cli.stages.train_labeller import (
         TrainLabellerConfig,
+        check_outputs,
         find_captures,
         load_samples,
     )
     from semvol_cli.stages.train_labeller import train_labeller as run
 
-    check_output_path(output, overwrite=overwrite, folder=False, replaces=(".pt",))
-    for side in (".json", ".csv"):  # the summary and the curve written beside the weights
-        check_output_path(output.with_suffix(side), overwrite=overwrite, folder=False, replaces=(side,))
+    check_outputs(output, overwrite=overwrite)
     cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
                               max_minutes=max_minutes)
     size = 64 if input_size is None else input_size

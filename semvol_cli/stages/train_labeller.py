@@ -48,7 +48,7 @@ from semvol_cli.joints import N_JOINTS
 
 __all__ = [
     "Sample", "TrainLabellerConfig", "TrainLabellerResult", "find_captures", "load_samples", "make_example",
-    "train_labeller",
+    "check_outputs", "train_labeller",
 ]
 
 log = logging.getLogger(__name__)
@@ -399,6 +399,16 @@ def _write_side_files(out: Path, summary: dict[str, Any], history: list[dict[str
             w.writerow([f"{row[k]:.6g}" if isinstance(row.get(k), float) else row.get(k, "") for k in keys])
 
 
+def check_outputs(out: Path, *, overwrite: bool) -> None:
+    """Refuse the weights file ``out`` or the summary (.json) and curve (.csv) written beside it where they
+    cannot be written or replaced (:func:`~semvol_cli.io.stores.check_output_path`)."""
+    from semvol_cli.io.stores import check_output_path
+
+    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".pt",))
+    for side in (".json", ".csv"):
+        check_output_path(out.with_suffix(side), overwrite=overwrite, folder=False, replaces=(side,))
+
+
 def train_labeller(
     inputs: Sequence[Path],
     out: Path,
@@ -446,12 +456,9 @@ def train_labeller(
 
     from semvol_cli.detectors.cpm import load_cpm, save_cpm
     from semvol_cli.detectors.cpm_model import CPM, CPMConfig, cpm_loss, normalise_images
-    from semvol_cli.io.stores import check_output_path
 
     out = Path(out)
-    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".pt",))
-    for side in (".json", ".csv"):  # the summary and the curve written beside the weights
-        check_output_path(out.with_suffix(side), overwrite=overwrite, folder=False, replaces=(side,))
+    check_outputs(out, overwrite=overwrite)
     cfg = config or TrainLabellerConfig()
     roots = find_captures(inputs)
     captures, samples = load_samples(roots)
