@@ -1,6 +1,6 @@
 """Benchmark of the built-in ``cpm`` joint detector: accuracy on unseen subjects and images/s.
 
-* **accuracy** (:func:`semvol_cli.stages.evaluate_labeller.evaluate_labeller`): PCK@0.1 of the
+* **accuracy** (:func:`semvol_cli.evaluation.evaluate_labeller.evaluate_labeller`): PCK@0.1 of the
   joints' box diagonal over the visible joints, and the per-pixel Eq. 1 label accuracy inside
   the true silhouette, on the held-out sequences of the unseen subjects (``test_unseen`` split)
   of a ``semvol synth dataset`` folder (every ``--frame-step``-th frame of every camera); once
@@ -48,8 +48,8 @@ def main(argv=None) -> int:
 
     from semvol_cli.detectors.cpm import CPMDetector
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.stages.evaluate_labeller import evaluate_labeller
-    from semvol_cli.stages.train_labeller import find_captures
+    from semvol_cli.evaluation.evaluate_labeller import evaluate_labeller
+    from semvol_cli.training.train_labeller import find_captures
 
     caps = find_captures([args.dataset], split=args.split)
     print(f"load average {os.getloadavg()[0]:.2f}; {len(caps)} {args.split} captures")

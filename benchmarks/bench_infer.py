@@ -2,7 +2,7 @@
 
 For each preset it times, on CUDA when present and otherwise on the CPU with ``--threads`` threads,
 
-* ``store``: :func:`semvol_cli.stages.infer.infer_store` end to end on a 2-view PVH store of
+* ``store``: :func:`semvol_cli.pipeline.infer.infer_store` end to end on a 2-view PVH store of
   ``--frames`` frames (read the store, generator in chunks, LSTM over each run of frames, world
   joints, write the result store);
 * ``forward``: the generator alone on the same volumes already in memory, in chunks of the same
@@ -36,7 +36,7 @@ def _pvh_store(work: Path, frames: int, loaded) -> tuple[Path, Path]:
     labels' semantic channels for a semantic model), tiled to ``frames`` frames."""
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import create_store, open_store, semvol_attrs
-    from semvol_cli.stages.infer import build_capture_pvh
+    from semvol_cli.pipeline.infer import build_capture_pvh
     from semvol_cli.synth.example import write_example_capture
 
     work.mkdir(parents=True, exist_ok=True)
@@ -63,7 +63,7 @@ def _pvh_store(work: Path, frames: int, loaded) -> tuple[Path, Path]:
 
 def _loaded(preset: str, model: Path | None, device: torch.device):
     from semvol_cli.models import build_model
-    from semvol_cli.stages.infer import DEFAULT_MODEL, LoadedModel, load_trained
+    from semvol_cli.pipeline.infer import DEFAULT_MODEL, LoadedModel, load_trained
 
     path = model or (DEFAULT_MODEL if preset == "cpu" and DEFAULT_MODEL.is_file() else None)
     if path is not None:
@@ -89,7 +89,7 @@ def main() -> None:
 
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import open_store
-    from semvol_cli.stages.infer import CHUNK, build_capture_pvh, infer_store
+    from semvol_cli.pipeline.infer import CHUNK, build_capture_pvh, infer_store
 
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"{args.threads} threads"
     print(f"device {device} ({where}), torch {torch.__version__}, {args.frames} frames of a 2-view 32^3 PVH, "

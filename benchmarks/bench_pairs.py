@@ -1,4 +1,4 @@
-"""Benchmark of ``build_pair_store`` (stages/pairs.py): one capture's pair store, with the time split by step.
+"""Benchmark of ``build_pair_store`` (training/pairs.py): one capture's pair store, with the time split by step.
 
 It builds the pair store of one ``semvol synth`` capture (the semantic ``parts`` store of the
 none/dual/parts comparison by default: 2-camera inputs from 2 start views, 32^3, cpm labels) and
@@ -98,9 +98,9 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     import torch
 
-    import semvol_cli.stages.labellers as labellers
+    import semvol_cli.pipeline.labellers as labellers
     from semvol_cli.detectors import cpm
-    from semvol_cli.stages import label, mattes, pairs, pvh
+    from semvol_cli.pipeline import label, mattes, pairs, pvh
     from semvol_cli.volume import semantic
 
     cfg = pairs.PairsConfig(cams=tuple(args.cams), starts=args.starts, resolution=args.resolution,

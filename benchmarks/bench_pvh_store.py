@@ -53,7 +53,7 @@ def child(mattes: str, out: str, n_views: int) -> None:
     from bench_pvh import ring
 
     from semvol_cli.geometry.rig import Rig
-    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.pipeline.pvh import build_pvh_store
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.pvh import PVHConfig
 

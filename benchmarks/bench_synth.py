@@ -6,7 +6,7 @@ Three figures, on the bundled walking clip and the 8-camera TotalCapture-like st
 * ``render``: :meth:`SynthScene.frame` without the occupancy volume (skinning, normals, floor
   shadow, per camera rasterize, textured albedo, shading, compositing over the plate, blur, noise,
   2D joints and visibility);
-* ``capture``: :func:`semvol_cli.stages.synth.write_synth_capture` end to end (motion loading,
+* ``capture``: :func:`semvol_cli.pipeline.synth.write_synth_capture` end to end (motion loading,
   retargeting, room plates, everything above, the 64^3 occupancy with 2^3 supersampling, JPEG
   encoding and writing every file), with 1 and 2 worker processes, and its set-up time (scene and
   plates before the first frame).
@@ -41,7 +41,7 @@ def main(argv=None) -> int:
     import cv2
 
     cv2.setNumThreads(1)
-    from semvol_cli.stages.synth import write_synth_capture
+    from semvol_cli.pipeline.synth import write_synth_capture
     from semvol_cli.synth.config import SynthConfig
     from semvol_cli.synth.raster import rasterize
     from semvol_cli.synth.scene import build_scene

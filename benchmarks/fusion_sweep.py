@@ -26,7 +26,7 @@ def load(out: Path, cams: int = 2) -> list[dict]:
 
     from semvol_cli.io.capture import CAPTURE_TOML, load_capture, read_capture_meta
     from semvol_cli.io.joints_csv import read_joints_csv
-    from semvol_cli.stages.infer import lstm_joints_name
+    from semvol_cli.pipeline.infer import lstm_joints_name
 
     results = sorted((out / "evals" / f"gan__main__c{cams}" / "results").glob("*.zarr"))
     if not results:
@@ -56,7 +56,7 @@ def mpjpe_mm(joints: np.ndarray, truth: np.ndarray) -> float:
 
 def capture_errors(items: list[dict], config) -> dict[str, float]:
     """MPJPE (mm) of each capture of :func:`load` with its joints fused as ``config`` says."""
-    from semvol_cli.stages.fuse import fuse_with_labels
+    from semvol_cli.pipeline.fuse import fuse_with_labels
 
     return {it["name"]: mpjpe_mm(fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"],
                                                   views=it["views"], config=config, fps=it["fps"]).joints, it["truth"])
@@ -82,7 +82,7 @@ def breakdown(items: list[dict], config) -> list[dict]:
     """
     from semvol_cli.geometry.fusion import usable_rays
     from semvol_cli.joints import JOINT_NAMES
-    from semvol_cli.stages.fuse import detection_rays, fuse_with_labels
+    from semvol_cli.pipeline.fuse import detection_rays, fuse_with_labels
 
     px_err, rays, fused_err, net_err = [], [], [], []
     for it in items:

@@ -59,8 +59,8 @@ from pathlib import Path
 from typing import Any
 
 from semvol_cli.errors import ConfigError, SemvolError
-from semvol_cli.stages import synth_dataset as sd
-from semvol_cli.stages import tables as tb
+from semvol_cli.training import synth_dataset as sd
+from semvol_cli.evaluation import tables as tb
 
 log = logging.getLogger("semvol_cli.paper_tables")
 
@@ -101,7 +101,7 @@ class Scale:
 SCALES = {
     "tiny": Scale(
         name="tiny", dataset="tiny", h36m=dataclasses.replace(sd.PRESETS["tiny"], name="tiny_h36m4", rig="h36m4"),
-        # the CI model of tests/stages/conftest.py: 16^3, 4-8 filters, window 3 (the tiny captures have 4 frames)
+        # the CI model of tests/conftest.py: 16^3, 4-8 filters, window 3 (the tiny captures have 4 frames)
         model_overrides={"grid": 16, "enc_filters": (4, 4, 8, 8, 8), "dec_filters": (8, 8, 8, 4, 4), "latent": 8,
                          "lstm_hidden": 16, "disc_filters": (4, 8, 8), "window": 3, "batch_size": 4},
         epochs=(1, 1, 1), steps_per_epoch=2, finetune_epochs=(0, 1, 1), val_captures=1, test_captures=2, starts=2,
@@ -357,7 +357,7 @@ class Bench:
         return n if cams == ALL else min(int(cams), n)
 
     def pairs_config(self, semantic: bool):
-        from semvol_cli.stages.pairs import PairsConfig
+        from semvol_cli.training.pairs import PairsConfig
 
         return PairsConfig(cams=CAMS, starts=self.opts.scale.starts, resolution=self.model.grid,
                            semantic=self.opts.semantic if semantic else "none")
@@ -366,7 +366,7 @@ class Bench:
         """The pair stores of the training captures (and of the validation ones) of ``data``."""
         if (data, semantic) in self._pairs:
             return self._pairs[(data, semantic)]
-        from semvol_cli.stages.pairs import build_pair_store, find_sources
+        from semvol_cli.training.pairs import build_pair_store, find_sources
 
         ds, sc = self.dataset(data), self.opts.scale
         cfg = self.pairs_config(semantic)
@@ -440,7 +440,7 @@ class Bench:
         """The trained run ``name`` (trained, resumed or reused)."""
         if name in self._runs:
             return self._runs[name]
-        from semvol_cli.stages.train import CHECKPOINT, MODEL_FILE, TrainOptions, train
+        from semvol_cli.training.train import CHECKPOINT, MODEL_FILE, TrainOptions, train
 
         spec, sc = RUNS[name], self.opts.scale
         if name in self.opts.use_runs:
@@ -504,7 +504,7 @@ class Bench:
         """``metrics.json`` of ``run`` on the held-out captures of ``data`` with ``cams`` input cameras, and
         the (split, group) of each result store. Reused while the run's ``model.pt`` is unchanged."""
         from semvol_cli.geometry.fusion import FusionConfig
-        from semvol_cli.stages.train import MODEL_FILE
+        from semvol_cli.training.train import MODEL_FILE
 
         c = self.cams(data, cams)
         if (run, data, c) in self._evals:
@@ -531,8 +531,8 @@ class Bench:
     def _infer_and_evaluate(self, run_dir: Path, prep: dict[str, dict[str, Any]], c: int, results: dict[str, Path],
                             out: Path) -> None:
         """``semvol infer`` of every held-out capture's ``c``-camera PVH, then ``semvol evaluate`` into ``out``."""
-        from semvol_cli.stages.evaluate import EvaluateOptions, EvaluationInput, evaluate
-        from semvol_cli.stages.infer import infer_store, load_trained
+        from semvol_cli.evaluation.evaluate import EvaluateOptions, EvaluationInput, evaluate
+        from semvol_cli.pipeline.infer import infer_store, load_trained
 
         loaded = load_trained(run_dir, device=self.opts.device)
         with self.progress(f"infer {run_dir.name}, {c} cams", len(prep)) as advance:
@@ -566,7 +566,7 @@ class Bench:
         from semvol_cli.geometry.fusion import FusionConfig, fill_gaps, smooth_joints
         from semvol_cli.io.capture import CAPTURE_TOML, read_capture_meta
         from semvol_cli.io.joints_csv import read_joints_csv
-        from semvol_cli.stages.fuse import ASSUMED_FPS
+        from semvol_cli.pipeline.fuse import ASSUMED_FPS
 
         ds, prep = self.dataset(s.data), self.test_prep(s.data)
         c = self.cams(s.data, s.cams)

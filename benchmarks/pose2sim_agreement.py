@@ -13,7 +13,7 @@ take) has no 3D ground truth. This script measures what can be measured:
    all 4, made as ``semvol infer CAPTURE`` makes it (mattes with the default options and an
    estimated clean plate, the PVH on the model's grid with its PVH options) but from one mattes
    store of the 4 cameras shared by all the view sets (``tests/benchmarks/test_pose2sim_agreement.py``
-   checks that this gives the same PVH as :func:`semvol_cli.stages.infer.build_capture_pvh`);
+   checks that this gives the same PVH as :func:`semvol_cli.pipeline.infer.build_capture_pvh`);
 4. **report**: per camera, the median and 90th percentile reprojection error (px) of our joints
    (after the LSTM, ``joints``) against the confident detections (confidence > ``--min-conf``) on
    the joints that BODY_25B measures directly (the others are derived from them by the import and
@@ -150,7 +150,7 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
     work : Path
         Cache folder for these frames; results go to ``work / model_tag(model)``.
     loaded : LoadedModel
-        The volumetric model (:func:`semvol_cli.stages.infer.load_trained`).
+        The volumetric model (:func:`semvol_cli.pipeline.infer.load_trained`).
     sets : sequence of ViewSet
     keypoints_dir : Path
         The OpenPose JSON folders, one per camera.
@@ -163,12 +163,12 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
         A store is rebuilt when it is missing, of other frames, or made from a rebuilt input.
     """
     from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.stages.infer import infer_store, model_labeller, model_pvh_options, model_semantic
-    from semvol_cli.stages.label import write_label_store
-    from semvol_cli.stages.labellers import make_labeller
-    from semvol_cli.stages.mattes import write_mattes_store
-    from semvol_cli.stages.pvh import build_pvh_store
-    from semvol_cli.stages.triangulate import summary_path, triangulate_label_store
+    from semvol_cli.pipeline.infer import infer_store, model_labeller, model_pvh_options, model_semantic
+    from semvol_cli.pipeline.label import write_label_store
+    from semvol_cli.pipeline.labellers import make_labeller
+    from semvol_cli.pipeline.mattes import write_mattes_store
+    from semvol_cli.pipeline.pvh import build_pvh_store
+    from semvol_cli.pipeline.triangulate import summary_path, triangulate_label_store
 
     work = Path(work)
     work.mkdir(parents=True, exist_ok=True)
@@ -464,9 +464,9 @@ def evaluate(cap, stores: Stores, *, min_conf: float = MIN_CONF) -> dict[str, An
     from semvol_cli.io.joints_csv import read_joints_csv
     from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.joints import JOINT_NAMES
-    from semvol_cli.stages.fuse import fuse_with_labels
-    from semvol_cli.stages.infer import lstm_joints_name
-    from semvol_cli.stages.triangulate import summary_path, triangulate_keypoints
+    from semvol_cli.pipeline.fuse import fuse_with_labels
+    from semvol_cli.pipeline.infer import lstm_joints_name
+    from semvol_cli.pipeline.triangulate import summary_path, triangulate_keypoints
 
     lab = open_store(stores.labels, stage="labels")
     block = semvol_attrs(lab)
@@ -691,7 +691,7 @@ def main() -> None:
 
     from semvol_cli.cli._common import parse_frames
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.stages.infer import load_trained
+    from semvol_cli.pipeline.infer import load_trained
 
     torch.set_num_threads(1)
     with load_capture(args.capture, frames=slice(0, None)) as probe:

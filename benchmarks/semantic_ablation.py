@@ -24,8 +24,8 @@ def run(dataset: Path, out: Path, *, pairs: Path | None, semantic: str, epochs: 
     """Train both encoders; returns ``{"all": [...], "occupancy": [...]}``, the validation MPJPE
     per epoch (mm)."""
     from semvol_cli.models import ModelConfig, get_preset
-    from semvol_cli.stages.pairs import PairsConfig, build_pairs
-    from semvol_cli.stages.train import TrainOptions, train
+    from semvol_cli.training.pairs import PairsConfig, build_pairs
+    from semvol_cli.training.train import TrainOptions, train
 
     config = get_preset("cpu")
     if model_json:

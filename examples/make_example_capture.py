@@ -44,7 +44,7 @@ def main() -> None:
         dest = write_example_capture(args.dest, n_cameras=args.cameras, n_frames=args.frames,
                                      size=tuple(args.size), seed=args.seed, overwrite=True)
     else:
-        from semvol_cli.stages.synth import write_synth_capture
+        from semvol_cli.pipeline.synth import write_synth_capture
         from semvol_cli.synth.config import SynthConfig
 
         cfg = SynthConfig(seed=args.seed, rig="ring8", size=tuple(args.size), max_frames=args.frames,

@@ -23,7 +23,7 @@ import numpy as np
 from semvol_cli.imaging.overlays import draw_labels, montage
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.stores import open_store
-from semvol_cli.stages.label import write_label_store
+from semvol_cli.pipeline.label import write_label_store
 
 ROOT = Path(__file__).resolve().parents[1]
 DEMO = ROOT.parent / "shared" / "pose2sim-demo"

@@ -93,7 +93,7 @@ def build_pvh(
     from semvol_cli.errors import ConfigError
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path, open_store
-    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.pipeline.pvh import build_pvh_store
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.locate import SearchBox
     from semvol_cli.volume.pvh import Combine, Outside, PVHConfig

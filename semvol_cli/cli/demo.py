@@ -59,9 +59,9 @@ def _demo(src: Path, output: Path, cams: int) -> None:
     """The demo's stages, into ``output``."""
     from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.stages.mattes import write_mattes_store
-    from semvol_cli.stages.mesh import export_meshes
-    from semvol_cli.stages.pvh import build_pvh_store
+    from semvol_cli.pipeline.mattes import write_mattes_store
+    from semvol_cli.pipeline.mesh import export_meshes
+    from semvol_cli.pipeline.pvh import build_pvh_store
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.pvh import PVHConfig
 
@@ -97,9 +97,9 @@ def _demo(src: Path, output: Path, cams: int) -> None:
 def _demo_network(src: Path, output: Path, cams: int) -> None:
     """The packaged volumetric model on ``cams`` views: result store, joints CSV, refined meshes."""
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.stages.export_joints import export_joints
-    from semvol_cli.stages.infer import DEFAULT_MODEL, build_capture_pvh, infer_store, load_trained
-    from semvol_cli.stages.mesh import export_meshes
+    from semvol_cli.pipeline.export_joints import export_joints
+    from semvol_cli.pipeline.infer import DEFAULT_MODEL, build_capture_pvh, infer_store, load_trained
+    from semvol_cli.pipeline.mesh import export_meshes
 
     if not DEFAULT_MODEL.is_file():
         console.print("no packaged volumetric model in this install: skipped infer (see docs/training.md)")
@@ -132,7 +132,7 @@ def example_capture(
     import shutil
 
     from semvol_cli.io.atomic import atomic_dir
-    from semvol_cli.stages.synth import check_capture_dest
+    from semvol_cli.pipeline.synth import check_capture_dest
 
     check_capture_dest(dest, overwrite)  # --overwrite replaces only a capture folder
     with atomic_dir(dest) as tmp:  # the old capture goes only once the new one is complete

@@ -28,6 +28,6 @@ def export_joints(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Write the estimated 3D joints (world metres) as CSV or TRC."""
-    from semvol_cli.stages.export_joints import export_joints as run
+    from semvol_cli.pipeline.export_joints import export_joints as run
 
     run(store, output, which="raw" if raw else joints, format=format, fps=fps, overwrite=overwrite)

@@ -30,7 +30,7 @@ def export_mesh(
 ) -> None:
     """Extract a surface per frame by marching cubes, in world metres (CONTRACT §5)."""
     from semvol_cli.io.stores import check_output_path, open_store
-    from semvol_cli.stages.mesh import VOLUME_STAGES, export_meshes
+    from semvol_cli.pipeline.mesh import VOLUME_STAGES, export_meshes
     from semvol_cli.volume.mesh import MeshConfig
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))

@@ -97,8 +97,8 @@ def infer(
     from semvol_cli.geometry.fusion import FUSION_SIDES, FusionConfig
     from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
     from semvol_cli.models.augment import check_quarter_turns
-    from semvol_cli.stages.fuse import check_labels_views
-    from semvol_cli.stages.infer import build_capture_pvh, infer_store, load_trained
+    from semvol_cli.pipeline.fuse import check_labels_views
+    from semvol_cli.pipeline.infer import build_capture_pvh, infer_store, load_trained
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
     check_quarter_turns(tta, name="--tta")

@@ -88,7 +88,7 @@ def label(
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.detections import default_detections_dir
     from semvol_cli.io.stores import check_output_path
-    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.pipeline.label import write_label_store
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:labels")
     sel = None if frames is None else (lambda n: parse_frames(frames, n))

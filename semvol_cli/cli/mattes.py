@@ -50,7 +50,7 @@ def mattes(
     from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path
-    from semvol_cli.stages.mattes import write_mattes_store
+    from semvol_cli.pipeline.mattes import write_mattes_store
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:mattes")
     cfg = MatteConfig(

@@ -74,7 +74,7 @@ def capture(
 ) -> None:
     """Render one synthetic capture folder (CONTRACT §1-3) with ground truth."""
     from semvol_cli.errors import ConfigError, MotionError
-    from semvol_cli.stages.synth import check_capture_dest, write_synth_capture
+    from semvol_cli.pipeline.synth import check_capture_dest, write_synth_capture
     from semvol_cli.synth.config import DEFAULT_MOTION, SynthConfig
     from semvol_cli.synth.motion import load_motion
 
@@ -117,7 +117,7 @@ def dataset(
 ) -> None:
     """Write a TotalCapture-like set: subjects S1-S5, groups ROM/Walking/Freestyle/Acting, its split."""
     from semvol_cli.errors import ConfigError
-    from semvol_cli.stages.synth_dataset import plan_dataset, write_dataset
+    from semvol_cli.training.synth_dataset import plan_dataset, write_dataset
 
     if size_preset not in PRESET_NAMES:
         raise ConfigError(f"--size-preset {size_preset!r}: use one of {', '.join(PRESET_NAMES)}")

@@ -102,9 +102,9 @@ def train(
 
     from semvol_cli.errors import ConfigError
     from semvol_cli.models import ModelConfig, get_preset
-    from semvol_cli.stages.pairs import PairsConfig, build_pairs
-    from semvol_cli.stages.train import PHASES, TrainOptions, _check_run_dir
-    from semvol_cli.stages.train import train as run_train
+    from semvol_cli.training.pairs import PairsConfig, build_pairs
+    from semvol_cli.training.train import PHASES, TrainOptions, _check_run_dir
+    from semvol_cli.training.train import train as run_train
 
     if Path(output).resolve() == Path.cwd().resolve():
         raise ConfigError(f"--output {str(output)!r} is the current folder; give the run a folder of its own")
@@ -160,8 +160,8 @@ def train(
         pair_paths = stores
     else:
         cache = pairs or output / "pairs"
-        from semvol_cli.stages.distributed import main_first
-        from semvol_cli.stages.pairs import find_sources
+        from semvol_cli.training.distributed import main_first
+        from semvol_cli.training.pairs import find_sources
 
         n = len(find_sources(data))
         with main_first(options.device), progress_bar("training pairs", n) as advance:  # rank 0 builds them

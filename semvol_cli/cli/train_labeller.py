@@ -55,13 +55,13 @@ def train_labeller(
     """Train the built-in cpm joint detector (semvol label --detector cpm) on synthetic captures."""
     from semvol_cli.detectors.cpm_model import CPMConfig
     from semvol_cli.errors import ConfigError
-    from semvol_cli.stages.train_labeller import (
+    from semvol_cli.training.train_labeller import (
         TrainLabellerConfig,
         check_outputs,
         find_captures,
         load_samples,
     )
-    from semvol_cli.stages.train_labeller import train_labeller as run
+    from semvol_cli.training.train_labeller import train_labeller as run
 
     check_outputs(output, overwrite=overwrite)
     cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,

@@ -49,7 +49,7 @@ def triangulate(
     """Triangulate the labelled 2D joints (confidence-weighted DLT, RANSAC over >2 views)."""
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path, open_store
-    from semvol_cli.stages.triangulate import check_triangulation_options, summary_path, triangulate_label_store
+    from semvol_cli.pipeline.triangulate import check_triangulation_options, summary_path, triangulate_label_store
 
     check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
     check_output_path(output, overwrite=overwrite, folder=False, replaces=(".csv",))

@@ -202,6 +202,41 @@ def labels_from_keypoints(keypoints: np.ndarray, size: tuple[int, int], *, sigma
     return _gate(labels, best, min_belief, matte)
 
 
+#: smallest Gaussian sigma of keypoint labels, pixels
+MIN_SIGMA_PX = 1.0
+
+
+def keypoint_labels(keypoints: np.ndarray, size: tuple[int, int], *, sigma_rel: float = DEFAULT_SIGMA_REL,
+                    limbs: bool = True, min_belief: float = DEFAULT_MIN_BELIEF,
+                    matte: np.ndarray | None = None) -> tuple[np.ndarray, float]:
+    """Eq. 1 labels of one image from a detector's keypoints, the belief width set by the person's size.
+
+    What ``semvol label`` does with imported keypoints, and what the streamed training samples
+    do with their simulated detections (:mod:`semvol_cli.training.stream`): one code path, so
+    that the network sees the same channels in training and at inference.
+
+    Parameters
+    ----------
+    keypoints : (26, 3) ndarray
+        ``x, y`` in pixels and confidence.
+    size : (int, int)
+        Frame width and height in pixels.
+    sigma_rel : float
+        Belief sigma as a fraction of :func:`person_scale_px` (at least :data:`MIN_SIGMA_PX`).
+    limbs, min_belief, matte
+        As for :func:`labels_from_keypoints`.
+
+    Returns
+    -------
+    labels : (H, W) uint8 ndarray
+    sigma_px : float
+        The sigma used.
+    """
+    sigma = max(MIN_SIGMA_PX, sigma_rel * person_scale_px(keypoints))
+    return labels_from_keypoints(keypoints, size, sigma_px=sigma, limbs=limbs, min_belief=min_belief,
+                                 matte=matte), sigma
+
+
 def labels_from_beliefs(beliefs: np.ndarray, *, min_belief: float = DEFAULT_MIN_BELIEF,
                         matte: np.ndarray | None = None, size: tuple[int, int] | None = None,
                         ) -> np.ndarray:

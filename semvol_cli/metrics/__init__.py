@@ -7,8 +7,8 @@
 * :mod:`semvol_cli.metrics.reprojection` — without 3D truth: reprojection error against 2D
   detections, agreement with a reference in millimetres.
 
-``semvol evaluate`` (:mod:`semvol_cli.stages.evaluate`) and ``semvol evaluate-2d``
-(:mod:`semvol_cli.stages.evaluate_2d`) read the stores and call these;
+``semvol evaluate`` (:mod:`semvol_cli.evaluation.evaluate`) and ``semvol evaluate-2d``
+(:mod:`semvol_cli.evaluation.evaluate_2d`) read the stores and call these;
 docs/evaluation.md defines every metric.
 """
 

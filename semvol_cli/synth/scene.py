@@ -5,7 +5,7 @@ random choice from the seed (streams of :func:`~semvol_cli.synth.config.stream`)
 :class:`SynthScene`, whose :meth:`SynthScene.frame` renders one instant for every camera: images,
 silhouettes, the 2D joints with their visibility (:mod:`semvol_cli.synth.ground_truth`), the 3D
 joints and the true occupancy volume.  Writing a capture folder is
-:mod:`semvol_cli.stages.synth`'s job.
+:mod:`semvol_cli.pipeline.synth`'s job.
 
 Conventions: world metres, right-handed, Z up, floor z = 0 (CONTRACT §2); images BGR uint8;
 pixel (0, 0) is the centre of the top-left pixel (:class:`~semvol_cli.geometry.camera.Camera`).

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from semvol_cli.stages import tables as tb
+from semvol_cli.evaluation import tables as tb
 
 
 def _mean_cell(md: str, label: str, cams: str) -> list[str]:

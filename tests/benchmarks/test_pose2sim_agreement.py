@@ -92,7 +92,7 @@ def test_agreement_of_an_offset_and_a_rotated_pose(script):
 @pytest.fixture(scope="module")
 def demo_run(script, tmp_path_factory):
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.stages.infer import build_capture_pvh, load_trained
+    from semvol_cli.pipeline.infer import build_capture_pvh, load_trained
 
     out = tmp_path_factory.mktemp("p2s_agreement")
     loaded = load_trained(None, device="cpu")

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from semvol_cli.stages.synth import write_synth_capture
+from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.synth.config import SynthConfig
 
 from .conftest import import_script

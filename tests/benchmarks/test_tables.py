@@ -1,4 +1,4 @@
-"""The table definitions, cells, checks and Markdown of ``semvol_cli.stages.tables``, and the script's plan."""
+"""The table definitions, cells, checks and Markdown of ``semvol_cli.evaluation.tables``, and the script's plan."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.stages import tables as tb
+from semvol_cli.evaluation import tables as tb
 
 PAPER = Path(__file__).resolve().parents[3] / "shared" / "paper" / "semantic-3d-body-minimal-cameras.tex"
 

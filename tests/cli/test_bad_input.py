@@ -12,9 +12,9 @@ import pytest
 import zarr
 
 from semvol_cli.io.capture import load_capture
-from semvol_cli.stages.infer import DEFAULT_MODEL
-from semvol_cli.stages.label import write_label_store
-from semvol_cli.stages.labellers import make_labeller
+from semvol_cli.pipeline.infer import DEFAULT_MODEL
+from semvol_cli.pipeline.label import write_label_store
+from semvol_cli.pipeline.labellers import make_labeller
 from semvol_cli.testing import one_line_error
 from semvol_cli.testing import run_cli as run
 
@@ -24,7 +24,7 @@ EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example
 @pytest.fixture(scope="module")
 def stores(tmp_path_factory) -> dict[str, Path]:
     """A PVH store on the packaged model's grid, its result, and a truth labels store (4 frames)."""
-    from semvol_cli.stages.infer import build_capture_pvh, load_trained
+    from semvol_cli.pipeline.infer import build_capture_pvh, load_trained
 
     if not DEFAULT_MODEL.is_file():
         pytest.skip("no packaged default model")

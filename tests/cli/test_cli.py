@@ -150,7 +150,7 @@ def test_demo_and_example_capture(tmp_path):
     r = run("demo", "-o", tmp_path / "demo")
     assert r.exit_code == 0, r.output
     assert len(list((tmp_path / "demo" / "meshes_2cams").glob("*.obj"))) == 30
-    from semvol_cli.stages.infer import DEFAULT_MODEL
+    from semvol_cli.pipeline.infer import DEFAULT_MODEL
 
     if DEFAULT_MODEL.is_file():  # the packaged network ran too: joints and refined meshes
         from semvol_cli.io.joints_csv import read_joints_csv

@@ -9,7 +9,7 @@ import pytest
 
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.joints import N_JOINTS
-from semvol_cli.stages.infer import DEFAULT_MODEL
+from semvol_cli.pipeline.infer import DEFAULT_MODEL
 from semvol_cli.testing import run_cli as run
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
@@ -138,8 +138,8 @@ def test_infer_fuses_with_a_given_labels_store_of_the_capture(tmp_path):
 
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import semvol_attrs
-    from semvol_cli.stages.label import write_label_store
-    from semvol_cli.stages.labellers import GroundTruthDetector
+    from semvol_cli.pipeline.label import write_label_store
+    from semvol_cli.pipeline.labellers import GroundTruthDetector
 
     with load_capture(EXAMPLE) as cap:
         write_label_store(cap, None, tmp_path / "truth.zarr", backend=GroundTruthDetector(capture_root=EXAMPLE),

@@ -162,7 +162,7 @@ def test_a_belief_map_backend_with_mattes(synth, tmp_path):
     from semvol_cli.detectors import DETECTORS, register_detector
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import create_store, open_store
-    from semvol_cli.stages.label import write_label_store
+    from semvol_cli.pipeline.label import write_label_store
 
     mattes = tmp_path / "mattes.zarr"
     with load_capture(synth) as cap:

@@ -80,7 +80,7 @@ def semantic_pvh(tmp_path_factory) -> Path:
 def test_four_view_semantic_pvh_puts_the_parts_on_pose2sims_markers(semantic_pvh):
     import zarr
 
-    from semvol_cli.stages.pvh import read_grid
+    from semvol_cli.pipeline.pvh import read_grid
 
     g = zarr.open_group(str(semantic_pvh / "pvh.zarr"), mode="r")
     block = g.attrs["semvol"]

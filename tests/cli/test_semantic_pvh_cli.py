@@ -94,7 +94,7 @@ def setup(tmp_path_factory):
 def test_parts_store(setup):
     import zarr
 
-    from semvol_cli.stages.pvh import read_grid
+    from semvol_cli.pipeline.pvh import read_grid
 
     g = zarr.open_group(str(setup["root"] / "parts.zarr"), mode="r")
     block = g.attrs["semvol"]

@@ -25,8 +25,8 @@ from semvol_cli.detectors.cpm import (
 from semvol_cli.detectors.cpm_model import CPM, FLIP_PERMUTATION, CPMConfig, cpm_loss, decode_peaks
 from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
-from semvol_cli.stages.evaluate_labeller import evaluate_labeller, pck
-from semvol_cli.stages.train_labeller import TrainLabellerConfig, make_example, train_labeller
+from semvol_cli.evaluation.evaluate_labeller import evaluate_labeller, pck
+from semvol_cli.training.train_labeller import TrainLabellerConfig, make_example, train_labeller
 
 runner = CliRunner()
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
@@ -95,7 +95,7 @@ def test_pck_counts_visible_joints_within_a_tenth_of_the_diagonal():
 
 @pytest.fixture(scope="module")
 def tiny_capture(tmp_path_factory) -> Path:
-    from semvol_cli.stages.synth import write_synth_capture
+    from semvol_cli.pipeline.synth import write_synth_capture
     from semvol_cli.synth.config import SynthConfig
 
     dest = tmp_path_factory.mktemp("cpm") / "tiny"
@@ -204,7 +204,7 @@ class _SwappingOracle(_Oracle):
     sides = "image"
 
     def detect(self, frame, *, camera, index, matte=None):
-        from semvol_cli.stages.label import swap_permutation
+        from semvol_cli.pipeline.label import swap_permutation
 
         det = super().detect(frame, camera=camera, index=index, matte=matte)
         if int(camera[-1]) % 2:

@@ -1,5 +1,5 @@
 """The ``"image"`` side convention of the cpm (detectors/cpm_model.py ``image_sides``) and the training
-targets built with it (stages/train_labeller.py ``make_example``): per limb chain, the Left rows hold
+targets built with it (training/train_labeller.py ``make_example``): per limb chain, the Left rows hold
 the chain lying more to the image's right, whatever the performer's facing and the crop's flip."""
 
 from __future__ import annotations
@@ -10,7 +10,7 @@ import pytest
 from semvol_cli.detectors.cpm_model import FLIP_PERMUTATION, CPMConfig, decode_peaks, image_sides
 from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
-from semvol_cli.stages.train_labeller import make_example
+from semvol_cli.training.train_labeller import make_example
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
 LEGS, ARMS = SIDE_CHAINS["legs"], SIDE_CHAINS["arms"]

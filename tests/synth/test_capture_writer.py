@@ -11,7 +11,7 @@ import pytest
 
 from semvol_cli.errors import OutputExistsError
 from semvol_cli.joints import JOINT_NAMES
-from semvol_cli.stages.synth import write_synth_capture
+from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.synth.appearance import Appearance
 from semvol_cli.synth.config import SynthConfig
 from semvol_cli.synth.scene import TakeLighting, build_scene

@@ -1,0 +1,463 @@
+"""The ``infer`` stage: a PVH store (or a capture) + a trained model -> a ``result`` store.
+
+Store layout (format 1, stage ``"result"``)::
+
+    result.zarr/
+      volume       (t, c, z, y, x) float32  refined occupancy (the generator's sigmoid output)
+      joints_raw   (t, 26, 3) float64       joints read from the bottleneck, world metres
+      joints_lstm  (t, 26, 3) float64       the same after the temporal LSTM (causal window T)
+      joints       (t, 26, 3) float64       the final joints: joints_lstm fused with the views' 2D
+                                            detections and smoothed (:mod:`semvol_cli.pipeline.fuse`),
+                                            or joints_lstm itself where there are none
+      origin       (t, 3) float64           world centre of voxel [0, 0, 0] (NaN where absent)
+      present      (t,) bool
+      frame_index  (t,) int64
+      attrs["semvol"]: the PVH store's (channel_names, voxel_size_m, grid_shape, cameras, ...) plus
+                       model {path, config, phases_done}, source_pvh, fps, fusion {applied, ...}
+
+Absent frames keep zeros and NaN joints; the LSTM smooths each run of consecutive present frames
+on its own. The fusion reads the labels store the PVH's semantic channels were made from (or the
+one given) and the capture's calibration; a store made before the fusion existed has ``joints``
+= the LSTM's and no ``joints_lstm``. ``semvol export-mesh`` and ``semvol export-joints`` read it.
+
+The model's PVH options (``pvh`` of ``model.pt``, copied from its training pairs: combine,
+outside, ``semantic`` {form, combine, ...} and, with semantic channels, ``labels`` {detector, ...})
+say how its input is made. :func:`build_capture_pvh` makes it from a capture (mattes, labels of
+the chosen views by the same labeller, PVH); :func:`infer_store` refuses a PVH store made
+otherwise, naming the ``build-pvh`` options that make the right one (:func:`rebuild_hint`).
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager, nullcontext
+from dataclasses import dataclass
+from pathlib import Path
+from typing import TYPE_CHECKING, Any
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.geometry.fusion import FusionConfig, segments
+
+if TYPE_CHECKING:
+    from semvol_cli.geometry.rig import Rig
+    from semvol_cli.io.capture import Capture
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+    from semvol_cli.volume.semantic import SemanticConfig
+
+__all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "infer_store", "load_trained",
+           "lstm_joints_name", "model_labeller", "model_pvh_options", "model_semantic", "rebuild_hint",
+           "resolve_model_path"]
+
+#: ``progress(description, total)`` -> a context manager giving ``advance(n)`` (or None)
+Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
+
+log = logging.getLogger(__name__)
+
+#: the packaged default model (``cpu`` preset, occupancy + ``parts`` input; docs/training.md,
+#: "The shipped default model")
+DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "volumetric_default.pt"
+#: frames run through the generator at once
+CHUNK = 16
+
+
+@dataclass(frozen=True, kw_only=True)
+class LoadedModel:
+    model: Any  # VolumetricModel, in eval mode
+    path: Path
+    grid: dict[str, Any]
+    pvh: dict[str, Any]
+    phases_done: tuple[str, ...]
+    device: Any
+    cams: tuple[int, ...] = ()  # input camera counts of its training pairs (empty: not recorded)
+
+
+@dataclass(frozen=True, kw_only=True)
+class InferResult:
+    path: Path
+    frames: int
+    present: int
+
+
+def lstm_joints_name(group: Any) -> str:
+    """The array of a result store that holds the network's joints after the LSTM: ``joints_lstm``,
+    or ``joints`` in a store written before the fusion (whose joints are the LSTM's)."""
+    return "joints_lstm" if "joints_lstm" in group else "joints"
+
+
+def resolve_model_path(model: Path | None) -> Path:
+    """``--model``: a run folder (its ``model.pt``), a ``.pt`` file, or the packaged default."""
+    from semvol_cli.training.train import MODEL_FILE
+
+    if model is None:
+        if DEFAULT_MODEL.is_file():
+            return DEFAULT_MODEL
+        raise ConfigError("no trained model: pass --model RUN_DIR (train one with `semvol train DATASET -o RUN_DIR`; "
+                          "the packaged default model is missing from this install)")
+    model = Path(model)
+    if model.is_dir():
+        if not (model / MODEL_FILE).is_file():
+            raise ConfigError(f"{model} has no {MODEL_FILE}; give a `semvol train` run folder that finished an epoch")
+        return model / MODEL_FILE
+    if not model.is_file():
+        raise ConfigError(f"--model {model} does not exist; give a `semvol train` run folder or its model.pt")
+    return model
+
+
+def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
+    """Load a trained model (:func:`resolve_model_path`) onto ``device`` in eval mode."""
+    import torch
+
+    from semvol_cli.io.torch_files import read_torch_file
+    from semvol_cli.models import ModelConfig, build_model
+    from semvol_cli.training.train import resolve_device
+
+    path = resolve_model_path(model)
+    data = read_torch_file(path, kinds=("semvol-volumetric-model", "semvol-checkpoint"), what="a semvol model file",
+                           fix="give a `semvol train` run folder or its model.pt")
+    dev = resolve_device(device)
+    config = ModelConfig.from_dict(data["config"])
+    loaded_pvh = dict(data.get("pvh") or {})
+    semantic = _semantic_of(loaded_pvh)
+    made = ["occupancy", *semantic.channel_names()]
+    # a model trained on some of the pairs' channels (`TrainOptions.channels`) records them in its grid
+    reads = list((data.get("grid") or {}).get("channel_names") or made)
+    if "semantic" in loaded_pvh and (config.in_channels != len(reads) or not set(reads) <= set(made)):
+        raise ConfigError(f"{path}: the model reads {config.in_channels} channel(s) ({', '.join(reads)}) but its PVH "
+                          f"options (--semantic {semantic.form.value}) make {', '.join(made)}; the file is "
+                          "inconsistent, retrain it")
+    bad = [k for k, v in data["model"].items() if torch.is_tensor(v) and v.is_floating_point()
+           and not bool(torch.isfinite(v).all())]
+    if bad:
+        raise ConfigError(f"{path}: {len(bad)} weight tensor(s) are not finite (e.g. {bad[0]}): a diverged run; "
+                          "train it again with a lower learning rate")
+    net = build_model(config)
+    try:
+        net.load_state_dict(data["model"])
+    except RuntimeError as exc:  # missing, unexpected or mis-shaped weights
+        raise ConfigError(f"{path}: its weights do not fit its own config ({str(exc).splitlines()[0]}); the file "
+                          "is damaged or hand-edited: retrain it") from None
+    net.to(dev).eval()
+    return LoadedModel(model=net, path=path, grid=dict(data["grid"]), pvh=loaded_pvh,
+                       phases_done=tuple(data.get("phases_done", ())), device=dev,
+                       cams=tuple(int(c) for c in data.get("cams") or ()))
+
+
+def _semantic_of(pvh: dict[str, Any]) -> SemanticConfig:
+    from semvol_cli.volume.semantic import SemanticConfig
+
+    return SemanticConfig.from_dict(pvh.get("semantic") or {"form": "none"})
+
+
+def model_semantic(loaded: LoadedModel) -> SemanticConfig:
+    """The semantic channel options the model was trained with (form ``none`` for older models)."""
+    return _semantic_of(loaded.pvh)
+
+
+def model_labeller(loaded: LoadedModel) -> str | None:
+    """The labeller of the model's semantic channels (:mod:`semvol_cli.pipeline.labellers`), None without."""
+    from semvol_cli.volume.semantic import SemanticForm
+
+    if model_semantic(loaded).form is SemanticForm.NONE:
+        return None
+    return str((loaded.pvh.get("labels") or {}).get("detector") or "cpm")
+
+
+def _channel_names(loaded: LoadedModel) -> list[str]:
+    names = loaded.grid.get("channel_names") or ["occupancy", *model_semantic(loaded).channel_names()]
+    return list(names)[:loaded.model.config.in_channels]
+
+
+def rebuild_hint(loaded: LoadedModel) -> str:
+    """The ``semvol build-pvh`` options that make a PVH store this model reads."""
+    opts = [f"--size {loaded.grid['size_m']:g}", f"--resolution {int(loaded.grid['resolution'])}"]
+    if loaded.pvh.get("combine"):
+        opts += [f"--combine {loaded.pvh['combine']}", f"--outside {loaded.pvh.get('outside', 'empty')}"]
+    sem = model_semantic(loaded)
+    labeller = model_labeller(loaded)
+    if labeller is None:
+        return f"`semvol build-pvh {' '.join(opts)}`"
+    opts += [f"--semantic {sem.form.value}", f"--semantic-combine {sem.combine.value}", "--labels LABELS"]
+    made = (f"LABELS from `semvol label --detector {labeller} --mattes MATTES`" if labeller != "truth" else
+            "LABELS of the ground-truth 2D joints")
+    return f"`semvol build-pvh {' '.join(opts)}` ({made}), or give the capture folder to `semvol infer`"
+
+
+def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> None:
+    """Refuse a PVH store on another grid, with other channels or made with other options."""
+    from semvol_cli.volume.semantic import SemanticForm
+
+    res = int(loaded.grid["resolution"])
+    hint = rebuild_hint(loaded)
+    if tuple(block["grid_shape"]) != (res,) * 3 or abs(float(block["grid_size_m"]) - loaded.grid["size_m"]) > 1e-6:
+        raise StoreError(f"{path}: its grid ({block['grid_size_m']} m, {block['grid_shape']}) is not the model's "
+                         f"({loaded.grid['size_m']} m, {res}³); rebuild it with {hint}")
+    names, want = list(block["channel_names"]), _channel_names(loaded)
+    problems = []
+    if not set(want) <= set(names):
+        problems.append(f"channels {', '.join(names)} (the model reads {', '.join(want)})")
+    sem = model_semantic(loaded)
+    if sem.form is not SemanticForm.NONE:
+        have = block.get("semantic") or {}
+        if (have.get("form"), have.get("combine")) != (sem.form.value, sem.combine.value) and not problems:
+            problems.append(f"semantic {have.get('form')}/{have.get('combine')} (the model's: "
+                            f"{sem.form.value}/{sem.combine.value})")
+    have_pvh, want_pvh = block.get("pvh") or {}, loaded.pvh
+    for key in ("combine", "outside"):
+        if key in want_pvh and key in have_pvh and have_pvh[key] != want_pvh[key]:
+            problems.append(f"--{key} {have_pvh[key]} (the model's: {want_pvh[key]})")
+    if problems:
+        raise StoreError(f"{path} has {'; '.join(problems)}; rebuild it with {hint}")
+
+
+def model_pvh_options(loaded: LoadedModel) -> tuple[GridConfig, PVHConfig]:
+    """The grid (cube size, resolution) and PVH options of the model's training inputs, which a PVH
+    store it reads must be built with (:func:`build_capture_pvh`, ``benchmarks/pose2sim_agreement.py``)."""
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
+    return grid, PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
+
+
+def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
+                      progress: Progress | None = None, label_for_fusion: bool = False) -> Path:
+    """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
+    labels by the model's labeller when it has semantic channels, and their PVH on the model's
+    grid with its options.
+
+    Parameters
+    ----------
+    cap : Capture
+    views : sequence of str
+        The cameras to use.
+    work : Path
+        A folder for the intermediate stores (``mattes.zarr``, ``labels.zarr``, ``pvh.zarr``).
+    loaded : LoadedModel
+    progress : callable, optional
+        ``progress(description, total)``: a context manager giving ``advance(n)`` per step.
+    label_for_fusion : bool
+        Label the views with the default detector (``work / "labels.zarr"``) for the fusion of the
+        joints even when the model has no semantic channels.
+
+    Returns
+    -------
+    Path
+        ``work / "pvh.zarr"``.
+    """
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.io.stores import open_store, semvol_attrs
+    from semvol_cli.pipeline.label import write_label_store
+    from semvol_cli.pipeline.labellers import make_labeller
+    from semvol_cli.pipeline.mattes import write_mattes_store
+    from semvol_cli.pipeline.pvh import build_pvh_store
+
+    def steps(description: str, total: int):
+        return progress(description, total) if progress else nullcontext(None)
+
+    work = Path(work)
+    views, n = list(views), len(cap.frames)
+    mattes = work / "mattes.zarr"
+    with steps("mattes", n) as advance:
+        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance)
+    labeller = model_labeller(loaded)
+    labels = None
+    if labeller is not None or label_for_fusion:
+        from semvol_cli.pipeline.labellers import DEFAULT_LABELLER
+
+        name = labeller or DEFAULT_LABELLER
+        made = work / "labels.zarr"
+        with steps(f"label ({name})", n) as advance:
+            write_label_store(cap, mattes, made, backend=make_labeller(name, capture_root=cap.root),
+                              cameras=views, advance=advance)
+        if labeller is not None:
+            labels = made
+            _warn_other_weights(loaded, semvol_attrs(open_store(labels, stage="labels")).get("detector") or {})
+    grid, pvh_cfg = model_pvh_options(loaded)
+    pvh = work / "pvh.zarr"
+    with steps(f"build-pvh ({len(views)} views)", n) as advance:
+        build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
+                        capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded))
+    return pvh
+
+
+def _warn_other_camera_count(block: dict[str, Any], path: Path, loaded: LoadedModel) -> None:
+    """A warning when the PVH has another number of views than the model's training inputs."""
+    n = len(block.get("cameras") or ())
+    if loaded.cams and n and n not in loaded.cams:
+        trained = "/".join(map(str, loaded.cams))
+        log.warning("%s has %d views but %s was trained on %s-camera inputs only: its joints and refined volume "
+                    "may be worse than with %s views (with more views, mesh the input PVH itself; docs/results.md)",
+                    path, n, loaded.path.name, trained, trained)
+
+
+def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:
+    trained = (loaded.pvh.get("labels") or {}).get("sha256")
+    if trained and used.get("sha256") and used["sha256"] != trained:
+        log.warning("the model was trained on labels of %s weights %s (sha256 %.12s), these come from %s "
+                    "(sha256 %.12s); its semantic channels may differ", used.get("name"),
+                    loaded.pvh["labels"].get("model"), trained, used.get("model"), used["sha256"])
+
+
+def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bool = False,
+                fps: float | None = None, advance: Callable[[int], None] | None = None,
+                fusion: FusionConfig | None = FusionConfig(), labels: Path | None = None,
+                rig: Rig | None = None, calibration: Path | None = None, turns: int = 1) -> InferResult:
+    """Run the model on every frame of a PVH store and write a result store (module notes).
+
+    Parameters
+    ----------
+    pvh_path : Path
+        A ``pvh`` store on the model's grid (resolution and cube size), with its channels and PVH
+        options (refused otherwise, with the ``build-pvh`` options to rebuild it).
+    out : Path
+    loaded : LoadedModel
+    fps : float, optional
+        Recorded for ``export-joints --format trc``.
+    advance : callable, optional
+        Called with the number of frames done after each chunk.
+    fusion : FusionConfig or None
+        How ``joints`` fuses the LSTM's joints with the views' 2D detections; None writes the
+        LSTM's (``semvol infer --no-fuse``).
+    labels : Path, optional
+        The labels store of the detections (default: the one the PVH's semantic channels were
+        made from; without one, ``joints`` is the LSTM's and the log says so).
+    rig : Rig, optional
+        The capture's calibration sized as the labelled frames (default: the calibration of the
+        capture the PVH store records).
+    calibration : Path, optional
+        Without ``rig``: the calibration file of the recorded capture, if not its own.
+    turns : int
+        Test-time augmentation: the network's volume and joints averaged over this many quarter
+        turns of the input about the vertical (1 to 4; :func:`~semvol_cli.models.quarter_turn_average`),
+        ``turns`` times the network's time.
+    """
+    import torch
+
+    from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
+    from semvol_cli.models import denormalize_joints, quarter_turn_average, smooth_sequence
+    from semvol_cli.models.augment import check_quarter_turns
+
+    turns = check_quarter_turns(turns, name="--tta")
+
+    src = open_store(pvh_path, stage="pvh", arrays=("pvh",))
+    block = semvol_attrs(src)
+    net = loaded.model
+    cfg = net.config
+    res = int(loaded.grid["resolution"])
+    _check_pvh_store(block, Path(pvh_path), loaded)
+    _warn_other_camera_count(block, Path(pvh_path), loaded)
+    if fusion is not None and labels is not None:  # refuse a wrong --labels before the network runs
+        from semvol_cli.pipeline.fuse import check_labels_views
+
+        check_labels_views(labels, list(block.get("cameras") or ()))
+    names = list(block["channel_names"])
+    reads = [names.index(c) for c in _channel_names(loaded)]  # the model's channels, by name
+    prefix = reads == list(range(len(reads)))
+    pv = src["pvh"]
+    origin = np.asarray(src["origin"][:])
+    present = np.asarray(src["present"][:])
+    frames = np.asarray(src["frame_index"][:])
+    n = len(frames)
+    bad = np.flatnonzero(present & ~np.all(np.isfinite(origin), axis=-1))
+    if bad.size:
+        more = f" and {bad.size - 1} more" if bad.size > 1 else ""
+        raise StoreError(f"{pvh_path}: the grid origin of frame {int(frames[bad[0]])}{more} is not finite; the "
+                         "store is damaged: build it again with `semvol build-pvh`")
+    vs = float(block["voxel_size_m"])
+    keep = {k: v for k, v in block.items() if k not in ("format", "stage", "complete", "software")}
+    attrs = keep | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
+                    "source_pvh": recorded_path(pvh_path), "fps": fps,
+                    "model": {"path": str(loaded.path), "config": cfg.to_dict(),
+                              "phases_done": list(loaded.phases_done), "quarter_turns": turns},
+                    "joints_units": "world metres (x, y, z), Z up; NaN where absent"}
+    raw = np.full((n, cfg.n_joints, 3), np.nan)
+    with create_store(out, stage="result", overwrite=overwrite, attrs=attrs) as g:
+        g_res = g.create_array("volume", shape=(n, cfg.out_channels, res, res, res),
+                               chunks=(1, 1, res, res, res), dtype="float32", fill_value=0.0,
+                               dimension_names=("t", "c", "z", "y", "x"))
+        norm = np.full((n, cfg.n_joints, 3), np.nan)
+        with torch.no_grad():
+            for b0 in range(0, n, CHUNK):
+                b1 = min(n, b0 + CHUNK)
+                sel = np.flatnonzero(present[b0:b1]) + b0
+                if len(sel):
+                    block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
+                    x_np = np.asarray(block_in, dtype=np.float32)[sel - b0]
+                    if not np.isfinite(x_np).all():
+                        first = int(frames[sel[np.flatnonzero(~np.isfinite(x_np).reshape(len(sel), -1).all(1))[0]]])
+                        raise StoreError(f"{pvh_path}: frame {first} has values that are not finite (NaN or "
+                                         "infinite); the store is damaged: build it again with `semvol build-pvh`")
+                    x = torch.from_numpy(x_np)
+                    volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), turns)
+                    vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
+                    vol[sel - b0] = volume.cpu().numpy()
+                    g_res[b0:b1] = vol
+                    norm[sel] = joints.cpu().double().numpy()
+                if advance:
+                    advance(b1 - b0)
+        smooth = np.full_like(norm, np.nan)
+        half = vs * res / 2.0
+        for s0, s1 in segments(present):
+            seg_o = torch.from_numpy(origin[s0:s1])
+            offsets = (seg_o + vs * (res - 1) / 2.0) / half
+            sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
+            smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
+            raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
+        net.temporal.float().to(loaded.device)
+        final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
+                                      calibration=calibration)
+        g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record}
+        for name, data, dims in (("joints_raw", raw, ("t", "joint", "xyz")),
+                                 ("joints_lstm", smooth, ("t", "joint", "xyz")),
+                                 ("joints", final, ("t", "joint", "xyz")),
+                                 ("origin", origin, ("t", "xyz")), ("present", present, ("t",)),
+                                 ("frame_index", frames, ("t",))):
+            # float arrays read NaN ("absent") where a chunk file is lost, not a joint at the world origin
+            fill = np.nan if np.issubdtype(data.dtype, np.floating) else 0
+            g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim, dtype=data.dtype,
+                           fill_value=fill, dimension_names=dims)[:] = data
+    log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
+    return InferResult(path=Path(out), frames=n, present=int(present.sum()))
+
+
+def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any], *, fusion: FusionConfig | None,
+                  labels: Path | None, rig: Rig | None, fps: float | None,
+                  calibration: Path | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    """``joints`` of the result store and the ``fusion`` record of its attrs."""
+    from semvol_cli.pipeline.fuse import fuse_with_labels, labels_for_fusion
+
+    if fusion is None:
+        log.info("joints: the LSTM's (fusion with the 2D detections switched off)")
+        return smooth, {"applied": False, "reason": "switched off (--no-fuse)"}
+    given = labels is not None
+    labels = Path(labels) if given else labels_for_fusion(block)
+    if labels is None:
+        log.info("joints: the LSTM's (the PVH records no 2D detections to fuse with; pass --labels LABELS)")
+        return smooth, {"applied": False, "reason": "no labels store"}
+    if rig is None:
+        rig = _recorded_rig(block, required=given or calibration is not None, calibration=calibration)
+        if rig is None:
+            return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
+    views = list(block.get("cameras") or ())
+    res = fuse_with_labels(smooth, frames, labels=labels, rig=rig, views=views, config=fusion, fps=fps)
+    return res.joints, {"applied": True, **res.record}
+
+
+def _recorded_rig(block: dict[str, Any], *, required: bool, calibration: Path | None = None) -> Rig | None:
+    """The calibration of the capture a PVH store records, sized as its frames (None if gone)."""
+    from semvol_cli.io.capture import load_capture
+
+    capture = block.get("capture")
+    if not capture or not Path(capture).is_dir():
+        msg = (f"the PVH store records no capture folder ({capture or 'none'}) whose calibration the fusion "
+               "with the 2D detections needs")
+        if required:
+            raise StoreError(f"{msg}; run `semvol infer` on the capture folder instead")
+        log.warning("joints: the LSTM's, not fused: %s", msg)
+        return None
+    with load_capture(Path(capture), calibration=calibration, frames=slice(0, 1)) as cap:
+        return cap.rig

@@ -1,0 +1,413 @@
+"""The ``labels`` stage: capture (+ detections, + mattes) -> semantic joint labels store.
+
+Store layout (format 1)::
+
+    labels.zarr/
+      labels       (t, camera, y, x) uint8      Eq. 1 label per pixel: 0 background, j + 1 joint j
+                                                of joint_names; chunks (1, 1, H, W); cameras with
+                                                smaller frames are padded with 0 at right/bottom
+      keypoints    (t, camera, 26, 3) float32   x, y (full-frame pixels), confidence; NaN x, y
+                                                and confidence 0 where missing
+      people       (t, camera) int16            people the detector found (-1: not counted)
+      beliefs      (t, camera, 26, h, w) float16   optional (--beliefs): belief maps at
+                                                belief_scale of the largest frame; chunks
+                                                (1, 1, 26, h, w)
+      frame_index  (t,) int64                   frame of the take each t comes from
+      attrs["semvol"]: stage "labels", cameras, image_sizes [[w, h], ...], joint_names,
+                       label_encoding, detector {name, keypoint_format, mapping, sources, ...},
+                       belief {sigma_rel, limbs, limb_falloff, min_belief, truncate_sigma},
+                       belief_scale, people {camera: {several, dropped, no_subject}}, mattes,
+                       capture, calibration, fps, sides {detector, resolved, ...}
+"""
+
+from __future__ import annotations
+
+import logging
+from collections.abc import Callable, Iterator, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from semvol_cli.detectors import Detection, Detector, create_detector
+from semvol_cli.errors import ConfigError, FrameReadError, StoreError
+from semvol_cli.imaging.joint_maps import (
+    DEFAULT_MIN_BELIEF,
+    DEFAULT_SIGMA_REL,
+    LIMB_FALLOFF,
+    TRUNCATE,
+    belief_maps,
+    belief_peaks,
+    keypoint_labels,
+    labels_from_beliefs,
+)
+from semvol_cli.io.capture import Capture
+from semvol_cli.io.detections import default_detections_dir, format_frames
+from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
+
+__all__ = ["LabelsResult", "SIDES_MODES", "default_belief_scale", "swap_permutation", "write_label_store"]
+
+log = logging.getLogger(__name__)
+
+#: stored belief maps are at most this many pixels along the longer side by default
+BELIEF_MAX_SIDE = 256
+#: frames of labels written to the store at once
+LABEL_BLOCK = 8
+#: the ``sides`` options of :func:`write_label_store`
+SIDES_MODES = ("auto", "resolve", "keep")
+
+
+@dataclass(frozen=True, kw_only=True)
+class LabelsResult:
+    path: Path
+    frames: int
+    cameras: tuple[str, ...]
+    dropped: dict[str, int]
+    no_subject: dict[str, int]
+
+
+def default_belief_scale(sizes: Sequence[tuple[int, int]]) -> float:
+    """Scale of stored belief maps: the largest frame's longer side becomes 256 px (at most 1)."""
+    return min(1.0, BELIEF_MAX_SIDE / max(max(s) for s in sizes))
+
+
+class _Mattes:
+    """Reads the mattes of the labelled frames and cameras from a mattes store."""
+
+    def __init__(self, path: Path, cameras: Sequence[str], sizes: dict[str, tuple[int, int]],
+                 frames: Sequence[int]) -> None:
+        self.group = open_store(path, stage="mattes")
+        block = semvol_attrs(self.group)
+        names = list(block.get("cameras", []))
+        missing = [c for c in cameras if c not in names]
+        if missing:
+            raise StoreError(f"{path}: no mattes for camera(s) {', '.join(missing)} (it has "
+                             f"{', '.join(names)}); run `semvol mattes` on the same capture")
+        stored = {c: tuple(s) for c, s in zip(names, block.get("image_sizes", []), strict=False)}
+        wrong = [c for c in cameras if stored.get(c) != sizes[c]]
+        if wrong:
+            c = wrong[0]
+            raise StoreError(f"{path}: mattes of camera {c!r} are {stored.get(c)} but its frames "
+                             f"are {sizes[c]}; recompute the mattes for this capture")
+        index = {int(f): t for t, f in enumerate(self.group["frame_index"][:])}
+        absent = [f for f in frames if f not in index]
+        if absent:
+            raise StoreError(f"{path}: no mattes for frame(s) {format_frames(absent)}; run "
+                             "`semvol mattes` with the same --frames, or restrict --frames")
+        self.col = {c: names.index(c) for c in cameras}
+        self.index, self.sizes = index, sizes
+        self.array = self.group["matte"]  # opening it reads its metadata: once, not per image
+        cols = sorted(self.col.values())
+        # the cameras' columns as one slice when they are contiguous (the usual case: all of them)
+        self._cols = slice(cols[0], cols[-1] + 1) if cols == list(range(cols[0], cols[-1] + 1)) else None
+
+    def read(self, camera: str, frame: int) -> np.ndarray:
+        """The ``(H, W)`` float32 matte in [0, 1] of one camera and frame."""
+        w, h = self.sizes[camera]
+        m = self.array[self.index[frame], self.col[camera], :h, :w]
+        return np.asarray(m, dtype=np.float32) / 255.0
+
+    def read_frame(self, frame: int) -> dict[str, np.ndarray]:
+        """The mattes of every camera at ``frame`` (as :meth:`read`), from one store read (zarr
+        decodes the cameras' chunks concurrently)."""
+        if self._cols is None:
+            return {c: self.read(c, frame) for c in self.col}
+        raw = np.asarray(self.array[self.index[frame], self._cols])
+        out = {}
+        for c, col in self.col.items():
+            w, h = self.sizes[c]
+            out[c] = np.asarray(raw[col - self._cols.start, :h, :w], dtype=np.float32) / 255.0
+        return out
+
+
+def _frames_lockstep(capture: Capture, names: Sequence[str], frames: range, decode: bool,
+                     ) -> Iterator[tuple[int, list[np.ndarray | None]]]:
+    if not decode:
+        for f in frames:
+            yield f, [None] * len(names)
+        return
+    iters = [capture.iter_frames(n, frames) for n in names]
+    done = 0
+    for items in zip(*iters, strict=False):
+        yield items[0][0], [img for _, img in items]
+        done += 1
+    if done != len(frames):
+        raise FrameReadError(f"{capture.root}: only {done} of {len(frames)} frames could be read "
+                             "from every camera; check the videos or pass --frames")
+
+
+def _resize_maps(maps: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
+    import cv2
+
+    h, w = shape
+    if maps.shape[1:] == (h, w):
+        return maps.astype(np.float32, copy=False)
+    return np.stack([cv2.resize(np.ascontiguousarray(m, dtype=np.float32), (w, h),
+                                interpolation=cv2.INTER_LINEAR) for m in maps])
+
+
+def write_label_store(
+    capture: Capture,
+    mattes_store: Path | None,
+    out: Path,
+    *,
+    backend: Detector | str = "keypoints",
+    keypoints_dir: Path | None = None,
+    keypoint_format: str = "auto",
+    beliefs: bool = False,
+    belief_scale: float | None = None,
+    sigma_rel: float = DEFAULT_SIGMA_REL,
+    min_belief: float = DEFAULT_MIN_BELIEF,
+    limbs: bool = True,
+    cameras: Sequence[str] | None = None,
+    frames: range | None = None,
+    overwrite: bool = False,
+    advance: Callable[[int], None] | None = None,
+    preview_dir: Path | None = None,
+    sides: str = "auto",
+) -> LabelsResult:
+    """Label every selected frame and camera and write a ``labels`` store.
+
+    Parameters
+    ----------
+    capture : Capture
+    mattes_store : Path or None
+        A mattes store of the same capture covering the frames: labels outside the matte are
+        background and the subject is chosen among several people by the matte.
+    out : Path
+        Store to write.
+    backend : Detector or str
+        A backend object, or a registered name (:data:`~semvol_cli.detectors.DETECTORS`);
+        ``"keypoints"`` is built with ``keypoints_dir`` and ``keypoint_format``.
+    keypoints_dir : Path, optional
+        Detections folder for the ``"keypoints"`` backend (default
+        :func:`~semvol_cli.io.detections.default_detections_dir`).
+    keypoint_format : str
+        ``"auto"`` or a joint set name (:data:`~semvol_cli.imaging.joint_sets.JOINT_SETS`).
+    beliefs : bool
+        Also store the belief maps (float16) at ``belief_scale`` (default
+        :func:`default_belief_scale`).
+    sigma_rel : float
+        Belief Gaussian sigma as a fraction of the subject's size in each image
+        (:func:`~semvol_cli.imaging.joint_maps.person_scale_px`); for keypoint backends.
+    min_belief : float
+        Pixels whose best belief is below this are background.
+    limbs : bool
+        Half-bone ridges in the belief maps (docs/labels.md).
+    cameras : sequence of str, optional
+        Cameras to label (all by default).
+    frames : range, optional
+        Absolute frame indices (``capture.frames`` by default).
+    overwrite : bool
+    advance : callable, optional
+        Called with 1 after each frame (progress).
+    preview_dir : Path, optional
+        Write ``<camera>/<frame>.png`` overlays (longer side at most 960 px).
+    sides : {"auto", "resolve", "keep"}
+        Make the left and right limbs consistent across the cameras and with the body
+        (:func:`~semvol_cli.geometry.sides.resolve_sides`; keypoints, labels and belief maps of the
+        swapped views are exchanged before the store is finished).  ``"auto"``: when the detector
+        reports image-ordered sides (the ``cpm`` weights trained with ``--sides image``) and at
+        least 2 cameras are labelled; ``"resolve"``: always (2+ cameras); ``"keep"``: never.
+
+    Raises
+    ------
+    KeypointError
+        Missing or broken detections (naming the camera, the frames and the file).
+    StoreError
+        Mattes that do not cover the cameras and frames.
+    """
+    if sides not in SIDES_MODES:
+        raise ConfigError(f"--sides {sides!r}: choose one of {', '.join(SIDES_MODES)}")
+    names = list(capture.names if cameras is None else cameras)
+    for n in names:
+        capture.source(n)
+    frames = capture.frames if frames is None else frames
+    sizes = {n: capture.source(n).size for n in names}
+    wmax, hmax = max(s[0] for s in sizes.values()), max(s[1] for s in sizes.values())
+    if isinstance(backend, str):
+        opts: dict[str, Any] = {}
+        if backend == "keypoints":
+            opts = {"keypoints_dir": keypoints_dir or default_detections_dir(capture.root),
+                    "keypoint_format": keypoint_format}
+        backend = create_detector(backend, **opts)
+    backend.prepare(cameras=names, sizes=sizes, frames=list(frames))
+    mattes = _Mattes(mattes_store, names, sizes, list(frames)) if mattes_store else None
+    scale = (belief_scale or default_belief_scale(list(sizes.values()))) if beliefs else None
+    bshape = (max(1, round(hmax * scale)), max(1, round(wmax * scale))) if scale else None
+    if preview_dir is not None:
+        for n in names:
+            (Path(preview_dir) / n).mkdir(parents=True, exist_ok=True)
+    t_count, c_count = len(frames), len(names)
+    stats = {n: {"several": 0, "dropped": 0, "no_subject": 0} for n in names}
+    attrs = {
+        "cameras": names,
+        "image_sizes": [list(sizes[n]) for n in names],
+        "joint_names": list(JOINT_NAMES),
+        "label_encoding": "uint8: 0 background, j + 1 = joint j of joint_names",
+        "detector": {},
+        "belief": {"sigma_rel": sigma_rel, "limbs": limbs, "limb_falloff": LIMB_FALLOFF,
+                   "min_belief": min_belief, "truncate_sigma": TRUNCATE},
+        "belief_scale": scale,
+        "mattes": recorded_path(mattes_store),
+        "capture": recorded_path(capture.root),
+        "calibration": str(capture.calibration) if capture.calibration else None,
+        "fps": capture.fps,
+    }
+    keypoints = np.full((t_count, c_count, N_JOINTS, 3), np.nan, dtype=np.float32)
+    people = np.zeros((t_count, c_count), dtype=np.int16)
+    with create_store(out, stage="labels", overwrite=overwrite, attrs=attrs) as g:
+        lab_arr = g.create_array("labels", shape=(t_count, c_count, hmax, wmax),
+                                 chunks=(1, 1, hmax, wmax), dtype="uint8", fill_value=0,
+                                 dimension_names=("t", "camera", "y", "x"))
+        bel_arr = None
+        if bshape:
+            bel_arr = g.create_array("beliefs", shape=(t_count, c_count, N_JOINTS, *bshape),
+                                     chunks=(1, 1, N_JOINTS, *bshape), dtype="float16",
+                                     fill_value=0.0,
+                                     dimension_names=("t", "camera", "joint", "y", "x"))
+        decode = backend.needs_frames or preview_dir is not None
+        # labels are written LABEL_BLOCK frames at a time (zarr writes the chunks concurrently);
+        # belief maps (large) one frame of every camera at a time
+        step = max(1, min(LABEL_BLOCK, t_count))
+        buf = np.zeros((step, c_count, hmax, wmax), dtype=np.uint8)
+        bel_buf = np.zeros((c_count, N_JOINTS, *bshape), dtype=np.float16) if bel_arr is not None else None
+        t0 = 0
+        for t, (f, images) in enumerate(_frames_lockstep(capture, names, frames, decode)):
+            row = buf[t - t0]
+            row[:] = 0
+            if bel_buf is not None:
+                bel_buf[:] = 0
+            frame_mattes = mattes.read_frame(f) if mattes else {}
+            for c, (n, image) in enumerate(zip(names, images, strict=True)):
+                w, h = sizes[n]
+                matte = frame_mattes.get(n)
+                det = backend.detect(image, camera=n, index=f, matte=matte)
+                kp, lab, maps = _label_one(det, (w, h), matte, sigma_rel=sigma_rel,
+                                           min_belief=min_belief, limbs=limbs, scale=scale)
+                keypoints[t, c] = kp
+                people[t, c] = det.people
+                row[c, :h, :w] = lab
+                s = stats[n]
+                s["several"] += det.people > 1
+                s["dropped"] += det.dropped
+                s["no_subject"] += not np.any(kp[:, 2] > 0)
+                if bel_buf is not None and maps is not None:
+                    hb, wb = max(1, round(h * scale)), max(1, round(w * scale))
+                    bel_buf[c, :, :hb, :wb] = _resize_maps(maps, (hb, wb))
+                if preview_dir is not None and image is not None:
+                    _write_preview(Path(preview_dir) / n / f"{f:06d}.png", image, lab, kp)
+            if bel_buf is not None:
+                bel_arr[t] = bel_buf
+            if t + 1 - t0 == step:
+                lab_arr[t0:t + 1] = buf
+                t0 = t + 1
+            if advance:
+                advance(1)
+        if t0 < t_count:  # the last, partial block (_frames_lockstep raises if frames are missing)
+            lab_arr[t0:] = buf[:t_count - t0]
+        detector_sides = getattr(backend, "sides", "body")
+        side_info: dict[str, Any] = {"detector": detector_sides, "resolved": False}
+        if sides == "resolve" or (sides == "auto" and detector_sides == "image"):
+            if c_count >= 2:
+                side_info = _resolve_store_sides(capture, names, keypoints, lab_arr, bel_arr)
+                side_info["detector"] = detector_sides
+            else:
+                log.warning("labels: one camera only, the detector's left and right limbs are kept as they are "
+                            "(%s sides)", detector_sides)
+        g.create_array("keypoints", data=keypoints, chunks=(min(max(t_count, 1), 1024), c_count,
+                                                             N_JOINTS, 3),
+                       dimension_names=("t", "camera", "joint", "value"))
+        g.create_array("people", data=people, dimension_names=("t", "camera"))
+        g.create_array("frame_index", data=np.asarray(list(frames), dtype=np.int64),
+                       dimension_names=("t",))
+        block = dict(g.attrs["semvol"])
+        block["detector"] = backend.describe()
+        block["people"] = stats
+        block["sides"] = side_info
+        g.attrs["semvol"] = block
+    _log_people(stats, t_count)
+    return LabelsResult(path=Path(out), frames=t_count, cameras=tuple(names),
+                        dropped={n: s["dropped"] for n, s in stats.items()},
+                        no_subject={n: s["no_subject"] for n, s in stats.items()})
+
+
+def swap_permutation(bits: np.ndarray) -> np.ndarray:
+    """Joint permutation that exchanges the flagged chains of :data:`~semvol_cli.joints.SIDE_CHAINS`.
+
+    Parameters
+    ----------
+    bits : (K,) bool ndarray
+
+    Returns
+    -------
+    (26,) int ndarray
+    """
+    perm = np.arange(N_JOINTS)
+    for bit, (lefts, rights) in zip(np.asarray(bits, dtype=bool), SIDE_CHAINS.values(), strict=True):
+        if bit:
+            perm[list(lefts)], perm[list(rights)] = list(rights), list(lefts)
+    return perm
+
+
+def _resolve_store_sides(capture: Capture, names: Sequence[str], keypoints: np.ndarray, lab_arr: Any,
+                         bel_arr: Any) -> dict[str, Any]:
+    """Resolve the sides (:mod:`semvol_cli.geometry.sides`) and rewrite the swapped views in place."""
+    from semvol_cli.geometry.sides import resolve_sides
+
+    cams = [capture.rig[n] for n in names]
+    res = resolve_sides(cams, keypoints)
+    keypoints[:] = res.keypoints.astype(np.float32)
+    t_idx, c_idx = np.nonzero(res.swaps.any(axis=2))
+    for t, c in zip(t_idx.tolist(), c_idx.tolist(), strict=True):
+        perm = swap_permutation(res.swaps[t, c])
+        lut = np.arange(256, dtype=np.uint8)
+        lut[1:N_JOINTS + 1] = (perm + 1).astype(np.uint8)
+        lab_arr[t, c] = lut[np.asarray(lab_arr[t, c])]
+        if bel_arr is not None:
+            bel_arr[t, c] = np.asarray(bel_arr[t, c])[perm]
+    score = res.handedness
+    info = {"resolved": True, "chains": list(res.chains),
+            "swapped_view_frames": {k: round(float(res.swaps[..., i].mean()), 4) for i, k in enumerate(res.chains)},
+            "handedness_median_m": {k: (round(float(np.nanmedian(score[:, i])), 4)
+                                        if np.isfinite(score[:, i]).any() else None)
+                                    for i, k in enumerate(res.chains)}}
+    log.info("labels: sides resolved over %d cameras; swapped %s of the view-frames", len(names),
+             ", ".join(f"{k} {100 * v:.0f} %" for k, v in info["swapped_view_frames"].items()))
+    return info
+
+
+def _label_one(det: Detection, size: tuple[int, int], matte: np.ndarray | None, *,
+               sigma_rel: float, min_belief: float, limbs: bool, scale: float | None,
+               ) -> tuple[np.ndarray, np.ndarray, np.ndarray | None]:
+    """Keypoints ``(26, 3)``, labels ``(H, W)`` and belief maps (if wanted) of one image."""
+    if det.beliefs is not None:
+        kp = det.keypoints if det.keypoints is not None else belief_peaks(det.beliefs, size=size)
+        lab = labels_from_beliefs(det.beliefs, min_belief=min_belief, matte=matte, size=size)
+        return np.asarray(kp, dtype=np.float32), lab, det.beliefs if scale else None
+    kp = np.asarray(det.keypoints, dtype=np.float64)
+    lab, sigma = keypoint_labels(kp, size, sigma_rel=sigma_rel, limbs=limbs, min_belief=min_belief, matte=matte)
+    maps = belief_maps(kp, size, sigma_px=sigma, limbs=limbs, scale=scale) if scale else None
+    return kp.astype(np.float32), lab, maps
+
+
+def _write_preview(path: Path, image: np.ndarray, labels: np.ndarray, kp: np.ndarray) -> None:
+    import cv2
+
+    from semvol_cli.imaging.overlays import draw_labels
+
+    overlay = draw_labels(image, labels, kp, max_side=960)
+    if not cv2.imwrite(str(path), overlay):
+        raise FrameReadError(f"{path}: cannot write the preview image; check the folder")
+
+
+def _log_people(stats: dict[str, dict[str, int]], frames: int) -> None:
+    for n, s in stats.items():
+        if s["several"] or s["dropped"]:
+            log.info("%s: several people in %d of %d frames; kept the subject, dropped %d "
+                     "detection(s)", n, s["several"], frames, s["dropped"])
+        if s["no_subject"]:
+            log.warning("%s: no subject in %d of %d frames (labels empty there)", n,
+                        s["no_subject"], frames)

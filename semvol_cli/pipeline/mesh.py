@@ -1,0 +1,122 @@
+"""The ``export-mesh`` stage: a volume store (PVH or refined result) -> one mesh file per frame."""
+
+from __future__ import annotations
+
+import json
+import logging
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.io.atomic import atomic_dir
+from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
+from semvol_cli.io.stores import STAGE_COMMANDS, check_output_path, open_store, semvol_attrs
+from semvol_cli.pipeline.pvh import read_grid
+from semvol_cli.volume.mesh import MeshConfig, extract_mesh
+
+__all__ = ["MeshExportResult", "export_meshes", "VOLUME_STAGES"]
+
+log = logging.getLogger(__name__)
+
+#: stores that hold per-frame volumes in a ``pvh``-shaped array, and that array's name
+VOLUME_STAGES = {"pvh": "pvh", "result": "volume"}
+
+
+@dataclass(frozen=True, kw_only=True)
+class MeshExportResult:
+    path: Path
+    written: tuple[Path, ...]
+    skipped: tuple[int, ...]
+
+
+def export_meshes(
+    store: Path,
+    out_dir: Path,
+    *,
+    format: str = "obj",
+    channel: str | None = None,
+    config: MeshConfig | None = None,
+    positions: Sequence[int] | None = None,
+    overwrite: bool = False,
+    advance: Callable[[int], None] | None = None,
+) -> MeshExportResult:
+    """Marching-cubes meshes of one channel of a volume store, one file per frame.
+
+    Files are named ``frame_<index:06d>.<format>`` after the take's frame index and written in
+    world metres. The folder is assembled under a temporary name and renamed when complete;
+    ``export-mesh.json`` beside the meshes records the options and the source.
+
+    Parameters
+    ----------
+    store : Path
+        A ``pvh`` or ``result`` store.
+    out_dir : Path
+        Folder to create.
+    format : str
+        ``obj`` or ``ply``.
+    channel : str, optional
+        Channel name (the first channel by default).
+    config : MeshConfig, optional
+    positions : sequence of int, optional
+        Entries of the store to export (all by default).
+    """
+    config = config or MeshConfig()
+    fmt = format.lower()
+    if fmt not in MESH_FORMATS:
+        raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}")
+    group = open_store(store, stage=tuple(VOLUME_STAGES))
+    block = semvol_attrs(group)
+    group = open_store(store, stage=block["stage"], arrays=(VOLUME_STAGES[block["stage"]],))
+    arr = group[VOLUME_STAGES[block["stage"]]]
+    names = list(block["channel_names"])
+    ch = names[0] if channel is None else channel
+    if ch not in names:
+        raise ConfigError(f"{store} has no channel {ch!r}; its channels are {', '.join(names)}")
+    c = names.index(ch)
+    n = arr.shape[0]
+    pos = list(range(n)) if positions is None else list(positions)
+    if pos and (min(pos) < 0 or max(pos) >= n):
+        raise ConfigError(f"--frames selects beyond the {n} frames of {store}")
+    present = np.asarray(group["present"][:])
+    frame_index = np.asarray(group["frame_index"][:])
+
+    out_dir = Path(out_dir)
+    check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
+    written: list[Path] = []
+    skipped: list[int] = []
+    with atomic_dir(out_dir) as tmp:
+        for p in pos:
+            f = int(frame_index[p])
+            mesh = None
+            if present[p]:
+                volume = np.asarray(arr[p, c])
+                origin = np.asarray(group["origin"][p])
+                if not (np.isfinite(volume).all() and np.isfinite(origin).all()):
+                    what = "volume" if np.isfinite(origin).all() else "grid origin"
+                    again = STAGE_COMMANDS.get(block["stage"], "its stage")
+                    raise StoreError(f"{store}: frame {f} has a {what} that is not finite (NaN or infinite); the store "
+                                     f"is damaged: make it again with `{again}`")
+                mesh = extract_mesh(volume, read_grid(group, p), config)
+            if mesh is None or len(mesh.faces) == 0:
+                skipped.append(f)
+                log.warning("frame %d: nothing at level %.2f of %r; no mesh written", f, config.level, ch)
+            else:
+                name = f"frame_{f:06d}.{fmt}"
+                write_mesh(mesh, tmp / name, format=fmt)
+                written.append(out_dir / name)
+            if advance:
+                advance(1)
+        if pos and not written:
+            raise StoreError(f"{store}: no frame has anything at level {config.level:g} of {ch!r} (every frame "
+                             f"{'has no subject' if not present[pos].any() else 'is empty there'}); no mesh written"
+                             + ("" if not out_dir.exists() else f" and {out_dir} left as it was"))
+        meta = {"source": str(store), "source_stage": block["stage"], "channel": ch, "format": fmt,
+                "mesh": config.to_dict(), "units": "metres, world frame of the calibration (Z up)",
+                "written": [p.name for p in written], "skipped_frames": skipped}
+        (tmp / "export-mesh.json").write_text(json.dumps(meta, indent=2))
+    log.info("read %s (%d frames, channel %r); wrote %d %s meshes to %s%s", store, len(pos), ch,
+             len(written), fmt.upper(), out_dir, f", {len(skipped)} frames empty" if skipped else "")
+    return MeshExportResult(path=out_dir, written=tuple(written), skipped=tuple(skipped))
