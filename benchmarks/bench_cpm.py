@@ -47,8 +47,8 @@ def main(argv=None) -> int:
     import torch
 
     from semvol_cli.detectors.cpm import CPMDetector
-    from semvol_cli.io.capture import load_capture
     from semvol_cli.evaluation.evaluate_labeller import evaluate_labeller
+    from semvol_cli.io.capture import load_capture
     from semvol_cli.training.train_labeller import find_captures
 
     caps = find_captures([args.dataset], split=args.split)

@@ -15,9 +15,9 @@ import argparse
 import logging
 from pathlib import Path
 
-from semvol_cli.training import synth_dataset as sd
 from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.synth.config import SynthConfig
+from semvol_cli.training import synth_dataset as sd
 
 PRESET = sd.DatasetPreset(name="cpm", frames=20, rig="ring8", size=(320, 180), grid_resolution=16,
                           supersample=1, train_sequences=16, test_sequences=3, masks=True)

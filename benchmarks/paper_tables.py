@@ -59,8 +59,8 @@ from pathlib import Path
 from typing import Any
 
 from semvol_cli.errors import ConfigError, SemvolError
-from semvol_cli.training import synth_dataset as sd
 from semvol_cli.evaluation import tables as tb
+from semvol_cli.training import synth_dataset as sd
 
 log = logging.getLogger("semvol_cli.paper_tables")
 

@@ -10,9 +10,9 @@ from pathlib import Path
 import pytest
 
 from semvol_cli.models import ModelConfig
-from semvol_cli.training.pairs import PairsConfig, build_pairs
 from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.synth.config import SynthConfig
+from semvol_cli.training.pairs import PairsConfig, build_pairs
 
 TINY = ModelConfig(grid=16, enc_filters=(4, 4, 8, 8, 8), dec_filters=(8, 8, 8, 4, 4), latent=8, lstm_hidden=16,
                    disc_filters=(4, 8, 8), window=3, learning_rate=3e-3, batch_size=4)

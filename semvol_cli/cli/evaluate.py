@@ -73,9 +73,9 @@ def evaluate(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Score estimated joints and volumes against ground truth (MPJPE, PA-MPJPE, PCK, volume MSE, IoU)."""
-    from semvol_cli.io.stores import check_output_path
     from semvol_cli.evaluation.evaluate import EvaluateOptions, pair_inputs
     from semvol_cli.evaluation.evaluate import evaluate as run
+    from semvol_cli.io.stores import check_output_path
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="report", inputs=stores)
     inputs = pair_inputs(stores, truths=truth or (), references=reference_pvh or ())

@@ -40,9 +40,9 @@ def evaluate_2d(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Score joints without 3D ground truth: reprojection error in held-out views, agreement with a triangulation."""
-    from semvol_cli.io.stores import check_output_path
     from semvol_cli.evaluation.evaluate_2d import Evaluate2DOptions
     from semvol_cli.evaluation.evaluate_2d import evaluate_2d as run
+    from semvol_cli.io.stores import check_output_path
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="report",
                       inputs=[*stores, *(p for p in (labels, capture, calibration) if p is not None)])

@@ -133,7 +133,7 @@ def infer(
         output.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
             pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress_bar,
-                                    label_for_fusion=fusion is not None and labels is None)
+                                    label_for_fusion=fusion is not None and labels is None, user_labels=labels)
             made = Path(tmp) / "labels.zarr"
             with progress_bar("infer", n) as advance:
                 infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance, fusion=fusion,

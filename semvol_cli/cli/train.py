@@ -54,9 +54,20 @@ def _run_semantic(output: Path, resume: bool, combine: str | None,
 
 @handle_errors
 def train(
-    data: Annotated[Path, typer.Argument(help="A `semvol synth dataset` folder, a capture folder, a folder of "
-                                              "captures, or a folder of pair stores.")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="Run folder (checkpoints, config, curves).")],
+    data: Annotated[Path | None, typer.Argument(help="A `semvol synth dataset` folder, a capture folder, a folder "
+                                                     "of captures, or a folder of pair stores (not with --stream).")
+                    ] = None,
+    output: Annotated[Path, typer.Option("--output", "-o", help="Run folder (checkpoints, config, curves).")] = ...,
+    stream: Annotated[bool, typer.Option("--stream", help="Train on samples made on the fly from mocap clips, "
+                                                          "random bodies, rigs, mattes and detections (no DATA; "
+                                                          "docs/training.md).")] = False,
+    mocap: Annotated[list[Path] | None, typer.Option("--mocap", help="--stream: a folder of BVH clips (repeat "
+                                                                     "for more).")] = None,
+    max_minutes: Annotated[float, typer.Option("--max-minutes", help="--stream: wall-clock budget of this call; "
+                                                                     "--resume goes on.")] = 150.0,
+    windows: Annotated[int, typer.Option("--windows", help="--stream: windows of T frames per batch.")] = 2,
+    validate_every: Annotated[int, typer.Option("--validate-every", help="--stream: steps between held-out "
+                                                                         "validations.")] = 250,
     preset: Annotated[str, typer.Option("--preset", help="Model size: cpu or paper.")] = "cpu",
     model_json: Annotated[Path | None, typer.Option("--model-json", help="JSON of model config fields that "
                                                                          "override the preset.")] = None,
@@ -97,11 +108,24 @@ def train(
                                                            "each).")] = 1,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Train the dual-loss GAN on PVH pairs: encoder, then encoder-decoder + discriminator, then LSTM."""
-    import json
+    """Train the dual-loss GAN on PVH pairs (encoder, then encoder-decoder + discriminator, then LSTM),
+    or with --stream on samples made on the fly."""
 
     from semvol_cli.errors import ConfigError
-    from semvol_cli.models import ModelConfig, get_preset
+
+    if stream:
+        from semvol_cli.cli.train_stream import run_stream
+
+        if data is not None:
+            raise ConfigError("--stream makes its own samples: give no DATA (use --mocap for the clips)")
+        return run_stream(output=output, mocap=mocap, preset=preset, model_json=model_json, minutes=max_minutes,
+                          windows=windows, workers=workers, validate_every=validate_every, seed=seed, resume=resume,
+                          overwrite=overwrite, init_from=init_from, device=device, adversarial=True)
+    if data is None:
+        raise ConfigError("give DATA (a dataset, captures or pair stores), or --stream")
+
+    from semvol_cli.errors import ConfigError
+    from semvol_cli.models import get_preset
     from semvol_cli.training.pairs import PairsConfig, build_pairs
     from semvol_cli.training.train import PHASES, TrainOptions, _check_run_dir
     from semvol_cli.training.train import train as run_train
@@ -111,16 +135,7 @@ def train(
     _check_run_folders(output, pairs)
     if resume and overwrite:
         raise ConfigError("--resume continues the run in --output and --overwrite starts it again: give one")
-    config = get_preset(preset)
-    if model_json is not None:
-        try:
-            extra = json.loads(Path(model_json).read_text())
-        except (OSError, ValueError) as exc:
-            raise ConfigError(f"--model-json {model_json}: cannot read a JSON object ({exc})") from None
-        if not isinstance(extra, dict):
-            raise ConfigError(f"--model-json {model_json}: give a JSON object of model fields, e.g. "
-                              '{"latent": 100}, not a JSON ' + type(extra).__name__)
-        config = ModelConfig.from_dict(config.to_dict() | extra)
+    config = with_model_json(get_preset(preset), model_json)
     if joint_head is not None:
         config = config.replace(joint_head=joint_head)
     ep = _ints("--epochs", epochs)
@@ -179,6 +194,25 @@ def train(
                       f"{model}", highlight=False)
         return
     console.print(f"trained {res.steps} steps; validation MPJPE {res.final_mpjpe_mm:.1f} mm; model: {model}")
+
+
+def with_model_json(config, model_json: Path | None):
+    """``config`` with the fields of the ``--model-json`` file (a JSON object) over it."""
+    import json
+
+    from semvol_cli.errors import ConfigError
+    from semvol_cli.models import ModelConfig
+
+    if model_json is None:
+        return config
+    try:
+        extra = json.loads(Path(model_json).read_text())
+    except (OSError, ValueError) as exc:
+        raise ConfigError(f"--model-json {model_json}: cannot read a JSON object ({exc})") from None
+    if not isinstance(extra, dict):
+        raise ConfigError(f"--model-json {model_json}: give a JSON object of model fields, e.g. "
+                          '{"latent": 100}, not a JSON ' + type(extra).__name__)
+    return ModelConfig.from_dict(config.to_dict() | extra)
 
 
 def _check_run_folders(output: Path, pairs: Path | None) -> None:

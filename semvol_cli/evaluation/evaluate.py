@@ -54,9 +54,6 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import ConfigError, StoreError, check_distinct
-from semvol_cli.io.atomic import atomic_dir
-from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
-from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
 from semvol_cli.evaluation.evaluate_inputs import (
     Volumes,
     build_pvhs,
@@ -66,6 +63,9 @@ from semvol_cli.evaluation.evaluate_inputs import (
     load_capture_or_skip,
 )
 from semvol_cli.evaluation.evaluate_report import Progress, summary_markdown, write_plots, write_report
+from semvol_cli.io.atomic import atomic_dir
+from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
+from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
 
 __all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs", "unique_names"]
 

@@ -125,8 +125,8 @@ def _labels_of(store: Path, block: dict[str, Any], given: Path | None) -> Path:
 
 
 def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibration: Path | None):
-    from semvol_cli.io.capture import load_capture
     from semvol_cli.evaluation.evaluate_inputs import recorded_capture
+    from semvol_cli.io.capture import load_capture
 
     if capture is not None and not Path(capture).is_dir():
         raise CaptureError(f"--capture {capture}: no such capture folder; give the capture {store} was made from")
@@ -139,8 +139,8 @@ def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibratio
 
 def _recorded_inputs(results: Sequence[Path]) -> list[Path]:
     """The labels stores and captures the result stores record (best effort: unreadable ones are skipped)."""
-    from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.evaluation.evaluate_inputs import recorded_capture
+    from semvol_cli.io.stores import open_store, semvol_attrs
 
     out: list[Path] = []
     for store in results:
@@ -185,8 +185,8 @@ def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp:
 
 def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | None, capture: Path | None,
                     calibration: Path | None, options: Evaluate2DOptions) -> dict[str, Any]:
-    from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.evaluation.evaluate_2d_report import write_plots
+    from semvol_cli.io.stores import open_store, semvol_attrs
     from semvol_cli.pipeline.infer import lstm_joints_name
     from semvol_cli.pipeline.triangulate import triangulate_keypoints
 
@@ -312,10 +312,10 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
     ConfigError, OutputExistsError
     """
     from semvol_cli import __version__
-    from semvol_cli.io.stores import check_output_path
     from semvol_cli.evaluation.evaluate import unique_names
     from semvol_cli.evaluation.evaluate_2d_report import summary_markdown
     from semvol_cli.evaluation.evaluate_report import write_report
+    from semvol_cli.io.stores import check_output_path
 
     options = options or Evaluate2DOptions()
     out = Path(out)

@@ -21,8 +21,8 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import CalibrationError, CaptureError, FrameReadError, StoreError
-from semvol_cli.metrics.volume import to_probability
 from semvol_cli.evaluation.evaluate_report import Progress
+from semvol_cli.metrics.volume import to_probability
 
 __all__ = ["Truth", "Volumes", "build_pvhs", "check_same_grids", "find_truth", "frame_list", "grid_like_store",
            "load_capture_or_skip", "recorded_capture"]

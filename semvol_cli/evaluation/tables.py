@@ -497,9 +497,9 @@ def prepare_test_capture(job: TestCaptureJob) -> dict[str, Any]:
     from semvol_cli.pipeline.label import write_label_store
     from semvol_cli.pipeline.labellers import make_labeller
     from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.training.pairs import PairsConfig
     from semvol_cli.pipeline.pvh import build_pvh_store
     from semvol_cli.pipeline.triangulate import summary_path, triangulate_label_store
+    from semvol_cli.training.pairs import PairsConfig
     from semvol_cli.volume.grid import GridConfig
     from semvol_cli.volume.pvh import PVHConfig
     from semvol_cli.volume.semantic import SemanticConfig, SemanticForm

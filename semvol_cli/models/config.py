@@ -33,9 +33,10 @@ VOLUME_LOSSES = ("mse", "bce")
 #: the ``soft_argmax`` joint head reads the deepest encoder map with at least this edge (voxels)
 MIN_HEATMAP_EDGE = 8
 #: how the encoder computes the joints of the bottleneck (:class:`ModelConfig` ``joint_head``)
-JOINT_HEADS = ("linear", "soft_argmax")
+JOINT_HEADS = ("linear", "soft_argmax", "dense")
 #: fields of :class:`ModelConfig` that shape the training (losses, optimiser), not the network
 TRAINING_FIELDS = ("lambda_", "lambda_on", "joint_loss_scale", "volume_loss", "occupancy_weight", "adv_weight",
+                   "code_joint_weight",
                    "learning_rate", "batch_size")
 
 
@@ -132,6 +133,13 @@ class ModelConfig:
         joint is the soft-argmax (the softmax-weighted mean voxel centre) of its map; the linear
         layer then outputs only the latent. The joints still are the first 78 units of the code
         that the decoder reads. docs/model.md ("The joint head") has the measurements.
+        ``"dense"`` (beyond the paper): the bottleneck keeps the paper's 78 joint units (trained
+        as an auxiliary read-out, weight :attr:`code_joint_weight`), and the joints the model
+        returns come from per-joint score maps at the grid's full resolution, read off the
+        decoder's last two maps, by an integral soft-argmax (Sun et al. 2018; V2V-PoseNet).
+    code_joint_weight : float
+        ``"dense"`` only: weight of the bottleneck joints' term next to the dense joints' in
+        ``L_joint``.
     """
 
     in_channels: int = 1
@@ -160,6 +168,7 @@ class ModelConfig:
     learning_rate: float = 2e-4
     batch_size: int = 32
     joint_head: str = "linear"
+    code_joint_weight: float = 0.5
 
     def __post_init__(self) -> None:
         for name in ("enc_filters", "dec_filters", "enc_kernels", "dec_kernels", "skips", "strides",
@@ -219,7 +228,7 @@ class ModelConfig:
                 raise ConfigError(f"model config: occupancy_weight must be finite and >= 0 (or null: the channel "
                                   f"count), got {w}")
             object.__setattr__(self, "occupancy_weight", w)
-        for name in ("lambda_", "adv_weight", "leaky_slope"):
+        for name in ("lambda_", "adv_weight", "leaky_slope", "code_joint_weight"):
             v = float(getattr(self, name))
             if not (math.isfinite(v) and v >= 0):
                 raise ConfigError(f"model config: {name} must be finite and >= 0, got {v}")

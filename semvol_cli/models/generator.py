@@ -33,8 +33,8 @@ from torch import nn
 from semvol_cli.errors import ShapeError
 from semvol_cli.models.config import ModelConfig
 
-__all__ = ["Decoder", "Encoder", "EncoderOutput", "Generator", "GeneratorOutput", "check_volume", "soft_argmax3d",
-           "switch_joint_head"]
+__all__ = ["Decoder", "DenseJointHead", "Encoder", "EncoderOutput", "Generator", "GeneratorOutput", "check_volume",
+           "soft_argmax3d", "switch_joint_head"]
 
 
 def check_volume(name: str, x: torch.Tensor, channels: int, grid: int) -> None:
@@ -89,6 +89,8 @@ class GeneratorOutput(NamedTuple):
     logits: torch.Tensor
     joints: torch.Tensor
     latent: torch.Tensor
+    #: the bottleneck's joints where they are not :attr:`joints` (the ``dense`` head), else None
+    code_joints: torch.Tensor | None = None
 
     @property
     def volume(self) -> torch.Tensor:
@@ -209,12 +211,18 @@ class Decoder(nn.Module):
         ``skips`` are the encoder maps (:attr:`EncoderOutput.skips`); they are required when the
         configuration has skip connections.
         """
+        return self.features(code, skips)[0]
+
+    def features(self, code: torch.Tensor, skips: tuple[torch.Tensor, ...] | None = None,
+                 ) -> tuple[torch.Tensor, list[torch.Tensor]]:
+        """Volume logits and the rectified map of every decoder layer (what the dense joint head reads)."""
         cfg = self.config
         if code.dim() != 2 or code.shape[1] != cfg.code_dim:
             raise ShapeError(f"decoder code: expected shape (B, {cfg.code_dim}), got {tuple(code.shape)}")
         g = cfg.bottleneck_grid
         h = self.expand(code).reshape(-1, cfg.enc_filters[-1], g, g, g)
         h = torch.relu(self.expand_norm(h))
+        maps = []
         for conv, norm, src in zip(self.convs, self.norms, self.skip_from, strict=True):
             h = norm(conv(h))
             if src >= 0:
@@ -222,7 +230,41 @@ class Decoder(nn.Module):
                     raise ShapeError("decoder: this configuration has skip connections; pass the encoder maps")
                 h = 0.5 * (h + skips[src])
             h = torch.relu(h)
-        return self.head(h)
+            maps.append(h)
+        return self.head(h), maps
+
+
+class DenseJointHead(nn.Module):
+    """Per-joint score maps at the grid's full resolution from the decoder's last two maps.
+
+    ``scores = up(conv1(last)) + up(conv3(previous))``: a 1³ convolution of the last decoder map
+    and a 3³ convolution of the one before it (up-sampled trilinearly to the last map's edge),
+    then up-sampled to the grid; the joints are their :func:`soft_argmax3d`, which places a joint
+    between voxel centres.
+
+    Parameters
+    ----------
+    config : ModelConfig
+    """
+
+    def __init__(self, config: ModelConfig) -> None:
+        super().__init__()
+        self.config = config
+        self.fine = nn.Conv3d(config.dec_filters[-1], config.n_joints, 1)
+        self.coarse = nn.Conv3d(config.dec_filters[-2], config.n_joints, 3, padding=1)
+
+    def forward(self, maps: list[torch.Tensor]) -> tuple[torch.Tensor, torch.Tensor]:
+        """``(joints (B, J, 3), scores (B, J, G, G, G))`` from the decoder maps."""
+        last, prev = maps[-1], maps[-2]
+        scores = self.fine(last)
+        coarse = self.coarse(prev)
+        if coarse.shape[-1] != scores.shape[-1]:
+            coarse = nn.functional.interpolate(coarse, size=scores.shape[-3:], mode="trilinear", align_corners=False)
+        scores = scores + coarse
+        g = self.config.grid
+        if scores.shape[-1] != g:
+            scores = nn.functional.interpolate(scores, size=(g, g, g), mode="trilinear", align_corners=False)
+        return soft_argmax3d(scores), scores
 
 
 class Generator(nn.Module):
@@ -246,15 +288,23 @@ class Generator(nn.Module):
         self.config = config
         self.encoder = Encoder(config)
         self.decoder = Decoder(config)
+        #: the ``dense`` joint head (None for the others)
+        self.joint_maps = DenseJointHead(config) if config.joint_head == "dense" else None
 
     def forward(self, x: torch.Tensor) -> GeneratorOutput:
         """Run ``x`` (B, C_in, G, G, G) through encoder and decoder."""
         enc = self.encoder(x)
-        logits = self.decoder(enc.code, enc.skips)
-        return GeneratorOutput(logits=logits, joints=enc.joints, latent=enc.latent)
+        if self.joint_maps is None:
+            return GeneratorOutput(logits=self.decoder(enc.code, enc.skips), joints=enc.joints, latent=enc.latent)
+        logits, maps = self.decoder.features(enc.code, enc.skips)
+        dense, _ = self.joint_maps(maps)
+        return GeneratorOutput(logits=logits, joints=dense, latent=enc.latent, code_joints=enc.joints)
 
     def joints(self, x: torch.Tensor) -> torch.Tensor:
-        """Only the encoder: joints (B, n_joints, 3) of ``x``, without running the decoder."""
+        """Joints (B, n_joints, 3) of ``x``: the encoder alone, except for the ``dense`` head,
+        which reads the decoder's maps."""
+        if self.joint_maps is not None:
+            return self.forward(x).joints
         return self.encoder(x).joints
 
 

@@ -114,7 +114,8 @@ def make_optimizers(model: VolumetricModel, *, learning_rate: float | None = Non
 
 
 def train_step(model: VolumetricModel, opts: Optimizers, inputs: torch.Tensor, target: torch.Tensor,
-               joints: torch.Tensor, *, adversarial: bool = True) -> dict[str, float]:
+               joints: torch.Tensor, *, adversarial: bool = True,
+               outputs: list[torch.Tensor] | None = None) -> dict[str, float]:
     """One alternating update of the discriminator and the generator.
 
     Parameters
@@ -130,6 +131,8 @@ def train_step(model: VolumetricModel, opts: Optimizers, inputs: torch.Tensor, t
         Ground-truth joints, normalised grid coordinates (NaN where unknown).
     adversarial : bool
         False: the generator on the dual loss alone (the discriminator is not run).
+    outputs : list, optional
+        The generator's joints (detached) are appended to it (for an LSTM step on the same frames).
 
     Returns
     -------
@@ -157,11 +160,21 @@ def train_step(model: VolumetricModel, opts: Optimizers, inputs: torch.Tensor, t
         adv_value = float(adv.detach())
     dual = dual_loss_for(cfg, fake, target, out.joints, joints, pred_logits=out.logits)
     loss_g = dual.total if adv is None else dual.total + cfg.adv_weight * adv
+    if out.code_joints is not None:  # the dense head: the bottleneck's joints as an auxiliary term
+        loss_g = loss_g + cfg.code_joint_weight * _joint_term(cfg, joint_mse(out.code_joints, joints,
+                                                                             scale=cfg.joint_loss_scale))
     opts.generator.zero_grad(set_to_none=True)
     loss_g.backward()
     opts.generator.step()
+    if outputs is not None:
+        outputs.append(out.joints.detach())
     return {"loss": float(loss_g.detach()), "volume": float(dual.volume.detach()),
             "joints": float(dual.joints.detach()), "adv": adv_value, "disc": disc_value}
+
+
+def _joint_term(cfg, j: torch.Tensor) -> torch.Tensor:
+    """A joint loss weighted as in the dual loss (λ where λ scales the joints)."""
+    return cfg.lambda_ * j if cfg.lambda_on == "joints" else j
 
 
 def encoder_pretrain_step(model: VolumetricModel, optimizer: torch.optim.Optimizer, inputs: torch.Tensor,
@@ -172,8 +185,14 @@ def encoder_pretrain_step(model: VolumetricModel, optimizer: torch.optim.Optimiz
     leaves parameters without a gradient untouched. Returns the joint loss (``joint_loss_scale``
     units squared).
     """
-    pred = model.generator.joints(inputs)
-    loss = joint_mse(pred, joints, scale=model.config.joint_loss_scale)
+    cfg = model.config
+    if getattr(model.generator, "joint_maps", None) is not None:  # the dense head reads the decoder: both read-outs
+        out = model.generator(inputs)
+        loss = joint_mse(out.joints, joints, scale=cfg.joint_loss_scale) + cfg.code_joint_weight * joint_mse(
+            out.code_joints, joints, scale=cfg.joint_loss_scale)
+    else:
+        pred = model.generator.joints(inputs)
+        loss = joint_mse(pred, joints, scale=cfg.joint_loss_scale)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()

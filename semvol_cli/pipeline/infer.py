@@ -223,8 +223,15 @@ def model_pvh_options(loaded: LoadedModel) -> tuple[GridConfig, PVHConfig]:
     return grid, PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
 
 
+def model_reads_keypoints(loaded: LoadedModel) -> bool:
+    """Whether the model's semantic channels are made from keypoints (a streamed-samples model), so
+    that any detector's labels store feeds them (:func:`build_capture_pvh`)."""
+    return (loaded.pvh.get("labels") or {}).get("from") == "keypoints"
+
+
 def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
-                      progress: Progress | None = None, label_for_fusion: bool = False) -> Path:
+                      progress: Progress | None = None, label_for_fusion: bool = False,
+                      user_labels: Path | None = None) -> Path:
     """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
     labels by the model's labeller when it has semantic channels, and their PVH on the model's
     grid with its options.
@@ -242,6 +249,10 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     label_for_fusion : bool
         Label the views with the default detector (``work / "labels.zarr"``) for the fusion of the
         joints even when the model has no semantic channels.
+    user_labels : Path, optional
+        The user's own labels store (``--labels``). A model whose channels are made from keypoints
+        (:func:`model_reads_keypoints`) reads its keypoints for its semantic channels, and the
+        model's labeller is not run.
 
     Returns
     -------
@@ -265,7 +276,11 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance)
     labeller = model_labeller(loaded)
     labels = None
-    if labeller is not None or label_for_fusion:
+    from_keypoints = labeller is not None and model_reads_keypoints(loaded)
+    if from_keypoints and user_labels is not None:
+        labels, labeller = Path(user_labels), None
+        log.info("semantic channels from the keypoints of %s", labels)
+    if labeller is not None or (label_for_fusion and labels is None):
         from semvol_cli.pipeline.labellers import DEFAULT_LABELLER
 
         name = labeller or DEFAULT_LABELLER
@@ -280,7 +295,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     pvh = work / "pvh.zarr"
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
         build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
-                        capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded))
+                        capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded),
+                        labels_from_keypoints=from_keypoints)
     return pvh
 
 

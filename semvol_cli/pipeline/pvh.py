@@ -25,6 +25,7 @@ import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError, StoreError
 from semvol_cli.geometry.rig import Rig
+from semvol_cli.imaging.joint_maps import keypoint_labels
 from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
@@ -95,6 +96,23 @@ class _Labels:
         """Per camera, ``(len(frames), H, W)`` uint8 labels (padded to the store's largest frame)."""
         return _read_block(self.array, [self.index[int(f)] for f in frames], self.cols)
 
+    def keypoints(self, frames: Sequence[int]) -> list[np.ndarray]:
+        """Per camera, ``(len(frames), 26, 3)`` keypoints (pixels, confidence) of the labels."""
+        return _read_block(self.group["keypoints"], [self.index[int(f)] for f in frames], self.cols)
+
+    def relabel(self, frames: Sequence[int], mattes: Sequence[np.ndarray], cameras: Sequence) -> list[np.ndarray]:
+        """Per camera, ``(len(frames), H, W)`` labels made again from the stored keypoints, gated by
+        these mattes (:func:`~semvol_cli.imaging.joint_maps.keypoint_labels`): what a model trained on
+        keypoint channels reads, whatever detector made the store."""
+        kps = self.keypoints(frames)
+        return [np.stack([keypoint_labels(kp[i], cam.size, matte=_unit(m[i, :cam.height, :cam.width]))[0]
+                          for i in range(len(frames))]) for kp, m, cam in zip(kps, mattes, cameras, strict=True)]
+
+
+def _unit(matte: np.ndarray) -> np.ndarray:
+    """A matte as probabilities in [0, 1] (stores hold uint8 x 255)."""
+    return matte.astype(np.float32) / 255.0 if matte.dtype == np.uint8 else matte
+
 
 def _read_block(arr, positions: Sequence[int], cols: Sequence[int]) -> list[np.ndarray]:
     """One read per camera of ``arr[positions, col]`` (zarr decodes the chunks concurrently);
@@ -123,6 +141,7 @@ def build_pvh_store(
     capture_path: str = "",
     labels_path: Path | None = None,
     semantic: SemanticConfig | None = None,
+    labels_from_keypoints: bool = False,
 ) -> PVHStageResult:
     """Build the PVH of the selected views for the selected frames and write a store.
 
@@ -150,6 +169,10 @@ def build_pvh_store(
         needed by the semantic forms.
     semantic : SemanticConfig, optional
         Semantic channels (none by default).
+    labels_from_keypoints : bool
+        Make each view's labels again from the labels store's keypoints and these mattes
+        (:meth:`_Labels.relabel`) instead of reading its label images: the channels of a model
+        trained on streamed samples (``semvol train --stream``), the same for every detector.
     """
     semantic = semantic or SemanticConfig()
     if semantic.form is not SemanticForm.NONE and labels_path is None:
@@ -213,7 +236,8 @@ def build_pvh_store(
         "grid_shape": list(grid_config.shape),
         "axes": AXES_NOTE,
         "pvh": pvh_config.to_dict(),
-        "semantic": semantic.to_dict() | {"labels": recorded_path(labels_path)},
+        "semantic": semantic.to_dict() | {"labels": recorded_path(labels_path),
+                                          "labels_from": "keypoints" if labels_from_keypoints else "label images"},
         "grid": grid_config.to_dict(),
         "search_box_m": box.to_list(),
         "centre": "grid_like" if grid_like else "coarse-hull centroid",
@@ -240,7 +264,12 @@ def build_pvh_store(
             vols = np.zeros((len(block_pos), nch, res, res, res), dtype=np.float32)
             raw = _read_block(marr, block_pos, cidx)
             block_frames = [int(m_frames[p]) for p in block_pos]
-            raw_labels = labels.read(block_frames) if labels is not None else None
+            if labels is None:
+                raw_labels = None
+            elif labels_from_keypoints:
+                raw_labels = labels.relabel(block_frames, raw, sel)
+            else:
+                raw_labels = labels.read(block_frames)
             for bi, p in enumerate(block_pos):
                 images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
                 f = int(m_frames[p])

@@ -344,8 +344,8 @@ def _evaluate(model: Any, captures: list[Any], val: list[Sample], config: Any, m
     import torch
 
     from semvol_cli.detectors.cpm_model import cpm_loss, decode_peaks, image_sides, normalise_images
-    from semvol_cli.imaging.side_peaks import separate_merged_sides
     from semvol_cli.evaluation.evaluate_labeller import pck
+    from semvol_cli.imaging.side_peaks import separate_merged_sides
 
     if not val:
         return {}

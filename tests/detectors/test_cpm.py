@@ -24,8 +24,8 @@ from semvol_cli.detectors.cpm import (
 )
 from semvol_cli.detectors.cpm_model import CPM, FLIP_PERMUTATION, CPMConfig, cpm_loss, decode_peaks
 from semvol_cli.errors import ConfigError, ShapeError
-from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.evaluation.evaluate_labeller import evaluate_labeller, pck
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.training.train_labeller import TrainLabellerConfig, make_example, train_labeller
 
 runner = CliRunner()

@@ -16,8 +16,8 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import CaptureError, ConfigError, StoreError
-from semvol_cli.io.stores import open_store
 from semvol_cli.evaluation.evaluate import EvaluateOptions, EvaluationInput, evaluate, pair_inputs
+from semvol_cli.io.stores import open_store
 from semvol_cli.testing import truth_joints, truth_volumes, write_volume_store
 
 cv2 = pytest.importorskip("cv2")

@@ -2,11 +2,12 @@
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 import torch
 
 from semvol_cli.errors import ShapeError
-from semvol_cli.models import PRESETS, Generator, build_model, layer_table
+from semvol_cli.models import PRESETS, Generator, build_model, layer_table, soft_argmax3d
 
 
 def expected_rows(cfg):
@@ -252,3 +253,38 @@ def test_switching_the_joint_head_keeps_every_other_weight(tiny_config):
     other = build_model(tiny_config(enc_filters=(4, 4, 8, 8, 16), dec_filters=(16, 8, 8, 4, 4)))
     with pytest.raises(ShapeError, match="only the joint head"):
         switch_joint_head(lin.state_dict(), source=lin_cfg, fresh=other.state_dict())
+
+
+def test_soft_argmax_recovers_the_peak_of_an_analytic_gaussian_to_a_tenth_of_a_voxel():
+    g = 32
+    rng = np.random.default_rng(0)
+    centres = (2 * np.arange(g) + 1) / g - 1
+    z, y, x = np.meshgrid(centres, centres, centres, indexing="ij")
+    for _ in range(10):
+        peak = rng.uniform(-0.6, 0.6, 3)  # (x, y, z), off the voxel centres
+        sigma = 1.5 * 2 / g
+        logp = -((x - peak[0]) ** 2 + (y - peak[1]) ** 2 + (z - peak[2]) ** 2) / (2 * sigma**2)
+        out = soft_argmax3d(torch.from_numpy(logp)[None, None].float())[0, 0].numpy()
+        assert np.abs(out - peak).max() < 0.1 * 2 / g
+
+
+def test_dense_head_reads_full_resolution_score_maps_and_keeps_the_bottleneck_joints(tiny_config):
+    cfg = tiny_config(joint_head="dense", in_channels=3, out_channels=1)
+    gen = Generator(cfg).eval()
+    x = torch.rand(2, 3, 16, 16, 16)
+    out = gen(x)
+    assert out.joints.shape == (2, 26, 3) and out.code_joints.shape == (2, 26, 3)
+    assert torch.allclose(out.code_joints, gen.encoder(x).joints)
+    assert torch.allclose(gen.joints(x), out.joints)
+    enc = gen.encoder(x)
+    _, maps = gen.decoder.features(enc.code, enc.skips)
+    joints, scores = gen.joint_maps(maps)
+    assert scores.shape == (2, 26, 16, 16, 16)
+    assert torch.allclose(joints, out.joints)
+    # a score map made to peak at one voxel moves that joint there
+    with torch.no_grad():
+        gen.joint_maps.fine.weight.zero_()
+        gen.joint_maps.coarse.weight.zero_()
+        gen.joint_maps.fine.bias.zero_()
+        gen.joint_maps.coarse.bias.zero_()
+    assert torch.allclose(gen(x).joints, torch.zeros(2, 26, 3), atol=1e-5)  # flat maps: the cube centre

@@ -10,9 +10,9 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError, OutputExistsError
-from semvol_cli.training.synth_dataset import PRESETS, group_of, plan_dataset, write_dataset
 from semvol_cli.synth.config import DEFAULT_MOTION
 from semvol_cli.testing import mocap_folder
+from semvol_cli.training.synth_dataset import PRESETS, group_of, plan_dataset, write_dataset
 
 SHARED_MOCAP = Path(__file__).resolve().parents[2].parent / "shared" / "mocap"
 

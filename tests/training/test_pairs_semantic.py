@@ -19,12 +19,12 @@ from semvol_cli.errors import CaptureError, ConfigError
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES
 from semvol_cli.models import ModelConfig
 from semvol_cli.pipeline.labellers import GroundTruthDetector
-from semvol_cli.training.pair_dataset import PairDataset, SequenceDataset, load_pairs
-from semvol_cli.training.pairs import PairsConfig, _stored_options, build_pairs
 from semvol_cli.pipeline.synth import write_synth_capture
-from semvol_cli.training.train import TrainOptions, train
 from semvol_cli.synth.config import SynthConfig
 from semvol_cli.testing import one_line_error, run_cli
+from semvol_cli.training.pair_dataset import PairDataset, SequenceDataset, load_pairs
+from semvol_cli.training.pairs import PairsConfig, _stored_options, build_pairs
+from semvol_cli.training.train import TrainOptions, train
 
 pytest.importorskip("cv2")
 TINY = ModelConfig(grid=16, enc_filters=(4, 4, 8, 8, 8), dec_filters=(8, 8, 8, 4, 4), latent=8, lstm_hidden=16,

@@ -10,8 +10,8 @@ import torch
 import zarr
 
 from semvol_cli.errors import ConfigError
-from semvol_cli.training.train import TrainOptions, train
 from semvol_cli.testing import one_line_error, run_cli
+from semvol_cli.training.train import TrainOptions, train
 
 
 @pytest.mark.parametrize("floor", [0.05, 0.0, 0.5, 1.0])

@@ -1,0 +1,102 @@
+"""The PVH's semantic channels made again from a labels store's keypoints (``labels_from_keypoints``):
+the same labels as the store's own for keypoint detectors, and left/right keypoints swapped give the
+left/right channels swapped; ``semvol infer --labels`` with a streamed model feeds the network from
+those keypoints."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from semvol_cli.detectors import Detection
+from semvol_cli.imaging.mattes import MatteConfig
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.stores import open_store
+from semvol_cli.models import ModelConfig
+from semvol_cli.pipeline.label import write_label_store
+from semvol_cli.pipeline.labellers import GroundTruthDetector
+from semvol_cli.pipeline.mattes import write_mattes_store
+from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.synth.detector_noise import SWAP
+from semvol_cli.testing import run_cli
+from semvol_cli.volume.grid import GridConfig
+from semvol_cli.volume.pvh import PVHConfig
+from semvol_cli.volume.semantic import SemanticConfig
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+MOTION = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "motion"
+VIEWS = ["cam_01", "cam_02"]
+FRAMES = range(0, 3)
+
+
+class SwappedTruth(GroundTruthDetector):
+    """The true joints with the performer's left and right exchanged."""
+
+    def detect(self, frame, *, camera, index, matte=None) -> Detection:
+        d = super().detect(frame, camera=camera, index=index, matte=matte)
+        return Detection(keypoints=d.keypoints[SWAP], people=d.people, dropped=d.dropped)
+
+
+@pytest.fixture(scope="module")
+def stores(tmp_path_factory):
+    root = tmp_path_factory.mktemp("pvh_keypoints")
+    with load_capture(EXAMPLE, frames=lambda n: FRAMES) as cap:
+        write_mattes_store(cap, root / "mattes.zarr", config=MatteConfig(), cameras=VIEWS)
+        for name, backend in (("truth", GroundTruthDetector), ("swapped", SwappedTruth)):
+            write_label_store(cap, root / "mattes.zarr", root / f"{name}.zarr", backend=backend(capture_root=EXAMPLE),
+                              cameras=VIEWS)
+        rig = cap.rig
+    return root, rig
+
+
+def _pvh(root: Path, rig, labels: str, from_keypoints: bool, name: str) -> np.ndarray:
+    out = root / f"{name}.zarr"
+    build_pvh_store(rig, root / "mattes.zarr", out, views=VIEWS, grid_config=GridConfig(size_m=2.2, resolution=24),
+                    pvh_config=PVHConfig(), labels_path=root / labels, semantic=SemanticConfig(form="parts"),
+                    labels_from_keypoints=from_keypoints, grid_like=None)
+    return np.asarray(open_store(out, stage="pvh")["pvh"][:])
+
+
+def test_keypoint_labels_are_the_stores_own_labels_for_a_keypoint_detector(stores):
+    root, rig = stores
+    a = _pvh(root, rig, "truth.zarr", False, "images")
+    b = _pvh(root, rig, "truth.zarr", True, "keypoints")
+    assert a[:, 1:].sum() > 10
+    np.testing.assert_allclose(a, b, atol=1e-6)
+
+
+def test_swapped_keypoints_swap_the_left_and_right_channels(stores):
+    root, rig = stores
+    truth = _pvh(root, rig, "truth.zarr", True, "t")
+    swapped = _pvh(root, rig, "swapped.zarr", True, "s")
+    names = SemanticConfig(form="parts").channel_names()
+    left, right = names.index("part:left_upper_arm") + 1, names.index("part:right_upper_arm") + 1
+    np.testing.assert_allclose(truth[:, 0], swapped[:, 0])  # the occupancy does not depend on the labels
+    assert np.abs(truth[:, left] - truth[:, right]).sum() > 1.0
+    assert np.abs(swapped[:, left] - truth[:, right]).sum() < 0.05 * np.abs(truth[:, right]).sum()
+
+
+def test_infer_labels_feed_a_streamed_models_channels(stores, tmp_path):
+    from semvol_cli.training.stream import StreamConfig
+    from semvol_cli.training.stream_train import StreamTrainOptions, default_stream_model, train_streamed
+
+    root, _ = stores
+    tiny = ModelConfig(grid=16, enc_filters=(4, 4, 8, 8, 8), dec_filters=(8, 8, 8, 4, 4), latent=8, lstm_hidden=16,
+                       disc_filters=(4, 8, 8))
+    stream = StreamConfig(grid=16, window=3, cams=(2,))
+    train_streamed(tmp_path / "run", config=default_stream_model(tiny, stream), stream=stream,
+                   options=StreamTrainOptions(mocap=(MOTION,), windows=1, workers=0, max_steps=2, val_windows=1))
+    joints = {}
+    for run, name in (("a", "truth"), ("b", "truth"), ("c", "swapped")):
+        out = tmp_path / f"{run}_result.zarr"
+        r = run_cli("infer", EXAMPLE, "--views", ",".join(VIEWS), "--frames", "0:3", "--labels", root / f"{name}.zarr",
+                    "--model", tmp_path / "run", "--no-fuse", "-o", out)
+        assert r.exit_code == 0, r.output
+        joints[run] = np.asarray(open_store(out, stage="result")["joints_raw"][:])
+    assert np.isfinite(joints["a"]).all()
+    # the same keypoints give the same joints; the swapped keypoints move them (a 2-step model barely
+    # reads its input yet, so the move is small, but it is there)
+    np.testing.assert_array_equal(joints["a"], joints["b"])
+    assert np.abs(joints["a"] - joints["c"]).max() > 1e-6

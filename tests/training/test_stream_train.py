@@ -1,0 +1,59 @@
+"""Streamed training: a tiny model overfits a tiny streamed set; a stopped run resumes to the same weights."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import torch
+
+from semvol_cli.io.torch_files import read_torch_file
+from semvol_cli.models import ModelConfig
+from semvol_cli.pipeline.infer import load_trained, model_reads_keypoints
+from semvol_cli.training.stream import StreamConfig
+from semvol_cli.training.stream_train import StreamTrainOptions, default_stream_model, train_streamed
+
+MOTION = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "motion"
+TINY = ModelConfig(grid=16, enc_filters=(4, 4, 8, 8, 8), dec_filters=(8, 8, 8, 4, 4), latent=8, lstm_hidden=16,
+                   disc_filters=(4, 8, 8), learning_rate=3e-3, batch_size=4)
+STREAM = StreamConfig(grid=16, window=3, cams=(2,))
+
+
+def _options(**kw) -> StreamTrainOptions:
+    base = dict(mocap=(MOTION,), max_minutes=5, windows=2, workers=0, validate_every=1000, val_windows=2)
+    return StreamTrainOptions(**base | kw)
+
+
+def test_a_tiny_model_overfits_a_tiny_streamed_set(tmp_path):
+    cfg = default_stream_model(TINY, STREAM)
+    res = train_streamed(tmp_path / "run", config=cfg, stream=STREAM,
+                         options=_options(cycle=2, windows=1, max_steps=120, validate_every=20))
+    joints = [r["train_joints"] for r in res.history]
+    assert res.steps == 120 and len(joints) == 6
+    assert joints[-1] < 0.2 * joints[0]
+    model = read_torch_file(tmp_path / "run" / "model.pt", kinds=("semvol-volumetric-model",), what="model", fix="")
+    assert model["phase"] == "stream" and model["frames_seen"] == 120 * 3
+
+
+def test_a_stopped_run_resumes_to_the_same_weights_and_curve(tmp_path):
+    cfg = default_stream_model(TINY, STREAM)
+    straight = train_streamed(tmp_path / "a", config=cfg, stream=STREAM, options=_options(max_steps=4,
+                                                                                          validate_every=2))
+    train_streamed(tmp_path / "b", config=cfg, stream=STREAM, options=_options(max_steps=2, validate_every=2))
+    resumed = train_streamed(tmp_path / "b", config=cfg, stream=STREAM, options=_options(max_steps=2, validate_every=2),
+                             resume=True)
+    assert resumed.frames_seen == straight.frames_seen == 4 * 2 * 3
+    a = torch.load(tmp_path / "a" / "model.pt", weights_only=True)["model"]
+    b = torch.load(tmp_path / "b" / "model.pt", weights_only=True)["model"]
+    for k in a:
+        torch.testing.assert_close(a[k], b[k], rtol=0, atol=1e-6, msg=k)
+    for ra, rb in zip(straight.history, resumed.history, strict=True):
+        assert abs(ra["train_loss"] - rb["train_loss"]) < 1e-4 * max(1.0, abs(ra["train_loss"]))
+
+
+def test_the_model_file_says_its_channels_come_from_keypoints(tmp_path):
+    cfg = default_stream_model(TINY, STREAM)
+    train_streamed(tmp_path / "run", config=cfg, stream=STREAM, options=_options(max_steps=1))
+    loaded = load_trained(tmp_path / "run")
+    assert model_reads_keypoints(loaded)
+    assert loaded.model.config.joint_head == "dense" and loaded.model.config.out_channels == 1
+    assert list(loaded.grid["channel_names"])[0] == "occupancy" and len(loaded.grid["channel_names"]) == 11
