@@ -54,6 +54,11 @@ class ShapeError(SemvolError, ValueError):
     """An array passed to a public function has the wrong shape."""
 
 
+class NoSubjectError(SemvolError, ValueError):
+    """A stage found no subject in any frame: its output would be empty (a wrong calibration, empty
+    mattes, a search box beside the subject)."""
+
+
 class ConfigError(SemvolError, ValueError):
     """An option or a configuration value is out of its valid range."""
 

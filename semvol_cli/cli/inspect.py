@@ -16,14 +16,16 @@ def inspect(
     capture: CaptureArg,
     calibration: CalibrationOpt = None,
 ) -> None:
-    """Print cameras, resolution, frames, fps and the baselines between cameras."""
+    """Print cameras, resolution, frames, fps, the baselines between cameras and the calibration check."""
     import numpy as np
     from rich.console import Console
     from rich.table import Table
 
+    from semvol_cli.errors import CalibrationError
+    from semvol_cli.geometry.sanity import check_rig
     from semvol_cli.io.capture import load_capture
 
-    with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
+    with load_capture(capture, calibration=calibration, frames=slice(0, None), check_calibration=False) as cap:
         rig = cap.rig
         out = Console(width=max(console.width, 140))
         out.print(f"[bold]{cap.root}[/]  calibration: {cap.calibration}")
@@ -72,3 +74,23 @@ def inspect(
         out.print(f"ring order (neighbouring views for --cams): {ring}")
         if angles:
             out.print("angle between neighbouring optical axes (deg): " + ", ".join(f"{a:.0f}" for a in angles))
+        check = check_rig(rig, up_axis=meta.up_axis)
+        out.print(_check_text(check))
+        if not check.ok:
+            raise CalibrationError(check.message())
+
+
+def _check_text(check) -> str:
+    """The calibration check (:func:`semvol_cli.geometry.sanity.check_rig`) in a few lines."""
+    if check.target is None:
+        return "calibration check: one camera, nothing to compare it with"
+    t = check.target
+    lines = [f"calibration check: the cameras look together at ({t[0]:.2f}, {t[1]:.2f}, {t[2]:.2f}) m"]
+    for c in check.cameras:
+        seen = f"at pixel ({c.pixel[0]:.0f}, {c.pixel[1]:.0f}), {c.depth:.2f} m ahead" if c.depth > 0 else \
+            f"{-c.depth:.2f} m behind it"
+        lines.append(f"  {c.name}: {'ok' if c.ok else 'FAILS'}, {seen}" + (f"; {c.problem}" if c.problem else ""))
+    if check.layout:
+        lines.append(f"  {check.layout}")
+    lines.append("calibration check: " + ("passed" if check.ok else "FAILED"))
+    return "\n".join(lines)

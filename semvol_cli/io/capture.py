@@ -30,6 +30,7 @@ import numpy as np
 from semvol_cli.errors import CaptureError, ConfigError, FrameReadError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
+from semvol_cli.geometry.sanity import require_sane_rig
 from semvol_cli.imaging.background import (
     DEFAULT_PLATE_FRAMES,
     estimate_clean_plate,
@@ -370,6 +371,7 @@ def _select_frames(
     frames: range | slice | Callable[[int], range] | None, counts: dict[str, int], root: Path
 ) -> tuple[int, range]:
     common = min(counts.values())
+    asked = not (isinstance(frames, slice) and frames == slice(0, None))  # slice(0, None): the common range
     if callable(frames):
         frames = frames(common)
     if frames is None:
@@ -406,8 +408,8 @@ def _select_frames(
         )
     if len(set(counts.values())) > 1:
         listing = ", ".join(f"{n} {c}" for n, c in counts.items())
-        logger.warning("%s: cameras have different frame counts (%s); using frames %d:%d as asked",
-                       root, listing, frames.start, frames.stop)
+        logger.warning("%s: cameras have different frame counts (%s); using frames %d:%d%s", root, listing,
+                       frames.start, frames.stop, " as asked" if asked else ", the frames every camera has")
     return common, frames
 
 
@@ -459,6 +461,7 @@ def load_capture(
     *,
     calibration: Path | None = None,
     frames: range | slice | Callable[[int], range] | None = None,
+    check_calibration: bool = True,
 ) -> Capture:
     """Load and check a capture folder (CONTRACT §1).
 
@@ -475,6 +478,10 @@ def load_capture(
         every camera; a slice is resolved against the common number of frames (``slice(0, None)``
         is the common range), and so is a function of that number that returns the range (how
         the CLI applies ``--frames START:STOP[:STEP]`` without opening the capture twice).
+    check_calibration : bool
+        Refuse a calibration whose cameras do not look at the capture volume
+        (:func:`~semvol_cli.geometry.sanity.require_sane_rig`: a camera that looks away from the
+        others, a rotation given camera -> world); ``inspect`` turns it off to print the check.
 
     Returns
     -------
@@ -487,7 +494,8 @@ def load_capture(
         without frames; different frame counts (without ``frames``); calibration and frame sizes
         that disagree beyond a codec crop or a uniform scale; a bad ``capture.toml``.
     CalibrationError
-        If the calibration cannot be read.
+        If the calibration cannot be read, or (with ``check_calibration``) a camera does not look at
+        the capture volume.
     FrameReadError
         If a video cannot be decoded.
     ConfigError
@@ -545,6 +553,9 @@ def load_capture(
         meta = read_capture_meta(root / CAPTURE_TOML)
         fps = _choose_fps(meta, sources, root)
         backgrounds = _find_backgrounds(root, list(sources))
+        rig = Rig(cameras=cameras, source=str(calib_path))
+        if check_calibration:
+            require_sane_rig(rig, up_axis=meta.up_axis)
     except BaseException:
         for s in sources.values():
             s.close()
@@ -554,7 +565,7 @@ def load_capture(
         logger.info("%s: no clean plate for %s in background/; it will be estimated",
                     root, ", ".join(missing_plates))
     return Capture(
-        root=root, rig=Rig(cameras=cameras, source=str(calib_path)),
+        root=root, rig=rig,
         sources=MappingProxyType(sources), frame_count=common, frames=selected, fps=fps,
         capture_meta=meta, backgrounds=MappingProxyType(backgrounds), calibration=calib_path,
     )

@@ -38,7 +38,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
 
 if TYPE_CHECKING:
@@ -348,6 +348,11 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     net = loaded.model
     cfg = net.config
     res = int(loaded.grid["resolution"])
+    present = np.asarray(src["present"][:])
+    if present.size and not present.any():  # before the model's checks: no model makes a subject out of nothing
+        raise NoSubjectError(f"{pvh_path}: no subject in any of its {present.size} frame(s) (build-pvh found none), "
+                             "nothing to infer; check the mattes and the calibration (`semvol inspect`), then run "
+                             "`semvol build-pvh` again")
     _check_pvh_store(block, Path(pvh_path), loaded)
     _warn_other_camera_count(block, Path(pvh_path), loaded)
     if fusion is not None and labels is not None:  # refuse a wrong --labels before the network runs
@@ -359,7 +364,6 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     prefix = reads == list(range(len(reads)))
     pv = src["pvh"]
     origin = np.asarray(src["origin"][:])
-    present = np.asarray(src["present"][:])
     frames = np.asarray(src["frame_index"][:])
     n = len(frames)
     bad = np.flatnonzero(present & ~np.all(np.isfinite(origin), axis=-1))

@@ -23,7 +23,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, StoreError
+from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
@@ -105,6 +105,20 @@ def _read_block(arr, positions: Sequence[int], cols: Sequence[int]) -> list[np.n
         sl = slice(positions[0], positions[-1] + 1, int(steps[0]) if len(steps) else 1)
         return [np.asarray(arr[sl, c]) for c in cols]
     return [np.stack([np.asarray(arr[p, c]) for p in positions]) for c in cols]
+
+
+def _no_subject(mattes_path: Path, views: Sequence[str], n: int, foreground: float, grid_like: Path | None,
+                box: SearchBox) -> str:
+    """The message of a PVH without a subject in any frame, with its likely cause."""
+    where = f"{mattes_path}: no subject in any of the {n} frame(s) seen by {', '.join(views)}"
+    if grid_like is not None:
+        return f"{where}: the --grid-like store {grid_like} has no subject in these frames; build it first"
+    if foreground < 1e-3:
+        return (f"{where}: their mattes are empty (under 0.1 % foreground); the clean plates may hold the subject "
+                "or --threshold is too high: check the mattes (`semvol mattes`)")
+    corners = ", ".join(f"{v:.2f}" for v in box.to_list())
+    return (f"{where}: their silhouettes do not meet inside the search box ({corners}) m; check the calibration "
+            "(`semvol inspect`) and --search-box")
 
 
 def build_pvh_store(
@@ -223,6 +237,7 @@ def build_pvh_store(
     }
     n = len(positions)
     present_count = 0
+    foreground = 0.0  # the largest fraction of foreground pixels in any view, while no frame has a subject
     with create_store(out, stage="pvh", overwrite=overwrite, attrs=attrs) as g:
         pv = g.create_array("pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
                             dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
@@ -243,6 +258,8 @@ def build_pvh_store(
             raw_labels = labels.read(block_frames) if labels is not None else None
             for bi, p in enumerate(block_pos):
                 images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
+                if not present_count:  # what the views see, for the message when no frame has a subject
+                    foreground = max(foreground, max(float(np.mean(im > 127)) for im in images))
                 f = int(m_frames[p])
                 centre = None
                 if like_origin is not None:
@@ -265,6 +282,8 @@ def build_pvh_store(
             pv[b0:b0 + len(block_pos)] = vols
             if advance:
                 advance(len(block_pos))
+        if n and not present_count:
+            raise NoSubjectError(_no_subject(mattes_path, views, n, foreground, grid_like, box))
         origin[:] = all_origin
         present[:] = all_present
         findex[:] = m_frames[positions] if n else np.zeros(0, dtype=np.int64)
