@@ -130,7 +130,7 @@ def build_pvh(
     grid_cfg = GridConfig(size_m=size, resolution=resolution)
     m = open_store(mattes, stage="mattes")
     with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
-        rig = cap.rig
+        rig, provenance = cap.rig, cap.provenance
     chosen = choose_views(rig, cams, start_view, views) or list(rig.names)
     n_frames = m["frame_index"].shape[0]
     positions = parse_frames(frames, n_frames)
@@ -151,4 +151,5 @@ def build_pvh(
             capture_path=str(capture),
             labels_path=labels,
             semantic=sem_cfg,
+            made_from=provenance,
         )

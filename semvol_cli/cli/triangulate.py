@@ -56,9 +56,9 @@ def triangulate(
     check_output_path(summary_path(output), overwrite=overwrite, folder=False, replaces=(".json",))
     g = open_store(labels, stage="labels")
     with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
-        rig = cap.rig
+        rig, provenance = cap.rig, cap.provenance
     chosen = choose_views(rig, cams, start_view, views)
     positions = parse_frames(frames, g["frame_index"].shape[0])
     triangulate_label_store(rig, labels, output, views=chosen, min_conf=min_conf,
                             threshold_px=threshold_px, positions=positions, overwrite=overwrite,
-                            resolve_sides=resolve_sides)
+                            resolve_sides=resolve_sides, made_from=provenance)

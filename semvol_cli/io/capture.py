@@ -38,6 +38,7 @@ from semvol_cli.imaging.background import (
 )
 from semvol_cli.io.calibration import camera_key, find_calibration, read_calibration
 from semvol_cli.io.frames import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FrameSource, open_frame_source, truncated_image
+from semvol_cli.io.stores import Provenance, capture_fingerprint
 
 __all__ = [
     "CAPTURE_TOML",
@@ -180,6 +181,17 @@ class Capture:
     def names(self) -> tuple[str, ...]:
         """Camera names, in rig order."""
         return self.rig.names
+
+    @property
+    def fingerprint(self) -> str:
+        """Digest of the calibration and the frame count (:func:`~semvol_cli.io.stores.capture_fingerprint`),
+        recorded in the stores made from this capture."""
+        return capture_fingerprint(self.rig.cameras, self.frame_count)
+
+    @property
+    def provenance(self) -> Provenance:
+        """What a store made from this capture must record (``open_store(made_from=...)``)."""
+        return Provenance(capture=str(self.root), fingerprint=self.fingerprint)
 
     def source(self, name: str) -> FrameSource:
         """The frame source of camera ``name``."""

@@ -12,12 +12,17 @@ the ``complete`` flag before it touches any array.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
 import shutil
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
+
+import numpy as np
 
 from semvol_cli import __version__
 from semvol_cli.errors import OutputExistsError, OutputPathError, StoreError, StoreNotFoundError
@@ -25,10 +30,14 @@ from semvol_cli.io.atomic import replace_dir
 from semvol_cli.io.checked_store import CheckedGroup
 
 __all__ = [
+    "FINGERPRINT_KEY",
+    "Provenance",
     "STORE_FORMAT",
     "STAGE_ARRAYS",
     "STAGE_COMMANDS",
+    "capture_fingerprint",
     "check_output_path",
+    "check_provenance",
     "create_store",
     "open_store",
     "recorded_path",
@@ -56,6 +65,65 @@ STAGE_ARRAYS = {
     "pvh": ("frame_index", "origin", "present"),  # a grids-only store (evaluate's --grid-like) has no pvh
     "result": ("frame_index", "joints", "volume", "origin", "present"),
 }
+
+
+#: the key of the ``semvol`` block that holds the fingerprint of the capture a store was made from
+FINGERPRINT_KEY = "capture_fingerprint"
+#: stores of an older semvol (no fingerprint) already warned about, so that each is named once
+_UNCHECKED: set[Path] = set()
+
+
+def capture_fingerprint(cameras: Sequence[Any], frame_count: int) -> str:
+    """A digest of a capture's calibration and length: sha256 of the camera names, image sizes, K, R
+    and t (rounded to 1e-6, R to 1e-9) and the frame count, as ``"sha256:<hex>"``.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The capture's cameras, in rig order, sized as its frames.
+    frame_count : int
+        Frames every camera has.
+    """
+    def rounded(a: Any, digits: int) -> list:
+        return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()  # + 0.0: no -0.0
+
+    items = [[c.name, [int(v) for v in c.size], rounded(c.matrix, 6), rounded(c.rotation, 9),
+              rounded(c.translation, 6)] for c in cameras]
+    text = json.dumps({"cameras": items, "frames": int(frame_count)}, sort_keys=True)
+    return "sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True, kw_only=True)
+class Provenance:
+    """The capture a store must come from: its folder (for messages) and :func:`capture_fingerprint`."""
+
+    capture: str
+    fingerprint: str
+
+
+def check_provenance(path: Path, block: dict[str, Any], made_from: Provenance) -> None:
+    """Refuse a store made from another capture (or calibration) than ``made_from``.
+
+    A store of an older semvol, without a fingerprint, is read with one warning.
+
+    Raises
+    ------
+    StoreError
+        One line naming both captures and both fingerprints.
+    """
+    found = block.get(FINGERPRINT_KEY)
+    stage = block.get("stage")
+    if found is None:
+        if Path(path) not in _UNCHECKED:
+            _UNCHECKED.add(Path(path))
+            log.warning("%s records no capture fingerprint (made by %s); cannot check that it comes from %s",
+                        path, block.get("software", "an older semvol"), made_from.capture)
+        return
+    if found != made_from.fingerprint:
+        raise StoreError(
+            f"{path} was made from another capture or calibration ({block.get('capture') or 'unrecorded'}, "
+            f"{str(found)[:19]}) than {made_from.capture} ({made_from.fingerprint[:19]}); make it again from this "
+            f"capture with `{STAGE_COMMANDS.get(stage, stage)}`")
 
 
 def _partial_path(path: Path) -> Path:
@@ -205,7 +273,8 @@ def semvol_attrs(group: Any) -> dict[str, Any]:
     return dict(group.attrs.get("semvol", {}))
 
 
-def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", arrays: Sequence[str] = ()) -> Any:
+def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", arrays: Sequence[str] = (),
+               made_from: Provenance | None = None) -> Any:
     """Open a finished store of the given stage.
 
     Parameters
@@ -218,6 +287,8 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
     arrays : sequence of str
         Arrays the caller reads beyond :data:`STAGE_ARRAYS` (``("pvh",)`` for the volumes of a
         ``pvh`` store, which a grids-only one lacks).
+    made_from : Provenance, optional
+        The capture the store must come from (:func:`check_provenance`).
 
     Returns
     -------
@@ -261,6 +332,8 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
         raise StoreError(f"{path} is a damaged {found!r} store: it has no {', '.join(missing)} array; make it "
                          f"again with `{STAGE_COMMANDS.get(found, found)}`")
     _check_shapes(group, path, found, block)
+    if made_from is not None:
+        check_provenance(path, block, made_from)
     return CheckedGroup(group, path=path, command=STAGE_COMMANDS.get(found, found))
 
 

@@ -280,7 +280,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     pvh = work / "pvh.zarr"
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
         build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
-                        capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded))
+                        capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded),
+                        made_from=cap.provenance)
     return pvh
 
 

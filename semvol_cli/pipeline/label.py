@@ -44,7 +44,7 @@ from semvol_cli.imaging.joint_maps import (
 )
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.detections import default_detections_dir, format_frames
-from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
 __all__ = ["LabelsResult", "SIDES_MODES", "default_belief_scale", "swap_permutation", "write_label_store"]
@@ -77,8 +77,8 @@ class _Mattes:
     """Reads the mattes of the labelled frames and cameras from a mattes store."""
 
     def __init__(self, path: Path, cameras: Sequence[str], sizes: dict[str, tuple[int, int]],
-                 frames: Sequence[int]) -> None:
-        self.group = open_store(path, stage="mattes")
+                 frames: Sequence[int], made_from: Provenance) -> None:
+        self.group = open_store(path, stage="mattes", made_from=made_from)
         block = semvol_attrs(self.group)
         names = list(block.get("cameras", []))
         missing = [c for c in cameras if c not in names]
@@ -234,7 +234,7 @@ def write_label_store(
                     "keypoint_format": keypoint_format}
         backend = create_detector(backend, **opts)
     backend.prepare(cameras=names, sizes=sizes, frames=list(frames))
-    mattes = _Mattes(mattes_store, names, sizes, list(frames)) if mattes_store else None
+    mattes = _Mattes(mattes_store, names, sizes, list(frames), capture.provenance) if mattes_store else None
     scale = (belief_scale or default_belief_scale(list(sizes.values()))) if beliefs else None
     bshape = (max(1, round(hmax * scale)), max(1, round(wmax * scale))) if scale else None
     if preview_dir is not None:
@@ -253,6 +253,7 @@ def write_label_store(
         "belief_scale": scale,
         "mattes": recorded_path(mattes_store),
         "capture": recorded_path(capture.root),
+        FINGERPRINT_KEY: capture.fingerprint,
         "calibration": str(capture.calibration) if capture.calibration else None,
         "fps": capture.fps,
     }

@@ -22,7 +22,7 @@ import numpy as np
 from semvol_cli.errors import FrameReadError
 from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
 from semvol_cli.io.capture import Capture
-from semvol_cli.io.stores import create_store, recorded_path
+from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
 
 __all__ = ["MattesResult", "write_mattes_store"]
 
@@ -81,6 +81,7 @@ def write_mattes_store(
         "matte": config.to_dict(),
         "clean_plates": plate_src,
         "capture": recorded_path(capture.root),
+        FINGERPRINT_KEY: capture.fingerprint,
         "calibration": str(capture.calibration) if capture.calibration else None,
         "fps": capture.fps,
         "encoding": "uint8 probability x 255",

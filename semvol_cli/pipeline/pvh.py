@@ -25,7 +25,7 @@ import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.rig import Rig
-from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import PVHConfig
@@ -67,8 +67,8 @@ def _format_frames(frames: Sequence[int]) -> str:
 class _Labels:
     """The label images of the selected views and frames, from a ``labels`` store."""
 
-    def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int]) -> None:
-        self.group = open_store(path, stage="labels")
+    def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int], made_from: Provenance | None) -> None:
+        self.group = open_store(path, stage="labels", made_from=made_from)
         block = semvol_attrs(self.group)
         names = list(block.get("cameras", []))
         missing = [c.name for c in cameras if c.name not in names]
@@ -137,6 +137,7 @@ def build_pvh_store(
     capture_path: str = "",
     labels_path: Path | None = None,
     semantic: SemanticConfig | None = None,
+    made_from: Provenance | None = None,
 ) -> PVHStageResult:
     """Build the PVH of the selected views for the selected frames and write a store.
 
@@ -164,6 +165,10 @@ def build_pvh_store(
         needed by the semantic forms.
     semantic : SemanticConfig, optional
         Semantic channels (none by default).
+    made_from : Provenance, optional
+        The capture of ``rig``: the mattes, labels and ``grid_like`` stores must come from it
+        (:func:`~semvol_cli.io.stores.check_provenance`). The PVH store records its fingerprint, else
+        the mattes store's.
     """
     semantic = semantic or SemanticConfig()
     if semantic.form is not SemanticForm.NONE and labels_path is None:
@@ -171,7 +176,7 @@ def build_pvh_store(
     if semantic.form is SemanticForm.NONE and labels_path is not None:
         raise ConfigError(f"--labels {labels_path} is used only by the semantic channels; "
                           "add --semantic parts or --semantic dual")
-    mattes = open_store(mattes_path, stage="mattes")
+    mattes = open_store(mattes_path, stage="mattes", made_from=made_from)
     mblock = semvol_attrs(mattes)
     m_cams = list(mblock["cameras"])
     missing = [v for v in views if v not in m_cams]
@@ -197,7 +202,7 @@ def build_pvh_store(
 
     like_origin = None
     if grid_like is not None:
-        like = open_store(grid_like, stage="pvh")
+        like = open_store(grid_like, stage="pvh", made_from=made_from)
         lb = semvol_attrs(like)
         if tuple(lb["grid_shape"]) != grid_config.shape or abs(lb["voxel_size_m"] - grid_config.voxel_size) > 1e-9:
             raise StoreError(f"{grid_like}: its grid ({lb['grid_size_m']} m, {lb['grid_shape']}) differs "
@@ -213,7 +218,7 @@ def build_pvh_store(
 
     labels = None
     if semantic.form is not SemanticForm.NONE:
-        labels = _Labels(Path(labels_path), list(sel), [int(m_frames[p]) for p in positions])
+        labels = _Labels(Path(labels_path), list(sel), [int(m_frames[p]) for p in positions], made_from)
     builder = SemanticPVHBuilder(list(sel), pvh_config, semantic)
     nch = len(builder.channel_names)
     box = search_box or SearchBox.around_rig(rig)
@@ -234,6 +239,7 @@ def build_pvh_store(
         "grid_like": str(grid_like) if grid_like else None,
         "mattes": recorded_path(mattes_path),
         "capture": recorded_path(capture_path),
+        FINGERPRINT_KEY: made_from.fingerprint if made_from is not None else mblock.get(FINGERPRINT_KEY),
     }
     n = len(positions)
     present_count = 0

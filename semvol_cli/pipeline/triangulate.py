@@ -32,7 +32,7 @@ from semvol_cli.geometry.triangulation import (
 )
 from semvol_cli.io.atomic import write_text
 from semvol_cli.io.joints_csv import write_joints_csv
-from semvol_cli.io.stores import check_output_path, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.stores import Provenance, check_output_path, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
 __all__ = ["TriangulationResult", "check_triangulation_options", "summary_path", "triangulate_keypoints",
@@ -146,7 +146,7 @@ def _summary(joints: np.ndarray, errors: np.ndarray, used: np.ndarray) -> dict[s
 def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequence[str] | None = None,
                             min_conf: float = 0.3, threshold_px: float = 15.0,
                             positions: Sequence[int] | None = None, overwrite: bool = False,
-                            resolve_sides: bool = False) -> TriangulationResult:
+                            resolve_sides: bool = False, made_from: Provenance | None = None) -> TriangulationResult:
     """Triangulate a labels store's keypoints and write a joints CSV and its summary.
 
     Parameters
@@ -168,17 +168,19 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
         First make the left and right limbs consistent across the chosen views and with the body
         (:func:`~semvol_cli.geometry.sides.resolve_sides`), for detections that swap them in some
         views (OpenPose on back views; a store labelled with ``--sides keep``).
+    made_from : Provenance, optional
+        The capture of ``rig``, which the labels store must come from.
 
     Raises
     ------
     StoreError
-        If the store lacks a view or was made on frames of another size.
+        If the store lacks a view, was made on frames of another size or from another capture.
     """
     check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
     out = Path(out)
     check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv",))
     check_output_path(summary_path(out), overwrite=overwrite, folder=False, replaces=(".json",))
-    g = open_store(labels, stage="labels")
+    g = open_store(labels, stage="labels", made_from=made_from)
     block = semvol_attrs(g)
     stored = list(block["cameras"])
     chosen = list(stored if views is None else views)

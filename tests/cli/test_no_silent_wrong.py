@@ -59,3 +59,55 @@ def test_infer_on_a_pvh_without_a_subject_exits_1(stores, tmp_path):
     msg = one_line_error(run("infer", tmp_path / "none.zarr", "-o", tmp_path / "r.zarr"))
     assert "none.zarr: no subject in any of its 3 frame(s)" in msg and "semvol build-pvh" in msg
     assert not (tmp_path / "r.zarr").exists()
+
+
+# ----------------------------------------------------------------------------- stores of another capture
+def _other_capture(capture: Path, tmp_path: Path) -> Path:
+    """A copy of ``capture`` whose cam_02 sits 2 cm further along x (still a sane calibration)."""
+    from semvol_cli.geometry.camera import Camera
+    from semvol_cli.geometry.rig import Rig
+    from semvol_cli.io.calibration import read_calibration, write_calibration
+
+    other = tmp_path / "other"
+    shutil.copytree(capture, other)
+    rig = read_calibration(other / "calibration.toml")
+    c = rig.cameras[1]
+    moved = Camera(name=c.name, size=c.size, matrix=c.matrix, distortions=c.distortions, rotation=c.rotation,
+                   translation=c.translation - c.rotation @ [0.02, 0.0, 0.0])
+    write_calibration(Rig(cameras=(rig.cameras[0], moved, *rig.cameras[2:])), other / "calibration.toml")
+    return other
+
+
+def test_stores_record_the_fingerprint_of_their_capture(capture, stores):
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.stores import capture_fingerprint
+
+    with load_capture(capture) as cap:
+        want = capture_fingerprint(cap.rig.cameras, 3)
+        assert cap.fingerprint == want
+    for name in ("mattes.zarr", "pvh.zarr"):
+        assert zarr.open_group(str(stores / name), mode="r").attrs["semvol"]["capture_fingerprint"] == want
+
+
+def test_a_mattes_store_of_another_capture_is_refused(capture, stores, tmp_path):
+    other = _other_capture(capture, tmp_path)
+    msg = one_line_error(run("build-pvh", other, "--mattes", stores / "mattes.zarr", "--resolution", "16",
+                             "-o", tmp_path / "p.zarr"))
+    assert f"{stores / 'mattes.zarr'} was made from another capture or calibration ({capture}, sha256:" in msg
+    assert f"than {other} (sha256:" in msg and "`semvol mattes`" in msg
+    assert not (tmp_path / "p.zarr").exists()
+
+
+def test_a_store_of_an_older_semvol_is_read_with_one_warning(capture, stores, tmp_path):
+    g = _copy(stores / "mattes.zarr", tmp_path / "old.zarr")
+    block = dict(g.attrs["semvol"])
+    del block["capture_fingerprint"]
+    g.attrs["semvol"] = block
+    text = ""
+    for k in range(2):  # in one process (as a script calling the library twice would)
+        r = run("build-pvh", capture, "--mattes", tmp_path / "old.zarr", "--resolution", "16",
+                "-o", tmp_path / f"p{k}.zarr")
+        assert r.exit_code == 0, r.output
+        text += " ".join(r.output.split())
+    assert text.count("old.zarr records no capture fingerprint (made by semvol") == 1
+    assert f"cannot check that it comes from {capture}" in text

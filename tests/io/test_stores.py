@@ -132,3 +132,46 @@ def test_per_frame_arrays_that_disagree_with_the_frames_are_a_damaged_store(tmp_
         with pytest.raises(StoreError, match="damaged 'result' store") as info:
             open_store(make(name, **arrays), stage="result")
         assert message in str(info.value) and "semvol infer" in str(info.value)
+
+
+def test_capture_fingerprint_follows_the_calibration_and_the_frame_count():
+    from semvol_cli.geometry.camera import Camera
+    from semvol_cli.io.stores import capture_fingerprint
+    from semvol_cli.testing import camera_ring
+
+    cams = camera_ring(3)
+    fp = capture_fingerprint(cams, 10)
+    assert fp.startswith("sha256:") and len(fp) == 7 + 64
+    assert capture_fingerprint(camera_ring(3), 10) == fp  # deterministic
+    assert capture_fingerprint(cams, 11) != fp
+    c = cams[1]
+
+    def moved(dt):
+        return [cams[0], Camera(name=c.name, size=c.size, matrix=c.matrix, distortions=c.distortions,
+                                rotation=c.rotation, translation=c.translation + dt), cams[2]]
+
+    assert capture_fingerprint(moved([1e-3, 0, 0]), 10) != fp
+    assert capture_fingerprint(moved([1e-9, 0, 0]), 10) == fp  # rounded: a round trip through a file agrees
+    assert capture_fingerprint([cams[0], c.renamed("other"), cams[2]], 10) != fp
+
+
+def test_a_store_of_another_capture_is_refused_and_one_without_a_fingerprint_read(tmp_path, caplog):
+    from semvol_cli.io.stores import Provenance
+
+    p = tmp_path / "s.zarr"
+    _write(p)
+    here = Provenance(capture="/caps/here", fingerprint="sha256:" + "a" * 64)
+    with caplog.at_level("WARNING"):
+        open_store(p, stage="pvh", made_from=here)
+        open_store(p, stage="pvh", made_from=here)
+    assert caplog.text.count("records no capture fingerprint") == 1
+    with create_store(tmp_path / "t.zarr", stage="pvh", overwrite=False,
+                      attrs={"capture": "/caps/there", "capture_fingerprint": "sha256:" + "b" * 64}) as g:
+        for name, shape, dtype in (("frame_index", (2,), "int64"), ("origin", (2, 3), "float64"),
+                                   ("present", (2,), "bool")):
+            g.create_array(name, shape=shape, dtype=dtype, fill_value=0)
+    with pytest.raises(StoreError, match=r"t.zarr was made from another capture or calibration \(/caps/there, "
+                                         r"sha256:bbbbbbbbbbbb\) than /caps/here \(sha256:aaaaaaaaaaaa\)"):
+        open_store(tmp_path / "t.zarr", stage="pvh", made_from=here)
+    assert open_store(tmp_path / "t.zarr", stage="pvh", made_from=Provenance(
+        capture="/caps/there", fingerprint="sha256:" + "b" * 64)) is not None
