@@ -5,16 +5,18 @@ Nothing here is imported by the tool itself.
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Iterator, Sequence
+from contextlib import contextmanager
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
 from semvol_cli.geometry.camera import Camera
+from semvol_cli.io.stores import record_manifest
 
-__all__ = ["camera_ring", "one_line_error", "result_store_from_truth", "run_cli", "truth_joints", "truth_volumes",
-           "write_volume_store"]
+__all__ = ["camera_ring", "edited_store", "one_line_error", "result_store_from_truth", "run_cli", "truth_joints",
+           "truth_volumes", "write_volume_store"]
 
 
 def run_cli(*args: object):
@@ -24,6 +26,17 @@ def run_cli(*args: object):
     from semvol_cli.cli import app
 
     return CliRunner().invoke(app, [str(a) for a in args])
+
+
+@contextmanager
+def edited_store(path: Path) -> Iterator[Any]:
+    """Open a finished store for writing; when the block ends, record its manifest again
+    (:func:`~semvol_cli.io.stores.record_manifest`): writing fill values deletes chunk files, which
+    ``open_store`` would otherwise take for a partial copy."""
+    import zarr
+
+    yield zarr.open_group(str(path), mode="r+")
+    record_manifest(Path(path))
 
 
 def one_line_error(result) -> str:

@@ -7,7 +7,8 @@ compressor raise deep inside zarr (``RuntimeError: Zstd decompression error``). 
 makes it again. Everything else (shapes, attributes, writing) passes through to zarr unchanged.
 
 (A chunk file that is *missing* cannot be told from one never written: zarr reads it as the
-fill value.)
+fill value. :func:`~semvol_cli.io.stores.open_store` therefore counts the chunk files against the
+manifest the store recorded when it was completed.)
 """
 
 from __future__ import annotations

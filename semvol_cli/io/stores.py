@@ -40,6 +40,7 @@ __all__ = [
     "check_provenance",
     "create_store",
     "open_store",
+    "record_manifest",
     "recorded_path",
     "semvol_attrs",
     "stored_block",
@@ -124,6 +125,81 @@ def check_provenance(path: Path, block: dict[str, Any], made_from: Provenance) -
             f"{path} was made from another capture or calibration ({block.get('capture') or 'unrecorded'}, "
             f"{str(found)[:19]}) than {made_from.capture} ({made_from.fingerprint[:19]}); make it again from this "
             f"capture with `{STAGE_COMMANDS.get(stage, stage)}`")
+
+
+def _array_folders(path: Path) -> Iterator[tuple[str, Path]]:
+    """``(name, folder)`` of every array of a store on disk: each folder below it whose ``zarr.json``
+    says ``"node_type": "array"`` (a damaged ``zarr.json`` counts as an array's: :func:`open_store`
+    names it)."""
+    for meta in sorted(Path(path).rglob("zarr.json")):
+        folder = meta.parent
+        if folder == Path(path):
+            continue
+        text = meta.read_text(encoding="utf-8", errors="replace")
+        if '"group"' in text and '"array"' not in text:
+            continue
+        yield folder.relative_to(path).as_posix(), folder
+
+
+def _chunk_files(folder: Path) -> list[Path]:
+    """The chunk files of an array folder: every file below it but its metadata."""
+    return [f for f in folder.rglob("*") if f.is_file() and f != folder / "zarr.json"]
+
+
+def _manifest(path: Path) -> dict[str, dict[str, int]]:
+    """Per array of the store at ``path``: ``{"chunks": number of chunk files, "bytes": their total size}``."""
+    out = {}
+    for name, folder in _array_folders(path):
+        files = _chunk_files(folder)
+        out[name] = {"chunks": len(files), "bytes": int(sum(f.stat().st_size for f in files))}
+    return out
+
+
+def record_manifest(path: Path) -> dict[str, dict[str, int]]:
+    """Record in a store's ``semvol`` block what its arrays hold on disk: per array the number of chunk
+    files and their total size in bytes (``"manifest": {name: {"chunks": n, "bytes": b}}``).
+
+    :func:`create_store` calls it when a store is complete; :func:`open_store` then refuses a store
+    with fewer chunk files (a partial copy). A program that edits a finished store in place (writing
+    fill values deletes chunk files) calls it again afterwards.
+
+    Returns
+    -------
+    dict
+        The manifest recorded.
+    """
+    import zarr
+
+    manifest = _manifest(path)
+    group = zarr.open_group(str(path), mode="r+")
+    group.attrs["semvol"] = {**dict(group.attrs.get("semvol", {})), "manifest": manifest}
+    return manifest
+
+
+def _check_metadata(path: Path, stage: str) -> None:
+    """Refuse a store whose array metadata cannot be read (a truncated ``zarr.json``)."""
+    for name, folder in _array_folders(path):
+        try:
+            json.loads((folder / "zarr.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"{path}: the metadata of its {name!r} array ({name}/zarr.json) is damaged "
+                             f"({type(exc).__name__}); make the store again with "
+                             f"`{STAGE_COMMANDS.get(stage, stage)}`") from None
+
+
+def _check_files(path: Path, block: dict[str, Any], stage: str) -> None:
+    """Refuse a store with fewer chunk files than its manifest (a partial copy)."""
+    command = STAGE_COMMANDS.get(stage, stage)
+    manifest = block.get("manifest")
+    if not isinstance(manifest, dict):
+        return  # a store of an older semvol
+    for name, want in manifest.items():
+        folder = Path(path) / name
+        have = len(_chunk_files(folder)) if folder.is_dir() else 0
+        lost = int(want.get("chunks", 0)) - have
+        if lost > 0:
+            raise StoreError(f"{path} is incomplete: {lost} chunk file(s) of array {name!r} are missing (a partial "
+                             f"copy?); copy it again or rerun `{command}`")
 
 
 def _partial_path(path: Path) -> Path:
@@ -260,6 +336,7 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
         yield group
         block = dict(group.attrs["semvol"])
         block["complete"] = True
+        block["manifest"] = _manifest(tmp)
         group.attrs["semvol"] = block
     except BaseException:
         shutil.rmtree(tmp, ignore_errors=True)
@@ -327,10 +404,12 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
         )
     if not block.get("complete", False):
         raise StoreError(f"{path} is incomplete (its stage did not finish); run the stage again")
+    _check_metadata(path, found)
     missing = [a for a in (*STAGE_ARRAYS.get(found, ()), *arrays) if a not in group]
     if missing:
         raise StoreError(f"{path} is a damaged {found!r} store: it has no {', '.join(missing)} array; make it "
                          f"again with `{STAGE_COMMANDS.get(found, found)}`")
+    _check_files(path, block, found)
     _check_shapes(group, path, found, block)
     if made_from is not None:
         check_provenance(path, block, made_from)

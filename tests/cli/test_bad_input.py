@@ -15,7 +15,7 @@ from semvol_cli.io.capture import load_capture
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
-from semvol_cli.testing import one_line_error
+from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
@@ -62,11 +62,12 @@ def test_a_result_store_missing_an_array_or_its_chunks(stores, tmp_path):
     shutil.rmtree(_copy(stores["result"], tmp_path / "r.zarr").store.root / "joints")
     msg = one_line_error(run("export-joints", tmp_path / "r.zarr", "-o", tmp_path / "j.csv"))
     assert "damaged 'result' store: it has no joints array" in msg and "semvol infer" in msg
-    # a lost chunk reads as absent joints (empty fields), not as joints at the world origin
+    # a lost chunk file (a partial copy) is counted against the store's manifest, not read as fill values
     shutil.rmtree(_copy(stores["result"], tmp_path / "c.zarr").store.root / "joints" / "c")
-    r = run("export-joints", tmp_path / "c.zarr", "-o", tmp_path / "c.csv")
-    assert r.exit_code == 0 and "no final joints in any of its 4 frames" in " ".join(r.output.split())
-    assert (tmp_path / "c.csv").read_text().splitlines()[1] == "0" + "," * 78
+    msg = one_line_error(run("export-joints", tmp_path / "c.zarr", "-o", tmp_path / "c.csv"))
+    assert "c.zarr is incomplete: 1 chunk file(s) of array 'joints' are missing" in msg
+    assert "rerun `semvol infer`" in msg
+    assert not (tmp_path / "c.csv").exists()
 
 
 def test_labels_without_any_detection_are_refused_by_triangulate(stores, tmp_path):
@@ -155,7 +156,8 @@ def test_export_mesh_refuses_levels_outside_a_probability_and_keeps_a_good_folde
 def test_a_store_with_nothing_at_the_level_writes_no_empty_folder(stores, tmp_path):
     empty = tmp_path / "empty.zarr"
     shutil.copytree(stores["result"], empty)
-    zarr.open_group(str(empty), mode="r+")["volume"][:] = 0
+    with edited_store(empty) as g:
+        g["volume"][:] = 0
     out = one_line_error(run("export-mesh", empty, "-o", tmp_path / "m"))
     assert "no mesh written" in out and not (tmp_path / "m").exists()
 

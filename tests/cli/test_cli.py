@@ -12,7 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.testing import one_line_error
+from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
 
@@ -313,8 +313,8 @@ def test_frame_without_subject_is_flagged(stores, capture, tmp_path):
 
     m = tmp_path / "m.zarr"
     shutil.copytree(stores / "mattes.zarr", m)
-    g = zarr.open_group(str(m), mode="r+")
-    g["matte"][1] = 0  # nobody in view at frame 1
+    with edited_store(m) as g:
+        g["matte"][1] = 0  # nobody in view at frame 1
     r = run("build-pvh", capture, "--mattes", m, "--cams", "4", "-o", tmp_path / "p.zarr")
     assert r.exit_code == 0, r.output
     assert "frame 1" in " ".join(r.output.split())

@@ -9,7 +9,7 @@ from pathlib import Path
 import pytest
 import zarr
 
-from semvol_cli.testing import one_line_error
+from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
 
@@ -41,8 +41,9 @@ def _copy(src: Path, dst: Path) -> zarr.Group:
 
 # ----------------------------------------------------------------------------- no subject anywhere
 def test_build_pvh_without_a_subject_in_any_frame_exits_1_with_the_cause(capture, stores, tmp_path):
-    g = _copy(stores / "mattes.zarr", tmp_path / "empty.zarr")
-    g["matte"][:] = 0
+    _copy(stores / "mattes.zarr", tmp_path / "empty.zarr")
+    with edited_store(tmp_path / "empty.zarr") as g:
+        g["matte"][:] = 0
     msg = one_line_error(run("build-pvh", capture, "--mattes", tmp_path / "empty.zarr", "--resolution", "16",
                              "-o", tmp_path / "p.zarr"))
     assert "empty.zarr: no subject in any of the 3 frame(s)" in msg and "their mattes are empty" in msg
@@ -54,8 +55,9 @@ def test_build_pvh_without_a_subject_in_any_frame_exits_1_with_the_cause(capture
 
 
 def test_infer_on_a_pvh_without_a_subject_exits_1(stores, tmp_path):
-    g = _copy(stores / "pvh.zarr", tmp_path / "none.zarr")
-    g["present"][:] = False
+    _copy(stores / "pvh.zarr", tmp_path / "none.zarr")
+    with edited_store(tmp_path / "none.zarr") as g:
+        g["present"][:] = False
     msg = one_line_error(run("infer", tmp_path / "none.zarr", "-o", tmp_path / "r.zarr"))
     assert "none.zarr: no subject in any of its 3 frame(s)" in msg and "semvol build-pvh" in msg
     assert not (tmp_path / "r.zarr").exists()
@@ -111,3 +113,18 @@ def test_a_store_of_an_older_semvol_is_read_with_one_warning(capture, stores, tm
         text += " ".join(r.output.split())
     assert text.count("old.zarr records no capture fingerprint (made by semvol") == 1
     assert f"cannot check that it comes from {capture}" in text
+
+
+# ----------------------------------------------------------------------------- partial copies
+def test_a_partial_copy_of_a_mattes_store_is_refused(capture, stores, tmp_path):
+    _copy(stores / "mattes.zarr", tmp_path / "part.zarr")
+    lost = sorted((tmp_path / "part.zarr" / "matte" / "c").rglob("*"))
+    next(f for f in lost if f.is_file()).unlink()  # what an interrupted copy leaves
+    msg = one_line_error(run("build-pvh", capture, "--mattes", tmp_path / "part.zarr", "-o", tmp_path / "p.zarr"))
+    assert "part.zarr is incomplete: 1 chunk file(s) of array 'matte' are missing" in msg
+    assert "rerun `semvol mattes`" in msg and not (tmp_path / "p.zarr").exists()
+    _copy(stores / "pvh.zarr", tmp_path / "trunc.zarr")
+    meta = tmp_path / "trunc.zarr" / "pvh" / "zarr.json"
+    meta.write_bytes(meta.read_bytes()[:-30])
+    msg = one_line_error(run("export-mesh", tmp_path / "trunc.zarr", "-o", tmp_path / "meshes"))
+    assert "trunc.zarr: the metadata of its 'pvh' array (pvh/zarr.json) is damaged" in msg

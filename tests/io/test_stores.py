@@ -175,3 +175,35 @@ def test_a_store_of_another_capture_is_refused_and_one_without_a_fingerprint_rea
         open_store(tmp_path / "t.zarr", stage="pvh", made_from=here)
     assert open_store(tmp_path / "t.zarr", stage="pvh", made_from=Provenance(
         capture="/caps/there", fingerprint="sha256:" + "b" * 64)) is not None
+
+
+def test_a_store_records_its_chunk_files_and_refuses_a_partial_copy(tmp_path):
+    import shutil
+
+    import zarr
+
+    p = tmp_path / "s.zarr"
+    _write(p)
+    manifest = open_store(p, stage="pvh").attrs["semvol"]["manifest"]
+    # two chunks of pvh written; the other arrays hold only fill values, so zarr wrote no chunk file
+    assert manifest["pvh"]["chunks"] == 2 and manifest["pvh"]["bytes"] > 0
+    assert manifest["origin"] == {"chunks": 0, "bytes": 0}
+    copy = tmp_path / "copy.zarr"
+    shutil.copytree(p, copy)
+    (copy / "pvh" / "c" / "1" / "0").unlink()
+    with pytest.raises(StoreError, match=r"copy.zarr is incomplete: 1 chunk file\(s\) of array 'pvh' are missing "
+                                         r".*rerun `semvol build-pvh`"):
+        open_store(copy, stage="pvh")
+    g = zarr.open_group(str(copy), mode="r+")  # a store of an older semvol: no manifest, read as before
+    g.attrs["semvol"] = {k: v for k, v in g.attrs["semvol"].items() if k != "manifest"}
+    assert open_store(copy, stage="pvh")["pvh"][1].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_a_truncated_array_metadata_file_is_one_line(tmp_path):
+    p = tmp_path / "s.zarr"
+    _write(p)
+    meta = p / "origin" / "zarr.json"
+    meta.write_bytes(meta.read_bytes()[:40])
+    with pytest.raises(StoreError, match=r"s.zarr: the metadata of its 'origin' array \(origin/zarr.json\) is "
+                                         r"damaged \(JSONDecodeError\); make the store again with `semvol build-pvh`"):
+        open_store(p, stage="pvh")
