@@ -45,6 +45,10 @@ class OutputExistsError(SemvolError, FileExistsError):
     """An output path exists and ``--overwrite`` was not given."""
 
 
+class OutputLockedError(SemvolError, BlockingIOError):
+    """An output is being written by another running semvol (its lock file names the process)."""
+
+
 class OutputPathError(SemvolError, OSError):
     """An output cannot be written where it was asked for (its folder is a file, or a file is where
     a folder goes, or the reverse)."""

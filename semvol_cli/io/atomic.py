@@ -5,6 +5,11 @@ temporary name beside its target (``.<name>.partial``) and move it into place on
 complete, so that an interrupted run never leaves a finished-looking output. This module holds
 those steps: :func:`atomic_file` and :func:`write_text` for files, :func:`atomic_dir` (made of
 :func:`partial_dir` and :func:`replace_dir`) for folders.
+
+One writer per output: :func:`output_lock` holds ``.<name>.lock`` beside the target (created with
+``O_EXCL``, holding the writer's pid) while a folder is written, so that a second run on the same
+output stops at once instead of deleting the first one's temporary folder; a lock left by a process
+that no longer runs is taken over with a warning.
 """
 
 from __future__ import annotations
@@ -16,7 +21,9 @@ from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
-__all__ = ["atomic_dir", "atomic_file", "partial_dir", "replace_dir", "write_text"]
+from semvol_cli.errors import OutputLockedError
+
+__all__ = ["atomic_dir", "atomic_file", "output_lock", "partial_dir", "replace_dir", "write_text"]
 
 log = logging.getLogger(__name__)
 
@@ -89,15 +96,72 @@ def replace_dir(tmp: Path, dest: Path) -> None:
         os.replace(tmp, dest)
 
 
+def _running(pid: int) -> bool:
+    """Whether a process of this id exists (one of another user counts)."""
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _take(lock: Path) -> bool:
+    """Create ``lock`` holding this process's pid; False if it exists."""
+    try:
+        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
+    except FileExistsError:
+        return False
+    with os.fdopen(fd, "w") as f:
+        f.write(f"{os.getpid()}\n")
+    return True
+
+
+@contextmanager
+def output_lock(dest: Path) -> Iterator[Path]:
+    """Hold the lock file ``.<name>.lock`` beside ``dest`` while the block writes ``dest``.
+
+    Raises
+    ------
+    OutputLockedError
+        If a running process holds it ("OUTPUT is being written by pid N").
+    """
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    lock = dest.with_name(f".{dest.name}.lock")
+    for _ in range(3):
+        if _take(lock):
+            break
+        try:
+            text = lock.read_text(encoding="utf-8").strip()
+        except FileNotFoundError:  # released meanwhile
+            continue
+        pid = int(text) if text.isdigit() else None
+        if pid is not None and _running(pid) and pid != os.getpid():
+            raise OutputLockedError(f"{dest} is being written by pid {pid}; wait for it to finish or choose another "
+                                    f"output (if no semvol runs, delete {lock})")
+        log.warning("%s: taking over the lock of pid %s, which no longer runs (an interrupted run)", lock,
+                    text or "unknown")
+        lock.unlink(missing_ok=True)
+    else:
+        raise OutputLockedError(f"{dest}: cannot take its lock {lock}; delete it if no semvol runs")
+    try:
+        yield lock
+    finally:
+        lock.unlink(missing_ok=True)
+
+
 @contextmanager
 def atomic_dir(dest: Path) -> Iterator[Path]:
     """Yield a fresh temporary folder beside ``dest`` (:func:`partial_dir`) to write an output folder
     into; when the block ends it replaces ``dest`` (:func:`replace_dir`), and if the block raises it is
-    removed and ``dest`` is left as it was."""
-    tmp = partial_dir(dest)
-    try:
-        yield tmp
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    replace_dir(tmp, dest)
+    removed and ``dest`` is left as it was. The output's lock (:func:`output_lock`) is held throughout."""
+    with output_lock(dest):
+        tmp = partial_dir(dest)
+        try:
+            yield tmp
+        except BaseException:
+            shutil.rmtree(tmp, ignore_errors=True)
+            raise
+        replace_dir(tmp, dest)

@@ -15,7 +15,6 @@ from __future__ import annotations
 import hashlib
 import json
 import logging
-import shutil
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
 from dataclasses import dataclass
@@ -26,7 +25,7 @@ import numpy as np
 
 from semvol_cli import __version__
 from semvol_cli.errors import OutputExistsError, OutputPathError, StoreError, StoreNotFoundError
-from semvol_cli.io.atomic import replace_dir
+from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.checked_store import CheckedGroup
 
 __all__ = [
@@ -306,7 +305,8 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
     Yields a writable ``zarr.Group`` at a temporary path; when the block ends without an
     exception the group is marked complete and renamed to ``path`` (replacing an existing store
     only if ``overwrite``). On an exception the temporary store is removed and nothing at
-    ``path`` changes.
+    ``path`` changes. While the block runs, the output's lock file is held
+    (:func:`~semvol_cli.io.atomic.output_lock`): a second run on the same output stops at once.
 
     Parameters
     ----------
@@ -324,24 +324,16 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
     check_output_path(path, overwrite=overwrite, folder=True, replaces=f"store:{stage}")
     if not path.parent.exists():
         path.parent.mkdir(parents=True)
-    tmp = _partial_path(path)
-    if tmp.exists():
-        log.warning("removing a stale partial store %s left by an interrupted run", tmp)
-        shutil.rmtree(tmp)
     block = {"format": STORE_FORMAT, "stage": stage, "complete": False,
              "software": f"semvol {__version__}", **attrs}
-    group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
-    group.attrs["semvol"] = block
-    try:
+    with atomic_dir(path) as tmp:  # one writer (its lock); a stale partial store is removed first
+        group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
+        group.attrs["semvol"] = block
         yield group
         block = dict(group.attrs["semvol"])
         block["complete"] = True
         block["manifest"] = _manifest(tmp)
         group.attrs["semvol"] = block
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    replace_dir(tmp, path)
     log.info("wrote %s store %s", stage, path)
 
 
