@@ -37,7 +37,14 @@ from semvol_cli.imaging.background import (
     plate_sample_frames,
 )
 from semvol_cli.io.calibration import camera_key, find_calibration, read_calibration
-from semvol_cli.io.frames import IMAGE_SUFFIXES, VIDEO_SUFFIXES, FrameSource, open_frame_source, truncated_image
+from semvol_cli.io.frames import (
+    IMAGE_SUFFIXES,
+    VIDEO_SUFFIXES,
+    FrameSource,
+    check_image_size,
+    open_frame_source,
+    truncated_image,
+)
 from semvol_cli.io.stores import Provenance, capture_fingerprint
 
 __all__ = [
@@ -249,6 +256,7 @@ class Capture:
         path = self.backgrounds.get(name)
         if path is not None:
             data = np.fromfile(str(path), dtype=np.uint8)
+            check_image_size(data, f"{path}: the clean plate")
             if data.size and truncated_image(data):
                 raise FrameReadError(f"{path}: the clean plate is cut short (its image data ends early); replace it")
             plate = cv2.imdecode(data, cv2.IMREAD_COLOR) if data.size else None

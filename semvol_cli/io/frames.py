@@ -26,10 +26,13 @@ from semvol_cli.errors import CaptureError, ConfigError, FrameReadError
 
 __all__ = [
     "IMAGE_SUFFIXES",
+    "MAX_IMAGE_PIXELS",
     "VIDEO_SUFFIXES",
     "FrameSource",
     "ImageFolderSource",
     "VideoSource",
+    "check_image_size",
+    "image_header_size",
     "open_frame_source",
     "truncated_image",
 ]
@@ -415,6 +418,7 @@ class ImageFolderSource(FrameSource):
             data = np.fromfile(str(path), dtype=np.uint8)
         except OSError as exc:
             raise FrameReadError(f"{path}: frame {index} cannot be read ({exc.strerror}); replace the file") from None
+        check_image_size(data, f"{path}: frame {index}")
         if data.size and truncated_image(data):
             raise FrameReadError(f"{path}: frame {index} is cut short (its image data ends early, as in an "
                                  "interrupted copy); replace the file")
@@ -493,6 +497,50 @@ def open_frame_source(path: Path, *, name: str | None = None) -> FrameSource:
 
 #: how far from a file's end its end-of-image marker may lie (trailing padding some writers add)
 _END_MARKER_TAIL = 64
+#: an image declaring more pixels than this is refused before it is decoded (a 100 Mpx BGR frame is 300 MB)
+MAX_IMAGE_PIXELS = 100_000_000
+#: JPEG start-of-frame markers (SOF0-SOF15 but DHT, JPG and DAC), which hold the image size
+_SOF = frozenset(range(0xC0, 0xD0)) - {0xC4, 0xC8, 0xCC}
+
+
+def image_header_size(data: np.ndarray) -> tuple[int, int] | None:
+    """``(width, height)`` that PNG or JPEG bytes declare in their header (PNG IHDR, JPEG SOF marker),
+    read without decoding; None for another format or a header that cannot be parsed."""
+    raw = data[:1 << 16].tobytes()
+    if raw[:8] == b"\x89PNG\r\n\x1a\n" and raw[12:16] == b"IHDR" and len(raw) >= 24:
+        return int.from_bytes(raw[16:20], "big"), int.from_bytes(raw[20:24], "big")
+    if raw[:2] != b"\xff\xd8":
+        return None
+    i = 2
+    while i + 9 <= len(raw):
+        if raw[i] != 0xFF:
+            return None
+        marker = raw[i + 1]
+        if marker == 0xFF:  # fill byte
+            i += 1
+            continue
+        if marker in _SOF:
+            return int.from_bytes(raw[i + 7:i + 9], "big"), int.from_bytes(raw[i + 5:i + 7], "big")
+        if marker in (0xD8, 0x01) or 0xD0 <= marker <= 0xD7:  # no length
+            i += 2
+            continue
+        i += 2 + int.from_bytes(raw[i + 2:i + 4], "big")
+    return None
+
+
+def check_image_size(data: np.ndarray, where: str) -> None:
+    """Refuse image bytes whose header declares more than :data:`MAX_IMAGE_PIXELS`, before decoding.
+
+    Raises
+    ------
+    FrameReadError
+        ``where`` (the file and what it is) and the declared size.
+    """
+    size = image_header_size(data)
+    if size is not None and size[0] * size[1] > MAX_IMAGE_PIXELS:
+        w, h = size
+        raise FrameReadError(f"{where} declares {w}x{h} pixels ({w * h / 1e6:.0f} Mpx), more than the "
+                             f"{MAX_IMAGE_PIXELS / 1e6:.0f} Mpx semvol decodes; resize the image")
 
 
 def truncated_image(data: np.ndarray) -> bool:

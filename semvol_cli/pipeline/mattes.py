@@ -19,7 +19,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import FrameReadError
+from semvol_cli.errors import ConfigError, FrameReadError
 from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
@@ -68,6 +68,11 @@ def write_mattes_store(
         capture.source(n)  # raises a clear error for an unknown camera
     frames = capture.frames if frames is None else frames
     sizes = [capture.source(n).size for n in names]
+    short, smallest = min((min(s), n) for s, n in zip(sizes, names, strict=True))
+    if config.clean_radius > short // 4:
+        raise ConfigError(f"--clean-radius {config.clean_radius} px is more than a quarter of the short side of "
+                          f"{smallest}'s {short} px images (the opening would erase the subject); choose "
+                          f"--clean-radius {short // 4} or less")
     wmax = max(s[0] for s in sizes)
     hmax = max(s[1] for s in sizes)
     plates = {}

@@ -31,7 +31,7 @@ from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import PVHConfig
 from semvol_cli.volume.semantic import SemanticConfig, SemanticForm, SemanticPVHBuilder
 
-__all__ = ["PVHStageResult", "build_pvh_store", "read_grid", "AXES_NOTE"]
+__all__ = ["AXES_NOTE", "PVHStageResult", "available_memory_bytes", "build_pvh_store", "check_pvh_size", "read_grid"]
 
 log = logging.getLogger(__name__)
 
@@ -42,6 +42,45 @@ AXES_NOTE = ("volume axes (z, y, x); voxel [k, j, i] centre = origin + voxel_siz
 BLOCK = 8
 #: ... and at most this many bytes of volumes per block (many channels, fine grids)
 BLOCK_BYTES = 1 << 27
+#: cv2.remap takes maps of fewer than 32767 rows of 1024 voxels: the most voxels one lookup can hold
+MAX_REMAP_VOXELS = 32766 * 1024
+#: a frame's volumes, its mattes' lookups and the builder's work arrays: about this many copies of the volumes
+_WORK_COPIES = 3
+
+
+def available_memory_bytes() -> int | None:
+    """Memory available to a new allocation (``MemAvailable`` of /proc/meminfo), None where unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text(encoding="ascii").splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_pvh_size(resolution: int, channels: int, *, available: int | None = None) -> None:
+    """Refuse a grid that cannot be built: more voxels than one ``cv2.remap`` lookup holds, or one
+    frame's volumes (``channels x resolution³ x 4`` bytes, about three copies at work) beyond the
+    available memory.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``--resolution`` and the largest value that fits.
+    """
+    voxels = resolution ** 3
+    if voxels > MAX_REMAP_VOXELS:
+        most = int(round(MAX_REMAP_VOXELS ** (1 / 3) - 0.5))
+        raise ConfigError(f"--resolution {resolution}: {voxels:,} voxels per frame exceed the {MAX_REMAP_VOXELS:,} "
+                          f"that OpenCV's remap takes at once; choose --resolution {most} or less")
+    need = _WORK_COPIES * channels * voxels * 4
+    available = available_memory_bytes() if available is None else available
+    if available is not None and need > available:
+        most = int((available / (_WORK_COPIES * channels * 4)) ** (1 / 3))
+        raise ConfigError(f"--resolution {resolution}: a frame of {channels} channel(s) needs about "
+                          f"{need / 2**30:.1f} GiB, but {available / 2**30:.1f} GiB of memory is available; choose "
+                          f"--resolution {most} or less")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -221,6 +260,7 @@ def build_pvh_store(
         labels = _Labels(Path(labels_path), list(sel), [int(m_frames[p]) for p in positions], made_from)
     builder = SemanticPVHBuilder(list(sel), pvh_config, semantic)
     nch = len(builder.channel_names)
+    check_pvh_size(grid_config.resolution, nch)
     box = search_box or SearchBox.around_rig(rig)
     locator = SubjectLocator(list(sel), box, config=pvh_config) if like_origin is None else None
     res = grid_config.resolution

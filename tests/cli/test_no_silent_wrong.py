@@ -4,11 +4,14 @@ naming the file and the fix, or read with a warning."""
 from __future__ import annotations
 
 import shutil
+import zlib
 from pathlib import Path
 
+import numpy as np
 import pytest
 import zarr
 
+from semvol_cli.errors import ConfigError
 from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
@@ -128,3 +131,53 @@ def test_a_partial_copy_of_a_mattes_store_is_refused(capture, stores, tmp_path):
     meta.write_bytes(meta.read_bytes()[:-30])
     msg = one_line_error(run("export-mesh", tmp_path / "trunc.zarr", "-o", tmp_path / "meshes"))
     assert "trunc.zarr: the metadata of its 'pvh' array (pvh/zarr.json) is damaged" in msg
+
+
+# ----------------------------------------------------------------------------- unbounded options and images
+def test_a_pvh_resolution_beyond_what_fits_is_refused_before_work(capture, stores, tmp_path):
+    from semvol_cli.pipeline.pvh import MAX_REMAP_VOXELS, check_pvh_size
+
+    msg = one_line_error(run("build-pvh", capture, "--mattes", stores / "mattes.zarr", "--resolution", "400",
+                             "-o", tmp_path / "p.zarr"))
+    assert "--resolution 400: 64,000,000 voxels per frame exceed the" in msg and "--resolution 322 or less" in msg
+    assert 322 ** 3 <= MAX_REMAP_VOXELS < 323 ** 3 and not (tmp_path / "p.zarr").exists()
+    with pytest.raises(ConfigError, match=r"--resolution 256: a frame of 11 channel\(s\) needs about 2.1 GiB, but "
+                                          r"1.0 GiB of memory is available; choose --resolution 201 or less"):
+        check_pvh_size(256, 11, available=1 << 30)
+    check_pvh_size(201, 11, available=1 << 30)  # 3 copies x 11 x 201³ x 4 B = 1.072e9 B <= 2^30; 202 is over
+    with pytest.raises(ConfigError):
+        check_pvh_size(202, 11, available=1 << 30)
+
+
+def test_a_clean_radius_beyond_a_quarter_of_the_image_is_refused(capture, tmp_path):
+    msg = one_line_error(run("mattes", capture, "--clean-radius", "19", "-o", tmp_path / "m.zarr"))
+    assert "--clean-radius 19 px is more than a quarter of the short side of cam_01's 72 px images" in msg
+    assert "choose --clean-radius 18 or less" in msg and not (tmp_path / "m.zarr").exists()
+
+
+def _png_header(width: int, height: int) -> bytes:
+    ihdr = width.to_bytes(4, "big") + height.to_bytes(4, "big") + bytes([8, 2, 0, 0, 0])
+    crc = zlib.crc32(b"IHDR" + ihdr).to_bytes(4, "big")
+    return b"\x89PNG\r\n\x1a\n" + (13).to_bytes(4, "big") + b"IHDR" + ihdr + crc
+
+
+def test_image_headers_are_read_without_decoding(tmp_path):
+    import cv2
+
+    from semvol_cli.io.frames import image_header_size
+
+    img = np.zeros((37, 53, 3), np.uint8)
+    for suffix in (".png", ".jpg"):
+        ok, data = cv2.imencode(suffix, img)
+        assert ok and image_header_size(data) == (53, 37)
+    assert image_header_size(np.frombuffer(_png_header(20000, 10000), np.uint8)) == (20000, 10000)
+    assert image_header_size(np.frombuffer(b"GIF89a....", np.uint8)) is None
+
+
+def test_a_frame_that_declares_a_huge_image_is_refused_before_decoding(capture, tmp_path):
+    cap = tmp_path / "cap"
+    shutil.copytree(capture, cap)
+    frame = sorted((cap / "images" / "cam_02").iterdir())[0]
+    frame.write_bytes(_png_header(20000, 10000) + b"\0" * 64)  # 200 Mpx declared; the rest never read
+    msg = one_line_error(run("mattes", cap, "-o", tmp_path / "m.zarr"))
+    assert f"{frame.name}: frame 0 declares 20000x10000 pixels (200 Mpx), more than the 100 Mpx" in msg
