@@ -251,7 +251,8 @@ def recorded_path(path: Path | str | None) -> str | None:
 
 
 def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None,
-                      replaces: str | tuple[str, ...] | None = None, inputs: Sequence[Path] = ()) -> None:
+                      replaces: str | tuple[str, ...] | None = None, inputs: Sequence[Path] = (),
+                      within: Sequence[Path | str | None] = ()) -> None:
     """Refuse an output that cannot be written: an existing one unless ``overwrite``, one whose
     folder (or a folder above it) is a file, and, with ``folder`` given, a file where the command
     writes a folder (``folder=True``: stores, mesh and report folders) or the reverse.
@@ -261,8 +262,10 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
     ``"store:<stage>"`` (a semvol store of that stage), ``"meshes"`` or ``"report"`` (a folder
     holding :data:`REPLACEABLE_FOLDERS`' file), or a tuple of file suffixes (``(".csv", ".trc")``: a file
     of those, or of a suffix no input has, :data:`INPUT_SUFFIXES`).
-    An empty folder is always replaceable. An existing output that is or holds one of ``inputs``
-    is never replaced.
+    An empty folder is always replaceable. An existing output that is or holds one of ``inputs``,
+    or lies inside one of the folders ``within`` (the input capture: its ``joints3d.csv``), is never
+    replaced; nor is anything that is not a regular file or folder (a device such as ``/dev/full``, a
+    FIFO, a socket).
 
     Raises
     ------
@@ -277,6 +280,9 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
             break
     if not path.exists():
         return
+    if not (path.is_file() or path.is_dir()):
+        raise OutputPathError(f"{path} is not a regular file or folder (a device, FIFO or socket); semvol writes only "
+                              "files and folders: choose another output")
     if not overwrite:
         raise OutputExistsError(f"{path} exists; choose another output or pass --overwrite to replace it")
     if folder is True and not path.is_dir():
@@ -291,6 +297,10 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
         if source == here or here in source.parents:
             raise OutputPathError(f"{path} is or holds the input {source}; choose another output (replacing it "
                                   "would delete the input)")
+    for folder in within:
+        if folder and Path(folder).is_dir() and Path(folder).resolve() in here.parents:
+            raise OutputPathError(f"{path} is inside the input capture {folder}; choose an output outside it "
+                                  "(replacing it would change the capture)")
     if replaces is not None:
         ok, what = _replaceable(path, replaces)
         if not ok:

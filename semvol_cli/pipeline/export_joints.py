@@ -59,6 +59,8 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str |
         raise ConfigError(f"--fps {fps:g}: give the take's frame rate, a number > 0")
     check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv", ".trc"))
     g = open_store(store, stage="result")
+    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv", ".trc"),
+                      within=[semvol_attrs(g).get("capture")])
     name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]
     joints = np.asarray(g[name][:])
     frames = np.asarray(g["frame_index"][:])

@@ -182,6 +182,7 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     check_output_path(summary_path(out), overwrite=overwrite, folder=False, replaces=(".json",))
     g = open_store(labels, stage="labels", made_from=made_from)
     block = semvol_attrs(g)
+    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv",), within=[block.get("capture")])
     stored = list(block["cameras"])
     chosen = list(stored if views is None else views)
     if len(chosen) < 2:

@@ -181,3 +181,24 @@ def test_a_frame_that_declares_a_huge_image_is_refused_before_decoding(capture, 
     frame.write_bytes(_png_header(20000, 10000) + b"\0" * 64)  # 200 Mpx declared; the rest never read
     msg = one_line_error(run("mattes", cap, "-o", tmp_path / "m.zarr"))
     assert f"{frame.name}: frame 0 declares 20000x10000 pixels (200 Mpx), more than the 100 Mpx" in msg
+
+
+# ----------------------------------------------------------------------------- outputs that are not files
+@pytest.mark.skipif(not Path("/dev/full").exists(), reason="no /dev/full")
+def test_overwrite_onto_a_device_is_refused(capture):
+    msg = one_line_error(run("mattes", capture, "-o", "/dev/full", "--overwrite"))
+    assert "/dev/full is not a regular file or folder (a device, FIFO or socket)" in msg
+
+
+def test_overwrite_of_a_file_inside_the_input_capture_is_refused(tmp_path):
+    from semvol_cli.errors import OutputPathError
+    from semvol_cli.io.stores import check_output_path
+
+    capture = tmp_path / "capture"
+    capture.mkdir()
+    truth = capture / "joints3d.csv"  # the capture's ground truth (CONTRACT §1)
+    truth.write_text("frame\n")
+    with pytest.raises(OutputPathError, match=r"joints3d.csv is inside the input capture .*; choose an output "
+                                              r"outside it \(replacing it would change the capture\)"):
+        check_output_path(truth, overwrite=True, folder=False, replaces=(".csv",), within=[str(capture)])
+    check_output_path(tmp_path / "j.csv", overwrite=True, folder=False, replaces=(".csv",), within=[str(capture)])

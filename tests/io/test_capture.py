@@ -331,3 +331,14 @@ def test_frames_may_be_chosen_from_the_common_frame_count_without_a_second_load(
 
     with load_capture(example, frames=pick) as cap:
         assert list(cap.frames) == [1, 8, 15, 22, 29] and seen == [30]
+
+
+def test_the_common_range_is_not_reported_as_asked(tmp_path: Path, caplog) -> None:
+    root = make_capture(tmp_path / "cap", counts=[6, 5, 6])
+    with caplog.at_level("WARNING"):
+        load_capture(root, frames=slice(0, None)).close()  # what inspect asks: the frames every camera has
+    assert "using frames 0:5, the frames every camera has" in caplog.text and "as asked" not in caplog.text
+    caplog.clear()
+    with caplog.at_level("WARNING"):
+        load_capture(root, frames=range(0, 4)).close()
+    assert "using frames 0:4 as asked" in caplog.text
