@@ -12,25 +12,34 @@ the ``complete`` flag before it touches any array.
 
 from __future__ import annotations
 
+import hashlib
+import json
 import logging
-import shutil
 from collections.abc import Iterator, Sequence
 from contextlib import contextmanager
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import numpy as np
+
 from semvol_cli import __version__
 from semvol_cli.errors import OutputExistsError, OutputPathError, StoreError, StoreNotFoundError
-from semvol_cli.io.atomic import replace_dir
+from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.checked_store import CheckedGroup
 
 __all__ = [
+    "FINGERPRINT_KEY",
+    "Provenance",
     "STORE_FORMAT",
     "STAGE_ARRAYS",
     "STAGE_COMMANDS",
+    "capture_fingerprint",
     "check_output_path",
+    "check_provenance",
     "create_store",
     "open_store",
+    "record_manifest",
     "recorded_path",
     "semvol_attrs",
     "stored_block",
@@ -56,6 +65,140 @@ STAGE_ARRAYS = {
     "pvh": ("frame_index", "origin", "present"),  # a grids-only store (evaluate's --grid-like) has no pvh
     "result": ("frame_index", "joints", "volume", "origin", "present"),
 }
+
+
+#: the key of the ``semvol`` block that holds the fingerprint of the capture a store was made from
+FINGERPRINT_KEY = "capture_fingerprint"
+#: stores of an older semvol (no fingerprint) already warned about, so that each is named once
+_UNCHECKED: set[Path] = set()
+
+
+def capture_fingerprint(cameras: Sequence[Any], frame_count: int) -> str:
+    """A digest of a capture's calibration and length: sha256 of the camera names, image sizes, K, R
+    and t (rounded to 1e-6, R to 1e-9) and the frame count, as ``"sha256:<hex>"``.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The capture's cameras, in rig order, sized as its frames.
+    frame_count : int
+        Frames every camera has.
+    """
+    def rounded(a: Any, digits: int) -> list:
+        return (np.round(np.asarray(a, dtype=np.float64), digits) + 0.0).tolist()  # + 0.0: no -0.0
+
+    items = [[c.name, [int(v) for v in c.size], rounded(c.matrix, 6), rounded(c.rotation, 9),
+              rounded(c.translation, 6)] for c in cameras]
+    text = json.dumps({"cameras": items, "frames": int(frame_count)}, sort_keys=True)
+    return "sha256:" + hashlib.sha256(text.encode("utf-8")).hexdigest()
+
+
+@dataclass(frozen=True, kw_only=True)
+class Provenance:
+    """The capture a store must come from: its folder (for messages) and :func:`capture_fingerprint`."""
+
+    capture: str
+    fingerprint: str
+
+
+def check_provenance(path: Path, block: dict[str, Any], made_from: Provenance) -> None:
+    """Refuse a store made from another capture (or calibration) than ``made_from``.
+
+    A store of an older semvol, without a fingerprint, is read with one warning.
+
+    Raises
+    ------
+    StoreError
+        One line naming both captures and both fingerprints.
+    """
+    found = block.get(FINGERPRINT_KEY)
+    stage = block.get("stage")
+    if found is None:
+        if Path(path) not in _UNCHECKED:
+            _UNCHECKED.add(Path(path))
+            log.warning("%s records no capture fingerprint (made by %s); cannot check that it comes from %s",
+                        path, block.get("software", "an older semvol"), made_from.capture)
+        return
+    if found != made_from.fingerprint:
+        raise StoreError(
+            f"{path} was made from another capture or calibration ({block.get('capture') or 'unrecorded'}, "
+            f"{str(found)[:19]}) than {made_from.capture} ({made_from.fingerprint[:19]}); make it again from this "
+            f"capture with `{STAGE_COMMANDS.get(stage, stage)}`")
+
+
+def _array_folders(path: Path) -> Iterator[tuple[str, Path]]:
+    """``(name, folder)`` of every array of a store on disk: each folder below it whose ``zarr.json``
+    says ``"node_type": "array"`` (a damaged ``zarr.json`` counts as an array's: :func:`open_store`
+    names it)."""
+    for meta in sorted(Path(path).rglob("zarr.json")):
+        folder = meta.parent
+        if folder == Path(path):
+            continue
+        text = meta.read_text(encoding="utf-8", errors="replace")
+        if '"group"' in text and '"array"' not in text:
+            continue
+        yield folder.relative_to(path).as_posix(), folder
+
+
+def _chunk_files(folder: Path) -> list[Path]:
+    """The chunk files of an array folder: every file below it but its metadata."""
+    return [f for f in folder.rglob("*") if f.is_file() and f != folder / "zarr.json"]
+
+
+def _manifest(path: Path) -> dict[str, dict[str, int]]:
+    """Per array of the store at ``path``: ``{"chunks": number of chunk files, "bytes": their total size}``."""
+    out = {}
+    for name, folder in _array_folders(path):
+        files = _chunk_files(folder)
+        out[name] = {"chunks": len(files), "bytes": int(sum(f.stat().st_size for f in files))}
+    return out
+
+
+def record_manifest(path: Path) -> dict[str, dict[str, int]]:
+    """Record in a store's ``semvol`` block what its arrays hold on disk: per array the number of chunk
+    files and their total size in bytes (``"manifest": {name: {"chunks": n, "bytes": b}}``).
+
+    :func:`create_store` calls it when a store is complete; :func:`open_store` then refuses a store
+    with fewer chunk files (a partial copy). A program that edits a finished store in place (writing
+    fill values deletes chunk files) calls it again afterwards.
+
+    Returns
+    -------
+    dict
+        The manifest recorded.
+    """
+    import zarr
+
+    manifest = _manifest(path)
+    group = zarr.open_group(str(path), mode="r+")
+    group.attrs["semvol"] = {**dict(group.attrs.get("semvol", {})), "manifest": manifest}
+    return manifest
+
+
+def _check_metadata(path: Path, stage: str) -> None:
+    """Refuse a store whose array metadata cannot be read (a truncated ``zarr.json``)."""
+    for name, folder in _array_folders(path):
+        try:
+            json.loads((folder / "zarr.json").read_text(encoding="utf-8"))
+        except (OSError, ValueError) as exc:
+            raise StoreError(f"{path}: the metadata of its {name!r} array ({name}/zarr.json) is damaged "
+                             f"({type(exc).__name__}); make the store again with "
+                             f"`{STAGE_COMMANDS.get(stage, stage)}`") from None
+
+
+def _check_files(path: Path, block: dict[str, Any], stage: str) -> None:
+    """Refuse a store with fewer chunk files than its manifest (a partial copy)."""
+    command = STAGE_COMMANDS.get(stage, stage)
+    manifest = block.get("manifest")
+    if not isinstance(manifest, dict):
+        return  # a store of an older semvol
+    for name, want in manifest.items():
+        folder = Path(path) / name
+        have = len(_chunk_files(folder)) if folder.is_dir() else 0
+        lost = int(want.get("chunks", 0)) - have
+        if lost > 0:
+            raise StoreError(f"{path} is incomplete: {lost} chunk file(s) of array {name!r} are missing (a partial "
+                             f"copy?); copy it again or rerun `{command}`")
 
 
 def _partial_path(path: Path) -> Path:
@@ -108,7 +251,8 @@ def recorded_path(path: Path | str | None) -> str | None:
 
 
 def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None,
-                      replaces: str | tuple[str, ...] | None = None, inputs: Sequence[Path] = ()) -> None:
+                      replaces: str | tuple[str, ...] | None = None, inputs: Sequence[Path] = (),
+                      within: Sequence[Path | str | None] = ()) -> None:
     """Refuse an output that cannot be written: an existing one unless ``overwrite``, one whose
     folder (or a folder above it) is a file, and, with ``folder`` given, a file where the command
     writes a folder (``folder=True``: stores, mesh and report folders) or the reverse.
@@ -118,8 +262,10 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
     ``"store:<stage>"`` (a semvol store of that stage), ``"meshes"`` or ``"report"`` (a folder
     holding :data:`REPLACEABLE_FOLDERS`' file), or a tuple of file suffixes (``(".csv", ".trc")``: a file
     of those, or of a suffix no input has, :data:`INPUT_SUFFIXES`).
-    An empty folder is always replaceable. An existing output that is or holds one of ``inputs``
-    is never replaced.
+    An empty folder is always replaceable. An existing output that is or holds one of ``inputs``,
+    or lies inside one of the folders ``within`` (the input capture: its ``joints3d.csv``), is never
+    replaced; nor is anything that is not a regular file or folder (a device such as ``/dev/full``, a
+    FIFO, a socket).
 
     Raises
     ------
@@ -134,6 +280,9 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
             break
     if not path.exists():
         return
+    if not (path.is_file() or path.is_dir()):
+        raise OutputPathError(f"{path} is not a regular file or folder (a device, FIFO or socket); semvol writes only "
+                              "files and folders: choose another output")
     if not overwrite:
         raise OutputExistsError(f"{path} exists; choose another output or pass --overwrite to replace it")
     if folder is True and not path.is_dir():
@@ -148,6 +297,10 @@ def check_output_path(path: Path, *, overwrite: bool, folder: bool | None = None
         if source == here or here in source.parents:
             raise OutputPathError(f"{path} is or holds the input {source}; choose another output (replacing it "
                                   "would delete the input)")
+    for folder in within:
+        if folder and Path(folder).is_dir() and Path(folder).resolve() in here.parents:
+            raise OutputPathError(f"{path} is inside the input capture {folder}; choose an output outside it "
+                                  "(replacing it would change the capture)")
     if replaces is not None:
         ok, what = _replaceable(path, replaces)
         if not ok:
@@ -162,7 +315,8 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
     Yields a writable ``zarr.Group`` at a temporary path; when the block ends without an
     exception the group is marked complete and renamed to ``path`` (replacing an existing store
     only if ``overwrite``). On an exception the temporary store is removed and nothing at
-    ``path`` changes.
+    ``path`` changes. While the block runs, the output's lock file is held
+    (:func:`~semvol_cli.io.atomic.output_lock`): a second run on the same output stops at once.
 
     Parameters
     ----------
@@ -180,23 +334,16 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
     check_output_path(path, overwrite=overwrite, folder=True, replaces=f"store:{stage}")
     if not path.parent.exists():
         path.parent.mkdir(parents=True)
-    tmp = _partial_path(path)
-    if tmp.exists():
-        log.warning("removing a stale partial store %s left by an interrupted run", tmp)
-        shutil.rmtree(tmp)
     block = {"format": STORE_FORMAT, "stage": stage, "complete": False,
              "software": f"semvol {__version__}", **attrs}
-    group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
-    group.attrs["semvol"] = block
-    try:
+    with atomic_dir(path) as tmp:  # one writer (its lock); a stale partial store is removed first
+        group = zarr.open_group(str(tmp), mode="w", zarr_format=3)
+        group.attrs["semvol"] = block
         yield group
         block = dict(group.attrs["semvol"])
         block["complete"] = True
+        block["manifest"] = _manifest(tmp)
         group.attrs["semvol"] = block
-    except BaseException:
-        shutil.rmtree(tmp, ignore_errors=True)
-        raise
-    replace_dir(tmp, path)
     log.info("wrote %s store %s", stage, path)
 
 
@@ -205,7 +352,8 @@ def semvol_attrs(group: Any) -> dict[str, Any]:
     return dict(group.attrs.get("semvol", {}))
 
 
-def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", arrays: Sequence[str] = ()) -> Any:
+def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", arrays: Sequence[str] = (),
+               made_from: Provenance | None = None) -> Any:
     """Open a finished store of the given stage.
 
     Parameters
@@ -218,6 +366,8 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
     arrays : sequence of str
         Arrays the caller reads beyond :data:`STAGE_ARRAYS` (``("pvh",)`` for the volumes of a
         ``pvh`` store, which a grids-only one lacks).
+    made_from : Provenance, optional
+        The capture the store must come from (:func:`check_provenance`).
 
     Returns
     -------
@@ -256,11 +406,15 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
         )
     if not block.get("complete", False):
         raise StoreError(f"{path} is incomplete (its stage did not finish); run the stage again")
+    _check_metadata(path, found)
     missing = [a for a in (*STAGE_ARRAYS.get(found, ()), *arrays) if a not in group]
     if missing:
         raise StoreError(f"{path} is a damaged {found!r} store: it has no {', '.join(missing)} array; make it "
                          f"again with `{STAGE_COMMANDS.get(found, found)}`")
+    _check_files(path, block, found)
     _check_shapes(group, path, found, block)
+    if made_from is not None:
+        check_provenance(path, block, made_from)
     return CheckedGroup(group, path=path, command=STAGE_COMMANDS.get(found, found))
 
 

@@ -23,16 +23,16 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, StoreError
+from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_maps import keypoint_labels
-from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import PVHConfig
 from semvol_cli.volume.semantic import SemanticConfig, SemanticForm, SemanticPVHBuilder
 
-__all__ = ["PVHStageResult", "build_pvh_store", "read_grid", "AXES_NOTE"]
+__all__ = ["AXES_NOTE", "PVHStageResult", "available_memory_bytes", "build_pvh_store", "check_pvh_size", "read_grid"]
 
 log = logging.getLogger(__name__)
 
@@ -43,6 +43,45 @@ AXES_NOTE = ("volume axes (z, y, x); voxel [k, j, i] centre = origin + voxel_siz
 BLOCK = 8
 #: ... and at most this many bytes of volumes per block (many channels, fine grids)
 BLOCK_BYTES = 1 << 27
+#: cv2.remap takes maps of fewer than 32767 rows of 1024 voxels: the most voxels one lookup can hold
+MAX_REMAP_VOXELS = 32766 * 1024
+#: a frame's volumes, its mattes' lookups and the builder's work arrays: about this many copies of the volumes
+_WORK_COPIES = 3
+
+
+def available_memory_bytes() -> int | None:
+    """Memory available to a new allocation (``MemAvailable`` of /proc/meminfo), None where unknown."""
+    try:
+        for line in Path("/proc/meminfo").read_text(encoding="ascii").splitlines():
+            if line.startswith("MemAvailable:"):
+                return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
+    return None
+
+
+def check_pvh_size(resolution: int, channels: int, *, available: int | None = None) -> None:
+    """Refuse a grid that cannot be built: more voxels than one ``cv2.remap`` lookup holds, or one
+    frame's volumes (``channels x resolution³ x 4`` bytes, about three copies at work) beyond the
+    available memory.
+
+    Raises
+    ------
+    ConfigError
+        Naming ``--resolution`` and the largest value that fits.
+    """
+    voxels = resolution ** 3
+    if voxels > MAX_REMAP_VOXELS:
+        most = int(round(MAX_REMAP_VOXELS ** (1 / 3) - 0.5))
+        raise ConfigError(f"--resolution {resolution}: {voxels:,} voxels per frame exceed the {MAX_REMAP_VOXELS:,} "
+                          f"that OpenCV's remap takes at once; choose --resolution {most} or less")
+    need = _WORK_COPIES * channels * voxels * 4
+    available = available_memory_bytes() if available is None else available
+    if available is not None and need > available:
+        most = int((available / (_WORK_COPIES * channels * 4)) ** (1 / 3))
+        raise ConfigError(f"--resolution {resolution}: a frame of {channels} channel(s) needs about "
+                          f"{need / 2**30:.1f} GiB, but {available / 2**30:.1f} GiB of memory is available; choose "
+                          f"--resolution {most} or less")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -68,8 +107,8 @@ def _format_frames(frames: Sequence[int]) -> str:
 class _Labels:
     """The label images of the selected views and frames, from a ``labels`` store."""
 
-    def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int]) -> None:
-        self.group = open_store(path, stage="labels")
+    def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int], made_from: Provenance | None) -> None:
+        self.group = open_store(path, stage="labels", made_from=made_from)
         block = semvol_attrs(self.group)
         names = list(block.get("cameras", []))
         missing = [c.name for c in cameras if c.name not in names]
@@ -125,6 +164,20 @@ def _read_block(arr, positions: Sequence[int], cols: Sequence[int]) -> list[np.n
     return [np.stack([np.asarray(arr[p, c]) for p in positions]) for c in cols]
 
 
+def _no_subject(mattes_path: Path, views: Sequence[str], n: int, foreground: float, grid_like: Path | None,
+                box: SearchBox) -> str:
+    """The message of a PVH without a subject in any frame, with its likely cause."""
+    where = f"{mattes_path}: no subject in any of the {n} frame(s) seen by {', '.join(views)}"
+    if grid_like is not None:
+        return f"{where}: the --grid-like store {grid_like} has no subject in these frames; build it first"
+    if foreground < 1e-3:
+        return (f"{where}: their mattes are empty (under 0.1 % foreground); the clean plates may hold the subject "
+                "or --threshold is too high: check the mattes (`semvol mattes`)")
+    corners = ", ".join(f"{v:.2f}" for v in box.to_list())
+    return (f"{where}: their silhouettes do not meet inside the search box ({corners}) m; check the calibration "
+            "(`semvol inspect`) and --search-box")
+
+
 def build_pvh_store(
     rig: Rig,
     mattes_path: Path,
@@ -142,6 +195,7 @@ def build_pvh_store(
     labels_path: Path | None = None,
     semantic: SemanticConfig | None = None,
     labels_from_keypoints: bool = False,
+    made_from: Provenance | None = None,
 ) -> PVHStageResult:
     """Build the PVH of the selected views for the selected frames and write a store.
 
@@ -173,6 +227,10 @@ def build_pvh_store(
         Make each view's labels again from the labels store's keypoints and these mattes
         (:meth:`_Labels.relabel`) instead of reading its label images: the channels of a model
         trained on streamed samples (``semvol train --stream``), the same for every detector.
+    made_from : Provenance, optional
+        The capture of ``rig``: the mattes, labels and ``grid_like`` stores must come from it
+        (:func:`~semvol_cli.io.stores.check_provenance`). The PVH store records its fingerprint, else
+        the mattes store's.
     """
     semantic = semantic or SemanticConfig()
     if semantic.form is not SemanticForm.NONE and labels_path is None:
@@ -180,7 +238,7 @@ def build_pvh_store(
     if semantic.form is SemanticForm.NONE and labels_path is not None:
         raise ConfigError(f"--labels {labels_path} is used only by the semantic channels; "
                           "add --semantic parts or --semantic dual")
-    mattes = open_store(mattes_path, stage="mattes")
+    mattes = open_store(mattes_path, stage="mattes", made_from=made_from)
     mblock = semvol_attrs(mattes)
     m_cams = list(mblock["cameras"])
     missing = [v for v in views if v not in m_cams]
@@ -206,7 +264,7 @@ def build_pvh_store(
 
     like_origin = None
     if grid_like is not None:
-        like = open_store(grid_like, stage="pvh")
+        like = open_store(grid_like, stage="pvh", made_from=made_from)
         lb = semvol_attrs(like)
         if tuple(lb["grid_shape"]) != grid_config.shape or abs(lb["voxel_size_m"] - grid_config.voxel_size) > 1e-9:
             raise StoreError(f"{grid_like}: its grid ({lb['grid_size_m']} m, {lb['grid_shape']}) differs "
@@ -222,9 +280,10 @@ def build_pvh_store(
 
     labels = None
     if semantic.form is not SemanticForm.NONE:
-        labels = _Labels(Path(labels_path), list(sel), [int(m_frames[p]) for p in positions])
+        labels = _Labels(Path(labels_path), list(sel), [int(m_frames[p]) for p in positions], made_from)
     builder = SemanticPVHBuilder(list(sel), pvh_config, semantic)
     nch = len(builder.channel_names)
+    check_pvh_size(grid_config.resolution, nch)
     box = search_box or SearchBox.around_rig(rig)
     locator = SubjectLocator(list(sel), box, config=pvh_config) if like_origin is None else None
     res = grid_config.resolution
@@ -236,17 +295,19 @@ def build_pvh_store(
         "grid_shape": list(grid_config.shape),
         "axes": AXES_NOTE,
         "pvh": pvh_config.to_dict(),
-        "semantic": semantic.to_dict() | {"labels": recorded_path(labels_path),
-                                          "labels_from": "keypoints" if labels_from_keypoints else "label images"},
+        "semantic": semantic.to_dict() | {"labels": recorded_path(labels_path)}
+                    | ({"labels_from": "keypoints"} if labels_from_keypoints else {}),
         "grid": grid_config.to_dict(),
         "search_box_m": box.to_list(),
         "centre": "grid_like" if grid_like else "coarse-hull centroid",
         "grid_like": str(grid_like) if grid_like else None,
         "mattes": recorded_path(mattes_path),
         "capture": recorded_path(capture_path),
+        FINGERPRINT_KEY: made_from.fingerprint if made_from is not None else mblock.get(FINGERPRINT_KEY),
     }
     n = len(positions)
     present_count = 0
+    foreground = 0.0  # the largest fraction of foreground pixels in any view, while no frame has a subject
     with create_store(out, stage="pvh", overwrite=overwrite, attrs=attrs) as g:
         pv = g.create_array("pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
                             dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
@@ -272,6 +333,8 @@ def build_pvh_store(
                 raw_labels = labels.read(block_frames)
             for bi, p in enumerate(block_pos):
                 images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
+                if not present_count:  # what the views see, for the message when no frame has a subject
+                    foreground = max(foreground, max(float(np.mean(im > 127)) for im in images))
                 f = int(m_frames[p])
                 centre = None
                 if like_origin is not None:
@@ -294,6 +357,8 @@ def build_pvh_store(
             pv[b0:b0 + len(block_pos)] = vols
             if advance:
                 advance(len(block_pos))
+        if n and not present_count:
+            raise NoSubjectError(_no_subject(mattes_path, views, n, foreground, grid_like, box))
         origin[:] = all_origin
         present[:] = all_present
         findex[:] = m_frames[positions] if n else np.zeros(0, dtype=np.int64)

@@ -15,9 +15,9 @@ from what a capture varies and what the network actually reads:
    portrait), and ``C`` of its cameras as the input views, neighbouring or not;
 4. **occupancy**: each input view's silhouette of the posed body (:mod:`semvol_cli.synth.silhouette`)
    at the resolution the PVH needs, turned into a soft matte with realistic errors
-   (:mod:`semvol_cli.synth.matte_noise`), a bystander now and then;
+   (:mod:`semvol_cli.training.matte_noise`), a bystander now and then;
 5. **semantic channels**: each view's true 2D joints corrupted by a detector-error model
-   (:mod:`semvol_cli.synth.detector_noise`), then labelled by
+   (:mod:`semvol_cli.training.detector_noise`), then labelled by
    :func:`~semvol_cli.imaging.joint_maps.keypoint_labels`: the code ``semvol label`` runs on any
    detector's keypoints;
 6. **the PVH** by :class:`~semvol_cli.volume.semantic.SemanticPVHBuilder` on the grid that
@@ -44,12 +44,12 @@ from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.imaging.joint_maps import keypoint_labels, person_scale_px
 from semvol_cli.synth.body import BONE_NAMES, BodyModel
-from semvol_cli.synth.detector_noise import DetectorNoise, corrupt_keypoints
-from semvol_cli.synth.matte_noise import MatteNoise, corrupt_matte
 from semvol_cli.synth.random_rig import RigRanges, random_rig
 from semvol_cli.synth.retarget import retarget
 from semvol_cli.synth.silhouette import proxy_mesh, silhouette, working_scale
 from semvol_cli.synth.voxelize import voxelize_mesh
+from semvol_cli.training.detector_noise import DetectorNoise, corrupt_keypoints
+from semvol_cli.training.matte_noise import MatteNoise, corrupt_matte
 from semvol_cli.training.motion_library import BONE_MIRROR, Clip, MotionLibrary
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator

@@ -132,3 +132,78 @@ def test_per_frame_arrays_that_disagree_with_the_frames_are_a_damaged_store(tmp_
         with pytest.raises(StoreError, match="damaged 'result' store") as info:
             open_store(make(name, **arrays), stage="result")
         assert message in str(info.value) and "semvol infer" in str(info.value)
+
+
+def test_capture_fingerprint_follows_the_calibration_and_the_frame_count():
+    from semvol_cli.geometry.camera import Camera
+    from semvol_cli.io.stores import capture_fingerprint
+    from semvol_cli.testing import camera_ring
+
+    cams = camera_ring(3)
+    fp = capture_fingerprint(cams, 10)
+    assert fp.startswith("sha256:") and len(fp) == 7 + 64
+    assert capture_fingerprint(camera_ring(3), 10) == fp  # deterministic
+    assert capture_fingerprint(cams, 11) != fp
+    c = cams[1]
+
+    def moved(dt):
+        return [cams[0], Camera(name=c.name, size=c.size, matrix=c.matrix, distortions=c.distortions,
+                                rotation=c.rotation, translation=c.translation + dt), cams[2]]
+
+    assert capture_fingerprint(moved([1e-3, 0, 0]), 10) != fp
+    assert capture_fingerprint(moved([1e-9, 0, 0]), 10) == fp  # rounded: a round trip through a file agrees
+    assert capture_fingerprint([cams[0], c.renamed("other"), cams[2]], 10) != fp
+
+
+def test_a_store_of_another_capture_is_refused_and_one_without_a_fingerprint_read(tmp_path, caplog):
+    from semvol_cli.io.stores import Provenance
+
+    p = tmp_path / "s.zarr"
+    _write(p)
+    here = Provenance(capture="/caps/here", fingerprint="sha256:" + "a" * 64)
+    with caplog.at_level("WARNING"):
+        open_store(p, stage="pvh", made_from=here)
+        open_store(p, stage="pvh", made_from=here)
+    assert caplog.text.count("records no capture fingerprint") == 1
+    with create_store(tmp_path / "t.zarr", stage="pvh", overwrite=False,
+                      attrs={"capture": "/caps/there", "capture_fingerprint": "sha256:" + "b" * 64}) as g:
+        for name, shape, dtype in (("frame_index", (2,), "int64"), ("origin", (2, 3), "float64"),
+                                   ("present", (2,), "bool")):
+            g.create_array(name, shape=shape, dtype=dtype, fill_value=0)
+    with pytest.raises(StoreError, match=r"t.zarr was made from another capture or calibration \(/caps/there, "
+                                         r"sha256:bbbbbbbbbbbb\) than /caps/here \(sha256:aaaaaaaaaaaa\)"):
+        open_store(tmp_path / "t.zarr", stage="pvh", made_from=here)
+    assert open_store(tmp_path / "t.zarr", stage="pvh", made_from=Provenance(
+        capture="/caps/there", fingerprint="sha256:" + "b" * 64)) is not None
+
+
+def test_a_store_records_its_chunk_files_and_refuses_a_partial_copy(tmp_path):
+    import shutil
+
+    import zarr
+
+    p = tmp_path / "s.zarr"
+    _write(p)
+    manifest = open_store(p, stage="pvh").attrs["semvol"]["manifest"]
+    # two chunks of pvh written; the other arrays hold only fill values, so zarr wrote no chunk file
+    assert manifest["pvh"]["chunks"] == 2 and manifest["pvh"]["bytes"] > 0
+    assert manifest["origin"] == {"chunks": 0, "bytes": 0}
+    copy = tmp_path / "copy.zarr"
+    shutil.copytree(p, copy)
+    (copy / "pvh" / "c" / "1" / "0").unlink()
+    with pytest.raises(StoreError, match=r"copy.zarr is incomplete: 1 chunk file\(s\) of array 'pvh' are missing "
+                                         r".*rerun `semvol build-pvh`"):
+        open_store(copy, stage="pvh")
+    g = zarr.open_group(str(copy), mode="r+")  # a store of an older semvol: no manifest, read as before
+    g.attrs["semvol"] = {k: v for k, v in g.attrs["semvol"].items() if k != "manifest"}
+    assert open_store(copy, stage="pvh")["pvh"][1].tolist() == [0.0, 0.0, 0.0]
+
+
+def test_a_truncated_array_metadata_file_is_one_line(tmp_path):
+    p = tmp_path / "s.zarr"
+    _write(p)
+    meta = p / "origin" / "zarr.json"
+    meta.write_bytes(meta.read_bytes()[:40])
+    with pytest.raises(StoreError, match=r"s.zarr: the metadata of its 'origin' array \(origin/zarr.json\) is "
+                                         r"damaged \(JSONDecodeError\); make the store again with `semvol build-pvh`"):
+        open_store(p, stage="pvh")

@@ -19,8 +19,8 @@ from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import GroundTruthDetector
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.pvh import build_pvh_store
-from semvol_cli.synth.detector_noise import SWAP
 from semvol_cli.testing import run_cli
+from semvol_cli.training.detector_noise import SWAP
 from semvol_cli.volume.grid import GridConfig
 from semvol_cli.volume.pvh import PVHConfig
 from semvol_cli.volume.semantic import SemanticConfig

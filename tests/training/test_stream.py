@@ -8,8 +8,8 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError
-from semvol_cli.synth.detector_noise import DetectorNoise
-from semvol_cli.synth.matte_noise import MatteNoise
+from semvol_cli.training.detector_noise import DetectorNoise
+from semvol_cli.training.matte_noise import MatteNoise
 from semvol_cli.training.motion_library import BONE_MIRROR, MotionLibrary, held_out_subject
 from semvol_cli.training.stream import SampleMaker, StreamConfig
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError
-from semvol_cli.synth.matte_noise import MatteNoise, corrupt_matte
+from semvol_cli.training.matte_noise import MatteNoise, corrupt_matte
 
 
 def _mask() -> np.ndarray:

@@ -7,7 +7,7 @@ import pytest
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.joints import JOINT_NAMES
-from semvol_cli.synth.detector_noise import SWAP, DetectorNoise, corrupt_keypoints, joint_set_masks
+from semvol_cli.training.detector_noise import SWAP, DetectorNoise, corrupt_keypoints, joint_set_masks
 
 TRUTH = np.stack([np.linspace(100, 300, 26), np.linspace(50, 450, 26)], axis=1)
 

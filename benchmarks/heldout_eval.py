@@ -1,0 +1,127 @@
+"""Held-out evaluation as a user runs it: `semvol infer` on capture folders, against their truth.
+
+For each capture folder (made with settings training never used: held-out performers, body and
+scene seeds, lighting) and each model, runs ``semvol infer CAPTURE --cams N --start-view V`` for
+the view sets below, and scores the network alone (``joints_raw``, ``joints_lstm``) and the
+default fused output (``joints``) against ``joints3d.csv``; the baseline is ``semvol triangulate``
+of the built-in detector's labels of the same views. Prints one Markdown table per model and
+writes ``results.json``.
+
+View sets: 8-camera rigs get 2 neighbouring views from two start views, 4 views and all 8; 4-camera
+rigs 2 neighbouring views from two start views and all 4.
+
+Run: ``python benchmarks/heldout_eval.py CAPTURE... -o OUT [--model NAME=PATH ...]``
+(the packaged default model when none is given).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+
+from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.stores import open_store
+from semvol_cli.metrics.pose import joint_errors_mm
+
+
+def _semvol(*args) -> None:
+    cmd = [sys.executable, "-m", "semvol_cli", *map(str, args)]
+    r = subprocess.run(cmd, capture_output=True, text=True)
+    if r.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd)}\n{r.stdout[-2000:]}\n{r.stderr[-2000:]}")
+
+
+def _view_sets(n: int) -> list[tuple[int, str]]:
+    if n >= 8:
+        return [(2, "cam_01"), (2, "cam_05"), (4, "cam_01"), (8, "cam_01")]
+    return [(2, "cam_01"), (2, "cam_03"), (n, "cam_01")]
+
+
+def _errors(pred: np.ndarray, frames: np.ndarray, truth: dict[int, np.ndarray]) -> np.ndarray:
+    rows = [(p, truth[int(f)]) for p, f in zip(pred, frames, strict=True) if int(f) in truth]
+    p = np.stack([r[0] for r in rows])
+    t = np.stack([r[1] for r in rows])
+    return joint_errors_mm(p, t)
+
+
+def _summ(e: np.ndarray) -> dict[str, float]:
+    return {"mpjpe_mm": float(np.nanmean(e)), "missing": float(np.isnan(e).mean())}
+
+
+def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]:
+    work = out / cap.name
+    work.mkdir(parents=True, exist_ok=True)
+    frames, joints = read_joints_csv(cap / "joints3d.csv")
+    truth = {int(f): j for f, j in zip(frames, joints, strict=True)}
+    n_cams = sum(1 for line in (cap / "calibration.toml").read_text().splitlines() if line.startswith("name ="))
+    if not (work / "labels.zarr").exists():
+        _semvol("mattes", cap, "-o", work / "mattes.zarr")
+        _semvol("label", cap, "--mattes", work / "mattes.zarr", "-o", work / "labels.zarr")
+    rows = []
+    for cams, start in _view_sets(n_cams):
+        tri = work / f"tri_{cams}_{start}.csv"
+        if not tri.exists():
+            _semvol("triangulate", cap, "-l", work / "labels.zarr", "--cams", cams, "--start-view", start, "-o", tri)
+        tf, tj = read_joints_csv(tri)
+        base = _summ(_errors(tj, tf, truth))
+        for name, model in models.items():
+            res = work / f"{name}_{cams}_{start}.zarr"
+            if not res.exists():
+                _semvol("infer", cap, "--cams", cams, "--start-view", start, "--model", model, "-o", res)
+            g = open_store(res, stage="result")
+            fi = np.asarray(g["frame_index"][:])
+            row = {"capture": cap.name, "model": name, "cams": cams, "start": start, "triangulate": base}
+            for key in ("joints_raw", "joints_lstm", "joints"):
+                row[key] = _summ(_errors(np.asarray(g[key][:]), fi, truth))
+            rows.append(row)
+            print(f"{cap.name} {name} {cams} cams from {start}: raw {row['joints_raw']['mpjpe_mm']:.1f}, lstm "
+                  f"{row['joints_lstm']['mpjpe_mm']:.1f}, fused {row['joints']['mpjpe_mm']:.1f}, triangulate "
+                  f"{base['mpjpe_mm']:.1f} mm ({100 * base['missing']:.0f} % missing)", flush=True)
+    return rows
+
+
+def table(rows: list[dict], model: str) -> str:
+    lines = [f"### {model}", "", "| capture | cams | start | network (raw) | network (LSTM) | fused (default) | "
+             "triangulate | tri. missing |", "|---|---:|---|---:|---:|---:|---:|---:|"]
+    for r in rows:
+        if r["model"] != model:
+            continue
+        lines.append(f"| {r['capture']} | {r['cams']} | {r['start']} | {r['joints_raw']['mpjpe_mm']:.1f} | "
+                     f"{r['joints_lstm']['mpjpe_mm']:.1f} | {r['joints']['mpjpe_mm']:.1f} | "
+                     f"{r['triangulate']['mpjpe_mm']:.1f} | {100 * r['triangulate']['missing']:.0f} % |")
+    for cams in sorted({r["cams"] for r in rows}):
+        sel = [r for r in rows if r["model"] == model and r["cams"] == cams]
+        if sel:
+            m = {k: np.mean([r[k]["mpjpe_mm"] for r in sel]) for k in ("joints_raw", "joints_lstm", "joints",
+                                                                      "triangulate")}
+            lines.append(f"| **mean, {cams} cams** | {cams} | | {m['joints_raw']:.1f} | {m['joints_lstm']:.1f} | "
+                         f"{m['joints']:.1f} | {m['triangulate']:.1f} | |")
+    return "\n".join(lines)
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
+    ap.add_argument("captures", type=Path, nargs="+")
+    ap.add_argument("-o", "--output", type=Path, required=True)
+    ap.add_argument("--model", action="append", default=[], help="NAME=PATH (repeat)")
+    args = ap.parse_args()
+    root = Path(__file__).resolve().parents[1]
+    models = dict(m.split("=", 1) for m in args.model) or {
+        "default": str(root / "semvol_cli" / "data" / "models" / "volumetric_default.pt")}
+    args.output.mkdir(parents=True, exist_ok=True)
+    rows = []
+    for cap in args.captures:
+        rows += evaluate_capture(cap, models, args.output)
+    (args.output / "results.json").write_text(json.dumps(rows, indent=1))
+    for name in models:
+        print()
+        print(table(rows, name))
+
+
+if __name__ == "__main__":
+    main()
