@@ -25,6 +25,10 @@ def export_mesh(
     level: Annotated[float, typer.Option("--level", help="Iso-level of the probability.")] = 0.5,
     smooth: Annotated[int, typer.Option("--smooth", help="Taubin smoothing iterations (0 = none).")] = 0,
     decimate: Annotated[float, typer.Option("--decimate", help="Fraction of triangles to keep, in (0, 1].")] = 1.0,
+    upsample: Annotated[int, typer.Option("--upsample", help="Resample the volume N times finer (trilinear) "
+                                                              "before marching cubes: 2 gives 64³ from 32³.")] = 1,
+    largest: Annotated[bool, typer.Option("--largest/--all-pieces", help="Keep only the largest piece of each "
+                                                                          "mesh (one body, no floaters).")] = False,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] of the store's entries.")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -34,7 +38,7 @@ def export_mesh(
     from semvol_cli.volume.mesh import MeshConfig
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
-    cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate)
+    cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate, upsample=upsample, largest=largest)
     group = open_store(store, stage=tuple(VOLUME_STAGES))
     positions = parse_frames(frames, group["frame_index"].shape[0])
     with progress_bar("export-mesh", len(positions)) as advance:

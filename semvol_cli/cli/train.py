@@ -65,7 +65,7 @@ def train(
                                                                      "for more).")] = None,
     max_minutes: Annotated[float, typer.Option("--max-minutes", help="--stream: wall-clock budget of this call; "
                                                                      "--resume goes on.")] = 150.0,
-    windows: Annotated[int, typer.Option("--windows", help="--stream: windows of T frames per batch.")] = 2,
+    windows: Annotated[int, typer.Option("--windows", help="--stream: windows of T frames per batch.")] = 4,
     validate_every: Annotated[int, typer.Option("--validate-every", help="--stream: steps between held-out "
                                                                          "validations.")] = 250,
     preset: Annotated[str, typer.Option("--preset", help="Model size: cpu or paper.")] = "cpu",

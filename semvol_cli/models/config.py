@@ -24,19 +24,21 @@ from typing import Any
 
 from semvol_cli.errors import ConfigError
 
-__all__ = ["JOINT_HEADS", "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "ModelConfig", "get_preset"]
+__all__ = ["JOINT_HEADS", "JOINT_LOSSES", "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "ModelConfig", "get_preset"]
 
 #: which term of the dual loss (Eq. 5) ``lambda_`` multiplies
 LAMBDA_ON = ("joints", "volume")
 #: the volume term ``L_PVH`` of the dual loss: the paper's squared error, or binary cross-entropy
 VOLUME_LOSSES = ("mse", "bce")
+#: the joint term ``L_joint``: the paper's squared error, or the mean per-joint distance
+JOINT_LOSSES = ("mse", "mpjpe")
 #: the ``soft_argmax`` joint head reads the deepest encoder map with at least this edge (voxels)
 MIN_HEATMAP_EDGE = 8
 #: how the encoder computes the joints of the bottleneck (:class:`ModelConfig` ``joint_head``)
 JOINT_HEADS = ("linear", "soft_argmax", "dense")
 #: fields of :class:`ModelConfig` that shape the training (losses, optimiser), not the network
 TRAINING_FIELDS = ("lambda_", "lambda_on", "joint_loss_scale", "volume_loss", "occupancy_weight", "adv_weight",
-                   "code_joint_weight",
+                   "code_joint_weight", "joint_loss", "grad_clip",
                    "learning_rate", "batch_size")
 
 
@@ -140,6 +142,12 @@ class ModelConfig:
     code_joint_weight : float
         ``"dense"`` only: weight of the bottleneck joints' term next to the dense joints' in
         ``L_joint``.
+    joint_loss : {"mse", "mpjpe"}
+        ``L_joint``: ``"mse"`` (the paper's squared error, ``joint_loss_scale`` units squared) or
+        ``"mpjpe"`` (the mean per-joint distance in ``joint_loss_scale`` units, robust to the gross
+        errors of streamed samples; give it a λ about 100 times the squared error's).
+    grad_clip : float, optional
+        Largest gradient norm of each network per step (None: no clipping).
     """
 
     in_channels: int = 1
@@ -169,6 +177,8 @@ class ModelConfig:
     batch_size: int = 32
     joint_head: str = "linear"
     code_joint_weight: float = 0.5
+    joint_loss: str = "mse"
+    grad_clip: float | None = None
 
     def __post_init__(self) -> None:
         for name in ("enc_filters", "dec_filters", "enc_kernels", "dec_kernels", "skips", "strides",
@@ -212,6 +222,11 @@ class ModelConfig:
         if self.lambda_on not in LAMBDA_ON:
             raise ConfigError(f"model config: lambda_on must be one of {', '.join(LAMBDA_ON)}, "
                               f"got {self.lambda_on!r}")
+        if self.joint_loss not in JOINT_LOSSES:
+            raise ConfigError(f"model config: joint_loss must be one of {', '.join(JOINT_LOSSES)}, "
+                              f"got {self.joint_loss!r}")
+        if self.grad_clip is not None and not self.grad_clip > 0:
+            raise ConfigError(f"model config: grad_clip must be positive or null, got {self.grad_clip}")
         if self.joint_head not in JOINT_HEADS:
             raise ConfigError(f"model config: joint_head must be one of {', '.join(JOINT_HEADS)}, "
                               f"got {self.joint_head!r}")

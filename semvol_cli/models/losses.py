@@ -33,9 +33,10 @@ import torch
 import torch.nn.functional as F
 
 from semvol_cli.errors import ConfigError, ShapeError
-from semvol_cli.models.config import LAMBDA_ON, VOLUME_LOSSES, ModelConfig
+from semvol_cli.models.config import JOINT_LOSSES, LAMBDA_ON, VOLUME_LOSSES, ModelConfig
 
-__all__ = ["DualLoss", "discriminator_loss", "dual_loss", "dual_loss_for", "generator_adversarial_loss", "joint_mse",
+__all__ = ["DualLoss", "discriminator_loss", "dual_loss", "dual_loss_for", "generator_adversarial_loss", "joint_distance",
+           "joint_loss", "joint_mse",
            "mpjpe_mm", "volume_bce", "volume_mse"]
 
 
@@ -130,10 +131,38 @@ def joint_mse(pred: torch.Tensor, target: torch.Tensor, *, scale: float = 1.0) -
     return (diff * scale).pow(2).sum() / ok.sum().clamp(min=1)
 
 
+def joint_distance(pred: torch.Tensor, target: torch.Tensor, *, scale: float = 1.0) -> torch.Tensor:
+    """``L_joint`` as the mean per-joint Euclidean distance (MPJPE, in ``scale`` units), ignoring
+    ground-truth joints that are not finite: grows linearly with an error, so that a few gross
+    errors (a swapped side, a lost limb) do not dominate a batch as they do the squared error.
+
+    Parameters
+    ----------
+    pred, target : (B, J, 3) tensors
+        Normalised joints.
+    scale : float
+        1100: millimetres for a 2.2 m cube.
+    """
+    if pred.shape != target.shape:
+        raise ShapeError(f"joint_distance: prediction {tuple(pred.shape)} and target {tuple(target.shape)} differ")
+    ok = torch.isfinite(target).all(dim=-1)
+    diff = torch.where(ok[..., None], pred - torch.where(ok[..., None], target, torch.zeros_like(target)),
+                       torch.zeros_like(pred))
+    dist = (diff * scale).pow(2).sum(dim=-1).add(1e-12).sqrt()
+    return (dist * ok).sum() / ok.sum().clamp(min=1)
+
+
+def joint_loss(pred: torch.Tensor, target: torch.Tensor, *, kind: str = "mse", scale: float = 1.0) -> torch.Tensor:
+    """:func:`joint_mse` (``"mse"``, the paper's) or :func:`joint_distance` (``"mpjpe"``)."""
+    if kind not in JOINT_LOSSES:
+        raise ConfigError(f"joint loss must be one of {', '.join(JOINT_LOSSES)}, got {kind!r}")
+    return joint_mse(pred, target, scale=scale) if kind == "mse" else joint_distance(pred, target, scale=scale)
+
+
 def dual_loss(pred_volume: torch.Tensor, target_volume: torch.Tensor, pred_joints: torch.Tensor,
               target_joints: torch.Tensor, *, lambda_: float = 1e-3, lambda_on: str = "joints",
               joint_scale: float = 1100.0, occupancy_weight: float = 1.0, volume_loss: str = "mse",
-              pred_logits: torch.Tensor | None = None) -> DualLoss:
+              pred_logits: torch.Tensor | None = None, joint_kind: str = "mse") -> DualLoss:
     """Eq. 5: volume MSE against the high camera count PVH plus joint MSE, one of them scaled by λ.
 
     Parameters
@@ -154,6 +183,8 @@ def dual_loss(pred_volume: torch.Tensor, target_volume: torch.Tensor, pred_joint
         ``L_PVH`` as :func:`volume_mse` of ``pred_volume``, or :func:`volume_bce` of ``pred_logits``.
     pred_logits : (B, C, D, H, W) tensor, optional
         The logits whose sigmoid is ``pred_volume``; needed for ``"bce"``.
+    joint_kind : {"mse", "mpjpe"}
+        ``L_joint`` as :func:`joint_loss` computes it.
     """
     if lambda_on not in LAMBDA_ON:
         raise ConfigError(f"dual_loss: lambda_on must be one of {', '.join(LAMBDA_ON)}, got {lambda_on!r}")
@@ -165,7 +196,7 @@ def dual_loss(pred_volume: torch.Tensor, target_volume: torch.Tensor, pred_joint
         v = volume_bce(pred_logits, target_volume, occupancy_weight=occupancy_weight)
     else:
         v = volume_mse(pred_volume, target_volume, occupancy_weight=occupancy_weight)
-    j = joint_mse(pred_joints, target_joints, scale=joint_scale)
+    j = joint_loss(pred_joints, target_joints, kind=joint_kind, scale=joint_scale)
     total = v + lambda_ * j if lambda_on == "joints" else j + lambda_ * v
     return DualLoss(total=total, volume=v, joints=j)
 
@@ -178,7 +209,7 @@ def dual_loss_for(config: ModelConfig, pred_volume: torch.Tensor, target_volume:
     return dual_loss(pred_volume, target_volume, pred_joints, target_joints, lambda_=config.lambda_,
                      lambda_on=config.lambda_on, joint_scale=config.joint_loss_scale,
                      occupancy_weight=config.occupancy_weight_value, volume_loss=config.volume_loss,
-                     pred_logits=pred_logits)
+                     pred_logits=pred_logits, joint_kind=config.joint_loss)
 
 
 def discriminator_loss(real_logits: torch.Tensor, fake_logits: torch.Tensor) -> torch.Tensor:

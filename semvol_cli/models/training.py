@@ -29,7 +29,7 @@ from semvol_cli.models.losses import (
     discriminator_loss,
     dual_loss_for,
     generator_adversarial_loss,
-    joint_mse,
+    joint_loss,
 )
 from semvol_cli.models.temporal import JointLSTM, shift_to_reference
 
@@ -161,15 +161,24 @@ def train_step(model: VolumetricModel, opts: Optimizers, inputs: torch.Tensor, t
     dual = dual_loss_for(cfg, fake, target, out.joints, joints, pred_logits=out.logits)
     loss_g = dual.total if adv is None else dual.total + cfg.adv_weight * adv
     if out.code_joints is not None:  # the dense head: the bottleneck's joints as an auxiliary term
-        loss_g = loss_g + cfg.code_joint_weight * _joint_term(cfg, joint_mse(out.code_joints, joints,
-                                                                             scale=cfg.joint_loss_scale))
+        loss_g = loss_g + cfg.code_joint_weight * _joint_term(cfg, _joints(cfg, out.code_joints, joints))
     opts.generator.zero_grad(set_to_none=True)
     loss_g.backward()
+    _clip(cfg, g)
     opts.generator.step()
     if outputs is not None:
         outputs.append(out.joints.detach())
     return {"loss": float(loss_g.detach()), "volume": float(dual.volume.detach()),
             "joints": float(dual.joints.detach()), "adv": adv_value, "disc": disc_value}
+
+
+def _joints(cfg, pred: torch.Tensor, target: torch.Tensor) -> torch.Tensor:
+    return joint_loss(pred, target, kind=cfg.joint_loss, scale=cfg.joint_loss_scale)
+
+
+def _clip(cfg, net: nn.Module) -> None:
+    if cfg.grad_clip is not None:
+        torch.nn.utils.clip_grad_norm_(net.parameters(), cfg.grad_clip)
 
 
 def _joint_term(cfg, j: torch.Tensor) -> torch.Tensor:
@@ -188,11 +197,9 @@ def encoder_pretrain_step(model: VolumetricModel, optimizer: torch.optim.Optimiz
     cfg = model.config
     if getattr(model.generator, "joint_maps", None) is not None:  # the dense head reads the decoder: both read-outs
         out = model.generator(inputs)
-        loss = joint_mse(out.joints, joints, scale=cfg.joint_loss_scale) + cfg.code_joint_weight * joint_mse(
-            out.code_joints, joints, scale=cfg.joint_loss_scale)
+        loss = _joints(cfg, out.joints, joints) + cfg.code_joint_weight * _joints(cfg, out.code_joints, joints)
     else:
-        pred = model.generator.joints(inputs)
-        loss = joint_mse(pred, joints, scale=cfg.joint_loss_scale)
+        loss = _joints(cfg, model.generator.joints(inputs), joints)
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
     optimizer.step()
@@ -222,9 +229,9 @@ def temporal_step(model: VolumetricModel, optimizer: torch.optim.Optimizer, raw:
         target = shift_to_reference(target, offsets)
     smooth = model.temporal(raw)
     b, t = raw.shape[:2]
-    loss = joint_mse(smooth.reshape(b * t, -1, 3), target.reshape(b * t, -1, 3),
-                     scale=model.config.joint_loss_scale)
+    loss = _joints(model.config, smooth.reshape(b * t, -1, 3), target.reshape(b * t, -1, 3))
     optimizer.zero_grad(set_to_none=True)
     loss.backward()
+    _clip(model.config, model.temporal)
     optimizer.step()
     return float(loss.detach())

@@ -104,7 +104,7 @@ class StreamTrainOptions:
 
     mocap: tuple[Path, ...]
     max_minutes: float = 150.0
-    windows: int = 2
+    windows: int = 4
     workers: int = 1
     checkpoint_minutes: float = 5.0
     validate_every: int = 250
@@ -407,9 +407,12 @@ def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, 
 
 
 def default_stream_model(preset: ModelConfig, stream: StreamConfig) -> ModelConfig:
-    """``preset`` made for the stream: its channels in, the occupancy out, the dense joint head."""
+    """``preset`` made for the stream: its channels in, the occupancy out, the dense joint head, and
+    the robust joint loss (mean per-joint distance, λ = 0.1: the weight of the squared error's λ = 1e-3
+    at about 100 mm) with gradients clipped to a norm of 10, since streamed samples hold gross errors
+    (swapped sides, lost limbs) that the squared error lets dominate a batch."""
     return preset.replace(in_channels=len(stream.channels), out_channels=1, joint_head="dense", volume_loss="bce",
-                          occupancy_weight=1.0, window=stream.window)
+                          occupancy_weight=1.0, window=stream.window, joint_loss="mpjpe", lambda_=0.1, grad_clip=10.0)
 
 
 def pin_threads(threads: int | None) -> None:

@@ -12,11 +12,50 @@ import numpy as np
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.volume.grid import VoxelGrid
 
-__all__ = ["MAX_SMOOTH_ITERATIONS", "MeshConfig", "extract_mesh", "decimate_clustering"]
+__all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "decimate_clustering", "extract_mesh", "largest_piece",
+           "upsample_volume"]
 
 
 #: more Taubin passes than this take minutes per frame and flatten the body's detail
 MAX_SMOOTH_ITERATIONS = 1000
+#: finest resampling of a volume before marching cubes (4 x 64³ = 256³ voxels per frame)
+MAX_UPSAMPLE = 4
+
+
+def upsample_volume(volume: np.ndarray, grid: VoxelGrid, factor: int) -> tuple[np.ndarray, VoxelGrid]:
+    """A volume resampled ``factor`` times finer, trilinearly, on the same cube.
+
+    Parameters
+    ----------
+    volume : (nz, ny, nx) ndarray
+    grid : VoxelGrid
+        Its placement.
+    factor : int
+
+    Returns
+    -------
+    volume : (f nz, f ny, f nx) float32 ndarray
+    grid : VoxelGrid
+        Voxels of ``voxel_size / factor`` filling the same cube (its edges unchanged).
+    """
+    from scipy.ndimage import zoom
+
+    check_shape("volume", volume, grid.shape)
+    if factor == 1:
+        return np.asarray(volume, dtype=np.float32), grid
+    fine = zoom(np.asarray(volume, dtype=np.float32), factor, order=1, grid_mode=True, mode="grid-constant", cval=0.0)
+    s = grid.voxel_size
+    origin = np.asarray(grid.origin) - s / 2 + s / (2 * factor)
+    return fine.astype(np.float32), VoxelGrid(origin=origin, voxel_size=s / factor,
+                                              shape=tuple(n * factor for n in grid.shape))
+
+
+def largest_piece(mesh):
+    """The connected piece of ``mesh`` that encloses the most volume (or has the most faces)."""
+    pieces = mesh.split(only_watertight=False)
+    if len(pieces) <= 1:
+        return mesh
+    return max(pieces, key=lambda m: (abs(m.volume) if m.is_watertight else 0.0, len(m.faces)))
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -32,11 +71,19 @@ class MeshConfig:
         smoothing does not shrink the volume.
     decimate : float
         Fraction of triangles to keep (1.0 = all), by vertex clustering.
+    upsample : int
+        Resample the volume this many times finer (trilinear, voxel centres kept in place) before
+        marching cubes: 2 turns a 32³ volume over 2.2 m into a 64³ one of 34 mm voxels, a smoother
+        surface without the staircase of the coarse voxels.
+    largest : bool
+        Keep only the largest connected piece (by volume): one body, without floaters.
     """
 
     level: float = 0.5
     smooth_iterations: int = 0
     decimate: float = 1.0
+    upsample: int = 1
+    largest: bool = False
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.level) and 0.0 < self.level < 1.0):
@@ -47,10 +94,12 @@ class MeshConfig:
                               f"{MAX_SMOOTH_ITERATIONS} Taubin iterations (10-50 are typical)")
         if not 0.0 < self.decimate <= 1.0:
             raise ConfigError(f"--decimate {self.decimate}: give the fraction of faces to keep, in (0, 1]")
+        if not 1 <= self.upsample <= MAX_UPSAMPLE:
+            raise ConfigError(f"--upsample {self.upsample}: give 1 (none) to {MAX_UPSAMPLE}")
 
     def to_dict(self) -> dict[str, float | int]:
         return {"level": self.level, "smooth_iterations": self.smooth_iterations,
-                "decimate": self.decimate}
+                "decimate": self.decimate, "upsample": self.upsample, "largest": self.largest}
 
 
 def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None = None):
@@ -77,6 +126,7 @@ def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None 
 
     config = config or MeshConfig()
     check_shape("volume", volume, grid.shape)
+    volume, grid = upsample_volume(volume, grid, config.upsample)
     vol = np.pad(np.asarray(volume, dtype=np.float32), 1, mode="constant", constant_values=0.0)
     vmin, vmax = float(vol.min()), float(vol.max())
     if not (vmin < config.level < vmax):
@@ -87,6 +137,8 @@ def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None 
     # (z, y, x) -> world (x, y, z); minus one voxel for the padding
     world = verts[:, ::-1] - s + grid.origin
     mesh = trimesh.Trimesh(vertices=world, faces=faces, process=True)
+    if config.largest:
+        mesh = largest_piece(mesh)
     if mesh.is_watertight and mesh.volume < 0:
         mesh.invert()  # outward-facing triangles
     if config.smooth_iterations:

@@ -55,3 +55,37 @@ def test_empty_volume_and_bad_input():
         extract_mesh(np.zeros((4, 4, 4)), grid)
     with pytest.raises(ConfigError):
         MeshConfig(decimate=0.0)
+
+
+def test_upsampled_sphere_is_closer_to_the_analytic_sphere_and_one_piece():
+    import numpy as np
+
+    from semvol_cli.volume.grid import VoxelGrid
+    from semvol_cli.volume.mesh import MeshConfig, extract_mesh, upsample_volume
+
+    n, s = 16, 0.1
+    grid = VoxelGrid(origin=np.array([0.05, 0.05, 0.05]), voxel_size=s, shape=(n, n, n))
+    c = (np.arange(n) + 0.5) * s
+    z, y, x = np.meshgrid(c, c, c, indexing="ij")
+    r = 0.5
+    d = np.sqrt((x - 0.8) ** 2 + (y - 0.8) ** 2 + (z - 0.8) ** 2)
+    vol = (d < r).astype(np.float32)  # a binary ball: the coarse surface is a staircase
+    vol[1:3, 1:3, 1:3] = 1.0  # a floater
+    fine, fgrid = upsample_volume(vol, grid, 2)
+    assert fine.shape == (32, 32, 32) and abs(fgrid.voxel_size - 0.05) < 1e-12
+    # the cube's edges do not move: first voxel centre half a fine voxel from the cube's corner
+    np.testing.assert_allclose(fgrid.origin, grid.origin - s / 2 + s / 4)
+    true_v = 4 / 3 * np.pi * r**3
+    coarse = extract_mesh(vol, grid, MeshConfig(largest=True))
+    one = extract_mesh(vol, grid, MeshConfig(upsample=2, largest=True, smooth_iterations=10))
+    assert len(extract_mesh(vol, grid, MeshConfig(upsample=2)).split(only_watertight=False)) == 2
+    assert len(one.split(only_watertight=False)) == 1 and one.is_watertight
+    assert abs(one.volume - true_v) / true_v < 0.05 and abs(coarse.volume - true_v) / true_v < 0.05
+    # finer and closer to the sphere, vertex by vertex
+    assert len(one.vertices) > 3 * len(coarse.vertices)
+
+    def radial_error(m):
+        return np.abs(np.linalg.norm(m.vertices - 0.8, axis=1) - r).mean()
+
+    assert radial_error(one) < radial_error(coarse)
+    np.testing.assert_allclose(one.centroid, [0.8, 0.8, 0.8], atol=0.01)
