@@ -74,7 +74,7 @@ def fit(pairs) -> dict[str, float]:
         joints += int(ok_ref.sum())
         both = found & ok_ref
 
-        def err(p):
+        def err(p, both=both, ref=ref):
             return np.linalg.norm(p[both] - ref[both], axis=1).mean() if both.any() else np.inf
 
         d = det[:, :2].copy()

@@ -24,7 +24,8 @@ from typing import Any
 
 from semvol_cli.errors import ConfigError
 
-__all__ = ["JOINT_HEADS", "JOINT_LOSSES", "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "ModelConfig", "get_preset"]
+__all__ = ["JOINT_HEADS", "JOINT_LOSSES", "LAMBDA_ON", "PRESETS", "TRAINING_FIELDS", "VOLUME_LOSSES", "ModelConfig",
+           "get_preset"]
 
 #: which term of the dual loss (Eq. 5) ``lambda_`` multiplies
 LAMBDA_ON = ("joints", "volume")

@@ -35,8 +35,8 @@ import torch.nn.functional as F
 from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.models.config import JOINT_LOSSES, LAMBDA_ON, VOLUME_LOSSES, ModelConfig
 
-__all__ = ["DualLoss", "discriminator_loss", "dual_loss", "dual_loss_for", "generator_adversarial_loss", "joint_distance",
-           "joint_loss", "joint_mse",
+__all__ = ["DualLoss", "discriminator_loss", "dual_loss", "dual_loss_for", "generator_adversarial_loss",
+           "joint_distance", "joint_loss", "joint_mse",
            "mpjpe_mm", "volume_bce", "volume_mse"]
 
 
