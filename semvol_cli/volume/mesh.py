@@ -12,7 +12,8 @@ import numpy as np
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.volume.grid import VoxelGrid
 
-__all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "decimate_clustering", "extract_mesh", "largest_piece",
+__all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "decimate_clustering", "extract_mesh",
+           "largest_piece",
            "upsample_volume"]
 
 
