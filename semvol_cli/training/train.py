@@ -49,6 +49,7 @@ import torch
 
 from semvol_cli.errors import ConfigError, OutputExistsError
 from semvol_cli.io.atomic import atomic_file
+from semvol_cli.io.stores import open_store, semvol_attrs
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.models import (
     JOINT_HEADS,
@@ -457,10 +458,52 @@ def _resume_point(ckpt: dict[str, Any] | None) -> tuple | None:
     return None if ckpt is None else (ckpt["phase"], int(ckpt["epoch"]), int(ckpt["steps"]))
 
 
-def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: ModelConfig, options: TrainOptions,
-           resume: bool, overwrite: bool, data_info: dict[str, Any] | None, stop_after_steps: int | None,
-           advance: Callable[[str, int, int], None] | None) -> TrainResult:
-    with main_first(options.device):
+@dataclass(frozen=True, kw_only=True)
+class _Data:
+    """The datasets of one run: training frames and windows, and the validation groups of each."""
+
+    frames: PairDataset
+    val_pairs: dict[str, PairDataset]
+    windows: SequenceDataset
+    val_windows: dict[str, SequenceDataset]
+
+
+@dataclass(kw_only=True)
+class _Session:
+    """One call of :func:`_train`: what it trains with, and how far it has come (``history`` on)."""
+
+    ctx: DistContext
+    run_dir: Path
+    config: ModelConfig
+    options: TrainOptions
+    data: _Data
+    grid_info: dict[str, Any]
+    pvh_info: dict[str, Any]
+    unit_m: float
+    stop_after_steps: int | None
+    advance: Callable[[str, int, int], None] | None
+    history: list[dict[str, Any]] = field(default_factory=list)
+    done: list[str] = field(default_factory=list)
+    steps: int = 0
+    this_call: int = 0
+    model: Any = None  # built after config.json is written
+
+    @property
+    def batch(self) -> int:
+        """Samples per batch of one rank."""
+        return self.options.batch_size or self.config.batch_size
+
+
+def _open_run_dir(ctx: DistContext, run_dir: Path, *, device: str, resume: bool,
+                  overwrite: bool) -> dict[str, Any] | None:
+    """Check the run folder (rank 0 first) and return its checkpoint when resuming.
+
+    Raises
+    ------
+    ConfigError
+        When a rank sees another checkpoint than rank 0's (a run folder that the nodes do not share).
+    """
+    with main_first(device):
         ckpt = _check_run_dir(run_dir, resume, overwrite) if ctx.is_main else None
     if not ctx.is_main and resume:
         ckpt = _check_run_dir(run_dir, resume, overwrite)
@@ -468,14 +511,24 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     if _resume_point(ckpt) != point:
         raise ConfigError(f"rank {ctx.rank} finds the checkpoint of {run_dir} at {_resume_point(ckpt)}, rank 0 at "
                           f"{point}: put the run folder on a file system that every node shares")
+    return ckpt
+
+
+def _read_stores(pairs: Sequence[Path], options: TrainOptions) -> list[StoreData]:
+    """The pair stores, restricted to ``options.channels``; refuses an empty list."""
     stores = load_pairs(pairs, memory_budget=int(options.pairs_memory_gib * 2**30))
     if not stores:
         raise ConfigError("no training pairs; give a dataset folder or captures")
     if options.channels is not None:
         stores = _select_channels(stores, options.channels)
-    ref = stores[0]
+    return stores
+
+
+def _run_config(config: ModelConfig, *, ckpt: dict[str, Any] | None, init: dict[str, Any] | None,
+                options: TrainOptions, ref: StoreData, run_dir: Path) -> ModelConfig:
+    """The model config the run trains: a checkpoint's, else the init model's network with this run's
+    training fields, else ``config`` with the pairs' channel counts; checked against the pairs' grid."""
     grid, nch = ref.target.shape[-1], ref.target.shape[1]
-    init = _load_init(Path(options.init_from)) if ckpt is None and options.init_from is not None else None
     if ckpt is not None:
         saved = ModelConfig.from_dict(ckpt["config"])
         asked = config.replace(in_channels=saved.in_channels, out_channels=saved.out_channels)
@@ -485,8 +538,7 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
                         ", ".join(f"{k} {asked.to_dict()[k]} (the run's: {saved.to_dict().get(k)})" for k in differ))
         config = saved
     elif init is not None:  # the init model's network, this run's losses and optimiser settings
-        init_config = ModelConfig.from_dict(init["config"])
-        config = init_config.with_training_fields_of(config)
+        config = ModelConfig.from_dict(init["config"]).with_training_fields_of(config)
         if options.joint_head is not None:
             config = config.replace(joint_head=options.joint_head)
         names = (init.get("grid") or {}).get("channel_names")
@@ -498,25 +550,31 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     if config.grid != grid:
         raise ConfigError(f"the model's grid is {config.grid}³ but the pairs are {grid}³; build the pairs with "
                           f"--resolution {config.grid}")
-    device = ctx.device
-    batch = options.batch_size or config.batch_size
-    unit_m = ref.grid_size_m / 2.0
+    return config
+
+
+def _make_data(stores: Sequence[StoreData], *, config: ModelConfig, options: TrainOptions,
+               world_size: int) -> _Data:
+    """Training and validation datasets of ``options.cams`` cameras; refuses too few training frames."""
     train_frames, val_frames = _split(stores, options.val_fraction)
     cams = options.cams
-    frame_ds = PairDataset(stores, cams=cams, frames=train_frames)
-    val_pairs = {k: PairDataset(stores, cams=cams, frames=v) for k, v in val_frames.items()}
-    seq_ds = SequenceDataset(stores, window=config.window, cams=cams, frames=train_frames)
-    val_seqs = {k: SequenceDataset(stores, window=config.window, cams=cams, frames=v)
-                for k, v in val_frames.items()}
-    if len(frame_ds) == 0:
+    data = _Data(frames=PairDataset(stores, cams=cams, frames=train_frames),
+                 val_pairs={k: PairDataset(stores, cams=cams, frames=v) for k, v in val_frames.items()},
+                 windows=SequenceDataset(stores, window=config.window, cams=cams, frames=train_frames),
+                 val_windows={k: SequenceDataset(stores, window=config.window, cams=cams, frames=v)
+                              for k, v in val_frames.items()})
+    if len(data.frames) == 0:
         raise ConfigError(f"no training frames with {'/'.join(map(str, cams))} cameras in the pairs; check --cams")
-    if len(frame_ds) < ctx.world_size:
-        raise ConfigError(f"{len(frame_ds)} training samples for {ctx.world_size} processes: start fewer processes")
-    grid_info = {"size_m": ref.grid_size_m, "resolution": grid, "voxel_size_m": ref.voxel_size_m,
-                 "channel_names": list(ref.channel_names)}
-    from semvol_cli.io.stores import open_store, semvol_attrs
+    if len(data.frames) < world_size:
+        raise ConfigError(f"{len(data.frames)} training samples for {world_size} processes: start fewer processes")
+    return data
 
-    pvh_info = semvol_attrs(open_store(ref.path, stage="pairs")).get("pvh", {})
+
+def _check_trainable(config: ModelConfig, options: TrainOptions, ref: StoreData, data: _Data,
+                     ckpt: dict[str, Any] | None) -> None:
+    """Refuse shifts beyond half the grid, a joint count other than the pairs', and an ``lstm`` phase
+    alone without a training window."""
+    grid = ref.target.shape[-1]
     if options.shift_voxels * 2 >= grid:
         raise ConfigError(f"--shift {options.shift_voxels}: shifts of up to half the {grid}-voxel grid move the body "
                           f"out of it; give fewer voxels (3 by default)")
@@ -524,110 +582,165 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
         raise ConfigError(f"model config: n_joints {config.n_joints} but the pairs hold {ref.joints.shape[-2]} joints "
                           "per frame; leave n_joints out")
     left = [p for p in options.phases if options.epochs_of(p) and p not in (ckpt or {}).get("phases_done", ())]
-    if ckpt is None and left == ["lstm"] and len(seq_ds) == 0:
+    if ckpt is None and left == ["lstm"] and len(data.windows) == 0:
         raise ConfigError(f"--phase lstm: the pairs have no window of {config.window} consecutive training frames, "
                           "so there is nothing to train; give sequences of at least that many frames")
-    if ctx.is_main:
-        run_dir.mkdir(parents=True, exist_ok=True)
-        meta = {"model": config.to_dict(), "train": options.to_dict(), "grid": grid_info, "pvh": pvh_info,
-                "data": (data_info or {}) | {"pairs": [str(p) for p in pairs], "train_samples": len(frame_ds),
-                                              "val_samples": {k: len(v) for k, v in val_pairs.items()}},
-                "device": str(device), "torch": torch.__version__}
-        if ctx.distributed:
-            meta["distributed"] = ctx.info() | {"batch_per_rank": batch, "global_batch": batch * ctx.world_size}
-        tmp = run_dir / ".config.json.partial"
-        tmp.write_text(json.dumps(meta, indent=2))
-        os.replace(tmp, run_dir / "config.json")
 
-    model = prepare_model(build_model(config, seed=options.seed).to(device), ctx)
-    history: list[dict[str, Any]] = []
-    done: list[str] = []
-    cur_phase, cur_epoch, steps, resumed = None, 0, 0, None
-    opt_state = None
+
+def _write_config_json(run: _Session, pairs: Sequence[Path], data_info: dict[str, Any] | None) -> None:
+    """``RUN/config.json``: model config, training options, grid, PVH settings, data (rank 0)."""
+    ctx, data = run.ctx, run.data
+    run.run_dir.mkdir(parents=True, exist_ok=True)
+    meta = {"model": run.config.to_dict(), "train": run.options.to_dict(), "grid": run.grid_info, "pvh": run.pvh_info,
+            "data": (data_info or {}) | {"pairs": [str(p) for p in pairs], "train_samples": len(data.frames),
+                                          "val_samples": {k: len(v) for k, v in data.val_pairs.items()}},
+            "device": str(ctx.device), "torch": torch.__version__}
+    if ctx.distributed:
+        meta["distributed"] = ctx.info() | {"batch_per_rank": run.batch, "global_batch": run.batch * ctx.world_size}
+    tmp = run.run_dir / ".config.json.partial"
+    tmp.write_text(json.dumps(meta, indent=2))
+    os.replace(tmp, run.run_dir / "config.json")
+
+
+def _start_weights(run: _Session, *, ckpt: dict[str, Any] | None,
+                   init: dict[str, Any] | None) -> tuple[tuple[str, int] | None, Any]:
+    """Load a checkpoint's state into ``run`` (weights, history, RNG) or an init model's weights.
+
+    Returns
+    -------
+    resumed : (phase, epoch) or None
+        Where the checkpoint stopped.
+    opt_state : dict or None
+        The checkpoint's optimiser states.
+    """
+    model = run.model
     if ckpt is not None:
         model.load_state_dict(ckpt["model"])
-        history, done = list(ckpt["history"]), list(ckpt["phases_done"])
-        cur_phase, cur_epoch, steps = ckpt["phase"], int(ckpt["epoch"]), int(ckpt["steps"])
-        opt_state = ckpt["optimizers"]
+        run.history, run.done = list(ckpt["history"]), list(ckpt["phases_done"])
+        run.steps = int(ckpt["steps"])
         _set_rng_state(ckpt["rng"])
-        resumed = (cur_phase, cur_epoch)
-        log.info("resuming %s after epoch %d of phase %s", run_dir, cur_epoch, cur_phase)
-    elif init is not None:
-        state = init["model"]
-        if config.joint_head != init_config.joint_head:
+        log.info("resuming %s after epoch %d of phase %s", run.run_dir, int(ckpt["epoch"]), ckpt["phase"])
+        return (ckpt["phase"], int(ckpt["epoch"])), ckpt["optimizers"]
+    if init is not None:
+        state, init_config = init["model"], ModelConfig.from_dict(init["config"])
+        if run.config.joint_head != init_config.joint_head:
             state = switch_joint_head(state, source=init_config, fresh=model.state_dict())
-            log.info("%s: the joint head is %s (the init model's: %s)", run_dir, config.joint_head,
+            log.info("%s: the joint head is %s (the init model's: %s)", run.run_dir, run.config.joint_head,
                      init_config.joint_head)
         model.load_state_dict(state)
-        log.info("%s starts from the weights of %s", run_dir, options.init_from)
-    this_call = 0
+        log.info("%s starts from the weights of %s", run.run_dir, run.options.init_from)
+    return None, None
+
+
+def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: ModelConfig, options: TrainOptions,
+           resume: bool, overwrite: bool, data_info: dict[str, Any] | None, stop_after_steps: int | None,
+           advance: Callable[[str, int, int], None] | None) -> TrainResult:
+    ckpt = _open_run_dir(ctx, run_dir, device=options.device, resume=resume, overwrite=overwrite)
+    stores = _read_stores(pairs, options)
+    ref = stores[0]
+    init = _load_init(Path(options.init_from)) if ckpt is None and options.init_from is not None else None
+    config = _run_config(config, ckpt=ckpt, init=init, options=options, ref=ref, run_dir=run_dir)
+    data = _make_data(stores, config=config, options=options, world_size=ctx.world_size)
+    grid_info = {"size_m": ref.grid_size_m, "resolution": ref.target.shape[-1], "voxel_size_m": ref.voxel_size_m,
+                 "channel_names": list(ref.channel_names)}
+    pvh_info = semvol_attrs(open_store(ref.path, stage="pairs")).get("pvh", {})
+    _check_trainable(config, options, ref, data, ckpt)
+    run = _Session(ctx=ctx, run_dir=run_dir, config=config, options=options, data=data,
+                   grid_info=grid_info, pvh_info=pvh_info, unit_m=ref.grid_size_m / 2.0,
+                   stop_after_steps=stop_after_steps, advance=advance)
+    if ctx.is_main:
+        _write_config_json(run, pairs, data_info)
+    run.model = prepare_model(build_model(config, seed=options.seed).to(ctx.device), ctx)
+    resumed, opt_state = _start_weights(run, ckpt=ckpt, init=init)
     for phase in options.phases:
-        n_epochs = options.epochs_of(phase)
-        if phase in done:
+        if phase in run.done:
             continue
-        opts = make_optimizers(model)
-        start = 0
-        if phase == cur_phase and opt_state is not None:
-            start = cur_epoch
-            for name, o in zip(opts._fields, opts, strict=True):
-                o.load_state_dict(opt_state[name])
-        ctx.sync_module(model)  # rank 0's weights and BatchNorm statistics on every rank
-        nets = wrap_for_phase(model, phase, ctx, adversarial=options.adversarial)
-        for epoch in range(start, n_epochs):
-            t0 = time.perf_counter()
-            gen = _epoch_generator(options.seed, phase, epoch)
-            ds = seq_ds if phase == "lstm" else frame_ds
-            if len(ds) == 0:
-                log.warning("phase %s: no window of %d consecutive frames; skipped", phase, config.window)
-                break
-            order = torch.randperm(len(ds), generator=gen).tolist()
-            batches = global_batches(order, batch, ctx.world_size)
-            if options.steps_per_epoch:
-                batches = batches[:options.steps_per_epoch]
-            sums: dict[str, float] = {}
-            per_epoch = max(1, len(batches))
-            for bi, group in enumerate(batches):
-                factor = options.lr_factor((epoch * per_epoch + bi) / (n_epochs * per_epoch))
-                for o in opts:
-                    for pg in o.param_groups:
-                        pg["lr"] = config.learning_rate * factor
-                angles = random_angles(len(group), gen) if options.rotate else torch.zeros(len(group),
-                                                                                         dtype=torch.float64)
-                shifts = None
-                if options.shift_voxels and phase != "lstm":
-                    shifts = random_shifts(len(group), options.shift_voxels, gen)[ctx.rank::ctx.world_size]
-                items, angles = ctx.share(group), angles[ctx.rank::ctx.world_size]
-                losses = _step(model, nets, opts, phase, ds, items, angles, device, options.adversarial,
-                               shifts=shifts)
-                for k, v in losses.items():
-                    sums[k] = sums.get(k, 0.0) + v
-                steps += 1
-                this_call += 1
-                if stop_after_steps is not None and this_call >= stop_after_steps:
-                    raise KeyboardInterrupt(f"stopped after {this_call} steps (stop_after_steps)")
-            row: dict[str, Any] = {"phase": phase, "epoch": epoch + 1, "steps": steps}
-            row |= {f"train_{k}": v / len(batches) for k, v in ctx.mean(sums).items()}
-            if not math.isfinite(row.get("train_loss", 0.0)):
-                kept = f"; {run_dir} keeps its last checkpoint" if (run_dir / CHECKPOINT).exists() else ""
-                raise ConfigError(f"training diverged in {phase} epoch {epoch + 1} (loss {row['train_loss']}){kept}; "
-                                  f"lower the learning rate (--model-json '{{\"learning_rate\": ...}}', it was "
-                                  f"{config.learning_rate:g})")
-            val = _validate(model, phase, val_seqs if phase == "lstm" else val_pairs, unit_m=unit_m,
-                            device=device, batch=batch, cap=options.val_max) if ctx.is_main else None
-            row |= ctx.broadcast(val)
-            row["seconds"] = time.perf_counter() - t0
-            history.append(row)
-            log.info("%s epoch %d/%d: loss %.4g, validation MPJPE %s mm", phase, epoch + 1, n_epochs,
-                     row.get("train_loss", math.nan), f"{row['val_mpjpe_mm']:.1f}" if "val_mpjpe_mm" in row else "-")
-            finished = done + [phase] if epoch + 1 == n_epochs else done
-            if ctx.is_main:
-                _save(run_dir, model, opts, phase=phase, epoch=epoch + 1, done=finished, steps=steps,
-                      history=history, config=config, options=options, grid=grid_info, pvh=pvh_info)
-            if advance:
-                advance(phase, epoch + 1, n_epochs)
-        del nets  # DDP wrappers hold hooks on the parameters: one phase's only
-        done.append(phase)
-    return TrainResult(run_dir=run_dir, history=history, steps=steps, resumed_from=resumed, new_steps=this_call)
+        at = resumed is not None and phase == resumed[0] and opt_state is not None
+        _run_phase(run, phase, start=resumed[1] if at else 0, opt_state=opt_state if at else None)
+        run.done.append(phase)
+    return TrainResult(run_dir=run_dir, history=run.history, steps=run.steps, resumed_from=resumed,
+                       new_steps=run.this_call)
+
+
+def _run_phase(run: _Session, phase: str, *, start: int, opt_state: dict[str, Any] | None) -> None:
+    """Epochs ``start`` on of ``phase`` with fresh optimisers (or the checkpoint's ``opt_state``)."""
+    model, ctx = run.model, run.ctx
+    opts = make_optimizers(model)
+    if opt_state is not None:
+        for name, o in zip(opts._fields, opts, strict=True):
+            o.load_state_dict(opt_state[name])
+    ctx.sync_module(model)  # rank 0's weights and BatchNorm statistics on every rank
+    nets = wrap_for_phase(model, phase, ctx, adversarial=run.options.adversarial)
+    n_epochs = run.options.epochs_of(phase)
+    for epoch in range(start, n_epochs):
+        t0 = time.perf_counter()
+        gen = _epoch_generator(run.options.seed, phase, epoch)
+        ds = run.data.windows if phase == "lstm" else run.data.frames
+        if len(ds) == 0:
+            log.warning("phase %s: no window of %d consecutive frames; skipped", phase, run.config.window)
+            break
+        sums, n_batches = _train_epoch(run, phase, epoch, ds, opts, nets, gen)
+        _finish_epoch(run, phase, epoch, opts, sums=sums, n_batches=n_batches, t0=t0)
+    del nets  # DDP wrappers hold hooks on the parameters: one phase's only
+
+
+def _train_epoch(run: _Session, phase: str, epoch: int, ds, opts, nets,
+                 gen: torch.Generator) -> tuple[dict[str, float], int]:
+    """The optimiser steps of one epoch; returns the sums of their losses and the batch count."""
+    ctx, options = run.ctx, run.options
+    n_epochs = options.epochs_of(phase)
+    order = torch.randperm(len(ds), generator=gen).tolist()
+    batches = global_batches(order, run.batch, ctx.world_size)
+    if options.steps_per_epoch:
+        batches = batches[:options.steps_per_epoch]
+    sums: dict[str, float] = {}
+    per_epoch = max(1, len(batches))
+    for bi, group in enumerate(batches):
+        factor = options.lr_factor((epoch * per_epoch + bi) / (n_epochs * per_epoch))
+        for o in opts:
+            for pg in o.param_groups:
+                pg["lr"] = run.config.learning_rate * factor
+        angles = random_angles(len(group), gen) if options.rotate else torch.zeros(len(group), dtype=torch.float64)
+        shifts = None
+        if options.shift_voxels and phase != "lstm":
+            shifts = random_shifts(len(group), options.shift_voxels, gen)[ctx.rank::ctx.world_size]
+        items, angles = ctx.share(group), angles[ctx.rank::ctx.world_size]
+        losses = _step(run.model, nets, opts, phase, ds, items, angles, ctx.device, options.adversarial,
+                       shifts=shifts)
+        for k, v in losses.items():
+            sums[k] = sums.get(k, 0.0) + v
+        run.steps += 1
+        run.this_call += 1
+        if run.stop_after_steps is not None and run.this_call >= run.stop_after_steps:
+            raise KeyboardInterrupt(f"stopped after {run.this_call} steps (stop_after_steps)")
+    return sums, len(batches)
+
+
+def _finish_epoch(run: _Session, phase: str, epoch: int, opts, *, sums: dict[str, float], n_batches: int,
+                  t0: float) -> None:
+    """Average the losses, refuse a diverged loss, validate, record the row and save the run folder."""
+    ctx, n_epochs = run.ctx, run.options.epochs_of(phase)
+    row: dict[str, Any] = {"phase": phase, "epoch": epoch + 1, "steps": run.steps}
+    row |= {f"train_{k}": v / n_batches for k, v in ctx.mean(sums).items()}
+    if not math.isfinite(row.get("train_loss", 0.0)):
+        kept = f"; {run.run_dir} keeps its last checkpoint" if (run.run_dir / CHECKPOINT).exists() else ""
+        raise ConfigError(f"training diverged in {phase} epoch {epoch + 1} (loss {row['train_loss']}){kept}; "
+                          f"lower the learning rate (--model-json '{{\"learning_rate\": ...}}', it was "
+                          f"{run.config.learning_rate:g})")
+    groups = run.data.val_windows if phase == "lstm" else run.data.val_pairs
+    val = _validate(run.model, phase, groups, unit_m=run.unit_m, device=ctx.device, batch=run.batch,
+                    cap=run.options.val_max) if ctx.is_main else None
+    row |= ctx.broadcast(val)
+    row["seconds"] = time.perf_counter() - t0
+    run.history.append(row)
+    log.info("%s epoch %d/%d: loss %.4g, validation MPJPE %s mm", phase, epoch + 1, n_epochs,
+             row.get("train_loss", math.nan), f"{row['val_mpjpe_mm']:.1f}" if "val_mpjpe_mm" in row else "-")
+    finished = run.done + [phase] if epoch + 1 == n_epochs else run.done
+    if ctx.is_main:
+        _save(run.run_dir, run.model, opts, phase=phase, epoch=epoch + 1, done=finished, steps=run.steps,
+              history=run.history, config=run.config, options=run.options, grid=run.grid_info, pvh=run.pvh_info)
+    if run.advance:
+        run.advance(phase, epoch + 1, n_epochs)
 
 
 def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial: bool,
