@@ -20,6 +20,7 @@ import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -178,6 +179,207 @@ def _no_subject(mattes_path: Path, views: Sequence[str], n: int, foreground: flo
             "(`semvol inspect`) and --search-box")
 
 
+@dataclass(frozen=True, kw_only=True)
+class _MatteInput:
+    """The mattes of the selected views and frames, from a ``mattes`` store."""
+
+    path: Path
+    block: dict
+    array: Any
+    cols: list[int]
+    frame_index: np.ndarray
+    positions: list[int]
+    cameras: list
+
+    @classmethod
+    def open(cls, path: Path, rig: Rig, views: Sequence[str], frames: Sequence[int] | None,
+             made_from: Provenance | None) -> _MatteInput:
+        """Open and check the store: it holds ``views`` at the calibration's sizes, and ``frames``."""
+        mattes = open_store(path, stage="mattes", made_from=made_from)
+        block = semvol_attrs(mattes)
+        m_cams = list(block["cameras"])
+        missing = [v for v in views if v not in m_cams]
+        if missing:
+            raise StoreError(
+                f"{path} has no mattes for camera(s) {', '.join(missing)} (it has {', '.join(m_cams)}); "
+                "rerun `semvol mattes` with those cameras"
+            )
+        sel = rig.subset(list(views))
+        sizes = {name: tuple(s) for name, s in zip(m_cams, block["image_sizes"], strict=True)}
+        for cam in sel:
+            if tuple(cam.size) != sizes[cam.name]:
+                raise StoreError(
+                    f"{path}: mattes of {cam.name!r} are {sizes[cam.name][0]}x{sizes[cam.name][1]} "
+                    f"but the calibration says {cam.width}x{cam.height}; make the mattes from this capture"
+                )
+        m_frames = np.asarray(mattes["frame_index"][:])
+        positions = list(range(len(m_frames))) if frames is None else list(frames)
+        if positions and (min(positions) < 0 or max(positions) >= len(m_frames)):
+            raise CaptureError(f"--frames selects beyond the {len(m_frames)} frames of {path}")
+        return cls(path=path, block=block, array=mattes["matte"], cols=[m_cams.index(v) for v in views],
+                   frame_index=m_frames, positions=positions, cameras=list(sel))
+
+    def frames(self, positions: Sequence[int]) -> list[int]:
+        """The take's frames at ``positions`` of the store."""
+        return [int(self.frame_index[p]) for p in positions]
+
+    def read(self, positions: Sequence[int]) -> list[np.ndarray]:
+        """Per camera, ``(len(positions), H, W)`` uint8 mattes (padded to the store's largest frame)."""
+        return _read_block(self.array, positions, self.cols)
+
+
+def _check_labels_option(semantic: SemanticConfig, labels_path: Path | None) -> None:
+    """A semantic form needs a labels store, and a labels store is only read by one."""
+    if semantic.form is not SemanticForm.NONE and labels_path is None:
+        raise ConfigError(f"--semantic {semantic.form.value} needs --labels labels.zarr (from `semvol label`)")
+    if semantic.form is SemanticForm.NONE and labels_path is not None:
+        raise ConfigError(f"--labels {labels_path} is used only by the semantic channels; "
+                          "add --semantic parts or --semantic dual")
+
+
+def _like_origins(grid_like: Path, grid_config: GridConfig, mattes: _MatteInput,
+                  made_from: Provenance | None) -> dict[int, np.ndarray | None]:
+    """Per frame of ``mattes``, the grid origin of the ``grid_like`` PVH store (None without a subject)."""
+    like = open_store(grid_like, stage="pvh", made_from=made_from)
+    lb = semvol_attrs(like)
+    if tuple(lb["grid_shape"]) != grid_config.shape or abs(lb["voxel_size_m"] - grid_config.voxel_size) > 1e-9:
+        raise StoreError(f"{grid_like}: its grid ({lb['grid_size_m']} m, {lb['grid_shape']}) differs "
+                         "from --size/--resolution; give the same grid options")
+    lf = {int(f): i for i, f in enumerate(like["frame_index"][:])}
+    lorig, lpres = like["origin"][:], like["present"][:]
+    like_origin = {}
+    for f in mattes.frames(mattes.positions):
+        if f not in lf:
+            raise StoreError(f"{grid_like} has no frame {f}; build it for the same --frames")
+        like_origin[f] = lorig[lf[f]] if lpres[lf[f]] else None
+    return like_origin
+
+
+@dataclass(frozen=True, kw_only=True)
+class _Framing:
+    """Where each frame's grid goes: the ``grid_like`` store's origins, else the subject locator's centre."""
+
+    grid_config: GridConfig
+    like_origin: dict[int, np.ndarray | None] | None
+    locator: SubjectLocator | None
+
+    def grid(self, frame: int, images: Sequence[np.ndarray]) -> VoxelGrid | None:
+        """The grid of ``frame`` seen in ``images`` (one matte per view), None without a subject."""
+        if self.like_origin is not None:
+            o = self.like_origin[frame]
+            return None if o is None else VoxelGrid(origin=o, voxel_size=self.grid_config.voxel_size,
+                                                    shape=self.grid_config.shape)
+        centre = self.locator.locate(images)  # type: ignore[union-attr]
+        return None if centre is None else self.grid_config.grid_at(centre)
+
+
+def _pvh_attrs(*, builder: SemanticPVHBuilder, views: Sequence[str], grid_config: GridConfig, pvh_config: PVHConfig,
+               semantic: SemanticConfig, labels_path: Path | None, labels_from_keypoints: bool, box: SearchBox,
+               grid_like: Path | None, mattes: _MatteInput, capture_path: str,
+               made_from: Provenance | None) -> dict:
+    """The ``semvol`` block of the PVH store."""
+    return {
+        "channel_names": builder.channel_names,
+        "cameras": list(views),
+        "voxel_size_m": grid_config.voxel_size,
+        "grid_size_m": grid_config.size_m,
+        "grid_shape": list(grid_config.shape),
+        "axes": AXES_NOTE,
+        "pvh": pvh_config.to_dict(),
+        "semantic": semantic.to_dict() | {"labels": recorded_path(labels_path)}
+                    | ({"labels_from": "keypoints"} if labels_from_keypoints else {}),
+        "grid": grid_config.to_dict(),
+        "search_box_m": box.to_list(),
+        "centre": "grid_like" if grid_like else "coarse-hull centroid",
+        "grid_like": str(grid_like) if grid_like else None,
+        "mattes": recorded_path(mattes.path),
+        "capture": recorded_path(capture_path),
+        FINGERPRINT_KEY: made_from.fingerprint if made_from is not None else mattes.block.get(FINGERPRINT_KEY),
+    }
+
+
+@dataclass(kw_only=True)
+class _Filled:
+    """What the frames gave: grid origins, subject flags, and the most foreground seen while none had one."""
+
+    origin: np.ndarray
+    present: np.ndarray
+    count: int = 0
+    foreground: float = 0.0  # the largest fraction of foreground pixels in any view, while no frame has a subject
+
+
+def _block_labels(labels: _Labels | None, frames: Sequence[int], mattes: list[np.ndarray], cameras: Sequence,
+                  from_keypoints: bool) -> list[np.ndarray] | None:
+    """The label images of a block of frames: read, made again from the keypoints, or none."""
+    if labels is None:
+        return None
+    if from_keypoints:
+        return labels.relabel(frames, mattes, cameras)
+    return labels.read(frames)
+
+
+def _fill_pvh(pv, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: _Framing, labels: _Labels | None,
+              labels_from_keypoints: bool, views: Sequence[str], advance: Callable[[int], None] | None) -> _Filled:
+    """Build the volumes of every selected frame, a block of frames at a time, into the array ``pv``."""
+    positions, sel = mattes.positions, mattes.cameras
+    n, nch, res = len(positions), len(builder.channel_names), framing.grid_config.resolution
+    filled = _Filled(origin=np.full((n, 3), np.nan), present=np.zeros(n, dtype=bool))
+    step = max(1, min(BLOCK, BLOCK_BYTES // (nch * res**3 * 4)))
+    for b0 in range(0, n, step):
+        block_pos = positions[b0:b0 + step]
+        vols = np.zeros((len(block_pos), nch, res, res, res), dtype=np.float32)
+        raw = mattes.read(block_pos)
+        block_frames = mattes.frames(block_pos)
+        raw_labels = _block_labels(labels, block_frames, raw, sel, labels_from_keypoints)
+        for bi, f in enumerate(block_frames):
+            images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
+            if not filled.count:  # what the views see, for the message when no frame has a subject
+                filled.foreground = max(filled.foreground, max(float(np.mean(im > 127)) for im in images))
+            grid = framing.grid(f, images)
+            if grid is None:
+                log.warning("frame %d: no subject in view of %s; flagged, volume left empty", f, ", ".join(views))
+                continue
+            labs = None if raw_labels is None else [
+                raw_labels[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
+            vols[bi] = builder.build(grid, images, labs)
+            filled.origin[b0 + bi] = grid.origin
+            filled.present[b0 + bi] = True
+            filled.count += 1
+        pv[b0:b0 + len(block_pos)] = vols
+        if advance:
+            advance(len(block_pos))
+    return filled
+
+
+def _write_pvh(g, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: _Framing, labels: _Labels | None,
+               labels_from_keypoints: bool, views: Sequence[str], advance: Callable[[int], None] | None,
+               no_subject: Callable[[float], str]) -> int:
+    """Create the arrays of the open PVH store ``g`` and fill them; returns the frames with a subject.
+
+    Raises
+    ------
+    NoSubjectError
+        When no frame has a subject (``no_subject(foreground)`` says why).
+    """
+    n, nch, res = len(mattes.positions), len(builder.channel_names), framing.grid_config.resolution
+    pv = g.create_array("pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
+                        dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
+    origin = g.create_array("origin", shape=(n, 3), chunks=(max(n, 1), 3), dtype="float64",
+                            fill_value=float("nan"), dimension_names=("t", "xyz"))
+    present = g.create_array("present", shape=(n,), chunks=(max(n, 1),), dtype="bool",
+                             fill_value=False, dimension_names=("t",))
+    findex = g.create_array("frame_index", shape=(n,), chunks=(max(n, 1),), dtype="int64",
+                            fill_value=-1, dimension_names=("t",))
+    filled = _fill_pvh(pv, mattes, builder=builder, framing=framing, labels=labels,
+                       labels_from_keypoints=labels_from_keypoints, views=views, advance=advance)
+    if n and not filled.count:
+        raise NoSubjectError(no_subject(filled.foreground))
+    origin[:] = filled.origin
+    present[:] = filled.present
+    findex[:] = mattes.frame_index[mattes.positions] if n else np.zeros(0, dtype=np.int64)
+    return filled.count
+
+
 def build_pvh_store(
     rig: Rig,
     mattes_path: Path,
@@ -233,136 +435,27 @@ def build_pvh_store(
         the mattes store's.
     """
     semantic = semantic or SemanticConfig()
-    if semantic.form is not SemanticForm.NONE and labels_path is None:
-        raise ConfigError(f"--semantic {semantic.form.value} needs --labels labels.zarr (from `semvol label`)")
-    if semantic.form is SemanticForm.NONE and labels_path is not None:
-        raise ConfigError(f"--labels {labels_path} is used only by the semantic channels; "
-                          "add --semantic parts or --semantic dual")
-    mattes = open_store(mattes_path, stage="mattes", made_from=made_from)
-    mblock = semvol_attrs(mattes)
-    m_cams = list(mblock["cameras"])
-    missing = [v for v in views if v not in m_cams]
-    if missing:
-        raise StoreError(
-            f"{mattes_path} has no mattes for camera(s) {', '.join(missing)} (it has {', '.join(m_cams)}); "
-            "rerun `semvol mattes` with those cameras"
-        )
-    sel = rig.subset(list(views))
-    sizes = {name: tuple(s) for name, s in zip(m_cams, mblock["image_sizes"], strict=True)}
-    for cam in sel:
-        if tuple(cam.size) != sizes[cam.name]:
-            raise StoreError(
-                f"{mattes_path}: mattes of {cam.name!r} are {sizes[cam.name][0]}x{sizes[cam.name][1]} "
-                f"but the calibration says {cam.width}x{cam.height}; make the mattes from this capture"
-            )
-    cidx = [m_cams.index(v) for v in views]
-    marr = mattes["matte"]
-    m_frames = np.asarray(mattes["frame_index"][:])
-    positions = list(range(len(m_frames))) if frames is None else list(frames)
-    if positions and (min(positions) < 0 or max(positions) >= len(m_frames)):
-        raise CaptureError(f"--frames selects beyond the {len(m_frames)} frames of {mattes_path}")
-
-    like_origin = None
-    if grid_like is not None:
-        like = open_store(grid_like, stage="pvh", made_from=made_from)
-        lb = semvol_attrs(like)
-        if tuple(lb["grid_shape"]) != grid_config.shape or abs(lb["voxel_size_m"] - grid_config.voxel_size) > 1e-9:
-            raise StoreError(f"{grid_like}: its grid ({lb['grid_size_m']} m, {lb['grid_shape']}) differs "
-                             "from --size/--resolution; give the same grid options")
-        lf = {int(f): i for i, f in enumerate(like["frame_index"][:])}
-        lorig, lpres = like["origin"][:], like["present"][:]
-        like_origin = {}
-        for p in positions:
-            f = int(m_frames[p])
-            if f not in lf:
-                raise StoreError(f"{grid_like} has no frame {f}; build it for the same --frames")
-            like_origin[f] = lorig[lf[f]] if lpres[lf[f]] else None
-
+    _check_labels_option(semantic, labels_path)
+    mattes = _MatteInput.open(mattes_path, rig, views, frames, made_from)
+    like_origin = None if grid_like is None else _like_origins(grid_like, grid_config, mattes, made_from)
     labels = None
     if semantic.form is not SemanticForm.NONE:
-        labels = _Labels(Path(labels_path), list(sel), [int(m_frames[p]) for p in positions], made_from)
-    builder = SemanticPVHBuilder(list(sel), pvh_config, semantic)
-    nch = len(builder.channel_names)
-    check_pvh_size(grid_config.resolution, nch)
+        labels = _Labels(Path(labels_path), mattes.cameras, mattes.frames(mattes.positions), made_from)
+    builder = SemanticPVHBuilder(mattes.cameras, pvh_config, semantic)
+    check_pvh_size(grid_config.resolution, len(builder.channel_names))
     box = search_box or SearchBox.around_rig(rig)
-    locator = SubjectLocator(list(sel), box, config=pvh_config) if like_origin is None else None
-    res = grid_config.resolution
-    attrs = {
-        "channel_names": builder.channel_names,
-        "cameras": list(views),
-        "voxel_size_m": grid_config.voxel_size,
-        "grid_size_m": grid_config.size_m,
-        "grid_shape": list(grid_config.shape),
-        "axes": AXES_NOTE,
-        "pvh": pvh_config.to_dict(),
-        "semantic": semantic.to_dict() | {"labels": recorded_path(labels_path)}
-                    | ({"labels_from": "keypoints"} if labels_from_keypoints else {}),
-        "grid": grid_config.to_dict(),
-        "search_box_m": box.to_list(),
-        "centre": "grid_like" if grid_like else "coarse-hull centroid",
-        "grid_like": str(grid_like) if grid_like else None,
-        "mattes": recorded_path(mattes_path),
-        "capture": recorded_path(capture_path),
-        FINGERPRINT_KEY: made_from.fingerprint if made_from is not None else mblock.get(FINGERPRINT_KEY),
-    }
-    n = len(positions)
-    present_count = 0
-    foreground = 0.0  # the largest fraction of foreground pixels in any view, while no frame has a subject
+    locator = SubjectLocator(mattes.cameras, box, config=pvh_config) if like_origin is None else None
+    framing = _Framing(grid_config=grid_config, like_origin=like_origin, locator=locator)
+    attrs = _pvh_attrs(builder=builder, views=views, grid_config=grid_config, pvh_config=pvh_config,
+                       semantic=semantic, labels_path=labels_path, labels_from_keypoints=labels_from_keypoints,
+                       box=box, grid_like=grid_like, mattes=mattes, capture_path=capture_path, made_from=made_from)
+    n = len(mattes.positions)
     with create_store(out, stage="pvh", overwrite=overwrite, attrs=attrs) as g:
-        pv = g.create_array("pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
-                            dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
-        origin = g.create_array("origin", shape=(n, 3), chunks=(max(n, 1), 3), dtype="float64",
-                                fill_value=float("nan"), dimension_names=("t", "xyz"))
-        present = g.create_array("present", shape=(n,), chunks=(max(n, 1),), dtype="bool",
-                                 fill_value=False, dimension_names=("t",))
-        findex = g.create_array("frame_index", shape=(n,), chunks=(max(n, 1),), dtype="int64",
-                                fill_value=-1, dimension_names=("t",))
-        all_origin = np.full((n, 3), np.nan)
-        all_present = np.zeros(n, dtype=bool)
-        step = max(1, min(BLOCK, BLOCK_BYTES // (nch * res**3 * 4)))
-        for b0 in range(0, n, step):
-            block_pos = positions[b0:b0 + step]
-            vols = np.zeros((len(block_pos), nch, res, res, res), dtype=np.float32)
-            raw = _read_block(marr, block_pos, cidx)
-            block_frames = [int(m_frames[p]) for p in block_pos]
-            if labels is None:
-                raw_labels = None
-            elif labels_from_keypoints:
-                raw_labels = labels.relabel(block_frames, raw, sel)
-            else:
-                raw_labels = labels.read(block_frames)
-            for bi, p in enumerate(block_pos):
-                images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
-                if not present_count:  # what the views see, for the message when no frame has a subject
-                    foreground = max(foreground, max(float(np.mean(im > 127)) for im in images))
-                f = int(m_frames[p])
-                centre = None
-                if like_origin is not None:
-                    o = like_origin[f]
-                    grid = None if o is None else VoxelGrid(origin=o, voxel_size=grid_config.voxel_size,
-                                                            shape=grid_config.shape)
-                else:
-                    centre = locator.locate(images)  # type: ignore[union-attr]
-                    grid = None if centre is None else grid_config.grid_at(centre)
-                if grid is None:
-                    log.warning("frame %d: no subject in view of %s; flagged, volume left empty",
-                                f, ", ".join(views))
-                else:
-                    labs = None if raw_labels is None else [
-                        raw_labels[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
-                    vols[bi] = builder.build(grid, images, labs)
-                    all_origin[b0 + bi] = grid.origin
-                    all_present[b0 + bi] = True
-                    present_count += 1
-            pv[b0:b0 + len(block_pos)] = vols
-            if advance:
-                advance(len(block_pos))
-        if n and not present_count:
-            raise NoSubjectError(_no_subject(mattes_path, views, n, foreground, grid_like, box))
-        origin[:] = all_origin
-        present[:] = all_present
-        findex[:] = m_frames[positions] if n else np.zeros(0, dtype=np.int64)
+        present_count = _write_pvh(
+            g, mattes, builder=builder, framing=framing, labels=labels, labels_from_keypoints=labels_from_keypoints,
+            views=views, advance=advance,
+            no_subject=lambda foreground: _no_subject(mattes_path, views, n, foreground, grid_like, box))
     log.info("read %s (%d frames, views %s)%s; wrote %s (%d frames, %d with a subject, %d^3 voxels of %.1f mm, "
              "channels %s)", mattes_path, n, ", ".join(views), f" and {labels_path}" if labels else "", out, n,
-             present_count, res, grid_config.voxel_size * 1000, ", ".join(builder.channel_names))
+             present_count, grid_config.resolution, grid_config.voxel_size * 1000, ", ".join(builder.channel_names))
     return PVHStageResult(path=Path(out), frames=n, present=present_count, cameras=tuple(views))
