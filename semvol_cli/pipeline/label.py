@@ -22,6 +22,7 @@ Store layout (format 1)::
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
@@ -47,7 +48,8 @@ from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
-__all__ = ["LabelsResult", "SIDES_MODES", "default_belief_scale", "swap_permutation", "write_label_store"]
+__all__ = ["LabelConfig", "LabelsResult", "SIDES_MODES", "default_belief_scale", "swap_permutation",
+           "write_label_store"]
 
 log = logging.getLogger(__name__)
 
@@ -148,25 +150,236 @@ def _resize_maps(maps: np.ndarray, shape: tuple[int, int]) -> np.ndarray:
                                 interpolation=cv2.INTER_LINEAR) for m in maps])
 
 
+@dataclass(frozen=True, kw_only=True)
+class LabelConfig:
+    """How :func:`write_label_store` labels (every field a keyword of that function too).
+
+    Parameters
+    ----------
+    keypoints_dir : Path, optional
+        Detections folder for the ``"keypoints"`` backend (default
+        :func:`~semvol_cli.io.detections.default_detections_dir`).
+    keypoint_format : str
+        ``"auto"`` or a joint set name (:data:`~semvol_cli.imaging.joint_sets.JOINT_SETS`).
+    beliefs : bool
+        Also store the belief maps (float16) at ``belief_scale`` (default
+        :func:`default_belief_scale`).
+    belief_scale : float, optional
+    sigma_rel : float
+        Belief Gaussian sigma as a fraction of the subject's size in each image
+        (:func:`~semvol_cli.imaging.joint_maps.person_scale_px`); for keypoint backends.
+    min_belief : float
+        Pixels whose best belief is below this are background.
+    limbs : bool
+        Half-bone ridges in the belief maps (docs/labels.md).
+    cameras : sequence of str, optional
+        Cameras to label (all by default).
+    frames : range, optional
+        Absolute frame indices (``capture.frames`` by default).
+    preview_dir : Path, optional
+        Write ``<camera>/<frame>.png`` overlays (longer side at most 960 px).
+    sides : {"auto", "resolve", "keep"}
+        Make the left and right limbs consistent across the cameras and with the body
+        (:func:`~semvol_cli.geometry.sides.resolve_sides`; keypoints, labels and belief maps of the
+        swapped views are exchanged before the store is finished).  ``"auto"``: when the detector
+        reports image-ordered sides (the ``cpm`` weights trained with ``--sides image``) and at
+        least 2 cameras are labelled; ``"resolve"``: always (2+ cameras); ``"keep"``: never.
+    """
+
+    keypoints_dir: Path | None = None
+    keypoint_format: str = "auto"
+    beliefs: bool = False
+    belief_scale: float | None = None
+    sigma_rel: float = DEFAULT_SIGMA_REL
+    min_belief: float = DEFAULT_MIN_BELIEF
+    limbs: bool = True
+    cameras: Sequence[str] | None = None
+    frames: range | None = None
+    preview_dir: Path | None = None
+    sides: str = "auto"
+
+    def __post_init__(self) -> None:
+        if self.sides not in SIDES_MODES:
+            raise ConfigError(f"--sides {self.sides!r}: choose one of {', '.join(SIDES_MODES)}")
+
+
+@dataclass(kw_only=True)
+class _LabelJob:
+    """One labelling run: what it reads, and the keypoints, people counts and statistics it gathers."""
+
+    capture: Capture
+    config: LabelConfig
+    backend: Detector
+    names: list[str]
+    sizes: dict[str, tuple[int, int]]
+    frame_size: tuple[int, int]  # (W, H) of the largest frame: the labels array pads the others to it
+    frames: range
+    mattes: _Mattes | None
+    scale: float | None
+    keypoints: np.ndarray
+    people: np.ndarray
+    stats: dict[str, dict[str, int]]
+
+    @property
+    def belief_shape(self) -> tuple[int, int] | None:
+        """``(h, w)`` of the stored belief maps, None without them."""
+        wmax, hmax = self.frame_size
+        return (max(1, round(hmax * self.scale)), max(1, round(wmax * self.scale))) if self.scale else None
+
+
+def _start_job(capture: Capture, mattes_store: Path | None, backend: Detector | str, config: LabelConfig) -> _LabelJob:
+    """Check the cameras, make and prepare the backend, open the mattes and the preview folders."""
+    names = list(capture.names if config.cameras is None else config.cameras)
+    for n in names:
+        capture.source(n)
+    frames = capture.frames if config.frames is None else config.frames
+    sizes = {n: capture.source(n).size for n in names}
+    frame_size = max(s[0] for s in sizes.values()), max(s[1] for s in sizes.values())
+    if isinstance(backend, str):
+        opts: dict[str, Any] = {}
+        if backend == "keypoints":
+            opts = {"keypoints_dir": config.keypoints_dir or default_detections_dir(capture.root),
+                    "keypoint_format": config.keypoint_format}
+        backend = create_detector(backend, **opts)
+    backend.prepare(cameras=names, sizes=sizes, frames=list(frames))
+    mattes = _Mattes(mattes_store, names, sizes, list(frames), capture.provenance) if mattes_store else None
+    scale = (config.belief_scale or default_belief_scale(list(sizes.values()))) if config.beliefs else None
+    if config.preview_dir is not None:
+        for n in names:
+            (Path(config.preview_dir) / n).mkdir(parents=True, exist_ok=True)
+    t_count, c_count = len(frames), len(names)
+    return _LabelJob(capture=capture, config=config, backend=backend, names=names, sizes=sizes, frame_size=frame_size,
+                     frames=frames, mattes=mattes, scale=scale,
+                     keypoints=np.full((t_count, c_count, N_JOINTS, 3), np.nan, dtype=np.float32),
+                     people=np.zeros((t_count, c_count), dtype=np.int16),
+                     stats={n: {"several": 0, "dropped": 0, "no_subject": 0} for n in names})
+
+
+def _label_attrs(job: _LabelJob, mattes_store: Path | None) -> dict[str, Any]:
+    """The ``semvol`` block of the labels store at its creation."""
+    capture, config = job.capture, job.config
+    return {
+        "cameras": job.names,
+        "image_sizes": [list(job.sizes[n]) for n in job.names],
+        "joint_names": list(JOINT_NAMES),
+        "label_encoding": "uint8: 0 background, j + 1 = joint j of joint_names",
+        "detector": {},
+        "belief": {"sigma_rel": config.sigma_rel, "limbs": config.limbs, "limb_falloff": LIMB_FALLOFF,
+                   "min_belief": config.min_belief, "truncate_sigma": TRUNCATE},
+        "belief_scale": job.scale,
+        "mattes": recorded_path(mattes_store),
+        "capture": recorded_path(capture.root),
+        FINGERPRINT_KEY: capture.fingerprint,
+        "calibration": str(capture.calibration) if capture.calibration else None,
+        "fps": capture.fps,
+    }
+
+
+def _label_frame(job: _LabelJob, t: int, f: int, images: Sequence[np.ndarray | None], row: np.ndarray,
+                 bel_buf: np.ndarray | None) -> None:
+    """Detect and label every camera of frame ``f`` (position ``t``) into ``row`` and ``bel_buf``."""
+    config = job.config
+    frame_mattes = job.mattes.read_frame(f) if job.mattes else {}
+    for c, (n, image) in enumerate(zip(job.names, images, strict=True)):
+        w, h = job.sizes[n]
+        matte = frame_mattes.get(n)
+        det = job.backend.detect(image, camera=n, index=f, matte=matte)
+        kp, lab, maps = _label_one(det, (w, h), matte, sigma_rel=config.sigma_rel,
+                                   min_belief=config.min_belief, limbs=config.limbs, scale=job.scale)
+        job.keypoints[t, c] = kp
+        job.people[t, c] = det.people
+        row[c, :h, :w] = lab
+        s = job.stats[n]
+        s["several"] += det.people > 1
+        s["dropped"] += det.dropped
+        s["no_subject"] += not np.any(kp[:, 2] > 0)
+        if bel_buf is not None and maps is not None:
+            hb, wb = max(1, round(h * job.scale)), max(1, round(w * job.scale))
+            bel_buf[c, :, :hb, :wb] = _resize_maps(maps, (hb, wb))
+        if config.preview_dir is not None and image is not None:
+            _write_preview(Path(config.preview_dir) / n / f"{f:06d}.png", image, lab, kp)
+
+
+def _write_labels(job: _LabelJob, g, advance: Callable[[int], None] | None) -> tuple[Any, Any]:
+    """Create the ``labels`` (and ``beliefs``) arrays of the open store ``g`` and label every frame into them."""
+    t_count, c_count = len(job.frames), len(job.names)
+    wmax, hmax = job.frame_size
+    bshape = job.belief_shape
+    lab_arr = g.create_array("labels", shape=(t_count, c_count, hmax, wmax),
+                             chunks=(1, 1, hmax, wmax), dtype="uint8", fill_value=0,
+                             dimension_names=("t", "camera", "y", "x"))
+    bel_arr = None
+    if bshape:
+        bel_arr = g.create_array("beliefs", shape=(t_count, c_count, N_JOINTS, *bshape),
+                                 chunks=(1, 1, N_JOINTS, *bshape), dtype="float16",
+                                 fill_value=0.0,
+                                 dimension_names=("t", "camera", "joint", "y", "x"))
+    decode = job.backend.needs_frames or job.config.preview_dir is not None
+    # labels are written LABEL_BLOCK frames at a time (zarr writes the chunks concurrently);
+    # belief maps (large) one frame of every camera at a time
+    step = max(1, min(LABEL_BLOCK, t_count))
+    buf = np.zeros((step, c_count, hmax, wmax), dtype=np.uint8)
+    bel_buf = np.zeros((c_count, N_JOINTS, *bshape), dtype=np.float16) if bel_arr is not None else None
+    t0 = 0
+    for t, (f, images) in enumerate(_frames_lockstep(job.capture, job.names, job.frames, decode)):
+        row = buf[t - t0]
+        row[:] = 0
+        if bel_buf is not None:
+            bel_buf[:] = 0
+        _label_frame(job, t, f, images, row, bel_buf)
+        if bel_buf is not None:
+            bel_arr[t] = bel_buf
+        if t + 1 - t0 == step:
+            lab_arr[t0:t + 1] = buf
+            t0 = t + 1
+        if advance:
+            advance(1)
+    if t0 < t_count:  # the last, partial block (_frames_lockstep raises if frames are missing)
+        lab_arr[t0:] = buf[:t_count - t0]
+    return lab_arr, bel_arr
+
+
+def _store_sides(job: _LabelJob, lab_arr: Any, bel_arr: Any) -> dict[str, Any]:
+    """Resolve the left and right sides as ``config.sides`` asks; what was done, for the store's block."""
+    detector_sides = getattr(job.backend, "sides", "body")
+    side_info: dict[str, Any] = {"detector": detector_sides, "resolved": False}
+    sides = job.config.sides
+    if sides == "resolve" or (sides == "auto" and detector_sides == "image"):
+        if len(job.names) >= 2:
+            side_info = _resolve_store_sides(job.capture, job.names, job.keypoints, lab_arr, bel_arr)
+            side_info["detector"] = detector_sides
+        else:
+            log.warning("labels: one camera only, the detector's left and right limbs are kept as they are "
+                        "(%s sides)", detector_sides)
+    return side_info
+
+
+def _finish_labels(job: _LabelJob, g, side_info: dict[str, Any]) -> None:
+    """Write the keypoints, people and frame index arrays and complete the ``semvol`` block."""
+    t_count, c_count = len(job.frames), len(job.names)
+    g.create_array("keypoints", data=job.keypoints, chunks=(min(max(t_count, 1), 1024), c_count,
+                                                             N_JOINTS, 3),
+                   dimension_names=("t", "camera", "joint", "value"))
+    g.create_array("people", data=job.people, dimension_names=("t", "camera"))
+    g.create_array("frame_index", data=np.asarray(list(job.frames), dtype=np.int64),
+                   dimension_names=("t",))
+    block = dict(g.attrs["semvol"])
+    block["detector"] = job.backend.describe()
+    block["people"] = job.stats
+    block["sides"] = side_info
+    g.attrs["semvol"] = block
+
+
 def write_label_store(
     capture: Capture,
     mattes_store: Path | None,
     out: Path,
     *,
     backend: Detector | str = "keypoints",
-    keypoints_dir: Path | None = None,
-    keypoint_format: str = "auto",
-    beliefs: bool = False,
-    belief_scale: float | None = None,
-    sigma_rel: float = DEFAULT_SIGMA_REL,
-    min_belief: float = DEFAULT_MIN_BELIEF,
-    limbs: bool = True,
-    cameras: Sequence[str] | None = None,
-    frames: range | None = None,
+    config: LabelConfig | None = None,
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
-    preview_dir: Path | None = None,
-    sides: str = "auto",
+    **options: Any,
 ) -> LabelsResult:
     """Label every selected frame and camera and write a ``labels`` store.
 
@@ -180,37 +393,15 @@ def write_label_store(
         Store to write.
     backend : Detector or str
         A backend object, or a registered name (:data:`~semvol_cli.detectors.DETECTORS`);
-        ``"keypoints"`` is built with ``keypoints_dir`` and ``keypoint_format``.
-    keypoints_dir : Path, optional
-        Detections folder for the ``"keypoints"`` backend (default
-        :func:`~semvol_cli.io.detections.default_detections_dir`).
-    keypoint_format : str
-        ``"auto"`` or a joint set name (:data:`~semvol_cli.imaging.joint_sets.JOINT_SETS`).
-    beliefs : bool
-        Also store the belief maps (float16) at ``belief_scale`` (default
-        :func:`default_belief_scale`).
-    sigma_rel : float
-        Belief Gaussian sigma as a fraction of the subject's size in each image
-        (:func:`~semvol_cli.imaging.joint_maps.person_scale_px`); for keypoint backends.
-    min_belief : float
-        Pixels whose best belief is below this are background.
-    limbs : bool
-        Half-bone ridges in the belief maps (docs/labels.md).
-    cameras : sequence of str, optional
-        Cameras to label (all by default).
-    frames : range, optional
-        Absolute frame indices (``capture.frames`` by default).
+        ``"keypoints"`` is built with ``config.keypoints_dir`` and ``config.keypoint_format``.
+    config : LabelConfig, optional
+        How to label (the defaults of :class:`LabelConfig` by default).
     overwrite : bool
     advance : callable, optional
         Called with 1 after each frame (progress).
-    preview_dir : Path, optional
-        Write ``<camera>/<frame>.png`` overlays (longer side at most 960 px).
-    sides : {"auto", "resolve", "keep"}
-        Make the left and right limbs consistent across the cameras and with the body
-        (:func:`~semvol_cli.geometry.sides.resolve_sides`; keypoints, labels and belief maps of the
-        swapped views are exchanged before the store is finished).  ``"auto"``: when the detector
-        reports image-ordered sides (the ``cpm`` weights trained with ``--sides image``) and at
-        least 2 cameras are labelled; ``"resolve"``: always (2+ cameras); ``"keep"``: never.
+    **options
+        Fields of :class:`LabelConfig` (``cameras=``, ``frames=``, ``sides=`` ...), replacing
+        those of ``config``.
 
     Raises
     ------
@@ -219,120 +410,15 @@ def write_label_store(
     StoreError
         Mattes that do not cover the cameras and frames.
     """
-    if sides not in SIDES_MODES:
-        raise ConfigError(f"--sides {sides!r}: choose one of {', '.join(SIDES_MODES)}")
-    names = list(capture.names if cameras is None else cameras)
-    for n in names:
-        capture.source(n)
-    frames = capture.frames if frames is None else frames
-    sizes = {n: capture.source(n).size for n in names}
-    wmax, hmax = max(s[0] for s in sizes.values()), max(s[1] for s in sizes.values())
-    if isinstance(backend, str):
-        opts: dict[str, Any] = {}
-        if backend == "keypoints":
-            opts = {"keypoints_dir": keypoints_dir or default_detections_dir(capture.root),
-                    "keypoint_format": keypoint_format}
-        backend = create_detector(backend, **opts)
-    backend.prepare(cameras=names, sizes=sizes, frames=list(frames))
-    mattes = _Mattes(mattes_store, names, sizes, list(frames), capture.provenance) if mattes_store else None
-    scale = (belief_scale or default_belief_scale(list(sizes.values()))) if beliefs else None
-    bshape = (max(1, round(hmax * scale)), max(1, round(wmax * scale))) if scale else None
-    if preview_dir is not None:
-        for n in names:
-            (Path(preview_dir) / n).mkdir(parents=True, exist_ok=True)
-    t_count, c_count = len(frames), len(names)
-    stats = {n: {"several": 0, "dropped": 0, "no_subject": 0} for n in names}
-    attrs = {
-        "cameras": names,
-        "image_sizes": [list(sizes[n]) for n in names],
-        "joint_names": list(JOINT_NAMES),
-        "label_encoding": "uint8: 0 background, j + 1 = joint j of joint_names",
-        "detector": {},
-        "belief": {"sigma_rel": sigma_rel, "limbs": limbs, "limb_falloff": LIMB_FALLOFF,
-                   "min_belief": min_belief, "truncate_sigma": TRUNCATE},
-        "belief_scale": scale,
-        "mattes": recorded_path(mattes_store),
-        "capture": recorded_path(capture.root),
-        FINGERPRINT_KEY: capture.fingerprint,
-        "calibration": str(capture.calibration) if capture.calibration else None,
-        "fps": capture.fps,
-    }
-    keypoints = np.full((t_count, c_count, N_JOINTS, 3), np.nan, dtype=np.float32)
-    people = np.zeros((t_count, c_count), dtype=np.int16)
-    with create_store(out, stage="labels", overwrite=overwrite, attrs=attrs) as g:
-        lab_arr = g.create_array("labels", shape=(t_count, c_count, hmax, wmax),
-                                 chunks=(1, 1, hmax, wmax), dtype="uint8", fill_value=0,
-                                 dimension_names=("t", "camera", "y", "x"))
-        bel_arr = None
-        if bshape:
-            bel_arr = g.create_array("beliefs", shape=(t_count, c_count, N_JOINTS, *bshape),
-                                     chunks=(1, 1, N_JOINTS, *bshape), dtype="float16",
-                                     fill_value=0.0,
-                                     dimension_names=("t", "camera", "joint", "y", "x"))
-        decode = backend.needs_frames or preview_dir is not None
-        # labels are written LABEL_BLOCK frames at a time (zarr writes the chunks concurrently);
-        # belief maps (large) one frame of every camera at a time
-        step = max(1, min(LABEL_BLOCK, t_count))
-        buf = np.zeros((step, c_count, hmax, wmax), dtype=np.uint8)
-        bel_buf = np.zeros((c_count, N_JOINTS, *bshape), dtype=np.float16) if bel_arr is not None else None
-        t0 = 0
-        for t, (f, images) in enumerate(_frames_lockstep(capture, names, frames, decode)):
-            row = buf[t - t0]
-            row[:] = 0
-            if bel_buf is not None:
-                bel_buf[:] = 0
-            frame_mattes = mattes.read_frame(f) if mattes else {}
-            for c, (n, image) in enumerate(zip(names, images, strict=True)):
-                w, h = sizes[n]
-                matte = frame_mattes.get(n)
-                det = backend.detect(image, camera=n, index=f, matte=matte)
-                kp, lab, maps = _label_one(det, (w, h), matte, sigma_rel=sigma_rel,
-                                           min_belief=min_belief, limbs=limbs, scale=scale)
-                keypoints[t, c] = kp
-                people[t, c] = det.people
-                row[c, :h, :w] = lab
-                s = stats[n]
-                s["several"] += det.people > 1
-                s["dropped"] += det.dropped
-                s["no_subject"] += not np.any(kp[:, 2] > 0)
-                if bel_buf is not None and maps is not None:
-                    hb, wb = max(1, round(h * scale)), max(1, round(w * scale))
-                    bel_buf[c, :, :hb, :wb] = _resize_maps(maps, (hb, wb))
-                if preview_dir is not None and image is not None:
-                    _write_preview(Path(preview_dir) / n / f"{f:06d}.png", image, lab, kp)
-            if bel_buf is not None:
-                bel_arr[t] = bel_buf
-            if t + 1 - t0 == step:
-                lab_arr[t0:t + 1] = buf
-                t0 = t + 1
-            if advance:
-                advance(1)
-        if t0 < t_count:  # the last, partial block (_frames_lockstep raises if frames are missing)
-            lab_arr[t0:] = buf[:t_count - t0]
-        detector_sides = getattr(backend, "sides", "body")
-        side_info: dict[str, Any] = {"detector": detector_sides, "resolved": False}
-        if sides == "resolve" or (sides == "auto" and detector_sides == "image"):
-            if c_count >= 2:
-                side_info = _resolve_store_sides(capture, names, keypoints, lab_arr, bel_arr)
-                side_info["detector"] = detector_sides
-            else:
-                log.warning("labels: one camera only, the detector's left and right limbs are kept as they are "
-                            "(%s sides)", detector_sides)
-        g.create_array("keypoints", data=keypoints, chunks=(min(max(t_count, 1), 1024), c_count,
-                                                             N_JOINTS, 3),
-                       dimension_names=("t", "camera", "joint", "value"))
-        g.create_array("people", data=people, dimension_names=("t", "camera"))
-        g.create_array("frame_index", data=np.asarray(list(frames), dtype=np.int64),
-                       dimension_names=("t",))
-        block = dict(g.attrs["semvol"])
-        block["detector"] = backend.describe()
-        block["people"] = stats
-        block["sides"] = side_info
-        g.attrs["semvol"] = block
-    _log_people(stats, t_count)
-    return LabelsResult(path=Path(out), frames=t_count, cameras=tuple(names),
-                        dropped={n: s["dropped"] for n, s in stats.items()},
-                        no_subject={n: s["no_subject"] for n, s in stats.items()})
+    config = LabelConfig(**options) if config is None else dataclasses.replace(config, **options)
+    job = _start_job(capture, mattes_store, backend, config)
+    with create_store(out, stage="labels", overwrite=overwrite, attrs=_label_attrs(job, mattes_store)) as g:
+        lab_arr, bel_arr = _write_labels(job, g, advance)
+        _finish_labels(job, g, _store_sides(job, lab_arr, bel_arr))
+    _log_people(job.stats, len(job.frames))
+    return LabelsResult(path=Path(out), frames=len(job.frames), cameras=tuple(job.names),
+                        dropped={n: s["dropped"] for n, s in job.stats.items()},
+                        no_subject={n: s["no_subject"] for n, s in job.stats.items()})
 
 
 def swap_permutation(bits: np.ndarray) -> np.ndarray:
