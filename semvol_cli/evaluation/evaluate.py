@@ -55,6 +55,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, StoreError, check_distinct
 from semvol_cli.evaluation.evaluate_inputs import (
+    Truth,
     Volumes,
     build_pvhs,
     check_same_grids,
@@ -64,8 +65,11 @@ from semvol_cli.evaluation.evaluate_inputs import (
 )
 from semvol_cli.evaluation.evaluate_report import Progress, summary_markdown, write_plots, write_report
 from semvol_cli.io.atomic import atomic_dir
+from semvol_cli.io.stores import open_store, semvol_attrs
+from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
+from semvol_cli.pipeline.infer import lstm_joints_name
 
 __all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs", "unique_names"]
 
@@ -302,12 +306,25 @@ def _score_volumes(name: str, result: Volumes, occ: Volumes | None, reference: V
     return per, truth_vols
 
 
-def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, options: EvaluateOptions,
-                    progress: Progress) -> _StoreEval:
-    from semvol_cli.io.stores import open_store, semvol_attrs
-    from semvol_cli.joints import JOINT_NAMES
-    from semvol_cli.pipeline.infer import lstm_joints_name
+@dataclass(kw_only=True)
+class _Scoring:
+    """One result store being scored: what it holds, its truth, and the volumes it is compared with."""
 
+    store: Path
+    block: dict[str, Any]
+    result: Volumes
+    truth: Truth
+    estimates: dict[str, np.ndarray]
+    scored: np.ndarray  # per frame: a subject and a truth
+    pose: dict[str, PoseSummary]
+    occ: Volumes | None = None
+    reference: Volumes | None = None
+    ref_source: str | None = None  # "given", "built" or None
+    source_pvh: Volumes | None = None
+
+
+def _read_result(inp: EvaluationInput, options: EvaluateOptions) -> _Scoring:
+    """Open the result store and its truth, and score its joints."""
     store = inp.result
     g = open_store(store, stage="result")
     block = semvol_attrs(g)
@@ -325,89 +342,102 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
             for k, v in est.items()}
     log.info("read %s (%d frames, %d with a subject) and %s", store, len(frames), int(result.present.sum()),
              truth.joints_csv)
+    return _Scoring(store=store, block=block, result=result, truth=truth, estimates=est, scored=scored, pose=pose)
 
-    # ----- volumes: true occupancy, reference, input PVH
-    occ = None
-    if truth.occupancy is not None:
-        occ = Volumes(truth.occupancy, "occupancy", "occupancy")
-        occ.require(frames, store, "regenerate the capture or pass --truth with the store's capture")
-    store_dir = out_dir / name
-    store_dir.mkdir(parents=True, exist_ok=True)
-    reference, ref_source = None, None
+
+def _open_occupancy(s: _Scoring) -> None:
+    """The true occupancy of the capture, when it has one."""
+    if s.truth.occupancy is not None:
+        s.occ = Volumes(s.truth.occupancy, "occupancy", "occupancy")
+        s.occ.require(s.result.frames, s.store, "regenerate the capture or pass --truth with the store's capture")
+
+
+def _open_pvhs(s: _Scoring, inp: EvaluationInput) -> None:
+    """The given reference PVH (checked), and the result's source PVH where it is still usable."""
+    frames, store = s.result.frames, s.store
     if inp.reference_pvh is not None:
-        reference = Volumes(Path(inp.reference_pvh), "pvh", "pvh")
+        s.reference = Volumes(Path(inp.reference_pvh), "pvh", "pvh")
         fix = "build the reference with `semvol build-pvh --grid-like` on the result's PVH store"
-        reference.require(frames, store, fix)
-        check_same_grids(reference, result, store, fix)
-        ref_source = "given"
-    source_pvh = None
-    src = block.get("source_pvh")
+        s.reference.require(frames, store, fix)
+        check_same_grids(s.reference, s.result, store, fix)
+        s.ref_source = "given"
+    src = s.block.get("source_pvh")
     if src and Path(src).exists():
         try:
-            source_pvh = Volumes(Path(src), "pvh", "pvh")
-            source_pvh.require(frames, store, "")
-            check_same_grids(source_pvh, result, store, "")
+            s.source_pvh = Volumes(Path(src), "pvh", "pvh")
+            s.source_pvh.require(frames, store, "")
+            check_same_grids(s.source_pvh, s.result, store, "")
         except StoreError as exc:
             log.warning("%s: its source PVH is not usable (%s)", store, str(exc).splitlines()[0])
-            source_pvh = None
-    want_ref = reference is None and options.reference is not False
-    want_input = source_pvh is None and want_ref  # from the reference's mattes, at little extra cost
+            s.source_pvh = None
+
+
+def _score_with_capture(s: _Scoring, name: str, store_dir: Path, work: Path, options: EvaluateOptions,
+                        progress: Progress) -> tuple[dict[str, np.ndarray], list[Path]]:
+    """Build the missing reference and input PVHs from the capture, score the volumes and write the plots.
+
+    Returns
+    -------
+    sel : dict of str to ndarray
+        The per-frame volume errors of the scored frames.
+    written : list of Path
+        The plot files.
+    """
+    want_ref = s.reference is None and options.reference is not False
+    want_input = s.source_pvh is None and want_ref  # from the reference's mattes, at little extra cost
     with ExitStack() as stack:
         cap = None
         if want_ref or want_input or options.plots:
             skipped = [w for w, on in (("the reference PVH", want_ref), ("the input PVH", want_input),
                                        ("the joint reprojection", options.plots)) if on]
-            cap = load_capture_or_skip(truth.capture, required=reference is None and options.reference is True,
-                                what=", ".join(skipped))
+            cap = load_capture_or_skip(s.truth.capture, required=s.reference is None and options.reference is True,
+                                       what=", ".join(skipped))
             if cap is not None:
                 stack.callback(cap.close)
-        render = _choose_render_frames(result, scored, options, store) if options.plots else []
-        cam_name = _choose_camera(cap, block, options) if options.plots else None
+        render = _choose_render_frames(s.result, s.scored, options, s.store) if options.plots else []
+        cam_name = _choose_camera(cap, s.block, options) if options.plots else None
         built_ref = store_dir / "reference_pvh.zarr"
         built_input = work / f"{name}_input_pvh.zarr"
         if cap is not None and (want_ref or want_input):
-            build_pvhs(cap, result, work, built_ref if want_ref else None, built_input if want_input else None,
-                        progress)
+            build_pvhs(cap, s.result, work, built_ref if want_ref else None, built_input if want_input else None,
+                       progress)
             if want_ref and built_ref.exists():
-                reference, ref_source = Volumes(built_ref, "pvh", "pvh"), "built"
+                s.reference, s.ref_source = Volumes(built_ref, "pvh", "pvh"), "built"
             if want_input and built_input.exists():
-                source_pvh = Volumes(built_input, "pvh", "pvh")
-
-        per, truth_vols = _score_volumes(name, result, occ, reference, source_pvh, render, options, progress)
-        sel = {k: v[scored] for k, v in per.items()}
-
+                s.source_pvh = Volumes(built_input, "pvh", "pvh")
+        per, truth_vols = _score_volumes(name, s.result, s.occ, s.reference, s.source_pvh, render, options, progress)
         written: list[Path] = []
         if options.plots:
-            written += write_plots(store_dir, name, frames=frames, scored=scored, pose=pose, render=render,
-                                   result=result, truth_volumes=truth_vols, reference=reference,
-                                   source_pvh=source_pvh, capture=cap, camera=cam_name, estimates=est,
-                                   truth_joints=truth.joints, progress=progress)
-    ref_cameras = reference.block.get("cameras") if reference is not None else None
-    if ref_source == "built" and not options.keep_reference:
-        reference = None
-        shutil.rmtree(built_ref, ignore_errors=True)
-    if not any(store_dir.iterdir()):
-        store_dir.rmdir()  # no plots, no kept reference
+            written += write_plots(store_dir, name, frames=s.result.frames, scored=s.scored, pose=s.pose,
+                                   render=render, result=s.result, truth_volumes=truth_vols, reference=s.reference,
+                                   source_pvh=s.source_pvh, capture=cap, camera=cam_name, estimates=s.estimates,
+                                   truth_joints=s.truth.joints, progress=progress)
+    return {k: v[s.scored] for k, v in per.items()}, written
 
-    ref_path = (Path(inp.reference_pvh) if ref_source == "given" else
-                (Path(name) / "reference_pvh.zarr" if ref_source == "built" and options.keep_reference else None))
-    scored_frames = frames[scored]
-    record = {
-        "name": name, "result": str(store), "sequence": truth.sequence,
+
+def _store_record(s: _Scoring, inp: EvaluationInput, name: str, *, ref_cameras: Any, sel: dict[str, np.ndarray],
+                  written: Sequence[Path], out_dir: Path, options: EvaluateOptions) -> dict[str, Any]:
+    """The ``metrics.json`` entry of one result store."""
+    block, truth, result, frames = s.block, s.truth, s.result, s.result.frames
+    ref_path = (Path(inp.reference_pvh) if s.ref_source == "given" else
+                (Path(name) / "reference_pvh.zarr" if s.ref_source == "built" and options.keep_reference else None))
+    src = block.get("source_pvh")
+    return {
+        "name": name, "result": str(s.store), "sequence": truth.sequence,
         "capture": str(truth.capture), "truth": truth.source, "joints3d": str(truth.joints_csv),
         "occupancy": str(truth.occupancy) if truth.occupancy else None,
-        "reference_pvh": {"source": ref_source, "path": str(ref_path) if ref_path else None,
+        "reference_pvh": {"source": s.ref_source, "path": str(ref_path) if ref_path else None,
                           "cameras": ref_cameras},
-        "input_pvh": {"source": None if source_pvh is None else ("source_pvh" if src and source_pvh.path == Path(src)
-                                                                   else "rebuilt"),
+        "input_pvh": {"source": None if s.source_pvh is None else
+                      ("source_pvh" if src and s.source_pvh.path == Path(src) else "rebuilt"),
                       "cameras": block.get("cameras")},
         "cameras": block.get("cameras"),
         "model": (block.get("model") or {}).get("path"),
-        "frames": {"total": len(frames), "present": int(result.present.sum()), "scored": int(scored.sum()),
-                   "absent": [int(f) for f in frames[~result.present]], "scored_frame_index": scored_frames},
-        "joints": pose["joints"].to_dict(JOINT_NAMES),
-        "joints_raw": pose["joints_raw"].to_dict(JOINT_NAMES),
-        "joints_lstm": pose["joints_lstm"].to_dict(JOINT_NAMES),
+        "frames": {"total": len(frames), "present": int(result.present.sum()), "scored": int(s.scored.sum()),
+                   "absent": [int(f) for f in frames[~result.present]], "scored_frame_index": frames[s.scored]},
+        "joints": s.pose["joints"].to_dict(JOINT_NAMES),
+        "joints_raw": s.pose["joints_raw"].to_dict(JOINT_NAMES),
+        "joints_lstm": s.pose["joints_lstm"].to_dict(JOINT_NAMES),
         "fusion": block.get("fusion"),
         "volume": {
             "channel": (block.get("channel_names") or ["occupancy"])[0],
@@ -419,7 +449,25 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
         },
         "plots": [str(p.relative_to(out_dir)) for p in written],
     }
-    return _StoreEval(name=name, record=record, pose=pose, volume_errors=sel, written=written)
+
+
+def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, options: EvaluateOptions,
+                    progress: Progress) -> _StoreEval:
+    s = _read_result(inp, options)
+    _open_occupancy(s)
+    store_dir = out_dir / name
+    store_dir.mkdir(parents=True, exist_ok=True)
+    _open_pvhs(s, inp)
+    sel, written = _score_with_capture(s, name, store_dir, work, options, progress)
+    ref_cameras = s.reference.block.get("cameras") if s.reference is not None else None
+    if s.ref_source == "built" and not options.keep_reference:
+        s.reference = None
+        shutil.rmtree(store_dir / "reference_pvh.zarr", ignore_errors=True)
+    if not any(store_dir.iterdir()):
+        store_dir.rmdir()  # no plots, no kept reference
+    record = _store_record(s, inp, name, ref_cameras=ref_cameras, sel=sel, written=written, out_dir=out_dir,
+                           options=options)
+    return _StoreEval(name=name, record=record, pose=s.pose, volume_errors=sel, written=written)
 
 
 # ------------------------------------------------------------------------------- render choices
@@ -449,8 +497,6 @@ def unique_names(paths: Sequence[Path]) -> list[str]:
 
 def _pool(evals: Sequence[_StoreEval]) -> dict[str, Any]:
     """Totals over all stores: pose and volume metrics of the pooled frames, and the mean of the stores."""
-    from semvol_cli.joints import JOINT_NAMES
-
     overall: dict[str, Any] = {"frames_scored": sum(e.record["frames"]["scored"] for e in evals)}
     for key in ("joints", "joints_raw", "joints_lstm"):
         d = PoseSummary.concatenate([e.pose[key] for e in evals]).to_dict(JOINT_NAMES)
