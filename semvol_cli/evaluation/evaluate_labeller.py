@@ -26,14 +26,19 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.geometry.sides import resolve_sides
 from semvol_cli.imaging.joint_maps import (
     DEFAULT_MIN_BELIEF,
     DEFAULT_SIGMA_REL,
+    belief_peaks,
     labels_from_beliefs,
     labels_from_keypoints,
     person_scale_px,
 )
-from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.joints2d_csv import read_joints2d_csv
+from semvol_cli.joints import JOINT_NAMES, MIRROR, N_JOINTS, SIDE_CHAINS
+from semvol_cli.pipeline.label import SIDES_MODES, swap_permutation
 
 __all__ = ["LabellerEvaluation", "evaluate_labeller", "ground_truth_labels", "pck"]
 
@@ -159,6 +164,119 @@ def _read_mask(root: Path, camera: str, frame: int, size: tuple[int, int]) -> np
     return None
 
 
+@dataclass(kw_only=True)
+class _Tally:
+    """What the images scored so far add up to."""
+
+    correct: np.ndarray = field(default_factory=lambda: np.zeros(N_JOINTS, dtype=np.int64))
+    counted: np.ndarray = field(default_factory=lambda: np.zeros(N_JOINTS, dtype=np.int64))
+    any_side: np.ndarray = field(default_factory=lambda: np.zeros(N_JOINTS, dtype=np.int64))
+    lab_ok: int = 0
+    lab_n: int = 0
+    errors: list[np.ndarray] = field(default_factory=list)  # (26,) px per counted image, NaN where not counted
+    have_masks: bool = True
+    images: int = 0
+    seconds: float = 0.0
+    resolved_any: bool = False
+
+
+def _image_labels(det: Any, kp: np.ndarray, size: tuple[int, int], mask: np.ndarray, *, sigma_rel: float,
+                  min_belief: float) -> np.ndarray:
+    """The labels of one detection inside the true silhouette ``mask``."""
+    if det.beliefs is not None:
+        return labels_from_beliefs(det.beliefs, min_belief=min_belief, matte=mask, size=size)
+    k3 = np.asarray(kp, dtype=np.float64)
+    return labels_from_keypoints(k3, size, sigma_px=max(1.0, sigma_rel * person_scale_px(k3)),
+                                 min_belief=min_belief, matte=mask)
+
+
+def _detect_capture(cap: Any, root: Path, names: Sequence[str], rows: Sequence[int], truth: dict, detector: Any,
+                    tally: _Tally, *, use_matte: bool, sigma_rel: float, min_belief: float,
+                    advance: Callable[[int], None] | None) -> tuple[np.ndarray, dict]:
+    """Run the detector on the ground-truth rows of every camera of one capture.
+
+    Returns
+    -------
+    kps : (rows, cameras, 26, 3) ndarray
+    labs : dict
+        ``{(row, camera): (labels, mask)}`` where the capture has a true silhouette.
+    """
+    kps = np.full((len(rows), len(names), N_JOINTS, 3), np.nan)
+    labs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
+    for i, k in enumerate(rows):
+        for c, name in enumerate(names):
+            size = cap.source(name).size
+            f = int(truth[name][0][k])
+            image = cap.read(name, f)
+            mask = _read_mask(root, name, f, size)
+            tally.have_masks &= mask is not None
+            t = time.perf_counter()
+            det = detector.detect(image, camera=name, index=f, matte=mask if use_matte else None)
+            tally.seconds += time.perf_counter() - t
+            kp = det.keypoints
+            if kp is None:
+                kp = belief_peaks(det.beliefs, size=size)
+            kps[i, c] = kp
+            if mask is not None:
+                labs[(i, c)] = (_image_labels(det, kp, size, mask, sigma_rel=sigma_rel, min_belief=min_belief), mask)
+            tally.images += 1
+            if advance:
+                advance(1)
+    return kps, labs
+
+
+def _score_capture(cap: Any, names: Sequence[str], rows: Sequence[int], truth: dict, kps: np.ndarray,
+                   labs: dict, swaps: np.ndarray, tally: _Tally, *, alpha: float, sigma_rel: float,
+                   min_belief: float) -> None:
+    """Add one capture's PCK, pixel errors and label accuracy to ``tally``."""
+    mirror = list(MIRROR)
+    for i, k in enumerate(rows):
+        for c, name in enumerate(names):
+            uv, vis = truth[name][1][k], truth[name][2][k]
+            ok, cnt, thr = pck(kps[i, c], uv, vis, alpha=alpha)
+            tally.correct += ok
+            tally.counted += cnt
+            ok_m, _, _ = pck(kps[i, c][mirror], uv, vis, alpha=alpha)
+            tally.any_side += ok | ok_m
+            dist = np.linalg.norm(kps[i, c, :, :2] - uv, axis=-1)
+            tally.errors.append(np.where(cnt.astype(bool) & np.isfinite(dist), dist, np.nan))
+            if (i, c) in labs:
+                lab, mask = labs[(i, c)]
+                if swaps[i, c].any():
+                    lut = np.arange(256, dtype=np.uint8)
+                    lut[1:N_JOINTS + 1] = swap_permutation(swaps[i, c]) + 1
+                    lab = lut[lab]
+                gt_lab = ground_truth_labels(uv, cap.source(name).size, matte=mask, sigma_rel=sigma_rel,
+                                             min_belief=min_belief)
+                inside = mask >= 0.5
+                tally.lab_ok += int((lab[inside] == gt_lab[inside]).sum())
+                tally.lab_n += int(inside.sum())
+
+
+def _evaluation(tally: _Tally, *, alpha: float, use_matte: bool, captures: Sequence[Path]) -> LabellerEvaluation:
+    """The figures of ``tally``."""
+    with np.errstate(invalid="ignore", divide="ignore"):
+        per = tally.correct / tally.counted
+    err = np.array(tally.errors).reshape(-1, N_JOINTS)
+    found = np.isfinite(err)
+    correct, counted, n_img, seconds = tally.correct, tally.counted, tally.images, tally.seconds
+
+    def _median(values: np.ndarray) -> float:
+        return float(np.median(values)) if values.size else float("nan")
+    return LabellerEvaluation(
+        images=n_img, pck=float(correct.sum() / max(1, counted.sum())),
+        pck_per_joint={n: float(v) for n, v in zip(JOINT_NAMES, per, strict=True)}, joints=int(counted.sum()),
+        label_accuracy=(tally.lab_ok / tally.lab_n) if (tally.have_masks and tally.lab_n) else None,
+        label_pixels=tally.lab_n,
+        seconds=seconds, images_per_s=n_img / seconds if seconds > 0 else float("nan"), alpha=alpha,
+        use_matte=use_matte, captures=[str(c) for c in captures],
+        pck_any_side=float(tally.any_side.sum() / max(1, counted.sum())), sides_resolved=tally.resolved_any,
+        error_px_median=_median(err[found]),
+        error_px_p90=float(np.percentile(err[found], 90)) if found.any() else float("nan"),
+        error_px_median_per_joint={n: _median(err[:, j][found[:, j]]) for j, n in enumerate(JOINT_NAMES)},
+    )
+
+
 def evaluate_labeller(
     captures: Sequence[Path],
     detector: Any,
@@ -204,24 +322,12 @@ def evaluate_labeller(
     -------
     LabellerEvaluation
     """
-    from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.joints2d_csv import read_joints2d_csv
-    from semvol_cli.joints import MIRROR, SIDE_CHAINS
-    from semvol_cli.pipeline.label import SIDES_MODES, swap_permutation
-
     if sides not in SIDES_MODES:
         raise ConfigError(f"sides {sides!r}: choose one of {', '.join(SIDES_MODES)}")
-    correct = np.zeros(N_JOINTS, dtype=np.int64)
-    counted = np.zeros(N_JOINTS, dtype=np.int64)
-    any_side = np.zeros(N_JOINTS, dtype=np.int64)
-    lab_ok = lab_n = 0
-    errors: list[np.ndarray] = []  # (26,) px per counted image, NaN where not counted
-    have_masks = True
-    n_img, seconds = 0, 0.0
+    tally = _Tally()
     prepared = False
-    resolved_any = False
     for root in (Path(c) for c in captures):
-        if max_images is not None and n_img >= max_images:
+        if max_images is not None and tally.images >= max_images:
             break
         with load_capture(root) as cap:
             names = [n for n in cap.names if cameras is None or n in cameras]
@@ -231,81 +337,15 @@ def evaluate_labeller(
             truth = {n: read_joints2d_csv(root / "ground_truth" / "joints2d" / f"{n}.csv") for n in names}
             rows = list(range(0, len(truth[names[0]][0]), frame_step))
             if max_images is not None:
-                rows = rows[:max(0, -(-(max_images - n_img) // len(names)))]
-            kps = np.full((len(rows), len(names), N_JOINTS, 3), np.nan)
-            labs: dict[tuple[int, int], tuple[np.ndarray, np.ndarray]] = {}
-            for i, k in enumerate(rows):
-                for c, name in enumerate(names):
-                    size = cap.source(name).size
-                    f = int(truth[name][0][k])
-                    image = cap.read(name, f)
-                    mask = _read_mask(root, name, f, size)
-                    have_masks &= mask is not None
-                    t = time.perf_counter()
-                    det = detector.detect(image, camera=name, index=f, matte=mask if use_matte else None)
-                    seconds += time.perf_counter() - t
-                    kp = det.keypoints
-                    if kp is None:
-                        from semvol_cli.imaging.joint_maps import belief_peaks
-
-                        kp = belief_peaks(det.beliefs, size=size)
-                    kps[i, c] = kp
-                    if mask is not None:
-                        if det.beliefs is not None:
-                            lab = labels_from_beliefs(det.beliefs, min_belief=min_belief, matte=mask, size=size)
-                        else:
-                            k3 = np.asarray(kp, dtype=np.float64)
-                            lab = labels_from_keypoints(k3, size, sigma_px=max(1.0, sigma_rel * person_scale_px(k3)),
-                                                        min_belief=min_belief, matte=mask)
-                        labs[(i, c)] = (lab, mask)
-                    n_img += 1
-                    if advance:
-                        advance(1)
+                rows = rows[:max(0, -(-(max_images - tally.images) // len(names)))]
+            kps, labs = _detect_capture(cap, root, names, rows, truth, detector, tally, use_matte=use_matte,
+                                        sigma_rel=sigma_rel, min_belief=min_belief, advance=advance)
             swaps = np.zeros((len(rows), len(names), len(SIDE_CHAINS)), dtype=bool)
             if len(names) >= 2 and (sides == "resolve" or (sides == "auto" and getattr(detector, "sides", "body")
                                                           == "image")):
-                from semvol_cli.geometry.sides import resolve_sides
-
                 res = resolve_sides([cap.rig[n] for n in names], kps)
                 kps, swaps = res.keypoints, res.swaps
-                resolved_any = True
-            mirror = list(MIRROR)
-            for i, k in enumerate(rows):
-                for c, name in enumerate(names):
-                    uv, vis = truth[name][1][k], truth[name][2][k]
-                    ok, cnt, thr = pck(kps[i, c], uv, vis, alpha=alpha)
-                    correct += ok
-                    counted += cnt
-                    ok_m, _, _ = pck(kps[i, c][mirror], uv, vis, alpha=alpha)
-                    any_side += ok | ok_m
-                    dist = np.linalg.norm(kps[i, c, :, :2] - uv, axis=-1)
-                    errors.append(np.where(cnt.astype(bool) & np.isfinite(dist), dist, np.nan))
-                    if (i, c) in labs:
-                        lab, mask = labs[(i, c)]
-                        if swaps[i, c].any():
-                            lut = np.arange(256, dtype=np.uint8)
-                            lut[1:N_JOINTS + 1] = swap_permutation(swaps[i, c]) + 1
-                            lab = lut[lab]
-                        gt_lab = ground_truth_labels(uv, cap.source(name).size, matte=mask, sigma_rel=sigma_rel,
-                                                     min_belief=min_belief)
-                        inside = mask >= 0.5
-                        lab_ok += int((lab[inside] == gt_lab[inside]).sum())
-                        lab_n += int(inside.sum())
-    with np.errstate(invalid="ignore", divide="ignore"):
-        per = correct / counted
-    err = np.array(errors).reshape(-1, N_JOINTS)
-    found = np.isfinite(err)
-
-    def _median(values: np.ndarray) -> float:
-        return float(np.median(values)) if values.size else float("nan")
-    return LabellerEvaluation(
-        images=n_img, pck=float(correct.sum() / max(1, counted.sum())),
-        pck_per_joint={n: float(v) for n, v in zip(JOINT_NAMES, per, strict=True)}, joints=int(counted.sum()),
-        label_accuracy=(lab_ok / lab_n) if (have_masks and lab_n) else None, label_pixels=lab_n,
-        seconds=seconds, images_per_s=n_img / seconds if seconds > 0 else float("nan"), alpha=alpha,
-        use_matte=use_matte, captures=[str(c) for c in captures],
-        pck_any_side=float(any_side.sum() / max(1, counted.sum())), sides_resolved=resolved_any,
-        error_px_median=_median(err[found]),
-        error_px_p90=float(np.percentile(err[found], 90)) if found.any() else float("nan"),
-        error_px_median_per_joint={n: _median(err[:, j][found[:, j]]) for j, n in enumerate(JOINT_NAMES)},
-    )
+                tally.resolved_any = True
+            _score_capture(cap, names, rows, truth, kps, labs, swaps, tally, alpha=alpha, sigma_rel=sigma_rel,
+                           min_belief=min_belief)
+    return _evaluation(tally, alpha=alpha, use_matte=use_matte, captures=captures)
