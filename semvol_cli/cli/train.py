@@ -14,44 +14,6 @@ def register(app: typer.Typer) -> None:
     app.command("train")(train)
 
 
-def _ints(flag: str, text: str) -> tuple[int, ...]:
-    from semvol_cli.errors import ConfigError
-
-    try:
-        out = tuple(int(t) for t in text.split(","))
-    except ValueError:
-        raise ConfigError(f"{flag} {text!r}: give integers separated by commas, e.g. {flag} 2,4") from None
-    return out
-
-
-#: the semantic form of a new run's pairs: ``parts`` gives better joints than occupancy alone at
-#: equal training (docs/results.md, "Which semantic channels"), and the shipped model reads it
-DEFAULT_TRAIN_SEMANTIC = "parts"
-
-
-def _run_semantic(output: Path, resume: bool, combine: str | None,
-                  detector: str | None) -> tuple[str, str | None, str | None]:
-    """``(semantic, combine, detector)`` when ``--semantic`` is not given: the resumed run's own
-    (from its ``config.json``), else :data:`DEFAULT_TRAIN_SEMANTIC`."""
-    import json
-
-    from semvol_cli.errors import ConfigError
-    from semvol_cli.volume.semantic import SemanticConfig, SemanticForm
-
-    meta_path = output / "config.json"
-    if not (resume and meta_path.is_file()):
-        return DEFAULT_TRAIN_SEMANTIC, combine, detector
-    try:
-        pvh = json.loads(meta_path.read_text(encoding="utf-8")).get("pvh") or {}
-        sem = SemanticConfig.from_dict(pvh.get("semantic") or {"form": "none"})  # as infer reads a model's
-    except (OSError, ValueError, TypeError, AttributeError) as exc:
-        raise ConfigError(f"{meta_path}: cannot read the run's config ({exc}); give --semantic") from None
-    if sem.form is SemanticForm.NONE:
-        return sem.form.value, combine, detector
-    return (sem.form.value, combine or sem.combine.value,
-            detector or (pvh.get("labels") or {}).get("detector"))
-
-
 @handle_errors
 def train(
     data: Annotated[Path | None, typer.Argument(help="A `semvol synth dataset` folder, a capture folder, a folder "
@@ -110,7 +72,6 @@ def train(
 ) -> None:
     """Train the dual-loss GAN on PVH pairs (encoder, then encoder-decoder + discriminator, then LSTM),
     or with --stream on samples made on the fly."""
-
     from semvol_cli.errors import ConfigError
 
     if stream:
@@ -121,110 +82,19 @@ def train(
         return run_stream(output=output, mocap=mocap, preset=preset, model_json=model_json, minutes=max_minutes,
                           windows=windows, workers=workers, validate_every=validate_every, seed=seed, resume=resume,
                           overwrite=overwrite, init_from=init_from, device=device, adversarial=True)
-    if data is None:
-        raise ConfigError("give DATA (a dataset, captures or pair stores), or --stream")
+    from semvol_cli.training.train_request import TrainRequest, run_train_request
 
-    from semvol_cli.errors import ConfigError
-    from semvol_cli.models import get_preset
-    from semvol_cli.training.pairs import PairsConfig, build_pairs
-    from semvol_cli.training.train import PHASES, TrainOptions, _check_run_dir
-    from semvol_cli.training.train import train as run_train
-
-    if Path(output).resolve() == Path.cwd().resolve():
-        raise ConfigError(f"--output {str(output)!r} is the current folder; give the run a folder of its own")
-    _check_run_folders(output, pairs)
-    if resume and overwrite:
-        raise ConfigError("--resume continues the run in --output and --overwrite starts it again: give one")
-    config = with_model_json(get_preset(preset), model_json)
-    if joint_head is not None:
-        config = config.replace(joint_head=joint_head)
-    ep = _ints("--epochs", epochs)
-    if len(ep) == 1:
-        ep = ep * 3
-    if len(ep) != 3:
-        raise ConfigError(f"--epochs {epochs!r}: give N or ENCODER,GAN,LSTM")
-    phases = PHASES if phase.strip() == "all" else tuple(p.strip() for p in phase.split(","))
-    cam_counts = _ints("--cams", cams)
-    if len(set(cam_counts)) != len(cam_counts):
-        raise ConfigError(f"--cams {cams!r}: give each camera count once")
-    options = TrainOptions(phases=phases, epochs=ep, batch_size=batch, cams=cam_counts, seed=seed,
-                           device=device, steps_per_epoch=steps_per_epoch, lr_schedule=lr_schedule,
-                           shift_voxels=shift, init_from=init_from, joint_head=joint_head,
-                           pairs_memory_gib=pairs_memory)
-    semantic_opts = {"--semantic": semantic, "--semantic-combine": semantic_combine,
-                     "--labels-detector": labels_detector}
-    given = [flag for flag, v in semantic_opts.items() if v is not None]
-    if semantic is None:  # a resumed run keeps its own channels; a new one gets the default form
-        semantic, semantic_combine, labels_detector = _run_semantic(output, resume, semantic_combine,
-                                                                    labels_detector)
-    extra = [f for f in given if f != "--semantic"]
-    if semantic == "none" and extra:
-        raise ConfigError(f"{' and '.join(extra)} {'applies' if len(extra) == 1 else 'apply'} to the semantic "
-                          "channels; add --semantic parts or --semantic dual")
-    sem = {k: v for k, v in (("semantic", semantic), ("semantic_combine", semantic_combine),
-                             ("detector", labels_detector)) if v is not None}
-    pcfg = PairsConfig(cams=options.cams, starts=starts, resolution=config.grid, **sem)
-    if not resume:
-        _check_run_dir(output, resume, overwrite)
-    stores = sorted(data.glob("*.zarr")) if data.is_dir() else []
-    if stores and not (data / "dataset.toml").exists() and not (data / "calibration.toml").exists():
-        if given:
-            raise ConfigError(f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to building pairs; "
-                              f"the pair stores in {data} already have their channels (give the dataset folder "
-                              "to build others)")
-        pair_paths = stores
-    else:
-        cache = pairs or output / "pairs"
-        from semvol_cli.training.distributed import main_first
-        from semvol_cli.training.pairs import find_sources
-
-        n = len(find_sources(data))
-        with main_first(options.device), progress_bar("training pairs", n) as advance:  # rank 0 builds them
-            pair_paths = list(build_pairs(data, cache, config=pcfg, advance=advance, workers=workers).stores)
-    total = sum(options.epochs_of(p) for p in options.phases)
-    with progress_bar("train (epochs)", total) as advance:
-        res = run_train(pair_paths, output, config=config, options=options, resume=resume, overwrite=overwrite,
-                        data_info={"data": str(data)}, advance=lambda *_: advance(1))
-    model = output / "model.pt"
+    request = TrainRequest.from_options(
+        data=data, output=output, preset=preset, model_json=model_json, epochs=epochs, batch=batch, phase=phase,
+        cams=cams, starts=starts, pairs=pairs, semantic=semantic, semantic_combine=semantic_combine,
+        labels_detector=labels_detector, steps_per_epoch=steps_per_epoch, seed=seed, resume=resume, device=device,
+        lr_schedule=lr_schedule, shift=shift, init_from=init_from, joint_head=joint_head, pairs_memory=pairs_memory,
+        workers=workers, overwrite=overwrite)
+    outcome = run_train_request(request, progress=progress_bar)
+    res, model = outcome.result, outcome.model
     if res.new_steps == 0:
-        if not model.is_file():
-            raise ConfigError(f"{output}: no step was trained and no model written; check --epochs and --phase")
         console.print(f"{output} had already trained its phases: nothing left to do (a larger --epochs does not "
                       f"reopen a finished phase: train on with `--init-from {output}` into a new folder); model: "
                       f"{model}", highlight=False)
         return
     console.print(f"trained {res.steps} steps; validation MPJPE {res.final_mpjpe_mm:.1f} mm; model: {model}")
-
-
-def with_model_json(config, model_json: Path | None):
-    """``config`` with the fields of the ``--model-json`` file (a JSON object) over it."""
-    import json
-
-    from semvol_cli.errors import ConfigError
-    from semvol_cli.models import ModelConfig
-
-    if model_json is None:
-        return config
-    try:
-        extra = json.loads(Path(model_json).read_text())
-    except (OSError, ValueError) as exc:
-        raise ConfigError(f"--model-json {model_json}: cannot read a JSON object ({exc})") from None
-    if not isinstance(extra, dict):
-        raise ConfigError(f"--model-json {model_json}: give a JSON object of model fields, e.g. "
-                          '{"latent": 100}, not a JSON ' + type(extra).__name__)
-    return ModelConfig.from_dict(config.to_dict() | extra)
-
-
-def _check_run_folders(output: Path, pairs: Path | None) -> None:
-    """Refuse a run folder or pairs cache that is a file, lies inside one, or is a capture or dataset."""
-    from semvol_cli.errors import OutputPathError
-    from semvol_cli.io.stores import check_output_path
-
-    for option, path in (("--output", output), ("--pairs", pairs)):
-        if path is None:
-            continue
-        check_output_path(path, overwrite=True, folder=True)
-        marker = next((n for n in ("calibration.toml", "capture.toml", "dataset.toml") if (path / n).exists()), None)
-        if marker is not None:
-            raise OutputPathError(f"{option} {path} is a capture or dataset folder (it holds {marker}); train writes "
-                                  "its own files there: choose another folder")

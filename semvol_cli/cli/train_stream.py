@@ -5,7 +5,6 @@ from __future__ import annotations
 from pathlib import Path
 
 from semvol_cli.cli._common import console, progress_bar
-from semvol_cli.cli.train import with_model_json
 from semvol_cli.errors import ConfigError
 from semvol_cli.models import get_preset
 from semvol_cli.training.stream import StreamConfig
@@ -16,6 +15,7 @@ from semvol_cli.training.stream_train import (
     train_streamed,
 )
 from semvol_cli.training.train import resolve_device
+from semvol_cli.training.train_request import with_model_json
 
 #: the packaged clip: what ``--stream`` trains on when no ``--mocap`` folder is given
 PACKAGED_MOTION = Path(__file__).resolve().parents[1] / "data" / "motion"

@@ -6,8 +6,8 @@ import json
 
 import pytest
 
-from semvol_cli.cli.train import DEFAULT_TRAIN_SEMANTIC, _run_semantic
 from semvol_cli.errors import ConfigError
+from semvol_cli.training.train_request import DEFAULT_TRAIN_SEMANTIC, run_semantic
 
 
 def _run(tmp_path, pvh):
@@ -19,21 +19,21 @@ def _run(tmp_path, pvh):
 
 def test_a_new_run_gets_the_measured_default(tmp_path):
     assert DEFAULT_TRAIN_SEMANTIC == "parts"
-    assert _run_semantic(tmp_path / "new", False, None, None) == ("parts", None, None)
+    assert run_semantic(tmp_path / "new", False, None, None) == ("parts", None, None)
     # --resume of a folder with no run yet starts a new one
-    assert _run_semantic(tmp_path / "new", True, None, None) == ("parts", None, None)
+    assert run_semantic(tmp_path / "new", True, None, None) == ("parts", None, None)
 
 
 def test_a_resumed_run_keeps_its_own_channels_and_labeller(tmp_path):
     run = _run(tmp_path, {"semantic": {"form": "dual", "combine": "product"}, "labels": {"detector": "truth"}})
-    assert _run_semantic(run, True, None, None) == ("dual", "product", "truth")
+    assert run_semantic(run, True, None, None) == ("dual", "product", "truth")
     # without --resume the folder's config is not read (the run is replaced or refused later)
-    assert _run_semantic(run, False, None, None)[0] == DEFAULT_TRAIN_SEMANTIC
+    assert run_semantic(run, False, None, None)[0] == DEFAULT_TRAIN_SEMANTIC
 
 
 def test_an_occupancy_run_resumes_as_occupancy(tmp_path):
     # older runs record no semantic block: occupancy only
-    assert _run_semantic(_run(tmp_path, {}), True, None, None) == ("none", None, None)
+    assert run_semantic(_run(tmp_path, {}), True, None, None) == ("none", None, None)
 
 
 def test_an_unreadable_run_config_is_one_clear_error(tmp_path):
@@ -41,9 +41,9 @@ def test_an_unreadable_run_config_is_one_clear_error(tmp_path):
     run.mkdir()
     (run / "config.json").write_text("{not json")
     with pytest.raises(ConfigError, match="config.json.*--semantic"):
-        _run_semantic(run, True, None, None)
+        run_semantic(run, True, None, None)
 
 
 def test_a_recorded_unknown_form_is_one_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="config.json.*--semantic"):
-        _run_semantic(_run(tmp_path, {"semantic": {"form": "both"}}), True, None, None)
+        run_semantic(_run(tmp_path, {"semantic": {"form": "both"}}), True, None, None)
