@@ -689,9 +689,9 @@ def main() -> None:
         os.nice(args.nice)
     import torch
 
-    from semvol_cli.cli._common import parse_frames
     from semvol_cli.io.capture import load_capture
     from semvol_cli.pipeline.infer import load_trained
+    from semvol_cli.pipeline.selection import parse_frames
 
     torch.set_num_threads(1)
     with load_capture(args.capture, frames=slice(0, None)) as probe:

@@ -8,7 +8,8 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import OverwriteOpt, console, handle_errors, parse_frames, progress_bar
+from semvol_cli.cli._common import OverwriteOpt, console, handle_errors, progress_bar
+from semvol_cli.pipeline.selection import parse_frames
 
 
 class Resample(StrEnum):

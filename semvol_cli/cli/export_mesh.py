@@ -7,7 +7,8 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import OverwriteOpt, handle_errors, parse_frames, progress_bar
+from semvol_cli.cli._common import OverwriteOpt, handle_errors, progress_bar
+from semvol_cli.pipeline.selection import parse_frames
 
 
 def register(app: typer.Typer) -> None:

@@ -8,15 +8,8 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import (
-    CalibrationOpt,
-    CaptureArg,
-    OverwriteOpt,
-    handle_errors,
-    parse_frames,
-    parse_names,
-    progress_bar,
-)
+from semvol_cli.cli._common import CalibrationOpt, CaptureArg, OverwriteOpt, handle_errors, progress_bar
+from semvol_cli.pipeline.selection import parse_frames, parse_names
 
 log = logging.getLogger(__name__)
 

@@ -14,10 +14,9 @@ from semvol_cli.cli._common import (
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
-    choose_views,
     handle_errors,
-    parse_frames,
 )
+from semvol_cli.pipeline.selection import choose_views, parse_frames
 
 
 def register(app: typer.Typer) -> None:
