@@ -14,9 +14,7 @@ from semvol_cli.cli._common import (
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
-    choose_views,
     handle_errors,
-    parse_frames,
     progress_bar,
 )
 
@@ -90,66 +88,11 @@ def build_pvh(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Build a probabilistic visual hull per frame, in a cube centred on the subject."""
-    from semvol_cli.errors import ConfigError
-    from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.stores import check_output_path, open_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.locate import SearchBox
-    from semvol_cli.volume.pvh import Combine, Outside, PVHConfig
-    from semvol_cli.volume.semantic import (
-        DEFAULT_SEMANTIC,
-        DEFAULT_SEMANTIC_COMBINE,
-        SemanticCombine,
-        SemanticConfig,
-        SemanticForm,
-    )
+    from semvol_cli.pipeline.pvh import BuildPVHRequest, run_build_pvh
 
-    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:pvh",
-                      inputs=[p for p in (mattes, grid_like, capture) if p is not None])
-    try:
-        pvh_cfg = PVHConfig(combine=Combine(combine), outside=Outside(outside))
-    except ValueError as exc:
-        raise ConfigError(f"{exc}; --combine takes product|paper, --outside empty|ignore") from None
-    choices = {"--semantic": (semantic, SemanticForm, DEFAULT_SEMANTIC),
-               "--semantic-combine": (semantic_combine, SemanticCombine, DEFAULT_SEMANTIC_COMBINE)}
-    picked = {}
-    for flag, (value, kind, default) in choices.items():
-        try:
-            picked[flag] = kind(value or default)
-        except ValueError:
-            raise ConfigError(f"{flag} {value!r}: choose {'|'.join(k.value for k in kind)}") from None
-    sem_cfg = SemanticConfig(form=picked["--semantic"], combine=picked["--semantic-combine"])
-    if sem_cfg.form is SemanticForm.NONE:
-        if labels is not None:
-            raise ConfigError(f"--labels {labels} needs --semantic parts or --semantic dual (the default is none)")
-        if semantic_combine is not None:
-            raise ConfigError("--semantic-combine applies to the semantic channels; add --semantic parts or dual")
-    elif labels is None:
-        raise ConfigError(f"--semantic {sem_cfg.form.value} needs --labels labels.zarr (from `semvol label`)")
-    grid_cfg = GridConfig(size_m=size, resolution=resolution)
-    m = open_store(mattes, stage="mattes")
-    with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
-        rig, provenance = cap.rig, cap.provenance
-    chosen = choose_views(rig, cams, start_view, views) or list(rig.names)
-    n_frames = m["frame_index"].shape[0]
-    positions = parse_frames(frames, n_frames)
-    box = SearchBox.parse(search_box) if search_box else None
-    with progress_bar("build-pvh", len(positions)) as advance:
-        build_pvh_store(
-            rig,
-            mattes,
-            output,
-            views=chosen,
-            grid_config=grid_cfg,
-            pvh_config=pvh_cfg,
-            frames=positions,
-            search_box=box,
-            grid_like=grid_like,
-            overwrite=overwrite,
-            advance=advance,
-            capture_path=str(capture),
-            labels_path=labels,
-            semantic=sem_cfg,
-            made_from=provenance,
-        )
+    request = BuildPVHRequest.from_options(
+        capture=capture, mattes=mattes, output=output, cams=cams, start_view=start_view, views=views, size=size,
+        resolution=resolution, combine=combine, outside=outside, frames=frames, search_box=search_box,
+        grid_like=grid_like, labels=labels, semantic=semantic, semantic_combine=semantic_combine,
+        calibration=calibration, overwrite=overwrite)
+    run_build_pvh(request, progress=progress_bar)

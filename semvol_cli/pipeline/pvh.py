@@ -18,6 +18,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
+from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -27,15 +28,36 @@ import numpy as np
 from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_maps import keypoint_labels
-from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.stores import (
+    FINGERPRINT_KEY,
+    Provenance,
+    check_output_path,
+    create_store,
+    open_store,
+    recorded_path,
+    semvol_attrs,
+)
+from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
-from semvol_cli.volume.pvh import PVHConfig
-from semvol_cli.volume.semantic import SemanticConfig, SemanticForm, SemanticPVHBuilder
+from semvol_cli.volume.pvh import Combine, Outside, PVHConfig
+from semvol_cli.volume.semantic import (
+    DEFAULT_SEMANTIC,
+    DEFAULT_SEMANTIC_COMBINE,
+    SemanticCombine,
+    SemanticConfig,
+    SemanticForm,
+    SemanticPVHBuilder,
+)
 
-__all__ = ["AXES_NOTE", "PVHStageResult", "available_memory_bytes", "build_pvh_store", "check_pvh_size", "read_grid"]
+__all__ = ["AXES_NOTE", "BuildPVHRequest", "PVHStageResult", "available_memory_bytes", "build_pvh_store",
+           "check_pvh_size", "check_semantic_inputs", "read_grid", "run_build_pvh"]
 
 log = logging.getLogger(__name__)
+
+#: ``progress(description, total)`` -> a context manager giving ``advance(n)``
+Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None]]]
 
 AXES_NOTE = ("volume axes (z, y, x); voxel [k, j, i] centre = origin + voxel_size_m * (i, j, k) "
              "in world (x, y, z) metres, Z up")
@@ -228,13 +250,16 @@ class _MatteInput:
         return _read_block(self.array, positions, self.cols)
 
 
-def _check_labels_option(semantic: SemanticConfig, labels_path: Path | None) -> None:
-    """A semantic form needs a labels store, and a labels store is only read by one."""
-    if semantic.form is not SemanticForm.NONE and labels_path is None:
+def check_semantic_inputs(semantic: SemanticConfig, labels_path: Path | None, *, combine_given: bool = False) -> None:
+    """A semantic form needs a labels store, and a labels store (or ``--semantic-combine``, when
+    ``combine_given``) applies only to one."""
+    if semantic.form is SemanticForm.NONE:
+        if labels_path is not None:
+            raise ConfigError(f"--labels {labels_path} needs --semantic parts or --semantic dual (the default is none)")
+        if combine_given:
+            raise ConfigError("--semantic-combine applies to the semantic channels; add --semantic parts or dual")
+    elif labels_path is None:
         raise ConfigError(f"--semantic {semantic.form.value} needs --labels labels.zarr (from `semvol label`)")
-    if semantic.form is SemanticForm.NONE and labels_path is not None:
-        raise ConfigError(f"--labels {labels_path} is used only by the semantic channels; "
-                          "add --semantic parts or --semantic dual")
 
 
 def _like_origins(grid_like: Path, grid_config: GridConfig, mattes: _MatteInput,
@@ -435,7 +460,7 @@ def build_pvh_store(
         the mattes store's.
     """
     semantic = semantic or SemanticConfig()
-    _check_labels_option(semantic, labels_path)
+    check_semantic_inputs(semantic, labels_path)
     mattes = _MatteInput.open(mattes_path, rig, views, frames, made_from)
     like_origin = None if grid_like is None else _like_origins(grid_like, grid_config, mattes, made_from)
     labels = None
@@ -459,3 +484,78 @@ def build_pvh_store(
              "channels %s)", mattes_path, n, ", ".join(views), f" and {labels_path}" if labels else "", out, n,
              present_count, grid_config.resolution, grid_config.voxel_size * 1000, ", ".join(builder.channel_names))
     return PVHStageResult(path=Path(out), frames=n, present=present_count, cameras=tuple(views))
+
+
+def _parse_pvh_options(combine: str, outside: str, semantic: str | None,
+                       semantic_combine: str | None) -> tuple[PVHConfig, SemanticConfig]:
+    """``--combine``/``--outside`` and ``--semantic``/``--semantic-combine`` (defaults where not given)."""
+    try:
+        pvh_cfg = PVHConfig(combine=Combine(combine), outside=Outside(outside))
+    except ValueError as exc:
+        raise ConfigError(f"{exc}; --combine takes product|paper, --outside empty|ignore") from None
+    choices = {"--semantic": (semantic, SemanticForm, DEFAULT_SEMANTIC),
+               "--semantic-combine": (semantic_combine, SemanticCombine, DEFAULT_SEMANTIC_COMBINE)}
+    picked = {}
+    for flag, (value, kind, default) in choices.items():
+        try:
+            picked[flag] = kind(value or default)
+        except ValueError:
+            raise ConfigError(f"{flag} {value!r}: choose {'|'.join(k.value for k in kind)}") from None
+    return pvh_cfg, SemanticConfig(form=picked["--semantic"], combine=picked["--semantic-combine"])
+
+
+@dataclass(frozen=True, kw_only=True)
+class BuildPVHRequest:
+    """A checked ``semvol build-pvh`` request.
+
+    The views (``cams``, ``start_view``, ``views``), ``frames`` and ``search_box`` stay the option
+    text: :func:`run_build_pvh` resolves them against the capture and the mattes store.
+    """
+
+    capture: Path
+    mattes: Path
+    output: Path
+    calibration: Path | None
+    grid_config: GridConfig
+    pvh_config: PVHConfig
+    semantic: SemanticConfig
+    labels: Path | None
+    grid_like: Path | None
+    cams: int | None
+    start_view: str | None
+    views: str | None
+    frames: str | None
+    search_box: str | None
+    overwrite: bool
+
+    @classmethod
+    def from_options(cls, *, capture: Path, mattes: Path, output: Path, cams: int | None, start_view: str | None,
+                     views: str | None, size: float, resolution: int, combine: str, outside: str,
+                     frames: str | None, search_box: str | None, grid_like: Path | None, labels: Path | None,
+                     semantic: str | None, semantic_combine: str | None, calibration: Path | None,
+                     overwrite: bool) -> BuildPVHRequest:
+        """Parse and check the option values (the output path first; each error names its flag)."""
+        check_output_path(output, overwrite=overwrite, folder=True, replaces="store:pvh",
+                          inputs=[p for p in (mattes, grid_like, capture) if p is not None])
+        pvh_cfg, sem_cfg = _parse_pvh_options(combine, outside, semantic, semantic_combine)
+        check_semantic_inputs(sem_cfg, labels, combine_given=semantic_combine is not None)
+        return cls(capture=capture, mattes=mattes, output=output, calibration=calibration,
+                   grid_config=GridConfig(size_m=size, resolution=resolution), pvh_config=pvh_cfg, semantic=sem_cfg,
+                   labels=labels, grid_like=grid_like, cams=cams, start_view=start_view, views=views, frames=frames,
+                   search_box=search_box, overwrite=overwrite)
+
+
+def run_build_pvh(request: BuildPVHRequest, *, progress: Progress) -> PVHStageResult:
+    """Read the capture's calibration, pick the views and frames, and build the PVH store."""
+    m = open_store(request.mattes, stage="mattes")
+    with load_capture(request.capture, calibration=request.calibration, frames=slice(0, None)) as cap:
+        rig, provenance = cap.rig, cap.provenance
+    chosen = choose_views(rig, request.cams, request.start_view, request.views) or list(rig.names)
+    positions = parse_frames(request.frames, m["frame_index"].shape[0])
+    box = SearchBox.parse(request.search_box) if request.search_box else None
+    with progress("build-pvh", len(positions)) as advance:
+        return build_pvh_store(rig, request.mattes, request.output, views=chosen, grid_config=request.grid_config,
+                               pvh_config=request.pvh_config, frames=positions, search_box=box,
+                               grid_like=request.grid_like, overwrite=request.overwrite, advance=advance,
+                               capture_path=str(request.capture), labels_path=request.labels,
+                               semantic=request.semantic, made_from=provenance)
