@@ -17,67 +17,55 @@ def inspect(
     calibration: CalibrationOpt = None,
 ) -> None:
     """Print cameras, resolution, frames, fps, the baselines between cameras and the calibration check."""
-    import numpy as np
     from rich.console import Console
-    from rich.table import Table
 
     from semvol_cli.errors import CalibrationError
-    from semvol_cli.geometry.sanity import check_rig
-    from semvol_cli.io.capture import load_capture
+    from semvol_cli.io.capture_summary import summarize_capture
 
-    with load_capture(capture, calibration=calibration, frames=slice(0, None), check_calibration=False) as cap:
-        rig = cap.rig
-        out = Console(width=max(console.width, 140))
-        out.print(f"[bold]{cap.root}[/]  calibration: {cap.calibration}")
-        meta = cap.capture_meta
-        out.print(
-            f"frames: {cap.frame_count}   fps: {cap.fps if cap.fps else 'unknown'}   "
-            f"up axis: {meta.up_axis}   subject: {meta.subject or '-'}   sequence: {meta.sequence or '-'}"
-        )
-        t = Table(title=f"{len(rig)} cameras")
-        for col in ("camera", "source", "size", "frames", "fps", "f (px)", "distortion", "centre (m)", "plate"):
-            t.add_column(col)
-        for cam in rig:
-            src = cap.sources[cam.name]
-            c = cam.center
-            t.add_row(
-                cam.name,
-                src.path.name,
-                f"{cam.width}x{cam.height}",
-                str(src.frame_count),
-                f"{src.fps:.2f}" if src.fps else "-",
-                f"{cam.matrix[0, 0]:.0f}",
-                "fisheye" if cam.fisheye else ("yes" if cam.has_distortion else "no"),
-                f"({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f})",
-                cap.backgrounds[cam.name].name if cam.name in cap.backgrounds else "estimated",
-            )
-        out.print(t)
-        b = rig.baselines()
-        bt = Table(title="baselines between camera centres (m)")
-        bt.add_column("")
-        for n in rig.names:
-            bt.add_column(n)
-        for i, n in enumerate(rig.names):
-            bt.add_row(n, *[f"{b[i, j]:.2f}" for j in range(len(rig))])
-        out.print(bt)
-        order = rig.ring_order()
-        axes = [cam.optical_axis for cam in rig]
-        angles = (
-            [
-                np.degrees(np.arccos(np.clip(axes[order[k]] @ axes[order[(k + 1) % len(order)]], -1, 1)))
-                for k in range(len(order))
-            ]
-            if len(order) > 1
-            else []
-        )
-        ring = " -> ".join(f"{rig.names[i]}" for i in order)
-        out.print(f"ring order (neighbouring views for --cams): {ring}")
-        if angles:
-            out.print("angle between neighbouring optical axes (deg): " + ", ".join(f"{a:.0f}" for a in angles))
-        check = check_rig(rig, up_axis=meta.up_axis)
-        out.print(_check_text(check))
-        if not check.ok:
-            raise CalibrationError(check.message())
+    summary = summarize_capture(capture, calibration=calibration)
+    out = Console(width=max(console.width, 140))
+    out.print(f"[bold]{summary.root}[/]  calibration: {summary.calibration}")
+    out.print(
+        f"frames: {summary.frame_count}   fps: {summary.fps if summary.fps else 'unknown'}   "
+        f"up axis: {summary.up_axis}   subject: {summary.subject or '-'}   sequence: {summary.sequence or '-'}"
+    )
+    out.print(_camera_table(summary))
+    out.print(_baseline_table(summary))
+    out.print(f"ring order (neighbouring views for --cams): {' -> '.join(summary.ring)}")
+    if summary.angles_deg:
+        out.print("angle between neighbouring optical axes (deg): " + ", ".join(f"{a:.0f}" for a in summary.angles_deg))
+    out.print(_check_text(summary.check))
+    if not summary.check.ok:
+        raise CalibrationError(summary.check.message())
+
+
+def _camera_table(summary):
+    """The cameras of a :class:`~semvol_cli.io.capture_summary.CaptureSummary` as a table."""
+    from rich.table import Table
+
+    t = Table(title=f"{len(summary.cameras)} cameras")
+    for col in ("camera", "source", "size", "frames", "fps", "f (px)", "distortion", "centre (m)", "plate"):
+        t.add_column(col)
+    for cam in summary.cameras:
+        c = cam.centre
+        t.add_row(cam.name, cam.source, f"{cam.size[0]}x{cam.size[1]}", str(cam.frames),
+                  f"{cam.fps:.2f}" if cam.fps else "-", f"{cam.focal_px:.0f}", cam.distortion,
+                  f"({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f})", cam.plate)
+    return t
+
+
+def _baseline_table(summary):
+    """The distances between the camera centres as a table."""
+    from rich.table import Table
+
+    b = summary.baselines
+    bt = Table(title="baselines between camera centres (m)")
+    bt.add_column("")
+    for n in summary.names:
+        bt.add_column(n)
+    for i, n in enumerate(summary.names):
+        bt.add_row(n, *[f"{b[i, j]:.2f}" for j in range(len(summary.names))])
+    return bt
 
 
 def _check_text(check) -> str:

@@ -122,6 +122,16 @@ class Rig:
         azimuth = np.arctan2(rel[:, 1], rel[:, 0])
         return [int(i) for i in np.argsort(azimuth, kind="stable")]
 
+    def ring_angles_deg(self) -> list[float]:
+        """Angles (degrees) between the optical axes of neighbouring views along :meth:`ring_order`
+        (cyclically; none for one camera)."""
+        order = self.ring_order()
+        if len(order) <= 1:
+            return []
+        axes = [cam.optical_axis for cam in self.cameras]
+        return [np.degrees(np.arccos(np.clip(axes[order[k]] @ axes[order[(k + 1) % len(order)]], -1, 1)))
+                for k in range(len(order))]
+
     def subset(self, names: Sequence[str]) -> Rig:
         """The rig restricted to ``names``, in that order."""
         missing = [n for n in names if n not in self.names]
