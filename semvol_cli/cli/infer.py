@@ -13,27 +13,9 @@ from semvol_cli.cli._common import (
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
-    choose_views,
     handle_errors,
-    parse_frames,
     progress_bar,
 )
-
-
-def parse_fuse_weight(text: str) -> float | str:
-    """``--fuse-weight``: ``auto`` or a number > 0."""
-    from semvol_cli.errors import ConfigError
-    from semvol_cli.geometry.fusion import AUTO
-
-    if text.strip().lower() == AUTO:
-        return AUTO
-    try:
-        value = float(text)
-    except ValueError:
-        raise ConfigError(f"--fuse-weight {text!r}: give a number > 0 (per m²) or {AUTO}") from None
-    if not value > 0 or value == float("inf"):
-        raise ConfigError(f"--fuse-weight {text!r}: give a number > 0 (per m²) or {AUTO}")
-    return value
 
 
 def register(app: typer.Typer) -> None:
@@ -91,50 +73,11 @@ def infer(
     model trained with semantic channels, labels of the chosen views by the same labeller. The
     final joints fuse the network's with those 2D detections (``--no-fuse`` keeps the network's).
     """
-    import tempfile
+    from semvol_cli.pipeline.infer_request import InferRequest, run_infer
 
-    from semvol_cli.errors import ConfigError
-    from semvol_cli.geometry.fusion import FUSION_SIDES, FusionConfig
-    from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
-    from semvol_cli.models.augment import check_quarter_turns
-    from semvol_cli.pipeline.fuse import check_labels_views
-    from semvol_cli.pipeline.infer import build_capture_pvh, infer_store, load_trained
-
-    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
-    check_quarter_turns(tta, name="--tta")
-    if fuse_sides not in FUSION_SIDES:
-        raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
-    fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
-                           sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
-    loaded = load_trained(model, device=device)
-    is_store = (input / "zarr.json").is_file()
-    if is_store:
-        if cams is not None or views is not None:
-            raise ConfigError("--cams/--views apply to a capture folder; a PVH store already has its views")
-        if frames is not None:
-            raise ConfigError("--frames applies to a capture folder; a PVH store already has its frames (build "
-                              "one of fewer with `semvol build-pvh --frames`)")
-        src = open_store(input, stage="pvh", arrays=("pvh",))
-        n = src["frame_index"].shape[0]
-        if labels is not None and fuse:
-            check_labels_views(labels, list(semvol_attrs(src).get("cameras") or ()))
-        with progress_bar("infer", n) as advance:
-            infer_store(input, output, loaded=loaded, overwrite=overwrite, advance=advance, fusion=fusion,
-                        labels=labels, calibration=calibration, turns=tta)
-        return
-    from semvol_cli.io.capture import load_capture
-
-    sel = None if frames is None else (lambda n: parse_frames(frames, n))
-    with load_capture(input, calibration=calibration, frames=sel) as cap:
-        fps, n = cap.fps, len(cap.frames)
-        chosen = choose_views(cap.rig, cams, start_view, views, default=2)
-        if labels is not None and fuse:
-            check_labels_views(labels, chosen)
-        output.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
-            pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress_bar,
-                                    label_for_fusion=fusion is not None and labels is None, user_labels=labels)
-            made = Path(tmp) / "labels.zarr"
-            with progress_bar("infer", n) as advance:
-                infer_store(pvh, output, loaded=loaded, overwrite=overwrite, fps=fps, advance=advance, fusion=fusion,
-                            labels=labels or (made if made.exists() else None), rig=cap.rig, turns=tta)
+    request = InferRequest.from_options(
+        input=input, output=output, model=model, cams=cams, start_view=start_view, views=views, frames=frames,
+        device=device, calibration=calibration, fuse=fuse, fuse_weight=fuse_weight, fuse_agree=fuse_agree,
+        smooth_s=smooth_s, fuse_sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m, tta=tta,
+        labels=labels, overwrite=overwrite)
+    run_infer(request, progress=progress_bar)

@@ -1,0 +1,127 @@
+"""What ``semvol infer`` asks, parsed and checked, and its one run: a PVH store, or a capture folder
+whose mattes, labels and PVH are made first, through the model (:mod:`semvol_cli.pipeline.infer`).
+
+:meth:`InferRequest.from_options` refuses a bad option value in one line naming its flag;
+:func:`run_infer` loads the model and writes the result store.
+"""
+
+from __future__ import annotations
+
+import tempfile
+from collections.abc import Callable
+from contextlib import AbstractContextManager
+from dataclasses import dataclass
+from pathlib import Path
+
+from semvol_cli.errors import ConfigError
+from semvol_cli.geometry.fusion import AUTO, FUSION_SIDES, FusionConfig
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+from semvol_cli.models.augment import check_quarter_turns
+from semvol_cli.pipeline.fuse import check_labels_views
+from semvol_cli.pipeline.infer import InferResult, LoadedModel, build_capture_pvh, infer_store, load_trained
+from semvol_cli.pipeline.selection import choose_views, parse_frames
+
+__all__ = ["InferRequest", "parse_fuse_weight", "run_infer"]
+
+#: ``progress(description, total)`` -> a context manager giving ``advance(n)``
+Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None]]]
+
+
+def parse_fuse_weight(text: str) -> float | str:
+    """``--fuse-weight``: ``auto`` or a number > 0."""
+    if text.strip().lower() == AUTO:
+        return AUTO
+    try:
+        value = float(text)
+    except ValueError:
+        raise ConfigError(f"--fuse-weight {text!r}: give a number > 0 (per m²) or {AUTO}") from None
+    if not value > 0 or value == float("inf"):
+        raise ConfigError(f"--fuse-weight {text!r}: give a number > 0 (per m²) or {AUTO}")
+    return value
+
+
+@dataclass(frozen=True, kw_only=True)
+class InferRequest:
+    """A checked ``semvol infer`` request.
+
+    The views (``cams``, ``start_view``, ``views``) and ``frames`` stay the option text:
+    :func:`run_infer` resolves them against the capture (a PVH store has its own).
+    ``fusion`` is None with ``--no-fuse``.
+    """
+
+    input: Path
+    output: Path
+    model: Path | None
+    device: str
+    calibration: Path | None
+    cams: int | None
+    start_view: str | None
+    views: str | None
+    frames: str | None
+    fusion: FusionConfig | None
+    tta: int
+    labels: Path | None
+    overwrite: bool
+
+    @classmethod
+    def from_options(cls, *, input: Path, output: Path, model: Path | None, cams: int | None,
+                     start_view: str | None, views: str | None, frames: str | None, device: str,
+                     calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
+                     fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
+                     overwrite: bool) -> InferRequest:
+        """Parse and check the option values (the output path first; each error names its flag)."""
+        check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
+        check_quarter_turns(tta, name="--tta")
+        if fuse_sides not in FUSION_SIDES:
+            raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
+        fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
+                               sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
+        return cls(input=input, output=output, model=model, device=device, calibration=calibration, cams=cams,
+                   start_view=start_view, views=views, frames=frames, fusion=fusion, tta=tta, labels=labels,
+                   overwrite=overwrite)
+
+
+def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
+    """The model on a PVH store: no view or frame choice applies."""
+    if request.cams is not None or request.views is not None:
+        raise ConfigError("--cams/--views apply to a capture folder; a PVH store already has its views")
+    if request.frames is not None:
+        raise ConfigError("--frames applies to a capture folder; a PVH store already has its frames (build "
+                          "one of fewer with `semvol build-pvh --frames`)")
+    src = open_store(request.input, stage="pvh", arrays=("pvh",))
+    n = src["frame_index"].shape[0]
+    if request.labels is not None and request.fusion is not None:
+        check_labels_views(request.labels, list(semvol_attrs(src).get("cameras") or ()))
+    with progress("infer", n) as advance:
+        return infer_store(request.input, request.output, loaded=loaded, overwrite=request.overwrite,
+                           advance=advance, fusion=request.fusion, labels=request.labels,
+                           calibration=request.calibration, turns=request.tta)
+
+
+def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
+    """The model on a capture folder: its PVH (and labels) made first in a temporary folder beside the output."""
+    frames, labels, output, fusion = request.frames, request.labels, request.output, request.fusion
+    sel = None if frames is None else (lambda n: parse_frames(frames, n))
+    with load_capture(request.input, calibration=request.calibration, frames=sel) as cap:
+        fps, n = cap.fps, len(cap.frames)
+        chosen = choose_views(cap.rig, request.cams, request.start_view, request.views, default=2)
+        if labels is not None and fusion is not None:
+            check_labels_views(labels, chosen)
+        output.parent.mkdir(parents=True, exist_ok=True)
+        with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
+            pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress,
+                                    label_for_fusion=fusion is not None and labels is None, user_labels=labels)
+            made = Path(tmp) / "labels.zarr"
+            with progress("infer", n) as advance:
+                return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,
+                                   advance=advance, fusion=fusion, labels=labels or (made if made.exists() else None),
+                                   rig=cap.rig, turns=request.tta)
+
+
+def run_infer(request: InferRequest, *, progress: Progress) -> InferResult:
+    """Load the model and write the result store of ``request.input`` (a PVH store or a capture folder)."""
+    loaded = load_trained(request.model, device=request.device)
+    if (request.input / "zarr.json").is_file():
+        return _infer_pvh_store(request, loaded, progress)
+    return _infer_capture(request, loaded, progress)
