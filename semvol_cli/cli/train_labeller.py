@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import math
 from pathlib import Path
 from typing import Annotated
 
@@ -53,38 +52,13 @@ def train_labeller(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Train the built-in cpm joint detector (semvol label --detector cpm) on synthetic captures."""
-    from semvol_cli.detectors.cpm_model import CPMConfig
-    from semvol_cli.errors import ConfigError
-    from semvol_cli.training.train_labeller import (
-        TrainLabellerConfig,
-        check_outputs,
-        find_captures,
-        load_samples,
-    )
-    from semvol_cli.training.train_labeller import train_labeller as run
+    from semvol_cli.training.train_labeller import TrainLabellerRequest, run_train_labeller_request
 
-    check_outputs(output, overwrite=overwrite)
-    cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
-                              max_minutes=max_minutes)
-    size = 64 if input_size is None else input_size
-    model_cfg = CPMConfig(input_size=size, stages=3 if stages is None else stages, sides=sides,
-                          sigma_px=sigma if sigma is not None else size / 25.6)
-    if init is not None and stages is None:
-        model_cfg = None  # the weights' own architecture
-    if threads is not None:
-        if threads < 1:
-            raise ConfigError(f"--threads {threads}: give 1 or more CPU threads (or leave it out)")
-        import torch
-
-        torch.set_num_threads(threads)
-    caps, samples = load_samples(find_captures(inputs))  # to size the progress bar
-    for c in caps:
-        c.close()
-    total = epochs * math.ceil(len(samples) * (1 - val_fraction) / batch)
-    with progress_bar("train-labeller", total) as advance:
-        res = run(inputs, output, model_config=model_cfg, config=cfg, init=init, input_size=input_size,
-                  overwrite=overwrite,
-                  advance=advance)
+    request = TrainLabellerRequest.from_options(
+        inputs=inputs, output=output, epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
+        max_minutes=max_minutes, input_size=input_size, stages=stages, sigma=sigma, sides=sides, init=init,
+        threads=threads, overwrite=overwrite)
+    res = run_train_labeller_request(request, progress=progress_bar)
     pck = res.val_pck
     console.print(f"{res.path}: {res.epochs} epochs, {res.steps} steps, {res.seconds / 60:.1f} min"
                   + (f", validation PCK@0.1 {100 * pck:.1f} %" if pck is not None else ""), highlight=False)

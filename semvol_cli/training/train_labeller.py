@@ -409,6 +409,111 @@ def check_outputs(out: Path, *, overwrite: bool) -> None:
         check_output_path(out.with_suffix(side), overwrite=overwrite, folder=False, replaces=(side,))
 
 
+def _initial_model(init: Path | None, model_config: Any, input_size: int | None) -> tuple[Any, dict | None]:
+    """A random :class:`~semvol_cli.detectors.cpm_model.CPM` of ``model_config``, or the ``init`` weights
+    (resized to ``input_size``), with their metadata."""
+    from semvol_cli.detectors.cpm import WeightsError, load_cpm
+    from semvol_cli.detectors.cpm_model import CPM, CPMConfig
+
+    if init is None:
+        return CPM(model_config or CPMConfig()), None
+    try:
+        model, init_meta = load_cpm(init)
+    except WeightsError as exc:  # the shared hint says `--model`, label's option
+        raise WeightsError(str(exc).replace("pass it with --model", "pass it with --init")) from None
+    asked = model_config.stages if model_config is not None else None
+    if asked is not None and asked != model.config.stages:
+        raise ConfigError(f"--stages {asked}: {init} has {model.config.stages} stages, and fine-tuning keeps "
+                          "them; leave --stages out or train from scratch without --init")
+    if input_size is not None and input_size != model.config.input_size:
+        log.info("train-labeller: fine-tuning %s's %d-px weights at %d px", init, model.config.input_size,
+                 input_size)
+        model = model.resized(input_size)
+    return model, init_meta
+
+
+@dataclass(kw_only=True)
+class _LabellerRun:
+    """One :func:`train_labeller` call: what it trains with, and how far it has come."""
+
+    out: Path
+    model: Any
+    opt: Any
+    rng: np.random.Generator
+    captures: list[Any]
+    train: list[Sample]
+    val: list[Sample]
+    config: TrainLabellerConfig
+    per_epoch: int
+    total: int
+    t0: float
+    limit: float | None
+    advance: Callable[[int], None] | None
+    summary: dict[str, Any]
+    lr: float
+    step: int = 0
+    history: list[dict[str, float]] = field(default_factory=list)
+
+
+def _labeller_epoch(run: _LabellerRun, epoch: int) -> dict[str, float]:
+    """The optimisation steps of one epoch (fewer once the time limit is reached); its history row."""
+    import torch
+
+    from semvol_cli.detectors.cpm_model import cpm_loss, normalise_images
+
+    cfg, mcfg = run.config, run.model.config
+    order = run.rng.permutation(len(run.train))
+    run_loss = 0.0
+    for b in range(run.per_epoch):
+        batch = [run.train[i] for i in order[b * cfg.batch:(b + 1) * cfg.batch]]
+        ex = [make_example(run.captures[s.capture].read(s.camera, s.frame), s.uv, mcfg, rng=run.rng,
+                           zoom_out=cfg.zoom_out) for s in batch]
+        x = normalise_images(np.stack([e[0] for e in ex]))
+        y = torch.from_numpy(np.stack([e[1] for e in ex]))
+        run.lr = _lr_at(run.step, run.total, cfg.lr, _time_progress(run.t0, run.limit))
+        for g in run.opt.param_groups:
+            g["lr"] = run.lr
+        loss = cpm_loss(run.model(x), y)
+        run.opt.zero_grad(set_to_none=True)
+        loss.backward()
+        run.opt.step()
+        run_loss += float(loss.detach())
+        run.step += 1
+        if run.advance:
+            run.advance(1)
+        if _time_progress(run.t0, run.limit) >= 1.0:
+            break
+    return {"epoch": epoch, "steps": run.step, "seconds": round(time.perf_counter() - run.t0, 1),
+            "lr": run.lr, "train_loss": run_loss / max(1, b + 1)}
+
+
+def _end_epoch(run: _LabellerRun, epoch: int, row: dict[str, float]) -> bool:
+    """Refuse a diverged loss, validate, save the weights and side files; True once the time limit is reached."""
+    from semvol_cli.detectors.cpm import save_cpm
+
+    cfg, out = run.config, run.out
+    if not math.isfinite(row["train_loss"]):
+        kept = f"; {out} keeps epoch {epoch - 1}'s weights" if epoch > 1 else ""
+        raise ConfigError(f"training diverged in epoch {epoch} (loss {row['train_loss']}){kept}; lower --lr "
+                          f"(it was {cfg.lr:g})")
+    row.update(_evaluate(run.model, run.captures, run.val, run.model.config, cfg.val_images))
+    run.history.append(row)
+    log.info("epoch %d/%d: loss %.4f%s, %.0f s", epoch, cfg.epochs, row["train_loss"],
+             f", val PCK@0.1 {100 * row['val_pck']:.1f} %" if "val_pck" in row else "", row["seconds"])
+    meta = {"trained": {"epochs": epoch, "steps": run.step, "train_images": len(run.train),
+                        "seconds": row["seconds"]}}
+    if "val_pck" in row:
+        meta["val_pck"] = row["val_pck"]
+    save_cpm(out, run.model.eval(), meta=meta)
+    run.model.train()
+    run.summary["history"] = run.history
+    _write_side_files(out, run.summary, run.history)
+    if _time_progress(run.t0, run.limit) >= 1.0:
+        log.info("train-labeller: --max-minutes %.1f reached after epoch %d", cfg.max_minutes, epoch)
+        return True
+    return False
+
+
 def train_labeller(
     inputs: Sequence[Path],
     out: Path,
@@ -454,9 +559,6 @@ def train_labeller(
     """
     import torch
 
-    from semvol_cli.detectors.cpm import load_cpm, save_cpm
-    from semvol_cli.detectors.cpm_model import CPM, CPMConfig, cpm_loss, normalise_images
-
     out = Path(out)
     check_outputs(out, overwrite=overwrite)
     cfg = config or TrainLabellerConfig()
@@ -467,23 +569,7 @@ def train_labeller(
     rng = np.random.default_rng(cfg.seed)
     torch.manual_seed(cfg.seed)
     train, val = _split(samples, len(roots), cfg.val_fraction, rng)
-    if init is not None:
-        from semvol_cli.detectors.cpm import WeightsError
-
-        try:
-            model, init_meta = load_cpm(init)
-        except WeightsError as exc:  # the shared hint says `--model`, label's option
-            raise WeightsError(str(exc).replace("pass it with --model", "pass it with --init")) from None
-        asked = model_config.stages if model_config is not None else None
-        if asked is not None and asked != model.config.stages:
-            raise ConfigError(f"--stages {asked}: {init} has {model.config.stages} stages, and fine-tuning keeps "
-                              "them; leave --stages out or train from scratch without --init")
-        if input_size is not None and input_size != model.config.input_size:
-            log.info("train-labeller: fine-tuning %s's %d-px weights at %d px", init, model.config.input_size,
-                     input_size)
-            model = model.resized(input_size)
-    else:
-        model, init_meta = CPM(model_config or CPMConfig()), None
+    model, init_meta = _initial_model(init, model_config, input_size)
     mcfg = model.config
     model.train()
     opt = torch.optim.Adam(model.parameters(), lr=cfg.lr)
@@ -496,58 +582,73 @@ def train_labeller(
         "init": init_meta and init_meta.get("recorded"), "captures": [str(r) for r in roots],
         "train_images": len(train), "val_images": len(val), "torch_threads": torch.get_num_threads(),
     }
-    history: list[dict[str, float]] = []
-    t0 = time.perf_counter()
-    step = 0
+    run = _LabellerRun(out=out, model=model, opt=opt, rng=rng, captures=captures, train=train, val=val, config=cfg,
+                       per_epoch=per_epoch, total=total, t0=time.perf_counter(),
+                       limit=None if cfg.max_minutes is None else 60.0 * cfg.max_minutes, advance=advance,
+                       summary=summary, lr=cfg.lr)
     epoch = 0
-    lr = cfg.lr
-    limit = None if cfg.max_minutes is None else 60.0 * cfg.max_minutes
     try:
         for epoch in range(1, cfg.epochs + 1):
-            order = rng.permutation(len(train))
-            run_loss = 0.0
-            for b in range(per_epoch):
-                batch = [train[i] for i in order[b * cfg.batch:(b + 1) * cfg.batch]]
-                ex = [make_example(captures[s.capture].read(s.camera, s.frame), s.uv, mcfg, rng=rng,
-                                   zoom_out=cfg.zoom_out) for s in batch]
-                x = normalise_images(np.stack([e[0] for e in ex]))
-                y = torch.from_numpy(np.stack([e[1] for e in ex]))
-                lr = _lr_at(step, total, cfg.lr, _time_progress(t0, limit))
-                for g in opt.param_groups:
-                    g["lr"] = lr
-                loss = cpm_loss(model(x), y)
-                opt.zero_grad(set_to_none=True)
-                loss.backward()
-                opt.step()
-                run_loss += float(loss.detach())
-                step += 1
-                if advance:
-                    advance(1)
-                if _time_progress(t0, limit) >= 1.0:
-                    break
-            row: dict[str, float] = {"epoch": epoch, "steps": step, "seconds": round(time.perf_counter() - t0, 1),
-                                     "lr": lr, "train_loss": run_loss / max(1, b + 1)}
-            if not math.isfinite(row["train_loss"]):
-                kept = f"; {out} keeps epoch {epoch - 1}'s weights" if epoch > 1 else ""
-                raise ConfigError(f"training diverged in epoch {epoch} (loss {row['train_loss']}){kept}; lower --lr "
-                                  f"(it was {cfg.lr:g})")
-            row.update(_evaluate(model, captures, val, mcfg, cfg.val_images))
-            history.append(row)
-            log.info("epoch %d/%d: loss %.4f%s, %.0f s", epoch, cfg.epochs, row["train_loss"],
-                     f", val PCK@0.1 {100 * row['val_pck']:.1f} %" if "val_pck" in row else "", row["seconds"])
-            meta = {"trained": {"epochs": epoch, "steps": step, "train_images": len(train),
-                                "seconds": row["seconds"]}}
-            if "val_pck" in row:
-                meta["val_pck"] = row["val_pck"]
-            save_cpm(out, model.eval(), meta=meta)
-            model.train()
-            summary["history"] = history
-            _write_side_files(out, summary, history)
-            if _time_progress(t0, limit) >= 1.0:
-                log.info("train-labeller: --max-minutes %.1f reached after epoch %d", cfg.max_minutes, epoch)
+            if _end_epoch(run, epoch, _labeller_epoch(run, epoch)):
                 break
     finally:
         for c in captures:
             c.close()
-    return TrainLabellerResult(path=out, epochs=epoch, steps=step, seconds=time.perf_counter() - t0,
-                               train_samples=len(train), val_samples=len(val), history=history)
+    return TrainLabellerResult(path=out, epochs=epoch, steps=run.step, seconds=time.perf_counter() - run.t0,
+                               train_samples=len(train), val_samples=len(val), history=run.history)
+
+
+@dataclass(frozen=True, kw_only=True)
+class TrainLabellerRequest:
+    """A checked ``semvol train-labeller`` request (:meth:`from_options`).
+
+    ``model_config`` is None with ``--init`` and no ``--stages`` (the weights' own architecture).
+    """
+
+    inputs: tuple[Path, ...]
+    output: Path
+    config: TrainLabellerConfig
+    model_config: Any
+    init: Path | None
+    input_size: int | None
+    threads: int | None
+    overwrite: bool
+
+    @classmethod
+    def from_options(cls, *, inputs: Sequence[Path], output: Path, epochs: int, batch: int, lr: float, seed: int,
+                     val_fraction: float, max_minutes: float | None, input_size: int | None, stages: int | None,
+                     sigma: float | None, sides: str, init: Path | None, threads: int | None,
+                     overwrite: bool) -> TrainLabellerRequest:
+        """Parse and check the option values (the outputs first; each error names its flag)."""
+        from semvol_cli.detectors.cpm_model import CPMConfig
+
+        check_outputs(output, overwrite=overwrite)
+        cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
+                                  max_minutes=max_minutes)
+        size = 64 if input_size is None else input_size
+        model_cfg = CPMConfig(input_size=size, stages=3 if stages is None else stages, sides=sides,
+                              sigma_px=sigma if sigma is not None else size / 25.6)
+        if init is not None and stages is None:
+            model_cfg = None  # the weights' own architecture
+        if threads is not None and threads < 1:
+            raise ConfigError(f"--threads {threads}: give 1 or more CPU threads (or leave it out)")
+        return cls(inputs=tuple(inputs), output=output, config=cfg, model_config=model_cfg, init=init,
+                   input_size=input_size, threads=threads, overwrite=overwrite)
+
+
+def run_train_labeller_request(request: TrainLabellerRequest, *,
+                               progress: Callable[[str, int], Any]) -> TrainLabellerResult:
+    """Set the torch threads, size the progress bar from the samples and :func:`train_labeller`."""
+    import torch
+
+    if request.threads is not None:
+        torch.set_num_threads(request.threads)
+    caps, samples = load_samples(find_captures(request.inputs))  # to size the progress bar
+    for c in caps:
+        c.close()
+    cfg = request.config
+    total = cfg.epochs * math.ceil(len(samples) * (1 - cfg.val_fraction) / cfg.batch)
+    with progress("train-labeller", total) as advance:
+        return train_labeller(request.inputs, request.output, model_config=request.model_config, config=cfg,
+                              init=request.init, input_size=request.input_size, overwrite=request.overwrite,
+                              advance=advance)
