@@ -21,7 +21,7 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.imaging.joint_maps import person_scale_px
-from semvol_cli.io.calibration import read_calibration
+from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints2d_csv import read_joints2d_csv
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.io.stores import open_store, semvol_attrs
@@ -50,7 +50,8 @@ def _pairs_real(capture: Path, labels: Path, joints_csv: Path):
     frames = np.asarray(g["frame_index"][:])
     jf, jw = read_joints_csv(joints_csv)
     world = {int(f): j for f, j in zip(jf, jw, strict=True)}
-    rig = read_calibration(capture / "calibration.toml")
+    with load_capture(capture) as cap:
+        rig = cap.rig
     for c, cam in enumerate(cams):
         camera = rig[cam]
         for t, f in enumerate(frames):

@@ -391,7 +391,7 @@ def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, 
             row |= _validate(model, val, device, unit_mm)
             state["history"].append(row)
             acc = []
-            log.info("step %d (%d frames): train joints %.0f mm², held-out 2-cam %.1f mm, volume IoU %.2f",
+            log.info("step %d (%d frames): train joint loss %.0f, held-out 2-cam %.1f mm, volume IoU %.2f",
                      state["steps"], state["frames_seen"], row["train_joints"], row["val_mpjpe_mm"],
                      row["val_volume_iou"])
         elapsed = (time.monotonic() - t0) / 60
