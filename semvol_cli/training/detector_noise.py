@@ -75,6 +75,13 @@ def joint_set_masks(name: str) -> tuple[np.ndarray, np.ndarray]:
 class DetectorNoise:
     """Ranges and probabilities of a detector's errors (per view).
 
+    The defaults cover what ``benchmarks/fit_error_models.py`` measured (docs/training.md): the
+    built-in cpm on held-out renders, jitter 1.7-1.8 % of the person's size, extremities x0.84-1.0,
+    1.6-5 % outliers, 0.2-1.6 % misses, 0-2 % limb-pair swaps; OpenPose on the real Pose2Sim take
+    against the 4-view triangulation, jitter 0.9 %, extremities x0.96, 0.3 % outliers, 3.7 % misses.
+    Swaps are drawn more often than measured after the sides are resolved over all cameras: with 2
+    views, fewer are caught.
+
     Parameters
     ----------
     jitter : (float, float)
@@ -99,11 +106,11 @@ class DetectorNoise:
     """
 
     jitter: tuple[float, float] = (0.005, 0.035)
-    extremity_factor: float = 1.8
-    miss: tuple[float, float] = (0.0, 0.08)
-    swap_view: float = 0.06
-    swap_limb: float = 0.06
-    outlier: float = 0.015
+    extremity_factor: float = 1.0
+    miss: tuple[float, float] = (0.0, 0.06)
+    swap_view: float = 0.03
+    swap_limb: float = 0.03
+    outlier: float = 0.03
     outlier_size: tuple[float, float] = (0.08, 0.4)
     confidence: tuple[float, float] = (0.35, 1.0)
     joint_sets: tuple[tuple[str, float], ...] = (("semvol26", 0.4), ("body25", 0.2), ("body25b", 0.1),
