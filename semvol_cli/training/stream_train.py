@@ -200,7 +200,8 @@ def model_record(stream: StreamConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     return grid, pvh
 
 
-def _load_fitting(model, path: Path) -> tuple[int, int]:
+def _load_fitting(model, path: Path) -> tuple[int, int, dict[str, Any]]:
+    """Load the weights of ``path`` whose names and shapes fit ``model``; returns the counts and the file."""
     data = read_torch_file(Path(path) / MODEL_FILE if Path(path).is_dir() else Path(path),
                            kinds=("semvol-volumetric-model", "semvol-checkpoint"), what="a semvol model file",
                            fix="give a `semvol train` run folder or its model.pt to --init-from")
@@ -208,7 +209,16 @@ def _load_fitting(model, path: Path) -> tuple[int, int]:
     fit = {k: v for k, v in data["model"].items() if k in own and own[k].shape == v.shape}
     own.update(fit)
     model.load_state_dict(own)
-    return len(fit), len(own)
+    return len(fit), len(own), data
+
+
+def _continued(data: dict[str, Any], n_fit: int, n_all: int) -> dict[str, Any]:
+    """The run state of a streamed model that ``--init-from`` continues: its frames seen (the
+    learning-rate schedule goes on) and its next sample (no sample is seen twice)."""
+    if data.get("phase") != "stream" or n_fit != n_all:
+        return {"steps": 0, "frames_seen": 0, "next_sample": 0, "history": []}
+    return {"steps": int(data.get("steps", 0)), "frames_seen": int(data.get("frames_seen", 0)),
+            "next_sample": int(data.get("next_sample", 0)), "history": list(data.get("history") or [])}
 
 
 def _batch_to(batch: dict[str, Any], device) -> tuple[torch.Tensor, ...]:
@@ -275,14 +285,15 @@ def _save(run_dir: Path, model, opts, *, state: dict[str, Any], config: ModelCon
     cams = sorted(set(stream.cams))
     common = {"format": FORMAT, "config": config.to_dict(), "grid": grid, "pvh": pvh, "cams": cams,
               "phases_done": ["encoder", "gan", "lstm"], "phase": "stream", "epoch": 0,
-              "stream": stream.describe(), "frames_seen": state["frames_seen"], "steps": state["steps"]}
+              "stream": stream.describe(), "frames_seen": state["frames_seen"], "steps": state["steps"],
+              "next_sample": state["next_sample"]}
     last = [r for r in state["history"] if r.get("val_mpjpe_mm") is not None]
     with atomic_file(run_dir / CHECKPOINT) as tmp:
         torch.save(common | {"kind": "semvol-checkpoint", "model": weights, "history": state["history"],
-                             "next_sample": state["next_sample"], "options": options.to_dict(),
+                             "options": options.to_dict(),
                              "optimizers": {n: o.state_dict() for n, o in zip(opts._fields, opts, strict=True)}}, tmp)
     with atomic_file(run_dir / MODEL_FILE) as tmp:
-        torch.save(common | {"kind": "semvol-volumetric-model", "model": weights,
+        torch.save(common | {"kind": "semvol-volumetric-model", "model": weights, "history": state["history"],
                              "val_mpjpe_mm": last[-1]["val_mpjpe_mm"] if last else None}, tmp)
     write_history_csv(run_dir / "history.csv", state["history"])
     write_curves_png(run_dir / "curves.png", state["history"])
@@ -343,8 +354,10 @@ def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, 
     else:
         state = {"steps": 0, "frames_seen": 0, "next_sample": 0, "history": []}
         if options.init_from is not None:
-            n_fit, n_all = _load_fitting(model, options.init_from)
-            log.info("init: %d of %d weight tensors from %s (the others fresh)", n_fit, n_all, options.init_from)
+            n_fit, n_all, data = _load_fitting(model, options.init_from)
+            state = _continued(data, n_fit, n_all)
+            log.info("init: %d of %d weight tensors from %s (the others fresh)%s", n_fit, n_all, options.init_from,
+                     f"; continuing its {state['frames_seen']} frames seen" if state["frames_seen"] else "")
         with atomic_file(run_dir / "config.json") as tmp:
             Path(tmp).write_text(json.dumps({"model": config.to_dict(), "stream": stream.describe(),
                                              "train": options.to_dict(), "torch": torch.__version__}, indent=2))

@@ -57,3 +57,14 @@ def test_the_model_file_says_its_channels_come_from_keypoints(tmp_path):
     assert model_reads_keypoints(loaded)
     assert loaded.model.config.joint_head == "dense" and loaded.model.config.out_channels == 1
     assert list(loaded.grid["channel_names"])[0] == "occupancy" and len(loaded.grid["channel_names"]) == 11
+
+
+def test_init_from_a_streamed_model_continues_its_schedule_and_stream(tmp_path):
+    cfg = default_stream_model(TINY, STREAM)
+    train_streamed(tmp_path / "a", config=cfg, stream=STREAM, options=_options(max_steps=2))
+    first = torch.load(tmp_path / "a" / "model.pt", weights_only=True)
+    assert first["next_sample"] == 2 * 2 and first["frames_seen"] == 2 * 2 * 3
+    res = train_streamed(tmp_path / "b", config=cfg, stream=STREAM,
+                         options=_options(max_steps=1, init_from=tmp_path / "a" / "model.pt"))
+    assert res.frames_seen == 3 * 2 * 3
+    assert torch.load(tmp_path / "b" / "model.pt", weights_only=True)["next_sample"] == 3 * 2
