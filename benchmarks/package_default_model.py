@@ -47,6 +47,12 @@ def main() -> None:
         print("more than 1 mm: the weights are kept as float32")
         weights = data["model"]
     out = dict(data) | {"model": weights, "packaged_from": str(args.run)}
+    ckpt = args.run / "checkpoint.pt"
+    if data.get("phase") == "stream" and ckpt.is_file():  # what --init-from needs to continue the stream
+        state = torch.load(ckpt, map_location="cpu", weights_only=True)
+        for key in ("next_sample", "history", "frames_seen", "steps"):
+            if key in state:
+                out.setdefault(key, state[key])
     args.out.mkdir(parents=True, exist_ok=True)
     dst = args.out / "volumetric_default.pt"
     tmp = dst.with_name(f".{dst.name}.partial")

@@ -7,6 +7,7 @@ import json
 import pytest
 
 from semvol_cli.errors import ConfigError
+from semvol_cli.testing import run_cli
 from semvol_cli.training.train_request import DEFAULT_TRAIN_SEMANTIC, run_semantic
 
 
@@ -47,3 +48,14 @@ def test_an_unreadable_run_config_is_one_clear_error(tmp_path):
 def test_a_recorded_unknown_form_is_one_clear_error(tmp_path):
     with pytest.raises(ConfigError, match="config.json.*--semantic"):
         run_semantic(_run(tmp_path, {"semantic": {"form": "both"}}), True, None, None)
+
+
+def test_stream_training_refuses_data_and_a_resume_without_a_run(tmp_path):
+    r = run_cli("train", tmp_path, "--stream", "-o", tmp_path / "run")
+    assert r.exit_code == 1 and "--stream makes its own samples" in r.output
+    r = run_cli("train", "--stream", "-o", tmp_path / "run", "--resume")
+    assert r.exit_code == 1 and "no checkpoint.pt" in r.output, r.output
+    (tmp_path / "old").mkdir()
+    (tmp_path / "old" / "checkpoint.pt").write_bytes(b"x")
+    r = run_cli("train", "--stream", "-o", tmp_path / "old")
+    assert r.exit_code == 1 and "--resume" in r.output and "--overwrite" in r.output
