@@ -312,6 +312,14 @@ def _resume(run_dir: Path, model, opts) -> dict[str, Any]:
             "next_sample": int(ckpt["next_sample"]), "history": list(ckpt["history"])}
 
 
+def _history_row(state: dict[str, Any], acc: list[dict[str, float]], factor: float, seconds: float) -> dict[str, Any]:
+    """The training half of a history row: the mean losses since the last validation."""
+    row = {"phase": "gan", "epoch": len(state["history"]) + 1, "steps": state["steps"],
+           "frames_seen": state["frames_seen"], "lr_factor": factor, "seconds": round(seconds, 1)}
+    return row | {f"train_{k}": float(np.mean([a[k] for a in acc])) for k in ("loss", "volume", "joints", "adv",
+                                                                              "disc", "lstm")}
+
+
 def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, options: StreamTrainOptions,
                    resume: bool = False, device: str | torch.device = "cpu",
                    advance: Callable[[int], None] | None = None) -> StreamTrainResult:
@@ -392,16 +400,7 @@ def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, 
         if advance:
             advance(b * t)
         if state["steps"] % options.validate_every == 0:
-            row = {"phase": "gan", "epoch": len(state["history"]) + 1, "steps": state["steps"],
-                   "frames_seen": state["frames_seen"], "lr_factor": factor,
-                   "train_loss": float(np.mean([a["loss"] for a in acc])),
-                   "train_volume": float(np.mean([a["volume"] for a in acc])),
-                   "train_joints": float(np.mean([a["joints"] for a in acc])),
-                   "train_adv": float(np.mean([a["adv"] for a in acc])),
-                   "train_disc": float(np.mean([a["disc"] for a in acc])),
-                   "train_lstm": float(np.mean([a["lstm"] for a in acc])),
-                   "seconds": round(time.monotonic() - t0, 1)}
-            row |= _validate(model, val, device, unit_mm)
+            row = _history_row(state, acc, factor, time.monotonic() - t0) | _validate(model, val, device, unit_mm)
             state["history"].append(row)
             acc = []
             log.info("step %d (%d frames): train joint loss %.0f, held-out 2-cam %.1f mm, volume IoU %.2f",
