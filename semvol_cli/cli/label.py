@@ -52,7 +52,8 @@ def label(
     beliefs: Annotated[bool, typer.Option("--beliefs", help="Also store the 26 belief maps (float16).")] = False,
     belief_scale: Annotated[
         float | None,
-        typer.Option("--belief-scale", help="Resolution of stored belief maps (default: longer side 256 px)."),
+        typer.Option("--belief-scale", help="Resolution of stored belief maps relative to the frames, > 0 and <= 1 "
+                     "(default: longer side 256 px)."),
     ] = None,
     sigma: Annotated[
         float, typer.Option("--sigma", help="Belief Gaussian sigma as a fraction of the person's size.")
@@ -81,9 +82,10 @@ def label(
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.detections import default_detections_dir
     from semvol_cli.io.stores import check_output_path
-    from semvol_cli.pipeline.label import write_label_store
+    from semvol_cli.pipeline.label import check_belief_scale, write_label_store
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:labels")
+    check_belief_scale(belief_scale)
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
     if detector == "auto":
         found = keypoints is not None or default_detections_dir(capture).is_dir()

@@ -24,6 +24,7 @@ from __future__ import annotations
 
 import dataclasses
 import logging
+import math
 from collections.abc import Callable, Iterator, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -47,9 +48,10 @@ from semvol_cli.io.capture import Capture
 from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
+from semvol_cli.pipeline.pvh import available_memory_bytes
 
-__all__ = ["LabelConfig", "LabelsResult", "SIDES_MODES", "default_belief_scale", "swap_permutation",
-           "write_label_store"]
+__all__ = ["LabelConfig", "LabelsResult", "MAX_BELIEF_SCALE", "SIDES_MODES", "check_belief_memory",
+           "check_belief_scale", "default_belief_scale", "swap_permutation", "write_label_store"]
 
 log = logging.getLogger(__name__)
 
@@ -57,6 +59,8 @@ log = logging.getLogger(__name__)
 BELIEF_MAX_SIDE = 256
 #: frames of labels written to the store at once
 LABEL_BLOCK = 8
+#: ``--belief-scale`` is at most this: 1 stores the maps at the frames' own resolution (finer adds nothing)
+MAX_BELIEF_SCALE = 1.0
 #: the ``sides`` options of :func:`write_label_store`
 SIDES_MODES = ("auto", "resolve", "keep")
 
@@ -73,6 +77,60 @@ class LabelsResult:
 def default_belief_scale(sizes: Sequence[tuple[int, int]]) -> float:
     """Scale of stored belief maps: the largest frame's longer side becomes 256 px (at most 1)."""
     return min(1.0, BELIEF_MAX_SIDE / max(max(s) for s in sizes))
+
+
+def _belief_bytes(scale: float, frame_size: tuple[int, int], cameras: int) -> int:
+    """Memory one frame's belief maps take while a frame is labelled: the frame's float16 maps of every
+    camera (written to the store together) and one image's float32 maps twice (rendered, resized)."""
+    w, h = frame_size
+    pixels = max(1, round(h * scale)) * max(1, round(w * scale))
+    return N_JOINTS * pixels * (2 * cameras + 2 * 4)
+
+
+def check_belief_scale(scale: float | None) -> None:
+    """Refuse a ``--belief-scale`` outside ``(0, MAX_BELIEF_SCALE]`` (None: the default scale).
+
+    Raises
+    ------
+    ConfigError
+    """
+    if scale is not None and not (math.isfinite(scale) and 0 < scale <= MAX_BELIEF_SCALE):
+        raise ConfigError(f"--belief-scale {scale:g}: choose a scale > 0 and <= {MAX_BELIEF_SCALE:g} (1 stores the "
+                          "belief maps at the frames' resolution; by default their longer side is "
+                          f"{BELIEF_MAX_SIDE} px)")
+
+
+def check_belief_memory(scale: float, frame_size: tuple[int, int], cameras: int, *,
+                        available: int | None = None) -> None:
+    """Refuse a ``--belief-scale`` whose belief maps of one frame (:func:`_belief_bytes`: frames are labelled
+    and written one at a time) exceed the available memory, before any frame is labelled.
+
+    Parameters
+    ----------
+    scale : float
+    frame_size : (int, int)
+        Width and height of the largest frame.
+    cameras : int
+    available : int, optional
+        Bytes available (default: ``MemAvailable``, :func:`~semvol_cli.pipeline.pvh.available_memory_bytes`).
+
+    Raises
+    ------
+    ConfigError
+        Naming ``--belief-scale`` and the largest scale that fits.
+    """
+    need = _belief_bytes(scale, frame_size, cameras)
+    available = available_memory_bytes() if available is None else available
+    if available is None or need <= available:
+        return
+    w, h = frame_size
+    most = math.floor(1000 * math.sqrt(available / (N_JOINTS * w * h * (2 * cameras + 8)))) / 1000
+    while most > 0.001 and _belief_bytes(most, frame_size, cameras) > available:  # rounded sizes
+        most -= 0.001
+    raise ConfigError(f"--belief-scale {scale:g}: the belief maps of one frame of {cameras} camera(s) at "
+                      f"{max(1, round(w * scale))}x{max(1, round(h * scale))} px need about {need / 2**30:.2f} GiB, "
+                      f"but {available / 2**30:.2f} GiB of memory is available; choose --belief-scale "
+                      f"{round(most, 3):g} or less")
 
 
 class _Mattes:
@@ -201,6 +259,7 @@ class LabelConfig:
     def __post_init__(self) -> None:
         if self.sides not in SIDES_MODES:
             raise ConfigError(f"--sides {self.sides!r}: choose one of {', '.join(SIDES_MODES)}")
+        check_belief_scale(self.belief_scale)
 
 
 @dataclass(kw_only=True)
@@ -241,9 +300,11 @@ def _start_job(capture: Capture, mattes_store: Path | None, backend: Detector | 
             opts = {"keypoints_dir": config.keypoints_dir or default_detections_dir(capture.root),
                     "keypoint_format": config.keypoint_format}
         backend = create_detector(backend, **opts)
+    scale = (config.belief_scale or default_belief_scale(list(sizes.values()))) if config.beliefs else None
+    if scale is not None:
+        check_belief_memory(scale, frame_size, len(names))
     backend.prepare(cameras=names, sizes=sizes, frames=list(frames))
     mattes = _Mattes(mattes_store, names, sizes, list(frames), capture.provenance) if mattes_store else None
-    scale = (config.belief_scale or default_belief_scale(list(sizes.values()))) if config.beliefs else None
     if config.preview_dir is not None:
         for n in names:
             (Path(config.preview_dir) / n).mkdir(parents=True, exist_ok=True)

@@ -245,6 +245,26 @@ def test_bad_options(synth, synth_labels, tmp_path):
         run("triangulate", synth, "--labels", labels, "-o", tmp_path / "j.csv", "--views", "cam_01,x"))
 
 
+def test_a_belief_scale_out_of_range_or_beyond_memory_is_refused_before_work(synth, tmp_path, monkeypatch):
+    from semvol_cli.errors import ConfigError
+    from semvol_cli.pipeline import label
+    from semvol_cli.pipeline.label import check_belief_memory
+
+    for value in ("10", "1000", "0", "-0.5", "nan"):
+        msg = one_line_error(run("label", synth, "-o", tmp_path / "l.zarr", "--beliefs", "--belief-scale", value))
+        assert f"--belief-scale {value}: choose a scale > 0 and <= 1" in msg and not (tmp_path / "l.zarr").exists()
+    # one frame of 8 cameras at 320x180, scale 1: 26 maps x 57600 px x (2 B x 8 + 4 B x 2) = 35.9 MB
+    check_belief_memory(1.0, SIZE, 8, available=36_000_000)
+    with pytest.raises(ConfigError, match=r"--belief-scale 1: the belief maps of one frame of 8 camera\(s\) at "
+                                          r"320x180 px need about 0.03 GiB, but 0.02 GiB of memory is available; "
+                                          r"choose --belief-scale 0.707 or less"):
+        check_belief_memory(1.0, SIZE, 8, available=18_000_000)
+    check_belief_memory(0.707, SIZE, 8, available=18_000_000)
+    monkeypatch.setattr(label, "available_memory_bytes", lambda: 18_000_000)  # the CLI, before any frame
+    msg = one_line_error(run("label", synth, "-o", tmp_path / "l.zarr", "--beliefs", "--belief-scale", "1"))
+    assert "choose --belief-scale 0.707 or less" in msg and not (tmp_path / "l.zarr").exists()
+
+
 def test_detections_of_another_size(synth_copy, tmp_path):
     from semvol_cli.io.keypoints import read_frame_file, write_openpose_json
 
