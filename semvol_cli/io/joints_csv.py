@@ -6,6 +6,7 @@ A joint that could not be estimated is written as three empty fields and read ba
 from __future__ import annotations
 
 import csv
+import logging
 import math
 from pathlib import Path
 
@@ -15,12 +16,34 @@ from semvol_cli.errors import CaptureError, check_shape
 from semvol_cli.io.atomic import atomic_file
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
-__all__ = ["data_rows", "joints_header", "read_joints_csv", "write_joints_csv"]
+__all__ = ["blank_nonfinite", "data_rows", "joints_header", "read_joints_csv", "write_joints_csv"]
+
+log = logging.getLogger(__name__)
 
 
 def joints_header() -> list[str]:
     """The CONTRACT §3 header: ``frame, Hips_x, Hips_y, Hips_z, ...``."""
     return ["frame"] + [f"{j}_{a}" for j in JOINT_NAMES for a in "xyz"]
+
+
+def blank_nonfinite(points: np.ndarray, *, where: Path) -> np.ndarray:
+    """``points`` with every point that has a non-finite coordinate (inf, or NaN beside numbers) made
+    all NaN, as an unestimated joint is written (CONTRACT §3: empty fields); one warning says how many.
+
+    Parameters
+    ----------
+    points : (..., 3) ndarray
+    where : Path
+        The file being written (for the warning).
+    """
+    pts = np.array(points, dtype=np.float64)
+    bad = ~np.isfinite(pts).all(axis=-1) & ~np.isnan(pts).all(axis=-1)
+    if bad.any():
+        frames = int(bad.reshape(len(pts), -1).any(axis=1).sum()) if pts.ndim > 2 else 1
+        log.warning("%s: %d joint(s) in %d frame(s) are not finite (inf or a NaN coordinate); written as "
+                    "unestimated (empty)", where, int(bad.sum()), frames)
+        pts[bad] = np.nan
+    return pts
 
 
 def write_joints_csv(path: Path, frames: np.ndarray, joints: np.ndarray, *, precision: int = 6) -> None:
@@ -32,13 +55,14 @@ def write_joints_csv(path: Path, frames: np.ndarray, joints: np.ndarray, *, prec
     frames : (T,) int array_like
         Frame index of each row (from 0).
     joints : (T, 26, 3) ndarray
-        World positions in metres; NaN where unknown.
+        World positions in metres; NaN where unknown. A joint with an inf or NaN coordinate is
+        written as three empty fields, with one warning (:func:`blank_nonfinite`).
     precision : int
         Decimals (6 = micrometres).
     """
     frames = np.asarray(frames)
-    joints = np.asarray(joints, dtype=np.float64)
-    check_shape("joints", joints, (len(frames), N_JOINTS, 3))
+    check_shape("joints", np.asarray(joints), (len(frames), N_JOINTS, 3))
+    joints = blank_nonfinite(joints, where=Path(path))
     with atomic_file(Path(path)) as tmp, open(tmp, "w", newline="") as fh:
         w = csv.writer(fh)
         w.writerow(joints_header())

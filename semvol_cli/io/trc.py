@@ -10,7 +10,8 @@ Header (five lines)::
 
 then one row per frame: ``Frame#`` (the take's frame index + 1), ``Time`` (``Frame# / fps``, as in
 Pose2Sim's files) and X, Y, Z per marker. OpenSim is Y up; semvol's world is Z up, so a world point
-``(x, y, z)`` is written as ``(y, z, x)`` (Pose2Sim's convention). Missing values are ``NaN``.
+``(x, y, z)`` is written as ``(y, z, x)`` (Pose2Sim's convention). Missing values are ``NaN`` (a marker
+with an inf coordinate too, with a warning).
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.io.atomic import write_text
+from semvol_cli.io.joints_csv import blank_nonfinite
 
 __all__ = ["write_trc", "zup_to_trc"]
 
@@ -54,8 +56,8 @@ def write_trc(path: Path, frames: np.ndarray, points: np.ndarray, names: Sequenc
     check_shape("markers", pts, (len(frames), len(names), 3))
     if not (math.isfinite(fps) and fps > 0):
         raise ConfigError(f"TRC: frame rate must be positive, got {fps}; pass --fps")
-    pts = zup_to_trc(pts)
     path = Path(path)
+    pts = zup_to_trc(blank_nonfinite(pts, where=path))
     n, m = len(frames), len(names)
     rate = f"{fps:g}"
     lines = [

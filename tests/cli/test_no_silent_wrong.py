@@ -202,3 +202,30 @@ def test_overwrite_of_a_file_inside_the_input_capture_is_refused(tmp_path):
                                               r"outside it \(replacing it would change the capture\)"):
         check_output_path(truth, overwrite=True, folder=False, replaces=(".csv",), within=[str(capture)])
     check_output_path(tmp_path / "j.csv", overwrite=True, folder=False, replaces=(".csv",), within=[str(capture)])
+
+
+# ----------------------------------------------------------------------------- non-finite joints
+def test_non_finite_joints_are_written_as_empty_fields_with_one_warning(tmp_path):
+    from semvol_cli.io.joints_csv import read_joints_csv
+    from semvol_cli.testing import write_volume_store
+
+    joints = np.zeros((3, 26, 3))
+    joints[0, 4] = np.inf  # a whole joint
+    joints[1, 7, 2] = -np.inf  # one coordinate
+    joints[2, 9, 0] = np.nan  # a NaN beside numbers
+    joints[2, 11] = np.nan  # unestimated: empty, as always, without a word
+    store = write_volume_store(tmp_path / "r.zarr", "result", np.zeros((3, 1, 4, 4, 4)), np.zeros((3, 3)), range(3),
+                               joints=(joints, joints))
+    r = run("export-joints", store, "-o", tmp_path / "j.csv")
+    assert r.exit_code == 0, r.output
+    text = " ".join(r.output.split())
+    assert text.count("are not finite") == 1
+    assert "j.csv: 3 joint(s) in 3 frame(s) are not finite (inf or a NaN coordinate); written as unestimated" in text
+    assert "inf" not in (tmp_path / "j.csv").read_text()
+    _, back = read_joints_csv(tmp_path / "j.csv")
+    lost = np.isnan(back).any(axis=-1)
+    assert np.isnan(back[lost]).all() and sorted(zip(*np.nonzero(lost), strict=True)) == [(0, 4), (1, 7), (2, 9),
+                                                                                         (2, 11)]
+    r = run("export-joints", store, "-o", tmp_path / "j.trc")
+    assert r.exit_code == 0 and " ".join(r.output.split()).count("are not finite") == 1, r.output
+    assert "inf" not in (tmp_path / "j.trc").read_text().lower()
