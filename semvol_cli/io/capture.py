@@ -42,6 +42,7 @@ from semvol_cli.io.frames import (
     VIDEO_SUFFIXES,
     FrameSource,
     check_image_size,
+    check_regular_file,
     open_frame_source,
     truncated_image,
 )
@@ -323,7 +324,8 @@ def discover_sources(root: Path) -> dict[str, Path]:
         for p in sorted(videos.iterdir()):
             if p.name.startswith("."):
                 continue
-            if p.is_file() and p.suffix.lower() in VIDEO_SUFFIXES:
+            if p.suffix.lower() in VIDEO_SUFFIXES:
+                check_regular_file(p, "a video file")
                 add(p.stem, p)
             else:
                 logger.info("%s: ignored (not a %s video)", p, "/".join(VIDEO_SUFFIXES))
@@ -459,8 +461,9 @@ def _find_backgrounds(root: Path, names: list[str]) -> dict[str, Path]:
         return {}
     out: dict[str, Path] = {}
     for p in sorted(folder.iterdir()):
-        if p.name.startswith(".") or not p.is_file() or p.suffix.lower() not in IMAGE_SUFFIXES:
+        if p.name.startswith(".") or p.suffix.lower() not in IMAGE_SUFFIXES:
             continue
+        check_regular_file(p, "an image file")
         match = p.stem if p.stem in names else None
         if match is None:
             cands = [n for n in names if camera_key(n) == camera_key(p.stem)]

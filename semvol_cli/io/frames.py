@@ -14,7 +14,9 @@ Two layouts are read (CONTRACT §1):
 from __future__ import annotations
 
 import logging
+import os
 import re
+import stat
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
@@ -32,6 +34,8 @@ __all__ = [
     "ImageFolderSource",
     "VideoSource",
     "check_image_size",
+    "check_regular_file",
+    "file_kind",
     "image_header_size",
     "open_frame_source",
     "truncated_image",
@@ -159,6 +163,35 @@ class FrameSource(ABC):
         return frame
 
 
+# ============================================================================== file kinds
+def file_kind(path: Path) -> str | None:
+    """What ``path`` is when it is not a regular file (following links): ``"a directory"``, ``"a FIFO (named
+    pipe)"``, ``"a dangling symbolic link (to T)"``, ...; None for a regular file or a link to one, and
+    ``"missing"`` when nothing is there."""
+    path = Path(path)
+    try:
+        mode = os.stat(path).st_mode
+    except FileNotFoundError:
+        if path.is_symlink():
+            return f"a dangling symbolic link (to {os.readlink(path)})"
+        return "missing"
+    except OSError as exc:
+        return f"unreadable ({exc.strerror})"
+    if stat.S_ISREG(mode):
+        return None
+    kinds = {stat.S_ISDIR: "a directory", stat.S_ISFIFO: "a FIFO (named pipe)", stat.S_ISSOCK: "a socket",
+             stat.S_ISCHR: "a character device", stat.S_ISBLK: "a block device"}
+    return next((what for test, what in kinds.items() if test(mode)), "not a regular file")
+
+
+def check_regular_file(path: Path, what: str, *, error: type[Exception] = CaptureError) -> None:
+    """Raise ``error`` unless ``path`` is a regular file (or a link to one), saying what it is instead:
+    "PATH is a directory, not an image file; ..." (``what``: "an image file", "a video file")."""
+    kind = file_kind(path)
+    if kind is not None:
+        raise error(f"{path} is {kind}, not {what}; replace it with {what} or remove it")
+
+
 # =================================================================================== videos
 def _ffmpeg_backend() -> int:
     try:
@@ -196,8 +229,9 @@ class VideoSource(FrameSource):
     def __init__(self, path: Path, *, name: str | None = None) -> None:
         self.path = Path(path)
         self.name = self.path.stem if name is None else name
-        if not self.path.is_file():
+        if file_kind(self.path) == "missing":
             raise FrameReadError(f"{self.path}: video file does not exist")
+        check_regular_file(self.path, "a video file", error=FrameReadError)
         self._cap: cv2.VideoCapture | None = None
         self._next = 0  # index of the frame the next cap.read() returns
         cap = self._open()
@@ -371,9 +405,10 @@ class ImageFolderSource(FrameSource):
         if not self.path.is_dir():
             raise CaptureError(f"{self.path}: image folder does not exist")
         images = sorted(
-            p for p in self.path.iterdir()
-            if p.is_file() and not p.name.startswith(".") and p.suffix.lower() in IMAGE_SUFFIXES
+            p for p in self.path.iterdir() if not p.name.startswith(".") and p.suffix.lower() in IMAGE_SUFFIXES
         )
+        for p in images:  # a frame that is a folder, a FIFO (reading it would block) or a dangling link
+            check_regular_file(p, "an image file")
         if not images:
             raise CaptureError(
                 f"{self.path}: no .png or .jpg frame in the folder; "
@@ -484,7 +519,7 @@ def open_frame_source(path: Path, *, name: str | None = None) -> FrameSource:
     path = Path(path)
     if path.is_dir():
         return ImageFolderSource(path, name=name)
-    if not path.exists():
+    if file_kind(path) == "missing":
         raise FrameReadError(f"{path}: no such video file or image folder")
     if path.suffix.lower() not in VIDEO_SUFFIXES:
         raise FrameReadError(

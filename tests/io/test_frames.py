@@ -248,3 +248,45 @@ def test_an_image_cut_short_is_refused_not_read_grey(tmp_path: Path, suffix: str
     assert truncated_image(np.frombuffer(data, np.uint8)) is False
     # trailing padding after the end marker, as some writers add, is fine
     assert truncated_image(np.frombuffer(data + b"\0" * 16, np.uint8)) is False
+
+
+@pytest.mark.parametrize("kind", ["directory", "FIFO", "dangling"])
+def test_a_frame_that_is_not_a_file_is_named_for_what_it_is(tmp_path: Path, kind: str) -> None:
+    import os
+    import re
+
+    folder = write_images(tmp_path / "cam_01", [0, 1, 2, 4], pattern="{:04d}.png")
+    frame = folder / "0003.png"
+    {"directory": frame.mkdir, "FIFO": lambda: os.mkfifo(frame),
+     "dangling": lambda: frame.symlink_to(tmp_path / "gone.png")}[kind]()
+    what = {"directory": "a directory", "FIFO": "a FIFO (named pipe)",
+            "dangling": f"a dangling symbolic link (to {tmp_path / 'gone.png'})"}[kind]
+    with pytest.raises(CaptureError, match=re.escape(f"cam_01/0003.png is {what}, not an image file")):
+        ImageFolderSource(folder)  # not "frame 3 is missing" (and a FIFO is not read: that would block)
+    video = tmp_path / "videos" / "cam_02.mp4"
+    video.parent.mkdir()
+    {"directory": video.mkdir, "FIFO": lambda: os.mkfifo(video),
+     "dangling": lambda: video.symlink_to(tmp_path / "gone.mp4")}[kind]()
+    with pytest.raises(FrameReadError, match="cam_02.mp4 is .*, not a video file"):
+        VideoSource(video)
+
+
+def test_a_capture_frame_or_clean_plate_that_is_not_a_file_is_named(tmp_path: Path) -> None:
+    import os
+
+    from semvol_cli.io.capture import load_capture
+    from semvol_cli.synth.example import write_example_capture
+
+    cap = write_example_capture(tmp_path / "cap", n_cameras=3, n_frames=2, size=(64, 36), seed=1)
+    plate = cap / "background" / "cam_01.png"
+    plate.parent.mkdir(exist_ok=True)
+    plate.unlink(missing_ok=True)
+    os.mkfifo(plate)
+    with pytest.raises(CaptureError, match="background/cam_01.png is a FIFO .named pipe., not an image file"):
+        load_capture(cap)
+    plate.unlink()
+    shutil.rmtree(cap / "images" / "cam_02")
+    (cap / "videos").mkdir()
+    (cap / "videos" / "cam_02.mp4").mkdir()
+    with pytest.raises(CaptureError, match="videos/cam_02.mp4 is a directory, not a video file"):
+        load_capture(cap)
