@@ -6,14 +6,15 @@ complete, so that an interrupted run never leaves a finished-looking output. Thi
 those steps: :func:`atomic_file` and :func:`write_text` for files, :func:`atomic_dir` (made of
 :func:`partial_dir` and :func:`replace_dir`) for folders.
 
-One writer per output: :func:`output_lock` holds ``.<name>.lock`` beside the target (created with
-``O_EXCL``, holding the writer's pid) while a folder is written, so that a second run on the same
-output stops at once instead of deleting the first one's temporary folder; a lock left by a process
-that no longer runs is taken over with a warning.
+One writer per output: :func:`output_lock` holds ``.<name>.lock`` beside the target (an exclusive
+``flock``, the file holding the writer's pid) while a folder is written, so that a second run on the
+same output stops at once instead of deleting the first one's temporary folder; the lock of a process
+that died (the kernel drops its ``flock``) is taken over with a warning.
 """
 
 from __future__ import annotations
 
+import fcntl
 import logging
 import os
 import shutil
@@ -96,31 +97,44 @@ def replace_dir(tmp: Path, dest: Path) -> None:
         os.replace(tmp, dest)
 
 
-def _running(pid: int) -> bool:
-    """Whether a process of this id exists (one of another user counts)."""
+def _holder(lock: Path) -> str:
+    """The pid a lock file records ("" while its writer has not recorded it, or when it is gone)."""
     try:
-        os.kill(pid, 0)
-    except ProcessLookupError:
-        return False
-    except PermissionError:
-        return True
-    return True
+        return lock.read_text(encoding="utf-8").strip()
+    except OSError:
+        return ""
 
 
-def _take(lock: Path) -> bool:
-    """Create ``lock`` holding this process's pid; False if it exists."""
-    try:
-        fd = os.open(lock, os.O_CREAT | os.O_EXCL | os.O_WRONLY, 0o644)
-    except FileExistsError:
-        return False
-    with os.fdopen(fd, "w") as f:
-        f.write(f"{os.getpid()}\n")
-    return True
+def _take(lock: Path) -> int | None:
+    """An open descriptor of ``lock`` holding an exclusive ``flock`` on it, None if another process holds it.
+
+    The kernel drops the ``flock`` of a process that dies (kill -9 included), so a lock of a dead
+    run is free even though its file is left; a file unlinked by its releasing holder between our
+    open and our ``flock`` is detected (another inode at the path) and opened again.
+    """
+    while True:
+        fd = os.open(lock, os.O_RDWR | os.O_CREAT, 0o644)
+        try:
+            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except BlockingIOError:
+            os.close(fd)
+            return None
+        try:
+            same = os.stat(lock).st_ino == os.fstat(fd).st_ino
+        except FileNotFoundError:
+            same = False
+        if same:
+            return fd
+        os.close(fd)
 
 
 @contextmanager
 def output_lock(dest: Path) -> Iterator[Path]:
     """Hold the lock file ``.<name>.lock`` beside ``dest`` while the block writes ``dest``.
+
+    The lock is an exclusive ``flock`` on that file, which records the writer's pid for messages; the
+    lock of a run that died (its file left, holding a pid that no longer runs) is taken over with a
+    warning.
 
     Raises
     ------
@@ -130,26 +144,22 @@ def output_lock(dest: Path) -> Iterator[Path]:
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     lock = dest.with_name(f".{dest.name}.lock")
-    for _ in range(3):
-        if _take(lock):
-            break
-        try:
-            text = lock.read_text(encoding="utf-8").strip()
-        except FileNotFoundError:  # released meanwhile
-            continue
-        pid = int(text) if text.isdigit() else None
-        if pid is not None and _running(pid) and pid != os.getpid():
-            raise OutputLockedError(f"{dest} is being written by pid {pid}; wait for it to finish or choose another "
-                                    f"output (if no semvol runs, delete {lock})")
-        log.warning("%s: taking over the lock of pid %s, which no longer runs (an interrupted run)", lock,
-                    text or "unknown")
-        lock.unlink(missing_ok=True)
-    else:
-        raise OutputLockedError(f"{dest}: cannot take its lock {lock}; delete it if no semvol runs")
+    fd = _take(lock)
+    if fd is None:
+        text = _holder(lock)
+        who = f"pid {text}" if text.isdigit() else "another process (its pid not yet recorded)"
+        raise OutputLockedError(f"{dest} is being written by {who}; wait for it to finish or choose another "
+                                f"output (if no semvol runs, delete {lock})")
     try:
+        text = os.pread(fd, 64, 0).decode("utf-8", "replace").strip()
+        if text and text != str(os.getpid()):
+            log.warning("%s: taking over the lock of pid %s, which no longer runs (an interrupted run)", lock, text)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
         yield lock
     finally:
-        lock.unlink(missing_ok=True)
+        lock.unlink(missing_ok=True)  # while still held: a waiting process then sees another inode
+        os.close(fd)
 
 
 @contextmanager
