@@ -75,7 +75,11 @@ def handle_errors(func: F) -> F:
 
 @contextmanager
 def progress_bar(description: str, total: int) -> Iterator[Callable[[int], None]]:
-    """A Rich progress bar on stderr; yields ``advance(n)``."""
+    """A Rich progress bar on stderr when stderr is a terminal (never in a log or a pipe, where it would sit beside
+    the one error line of a failing run); yields ``advance(n)``."""
+    if not console.is_terminal:
+        yield lambda n=1: None
+        return
     with Progress(
         TextColumn("[bold]{task.description}"),
         BarColumn(),

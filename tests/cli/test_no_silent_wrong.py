@@ -229,3 +229,9 @@ def test_non_finite_joints_are_written_as_empty_fields_with_one_warning(tmp_path
     r = run("export-joints", store, "-o", tmp_path / "j.trc")
     assert r.exit_code == 0 and " ".join(r.output.split()).count("are not finite") == 1, r.output
     assert "inf" not in (tmp_path / "j.trc").read_text().lower()
+
+
+def test_a_failing_run_prints_its_error_line_alone_without_a_progress_bar(capture, tmp_path):
+    r = run("mattes", capture, "--clean-radius", "19", "-o", tmp_path / "m.zarr")  # fails inside the progress bar
+    lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
+    assert r.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: --clean-radius 19 px"), r.stderr
