@@ -47,3 +47,9 @@ def mocap(tmp_path_factory) -> Path:
 def pose2sim_script() -> ModuleType:
     """``benchmarks/pose2sim_agreement.py`` imported."""
     return import_script("pose2sim_agreement.py")
+
+
+@pytest.fixture(scope="session")
+def faults_script() -> ModuleType:
+    """``benchmarks/faults.py`` imported."""
+    return import_script("faults.py")

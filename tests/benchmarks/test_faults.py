@@ -1,0 +1,33 @@
+"""``benchmarks/faults.py``: a few of its fault cases, run through the CLI in this process."""
+
+from __future__ import annotations
+
+import pytest
+
+SUBSET = ("missing chunk file", "two writers of one output", "--belief-scale 1000",
+          "--overwrite onto the capture's truth", "non-finite joints (warned, empty)")
+
+
+@pytest.fixture(scope="module")
+def fixtures(faults_script, tmp_path_factory):
+    return faults_script.build_fixtures(tmp_path_factory.mktemp("faults"), in_process=True)
+
+
+def test_a_subset_of_the_fault_suite_passes(faults_script, fixtures):
+    chosen = [c for c in faults_script.cases(fixtures) if c.name in SUBSET]
+    assert [c.name for c in chosen] == list(SUBSET)
+    outcomes = [faults_script.run_case(c, in_process=True) for c in chosen]
+    report = faults_script.table(outcomes)
+    assert all(o.passed for o in outcomes), report
+    assert report.splitlines()[-1] == "pass rate: 5/5 (100 %)"
+    assert "being written by pid" in outcomes[1].line and "are not finite" in outcomes[4].line
+
+
+def test_a_run_that_changes_its_input_or_succeeds_fails_its_case(faults_script, fixtures):
+    out = fixtures.capture / "new.csv"  # a new file written into the capture
+    case = faults_script.Case(name="writes into its input", inputs=(fixtures.capture,), output=out,
+                              args=("export-joints", str(fixtures.result), "-o", str(out)))
+    outcome = faults_script.run_case(case, in_process=True)
+    assert outcome.exit_code == 0 and not outcome.passed
+    assert not outcome.inputs_intact and not outcome.one_line and not outcome.no_output
+    out.unlink()
