@@ -163,7 +163,13 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
         A store is rebuilt when it is missing, of other frames, or made from a rebuilt input.
     """
     from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.pipeline.infer import infer_store, model_labeller, model_pvh_options, model_semantic
+    from semvol_cli.pipeline.infer import (
+        infer_store,
+        model_labeller,
+        model_pvh_options,
+        model_reads_keypoints,
+        model_semantic,
+    )
     from semvol_cli.pipeline.label import write_label_store
     from semvol_cli.pipeline.labellers import make_labeller
     from semvol_cli.pipeline.mattes import write_mattes_store
@@ -199,7 +205,8 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
     # their sides resolved together, as `semvol infer --cams 2` does), not from the OpenPose import
     grid, pvh_cfg = model_pvh_options(loaded)
     semantic, labeller = model_semantic(loaded), model_labeller(loaded)
-    form = "" if labeller is None else f"{semantic.form.value}_{labeller}_"
+    kp = "kp_" if model_reads_keypoints(loaded) else ""
+    form = "" if labeller is None else f"{semantic.form.value}_{labeller}_{kp}"
     results_dir = work / model_tag(loaded.path)
     results_dir.mkdir(exist_ok=True)
     pvh, results = {}, {}
@@ -215,7 +222,8 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
         step(f"pvh {vs.name}", pvh[vs.name], "pvh", ("mattes", f"labels {labeller} {vs.name}"),
              lambda p, vs=vs, own=own: build_pvh_store(
                  cap.rig, mattes, p, views=list(vs.views), grid_config=grid, pvh_config=pvh_cfg,
-                 capture_path=str(cap.root), overwrite=True, labels_path=own, semantic=semantic))
+                 capture_path=str(cap.root), overwrite=True, labels_path=own, semantic=semantic,
+                 labels_from_keypoints=own is not None and model_reads_keypoints(loaded)))
         step(f"infer {vs.name}", results[vs.name], "result", (f"pvh {vs.name}",), lambda p, vs=vs: infer_store(
             pvh[vs.name], p, loaded=loaded, overwrite=True, fps=cap.fps, rig=cap.rig))
     return Stores(labels=labels, mattes=mattes, triangulation=tri, view_sets=tuple(sets), pvh=pvh,

@@ -39,12 +39,17 @@ def upsample_volume(volume: np.ndarray, grid: VoxelGrid, factor: int) -> tuple[n
     grid : VoxelGrid
         Voxels of ``voxel_size / factor`` filling the same cube (its edges unchanged).
     """
-    from scipy.ndimage import zoom
+    import torch
 
     check_shape("volume", volume, grid.shape)
     if factor == 1:
         return np.asarray(volume, dtype=np.float32), grid
-    fine = zoom(np.asarray(volume, dtype=np.float32), factor, order=1, grid_mode=True, mode="grid-constant", cval=0.0)
+    # zero voxels around the cube, then cell-centred trilinear resampling (fine voxel i sits at coarse
+    # coordinate (i + 1/2) / f - 1/2), then the fine voxels of the cube itself
+    padded = np.pad(np.asarray(volume, dtype=np.float32), 1)
+    t = torch.from_numpy(padded)[None, None]
+    up = torch.nn.functional.interpolate(t, scale_factor=factor, mode="trilinear", align_corners=False)[0, 0]
+    fine = up[factor:-factor, factor:-factor, factor:-factor].numpy()
     s = grid.voxel_size
     origin = np.asarray(grid.origin) - s / 2 + s / (2 * factor)
     return fine.astype(np.float32), VoxelGrid(origin=origin, voxel_size=s / factor,
