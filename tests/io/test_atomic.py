@@ -131,7 +131,8 @@ def test_four_writers_started_at_once_one_succeeds_the_others_fail_at_once(tmp_p
     won = [r for r in results if r["ok"]]
     lost = [r for r in results if not r["ok"]]
     assert len(won) == 1 and len(lost) == 3, results
-    assert all(r["s"] < 1.0 and "pvh.zarr is being written by pid" in r["error"] for r in lost), lost
+    # a loser that tries in the instant before the winner has recorded its pid is told "another process"
+    assert all(r["s"] < 1.0 and "pvh.zarr is being written by " in r["error"] for r in lost), lost
     assert (out / "zarr.json").is_file() and not list(tmp_path.glob(".pvh.zarr.*"))
 
 
