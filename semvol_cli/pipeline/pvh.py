@@ -28,6 +28,7 @@ import numpy as np
 from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_maps import keypoint_labels
+from semvol_cli.imaging.mattes import dequantize_matte
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.stores import (
     FINGERPRINT_KEY,
@@ -167,13 +168,8 @@ class _Labels:
         these mattes (:func:`~semvol_cli.imaging.joint_maps.keypoint_labels`): what a model trained on
         keypoint channels reads, whatever detector made the store."""
         kps = self.keypoints(frames)
-        return [np.stack([keypoint_labels(kp[i], cam.size, matte=_unit(m[i, :cam.height, :cam.width]))[0]
+        return [np.stack([keypoint_labels(kp[i], cam.size, matte=dequantize_matte(m[i, :cam.height, :cam.width]))[0]
                           for i in range(len(frames))]) for kp, m, cam in zip(kps, mattes, cameras, strict=True)]
-
-
-def _unit(matte: np.ndarray) -> np.ndarray:
-    """A matte as probabilities in [0, 1] (stores hold uint8 x 255)."""
-    return matte.astype(np.float32) / 255.0 if matte.dtype == np.uint8 else matte
 
 
 def _read_block(arr, positions: Sequence[int], cols: Sequence[int]) -> list[np.ndarray]:

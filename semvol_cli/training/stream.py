@@ -43,7 +43,7 @@ import numpy as np
 from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.imaging.joint_maps import keypoint_labels, person_scale_px
-from semvol_cli.synth.body import BONE_NAMES, BodyModel
+from semvol_cli.synth.body import BONE_NAMES, BodyModel, rotation_about
 from semvol_cli.synth.random_rig import RigRanges, random_rig
 from semvol_cli.synth.retarget import retarget
 from semvol_cli.synth.silhouette import proxy_mesh, silhouette, working_scale
@@ -51,7 +51,7 @@ from semvol_cli.synth.voxelize import voxelize_mesh
 from semvol_cli.training.detector_noise import DetectorNoise, corrupt_keypoints
 from semvol_cli.training.matte_noise import MatteNoise, corrupt_matte
 from semvol_cli.training.motion_library import BONE_MIRROR, Clip, MotionLibrary
-from semvol_cli.volume.grid import GridConfig, VoxelGrid
+from semvol_cli.volume.grid import GridConfig
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import PVHConfig
 from semvol_cli.volume.semantic import SemanticConfig, SemanticPVHBuilder
@@ -151,11 +151,7 @@ class StreamConfig:
                 "mirror": self.mirror, "height_m": list(self.height_m), "girth": list(self.girth),
                 "proportions": self.proportions, "bystander": self.bystander, "px_per_voxel": self.px_per_voxel,
                 "semantic": self.semantic.to_dict(), "pvh": self.pvh.to_dict(), "split": self.split,
-                "rig": {k: getattr(self.rig, k) for k in ("cameras", "radius_m", "height_m", "fov_deg", "portrait",
-                                                         "layouts", "distortion")},
-                "matte": dict(vars(self.matte)), "detector": {k: getattr(self.detector, k) for k in (
-                    "jitter", "extremity_factor", "miss", "swap_view", "swap_limb", "outlier", "outlier_size",
-                    "confidence", "joint_sets")}}
+                "rig": dict(vars(self.rig)), "matte": dict(vars(self.matte)), "detector": dict(vars(self.detector))}
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -207,8 +203,7 @@ def _mirror(ns: SimpleNamespace) -> SimpleNamespace:
 
 
 def _yaw(angle: float) -> np.ndarray:
-    c, s = np.cos(angle), np.sin(angle)
-    return np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
+    return rotation_about(np.array([0.0, 0.0, 1.0]), angle)
 
 
 class SampleMaker:
@@ -357,9 +352,3 @@ class SampleMaker:
         return Sample(inputs=inputs, target=target, joints=norm.astype(np.float32),
                       offsets=((centres - centres[-1]) / half).astype(np.float32), joints_world=joints,
                       origins=origins, info=info)
-
-
-def grid_of(origin: np.ndarray, config: StreamConfig) -> VoxelGrid:
-    """The voxel grid of a sample frame from its origin."""
-    return VoxelGrid(origin=np.asarray(origin, dtype=np.float64), voxel_size=config.grid_config.voxel_size,
-                     shape=config.grid_config.shape)

@@ -34,10 +34,9 @@ from __future__ import annotations
 import json
 import logging
 import math
-import os
 import time
 from collections.abc import Callable, Sequence
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from pathlib import Path
 from typing import Any
 
@@ -50,6 +49,7 @@ from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.models import ModelConfig, build_model, make_optimizers, temporal_step, train_step
 from semvol_cli.models.temporal import shift_to_reference
+from semvol_cli.synth.random_rig import RigRanges
 from semvol_cli.training.curves import write_curves_png, write_history_csv
 from semvol_cli.training.motion_library import MotionLibrary
 from semvol_cli.training.stream import SampleMaker, StreamConfig
@@ -236,17 +236,16 @@ def _make_val(stream: StreamConfig, options: StreamTrainOptions) -> list[dict[st
     out = []
     n = options.val_windows
     plan = [(2, 1.0)] * max(1, n // 2) + [(4, 0.5)] * max(0, n // 4) + [(8, 0.5)] * max(0, n - n // 2 - n // 4)
+    split = "test" if library.split("test") else "train"
+    makers: dict[tuple[int, float], SampleMaker] = {}  # one per view set: sample k depends on (seed, k) alone
     for k, (cams, neighbours) in enumerate(plan):
-        cfg = StreamConfig(**{**_fields(stream), "cams": (cams,), "neighbours": neighbours,
-                              "split": "test" if library.split("test") else "train",
-                              "rig": stream.rig.__class__(cameras=(max(cams, 4), 12))})
-        s = SampleMaker(cfg, library, seed=10_000 + options.seed).sample(k)
+        if (cams, neighbours) not in makers:
+            cfg = replace(stream, cams=(cams,), neighbours=neighbours, split=split,
+                          rig=RigRanges(cameras=(max(cams, 4), 12)))
+            makers[cams, neighbours] = SampleMaker(cfg, library, seed=10_000 + options.seed)
+        s = makers[cams, neighbours].sample(k)
         out.append({"cams": cams, "inputs": s.inputs, "target": s.target, "joints": s.joints, "offsets": s.offsets})
     return out
-
-
-def _fields(cfg: StreamConfig) -> dict[str, Any]:
-    return {f: getattr(cfg, f) for f in cfg.__dataclass_fields__}
 
 
 @torch.no_grad()
@@ -299,11 +298,15 @@ def _save(run_dir: Path, model, opts, *, state: dict[str, Any], config: ModelCon
     write_curves_png(run_dir / "curves.png", state["history"])
 
 
-def _resume(run_dir: Path, model, opts) -> dict[str, Any]:
+def _read_checkpoint(run_dir: Path) -> dict[str, Any]:
     ckpt = read_torch_file(run_dir / CHECKPOINT, kinds=("semvol-checkpoint",), what="a semvol checkpoint",
                            fix="start the run again without --resume")
     if ckpt.get("phase") != "stream":
         raise ConfigError(f"{run_dir}: its checkpoint is of an epoch-based run; resume it without --stream")
+    return ckpt
+
+
+def _resume(run_dir: Path, ckpt: dict[str, Any], model, opts) -> dict[str, Any]:
     model.load_state_dict(ckpt["model"])
     for name, o in zip(opts._fields, opts, strict=True):
         o.load_state_dict(ckpt["optimizers"][name])
@@ -350,15 +353,14 @@ def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, 
     if resume and not (run_dir / CHECKPOINT).is_file():
         raise ConfigError(f"--resume: {run_dir} has no {CHECKPOINT}; start it without --resume")
     run_dir.mkdir(parents=True, exist_ok=True)
-    if resume:
-        ck = read_torch_file(run_dir / CHECKPOINT, kinds=("semvol-checkpoint",), what="a semvol checkpoint",
-                             fix="start the run again without --resume")
-        config = ModelConfig.from_dict(ck["config"])
+    ckpt = _read_checkpoint(run_dir) if resume else None
+    if ckpt is not None:
+        config = ModelConfig.from_dict(ckpt["config"])
     model = build_model(config, seed=options.seed).to(device)
     opts = make_optimizers(model)
     base_lr = [[g["lr"] for g in o.param_groups] for o in opts]
-    if resume:
-        state = _resume(run_dir, model, opts)
+    if ckpt is not None:
+        state = _resume(run_dir, ckpt, model, opts)
     else:
         state = {"steps": 0, "frames_seen": 0, "next_sample": 0, "history": []}
         if options.init_from is not None:
@@ -425,10 +427,3 @@ def default_stream_model(preset: ModelConfig, stream: StreamConfig) -> ModelConf
     (swapped sides, lost limbs) that the squared error lets dominate a batch."""
     return preset.replace(in_channels=len(stream.channels), out_channels=1, joint_head="dense", volume_loss="bce",
                           occupancy_weight=1.0, window=stream.window, joint_loss="mpjpe", lambda_=0.1, grad_clip=10.0)
-
-
-def pin_threads(threads: int | None) -> None:
-    """Intra-op threads of this process (one per core left to training)."""
-    if threads:
-        torch.set_num_threads(int(threads))
-        os.environ.setdefault("OMP_NUM_THREADS", str(threads))
