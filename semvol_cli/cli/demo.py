@@ -118,9 +118,13 @@ def _demo_network(src: Path, output: Path, cams: int) -> None:
         with progress_bar(f"infer ({cams} views)", len(cap.frames)) as advance:
             infer_store(pvh, result, loaded=loaded, overwrite=True, fps=cap.fps, advance=advance, rig=cap.rig)
     joints = export_joints(result, output / "joints.csv", overwrite=True)
-    with progress_bar("export-mesh (refined)", len(cap.frames)) as advance:
-        res = export_meshes(result, output / "meshes_refined", format="obj", overwrite=True, advance=advance)
-    console.print(f"network ({cams} views): joints in {joints}, {len(res.written)} refined meshes in {res.path}")
+    with progress_bar("export-mesh (body)", len(cap.frames)) as advance:
+        res = export_meshes(result, output / "meshes_body", format="obj", overwrite=True, advance=advance)
+    with progress_bar("export-mesh (refined volume)", len(cap.frames)) as advance:
+        vol = export_meshes(result, output / "meshes_refined", format="obj", overwrite=True, advance=advance,
+                            shape="volume")
+    console.print(f"network ({cams} views): joints in {joints}, {len(res.written)} body meshes in {res.path}, "
+                  f"{len(vol.written)} meshes of the refined volume in {vol.path}")
 
 
 @handle_errors

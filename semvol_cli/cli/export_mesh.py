@@ -31,15 +31,23 @@ def export_mesh(
     largest: Annotated[bool, typer.Option("--largest/--all-pieces", help="Keep only the largest piece of each "
                                                                           "mesh (one body, no floaters).")] = False,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] of the store's entries.")] = None,
+    shape: Annotated[str | None, typer.Option("--shape", help="volume: mesh the store's volume; body (result "
+                                                              "stores): the body model's girths around the joints, "
+                                                              "one watertight piece. Default: body for results, "
+                                                              "volume for PVH stores.")] = None,
+    body_voxel: Annotated[float, typer.Option("--body-voxel", help="--shape body: voxel edge in metres "
+                                                                   "(0.005-0.1).")] = 0.02,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Extract a surface per frame by marching cubes, in world metres (CONTRACT §5)."""
     from semvol_cli.io.stores import check_output_path, open_store
     from semvol_cli.pipeline.mesh import VOLUME_STAGES, export_meshes
+    from semvol_cli.volume.body_shape import BodyShapeConfig
     from semvol_cli.volume.mesh import MeshConfig
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
     cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate, upsample=upsample, largest=largest)
+    body = BodyShapeConfig(voxel_m=body_voxel)
     group = open_store(store, stage=tuple(VOLUME_STAGES))
     positions = parse_frames(frames, group["frame_index"].shape[0])
     with progress_bar("export-mesh", len(positions)) as advance:
@@ -52,4 +60,6 @@ def export_mesh(
             positions=positions,
             overwrite=overwrite,
             advance=advance,
+            shape=shape,
+            body=body,
         )

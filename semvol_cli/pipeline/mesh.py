@@ -15,14 +15,32 @@ from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
 from semvol_cli.io.stores import STAGE_COMMANDS, check_output_path, open_store, semvol_attrs
 from semvol_cli.pipeline.pvh import read_grid
+from semvol_cli.synth.body import BodyModel
+from semvol_cli.volume.body_shape import BodyShapeConfig, body_occupancy, bone_radii, size_scale
 from semvol_cli.volume.mesh import MeshConfig, extract_mesh
 
-__all__ = ["MeshExportResult", "export_meshes", "VOLUME_STAGES"]
+__all__ = ["MeshExportResult", "SHAPES", "export_meshes", "VOLUME_STAGES"]
 
 log = logging.getLogger(__name__)
 
 #: stores that hold per-frame volumes in a ``pvh``-shaped array, and that array's name
 VOLUME_STAGES = {"pvh": "pvh", "result": "volume"}
+#: what ``export-mesh --shape`` meshes: the store's volume, or (result stores) the capsule body
+#: around the joints (:mod:`semvol_cli.volume.body_shape`)
+SHAPES = ("volume", "body")
+
+
+class _BodyShape:
+    """The capsule body of a result store's joints: radii from the body model, scaled to the take."""
+
+    def __init__(self, joints: np.ndarray, config: BodyShapeConfig) -> None:
+        body = BodyModel.default()
+        self.scale = size_scale(joints, body.rest_joints26)
+        self.radii = bone_radii(body.rest_joints26, body.vertices) * self.scale
+        self.config = config
+
+    def volume(self, joints: np.ndarray):
+        return body_occupancy(joints, self.radii, self.config)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -42,6 +60,8 @@ def export_meshes(
     positions: Sequence[int] | None = None,
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
+    shape: str | None = None,
+    body: BodyShapeConfig | None = None,
 ) -> MeshExportResult:
     """Marching-cubes meshes of one channel of a volume store, one file per frame.
 
@@ -62,6 +82,12 @@ def export_meshes(
     config : MeshConfig, optional
     positions : sequence of int, optional
         Entries of the store to export (all by default).
+    shape : {"volume", "body"}, optional
+        ``volume``: the store's volume channel; ``body``: a result store's capsule body around its
+        (fused) joints, sampled at ``body.voxel_m`` (:mod:`semvol_cli.volume.body_shape`): one
+        watertight piece with the limbs attached. Default: ``body`` for result stores, ``volume``
+        for PVH stores.
+    body : BodyShapeConfig, optional
     """
     config = config or MeshConfig()
     fmt = format.lower()
@@ -69,6 +95,14 @@ def export_meshes(
         raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}")
     group = open_store(store, stage=tuple(VOLUME_STAGES))
     block = semvol_attrs(group)
+    shape = shape or ("body" if block["stage"] == "result" else "volume")
+    if shape not in SHAPES:
+        raise ConfigError(f"--shape {shape!r}: choose {' or '.join(SHAPES)}")
+    if shape == "body" and block["stage"] != "result":
+        raise ConfigError(f"--shape body needs a result store (`semvol infer`), and {store} is a "
+                          f"{block['stage']!r} store; mesh its volume with --shape volume")
+    if shape == "body" and channel is not None:
+        raise ConfigError("--channel meshes a channel of the volume: give it with --shape volume")
     group = open_store(store, stage=block["stage"], arrays=(VOLUME_STAGES[block["stage"]],))
     arr = group[VOLUME_STAGES[block["stage"]]]
     names = list(block["channel_names"])
@@ -87,11 +121,14 @@ def export_meshes(
     check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
     written: list[Path] = []
     skipped: list[int] = []
+    mesher = _BodyMesher(group, pos, body or BodyShapeConfig(), store) if shape == "body" else None
     with atomic_dir(out_dir) as tmp:
         for p in pos:
             f = int(frame_index[p])
             mesh = None
-            if present[p]:
+            if mesher is not None:
+                mesh = mesher.mesh(p, config)
+            elif present[p]:
                 volume = np.asarray(arr[p, c])
                 origin = np.asarray(group["origin"][p])
                 if not (np.isfinite(volume).all() and np.isfinite(origin).all()):
@@ -102,7 +139,8 @@ def export_meshes(
                 mesh = extract_mesh(volume, read_grid(group, p), config)
             if mesh is None or len(mesh.faces) == 0:
                 skipped.append(f)
-                log.warning("frame %d: nothing at level %.2f of %r; no mesh written", f, config.level, ch)
+                log.warning("frame %d: nothing at level %.2f of %r; no mesh written", f, config.level,
+                            "the body" if mesher else ch)
             else:
                 name = f"frame_{f:06d}.{fmt}"
                 write_mesh(mesh, tmp / name, format=fmt)
@@ -113,10 +151,37 @@ def export_meshes(
             raise StoreError(f"{store}: no frame has anything at level {config.level:g} of {ch!r} (every frame "
                              f"{'has no subject' if not present[pos].any() else 'is empty there'}); no mesh written"
                              + ("" if not out_dir.exists() else f" and {out_dir} left as it was"))
-        meta = {"source": str(store), "source_stage": block["stage"], "channel": ch, "format": fmt,
-                "mesh": config.to_dict(), "units": "metres, world frame of the calibration (Z up)",
+        meta = {"source": str(store), "source_stage": block["stage"], "shape": shape,
+                "channel": None if mesher else ch, "format": fmt, "mesh": config.to_dict(),
+                "body": mesher.record() if mesher else None, "units": "metres, world frame of the calibration (Z up)",
                 "written": [p.name for p in written], "skipped_frames": skipped}
         (tmp / "export-mesh.json").write_text(json.dumps(meta, indent=2))
-    log.info("read %s (%d frames, channel %r); wrote %d %s meshes to %s%s", store, len(pos), ch,
+    log.info("read %s (%d frames, %s); wrote %d %s meshes to %s%s", store, len(pos),
+             "the capsule body of its joints" if mesher else f"channel {ch!r}",
              len(written), fmt.upper(), out_dir, f", {len(skipped)} frames empty" if skipped else "")
     return MeshExportResult(path=out_dir, written=tuple(written), skipped=tuple(skipped))
+
+
+class _BodyMesher:
+    """Meshes of the capsule body around a result store's joints (``export-mesh --shape body``)."""
+
+    def __init__(self, group, positions: Sequence[int], config: BodyShapeConfig, store: Path) -> None:
+        if "joints" not in group:
+            raise StoreError(f"{store} has no joints array; make it again with `semvol infer`")
+        self.joints = np.asarray(group["joints"][:], dtype=np.float64)
+        self.present = np.asarray(group["present"][:])
+        self.shape = _BodyShape(self.joints[list(positions)], config)
+
+    def mesh(self, p: int, config: MeshConfig):
+        joints = self.joints[p]
+        if not self.present[p] or not np.isfinite(joints).any():
+            return None
+        made = self.shape.volume(joints)
+        if made is None:
+            return None
+        return extract_mesh(made[0], made[1], config)
+
+    def record(self) -> dict:
+        return {"voxel_m": self.shape.config.voxel_m, "size_scale": round(self.shape.scale, 4),
+                "radii_m": [round(float(r), 4) for r in self.shape.radii],
+                "note": "capsules of the body model's girths around the result's joints (volume/body_shape.py)"}

@@ -11,6 +11,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import trimesh
 
 from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
@@ -129,7 +130,6 @@ def test_build_pvh_options(stores, capture, tmp_path):
 
 @pytest.mark.parametrize("fmt", ["obj", "ply"])
 def test_export_mesh(stores, tmp_path, fmt):
-    import trimesh
     import zarr
 
     out = tmp_path / "meshes"
@@ -158,6 +158,8 @@ def test_demo_and_example_capture(tmp_path):
         frames, joints = read_joints_csv(tmp_path / "demo" / "joints.csv")
         assert joints.shape == (30, 26, 3) and np.isfinite(joints).all()
         assert len(list((tmp_path / "demo" / "meshes_refined").glob("*.obj"))) == 30
+        body = sorted((tmp_path / "demo" / "meshes_body").glob("*.obj"))
+        assert len(body) == 30 and trimesh.load(body[0], force="mesh").is_watertight
     r = run("example-capture", tmp_path / "ex")
     assert r.exit_code == 0 and (tmp_path / "ex" / "calibration.toml").exists()
 

@@ -1,0 +1,68 @@
+"""``export-mesh`` on a result store: the capsule body around its joints (the default) and the volume."""
+
+from __future__ import annotations
+
+import json
+import shutil
+from pathlib import Path
+
+import numpy as np
+import pytest
+import trimesh
+from scipy.spatial import cKDTree
+
+from semvol_cli.io.capture import load_capture
+from semvol_cli.pipeline.infer import DEFAULT_MODEL
+from semvol_cli.synth.body import BodyModel
+from semvol_cli.testing import edited_store, one_line_error
+from semvol_cli.testing import run_cli as run
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+
+
+@pytest.fixture(scope="module")
+def stores(tmp_path_factory) -> dict[str, Path]:
+    """A 2-frame PVH store of the bundled example and its result, whose joints are replaced by the
+    body model's rest skeleton moved to (1, 2, 0): a body of known shape."""
+    from semvol_cli.pipeline.infer import build_capture_pvh, load_trained
+
+    if not DEFAULT_MODEL.is_file():
+        pytest.skip("no packaged default model")
+    root = tmp_path_factory.mktemp("mesh")
+    with load_capture(EXAMPLE, frames=slice(0, 2)) as cap:
+        pvh = build_capture_pvh(cap, ["cam_01", "cam_02"], root, loaded=load_trained(None))
+    r = run("infer", pvh, "-o", root / "result.zarr")
+    assert r.exit_code == 0, r.output
+    shutil.copytree(root / "result.zarr", root / "known.zarr")
+    rest = BodyModel.default().rest_joints26
+    with edited_store(root / "known.zarr") as g:
+        g["joints"][:] = np.stack([rest + np.array([1.0, 2.0, 0.0])] * g["joints"].shape[0])
+    return {"pvh": pvh, "result": root / "result.zarr", "known": root / "known.zarr"}
+
+
+def test_a_result_is_meshed_as_one_watertight_body_of_its_skeletons_size(stores, tmp_path):
+    body = BodyModel.default()
+    r = run("export-mesh", stores["known"], "-o", tmp_path / "m", "--format", "ply")
+    assert r.exit_code == 0, r.output
+    meta = json.loads((tmp_path / "m" / "export-mesh.json").read_text())
+    assert meta["shape"] == "body" and meta["body"]["size_scale"] == pytest.approx(1.0)
+    files = sorted((tmp_path / "m").glob("*.ply"))
+    assert len(files) == 2
+    mesh = trimesh.load(files[0], force="mesh")
+    assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
+    true = body.vertices + np.array([1.0, 2.0, 0.0])
+    np.testing.assert_allclose(mesh.bounds[:, 2], [true[:, 2].min(), true[:, 2].max()], atol=0.03)
+    gap = cKDTree(mesh.sample(4000, seed=1)).query(true[::10])[0]
+    assert np.median(gap) < 0.04  # the true body's surface lies on the mesh's, to a few cm
+
+
+def test_the_volume_is_still_meshed_on_request_and_body_needs_a_result(stores, tmp_path):
+    r = run("export-mesh", stores["result"], "-o", tmp_path / "v", "--shape", "volume", "--level", "0.05")
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "v" / "export-mesh.json").read_text())["shape"] == "volume"
+    msg = one_line_error(run("export-mesh", stores["pvh"], "-o", tmp_path / "b", "--shape", "body"))
+    assert "needs a result store" in msg and not (tmp_path / "b").exists()
+    msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "c", "--shape", "capsules"))
+    assert "--shape 'capsules'" in msg
+    msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "d", "--body-voxel", "0.5"))
+    assert "voxel" in msg
