@@ -11,9 +11,9 @@ Run: ``python benchmarks/package_default_model.py RUN_DIR --command "semvol trai
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import hashlib
 import json
-import os
 from pathlib import Path
 
 import torch
@@ -28,41 +28,39 @@ def main() -> None:
     ap.add_argument("--out", type=Path, default=OUT)
     args = ap.parse_args()
 
-    from semvol_cli.models import ModelConfig, build_model
+    from semvol_cli.io.model_file import CHECKPOINT, read_checkpoint, read_model_file, write_model_file
+    from semvol_cli.models import build_model
 
-    data = torch.load(args.run / "model.pt", map_location="cpu", weights_only=True)
-    half = {k: v.half() if v.is_floating_point() else v for k, v in data["model"].items()}
+    data = read_model_file(args.run)
+    half = {k: v.half() if v.is_floating_point() else v for k, v in data.weights.items()}
     # the float16 weights must give the same joints as the float32 ones (to well under a millimetre)
-    config = ModelConfig.from_dict(data["config"])
+    config = data.config
     full, packed = build_model(config).eval(), build_model(config).eval()
-    full.load_state_dict(data["model"])
+    full.load_state_dict(data.weights)
     packed.load_state_dict(half)
     x = (torch.rand(8, config.in_channels, config.grid, config.grid, config.grid) > 0.7).float()
     with torch.no_grad():
         diff = (full.generator.joints(x) - packed.generator.joints(x)).abs().max().item()
-    unit_mm = data["grid"]["size_m"] / 2 * 1000
+    unit_mm = data.grid["size_m"] / 2 * 1000
     print(f"float16 weights move the joints by at most {diff * unit_mm:.3f} mm on random volumes")
     weights = half
     if diff * unit_mm > 1.0:
         print("more than 1 mm: the weights are kept as float32")
-        weights = data["model"]
-    out = dict(data) | {"model": weights, "packaged_from": str(args.run)}
-    ckpt = args.run / "checkpoint.pt"
-    if data.get("phase") == "stream" and ckpt.is_file():  # what --init-from needs to continue the stream
-        state = torch.load(ckpt, map_location="cpu", weights_only=True)
-        for key in ("next_sample", "history", "frames_seen", "steps"):
-            if key in state:
-                out.setdefault(key, state[key])
+        weights = data.weights
+    training = data.training
+    ckpt = args.run / CHECKPOINT
+    if training.phase == "stream" and ckpt.is_file():  # what --init-from needs to continue the stream
+        training = read_checkpoint(ckpt, fix="package a finished run").training
+    out = dataclasses.replace(data, weights=weights, training=training,
+                              extra=dict(data.extra) | {"packaged_from": str(args.run)})
     args.out.mkdir(parents=True, exist_ok=True)
     dst = args.out / "volumetric_default.pt"
-    tmp = dst.with_name(f".{dst.name}.partial")
-    torch.save(out, tmp)
-    os.replace(tmp, dst)
+    write_model_file(dst, out)
     config_json = json.loads((args.run / "config.json").read_text())
     history = (args.run / "history.csv").read_text().splitlines()
     meta = {"file": dst.name, "sha256": hashlib.sha256(dst.read_bytes()).hexdigest(), "bytes": dst.stat().st_size,
             "command": args.command, "run_config": config_json, "history_csv": history,
-            "phases_done": list(data.get("phases_done", []))}
+            "phases_done": list(data.training.phases_done)}
     (args.out / "volumetric_default.json").write_text(json.dumps(meta, indent=1) + "\n")
     print(f"wrote {dst} ({dst.stat().st_size / 1e6:.2f} MB) and volumetric_default.json")
 

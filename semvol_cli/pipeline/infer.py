@@ -40,6 +40,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
+from semvol_cli.io.model_file import MODEL_FILE, read_model_file
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -90,8 +91,6 @@ def lstm_joints_name(group: Any) -> str:
 
 def resolve_model_path(model: Path | None) -> Path:
     """``--model``: a run folder (its ``model.pt``), a ``.pt`` file, or the packaged default."""
-    from semvol_cli.training.train import MODEL_FILE
-
     if model is None:
         if DEFAULT_MODEL.is_file():
             return DEFAULT_MODEL
@@ -111,39 +110,36 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     """Load a trained model (:func:`resolve_model_path`) onto ``device`` in eval mode."""
     import torch
 
-    from semvol_cli.io.torch_files import read_torch_file
-    from semvol_cli.models import ModelConfig, build_model
+    from semvol_cli.models import build_model
     from semvol_cli.training.train import resolve_device
 
     path = resolve_model_path(model)
-    data = read_torch_file(path, kinds=("semvol-volumetric-model", "semvol-checkpoint"), what="a semvol model file",
-                           fix="give a `semvol train` run folder or its model.pt")
+    data = read_model_file(path)
     dev = resolve_device(device)
-    config = ModelConfig.from_dict(data["config"])
-    loaded_pvh = dict(data.get("pvh") or {})
+    config = data.config
+    loaded_pvh = dict(data.pvh)
     semantic = _semantic_of(loaded_pvh)
     made = ["occupancy", *semantic.channel_names()]
     # a model trained on some of the pairs' channels (`TrainOptions.channels`) records them in its grid
-    reads = list((data.get("grid") or {}).get("channel_names") or made)
+    reads = list(data.grid.get("channel_names") or made)
     if "semantic" in loaded_pvh and (config.in_channels != len(reads) or not set(reads) <= set(made)):
         raise ConfigError(f"{path}: the model reads {config.in_channels} channel(s) ({', '.join(reads)}) but its PVH "
                           f"options (--semantic {semantic.form.value}) make {', '.join(made)}; the file is "
                           "inconsistent, retrain it")
-    bad = [k for k, v in data["model"].items() if torch.is_tensor(v) and v.is_floating_point()
+    bad = [k for k, v in data.weights.items() if torch.is_tensor(v) and v.is_floating_point()
            and not bool(torch.isfinite(v).all())]
     if bad:
         raise ConfigError(f"{path}: {len(bad)} weight tensor(s) are not finite (e.g. {bad[0]}): a diverged run; "
                           "train it again with a lower learning rate")
     net = build_model(config)
     try:
-        net.load_state_dict(data["model"])
+        net.load_state_dict(data.weights)
     except RuntimeError as exc:  # missing, unexpected or mis-shaped weights
         raise ConfigError(f"{path}: its weights do not fit its own config ({str(exc).splitlines()[0]}); the file "
                           "is damaged or hand-edited: retrain it") from None
     net.to(dev).eval()
-    return LoadedModel(model=net, path=path, grid=dict(data["grid"]), pvh=loaded_pvh,
-                       phases_done=tuple(data.get("phases_done", ())), device=dev,
-                       cams=tuple(int(c) for c in data.get("cams") or ()))
+    return LoadedModel(model=net, path=path, grid=dict(data.grid), pvh=loaded_pvh,
+                       phases_done=data.training.phases_done, device=dev, cams=data.training.cams)
 
 
 def _semantic_of(pvh: dict[str, Any]) -> SemanticConfig:

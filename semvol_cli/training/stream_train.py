@@ -46,7 +46,16 @@ from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.io.atomic import atomic_file
-from semvol_cli.io.torch_files import read_torch_file
+from semvol_cli.io.model_file import (
+    CHECKPOINT,
+    MODEL_FILE,
+    ModelFile,
+    TrainingRecord,
+    read_checkpoint,
+    read_model_file,
+    write_checkpoint,
+    write_model_file,
+)
 from semvol_cli.models import ModelConfig, build_model, make_optimizers, temporal_step, train_step
 from semvol_cli.models.temporal import shift_to_reference
 from semvol_cli.synth.random_rig import RigRanges
@@ -58,9 +67,6 @@ log = logging.getLogger(__name__)
 
 __all__ = ["StreamTrainOptions", "StreamTrainResult", "model_record", "train_streamed"]
 
-CHECKPOINT = "checkpoint.pt"
-MODEL_FILE = "model.pt"
-FORMAT = 1
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -200,25 +206,24 @@ def model_record(stream: StreamConfig) -> tuple[dict[str, Any], dict[str, Any]]:
     return grid, pvh
 
 
-def _load_fitting(model, path: Path) -> tuple[int, int, dict[str, Any]]:
+def _load_fitting(model, path: Path) -> tuple[int, int, ModelFile]:
     """Load the weights of ``path`` whose names and shapes fit ``model``; returns the counts and the file."""
-    data = read_torch_file(Path(path) / MODEL_FILE if Path(path).is_dir() else Path(path),
-                           kinds=("semvol-volumetric-model", "semvol-checkpoint"), what="a semvol model file",
-                           fix="give a `semvol train` run folder or its model.pt to --init-from")
+    data = read_model_file(path, fix="give a `semvol train` run folder or its model.pt to --init-from")
     own = model.state_dict()
-    fit = {k: v for k, v in data["model"].items() if k in own and own[k].shape == v.shape}
+    fit = {k: v for k, v in data.weights.items() if k in own and own[k].shape == v.shape}
     own.update(fit)
     model.load_state_dict(own)
     return len(fit), len(own), data
 
 
-def _continued(data: dict[str, Any], n_fit: int, n_all: int) -> dict[str, Any]:
+def _continued(data: ModelFile, n_fit: int, n_all: int) -> dict[str, Any]:
     """The run state of a streamed model that ``--init-from`` continues: its frames seen (the
     learning-rate schedule goes on) and its next sample (no sample is seen twice)."""
-    if data.get("phase") != "stream" or n_fit != n_all:
+    t = data.training
+    if t.phase != "stream" or n_fit != n_all:
         return {"steps": 0, "frames_seen": 0, "next_sample": 0, "history": []}
-    return {"steps": int(data.get("steps", 0)), "frames_seen": int(data.get("frames_seen", 0)),
-            "next_sample": int(data.get("next_sample", 0)), "history": list(data.get("history") or [])}
+    return {"steps": t.steps, "frames_seen": t.frames_seen, "next_sample": t.next_sample,
+            "history": [dict(r) for r in t.history]}
 
 
 def _batch_to(batch: dict[str, Any], device) -> tuple[torch.Tensor, ...]:
@@ -279,40 +284,37 @@ def _validate(model, val: list[dict[str, Any]], device, unit_mm: float) -> dict[
 
 def _save(run_dir: Path, model, opts, *, state: dict[str, Any], config: ModelConfig, stream: StreamConfig,
           options: StreamTrainOptions) -> None:
-    weights = {k: v.detach().cpu() for k, v in model.state_dict().items()}
     grid, pvh = model_record(stream)
-    cams = sorted(set(stream.cams))
-    common = {"format": FORMAT, "config": config.to_dict(), "grid": grid, "pvh": pvh, "cams": cams,
-              "phases_done": ["encoder", "gan", "lstm"], "phase": "stream", "epoch": 0,
-              "stream": stream.describe(), "frames_seen": state["frames_seen"], "steps": state["steps"],
-              "next_sample": state["next_sample"]}
     last = [r for r in state["history"] if r.get("val_mpjpe_mm") is not None]
-    with atomic_file(run_dir / CHECKPOINT) as tmp:
-        torch.save(common | {"kind": "semvol-checkpoint", "model": weights, "history": state["history"],
-                             "options": options.to_dict(),
-                             "optimizers": {n: o.state_dict() for n, o in zip(opts._fields, opts, strict=True)}}, tmp)
-    with atomic_file(run_dir / MODEL_FILE) as tmp:
-        torch.save(common | {"kind": "semvol-volumetric-model", "model": weights, "history": state["history"],
-                             "val_mpjpe_mm": last[-1]["val_mpjpe_mm"] if last else None}, tmp)
+    record = TrainingRecord(phases_done=("encoder", "gan", "lstm"), phase="stream", steps=state["steps"],
+                            frames_seen=state["frames_seen"], next_sample=state["next_sample"],
+                            cams=tuple(sorted(set(stream.cams))), stream=stream.describe(),
+                            history=tuple(state["history"]),
+                            val_mpjpe_mm=last[-1]["val_mpjpe_mm"] if last else None)
+    file = ModelFile(weights=model.state_dict(), config=config, grid=grid, pvh=pvh, training=record,
+                     extra={"options": options.to_dict(),
+                            "optimizers": {n: o.state_dict() for n, o in zip(opts._fields, opts, strict=True)}})
+    write_checkpoint(run_dir / CHECKPOINT, file)
+    write_model_file(run_dir / MODEL_FILE, file)
     write_history_csv(run_dir / "history.csv", state["history"])
     write_curves_png(run_dir / "curves.png", state["history"])
 
 
-def _read_checkpoint(run_dir: Path) -> dict[str, Any]:
-    ckpt = read_torch_file(run_dir / CHECKPOINT, kinds=("semvol-checkpoint",), what="a semvol checkpoint",
-                           fix="start the run again without --resume")
-    if ckpt.get("phase") != "stream":
+def _read_checkpoint(run_dir: Path) -> ModelFile:
+    ckpt = read_checkpoint(run_dir / CHECKPOINT, fix="start the run again without --resume")
+    if ckpt.training.phase != "stream":
         raise ConfigError(f"{run_dir}: its checkpoint is of an epoch-based run; resume it without --stream")
     return ckpt
 
 
-def _resume(run_dir: Path, ckpt: dict[str, Any], model, opts) -> dict[str, Any]:
-    model.load_state_dict(ckpt["model"])
+def _resume(run_dir: Path, ckpt: ModelFile, model, opts) -> dict[str, Any]:
+    model.load_state_dict(ckpt.weights)
     for name, o in zip(opts._fields, opts, strict=True):
-        o.load_state_dict(ckpt["optimizers"][name])
-    log.info("resuming %s at step %d (%d frames seen)", run_dir, ckpt["steps"], ckpt["frames_seen"])
-    return {"steps": int(ckpt["steps"]), "frames_seen": int(ckpt["frames_seen"]),
-            "next_sample": int(ckpt["next_sample"]), "history": list(ckpt["history"])}
+        o.load_state_dict(ckpt.extra["optimizers"][name])
+    t = ckpt.training
+    log.info("resuming %s at step %d (%d frames seen)", run_dir, t.steps, t.frames_seen)
+    return {"steps": t.steps, "frames_seen": t.frames_seen, "next_sample": t.next_sample,
+            "history": [dict(r) for r in t.history]}
 
 
 def _history_row(state: dict[str, Any], acc: list[dict[str, float]], factor: float, seconds: float) -> dict[str, Any]:
@@ -355,7 +357,7 @@ def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, 
     run_dir.mkdir(parents=True, exist_ok=True)
     ckpt = _read_checkpoint(run_dir) if resume else None
     if ckpt is not None:
-        config = ModelConfig.from_dict(ckpt["config"])
+        config = ckpt.config
     model = build_model(config, seed=options.seed).to(device)
     opts = make_optimizers(model)
     base_lr = [[g["lr"] for g in o.param_groups] for o in opts]

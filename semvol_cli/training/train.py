@@ -48,9 +48,18 @@ import numpy as np
 import torch
 
 from semvol_cli.errors import ConfigError, OutputExistsError
-from semvol_cli.io.atomic import atomic_file
+from semvol_cli.io.model_file import (
+    CHECKPOINT,
+    MODEL_FILE,
+    ModelFile,
+    TrainingRecord,
+    model_file_in,
+    read_checkpoint,
+    read_model_file,
+    write_checkpoint,
+    write_model_file,
+)
 from semvol_cli.io.stores import open_store, semvol_attrs
-from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.models import (
     JOINT_HEADS,
     ModelConfig,
@@ -91,9 +100,6 @@ __all__ = ["PHASES", "CHECKPOINT", "MODEL_FILE", "TrainOptions", "TrainResult", 
 log = logging.getLogger(__name__)
 
 PHASES = ("encoder", "gan", "lstm")
-CHECKPOINT = "checkpoint.pt"
-MODEL_FILE = "model.pt"
-CHECKPOINT_FORMAT = 1
 #: validation groups: the dataset's held-out splits, or "val" for a held-out fraction
 VAL_SPLITS = ("test_seen", "test_unseen")
 LR_SCHEDULES = ("cosine", "constant")
@@ -271,11 +277,6 @@ def _epoch_generator(seed: int, phase: str, epoch: int) -> torch.Generator:
     return g
 
 
-def _atomic_save(obj: Any, path: Path) -> None:
-    with atomic_file(path) as tmp:
-        torch.save(obj, tmp)
-
-
 def _subsample(n: int, cap: int) -> list[int]:
     return list(range(n)) if n <= cap else [int(i) for i in np.linspace(0, n - 1, cap).round()]
 
@@ -344,12 +345,11 @@ def _set_rng_state(state: dict[str, Any]) -> None:
         torch.cuda.set_rng_state_all(state["cuda"])
 
 
-def _check_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> dict[str, Any] | None:
+def _check_run_dir(run_dir: Path, resume: bool, overwrite: bool) -> ModelFile | None:
     ckpt = run_dir / CHECKPOINT
     if resume:
         if ckpt.exists():
-            return read_torch_file(ckpt, kinds=("semvol-checkpoint",), what="a semvol training checkpoint",
-                                   fix="pass --overwrite instead of --resume to start the run again")
+            return read_checkpoint(ckpt, fix="pass --overwrite instead of --resume to start the run again")
         log.info("%s: no checkpoint yet; starting from the beginning", run_dir)
         return None
     if (run_dir / "config.json").exists() and not (run_dir / CHECKPOINT).exists() \
@@ -441,21 +441,16 @@ def _select_channels(stores: Sequence[StoreData], names: Sequence[str]) -> list[
     return out
 
 
-def _load_init(path: Path) -> dict[str, Any]:
+def _load_init(path: Path) -> ModelFile:
     """The weights, config and grid of ``TrainOptions.init_from`` (a run folder or its ``model.pt``)."""
-    file = path / MODEL_FILE if path.is_dir() else path
+    file = model_file_in(path)
     if not file.is_file():
         raise ConfigError(f"--init-from {path}: no such model; give a `semvol train` run folder or its {MODEL_FILE}")
-    data = read_torch_file(file, kinds=("semvol-volumetric-model", "semvol-checkpoint"),
-                           what="a semvol model file", fix="give --init-from a `semvol train` run folder or its "
-                           f"{MODEL_FILE}")
-    if not {"model", "config"} <= data.keys():
-        raise ConfigError(f"--init-from {file} is not a complete semvol model file; give a `semvol train` run folder")
-    return data
+    return read_model_file(file, fix=f"give --init-from a `semvol train` run folder or its {MODEL_FILE}")
 
 
-def _resume_point(ckpt: dict[str, Any] | None) -> tuple | None:
-    return None if ckpt is None else (ckpt["phase"], int(ckpt["epoch"]), int(ckpt["steps"]))
+def _resume_point(ckpt: ModelFile | None) -> tuple | None:
+    return None if ckpt is None else (ckpt.training.phase, ckpt.training.epoch, ckpt.training.steps)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -495,7 +490,7 @@ class _Session:
 
 
 def _open_run_dir(ctx: DistContext, run_dir: Path, *, device: str, resume: bool,
-                  overwrite: bool) -> dict[str, Any] | None:
+                  overwrite: bool) -> ModelFile | None:
     """Check the run folder (rank 0 first) and return its checkpoint when resuming.
 
     Raises
@@ -524,13 +519,13 @@ def _read_stores(pairs: Sequence[Path], options: TrainOptions) -> list[StoreData
     return stores
 
 
-def _run_config(config: ModelConfig, *, ckpt: dict[str, Any] | None, init: dict[str, Any] | None,
+def _run_config(config: ModelConfig, *, ckpt: ModelFile | None, init: ModelFile | None,
                 options: TrainOptions, ref: StoreData, run_dir: Path) -> ModelConfig:
     """The model config the run trains: a checkpoint's, else the init model's network with this run's
     training fields, else ``config`` with the pairs' channel counts; checked against the pairs' grid."""
     grid, nch = ref.target.shape[-1], ref.target.shape[1]
     if ckpt is not None:
-        saved = ModelConfig.from_dict(ckpt["config"])
+        saved = ckpt.config
         asked = config.replace(in_channels=saved.in_channels, out_channels=saved.out_channels)
         differ = [k for k, v in asked.to_dict().items() if saved.to_dict().get(k) != v]
         if differ:
@@ -538,10 +533,10 @@ def _run_config(config: ModelConfig, *, ckpt: dict[str, Any] | None, init: dict[
                         ", ".join(f"{k} {asked.to_dict()[k]} (the run's: {saved.to_dict().get(k)})" for k in differ))
         config = saved
     elif init is not None:  # the init model's network, this run's losses and optimiser settings
-        config = ModelConfig.from_dict(init["config"]).with_training_fields_of(config)
+        config = init.config.with_training_fields_of(config)
         if options.joint_head is not None:
             config = config.replace(joint_head=options.joint_head)
-        names = (init.get("grid") or {}).get("channel_names")
+        names = init.grid.get("channel_names")
         if config.in_channels != nch or (names is not None and list(names) != list(ref.channel_names)):
             raise ConfigError(f"--init-from {options.init_from} reads channels {', '.join(names or ['?'])} but the "
                               f"pairs give {', '.join(ref.channel_names)}; build the pairs as the model's were")
@@ -571,7 +566,7 @@ def _make_data(stores: Sequence[StoreData], *, config: ModelConfig, options: Tra
 
 
 def _check_trainable(config: ModelConfig, options: TrainOptions, ref: StoreData, data: _Data,
-                     ckpt: dict[str, Any] | None) -> None:
+                     ckpt: ModelFile | None) -> None:
     """Refuse shifts beyond half the grid, a joint count other than the pairs', and an ``lstm`` phase
     alone without a training window."""
     grid = ref.target.shape[-1]
@@ -581,7 +576,7 @@ def _check_trainable(config: ModelConfig, options: TrainOptions, ref: StoreData,
     if config.n_joints != ref.joints.shape[-2]:
         raise ConfigError(f"model config: n_joints {config.n_joints} but the pairs hold {ref.joints.shape[-2]} joints "
                           "per frame; leave n_joints out")
-    left = [p for p in options.phases if options.epochs_of(p) and p not in (ckpt or {}).get("phases_done", ())]
+    left = [p for p in options.phases if options.epochs_of(p) and p not in (ckpt.training.phases_done if ckpt else ())]
     if ckpt is None and left == ["lstm"] and len(data.windows) == 0:
         raise ConfigError(f"--phase lstm: the pairs have no window of {config.window} consecutive training frames, "
                           "so there is nothing to train; give sequences of at least that many frames")
@@ -602,8 +597,8 @@ def _write_config_json(run: _Session, pairs: Sequence[Path], data_info: dict[str
     os.replace(tmp, run.run_dir / "config.json")
 
 
-def _start_weights(run: _Session, *, ckpt: dict[str, Any] | None,
-                   init: dict[str, Any] | None) -> tuple[tuple[str, int] | None, Any]:
+def _start_weights(run: _Session, *, ckpt: ModelFile | None,
+                   init: ModelFile | None) -> tuple[tuple[str, int] | None, Any]:
     """Load a checkpoint's state into ``run`` (weights, history, RNG) or an init model's weights.
 
     Returns
@@ -615,14 +610,15 @@ def _start_weights(run: _Session, *, ckpt: dict[str, Any] | None,
     """
     model = run.model
     if ckpt is not None:
-        model.load_state_dict(ckpt["model"])
-        run.history, run.done = list(ckpt["history"]), list(ckpt["phases_done"])
-        run.steps = int(ckpt["steps"])
-        _set_rng_state(ckpt["rng"])
-        log.info("resuming %s after epoch %d of phase %s", run.run_dir, int(ckpt["epoch"]), ckpt["phase"])
-        return (ckpt["phase"], int(ckpt["epoch"])), ckpt["optimizers"]
+        t = ckpt.training
+        model.load_state_dict(ckpt.weights)
+        run.history, run.done = [dict(r) for r in t.history], list(t.phases_done)
+        run.steps = t.steps
+        _set_rng_state(ckpt.extra["rng"])
+        log.info("resuming %s after epoch %d of phase %s", run.run_dir, t.epoch, t.phase)
+        return (t.phase, t.epoch), ckpt.extra["optimizers"]
     if init is not None:
-        state, init_config = init["model"], ModelConfig.from_dict(init["config"])
+        state, init_config = dict(init.weights), init.config
         if run.config.joint_head != init_config.joint_head:
             state = switch_joint_head(state, source=init_config, fresh=model.state_dict())
             log.info("%s: the joint head is %s (the init model's: %s)", run.run_dir, run.config.joint_head,
@@ -783,14 +779,13 @@ def _step(model, nets, opts, phase: str, ds, items, angles, device, adversarial:
 def _save(run_dir: Path, model, opts, *, phase: str, epoch: int, done: list[str], steps: int,
           history: list[dict[str, Any]], config: ModelConfig, options: TrainOptions, grid: dict[str, Any],
           pvh: dict[str, Any]) -> None:
-    state = {k: v.detach().cpu() for k, v in model.state_dict().items()}
-    common = {"format": CHECKPOINT_FORMAT, "config": config.to_dict(), "grid": grid, "pvh": pvh,
-              "cams": list(options.cams), "phases_done": list(done), "phase": phase, "epoch": epoch}
-    _atomic_save(common | {"kind": "semvol-checkpoint", "model": state, "steps": steps, "history": history,
-                           "optimizers": {n: o.state_dict() for n, o in zip(opts._fields, opts, strict=True)},
-                           "rng": _rng_state(), "options": options.to_dict()}, run_dir / CHECKPOINT)
-    _atomic_save(common | {"kind": "semvol-volumetric-model", "model": state,
-                           "val_mpjpe_mm": history[-1].get("val_mpjpe_mm") if history else None},
-                 run_dir / MODEL_FILE)
+    record = TrainingRecord(phases_done=tuple(done), phase=phase, epoch=epoch, steps=steps, cams=tuple(options.cams),
+                            history=tuple(history),
+                            val_mpjpe_mm=history[-1].get("val_mpjpe_mm") if history else None)
+    file = ModelFile(weights=model.state_dict(), config=config, grid=grid, pvh=pvh, training=record,
+                     extra={"optimizers": {n: o.state_dict() for n, o in zip(opts._fields, opts, strict=True)},
+                            "rng": _rng_state(), "options": options.to_dict()})
+    write_checkpoint(run_dir / CHECKPOINT, file)
+    write_model_file(run_dir / MODEL_FILE, file)
     write_history_csv(run_dir / "history.csv", history)
     write_curves_png(run_dir / "curves.png", history)
