@@ -1,4 +1,4 @@
-"""``semvol triangulate``: labels store keypoints -> joints CSV (the triangulation baseline)."""
+"""``semvol triangulate``: 2D joints (a labels store, or detection files) + calibration -> joints CSV."""
 
 from __future__ import annotations
 
@@ -10,24 +10,52 @@ import typer
 from semvol_cli.cli._common import (
     CalibrationOpt,
     CamsOpt,
-    CaptureArg,
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
     handle_errors,
 )
-from semvol_cli.pipeline.selection import choose_views, parse_frames
 
 
 def register(app: typer.Typer) -> None:
     app.command("triangulate")(triangulate)
 
 
+def _opt(flag: str, text: str) -> typer.models.OptionInfo:
+    return typer.Option(flag, help=text)
+
+
+CleanupOpts = {
+    "max_error_px": _opt("--max-error-px", "Reject a joint reprojected further than this (px) in a view it was "
+                         "triangulated from (default: only joints behind a camera)."),
+    "volume": _opt("--volume", "Capture volume: auto (a box around the cameras and where they look), none, or "
+                   "XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX in metres; joints outside are rejected."),
+    "volume_margin": _opt("--volume-margin", "Margin of the auto volume, metres."),
+    "bone_factor": _opt("--bone-factor", "Reject a joint that makes a bone longer or shorter than its median over "
+                        "the take by more than this factor (e.g. 1.5)."),
+    "fill_gaps": _opt("--fill-gaps", "Interpolate gaps of at most N frames (0: none)."),
+    "interpolation": _opt("--interpolation", "linear or cubic (for --fill-gaps)."),
+    "filter": _opt("--filter", "none, butterworth (zero-phase low-pass, as Pose2Sim) or one-euro."),
+    "cutoff": _opt("--cutoff", "Butterworth cut-off, Hz."),
+    "order": _opt("--order", "Butterworth order (forward-backward, even)."),
+    "min_cutoff": _opt("--min-cutoff", "One-euro cut-off at rest, Hz."),
+    "beta": _opt("--beta", "One-euro cut-off growth with speed, Hz per m/s."),
+    "fps": _opt("--fps", "Frame rate of the take (default: the capture's); needed by --filter."),
+}
+
+
 @handle_errors
 def triangulate(
-    capture: CaptureArg,
-    labels: Annotated[Path, typer.Option("--labels", "-l", help="Labels store from `semvol label`.")],
+    capture: Annotated[Path | None, typer.Argument(
+        help="Capture folder (CONTRACT §1); not needed with --keypoints and --calibration.")] = None,
+    *,
     output: Annotated[Path, typer.Option("--output", "-o", help="Joints CSV to write (CONTRACT §3).")],
+    labels: Annotated[Path | None, typer.Option("--labels", "-l", help="Labels store from `semvol label`.")] = None,
+    keypoints: Annotated[Path | None, typer.Option("--keypoints", help="Or: a detections folder (one folder or "
+                                                   "file per camera: OpenPose JSON, MMPose, COCO, DeepLabCut CSV, "
+                                                   "SLEAP analysis HDF5), read without video frames.")] = None,
+    keypoint_format: Annotated[str, typer.Option("--keypoint-format", help="Joint set of --keypoints (auto: "
+                                                 "guessed).")] = "auto",
     cams: CamsOpt = None,
     start_view: StartViewOpt = None,
     views: ViewsOpt = None,
@@ -42,22 +70,31 @@ def triangulate(
         bool, typer.Option("--resolve-sides", help="First make left and right consistent across the views and "
                            "with the body (for detections that swap them, e.g. OpenPose on back views).")
     ] = False,
+    max_error_px: Annotated[float | None, CleanupOpts["max_error_px"]] = None,
+    volume: Annotated[str, CleanupOpts["volume"]] = "auto",
+    volume_margin: Annotated[float, CleanupOpts["volume_margin"]] = 0.5,
+    bone_factor: Annotated[float | None, CleanupOpts["bone_factor"]] = None,
+    fill_gaps: Annotated[int, CleanupOpts["fill_gaps"]] = 0,
+    interpolation: Annotated[str, CleanupOpts["interpolation"]] = "linear",
+    filter: Annotated[str, CleanupOpts["filter"]] = "none",
+    cutoff: Annotated[float, CleanupOpts["cutoff"]] = 6.0,
+    order: Annotated[int, CleanupOpts["order"]] = 4,
+    min_cutoff: Annotated[float, CleanupOpts["min_cutoff"]] = 1.0,
+    beta: Annotated[float, CleanupOpts["beta"]] = 0.5,
+    fps: Annotated[float | None, CleanupOpts["fps"]] = None,
     calibration: CalibrationOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Triangulate the labelled 2D joints (confidence-weighted DLT, RANSAC over >2 views)."""
-    from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.stores import check_output_path, open_store
-    from semvol_cli.pipeline.triangulate import check_triangulation_options, summary_path, triangulate_label_store
+    """Triangulate 2D joints (confidence-weighted DLT, RANSAC over >2 views), then optionally reject outliers,
+    fill gaps and low-pass filter the tracks (docs/triangulation.md)."""
+    from semvol_cli.pipeline.joint_cleanup import CleanupConfig
+    from semvol_cli.pipeline.triangulate_request import run_triangulation
 
-    check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
-    check_output_path(output, overwrite=overwrite, folder=False, replaces=(".csv",))
-    check_output_path(summary_path(output), overwrite=overwrite, folder=False, replaces=(".json",))
-    g = open_store(labels, stage="labels")
-    with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
-        rig, provenance = cap.rig, cap.provenance
-    chosen = choose_views(rig, cams, start_view, views)
-    positions = parse_frames(frames, g["frame_index"].shape[0])
-    triangulate_label_store(rig, labels, output, views=chosen, min_conf=min_conf,
-                            threshold_px=threshold_px, positions=positions, overwrite=overwrite,
-                            resolve_sides=resolve_sides, made_from=provenance)
+    settings = dict(max_error_px=max_error_px, volume=volume, volume_margin_m=volume_margin, bone_factor=bone_factor,
+                    fill_gaps=fill_gaps, interpolation=interpolation, filter=filter, cutoff_hz=cutoff, order=order,
+                    min_cutoff_hz=min_cutoff, beta=beta)
+    run_triangulation(capture=capture, output=output, labels=labels, keypoints=keypoints,
+                      keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views,
+                      min_conf=min_conf, threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
+                      cleanup=lambda rate: CleanupConfig(**settings, fps=fps or rate), calibration=calibration,
+                      overwrite=overwrite)

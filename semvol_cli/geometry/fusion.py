@@ -44,8 +44,11 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from scipy.ndimage import gaussian_filter1d
 
 from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.geometry.joint_filters import fill_gaps as fill_gaps_within
+from semvol_cli.geometry.joint_filters import runs as segments
 
 __all__ = ["AUTO", "FUSION_SIDES", "PRIOR_SIDE_CHAINS", "FusionConfig", "PriorWeightEstimate", "consistent_rays",
            "correct_prior", "estimate_prior_weight", "fill_gaps", "fuse_joints", "lone_ray_weights", "ray_distances",
@@ -492,20 +495,6 @@ def estimate_prior_weight(prior: np.ndarray, centres: np.ndarray, directions: np
                                samples=samples, fallback=False)
 
 
-def segments(present: np.ndarray) -> list[tuple[int, int]]:
-    """``[start, stop)`` of each run of True in a ``(T,)`` boolean array."""
-    p = np.concatenate([[False], np.asarray(present, dtype=bool), [False]])
-    edges = np.flatnonzero(p[1:] != p[:-1])
-    return [(int(a), int(b)) for a, b in zip(edges[::2], edges[1::2], strict=True)]
-
-
-def _gaussian_kernel(sigma: float) -> np.ndarray:
-    half = max(1, int(np.ceil(3.0 * sigma)))
-    x = np.arange(-half, half + 1, dtype=np.float64)
-    k = np.exp(-0.5 * (x / sigma) ** 2)
-    return k / k.sum()
-
-
 def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
     """Centred Gaussian smoothing of each joint's track, run by run of finite frames.
 
@@ -528,16 +517,10 @@ def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
         raise ConfigError(f"sigma_frames must be >= 0 (got {sigma_frames})")
     if sigma_frames == 0:
         return out
-    kernel = _gaussian_kernel(float(sigma_frames))
-    half = len(kernel) // 2
     present = np.all(np.isfinite(joints), axis=(1, 2))
+    half = max(1, int(np.ceil(3.0 * sigma_frames)))
     for s0, s1 in segments(present):
-        seg = joints[s0:s1]
-        padded = np.concatenate([np.repeat(seg[:1], half, axis=0), seg, np.repeat(seg[-1:], half, axis=0)])
-        acc = np.zeros_like(seg)
-        for k, w in enumerate(kernel):
-            acc += w * padded[k:k + len(seg)]
-        out[s0:s1] = acc
+        out[s0:s1] = gaussian_filter1d(joints[s0:s1], float(sigma_frames), axis=0, mode="nearest", radius=half)
     return out
 
 
@@ -555,13 +538,4 @@ def fill_gaps(joints: np.ndarray) -> np.ndarray:
     -------
     (T, J, 3) ndarray
     """
-    joints = np.asarray(joints, dtype=np.float64)
-    check_shape("joints", joints, (None, None, 3))
-    out = joints.copy()
-    flat = out.reshape(out.shape[0], -1)
-    t = np.arange(flat.shape[0])
-    for k in range(flat.shape[1]):
-        ok = np.isfinite(flat[:, k])
-        if ok.any() and not ok.all():
-            flat[~ok, k] = np.interp(t[~ok], t[ok], flat[ok, k])
-    return out
+    return fill_gaps_within(joints, None, hold_edges=True)[0]

@@ -4,8 +4,10 @@ Each joint of each frame is triangulated from the views where its confidence is 
 ``min_conf``: confidence-weighted DLT from 2 views, and from more than 2 the RANSAC of
 :func:`~semvol_cli.geometry.triangulation.triangulate_ransac` (every pair of views proposes a
 point; the pair that most views agree with within ``threshold_px`` defines the inliers, which
-are refitted).  This is what Pose2Sim or anipose do with the same detections, without their
-temporal filtering; it is the reference that the volumetric network has to beat.
+are refitted).  This is what Pose2Sim or anipose do with the same detections; their bounds, gap
+filling and temporal filtering are :mod:`~semvol_cli.pipeline.joint_cleanup` (by default only
+joints behind a camera or outside the capture volume are rejected).  It is the reference that the
+volumetric network has to beat.
 
 Beside the CSV, ``<csv>.json`` holds the per-joint reprojection errors (pixels, over the views
 used) and how many frames and views each joint got.
@@ -25,6 +27,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, StoreError
 from semvol_cli.geometry.rig import Rig
+from semvol_cli.geometry.sides import resolve_sides as resolve_sides_of
 from semvol_cli.geometry.triangulation import (
     reprojection_errors,
     triangulate_dlt,
@@ -34,9 +37,10 @@ from semvol_cli.io.atomic import write_text
 from semvol_cli.io.joints_csv import write_joints_csv
 from semvol_cli.io.stores import Provenance, check_output_path, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.pipeline.joint_cleanup import CleanupConfig, clean_joints
 
 __all__ = ["TriangulationResult", "check_triangulation_options", "summary_path", "triangulate_keypoints",
-           "triangulate_label_store"]
+           "triangulate_and_write", "triangulate_label_store"]
 
 log = logging.getLogger(__name__)
 
@@ -146,7 +150,8 @@ def _summary(joints: np.ndarray, errors: np.ndarray, used: np.ndarray) -> dict[s
 def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequence[str] | None = None,
                             min_conf: float = 0.3, threshold_px: float = 15.0,
                             positions: Sequence[int] | None = None, overwrite: bool = False,
-                            resolve_sides: bool = False, made_from: Provenance | None = None) -> TriangulationResult:
+                            resolve_sides: bool = False, made_from: Provenance | None = None,
+                            cleanup: CleanupConfig | None = None) -> TriangulationResult:
     """Triangulate a labels store's keypoints and write a joints CSV and its summary.
 
     Parameters
@@ -170,6 +175,8 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
         views (OpenPose on back views; a store labelled with ``--sides keep``).
     made_from : Provenance, optional
         The capture of ``rig``, which the labels store must come from.
+    cleanup : CleanupConfig, optional
+        Bounds, gap filling and filtering of the joints (:mod:`~semvol_cli.pipeline.joint_cleanup`).
 
     Raises
     ------
@@ -211,29 +218,55 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
         raise StoreError(f"{labels}: no joint has detections of confidence >= {min_conf:g} in 2 of the views "
                          f"{', '.join(chosen)} in any frame, so there is nothing to triangulate; check the detections "
                          "(`semvol label --preview DIR`) or lower --min-conf")
-    swapped = None
-    if resolve_sides:
-        from semvol_cli.geometry.sides import resolve_sides as resolve
+    head = {"labels": recorded_path(labels), "detector": block.get("detector", {}).get("name"),
+            "sides": {"store": block.get("sides")}}
+    return triangulate_and_write(sub, kp, frame_index, out, head=head, min_conf=min_conf,
+                                 threshold_px=threshold_px, resolve_sides=resolve_sides, cleanup=cleanup)
 
-        res = resolve(list(sub), kp, min_conf=min_conf, threshold_px=threshold_px)
+
+def triangulate_and_write(rig: Rig, keypoints: np.ndarray, frame_index: np.ndarray, out: Path, *,
+                          head: dict[str, Any], min_conf: float = 0.3, threshold_px: float = 15.0,
+                          resolve_sides: bool = False, cleanup: CleanupConfig | None = None,
+                          ) -> TriangulationResult:
+    """Triangulate keypoints, clean the joints up and write the CSV and its summary.
+
+    Parameters
+    ----------
+    rig : Rig
+        The ``C`` cameras used, in the keypoints' order.
+    keypoints : (T, C, 26, 3) ndarray
+    frame_index : (T,) int ndarray
+        The take's frame index of each row.
+    out : Path
+    head : dict
+        Where the keypoints come from, for the summary.
+    cleanup : CleanupConfig, optional
+        The default rejects joints behind a camera or outside the capture volume only.
+    """
+    cleanup = cleanup or CleanupConfig()
+    chosen = list(rig.names)
+    swapped = None
+    kp = keypoints
+    if resolve_sides:
+        res = resolve_sides_of(list(rig), kp, min_conf=min_conf, threshold_px=threshold_px)
         kp = res.keypoints
         swapped = {k: round(float(res.swaps[..., i].mean()), 4) for i, k in enumerate(res.chains)}
         log.info("triangulate: sides resolved over %d views; swapped %s of the view-frames", len(chosen),
                  ", ".join(f"{k} {100 * v:.0f} %" for k, v in swapped.items()))
-    joints, errors, used = triangulate_keypoints(sub, kp, min_conf=min_conf,
-                                                 threshold_px=threshold_px)
+    joints, errors, used = triangulate_keypoints(rig, kp, min_conf=min_conf, threshold_px=threshold_px)
+    joints, report = clean_joints(joints, errors, list(rig), cleanup)
     summary = {
-        "labels": recorded_path(labels), "views": chosen, "min_conf": min_conf,
-        "threshold_px": threshold_px, "method": "ransac" if len(chosen) > 2 else "dlt",
-        "frames": len(pos), "detector": block.get("detector", {}).get("name"),
-        "sides": {"store": block.get("sides"), "resolved_here": resolve_sides, "swapped_view_frames": swapped},
+        **head, "views": chosen, "min_conf": min_conf, "threshold_px": threshold_px,
+        "method": "ransac" if len(chosen) > 2 else "dlt", "frames": len(frame_index),
+        "sides": {**head.get("sides", {}), "resolved_here": resolve_sides, "swapped_view_frames": swapped},
+        "cleanup": {"config": cleanup.to_dict(), **report},
         **_summary(joints, errors, used),
     }
     write_joints_csv(out, frame_index, joints)
     spath = summary_path(out)
     write_text(spath, json.dumps(summary, indent=1) + "\n")
     _log_summary(summary)
-    return TriangulationResult(path=out, summary_path=spath, frames=len(pos), views=tuple(chosen),
+    return TriangulationResult(path=out, summary_path=spath, frames=len(frame_index), views=tuple(chosen),
                                summary=summary)
 
 

@@ -1,0 +1,70 @@
+"""What ``semvol triangulate`` was asked: where the 2D joints and the calibration come from, which
+views, and the clean-up; resolved here so that the command stays a thin porch."""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from pathlib import Path
+
+from semvol_cli.errors import ConfigError
+from semvol_cli.io.calibration import read_calibration
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.stores import check_output_path, open_store
+from semvol_cli.pipeline.joint_cleanup import CleanupConfig
+from semvol_cli.pipeline.selection import choose_views, parse_frames
+from semvol_cli.pipeline.triangulate import (
+    TriangulationResult,
+    check_triangulation_options,
+    summary_path,
+    triangulate_label_store,
+)
+from semvol_cli.pipeline.triangulate_files import triangulate_keypoint_files
+
+__all__ = ["run_triangulation"]
+
+
+def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None, keypoints: Path | None,
+                      keypoint_format: str = "auto", cams: int | None = None, start_view: str | None = None,
+                      views: str | None = None, min_conf: float = 0.3, threshold_px: float = 15.0,
+                      frames: str | None = None, resolve_sides: bool = False,
+                      cleanup: Callable[[float | None], CleanupConfig] = lambda fps: CleanupConfig(fps=fps),
+                      calibration: Path | None = None, overwrite: bool = False) -> TriangulationResult:
+    """Run the triangulation from a labels store (with its capture) or from detection files (with a
+    capture or only a calibration).
+
+    Parameters
+    ----------
+    cleanup : callable
+        Makes the clean-up config from the capture's frame rate (None when unknown).
+
+    Raises
+    ------
+    ConfigError
+        When neither or both of ``labels`` and ``keypoints`` are given, or neither a capture nor a
+        calibration.
+    """
+    check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)
+    if (labels is None) == (keypoints is None):
+        raise ConfigError("give the 2D joints: --labels STORE (from `semvol label`) or --keypoints DIR "
+                          "(detection files), one of the two")
+    if capture is None and (labels is not None or calibration is None):
+        raise ConfigError("give the CAPTURE folder, or --keypoints DIR with --calibration FILE")
+    check_output_path(output, overwrite=overwrite, folder=False, replaces=(".csv",))
+    check_output_path(summary_path(output), overwrite=overwrite, folder=False, replaces=(".json",))
+    fps = provenance = None
+    if capture is not None:
+        with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
+            rig, provenance, fps = cap.rig, cap.provenance, cap.fps
+    else:
+        rig = read_calibration(calibration)
+    chosen = choose_views(rig, cams, start_view, views)
+    config = cleanup(fps)
+    if keypoints is not None:
+        return triangulate_keypoint_files(rig, keypoints, output, views=chosen, keypoint_format=keypoint_format,
+                                          frames=frames, min_conf=min_conf, threshold_px=threshold_px,
+                                          resolve_sides=resolve_sides, cleanup=config, overwrite=overwrite)
+    g = open_store(labels, stage="labels")
+    positions = parse_frames(frames, g["frame_index"].shape[0])
+    return triangulate_label_store(rig, labels, output, views=chosen, min_conf=min_conf, threshold_px=threshold_px,
+                                   positions=positions, overwrite=overwrite, resolve_sides=resolve_sides,
+                                   made_from=provenance, cleanup=config)
