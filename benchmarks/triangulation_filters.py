@@ -72,7 +72,9 @@ def main() -> None:
     p2s_f, p2s_r = (_common(p2s_names, x, shared) for x in (p2s_filt, p2s_raw))
     print(f"Pose2Sim take: {len(frames)} frames at {FPS:g} fps, 4 cameras; {len(shared)} markers shared with "
           "Pose2Sim's output")
-    print(f"Pose2Sim's own: jitter unfiltered {1000 * jitter(p2s_r):.2f} mm, Butterworth {1000 * jitter(p2s_f):.2f} mm; "
+    print(f"Pose2Sim's own: jitter unfiltered {1000 * jitter(p2s_r):.2f} mm, "
+          f"Butterworth {1000 * jitter(p2s_f):.2f} mm; "
+          "
           f"filtered vs unfiltered {_mm(p2s_f, p2s_r):.2f} mm")
     raw4, err4, _ = triangulate_keypoints(rig, kp)
     ref4 = None
