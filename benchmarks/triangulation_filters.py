@@ -74,7 +74,6 @@ def main() -> None:
           "Pose2Sim's output")
     print(f"Pose2Sim's own: jitter unfiltered {1000 * jitter(p2s_r):.2f} mm, "
           f"Butterworth {1000 * jitter(p2s_f):.2f} mm; "
-          "
           f"filtered vs unfiltered {_mm(p2s_f, p2s_r):.2f} mm")
     raw4, err4, _ = triangulate_keypoints(rig, kp)
     ref4 = None
