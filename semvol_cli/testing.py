@@ -15,7 +15,8 @@ import numpy as np
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.io.stores import record_manifest
 
-__all__ = ["camera_ring", "edited_store", "one_line_error", "result_store_from_truth", "run_cli", "truth_joints",
+__all__ = ["articulated_joints", "camera_ring", "edited_store", "one_line_error", "result_store_from_truth",
+           "run_cli", "truth_joints",
            "truth_volumes", "write_volume_store"]
 
 
@@ -203,3 +204,20 @@ def mocap_folder(tmp_root: Path) -> Path:
     for name in ("a_walk.bvh", "b_walk.bvh", "c_walk.bvh"):
         shutil.copy(DEFAULT_MOTION, tmp_root / name)
     return tmp_root
+
+
+def articulated_joints(frames: int = 12, seed: int = 0) -> np.ndarray:
+    """(T, 26, 3) metres: the body model's skeleton with random joint rotations up to 35 degrees,
+    moving 1 m along x (a known articulated motion for the skeleton fit and its exports)."""
+    from scipy.spatial.transform import Rotation
+
+    from semvol_cli.geometry.skeleton_fit import SkeletonMotion, fit_skeleton, forward_kinematics
+    from semvol_cli.joints import N_JOINTS
+    from semvol_cli.synth.body import BodyModel
+
+    rest = BodyModel.default().rest_joints26
+    zero = fit_skeleton(rest[None], rest)
+    local = Rotation.from_rotvec(np.random.default_rng(seed).uniform(-0.6, 0.6, (frames * N_JOINTS, 3)))
+    root = np.stack([np.linspace(0, 1, frames), np.zeros(frames), np.full(frames, rest[0, 2])], -1)
+    return forward_kinematics(SkeletonMotion(offsets=zero.offsets, root=root,
+                                             local=local.as_matrix().reshape(frames, N_JOINTS, 3, 3)))

@@ -1,4 +1,4 @@
-"""``semvol export-joints``: result store -> joints CSV (CONTRACT §3) or OpenSim TRC."""
+"""``semvol export-joints``: result store -> joints CSV (CONTRACT §3), OpenSim TRC, C3D or BVH."""
 
 from __future__ import annotations
 
@@ -17,17 +17,21 @@ def register(app: typer.Typer) -> None:
 @handle_errors
 def export_joints(
     store: Annotated[Path, typer.Argument(help="A result store from `semvol infer`.")],
-    output: Annotated[Path, typer.Option("--output", "-o", help="File to write (joints.csv or joints.trc).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="File to write (joints.csv, .trc, .c3d or .bvh).")],
     joints: Annotated[str, typer.Option("--joints", help="final (fused with the 2D detections, the default), lstm "
                                         "(the network's after the LSTM) or raw (per frame, before the "
                                         "LSTM).")] = "final",
     raw: Annotated[bool, typer.Option("--raw", help="Same as --joints raw.")] = False,
-    format: Annotated[str | None, typer.Option("--format", "-f", help="csv (CONTRACT §3) or trc (OpenSim, Y up); "
-                                               "default: the file's suffix.")] = None,
-    fps: Annotated[float | None, typer.Option("--fps", help="Frame rate for TRC (default: the capture's).")] = None,
+    format: Annotated[str | None, typer.Option("--format", "-f", help="csv (CONTRACT §3), trc (OpenSim, Y up), c3d "
+                                               "or bvh (skeleton rotations); default: the file's suffix.")] = None,
+    fps: Annotated[float | None, typer.Option("--fps", help="Frame rate for TRC, C3D, BVH (default: the "
+                                              "capture's).")] = None,
+    markers: Annotated[str, typer.Option("--markers", help="TRC/C3D marker names: semvol26, or Pose2Sim's body25b, "
+                                         "halpe26, coco17 (docs/export.md).")] = "semvol26",
     overwrite: OverwriteOpt = False,
 ) -> None:
-    """Write the estimated 3D joints (world metres) as CSV or TRC."""
+    """Write the estimated 3D joints (world metres) as CSV, TRC, C3D or BVH."""
     from semvol_cli.pipeline.export_joints import export_joints as run
 
-    run(store, output, which="raw" if raw else joints, format=format, fps=fps, overwrite=overwrite)
+    run(store, output, which="raw" if raw else joints, format=format, fps=fps, markers=markers,
+        overwrite=overwrite)

@@ -49,7 +49,10 @@ def triangulate(
     capture: Annotated[Path | None, typer.Argument(
         help="Capture folder (CONTRACT §1); not needed with --keypoints and --calibration.")] = None,
     *,
-    output: Annotated[Path, typer.Option("--output", "-o", help="Joints CSV to write (CONTRACT §3).")],
+    output: Annotated[Path, typer.Option("--output", "-o", help="Joints CSV to write (CONTRACT §3), or .trc, .c3d, "
+                                         ".bvh (with a CSV beside it).")],
+    markers: Annotated[str, typer.Option("--markers", help="TRC/C3D marker names: semvol26, body25b, halpe26, "
+                                         "coco17.")] = "semvol26",
     labels: Annotated[Path | None, typer.Option("--labels", "-l", help="Labels store from `semvol label`.")] = None,
     keypoints: Annotated[Path | None, typer.Option("--keypoints", help="Or: a detections folder (one folder or "
                                                    "file per camera: OpenPose JSON, MMPose, COCO, DeepLabCut CSV, "
@@ -97,4 +100,4 @@ def triangulate(
                       keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views,
                       min_conf=min_conf, threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
                       cleanup=lambda rate: CleanupConfig(**settings, fps=fps or rate), calibration=calibration,
-                      overwrite=overwrite)
+                      markers=markers, overwrite=overwrite)

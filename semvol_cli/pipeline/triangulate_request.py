@@ -3,13 +3,16 @@ views, and the clean-up; resolved here so that the command stays a thin porch.""
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Callable
 from pathlib import Path
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.io.calibration import read_calibration
 from semvol_cli.io.capture import load_capture
+from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.io.stores import check_output_path, open_store
+from semvol_cli.pipeline.export_joints import joint_format, write_joints_file
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.pipeline.triangulate import (
@@ -22,20 +25,28 @@ from semvol_cli.pipeline.triangulate_files import triangulate_keypoint_files
 
 __all__ = ["run_triangulation"]
 
+log = logging.getLogger(__name__)
+
 
 def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None, keypoints: Path | None,
                       keypoint_format: str = "auto", cams: int | None = None, start_view: str | None = None,
                       views: str | None = None, min_conf: float = 0.3, threshold_px: float = 15.0,
                       frames: str | None = None, resolve_sides: bool = False,
                       cleanup: Callable[[float | None], CleanupConfig] = lambda fps: CleanupConfig(fps=fps),
-                      calibration: Path | None = None, overwrite: bool = False) -> TriangulationResult:
+                      calibration: Path | None = None, markers: str = "semvol26",
+                      overwrite: bool = False) -> TriangulationResult:
     """Run the triangulation from a labels store (with its capture) or from detection files (with a
     capture or only a calibration).
 
     Parameters
     ----------
+    output : Path
+        The joints CSV; a ``.trc``, ``.c3d`` or ``.bvh`` name writes that file and the CSV beside it
+        (``<name>.csv``).
     cleanup : callable
         Makes the clean-up config from the capture's frame rate (None when unknown).
+    markers : str
+        Marker names of a TRC or C3D output.
 
     Raises
     ------
@@ -49,6 +60,10 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
                           "(detection files), one of the two")
     if capture is None and (labels is not None or calibration is None):
         raise ConfigError("give the CAPTURE folder, or --keypoints DIR with --calibration FILE")
+    fmt = joint_format(output, None)
+    export, output = (None, output) if fmt == "csv" else (output, output.with_suffix(".csv"))
+    if export is not None:
+        check_output_path(export, overwrite=overwrite, folder=False, replaces=(f".{fmt}",))
     check_output_path(output, overwrite=overwrite, folder=False, replaces=(".csv",))
     check_output_path(summary_path(output), overwrite=overwrite, folder=False, replaces=(".json",))
     fps = provenance = None
@@ -59,6 +74,18 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
         rig = read_calibration(calibration)
     chosen = choose_views(rig, cams, start_view, views)
     config = cleanup(fps)
+    result = _triangulate(rig, chosen, output, labels=labels, keypoints=keypoints, keypoint_format=keypoint_format,
+                          frames=frames, min_conf=min_conf, threshold_px=threshold_px, resolve_sides=resolve_sides,
+                          config=config, provenance=provenance, overwrite=overwrite)
+    if export is not None:
+        frame_index, joints = read_joints_csv(output)
+        write_joints_file(export, frame_index, joints, format=fmt, fps=config.fps, markers=markers)
+        log.info("wrote %s (%s) beside %s", export, fmt, output)
+    return result
+
+
+def _triangulate(rig, chosen, output, *, labels, keypoints, keypoint_format, frames, min_conf, threshold_px,
+                 resolve_sides, config, provenance, overwrite) -> TriangulationResult:
     if keypoints is not None:
         return triangulate_keypoint_files(rig, keypoints, output, views=chosen, keypoint_format=keypoint_format,
                                           frames=frames, min_conf=min_conf, threshold_px=threshold_px,

@@ -78,3 +78,16 @@ def test_a_filter_without_a_frame_rate_is_refused(take, tmp_path):
     msg = one_line_error(run("triangulate", "--keypoints", root / "pose", "--calibration", root / "calibration.toml",
                              "-o", tmp_path / "x.csv", "--filter", "butterworth"))
     assert "--fps" in msg
+
+
+@pytest.mark.parametrize("suffix", ["trc", "c3d", "bvh"])
+def test_other_formats_are_written_beside_the_csv(take, tmp_path, suffix):
+    root, _ = take
+    out = tmp_path / f"j.{suffix}"
+    r = run("triangulate", "--keypoints", root / "pose", "--calibration", root / "calibration.toml", "-o", out,
+            "--markers", "body25b", "--fps", "30")
+    assert r.exit_code == 0, r.output
+    assert out.is_file() and (tmp_path / "j.csv").is_file()
+    if suffix == "trc":
+        names = [n for n in out.read_text().splitlines()[3].split("\t")[2:] if n.strip()]
+        assert names[:3] == ["RHip", "RKnee", "RAnkle"] and "Neck" in names and len(names) == 14
