@@ -1,112 +1,49 @@
-"""A small TOML writer for semvol's own metadata files (``capture.toml``, ``dataset.toml``).
+"""TOML writing for semvol's own metadata files (``capture.toml``, ``dataset.toml``) and the
+calibration, through the maintained ``tomli-w`` library.
 
-The standard library reads TOML (:mod:`tomllib`) but does not write it.  :func:`dumps` covers
-what semvol records: strings, booleans, integers, floats (shortest round-trip form; ``inf`` and
-``nan`` as TOML spells them), lists of those, nested mappings as ``[tables]`` and lists of
-mappings as ``[[arrays of tables]]``.  ``None`` values are left out (TOML has no null).
-``tomllib.loads(dumps(d))`` gives ``d`` back, less the ``None`` entries, with tuples as lists.
+The standard library reads TOML (:mod:`tomllib`) but does not write it. :func:`dumps` first turns
+what semvol records into what TOML holds: ``None`` values are left out (TOML has no null), numpy
+scalars and arrays become Python numbers and lists, tuples lists and paths strings; ``inf`` and
+``nan`` are written as TOML spells them. ``tomllib.loads(dumps(d))`` gives ``d`` back, less the
+``None`` entries, with tuples as lists.
 """
 
 from __future__ import annotations
 
-import json
-import math
-import re
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
 
 import numpy as np
+import tomli_w
 
-__all__ = ["dumps", "write_toml_file"]
+from semvol_cli.io.atomic import write_text
 
-_BARE = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _key(k: Any) -> str:
-    k = str(k)
-    return k if _BARE.match(k) else _string(k)
+__all__ = ["dumps", "plain", "write_toml_file"]
 
 
-def _string(s: str) -> str:
-    # JSON string escapes are a subset of TOML basic-string escapes
-    return json.dumps(s, ensure_ascii=False).replace("\x7f", "\\u007f")
-
-
-def _is_table(v: Any) -> bool:
-    return isinstance(v, Mapping)
-
-
-def _is_table_array(v: Any) -> bool:
-    return (isinstance(v, Sequence) and not isinstance(v, (str, bytes)) and len(v) > 0
-            and all(isinstance(x, Mapping) for x in v))
-
-
-def _value(v: Any) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        f = float(v)
-        if math.isnan(f):
-            return "nan"
-        if math.isinf(f):
-            return "inf" if f > 0 else "-inf"
-        return repr(f)
-    if isinstance(v, str):
-        return _string(v)
-    if isinstance(v, Path):
-        return _string(str(v))
-    if isinstance(v, np.ndarray):
-        return _value(v.tolist())
-    if isinstance(v, Mapping):
-        inner = ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items() if x is not None)
-        return "{ " + inner + " }" if inner else "{}"
-    if isinstance(v, Sequence):
-        return "[" + ", ".join(_value(x) for x in v if x is not None) + "]"
-    raise TypeError(f"cannot write a {type(v).__name__} to TOML")
-
-
-def _emit(table: Mapping[str, Any], path: list[str], out: list[str]) -> None:
-    scalars = [(k, v) for k, v in table.items()
-               if v is not None and not _is_table(v) and not _is_table_array(v)]
-    for k, v in scalars:
-        out.append(f"{_key(k)} = {_value(v)}")
-    for k, v in table.items():
-        if _is_table(v):
-            sub = [*path, _key(k)]
-            out.append("")
-            out.append(f"[{'.'.join(sub)}]")
-            _emit(v, sub, out)
-        elif _is_table_array(v):
-            sub = [*path, _key(k)]
-            for item in v:
-                out.append("")
-                out.append(f"[[{'.'.join(sub)}]]")
-                _emit(item, sub, out)
+def plain(value: Any) -> Any:
+    """``value`` with numpy types, tuples and paths made TOML's, and ``None`` entries dropped."""
+    if isinstance(value, Mapping):
+        return {str(k): plain(v) for k, v in value.items() if v is not None}
+    if isinstance(value, np.ndarray):
+        return plain(value.tolist())
+    if isinstance(value, np.generic):
+        return value.item()
+    if isinstance(value, Path):
+        return str(value)
+    if isinstance(value, Sequence) and not isinstance(value, (str, bytes)):
+        return [plain(v) for v in value if v is not None]
+    if value is None or isinstance(value, (bool, int, float, str)):
+        return value
+    raise TypeError(f"cannot write a {type(value).__name__} to TOML")
 
 
 def dumps(data: Mapping[str, Any]) -> str:
-    """TOML text of a mapping (see the module notes for the types written).
-
-    Parameters
-    ----------
-    data : mapping
-        String keys; values as above.
-
-    Returns
-    -------
-    str
-        Ends with a newline.
-    """
-    out: list[str] = []
-    _emit(data, [], out)
-    return "\n".join(out).lstrip("\n") + "\n"
+    """TOML text of a mapping (see the module notes for the types written); ends with a newline."""
+    return tomli_w.dumps(plain(data))
 
 
 def write_toml_file(path: Path, data: Mapping[str, Any]) -> None:
     """Write :func:`dumps` of ``data`` to ``path`` atomically (temporary name, then rename)."""
-    from semvol_cli.io.atomic import write_text
-
     write_text(Path(path), dumps(data))
