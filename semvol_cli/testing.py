@@ -16,8 +16,7 @@ from semvol_cli.geometry.camera import Camera
 from semvol_cli.io.stores import record_manifest
 
 __all__ = ["articulated_joints", "camera_ring", "edited_store", "one_line_error", "result_store_from_truth",
-           "run_cli", "truth_joints",
-           "truth_volumes", "write_volume_store"]
+           "run_cli", "truth_joints", "truth_volumes", "write_dlc_csv", "write_volume_store"]
 
 
 def run_cli(*args: object):
@@ -221,3 +220,24 @@ def articulated_joints(frames: int = 12, seed: int = 0) -> np.ndarray:
     root = np.stack([np.linspace(0, 1, frames), np.zeros(frames), np.full(frames, rest[0, 2])], -1)
     return forward_kinematics(SkeletonMotion(offsets=zero.offsets, root=root,
                                              local=local.as_matrix().reshape(frames, N_JOINTS, 3, 3)))
+
+
+def write_dlc_csv(path: Path, xy: np.ndarray, conf: np.ndarray, parts: Sequence[str],
+                  individuals: Sequence[str] | None = None) -> None:
+    """A DeepLabCut CSV of ``xy`` (T, P, N, 2) and ``conf`` (T, P, N) pixels/likelihoods of the body
+    ``parts``; NaN written as an empty cell (DeepLabCut's missing); an ``individuals`` row when given."""
+    t, p, n, _ = xy.shape
+    ids = individuals or [f"ind{i + 1}" for i in range(p)]
+    cols = [(ids[i], parts[j], c) for i in range(p) for j in range(n) for c in ("x", "y", "likelihood")]
+    lines = ["scorer," + ",".join("DLC_resnet50" for _ in cols)]
+    if individuals is not None:
+        lines.append("individuals," + ",".join(c[0] for c in cols))
+    lines += ["bodyparts," + ",".join(c[1] for c in cols), "coords," + ",".join(c[2] for c in cols)]
+    for f in range(t):
+        vals = []
+        for i in range(p):
+            for j in range(n):
+                trip = (*xy[f, i, j], conf[f, i, j])
+                vals += ["" if not np.isfinite(v) else repr(float(v)) for v in trip]
+        lines.append(f"{f}," + ",".join(vals))
+    path.write_text("\n".join(lines) + "\n")

@@ -6,13 +6,15 @@ A detections folder (``--keypoints DIR``; by default ``CAPTURE/pose/``, Pose2Sim
 * a folder of per-frame JSON files (OpenPose or MMPose instances): ``cam01_json/cam01.0000.json``,
   ``cam01/000012.json``, ``video_000000000012_keypoints.json`` — the frame is the last number of
   the file name; or
-* one JSON file with the whole take (MMPose ``instance_info``, COCO results or annotations):
-  ``cam01.json``, ``results_cam01.json``.
+* one file with the whole take: JSON (MMPose ``instance_info``, COCO results or annotations):
+  ``cam01.json``, ``results_cam01.json``; a DeepLabCut CSV (``cam01DLC_resnet50_...csv``) or a SLEAP
+  analysis HDF5 (``cam01.analysis.h5``), :mod:`semvol_cli.io.pose_tables`.
 
 Folder and file names are matched to the capture's cameras as the capture loader matches videos:
-exactly, else loosely (case, punctuation, ``int_``/``_json``/``_img``/``_keypoints`` decorations
-and a ``results_`` prefix ignored).  A detections folder without any match but with a ``pose/``
-subfolder (a Pose2Sim trial folder) is searched there.
+exactly, else loosely (case, punctuation, ``int_``/``_json``/``_img``/``_keypoints`` decorations,
+a ``results_`` prefix, DeepLabCut's ``DLC_...`` suffix and anything after a first dot ignored).  A
+detections folder without any match but with a ``pose/`` subfolder (a Pose2Sim trial folder) is
+searched there.
 """
 
 from __future__ import annotations
@@ -28,14 +30,16 @@ import numpy as np
 from semvol_cli.errors import KeypointError
 from semvol_cli.io.calibration import camera_key
 from semvol_cli.io.keypoints import list_openpose_frames, read_frame_file, read_take_file
+from semvol_cli.io.pose_tables import POSE_TABLE_SUFFIXES, read_pose_table
 
 __all__ = ["CameraDetections", "default_detections_dir", "format_frames", "open_detections"]
 
 _RESULTS = re.compile(r"^results[_-]", re.IGNORECASE)
+_TRACKER = re.compile(r"(DLC_.*|\..*)$")  # DeepLabCut's network suffix; SLEAP's .analysis, .predictions...
 
 
 def _key(name: str) -> str:
-    return camera_key(_RESULTS.sub("", name))
+    return camera_key(_RESULTS.sub("", _TRACKER.sub("", name)))
 
 
 def format_frames(frames: Sequence[int], limit: int = 6) -> str:
@@ -58,12 +62,15 @@ class CameraDetections:
         Per-frame files by frame index (empty for a whole-take file).
     table : Mapping[int, ndarray]
         People ``(P, K, 3)`` by frame index, read from a whole-take file (empty otherwise).
+    joint_set : str, optional
+        The joint set of ``table`` when its file says (DeepLabCut, SLEAP: from the body-part names).
     """
 
     camera: str
     source: Path
     files: Mapping[int, Path] = field(default_factory=dict)
     table: Mapping[int, np.ndarray] = field(default_factory=dict)
+    joint_set: str | None = None
 
     @property
     def frames(self) -> frozenset[int]:
@@ -83,7 +90,7 @@ class CameraDetections:
             If the frame has no detections or its file is broken.
         """
         if frame in self.table:
-            return self.table[frame], None
+            return self.table[frame], self.joint_set
         if frame not in self.files:
             raise KeypointError(f"{self.source}: no detections for frame {frame} of camera "
                                 f"{self.camera!r}")
@@ -109,7 +116,7 @@ def default_detections_dir(capture_root: Path) -> Path:
 
 def _entries(folder: Path) -> list[Path]:
     return sorted(p for p in folder.iterdir() if not p.name.startswith(".")
-                  and (p.is_dir() or (p.is_file() and p.suffix.lower() == ".json")))
+                  and (p.is_dir() or (p.is_file() and p.suffix.lower() in (".json", *POSE_TABLE_SUFFIXES))))
 
 
 def _match(cameras: Sequence[str], entries: list[Path]) -> dict[str, Path]:
@@ -172,6 +179,9 @@ def open_detections(folder: Path, cameras: Sequence[str]) -> dict[str, CameraDet
             numbered = {_frame_number(p): p for p in list_openpose_frames(path)}
             out[cam] = CameraDetections(camera=cam, source=path,
                                         files=MappingProxyType(numbered))
+        elif path.suffix.lower() in POSE_TABLE_SUFFIXES:
+            table, joint_set = read_pose_table(path)
+            out[cam] = CameraDetections(camera=cam, source=path, table=MappingProxyType(table), joint_set=joint_set)
         else:
             out[cam] = CameraDetections(camera=cam, source=path,
                                         table=MappingProxyType(read_take_file(path)))

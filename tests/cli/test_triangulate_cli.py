@@ -9,13 +9,13 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.io.calibration import write_calibration
+from semvol_cli.io.calibration import read_calibration, write_calibration
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.io.keypoints import write_openpose_json
-from semvol_cli.joints import N_JOINTS
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.synth.rigs import ring_rig
-from semvol_cli.testing import one_line_error
+from semvol_cli.testing import one_line_error, write_dlc_csv
 from semvol_cli.testing import run_cli as run
 
 T = 40
@@ -91,3 +91,20 @@ def test_other_formats_are_written_beside_the_csv(take, tmp_path, suffix):
     if suffix == "trc":
         names = [n for n in out.read_text().splitlines()[3].split("\t")[2:] if n.strip()]
         assert names[:3] == ["RHip", "RKnee", "RAnkle"] and "Neck" in names and len(names) == 14
+
+
+def test_deeplabcut_csv_per_camera(take, tmp_path):
+    """A DeepLabCut CSV per camera (body parts named as the 26 joints), read like the OpenPose folders."""
+    root, truth = take
+    rig = read_calibration(root / "calibration.toml")
+    dlc = tmp_path / "dlc"
+    dlc.mkdir()
+    for cam in rig:
+        uv, _ = cam.project(truth.reshape(-1, 3))
+        write_dlc_csv(dlc / f"{cam.name}DLC_resnet50_takeshuffle1_5000.csv", uv.reshape(T, 1, N_JOINTS, 2),
+                      np.full((T, 1, N_JOINTS), 0.9), JOINT_NAMES)
+    out = tmp_path / "dlc.csv"
+    r = run("triangulate", "--keypoints", dlc, "--calibration", root / "calibration.toml", "-o", out)
+    assert r.exit_code == 0, r.output
+    _, joints = read_joints_csv(out)
+    assert np.nanmax(np.linalg.norm(joints - truth, axis=-1)) < 1e-3
