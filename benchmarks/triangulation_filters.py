@@ -9,7 +9,9 @@ neighbouring cameras, and prints for each clean-up
 * the distance to Pose2Sim's own Butterworth-filtered triangulation of the same detections
   (``pose-3d/*_filt_butterworth.trc``) on the 14 markers both have (semvol_cli.markers, body25b);
 
-and, for Pose2Sim's files, their jitter and the distance between their filtered and unfiltered output.
+and, for Pose2Sim's files, their jitter and the distance between their filtered and unfiltered output;
+last, how far the joints of the BVH skeleton fitted to the filtered 4-view joints (fixed bone lengths,
+semvol_cli.geometry.skeleton_fit) are from those joints.
 
 Run::
 
@@ -23,12 +25,14 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.geometry.joint_filters import jitter
+from semvol_cli.geometry.joint_filters import fill_gaps, jitter
+from semvol_cli.geometry.skeleton_fit import fit_skeleton, forward_kinematics
 from semvol_cli.io.calibration import read_calibration
 from semvol_cli.markers import markers_from_joints
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig, clean_joints
 from semvol_cli.pipeline.triangulate import triangulate_keypoints
 from semvol_cli.pipeline.triangulate_files import read_keypoint_files
+from semvol_cli.synth.body import BodyModel
 
 TRIAL = "S00_Demo_Session/S00_P00_SingleParticipant/S00_P00_T01_BalancingTrial"
 FPS = 60.0  # the take's (Pose2Sim's Config.toml)
@@ -58,6 +62,15 @@ def _common(names: list[str], markers: np.ndarray, theirs: list[str]) -> np.ndar
     return markers[:, [names.index(n) for n in theirs]]
 
 
+def _bvh_gap(raw4: np.ndarray, err4: np.ndarray, rig) -> None:
+    j4, _ = clean_joints(raw4, err4, list(rig), CLEANUPS["bounds + gaps + butterworth"])
+    held, _ = fill_gaps(j4, None, hold_edges=True)
+    fk = forward_kinematics(fit_skeleton(held, BodyModel.default().rest_joints26))[:, :26]
+    d = 1000 * np.linalg.norm(fk - held, axis=-1)
+    print(f"BVH skeleton fitted to the filtered 4-view joints: its joints {np.nanmean(d):.1f} mm from them "
+          f"(median {np.nanmedian(d):.1f}, hips-to-hands chains with fixed bone lengths)")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.split("\n")[0])
     ap.add_argument("demo", type=Path, nargs="?", default=Path("../shared/pose2sim-demo"))
@@ -85,6 +98,7 @@ def main() -> None:
               f"{_mm(j4, ref4):.2f} mm from the unfiltered 4-view, {_mm(m4, p2s_f):.2f} mm from Pose2Sim's filtered; "
               f"rejected {rep['rejected_reprojection']}+{rep['rejected_outside_volume']}+"
               f"{rep['rejected_bone_length']}, filled {rep['filled']}")
+    _bvh_gap(raw4, err4, rig)
     names = list(rig.names)
     for i, a in enumerate(names):
         pair = [a, names[(i + 1) % len(names)]]

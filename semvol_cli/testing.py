@@ -210,16 +210,17 @@ def articulated_joints(frames: int = 12, seed: int = 0) -> np.ndarray:
     moving 1 m along x (a known articulated motion for the skeleton fit and its exports)."""
     from scipy.spatial.transform import Rotation
 
-    from semvol_cli.geometry.skeleton_fit import SkeletonMotion, fit_skeleton, forward_kinematics
+    from semvol_cli.geometry.skeleton_fit import SKELETON_NAMES, SkeletonMotion, fit_skeleton, forward_kinematics
     from semvol_cli.joints import N_JOINTS
     from semvol_cli.synth.body import BodyModel
 
     rest = BodyModel.default().rest_joints26
     zero = fit_skeleton(rest[None], rest)
-    local = Rotation.from_rotvec(np.random.default_rng(seed).uniform(-0.6, 0.6, (frames * N_JOINTS, 3)))
+    n = len(SKELETON_NAMES)
+    local = Rotation.from_rotvec(np.random.default_rng(seed).uniform(-0.6, 0.6, (frames * n, 3)))
     root = np.stack([np.linspace(0, 1, frames), np.zeros(frames), np.full(frames, rest[0, 2])], -1)
     return forward_kinematics(SkeletonMotion(offsets=zero.offsets, root=root,
-                                             local=local.as_matrix().reshape(frames, N_JOINTS, 3, 3)))
+                                             local=local.as_matrix().reshape(frames, n, 3, 3)))[:, :N_JOINTS]
 
 
 def write_dlc_csv(path: Path, xy: np.ndarray, conf: np.ndarray, parts: Sequence[str],

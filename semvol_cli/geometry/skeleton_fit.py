@@ -1,20 +1,23 @@
 """Joint rotations of the 26-joint skeleton fitted to joint positions (pure numpy/scipy), for BVH.
 
 The skeleton is the body rig's hierarchy over the 26 joints (:data:`~semvol_cli.imaging.joint_sets.
-BONES26`, root ``Hips``); its rest pose is the body model's (``BodyModel.default().rest_joints26``,
-CONTRACT §4), with every bone scaled to its median length over the take so that the fitted skeleton
-can reach the positions. In every frame, walking from the root:
+BONES26`, root ``Hips``), with one joint added where a joint has several children: ``LeftUpLegRoot``
+and ``RightUpLegRoot`` at ``Hips`` (the rig's ``LHipJoint``/``RHipJoint``), ``LeftShoulderRoot`` and
+``RightShoulderRoot`` at ``Spine1``, each of no length and carrying the bone to its side's joint, so
+that the hips and clavicles turn on their own, as the rig's do (the 26 joints alone would tie them
+to the spine, which detectors do not: 45-59 mm off at the legs on the Pose2Sim take). Its rest pose
+is the body model's (``BodyModel.default().rest_joints26``, CONTRACT §4), with every bone scaled to
+its median length over the take. In every frame, walking from the root:
 
-* a joint with one child gets the smallest rotation that turns its bone, as its parent carries it,
-  onto the measured direction (the twist about the bone is not observable from positions: it stays
-  the parent's);
-* a joint with several children (``Hips``: spine and both hips; ``Spine1``: neck and both clavicles)
-  gets the rotation that best maps its rest child offsets onto the measured ones (Kabsch); those
-  offsets are first made the take's: their median over the frames, in the joint's fitted frame;
-* a joint whose position or children's are missing keeps its previous frame's local rotation
+* a joint gets the smallest rotation that turns its bone, as its parent carries it, onto the
+  measured direction (the twist about the bone is not observable from positions: it stays the
+  parent's); ``Hips`` and ``Spine1`` are also turned about their bone so that the line from their
+  right to their left child (hips, clavicles) is kept as nearly as that allows;
+* a joint whose position or child's is missing keeps its previous frame's local rotation
   (identity in the first frame), the root its previous position.
 
-The five ``...End`` joints are the tips (BVH end sites) of their parents' bones.
+So the fitted joints are the measured ones wherever the bone lengths are; the five ``...End``
+joints are the tips (BVH end sites) of their parents' bones.
 """
 
 from __future__ import annotations
@@ -28,25 +31,46 @@ from semvol_cli.geometry.joint_bounds import bone_lengths
 from semvol_cli.imaging.joint_sets import BONES26
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
-__all__ = ["PARENTS", "SkeletonMotion", "fit_skeleton", "forward_kinematics"]
+__all__ = ["SKELETON_NAMES", "SKELETON_PARENTS", "SkeletonMotion", "fit_skeleton", "forward_kinematics"]
 
-#: parent joint index of each of the 26 joints (-1: the root)
-PARENTS: tuple[int, ...] = tuple(next((p for p, c in BONES26 if c == j), -1) for j in range(N_JOINTS))
-_CHILDREN: tuple[tuple[int, ...], ...] = tuple(tuple(c for p, c in BONES26 if p == j) for j in range(N_JOINTS))
-_ORDER = (0, *(c for _, c in BONES26))  # BONES26 lists every parent before its children
+#: the roots inserted at a joint with several children: (name, joint it sits at, child it carries)
+_ROOTS = (("LeftUpLegRoot", "Hips", "LeftUpLeg"), ("RightUpLegRoot", "Hips", "RightUpLeg"),
+          ("LeftShoulderRoot", "Spine1", "LeftShoulder"), ("RightShoulderRoot", "Spine1", "RightShoulder"))
+#: the skeleton's joints: the 26 (CONTRACT §4 order), then the 4 roots
+SKELETON_NAMES: tuple[str, ...] = JOINT_NAMES + tuple(r[0] for r in _ROOTS)
+_AT = {N_JOINTS + i: JOINT_NAMES.index(at) for i, (_, at, _) in enumerate(_ROOTS)}
+_CARRIES = {JOINT_NAMES.index(child): N_JOINTS + i for i, (_, _, child) in enumerate(_ROOTS)}
+#: parent of each skeleton joint (-1: the root)
+SKELETON_PARENTS: tuple[int, ...] = tuple(
+    _CARRIES.get(j, next((p for p, c in BONES26 if c == j), -1)) if j < N_JOINTS else _AT[j]
+    for j in range(len(SKELETON_NAMES)))
+#: a joint whose own rotation is also turned so that the line from its right to its left child is kept
+_SIDES = {JOINT_NAMES.index("Hips"): ("LeftUpLeg", "RightUpLeg"), JOINT_NAMES.index("Spine1"): ("LeftShoulder",
+                                                                                                 "RightShoulder")}
+_CHILDREN = tuple(tuple(c for c, p in enumerate(SKELETON_PARENTS) if p == j) for j in range(len(SKELETON_NAMES)))
+def _order() -> tuple[int, ...]:
+    out, todo = [], [0]
+    while todo:
+        j = todo.pop(0)
+        out.append(j)
+        todo += list(_CHILDREN[j])
+    return tuple(out)
+
+
+_ORDER = _order()
 
 
 @dataclass(frozen=True, kw_only=True)
 class SkeletonMotion:
-    """A fitted skeleton and its motion.
+    """A fitted skeleton and its motion, over :data:`SKELETON_NAMES` (``J`` = 30 joints).
 
     Attributes
     ----------
-    offsets : (26, 3) ndarray
-        Each joint's rest offset from its parent, metres (the root's: zeros).
+    offsets : (J, 3) ndarray
+        Each joint's rest offset from its parent, metres (the root's and the 4 roots': zeros).
     root : (T, 3) ndarray
         Root (``Hips``) position per frame, metres.
-    local : (T, 26, 3, 3) ndarray
+    local : (T, J, 3, 3) ndarray
         Each joint's rotation relative to its parent (the root's: to the world); identity for the end
         joints, which have no bone of their own.
     """
@@ -69,47 +93,35 @@ def _minimal_rotation(a: np.ndarray, b: np.ndarray) -> np.ndarray:
     return np.eye(3) + k + k @ k / (1 + c)
 
 
-def _kabsch(rest: np.ndarray, measured: np.ndarray) -> np.ndarray:
-    """(3, 3) rotation R minimising ``sum |R rest_i - measured_i|^2`` over the rows."""
-    u, _, vt = np.linalg.svd(measured.T @ rest)
-    d = np.sign(np.linalg.det(u @ vt))
-    return u @ np.diag([1.0, 1.0, d]) @ vt
+def _triad(rest: tuple[np.ndarray, np.ndarray], measured: tuple[np.ndarray, np.ndarray]) -> np.ndarray:
+    """(3, 3) rotation turning ``rest[0]`` onto ``measured[0]`` exactly and ``rest[1]`` as nearly onto
+    ``measured[1]`` as that allows."""
+    def frame(a: np.ndarray, b: np.ndarray) -> np.ndarray:
+        a = a / np.linalg.norm(a)
+        b = b - (b @ a) * a
+        b = b / np.linalg.norm(b)
+        return np.stack([a, b, np.cross(a, b)], axis=1)
+
+    return frame(*measured) @ frame(*rest).T
 
 
-def _frame(x: np.ndarray, offsets: np.ndarray, previous: np.ndarray) -> np.ndarray:
-    """Local rotations (26, 3, 3) of one frame's positions ``x`` (26, 3)."""
+def _frame(x: np.ndarray, offsets: np.ndarray, sides: dict[int, np.ndarray], previous: np.ndarray) -> np.ndarray:
+    """Local rotations (J, 3, 3) of one frame's skeleton positions ``x`` (J, 3)."""
     local = previous.copy()
-    world = np.zeros((N_JOINTS, 3, 3))
+    world = np.zeros_like(previous)
     for j in _ORDER:
-        parent = world[PARENTS[j]] if PARENTS[j] >= 0 else np.eye(3)
-        kids = [c for c in _CHILDREN[j] if np.isfinite(x[c]).all()]
-        if kids and np.isfinite(x[j]).all() and len(kids) == len(_CHILDREN[j]):
-            measured = x[kids] - x[j]
-            carried = offsets[kids] @ parent.T
-            if len(kids) == 1:
-                g = _minimal_rotation(carried[0], measured[0]) @ parent
-            else:
-                g = _kabsch(offsets[kids], measured)
+        parent = world[SKELETON_PARENTS[j]] if SKELETON_PARENTS[j] >= 0 else np.eye(3)
+        kid = next((c for c in _CHILDREN[j] if np.any(offsets[c])), None)
+        if kid is not None and np.isfinite(x[[j, kid]]).all():
+            carried = parent @ offsets[kid]
+            g = _minimal_rotation(carried, x[kid] - x[j]) @ parent
+            if j in sides:
+                left, right = (JOINT_NAMES.index(n) for n in _SIDES[j])
+                if np.isfinite(x[[left, right]]).all():
+                    g = _triad((offsets[kid], sides[j]), (x[kid] - x[j], x[left] - x[right]))
             local[j] = parent.T @ g
         world[j] = parent @ local[j]
     return local
-
-
-def _take_shape(joints: np.ndarray, offsets: np.ndarray) -> None:
-    """Replace, in place, the rest offsets of the children of every joint with several children by
-    their median over the take in the joint's fitted frame (the rest pose's orientation, the take's
-    hip and shoulder widths), so that those joints' children can be reached."""
-    for j, kids in enumerate(_CHILDREN):
-        if len(kids) < 2:
-            continue
-        ok = np.isfinite(joints[:, (j, *kids)]).all(axis=(1, 2))
-        if not ok.any():
-            continue
-        seen = []
-        for x in joints[ok]:
-            measured = x[list(kids)] - x[j]
-            seen.append(measured @ _kabsch(offsets[list(kids)], measured))
-        offsets[list(kids)] = np.median(np.stack(seen), axis=0)
 
 
 def fit_skeleton(joints: np.ndarray, rest: np.ndarray) -> SkeletonMotion:
@@ -133,31 +145,33 @@ def fit_skeleton(joints: np.ndarray, rest: np.ndarray) -> SkeletonMotion:
     check_shape("rest", rest, (N_JOINTS, 3))
     if not np.isfinite(joints[:, 0]).all(axis=-1).any():
         raise ConfigError(f"no frame has the root joint {JOINT_NAMES[0]}: nothing to fit a skeleton to")
-    offsets = np.zeros((N_JOINTS, 3))
+    n = len(SKELETON_NAMES)
+    x = np.concatenate([joints, joints[:, [_AT[r] for r in range(N_JOINTS, n)]]], axis=1)
+    offsets = np.zeros((n, 3))
     lengths = bone_lengths(joints, BONES26)
     for b, (p, c) in enumerate(BONES26):
         v = rest[c] - rest[p]
         known = lengths[np.isfinite(lengths[:, b]), b]
         offsets[c] = v if not known.size else v / np.linalg.norm(v) * float(np.median(known))
-    _take_shape(joints, offsets)
-    local = np.zeros((joints.shape[0], N_JOINTS, 3, 3))
-    previous = np.broadcast_to(np.eye(3), (N_JOINTS, 3, 3))
+    sides = {j: rest[JOINT_NAMES.index(a)] - rest[JOINT_NAMES.index(b)] for j, (a, b) in _SIDES.items()}
+    local = np.zeros((joints.shape[0], n, 3, 3))
+    previous = np.broadcast_to(np.eye(3), (n, 3, 3))
     root = np.zeros((joints.shape[0], 3))
     last_root = joints[np.flatnonzero(np.isfinite(joints[:, 0]).all(-1))[0], 0]
-    for t, x in enumerate(joints):
-        local[t] = previous = _frame(x, offsets, previous)
-        last_root = x[0] if np.isfinite(x[0]).all() else last_root
+    for t, xt in enumerate(x):
+        local[t] = previous = _frame(xt, offsets, sides, previous)
+        last_root = xt[0] if np.isfinite(xt[0]).all() else last_root
         root[t] = last_root
     return SkeletonMotion(offsets=offsets, root=root, local=local)
 
 
 def forward_kinematics(motion: SkeletonMotion) -> np.ndarray:
-    """(T, 26, 3) joint positions of a skeleton motion, metres."""
-    t_count = motion.root.shape[0]
-    pos = np.zeros((t_count, N_JOINTS, 3))
-    world = np.zeros((t_count, N_JOINTS, 3, 3))
+    """(T, J, 3) skeleton joint positions of a motion, metres (the 26 joints first)."""
+    t_count, n = motion.local.shape[:2]
+    pos = np.zeros((t_count, n, 3))
+    world = np.zeros((t_count, n, 3, 3))
     for j in _ORDER:
-        p = PARENTS[j]
+        p = SKELETON_PARENTS[j]
         if p < 0:
             world[:, j] = motion.local[:, j]
             pos[:, j] = motion.root

@@ -28,9 +28,10 @@ def test_bvh_reimported_gives_the_joint_positions_within_5_mm(tmp_path):
     path = tmp_path / "take.bvh"
     write_skeleton_bvh(path, motion, fps=30.0)
     names, pos = reimport(path)
-    assert len(names) == 21 and names[0] == "Hips"  # the 5 ...End joints are end sites
-    got = pos - pos[:, :1] + truth[:, :1]  # bvhio's world of a joint is its head
-    err = np.linalg.norm(got - truth[:, [JOINT_NAMES.index(n) for n in names]], axis=-1)
+    assert len(names) == 25 and names[0] == "Hips"  # 21 joints and 4 roots; the 5 ...End joints are end sites
+    keep = [i for i, n in enumerate(names) if n in JOINT_NAMES]
+    got = pos[:, keep] - pos[:, :1] + truth[:, :1]  # bvhio's world of a joint is its head
+    err = np.linalg.norm(got - truth[:, [JOINT_NAMES.index(names[i]) for i in keep]], axis=-1)
     assert err.max() < 0.005
     bvh = read_bvh(path)  # our reader takes it too
     assert bvh.n_frames == len(truth) and abs(bvh.header_fps - 30.0) < 1e-6
