@@ -1,4 +1,4 @@
-"""C3D export of markers with the maintained ``c3d`` library (the one Pose2Sim uses).
+"""C3D export of markers with the maintained ``c3d`` library (pure Python on numpy).
 
 Points are written in millimetres (the C3D convention; ``POINT:UNITS = "mm"``) in semvol's Z-up world
 frame, with a residual of 0 for a measured point and -1 for a missing one (the C3D convention for an
