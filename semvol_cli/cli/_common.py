@@ -9,6 +9,7 @@ import functools
 import logging
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated, Any, TypeVar
 
@@ -33,6 +34,19 @@ StartViewOpt = Annotated[
     str | None, typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera).")
 ]
 ViewsOpt = Annotated[str | None, typer.Option("--views", help="Use these views, by name: a,b,c.")]
+
+
+class Markers(StrEnum):
+    """Marker names of a TRC or C3D export (semvol_cli.markers.MARKER_SETS)."""
+
+    semvol26 = "semvol26"
+    body25b = "body25b"
+    halpe26 = "halpe26"
+    coco17 = "coco17"
+
+
+MarkersOpt = Annotated[Markers, typer.Option("--markers", help="TRC/C3D marker names: the 26 joints', or those of "
+                                             "Pose2Sim's OpenSim setups (docs/export.md).")]
 log = logging.getLogger("semvol")
 
 F = TypeVar("F", bound=Callable[..., Any])

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import OverwriteOpt, handle_errors
+from semvol_cli.cli._common import Markers, MarkersOpt, OverwriteOpt, handle_errors
 
 
 def register(app: typer.Typer) -> None:
@@ -26,12 +26,11 @@ def export_joints(
                                                "or bvh (skeleton rotations); default: the file's suffix.")] = None,
     fps: Annotated[float | None, typer.Option("--fps", help="Frame rate for TRC, C3D, BVH (default: the "
                                               "capture's).")] = None,
-    markers: Annotated[str, typer.Option("--markers", help="TRC/C3D marker names: semvol26, or Pose2Sim's body25b, "
-                                         "halpe26, coco17 (docs/export.md).")] = "semvol26",
+    markers: MarkersOpt = Markers.semvol26,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Write the estimated 3D joints (world metres) as CSV, TRC, C3D or BVH."""
     from semvol_cli.pipeline.export_joints import export_joints as run
 
-    run(store, output, which="raw" if raw else joints, format=format, fps=fps, markers=markers,
+    run(store, output, which="raw" if raw else joints, format=format, fps=fps, markers=markers.value,
         overwrite=overwrite)

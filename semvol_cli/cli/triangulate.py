@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+from enum import StrEnum
 from pathlib import Path
 from typing import Annotated
 
@@ -10,11 +11,24 @@ import typer
 from semvol_cli.cli._common import (
     CalibrationOpt,
     CamsOpt,
+    Markers,
+    MarkersOpt,
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
     handle_errors,
 )
+
+
+class Filter(StrEnum):
+    none = "none"
+    butterworth = "butterworth"
+    one_euro = "one-euro"
+
+
+class Interpolation(StrEnum):
+    linear = "linear"
+    cubic = "cubic"
 
 
 def register(app: typer.Typer) -> None:
@@ -34,8 +48,8 @@ CleanupOpts = {
     "bone_factor": _opt("--bone-factor", "Reject a joint that makes a bone longer or shorter than its median over "
                         "the take by more than this factor (e.g. 1.5)."),
     "fill_gaps": _opt("--fill-gaps", "Interpolate gaps of at most N frames (0: none)."),
-    "interpolation": _opt("--interpolation", "linear or cubic (for --fill-gaps)."),
-    "filter": _opt("--filter", "none, butterworth (zero-phase low-pass, as Pose2Sim) or one-euro."),
+    "interpolation": _opt("--interpolation", "For --fill-gaps: straight lines, or a cubic spline (Pose2Sim's)."),
+    "filter": _opt("--filter", "Low-pass the tracks: butterworth (zero-phase, as Pose2Sim) or one-euro (causal)."),
     "cutoff": _opt("--cutoff", "Butterworth cut-off, Hz."),
     "order": _opt("--order", "Butterworth order (forward-backward, even)."),
     "min_cutoff": _opt("--min-cutoff", "One-euro cut-off at rest, Hz."),
@@ -51,8 +65,7 @@ def triangulate(
     *,
     output: Annotated[Path, typer.Option("--output", "-o", help="Joints CSV to write (CONTRACT §3), or .trc, .c3d, "
                                          ".bvh (with a CSV beside it).")],
-    markers: Annotated[str, typer.Option("--markers", help="TRC/C3D marker names: semvol26, body25b, halpe26, "
-                                         "coco17.")] = "semvol26",
+    markers: MarkersOpt = Markers.semvol26,
     labels: Annotated[Path | None, typer.Option("--labels", "-l", help="Labels store from `semvol label`.")] = None,
     keypoints: Annotated[Path | None, typer.Option("--keypoints", help="Or: a detections folder (one folder or "
                                                    "file per camera: OpenPose JSON, MMPose, COCO, DeepLabCut CSV, "
@@ -78,8 +91,8 @@ def triangulate(
     volume_margin: Annotated[float, CleanupOpts["volume_margin"]] = 0.5,
     bone_factor: Annotated[float | None, CleanupOpts["bone_factor"]] = None,
     fill_gaps: Annotated[int, CleanupOpts["fill_gaps"]] = 0,
-    interpolation: Annotated[str, CleanupOpts["interpolation"]] = "linear",
-    filter: Annotated[str, CleanupOpts["filter"]] = "none",
+    interpolation: Annotated[Interpolation, CleanupOpts["interpolation"]] = Interpolation.linear,
+    filter: Annotated[Filter, CleanupOpts["filter"]] = Filter.none,
     cutoff: Annotated[float, CleanupOpts["cutoff"]] = 6.0,
     order: Annotated[int, CleanupOpts["order"]] = 4,
     min_cutoff: Annotated[float, CleanupOpts["min_cutoff"]] = 1.0,
@@ -94,10 +107,10 @@ def triangulate(
     from semvol_cli.pipeline.triangulate_request import run_triangulation
 
     settings = dict(max_error_px=max_error_px, volume=volume, volume_margin_m=volume_margin, bone_factor=bone_factor,
-                    fill_gaps=fill_gaps, interpolation=interpolation, filter=filter, cutoff_hz=cutoff, order=order,
-                    min_cutoff_hz=min_cutoff, beta=beta)
+                    fill_gaps=fill_gaps, interpolation=interpolation.value, filter=filter.value, cutoff_hz=cutoff,
+                    order=order, min_cutoff_hz=min_cutoff, beta=beta)
     run_triangulation(capture=capture, output=output, labels=labels, keypoints=keypoints,
                       keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views,
                       min_conf=min_conf, threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
                       cleanup=lambda rate: CleanupConfig(**settings, fps=fps or rate), calibration=calibration,
-                      markers=markers, overwrite=overwrite)
+                      markers=markers.value, overwrite=overwrite)
