@@ -24,7 +24,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.geometry.camera import Camera
-from semvol_cli.geometry.sanity import rig_target
+from semvol_cli.geometry.sanity import axis_crossings, rig_target
 
 __all__ = ["CaptureVolume", "bone_lengths", "capture_volume", "parse_volume", "reject_bones", "reject_outside",
            "reject_reprojection"]
@@ -62,7 +62,7 @@ class CaptureVolume:
         return ", ".join(f"{ax} {a:.2f}..{b:.2f}" for ax, a, b in zip("xyz", self.low, self.high, strict=True)) + " m"
 
 
-def capture_volume(cameras: Sequence[Camera], *, margin_m: float = 0.5) -> CaptureVolume:
+def capture_volume(cameras: Sequence[Camera], *, margin_m: float = 0.5) -> CaptureVolume | None:
     """The room of a rig: the box holding every camera centre and the points within
     :data:`REACH_M` of where the cameras look together, grown by ``margin_m`` on every side.
 
@@ -72,10 +72,18 @@ def capture_volume(cameras: Sequence[Camera], *, margin_m: float = 0.5) -> Captu
         At least two.
     margin_m : float
         Metres added on every side.
+
+    Returns
+    -------
+    CaptureVolume or None
+        None when no two optical axes meet in front of their cameras (a stereo pair looking the same
+        way): where the subject stands along them is then not known from the calibration.
     """
     cams = list(cameras)
     if len(cams) < 2 or not margin_m >= 0:
         raise ConfigError(f"capture volume: need 2 cameras and a margin >= 0 m (got {len(cams)}, {margin_m})")
+    if not axis_crossings(cams):
+        return None
     target = rig_target(cams)
     points = np.stack([c.center for c in cams] + [target - REACH_M, target + REACH_M])
     low, high = points.min(axis=0) - margin_m, points.max(axis=0) + margin_m

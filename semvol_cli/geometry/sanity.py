@@ -25,7 +25,7 @@ from semvol_cli.errors import CalibrationError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 
-__all__ = ["CameraCheck", "RigCheck", "check_rig", "require_sane_rig", "rig_target"]
+__all__ = ["CameraCheck", "RigCheck", "axis_crossings", "check_rig", "require_sane_rig", "rig_target"]
 
 #: the target may project this fraction of the image size outside its borders
 IMAGE_MARGIN = 0.25
@@ -141,6 +141,13 @@ def _crossing(a: Camera, b: Camera) -> np.ndarray | None:
     return point if point is not None and _in_front(a, point) and _in_front(b, point) else None
 
 
+def axis_crossings(cameras: Sequence[Camera]) -> list[np.ndarray]:
+    """The (3,) points where pairs of the cameras' optical axes meet in front of both (:func:`_crossing`);
+    empty when no pair converges (cameras side by side, looking the same way)."""
+    cams = list(cameras)
+    return [p for i, a in enumerate(cams) for b in cams[i + 1:] if (p := _crossing(a, b)) is not None]
+
+
 def rig_target(cameras: Sequence[Camera]) -> np.ndarray | None:
     """(3,) where the cameras look together, world metres: the median of the pairwise meeting points
     of their optical axes that lie in front of both cameras of the pair (:func:`_crossing`); when no
@@ -149,7 +156,7 @@ def rig_target(cameras: Sequence[Camera]) -> np.ndarray | None:
     cams = list(cameras)
     if len(cams) < 2:
         return None
-    points = [p for i, a in enumerate(cams) for b in cams[i + 1:] if (p := _crossing(a, b)) is not None]
+    points = axis_crossings(cams)
     if points:
         return np.median(np.stack(points), axis=0)
     centres = np.stack([c.center for c in cams])

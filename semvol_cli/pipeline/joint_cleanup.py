@@ -16,6 +16,7 @@ Every step's count is returned (and logged by the caller) so a user sees what wa
 
 from __future__ import annotations
 
+import logging
 import math
 from collections.abc import Sequence
 from dataclasses import asdict, dataclass
@@ -37,6 +38,8 @@ from semvol_cli.geometry.joint_filters import INTERPOLATIONS, butterworth, fill_
 from semvol_cli.imaging.joint_sets import BONES26
 
 __all__ = ["FILTERS", "CleanupConfig", "clean_joints"]
+
+log = logging.getLogger(__name__)
 
 #: ``--filter`` choices
 FILTERS = ("none", "butterworth", "one-euro")
@@ -104,7 +107,8 @@ class CleanupConfig:
                               "records none)")
 
     def room(self, cameras: Sequence[Camera]) -> CaptureVolume | None:
-        """The capture volume this config asks for, for ``cameras``."""
+        """The capture volume this config asks for, for ``cameras`` (None: no bound; also for ``auto``
+        when the cameras' axes do not meet, :func:`~semvol_cli.geometry.joint_bounds.capture_volume`)."""
         if self.volume == "none":
             return None
         if self.volume == "auto":
@@ -149,6 +153,9 @@ def clean_joints(joints: np.ndarray, errors: np.ndarray, cameras: Sequence[Camer
         Joint-frames rejected by each bound, filled, and the jitter before and after (mm).
     """
     room = config.room(cameras)
+    if room is None and config.volume == "auto":
+        log.warning("the cameras' optical axes do not meet in front of them: no capture-volume bound; pass "
+                    "--volume XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX to set one")
     before = float(np.isfinite(joints).all(-1).sum())
     out, reproj = reject_reprojection(joints, errors, config.max_error_px)
     report: dict[str, Any] = {"joint_frames_in": int(before), "rejected_reprojection": int(reproj.sum()),
@@ -157,6 +164,9 @@ def clean_joints(joints: np.ndarray, errors: np.ndarray, cameras: Sequence[Camer
     if room is not None:
         out, outside = reject_outside(out, room)
     report["rejected_outside_volume"] = int(outside.sum())
+    if outside.any():
+        log.warning("%d joint-frame(s) outside the capture volume (%s) rejected; if the subject is there, pass "
+                    "--volume none or a larger box", int(outside.sum()), room.describe())
     bones = np.zeros(out.shape[:2], dtype=bool)
     if config.bone_factor is not None:
         out, bones = reject_bones(out, BONES26, config.bone_factor)

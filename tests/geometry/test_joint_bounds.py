@@ -69,3 +69,13 @@ def test_reject_bones_removes_the_joint_that_breaks_two_bones_and_the_lone_end()
     assert np.isfinite(got[5, [0, 2, 3]]).all()
     with pytest.raises(ConfigError):
         reject_bones(j, CHAIN, 1.0)
+
+
+def test_a_stereo_pair_looking_the_same_way_has_no_auto_volume():
+    rig = ring_rig(2, radius=3.0)
+    cams = list(rig)
+    parallel = [cams[0], cams[0].__class__(name="b", size=cams[0].size, matrix=cams[0].matrix,
+                                          distortions=cams[0].distortions, rotation=cams[0].rotation,
+                                          translation=cams[0].translation + [0.3, 0.0, 0.0])]
+    assert capture_volume(parallel) is None
+    assert capture_volume(cams) is not None
