@@ -44,7 +44,6 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from scipy.ndimage import gaussian_filter1d
 
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.geometry.joint_filters import fill_gaps as fill_gaps_within
@@ -517,6 +516,8 @@ def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
         raise ConfigError(f"sigma_frames must be >= 0 (got {sigma_frames})")
     if sigma_frames == 0:
         return out
+    from scipy.ndimage import gaussian_filter1d  # ~0.6 s to import: only when smoothing
+
     present = np.all(np.isfinite(joints), axis=(1, 2))
     half = max(1, int(np.ceil(3.0 * sigma_frames)))
     for s0, s1 in segments(present):

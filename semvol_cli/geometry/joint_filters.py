@@ -18,8 +18,6 @@ missing in a frame) and works on each coordinate's track on its own:
 from __future__ import annotations
 
 import numpy as np
-from scipy.interpolate import CubicSpline
-from scipy.signal import butter, filtfilt
 
 from semvol_cli.errors import ConfigError, check_shape
 
@@ -85,6 +83,8 @@ def fill_gaps(joints: np.ndarray, max_gap: int | None = None, *, method: str = "
         if not fill.any():
             continue
         if method == "cubic" and ok.sum() >= 4:
+            from scipy.interpolate import CubicSpline  # scipy.interpolate and .signal take ~0.5 s each to import
+
             values = CubicSpline(t[ok], flat[ok, k])(t[fill])
             edge = (t[fill] < t[ok][0]) | (t[fill] > t[ok][-1])  # no extrapolation: edges are held
             values[edge] = np.interp(t[fill][edge], t[ok], flat[ok, k])
@@ -124,6 +124,8 @@ def butterworth(joints: np.ndarray, *, fps: float, cutoff_hz: float, order: int 
     short : int
         Runs of known frames too short to filter (``<= 3 (order/2 + 1)`` frames), left as they were.
     """
+    from scipy.signal import butter, filtfilt
+
     joints = _tracks(joints)
     _check_rate(fps, cutoff_hz, "butterworth")
     if order < 2 or order % 2:
