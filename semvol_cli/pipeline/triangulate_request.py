@@ -8,10 +8,11 @@ from collections.abc import Callable
 from pathlib import Path
 
 from semvol_cli.errors import ConfigError
+from semvol_cli.geometry.rig import Rig
 from semvol_cli.io.calibration import read_calibration
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.stores import check_output_path, open_store
+from semvol_cli.io.stores import Provenance, check_output_path, open_store
 from semvol_cli.pipeline.export_joints import joint_format, write_joints_file
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.selection import choose_views, parse_frames
@@ -61,6 +62,9 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
     if capture is None and (labels is not None or calibration is None):
         raise ConfigError("give the CAPTURE folder, or --keypoints DIR with --calibration FILE")
     fmt = joint_format(output, None)
+    if fmt == "csv" and markers != "semvol26":
+        log.warning("--markers %s names the markers of a TRC or C3D output; the CSV has the 26 joints (CONTRACT §3)",
+                    markers)
     export, output = (None, output) if fmt == "csv" else (output, output.with_suffix(".csv"))
     if export is not None:
         check_output_path(export, overwrite=overwrite, folder=False, replaces=(f".{fmt}",))
@@ -84,8 +88,10 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
     return result
 
 
-def _triangulate(rig, chosen, output, *, labels, keypoints, keypoint_format, frames, min_conf, threshold_px,
-                 resolve_sides, config, provenance, overwrite) -> TriangulationResult:
+def _triangulate(rig: Rig, chosen: list[str] | None, output: Path, *, labels: Path | None, keypoints: Path | None,
+                 keypoint_format: str, frames: str | None, min_conf: float, threshold_px: float, resolve_sides: bool,
+                 config: CleanupConfig, provenance: Provenance | None, overwrite: bool) -> TriangulationResult:
+    """From the detection files, or the labels store (checked to come from the capture of ``provenance``)."""
     if keypoints is not None:
         return triangulate_keypoint_files(rig, keypoints, output, views=chosen, keypoint_format=keypoint_format,
                                           frames=frames, min_conf=min_conf, threshold_px=threshold_px,
