@@ -275,6 +275,11 @@ def _log_summary(summary: dict[str, Any]) -> None:
     log.info("triangulated %d of %d joint-frames from %s (%s); reprojection median %s px, "
              "90th percentile %s px", o["joint_frames"], o["of"], ", ".join(summary["views"]),
              summary["method"], o["median_px"], o["p90_px"])
+    c = summary["cleanup"]
+    log.info("clean-up: rejected %d joint-frame(s) behind a camera or beyond --max-error-px, %d outside the capture "
+             "volume, %d by bone length; filled %d; filter %s (jitter %s -> %s mm)", c["rejected_reprojection"],
+             c["rejected_outside_volume"], c["rejected_bone_length"], c["filled"], c["filter"],
+             c["jitter_before_mm"], c["jitter_mm"])
     medians = ", ".join(f"{name} {s['median_px']}" for name, s in summary["per_joint"].items()
                         if s["median_px"] is not None)
     log.info("median reprojection per joint (px): %s", medians or "none")
