@@ -1,4 +1,5 @@
-"""Whole-take 2D pose files of animal/lab pose trackers: DeepLabCut CSV and SLEAP analysis HDF5.
+"""Whole-take 2D pose files of animal/lab pose trackers (DeepLabCut CSV, SLEAP analysis HDF5) and
+semvol's own per-camera 2D joints CSV.
 
 * **DeepLabCut CSV** (``<video>DLC_<network>...csv``, what ``analyze_videos(..., save_as_csv=True)``
   writes): three header rows ``scorer`` / ``bodyparts`` / ``coords`` (a multi-animal project adds an
@@ -9,6 +10,10 @@
   writes it (or ``(frames, nodes, 2, tracks)`` untransposed), ``node_names``, and optionally
   ``point_scores`` ``(tracks, nodes, frames)``; NaN where a node was not found. A ``.slp`` project
   file is refused with how to export its analysis file. Needs ``h5py`` (``pip install semvol[sleap]``).
+
+* **semvol's 2D joints CSV** (``ground_truth/joints2d/<cam>.csv`` of a synthetic capture,
+  :mod:`semvol_cli.io.joints2d_csv`): the 26 joints, confidence 1 where visible; an occluded joint
+  (or one outside the frame) counts as missing, as a detector would miss it.
 
 The body-part names are mapped onto a joint set by
 :func:`~semvol_cli.imaging.bodypart_names.map_bodyparts`; every reader returns ``{frame: (P, K,
@@ -28,8 +33,10 @@ import numpy as np
 from semvol_cli.errors import KeypointError
 from semvol_cli.imaging.bodypart_names import map_bodyparts
 from semvol_cli.imaging.joint_sets import JOINT_SETS
+from semvol_cli.io.joints2d_csv import read_joints2d_csv
 
-__all__ = ["POSE_TABLE_SUFFIXES", "read_dlc_csv", "read_pose_table", "read_sleap_analysis"]
+__all__ = ["POSE_TABLE_SUFFIXES", "read_dlc_csv", "read_joints2d_table", "read_pose_table",
+           "read_sleap_analysis"]
 
 #: file suffixes of whole-take pose tables
 POSE_TABLE_SUFFIXES = (".csv", ".h5", ".slp")
@@ -126,12 +133,25 @@ def read_sleap_analysis(path: Path) -> tuple[dict[int, np.ndarray], str]:
     return _people(values, names, path)
 
 
+def read_joints2d_table(path: Path) -> tuple[dict[int, np.ndarray], str]:
+    """Read semvol's 2D joints CSV (module notes): ``({frame: (1, 26, 3)}, "semvol26")``."""
+    frames, uv, visible = read_joints2d_csv(path)
+    seen = visible & np.isfinite(uv).all(-1)
+    kp = np.concatenate([np.where(seen[..., None], uv, np.nan), seen[..., None].astype(np.float64)], axis=-1)
+    return {int(f): kp[t][None] for t, f in enumerate(frames)}, "semvol26"
+
+
 def read_pose_table(path: Path) -> tuple[dict[int, np.ndarray], str]:
-    """Read a DeepLabCut CSV or SLEAP analysis HDF5 file by its suffix."""
+    """Read a DeepLabCut CSV, semvol 2D joints CSV or SLEAP analysis HDF5 file by its suffix (and header)."""
     path = Path(path)
     suffix = path.suffix.lower()
     if suffix == ".csv":
-        return read_dlc_csv(path)
+        try:
+            with open(path, encoding="utf-8") as handle:
+                first = handle.readline()
+        except (OSError, UnicodeDecodeError) as exc:
+            raise KeypointError(f"{path}: cannot read it ({exc})") from exc
+        return read_joints2d_table(path) if first.startswith("frame,") else read_dlc_csv(path)
     if suffix == ".h5":
         return read_sleap_analysis(path)
     raise KeypointError(f"{path}: a SLEAP project file; export its analysis HDF5 (File > Export Analysis HDF5, or "

@@ -8,6 +8,7 @@ import pytest
 
 from semvol_cli.errors import KeypointError
 from semvol_cli.imaging.joint_sets import JOINT_SETS
+from semvol_cli.io.joints2d_csv import write_joints2d_csv
 from semvol_cli.io.pose_tables import read_dlc_csv, read_pose_table, read_sleap_analysis
 from semvol_cli.testing import write_dlc_csv
 
@@ -81,3 +82,15 @@ def test_not_a_pose_file_is_one_clear_error(tmp_path):
         f["other"] = [1]
     with pytest.raises(KeypointError, match="not a SLEAP analysis file"):
         read_sleap_analysis(empty)
+
+
+def test_semvol_2d_joints_csv_is_read_as_semvol26(tmp_path):
+    uv = np.random.default_rng(1).uniform(0, 600, (3, 26, 2))
+    visible = np.ones((3, 26), bool)
+    visible[1, 4] = False
+    path = tmp_path / "cam_01.csv"
+    write_joints2d_csv(path, np.arange(5, 8), uv, visible)
+    table, jset = read_pose_table(path)
+    assert jset == "semvol26" and sorted(table) == [5, 6, 7]
+    np.testing.assert_allclose(table[6][0, :4, :2], uv[1, :4], atol=1e-4)
+    assert np.isnan(table[6][0, 4, :2]).all() and table[6][0, 4, 2] == 0 and table[6][0, 3, 2] == 1.0
