@@ -80,7 +80,8 @@ def triangulate(
         float, typer.Option("--threshold-px", help="RANSAC inlier reprojection error (more than 2 views), px.")
     ] = 15.0,
     frames: Annotated[
-        str | None, typer.Option("--frames", help="START:STOP[:STEP] of the labels store's frames.")
+        str | None, typer.Option("--frames", help="START:STOP[:STEP] of the labels store's frames (with "
+                                 "--keypoints: of the frames every camera has).")
     ] = None,
     resolve_sides: Annotated[
         bool, typer.Option("--resolve-sides", help="First make left and right consistent across the views and "
