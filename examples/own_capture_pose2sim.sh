@@ -24,6 +24,10 @@ semvol label "$CAPTURE" --keypoints "$POSE" -o "$OUT/openpose.zarr" --frames "$F
 
 # 3. the baseline a Pose2Sim user has: their triangulation from all 4 cameras
 semvol triangulate "$CAPTURE" --labels "$OUT/openpose.zarr" -o "$OUT/triangulated_4views.csv" --overwrite
+#    ... and as Pose2Sim finishes it: short gaps filled, Butterworth-filtered (6 Hz), a TRC with the marker
+#    names of Pose2Sim's BODY_25B OpenSim setup (straight from the detection files: no frames needed)
+semvol triangulate "$CAPTURE" --keypoints "$POSE" --frames "$FRAMES" --fill-gaps 10 --filter butterworth \
+    --markers body25b -o "$OUT/triangulated_4views_filtered.trc" --overwrite
 
 # 4. semvol from 2 neighbouring cameras, its joints fused with the same detections of those 2 views
 #    (without --labels it would use the built-in cpm, trained on synthetic renders and far off on
@@ -39,4 +43,4 @@ semvol export-mesh "$OUT/result.zarr" -o "$OUT/meshes" --format obj --overwrite
 # 6. how good is it, without 3D ground truth: the reprojection error in the 2 cameras infer did not
 #    see, against triangulating the 2 it saw, and the distance to the 4-view triangulation
 semvol evaluate-2d "$OUT/result.zarr" --labels "$OUT/openpose.zarr" -o "$OUT/evaluate_2d" --overwrite
-echo "wrote $OUT: openpose.zarr, triangulated_4views.csv, result.zarr, joints.trc, joints.csv, meshes/, evaluate_2d/"
+echo "wrote $OUT: openpose.zarr, triangulated_4views.csv, triangulated_4views_filtered.trc, result.zarr, joints.trc, joints.csv, meshes/, evaluate_2d/"

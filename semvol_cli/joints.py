@@ -5,7 +5,7 @@ A joint named after a bone is that bone's head; an ``...End`` joint is the tail 
 
 from __future__ import annotations
 
-__all__ = ["JOINTS26", "JOINT_GROUPS", "JOINT_NAMES", "MIRROR", "N_JOINTS", "SIDE_CHAINS", "SIDE_PAIRS"]
+__all__ = ["BONES26", "JOINTS26", "JOINT_GROUPS", "JOINT_NAMES", "MIRROR", "N_JOINTS", "SIDE_CHAINS", "SIDE_PAIRS"]
 
 #: (joint, rig bone, "head" or "tail"), in CSV order
 JOINTS26: tuple[tuple[str, str, str], ...] = (
@@ -25,6 +25,22 @@ JOINTS26: tuple[tuple[str, str, str], ...] = (
 
 JOINT_NAMES: tuple[str, ...] = tuple(j[0] for j in JOINTS26)
 N_JOINTS = len(JOINTS26)
+
+#: the kinematic tree of the 26 joints as (parent, child) pairs (the body rig's hierarchy)
+BONES26: tuple[tuple[int, int], ...] = tuple(
+    (JOINT_NAMES.index(a), JOINT_NAMES.index(b)) for a, b in (
+        ("Hips", "LowerBack"), ("LowerBack", "Spine1"), ("Spine1", "Neck"), ("Neck", "Head"),
+        ("Head", "HeadEnd"),
+        ("Hips", "LeftUpLeg"), ("LeftUpLeg", "LeftLeg"), ("LeftLeg", "LeftFoot"),
+        ("LeftFoot", "LeftToeBase"), ("LeftToeBase", "LeftToeEnd"),
+        ("Hips", "RightUpLeg"), ("RightUpLeg", "RightLeg"), ("RightLeg", "RightFoot"),
+        ("RightFoot", "RightToeBase"), ("RightToeBase", "RightToeEnd"),
+        ("Spine1", "LeftShoulder"), ("LeftShoulder", "LeftArm"), ("LeftArm", "LeftForeArm"),
+        ("LeftForeArm", "LeftHand"), ("LeftHand", "LeftHandEnd"),
+        ("Spine1", "RightShoulder"), ("RightShoulder", "RightArm"), ("RightArm", "RightForeArm"),
+        ("RightForeArm", "RightHand"), ("RightHand", "RightHandEnd"),
+    )
+)
 
 #: Body parts of the semantic PVH (``semvol build-pvh --semantic parts``): (name, joints), a
 #: partition of the 26 joints. A joint's label covers the half of each bone at it nearest to it

@@ -1,6 +1,6 @@
 """Joint rotations of the 26-joint skeleton fitted to joint positions (pure numpy/scipy), for BVH.
 
-The skeleton is the body rig's hierarchy over the 26 joints (:data:`~semvol_cli.imaging.joint_sets.
+The skeleton is the body rig's hierarchy over the 26 joints (:data:`~semvol_cli.joints.
 BONES26`, root ``Hips``), with one joint added where a joint has several children: ``LeftUpLegRoot``
 and ``RightUpLegRoot`` at ``Hips`` (the rig's ``LHipJoint``/``RHipJoint``), ``LeftShoulderRoot`` and
 ``RightShoulderRoot`` at ``Spine1``, each of no length and carrying the bone to its side's joint, so
@@ -28,8 +28,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.geometry.joint_bounds import bone_lengths
-from semvol_cli.imaging.joint_sets import BONES26
-from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.joints import BONES26, JOINT_NAMES, N_JOINTS
 
 __all__ = ["SKELETON_NAMES", "SKELETON_PARENTS", "SkeletonMotion", "fit_skeleton", "forward_kinematics"]
 

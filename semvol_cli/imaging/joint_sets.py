@@ -42,7 +42,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from semvol_cli.errors import ConfigError, KeypointError
-from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.joints import BONES26, JOINT_NAMES, N_JOINTS
 
 __all__ = [
     "BONES26",
@@ -60,22 +60,6 @@ __all__ = [
 DERIVED_CONFIDENCE = 0.8
 #: confidence factor of a joint extrapolated beyond measured keypoints
 EXTRAPOLATED_CONFIDENCE = 0.6
-
-#: the kinematic tree of the 26 joints as (parent, child) pairs (the body rig's hierarchy)
-BONES26: tuple[tuple[int, int], ...] = tuple(
-    (JOINT_NAMES.index(a), JOINT_NAMES.index(b)) for a, b in (
-        ("Hips", "LowerBack"), ("LowerBack", "Spine1"), ("Spine1", "Neck"), ("Neck", "Head"),
-        ("Head", "HeadEnd"),
-        ("Hips", "LeftUpLeg"), ("LeftUpLeg", "LeftLeg"), ("LeftLeg", "LeftFoot"),
-        ("LeftFoot", "LeftToeBase"), ("LeftToeBase", "LeftToeEnd"),
-        ("Hips", "RightUpLeg"), ("RightUpLeg", "RightLeg"), ("RightLeg", "RightFoot"),
-        ("RightFoot", "RightToeBase"), ("RightToeBase", "RightToeEnd"),
-        ("Spine1", "LeftShoulder"), ("LeftShoulder", "LeftArm"), ("LeftArm", "LeftForeArm"),
-        ("LeftForeArm", "LeftHand"), ("LeftHand", "LeftHandEnd"),
-        ("Spine1", "RightShoulder"), ("RightShoulder", "RightArm"), ("RightArm", "RightForeArm"),
-        ("RightForeArm", "RightHand"), ("RightHand", "RightHandEnd"),
-    )
-)
 
 # A recipe is a tuple of alternatives; an alternative is a tuple of (reference, weight) terms.
 # A reference is a keypoint name of the set, "@Joint" (one of the 26, or a "_helper").

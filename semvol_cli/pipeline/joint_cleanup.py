@@ -35,7 +35,7 @@ from semvol_cli.geometry.joint_bounds import (
     reject_reprojection,
 )
 from semvol_cli.geometry.joint_filters import INTERPOLATIONS, butterworth, fill_gaps, jitter, one_euro
-from semvol_cli.imaging.joint_sets import BONES26
+from semvol_cli.joints import BONES26
 
 __all__ = ["FILTERS", "CleanupConfig", "clean_joints"]
 

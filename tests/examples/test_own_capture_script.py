@@ -32,7 +32,8 @@ def test_the_walkthrough_runs_on_the_real_demo_and_agrees_with_the_triangulation
     r = subprocess.run(["bash", str(SCRIPT), str(DEMO), str(out), "0:6"], capture_output=True, text=True, env=env,
                        timeout=600)
     assert r.returncode == 0, r.stdout[-2000:] + r.stderr[-2000:]
-    for name in ("openpose.zarr", "triangulated_4views.csv", "result.zarr", "joints.trc", "joints.csv"):
+    for name in ("openpose.zarr", "triangulated_4views.csv", "triangulated_4views_filtered.trc", "result.zarr",
+                 "joints.trc", "joints.csv"):
         assert (out / name).exists(), name
     assert len(list((out / "meshes").glob("*.obj"))) == 6
     frames, ours = read_joints_csv(out / "joints.csv")
