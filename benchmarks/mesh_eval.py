@@ -143,7 +143,7 @@ def evaluate(cap: Path, result: Path, mattes: Path | None, step: int) -> dict:
         stats: dict[str, list] = {k: [] for k in KINDS}
         for t in range(0, len(vols["frames"]), step):
             true_vol, true_grid = vols["truth"][t]
-            truth = extract_mesh(true_vol, true_grid, MeshConfig(upsample=config.upsample))
+            truth = extract_mesh(true_vol, true_grid)  # the same truth for every option set
             if truth is None:
                 continue
             for k in stats:
