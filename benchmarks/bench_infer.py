@@ -1,22 +1,29 @@
-"""Benchmark of ``semvol infer``: frames/s from a PVH store to a result store (refined volume + joints).
+"""Benchmark of ``semvol infer``: frames/s from a PVH store to a result store, and a per-stage profile from a capture.
 
-For each preset it times, on CUDA when present and otherwise on the CPU with ``--threads`` threads,
+Without ``--capture`` it times, for each preset, on CUDA when present and otherwise on the CPU with
+``--threads`` threads,
 
 * ``store``: :func:`semvol_cli.pipeline.infer.infer_store` end to end on a 2-view PVH store of
   ``--frames`` frames (read the store, generator in chunks, LSTM over each run of frames, world
   joints, write the result store);
 * ``forward``: the generator alone on the same volumes already in memory, in chunks of the same
-  size (the reference: ``store / forward`` is the share of the time that is the network);
-* ``capture`` (``--capture``): from the capture folder (mattes, PVH on the model's grid, then as
-  ``store``), what ``semvol infer CAPTURE --cams 2`` does.
+  size (the reference: ``store / forward`` is the share of the time that is the network).
 
 The PVH store is the bundled synthetic example's (8 cameras, 320 x 180) for two neighbouring views,
 repeated to ``--frames`` frames. The weights are the packaged default model's when it exists and
 the preset is ``cpu`` (``--model`` for another), otherwise random: speed does not depend on them.
-A semantic model's PVH store holds its channels too (the example's views labelled by its labeller
-before the timing).
 
-Run: ``python benchmarks/bench_infer.py [--presets cpu,paper] [--frames 300] [--threads 2] [--capture]``
+With ``--capture DIR`` (repeatable; ``--capture example`` or a bare ``--capture`` is the bundled
+example) it profiles ``semvol infer DIR --cams 2 [--labels L]`` followed by ``semvol export-mesh``
+of its result, each capture in a fresh process (so that the peak memory is that take's): a table
+of the stages of :data:`semvol_cli.profiling.STAGES` in wall ms/frame, CPU ms/frame and share of
+the wall time, the frames/s by wall and by CPU time (the CPU figure hardly moves when other
+programs load the cores; the wall figure does), the peak resident memory (``getrusage``) above the
+process's after its imports, and the size of the result store. ``--labels`` pairs with the
+``--capture`` of the same position (``-`` for none).
+
+Run: ``python benchmarks/bench_infer.py [--presets cpu,paper] [--frames 300] [--threads 2]`` or
+``python benchmarks/bench_infer.py --capture [DIR] [--labels L] [--frames 0:100]``
 """
 
 from __future__ import annotations
@@ -74,6 +81,61 @@ def _loaded(preset: str, model: Path | None, device: torch.device):
                        device=device), "random weights"
 
 
+def _profile_one(capture: Path, labels: Path | None, frames: str | None, cams: int, threads: int) -> None:
+    """Profile ``semvol infer CAPTURE`` + ``export-mesh`` in this process and print the table (module notes)."""
+    import resource
+
+    from semvol_cli.cli.infer import infer
+    from semvol_cli.pipeline.mesh import export_meshes
+    from semvol_cli.profiling import STAGES, profiling
+
+    torch.set_num_threads(threads)
+    rss0 = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+    with tempfile.TemporaryDirectory() as tmp:
+        out = Path(tmp) / "result.zarr"
+        with profiling() as prof:
+            w0, c0 = time.perf_counter(), time.process_time()
+            infer(input=capture, output=out, cams=cams, frames=frames, labels=labels, device="cpu")
+            export_meshes(out, Path(tmp) / "meshes")
+            wall, cpu = time.perf_counter() - w0, time.process_time() - c0
+        rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
+        from semvol_cli.io.stores import open_store
+
+        n = open_store(out, stage="result")["frame_index"].shape[0]
+        size = sum(f.stat().st_size for f in out.rglob("*") if f.is_file()) / 1e6
+    rows = [(k, prof.wall.get(k, 0.0), prof.cpu.get(k, 0.0)) for k in STAGES]
+    rows += [(k, prof.wall[k], prof.cpu[k]) for k in prof.wall if k not in STAGES]
+    rows.append(("other (untimed)", wall - sum(prof.wall.values()), cpu - sum(prof.cpu.values())))
+    print(f"\n### {capture.name}: `semvol infer --cams {cams}`{' --labels' if labels else ''} + export-mesh, "
+          f"{n} frames, {threads} torch thread(s)\n")
+    print("| stage | wall ms/frame | CPU ms/frame | share of wall |\n|---|---:|---:|---:|")
+    for k, w, c in rows:
+        if w > 0 or c > 0:
+            print(f"| {k} | {1000 * w / n:.1f} | {1000 * c / n:.1f} | {100 * w / wall:.1f} % |")
+    print(f"| **total** | **{1000 * wall / n:.1f}** | **{1000 * cpu / n:.1f}** | 100 % |\n")
+    print(f"{n / wall:.2f} frames/s by wall, {n / cpu:.2f} frames/s by CPU time (CPU/wall {cpu / wall:.2f}); peak "
+          f"RSS {rss:.0f} MB ({rss - rss0:.0f} MB above the {rss0:.0f} MB after imports); result store "
+          f"{size:.2f} MB ({100 * size / n:.1f} MB per 100 frames)", flush=True)
+
+
+def _profile(args) -> None:
+    """Each ``--capture`` profiled in a fresh process (its own peak memory)."""
+    import os
+    import subprocess
+    import sys
+
+    labels = args.labels or []
+    for i, cap in enumerate(args.capture):
+        cmd = [sys.executable, __file__, "--one", cap, "--threads", str(args.threads), "--cams", str(args.cams)]
+        if i < len(labels) and labels[i] != "-":
+            cmd += ["--labels", labels[i]]
+        if args.take_frames:
+            cmd += ["--take-frames", args.take_frames]
+        done = subprocess.run(cmd, env=os.environ, stderr=subprocess.PIPE, text=True)
+        if done.returncode:
+            raise SystemExit(f"{cap}: the profile failed\n{done.stderr[-3000:]}")
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--presets", default="cpu,paper")
@@ -81,15 +143,29 @@ def main() -> None:
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--rounds", type=int, default=2, help="best of this many rounds")
     ap.add_argument("--model", type=Path, default=None, help="a trained model.pt (default: packaged or random)")
-    ap.add_argument("--capture", action="store_true", help="also time from the capture folder")
+    ap.add_argument("--capture", action="append", nargs="?", const="example",
+                    help="profile `semvol infer` on this capture folder (repeatable; bare: the bundled example)")
+    ap.add_argument("--labels", action="append", help="the --labels store of the --capture at the same position")
+    ap.add_argument("--take-frames", default=None, help="START:STOP of each --capture (infer --frames)")
+    ap.add_argument("--cams", type=int, default=2)
+    ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
+    if args.one is not None:
+        from semvol_cli.cli.demo import bundled_capture
+
+        cap = bundled_capture() if args.one == "example" else Path(args.one)
+        labels = Path(args.labels[0]) if args.labels else None
+        _profile_one(cap, labels, args.take_frames, args.cams, args.threads)
+        return
+    if args.capture:
+        _profile(args)
+        return
     torch.set_num_threads(args.threads)
     device = torch.device("cuda" if torch.cuda.is_available() else "cpu")
 
-    from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import open_store
-    from semvol_cli.pipeline.infer import CHUNK, build_capture_pvh, infer_store
+    from semvol_cli.pipeline.infer import CHUNK, infer_store
 
     where = torch.cuda.get_device_name(device) if device.type == "cuda" else f"{args.threads} threads"
     print(f"device {device} ({where}), torch {torch.__version__}, {args.frames} frames of a 2-view 32^3 PVH, "
@@ -98,10 +174,10 @@ def main() -> None:
         work = Path(tmp)
         for preset in args.presets.split(","):
             loaded, what = _loaded(preset, args.model if preset == "cpu" else None, device)
-            pvh, cap_dir = _pvh_store(work / preset, args.frames, loaded)
+            pvh, _ = _pvh_store(work / preset, args.frames, loaded)
             vols = torch.from_numpy(np.asarray(open_store(pvh, stage="pvh")["pvh"][:], dtype=np.float32))
             net = loaded.model
-            best = {"store": np.inf, "forward": np.inf, "capture": np.inf}
+            best = {"store": np.inf, "forward": np.inf}
             for r in range(args.rounds):
                 t = time.perf_counter()
                 with torch.no_grad():
@@ -112,21 +188,10 @@ def main() -> None:
                 t = time.perf_counter()
                 infer_store(pvh, work / f"result_{preset}_{r}.zarr", loaded=loaded)
                 best["store"] = min(best["store"], time.perf_counter() - t)
-                if args.capture:
-                    t = time.perf_counter()
-                    with load_capture(cap_dir) as cap:
-                        views = list(cap.rig.neighbours(2, cap.rig.names[0]).names)
-                        p = build_capture_pvh(cap, views, work / f"cap_{preset}_{r}", loaded=loaded)
-                        n_cap = len(cap.frames)
-                    infer_store(p, work / f"cap_result_{preset}_{r}.zarr", loaded=loaded)
-                    best["capture"] = min(best["capture"], (time.perf_counter() - t) / n_cap * args.frames)
-            fps = {k: args.frames / v for k, v in best.items() if np.isfinite(v)}
-            line = (f"{preset:6s} ({what}): PVH store -> result store {fps['store']:7.1f} frames/s; generator "
-                    f"alone {fps['forward']:7.1f} frames/s (store/forward time ratio "
-                    f"{best['store'] / best['forward']:.2f})")
-            if "capture" in fps:
-                line += f"; capture -> result {fps['capture']:.1f} frames/s"
-            print(line)
+            fps = {k: args.frames / v for k, v in best.items()}
+            print(f"{preset:6s} ({what}): PVH store -> result store {fps['store']:7.1f} frames/s; generator "
+                  f"alone {fps['forward']:7.1f} frames/s (store/forward time ratio "
+                  f"{best['store'] / best['forward']:.2f})")
 
 
 if __name__ == "__main__":

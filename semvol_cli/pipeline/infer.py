@@ -40,6 +40,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
+from semvol_cli.profiling import stage
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -405,31 +406,36 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                 b1 = min(n, b0 + CHUNK)
                 sel = np.flatnonzero(present[b0:b1]) + b0
                 if len(sel):
-                    block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
-                    x_np = np.asarray(block_in, dtype=np.float32)[sel - b0]
+                    with stage("read stores"):
+                        block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
+                        x_np = np.asarray(block_in, dtype=np.float32)[sel - b0]
                     if not np.isfinite(x_np).all():
                         first = int(frames[sel[np.flatnonzero(~np.isfinite(x_np).reshape(len(sel), -1).all(1))[0]]])
                         raise StoreError(f"{pvh_path}: frame {first} has values that are not finite (NaN or "
                                          "infinite); the store is damaged: build it again with `semvol build-pvh`")
                     x = torch.from_numpy(x_np)
-                    volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), turns)
-                    vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
-                    vol[sel - b0] = volume.cpu().numpy()
-                    g_res[b0:b1] = vol
-                    norm[sel] = joints.cpu().double().numpy()
+                    with stage("network"):
+                        volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), turns)
+                        vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
+                        vol[sel - b0] = volume.cpu().numpy()
+                        norm[sel] = joints.cpu().double().numpy()
+                    with stage("write"):
+                        g_res[b0:b1] = vol
                 if advance:
                     advance(b1 - b0)
         smooth = np.full_like(norm, np.nan)
         half = vs * res / 2.0
-        for s0, s1 in segments(present):
-            seg_o = torch.from_numpy(origin[s0:s1])
-            offsets = (seg_o + vs * (res - 1) / 2.0) / half
-            sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
-            smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
-            raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
-        net.temporal.float().to(loaded.device)
-        final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
-                                      calibration=calibration)
+        with stage("lstm"):
+            for s0, s1 in segments(present):
+                seg_o = torch.from_numpy(origin[s0:s1])
+                offsets = (seg_o + vs * (res - 1) / 2.0) / half
+                sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
+                smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
+                raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
+            net.temporal.float().to(loaded.device)
+        with stage("fusion"):
+            final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
+                                          calibration=calibration)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record}
         for name, data, dims in (("joints_raw", raw, ("t", "joint", "xyz")),
                                  ("joints_lstm", smooth, ("t", "joint", "xyz")),
@@ -438,8 +444,9 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                                  ("frame_index", frames, ("t",))):
             # float arrays read NaN ("absent") where a chunk file is lost, not a joint at the world origin
             fill = np.nan if np.issubdtype(data.dtype, np.floating) else 0
-            g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim, dtype=data.dtype,
-                           fill_value=fill, dimension_names=dims)[:] = data
+            with stage("write"):
+                g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim,
+                               dtype=data.dtype, fill_value=fill, dimension_names=dims)[:] = data
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
 

@@ -21,6 +21,7 @@ from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.pipeline.fuse import check_labels_views
 from semvol_cli.pipeline.infer import InferResult, LoadedModel, build_capture_pvh, infer_store, load_trained
 from semvol_cli.pipeline.selection import choose_views, parse_frames
+from semvol_cli.profiling import stage
 
 __all__ = ["InferRequest", "parse_fuse_weight", "run_infer"]
 
@@ -103,25 +104,33 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
     """The model on a capture folder: its PVH (and labels) made first in a temporary folder beside the output."""
     frames, labels, output, fusion = request.frames, request.labels, request.output, request.fusion
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
-    with load_capture(request.input, calibration=request.calibration, frames=sel) as cap:
+    with stage("read+decode"):
+        opened = load_capture(request.input, calibration=request.calibration, frames=sel)
+    with opened as cap:
         fps, n = cap.fps, len(cap.frames)
         chosen = choose_views(cap.rig, request.cams, request.start_view, request.views, default=2)
         if labels is not None and fusion is not None:
             check_labels_views(labels, chosen)
         output.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
-            pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress,
+        work = tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent)
+        try:
+            tmp = Path(work.name)
+            pvh = build_capture_pvh(cap, chosen, tmp, loaded=loaded, progress=progress,
                                     label_for_fusion=fusion is not None and labels is None, user_labels=labels)
-            made = Path(tmp) / "labels.zarr"
+            made = tmp / "labels.zarr"
             with progress("infer", n) as advance:
                 return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,
                                    advance=advance, fusion=fusion, labels=labels or (made if made.exists() else None),
                                    rig=cap.rig, turns=request.tta)
+        finally:
+            with stage("cleanup"):
+                work.cleanup()
 
 
 def run_infer(request: InferRequest, *, progress: Progress) -> InferResult:
     """Load the model and write the result store of ``request.input`` (a PVH store or a capture folder)."""
-    loaded = load_trained(request.model, device=request.device)
+    with stage("load model"):
+        loaded = load_trained(request.model, device=request.device)
     if (request.input / "zarr.json").is_file():
         return _infer_pvh_store(request, loaded, progress)
     return _infer_capture(request, loaded, progress)

@@ -49,6 +49,7 @@ from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 from semvol_cli.pipeline.pvh import available_memory_bytes
+from semvol_cli.profiling import stage, timed
 
 __all__ = ["LabelConfig", "LabelsResult", "MAX_BELIEF_SCALE", "SIDES_MODES", "check_belief_memory",
            "check_belief_scale", "default_belief_scale", "swap_permutation", "write_label_store"]
@@ -340,7 +341,8 @@ def _label_frame(job: _LabelJob, t: int, f: int, images: Sequence[np.ndarray | N
                  bel_buf: np.ndarray | None) -> None:
     """Detect and label every camera of frame ``f`` (position ``t``) into ``row`` and ``bel_buf``."""
     config = job.config
-    frame_mattes = job.mattes.read_frame(f) if job.mattes else {}
+    with stage("read stores"):
+        frame_mattes = job.mattes.read_frame(f) if job.mattes else {}
     for c, (n, image) in enumerate(zip(job.names, images, strict=True)):
         w, h = job.sizes[n]
         matte = frame_mattes.get(n)
@@ -382,17 +384,20 @@ def _write_labels(job: _LabelJob, g, advance: Callable[[int], None] | None) -> t
     buf = np.zeros((step, c_count, hmax, wmax), dtype=np.uint8)
     bel_buf = np.zeros((c_count, N_JOINTS, *bshape), dtype=np.float16) if bel_arr is not None else None
     t0 = 0
-    for t, (f, images) in enumerate(_frames_lockstep(job.capture, job.names, job.frames, decode)):
+    for t, (f, images) in enumerate(timed("read+decode", _frames_lockstep(job.capture, job.names, job.frames,
+                                                                           decode))):
         row = buf[t - t0]
         row[:] = 0
         if bel_buf is not None:
             bel_buf[:] = 0
-        _label_frame(job, t, f, images, row, bel_buf)
-        if bel_buf is not None:
-            bel_arr[t] = bel_buf
-        if t + 1 - t0 == step:
-            lab_arr[t0:t + 1] = buf
-            t0 = t + 1
+        with stage("detector/labels"):
+            _label_frame(job, t, f, images, row, bel_buf)
+        with stage("write"):
+            if bel_buf is not None:
+                bel_arr[t] = bel_buf
+            if t + 1 - t0 == step:
+                lab_arr[t0:t + 1] = buf
+                t0 = t + 1
         if advance:
             advance(1)
     if t0 < t_count:  # the last, partial block (_frames_lockstep raises if frames are missing)

@@ -23,6 +23,7 @@ from semvol_cli.errors import ConfigError, FrameReadError
 from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
+from semvol_cli.profiling import stage, timed
 
 __all__ = ["MattesResult", "write_mattes_store"]
 
@@ -78,7 +79,8 @@ def write_mattes_store(
     plates = {}
     plate_src = {}
     for n in names:
-        plates[n] = prepare_plate(capture.clean_plate(n), config)
+        with stage("clean plates"):
+            plates[n] = prepare_plate(capture.clean_plate(n), config)
         plate_src[n] = str(capture.backgrounds[n]) if n in capture.backgrounds else "estimated"
     attrs = {
         "cameras": names,
@@ -101,11 +103,13 @@ def write_mattes_store(
         iters = [capture.iter_frames(n, frames) for n in names]
         buf = np.zeros((len(names), hmax, wmax), dtype=np.uint8)
         done = 0
-        for t, items in enumerate(zip(*iters, strict=False)):
-            for c, (n, (_, frame)) in enumerate(zip(names, items, strict=True)):
-                m = quantize_matte(soft_matte(frame, plates[n], config))
-                buf[c, : m.shape[0], : m.shape[1]] = m
-            arr[t] = buf
+        for t, items in enumerate(timed("read+decode", zip(*iters, strict=False))):
+            with stage("mattes"):
+                for c, (n, (_, frame)) in enumerate(zip(names, items, strict=True)):
+                    m = quantize_matte(soft_matte(frame, plates[n], config))
+                    buf[c, : m.shape[0], : m.shape[1]] = m
+            with stage("write"):
+                arr[t] = buf
             done += 1
             if advance:
                 advance(1)

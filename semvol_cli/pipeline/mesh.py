@@ -15,6 +15,7 @@ from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
 from semvol_cli.io.stores import STAGE_COMMANDS, check_output_path, open_store, semvol_attrs
 from semvol_cli.pipeline.pvh import read_grid
+from semvol_cli.profiling import stage
 from semvol_cli.volume.mesh import MeshConfig, extract_mesh
 
 __all__ = ["MeshExportResult", "export_meshes", "VOLUME_STAGES"]
@@ -99,13 +100,15 @@ def export_meshes(
                     again = STAGE_COMMANDS.get(block["stage"], "its stage")
                     raise StoreError(f"{store}: frame {f} has a {what} that is not finite (NaN or infinite); the store "
                                      f"is damaged: make it again with `{again}`")
-                mesh = extract_mesh(volume, read_grid(group, p), config)
+                with stage("mesh"):
+                    mesh = extract_mesh(volume, read_grid(group, p), config)
             if mesh is None or len(mesh.faces) == 0:
                 skipped.append(f)
                 log.warning("frame %d: nothing at level %.2f of %r; no mesh written", f, config.level, ch)
             else:
                 name = f"frame_{f:06d}.{fmt}"
-                write_mesh(mesh, tmp / name, format=fmt)
+                with stage("write"):
+                    write_mesh(mesh, tmp / name, format=fmt)
                 written.append(out_dir / name)
             if advance:
                 advance(1)

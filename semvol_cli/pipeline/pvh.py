@@ -40,6 +40,7 @@ from semvol_cli.io.stores import (
     semvol_attrs,
 )
 from semvol_cli.pipeline.selection import choose_views, parse_frames
+from semvol_cli.profiling import stage
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import Combine, Outside, PVHConfig
@@ -349,24 +350,29 @@ def _fill_pvh(pv, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: 
     for b0 in range(0, n, step):
         block_pos = positions[b0:b0 + step]
         vols = np.zeros((len(block_pos), nch, res, res, res), dtype=np.float32)
-        raw = mattes.read(block_pos)
+        with stage("read stores"):
+            raw = mattes.read(block_pos)
         block_frames = mattes.frames(block_pos)
-        raw_labels = _block_labels(labels, block_frames, raw, sel, labels_from_keypoints)
+        with stage("detector/labels"):
+            raw_labels = _block_labels(labels, block_frames, raw, sel, labels_from_keypoints)
         for bi, f in enumerate(block_frames):
             images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
             if not filled.count:  # what the views see, for the message when no frame has a subject
                 filled.foreground = max(filled.foreground, max(float(np.mean(im > 127)) for im in images))
-            grid = framing.grid(f, images)
+            with stage("pvh"):
+                grid = framing.grid(f, images)
             if grid is None:
                 log.warning("frame %d: no subject in view of %s; flagged, volume left empty", f, ", ".join(views))
                 continue
             labs = None if raw_labels is None else [
                 raw_labels[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
-            vols[bi] = builder.build(grid, images, labs)
+            with stage("pvh"):
+                vols[bi] = builder.build(grid, images, labs)
             filled.origin[b0 + bi] = grid.origin
             filled.present[b0 + bi] = True
             filled.count += 1
-        pv[b0:b0 + len(block_pos)] = vols
+        with stage("write"):
+            pv[b0:b0 + len(block_pos)] = vols
         if advance:
             advance(len(block_pos))
     return filled
