@@ -19,11 +19,11 @@ of its result, each capture in a fresh process (so that the peak memory is that 
 of the stages of :data:`semvol_cli.profiling.STAGES` in wall ms/frame, CPU ms/frame and share of
 the wall time, the frames/s by wall and by CPU time (the CPU figure hardly moves when other
 programs load the cores; the wall figure does), the peak resident memory (``getrusage``) above the
-process's after its imports, and the size of the result store. ``--labels`` pairs with the
-``--capture`` of the same position (``-`` for none).
+process's after its imports, and the size of the result store. ``--labels`` and ``--take-frames``
+pair with the ``--capture`` of the same position (``-`` for none / all frames).
 
 Run: ``python benchmarks/bench_infer.py [--presets cpu,paper] [--frames 300] [--threads 2]`` or
-``python benchmarks/bench_infer.py --capture [DIR] [--labels L] [--frames 0:100]``
+``python benchmarks/bench_infer.py --capture [DIR] [--labels L] [--take-frames 0:100]``
 """
 
 from __future__ import annotations
@@ -124,13 +124,13 @@ def _profile(args) -> None:
     import subprocess
     import sys
 
-    labels = args.labels or []
+    labels, takes = args.labels or [], args.take_frames or []
     for i, cap in enumerate(args.capture):
         cmd = [sys.executable, __file__, "--one", cap, "--threads", str(args.threads), "--cams", str(args.cams)]
         if i < len(labels) and labels[i] != "-":
             cmd += ["--labels", labels[i]]
-        if args.take_frames:
-            cmd += ["--take-frames", args.take_frames]
+        if i < len(takes) and takes[i] != "-":
+            cmd += ["--take-frames", takes[i]]
         done = subprocess.run(cmd, env=os.environ, stderr=subprocess.PIPE, text=True)
         if done.returncode:
             raise SystemExit(f"{cap}: the profile failed\n{done.stderr[-3000:]}")
@@ -146,7 +146,8 @@ def main() -> None:
     ap.add_argument("--capture", action="append", nargs="?", const="example",
                     help="profile `semvol infer` on this capture folder (repeatable; bare: the bundled example)")
     ap.add_argument("--labels", action="append", help="the --labels store of the --capture at the same position")
-    ap.add_argument("--take-frames", default=None, help="START:STOP of each --capture (infer --frames)")
+    ap.add_argument("--take-frames", action="append", help="START:STOP (infer --frames) of the --capture at the "
+                    "same position (- for all)")
     ap.add_argument("--cams", type=int, default=2)
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
@@ -156,7 +157,7 @@ def main() -> None:
 
         cap = bundled_capture() if args.one == "example" else Path(args.one)
         labels = Path(args.labels[0]) if args.labels else None
-        _profile_one(cap, labels, args.take_frames, args.cams, args.threads)
+        _profile_one(cap, labels, args.take_frames[0] if args.take_frames else None, args.cams, args.threads)
         return
     if args.capture:
         _profile(args)

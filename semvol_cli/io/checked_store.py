@@ -4,7 +4,8 @@ A chunk file truncated by a full disk, an interrupted copy or a bad download mak
 compressor raise deep inside zarr (``RuntimeError: Zstd decompression error``). The group that
 :func:`~semvol_cli.io.stores.open_store` returns wraps its arrays so that such a failure becomes a
 :class:`~semvol_cli.errors.StoreError` naming the store, the array and the stage command that
-makes it again. Everything else (shapes, attributes, writing) passes through to zarr unchanged.
+makes it again. An array stored quantised (:mod:`semvol_cli.io.codecs`) reads as the values it
+stands for. Everything else (shapes, attributes, writing) passes through to zarr unchanged.
 
 (A chunk file that is *missing* cannot be told from one never written: zarr reads it as the
 fill value. :func:`~semvol_cli.io.stores.open_store` therefore counts the chunk files against the
@@ -20,6 +21,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import StoreError
+from semvol_cli.io.codecs import decode, encoding_of
 
 __all__ = ["CheckedArray", "CheckedGroup", "is_decode_failure"]
 
@@ -71,16 +73,23 @@ def _let_pending_reads_finish(timeout_s: float = 10.0) -> None:
 
 
 class CheckedArray:
-    """A zarr array whose reads turn decoding failures into a :class:`StoreError`."""
+    """A zarr array whose reads turn decoding failures into a :class:`StoreError` and give a quantised
+    array's values (:func:`~semvol_cli.io.codecs.decode`)."""
 
-    __slots__ = ("_array", "_name", "_path", "_command")
+    __slots__ = ("_array", "_name", "_path", "_command", "_encoding")
 
     def __init__(self, array: Any, *, name: str, path: Path, command: str) -> None:
         self._array, self._name, self._path, self._command = array, name, path, command
+        self._encoding = encoding_of(array)
+
+    @property
+    def dtype(self) -> np.dtype:
+        """The dtype of the values read (``float32`` for a quantised volume)."""
+        return np.dtype(self._encoding["dtype"]) if self._encoding else self._array.dtype
 
     def __getitem__(self, selection: Any) -> Any:
         try:
-            return self._array[selection]
+            return decode(self._encoding, self._array[selection])
         except Exception as exc:
             if not is_decode_failure(exc):
                 raise
@@ -89,6 +98,9 @@ class CheckedArray:
                              f"was truncated or corrupted: make the store again with `{self._command}`") from None
 
     def __setitem__(self, selection: Any, value: Any) -> None:
+        if self._encoding:
+            raise StoreError(f"{self._path}: its {self._name!r} array is stored quantised and is not edited in place; "
+                             "make the store again")
         self._array[selection] = value
 
     def __array__(self, dtype: Any = None, copy: Any = None) -> np.ndarray:

@@ -3,7 +3,8 @@
 Store layout (format 1, stage ``"result"``)::
 
     result.zarr/
-      volume       (t, c, z, y, x) float32  refined occupancy (the generator's sigmoid output)
+      volume       (t, c, z, y, x) float32  refined occupancy (the generator's sigmoid output), stored as
+                                            uint8 255 p (:mod:`semvol_cli.io.codecs`; older stores float32)
       joints_raw   (t, 26, 3) float64       joints read from the bottleneck, world metres
       joints_lstm  (t, 26, 3) float64       the same after the temporal LSTM (causal window T)
       joints       (t, 26, 3) float64       the final joints: joints_lstm fused with the views' 2D
@@ -40,6 +41,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
+from semvol_cli.io.codecs import array_options, create_unit_volume
 from semvol_cli.profiling import stage
 
 if TYPE_CHECKING:
@@ -397,9 +399,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                     "joints_units": "world metres (x, y, z), Z up; NaN where absent"}
     raw = np.full((n, cfg.n_joints, 3), np.nan)
     with create_store(out, stage="result", overwrite=overwrite, attrs=attrs) as g:
-        g_res = g.create_array("volume", shape=(n, cfg.out_channels, res, res, res),
-                               chunks=(1, 1, res, res, res), dtype="float32", fill_value=0.0,
-                               dimension_names=("t", "c", "z", "y", "x"))
+        g_res = create_unit_volume(g, "volume", shape=(n, cfg.out_channels, res, res, res),
+                                   chunks=(1, 1, res, res, res), dimension_names=("t", "c", "z", "y", "x"))
         norm = np.full((n, cfg.n_joints, 3), np.nan)
         with torch.no_grad():
             for b0 in range(0, n, CHUNK):
@@ -446,7 +447,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
             fill = np.nan if np.issubdtype(data.dtype, np.floating) else 0
             with stage("write"):
                 g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim,
-                               dtype=data.dtype, fill_value=fill, dimension_names=dims)[:] = data
+                               dtype=data.dtype, fill_value=fill, dimension_names=dims, **array_options())[:] = data
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
 

@@ -45,6 +45,7 @@ from semvol_cli.imaging.joint_maps import (
     labels_from_beliefs,
 )
 from semvol_cli.io.capture import Capture
+from semvol_cli.io.codecs import array_options
 from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
@@ -370,13 +371,13 @@ def _write_labels(job: _LabelJob, g, advance: Callable[[int], None] | None) -> t
     bshape = job.belief_shape
     lab_arr = g.create_array("labels", shape=(t_count, c_count, hmax, wmax),
                              chunks=(1, 1, hmax, wmax), dtype="uint8", fill_value=0,
-                             dimension_names=("t", "camera", "y", "x"))
+                             dimension_names=("t", "camera", "y", "x"), **array_options())
     bel_arr = None
     if bshape:
         bel_arr = g.create_array("beliefs", shape=(t_count, c_count, N_JOINTS, *bshape),
                                  chunks=(1, 1, N_JOINTS, *bshape), dtype="float16",
-                                 fill_value=0.0,
-                                 dimension_names=("t", "camera", "joint", "y", "x"))
+                                 fill_value=0.0, dimension_names=("t", "camera", "joint", "y", "x"),
+                                 **array_options())
     decode = job.backend.needs_frames or job.config.preview_dir is not None
     # labels are written LABEL_BLOCK frames at a time (zarr writes the chunks concurrently);
     # belief maps (large) one frame of every camera at a time
@@ -425,10 +426,10 @@ def _finish_labels(job: _LabelJob, g, side_info: dict[str, Any]) -> None:
     t_count, c_count = len(job.frames), len(job.names)
     g.create_array("keypoints", data=job.keypoints, chunks=(min(max(t_count, 1), 1024), c_count,
                                                              N_JOINTS, 3),
-                   dimension_names=("t", "camera", "joint", "value"))
-    g.create_array("people", data=job.people, dimension_names=("t", "camera"))
+                   dimension_names=("t", "camera", "joint", "value"), **array_options())
+    g.create_array("people", data=job.people, dimension_names=("t", "camera"), **array_options())
     g.create_array("frame_index", data=np.asarray(list(job.frames), dtype=np.int64),
-                   dimension_names=("t",))
+                   dimension_names=("t",), **array_options())
     block = dict(g.attrs["semvol"])
     block["detector"] = job.backend.describe()
     block["people"] = job.stats

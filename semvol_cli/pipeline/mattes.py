@@ -22,6 +22,7 @@ import numpy as np
 from semvol_cli.errors import ConfigError, FrameReadError
 from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
 from semvol_cli.io.capture import Capture
+from semvol_cli.io.codecs import array_options
 from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
 from semvol_cli.profiling import stage, timed
 
@@ -97,9 +98,9 @@ def write_mattes_store(
     with create_store(out, stage="mattes", overwrite=overwrite, attrs=attrs) as g:
         arr = g.create_array("matte", shape=(t_count, len(names), hmax, wmax),
                              chunks=(1, 1, hmax, wmax), dtype="uint8", fill_value=0,
-                             dimension_names=("t", "camera", "y", "x"))
+                             dimension_names=("t", "camera", "y", "x"), **array_options())
         fidx = g.create_array("frame_index", shape=(t_count,), chunks=(max(t_count, 1),),
-                              dtype="int64", fill_value=-1, dimension_names=("t",))
+                              dtype="int64", fill_value=-1, dimension_names=("t",), **array_options())
         iters = [capture.iter_frames(n, frames) for n in names]
         buf = np.zeros((len(names), hmax, wmax), dtype=np.uint8)
         done = 0

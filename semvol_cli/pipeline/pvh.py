@@ -3,7 +3,8 @@
 Store layout (format 1)::
 
     pvh.zarr/
-      pvh          (t, c, z, y, x) float32  probability per channel; chunks (1, 1, nz, ny, nx)
+      pvh          (t, c, z, y, x) float32  probability per channel; chunks (1, 1, nz, ny, nx), stored as
+                                    uint8 255 p (:mod:`semvol_cli.io.codecs`; older stores float32)
       origin       (t, 3) float64  world (x, y, z) of the centre of voxel [0, 0, 0], metres
       present      (t,) bool       False where no subject was found (the volume is then zeros)
       frame_index  (t,) int64      frame of the take each t comes from
@@ -30,6 +31,7 @@ from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_maps import keypoint_labels
 from semvol_cli.imaging.mattes import dequantize_matte
 from semvol_cli.io.capture import load_capture
+from semvol_cli.io.codecs import array_options, create_unit_volume
 from semvol_cli.io.stores import (
     FINGERPRINT_KEY,
     Provenance,
@@ -389,14 +391,14 @@ def _write_pvh(g, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: 
         When no frame has a subject (``no_subject(foreground)`` says why).
     """
     n, nch, res = len(mattes.positions), len(builder.channel_names), framing.grid_config.resolution
-    pv = g.create_array("pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
-                        dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
+    pv = create_unit_volume(g, "pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
+                            dimension_names=("t", "c", "z", "y", "x"))
     origin = g.create_array("origin", shape=(n, 3), chunks=(max(n, 1), 3), dtype="float64",
-                            fill_value=float("nan"), dimension_names=("t", "xyz"))
+                            fill_value=float("nan"), dimension_names=("t", "xyz"), **array_options())
     present = g.create_array("present", shape=(n,), chunks=(max(n, 1),), dtype="bool",
-                             fill_value=False, dimension_names=("t",))
+                             fill_value=False, dimension_names=("t",), **array_options())
     findex = g.create_array("frame_index", shape=(n,), chunks=(max(n, 1),), dtype="int64",
-                            fill_value=-1, dimension_names=("t",))
+                            fill_value=-1, dimension_names=("t",), **array_options())
     filled = _fill_pvh(pv, mattes, builder=builder, framing=framing, labels=labels,
                        labels_from_keypoints=labels_from_keypoints, views=views, advance=advance)
     if n and not filled.count:

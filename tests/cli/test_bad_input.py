@@ -43,8 +43,19 @@ def _copy(src: Path, dst: Path) -> zarr.Group:
     return zarr.open_group(str(dst), mode="r+")
 
 
+def _chunk_files(array_folder: Path) -> list[Path]:
+    """The chunk files of an array, whatever its chunk key layout (``c/0/0`` folders or ``c.0.0`` files)."""
+    return sorted(f for f in array_folder.rglob("*") if f.is_file() and f.name != "zarr.json")
+
+
 def test_non_finite_pvh_values_or_origins_are_refused(stores, tmp_path):
-    _copy(stores["pvh"], tmp_path / "nan.zarr")["pvh"][1] = np.nan
+    # a float32 PVH store as an older semvol wrote it (a quantised store cannot hold NaN)
+    vol = np.asarray(zarr.open_group(str(stores["pvh"]), mode="r")["pvh"][:], dtype=np.float32) / 255
+    vol[1] = np.nan
+    shutil.copytree(stores["pvh"], tmp_path / "nan.zarr")
+    with edited_store(tmp_path / "nan.zarr") as g:
+        del g["pvh"]
+        g.create_array("pvh", data=vol, chunks=(1, 1, *vol.shape[2:]), dimension_names=("t", "c", "z", "y", "x"))
     msg = one_line_error(run("infer", tmp_path / "nan.zarr", "-o", tmp_path / "r.zarr"))
     assert "nan.zarr: frame 1 has values that are not finite" in msg and "semvol build-pvh" in msg
     assert not (tmp_path / "r.zarr").exists()
@@ -63,7 +74,9 @@ def test_a_result_store_missing_an_array_or_its_chunks(stores, tmp_path):
     msg = one_line_error(run("export-joints", tmp_path / "r.zarr", "-o", tmp_path / "j.csv"))
     assert "damaged 'result' store: it has no joints array" in msg and "semvol infer" in msg
     # a lost chunk file (a partial copy) is counted against the store's manifest, not read as fill values
-    shutil.rmtree(_copy(stores["result"], tmp_path / "c.zarr").store.root / "joints" / "c")
+    _copy(stores["result"], tmp_path / "c.zarr")
+    (lost,) = _chunk_files(tmp_path / "c.zarr" / "joints")
+    lost.unlink()
     msg = one_line_error(run("export-joints", tmp_path / "c.zarr", "-o", tmp_path / "c.csv"))
     assert "c.zarr is incomplete: 1 chunk file(s) of array 'joints' are missing" in msg
     assert "rerun `semvol infer`" in msg

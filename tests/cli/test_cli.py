@@ -12,6 +12,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from semvol_cli.io.stores import open_store
 from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
@@ -81,9 +82,8 @@ def test_mattes_store_layout(stores):
 
 
 def test_build_pvh_store_layout(stores, capture):
-    import zarr
 
-    g = zarr.open_group(str(stores / "pvh.zarr"), mode="r")
+    g = open_store(stores / "pvh.zarr", stage="pvh", arrays=("pvh",))
     block = g.attrs["semvol"]
     assert block["stage"] == "pvh" and block["channel_names"] == ["occupancy"]
     assert len(block["cameras"]) == 2
@@ -111,19 +111,20 @@ def test_build_pvh_options(stores, capture, tmp_path):
             "--frames", "1:3", "--combine", "paper", "--outside", "empty", "--resolution", "32",
             "-o", tmp_path / "p.zarr")
     assert r.exit_code == 0, r.output
-    g = zarr.open_group(str(tmp_path / "p.zarr"), mode="r")
+    g = open_store(tmp_path / "p.zarr", stage="pvh", arrays=("pvh",))
     assert g.attrs["semvol"]["cameras"] == ["cam_01", "cam_03"]
     assert g["pvh"].shape == (2, 1, 32, 32, 32)
     v = g["pvh"][:]
-    assert v.min() >= 0.25 - 1e-6 and v.max() <= (1 / (1 + np.exp(-1))) ** 2 + 1e-6  # Eq. 4 range
+    # Eq. 4 range, up to the store's rounding to 1/255 (semvol_cli.io.codecs)
+    assert v.min() >= 0.25 - 0.5 / 255 and v.max() <= (1 / (1 + np.exp(-1))) ** 2 + 0.5 / 255
     # grids reused from another store
     r = run("build-pvh", capture, "--mattes", stores / "mattes.zarr", "--cams", "4",
             "--grid-like", stores / "pvh.zarr", "-o", tmp_path / "p8.zarr")
     assert r.exit_code == 0, r.output
-    g8 = zarr.open_group(str(tmp_path / "p8.zarr"), mode="r")
+    g8 = open_store(tmp_path / "p8.zarr", stage="pvh", arrays=("pvh",))
     np.testing.assert_allclose(g8["origin"][:], zarr.open_group(str(stores / "pvh.zarr"))["origin"][:])
     # more views carve more: the 4-view hull is smaller than the 2-view one
-    g2 = zarr.open_group(str(stores / "pvh.zarr"), mode="r")
+    g2 = open_store(stores / "pvh.zarr", stage="pvh", arrays=("pvh",))
     assert (g8["pvh"][:] > 0.5).sum() < (g2["pvh"][:] > 0.5).sum()
 
 
@@ -309,7 +310,6 @@ def test_bad_options(stores, capture, tmp_path):
 
 
 def test_frame_without_subject_is_flagged(stores, capture, tmp_path):
-    import zarr
 
     m = tmp_path / "m.zarr"
     shutil.copytree(stores / "mattes.zarr", m)
@@ -318,7 +318,7 @@ def test_frame_without_subject_is_flagged(stores, capture, tmp_path):
     r = run("build-pvh", capture, "--mattes", m, "--cams", "4", "-o", tmp_path / "p.zarr")
     assert r.exit_code == 0, r.output
     assert "frame 1" in " ".join(r.output.split())
-    p = zarr.open_group(str(tmp_path / "p.zarr"), mode="r")
+    p = open_store(tmp_path / "p.zarr", stage="pvh", arrays=("pvh",))
     assert list(p["present"][:]) == [True, False, True]
     assert np.isnan(p["origin"][1]).all() and p["pvh"][1].max() == 0
     r = run("export-mesh", tmp_path / "p.zarr", "-o", tmp_path / "meshes")

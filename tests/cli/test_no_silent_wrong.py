@@ -121,8 +121,8 @@ def test_a_store_of_an_older_semvol_is_read_with_one_warning(capture, stores, tm
 # ----------------------------------------------------------------------------- partial copies
 def test_a_partial_copy_of_a_mattes_store_is_refused(capture, stores, tmp_path):
     _copy(stores / "mattes.zarr", tmp_path / "part.zarr")
-    lost = sorted((tmp_path / "part.zarr" / "matte" / "c").rglob("*"))
-    next(f for f in lost if f.is_file()).unlink()  # what an interrupted copy leaves
+    lost = sorted((tmp_path / "part.zarr" / "matte").rglob("*"))  # chunk files c.0.0.0.0 (or c/0/0/0/0 of old)
+    next(f for f in lost if f.is_file() and f.name != "zarr.json").unlink()  # what an interrupted copy leaves
     msg = one_line_error(run("build-pvh", capture, "--mattes", tmp_path / "part.zarr", "-o", tmp_path / "p.zarr"))
     assert "part.zarr is incomplete: 1 chunk file(s) of array 'matte' are missing" in msg
     assert "rerun `semvol mattes`" in msg and not (tmp_path / "p.zarr").exists()

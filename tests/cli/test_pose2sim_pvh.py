@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from semvol_cli.cli import app
+from semvol_cli.io.stores import open_store
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "pose2sim-demo"
 DEMO = SHARED / "Demo_SinglePerson"
@@ -50,9 +51,8 @@ def test_inspect_finds_the_qualisys_calibration():
 
 
 def test_four_view_pvh_is_centred_on_the_performer(pvh):
-    import zarr
 
-    g = zarr.open_group(str(pvh / "pvh.zarr"), mode="r")
+    g = open_store(pvh / "pvh.zarr", stage="pvh", arrays=("pvh",))
     block = g.attrs["semvol"]
     assert sorted(block["cameras"]) == ["cam01", "cam02", "cam03", "cam04"]
     assert g["present"][:].all()

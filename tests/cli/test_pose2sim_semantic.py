@@ -11,6 +11,7 @@ import pytest
 from typer.testing import CliRunner
 
 from semvol_cli.cli import app
+from semvol_cli.io.stores import open_store
 from semvol_cli.joints import JOINT_GROUPS
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "pose2sim-demo"
@@ -78,11 +79,10 @@ def semantic_pvh(tmp_path_factory) -> Path:
 
 
 def test_four_view_semantic_pvh_puts_the_parts_on_pose2sims_markers(semantic_pvh):
-    import zarr
 
     from semvol_cli.pipeline.pvh import read_grid
 
-    g = zarr.open_group(str(semantic_pvh / "pvh.zarr"), mode="r")
+    g = open_store(semantic_pvh / "pvh.zarr", stage="pvh", arrays=("pvh",))
     block = g.attrs["semvol"]
     channels = block["channel_names"]
     assert channels == ["occupancy"] + [f"part:{n}" for n, _ in JOINT_GROUPS]

@@ -6,6 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from semvol_cli.io.stores import open_store
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES, N_JOINTS
 from semvol_cli.testing import one_line_error
 from semvol_cli.testing import run_cli as run
@@ -92,11 +93,10 @@ def setup(tmp_path_factory):
 
 
 def test_parts_store(setup):
-    import zarr
 
     from semvol_cli.pipeline.pvh import read_grid
 
-    g = zarr.open_group(str(setup["root"] / "parts.zarr"), mode="r")
+    g = open_store(setup["root"] / "parts.zarr", stage="pvh", arrays=("pvh",))
     block = g.attrs["semvol"]
     assert block["channel_names"] == ["occupancy"] + PART_NAMES
     sem = block["semantic"]
@@ -109,8 +109,8 @@ def test_parts_store(setup):
     for t in range(FRAMES):
         vol = pv[t]
         assert (vol[1:] <= vol[0] + 1e-6).all()
-        # the parts share the occupancy, up to the rounding of each uint8 plane (half a level each)
-        assert (vol[1:].sum(axis=0) <= vol[0] * (1 + len(JOINT_GROUPS) / 510) + 1e-6).all()
+        # the parts share the occupancy, up to the store's rounding of each plane to 1/255 (half a level each)
+        assert (vol[1:].sum(axis=0) <= vol[0] + (len(JOINT_GROUPS) + 1) * 0.5 / 255 + 1e-6).all()
         body = setup["bodies"][t]
         grid = read_grid(g, t)
         pts = grid.points()
@@ -143,14 +143,13 @@ def test_parts_store(setup):
 
 @pytest.mark.parametrize("combine", ["product", "mean"])
 def test_dual_store(setup, tmp_path, combine):
-    import zarr
 
     root = setup["root"]
     r = run("build-pvh", setup["capture"], "--mattes", root / "mattes.zarr", "--labels", root / "labels.zarr",
             "--semantic", "dual", "--semantic-combine", combine, "--cams", "3", "--frames", "0:1",
             "-o", tmp_path / "dual.zarr")
     assert r.exit_code == 0, r.output
-    g = zarr.open_group(str(tmp_path / "dual.zarr"), mode="r")
+    g = open_store(tmp_path / "dual.zarr", stage="pvh", arrays=("pvh",))
     block = g.attrs["semvol"]
     assert block["channel_names"] == ["occupancy", "label"]
     assert block["semantic"]["combine"] == combine and block["semantic"]["sampling"] == "nearest"

@@ -1,0 +1,77 @@
+"""``semvol infer`` from compact stores (PVH and result volumes as uint8 255 p) against the older
+float32 stores, on 6 frames of the bundled example: the joints 0.3 mm apart on average (at most
+3 mm; measured 2026-12-23), the refined volume within 0.013 per voxel."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.codecs import UNIT_MAX_ERROR
+from semvol_cli.io.stores import open_store
+from semvol_cli.pipeline import infer as infer_mod
+from semvol_cli.pipeline import pvh as pvh_mod
+from semvol_cli.pipeline.infer import DEFAULT_MODEL, build_capture_pvh, infer_store, load_trained
+
+EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
+#: how far the joints of the two paths may be apart (metres), on average and at most: the PVH's
+#: values differ by at most 0.5/255, and the network's joints move by 0.3 mm on average for that
+#: (the issue's bound on the MPJPE of a faster path is 1 mm)
+JOINT_MEAN_TOLERANCE_M = 0.001
+JOINT_MAX_TOLERANCE_M = 0.005
+
+
+def _float32_volume(group, name, *, shape, chunks, dimension_names):
+    """The layout of the stores before compact stores: float32, zarr's default codec."""
+    return group.create_array(name, shape=shape, chunks=chunks, dtype="float32", fill_value=0.0,
+                              dimension_names=dimension_names)
+
+
+@pytest.fixture(scope="module")
+def both(tmp_path_factory):
+    if not DEFAULT_MODEL.is_file():
+        pytest.skip("no packaged default model")
+    loaded = load_trained(None, device="cpu")
+    root = tmp_path_factory.mktemp("infer_compact")
+    out = {}
+    with pytest.MonkeyPatch.context() as mp, load_capture(EXAMPLE, frames=slice(0, 6)) as cap:
+        for name in ("old", "new"):
+            if name == "old":
+                mp.setattr(pvh_mod, "create_unit_volume", _float32_volume)
+                mp.setattr(infer_mod, "create_unit_volume", _float32_volume)
+            else:
+                mp.undo()
+            work = root / name
+            work.mkdir()
+            pvh = build_capture_pvh(cap, ["cam_01", "cam_02"], work, loaded=loaded)
+            infer_store(pvh, work / "result.zarr", loaded=loaded, rig=cap.rig, labels=work / "labels.zarr")
+            out[name] = (open_store(pvh, stage="pvh", arrays=("pvh",)), open_store(work / "result.zarr",
+                                                                                  stage="result"))
+    return out
+
+
+def test_the_stores_are_compact_and_read_as_float32(both):
+    for name, want in (("old", "float32"), ("new", "uint8")):
+        pvh, res = both[name]
+        assert pvh["pvh"]._array.dtype == want and res["volume"]._array.dtype == want  # as stored
+        assert pvh["pvh"].dtype == np.float32 and np.asarray(res["volume"][:]).dtype == np.float32
+    old, new = (np.asarray(both[k][0]["pvh"][:]) for k in ("old", "new"))
+    assert old.max() > 0.5 and np.abs(new - old).max() <= UNIT_MAX_ERROR + 1e-6
+
+
+def test_joints_and_volume_equal_the_float32_path_within_tolerance(both):
+    (_, old), (_, new) = both["old"], both["new"]
+    np.testing.assert_array_equal(old["present"][:], new["present"][:])
+    for key in ("joints_raw", "joints_lstm", "joints"):
+        a, b = np.asarray(old[key][:]), np.asarray(new[key][:])
+        assert np.array_equal(np.isnan(a), np.isnan(b))
+        d = np.linalg.norm(a - b, axis=-1)
+        assert np.nanmean(d) < JOINT_MEAN_TOLERANCE_M, f"{key}: {np.nanmean(d) * 1000:.2f} mm apart on average"
+        assert np.nanmax(d) < JOINT_MAX_TOLERANCE_M, f"{key}: {np.nanmax(d) * 1000:.2f} mm apart at most"
+    va, vb = np.asarray(old["volume"][:]), np.asarray(new["volume"][:])
+    assert np.abs(va - vb).max() < 0.03 and np.abs(va - vb).mean() < 0.002
+    inside_a, inside_b = va >= 0.5, vb >= 0.5
+    assert (inside_a & inside_b).sum() / (inside_a | inside_b).sum() > 0.99  # IoU of the meshed level
