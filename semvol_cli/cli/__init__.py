@@ -12,6 +12,7 @@ import typer
 
 from semvol_cli import __version__
 from semvol_cli.cli import (
+    batch,
     build_pvh,
     demo,
     evaluate,
@@ -53,7 +54,7 @@ def _root(
 
 
 for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train, infer,
-               export_joints, evaluate, evaluate_2d):
+               export_joints, evaluate, evaluate_2d, batch):
     module.register(app)
 
 
