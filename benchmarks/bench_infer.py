@@ -81,7 +81,8 @@ def _loaded(preset: str, model: Path | None, device: torch.device):
                        device=device), "random weights"
 
 
-def _profile_one(capture: Path, labels: Path | None, frames: str | None, cams: int, threads: int) -> None:
+def _profile_one(capture: Path, labels: Path | None, frames: str | None, cams: int, threads: int,
+                 matte_side: int = 0) -> None:
     """Profile ``semvol infer CAPTURE`` + ``export-mesh`` in this process and print the table (module notes)."""
     import resource
 
@@ -95,7 +96,8 @@ def _profile_one(capture: Path, labels: Path | None, frames: str | None, cams: i
         out = Path(tmp) / "result.zarr"
         with profiling() as prof:
             w0, c0 = time.perf_counter(), time.process_time()
-            infer(input=capture, output=out, cams=cams, frames=frames, labels=labels, device="cpu")
+            infer(input=capture, output=out, cams=cams, frames=frames, labels=labels, device="cpu",
+                  matte_side=matte_side)
             export_meshes(out, Path(tmp) / "meshes")
             wall, cpu = time.perf_counter() - w0, time.process_time() - c0
         rss = resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024
@@ -106,7 +108,8 @@ def _profile_one(capture: Path, labels: Path | None, frames: str | None, cams: i
     rows = [(k, prof.wall.get(k, 0.0), prof.cpu.get(k, 0.0)) for k in STAGES]
     rows += [(k, prof.wall[k], prof.cpu[k]) for k in prof.wall if k not in STAGES]
     rows.append(("other (untimed)", wall - sum(prof.wall.values()), cpu - sum(prof.cpu.values())))
-    print(f"\n### {capture.name}: `semvol infer --cams {cams}`{' --labels' if labels else ''} + export-mesh, "
+    side = f" --matte-side {matte_side}" if matte_side else ""
+    print(f"\n### {capture.name}: `semvol infer --cams {cams}`{' --labels' if labels else ''}{side} + export-mesh, "
           f"{n} frames, {threads} torch thread(s)\n")
     print("| stage | wall ms/frame | CPU ms/frame | share of wall |\n|---|---:|---:|---:|")
     for k, w, c in rows:
@@ -126,7 +129,8 @@ def _profile(args) -> None:
 
     labels, takes = args.labels or [], args.take_frames or []
     for i, cap in enumerate(args.capture):
-        cmd = [sys.executable, __file__, "--one", cap, "--threads", str(args.threads), "--cams", str(args.cams)]
+        cmd = [sys.executable, __file__, "--one", cap, "--threads", str(args.threads), "--cams", str(args.cams),
+               "--matte-side", str(args.matte_side)]
         if i < len(labels) and labels[i] != "-":
             cmd += ["--labels", labels[i]]
         if i < len(takes) and takes[i] != "-":
@@ -149,6 +153,7 @@ def main() -> None:
     ap.add_argument("--take-frames", action="append", help="START:STOP (infer --frames) of the --capture at the "
                     "same position (- for all)")
     ap.add_argument("--cams", type=int, default=2)
+    ap.add_argument("--matte-side", type=int, default=0, help="infer --matte-side (0: full-resolution mattes)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)
@@ -157,7 +162,8 @@ def main() -> None:
 
         cap = bundled_capture() if args.one == "example" else Path(args.one)
         labels = Path(args.labels[0]) if args.labels else None
-        _profile_one(cap, labels, args.take_frames[0] if args.take_frames else None, args.cams, args.threads)
+        _profile_one(cap, labels, args.take_frames[0] if args.take_frames else None, args.cams, args.threads,
+                     args.matte_side)
         return
     if args.capture:
         _profile(args)

@@ -33,6 +33,8 @@ def batch(
                                             "detections (pose/ or keypoints/) and fuse with them.")] = True,
     fuse: Annotated[bool, typer.Option("--fuse/--no-fuse", help="Fuse the network's joints with the 2D "
                                        "detections.")] = True,
+    matte_side: Annotated[int, typer.Option("--matte-side", help="As `semvol infer --matte-side` (0: mattes at "
+                                            "full resolution).")] = 0,
     calibration: CalibrationOpt = None,
 ) -> None:
     """Run `semvol infer` on every take of SESSION, one Dask task per take, and write a summary."""
@@ -40,7 +42,7 @@ def batch(
     from semvol_cli.pipeline.batch import FAILED, BatchConfig, run_batch
 
     config = BatchConfig(cams=cams, model=model, device=device, frames=frames, keypoints=keypoints,
-                         calibration=calibration, fuse=fuse)
+                         calibration=calibration, fuse=fuse, matte_side=matte_side)
     takes = discover_takes(session)
     with progress_bar("batch (takes)", len(takes)) as advance:
         summary = run_batch(session, output, config=config, workers=workers, scheduler=scheduler, advance=advance)

@@ -65,6 +65,10 @@ def infer(
     labels: Annotated[Path | None, typer.Option("--labels", help="The labels store to fuse with, e.g. your own "
                                                 "detections imported by `semvol label --detector openpose` (default: "
                                                 "the labels the model's semantic channels are made from).")] = None,
+    matte_side: Annotated[int, typer.Option("--matte-side", help="Compute the mattes with the long side of the "
+                                            "images reduced to this many pixels, then brought back to full "
+                                            "resolution (0: at full resolution). 640 makes a 1080x1920 take's "
+                                            "mattes about 5 times faster (docs/performance.md).")] = 0,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Refine the PVH and estimate the 26 joints of every frame with a trained model.
@@ -79,5 +83,5 @@ def infer(
         input=input, output=output, model=model, cams=cams, start_view=start_view, views=views, frames=frames,
         device=device, calibration=calibration, fuse=fuse, fuse_weight=fuse_weight, fuse_agree=fuse_agree,
         smooth_s=smooth_s, fuse_sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m, tta=tta,
-        labels=labels, overwrite=overwrite)
+        labels=labels, overwrite=overwrite, matte_side=matte_side)
     run_infer(request, progress=progress_bar)

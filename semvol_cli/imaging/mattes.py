@@ -42,10 +42,12 @@ from semvol_cli.errors import ConfigError, ShapeError
 __all__ = [
     "MatteConfig",
     "PlateFeatures",
+    "ReducedMatte",
     "clean_matte",
     "dequantize_matte",
     "hsv_distance",
     "hsv_features",
+    "matte_scale",
     "occupancy_from_distance",
     "prepare_plate",
     "quantize_matte",
@@ -390,6 +392,64 @@ def soft_matte(
     plate_feat = plate.features if isinstance(plate, PlateFeatures) else hsv_features(plate, config)
     d = hsv_distance(hsv_features(frame_bgr, config), plate_feat, config)
     return clean_matte(occupancy_from_distance(d, config), config)
+
+
+def matte_scale(size: tuple[int, int], max_side: int) -> float:
+    """The factor (at most 1) that brings the long side of a ``(width, height)`` image to ``max_side``
+    pixels or fewer; 1 when ``max_side`` is 0 (full resolution) or the image is already that small."""
+    if max_side < 0:
+        raise ConfigError(f"matte max_side {max_side}: give 0 (full resolution) or a number of pixels")
+    long_side = max(size)
+    return 1.0 if max_side == 0 or long_side <= max_side else max_side / long_side
+
+
+@dataclass(frozen=True, kw_only=True)
+class ReducedMatte:
+    """The matte of one camera computed at a reduced resolution and brought back to the frame's.
+
+    A 32³ grid over 2.2 m has 69 mm voxels, which a camera of focal length f pixels sees across
+    ``f * 0.069 / Z`` pixels at Z metres (tens of pixels for a 1080 x 1920 view a few metres away),
+    so the matte's decisions need not be made per full-resolution pixel. The frame is reduced by
+    ``scale`` (area averaging), matted against the plate reduced the same way with the pixel
+    sizes of ``config`` (``clean_radius``, ``blur_sigma``, ``min_area``, ``max_hole_area``) scaled
+    with it, and the soft matte is enlarged back (bilinear) to the frame's size, so that every
+    stage after it is unchanged. ``scale == 1`` is exactly :func:`soft_matte`.
+
+    Build one per camera with :meth:`prepare`; call it on each frame.
+    """
+
+    plate: PlateFeatures
+    config: MatteConfig
+    scale: float
+    size: tuple[int, int]  # (width, height) of the full frame
+
+    @classmethod
+    def prepare(cls, plate_bgr: np.ndarray, config: MatteConfig, scale: float) -> ReducedMatte:
+        """The reduced plate features and config of one camera (``plate_bgr`` at full resolution)."""
+        plate_bgr = _check_image("plate", plate_bgr)
+        size = (plate_bgr.shape[1], plate_bgr.shape[0])
+        if scale < 1.0:
+            small = _reduced_size(size, scale)
+            plate_bgr = cv2.resize(plate_bgr, small, interpolation=cv2.INTER_AREA)
+            r = config.clean_radius
+            config = MatteConfig(**{**config.to_dict(), "clean_radius": max(1, round(r * scale)) if r else 0,
+                                    "blur_sigma": config.blur_sigma * scale,
+                                    "min_area": round(config.min_area * scale**2),
+                                    "max_hole_area": round(config.max_hole_area * scale**2)})
+        return cls(plate=prepare_plate(plate_bgr, config), config=config, scale=scale, size=size)
+
+    def __call__(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """``(H, W)`` float32 matte in [0, 1] of a full-resolution BGR frame."""
+        if self.scale >= 1.0:
+            return soft_matte(frame_bgr, self.plate, self.config)
+        frame_bgr = _check_image("frame", frame_bgr)
+        small = cv2.resize(frame_bgr, self.plate.size, interpolation=cv2.INTER_AREA)
+        m = soft_matte(small, self.plate, self.config)
+        return cv2.resize(m, (frame_bgr.shape[1], frame_bgr.shape[0]), interpolation=cv2.INTER_LINEAR)
+
+
+def _reduced_size(size: tuple[int, int], scale: float) -> tuple[int, int]:
+    return max(1, round(size[0] * scale)), max(1, round(size[1] * scale))
 
 
 def quantize_matte(matte: np.ndarray) -> np.ndarray:

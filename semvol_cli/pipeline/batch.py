@@ -33,6 +33,7 @@ from dataclasses import asdict, dataclass, field
 from pathlib import Path
 from typing import Any
 
+import dask
 from distributed import Client, LocalCluster, as_completed
 
 from semvol_cli import __version__
@@ -55,6 +56,10 @@ log = logging.getLogger(__name__)
 
 #: a take's status in the summary: run now, finished by an earlier batch, failed, not runnable
 DONE, CACHED, FAILED, NOT_RUN = "done", "cached", "failed", "not run"
+#: Dask settings of the local cluster's workers: glibc's own threshold for giving freed memory back
+#: (distributed sets 64 kB, which made the stages' numpy and OpenCV work 2-5 times slower in CPU time,
+#: as each frame's arrays are mapped and zeroed again; docs/batch.md)
+WORKER_CONFIG = {"distributed.nanny.pre-spawn-environ.MALLOC_TRIM_THRESHOLD_": 128 * 1024 * 1024}
 #: the file that marks a finished take
 RECORD = "take.json"
 RESULT = "result.zarr"
@@ -81,6 +86,9 @@ class BatchConfig:
         One calibration file for every take (default: the take's own, else the session's).
     fuse : bool
         Fuse the network's joints with the 2D detections (``--fuse``).
+    matte_side : int
+        Compute the mattes with the long side of the images reduced to this many pixels (0: full
+        resolution; ``semvol infer --matte-side``).
     """
 
     cams: int = 2
@@ -90,6 +98,7 @@ class BatchConfig:
     keypoints: bool = True
     calibration: Path | None = None
     fuse: bool = True
+    matte_side: int = 0
 
     def __post_init__(self) -> None:
         if self.cams < 2:
@@ -181,7 +190,7 @@ def run_take(take: Take, out: Path, config: BatchConfig) -> TakeResult:
             request = InferRequest(input=take.path, output=folder / RESULT, model=config.model, device=config.device,
                                    calibration=calibration, cams=config.cams, start_view=None, views=None,
                                    frames=config.frames, fusion=FusionConfig() if config.fuse else None, tta=1,
-                                   labels=labels, overwrite=True)
+                                   labels=labels, overwrite=True, matte_side=config.matte_side)
             result = run_infer(request, progress=_quiet)
     except Exception as exc:  # noqa: BLE001 - any failure of one take is that take's, never the batch's
         log.warning("take %s failed: %s", take.name, _one_line(exc))
@@ -206,7 +215,8 @@ def batch_client(*, workers: int = 2, scheduler: str | None = None) -> Iterator[
         return
     if workers < 1:
         raise ConfigError(f"--workers {workers}: give 1 or more")
-    with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
+    with dask.config.set(WORKER_CONFIG), \
+            LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
             Client(cluster) as client:
         yield client
 

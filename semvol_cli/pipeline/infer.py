@@ -234,7 +234,7 @@ def model_reads_keypoints(loaded: LoadedModel) -> bool:
 
 def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
                       progress: Progress | None = None, label_for_fusion: bool = False,
-                      user_labels: Path | None = None) -> Path:
+                      user_labels: Path | None = None, matte_side: int = 0) -> Path:
     """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
     labels by the model's labeller when it has semantic channels, and their PVH on the model's
     grid with its options.
@@ -256,6 +256,9 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         The user's own labels store (``--labels``). A model whose channels are made from keypoints
         (:func:`model_reads_keypoints`) reads its keypoints for its semantic channels, and the
         model's labeller is not run.
+    matte_side : int
+        Compute the mattes with the long side of the images reduced to this many pixels (0: full
+        resolution; :func:`~semvol_cli.pipeline.mattes.write_mattes_store`).
 
     Returns
     -------
@@ -276,7 +279,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     views, n = list(views), len(cap.frames)
     mattes = work / "mattes.zarr"
     with steps("mattes", n) as advance:
-        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance)
+        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance, max_side=matte_side)
     labeller = model_labeller(loaded)
     labels = None
     from_keypoints = labeller is not None and model_reads_keypoints(loaded)

@@ -64,23 +64,26 @@ class InferRequest:
     tta: int
     labels: Path | None
     overwrite: bool
+    matte_side: int = 0
 
     @classmethod
     def from_options(cls, *, input: Path, output: Path, model: Path | None, cams: int | None,
                      start_view: str | None, views: str | None, frames: str | None, device: str,
                      calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
-                     overwrite: bool) -> InferRequest:
+                     overwrite: bool, matte_side: int = 0) -> InferRequest:
         """Parse and check the option values (the output path first; each error names its flag)."""
         check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
         check_quarter_turns(tta, name="--tta")
+        if matte_side < 0:
+            raise ConfigError(f"--matte-side {matte_side}: give 0 (full resolution) or a number of pixels")
         if fuse_sides not in FUSION_SIDES:
             raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
         fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
                                sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
         return cls(input=input, output=output, model=model, device=device, calibration=calibration, cams=cams,
                    start_view=start_view, views=views, frames=frames, fusion=fusion, tta=tta, labels=labels,
-                   overwrite=overwrite)
+                   overwrite=overwrite, matte_side=matte_side)
 
 
 def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -116,7 +119,8 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
         try:
             tmp = Path(work.name)
             pvh = build_capture_pvh(cap, chosen, tmp, loaded=loaded, progress=progress,
-                                    label_for_fusion=fusion is not None and labels is None, user_labels=labels)
+                                    label_for_fusion=fusion is not None and labels is None, user_labels=labels,
+                                    matte_side=request.matte_side)
             made = tmp / "labels.zarr"
             with progress("infer", n) as advance:
                 return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,

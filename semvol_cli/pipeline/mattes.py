@@ -20,7 +20,7 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import ConfigError, FrameReadError
-from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
+from semvol_cli.imaging.mattes import MatteConfig, ReducedMatte, matte_scale, quantize_matte
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.codecs import array_options
 from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
@@ -48,6 +48,7 @@ def write_mattes_store(
     frames: range | None = None,
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
+    max_side: int = 0,
 ) -> MattesResult:
     """Compute the soft occupancy matte of every selected camera and frame and store them.
 
@@ -64,6 +65,10 @@ def write_mattes_store(
         Cameras to process (all by default).
     frames : range, optional
         Absolute frame indices (``capture.frames`` by default).
+    max_side : int
+        Compute each camera's matte with the long side of its images reduced to this many pixels
+        and bring it back to full resolution (:class:`~semvol_cli.imaging.mattes.ReducedMatte`);
+        0 (default) computes it at full resolution. The store is the same size either way.
     """
     names = list(capture.names if cameras is None else cameras)
     for n in names:
@@ -79,9 +84,10 @@ def write_mattes_store(
     hmax = max(s[1] for s in sizes)
     plates = {}
     plate_src = {}
+    scales = {n: matte_scale(s, max_side) for n, s in zip(names, sizes, strict=True)}
     for n in names:
         with stage("clean plates"):
-            plates[n] = prepare_plate(capture.clean_plate(n), config)
+            plates[n] = ReducedMatte.prepare(capture.clean_plate(n), config, scales[n])
         plate_src[n] = str(capture.backgrounds[n]) if n in capture.backgrounds else "estimated"
     attrs = {
         "cameras": names,
@@ -93,6 +99,7 @@ def write_mattes_store(
         "calibration": str(capture.calibration) if capture.calibration else None,
         "fps": capture.fps,
         "encoding": "uint8 probability x 255",
+        "computed_at": {"max_side": max_side, "scale": scales},
     }
     t_count = len(frames)
     with create_store(out, stage="mattes", overwrite=overwrite, attrs=attrs) as g:
@@ -107,7 +114,7 @@ def write_mattes_store(
         for t, items in enumerate(timed("read+decode", zip(*iters, strict=False))):
             with stage("mattes"):
                 for c, (n, (_, frame)) in enumerate(zip(names, items, strict=True)):
-                    m = quantize_matte(soft_matte(frame, plates[n], config))
+                    m = quantize_matte(plates[n](frame))
                     buf[c, : m.shape[0], : m.shape[1]] = m
             with stage("write"):
                 arr[t] = buf

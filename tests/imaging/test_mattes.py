@@ -11,10 +11,12 @@ import pytest
 from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.imaging.mattes import (
     MatteConfig,
+    ReducedMatte,
     clean_matte,
     dequantize_matte,
     hsv_distance,
     hsv_features,
+    matte_scale,
     occupancy_from_distance,
     prepare_plate,
     quantize_matte,
@@ -254,3 +256,33 @@ def test_quantize_round_trip() -> None:
     assert quantize_matte(np.array([-0.5, 0.0, 1.0, 2.0])).tolist() == [0, 0, 255, 255]
     with pytest.raises(ShapeError, match="uint8"):
         dequantize_matte(m)
+
+
+def test_matte_scale_brings_the_long_side_down_only() -> None:
+    assert matte_scale((1920, 1080), 640) == pytest.approx(1 / 3)
+    assert matte_scale((1080, 1920), 640) == pytest.approx(1 / 3)
+    assert matte_scale((320, 180), 640) == 1.0 and matte_scale((1920, 1080), 0) == 1.0
+    with pytest.raises(ConfigError, match="max_side"):
+        matte_scale((320, 180), -1)
+
+
+def test_a_reduced_matte_at_scale_one_is_the_matte() -> None:
+    frame, plate, *_ = scene()
+    np.testing.assert_array_equal(ReducedMatte.prepare(plate, MatteConfig(), 1.0)(frame), soft_matte(frame, plate))
+
+
+def test_a_reduced_matte_agrees_with_the_full_resolution_one() -> None:
+    # the scene at 3 times the size, matted at a third of it: the same mask but within a pixel of
+    # the reduced image (3 px here) of its edges
+    frame, plate, mask, seam, grey = scene()
+    big = [cv2.resize(a, (3 * W, 3 * H), interpolation=cv2.INTER_NEAREST) for a in (frame, plate)]
+    truth = cv2.resize(mask.astype(np.uint8), (3 * W, 3 * H), interpolation=cv2.INTER_NEAREST).astype(bool)
+    reduced = ReducedMatte.prepare(big[1], MatteConfig(), 1 / 3)
+    assert reduced.config.clean_radius == 1 and reduced.plate.size == (W, H)
+    m = reduced(big[0])
+    assert m.shape == (3 * H, 3 * W) and m.dtype == np.float32 and 0 <= m.min() and m.max() <= 1
+    full = soft_matte(*big) >= 0.5
+    assert iou(m >= 0.5, truth) >= 0.97 and iou(m >= 0.5, full) >= 0.97
+    edge = cv2.dilate(truth.astype(np.uint8), np.ones((7, 7), np.uint8)) != cv2.erode(
+        truth.astype(np.uint8), np.ones((7, 7), np.uint8))
+    assert ((m >= 0.5) != truth)[~edge].mean() < 0.002  # away from the edges they agree

@@ -75,3 +75,34 @@ def test_joints_and_volume_equal_the_float32_path_within_tolerance(both):
     assert np.abs(va - vb).max() < 0.03 and np.abs(va - vb).mean() < 0.002
     inside_a, inside_b = va >= 0.5, vb >= 0.5
     assert (inside_a & inside_b).sum() / (inside_a | inside_b).sum() > 0.99  # IoU of the meshed level
+
+
+def _reduced(tmp_path: Path, side: int):
+    loaded = load_trained(None, device="cpu")
+    with load_capture(EXAMPLE, frames=slice(0, 6)) as cap:
+        pvh = build_capture_pvh(cap, ["cam_01", "cam_02"], tmp_path, loaded=loaded, matte_side=side)
+        infer_store(pvh, tmp_path / "result.zarr", loaded=loaded, rig=cap.rig, labels=tmp_path / "labels.zarr")
+    return open_store(pvh, stage="pvh", arrays=("pvh",)), open_store(tmp_path / "result.zarr", stage="result")
+
+
+def test_mattes_at_a_side_the_images_do_not_exceed_change_nothing(both, tmp_path):
+    pvh, res = _reduced(tmp_path, 640)  # the example is 320 x 180: computed at full resolution
+    np.testing.assert_array_equal(np.asarray(pvh["pvh"][:]), np.asarray(both["new"][0]["pvh"][:]))
+    np.testing.assert_array_equal(np.asarray(res["joints"][:]), np.asarray(both["new"][1]["joints"][:]))
+
+
+#: mattes computed at half the example's resolution (160 x 90, where a 69 mm voxel spans 2-3 px): how
+#: far the joints may move (metres, mean over joints and frames). Measured 2026-12-23: 27 mm for the
+#: network's joints; too coarse for this small example, which is why --matte-side is not the default
+#: (docs/performance.md has the 1080 x 1920 take at 640 px)
+HALF_RES_JOINT_MEAN_M = 0.05
+
+
+def test_mattes_at_half_resolution_move_the_joints_little(both, tmp_path):
+    pvh, res = _reduced(tmp_path, 160)
+    ref = both["new"][1]
+    made = open_store(tmp_path / "mattes.zarr", stage="mattes").attrs["semvol"]["computed_at"]
+    assert made == {"max_side": 160, "scale": {"cam_01": 0.5, "cam_02": 0.5}}
+    for key in ("joints_raw", "joints"):
+        d = np.linalg.norm(np.asarray(res[key][:]) - np.asarray(ref[key][:]), axis=-1)
+        assert np.nanmean(d) < HALF_RES_JOINT_MEAN_M, (key, np.nanmean(d))
