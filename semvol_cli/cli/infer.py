@@ -68,7 +68,7 @@ def infer(
     matte_side: Annotated[int, typer.Option("--matte-side", help="Compute the mattes with the long side of the "
                                             "images reduced to this many pixels, then brought back to full "
                                             "resolution (0: at full resolution). 640 makes a 1080x1920 take's "
-                                            "mattes about 5 times faster (docs/performance.md).")] = 0,
+                                            "mattes about 6 times cheaper (docs/performance.md).")] = 0,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Refine the PVH and estimate the 26 joints of every frame with a trained model.
