@@ -360,7 +360,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     import torch
 
     from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
-    from semvol_cli.models import denormalize_joints, quarter_turn_average, smooth_sequence
+    from semvol_cli.models import quarter_turn_average
     from semvol_cli.models.augment import check_quarter_turns
 
     turns = check_quarter_turns(turns, name="--tta")
@@ -400,7 +400,6 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                     "model": {"path": str(loaded.path), "config": cfg.to_dict(),
                               "phases_done": list(loaded.phases_done), "quarter_turns": turns},
                     "joints_units": "world metres (x, y, z), Z up; NaN where absent"}
-    raw = np.full((n, cfg.n_joints, 3), np.nan)
     with create_store(out, stage="result", overwrite=overwrite, attrs=attrs) as g:
         g_res = create_unit_volume(g, "volume", shape=(n, cfg.out_channels, res, res, res),
                                    chunks=(1, 1, res, res, res), dimension_names=("t", "c", "z", "y", "x"))
@@ -427,16 +426,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                         g_res[b0:b1] = vol
                 if advance:
                     advance(b1 - b0)
-        smooth = np.full_like(norm, np.nan)
-        half = vs * res / 2.0
         with stage("lstm"):
-            for s0, s1 in segments(present):
-                seg_o = torch.from_numpy(origin[s0:s1])
-                offsets = (seg_o + vs * (res - 1) / 2.0) / half
-                sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
-                smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
-                raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
-            net.temporal.float().to(loaded.device)
+            raw, smooth = _world_joints(loaded, norm, origin, present, vs, res)
         with stage("fusion"):
             final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
                                           calibration=calibration)
@@ -453,6 +444,27 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                                dtype=data.dtype, fill_value=fill, dimension_names=dims, **array_options())[:] = data
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
+
+
+def _world_joints(loaded: LoadedModel, norm: np.ndarray, origin: np.ndarray, present: np.ndarray, vs: float,
+                  res: int) -> tuple[np.ndarray, np.ndarray]:
+    """World joints of the network (``joints_raw``) and after the LSTM over each run of present frames
+    (``joints_lstm``), from its normalised ``(t, 26, 3)`` joints and the grids' origins."""
+    import torch
+
+    from semvol_cli.models import denormalize_joints, smooth_sequence
+
+    net = loaded.model
+    raw, smooth = np.full_like(norm, np.nan), np.full_like(norm, np.nan)
+    half = vs * res / 2.0
+    for s0, s1 in segments(present):
+        seg_o = torch.from_numpy(origin[s0:s1])
+        offsets = (seg_o + vs * (res - 1) / 2.0) / half
+        sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
+        smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
+        raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
+    net.temporal.float().to(loaded.device)
+    return raw, smooth
 
 
 def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any], *, fusion: FusionConfig | None,
