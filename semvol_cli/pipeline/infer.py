@@ -3,7 +3,8 @@
 Store layout (format 1, stage ``"result"``)::
 
     result.zarr/
-      volume       (t, c, z, y, x) float32  refined occupancy (the generator's sigmoid output)
+      volume       (t, c, z, y, x) float32  refined occupancy (the generator's sigmoid output), stored as
+                                            uint8 255 p (:mod:`semvol_cli.io.codecs`; older stores float32)
       joints_raw   (t, 26, 3) float64       joints read from the bottleneck, world metres
       joints_lstm  (t, 26, 3) float64       the same after the temporal LSTM (causal window T)
       joints       (t, 26, 3) float64       the final joints: joints_lstm fused with the views' 2D
@@ -40,7 +41,9 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
+from semvol_cli.io.codecs import array_options, create_unit_volume
 from semvol_cli.io.model_file import MODEL_FILE, read_model_file
+from semvol_cli.profiling import stage
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -227,7 +230,7 @@ def model_reads_keypoints(loaded: LoadedModel) -> bool:
 
 def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
                       progress: Progress | None = None, label_for_fusion: bool = False,
-                      user_labels: Path | None = None) -> Path:
+                      user_labels: Path | None = None, matte_side: int = 0) -> Path:
     """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
     labels by the model's labeller when it has semantic channels, and their PVH on the model's
     grid with its options.
@@ -249,6 +252,9 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         The user's own labels store (``--labels``). A model whose channels are made from keypoints
         (:func:`model_reads_keypoints`) reads its keypoints for its semantic channels, and the
         model's labeller is not run.
+    matte_side : int
+        Compute the mattes with the long side of the images reduced to this many pixels (0: full
+        resolution; :func:`~semvol_cli.pipeline.mattes.write_mattes_store`).
 
     Returns
     -------
@@ -269,7 +275,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     views, n = list(views), len(cap.frames)
     mattes = work / "mattes.zarr"
     with steps("mattes", n) as advance:
-        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance)
+        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance, max_side=matte_side)
     labeller = model_labeller(loaded)
     labels = None
     from_keypoints = labeller is not None and model_reads_keypoints(loaded)
@@ -350,7 +356,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     import torch
 
     from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
-    from semvol_cli.models import denormalize_joints, quarter_turn_average, smooth_sequence
+    from semvol_cli.models import quarter_turn_average
     from semvol_cli.models.augment import check_quarter_turns
 
     turns = check_quarter_turns(turns, name="--tta")
@@ -390,42 +396,37 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                     "model": {"path": str(loaded.path), "config": cfg.to_dict(),
                               "phases_done": list(loaded.phases_done), "quarter_turns": turns},
                     "joints_units": "world metres (x, y, z), Z up; NaN where absent"}
-    raw = np.full((n, cfg.n_joints, 3), np.nan)
     with create_store(out, stage="result", overwrite=overwrite, attrs=attrs) as g:
-        g_res = g.create_array("volume", shape=(n, cfg.out_channels, res, res, res),
-                               chunks=(1, 1, res, res, res), dtype="float32", fill_value=0.0,
-                               dimension_names=("t", "c", "z", "y", "x"))
+        g_res = create_unit_volume(g, "volume", shape=(n, cfg.out_channels, res, res, res),
+                                   chunks=(1, 1, res, res, res), dimension_names=("t", "c", "z", "y", "x"))
         norm = np.full((n, cfg.n_joints, 3), np.nan)
         with torch.no_grad():
             for b0 in range(0, n, CHUNK):
                 b1 = min(n, b0 + CHUNK)
                 sel = np.flatnonzero(present[b0:b1]) + b0
                 if len(sel):
-                    block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
-                    x_np = np.asarray(block_in, dtype=np.float32)[sel - b0]
+                    with stage("read stores"):
+                        block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]
+                        x_np = np.asarray(block_in, dtype=np.float32)[sel - b0]
                     if not np.isfinite(x_np).all():
                         first = int(frames[sel[np.flatnonzero(~np.isfinite(x_np).reshape(len(sel), -1).all(1))[0]]])
                         raise StoreError(f"{pvh_path}: frame {first} has values that are not finite (NaN or "
                                          "infinite); the store is damaged: build it again with `semvol build-pvh`")
                     x = torch.from_numpy(x_np)
-                    volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), turns)
-                    vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
-                    vol[sel - b0] = volume.cpu().numpy()
-                    g_res[b0:b1] = vol
-                    norm[sel] = joints.cpu().double().numpy()
+                    with stage("network"):
+                        volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), turns)
+                        vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
+                        vol[sel - b0] = volume.cpu().numpy()
+                        norm[sel] = joints.cpu().double().numpy()
+                    with stage("write"):
+                        g_res[b0:b1] = vol
                 if advance:
                     advance(b1 - b0)
-        smooth = np.full_like(norm, np.nan)
-        half = vs * res / 2.0
-        for s0, s1 in segments(present):
-            seg_o = torch.from_numpy(origin[s0:s1])
-            offsets = (seg_o + vs * (res - 1) / 2.0) / half
-            sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
-            smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
-            raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
-        net.temporal.float().to(loaded.device)
-        final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
-                                      calibration=calibration)
+        with stage("lstm"):
+            raw, smooth = _world_joints(loaded, norm, origin, present, vs, res)
+        with stage("fusion"):
+            final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
+                                          calibration=calibration)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record}
         for name, data, dims in (("joints_raw", raw, ("t", "joint", "xyz")),
                                  ("joints_lstm", smooth, ("t", "joint", "xyz")),
@@ -434,10 +435,32 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                                  ("frame_index", frames, ("t",))):
             # float arrays read NaN ("absent") where a chunk file is lost, not a joint at the world origin
             fill = np.nan if np.issubdtype(data.dtype, np.floating) else 0
-            g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim, dtype=data.dtype,
-                           fill_value=fill, dimension_names=dims)[:] = data
+            with stage("write"):
+                g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim,
+                               dtype=data.dtype, fill_value=fill, dimension_names=dims, **array_options())[:] = data
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
+
+
+def _world_joints(loaded: LoadedModel, norm: np.ndarray, origin: np.ndarray, present: np.ndarray, vs: float,
+                  res: int) -> tuple[np.ndarray, np.ndarray]:
+    """World joints of the network (``joints_raw``) and after the LSTM over each run of present frames
+    (``joints_lstm``), from its normalised ``(t, 26, 3)`` joints and the grids' origins."""
+    import torch
+
+    from semvol_cli.models import denormalize_joints, smooth_sequence
+
+    net = loaded.model
+    raw, smooth = np.full_like(norm, np.nan), np.full_like(norm, np.nan)
+    half = vs * res / 2.0
+    for s0, s1 in segments(present):
+        seg_o = torch.from_numpy(origin[s0:s1])
+        offsets = (seg_o + vs * (res - 1) / 2.0) / half
+        sm = smooth_sequence(net.temporal.double().cpu(), torch.from_numpy(norm[s0:s1]), offsets=offsets)
+        smooth[s0:s1] = denormalize_joints(sm, seg_o, vs, res).numpy()
+        raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
+    net.temporal.float().to(loaded.device)
+    return raw, smooth
 
 
 def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any], *, fusion: FusionConfig | None,

@@ -3,7 +3,8 @@
 Store layout (format 1)::
 
     pvh.zarr/
-      pvh          (t, c, z, y, x) float32  probability per channel; chunks (1, 1, nz, ny, nx)
+      pvh          (t, c, z, y, x) float32  probability per channel; chunks (1, 1, nz, ny, nx), stored as
+                                    uint8 255 p (:mod:`semvol_cli.io.codecs`; older stores float32)
       origin       (t, 3) float64  world (x, y, z) of the centre of voxel [0, 0, 0], metres
       present      (t,) bool       False where no subject was found (the volume is then zeros)
       frame_index  (t,) int64      frame of the take each t comes from
@@ -30,6 +31,7 @@ from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_maps import keypoint_labels
 from semvol_cli.imaging.mattes import dequantize_matte
 from semvol_cli.io.capture import load_capture
+from semvol_cli.io.codecs import array_options, create_unit_volume
 from semvol_cli.io.stores import (
     FINGERPRINT_KEY,
     Provenance,
@@ -40,6 +42,7 @@ from semvol_cli.io.stores import (
     semvol_attrs,
 )
 from semvol_cli.pipeline.selection import choose_views, parse_frames
+from semvol_cli.profiling import stage
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import Combine, Outside, PVHConfig
@@ -349,24 +352,29 @@ def _fill_pvh(pv, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: 
     for b0 in range(0, n, step):
         block_pos = positions[b0:b0 + step]
         vols = np.zeros((len(block_pos), nch, res, res, res), dtype=np.float32)
-        raw = mattes.read(block_pos)
+        with stage("read stores"):
+            raw = mattes.read(block_pos)
         block_frames = mattes.frames(block_pos)
-        raw_labels = _block_labels(labels, block_frames, raw, sel, labels_from_keypoints)
+        with stage("detector/labels"):
+            raw_labels = _block_labels(labels, block_frames, raw, sel, labels_from_keypoints)
         for bi, f in enumerate(block_frames):
             images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
             if not filled.count:  # what the views see, for the message when no frame has a subject
                 filled.foreground = max(filled.foreground, max(float(np.mean(im > 127)) for im in images))
-            grid = framing.grid(f, images)
+            with stage("pvh"):
+                grid = framing.grid(f, images)
             if grid is None:
                 log.warning("frame %d: no subject in view of %s; flagged, volume left empty", f, ", ".join(views))
                 continue
             labs = None if raw_labels is None else [
                 raw_labels[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
-            vols[bi] = builder.build(grid, images, labs)
+            with stage("pvh"):
+                vols[bi] = builder.build(grid, images, labs)
             filled.origin[b0 + bi] = grid.origin
             filled.present[b0 + bi] = True
             filled.count += 1
-        pv[b0:b0 + len(block_pos)] = vols
+        with stage("write"):
+            pv[b0:b0 + len(block_pos)] = vols
         if advance:
             advance(len(block_pos))
     return filled
@@ -383,14 +391,14 @@ def _write_pvh(g, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: 
         When no frame has a subject (``no_subject(foreground)`` says why).
     """
     n, nch, res = len(mattes.positions), len(builder.channel_names), framing.grid_config.resolution
-    pv = g.create_array("pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
-                        dtype="float32", fill_value=0.0, dimension_names=("t", "c", "z", "y", "x"))
+    pv = create_unit_volume(g, "pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
+                            dimension_names=("t", "c", "z", "y", "x"))
     origin = g.create_array("origin", shape=(n, 3), chunks=(max(n, 1), 3), dtype="float64",
-                            fill_value=float("nan"), dimension_names=("t", "xyz"))
+                            fill_value=float("nan"), dimension_names=("t", "xyz"), **array_options())
     present = g.create_array("present", shape=(n,), chunks=(max(n, 1),), dtype="bool",
-                             fill_value=False, dimension_names=("t",))
+                             fill_value=False, dimension_names=("t",), **array_options())
     findex = g.create_array("frame_index", shape=(n,), chunks=(max(n, 1),), dtype="int64",
-                            fill_value=-1, dimension_names=("t",))
+                            fill_value=-1, dimension_names=("t",), **array_options())
     filled = _fill_pvh(pv, mattes, builder=builder, framing=framing, labels=labels,
                        labels_from_keypoints=labels_from_keypoints, views=views, advance=advance)
     if n and not filled.count:
