@@ -13,6 +13,7 @@ import typer
 from semvol_cli import __version__
 from semvol_cli.cli import (
     build_pvh,
+    check,
     demo,
     evaluate,
     evaluate_2d,
@@ -53,7 +54,7 @@ def _root(
 
 
 for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train, infer,
-               export_joints, evaluate, evaluate_2d):
+               export_joints, evaluate, evaluate_2d, check):
     module.register(app)
 
 

@@ -33,6 +33,11 @@ StartViewOpt = Annotated[
     str | None, typer.Option("--start-view", help="First view for --cams (default: the calibration's first camera).")
 ]
 ViewsOpt = Annotated[str | None, typer.Option("--views", help="Use these views, by name: a,b,c.")]
+MaxMemoryOpt = Annotated[
+    float | None,
+    typer.Option("--max-memory", help="GiB of memory the stage may take; a run estimated to need more is refused "
+                 "before any work (default: 60 % of the memory available)."),
+]
 log = logging.getLogger("semvol")
 
 F = TypeVar("F", bound=Callable[..., Any])

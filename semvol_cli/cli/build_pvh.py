@@ -11,6 +11,7 @@ from semvol_cli.cli._common import (
     CalibrationOpt,
     CamsOpt,
     CaptureArg,
+    MaxMemoryOpt,
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
@@ -85,6 +86,7 @@ def build_pvh(
         ),
     ] = None,
     calibration: CalibrationOpt = None,
+    max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Build a probabilistic visual hull per frame, in a cube centred on the subject."""
@@ -94,5 +96,5 @@ def build_pvh(
         capture=capture, mattes=mattes, output=output, cams=cams, start_view=start_view, views=views, size=size,
         resolution=resolution, combine=combine, outside=outside, frames=frames, search_box=search_box,
         grid_like=grid_like, labels=labels, semantic=semantic, semantic_combine=semantic_combine,
-        calibration=calibration, overwrite=overwrite)
+        calibration=calibration, overwrite=overwrite, max_memory=max_memory)
     run_build_pvh(request, progress=progress_bar)

@@ -10,6 +10,7 @@ import typer
 from semvol_cli.cli._common import (
     CalibrationOpt,
     CamsOpt,
+    MaxMemoryOpt,
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
@@ -65,6 +66,7 @@ def infer(
     labels: Annotated[Path | None, typer.Option("--labels", help="The labels store to fuse with, e.g. your own "
                                                 "detections imported by `semvol label --detector openpose` (default: "
                                                 "the labels the model's semantic channels are made from).")] = None,
+    max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Refine the PVH and estimate the 26 joints of every frame with a trained model.
@@ -79,5 +81,5 @@ def infer(
         input=input, output=output, model=model, cams=cams, start_view=start_view, views=views, frames=frames,
         device=device, calibration=calibration, fuse=fuse, fuse_weight=fuse_weight, fuse_agree=fuse_agree,
         smooth_s=smooth_s, fuse_sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m, tta=tta,
-        labels=labels, overwrite=overwrite)
+        labels=labels, overwrite=overwrite, max_memory=max_memory)
     run_infer(request, progress=progress_bar)

@@ -8,7 +8,7 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import CalibrationOpt, CaptureArg, OverwriteOpt, handle_errors, progress_bar
+from semvol_cli.cli._common import CalibrationOpt, CaptureArg, MaxMemoryOpt, OverwriteOpt, handle_errors, progress_bar
 from semvol_cli.pipeline.selection import parse_frames, parse_names
 
 log = logging.getLogger(__name__)
@@ -75,6 +75,7 @@ def label(
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
     calibration: CalibrationOpt = None,
+    max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Semantic 2D joint labels per camera and frame (Eq. 1), and the 26 keypoints."""
@@ -83,9 +84,11 @@ def label(
     from semvol_cli.io.detections import default_detections_dir
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.pipeline.label import check_belief_scale, write_label_store
+    from semvol_cli.resources import MemoryBudget
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:labels")
     check_belief_scale(belief_scale)
+    MemoryBudget.from_option(max_memory)  # a bad value, before the detector is made
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
     if detector == "auto":
         found = keypoints is not None or default_detections_dir(capture).is_dir()
@@ -104,5 +107,5 @@ def label(
             write_label_store(
                 cap, mattes, output, backend=backend, beliefs=beliefs, belief_scale=belief_scale,
                 sigma_rel=sigma, min_belief=min_belief, limbs=not no_limbs, cameras=parse_names(views),
-                overwrite=overwrite, advance=advance, preview_dir=preview, sides=sides,
+                overwrite=overwrite, advance=advance, preview_dir=preview, sides=sides, max_memory=max_memory,
             )

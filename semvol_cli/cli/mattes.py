@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import CalibrationOpt, CaptureArg, OverwriteOpt, handle_errors, progress_bar
+from semvol_cli.cli._common import CalibrationOpt, CaptureArg, MaxMemoryOpt, OverwriteOpt, handle_errors, progress_bar
 from semvol_cli.pipeline.selection import parse_frames, parse_names
 
 
@@ -37,6 +37,7 @@ def mattes(
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
     calibration: CalibrationOpt = None,
+    max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Soft foreground occupancy per camera and frame, from clean-plate differences in HSV."""
@@ -44,8 +45,10 @@ def mattes(
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.pipeline.mattes import write_mattes_store
+    from semvol_cli.resources import MemoryBudget
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:mattes")
+    budget = MemoryBudget.from_option(max_memory)
     cfg = MatteConfig(
         threshold=threshold,
         softness=softness,
@@ -58,5 +61,6 @@ def mattes(
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
         with progress_bar("mattes", len(cap.frames)) as advance:
             write_mattes_store(
-                cap, output, config=cfg, cameras=parse_names(views), overwrite=overwrite, advance=advance
+                cap, output, config=cfg, cameras=parse_names(views), overwrite=overwrite, advance=advance,
+                budget=budget,
             )

@@ -46,6 +46,7 @@ __all__ = [
     "dequantize_matte",
     "hsv_distance",
     "hsv_features",
+    "matte_memory_bytes",
     "occupancy_from_distance",
     "prepare_plate",
     "quantize_matte",
@@ -283,6 +284,30 @@ def occupancy_from_distance(distance: np.ndarray, config: MatteConfig | None = N
     sig0 = logistic(np.zeros((), np.float32))  # the same float32 arithmetic: p(0) is exactly 0
     p = (logistic(np.asarray(distance, np.float32)) - sig0) / (np.float32(1.0) - sig0)
     return np.clip(p, 0.0, 1.0).astype(np.float32, copy=False)
+
+
+#: float32 (H, W) arrays alive while one frame is matted: its HSV features (3), their blurred copy (3), the
+#: distance, the matte and the morphology's output and work image
+_FRAME_PLANES = 10
+
+
+def matte_memory_bytes(size: tuple[int, int], cameras: int, clean_radius: int) -> int:
+    """Estimated peak memory of the ``mattes`` stage: every camera's clean-plate features (3 float32 planes)
+    and its uint8 matte of the frame, one frame's work (:data:`_FRAME_PLANES` float32 planes), and the
+    morphology's disk and its image padded by the radius on every side (twice).
+
+    Parameters
+    ----------
+    size : (int, int)
+        Width and height of the largest image, px.
+    cameras : int
+    clean_radius : int
+        ``MatteConfig.clean_radius``, px.
+    """
+    w, h = (int(v) for v in size)
+    r = max(0, int(clean_radius))
+    padded = 2 * (w + 2 * r) * (h + 2 * r) * 4 if r else 0
+    return int(cameras * w * h * (3 * 4 + 1) + _FRAME_PLANES * w * h * 4 + padded + (2 * r + 1) ** 2)
 
 
 def _disk(radius: int) -> np.ndarray:

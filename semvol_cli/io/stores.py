@@ -27,6 +27,7 @@ from semvol_cli import __version__
 from semvol_cli.errors import OutputExistsError, OutputPathError, StoreError, StoreNotFoundError
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.checked_store import CheckedGroup
+from semvol_cli.io.manifest import array_folders, check_files, manifest_of
 
 __all__ = [
     "FINGERPRINT_KEY",
@@ -126,41 +127,16 @@ def check_provenance(path: Path, block: dict[str, Any], made_from: Provenance) -
             f"capture with `{STAGE_COMMANDS.get(stage, stage)}`")
 
 
-def _array_folders(path: Path) -> Iterator[tuple[str, Path]]:
-    """``(name, folder)`` of every array of a store on disk: each folder below it whose ``zarr.json``
-    says ``"node_type": "array"`` (a damaged ``zarr.json`` counts as an array's: :func:`open_store`
-    names it)."""
-    for meta in sorted(Path(path).rglob("zarr.json")):
-        folder = meta.parent
-        if folder == Path(path):
-            continue
-        text = meta.read_text(encoding="utf-8", errors="replace")
-        if '"group"' in text and '"array"' not in text:
-            continue
-        yield folder.relative_to(path).as_posix(), folder
-
-
-def _chunk_files(folder: Path) -> list[Path]:
-    """The chunk files of an array folder: every file below it but its metadata."""
-    return [f for f in folder.rglob("*") if f.is_file() and f != folder / "zarr.json"]
-
-
-def _manifest(path: Path) -> dict[str, dict[str, int]]:
-    """Per array of the store at ``path``: ``{"chunks": number of chunk files, "bytes": their total size}``."""
-    out = {}
-    for name, folder in _array_folders(path):
-        files = _chunk_files(folder)
-        out[name] = {"chunks": len(files), "bytes": int(sum(f.stat().st_size for f in files))}
-    return out
-
-
-def record_manifest(path: Path) -> dict[str, dict[str, int]]:
+def record_manifest(path: Path) -> dict[str, dict[str, Any]]:
     """Record in a store's ``semvol`` block what its arrays hold on disk: per array the number of chunk
-    files and their total size in bytes (``"manifest": {name: {"chunks": n, "bytes": b}}``).
+    files, their total size in bytes, and each file's size and CRC-32
+    (``"manifest": {name: {"chunks": n, "bytes": b, "files": {chunk: [size, crc32]}}}``,
+    :func:`~semvol_cli.io.manifest.manifest_of`).
 
-    :func:`create_store` calls it when a store is complete; :func:`open_store` then refuses a store
-    with fewer chunk files (a partial copy). A program that edits a finished store in place (writing
-    fill values deletes chunk files) calls it again afterwards.
+    :func:`create_store` records it when a store is complete; :func:`open_store` then refuses a store
+    with a missing chunk file (a partial copy) or one of another size, and ``semvol check`` compares the
+    checksums. A program that edits a finished store in place (writing changes chunk files; fill values
+    delete them) calls it again afterwards.
 
     Returns
     -------
@@ -169,7 +145,7 @@ def record_manifest(path: Path) -> dict[str, dict[str, int]]:
     """
     import zarr
 
-    manifest = _manifest(path)
+    manifest = manifest_of(path)
     group = zarr.open_group(str(path), mode="r+")
     group.attrs["semvol"] = {**dict(group.attrs.get("semvol", {})), "manifest": manifest}
     return manifest
@@ -177,7 +153,7 @@ def record_manifest(path: Path) -> dict[str, dict[str, int]]:
 
 def _check_metadata(path: Path, stage: str) -> None:
     """Refuse a store whose array metadata cannot be read (a truncated ``zarr.json``)."""
-    for name, folder in _array_folders(path):
+    for name, folder in array_folders(path):
         try:
             json.loads((folder / "zarr.json").read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
@@ -187,18 +163,19 @@ def _check_metadata(path: Path, stage: str) -> None:
 
 
 def _check_files(path: Path, block: dict[str, Any], stage: str) -> None:
-    """Refuse a store with fewer chunk files than its manifest (a partial copy)."""
+    """Refuse a store whose chunk files are not those of its manifest: fewer (a partial copy) or, where it
+    records their sizes, one of another size (:func:`~semvol_cli.io.manifest.check_files`; no file is read)."""
     command = STAGE_COMMANDS.get(stage, stage)
     manifest = block.get("manifest")
     if not isinstance(manifest, dict):
         return  # a store of an older semvol
-    for name, want in manifest.items():
-        folder = Path(path) / name
-        have = len(_chunk_files(folder)) if folder.is_dir() else 0
-        lost = int(want.get("chunks", 0)) - have
-        if lost > 0:
-            raise StoreError(f"{path} is incomplete: {lost} chunk file(s) of array {name!r} are missing (a partial "
-                             f"copy?); copy it again or rerun `{command}`")
+    damage = check_files(path, manifest)
+    if damage is None:
+        return
+    if damage.missing:
+        raise StoreError(f"{path} is incomplete: {damage.missing} chunk file(s) of array {damage.array!r} are missing "
+                         f"(a partial copy?); copy it again or rerun `{command}`")
+    raise StoreError(f"{path} is damaged: {damage.describe()}; rerun the stage that made it (`{command}`)")
 
 
 def _partial_path(path: Path) -> Path:
@@ -342,7 +319,7 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
         yield group
         block = dict(group.attrs["semvol"])
         block["complete"] = True
-        block["manifest"] = _manifest(tmp)
+        block["manifest"] = manifest_of(tmp)
         group.attrs["semvol"] = block
     log.info("wrote %s store %s", stage, path)
 

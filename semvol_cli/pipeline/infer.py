@@ -40,6 +40,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
+from semvol_cli.resources import GIB, MemoryBudget
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
@@ -49,8 +50,8 @@ if TYPE_CHECKING:
     from semvol_cli.volume.semantic import SemanticConfig
 
 __all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "infer_store", "load_trained",
-           "lstm_joints_name", "model_labeller", "model_pvh_options", "model_semantic", "rebuild_hint",
-           "resolve_model_path"]
+           "frames_at_once", "lstm_joints_name", "model_labeller", "model_pvh_options", "model_semantic", "network_memory_bytes",
+           "rebuild_hint", "resolve_model_path"]
 
 #: ``progress(description, total)`` -> a context manager giving ``advance(n)`` (or None)
 Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
@@ -229,9 +230,49 @@ def model_reads_keypoints(loaded: LoadedModel) -> bool:
     return (loaded.pvh.get("labels") or {}).get("from") == "keypoints"
 
 
+def network_memory_bytes(config: Any, frames: int) -> int:
+    """Estimated memory of the generator on ``frames`` volumes at once: its input, its output twice (the
+    quarter turns' sum) and every encoder and decoder map (float32; encoder maps stay for the skips).
+
+    Parameters
+    ----------
+    config : ModelConfig
+        ``grid``, ``in_channels``, ``out_channels``, ``enc_filters``, ``dec_filters``, ``strides``.
+    frames : int
+    """
+    voxels = int(config.grid) ** 3
+    per = (config.in_channels + 2 * config.out_channels) * voxels
+    shrink, sizes = 1, []
+    for stride in config.strides:
+        shrink *= int(stride)
+        sizes.append(voxels // shrink ** 3)
+    per += sum(f * v for f, v in zip(config.enc_filters, sizes, strict=True))
+    per += sum(f * v for f, v in zip(config.dec_filters, reversed(sizes), strict=True))
+    return int(frames * per * 4)
+
+
+def frames_at_once(loaded: LoadedModel, budget: MemoryBudget) -> int:
+    """Frames the generator takes at once: :data:`CHUNK`, halved until :func:`network_memory_bytes` fits
+    ``budget`` on the CPU (a GPU's memory is its own).
+
+    Raises
+    ------
+    ConfigError
+        When one frame does not fit.
+    """
+    if str(loaded.device).startswith("cuda"):
+        return CHUNK
+    cfg, chunk = loaded.model.config, CHUNK
+    while chunk > 1 and not budget.fits(network_memory_bytes(cfg, chunk)):
+        chunk //= 2
+    budget.refuse(network_memory_bytes(cfg, chunk), what=f"the model {loaded.path.name} on one {cfg.grid}³ frame",
+                  change="run it on a GPU (--device cuda) or choose a smaller model (--model)")
+    return chunk
+
+
 def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
                       progress: Progress | None = None, label_for_fusion: bool = False,
-                      user_labels: Path | None = None) -> Path:
+                      user_labels: Path | None = None, budget: MemoryBudget | None = None) -> Path:
     """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
     labels by the model's labeller when it has semantic channels, and their PVH on the model's
     grid with its options.
@@ -253,6 +294,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         The user's own labels store (``--labels``). A model whose channels are made from keypoints
         (:func:`model_reads_keypoints`) reads its keypoints for its semantic channels, and the
         model's labeller is not run.
+    budget : MemoryBudget, optional
+        The memory each step may take (default: a share of the available memory).
 
     Returns
     -------
@@ -273,7 +316,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     views, n = list(views), len(cap.frames)
     mattes = work / "mattes.zarr"
     with steps("mattes", n) as advance:
-        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance)
+        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance, budget=budget)
     labeller = model_labeller(loaded)
     labels = None
     from_keypoints = labeller is not None and model_reads_keypoints(loaded)
@@ -287,7 +330,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         made = work / "labels.zarr"
         with steps(f"label ({name})", n) as advance:
             write_label_store(cap, mattes, made, backend=make_labeller(name, capture_root=cap.root),
-                              cameras=views, advance=advance)
+                              cameras=views, advance=advance,
+                              max_memory=None if budget is None or budget.limit is None else budget.limit / GIB)
         if labeller is not None:
             labels = made
             _warn_other_weights(loaded, semvol_attrs(open_store(labels, stage="labels")).get("detector") or {})
@@ -296,7 +340,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
         build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
                         capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded),
-                        labels_from_keypoints=from_keypoints, made_from=cap.provenance)
+                        labels_from_keypoints=from_keypoints, made_from=cap.provenance, budget=budget)
     return pvh
 
 
@@ -321,7 +365,8 @@ def _warn_other_weights(loaded: LoadedModel, used: dict[str, Any]) -> None:
 def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bool = False,
                 fps: float | None = None, advance: Callable[[int], None] | None = None,
                 fusion: FusionConfig | None = FusionConfig(), labels: Path | None = None,
-                rig: Rig | None = None, calibration: Path | None = None, turns: int = 1) -> InferResult:
+                rig: Rig | None = None, calibration: Path | None = None, turns: int = 1,
+                budget: MemoryBudget | None = None) -> InferResult:
     """Run the model on every frame of a PVH store and write a result store (module notes).
 
     Parameters
@@ -350,6 +395,10 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         Test-time augmentation: the network's volume and joints averaged over this many quarter
         turns of the input about the vertical (1 to 4; :func:`~semvol_cli.models.quarter_turn_average`),
         ``turns`` times the network's time.
+    budget : MemoryBudget, optional
+        The memory the run may take (default: a share of the available memory): on the CPU the
+        generator takes fewer frames at once to fit (:func:`network_memory_bytes`), and a model whose
+        one frame does not fit is refused before any frame runs.
     """
     import torch
 
@@ -370,6 +419,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                              "nothing to infer; check the mattes and the calibration (`semvol inspect`), then run "
                              "`semvol build-pvh` again")
     _check_pvh_store(block, Path(pvh_path), loaded)
+    chunk = frames_at_once(loaded, budget or MemoryBudget.from_option())
     _warn_other_camera_count(block, Path(pvh_path), loaded)
     if fusion is not None and labels is not None:  # refuse a wrong --labels before the network runs
         from semvol_cli.pipeline.fuse import check_labels_views
@@ -401,8 +451,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                                dimension_names=("t", "c", "z", "y", "x"))
         norm = np.full((n, cfg.n_joints, 3), np.nan)
         with torch.no_grad():
-            for b0 in range(0, n, CHUNK):
-                b1 = min(n, b0 + CHUNK)
+            for b0 in range(0, n, chunk):
+                b1 = min(n, b0 + chunk)
                 sel = np.flatnonzero(present[b0:b1]) + b0
                 if len(sel):
                     block_in = pv[b0:b1, :len(reads)] if prefix else np.asarray(pv[b0:b1])[:, reads]

@@ -19,8 +19,18 @@ from semvol_cli.io.capture import load_capture
 from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.pipeline.fuse import check_labels_views
-from semvol_cli.pipeline.infer import InferResult, LoadedModel, build_capture_pvh, infer_store, load_trained
+from semvol_cli.pipeline.infer import (
+    InferResult,
+    LoadedModel,
+    build_capture_pvh,
+    frames_at_once,
+    infer_store,
+    load_trained,
+    model_pvh_options,
+)
+from semvol_cli.pipeline.pvh import check_pvh_size
 from semvol_cli.pipeline.selection import choose_views, parse_frames
+from semvol_cli.resources import MemoryBudget
 
 __all__ = ["InferRequest", "parse_fuse_weight", "run_infer"]
 
@@ -63,13 +73,14 @@ class InferRequest:
     tta: int
     labels: Path | None
     overwrite: bool
+    budget: MemoryBudget
 
     @classmethod
     def from_options(cls, *, input: Path, output: Path, model: Path | None, cams: int | None,
                      start_view: str | None, views: str | None, frames: str | None, device: str,
                      calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
-                     overwrite: bool) -> InferRequest:
+                     overwrite: bool, max_memory: float | None = None) -> InferRequest:
         """Parse and check the option values (the output path first; each error names its flag)."""
         check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
         check_quarter_turns(tta, name="--tta")
@@ -79,7 +90,7 @@ class InferRequest:
                                sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
         return cls(input=input, output=output, model=model, device=device, calibration=calibration, cams=cams,
                    start_view=start_view, views=views, frames=frames, fusion=fusion, tta=tta, labels=labels,
-                   overwrite=overwrite)
+                   overwrite=overwrite, budget=MemoryBudget.from_option(max_memory))
 
 
 def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -96,7 +107,7 @@ def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progr
     with progress("infer", n) as advance:
         return infer_store(request.input, request.output, loaded=loaded, overwrite=request.overwrite,
                            advance=advance, fusion=request.fusion, labels=request.labels,
-                           calibration=request.calibration, turns=request.tta)
+                           calibration=request.calibration, turns=request.tta, budget=request.budget)
 
 
 def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -108,20 +119,26 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
         chosen = choose_views(cap.rig, request.cams, request.start_view, request.views, default=2)
         if labels is not None and fusion is not None:
             check_labels_views(labels, chosen)
+        grid, _ = model_pvh_options(loaded)  # the PVH the capture's views make, before any of it is made
+        cams = [cap.rig[name] for name in chosen]
+        check_pvh_size(grid.resolution, loaded.model.config.in_channels, cameras=len(cams),
+                       image_px=max(int(c.size[0]) * int(c.size[1]) for c in cams), budget=request.budget)
         output.parent.mkdir(parents=True, exist_ok=True)
         with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
             pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress,
-                                    label_for_fusion=fusion is not None and labels is None, user_labels=labels)
+                                    label_for_fusion=fusion is not None and labels is None, user_labels=labels,
+                                    budget=request.budget)
             made = Path(tmp) / "labels.zarr"
             with progress("infer", n) as advance:
                 return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,
                                    advance=advance, fusion=fusion, labels=labels or (made if made.exists() else None),
-                                   rig=cap.rig, turns=request.tta)
+                                   rig=cap.rig, turns=request.tta, budget=request.budget)
 
 
 def run_infer(request: InferRequest, *, progress: Progress) -> InferResult:
     """Load the model and write the result store of ``request.input`` (a PVH store or a capture folder)."""
     loaded = load_trained(request.model, device=request.device)
+    frames_at_once(loaded, request.budget)  # a model one frame of which does not fit, before any work
     if (request.input / "zarr.json").is_file():
         return _infer_pvh_store(request, loaded, progress)
     return _infer_capture(request, loaded, progress)

@@ -48,7 +48,7 @@ from semvol_cli.io.capture import Capture
 from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
-from semvol_cli.pipeline.pvh import available_memory_bytes
+from semvol_cli.resources import MemoryBudget
 
 __all__ = ["LabelConfig", "LabelsResult", "MAX_BELIEF_SCALE", "SIDES_MODES", "check_belief_memory",
            "check_belief_scale", "default_belief_scale", "swap_permutation", "write_label_store"]
@@ -101,9 +101,9 @@ def check_belief_scale(scale: float | None) -> None:
 
 
 def check_belief_memory(scale: float, frame_size: tuple[int, int], cameras: int, *,
-                        available: int | None = None) -> None:
+                        budget: MemoryBudget | None = None) -> None:
     """Refuse a ``--belief-scale`` whose belief maps of one frame (:func:`_belief_bytes`: frames are labelled
-    and written one at a time) exceed the available memory, before any frame is labelled.
+    and written one at a time) exceed the memory budget, before any frame is labelled.
 
     Parameters
     ----------
@@ -111,26 +111,26 @@ def check_belief_memory(scale: float, frame_size: tuple[int, int], cameras: int,
     frame_size : (int, int)
         Width and height of the largest frame.
     cameras : int
-    available : int, optional
-        Bytes available (default: ``MemAvailable``, :func:`~semvol_cli.pipeline.pvh.available_memory_bytes`).
+    budget : MemoryBudget, optional
+        What the run may take (default: a share of the available memory,
+        :meth:`~semvol_cli.resources.MemoryBudget.from_option`).
 
     Raises
     ------
     ConfigError
-        Naming ``--belief-scale`` and the largest scale that fits.
+        Naming ``--belief-scale``, the estimate and the largest scale that fits.
     """
+    budget = budget or MemoryBudget.from_option()
     need = _belief_bytes(scale, frame_size, cameras)
-    available = available_memory_bytes() if available is None else available
-    if available is None or need <= available:
+    if budget.fits(need):
         return
     w, h = frame_size
-    most = math.floor(1000 * math.sqrt(available / (N_JOINTS * w * h * (2 * cameras + 8)))) / 1000
-    while most > 0.001 and _belief_bytes(most, frame_size, cameras) > available:  # rounded sizes
+    most = math.floor(1000 * math.sqrt(budget.limit / (N_JOINTS * w * h * (2 * cameras + 8)))) / 1000
+    while most > 0.001 and not budget.fits(_belief_bytes(most, frame_size, cameras)):  # rounded sizes
         most -= 0.001
-    raise ConfigError(f"--belief-scale {scale:g}: the belief maps of one frame of {cameras} camera(s) at "
-                      f"{max(1, round(w * scale))}x{max(1, round(h * scale))} px need about {need / 2**30:.2f} GiB, "
-                      f"but {available / 2**30:.2f} GiB of memory is available; choose --belief-scale "
-                      f"{round(most, 3):g} or less")
+    budget.refuse(need, what=f"--belief-scale {scale:g}: the belief maps of one frame of {cameras} camera(s) at "
+                             f"{max(1, round(w * scale))}x{max(1, round(h * scale))} px",
+                  change=f"choose --belief-scale {round(most, 3):g} or less")
 
 
 class _Mattes:
@@ -242,6 +242,9 @@ class LabelConfig:
         swapped views are exchanged before the store is finished).  ``"auto"``: when the detector
         reports image-ordered sides (the ``cpm`` weights trained with ``--sides image``) and at
         least 2 cameras are labelled; ``"resolve"``: always (2+ cameras); ``"keep"``: never.
+    max_memory : float, optional
+        GiB the run may take (``--max-memory``; default: a share of the available memory,
+        :class:`~semvol_cli.resources.MemoryBudget`): belief maps beyond it are refused before any frame.
     """
 
     keypoints_dir: Path | None = None
@@ -255,11 +258,13 @@ class LabelConfig:
     frames: range | None = None
     preview_dir: Path | None = None
     sides: str = "auto"
+    max_memory: float | None = None
 
     def __post_init__(self) -> None:
         if self.sides not in SIDES_MODES:
             raise ConfigError(f"--sides {self.sides!r}: choose one of {', '.join(SIDES_MODES)}")
         check_belief_scale(self.belief_scale)
+        MemoryBudget.from_option(self.max_memory)  # a bad --max-memory, before any work
 
 
 @dataclass(kw_only=True)
@@ -302,7 +307,7 @@ def _start_job(capture: Capture, mattes_store: Path | None, backend: Detector | 
         backend = create_detector(backend, **opts)
     scale = (config.belief_scale or default_belief_scale(list(sizes.values()))) if config.beliefs else None
     if scale is not None:
-        check_belief_memory(scale, frame_size, len(names))
+        check_belief_memory(scale, frame_size, len(names), budget=MemoryBudget.from_option(config.max_memory))
     backend.prepare(cameras=names, sizes=sizes, frames=list(frames))
     mattes = _Mattes(mattes_store, names, sizes, list(frames), capture.provenance) if mattes_store else None
     if config.preview_dir is not None:

@@ -20,9 +20,10 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import ConfigError, FrameReadError
-from semvol_cli.imaging.mattes import MatteConfig, prepare_plate, quantize_matte, soft_matte
+from semvol_cli.imaging.mattes import MatteConfig, matte_memory_bytes, prepare_plate, quantize_matte, soft_matte
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
+from semvol_cli.resources import MemoryBudget
 
 __all__ = ["MattesResult", "write_mattes_store"]
 
@@ -37,6 +38,18 @@ class MattesResult:
     estimated_plates: tuple[str, ...]
 
 
+def _check_memory(size: tuple[int, int], cameras: int, radius: int, budget: MemoryBudget) -> None:
+    """Refuse a run whose estimated peak (:func:`~semvol_cli.imaging.mattes.matte_memory_bytes`) is beyond ``budget``,
+    naming the ``--clean-radius`` that fits (or ``--views`` when none does)."""
+    need = matte_memory_bytes(size, cameras, radius)
+    if budget.fits(need):
+        return
+    most = budget.largest(lambda r: matte_memory_bytes(size, cameras, r), 0, radius)
+    change = "use fewer cameras (--views)" if most is None else f"choose --clean-radius {most} or less"
+    budget.refuse(need, what=f"mattes of {cameras} camera(s) of {size[0]}x{size[1]} px with --clean-radius {radius}",
+                  change=change)
+
+
 def write_mattes_store(
     capture: Capture,
     out: Path,
@@ -46,6 +59,7 @@ def write_mattes_store(
     frames: range | None = None,
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
+    budget: MemoryBudget | None = None,
 ) -> MattesResult:
     """Compute the soft occupancy matte of every selected camera and frame and store them.
 
@@ -62,6 +76,9 @@ def write_mattes_store(
         Cameras to process (all by default).
     frames : range, optional
         Absolute frame indices (``capture.frames`` by default).
+    budget : MemoryBudget, optional
+        The memory the run may take (default: a share of the available memory); a larger estimate
+        (:func:`~semvol_cli.imaging.mattes.matte_memory_bytes`) is refused before any frame is read.
     """
     names = list(capture.names if cameras is None else cameras)
     for n in names:
@@ -75,6 +92,7 @@ def write_mattes_store(
                           f"--clean-radius {short // 4} or less")
     wmax = max(s[0] for s in sizes)
     hmax = max(s[1] for s in sizes)
+    _check_memory((wmax, hmax), len(names), config.clean_radius, budget or MemoryBudget.from_option())
     plates = {}
     plate_src = {}
     for n in names:

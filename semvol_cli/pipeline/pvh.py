@@ -40,6 +40,7 @@ from semvol_cli.io.stores import (
     semvol_attrs,
 )
 from semvol_cli.pipeline.selection import choose_views, parse_frames
+from semvol_cli.resources import MemoryBudget
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
 from semvol_cli.volume.pvh import Combine, Outside, PVHConfig
@@ -52,8 +53,8 @@ from semvol_cli.volume.semantic import (
     SemanticPVHBuilder,
 )
 
-__all__ = ["AXES_NOTE", "BuildPVHRequest", "PVHStageResult", "available_memory_bytes", "build_pvh_store",
-           "check_pvh_size", "check_semantic_inputs", "read_grid", "run_build_pvh"]
+__all__ = ["AXES_NOTE", "BuildPVHRequest", "PVHStageResult", "build_pvh_store", "check_pvh_size",
+           "pvh_memory_bytes", "check_semantic_inputs", "read_grid", "run_build_pvh"]
 
 log = logging.getLogger(__name__)
 
@@ -73,39 +74,56 @@ MAX_REMAP_VOXELS = 32766 * 1024
 _WORK_COPIES = 3
 
 
-def available_memory_bytes() -> int | None:
-    """Memory available to a new allocation (``MemAvailable`` of /proc/meminfo), None where unknown."""
-    try:
-        for line in Path("/proc/meminfo").read_text(encoding="ascii").splitlines():
-            if line.startswith("MemAvailable:"):
-                return int(line.split()[1]) * 1024
-    except (OSError, ValueError, IndexError):
-        pass
-    return None
+#: bytes per voxel of one frame's work besides its volumes: a camera's pixel map (2 float32) and its
+#: homogeneous coordinates (3 float32)
+_VOXEL_WORK_BYTES = 20
 
 
-def check_pvh_size(resolution: int, channels: int, *, available: int | None = None) -> None:
-    """Refuse a grid that cannot be built: more voxels than one ``cv2.remap`` lookup holds, or one
-    frame's volumes (``channels x resolution³ x 4`` bytes, about three copies at work) beyond the
-    available memory.
+def pvh_memory_bytes(resolution: int, channels: int, cameras: int = 1, image_px: int = 0) -> int:
+    """Estimated peak memory of ``build-pvh``: a frame's volumes (``channels x resolution³ x 4`` bytes, about
+    :data:`_WORK_COPIES` copies at work) and per-voxel lookups, plus a block of :data:`BLOCK` frames of every
+    camera's image planes (``image_px`` pixels each, one uint8 and one float32 plane per channel).
+
+    Parameters
+    ----------
+    resolution : int
+        Voxels along each edge.
+    channels : int
+        Volume channels (occupancy and the semantic ones).
+    cameras : int
+        Views combined.
+    image_px : int
+        Pixels of the largest image.
+    """
+    voxels = resolution ** 3
+    return int(_WORK_COPIES * channels * voxels * 4 + _VOXEL_WORK_BYTES * voxels
+               + BLOCK * cameras * image_px * (1 + 4 * channels))
+
+
+def check_pvh_size(resolution: int, channels: int, *, cameras: int = 1, image_px: int = 0,
+                   budget: MemoryBudget | None = None) -> None:
+    """Refuse a grid that cannot be built: more voxels than one ``cv2.remap`` lookup holds, or a peak
+    (:func:`pvh_memory_bytes`) beyond the memory budget (``--max-memory``; by default a share of the
+    available memory, :class:`~semvol_cli.resources.MemoryBudget`).
 
     Raises
     ------
     ConfigError
-        Naming ``--resolution`` and the largest value that fits.
+        Naming ``--resolution``, the estimate and the largest value that fits.
     """
     voxels = resolution ** 3
     if voxels > MAX_REMAP_VOXELS:
         most = int(round(MAX_REMAP_VOXELS ** (1 / 3) - 0.5))
         raise ConfigError(f"--resolution {resolution}: {voxels:,} voxels per frame exceed the {MAX_REMAP_VOXELS:,} "
                           f"that OpenCV's remap takes at once; choose --resolution {most} or less")
-    need = _WORK_COPIES * channels * voxels * 4
-    available = available_memory_bytes() if available is None else available
-    if available is not None and need > available:
-        most = int((available / (_WORK_COPIES * channels * 4)) ** (1 / 3))
-        raise ConfigError(f"--resolution {resolution}: a frame of {channels} channel(s) needs about "
-                          f"{need / 2**30:.1f} GiB, but {available / 2**30:.1f} GiB of memory is available; choose "
-                          f"--resolution {most} or less")
+    budget = budget or MemoryBudget.from_option()
+    need = pvh_memory_bytes(resolution, channels, cameras, image_px)
+    if budget.fits(need):
+        return
+    most = budget.largest(lambda r: pvh_memory_bytes(r, channels, cameras, image_px), 1, resolution)
+    change = "use fewer views" if most is None else f"choose --resolution {most} or less"
+    budget.refuse(need, what=f"--resolution {resolution}: a frame of {channels} channel(s) and {cameras} view(s)",
+                  change=change)
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -419,6 +437,7 @@ def build_pvh_store(
     semantic: SemanticConfig | None = None,
     labels_from_keypoints: bool = False,
     made_from: Provenance | None = None,
+    budget: MemoryBudget | None = None,
 ) -> PVHStageResult:
     """Build the PVH of the selected views for the selected frames and write a store.
 
@@ -454,6 +473,9 @@ def build_pvh_store(
         The capture of ``rig``: the mattes, labels and ``grid_like`` stores must come from it
         (:func:`~semvol_cli.io.stores.check_provenance`). The PVH store records its fingerprint, else
         the mattes store's.
+    budget : MemoryBudget, optional
+        The memory the run may take (default: a share of the available memory); a larger estimate
+        (:func:`pvh_memory_bytes`) is refused before any frame is built.
     """
     semantic = semantic or SemanticConfig()
     check_semantic_inputs(semantic, labels_path)
@@ -463,7 +485,8 @@ def build_pvh_store(
     if semantic.form is not SemanticForm.NONE:
         labels = _Labels(Path(labels_path), mattes.cameras, mattes.frames(mattes.positions), made_from)
     builder = SemanticPVHBuilder(mattes.cameras, pvh_config, semantic)
-    check_pvh_size(grid_config.resolution, len(builder.channel_names))
+    check_pvh_size(grid_config.resolution, len(builder.channel_names), cameras=len(mattes.cameras),
+                   image_px=max(int(c.size[0]) * int(c.size[1]) for c in mattes.cameras), budget=budget)
     box = search_box or SearchBox.around_rig(rig)
     locator = SubjectLocator(mattes.cameras, box, config=pvh_config) if like_origin is None else None
     framing = _Framing(grid_config=grid_config, like_origin=like_origin, locator=locator)
@@ -523,13 +546,14 @@ class BuildPVHRequest:
     frames: str | None
     search_box: str | None
     overwrite: bool
+    budget: MemoryBudget
 
     @classmethod
     def from_options(cls, *, capture: Path, mattes: Path, output: Path, cams: int | None, start_view: str | None,
                      views: str | None, size: float, resolution: int, combine: str, outside: str,
                      frames: str | None, search_box: str | None, grid_like: Path | None, labels: Path | None,
                      semantic: str | None, semantic_combine: str | None, calibration: Path | None,
-                     overwrite: bool) -> BuildPVHRequest:
+                     overwrite: bool, max_memory: float | None = None) -> BuildPVHRequest:
         """Parse and check the option values (the output path first; each error names its flag)."""
         check_output_path(output, overwrite=overwrite, folder=True, replaces="store:pvh",
                           inputs=[p for p in (mattes, grid_like, capture) if p is not None])
@@ -538,7 +562,7 @@ class BuildPVHRequest:
         return cls(capture=capture, mattes=mattes, output=output, calibration=calibration,
                    grid_config=GridConfig(size_m=size, resolution=resolution), pvh_config=pvh_cfg, semantic=sem_cfg,
                    labels=labels, grid_like=grid_like, cams=cams, start_view=start_view, views=views, frames=frames,
-                   search_box=search_box, overwrite=overwrite)
+                   search_box=search_box, overwrite=overwrite, budget=MemoryBudget.from_option(max_memory))
 
 
 def run_build_pvh(request: BuildPVHRequest, *, progress: Progress) -> PVHStageResult:
@@ -554,4 +578,4 @@ def run_build_pvh(request: BuildPVHRequest, *, progress: Progress) -> PVHStageRe
                                pvh_config=request.pvh_config, frames=positions, search_box=box,
                                grid_like=request.grid_like, overwrite=request.overwrite, advance=advance,
                                capture_path=str(request.capture), labels_path=request.labels,
-                               semantic=request.semantic, made_from=provenance)
+                               semantic=request.semantic, made_from=provenance, budget=request.budget)

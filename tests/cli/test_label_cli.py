@@ -246,23 +246,29 @@ def test_bad_options(synth, synth_labels, tmp_path):
 
 
 def test_a_belief_scale_out_of_range_or_beyond_memory_is_refused_before_work(synth, tmp_path, monkeypatch):
+    from semvol_cli import resources
     from semvol_cli.errors import ConfigError
-    from semvol_cli.pipeline import label
     from semvol_cli.pipeline.label import check_belief_memory
+    from semvol_cli.resources import MemoryBudget
 
     for value in ("10", "1000", "0", "-0.5", "nan"):
         msg = one_line_error(run("label", synth, "-o", tmp_path / "l.zarr", "--beliefs", "--belief-scale", value))
         assert f"--belief-scale {value}: choose a scale > 0 and <= 1" in msg and not (tmp_path / "l.zarr").exists()
     # one frame of 8 cameras at 320x180, scale 1: 26 maps x 57600 px x (2 B x 8 + 4 B x 2) = 35.9 MB
-    check_belief_memory(1.0, SIZE, 8, available=36_000_000)
+    check_belief_memory(1.0, SIZE, 8, budget=MemoryBudget(limit=36_000_000, source="test"))
+    small = MemoryBudget(limit=18_000_000, source="--max-memory 0.0168")
     with pytest.raises(ConfigError, match=r"--belief-scale 1: the belief maps of one frame of 8 camera\(s\) at "
-                                          r"320x180 px need about 0.03 GiB, but 0.02 GiB of memory is available; "
-                                          r"choose --belief-scale 0.707 or less"):
-        check_belief_memory(1.0, SIZE, 8, available=18_000_000)
-    check_belief_memory(0.707, SIZE, 8, available=18_000_000)
-    monkeypatch.setattr(label, "available_memory_bytes", lambda: 18_000_000)  # the CLI, before any frame
+                                          r"320x180 px needs about 0.03 GiB, more than the 0.02 GiB this run may take "
+                                          r"\(--max-memory 0.0168\); choose --belief-scale 0.707 or less"):
+        check_belief_memory(1.0, SIZE, 8, budget=small)
+    check_belief_memory(0.707, SIZE, 8, budget=small)
+    # the CLI, before any frame: --max-memory, and by default a share of the available memory
+    msg = one_line_error(run("label", synth, "-o", tmp_path / "l.zarr", "--beliefs", "--belief-scale", "1",
+                             "--max-memory", "0.0168"))
+    assert "choose --belief-scale 0.708 or less or raise --max-memory" in msg and not (tmp_path / "l.zarr").exists()
+    monkeypatch.setattr(resources, "available_memory_bytes", lambda: 30_000_000)  # 60 %: 18 MB
     msg = one_line_error(run("label", synth, "-o", tmp_path / "l.zarr", "--beliefs", "--belief-scale", "1"))
-    assert "choose --belief-scale 0.707 or less" in msg and not (tmp_path / "l.zarr").exists()
+    assert "(60 % of the 0.0 GiB available; --max-memory GIB sets it); choose --belief-scale 0.707 or less" in msg
 
 
 def test_detections_of_another_size(synth_copy, tmp_path):

@@ -12,6 +12,7 @@ import pytest
 import zarr
 
 from semvol_cli.errors import ConfigError
+from semvol_cli.resources import MemoryBudget
 from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
@@ -141,12 +142,14 @@ def test_a_pvh_resolution_beyond_what_fits_is_refused_before_work(capture, store
                              "-o", tmp_path / "p.zarr"))
     assert "--resolution 400: 64,000,000 voxels per frame exceed the" in msg and "--resolution 322 or less" in msg
     assert 322 ** 3 <= MAX_REMAP_VOXELS < 323 ** 3 and not (tmp_path / "p.zarr").exists()
-    with pytest.raises(ConfigError, match=r"--resolution 256: a frame of 11 channel\(s\) needs about 2.1 GiB, but "
-                                          r"1.0 GiB of memory is available; choose --resolution 201 or less"):
-        check_pvh_size(256, 11, available=1 << 30)
-    check_pvh_size(201, 11, available=1 << 30)  # 3 copies x 11 x 201³ x 4 B = 1.072e9 B <= 2^30; 202 is over
+    gib = MemoryBudget(limit=1 << 30, source="--max-memory 1")
+    with pytest.raises(ConfigError, match=r"--resolution 256: a frame of 11 channel\(s\) and 1 view\(s\) needs about "
+                                          r"2.40 GiB, more than the 1.00 GiB this run may take \(--max-memory 1\); "
+                                          r"choose --resolution 191 or less or raise --max-memory"):
+        check_pvh_size(256, 11, budget=gib)
+    check_pvh_size(191, 11, budget=gib)  # (3 copies x 11 x 4 B + 20 B) x 191³ = 1.060e9 B <= 2^30; 192 is over
     with pytest.raises(ConfigError):
-        check_pvh_size(202, 11, available=1 << 30)
+        check_pvh_size(192, 11, budget=gib)
 
 
 def test_a_clean_radius_beyond_a_quarter_of_the_image_is_refused(capture, tmp_path):

@@ -187,7 +187,7 @@ def test_a_store_records_its_chunk_files_and_refuses_a_partial_copy(tmp_path):
     manifest = open_store(p, stage="pvh").attrs["semvol"]["manifest"]
     # two chunks of pvh written; the other arrays hold only fill values, so zarr wrote no chunk file
     assert manifest["pvh"]["chunks"] == 2 and manifest["pvh"]["bytes"] > 0
-    assert manifest["origin"] == {"chunks": 0, "bytes": 0}
+    assert manifest["origin"] == {"chunks": 0, "bytes": 0, "files": {}}
     copy = tmp_path / "copy.zarr"
     shutil.copytree(p, copy)
     (copy / "pvh" / "c" / "1" / "0").unlink()
