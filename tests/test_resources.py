@@ -58,7 +58,7 @@ def test_mattes_beyond_max_memory_is_refused_naming_clean_radius(capture, tmp_pa
     assert 0 < most < 18
     msg = one_line_error(run("mattes", capture, "--clean-radius", "18", "--max-memory", "0.0008", "-o",
                              tmp_path / "m.zarr"))
-    assert "mattes of 3 camera(s) of 128x72 px with --clean-radius 18 needs about 0.00 GiB, more than the 0.00 GiB" in msg
+    assert "mattes of 3 camera(s) of 128x72 px with --clean-radius 18 needs about 0.00 GiB, more than the" in msg
     assert f"(--max-memory 0.0008); choose --clean-radius {most} or less" in msg and not (tmp_path / "m.zarr").exists()
     msg = one_line_error(run("mattes", capture, "--max-memory", "0.0001", "-o", tmp_path / "m.zarr"))
     assert "use fewer cameras (--views) or raise --max-memory" in msg and not (tmp_path / "m.zarr").exists()

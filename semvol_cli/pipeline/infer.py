@@ -49,9 +49,9 @@ if TYPE_CHECKING:
     from semvol_cli.volume.pvh import PVHConfig
     from semvol_cli.volume.semantic import SemanticConfig
 
-__all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "infer_store", "load_trained",
-           "frames_at_once", "lstm_joints_name", "model_labeller", "model_pvh_options", "model_semantic", "network_memory_bytes",
-           "rebuild_hint", "resolve_model_path"]
+__all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "frames_at_once", "infer_store",
+           "load_trained", "lstm_joints_name", "model_labeller", "model_pvh_options", "model_semantic",
+           "network_memory_bytes", "rebuild_hint", "resolve_model_path"]
 
 #: ``progress(description, total)`` -> a context manager giving ``advance(n)`` (or None)
 Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None] | None]]
