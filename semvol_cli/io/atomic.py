@@ -9,7 +9,13 @@ those steps: :func:`atomic_file` and :func:`write_text` for files, :func:`atomic
 One writer per output: :func:`output_lock` holds ``.<name>.lock`` beside the target (an exclusive
 ``flock``, the file holding the writer's pid) while a folder is written, so that a second run on the
 same output stops at once instead of deleting the first one's temporary folder; the lock of a process
-that died (the kernel drops its ``flock``) is taken over with a warning.
+that died (the kernel drops its ``flock``) is taken over with a warning. The lock is re-entrant within
+a process (a stage that holds it for a whole run may call a writer that takes it again).
+
+Work folders: :func:`work_dir` makes ``.<name>.work-<pid>-<random>`` beside an output for a run's
+intermediate files (``infer`` from a capture: its mattes, labels and PVH), removed when the run ends;
+one left by a run that was killed (kill -9, a power cut) is removed by the next run on that output
+once its pid no longer runs (:func:`remove_stale_work`), never one of a live run.
 """
 
 from __future__ import annotations
@@ -17,16 +23,22 @@ from __future__ import annotations
 import fcntl
 import logging
 import os
+import re
 import shutil
+import tempfile
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from semvol_cli.errors import OutputLockedError
 
-__all__ = ["atomic_dir", "atomic_file", "output_lock", "partial_dir", "replace_dir", "write_text"]
+__all__ = ["atomic_dir", "atomic_file", "output_lock", "partial_dir", "pid_alive", "remove_stale_work", "replace_dir",
+           "work_dir", "write_text"]
 
 log = logging.getLogger(__name__)
+
+#: lock files this process holds (resolved path -> how many blocks hold it), for re-entry
+_HELD: dict[Path, int] = {}
 
 
 @contextmanager
@@ -144,6 +156,14 @@ def output_lock(dest: Path) -> Iterator[Path]:
     dest = Path(dest)
     dest.parent.mkdir(parents=True, exist_ok=True)
     lock = dest.with_name(f".{dest.name}.lock")
+    key = lock.resolve()
+    if _HELD.get(key):  # this process holds it already (an outer block of the same run)
+        _HELD[key] += 1
+        try:
+            yield lock
+        finally:
+            _HELD[key] -= 1
+        return
     fd = _take(lock)
     if fd is None:
         text = _holder(lock)
@@ -156,10 +176,64 @@ def output_lock(dest: Path) -> Iterator[Path]:
             log.warning("%s: taking over the lock of pid %s, which no longer runs (an interrupted run)", lock, text)
         os.ftruncate(fd, 0)
         os.pwrite(fd, f"{os.getpid()}\n".encode(), 0)
+        _HELD[key] = 1
+        remove_stale_work(dest)
         yield lock
     finally:
+        _HELD.pop(key, None)
         lock.unlink(missing_ok=True)  # while still held: a waiting process then sees another inode
         os.close(fd)
+
+
+def pid_alive(pid: int) -> bool:
+    """Whether a process ``pid`` runs (one of another user counts as running)."""
+    if pid <= 0:
+        return False
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except PermissionError:
+        return True
+    return True
+
+
+def _work_pattern(dest: Path) -> re.Pattern[str]:
+    return re.compile(rf"^\.{re.escape(dest.name)}\.work-(\d+)-[A-Za-z0-9_]+$")
+
+
+def remove_stale_work(dest: Path) -> list[Path]:
+    """Remove the work folders (:func:`work_dir`) beside ``dest`` whose run no longer runs; returns them.
+
+    A folder whose pid is alive (this run's, another live run's, or a reused pid) is left alone.
+    """
+    dest = Path(dest)
+    pattern, removed = _work_pattern(dest), []
+    if not dest.parent.is_dir():
+        return removed
+    for entry in dest.parent.iterdir():
+        found = pattern.match(entry.name)
+        if found and entry.is_dir() and not entry.is_symlink() and not pid_alive(int(found.group(1))):
+            log.warning("removing %s left by pid %s, which no longer runs (an interrupted run)", entry,
+                        found.group(1))
+            shutil.rmtree(entry, ignore_errors=True)
+            removed.append(entry)
+    return removed
+
+
+@contextmanager
+def work_dir(dest: Path) -> Iterator[Path]:
+    """A fresh folder ``.<name>.work-<pid>-<random>`` beside ``dest`` for a run's intermediate files, removed
+    when the block ends (also when it raises); stale ones of dead runs are removed first
+    (:func:`remove_stale_work`)."""
+    dest = Path(dest)
+    dest.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_work(dest)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.work-{os.getpid()}-", dir=dest.parent))
+    try:
+        yield tmp
+    finally:
+        shutil.rmtree(tmp, ignore_errors=True)
 
 
 @contextmanager

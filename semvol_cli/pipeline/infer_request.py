@@ -7,7 +7,6 @@ whose mattes, labels and PVH are made first, through the model (:mod:`semvol_cli
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -15,6 +14,7 @@ from pathlib import Path
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.fusion import AUTO, FUSION_SIDES, FusionConfig
+from semvol_cli.io.atomic import output_lock, work_dir
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
 from semvol_cli.models.augment import check_quarter_turns
@@ -123,8 +123,7 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
         cams = [cap.rig[name] for name in chosen]
         check_pvh_size(grid.resolution, loaded.model.config.in_channels, cameras=len(cams),
                        image_px=max(int(c.size[0]) * int(c.size[1]) for c in cams), budget=request.budget)
-        output.parent.mkdir(parents=True, exist_ok=True)
-        with tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent) as tmp:
+        with output_lock(output), work_dir(output) as tmp:  # one writer for the whole run, not only its last step
             pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress,
                                     label_for_fusion=fusion is not None and labels is None, user_labels=labels,
                                     budget=request.budget)

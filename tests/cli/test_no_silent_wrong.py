@@ -144,7 +144,7 @@ def test_a_pvh_resolution_beyond_what_fits_is_refused_before_work(capture, store
     assert 322 ** 3 <= MAX_REMAP_VOXELS < 323 ** 3 and not (tmp_path / "p.zarr").exists()
     gib = MemoryBudget(limit=1 << 30, source="--max-memory 1")
     with pytest.raises(ConfigError, match=r"--resolution 256: a frame of 11 channel\(s\) and 1 view\(s\) needs about "
-                                          r"2.40 GiB, more than the 1.00 GiB this run may take \(--max-memory 1\); "
+                                          r"2.38 GiB, more than the 1.00 GiB this run may take \(--max-memory 1\); "
                                           r"choose --resolution 191 or less or raise --max-memory"):
         check_pvh_size(256, 11, budget=gib)
     check_pvh_size(191, 11, budget=gib)  # (3 copies x 11 x 4 B + 20 B) x 191³ = 1.060e9 B <= 2^30; 192 is over
@@ -238,3 +238,16 @@ def test_a_failing_run_prints_its_error_line_alone_without_a_progress_bar(captur
     r = run("mattes", capture, "--clean-radius", "19", "-o", tmp_path / "m.zarr")  # fails inside the progress bar
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: --clean-radius 19 px"), r.stderr
+
+
+def test_the_next_run_on_an_output_removes_the_work_folder_a_killed_run_left(capture, tmp_path):
+    import subprocess
+    import sys
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    left = tmp_path / f".m.zarr.work-{gone.pid}-k9x"  # what `infer` killed by kill -9 leaves beside its output
+    (left / "mattes.zarr").mkdir(parents=True)
+    result = run("mattes", capture, "-o", tmp_path / "m.zarr")
+    assert result.exit_code == 0 and not left.exists() and (tmp_path / "m.zarr" / "zarr.json").is_file()
+    assert f"left by pid {gone.pid}, which no longer runs" in " ".join(result.output.split())

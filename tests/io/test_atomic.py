@@ -7,6 +7,7 @@ import subprocess
 import sys
 import time
 from contextlib import contextmanager
+from pathlib import Path
 
 import pytest
 
@@ -185,3 +186,55 @@ def test_a_writer_killed_at_random_points_never_leaves_a_store_that_opens_as_com
     assert done.returncode == 0
     assert open_store(out, stage="pvh")["present"][:].all()
     assert not list(tmp_path.glob(".pvh.zarr.*"))
+
+
+_WORKER = """
+import sys, time
+from pathlib import Path
+from semvol_cli.io.atomic import output_lock, work_dir
+out = Path(sys.argv[1])
+with output_lock(out), work_dir(out) as tmp:
+    (tmp / "mattes.zarr").mkdir()
+    print(tmp, flush=True)
+    time.sleep(60)
+"""
+
+
+def test_work_folders_of_killed_runs_are_removed_by_the_next_run_but_never_a_live_runs(tmp_path, caplog):
+    from semvol_cli.io.atomic import remove_stale_work, work_dir
+
+    out = tmp_path / "r.zarr"
+    killed = subprocess.Popen([sys.executable, "-c", _WORKER, str(out)], stdout=subprocess.PIPE, text=True)
+    left = Path(killed.stdout.readline().strip())
+    killed.kill()  # kill -9: no clean-up runs
+    killed.wait()
+    killed.stdout.close()
+    assert left.is_dir() and left.name.startswith(f".r.zarr.work-{killed.pid}-")
+    live = subprocess.Popen([sys.executable, "-c", _WORKER, str(tmp_path / "other.zarr")], stdout=subprocess.PIPE,
+                            text=True)
+    try:
+        kept = Path(live.stdout.readline().strip())
+        mine = kept.rename(tmp_path / f".r.zarr.work-{live.pid}-abc")  # a live run's folder beside our output
+        with caplog.at_level("WARNING", logger="semvol_cli.io.atomic"), atomic_dir(out) as tmp:
+            (tmp / "a.txt").write_text("a")
+        assert not left.exists() and mine.is_dir()
+        assert f"left by pid {killed.pid}, which no longer runs" in caplog.text
+        with work_dir(out) as tmp:
+            assert tmp.is_dir() and remove_stale_work(out) == [] and tmp.is_dir()  # our own is live
+        assert not tmp.exists() and mine.is_dir()
+    finally:
+        live.kill()
+        live.wait()
+        live.stdout.close()
+    assert remove_stale_work(out) == [mine] and not mine.exists()
+
+
+def test_the_output_lock_is_reentrant_within_a_process(tmp_path):
+    from semvol_cli.io.atomic import output_lock
+
+    out = tmp_path / "pvh.zarr"
+    with output_lock(out) as lock:
+        with create_store(out, stage="pvh", overwrite=False, attrs={}) as g:  # takes the same lock again
+            g.create_array("present", shape=(1,), dtype="bool")[:] = True
+        assert lock.is_file()  # still held by the outer block
+    assert (out / "zarr.json").is_file() and not lock.exists()
