@@ -64,10 +64,25 @@ for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate
 QUIET_OPENCV = {"OPENCV_LOG_LEVEL": "ERROR", "OPENCV_FFMPEG_LOGLEVEL": "-8"}
 
 
-def _terminated(signum: int, frame: object) -> None:
-    """SIGTERM (``kill``, ``timeout``, a batch scheduler) as Ctrl-C: the stages' clean-up runs (partial
-    stores and work folders are removed) before the process ends."""
+#: the first stop signal this process received (SIGINT or SIGTERM), for its one error line
+_STOPPED: list[int] = []
+
+
+def _stop(signum: int, frame: object) -> None:
+    """SIGINT (Ctrl-C) and SIGTERM (``kill``, ``timeout``, a batch scheduler) stop the stage at the next Python
+    line, between frames: the stages' clean-up runs (partial stores and work folders are removed, the output's
+    lock is released) before the process ends with one error line (:func:`run_command_line`)."""
+    if not _STOPPED:
+        _STOPPED.append(signum)
     raise KeyboardInterrupt(f"signal {signum}")
+
+
+def _stopped_line(signum: int) -> str:
+    import signal
+
+    name = signal.Signals(signum).name
+    return (f"interrupted by {name}: the stage stopped and left no finished-looking output (what it had written "
+            "under a temporary name is removed, now or by the next run on that output); run it again")
 
 
 def main() -> None:
@@ -78,8 +93,14 @@ def main() -> None:
 
     for key, value in QUIET_OPENCV.items():
         os.environ.setdefault(key, value)
-    signal.signal(signal.SIGTERM, _terminated)
-    sys.exit(run_command_line(sys.argv[1:]))
+    for signum in (signal.SIGINT, signal.SIGTERM):
+        signal.signal(signum, _stop)
+    code = run_command_line(sys.argv[1:])
+    if _STOPPED:  # stopped: end now, not after the I/O threads' and libraries' exit handlers (seconds)
+        sys.stdout.flush()
+        sys.stderr.flush()
+        os._exit(code)
+    sys.exit(code)
 
 
 def run_command_line(argv: list[str]) -> int:
@@ -104,7 +125,13 @@ def run_command_line(argv: list[str]) -> int:
                           soft_wrap=True)
             return 1
         if type(exc).__name__ == "Abort":  # Ctrl-C or SIGTERM, after the stages' clean-up
-            console.print("aborted", highlight=False)
-            return 130
-        raise
+            code = 130
+        else:
+            raise
+    except KeyboardInterrupt:  # one that arrived outside the command (while its options were read)
+        code = 130
+    if _STOPPED or code == 130:
+        signum = _STOPPED[0] if _STOPPED else 2
+        console.print(f"[bold red]error:[/] {escape(_stopped_line(signum))}", highlight=False, soft_wrap=True)
+        return 128 + signum
     return code if isinstance(code, int) else 0

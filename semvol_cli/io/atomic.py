@@ -25,20 +25,55 @@ import logging
 import os
 import re
 import shutil
+import signal
 import tempfile
+import threading
+import time
 from collections.abc import Iterator
 from contextlib import contextmanager
 from pathlib import Path
 
 from semvol_cli.errors import OutputLockedError
 
-__all__ = ["atomic_dir", "atomic_file", "output_lock", "partial_dir", "pid_alive", "remove_stale_work", "replace_dir",
-           "work_dir", "write_text"]
+__all__ = ["STOP_CLEANUP_S", "atomic_dir", "atomic_file", "output_lock", "partial_dir", "pid_alive",
+           "remove_stale_work", "remove_tree", "replace_dir", "work_dir", "write_text"]
 
 log = logging.getLogger(__name__)
 
 #: lock files this process holds (resolved path -> how many blocks hold it), for re-entry
 _HELD: dict[Path, int] = {}
+#: seconds a run stopped by SIGINT/SIGTERM spends removing its temporary folder before it exits; what is left
+#: (its metadata removed first, so never a store; under its temporary name) the next run on the output removes
+STOP_CLEANUP_S = 0.2
+
+
+def remove_tree(path: Path, *, stopped: bool = False) -> bool:
+    """Remove a temporary folder; returns whether all of it went.
+
+    ``stopped`` (the run was interrupted): the ``zarr.json`` of the store it is, or of the stores it holds, first
+    (what is left is no store), then as many files as :data:`STOP_CLEANUP_S` allows, so that a stop signal ends
+    the process within a second even for a folder of many chunk files.
+    """
+    path = Path(path)
+    if not stopped:
+        shutil.rmtree(path, ignore_errors=True)
+        return not path.exists()
+    deadline = time.monotonic() + STOP_CLEANUP_S
+    for meta in (path / "zarr.json", *path.glob("*/zarr.json")):
+        meta.unlink(missing_ok=True)
+    for root, dirs, files in os.walk(path, topdown=False):
+        for name in files:
+            Path(root, name).unlink(missing_ok=True)
+            if time.monotonic() > deadline:
+                log.debug("left the rest of %s for the next run on its output to remove", path)
+                return False
+        for name in dirs:
+            try:
+                os.rmdir(Path(root, name))
+            except OSError:
+                pass
+    shutil.rmtree(path, ignore_errors=True)
+    return not path.exists()
 
 
 @contextmanager
@@ -83,6 +118,21 @@ def partial_dir(dest: Path) -> Path:
     return tmp
 
 
+@contextmanager
+def _signals_held() -> Iterator[None]:
+    """SIGINT and SIGTERM held back while the block runs (in the main thread), delivered when it ends: a stop
+    signal between the two renames of :func:`replace_dir` would leave neither the old output nor the new."""
+    if threading.current_thread() is not threading.main_thread():
+        yield
+        return
+    stops = {signal.SIGINT, signal.SIGTERM}
+    before = signal.pthread_sigmask(signal.SIG_BLOCK, stops)
+    try:
+        yield
+    finally:
+        signal.pthread_sigmask(signal.SIG_SETMASK, before)
+
+
 def replace_dir(tmp: Path, dest: Path) -> None:
     """Move the finished folder ``tmp`` to ``dest``, replacing whatever is at ``dest``.
 
@@ -102,8 +152,9 @@ def replace_dir(tmp: Path, dest: Path) -> None:
     if dest.exists():
         old = dest.with_name(f".{dest.name}.old")
         shutil.rmtree(old, ignore_errors=True)
-        os.replace(dest, old)
-        os.replace(tmp, dest)
+        with _signals_held():
+            os.replace(dest, old)
+            os.replace(tmp, dest)
         shutil.rmtree(old, ignore_errors=True)
     else:
         os.replace(tmp, dest)
@@ -232,8 +283,13 @@ def work_dir(dest: Path) -> Iterator[Path]:
     tmp = Path(tempfile.mkdtemp(prefix=f".{dest.name}.work-{os.getpid()}-", dir=dest.parent))
     try:
         yield tmp
-    finally:
-        shutil.rmtree(tmp, ignore_errors=True)
+    except KeyboardInterrupt:  # SIGINT/SIGTERM: exit within a second; the next run removes what is left
+        remove_tree(tmp, stopped=True)
+        raise
+    except BaseException:
+        remove_tree(tmp)
+        raise
+    remove_tree(tmp)
 
 
 @contextmanager
@@ -245,7 +301,7 @@ def atomic_dir(dest: Path) -> Iterator[Path]:
         tmp = partial_dir(dest)
         try:
             yield tmp
-        except BaseException:
-            shutil.rmtree(tmp, ignore_errors=True)
+        except BaseException as exc:
+            remove_tree(tmp, stopped=isinstance(exc, KeyboardInterrupt))
             raise
         replace_dir(tmp, dest)
