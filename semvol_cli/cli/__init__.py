@@ -49,8 +49,15 @@ def _root(
     version: Annotated[
         bool, typer.Option("--version", callback=_version, is_eager=True, help="Print the version and exit.")
     ] = False,
+    progress: Annotated[
+        bool, typer.Option("--progress", help="Draw progress bars also when stderr is not a terminal (a log, a pipe); "
+                           "or set SEMVOL_PROGRESS=1.")
+    ] = False,
 ) -> None:
     """semvol: capture folder -> mattes -> probabilistic visual hull -> meshes and joints."""
+    from semvol_cli.cli._common import force_progress
+
+    force_progress(True if progress else None)  # each command line anew (tests run several in one process)
 
 
 for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train, infer,

@@ -7,6 +7,7 @@ from __future__ import annotations
 
 import functools
 import logging
+import os
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from pathlib import Path
@@ -21,6 +22,23 @@ from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, T
 from semvol_cli.errors import SemvolError
 
 console = Console(stderr=True)
+#: set to 1 to draw progress bars also when stderr is not a terminal (a log file, a pipe), as ``semvol --progress``
+PROGRESS_ENV = "SEMVOL_PROGRESS"
+#: ``semvol --progress`` was given
+_FORCED: list[bool] = []
+
+
+def force_progress(on: bool | None = True) -> None:
+    """Draw progress bars even when stderr is not a terminal (``semvol --progress``); None: as
+    :data:`PROGRESS_ENV` says."""
+    _FORCED[:] = [] if on is None else [on]
+
+
+def progress_forced() -> bool:
+    """Whether ``--progress`` or ``SEMVOL_PROGRESS=1`` asks for progress bars off a terminal."""
+    if _FORCED:
+        return _FORCED[0]
+    return os.environ.get(PROGRESS_ENV, "").strip().lower() in ("1", "true", "yes", "on")
 
 #: options shared by several commands
 CaptureArg = Annotated[Path, typer.Argument(help="Capture folder (CONTRACT §1).")]
@@ -80,9 +98,11 @@ def handle_errors(func: F) -> F:
 
 @contextmanager
 def progress_bar(description: str, total: int) -> Iterator[Callable[[int], None]]:
-    """A Rich progress bar on stderr when stderr is a terminal (never in a log or a pipe, where it would sit beside
-    the one error line of a failing run); yields ``advance(n)``."""
-    if not console.is_terminal:
+    """A Rich progress bar on stderr when stderr is a terminal, or when asked for (``semvol --progress``,
+    ``SEMVOL_PROGRESS=1``: then drawn as on a terminal, into the log or pipe); never otherwise, where it would sit
+    beside the one error line of a failing run. Yields ``advance(n)``."""
+    forced = progress_forced() and not console.is_terminal
+    if not (console.is_terminal or forced):
         yield lambda n=1: None
         return
     with Progress(
@@ -90,7 +110,7 @@ def progress_bar(description: str, total: int) -> Iterator[Callable[[int], None]
         BarColumn(),
         MofNCompleteColumn(),
         TimeRemainingColumn(),
-        console=console,
+        console=Console(stderr=True, force_terminal=True) if forced else console,
         transient=False,
     ) as progress:
         task = progress.add_task(description, total=total)

@@ -251,3 +251,13 @@ def test_the_next_run_on_an_output_removes_the_work_folder_a_killed_run_left(cap
     result = run("mattes", capture, "-o", tmp_path / "m.zarr")
     assert result.exit_code == 0 and not left.exists() and (tmp_path / "m.zarr" / "zarr.json").is_file()
     assert f"left by pid {gone.pid}, which no longer runs" in " ".join(result.output.split())
+
+
+def test_progress_bars_are_drawn_off_a_terminal_when_asked_for(capture, tmp_path, monkeypatch):
+    r = run("mattes", capture, "-o", tmp_path / "m.zarr")
+    assert r.exit_code == 0 and "━" not in r.stderr
+    r = run("--progress", "mattes", capture, "-o", tmp_path / "m2.zarr")
+    assert r.exit_code == 0 and "mattes" in r.stderr and "━" in r.stderr and "3/3" in r.stderr, r.stderr
+    monkeypatch.setenv("SEMVOL_PROGRESS", "1")
+    r = run("mattes", capture, "-o", tmp_path / "m3.zarr")
+    assert r.exit_code == 0 and "━" in r.stderr and "3/3" in r.stderr, r.stderr
