@@ -14,7 +14,7 @@ from semvol_cli.training.stream_train import (
     default_stream_model,
     train_streamed,
 )
-from semvol_cli.training.train import resolve_device
+from semvol_cli.training.train import check_init_model, resolve_device
 from semvol_cli.training.train_request import with_model_json
 
 #: the packaged clip: what ``--stream`` trains on when no ``--mocap`` folder is given
@@ -29,6 +29,8 @@ def run_stream(*, output: Path, mocap: list[Path] | None, preset: str, model_jso
         raise ConfigError("--resume continues the run in --output and --overwrite starts it again: give one")
     if not resume and (output / CHECKPOINT).exists() and not overwrite:
         raise ConfigError(f"{output} already holds a run: add --resume to continue it or --overwrite to start again")
+    if init_from is not None and not resume:  # before the run folder, the motion library or any sample is made
+        check_init_model(init_from)
     if not mocap:
         console.print(f"no --mocap folder: training on the packaged clip only ({PACKAGED_MOTION}); give the "
                       "CMU folders for a useful model", highlight=False)

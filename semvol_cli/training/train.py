@@ -86,7 +86,8 @@ from semvol_cli.training.pair_dataset import (
     rotate_batch,
 )
 
-__all__ = ["PHASES", "CHECKPOINT", "MODEL_FILE", "TrainOptions", "TrainResult", "resolve_device", "train"]
+__all__ = ["PHASES", "CHECKPOINT", "MODEL_FILE", "TrainOptions", "TrainResult", "check_init_model", "resolve_device",
+           "train"]
 
 log = logging.getLogger(__name__)
 
@@ -451,6 +452,36 @@ def _load_init(path: Path) -> dict[str, Any]:
                            f"{MODEL_FILE}")
     if not {"model", "config"} <= data.keys():
         raise ConfigError(f"--init-from {file} is not a complete semvol model file; give a `semvol train` run folder")
+    return data
+
+
+def check_init_model(path: Path, *, grid: int | None = None, channel_names: Sequence[str] | None = None) -> dict:
+    """Check a ``--init-from`` model before any pair is built or sample made: it exists, loads with
+    ``weights_only=True`` as a semvol model file, and reads ``grid``³ volumes of ``channel_names`` (where given).
+
+    Returns
+    -------
+    dict
+        The file's contents (:func:`_load_init`).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file and what does not fit.
+    """
+    data = _load_init(Path(path))
+    try:
+        saved = ModelConfig.from_dict(data["config"])
+    except (ConfigError, TypeError, KeyError, ValueError) as exc:
+        raise ConfigError(f"--init-from {path}: its model config cannot be read ({exc}); give a `semvol train` run "
+                          "folder or its model.pt") from None
+    if grid is not None and saved.grid != grid:
+        raise ConfigError(f"--init-from {path}: its network reads {saved.grid}³ grids but this run's are {grid}³; "
+                          f"give --model-json with grid {saved.grid} (or a model of this grid)")
+    names = (data.get("grid") or {}).get("channel_names")
+    if channel_names is not None and names is not None and list(names) != list(channel_names):
+        raise ConfigError(f"--init-from {path} reads channels {', '.join(names)} but this run's pairs give "
+                          f"{', '.join(channel_names)}; build the pairs as the model's were (--semantic)")
     return data
 
 

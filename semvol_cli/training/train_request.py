@@ -19,7 +19,15 @@ from semvol_cli.io.stores import check_output_path
 from semvol_cli.models import ModelConfig, get_preset
 from semvol_cli.training.distributed import main_first
 from semvol_cli.training.pairs import PairsConfig, build_pairs, find_sources
-from semvol_cli.training.train import MODEL_FILE, PHASES, TrainOptions, TrainResult, _check_run_dir, train
+from semvol_cli.training.train import (
+    MODEL_FILE,
+    PHASES,
+    TrainOptions,
+    TrainResult,
+    _check_run_dir,
+    check_init_model,
+    train,
+)
 from semvol_cli.volume.semantic import SemanticConfig, SemanticForm
 
 __all__ = ["DEFAULT_TRAIN_SEMANTIC", "TrainOutcome", "TrainRequest", "check_run_folders", "parse_ints",
@@ -190,11 +198,30 @@ class TrainOutcome:
     model: Path
 
 
+def _given_stores(data: Path) -> list[Path]:
+    """The pair stores ``data`` is a folder of (none where it is a dataset or captures to build pairs from)."""
+    stores = sorted(data.glob("*.zarr")) if data.is_dir() else []
+    if stores and not (data / "dataset.toml").exists() and not (data / "calibration.toml").exists():
+        return stores
+    return []
+
+
+def _check_init(request: TrainRequest) -> None:
+    """``--init-from``, before any pair is built or run folder touched: it loads and fits the pairs' grid (and,
+    for pairs this run builds, their channels)."""
+    if request.options.init_from is None or request.resume:
+        return
+    channels = None
+    if not _given_stores(request.data):
+        channels = ["occupancy", *request.pairs_config.semantic_config().channel_names()]
+    check_init_model(Path(request.options.init_from), grid=request.pairs_config.resolution, channel_names=channels)
+
+
 def _pair_stores(request: TrainRequest, progress: Progress) -> Sequence[Path]:
     """The pair stores of ``request.data``: given as stores, or built (rank 0) into the pairs cache."""
     data, given = request.data, request.semantic_flags
-    stores = sorted(data.glob("*.zarr")) if data.is_dir() else []
-    if stores and not (data / "dataset.toml").exists() and not (data / "calibration.toml").exists():
+    stores = _given_stores(data)
+    if stores:
         if given:
             raise ConfigError(f"{', '.join(given)} {'applies' if len(given) == 1 else 'apply'} to building pairs; "
                               f"the pair stores in {data} already have their channels (give the dataset folder "
@@ -216,6 +243,7 @@ def run_train_request(request: TrainRequest, *, progress: Progress) -> TrainOutc
         When no step was trained and no model was written (phases without epochs).
     """
     output, options = request.output, request.options
+    _check_init(request)
     if not request.resume:
         _check_run_dir(output, request.resume, request.overwrite)
     pair_paths = _pair_stores(request, progress)

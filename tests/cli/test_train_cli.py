@@ -59,3 +59,47 @@ def test_stream_training_refuses_data_and_a_resume_without_a_run(tmp_path):
     (tmp_path / "old" / "checkpoint.pt").write_bytes(b"x")
     r = run_cli("train", "--stream", "-o", tmp_path / "old")
     assert r.exit_code == 1 and "--resume" in r.output and "--overwrite" in r.output
+
+
+class _Shout:
+    """A pickled object whose loading would run code (``weights_only=True`` refuses it)."""
+
+    def __reduce__(self):
+        import os
+
+        return (os.system, ("touch RAN",))
+
+
+@pytest.fixture(scope="module")
+def capture(tmp_path_factory):
+    from semvol_cli.synth.example import write_example_capture
+
+    return write_example_capture(tmp_path_factory.mktemp("cap") / "capture", n_cameras=3, n_frames=2,
+                                 size=(128, 72), seed=3)
+
+
+def test_init_from_is_checked_before_any_pair_is_built_and_leaves_nothing(capture, tmp_path, monkeypatch):
+    import torch
+
+    from semvol_cli.models import get_preset
+    from semvol_cli.pipeline.infer import DEFAULT_MODEL
+    from semvol_cli.testing import one_line_error
+
+    monkeypatch.chdir(tmp_path)
+    bad = {"missing": tmp_path / "none.pt", "not torch": tmp_path / "text.pt", "a pickle": tmp_path / "evil.pt",
+           "another grid": tmp_path / "grid48.pt"}
+    bad["not torch"].write_text("not a model")
+    torch.save({"kind": "semvol-volumetric-model", "model": _Shout()}, bad["a pickle"])
+    data = torch.load(DEFAULT_MODEL, weights_only=True)
+    data["config"] = get_preset("cpu").replace(grid=48).to_dict()
+    torch.save(data, bad["another grid"])
+    want = {"missing": "no such model", "not torch": "is not a semvol model file", "a pickle": "is not a semvol model file",
+            "another grid": "its network reads 48³ grids but this run's are 32³"}
+    for case, path in bad.items():
+        run = tmp_path / f"run_{case.replace(' ', '_')}"
+        msg = one_line_error(run_cli("train", capture, "--init-from", path, "-o", run, "--epochs", "1"))
+        assert str(path) in msg and "--init-from" in msg and want[case] in msg, (case, msg)
+        assert not run.exists() and not (tmp_path / "RAN").exists(), case  # no pairs, no run folder, no code run
+    for case in ("missing", "a pickle"):
+        msg = one_line_error(run_cli("train", "--stream", "--init-from", bad[case], "-o", tmp_path / "srun"))
+        assert str(bad[case]) in msg and not (tmp_path / "srun").exists(), (case, msg)
