@@ -93,7 +93,8 @@ def test_init_from_is_checked_before_any_pair_is_built_and_leaves_nothing(captur
     data = torch.load(DEFAULT_MODEL, weights_only=True)
     data["config"] = get_preset("cpu").replace(grid=48).to_dict()
     torch.save(data, bad["another grid"])
-    want = {"missing": "no such model", "not torch": "is not a semvol model file", "a pickle": "is not a semvol model file",
+    foreign = "is not a semvol model file"
+    want = {"missing": "no such model", "not torch": foreign, "a pickle": foreign,
             "another grid": "its network reads 48³ grids but this run's are 32³"}
     for case, path in bad.items():
         run = tmp_path / f"run_{case.replace(' ', '_')}"
