@@ -5,12 +5,18 @@ Every case runs the CLI (a fresh ``python -m semvol_cli`` process; ``--in-proces
 what the user sees and keeps: exit code 1, one ``error:`` line and nothing else on stderr, no traceback, no
 finished-looking output, and every input unchanged (sha256 of its files before and after). The one case
 that is not refused (non-finite joints) must exit 0 with one warning and an output without ``inf``.
-Then writers killed at random points (kill -9) must never leave a store that opens as complete
-unless it is whole, and the next run must take over their lock and finish.
+The accepted cases (exit 0) are checked by their own test: non-finite joints (one warning, no ``inf`` in
+the output) and a work folder a killed run left beside the output (removed by the next run, with one
+warning). Then writers killed at random points (kill -9) must never leave a store that opens as complete
+unless it is whole, and the next run must take over their lock and finish; ``build-pvh`` stopped by
+SIGTERM or SIGINT at random points must end within a second with one error line and no store that opens;
+and 2, then 4, ``build-pvh`` processes started at once on one output: one writes it, the others fail in
+under a second after they try its lock (a probe records that moment).
 
-Prints a table (case, exit, one line, no traceback, inputs intact, pass) and the pass rate.
+Prints a table (case, exit, one line, no traceback, inputs intact, pass) and the pass rate, then the
+kill, stop and race figures.
 
-Run: ``python benchmarks/faults.py [--kills 20] [--in-process] [--keep DIR]``
+Run: ``python benchmarks/faults.py [--kills 20] [--stops 6] [--races] [--in-process] [--keep DIR]``
 """
 
 from __future__ import annotations
@@ -29,6 +35,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 
 import numpy as np
+
+EXAMPLE = Path(__file__).resolve().parents[1] / "semvol_cli" / "data" / "example_capture"
 
 #: a process that holds the lock of a store output until its ``ready`` file is removed
 _HOLDER = """
@@ -230,6 +238,49 @@ def _huge_frame(capture: Path) -> None:
     frame.write_bytes(head + b"\0" * 64)
 
 
+def _flip_byte(store: Path) -> None:
+    """One byte of a chunk file flipped, its size unchanged (bit rot, a bad copy): only ``semvol check`` sees it."""
+    chunk = next(f for f in sorted((store / "pvh" / "c").rglob("*")) if f.is_file())
+    data = bytearray(chunk.read_bytes())
+    data[len(data) // 2] ^= 0x40
+    chunk.write_bytes(bytes(data))
+
+
+class _RunsCode:
+    """A pickled object whose loading would run code: it writes the file it is given."""
+
+    def __init__(self, path: Path) -> None:
+        self.path = str(path)
+
+    def __reduce__(self):
+        return (Path.write_text, (Path(self.path), "code ran"))
+
+
+def _pickle_model(path: Path, payload: Path) -> Path:
+    import torch
+
+    if not path.exists():
+        torch.save({"kind": "semvol-volumetric-model", "model": _RunsCode(payload)}, path)
+    return path
+
+
+def _stale_work(out: Path) -> Path:
+    """A work folder beside ``out`` as a killed ``infer`` leaves it (its pid no longer runs)."""
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    left = out.with_name(f".{out.name}.work-{gone.pid}-k9")
+    (left / "mattes.zarr").mkdir(parents=True, exist_ok=True)
+    return left
+
+
+def _stale_removed(out: Path) -> bool:
+    return (out / "zarr.json").is_file() and not list(out.parent.glob(f".{out.name}.*"))
+
+
+def _one_stale_warning(err: str) -> bool:
+    return " ".join(err.split()).count("which no longer runs (an interrupted run)") == 1 and "error:" not in err
+
+
 def _one_warning(err: str) -> bool:
     return " ".join(err.split()).count("are not finite") == 1 and "error:" not in err
 
@@ -258,6 +309,10 @@ def cases(fx: Fixtures) -> list[Case]:
     if not huge.exists():
         shutil.copytree(cap, huge)
         _huge_frame(huge)
+    flipped = _copy_store(fx.pvh, fx.root / "flipped.zarr", _flip_byte)
+    evil = _pickle_model(fx.root / "evil.pt", out / "code-ran.txt")
+    shutil.rmtree(out / "m6.zarr", ignore_errors=True)
+    _stale_work(out / "m6.zarr")
     res16 = ("--resolution", "16")
     found = [
         Case(name="extrinsics camera->world", args=("mattes", str(c2w), "-o", str(out / "m1.zarr")),
@@ -291,12 +346,29 @@ def cases(fx: Fixtures) -> list[Case]:
         Case(name="--overwrite onto the input store", args=("build-pvh", str(cap), "--mattes", str(fx.mattes),
                                                             *res16, "-o", str(fx.mattes), "--overwrite"),
              inputs=(cap, fx.mattes)),
+        Case(name="a flipped byte in a chunk (check)", args=("check", str(fx.pvh), str(flipped)),
+             inputs=(fx.pvh, flipped)),
+        Case(name="--max-memory below the estimate", args=("build-pvh", str(cap), "--mattes", str(fx.mattes),
+                                                           "--resolution", "64", "--max-memory", "0.001", "-o",
+                                                           str(out / "p5.zarr")),
+             inputs=(cap, fx.mattes), output=out / "p5.zarr"),
+        Case(name="--max-memory 0", args=("mattes", str(cap), "--max-memory", "0", "-o", str(out / "m7.zarr")),
+             inputs=(cap,), output=out / "m7.zarr"),
+        Case(name="--init-from a missing model", args=("train", str(cap), "--init-from", str(fx.root / "none.pt"),
+                                                       "-o", str(out / "run1")),
+             inputs=(cap,), output=out / "run1"),
+        Case(name="--init-from a pickle that runs code", args=("train", str(cap), "--init-from", str(evil), "-o",
+                                                               str(out / "run2")),
+             inputs=(cap, evil), output=out / "code-ran.txt"),
         Case(name="non-finite joints (warned, empty)", args=("export-joints", str(fx.result), "-o",
                                                              str(out / "j.csv"), "--overwrite"),
              inputs=(fx.result,), output=out / "j.csv", exit_code=0, check=_one_warning, check_output=_no_inf),
+        Case(name="work folder of a killed run (removed)", args=("mattes", str(cap), "-o", str(out / "m6.zarr")),
+             inputs=(cap,), output=out / "m6.zarr", exit_code=0, check=_one_stale_warning,
+             check_output=_stale_removed),
     ]
     if Path("/dev/full").exists():
-        found.insert(-1, Case(name="--overwrite onto /dev/full", args=("mattes", str(cap), "-o", "/dev/full",
+        found.insert(-2, Case(name="--overwrite onto /dev/full", args=("mattes", str(cap), "-o", "/dev/full",
                                                                        "--overwrite"),
                               inputs=(cap, Path("/dev/full"))))
     return found
@@ -341,6 +413,99 @@ def kill_trials(fx: Fixtures, trials: int, *, seed: int = 0) -> dict[str, int]:
     return tally
 
 
+# ----------------------------------------------------------------------------- stopped and racing runs
+#: ``semvol`` with a probe that records (CLOCK_MONOTONIC, the same in every process) when it tries the lock
+_PROBED = """
+import sys, time
+from semvol_cli.io import atomic
+take, probe = atomic._take, sys.argv[1]
+def probed(lock):
+    with open(probe, "w") as fh:
+        fh.write(repr(time.monotonic()))
+    return take(lock)
+atomic._take = probed
+sys.argv = ["semvol", *sys.argv[2:]]
+from semvol_cli.cli import main
+main()
+"""
+
+
+def example_mattes(root: Path, frames: int = 12) -> Path:
+    """A mattes store of the bundled example's first ``frames`` frames (what the stopped and racing runs read)."""
+    out = root / "example_mattes.zarr"
+    if not out.exists():
+        code, _, err = run_semvol(["mattes", str(EXAMPLE), "--frames", f"0:{frames}", "-o", str(out)])
+        if code != 0:
+            raise RuntimeError(f"example mattes failed: {err}")
+    return out
+
+
+def _pvh_args(mattes: Path, out: Path) -> list[str]:
+    return ["build-pvh", str(EXAMPLE), "--mattes", str(mattes), "--resolution", "128", "-o", str(out)]
+
+
+def stop_trials(root: Path, trials: int, *, seed: int = 1) -> dict[str, object]:
+    """Stop ``build-pvh`` (12 frames at 128³ of the example) by SIGTERM or SIGINT (alternately) at random points
+    after it began its store; each must end within a second with code 128 + N, one ``error:`` line, no store
+    that opens and no lock left."""
+    import signal
+
+    from semvol_cli.errors import StoreError, StoreNotFoundError
+    from semvol_cli.io.stores import open_store
+
+    mattes = example_mattes(root)
+    out = root / "stopped" / "pvh.zarr"
+    out.parent.mkdir(exist_ok=True)
+    rng = np.random.default_rng(seed)
+    took, good = [], 0
+    for k in range(trials):
+        signum = (signal.SIGTERM, signal.SIGINT)[k % 2]
+        proc = subprocess.Popen([sys.executable, "-m", "semvol_cli", *_pvh_args(mattes, out)],
+                                stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+        partial = out.with_name(f".{out.name}.partial")
+        while not partial.exists() and proc.poll() is None:
+            time.sleep(0.005)
+        time.sleep(float(rng.uniform(0.0, 2.0)))
+        sent = time.monotonic()
+        proc.send_signal(signum)
+        err = proc.communicate(timeout=120)[1]
+        took.append(time.monotonic() - sent)
+        lines = [ln for ln in err.splitlines() if ln.strip().startswith("error:")]
+        try:
+            open_store(out, stage="pvh")
+            opens = True
+        except (StoreError, StoreNotFoundError):
+            opens = False
+        good += int(proc.returncode == 128 + signum and len(lines) == 1 and "interrupted by" in lines[0]
+                    and "Traceback" not in err and not opens and not out.with_name(f".{out.name}.lock").exists())
+    return {"trials": trials, "clean stops": good, "max s": round(max(took), 2), "median s":
+            round(float(np.median(took)), 2)}
+
+
+def race_trials(root: Path, n: int) -> dict[str, object]:
+    """``n`` ``build-pvh`` processes started at once on one output: how many wrote it, how many failed with
+    "is being written by", and the losers' seconds from trying the lock to their exit."""
+    mattes = example_mattes(root)
+    out = root / f"race{n}" / "pvh.zarr"
+    shutil.rmtree(out.parent, ignore_errors=True)
+    out.parent.mkdir()
+    probes = [out.parent / f"tried-{i}" for i in range(n)]
+    procs = [subprocess.Popen([sys.executable, "-c", _PROBED, str(p), *_pvh_args(mattes, out)],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True) for p in probes]
+    ended: dict[int, float] = {}
+    while len(ended) < n:
+        for i, p in enumerate(procs):
+            if i not in ended and p.poll() is not None:
+                ended[i] = time.monotonic()
+        time.sleep(0.005)
+    errs = [p.communicate()[1] for p in procs]
+    lost = [i for i, p in enumerate(procs) if p.returncode != 0]
+    locked = [i for i in lost if "is being written by" in errs[i] and probes[i].is_file()]
+    waits = [ended[i] - float(probes[i].read_text()) for i in locked]
+    return {"runs": n, "wrote it": sum(p.returncode == 0 for p in procs), "refused as being written": len(locked),
+            "slowest refusal s": round(max(waits), 3) if waits else None}
+
+
 # ----------------------------------------------------------------------------- report
 def table(outcomes: Sequence[Outcome]) -> str:
     """The outcomes as a text table, with the pass rate."""
@@ -363,6 +528,8 @@ def main() -> None:
     ap.add_argument("--in-process", action="store_true", help="run the CLI in this process (faster, less real)")
     ap.add_argument("--keep", type=Path, help="build the fixtures here and keep them")
     ap.add_argument("--lines", action="store_true", help="print each case's error line")
+    ap.add_argument("--stops", type=int, default=6, help="SIGTERM/SIGINT trials (0: none)")
+    ap.add_argument("--races", action="store_true", help="2, then 4, build-pvh processes at once on one output")
     a = ap.parse_args()
     with tempfile.TemporaryDirectory(prefix="semvol-faults-") as tmp:
         fx = build_fixtures(a.keep or Path(tmp), in_process=a.in_process)
@@ -377,6 +544,15 @@ def main() -> None:
         ok = all(o.passed for o in outcomes) and (not a.kills or (tally["complete but damaged"] == 0
                                                                  and tally["next run finished"] == 1
                                                                  and tally["left beside the output"] == 0))
+        if a.stops:
+            stops = stop_trials(fx.root, a.stops)
+            print("SIGTERM/SIGINT at random points of build-pvh: " + ", ".join(f"{k} {v}" for k, v in stops.items()))
+            ok = ok and stops["clean stops"] == a.stops and stops["max s"] < 1.0
+        for n in (2, 4) if a.races else ():
+            race = race_trials(fx.root, n)
+            print(f"{n} build-pvh at once on one output: " + ", ".join(f"{k} {v}" for k, v in race.items()))
+            ok = ok and race["wrote it"] == 1 and race["refused as being written"] == n - 1 and (
+                race["slowest refusal s"] or 0) < 1.0
     sys.exit(0 if ok else 1)
 
 

@@ -32,8 +32,12 @@ def build_pvh(
     cams: CamsOpt = None,
     start_view: StartViewOpt = None,
     views: ViewsOpt = None,
-    size: Annotated[float, typer.Option("--size", help="Edge of the cube around the subject, metres.")] = 2.2,
-    resolution: Annotated[int, typer.Option("--resolution", help="Voxels along each edge.")] = 64,
+    size: Annotated[
+        float, typer.Option("--size", help="Edge of the cube around the subject, metres (0.05 to 50).")
+    ] = 2.2,
+    resolution: Annotated[
+        int, typer.Option("--resolution", help="Voxels along each edge (2 to 322, and within --max-memory).")
+    ] = 64,
     combine: Annotated[
         str,
         typer.Option(

@@ -56,10 +56,10 @@ def label(
                      "(default: longer side 256 px)."),
     ] = None,
     sigma: Annotated[
-        float, typer.Option("--sigma", help="Belief Gaussian sigma as a fraction of the person's size.")
+        float, typer.Option("--sigma", help="Belief Gaussian sigma as a fraction of the person's size (> 0, <= 0.2).")
     ] = 0.03,
     min_belief: Annotated[
-        float, typer.Option("--min-belief", help="Pixels with a lower best belief are background.")
+        float, typer.Option("--min-belief", help="Pixels with a lower best belief are background (0 to 1).")
     ] = 0.05,
     no_limbs: Annotated[
         bool, typer.Option("--no-limbs", help="Point Gaussians only (no half-bone ridges).")

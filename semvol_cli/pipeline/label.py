@@ -61,6 +61,8 @@ BELIEF_MAX_SIDE = 256
 LABEL_BLOCK = 8
 #: ``--belief-scale`` is at most this: 1 stores the maps at the frames' own resolution (finer adds nothing)
 MAX_BELIEF_SCALE = 1.0
+#: ``--sigma`` is at most this fraction of the person's size (a blob a fifth of the body: wider says nothing)
+MAX_SIGMA_REL = 0.2
 #: the ``sides`` options of :func:`write_label_store`
 SIDES_MODES = ("auto", "resolve", "keep")
 
@@ -264,6 +266,12 @@ class LabelConfig:
         if self.sides not in SIDES_MODES:
             raise ConfigError(f"--sides {self.sides!r}: choose one of {', '.join(SIDES_MODES)}")
         check_belief_scale(self.belief_scale)
+        if not (math.isfinite(self.sigma_rel) and 0 < self.sigma_rel <= MAX_SIGMA_REL):
+            raise ConfigError(f"--sigma {self.sigma_rel:g}: give the belief Gaussian's sigma as a fraction of the "
+                              f"person's size, > 0 and <= {MAX_SIGMA_REL:g} (default {DEFAULT_SIGMA_REL:g})")
+        if not (math.isfinite(self.min_belief) and 0 <= self.min_belief <= 1):
+            raise ConfigError(f"--min-belief {self.min_belief:g}: give a belief from 0 to 1 (default "
+                              f"{DEFAULT_MIN_BELIEF:g})")
         MemoryBudget.from_option(self.max_memory)  # a bad --max-memory, before any work
 
 

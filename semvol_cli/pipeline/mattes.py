@@ -25,9 +25,13 @@ from semvol_cli.io.capture import Capture
 from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
 from semvol_cli.resources import MemoryBudget
 
-__all__ = ["MattesResult", "write_mattes_store"]
+__all__ = ["MAX_CLEAN_RADIUS", "MattesResult", "write_mattes_store"]
 
 log = logging.getLogger(__name__)
+
+#: ``--clean-radius`` is at most this many px: the opening and closing take time in proportion to the radius, and
+#: on the bundled example 12 px is where a run takes 2x the default's time (``benchmarks/option_ranges.py``)
+MAX_CLEAN_RADIUS = 12
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -86,10 +90,15 @@ def write_mattes_store(
     frames = capture.frames if frames is None else frames
     sizes = [capture.source(n).size for n in names]
     short, smallest = min((min(s), n) for s, n in zip(sizes, names, strict=True))
+    most = min(short // 4, MAX_CLEAN_RADIUS)
     if config.clean_radius > short // 4:
         raise ConfigError(f"--clean-radius {config.clean_radius} px is more than a quarter of the short side of "
                           f"{smallest}'s {short} px images (the opening would erase the subject); choose "
-                          f"--clean-radius {short // 4} or less")
+                          f"--clean-radius {most} or less")
+    if config.clean_radius > MAX_CLEAN_RADIUS:
+        raise ConfigError(f"--clean-radius {config.clean_radius} px: at most {MAX_CLEAN_RADIUS} px (the clean-up's "
+                          "time grows with the radius; for larger specks use --min-area); choose "
+                          f"--clean-radius {most} or less")
     wmax = max(s[0] for s in sizes)
     hmax = max(s[1] for s in sizes)
     _check_memory((wmax, hmax), len(names), config.clean_radius, budget or MemoryBudget.from_option())

@@ -5,7 +5,9 @@ from __future__ import annotations
 import pytest
 
 SUBSET = ("missing chunk file", "two writers of one output", "--belief-scale 1000",
-          "--overwrite onto the capture's truth", "non-finite joints (warned, empty)")
+          "--overwrite onto the capture's truth", "a flipped byte in a chunk (check)",
+          "--max-memory below the estimate", "--init-from a pickle that runs code", "non-finite joints (warned, empty)",
+          "work folder of a killed run (removed)")
 
 
 @pytest.fixture(scope="module")
@@ -19,8 +21,13 @@ def test_a_subset_of_the_fault_suite_passes(faults_script, fixtures):
     outcomes = [faults_script.run_case(c, in_process=True) for c in chosen]
     report = faults_script.table(outcomes)
     assert all(o.passed for o in outcomes), report
-    assert report.splitlines()[-1] == "pass rate: 5/5 (100 %)"
-    assert "being written by pid" in outcomes[1].line and "are not finite" in outcomes[4].line
+    assert report.splitlines()[-1] == "pass rate: 9/9 (100 %)"
+    lines = {o.name: o.line for o in outcomes}
+    assert "being written by pid" in lines["two writers of one output"]
+    assert "are not finite" in lines["non-finite joints (warned, empty)"]
+    assert "rerun the stage that made it" in lines["a flipped byte in a chunk (check)"]
+    assert "raise --max-memory" in lines["--max-memory below the estimate"]
+    assert "which no longer runs" in lines["work folder of a killed run (removed)"]
 
 
 def test_a_run_that_changes_its_input_or_succeeds_fails_its_case(faults_script, fixtures):
