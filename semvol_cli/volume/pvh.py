@@ -43,6 +43,47 @@ __all__ = [
 
 _FAR = -1.0e5  # pixel coordinate written for points outside a camera's distortion table
 _SUBSET_COLS = 1024  # cv2.remap wants maps narrower than 32767: subsets are laid out in rows
+_REMAP_SIDE = 32766  # the most rows (and columns) of a map cv2.remap takes (below SHRT_MAX)
+
+
+def _remap(src: np.ndarray, map1: np.ndarray, map2: np.ndarray | None, **options) -> np.ndarray:
+    """``cv2.remap`` for maps of any number of rows: a map of more than :data:`_REMAP_SIDE` rows or columns (a
+    grid above 144³ with its cached block, ``nz * ny`` rows) is refolded into rows of :data:`_SUBSET_COLS` and
+    looked up in pieces of at most :data:`_REMAP_SIDE` rows; each output entry is its map entry's, so the result
+    is the same as one call's.
+
+    Parameters
+    ----------
+    src : (H, W[, C]) ndarray
+    map1 : (R, N, 2) or (R, N) float32 ndarray
+        ``(x, y)`` pairs, or ``x`` with ``map2`` the ``y``.
+    map2 : (R, N) float32 ndarray or None
+
+    Returns
+    -------
+    (R, N[, C]) ndarray
+    """
+    import cv2
+
+    rows, cols = map1.shape[:2]
+    if rows <= _REMAP_SIDE and cols <= _REMAP_SIDE:
+        return cv2.remap(src, map1, map2, **options)
+    m = rows * cols
+    flat1 = map1.reshape(m, *map1.shape[2:])
+    flat2 = None if map2 is None else map2.reshape(m)
+    pieces = []
+    for s in range(0, m, _REMAP_SIDE * _SUBSET_COLS):
+        n = min(m - s, _REMAP_SIDE * _SUBSET_COLS)
+        r = -(-n // _SUBSET_COLS)
+
+        def fold(flat: np.ndarray) -> np.ndarray:
+            part = np.zeros((r * _SUBSET_COLS, *flat.shape[1:]), dtype=flat.dtype)
+            part[:n] = flat[s:s + n]
+            return part.reshape(r, _SUBSET_COLS, *flat.shape[1:])
+
+        out = cv2.remap(src, fold(flat1), None if flat2 is None else fold(flat2), **options)
+        pieces.append(out.reshape(r * _SUBSET_COLS, *out.shape[2:])[:n])
+    return np.concatenate(pieces).reshape(rows, cols, *pieces[0].shape[1:])
 
 
 class Combine(StrEnum):
@@ -307,8 +348,8 @@ class CameraSampler:
         np.divide(hom[1], depth, out=hom[1])
         if behind is not None and behind.any():
             hom[0][behind] = _FAR
-        return cv2.remap(self._table, hom[0], hom[1], interpolation=cv2.INTER_LINEAR,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=(_FAR, _FAR, 0, 0))
+        return _remap(self._table, hom[0], hom[1], interpolation=cv2.INTER_LINEAR,
+                      borderMode=cv2.BORDER_CONSTANT, borderValue=(_FAR, _FAR, 0, 0))
 
     def inside(self, pix: np.ndarray) -> np.ndarray:
         """(nz * ny, nx) bool: where a pixel map falls inside the image."""
@@ -335,8 +376,8 @@ class CameraSampler:
 
         out = np.empty((len(planes),) + pix.shape[:2], dtype=np.float32)
         for k, plane in enumerate(planes):
-            s = cv2.remap(plane, pix, None, interpolation=cv2.INTER_LINEAR,
-                          borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+            s = _remap(plane, pix, None, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                       borderValue=0)
             if plane.dtype == np.uint8:
                 np.multiply(s, np.float32(1.0 / 255.0), out=out[k])
             else:
@@ -362,8 +403,8 @@ class CameraSampler:
         """
         import cv2
 
-        return cv2.remap(plane, pix, None, interpolation=cv2.INTER_NEAREST,
-                         borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+        return _remap(plane, pix, None, interpolation=cv2.INTER_NEAREST, borderMode=cv2.BORDER_CONSTANT,
+                      borderValue=0)
 
 
 def as_planes(image: np.ndarray | Sequence[np.ndarray]) -> list[np.ndarray]:

@@ -142,6 +142,9 @@ def test_a_pvh_resolution_beyond_what_fits_is_refused_before_work(capture, store
                              "-o", tmp_path / "p.zarr"))
     assert "--resolution 400: 64,000,000 voxels per frame exceed the" in msg and "--resolution 322 or less" in msg
     assert 322 ** 3 <= MAX_REMAP_VOXELS < 323 ** 3 and not (tmp_path / "p.zarr").exists()
+    # 150³: its cached block's lookup has more than 32766 rows, which cv2.remap refuses: looked up in pieces
+    assert run("build-pvh", capture, "--mattes", stores / "mattes.zarr", "--resolution", "150", "--frames", "0:1",
+               "-o", tmp_path / "p150.zarr").exit_code == 0
     gib = MemoryBudget(limit=1 << 30, source="--max-memory 1")
     with pytest.raises(ConfigError, match=r"--resolution 256: a frame of 11 channel\(s\) and 1 view\(s\) needs about "
                                           r"2.38 GiB, more than the 1.00 GiB this run may take \(--max-memory 1\); "

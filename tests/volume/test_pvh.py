@@ -180,3 +180,24 @@ def test_locator_ignores_a_soft_background_at_any_image_size(cams8, scale):
     centre = loc.locate(masks)
     assert centre is not None
     np.testing.assert_allclose(centre, (p0 + p1) / 2, atol=0.15)
+
+
+def test_remap_of_a_map_taller_than_opencv_takes_is_the_same_as_in_pieces():
+    import cv2
+
+    from semvol_cli.volume.pvh import _REMAP_SIDE, _remap
+
+    rng = np.random.default_rng(0)
+    table = rng.random((40, 50, 2)).astype(np.float32)
+    pix = (rng.random((_REMAP_SIDE + 3001, 5, 2)) * [52, 42] - 1).astype(np.float32)  # some outside the table
+    with pytest.raises(cv2.error):
+        cv2.remap(table, pix, None, interpolation=cv2.INTER_LINEAR)
+    got = _remap(table, pix, None, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT, borderValue=0)
+    half = pix.shape[0] // 2
+    want = np.concatenate([cv2.remap(table, p, None, interpolation=cv2.INTER_LINEAR, borderMode=cv2.BORDER_CONSTANT,
+                                     borderValue=0) for p in (pix[:half], pix[half:])])
+    assert got.shape == want.shape == (_REMAP_SIDE + 3001, 5, 2)
+    np.testing.assert_array_equal(got, want)
+    x, y = pix[..., 0].copy(), pix[..., 1].copy()
+    np.testing.assert_array_equal(_remap(table, x, y, interpolation=cv2.INTER_LINEAR,
+                                         borderMode=cv2.BORDER_CONSTANT, borderValue=0), want)
