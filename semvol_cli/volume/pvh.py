@@ -75,15 +75,17 @@ def _remap(src: np.ndarray, map1: np.ndarray, map2: np.ndarray | None, **options
     for s in range(0, m, _REMAP_SIDE * _SUBSET_COLS):
         n = min(m - s, _REMAP_SIDE * _SUBSET_COLS)
         r = -(-n // _SUBSET_COLS)
-
-        def fold(flat: np.ndarray) -> np.ndarray:
-            part = np.zeros((r * _SUBSET_COLS, *flat.shape[1:]), dtype=flat.dtype)
-            part[:n] = flat[s:s + n]
-            return part.reshape(r, _SUBSET_COLS, *flat.shape[1:])
-
-        out = cv2.remap(src, fold(flat1), None if flat2 is None else fold(flat2), **options)
+        out = cv2.remap(src, _fold(flat1[s:s + n], r), None if flat2 is None else _fold(flat2[s:s + n], r),
+                        **options)
         pieces.append(out.reshape(r * _SUBSET_COLS, *out.shape[2:])[:n])
     return np.concatenate(pieces).reshape(rows, cols, *pieces[0].shape[1:])
+
+
+def _fold(flat: np.ndarray, rows: int) -> np.ndarray:
+    """``flat`` (n, ...) zero-padded to ``rows`` rows of :data:`_SUBSET_COLS` entries."""
+    part = np.zeros((rows * _SUBSET_COLS, *flat.shape[1:]), dtype=flat.dtype)
+    part[:len(flat)] = flat
+    return part.reshape(rows, _SUBSET_COLS, *flat.shape[1:])
 
 
 class Combine(StrEnum):
