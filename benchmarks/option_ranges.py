@@ -2,8 +2,9 @@
 
 Target: no value inside an option's range crashes or runs past 2x the time of the default. Each stage runs
 in this process (``semvol_cli.testing.run_cli``: the imports are paid once, so the time is the stage's own)
-on the bundled example capture (8 cameras, 320x180) for a few frames (``--frames``), first with every
-option at its default (twice; the faster counts), then with one option at its minimum or maximum. A run
+on the bundled example capture (8 cameras, 320x180) for a few frames (``--frames``; mattes, the fastest,
+all 30), with one option at its minimum or maximum; the default's time is the median of runs with every
+option at its default, one before each option's pair (so that a busy machine weighs on both alike). A run
 passes when it exits 0 or refuses the value in one ``error:`` line (exit 1, no traceback), and takes at most
 2x the default's time times the cost the option is documented to have (``--resolution R``: (R/64)³ voxels;
 ``--tta N``: N network passes; 1 for every other option). A slower run is timed once more (the faster counts).
@@ -23,7 +24,11 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 
+import numpy as np
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "semvol_cli" / "data" / "example_capture"
+#: frames of the example (the mattes runs read them all)
+ALL_FRAMES = 30
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -115,20 +120,21 @@ def sweep(options: Sequence[Option], root: Path, frames: int, echo: Callable[[st
     if code != 0:
         raise RuntimeError("the example's mattes could not be made")
     runs: list[Run] = []
-    base: dict[tuple[str, ...], float] = {}
+    defaults: dict[tuple[str, ...], list[float]] = {}
     for opt in options:
-        args = [*stage_args(opt.stage, root / f"{opt.stage}.zarr", mattes, frames), *opt.extra]
+        n = ALL_FRAMES if opt.stage == "mattes" else frames
+        args = [*stage_args(opt.stage, root / f"out-{opt.stage}.zarr", mattes, n), *opt.extra]
         key = (opt.stage, *opt.extra)  # the default with the flags the option needs (label --beliefs)
-        if key not in base:
-            base[key] = min(timed(args)[0] for _ in range(2))
-            echo(f"{' '.join(key)}: default {base[key]:.2f} s")
+        defaults.setdefault(key, []).append(timed(args)[0])
+        base = float(np.median(defaults[key]))
+        echo(f"{' '.join(key)}: default {defaults[key][-1]:.2f} s (median {base:.2f} s)")
         for value in (opt.low, opt.high):
             line = [*args, opt.flag, _text(value)]
             took, code, clean = timed(line)
             allowed = 2.0 * opt.cost(value)
-            if took / base[key] > allowed:  # once more: a busy machine
+            if took / base > allowed:  # once more: a busy machine
                 took = min(took, timed(line)[0])
-            run = Run(stage=opt.stage, flag=opt.flag, value=_text(value), seconds=took, ratio=took / base[key],
+            run = Run(stage=opt.stage, flag=opt.flag, value=_text(value), seconds=took, ratio=took / base,
                       allowed=allowed, exit_code=code, clean=clean)
             echo(f"  {opt.flag} {run.value}: {took:.2f} s, x{run.ratio:.2f} (allowed x{allowed:g}), exit {code}")
             runs.append(run)

@@ -16,7 +16,8 @@ def register(app: typer.Typer) -> None:
 
 @handle_errors
 def check(
-    stores: Annotated[list[Path], typer.Argument(help="Stores made by semvol (mattes, labels, PVH, result).")],
+    stores: Annotated[list[Path], typer.Argument(metavar="STORE", help="Stores made by semvol (mattes, labels, PVH, "
+                                                 "result).")],
 ) -> None:
     """Read every chunk of each store and compare it with the checksum its stage recorded; print OK or the
     first damaged chunk per store, and exit 1 if any is damaged."""

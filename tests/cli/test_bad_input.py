@@ -12,6 +12,7 @@ import pytest
 import zarr
 
 from semvol_cli.io.capture import load_capture
+from semvol_cli.io.stores import record_manifest
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
@@ -45,6 +46,7 @@ def _copy(src: Path, dst: Path) -> zarr.Group:
 
 def test_non_finite_pvh_values_or_origins_are_refused(stores, tmp_path):
     _copy(stores["pvh"], tmp_path / "nan.zarr")["pvh"][1] = np.nan
+    record_manifest(tmp_path / "nan.zarr")  # its chunks were rewritten: not a damaged copy
     msg = one_line_error(run("infer", tmp_path / "nan.zarr", "-o", tmp_path / "r.zarr"))
     assert "nan.zarr: frame 1 has values that are not finite" in msg and "semvol build-pvh" in msg
     assert not (tmp_path / "r.zarr").exists()
@@ -52,6 +54,7 @@ def test_non_finite_pvh_values_or_origins_are_refused(stores, tmp_path):
     origin = g["origin"][:]
     origin[2] = np.nan
     g["origin"][:] = origin
+    record_manifest(tmp_path / "orig.zarr")
     msg = one_line_error(run("infer", tmp_path / "orig.zarr", "-o", tmp_path / "r.zarr"))
     assert "the grid origin of frame 2 is not finite" in msg and not (tmp_path / "r.zarr").exists()
     msg = one_line_error(run("export-mesh", tmp_path / "orig.zarr", "-o", tmp_path / "meshes"))
@@ -73,6 +76,7 @@ def test_a_result_store_missing_an_array_or_its_chunks(stores, tmp_path):
 def test_labels_without_any_detection_are_refused_by_triangulate(stores, tmp_path):
     g = _copy(stores["labels"], tmp_path / "none.zarr")
     g["keypoints"][:] = np.nan
+    record_manifest(tmp_path / "none.zarr")
     msg = one_line_error(run("triangulate", EXAMPLE, "--labels", tmp_path / "none.zarr", "-o", tmp_path / "t.csv"))
     assert "none.zarr: no joint has detections" in msg and "nothing to triangulate" in msg
     assert not (tmp_path / "t.csv").exists()

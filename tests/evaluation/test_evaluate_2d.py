@@ -12,6 +12,7 @@ import zarr
 
 from semvol_cli.errors import ConfigError, StoreError
 from semvol_cli.evaluation.evaluate_2d import Evaluate2DOptions, evaluate_2d, scored_joints
+from semvol_cli.io.stores import record_manifest
 from semvol_cli.testing import one_line_error, run_cli, truth_joints
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
@@ -39,6 +40,7 @@ def take(tmp_path_factory):
 def _copy_with_joints(result: Path, dest: Path, joints: np.ndarray) -> Path:
     shutil.copytree(result, dest)
     zarr.open_group(str(dest), mode="r+")["joints"][:] = joints.astype(np.float32)
+    record_manifest(dest)  # its chunks were rewritten: not a damaged copy
     return dest
 
 

@@ -11,6 +11,7 @@ import zarr
 
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.stores import record_manifest
 from semvol_cli.pipeline.fuse import LOW_AGREEMENT_SHARE, frame_step, fuse_with_labels
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
@@ -55,6 +56,7 @@ def test_detections_that_disagree_across_the_views_are_flagged_and_logged(tmp_pa
     kp[:, 1, :, 0] += radius * np.cos(angle)
     kp[:, 1, :, 1] += radius * np.sin(angle)
     g["keypoints"][:] = kp
+    record_manifest(Path(labels))  # its chunks were rewritten: not a damaged copy
     with caplog.at_level(logging.WARNING, logger="semvol_cli.pipeline.fuse"):
         bad = fuse_with_labels(prior, frames, labels=labels, rig=rig, views=VIEWS)
     share = sum(v for k, v in bad.record["agreeing_rays_per_joint_share"].items() if int(k) >= 2)
