@@ -4,12 +4,15 @@ Target: no value inside an option's range crashes or runs past 2x the time of th
 in this process (``semvol_cli.testing.run_cli``: the imports are paid once, so the time is the stage's own)
 on the bundled example capture (8 cameras, 320x180) for a few frames (``--frames``; mattes, the fastest,
 all 30), with one option at its minimum or maximum; the default's time is the median of runs with every
-option at its default, one before each option's pair (so that a busy machine weighs on both alike). A run
+option at its default, one before each option's pair. Time is this process's CPU time (all its threads:
+``time.process_time``), which a machine busy with other work changes far less than the wall time (also
+printed). A run
 passes when it exits 0 or refuses the value in one ``error:`` line (exit 1, no traceback), and takes at most
 2x the default's time times the cost the option is documented to have (``--resolution R``: (R/64)³ voxels;
 ``--tta N``: N network passes; 1 for every other option). A slower run is timed once more (the faster counts).
 
-Prints a table (stage, option, value, seconds, x default, allowed x, exit, pass) and the pass count.
+Prints a table (stage, option, value, CPU seconds, wall seconds, x default, allowed x, exit, pass) and the
+pass count.
 
 Run: ``nice python benchmarks/option_ranges.py [--frames 4] [--only mattes,label]``
 """
@@ -51,8 +54,8 @@ OPTIONS: tuple[Option, ...] = (
     Option(stage="mattes", flag="--softness", default=0.03, low=0.001, high=1000.0, where="MatteConfig: > 0"),
     Option(stage="mattes", flag="--value-weight", default=1.0, low=0.0, high=1000.0, where="MatteConfig: >= 0"),
     Option(stage="mattes", flag="--shadow-weight", default=0.7, low=0.0, high=1.0, where="MatteConfig: [0, 1]"),
-    Option(stage="mattes", flag="--clean-radius", default=2, low=0, high=12,
-           where="pipeline.mattes: <= 12 px (was a quarter of the short side: 45 px here, 5.7x) and that quarter"),
+    Option(stage="mattes", flag="--clean-radius", default=2, low=0, high=10,
+           where="pipeline.mattes: <= 10 px (was a quarter of the short side: 45 px here, 5.7x) and that quarter"),
     Option(stage="mattes", flag="--min-area", default=0, low=0, high=10_000_000, where="MatteConfig: >= 0"),
     Option(stage="label", flag="--belief-scale", default=0.8, low=0.01, high=1.0, extra=("--beliefs",),
            where="pipeline.label.check_belief_scale: (0, 1]"),
@@ -77,7 +80,8 @@ class Run:
     stage: str
     flag: str
     value: str
-    seconds: float
+    seconds: float  # CPU
+    wall: float
     ratio: float
     allowed: float
     exit_code: int
@@ -101,22 +105,22 @@ def stage_args(stage: str, out: Path, mattes: Path, frames: int) -> list[str]:
             "infer": ["infer", str(EXAMPLE), *sel, "--device", "cpu"]}[stage] + ["-o", str(out), "--overwrite"]
 
 
-def timed(args: Sequence[str]) -> tuple[float, int, bool]:
-    """``(seconds, exit code, clean)`` of ``semvol ARGS`` in this process."""
+def timed(args: Sequence[str]) -> tuple[float, float, int, bool]:
+    """``(CPU seconds, wall seconds, exit code, clean)`` of ``semvol ARGS`` in this process."""
     from semvol_cli.testing import run_cli
 
-    t0 = time.perf_counter()
+    c0, t0 = time.process_time(), time.perf_counter()
     r = run_cli(*args)
-    took = time.perf_counter() - t0
+    cpu, wall = time.process_time() - c0, time.perf_counter() - t0
     errors = [ln for ln in r.output.splitlines() if ln.strip().startswith("error:")]
     clean = r.exit_code == 0 or (r.exit_code == 1 and len(errors) == 1 and "Traceback" not in r.output)
-    return took, r.exit_code, clean
+    return cpu, wall, r.exit_code, clean
 
 
 def sweep(options: Sequence[Option], root: Path, frames: int, echo: Callable[[str], None] = print) -> list[Run]:
     """Time the default of each stage, then each option at its ends (module notes)."""
     mattes = root / "mattes.zarr"
-    code = timed(stage_args("mattes", mattes, mattes, frames))[1]
+    code = timed(stage_args("mattes", mattes, mattes, frames))[2]
     if code != 0:
         raise RuntimeError("the example's mattes could not be made")
     runs: list[Run] = []
@@ -127,25 +131,27 @@ def sweep(options: Sequence[Option], root: Path, frames: int, echo: Callable[[st
         key = (opt.stage, *opt.extra)  # the default with the flags the option needs (label --beliefs)
         defaults.setdefault(key, []).append(timed(args)[0])
         base = float(np.median(defaults[key]))
-        echo(f"{' '.join(key)}: default {defaults[key][-1]:.2f} s (median {base:.2f} s)")
+        echo(f"{' '.join(key)}: default {defaults[key][-1]:.2f} s CPU (median {base:.2f} s)")
         for value in (opt.low, opt.high):
             line = [*args, opt.flag, _text(value)]
-            took, code, clean = timed(line)
+            took, wall, code, clean = timed(line)
             allowed = 2.0 * opt.cost(value)
             if took / base > allowed:  # once more: a busy machine
-                took = min(took, timed(line)[0])
-            run = Run(stage=opt.stage, flag=opt.flag, value=_text(value), seconds=took, ratio=took / base,
+                again = timed(line)
+                took, wall = min(took, again[0]), min(wall, again[1])
+            run = Run(stage=opt.stage, flag=opt.flag, value=_text(value), seconds=took, wall=wall, ratio=took / base,
                       allowed=allowed, exit_code=code, clean=clean)
-            echo(f"  {opt.flag} {run.value}: {took:.2f} s, x{run.ratio:.2f} (allowed x{allowed:g}), exit {code}")
+            echo(f"  {opt.flag} {run.value}: {took:.2f} s CPU ({wall:.2f} s wall), x{run.ratio:.2f} (allowed "
+                 f"x{allowed:g}), exit {code}")
             runs.append(run)
     return runs
 
 
 def table(runs: Sequence[Run]) -> str:
     """The runs as a text table, with the pass count."""
-    rows = [("stage", "option", "value", "s", "x default", "allowed", "exit", "pass")]
-    rows += [(r.stage, r.flag, r.value, f"{r.seconds:.2f}", f"{r.ratio:.2f}", f"{r.allowed:g}", str(r.exit_code),
-              "yes" if r.passed else "NO") for r in runs]
+    rows = [("stage", "option", "value", "CPU s", "wall s", "x default", "allowed", "exit", "pass")]
+    rows += [(r.stage, r.flag, r.value, f"{r.seconds:.2f}", f"{r.wall:.2f}", f"{r.ratio:.2f}", f"{r.allowed:.3g}",
+              str(r.exit_code), "yes" if r.passed else "NO") for r in runs]
     widths = [max(len(row[i]) for row in rows) for i in range(len(rows[0]))]
     lines = ["  ".join(c.ljust(w) for c, w in zip(row, widths, strict=True)) for row in rows]
     lines.append(f"pass: {sum(r.passed for r in runs)}/{len(runs)}")

@@ -53,13 +53,13 @@ def test_mattes_beyond_max_memory_is_refused_naming_clean_radius(capture, tmp_pa
     # 3 cameras of 128x72: 3 x 9216 px x 13 B + 10 x 9216 px x 4 B = 0.73 MB, plus the padded images of the radius
     from semvol_cli.imaging.mattes import matte_memory_bytes
 
-    limit = int(0.00078 * (1 << 30))
-    most = max(r for r in range(13) if matte_memory_bytes((128, 72), 3, r) <= limit)
-    assert 0 < most < 12
-    msg = one_line_error(run("mattes", capture, "--clean-radius", "12", "--max-memory", "0.00078", "-o",
+    limit = int(0.00077 * (1 << 30))
+    most = max(r for r in range(11) if matte_memory_bytes((128, 72), 3, r) <= limit)
+    assert 0 < most < 10
+    msg = one_line_error(run("mattes", capture, "--clean-radius", "10", "--max-memory", "0.00077", "-o",
                              tmp_path / "m.zarr"))
-    assert "mattes of 3 camera(s) of 128x72 px with --clean-radius 12 needs about 0.00 GiB, more than the" in msg
-    assert f"(--max-memory 0.00078); choose --clean-radius {most} or less" in msg
+    assert "mattes of 3 camera(s) of 128x72 px with --clean-radius 10 needs about 0.00 GiB, more than the" in msg
+    assert f"(--max-memory 0.00077); choose --clean-radius {most} or less" in msg
     assert not (tmp_path / "m.zarr").exists()
     msg = one_line_error(run("mattes", capture, "--max-memory", "0.0001", "-o", tmp_path / "m.zarr"))
     assert "use fewer cameras (--views) or raise --max-memory" in msg and not (tmp_path / "m.zarr").exists()

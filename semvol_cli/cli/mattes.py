@@ -29,7 +29,7 @@ def mattes(
         float, typer.Option("--shadow-weight", help="Extra factor on darkening (shadows), in [0, 1].")
     ] = 0.7,
     clean_radius: Annotated[
-        int, typer.Option("--clean-radius", help="Morphological opening+closing radius, px (0 = off; at most 12 and a "
+        int, typer.Option("--clean-radius", help="Morphological opening+closing radius, px (0 = off; at most 10 and a "
                      "quarter of the images' short side).")
     ] = 2,
     min_area: Annotated[

@@ -29,9 +29,9 @@ __all__ = ["MAX_CLEAN_RADIUS", "MattesResult", "write_mattes_store"]
 
 log = logging.getLogger(__name__)
 
-#: ``--clean-radius`` is at most this many px: the opening and closing take time in proportion to the radius, and
-#: on the bundled example 12 px is where a run takes 2x the default's time (``benchmarks/option_ranges.py``)
-MAX_CLEAN_RADIUS = 12
+#: ``--clean-radius`` is at most this many px: the opening and closing take time in proportion to the radius; on
+#: the bundled example 12 px took 2.03x the default's CPU time, 10 px 1.8x (``benchmarks/option_ranges.py``)
+MAX_CLEAN_RADIUS = 10
 
 
 @dataclass(frozen=True, kw_only=True)

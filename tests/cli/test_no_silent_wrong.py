@@ -158,9 +158,9 @@ def test_a_pvh_resolution_beyond_what_fits_is_refused_before_work(capture, store
 def test_a_clean_radius_beyond_a_quarter_of_the_image_is_refused(capture, tmp_path):
     msg = one_line_error(run("mattes", capture, "--clean-radius", "19", "-o", tmp_path / "m.zarr"))
     assert "--clean-radius 19 px is more than a quarter of the short side of cam_01's 72 px images" in msg
-    assert "choose --clean-radius 12 or less" in msg and not (tmp_path / "m.zarr").exists()
-    msg = one_line_error(run("mattes", capture, "--clean-radius", "13", "-o", tmp_path / "m.zarr"))
-    assert "--clean-radius 13 px: at most 12 px" in msg and not (tmp_path / "m.zarr").exists()
+    assert "choose --clean-radius 10 or less" in msg and not (tmp_path / "m.zarr").exists()
+    msg = one_line_error(run("mattes", capture, "--clean-radius", "11", "-o", tmp_path / "m.zarr"))
+    assert "--clean-radius 11 px: at most 10 px" in msg and not (tmp_path / "m.zarr").exists()
 
 
 def _png_header(width: int, height: int) -> bytes:
