@@ -103,8 +103,8 @@ def main() -> None:
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _stop)
     code = run_command_line(sys.argv[1:])
-    if _STOPPED:  # stopped: end now, not after the I/O threads' and libraries' exit handlers (seconds)
-        sys.stdout.flush()
+    if _STOPPED or code == 1:  # stopped or refused: end now, not after the I/O threads' and libraries' exit
+        sys.stdout.flush()      # handlers (seconds on a busy machine); the stage has closed what it wrote
         sys.stderr.flush()
         os._exit(code)
     sys.exit(code)

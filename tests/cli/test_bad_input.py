@@ -124,7 +124,12 @@ def test_a_damaged_chunk_is_named_with_its_store_and_array_and_the_stage_that_re
               "semvol label"))
     for key, array, args, remake in cases:
         bad = _damage_a_chunk(stores[key], array, tmp_path / f"bad_{key}.zarr")
-        r = run(*[str(a).replace("{s}", str(bad)) for a in args])
+        line = [str(a).replace("{s}", str(bad)) for a in args]
+        out = one_line_error(run(*line))  # its size is not the manifest's: refused on opening, no chunk read
+        assert f"{bad} is damaged: chunk " in out and f"of array '{array}' is of 7 bytes where" in out, out
+        assert f"rerun the stage that made it (`{remake}`)" in out, out
+        record_manifest(bad)  # damaged before its manifest was recorded: the codec's failure is named instead
+        r = run(*line)
         out = one_line_error(r)
         assert f"its '{array}' array is damaged" in out and str(bad) in out and remake in out, out
         assert "Task was destroyed" not in r.output and "Event loop is closed" not in r.output
