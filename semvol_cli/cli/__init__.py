@@ -28,6 +28,7 @@ from semvol_cli.cli import (
     train_labeller,
     triangulate,
 )
+from semvol_cli.cli._common import force_progress
 
 app = typer.Typer(
     name="semvol",
@@ -55,8 +56,6 @@ def _root(
     ] = False,
 ) -> None:
     """semvol: capture folder -> mattes -> probabilistic visual hull -> meshes and joints."""
-    from semvol_cli.cli._common import force_progress
-
     force_progress(True if progress else None)  # each command line anew (tests run several in one process)
 
 
