@@ -10,6 +10,7 @@ import typer
 from semvol_cli.cli._common import (
     CalibrationOpt,
     CamsOpt,
+    MaxMemoryOpt,
     OverwriteOpt,
     StartViewOpt,
     ViewsOpt,
@@ -69,6 +70,7 @@ def infer(
                                             "images reduced to this many pixels, then brought back to full "
                                             "resolution (0: at full resolution). 640 makes a 1080x1920 take's "
                                             "mattes about 6 times cheaper (docs/performance.md).")] = 0,
+    max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Refine the PVH and estimate the 26 joints of every frame with a trained model.
@@ -83,5 +85,5 @@ def infer(
         input=input, output=output, model=model, cams=cams, start_view=start_view, views=views, frames=frames,
         device=device, calibration=calibration, fuse=fuse, fuse_weight=fuse_weight, fuse_agree=fuse_agree,
         smooth_s=smooth_s, fuse_sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m, tta=tta,
-        labels=labels, overwrite=overwrite, matte_side=matte_side)
+        labels=labels, overwrite=overwrite, matte_side=matte_side, max_memory=max_memory)
     run_infer(request, progress=progress_bar)

@@ -7,7 +7,7 @@ from typing import Annotated
 
 import typer
 
-from semvol_cli.cli._common import CalibrationOpt, CaptureArg, OverwriteOpt, handle_errors, progress_bar
+from semvol_cli.cli._common import CalibrationOpt, CaptureArg, MaxMemoryOpt, OverwriteOpt, handle_errors, progress_bar
 from semvol_cli.pipeline.selection import parse_frames, parse_names
 
 
@@ -29,7 +29,8 @@ def mattes(
         float, typer.Option("--shadow-weight", help="Extra factor on darkening (shadows), in [0, 1].")
     ] = 0.7,
     clean_radius: Annotated[
-        int, typer.Option("--clean-radius", help="Morphological opening+closing radius, px (0 = off).")
+        int, typer.Option("--clean-radius", help="Morphological opening+closing radius, px (0 = off; at most 10 and a "
+                     "quarter of the images' short side).")
     ] = 2,
     min_area: Annotated[
         int, typer.Option("--min-area", help="Erase foreground specks smaller than this many px (0 = off).")
@@ -37,6 +38,7 @@ def mattes(
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
     calibration: CalibrationOpt = None,
+    max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Soft foreground occupancy per camera and frame, from clean-plate differences in HSV."""
@@ -44,8 +46,10 @@ def mattes(
     from semvol_cli.io.capture import load_capture
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.pipeline.mattes import write_mattes_store
+    from semvol_cli.resources import MemoryBudget
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:mattes")
+    budget = MemoryBudget.from_option(max_memory)
     cfg = MatteConfig(
         threshold=threshold,
         softness=softness,
@@ -58,5 +62,6 @@ def mattes(
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
         with progress_bar("mattes", len(cap.frames)) as advance:
             write_mattes_store(
-                cap, output, config=cfg, cameras=parse_names(views), overwrite=overwrite, advance=advance
+                cap, output, config=cfg, cameras=parse_names(views), overwrite=overwrite, advance=advance,
+                budget=budget,
             )

@@ -7,7 +7,6 @@ whose mattes, labels and PVH are made first, through the model (:mod:`semvol_cli
 
 from __future__ import annotations
 
-import tempfile
 from collections.abc import Callable
 from contextlib import AbstractContextManager
 from dataclasses import dataclass
@@ -15,13 +14,24 @@ from pathlib import Path
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.fusion import AUTO, FUSION_SIDES, FusionConfig
+from semvol_cli.io.atomic import output_lock, work_dir
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.pipeline.fuse import check_labels_views
-from semvol_cli.pipeline.infer import InferResult, LoadedModel, build_capture_pvh, infer_store, load_trained
+from semvol_cli.pipeline.infer import (
+    InferResult,
+    LoadedModel,
+    build_capture_pvh,
+    frames_at_once,
+    infer_store,
+    load_trained,
+    model_pvh_options,
+)
+from semvol_cli.pipeline.pvh import check_pvh_size
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.profiling import stage
+from semvol_cli.resources import MemoryBudget
 
 __all__ = ["InferRequest", "parse_fuse_weight", "run_infer"]
 
@@ -65,13 +75,14 @@ class InferRequest:
     labels: Path | None
     overwrite: bool
     matte_side: int = 0
+    budget: MemoryBudget
 
     @classmethod
     def from_options(cls, *, input: Path, output: Path, model: Path | None, cams: int | None,
                      start_view: str | None, views: str | None, frames: str | None, device: str,
                      calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
-                     overwrite: bool, matte_side: int = 0) -> InferRequest:
+                     overwrite: bool, matte_side: int = 0, max_memory: float | None = None) -> InferRequest:
         """Parse and check the option values (the output path first; each error names its flag)."""
         check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
         check_quarter_turns(tta, name="--tta")
@@ -83,7 +94,7 @@ class InferRequest:
                                sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
         return cls(input=input, output=output, model=model, device=device, calibration=calibration, cams=cams,
                    start_view=start_view, views=views, frames=frames, fusion=fusion, tta=tta, labels=labels,
-                   overwrite=overwrite, matte_side=matte_side)
+                   overwrite=overwrite, matte_side=matte_side, budget=MemoryBudget.from_option(max_memory))
 
 
 def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -100,7 +111,7 @@ def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progr
     with progress("infer", n) as advance:
         return infer_store(request.input, request.output, loaded=loaded, overwrite=request.overwrite,
                            advance=advance, fusion=request.fusion, labels=request.labels,
-                           calibration=request.calibration, turns=request.tta)
+                           calibration=request.calibration, turns=request.tta, budget=request.budget)
 
 
 def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -114,27 +125,26 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
         chosen = choose_views(cap.rig, request.cams, request.start_view, request.views, default=2)
         if labels is not None and fusion is not None:
             check_labels_views(labels, chosen)
-        output.parent.mkdir(parents=True, exist_ok=True)
-        work = tempfile.TemporaryDirectory(prefix=".semvol-infer-", dir=output.parent)
-        try:
-            tmp = Path(work.name)
-            pvh = build_capture_pvh(cap, chosen, tmp, loaded=loaded, progress=progress,
+        grid, _ = model_pvh_options(loaded)  # the PVH the capture's views make, before any of it is made
+        cams = [cap.rig[name] for name in chosen]
+        check_pvh_size(grid.resolution, loaded.model.config.in_channels, cameras=len(cams),
+                       image_px=max(int(c.size[0]) * int(c.size[1]) for c in cams), budget=request.budget)
+        with output_lock(output), work_dir(output) as tmp:  # one writer for the whole run, not only its last step
+            pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress,
                                     label_for_fusion=fusion is not None and labels is None, user_labels=labels,
-                                    matte_side=request.matte_side)
-            made = tmp / "labels.zarr"
+                                    matte_side=request.matte_side, budget=request.budget)
+            made = Path(tmp) / "labels.zarr"
             with progress("infer", n) as advance:
                 return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,
                                    advance=advance, fusion=fusion, labels=labels or (made if made.exists() else None),
-                                   rig=cap.rig, turns=request.tta)
-        finally:
-            with stage("cleanup"):
-                work.cleanup()
+                                   rig=cap.rig, turns=request.tta, budget=request.budget)
 
 
 def run_infer(request: InferRequest, *, progress: Progress) -> InferResult:
     """Load the model and write the result store of ``request.input`` (a PVH store or a capture folder)."""
     with stage("load model"):
         loaded = load_trained(request.model, device=request.device)
+    frames_at_once(loaded, request.budget)  # a model one frame of which does not fit, before any work
     if (request.input / "zarr.json").is_file():
         return _infer_pvh_store(request, loaded, progress)
     return _infer_capture(request, loaded, progress)

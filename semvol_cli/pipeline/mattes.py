@@ -20,15 +20,26 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import ConfigError, FrameReadError
-from semvol_cli.imaging.mattes import MatteConfig, ReducedMatte, matte_scale, quantize_matte
+from semvol_cli.imaging.mattes import (
+    MatteConfig,
+    ReducedMatte,
+    matte_memory_bytes,
+    matte_scale,
+    quantize_matte,
+)
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.codecs import array_options
 from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
 from semvol_cli.profiling import stage, timed
+from semvol_cli.resources import MemoryBudget
 
-__all__ = ["MattesResult", "write_mattes_store"]
+__all__ = ["MAX_CLEAN_RADIUS", "MattesResult", "write_mattes_store"]
 
 log = logging.getLogger(__name__)
+
+#: ``--clean-radius`` is at most this many px: the opening and closing take time in proportion to the radius; on
+#: the bundled example 12 px took 2.03x the default's CPU time, 10 px 1.8x (``benchmarks/option_ranges.py``)
+MAX_CLEAN_RADIUS = 10
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -37,6 +48,18 @@ class MattesResult:
     frames: int
     cameras: tuple[str, ...]
     estimated_plates: tuple[str, ...]
+
+
+def _check_memory(size: tuple[int, int], cameras: int, radius: int, budget: MemoryBudget) -> None:
+    """Refuse a run whose estimated peak (:func:`~semvol_cli.imaging.mattes.matte_memory_bytes`) is beyond ``budget``,
+    naming the ``--clean-radius`` that fits (or ``--views`` when none does)."""
+    need = matte_memory_bytes(size, cameras, radius)
+    if budget.fits(need):
+        return
+    most = budget.largest(lambda r: matte_memory_bytes(size, cameras, r), 0, radius)
+    change = "use fewer cameras (--views)" if most is None else f"choose --clean-radius {most} or less"
+    budget.refuse(need, what=f"mattes of {cameras} camera(s) of {size[0]}x{size[1]} px with --clean-radius {radius}",
+                  change=change)
 
 
 def write_mattes_store(
@@ -49,6 +72,7 @@ def write_mattes_store(
     overwrite: bool = False,
     advance: Callable[[int], None] | None = None,
     max_side: int = 0,
+    budget: MemoryBudget | None = None,
 ) -> MattesResult:
     """Compute the soft occupancy matte of every selected camera and frame and store them.
 
@@ -69,6 +93,9 @@ def write_mattes_store(
         Compute each camera's matte with the long side of its images reduced to this many pixels
         and bring it back to full resolution (:class:`~semvol_cli.imaging.mattes.ReducedMatte`);
         0 (default) computes it at full resolution. The store is the same size either way.
+    budget : MemoryBudget, optional
+        The memory the run may take (default: a share of the available memory); a larger estimate
+        (:func:`~semvol_cli.imaging.mattes.matte_memory_bytes`) is refused before any frame is read.
     """
     names = list(capture.names if cameras is None else cameras)
     for n in names:
@@ -76,12 +103,18 @@ def write_mattes_store(
     frames = capture.frames if frames is None else frames
     sizes = [capture.source(n).size for n in names]
     short, smallest = min((min(s), n) for s, n in zip(sizes, names, strict=True))
+    most = min(short // 4, MAX_CLEAN_RADIUS)
     if config.clean_radius > short // 4:
         raise ConfigError(f"--clean-radius {config.clean_radius} px is more than a quarter of the short side of "
                           f"{smallest}'s {short} px images (the opening would erase the subject); choose "
-                          f"--clean-radius {short // 4} or less")
+                          f"--clean-radius {most} or less")
+    if config.clean_radius > MAX_CLEAN_RADIUS:
+        raise ConfigError(f"--clean-radius {config.clean_radius} px: at most {MAX_CLEAN_RADIUS} px (the clean-up's "
+                          "time grows with the radius; for larger specks use --min-area); choose "
+                          f"--clean-radius {most} or less")
     wmax = max(s[0] for s in sizes)
     hmax = max(s[1] for s in sizes)
+    _check_memory((wmax, hmax), len(names), config.clean_radius, budget or MemoryBudget.from_option())
     plates = {}
     plate_src = {}
     scales = {n: matte_scale(s, max_side) for n, s in zip(names, sizes, strict=True)}

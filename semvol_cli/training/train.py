@@ -95,7 +95,8 @@ from semvol_cli.training.pair_dataset import (
     rotate_batch,
 )
 
-__all__ = ["PHASES", "CHECKPOINT", "MODEL_FILE", "TrainOptions", "TrainResult", "resolve_device", "train"]
+__all__ = ["PHASES", "CHECKPOINT", "MODEL_FILE", "TrainOptions", "TrainResult", "check_init_model", "resolve_device",
+           "train"]
 
 log = logging.getLogger(__name__)
 
@@ -447,6 +448,37 @@ def _load_init(path: Path) -> ModelFile:
     if not file.is_file():
         raise ConfigError(f"--init-from {path}: no such model; give a `semvol train` run folder or its {MODEL_FILE}")
     return read_model_file(file, fix=f"give --init-from a `semvol train` run folder or its {MODEL_FILE}")
+
+
+def check_init_model(path: Path, *, grid: int | None = None,
+                     channel_names: Sequence[str] | None = None) -> ModelFile:
+    """Check a ``--init-from`` model before any pair is built or sample made: it exists, loads with
+    ``weights_only=True`` as a semvol model file, and reads ``grid``³ volumes of ``channel_names`` (where given).
+
+    Returns
+    -------
+    ModelFile
+        The file's contents (:func:`_load_init`).
+
+    Raises
+    ------
+    ConfigError
+        One line naming the file and what does not fit.
+    """
+    try:
+        data = _load_init(Path(path))
+    except (TypeError, KeyError, ValueError) as exc:
+        raise ConfigError(f"--init-from {path}: its model config cannot be read ({exc}); give a `semvol train` run "
+                          "folder or its model.pt") from None
+    saved = data.config
+    if grid is not None and saved.grid != grid:
+        raise ConfigError(f"--init-from {path}: its network reads {saved.grid}³ grids but this run's are {grid}³; "
+                          f"give --model-json with grid {saved.grid} (or a model of this grid)")
+    names = data.grid.get("channel_names")
+    if channel_names is not None and names is not None and list(names) != list(channel_names):
+        raise ConfigError(f"--init-from {path} reads channels {', '.join(names)} but this run's pairs give "
+                          f"{', '.join(channel_names)}; build the pairs as the model's were (--semantic)")
+    return data
 
 
 def _resume_point(ckpt: ModelFile | None) -> tuple | None:

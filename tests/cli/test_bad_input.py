@@ -12,6 +12,7 @@ import pytest
 import zarr
 
 from semvol_cli.io.capture import load_capture
+from semvol_cli.io.stores import record_manifest
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
@@ -63,6 +64,7 @@ def test_non_finite_pvh_values_or_origins_are_refused(stores, tmp_path):
     origin = g["origin"][:]
     origin[2] = np.nan
     g["origin"][:] = origin
+    record_manifest(tmp_path / "orig.zarr")
     msg = one_line_error(run("infer", tmp_path / "orig.zarr", "-o", tmp_path / "r.zarr"))
     assert "the grid origin of frame 2 is not finite" in msg and not (tmp_path / "r.zarr").exists()
     msg = one_line_error(run("export-mesh", tmp_path / "orig.zarr", "-o", tmp_path / "meshes"))
@@ -86,6 +88,7 @@ def test_a_result_store_missing_an_array_or_its_chunks(stores, tmp_path):
 def test_labels_without_any_detection_are_refused_by_triangulate(stores, tmp_path):
     g = _copy(stores["labels"], tmp_path / "none.zarr")
     g["keypoints"][:] = np.nan
+    record_manifest(tmp_path / "none.zarr")
     msg = one_line_error(run("triangulate", EXAMPLE, "--labels", tmp_path / "none.zarr", "-o", tmp_path / "t.csv"))
     assert "none.zarr: no joint has detections" in msg and "nothing to triangulate" in msg
     assert not (tmp_path / "t.csv").exists()
@@ -133,7 +136,12 @@ def test_a_damaged_chunk_is_named_with_its_store_and_array_and_the_stage_that_re
               "semvol label"))
     for key, array, args, remake in cases:
         bad = _damage_a_chunk(stores[key], array, tmp_path / f"bad_{key}.zarr")
-        r = run(*[str(a).replace("{s}", str(bad)) for a in args])
+        line = [str(a).replace("{s}", str(bad)) for a in args]
+        out = one_line_error(run(*line))  # its size is not the manifest's: refused on opening, no chunk read
+        assert f"{bad} is damaged: chunk " in out and f"of array '{array}' is of 7 bytes where" in out, out
+        assert f"rerun the stage that made it (`{remake}`)" in out, out
+        record_manifest(bad)  # damaged before its manifest was recorded: the codec's failure is named instead
+        r = run(*line)
         out = one_line_error(r)
         assert f"its '{array}' array is damaged" in out and str(bad) in out and remake in out, out
         assert "Task was destroyed" not in r.output and "Event loop is closed" not in r.output

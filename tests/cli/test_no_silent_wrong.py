@@ -12,6 +12,7 @@ import pytest
 import zarr
 
 from semvol_cli.errors import ConfigError
+from semvol_cli.resources import MemoryBudget
 from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
@@ -141,18 +142,25 @@ def test_a_pvh_resolution_beyond_what_fits_is_refused_before_work(capture, store
                              "-o", tmp_path / "p.zarr"))
     assert "--resolution 400: 64,000,000 voxels per frame exceed the" in msg and "--resolution 322 or less" in msg
     assert 322 ** 3 <= MAX_REMAP_VOXELS < 323 ** 3 and not (tmp_path / "p.zarr").exists()
-    with pytest.raises(ConfigError, match=r"--resolution 256: a frame of 11 channel\(s\) needs about 2.1 GiB, but "
-                                          r"1.0 GiB of memory is available; choose --resolution 201 or less"):
-        check_pvh_size(256, 11, available=1 << 30)
-    check_pvh_size(201, 11, available=1 << 30)  # 3 copies x 11 x 201³ x 4 B = 1.072e9 B <= 2^30; 202 is over
+    # 150³: its cached block's lookup has more than 32766 rows, which cv2.remap refuses: looked up in pieces
+    assert run("build-pvh", capture, "--mattes", stores / "mattes.zarr", "--resolution", "150", "--frames", "0:1",
+               "-o", tmp_path / "p150.zarr").exit_code == 0
+    gib = MemoryBudget(limit=1 << 30, source="--max-memory 1")
+    with pytest.raises(ConfigError, match=r"--resolution 256: a frame of 11 channel\(s\) and 1 view\(s\) needs about "
+                                          r"2.38 GiB, more than the 1.00 GiB this run may take \(--max-memory 1\); "
+                                          r"choose --resolution 191 or less or raise --max-memory"):
+        check_pvh_size(256, 11, budget=gib)
+    check_pvh_size(191, 11, budget=gib)  # (3 copies x 11 x 4 B + 20 B) x 191³ = 1.060e9 B <= 2^30; 192 is over
     with pytest.raises(ConfigError):
-        check_pvh_size(202, 11, available=1 << 30)
+        check_pvh_size(192, 11, budget=gib)
 
 
 def test_a_clean_radius_beyond_a_quarter_of_the_image_is_refused(capture, tmp_path):
     msg = one_line_error(run("mattes", capture, "--clean-radius", "19", "-o", tmp_path / "m.zarr"))
     assert "--clean-radius 19 px is more than a quarter of the short side of cam_01's 72 px images" in msg
-    assert "choose --clean-radius 18 or less" in msg and not (tmp_path / "m.zarr").exists()
+    assert "choose --clean-radius 10 or less" in msg and not (tmp_path / "m.zarr").exists()
+    msg = one_line_error(run("mattes", capture, "--clean-radius", "11", "-o", tmp_path / "m.zarr"))
+    assert "--clean-radius 11 px: at most 10 px" in msg and not (tmp_path / "m.zarr").exists()
 
 
 def _png_header(width: int, height: int) -> bytes:
@@ -235,3 +243,26 @@ def test_a_failing_run_prints_its_error_line_alone_without_a_progress_bar(captur
     r = run("mattes", capture, "--clean-radius", "19", "-o", tmp_path / "m.zarr")  # fails inside the progress bar
     lines = [ln for ln in r.stderr.splitlines() if ln.strip()]
     assert r.exit_code == 1 and len(lines) == 1 and lines[0].startswith("error: --clean-radius 19 px"), r.stderr
+
+
+def test_the_next_run_on_an_output_removes_the_work_folder_a_killed_run_left(capture, tmp_path):
+    import subprocess
+    import sys
+
+    gone = subprocess.Popen([sys.executable, "-c", "pass"])
+    gone.wait()
+    left = tmp_path / f".m.zarr.work-{gone.pid}-k9x"  # what `infer` killed by kill -9 leaves beside its output
+    (left / "mattes.zarr").mkdir(parents=True)
+    result = run("mattes", capture, "-o", tmp_path / "m.zarr")
+    assert result.exit_code == 0 and not left.exists() and (tmp_path / "m.zarr" / "zarr.json").is_file()
+    assert f"left by pid {gone.pid}, which no longer runs" in " ".join(result.output.split())
+
+
+def test_progress_bars_are_drawn_off_a_terminal_when_asked_for(capture, tmp_path, monkeypatch):
+    r = run("mattes", capture, "-o", tmp_path / "m.zarr")
+    assert r.exit_code == 0 and "━" not in r.stderr
+    r = run("--progress", "mattes", capture, "-o", tmp_path / "m2.zarr")
+    assert r.exit_code == 0 and "mattes" in r.stderr and "━" in r.stderr and "3/3" in r.stderr, r.stderr
+    monkeypatch.setenv("SEMVOL_PROGRESS", "1")
+    r = run("mattes", capture, "-o", tmp_path / "m3.zarr")
+    assert r.exit_code == 0 and "━" in r.stderr and "3/3" in r.stderr, r.stderr
