@@ -36,6 +36,8 @@ from pathlib import Path
 
 import numpy as np
 
+from semvol_cli.io.manifest import chunk_files
+
 EXAMPLE = Path(__file__).resolve().parents[1] / "semvol_cli" / "data" / "example_capture"
 
 #: a process that holds the lock of a store output until its ``ready`` file is removed
@@ -220,7 +222,7 @@ def _copy_store(src: Path, dest: Path, damage: Callable[[Path], None]) -> Path:
 
 
 def _drop_chunk(store: Path) -> None:
-    next(f for f in sorted((store / "matte" / "c").rglob("*")) if f.is_file()).unlink()
+    chunk_files(store / "matte")[0].unlink()
 
 
 def _truncate_meta(store: Path) -> None:
@@ -240,7 +242,7 @@ def _huge_frame(capture: Path) -> None:
 
 def _flip_byte(store: Path) -> None:
     """One byte of a chunk file flipped, its size unchanged (bit rot, a bad copy): only ``semvol check`` sees it."""
-    chunk = next(f for f in sorted((store / "pvh" / "c").rglob("*")) if f.is_file())
+    chunk = chunk_files(store / "pvh")[0]
     data = bytearray(chunk.read_bytes())
     data[len(data) // 2] ^= 0x40
     chunk.write_bytes(bytes(data))

@@ -9,7 +9,7 @@ from __future__ import annotations
 
 from collections.abc import Callable
 from contextlib import AbstractContextManager
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 
 from semvol_cli.errors import ConfigError
@@ -75,7 +75,7 @@ class InferRequest:
     labels: Path | None
     overwrite: bool
     matte_side: int = 0
-    budget: MemoryBudget
+    budget: MemoryBudget = field(default_factory=MemoryBudget.from_option)
 
     @classmethod
     def from_options(cls, *, input: Path, output: Path, model: Path | None, cams: int | None,

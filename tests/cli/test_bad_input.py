@@ -179,7 +179,7 @@ def test_a_store_with_nothing_at_the_level_writes_no_empty_folder(stores, tmp_pa
     shutil.copytree(stores["result"], empty)
     with edited_store(empty) as g:
         g["volume"][:] = 0
-    out = one_line_error(run("export-mesh", empty, "-o", tmp_path / "m"))
+    out = one_line_error(run("export-mesh", empty, "-o", tmp_path / "m", "--shape", "volume"))
     assert "no mesh written" in out and not (tmp_path / "m").exists()
 
 
