@@ -53,6 +53,17 @@ def _summ(e: np.ndarray) -> dict[str, float]:
     return {"mpjpe_mm": float(np.nanmean(e)), "missing": float(np.isnan(e).mean())}
 
 
+def _on_triangulated(pred: np.ndarray, frames: np.ndarray, tri: dict[int, np.ndarray],
+                     truth: dict[int, np.ndarray]) -> float:
+    """MPJPE (mm) of ``pred`` on the joint-frames the triangulation has (it leaves some out): the
+    like-for-like comparison with its figure."""
+    rows = [(p, truth[int(f)], tri[int(f)]) for p, f in zip(pred, frames, strict=True)
+            if int(f) in truth and int(f) in tri]
+    e = joint_errors_mm(np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]))
+    has = np.all(np.isfinite(np.stack([r[2] for r in rows])), axis=-1)
+    return float(np.nanmean(np.where(has, e, np.nan)))
+
+
 def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]:
     work = out / cap.name
     work.mkdir(parents=True, exist_ok=True)
@@ -69,6 +80,7 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
             _semvol("triangulate", cap, "-l", work / "labels.zarr", "--cams", cams, "--start-view", start, "-o", tri)
         tf, tj = read_joints_csv(tri)
         base = _summ(_errors(tj, tf, truth))
+        tri_by_frame = {int(f): j for f, j in zip(tf, tj, strict=True)}
         for name, model in models.items():
             res = work / f"{name}_{cams}_{start}.zarr"
             if not res.exists():
@@ -78,29 +90,34 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
             row = {"capture": cap.name, "model": name, "cams": cams, "start": start, "triangulate": base}
             for key in ("joints_raw", "joints_lstm", "joints"):
                 row[key] = _summ(_errors(np.asarray(g[key][:]), fi, truth))
+                row[key]["on_triangulated_mm"] = _on_triangulated(np.asarray(g[key][:]), fi, tri_by_frame, truth)
             rows.append(row)
             print(f"{cap.name} {name} {cams} cams from {start}: raw {row['joints_raw']['mpjpe_mm']:.1f}, lstm "
                   f"{row['joints_lstm']['mpjpe_mm']:.1f}, fused {row['joints']['mpjpe_mm']:.1f}, triangulate "
-                  f"{base['mpjpe_mm']:.1f} mm ({100 * base['missing']:.0f} % missing)", flush=True)
+                  f"{base['mpjpe_mm']:.1f} mm ({100 * base['missing']:.0f} % missing; on its joint-frames the network "
+                  f"{row['joints_lstm']['on_triangulated_mm']:.1f}, fused {row['joints']['on_triangulated_mm']:.1f})",
+                  flush=True)
     return rows
 
 
 def table(rows: list[dict], model: str) -> str:
     lines = [f"### {model}", "", "| capture | cams | start | network (raw) | network (LSTM) | fused (default) | "
-             "triangulate | tri. missing |", "|---|---:|---|---:|---:|---:|---:|---:|"]
+             "triangulate | tri. missing | fused where tri. has |", "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         if r["model"] != model:
             continue
         lines.append(f"| {r['capture']} | {r['cams']} | {r['start']} | {r['joints_raw']['mpjpe_mm']:.1f} | "
                      f"{r['joints_lstm']['mpjpe_mm']:.1f} | {r['joints']['mpjpe_mm']:.1f} | "
-                     f"{r['triangulate']['mpjpe_mm']:.1f} | {100 * r['triangulate']['missing']:.0f} % |")
+                     f"{r['triangulate']['mpjpe_mm']:.1f} | {100 * r['triangulate']['missing']:.0f} % | "
+                     f"{r['joints']['on_triangulated_mm']:.1f} |")
     for cams in sorted({r["cams"] for r in rows}):
         sel = [r for r in rows if r["model"] == model and r["cams"] == cams]
         if sel:
             m = {k: np.mean([r[k]["mpjpe_mm"] for r in sel]) for k in ("joints_raw", "joints_lstm", "joints",
                                                                       "triangulate")}
+            on = np.mean([r["joints"]["on_triangulated_mm"] for r in sel])
             lines.append(f"| **mean, {cams} cams** | {cams} | | {m['joints_raw']:.1f} | {m['joints_lstm']:.1f} | "
-                         f"{m['joints']:.1f} | {m['triangulate']:.1f} | |")
+                         f"{m['joints']:.1f} | {m['triangulate']:.1f} | | {on:.1f} |")
     return "\n".join(lines)
 
 
