@@ -160,6 +160,37 @@ def _floats(path: Path, line: int, tokens: list[str], count: int, what: str) -> 
     return values
 
 
+def _channel_list(path: Path, lineno: int, tokens: list[str]) -> tuple[str, ...]:
+    """The canonical channel names of a ``CHANNELS <count> <name>...`` line (split into ``tokens``)."""
+    try:
+        count = int(tokens[1])
+    except (IndexError, ValueError):
+        raise _fail(path, lineno, "CHANNELS needs a count") from None
+    names = tokens[2:]
+    if len(names) != count:
+        raise _fail(path, lineno, f"CHANNELS {count} lists {len(names)} names")
+    try:
+        canonical = tuple(_CANONICAL[c.lower()] for c in names)
+    except KeyError as exc:
+        raise _fail(path, lineno, f"unknown channel {exc.args[0]!r}; expected one of "
+                                  f"{', '.join(CHANNEL_NAMES)}") from None
+    if len(set(canonical)) != len(canonical):
+        raise _fail(path, lineno, "a channel is listed twice")
+    return canonical
+
+
+def _set_offset(path: Path, lineno: int, joint: dict, offset: np.ndarray, *, end_site: bool) -> None:
+    """Record an OFFSET line in ``joint`` (its own offset, or that of its open End Site)."""
+    if end_site:
+        if joint["end_sites"][-1] is not None:
+            raise _fail(path, lineno, "second OFFSET in an End Site")
+        joint["end_sites"][-1] = offset
+    elif joint["offset"] is not None:
+        raise _fail(path, lineno, f"second OFFSET in joint {joint['name']!r}")
+    else:
+        joint["offset"] = offset
+
+
 def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[list[BvhJoint], int]:
     """Joints of the HIERARCHY section and the index of the ``MOTION`` line."""
     n = 0
@@ -215,39 +246,17 @@ def _parse_hierarchy(path: Path, lines: list[str]) -> tuple[list[BvhJoint], int]
         elif word == "OFFSET":
             if not stack:
                 raise _fail(path, lineno, "OFFSET outside a joint")
-            offset = _floats(path, lineno, tokens[1:], 3, "OFFSET")
-            joint = joints[stack[-1][1]]
-            if in_end:
-                if joint["end_sites"][-1] is not None:
-                    raise _fail(path, lineno, "second OFFSET in an End Site")
-                joint["end_sites"][-1] = offset
-            elif joint["offset"] is not None:
-                raise _fail(path, lineno, f"second OFFSET in joint {joint['name']!r}")
-            else:
-                joint["offset"] = offset
+            _set_offset(path, lineno, joints[stack[-1][1]], _floats(path, lineno, tokens[1:], 3, "OFFSET"),
+                        end_site=in_end)
         elif word == "CHANNELS":
             if not stack or in_end:
                 raise _fail(path, lineno, "CHANNELS outside a joint")
             joint = joints[stack[-1][1]]
             if joint["channels"] is not None:
                 raise _fail(path, lineno, f"second CHANNELS in joint {joint['name']!r}")
-            try:
-                count = int(tokens[1])
-            except (IndexError, ValueError):
-                raise _fail(path, lineno, "CHANNELS needs a count") from None
-            names = tokens[2:]
-            if len(names) != count:
-                raise _fail(path, lineno, f"CHANNELS {count} lists {len(names)} names")
-            try:
-                canonical = tuple(_CANONICAL[c.lower()] for c in names)
-            except KeyError as exc:
-                raise _fail(path, lineno, f"unknown channel {exc.args[0]!r}; expected one of "
-                                          f"{', '.join(CHANNEL_NAMES)}") from None
-            if len(set(canonical)) != len(canonical):
-                raise _fail(path, lineno, "a channel is listed twice")
-            joint["channels"] = canonical
+            joint["channels"] = _channel_list(path, lineno, tokens)
             joint["channel_start"] = channel_count
-            channel_count += count
+            channel_count += len(joint["channels"])
         elif word == "MOTION":
             if stack or pending is not None or not joints:
                 raise _fail(path, lineno, f"MOTION before the hierarchy is complete "

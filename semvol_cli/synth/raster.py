@@ -156,6 +156,49 @@ class _Candidates(NamedTuple):
     flipped: np.ndarray | None  # (N,) bool: corners 1 and 2 swapped (back faces drawn)
 
 
+def _scan_edges(e_origin: np.ndarray, a_coef: np.ndarray, b_coef: np.ndarray, bias: np.ndarray, *,
+                nx: np.ndarray, ny: np.ndarray, xmin: np.ndarray, ymin: np.ndarray,
+                width: int) -> tuple[np.ndarray, np.ndarray, np.ndarray] | None:
+    """The pixels inside each triangle's bounding box, scanned in tasks of like-sized tiles.
+
+    ``e_origin``, ``a_coef``, ``b_coef``, ``bias`` (3, n): the three edge functions at each
+    box's origin pixel, their steps per pixel in x and y, and the top-left rule's bias; ``nx``,
+    ``ny``, ``xmin``, ``ymin`` (n,): the boxes in pixels. Returns the fragments' triangle (N,),
+    flat pixel index (N,) int64 and unbiased edge functions (3, N), or None when there are none.
+    """
+    owner, ox0, oy0, tnx, tny = _tasks(nx, ny)
+    kx, ky = _bucket(tnx), _bucket(tny)
+    key = kx * 64 + ky
+    order = np.argsort(key, kind="stable")
+    bounds = np.flatnonzero(np.diff(key[order])) + 1
+    frag_t, frag_p, frag_w = [], [], []
+    for grp in np.split(order, bounds):
+        gx, gy = int(kx[grp[0]]), int(ky[grp[0]])
+        t = owner[grp]
+        # (g, k) candidate pixel offsets from the bounding-box origin
+        px = ox0[grp, None] + np.tile(np.arange(gx, dtype=np.float64), gy)
+        py = oy0[grp, None] + np.repeat(np.arange(gy, dtype=np.float64), gx)
+        inside = (px < nx[t, None]) & (py < ny[t, None])
+        es = []
+        for i in range(3):
+            e = e_origin[i, t, None] + a_coef[i, t, None] * px + b_coef[i, t, None] * py
+            inside &= e >= 0
+            es.append(e)
+        r, c = np.nonzero(inside)
+        if r.size == 0:
+            continue
+        tt = t[r]
+        frag_t.append(tt)
+        frag_p.append((ymin[tt] + py[r, c]) * width + (xmin[tt] + px[r, c]))
+        frag_w.append(np.stack([es[i][r, c] - bias[i, tt] for i in range(3)]))
+    if not frag_t:
+        return None
+    ft = np.concatenate(frag_t)
+    fp = np.concatenate(frag_p).astype(np.int64)
+    fw = np.concatenate(frag_w, axis=1)  # (3, N) unbiased edge functions: scaled barycentrics
+    return ft, fp, fw
+
+
 def _candidates(camera: Camera, v: np.ndarray, f: np.ndarray, near: float,
                 cull_backfaces: bool) -> _Candidates | None:
     """All fragments of the mesh; None when there are none."""
@@ -212,36 +255,10 @@ def _candidates(camera: Camera, v: np.ndarray, f: np.ndarray, near: float,
     bias = np.where(owns, 0.0, -1.0)  # E is an integer: E > 0  <=>  E - 1 >= 0
     e_origin = a_coef * xmin + b_coef * ymin + (dx * y[ia] - dy * x[ia]) + bias  # (3, n)
 
-    owner, ox0, oy0, tnx, tny = _tasks(nx, ny)
-    kx, ky = _bucket(tnx), _bucket(tny)
-    key = kx * 64 + ky
-    order = np.argsort(key, kind="stable")
-    bounds = np.flatnonzero(np.diff(key[order])) + 1
-    frag_t, frag_p, frag_w = [], [], []
-    for grp in np.split(order, bounds):
-        gx, gy = int(kx[grp[0]]), int(ky[grp[0]])
-        t = owner[grp]
-        # (g, k) candidate pixel offsets from the bounding-box origin
-        px = ox0[grp, None] + np.tile(np.arange(gx, dtype=np.float64), gy)
-        py = oy0[grp, None] + np.repeat(np.arange(gy, dtype=np.float64), gx)
-        inside = (px < nx[t, None]) & (py < ny[t, None])
-        es = []
-        for i in range(3):
-            e = e_origin[i, t, None] + a_coef[i, t, None] * px + b_coef[i, t, None] * py
-            inside &= e >= 0
-            es.append(e)
-        r, c = np.nonzero(inside)
-        if r.size == 0:
-            continue
-        tt = t[r]
-        frag_t.append(tt)
-        frag_p.append((ymin[tt] + py[r, c]) * w + (xmin[tt] + px[r, c]))
-        frag_w.append(np.stack([es[i][r, c] - bias[i, tt] for i in range(3)]))
-    if not frag_t:
+    frags = _scan_edges(e_origin, a_coef, b_coef, bias, nx=nx, ny=ny, xmin=xmin, ymin=ymin, width=w)
+    if frags is None:
         return None
-    ft = np.concatenate(frag_t)
-    fp = np.concatenate(frag_p).astype(np.int64)
-    fw = np.concatenate(frag_w, axis=1)  # (3, N) unbiased edge functions: scaled barycentrics
+    ft, fp, fw = frags
 
     # perspective-correct interpolation: 1/z is linear in screen space
     wz = fw / z[tri[:, ft]]
