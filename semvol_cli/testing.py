@@ -12,8 +12,17 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli.cli import app
 from semvol_cli.geometry.camera import Camera
-from semvol_cli.io.stores import record_manifest
+from semvol_cli.geometry.skeleton_fit import SKELETON_NAMES, SkeletonMotion, fit_skeleton, forward_kinematics
+from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.stores import create_store, open_store, record_manifest, semvol_attrs
+from semvol_cli.joints import N_JOINTS
+from semvol_cli.metrics.volume import resample_volume
+from semvol_cli.synth.body import BodyModel
+from semvol_cli.synth.config import DEFAULT_MOTION
+from semvol_cli.volume.grid import GridConfig, VoxelGrid
+from semvol_cli.volume.pvh import PVHConfig
 
 __all__ = ["articulated_joints", "camera_ring", "edited_store", "one_line_error", "result_store_from_truth",
            "run_cli", "truth_joints", "truth_volumes", "write_dlc_csv", "write_volume_store"]
@@ -23,7 +32,6 @@ def run_cli(*args: object):
     """Invoke the ``semvol`` CLI in-process (``typer.testing.CliRunner``); arguments are str()-ed."""
     from typer.testing import CliRunner
 
-    from semvol_cli.cli import app
 
     return CliRunner().invoke(app, [str(a) for a in args])
 
@@ -75,8 +83,6 @@ def camera_ring(n: int, size: tuple[int, int] = (320, 240), radius: float = 4.0,
 
 def truth_joints(capture: Path, frames: Sequence[int]) -> np.ndarray:
     """The true joints of ``frames`` from ``capture/joints3d.csv``, ``(T, 26, 3)`` in metres."""
-    from semvol_cli.io.joints_csv import read_joints_csv
-
     csv_frames, joints = read_joints_csv(Path(capture) / "joints3d.csv")
     row = {int(f): i for i, f in enumerate(csv_frames)}
     return joints[[row[int(f)] for f in frames]]
@@ -96,10 +102,6 @@ def truth_volumes(capture: Path, frames: Sequence[int], *, resolution: int = 24,
     origin : (T, 3) float64 ndarray
         Grid origins in metres.
     """
-    from semvol_cli.io.stores import open_store, semvol_attrs
-    from semvol_cli.metrics.volume import resample_volume
-    from semvol_cli.volume.grid import GridConfig, VoxelGrid
-
     occ = open_store(Path(capture) / "ground_truth" / "occupancy.zarr", stage="occupancy")
     b = semvol_attrs(occ)
     cfg = GridConfig(size_m=size_m, resolution=resolution)
@@ -140,9 +142,6 @@ def write_volume_store(path: Path, stage: str, volume: np.ndarray, origin: np.nd
         Replace or add attributes of the ``semvol`` block (defaults: one ``occupancy`` channel,
         cameras ``cam_01`` and ``cam_02``, default PVH options).
     """
-    from semvol_cli.io.stores import create_store
-    from semvol_cli.volume.pvh import PVHConfig
-
     n, res = len(frames), volume.shape[-1]
     block = {"channel_names": ["occupancy"], "voxel_size_m": size_m / res, "grid_size_m": size_m,
              "grid_shape": [res] * 3, "cameras": ["cam_01", "cam_02"], "pvh": PVHConfig().to_dict(),
@@ -194,7 +193,6 @@ def mocap_folder(tmp_root: Path) -> Path:
     bundled walk in ``tmp_root`` (a folder of BVH files the dataset builder accepts)."""
     import shutil
 
-    from semvol_cli.synth.config import DEFAULT_MOTION
 
     shared = Path(__file__).resolve().parents[1].parent / "shared" / "mocap"
     if (shared / "MANIFEST.csv").is_file():
@@ -210,9 +208,6 @@ def articulated_joints(frames: int = 12, seed: int = 0) -> np.ndarray:
     moving 1 m along x (a known articulated motion for the skeleton fit and its exports)."""
     from scipy.spatial.transform import Rotation
 
-    from semvol_cli.geometry.skeleton_fit import SKELETON_NAMES, SkeletonMotion, fit_skeleton, forward_kinematics
-    from semvol_cli.joints import N_JOINTS
-    from semvol_cli.synth.body import BodyModel
 
     rest = BodyModel.default().rest_joints26
     zero = fit_skeleton(rest[None], rest)

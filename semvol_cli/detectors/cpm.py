@@ -51,6 +51,7 @@ from semvol_cli.detectors import Detection
 from semvol_cli.detectors.cpm_model import CPM, STRIDE, CPMConfig, decode_peaks, normalise_images
 from semvol_cli.errors import ConfigError, SemvolError, check_shape
 from semvol_cli.imaging.side_peaks import separate_merged_sides
+from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.joints import N_JOINTS
 
@@ -115,8 +116,6 @@ def save_cpm(path: Path, model: CPM, *, meta: Mapping[str, Any] | None = None) -
     meta : mapping, optional
         JSON-like summary stored beside the weights (training data, metrics).
     """
-    from semvol_cli.io.atomic import atomic_file
-
     state = {k: v.detach().cpu().clone() for k, v in model.state_dict().items()}
     blob = {"format": WEIGHTS_FORMAT, "kind": _KIND, "config": model.config.to_dict(), "state_dict": state,
             "meta": dict(meta or {})}

@@ -23,7 +23,9 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.geometry.triangulation import reprojection_errors
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.metrics.pose import joint_errors_mm, mpjpe, pa_mpjpe
 
 __all__ = ["DEFAULT_WITHIN_PX", "agreement_mm", "pixel_summary", "reprojection_errors_px"]
 
@@ -51,8 +53,6 @@ def reprojection_errors_px(cameras: Sequence[Any], joints3d: np.ndarray, keypoin
     (T, C, 26) ndarray
         Errors in pixels; NaN where not scored, ``inf`` where the joint lies behind the camera.
     """
-    from semvol_cli.geometry.triangulation import reprojection_errors
-
     pts = np.asarray(joints3d, dtype=np.float64)
     kp = np.asarray(keypoints, dtype=np.float64)
     check_shape("joints3d", pts, (None, N_JOINTS, 3))
@@ -119,8 +119,6 @@ def agreement_mm(ours: np.ndarray, reference: np.ndarray, *, joints: Sequence[in
         ``offset_mm`` (mean of ours - reference, x y z) over ``joints``; ``per_joint_mm`` (the
         MPJPE of each of the 26, by name). None where nothing is compared.
     """
-    from semvol_cli.metrics.pose import joint_errors_mm, mpjpe, pa_mpjpe
-
     a = np.asarray(ours, dtype=np.float64)
     b = np.asarray(reference, dtype=np.float64)
     check_shape("ours", a, (None, N_JOINTS, 3))

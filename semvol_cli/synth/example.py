@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError, OutputExistsError
+from semvol_cli.io.calibration import write_calibration
 from semvol_cli.synth.analytic import CapsuleBody, render, textured_background
 from semvol_cli.synth.rigs import ring_rig
 
@@ -113,7 +114,6 @@ def write_example_capture(
     """
     import cv2
 
-    from semvol_cli.io.calibration import write_calibration
 
     if n_cameras < 1 or n_frames < 1:
         raise ConfigError(f"n_cameras and n_frames must be at least 1, got {n_cameras}, {n_frames}")

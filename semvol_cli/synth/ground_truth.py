@@ -15,6 +15,7 @@ import numpy as np
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.joints import JOINTS26, N_JOINTS
 from semvol_cli.synth.raster import Fragments
+from semvol_cli.synth.voxelize import voxelize_mesh
 from semvol_cli.volume.grid import VoxelGrid
 
 __all__ = ["VISIBILITY_TOLERANCE_M", "joint_adjacency", "joint_visibility", "occupancy_of"]
@@ -94,8 +95,6 @@ def occupancy_of(vertices: np.ndarray, faces: np.ndarray, grid: VoxelGrid, *, su
     that holds the mesh (the same voxel centres and samples), pasted into an empty volume: a body
     fills a few percent of a 2.2 m cube, so this is 10 times faster than voxelizing the cube.
     """
-    from semvol_cli.synth.voxelize import voxelize_mesh
-
     v = np.asarray(vertices, dtype=np.float64)
     out = np.zeros(grid.shape, dtype=np.float32)
     s = grid.voxel_size

@@ -29,9 +29,14 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError
+from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
+from semvol_cli.io.body import REGION_NAMES
+from semvol_cli.io.calibration import read_calibration
 from semvol_cli.joints import N_JOINTS
-from semvol_cli.synth.appearance import Appearance
+from semvol_cli.synth.analytic import FLOOR_BGR, ROOM_HALF_M, ROOM_HEIGHT_M, textured_background
+from semvol_cli.synth.appearance import Appearance, random_appearance
+from semvol_cli.synth.body import BodyModel, random_shape
 from semvol_cli.synth.config import DEFAULT_MOTION, RING, SynthConfig, stream
 from semvol_cli.synth.ground_truth import (
     VISIBILITY_TOLERANCE_M,
@@ -39,7 +44,19 @@ from semvol_cli.synth.ground_truth import (
     joint_visibility,
     occupancy_of,
 )
-from semvol_cli.synth.lighting import Lighting
+from semvol_cli.synth.lighting import (
+    Lighting,
+    add_sensor_noise,
+    compose,
+    floor_shadow,
+    random_lighting,
+    shade,
+    vertex_normals,
+)
+from semvol_cli.synth.motion import load_motion
+from semvol_cli.synth.raster import rasterize
+from semvol_cli.synth.retarget import retarget
+from semvol_cli.synth.rigs import h36m_rig, totalcapture_rig
 from semvol_cli.volume.grid import VoxelGrid
 
 __all__ = [
@@ -80,8 +97,6 @@ class TakeLighting:
     @classmethod
     def draw(cls, rng: np.random.Generator, amount: float) -> TakeLighting:
         """A random base lighting (:func:`random_lighting`) and random slow changes."""
-        from semvol_cli.synth.lighting import random_lighting
-
         base = random_lighting(rng)
         return cls(base=base, amount=float(amount),
                    periods=tuple(float(p) for p in rng.uniform(2.0, 8.0, 4)),
@@ -245,8 +260,6 @@ class SynthScene:
 
     def _static(self) -> dict[str, Any]:
         if "regions" not in self._cache:
-            from semvol_cli.io.body import REGION_NAMES
-
             body = self.posed.body
             self._cache.update(
                 regions=self.appearance.clothing_regions(body.regions, REGION_NAMES, vertices=body.vertices),
@@ -268,15 +281,6 @@ class SynthScene:
         cameras : range, optional
             Camera indices into the rig; all by default.
         """
-        from semvol_cli.synth.lighting import (
-            add_sensor_noise,
-            compose,
-            floor_shadow,
-            shade,
-            vertex_normals,
-        )
-        from semvol_cli.synth.raster import rasterize
-
         if not 0 <= i < self.n_frames:
             raise ConfigError(f"frame {i} is outside this {self.n_frames}-frame take")
         st = self._static()
@@ -323,8 +327,6 @@ class SynthScene:
 
 # ------------------------------------------------------------------------------------ building
 def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
-    from semvol_cli.synth.rigs import h36m_rig, totalcapture_rig
-
     seed = config.seed if config.rig_seed is None else config.rig_seed
     rng = stream(seed, "rig")
     size = config.size or (640, 360)
@@ -334,7 +336,6 @@ def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
         return totalcapture_rig(rng, size, n=int(m[1]), distortion=config.distortion), info
     if config.rig == "h36m4":
         return h36m_rig(rng, size, distortion=config.distortion), info
-    from semvol_cli.io.calibration import read_calibration
 
     path = Path(config.rig)
     if not path.exists():
@@ -363,8 +364,6 @@ def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
 
 
 def _check_room(rig: Rig) -> None:
-    from semvol_cli.synth.analytic import ROOM_HALF_M, ROOM_HEIGHT_M
-
     for cam in rig:
         c = cam.center
         if not (abs(c[0]) < ROOM_HALF_M and abs(c[1]) < ROOM_HALF_M and 0 < c[2] < ROOM_HEIGHT_M):
@@ -393,9 +392,6 @@ def room_plate(camera: Any, seed: int, *, step: int = 8) -> np.ndarray:
     and looks the same, up to the slight smoothing of one bilinear resampling.
     """
     import cv2
-
-    from semvol_cli.geometry.camera import Camera
-    from semvol_cli.synth.analytic import textured_background
 
     if not camera.has_distortion or camera.fisheye:
         return textured_background(camera, seed, supersample=1)
@@ -478,11 +474,6 @@ def build_scene(config: SynthConfig, *, clip: Any = None, room_plates: tuple[np.
     ConfigError
         If the frame selection is empty, or a calibration file does not fit the room.
     """
-    from semvol_cli.synth.appearance import random_appearance
-    from semvol_cli.synth.body import BodyModel, random_shape
-    from semvol_cli.synth.motion import load_motion
-    from semvol_cli.synth.retarget import retarget
-
     seed = config.seed
     subject_seed = seed if config.subject_seed is None else config.subject_seed
     motion_path = Path(config.motion) if config.motion else DEFAULT_MOTION
@@ -507,8 +498,6 @@ def build_scene(config: SynthConfig, *, clip: Any = None, room_plates: tuple[np.
     heading = float(place_rng.uniform(0.0, 2.0 * np.pi))
     target = rig.look_at_point()[:2]
     posed, centre, offset = _place(posed, target, heading)
-
-    from semvol_cli.synth.analytic import FLOOR_BGR
 
     appearance = random_appearance(stream(subject_seed, "appearance"), background_bgr=FLOOR_BGR)
     lighting = TakeLighting.draw(stream(seed, "lighting"), config.lighting_variation)
