@@ -81,6 +81,12 @@ def check_shape(name: str, array, expected: tuple[int | None, ...]) -> None:
         raise ShapeError(f"{name}: expected shape {want}, got {shape}")
 
 
+def frame_list(frames) -> str:
+    """Frame numbers for a message: the first five of ``frames`` (an iterable of ints) and how many more."""
+    f = [int(x) for x in frames]
+    return ", ".join(map(str, f[:5])) + (f" and {len(f) - 5} more" if len(f) > 5 else "")
+
+
 def check_distinct(paths, *, what: str, error: type[SemvolError] = ConfigError) -> None:
     """Raise ``error`` naming the first of ``paths`` given twice (compared resolved), e.g. the same store listed
     twice on a command line; ``what`` says what each should be ("result store")."""

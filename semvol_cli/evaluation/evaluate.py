@@ -53,23 +53,21 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, StoreError, check_distinct
+from semvol_cli.errors import ConfigError, StoreError, check_distinct, frame_list
 from semvol_cli.evaluation.evaluate_inputs import (
     Truth,
     Volumes,
     build_pvhs,
     check_same_grids,
     find_truth,
-    frame_list,
     load_capture_or_skip,
 )
 from semvol_cli.evaluation.evaluate_report import Progress, summary_markdown, write_plots, write_report
 from semvol_cli.io.atomic import atomic_dir
-from semvol_cli.io.stores import open_store, semvol_attrs
+from semvol_cli.io.stores import lstm_joints_name, open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
-from semvol_cli.pipeline.infer import lstm_joints_name
 
 __all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs", "unique_names"]
 

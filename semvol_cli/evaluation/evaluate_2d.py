@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError, check_distinct
+from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError, check_distinct, frame_list
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
@@ -159,8 +159,6 @@ def _positions(frames: np.ndarray, of: np.ndarray, store: Path, labels: Path) ->
     lookup = {int(f): i for i, f in enumerate(of)}
     missing = [int(f) for f in frames if int(f) not in lookup]
     if missing:
-        from semvol_cli.evaluation.evaluate_inputs import frame_list
-
         raise StoreError(f"{labels} has no labels of frame(s) {frame_list(np.array(missing))} of {store}; label "
                          "those frames (`semvol label --frames`) or pass the labels store of the take")
     return np.array([lookup[int(f)] for f in frames], dtype=np.int64)
@@ -186,8 +184,7 @@ def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp:
 def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | None, capture: Path | None,
                     calibration: Path | None, options: Evaluate2DOptions) -> dict[str, Any]:
     from semvol_cli.evaluation.evaluate_2d_report import write_plots
-    from semvol_cli.io.stores import open_store, semvol_attrs
-    from semvol_cli.pipeline.infer import lstm_joints_name
+    from semvol_cli.io.stores import lstm_joints_name, open_store, semvol_attrs
     from semvol_cli.pipeline.triangulate import triangulate_keypoints
 
     g = open_store(store, stage="result")

@@ -20,20 +20,14 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CalibrationError, CaptureError, FrameReadError, StoreError
+from semvol_cli.errors import CalibrationError, CaptureError, FrameReadError, StoreError, frame_list
 from semvol_cli.evaluation.evaluate_report import Progress
 from semvol_cli.metrics.volume import to_probability
 
-__all__ = ["Truth", "Volumes", "build_pvhs", "check_same_grids", "find_truth", "frame_list", "grid_like_store",
+__all__ = ["Truth", "Volumes", "build_pvhs", "check_same_grids", "find_truth", "grid_like_store",
            "load_capture_or_skip", "recorded_capture"]
 
 log = logging.getLogger(__name__)
-
-
-def frame_list(frames: np.ndarray) -> str:
-    f = [int(x) for x in frames]
-    return ", ".join(map(str, f[:5])) + (f" and {len(f) - 5} more" if len(f) > 5 else "")
-
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -174,7 +174,7 @@ class ModelFile:
                               "upgrade semvol")
         import torch  # only where a file is read or written: importing the layout stays cheap (no torch)
 
-        from semvol_cli.models.config import ModelConfig
+        from semvol_cli.models.config import ModelConfig  # inner import: the models package loads torch
 
         weights = data["model"]
         if not isinstance(weights, Mapping) or not all(torch.is_tensor(v) for v in weights.values()):

@@ -39,6 +39,7 @@ __all__ = [
     "check_output_path",
     "check_provenance",
     "create_store",
+    "lstm_joints_name",
     "open_store",
     "record_manifest",
     "recorded_path",
@@ -327,6 +328,12 @@ def create_store(path: Path, *, stage: str, overwrite: bool, attrs: dict[str, An
 def semvol_attrs(group: Any) -> dict[str, Any]:
     """The ``semvol`` attribute block of an open group."""
     return dict(group.attrs.get("semvol", {}))
+
+
+def lstm_joints_name(group: Any) -> str:
+    """The array of a result store that holds the network's joints after the LSTM: ``joints_lstm``,
+    or ``joints`` in a store written before the fusion (whose joints are the LSTM's)."""
+    return "joints_lstm" if "joints_lstm" in group else "joints"
 
 
 def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", arrays: Sequence[str] = (),

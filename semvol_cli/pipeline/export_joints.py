@@ -15,6 +15,7 @@ from semvol_cli.geometry.skeleton_fit import fit_skeleton
 from semvol_cli.io.bvh_export import write_skeleton_bvh
 from semvol_cli.io.c3d_export import write_c3d
 from semvol_cli.io.joints_csv import write_joints_csv
+from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
 from semvol_cli.io.trc import write_trc
 from semvol_cli.markers import MARKER_SETS, markers_from_joints
 from semvol_cli.synth.body import BodyModel
@@ -110,9 +111,6 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str |
     markers : str
         Marker names for TRC and C3D (:data:`~semvol_cli.markers.MARKER_SETS`).
     """
-    from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
-    from semvol_cli.pipeline.infer import lstm_joints_name
-
     out = Path(out)
     fmt = joint_format(out, format)
     if markers not in MARKER_SETS:

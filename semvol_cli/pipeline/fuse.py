@@ -17,7 +17,7 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from semvol_cli.errors import StoreError, check_shape
+from semvol_cli.errors import StoreError, check_shape, frame_list
 from semvol_cli.geometry.fusion import (
     AUTO,
     GAP_FILL_MIN_SHARE,
@@ -32,6 +32,7 @@ from semvol_cli.geometry.fusion import (
     usable_rays,
 )
 from semvol_cli.geometry.sides import apply_swaps, prior_swaps
+from semvol_cli.io.stores import open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
 if TYPE_CHECKING:
@@ -81,8 +82,6 @@ def check_labels_views(labels: Path, views: Sequence[str], *, stored: Sequence[s
 
     ``stored``: the store's cameras when the caller has already opened it.
     """
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
     if stored is None:
         stored = list(semvol_attrs(open_store(labels, stage="labels"))["cameras"])
     used = [v for v in views if v in stored]
@@ -111,8 +110,6 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
     StoreError
         If the store has none of the views or was labelled on frames of another size.
     """
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
     g = open_store(labels, stage="labels")
     block = semvol_attrs(g)
     stored = list(block["cameras"])
@@ -126,8 +123,6 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
     lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
     rows = np.array([lookup.get(int(f), -1) for f in np.asarray(frames)], dtype=np.int64)
     if len(rows) and not (rows >= 0).any():
-        from semvol_cli.evaluation.evaluate_inputs import frame_list
-
         held = np.asarray(g["frame_index"][:])
         raise StoreError(f"{labels} labels frames {frame_list(held) if held.size else 'none'} but this take is "
                          f"frames {frame_list(np.asarray(frames))}: none in common; label these frames (`semvol label "
@@ -203,8 +198,6 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     StoreError
         If the store has none of the views or was labelled on frames of another size.
     """
-    from semvol_cli.io.stores import recorded_path
-
     config = config or FusionConfig()
     prior = np.asarray(prior, dtype=np.float64)
     check_shape("prior", prior, (None, N_JOINTS, 3))

@@ -38,20 +38,32 @@ from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
 import numpy as np
+import torch
 
 from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
+from semvol_cli.imaging.mattes import MatteConfig
+from semvol_cli.io.capture import load_capture
 from semvol_cli.io.codecs import array_options, create_unit_volume
 from semvol_cli.io.model_file import MODEL_FILE, read_model_file
+from semvol_cli.io.stores import create_store, lstm_joints_name, open_store, recorded_path, semvol_attrs
+from semvol_cli.models import build_model, denormalize_joints, quarter_turn_average, smooth_sequence
+from semvol_cli.models.augment import check_quarter_turns
+from semvol_cli.pipeline.fuse import check_labels_views, fuse_with_labels, labels_for_fusion
+from semvol_cli.pipeline.label import write_label_store
+from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
+from semvol_cli.pipeline.mattes import write_mattes_store
+from semvol_cli.pipeline.pvh import build_pvh_store
 from semvol_cli.profiling import stage
 from semvol_cli.resources import GIB, MemoryBudget
+from semvol_cli.training.distributed import resolve_device
+from semvol_cli.volume.grid import GridConfig
+from semvol_cli.volume.pvh import PVHConfig
+from semvol_cli.volume.semantic import SemanticConfig, SemanticForm
 
 if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
     from semvol_cli.io.capture import Capture
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
-    from semvol_cli.volume.semantic import SemanticConfig
 
 __all__ = ["DEFAULT_MODEL", "InferResult", "LoadedModel", "build_capture_pvh", "frames_at_once", "infer_store",
            "load_trained", "lstm_joints_name", "model_labeller", "model_pvh_options", "model_semantic",
@@ -87,12 +99,6 @@ class InferResult:
     present: int
 
 
-def lstm_joints_name(group: Any) -> str:
-    """The array of a result store that holds the network's joints after the LSTM: ``joints_lstm``,
-    or ``joints`` in a store written before the fusion (whose joints are the LSTM's)."""
-    return "joints_lstm" if "joints_lstm" in group else "joints"
-
-
 def resolve_model_path(model: Path | None) -> Path:
     """``--model``: a run folder (its ``model.pt``), a ``.pt`` file, or the packaged default."""
     if model is None:
@@ -112,11 +118,6 @@ def resolve_model_path(model: Path | None) -> Path:
 
 def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     """Load a trained model (:func:`resolve_model_path`) onto ``device`` in eval mode."""
-    import torch
-
-    from semvol_cli.models import build_model
-    from semvol_cli.training.train import resolve_device
-
     path = resolve_model_path(model)
     data = read_model_file(path)
     dev = resolve_device(device)
@@ -147,8 +148,6 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
 
 
 def _semantic_of(pvh: dict[str, Any]) -> SemanticConfig:
-    from semvol_cli.volume.semantic import SemanticConfig
-
     return SemanticConfig.from_dict(pvh.get("semantic") or {"form": "none"})
 
 
@@ -159,8 +158,6 @@ def model_semantic(loaded: LoadedModel) -> SemanticConfig:
 
 def model_labeller(loaded: LoadedModel) -> str | None:
     """The labeller of the model's semantic channels (:mod:`semvol_cli.pipeline.labellers`), None without."""
-    from semvol_cli.volume.semantic import SemanticForm
-
     if model_semantic(loaded).form is SemanticForm.NONE:
         return None
     return str((loaded.pvh.get("labels") or {}).get("detector") or "cpm")
@@ -188,8 +185,6 @@ def rebuild_hint(loaded: LoadedModel) -> str:
 
 def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> None:
     """Refuse a PVH store on another grid, with other channels or made with other options."""
-    from semvol_cli.volume.semantic import SemanticForm
-
     res = int(loaded.grid["resolution"])
     hint = rebuild_hint(loaded)
     if tuple(block["grid_shape"]) != (res,) * 3 or abs(float(block["grid_size_m"]) - loaded.grid["size_m"]) > 1e-6:
@@ -216,9 +211,6 @@ def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> 
 def model_pvh_options(loaded: LoadedModel) -> tuple[GridConfig, PVHConfig]:
     """The grid (cube size, resolution) and PVH options of the model's training inputs, which a PVH
     store it reads must be built with (:func:`build_capture_pvh`, ``benchmarks/pose2sim_agreement.py``)."""
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
-
     grid = GridConfig(size_m=float(loaded.grid["size_m"]), resolution=int(loaded.grid["resolution"]))
     return grid, PVHConfig.from_dict(loaded.pvh) if loaded.pvh.get("combine") else PVHConfig()
 
@@ -305,13 +297,6 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     Path
         ``work / "pvh.zarr"``.
     """
-    from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.io.stores import open_store, semvol_attrs
-    from semvol_cli.pipeline.label import write_label_store
-    from semvol_cli.pipeline.labellers import make_labeller
-    from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
-
     def steps(description: str, total: int):
         return progress(description, total) if progress else nullcontext(None)
 
@@ -328,8 +313,6 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         labels, labeller = Path(user_labels), None
         log.info("semantic channels from the keypoints of %s", labels)
     if labeller is not None or (label_for_fusion and labels is None):
-        from semvol_cli.pipeline.labellers import DEFAULT_LABELLER
-
         name = labeller or DEFAULT_LABELLER
         made = work / "labels.zarr"
         with steps(f"label ({name})", n) as advance:
@@ -404,12 +387,6 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         generator takes fewer frames at once to fit (:func:`network_memory_bytes`), and a model whose
         one frame does not fit is refused before any frame runs.
     """
-    import torch
-
-    from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
-    from semvol_cli.models import quarter_turn_average
-    from semvol_cli.models.augment import check_quarter_turns
-
     turns = check_quarter_turns(turns, name="--tta")
 
     src = open_store(pvh_path, stage="pvh", arrays=("pvh",))
@@ -426,7 +403,6 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     chunk = frames_at_once(loaded, budget or MemoryBudget.from_option())
     _warn_other_camera_count(block, Path(pvh_path), loaded)
     if fusion is not None and labels is not None:  # refuse a wrong --labels before the network runs
-        from semvol_cli.pipeline.fuse import check_labels_views
 
         check_labels_views(labels, list(block.get("cameras") or ()))
     names = list(block["channel_names"])
@@ -498,10 +474,6 @@ def _world_joints(loaded: LoadedModel, norm: np.ndarray, origin: np.ndarray, pre
                   res: int) -> tuple[np.ndarray, np.ndarray]:
     """World joints of the network (``joints_raw``) and after the LSTM over each run of present frames
     (``joints_lstm``), from its normalised ``(t, 26, 3)`` joints and the grids' origins."""
-    import torch
-
-    from semvol_cli.models import denormalize_joints, smooth_sequence
-
     net = loaded.model
     raw, smooth = np.full_like(norm, np.nan), np.full_like(norm, np.nan)
     half = vs * res / 2.0
@@ -519,8 +491,6 @@ def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any],
                   labels: Path | None, rig: Rig | None, fps: float | None,
                   calibration: Path | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """``joints`` of the result store and the ``fusion`` record of its attrs."""
-    from semvol_cli.pipeline.fuse import fuse_with_labels, labels_for_fusion
-
     if fusion is None:
         log.info("joints: the LSTM's (fusion with the 2D detections switched off)")
         return smooth, {"applied": False, "reason": "switched off (--no-fuse)"}
@@ -540,8 +510,6 @@ def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any],
 
 def _recorded_rig(block: dict[str, Any], *, required: bool, calibration: Path | None = None) -> Rig | None:
     """The calibration of the capture a PVH store records, sized as its frames (None if gone)."""
-    from semvol_cli.io.capture import load_capture
-
     capture = block.get("capture")
     if not capture or not Path(capture).is_dir():
         msg = (f"the PVH store records no capture folder ({capture or 'none'}) whose calibration the fusion "

@@ -34,6 +34,7 @@ import numpy as np
 
 from semvol_cli.detectors import Detection, Detector, create_detector
 from semvol_cli.errors import ConfigError, FrameReadError, StoreError
+from semvol_cli.geometry.sides import resolve_sides
 from semvol_cli.imaging.joint_maps import (
     DEFAULT_MIN_BELIEF,
     DEFAULT_SIGMA_REL,
@@ -44,6 +45,7 @@ from semvol_cli.imaging.joint_maps import (
     keypoint_labels,
     labels_from_beliefs,
 )
+from semvol_cli.imaging.overlays import draw_labels
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.codecs import array_options
 from semvol_cli.io.detections import default_detections_dir, format_frames
@@ -522,8 +524,6 @@ def swap_permutation(bits: np.ndarray) -> np.ndarray:
 def _resolve_store_sides(capture: Capture, names: Sequence[str], keypoints: np.ndarray, lab_arr: Any,
                          bel_arr: Any) -> dict[str, Any]:
     """Resolve the sides (:mod:`semvol_cli.geometry.sides`) and rewrite the swapped views in place."""
-    from semvol_cli.geometry.sides import resolve_sides
-
     cams = [capture.rig[n] for n in names]
     res = resolve_sides(cams, keypoints)
     keypoints[:] = res.keypoints.astype(np.float32)
@@ -562,8 +562,6 @@ def _label_one(det: Detection, size: tuple[int, int], matte: np.ndarray | None, 
 
 def _write_preview(path: Path, image: np.ndarray, labels: np.ndarray, kp: np.ndarray) -> None:
     import cv2
-
-    from semvol_cli.imaging.overlays import draw_labels
 
     overlay = draw_labels(image, labels, kp, max_side=960)
     if not cv2.imwrite(str(path), overlay):

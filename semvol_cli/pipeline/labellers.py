@@ -27,6 +27,8 @@ import numpy as np
 
 from semvol_cli.detectors import DETECTORS, Detection, Detector, create_detector
 from semvol_cli.errors import CaptureError, ConfigError
+from semvol_cli.io.detections import default_detections_dir, format_frames
+from semvol_cli.io.joints2d_csv import read_joints2d_csv
 from semvol_cli.joints import N_JOINTS
 
 __all__ = ["DEFAULT_LABELLER", "GroundTruthDetector", "TRUTH", "check_labeller", "labeller_names", "make_labeller"]
@@ -68,9 +70,6 @@ class GroundTruthDetector:
     def prepare(self, *, cameras: Sequence[str], sizes: Mapping[str, tuple[int, int]],
                 frames: Sequence[int]) -> None:
         """Read every camera's 2D ground truth; it must cover ``frames``."""
-        from semvol_cli.io.detections import format_frames
-        from semvol_cli.io.joints2d_csv import read_joints2d_csv
-
         for cam in cameras:
             if cam in self.joints:
                 continue
@@ -111,7 +110,5 @@ def make_labeller(name: str, *, capture_root: Path) -> Detector:
         return GroundTruthDetector(capture_root=capture_root)
     options: dict[str, Any] = {}
     if name == "keypoints":
-        from semvol_cli.io.detections import default_detections_dir
-
         options = {"keypoints_dir": default_detections_dir(Path(capture_root))}
     return create_detector(name, **options)

@@ -38,10 +38,18 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli import __version__
 from semvol_cli.errors import CaptureError, OutputExistsError
 from semvol_cli.io.atomic import atomic_dir
+from semvol_cli.io.calibration import write_calibration
+from semvol_cli.io.joints2d_csv import write_joints2d_csv
+from semvol_cli.io.joints_csv import write_joints_csv
+from semvol_cli.io.stores import check_output_path, create_store
+from semvol_cli.io.toml_writer import write_toml_file
+from semvol_cli.pipeline.pvh import AXES_NOTE
 from semvol_cli.synth.config import SynthConfig
-from semvol_cli.synth.scene import SynthScene, build_scene
+from semvol_cli.synth.motion import load_motion
+from semvol_cli.synth.scene import DEFAULT_MOTION, SynthScene, build_scene
 
 __all__ = ["OCCUPANCY_STAGE", "SynthCaptureResult", "check_capture_dest", "write_synth_capture"]
 
@@ -152,8 +160,6 @@ def check_capture_dest(dest: Path, overwrite: bool) -> None:
     ------
     OutputExistsError, OutputPathError
     """
-    from semvol_cli.io.stores import check_output_path
-
     check_output_path(dest, overwrite=True, folder=True)  # a file on the way, or a file there
     if not dest.exists():
         return
@@ -173,8 +179,6 @@ def _write_lighting(path: Path, rows: list[tuple[float, ...]]) -> None:
 
 
 def _capture_toml(scene: SynthScene, n: int) -> dict[str, Any]:
-    from semvol_cli import __version__
-
     cfg = scene.config
     rec = scene.record
     motion = rec["motion"]
@@ -231,20 +235,10 @@ def write_synth_capture(
     """
     from zarr.codecs import ZstdCodec
 
-    from semvol_cli.io.calibration import write_calibration
-    from semvol_cli.io.joints2d_csv import write_joints2d_csv
-    from semvol_cli.io.joints_csv import write_joints_csv
-    from semvol_cli.io.stores import create_store
-    from semvol_cli.io.toml_writer import write_toml_file
-    from semvol_cli.pipeline.pvh import AXES_NOTE
-
     t0 = time.perf_counter()
     dest = Path(dest)
     check_capture_dest(dest, overwrite)
     if clip is None:
-        from semvol_cli.synth.motion import load_motion
-        from semvol_cli.synth.scene import DEFAULT_MOTION
-
         clip = load_motion(Path(config.motion) if config.motion else DEFAULT_MOTION, scheme=config.scheme,
                            name_map=Path(config.name_map) if config.name_map else None, fps=config.fps)
     scene = build_scene(config, clip=clip, room_plates=room_plates)

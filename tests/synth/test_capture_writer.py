@@ -162,12 +162,12 @@ def test_outputs_are_never_clobbered_or_left_half_written(tmp_path, monkeypatch)
         write_synth_capture(cfg, other, overwrite=True)
     assert (other / "thesis.tex").read_text() == "precious"
 
-    import semvol_cli.io.joints_csv as jc
+    import semvol_cli.pipeline.synth as writer
 
     def boom(*args, **kwargs):
         raise RuntimeError("disk full")
 
-    monkeypatch.setattr(jc, "write_joints_csv", boom)
+    monkeypatch.setattr(writer, "write_joints_csv", boom)  # the name the writer calls
     with pytest.raises(RuntimeError):
         write_synth_capture(cfg, tmp_path / "broken")
     with pytest.raises(RuntimeError):
