@@ -53,6 +53,7 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli import __version__
 from semvol_cli.errors import ConfigError, StoreError, check_distinct, frame_list
 from semvol_cli.evaluation.evaluate_inputs import (
     Truth,
@@ -64,7 +65,7 @@ from semvol_cli.evaluation.evaluate_inputs import (
 )
 from semvol_cli.evaluation.evaluate_report import Progress, summary_markdown, write_plots, write_report
 from semvol_cli.io.atomic import atomic_dir
-from semvol_cli.io.stores import lstm_joints_name, open_store, semvol_attrs
+from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
@@ -543,9 +544,6 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
         Missing ground truth, or frames of the store that the capture lacks.
     ConfigError, OutputExistsError
     """
-    from semvol_cli import __version__
-    from semvol_cli.io.stores import check_output_path
-
     options = options or EvaluateOptions()
     progress = progress or _no_progress
     out = Path(out)

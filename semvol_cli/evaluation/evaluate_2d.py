@@ -40,10 +40,19 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli import __version__
 from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError, check_distinct, frame_list
+from semvol_cli.evaluation.evaluate import unique_names
+from semvol_cli.evaluation.evaluate_2d_report import summary_markdown, write_plots
+from semvol_cli.evaluation.evaluate_inputs import recorded_capture
+from semvol_cli.evaluation.evaluate_report import write_report
+from semvol_cli.imaging.joint_sets import derived_joints
 from semvol_cli.io.atomic import atomic_dir
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
+from semvol_cli.pipeline.triangulate import triangulate_keypoints
 
 __all__ = ["Evaluate2DOptions", "Evaluate2DResult", "evaluate_2d", "scored_joints"]
 
@@ -105,8 +114,6 @@ class Evaluate2DResult:
 def scored_joints(detector: dict[str, Any], *, all_joints: bool = False) -> list[int]:
     """Indices of the 26 joints a labels store's detector measures directly (all 26 for the
     built-in detectors, or with ``all_joints``)."""
-    from semvol_cli.imaging.joint_sets import derived_joints
-
     fmt = detector.get("keypoint_format")
     if all_joints or not fmt or fmt == "auto":
         return list(range(len(JOINT_NAMES)))
@@ -125,9 +132,6 @@ def _labels_of(store: Path, block: dict[str, Any], given: Path | None) -> Path:
 
 
 def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibration: Path | None):
-    from semvol_cli.evaluation.evaluate_inputs import recorded_capture
-    from semvol_cli.io.capture import load_capture
-
     if capture is not None and not Path(capture).is_dir():
         raise CaptureError(f"--capture {capture}: no such capture folder; give the capture {store} was made from")
     root = Path(capture) if capture is not None else recorded_capture(store, block)
@@ -139,9 +143,6 @@ def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibratio
 
 def _recorded_inputs(results: Sequence[Path]) -> list[Path]:
     """The labels stores and captures the result stores record (best effort: unreadable ones are skipped)."""
-    from semvol_cli.evaluation.evaluate_inputs import recorded_capture
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
     out: list[Path] = []
     for store in results:
         try:
@@ -183,10 +184,6 @@ def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp:
 
 def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | None, capture: Path | None,
                     calibration: Path | None, options: Evaluate2DOptions) -> dict[str, Any]:
-    from semvol_cli.evaluation.evaluate_2d_report import write_plots
-    from semvol_cli.io.stores import lstm_joints_name, open_store, semvol_attrs
-    from semvol_cli.pipeline.triangulate import triangulate_keypoints
-
     g = open_store(store, stage="result")
     block = semvol_attrs(g)
     frames = np.asarray(g["frame_index"][:], dtype=np.int64)
@@ -308,12 +305,6 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
         No capture to take the calibration from, or cameras it lacks.
     ConfigError, OutputExistsError
     """
-    from semvol_cli import __version__
-    from semvol_cli.evaluation.evaluate import unique_names
-    from semvol_cli.evaluation.evaluate_2d_report import summary_markdown
-    from semvol_cli.evaluation.evaluate_report import write_report
-    from semvol_cli.io.stores import check_output_path
-
     options = options or Evaluate2DOptions()
     out = Path(out)
     if not results:

@@ -14,7 +14,10 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli.errors import ConfigError
 from semvol_cli.evaluation.evaluate_report import write_png
+from semvol_cli.imaging.plots import bar_chart, draw_skeleton, legend, tile, titled
+from semvol_cli.joints import JOINT_NAMES
 
 __all__ = ["overlay_image", "summary_markdown", "write_plots"]
 
@@ -89,8 +92,6 @@ def overlay_image(image: np.ndarray, layers: Sequence[tuple[np.ndarray, tuple[in
     """
     import cv2
 
-    from semvol_cli.imaging.plots import draw_skeleton
-
     h, w = image.shape[:2]
     box = np.concatenate([np.asarray(uv, dtype=np.float64) for uv, _, _ in layers]) if layers else np.zeros((0, 2))
     box = box[np.isfinite(box).all(axis=1)]
@@ -126,16 +127,11 @@ def write_plots(folder: Path, name: str, cap, *, rig, names: Sequence[str], view
                 record: dict[str, Any], options: Any) -> list[str]:
     """Overlays of one frame per camera and the held-out per-joint chart; paths relative to the
     report folder (``<name>/...``)."""
-    from semvol_cli.imaging.plots import bar_chart, legend, tile, titled
-    from semvol_cli.joints import JOINT_NAMES
-
     folder.mkdir(parents=True, exist_ok=True)
     written: list[str] = []
     if options.overlay_frame is not None:
         hits = np.flatnonzero(frames == options.overlay_frame)
         if not hits.size:
-            from semvol_cli.errors import ConfigError
-
             raise ConfigError(f"--overlay-frame {options.overlay_frame} is not a frame of {record['store']} "
                               f"(it holds {int(frames.min())}..{int(frames.max())})" if len(frames) else
                               f"--overlay-frame: {record['store']} holds no frames")

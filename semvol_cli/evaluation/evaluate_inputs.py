@@ -22,7 +22,15 @@ import numpy as np
 
 from semvol_cli.errors import CalibrationError, CaptureError, FrameReadError, StoreError, frame_list
 from semvol_cli.evaluation.evaluate_report import Progress
+from semvol_cli.imaging.mattes import MatteConfig
+from semvol_cli.io.capture import CAPTURE_TOML, load_capture, read_capture_meta
+from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.stores import create_store, open_store, semvol_attrs
 from semvol_cli.metrics.volume import to_probability
+from semvol_cli.pipeline.mattes import write_mattes_store
+from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.volume.grid import GridConfig, VoxelGrid
+from semvol_cli.volume.pvh import PVHConfig
 
 __all__ = ["Truth", "Volumes", "build_pvhs", "check_same_grids", "find_truth", "grid_like_store",
            "load_capture_or_skip", "recorded_capture"]
@@ -41,8 +49,6 @@ class Truth:
 
 
 def recorded_capture(store: Path, block: dict[str, Any]) -> Path | None:
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
     if block.get("capture"):
         return Path(block["capture"])
     src = block.get("source_pvh")
@@ -56,9 +62,6 @@ def recorded_capture(store: Path, block: dict[str, Any]) -> Path | None:
 
 
 def find_truth(store: Path, block: dict[str, Any], frames: np.ndarray, given: Path | None) -> Truth:
-    from semvol_cli.io.capture import CAPTURE_TOML, read_capture_meta
-    from semvol_cli.io.joints_csv import read_joints_csv
-
     if given is not None:
         capture, source = Path(given), "given"
         if not capture.is_dir():
@@ -93,8 +96,6 @@ class Volumes:
     """Per-frame volumes of a pvh/result/occupancy store, looked up by take frame."""
 
     def __init__(self, path: Path, stage: str, array: str) -> None:
-        from semvol_cli.io.stores import open_store, semvol_attrs
-
         self.path = path
         self.group = open_store(path, stage=stage)
         self.block = semvol_attrs(self.group)
@@ -112,8 +113,6 @@ class Volumes:
             raise StoreError(f"{self.path} has no frame(s) {frame_list(missing)} of {store}; {fix}")
 
     def grid(self, frame: int):
-        from semvol_cli.volume.grid import VoxelGrid
-
         i = self.index[int(frame)]
         if not self.present[i]:
             return None
@@ -138,8 +137,6 @@ def check_same_grids(vol: Volumes, result: Volumes, store: Path, option: str) ->
 
 
 def load_capture_or_skip(capture: Path, required: bool, what: str):
-    from semvol_cli.io.capture import load_capture
-
     try:
         return load_capture(capture)
     except (CaptureError, CalibrationError, FrameReadError) as exc:
@@ -151,8 +148,6 @@ def load_capture_or_skip(capture: Path, required: bool, what: str):
 
 def grid_like_store(result: Volumes, path: Path) -> Path:
     """A bare ``pvh`` store holding only the result's per-frame grids (for ``grid_like``)."""
-    from semvol_cli.io.stores import create_store
-
     n = len(result.frames)
     attrs = {"voxel_size_m": result.voxel_size, "grid_shape": list(result.shape),
              "grid_size_m": result.block.get("grid_size_m", result.voxel_size * result.shape[0]),
@@ -168,12 +163,6 @@ def grid_like_store(result: Volumes, path: Path) -> Path:
 def build_pvhs(cap, result: Volumes, work: Path, reference_out: Path | None, input_out: Path | None,
                 progress: Progress) -> None:
     """Mattes of the result's frames, then the all-camera reference and/or the input-camera PVH."""
-    from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
-
     frames = [int(f) for f in result.frames]
     if not frames:
         return

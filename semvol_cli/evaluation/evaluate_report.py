@@ -24,6 +24,8 @@ from typing import Any, Protocol
 import numpy as np
 
 from semvol_cli.errors import FrameReadError
+from semvol_cli.imaging.plots import bar_chart, draw_skeleton, legend, line_chart, tile, titled, volume_mip
+from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.pose import PoseSummary
 
 __all__ = ["Progress", "VolumeSource", "reprojection_image", "summary_markdown", "volumes_image", "write_plots",
@@ -166,8 +168,6 @@ def volumes_image(name: str, frame: int, panels: Sequence[tuple[str, np.ndarray 
     -------
     (H, W, 3) uint8 ndarray
     """
-    from semvol_cli.imaging.plots import tile, titled, volume_mip
-
     cols = []
     for title, vol in panels:
         if vol is None:
@@ -202,8 +202,6 @@ def reprojection_image(image: np.ndarray, cam, truth: np.ndarray, joints: np.nda
     (h, w, 3) uint8 ndarray
     """
     import cv2
-
-    from semvol_cli.imaging.plots import draw_skeleton
 
     projected = []
     for pts in (truth, raw, joints):
@@ -274,9 +272,6 @@ def write_plots(store_dir: Path, name: str, *, frames: np.ndarray, scored: np.nd
     list of Path
         The files written.
     """
-    from semvol_cli.imaging.plots import bar_chart, legend, line_chart, titled
-    from semvol_cli.joints import JOINT_NAMES
-
     written = []
     x = frames[scored].astype(np.float64)
     img = line_chart(x, [("joints", np.asarray(pose["joints"].mpjpe("frame")), _EST_COLOUR),

@@ -30,7 +30,19 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli.imaging.mattes import MatteConfig
+from semvol_cli.io.capture import load_capture
+from semvol_cli.metrics.pose import summarize_pose
 from semvol_cli.pipeline.jobs import run_jobs, single_thread
+from semvol_cli.pipeline.label import write_label_store
+from semvol_cli.pipeline.labellers import make_labeller
+from semvol_cli.pipeline.mattes import write_mattes_store
+from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.triangulate import summary_path, triangulate_label_store
+from semvol_cli.training.pairs import PairsConfig
+from semvol_cli.volume.grid import GridConfig
+from semvol_cli.volume.pvh import PVHConfig
+from semvol_cli.volume.semantic import SemanticConfig, SemanticForm
 
 __all__ = [
     "CELL_KEYS", "COLUMNS", "Check", "Contribution", "RowResult", "RowSpec", "TABLES", "TableSpec", "TestCaptureJob",
@@ -303,8 +315,6 @@ def triangulation_contribution(estimate: np.ndarray, truth: np.ndarray, *, split
         World metres, the same frames; NaN where missing (a missing estimate is not scored, but
         lowers ``coverage``, the share of the true joints that were triangulated, and the PCK).
     """
-    from semvol_cli.metrics.pose import summarize_pose
-
     s = summarize_pose(estimate, truth, thresholds_mm=(100.0,))
     d = s.to_dict([f"j{i}" for i in range(s.errors_mm.shape[1])])
     n, have = int(d["joints_scored"]), int(d["joints_with_truth"])
@@ -492,18 +502,6 @@ def prepare_test_capture(job: TestCaptureJob) -> dict[str, Any]:
     ``.json`` summary exists). Returns the paths made, keyed ``pvh_<C>``, ``ref_<C>`` (the input
     itself for all cameras) and ``tri_<C>``, and ``views_<C>``.
     """
-    from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.io.capture import load_capture
-    from semvol_cli.pipeline.label import write_label_store
-    from semvol_cli.pipeline.labellers import make_labeller
-    from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
-    from semvol_cli.pipeline.triangulate import summary_path, triangulate_label_store
-    from semvol_cli.training.pairs import PairsConfig
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
-    from semvol_cli.volume.semantic import SemanticConfig, SemanticForm
-
     pcfg = PairsConfig(**{k: tuple(v) if isinstance(v, list) else v for k, v in job.pairs.items()})
     out = Path(job.out)
     out.mkdir(parents=True, exist_ok=True)
