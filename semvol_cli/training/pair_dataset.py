@@ -28,6 +28,9 @@ import numpy as np
 import torch
 
 from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.io.stores import open_store, semvol_attrs
+from semvol_cli.models.augment import rotate_joints, rotate_volume
+from semvol_cli.training.pairs import PAIRS_STAGE
 
 __all__ = ["MEMORY_BUDGET", "PairDataset", "SequenceDataset", "StoreData", "load_pairs", "rotate_batch"]
 
@@ -85,9 +88,6 @@ def load_pairs(paths: Sequence[Path], *, lazy: bool | None = None,
     -------
     list of StoreData
     """
-    from semvol_cli.io.stores import open_store, semvol_attrs
-    from semvol_cli.training.pairs import PAIRS_STAGE
-
     groups = [(Path(p), open_store(Path(p), stage=PAIRS_STAGE)) for p in paths]
     total = sum(_volume_bytes(g) for _, g in groups)
     if lazy is None:
@@ -219,8 +219,6 @@ def rotate_batch(angles: torch.Tensor, *volumes_and_joints: torch.Tensor | None,
 
     Returns the rotated tensors in the order given, then the rotated offsets if given.
     """
-    from semvol_cli.models.augment import rotate_joints, rotate_volume
-
     out: list[torch.Tensor | None] = []
     for x in volumes_and_joints:
         if x is None:

@@ -40,20 +40,32 @@ complete (stores are written atomically), so an interrupted run resumes where it
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import shutil
 import tomllib
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import Any
 
 import numpy as np
 
+from semvol_cli.detectors import cpm
 from semvol_cli.errors import CaptureError, ConfigError, StoreError
-
-if TYPE_CHECKING:
-    from semvol_cli.volume.semantic import SemanticConfig
+from semvol_cli.imaging.mattes import MatteConfig
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs, stored_block
+from semvol_cli.models.augment import normalize_joints
+from semvol_cli.pipeline.jobs import run_jobs
+from semvol_cli.pipeline.label import write_label_store
+from semvol_cli.pipeline.labellers import check_labeller, make_labeller
+from semvol_cli.pipeline.mattes import write_mattes_store
+from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.volume.grid import GridConfig
+from semvol_cli.volume.pvh import PVHConfig
+from semvol_cli.volume.semantic import SemanticCombine, SemanticConfig, SemanticForm
 
 __all__ = ["PAIRS_STAGE", "PairSource", "PairsConfig", "build_pair_store", "build_pairs", "find_sources"]
 
@@ -99,9 +111,6 @@ class PairsConfig:
     detector: str = "cpm"
 
     def __post_init__(self) -> None:
-        from semvol_cli.pipeline.labellers import check_labeller
-        from semvol_cli.volume.semantic import SemanticCombine, SemanticForm
-
         object.__setattr__(self, "cams", tuple(int(c) for c in self.cams))
         if not self.cams or min(self.cams) < 1:
             raise ConfigError(f"pairs: --cams needs camera counts >= 1, got {list(self.cams)}")
@@ -117,8 +126,6 @@ class PairsConfig:
 
     def semantic_config(self) -> SemanticConfig:
         """The :class:`~semvol_cli.volume.semantic.SemanticConfig` of the PVHs."""
-        from semvol_cli.volume.semantic import SemanticConfig
-
         return SemanticConfig(form=self.semantic, combine=self.semantic_combine)
 
     def to_dict(self) -> dict[str, Any]:
@@ -243,19 +250,6 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     """
     import torch
 
-    from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.joints_csv import read_joints_csv
-    from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs
-    from semvol_cli.models.augment import normalize_joints
-    from semvol_cli.pipeline.label import write_label_store
-    from semvol_cli.pipeline.labellers import make_labeller
-    from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
-    from semvol_cli.volume.semantic import SemanticForm
-
     out = Path(out)
     work = Path(work) if work else out.with_name(f".{out.name}.work")
     shutil.rmtree(work, ignore_errors=True)
@@ -341,15 +335,11 @@ def _stored_options(block: dict[str, Any]) -> dict[str, Any]:
 
 def _unfinished_pairs(path: Path) -> bool:
     """Whether ``path`` is a pair store whose build did not finish (its ``complete`` flag unset)."""
-    from semvol_cli.io.stores import stored_block
-
     block = stored_block(path)
     return block is not None and block.get("stage") == PAIRS_STAGE and not block.get("complete", False)
 
 
 def _reusable(path: Path, config: PairsConfig) -> bool:
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
     if not path.exists():
         return False
     try:
@@ -366,11 +356,8 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
         raise ConfigError(f"{path} holds pairs of other options: {diff}; use another --pairs folder or delete it")
     made_with = ((block.get("pvh") or {}).get("labels") or {}).get("sha256")
     if made_with and config.semantic != "none" and config.detector == "cpm":
-        import hashlib
-
-        from semvol_cli.detectors.cpm import DEFAULT_WEIGHTS
-
-        now = hashlib.sha256(DEFAULT_WEIGHTS.read_bytes()).hexdigest() if DEFAULT_WEIGHTS.is_file() else None
+        weights = cpm.DEFAULT_WEIGHTS  # read at call time: the packaged weights' path
+        now = hashlib.sha256(weights.read_bytes()).hexdigest() if weights.is_file() else None
         if now is not None and now != made_with:
             raise ConfigError(f"{path} holds pairs labelled by other cpm weights (sha256 {made_with[:12]}, the "
                               f"packaged ones are {now[:12]}); use another --pairs folder or delete it")
@@ -397,8 +384,6 @@ def build_pairs(data: Path | Sequence[Path], out_dir: Path, *, config: PairsConf
     -------
     PairStores
     """
-    from semvol_cli.pipeline.jobs import run_jobs
-
     if workers < 1:
         raise ConfigError(f"--workers must be >= 1, got {workers}")
     sources = find_sources(data)

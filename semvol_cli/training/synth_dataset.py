@@ -35,7 +35,15 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, OutputExistsError
+from semvol_cli import __version__
+from semvol_cli.errors import ConfigError, MotionError, OutputExistsError
+from semvol_cli.io.stores import check_output_path
+from semvol_cli.io.toml_writer import write_toml_file
+from semvol_cli.pipeline.synth import write_synth_capture
+from semvol_cli.synth.body import SHAPE_RANGES
+from semvol_cli.synth.config import SynthConfig
+from semvol_cli.synth.motion import load_motion
+from semvol_cli.synth.scene import room_plates_for
 
 __all__ = [
     "ACTION_RULES", "DEFAULT_GROUP", "GROUPS", "HELD_OUT", "PRESETS", "SUBJECTS", "DatasetPlan",
@@ -165,8 +173,6 @@ class DatasetPlan:
         return out
 
     def to_dict(self, *, complete: bool) -> dict[str, Any]:
-        from semvol_cli import __version__
-
         return {
             "format": DATASET_FORMAT, "software": f"semvol {__version__}", "complete": complete,
             "preset": self.preset.name, "seed": self.seed, "mocap": str(self.mocap),
@@ -244,8 +250,6 @@ def _take_in_turn(seqs: list[_Sequence], limit: int | None) -> list[_Sequence]:
 
 
 def _subjects(seed: int) -> tuple[dict[str, Any], ...]:
-    from semvol_cli.synth.body import SHAPE_RANGES
-
     rng = np.random.default_rng(np.random.SeedSequence(seed, spawn_key=(101,)))
     n = len(SUBJECTS)
     strata = {k: rng.permutation(n) for k in ("height_m", "girth")}
@@ -284,8 +288,6 @@ def plan_dataset(out: Path, mocap: Path, *, preset: str = "small", seed: int = 0
     ConfigError
         Unknown preset, a missing or empty mocap folder, a bad MANIFEST.
     """
-    from semvol_cli.synth.motion import load_motion
-
     if preset not in PRESETS:
         raise ConfigError(f"unknown size preset {preset!r}; use one of {', '.join(PRESETS)}")
     if not isinstance(seed, int) or seed < 0:
@@ -320,8 +322,6 @@ def plan_dataset(out: Path, mocap: Path, *, preset: str = "small", seed: int = 0
 
 def capture_config(plan: DatasetPlan, c: PlannedCapture) -> Any:
     """The :class:`~semvol_cli.synth.config.SynthConfig` of one planned capture."""
-    from semvol_cli.synth.config import SynthConfig
-
     subj = next(s for s in plan.subjects if s["name"] == c.subject)
     p = plan.preset
     return SynthConfig(motion=str(plan.mocap / c.clip), fps=30.0, start=c.start, max_frames=c.frames, rig=p.rig,
@@ -333,8 +333,6 @@ def capture_config(plan: DatasetPlan, c: PlannedCapture) -> Any:
 
 # ------------------------------------------------------------------------------------ writing
 def _check_existing(plan: DatasetPlan, overwrite: bool) -> None:
-    from semvol_cli.io.stores import check_output_path
-
     check_output_path(plan.out, overwrite=True, folder=True)  # a file on the way, or a file there
     path = plan.out / DATASET_TOML
     if not path.is_file():
@@ -356,8 +354,6 @@ def _check_existing(plan: DatasetPlan, overwrite: bool) -> None:
 
 def _dataset_motion(load_motion: Callable[..., Any], path: Path) -> Any:
     """A clip of the mocap folder at 30 fps; a clip of an unknown skeleton is named with the dataset's fix."""
-    from semvol_cli.errors import MotionError
-
     try:
         return load_motion(path, fps=30.0)
     except MotionError as exc:
@@ -368,8 +364,6 @@ def _dataset_motion(load_motion: Callable[..., Any], path: Path) -> Any:
 
 
 def _clip_loader(plan: DatasetPlan) -> Callable[[str], Any]:
-    from semvol_cli.synth.motion import load_motion
-
     cache: dict[str, Any] = {}
 
     def get(clip: str) -> Any:
@@ -400,10 +394,6 @@ def write_dataset(plan: DatasetPlan, *, overwrite: bool = False, advance: Callab
     OutputExistsError
         If the folder holds another dataset (or other files) and ``overwrite`` is false.
     """
-    from semvol_cli.io.toml_writer import write_toml_file
-    from semvol_cli.pipeline.synth import write_synth_capture
-    from semvol_cli.synth.scene import room_plates_for
-
     _check_existing(plan, overwrite)
     plan.out.mkdir(parents=True, exist_ok=True)
     write_toml_file(plan.out / DATASET_TOML, plan.to_dict(complete=False))
@@ -439,9 +429,6 @@ _WORKER: dict[str, Any] = {}
 
 def _worker_write(args: tuple[DatasetPlan, PlannedCapture]) -> int:
     import cv2
-
-    from semvol_cli.pipeline.synth import write_synth_capture
-    from semvol_cli.synth.scene import room_plates_for
 
     plan, c = args
     cv2.setNumThreads(1)

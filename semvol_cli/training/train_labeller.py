@@ -43,7 +43,25 @@ from typing import Any
 
 import numpy as np
 
+from semvol_cli.detectors.cpm import WeightsError, crop_transform, load_cpm, save_cpm, square_box
+from semvol_cli.detectors.cpm_model import (
+    CPM,
+    FLIP_PERMUTATION,
+    STRIDE,
+    CPMConfig,
+    cpm_loss,
+    decode_peaks,
+    image_sides,
+    normalise_images,
+)
 from semvol_cli.errors import CaptureError, ConfigError, check_distinct
+from semvol_cli.evaluation.evaluate_labeller import pck
+from semvol_cli.imaging.joint_maps import belief_maps
+from semvol_cli.imaging.side_peaks import separate_merged_sides
+from semvol_cli.io.atomic import atomic_file, write_text
+from semvol_cli.io.capture import load_capture
+from semvol_cli.io.joints2d_csv import read_joints2d_csv
+from semvol_cli.io.stores import check_output_path
 from semvol_cli.joints import N_JOINTS
 
 __all__ = [
@@ -214,9 +232,6 @@ def load_samples(captures: Sequence[Path], *, frame_step: int = 1) -> tuple[list
         In the order of ``captures`` (close them when done).
     samples : list of Sample
     """
-    from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.joints2d_csv import read_joints2d_csv
-
     opened, samples = [], []
     for ci, root in enumerate(captures):
         cap = load_capture(Path(root))
@@ -286,10 +301,6 @@ def make_example(image: np.ndarray, uv: np.ndarray, config: Any, *, rng: np.rand
     transform : (2, 3) ndarray
         Full-frame -> crop pixels (as flipped, if it was).
     """
-    from semvol_cli.detectors.cpm import crop_transform, square_box
-    from semvol_cli.detectors.cpm_model import FLIP_PERMUTATION, STRIDE, image_sides
-    from semvol_cli.imaging.joint_maps import belief_maps
-
     cx, cy, side = square_box(joint_box(uv), margin=config.margin)
     angle, flip = 0.0, False
     if rng is None:
@@ -343,10 +354,6 @@ def _evaluate(model: Any, captures: list[Any], val: list[Sample], config: Any, m
               ) -> dict[str, float]:
     import torch
 
-    from semvol_cli.detectors.cpm_model import cpm_loss, decode_peaks, image_sides, normalise_images
-    from semvol_cli.evaluation.evaluate_labeller import pck
-    from semvol_cli.imaging.side_peaks import separate_merged_sides
-
     if not val:
         return {}
     idx = np.linspace(0, len(val) - 1, min(max_images, len(val))).round().astype(int)
@@ -388,8 +395,6 @@ def _time_progress(t0: float, limit: float | None) -> float:
 
 
 def _write_side_files(out: Path, summary: dict[str, Any], history: list[dict[str, float]]) -> None:
-    from semvol_cli.io.atomic import atomic_file, write_text
-
     write_text(out.with_suffix(".json"), json.dumps(summary, indent=2) + "\n")
     keys = ["epoch", "steps", "seconds", "lr", "train_loss", "val_loss", "val_pck"]
     with atomic_file(out.with_suffix(".csv")) as tmp, open(tmp, "w", newline="", encoding="utf-8") as fh:
@@ -402,8 +407,6 @@ def _write_side_files(out: Path, summary: dict[str, Any], history: list[dict[str
 def check_outputs(out: Path, *, overwrite: bool) -> None:
     """Refuse the weights file ``out`` or the summary (.json) and curve (.csv) written beside it where they
     cannot be written or replaced (:func:`~semvol_cli.io.stores.check_output_path`)."""
-    from semvol_cli.io.stores import check_output_path
-
     check_output_path(out, overwrite=overwrite, folder=False, replaces=(".pt",))
     for side in (".json", ".csv"):
         check_output_path(out.with_suffix(side), overwrite=overwrite, folder=False, replaces=(side,))
@@ -412,9 +415,6 @@ def check_outputs(out: Path, *, overwrite: bool) -> None:
 def _initial_model(init: Path | None, model_config: Any, input_size: int | None) -> tuple[Any, dict | None]:
     """A random :class:`~semvol_cli.detectors.cpm_model.CPM` of ``model_config``, or the ``init`` weights
     (resized to ``input_size``), with their metadata."""
-    from semvol_cli.detectors.cpm import WeightsError, load_cpm
-    from semvol_cli.detectors.cpm_model import CPM, CPMConfig
-
     if init is None:
         return CPM(model_config or CPMConfig()), None
     try:
@@ -459,8 +459,6 @@ def _labeller_epoch(run: _LabellerRun, epoch: int) -> dict[str, float]:
     """The optimisation steps of one epoch (fewer once the time limit is reached); its history row."""
     import torch
 
-    from semvol_cli.detectors.cpm_model import cpm_loss, normalise_images
-
     cfg, mcfg = run.config, run.model.config
     order = run.rng.permutation(len(run.train))
     run_loss = 0.0
@@ -489,8 +487,6 @@ def _labeller_epoch(run: _LabellerRun, epoch: int) -> dict[str, float]:
 
 def _end_epoch(run: _LabellerRun, epoch: int, row: dict[str, float]) -> bool:
     """Refuse a diverged loss, validate, save the weights and side files; True once the time limit is reached."""
-    from semvol_cli.detectors.cpm import save_cpm
-
     cfg, out = run.config, run.out
     if not math.isfinite(row["train_loss"]):
         kept = f"; {out} keeps epoch {epoch - 1}'s weights" if epoch > 1 else ""
@@ -620,8 +616,6 @@ class TrainLabellerRequest:
                      sigma: float | None, sides: str, init: Path | None, threads: int | None,
                      overwrite: bool) -> TrainLabellerRequest:
         """Parse and check the option values (the outputs first; each error names its flag)."""
-        from semvol_cli.detectors.cpm_model import CPMConfig
-
         check_outputs(output, overwrite=overwrite)
         cfg = TrainLabellerConfig(epochs=epochs, batch=batch, lr=lr, seed=seed, val_fraction=val_fraction,
                                   max_minutes=max_minutes)

@@ -393,6 +393,7 @@ def test_train_labeller_refuses_nonsense_options_in_one_line_naming_them(tmp_pat
 
 def test_train_labeller_stops_on_a_diverged_loss_and_names_its_inputs(tiny_capture, tmp_path, monkeypatch):
     import semvol_cli.detectors.cpm_model as cpm_model
+    import semvol_cli.training.train_labeller as loop
     from semvol_cli.testing import one_line_error
 
     base = ["train-labeller", str(tiny_capture), "--epochs", "1", "--batch", "16", "--input-size", "32",
@@ -400,7 +401,7 @@ def test_train_labeller_stops_on_a_diverged_loss_and_names_its_inputs(tiny_captu
     out = one_line_error(runner.invoke(app, [*base[:2], str(tiny_capture), *base[2:], "-o", str(tmp_path / "a.pt")]))
     assert "given twice" in out
     real = cpm_model.cpm_loss
-    monkeypatch.setattr(cpm_model, "cpm_loss", lambda pred, target: real(pred, target) * float("nan"))
+    monkeypatch.setattr(loop, "cpm_loss", lambda pred, target: real(pred, target) * float("nan"))
     out = one_line_error(runner.invoke(app, [*base, "-o", str(tmp_path / "b.pt")]))
     assert "training diverged in epoch 1" in out and "lower --lr" in out
     assert not (tmp_path / "b.pt").exists()
