@@ -46,9 +46,10 @@ from semvol_cli.evaluation.evaluate import unique_names
 from semvol_cli.evaluation.evaluate_2d_report import summary_markdown, write_plots
 from semvol_cli.evaluation.evaluate_inputs import recorded_capture
 from semvol_cli.evaluation.evaluate_report import write_report
+from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_sets import derived_joints
 from semvol_cli.io.atomic import atomic_dir
-from semvol_cli.io.capture import load_capture
+from semvol_cli.io.capture import Capture, load_capture
 from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
@@ -182,6 +183,34 @@ def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp:
     return out
 
 
+def _labelled_rig(cap: Capture, labels: Path, lab_block: dict[str, Any], names: list[str]) -> Rig:
+    """The rig of the capture's cameras ``names`` that a labels store labels, checked to be of its take.
+
+    Raises
+    ------
+    CaptureError
+        If the capture lacks a labelled camera.
+    StoreError
+        If a camera was labelled on frames of another size than its calibration.
+    """
+    missing = [n for n in names if n not in cap.rig.names]
+    if missing:
+        raise CaptureError(f"{labels} labels camera(s) {', '.join(missing)} that {cap.root} lacks; pass the "
+                           "capture (--capture) and labels of the same take")
+    rig = cap.rig.subset(names)
+    sizes = dict(zip(names, (tuple(int(v) for v in s) for s in lab_block.get("image_sizes") or ()), strict=False))
+    for cam in rig:
+        if cam.name in sizes and sizes[cam.name] != tuple(cam.size):
+            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
+                             f"calibration of {cap.root} fits {tuple(cam.size)}: labels and capture are of "
+                             "different takes; pass the labels and capture (--capture) of the same take")
+    labelled_from = lab_block.get("capture")
+    if labelled_from and Path(labelled_from).resolve() != Path(cap.root).resolve():
+        log.warning("%s was labelled from %s, not %s: check they are the same take", labels, labelled_from,
+                    cap.root)
+    return rig
+
+
 def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | None, capture: Path | None,
                     calibration: Path | None, options: Evaluate2DOptions) -> dict[str, Any]:
     g = open_store(store, stage="result")
@@ -201,21 +230,7 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
     if "joints_raw" in g:
         estimates["raw"] = np.asarray(g["joints_raw"][:], dtype=np.float64)
     with _rig_of(store, block, capture, calibration) as cap:
-        missing = [n for n in names if n not in cap.rig.names]
-        if missing:
-            raise CaptureError(f"{labels} labels camera(s) {', '.join(missing)} that {cap.root} lacks; pass the "
-                               "capture (--capture) and labels of the same take")
-        rig = cap.rig.subset(names)
-        sizes = dict(zip(names, (tuple(int(v) for v in s) for s in lab_block.get("image_sizes") or ()), strict=False))
-        for cam in rig:
-            if cam.name in sizes and sizes[cam.name] != tuple(cam.size):
-                raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
-                                 f"calibration of {cap.root} fits {tuple(cam.size)}: labels and capture are of "
-                                 "different takes; pass the labels and capture (--capture) of the same take")
-        labelled_from = lab_block.get("capture")
-        if labelled_from and Path(labelled_from).resolve() != Path(cap.root).resolve():
-            log.warning("%s was labelled from %s, not %s: check they are the same take", labels, labelled_from,
-                        cap.root)
+        rig = _labelled_rig(cap, labels, lab_block, names)
         if not np.isfinite(estimates["joints"]).any():
             log.warning("%s has no joints in any frame (no subject found): nothing to score", store)
         labelled_views = [v for v in views if v in names]
