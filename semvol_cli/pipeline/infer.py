@@ -403,7 +403,6 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     chunk = frames_at_once(loaded, budget or MemoryBudget.from_option())
     _warn_other_camera_count(block, Path(pvh_path), loaded)
     if fusion is not None and labels is not None:  # refuse a wrong --labels before the network runs
-
         check_labels_views(labels, list(block.get("cameras") or ()))
     names = list(block["channel_names"])
     reads = [names.index(c) for c in _channel_names(loaded)]  # the model's channels, by name
@@ -456,18 +455,24 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
             final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
                                           calibration=calibration)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record}
-        for name, data, dims in (("joints_raw", raw, ("t", "joint", "xyz")),
-                                 ("joints_lstm", smooth, ("t", "joint", "xyz")),
-                                 ("joints", final, ("t", "joint", "xyz")),
-                                 ("origin", origin, ("t", "xyz")), ("present", present, ("t",)),
-                                 ("frame_index", frames, ("t",))):
-            # float arrays read NaN ("absent") where a chunk file is lost, not a joint at the world origin
-            fill = np.nan if np.issubdtype(data.dtype, np.floating) else 0
-            with stage("write"):
-                g.create_array(name, shape=data.shape, chunks=data.shape if n else (1,) * data.ndim,
-                               dtype=data.dtype, fill_value=fill, dimension_names=dims, **array_options())[:] = data
+        with stage("write"):
+            _write_frame_arrays(g, (("joints_raw", raw, ("t", "joint", "xyz")),
+                                    ("joints_lstm", smooth, ("t", "joint", "xyz")),
+                                    ("joints", final, ("t", "joint", "xyz")),
+                                    ("origin", origin, ("t", "xyz")), ("present", present, ("t",)),
+                                    ("frame_index", frames, ("t",))))
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
+
+
+def _write_frame_arrays(group: Any, arrays: Sequence[tuple[str, np.ndarray, tuple[str, ...]]]) -> None:
+    """Write the per-frame arrays ``(name, data, dimension names)`` of a result store, each in one chunk."""
+    for name, data, dims in arrays:
+        # float arrays read NaN ("absent") where a chunk file is lost, not a joint at the world origin
+        fill = np.nan if np.issubdtype(data.dtype, np.floating) else 0
+        chunks = data.shape if data.shape[0] else (1,) * data.ndim
+        group.create_array(name, shape=data.shape, chunks=chunks, dtype=data.dtype, fill_value=fill,
+                           dimension_names=dims, **array_options())[:] = data
 
 
 def _world_joints(loaded: LoadedModel, norm: np.ndarray, origin: np.ndarray, present: np.ndarray, vs: float,
