@@ -3,11 +3,15 @@
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Annotated
+from typing import TYPE_CHECKING, Annotated
 
 import typer
 
 from semvol_cli.cli._common import OverwriteOpt, console, handle_errors, progress_bar
+
+if TYPE_CHECKING:
+    from semvol_cli.geometry.rig import Rig
+    from semvol_cli.pipeline.mesh import MeshExportResult
 
 
 def register(app: typer.Typer) -> None:
@@ -60,38 +64,32 @@ def _demo(src: Path, output: Path, cams: int) -> None:
     from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
     from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.mesh import export_meshes
-    from semvol_cli.pipeline.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
 
     with load_capture(src) as cap:
         mattes_path = output / "mattes.zarr"
         with progress_bar("mattes", len(cap.frames)) as advance:
             write_mattes_store(cap, mattes_path, config=MatteConfig(), overwrite=True, advance=advance)
         rig = cap.rig
-    results = {}
-    for n in sorted({cams, len(rig)}):
-        views = list(rig.neighbours(n).names)
-        pvh_path = output / f"pvh_{n}cams.zarr"
-        with progress_bar(f"build-pvh ({n} views)", len(cap.frames)) as advance:
-            build_pvh_store(
-                rig,
-                mattes_path,
-                pvh_path,
-                views=views,
-                grid_config=GridConfig(),
-                pvh_config=PVHConfig(),
-                overwrite=True,
-                advance=advance,
-                capture_path=str(src),
-            )
-        with progress_bar(f"export-mesh ({n} views)", len(cap.frames)) as advance:
-            res = export_meshes(pvh_path, output / f"meshes_{n}cams", format="obj", overwrite=True, advance=advance)
-        results[n] = res
+    results = {n: _demo_pvh(src, rig, mattes_path, output, n, frames=len(cap.frames)) for n in sorted({cams, len(rig)})}
     for n, res in results.items():
         console.print(f"{n} views: {len(res.written)} meshes in {res.path}")
     _demo_network(src, output, cams)
+
+
+def _demo_pvh(src: Path, rig: Rig, mattes_path: Path, output: Path, n: int, *, frames: int) -> MeshExportResult:
+    """The PVH of ``n`` neighbouring views of ``rig`` from the demo's mattes, and its meshes."""
+    from semvol_cli.pipeline.mesh import export_meshes
+    from semvol_cli.pipeline.pvh import build_pvh_store
+    from semvol_cli.volume.grid import GridConfig
+    from semvol_cli.volume.pvh import PVHConfig
+
+    views = list(rig.neighbours(n).names)
+    pvh_path = output / f"pvh_{n}cams.zarr"
+    with progress_bar(f"build-pvh ({n} views)", frames) as advance:
+        build_pvh_store(rig, mattes_path, pvh_path, views=views, grid_config=GridConfig(), pvh_config=PVHConfig(),
+                        overwrite=True, advance=advance, capture_path=str(src))
+    with progress_bar(f"export-mesh ({n} views)", frames) as advance:
+        return export_meshes(pvh_path, output / f"meshes_{n}cams", format="obj", overwrite=True, advance=advance)
 
 
 def _demo_network(src: Path, output: Path, cams: int) -> None:
