@@ -29,30 +29,67 @@ def _body_lines(node: ast.AST) -> int:
     return node.end_lineno - first.lineno + 1  # type: ignore[attr-defined]
 
 
-def measure() -> dict:
+def _is_package_import(node: ast.AST, package: str) -> bool:
+    """Whether ``node`` imports one of ``package``'s own modules (absolute or relative)."""
+    if isinstance(node, ast.ImportFrom):
+        return node.level > 0 or (node.module or "").split(".")[0] == package
+    if isinstance(node, ast.Import):
+        return any(alias.name.split(".")[0] == package for alias in node.names)
+    return False
+
+
+def _inner_imports(tree: ast.AST, package: str) -> list[tuple[int, str]]:
+    """``(line, enclosing function)`` of each import of ``package`` inside a function, each statement once
+    (the innermost function of a nested one)."""
+    found: dict[int, tuple[int, str]] = {}
+    for node in ast.walk(tree):  # outer functions come first: inner ones overwrite their own statements
+        if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+            for sub in ast.walk(node):
+                if sub is not node and _is_package_import(sub, package):
+                    found[id(sub)] = (sub.lineno, node.name)
+    return sorted(found.values())
+
+
+def measure(root: Path = ROOT) -> dict:
+    """The four figures of the package at ``root`` (its folder name is the package's import name).
+
+    Returns a dict: ``total_lines``, ``subpackages`` (lines by first-level subpackage, "(top)" for the
+    modules directly under ``root``), ``largest_subpackage`` and its ``largest_subpackage_share``,
+    ``functions`` and ``commands`` (``(body lines, "path:name")``, longest first; ``cli/`` functions are
+    commands), ``longest_function``, ``longest_cli_command``, ``inner_imports`` (imports of the package's
+    own modules inside functions outside ``cli/``) and ``inner_import_sites`` (``"path:line function:
+    source line"`` each).
+    """
+    root = Path(root)
+    package = root.name
     lines: Counter[str] = Counter()
     funcs, commands, inner = [], [], []
-    for path in sorted(ROOT.rglob("*.py")):
-        rel = path.relative_to(ROOT)
+    for path in sorted(root.rglob("*.py")):
+        rel = path.relative_to(root)
         text = path.read_text(encoding="utf-8")
-        n = len(text.splitlines())
-        lines[rel.parts[0] if len(rel.parts) > 1 else "(top)"] += n
+        source = text.splitlines()
+        lines[rel.parts[0] if len(rel.parts) > 1 else "(top)"] += len(source)
         tree = ast.parse(text)
         in_cli = rel.parts[0] == "cli"
         for node in ast.walk(tree):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
-                (commands if in_cli else funcs).append((_body_lines(node), f"{rel}:{node.name}"))
-                if not in_cli:
-                    for sub in ast.walk(node):
-                        if isinstance(sub, ast.ImportFrom) and (sub.module or "").startswith("semvol_cli"):
-                            inner.append(f"{rel}:{node.name} <- {sub.module}")
+                (commands if in_cli else funcs).append((_body_lines(node), f"{rel.as_posix()}:{node.name}"))
+        if not in_cli:
+            inner += [f"{rel.as_posix()}:{line} {name}: {source[line - 1].strip()}"
+                      for line, name in _inner_imports(tree, package)]
     total = sum(lines.values())
     pkg, pkg_lines = max(((k, v) for k, v in lines.items() if k != "(top)"), key=lambda kv: kv[1])
     return {"total_lines": total, "subpackages": dict(lines.most_common()),
             "largest_subpackage": pkg, "largest_subpackage_share": pkg_lines / total,
             "functions": sorted(funcs, reverse=True), "commands": sorted(commands, reverse=True),
-            "longest_function": max(funcs)[0], "longest_cli_command": max(commands)[0],
+            "longest_function": max(funcs, default=(0, ""))[0],
+            "longest_cli_command": max(commands, default=(0, ""))[0],
             "inner_imports": len(inner), "inner_import_sites": inner}
+
+
+def over_limits(m: dict) -> list[str]:
+    """The figures of :func:`measure`'s ``m`` that are over :data:`LIMITS`."""
+    return [key for key, limit in LIMITS.items() if m[key] > limit]
 
 
 def main() -> int:
@@ -70,13 +107,13 @@ def main() -> int:
             ("longest_cli_command", f"{m['longest_cli_command']} lines ({m['commands'][0][1]})",
              f"<= {LIMITS['longest_cli_command']}"),
             ("inner_imports", f"{m['inner_imports']}", f"<= {LIMITS['inner_imports']}")]
-    over = []
+    over = over_limits(m)
     for key, value, limit in rows:
-        bad = m[key] > LIMITS[key]
-        over += [key] if bad else []
-        print(f"{key:26s} {value:60s} limit {limit}{'   OVER' if bad else ''}")
+        print(f"{key:26s} {value:60s} limit {limit}{'   OVER' if key in over else ''}")
     print("longest functions: " + "; ".join(f"{n} {w}" for n, w in m["functions"][:args.top]))
     print("longest CLI functions: " + "; ".join(f"{n} {w}" for n, w in m["commands"][:args.top]))
+    if m["inner_import_sites"]:
+        print("inner imports:\n  " + "\n  ".join(m["inner_import_sites"]))
     return 1 if args.check and over else 0
 
 
