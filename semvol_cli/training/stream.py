@@ -271,6 +271,41 @@ class SampleMaker:
                 return out
         raise RuntimeError(f"stream sample {index}: no usable rig in 10 draws")  # pragma: no cover
 
+    def _working_views(self, views: list[Camera], centre: np.ndarray) -> list[Camera]:
+        """``views`` scaled to the working resolution of the grid at ``centre`` (world metres, (3,))."""
+        c = self.config
+        work = []
+        for cam in views:
+            s = working_scale(cam, c.grid_config.voxel_size, float(np.linalg.norm(cam.center - centre)),
+                              px_per_voxel=c.px_per_voxel)
+            w, h = max(8, round(cam.width * s)), max(8, round(cam.height * s))
+            work.append(cam.scaled(w / cam.width, h / cam.height))
+        return work
+
+    def _view_inputs(self, rng: np.random.Generator, work: list[Camera], proxy: np.ndarray,
+                     other: np.ndarray | None, joints: np.ndarray, *,
+                     joint_set: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
+        """One frame's mattes and keypoint labels in each of ``work``'s views, with the error models' errors.
+
+        ``proxy`` (V, 3) and ``other`` (V, 3) or None: the performer's and a bystander's proxy vertices,
+        ``joints`` (26, 3): the frame's true joints, world metres.
+        """
+        c = self.config
+        mattes, labels = [], []
+        for cam in work:
+            mask = silhouette(cam, proxy, self.proxy_faces)
+            extra = silhouette(cam, other, self.proxy_faces) if other is not None else None
+            pix, depth = cam.project(joints)
+            truth = np.where((depth > 0.1)[:, None], pix, np.nan)
+            size_px = person_scale_px(np.concatenate([truth, np.ones((26, 1))], axis=1))
+            matte = corrupt_matte(mask, rng, c.matte, person_px=size_px, keypoints=truth, extra=extra)
+            kp = corrupt_keypoints(truth, rng, c.detector, person_px=size_px, joint_set=joint_set,
+                                   visible=cam.in_image(pix, depth))
+            lab, _ = keypoint_labels(kp, cam.size, matte=matte)
+            mattes.append(matte)
+            labels.append(lab)
+        return mattes, labels
+
     def _try(self, rng: np.random.Generator, index: int) -> Sample | None:
         c = self.config
         body = self._body(rng)
@@ -296,12 +331,7 @@ class SampleMaker:
                 return None
         grid_cfg = c.grid_config
         centre = joints[:, 0].mean(axis=0)
-        work = []
-        for cam in views:
-            s = working_scale(cam, grid_cfg.voxel_size, float(np.linalg.norm(cam.center - centre)),
-                              px_per_voxel=c.px_per_voxel)
-            w, h = max(8, round(cam.width * s)), max(8, round(cam.height * s))
-            work.append(cam.scaled(w / cam.width, h / cam.height))
+        work = self._working_views(views, centre)
         bystander = None
         if rng.random() < c.bystander:
             d, b = rng.uniform(0.9, 2.5), rng.uniform(0, 2 * np.pi)
@@ -323,19 +353,7 @@ class SampleMaker:
             if bystander is not None:
                 off, yaw = bystander
                 other = (verts[self.proxy_index] - centre * np.array([1, 1, 0])) @ yaw.T + centre * [1, 1, 0] + off
-            mattes, labels = [], []
-            for cam in work:
-                mask = silhouette(cam, proxy, self.proxy_faces)
-                extra = silhouette(cam, other, self.proxy_faces) if other is not None else None
-                pix, depth = cam.project(joints[t])
-                truth = np.where((depth > 0.1)[:, None], pix, np.nan)
-                size_px = person_scale_px(np.concatenate([truth, np.ones((26, 1))], axis=1))
-                matte = corrupt_matte(mask, rng, c.matte, person_px=size_px, keypoints=truth, extra=extra)
-                kp = corrupt_keypoints(truth, rng, c.detector, person_px=size_px, joint_set=joint_set,
-                                       visible=cam.in_image(pix, depth))
-                lab, _ = keypoint_labels(kp, cam.size, matte=matte)
-                mattes.append(matte)
-                labels.append(lab)
+            mattes, labels = self._view_inputs(rng, work, proxy, other, joints[t], joint_set=joint_set)
             found = locator.locate(mattes)
             if found is None:
                 found = joints[t, 0] + rng.normal(0, 0.1, 3)
