@@ -2,7 +2,6 @@
 
 from __future__ import annotations
 
-import logging
 from pathlib import Path
 from typing import Annotated
 
@@ -10,8 +9,6 @@ import typer
 
 from semvol_cli.cli._common import CalibrationOpt, CaptureArg, MaxMemoryOpt, OverwriteOpt, handle_errors, progress_bar
 from semvol_cli.pipeline.selection import parse_frames, parse_names
-
-log = logging.getLogger(__name__)
 
 
 def register(app: typer.Typer) -> None:
@@ -79,29 +76,18 @@ def label(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Semantic 2D joint labels per camera and frame (Eq. 1), and the 26 keypoints."""
-    from semvol_cli.detectors import create_detector
     from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.detections import default_detections_dir
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.pipeline.label import check_belief_scale, write_label_store
+    from semvol_cli.pipeline.labellers import label_detector
     from semvol_cli.resources import MemoryBudget
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:labels")
     check_belief_scale(belief_scale)
     MemoryBudget.from_option(max_memory)  # a bad value, before the detector is made
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
-    if detector == "auto":
-        found = keypoints is not None or default_detections_dir(capture).is_dir()
-        detector = "keypoints" if found else "cpm"
-        log.info("--detector auto: %s", f"importing the detections in {keypoints or default_detections_dir(capture)}"
-                 if found else "no detections found beside the capture; running the built-in cpm")
-    options = {}
-    if detector == "keypoints":
-        options = {"keypoints_dir": keypoints or default_detections_dir(capture),
-                   "keypoint_format": keypoint_format}
-    elif detector == "cpm":
-        options = {"model": model}
-    backend = create_detector(detector, **options)
+    backend = label_detector(detector, capture=capture, keypoints=keypoints, keypoint_format=keypoint_format,
+                             model=model)
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
         with progress_bar("label", len(cap.frames)) as advance:
             write_label_store(

@@ -19,6 +19,7 @@ any other registered name
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Mapping, Sequence
 from pathlib import Path
 from typing import Any
@@ -31,7 +32,10 @@ from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.joints2d_csv import read_joints2d_csv
 from semvol_cli.joints import N_JOINTS
 
-__all__ = ["DEFAULT_LABELLER", "GroundTruthDetector", "TRUTH", "check_labeller", "labeller_names", "make_labeller"]
+__all__ = ["DEFAULT_LABELLER", "GroundTruthDetector", "TRUTH", "check_labeller", "label_detector", "labeller_names",
+           "make_labeller"]
+
+log = logging.getLogger(__name__)
 
 #: the ground-truth labeller's name
 TRUTH = "truth"
@@ -112,3 +116,34 @@ def make_labeller(name: str, *, capture_root: Path) -> Detector:
     if name == "keypoints":
         options = {"keypoints_dir": default_detections_dir(Path(capture_root))}
     return create_detector(name, **options)
+
+
+def label_detector(detector: str, *, capture: Path, keypoints: Path | None = None, keypoint_format: str = "auto",
+                   model: Path | None = None) -> Detector:
+    """The detector back end of ``semvol label``.
+
+    Parameters
+    ----------
+    detector : str
+        A name of :data:`~semvol_cli.detectors.DETECTORS`, or ``"auto"``: ``keypoints`` when ``keypoints``
+        is given or the capture has a detections folder beside it, else the built-in ``cpm``.
+    capture : Path
+        The capture folder (its default detections folder).
+    keypoints : Path, optional
+        The detections folder of the ``keypoints`` back end (default: the capture's).
+    keypoint_format : str
+        Their format (``keypoints`` only).
+    model : Path, optional
+        The weights of the ``cpm`` back end (default: the packaged ones).
+    """
+    if detector == "auto":
+        found = keypoints is not None or default_detections_dir(capture).is_dir()
+        detector = "keypoints" if found else "cpm"
+        log.info("--detector auto: %s", f"importing the detections in {keypoints or default_detections_dir(capture)}"
+                 if found else "no detections found beside the capture; running the built-in cpm")
+    options: dict[str, Any] = {}
+    if detector == "keypoints":
+        options = {"keypoints_dir": keypoints or default_detections_dir(capture), "keypoint_format": keypoint_format}
+    elif detector == "cpm":
+        options = {"model": model}
+    return create_detector(detector, **options)
