@@ -50,6 +50,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from semvol_cli.detectors import cpm
 from semvol_cli.errors import CaptureError, ConfigError, StoreError
@@ -248,8 +249,6 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     advance : callable, optional
         Called with 1 per PVH built.
     """
-    import torch
-
     out = Path(out)
     work = Path(work) if work else out.with_name(f".{out.name}.work")
     shutil.rmtree(work, ignore_errors=True)

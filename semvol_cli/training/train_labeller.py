@@ -42,6 +42,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+import torch
 
 from semvol_cli.detectors.cpm import WeightsError, crop_transform, load_cpm, save_cpm, square_box
 from semvol_cli.detectors.cpm_model import (
@@ -352,8 +353,6 @@ def _split(samples: list[Sample], n_captures: int, fraction: float, rng: np.rand
 
 def _evaluate(model: Any, captures: list[Any], val: list[Sample], config: Any, max_images: int,
               ) -> dict[str, float]:
-    import torch
-
     if not val:
         return {}
     idx = np.linspace(0, len(val) - 1, min(max_images, len(val))).round().astype(int)
@@ -457,8 +456,6 @@ class _LabellerRun:
 
 def _labeller_epoch(run: _LabellerRun, epoch: int) -> dict[str, float]:
     """The optimisation steps of one epoch (fewer once the time limit is reached); its history row."""
-    import torch
-
     cfg, mcfg = run.config, run.model.config
     order = run.rng.permutation(len(run.train))
     run_loss = 0.0
@@ -553,8 +550,6 @@ def train_labeller(
     CaptureError
         No usable captures or samples.
     """
-    import torch
-
     out = Path(out)
     check_outputs(out, overwrite=overwrite)
     cfg = config or TrainLabellerConfig()
@@ -633,8 +628,6 @@ class TrainLabellerRequest:
 def run_train_labeller_request(request: TrainLabellerRequest, *,
                                progress: Callable[[str, int], Any]) -> TrainLabellerResult:
     """Set the torch threads, size the progress bar from the samples and :func:`train_labeller`."""
-    import torch
-
     if request.threads is not None:
         torch.set_num_threads(request.threads)
     caps, samples = load_samples(find_captures(request.inputs))  # to size the progress bar
