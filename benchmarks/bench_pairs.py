@@ -98,15 +98,15 @@ def main(argv=None) -> int:
     sys.path.insert(0, str(ROOT))
     import torch
 
-    import semvol_cli.pipeline.labellers as labellers
     from semvol_cli.detectors import cpm
-    from semvol_cli.pipeline import label, mattes, pairs, pvh
+    from semvol_cli.pipeline import label
+    from semvol_cli.training import pairs
     from semvol_cli.volume import semantic
 
     cfg = pairs.PairsConfig(cams=tuple(args.cams), starts=args.starts, resolution=args.resolution,
                             semantic=args.semantic, detector=args.detector)
     threads = None if args.cpm_threads == "torch" else int(args.cpm_threads)
-    make = labellers.make_labeller
+    make = pairs.make_labeller  # the stages are wrapped where build_pair_store looks them up
 
     def make_labeller(name, **kw):
         backend = make(name, **kw)
@@ -115,10 +115,10 @@ def main(argv=None) -> int:
         return backend
 
     timer = Timer()
-    labellers.make_labeller = make_labeller
-    for owner, name, key in ((mattes, "write_mattes_store", "mattes"), (label, "write_label_store", "labels"),
+    pairs.make_labeller = make_labeller
+    for owner, name, key in ((pairs, "write_mattes_store", "mattes"), (pairs, "write_label_store", "labels"),
                              (cpm.CPMDetector, "detect", "cpm detect"), (cpm.CPMPredictor, "maps", "cpm network"),
-                             (label, "_label_one", "labels (Eq. 1)"), (pvh, "build_pvh_store", "pvh"),
+                             (label, "_label_one", "labels (Eq. 1)"), (pairs, "build_pvh_store", "pvh"),
                              (semantic.SemanticPVHBuilder, "build", "semantic build"),
                              (pairs, "_copy_quantized", "copy"), (shutil, "rmtree", "remove")):
         timer.wrap(owner, name, key)
@@ -137,7 +137,7 @@ def main(argv=None) -> int:
             calls = dict(timer.calls)
     finally:
         timer.restore()
-        labellers.make_labeller = make
+        pairs.make_labeller = make
     rows = [("mattes", s["mattes"]),
             ("labels", s["labels"]),
             ("  decode", s["decode"]),
