@@ -40,10 +40,20 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError, check_distinct
+from semvol_cli import __version__
+from semvol_cli.errors import CaptureError, ConfigError, SemvolError, StoreError, check_distinct, frame_list
+from semvol_cli.evaluation.evaluate import unique_names
+from semvol_cli.evaluation.evaluate_2d_report import summary_markdown, write_plots
+from semvol_cli.evaluation.evaluate_inputs import recorded_capture
+from semvol_cli.evaluation.evaluate_report import write_report
+from semvol_cli.geometry.rig import Rig
+from semvol_cli.imaging.joint_sets import derived_joints
 from semvol_cli.io.atomic import atomic_dir
+from semvol_cli.io.capture import Capture, load_capture
+from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
+from semvol_cli.pipeline.triangulate import triangulate_keypoints
 
 __all__ = ["Evaluate2DOptions", "Evaluate2DResult", "evaluate_2d", "scored_joints"]
 
@@ -105,8 +115,6 @@ class Evaluate2DResult:
 def scored_joints(detector: dict[str, Any], *, all_joints: bool = False) -> list[int]:
     """Indices of the 26 joints a labels store's detector measures directly (all 26 for the
     built-in detectors, or with ``all_joints``)."""
-    from semvol_cli.imaging.joint_sets import derived_joints
-
     fmt = detector.get("keypoint_format")
     if all_joints or not fmt or fmt == "auto":
         return list(range(len(JOINT_NAMES)))
@@ -125,9 +133,6 @@ def _labels_of(store: Path, block: dict[str, Any], given: Path | None) -> Path:
 
 
 def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibration: Path | None):
-    from semvol_cli.evaluation.evaluate_inputs import recorded_capture
-    from semvol_cli.io.capture import load_capture
-
     if capture is not None and not Path(capture).is_dir():
         raise CaptureError(f"--capture {capture}: no such capture folder; give the capture {store} was made from")
     root = Path(capture) if capture is not None else recorded_capture(store, block)
@@ -139,9 +144,6 @@ def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibratio
 
 def _recorded_inputs(results: Sequence[Path]) -> list[Path]:
     """The labels stores and captures the result stores record (best effort: unreadable ones are skipped)."""
-    from semvol_cli.evaluation.evaluate_inputs import recorded_capture
-    from semvol_cli.io.stores import open_store, semvol_attrs
-
     out: list[Path] = []
     for store in results:
         try:
@@ -159,8 +161,6 @@ def _positions(frames: np.ndarray, of: np.ndarray, store: Path, labels: Path) ->
     lookup = {int(f): i for i, f in enumerate(of)}
     missing = [int(f) for f in frames if int(f) not in lookup]
     if missing:
-        from semvol_cli.evaluation.evaluate_inputs import frame_list
-
         raise StoreError(f"{labels} has no labels of frame(s) {frame_list(np.array(missing))} of {store}; label "
                          "those frames (`semvol label --frames`) or pass the labels store of the take")
     return np.array([lookup[int(f)] for f in frames], dtype=np.int64)
@@ -183,13 +183,36 @@ def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp:
     return out
 
 
+def _labelled_rig(cap: Capture, labels: Path, lab_block: dict[str, Any], names: list[str]) -> Rig:
+    """The rig of the capture's cameras ``names`` that a labels store labels, checked to be of its take.
+
+    Raises
+    ------
+    CaptureError
+        If the capture lacks a labelled camera.
+    StoreError
+        If a camera was labelled on frames of another size than its calibration.
+    """
+    missing = [n for n in names if n not in cap.rig.names]
+    if missing:
+        raise CaptureError(f"{labels} labels camera(s) {', '.join(missing)} that {cap.root} lacks; pass the "
+                           "capture (--capture) and labels of the same take")
+    rig = cap.rig.subset(names)
+    sizes = dict(zip(names, (tuple(int(v) for v in s) for s in lab_block.get("image_sizes") or ()), strict=False))
+    for cam in rig:
+        if cam.name in sizes and sizes[cam.name] != tuple(cam.size):
+            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
+                             f"calibration of {cap.root} fits {tuple(cam.size)}: labels and capture are of "
+                             "different takes; pass the labels and capture (--capture) of the same take")
+    labelled_from = lab_block.get("capture")
+    if labelled_from and Path(labelled_from).resolve() != Path(cap.root).resolve():
+        log.warning("%s was labelled from %s, not %s: check they are the same take", labels, labelled_from,
+                    cap.root)
+    return rig
+
+
 def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | None, capture: Path | None,
                     calibration: Path | None, options: Evaluate2DOptions) -> dict[str, Any]:
-    from semvol_cli.evaluation.evaluate_2d_report import write_plots
-    from semvol_cli.io.stores import open_store, semvol_attrs
-    from semvol_cli.pipeline.infer import lstm_joints_name
-    from semvol_cli.pipeline.triangulate import triangulate_keypoints
-
     g = open_store(store, stage="result")
     block = semvol_attrs(g)
     frames = np.asarray(g["frame_index"][:], dtype=np.int64)
@@ -207,21 +230,7 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
     if "joints_raw" in g:
         estimates["raw"] = np.asarray(g["joints_raw"][:], dtype=np.float64)
     with _rig_of(store, block, capture, calibration) as cap:
-        missing = [n for n in names if n not in cap.rig.names]
-        if missing:
-            raise CaptureError(f"{labels} labels camera(s) {', '.join(missing)} that {cap.root} lacks; pass the "
-                               "capture (--capture) and labels of the same take")
-        rig = cap.rig.subset(names)
-        sizes = dict(zip(names, (tuple(int(v) for v in s) for s in lab_block.get("image_sizes") or ()), strict=False))
-        for cam in rig:
-            if cam.name in sizes and sizes[cam.name] != tuple(cam.size):
-                raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
-                                 f"calibration of {cap.root} fits {tuple(cam.size)}: labels and capture are of "
-                                 "different takes; pass the labels and capture (--capture) of the same take")
-        labelled_from = lab_block.get("capture")
-        if labelled_from and Path(labelled_from).resolve() != Path(cap.root).resolve():
-            log.warning("%s was labelled from %s, not %s: check they are the same take", labels, labelled_from,
-                        cap.root)
+        rig = _labelled_rig(cap, labels, lab_block, names)
         if not np.isfinite(estimates["joints"]).any():
             log.warning("%s has no joints in any frame (no subject found): nothing to score", store)
         labelled_views = [v for v in views if v in names]
@@ -311,12 +320,6 @@ def evaluate_2d(results: Sequence[Path], out: Path, *, labels: Path | None = Non
         No capture to take the calibration from, or cameras it lacks.
     ConfigError, OutputExistsError
     """
-    from semvol_cli import __version__
-    from semvol_cli.evaluation.evaluate import unique_names
-    from semvol_cli.evaluation.evaluate_2d_report import summary_markdown
-    from semvol_cli.evaluation.evaluate_report import write_report
-    from semvol_cli.io.stores import check_output_path
-
     options = options or Evaluate2DOptions()
     out = Path(out)
     if not results:
