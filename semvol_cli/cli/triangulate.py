@@ -26,6 +26,10 @@ class Filter(StrEnum):
     one_euro = "one-euro"
 
 
+class People(StrEnum):
+    all = "all"
+
+
 class Interpolation(StrEnum):
     linear = "linear"
     cubic = "cubic"
@@ -100,6 +104,13 @@ def triangulate(
     beta: Annotated[float, CleanupOpts["beta"]] = 0.5,
     fps: Annotated[float | None, CleanupOpts["fps"]] = None,
     calibration: CalibrationOpt = None,
+    people: Annotated[People | None, typer.Option("--people", help="With --keypoints holding several people per "
+                                                  "view: write each person's joints, to <stem>_P1.csv, "
+                                                  "<stem>_P2.csv, ...")] = None,
+    subject: Annotated[str | None, typer.Option("--subject", help="With --keypoints holding several people per "
+                                                "view: the one person to write, the same in every frame: "
+                                                "largest (in the images), centre (of the rig) or an ID of "
+                                                "--people all.")] = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Triangulate 2D joints (confidence-weighted DLT, RANSAC over >2 views), then optionally reject outliers,
@@ -114,4 +125,5 @@ def triangulate(
                       keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views,
                       min_conf=min_conf, threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
                       cleanup=lambda rate: CleanupConfig(**settings, fps=fps or rate), calibration=calibration,
-                      markers=markers.value, overwrite=overwrite)
+                      markers=markers.value, people=None if people is None else people.value, subject=subject,
+                      overwrite=overwrite)

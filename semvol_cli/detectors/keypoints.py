@@ -86,30 +86,35 @@ class KeypointFileDetector:
     def detect(self, frame: np.ndarray | None, *, camera: str, index: int,
                matte: np.ndarray | None = None) -> Detection:
         """The subject's 26 joints in frame ``index`` of ``camera``."""
-        if self.joint_set is None:
-            raise RuntimeError("prepare() must be called before detect()")
-        det = self.cameras[camera]
-        people, _ = det.read(index)
-        where = det.path_of(index)
-        if people.shape[0] and people.shape[1] != self.joint_set.count:
-            raise KeypointError(f"{where}: {people.shape[1]} keypoints per person, but the take "
-                                f"is {self.joint_set.title} ({self.joint_set.count}); pass "
-                                "--keypoint-format")
-        people26 = to_joints26(people.reshape(-1, self.joint_set.count, 3), self.joint_set)
+        people26 = self.people(camera=camera, index=index)
+        where = self.cameras[camera].path_of(index)
         choice = select_person(people26, matte=matte, min_conf=self.min_conf)
         if choice.index is None:
             kp = np.full((N_JOINTS, 3), np.nan)
             kp[:, 2] = 0.0
-            if people.shape[0]:
+            if people26.shape[0]:
                 log.debug("%s: none of %d people matches the matte (scores %s)", where,
-                          people.shape[0], np.round(choice.scores, 2))
+                          people26.shape[0], np.round(choice.scores, 2))
         else:
             kp = people26[choice.index]
             self._check_inside(kp, camera, where)
             if choice.dropped:
                 log.debug("%s: kept person %d of %d (%s scores %s)", where, choice.index,
-                          people.shape[0], choice.rule, np.round(choice.scores, 2))
-        return Detection(keypoints=kp, people=int(people.shape[0]), dropped=choice.dropped)
+                          people26.shape[0], choice.rule, np.round(choice.scores, 2))
+        return Detection(keypoints=kp, people=int(people26.shape[0]), dropped=choice.dropped)
+
+    def people(self, *, camera: str, index: int) -> np.ndarray:
+        """(P, 26, 3) every person of frame ``index`` of ``camera``, on the 26 joints (``x, y`` px and
+        confidence; NaN, NaN, 0 where missing), in the file's order."""
+        if self.joint_set is None:
+            raise RuntimeError("prepare() must be called before detect()")
+        det = self.cameras[camera]
+        people, _ = det.read(index)
+        if people.shape[0] and people.shape[1] != self.joint_set.count:
+            raise KeypointError(f"{det.path_of(index)}: {people.shape[1]} keypoints per person, but the take "
+                                f"is {self.joint_set.title} ({self.joint_set.count}); pass "
+                                "--keypoint-format")
+        return to_joints26(people.reshape(-1, self.joint_set.count, 3), self.joint_set)
 
     def _check_inside(self, kp: np.ndarray, camera: str, where: Path) -> None:
         w, h = self.sizes[camera]

@@ -26,7 +26,7 @@ from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.selection import parse_frames
 from semvol_cli.pipeline.triangulate import TriangulationResult, summary_path, triangulate_and_write
 
-__all__ = ["read_keypoint_files", "triangulate_keypoint_files"]
+__all__ = ["open_keypoint_files", "read_keypoint_files", "triangulate_keypoint_files"]
 
 log = logging.getLogger(__name__)
 
@@ -54,6 +54,26 @@ def read_keypoint_files(rig: Rig, keypoints_dir: Path, *, keypoint_format: str =
         The detector's description (sources, joint set, mapping).
     """
     names = list(rig.names)
+    detector, chosen = open_keypoint_files(rig, keypoints_dir, keypoint_format=keypoint_format, frames=frames)
+    kp = np.full((len(chosen), len(names), N_JOINTS, 3), np.nan)
+    kp[..., 2] = 0.0
+    crowded = 0
+    for t, f in enumerate(chosen):
+        found = [detector.detect(None, camera=name, index=f) for name in names]
+        kp[t] = [d.keypoints for d in found]
+        crowded += sum(d.people >= 2 for d in found) >= 2
+    if crowded:
+        log.warning("%s: %d of %d frame(s) show 2 or more people in 2 or more views; the subject is picked in each "
+                    "view on its own (the largest), which can mix people: pass --subject largest|centre|ID or "
+                    "--people all (docs/triangulation.md)", keypoints_dir, crowded, len(chosen))
+    return kp, np.asarray(chosen, dtype=np.int64), detector.describe()
+
+
+def open_keypoint_files(rig: Rig, keypoints_dir: Path, *, keypoint_format: str = "auto", frames: str | None = None,
+                        ) -> tuple[KeypointFileDetector, list[int]]:
+    """The detector of every camera's detection files (prepared) and the frames they all have
+    (``frames`` of them: see :func:`read_keypoint_files`)."""
+    names = list(rig.names)
     found = open_detections(keypoints_dir, names)
     common = sorted(set.intersection(*(set(d.frames) for d in found.values())))
     every = sorted(set.union(*(set(d.frames) for d in found.values())))
@@ -66,12 +86,7 @@ def read_keypoint_files(rig: Rig, keypoints_dir: Path, *, keypoint_format: str =
     chosen = [common[i] for i in parse_frames(frames, len(common))]
     detector = KeypointFileDetector(keypoints_dir=keypoints_dir, keypoint_format=keypoint_format)
     detector.prepare(cameras=names, sizes={c.name: c.size for c in rig}, frames=chosen)
-    kp = np.full((len(chosen), len(names), N_JOINTS, 3), np.nan)
-    kp[..., 2] = 0.0
-    for t, f in enumerate(chosen):
-        for c, name in enumerate(names):
-            kp[t, c] = detector.detect(None, camera=name, index=f).keypoints
-    return kp, np.asarray(chosen, dtype=np.int64), detector.describe()
+    return detector, chosen
 
 
 def triangulate_keypoint_files(rig: Rig, keypoints_dir: Path, out: Path, *, views: Sequence[str] | None = None,

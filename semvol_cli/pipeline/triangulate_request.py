@@ -23,6 +23,7 @@ from semvol_cli.pipeline.triangulate import (
     triangulate_label_store,
 )
 from semvol_cli.pipeline.triangulate_files import triangulate_keypoint_files
+from semvol_cli.pipeline.triangulate_people import person_path, triangulate_people_files
 
 __all__ = ["run_triangulation"]
 
@@ -34,8 +35,8 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
                       views: str | None = None, min_conf: float = 0.3, threshold_px: float = 15.0,
                       frames: str | None = None, resolve_sides: bool = False,
                       cleanup: Callable[[float | None], CleanupConfig] = lambda fps: CleanupConfig(fps=fps),
-                      calibration: Path | None = None, markers: str = "semvol26",
-                      overwrite: bool = False) -> TriangulationResult:
+                      calibration: Path | None = None, markers: str = "semvol26", people: str | None = None,
+                      subject: str | None = None, overwrite: bool = False) -> list[TriangulationResult]:
     """Run the triangulation from a labels store (with its capture) or from detection files (with a
     capture or only a calibration).
 
@@ -48,6 +49,15 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
         Makes the clean-up config from the capture's frame rate (None when unknown).
     markers : str
         Marker names of a TRC or C3D output.
+    people, subject : str, optional
+        ``"all"``, or one person (``largest``, ``centre``, an ID) of detection files with several people
+        per view (:mod:`~semvol_cli.pipeline.triangulate_people`); neither: the subject is picked in each
+        view on its own, as for one person.
+
+    Returns
+    -------
+    list of TriangulationResult
+        One per joints CSV written (one per person with ``people="all"``).
 
     Raises
     ------
@@ -61,15 +71,19 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
                           "(detection files), one of the two")
     if capture is None and (labels is not None or calibration is None):
         raise ConfigError("give the CAPTURE folder, or --keypoints DIR with --calibration FILE")
+    several = people is not None or subject is not None
+    if several and keypoints is None:
+        raise ConfigError("--people and --subject need --keypoints DIR: a labels store holds one person per view")
     fmt = joint_format(output, None)
     if fmt == "csv" and markers != "semvol26":
         log.warning("--markers %s names the markers of a TRC or C3D output; the CSV has the 26 joints (CONTRACT §3)",
                     markers)
     export, output = (None, output) if fmt == "csv" else (output, output.with_suffix(".csv"))
-    if export is not None:
+    if export is not None and people is None:
         check_output_path(export, overwrite=overwrite, folder=False, replaces=(f".{fmt}",))
-    check_output_path(output, overwrite=overwrite, folder=False, replaces=(".csv",))
-    check_output_path(summary_path(output), overwrite=overwrite, folder=False, replaces=(".json",))
+    if people is None:
+        check_output_path(output, overwrite=overwrite, folder=False, replaces=(".csv",))
+        check_output_path(summary_path(output), overwrite=overwrite, folder=False, replaces=(".json",))
     fps = provenance = None
     if capture is not None:
         with load_capture(capture, calibration=calibration, frames=slice(0, None)) as cap:
@@ -78,14 +92,23 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
         rig = read_calibration(calibration)
     chosen = choose_views(rig, cams, start_view, views)
     config = cleanup(fps)
-    result = _triangulate(rig, chosen, output, labels=labels, keypoints=keypoints, keypoint_format=keypoint_format,
-                          frames=frames, min_conf=min_conf, threshold_px=threshold_px, resolve_sides=resolve_sides,
-                          config=config, provenance=provenance, overwrite=overwrite)
-    if export is not None:
-        frame_index, joints = read_joints_csv(output)
-        write_joints_file(export, frame_index, joints, format=fmt, fps=config.fps, markers=markers)
-        log.info("wrote %s (%s) beside %s", export, fmt, output)
-    return result
+    if several:
+        results = triangulate_people_files(rig, keypoints, output, views=chosen, keypoint_format=keypoint_format,
+                                           frames=frames, min_conf=min_conf, threshold_px=threshold_px,
+                                           resolve_sides=resolve_sides, cleanup=config, people=people,
+                                           subject=subject, also=() if export is None else (export.suffix,),
+                                           overwrite=overwrite)
+    else:
+        results = [_triangulate(rig, chosen, output, labels=labels, keypoints=keypoints,
+                                keypoint_format=keypoint_format, frames=frames, min_conf=min_conf,
+                                threshold_px=threshold_px, resolve_sides=resolve_sides, config=config,
+                                provenance=provenance, overwrite=overwrite)]
+    for result in results if export is not None else ():
+        frame_index, joints = read_joints_csv(result.path)
+        target = export if people is None else person_path(export, result.summary["person"]["id"])
+        write_joints_file(target, frame_index, joints, format=fmt, fps=config.fps, markers=markers)
+        log.info("wrote %s (%s) beside %s", target, fmt, result.path)
+    return results
 
 
 def _triangulate(rig: Rig, chosen: list[str] | None, output: Path, *, labels: Path | None, keypoints: Path | None,
