@@ -1,0 +1,142 @@
+"""Tracking several people over frames (semvol_cli.geometry.people_tracking): two known skeletons that
+walk towards each other and pass, seen by a known rig with people shuffled per view, dropped in a view,
+hidden behind each other and false detections; IDs must never switch and never mix two people."""
+
+import numpy as np
+import pytest
+
+from semvol_cli.errors import ConfigError, NoSubjectError
+from semvol_cli.geometry.people import PersonCandidate, associate_frame
+from semvol_cli.geometry.people_tracking import PeopleTracks, TrackingConfig, choose_subject, track_people
+from semvol_cli.joints import N_JOINTS
+from semvol_cli.synth.body import BodyModel
+from semvol_cli.synth.people import crossing_walk, detect_people
+from semvol_cli.synth.rigs import ring_rig
+
+T = 40
+
+
+def _track(rig, truth, config=None, **detect):
+    take = detect_people(rig, truth, **detect)
+    frames = [associate_frame(list(rig), views) for views in take.detections]
+    return take, track_people(frames, views=len(rig.names), config=config)
+
+
+def identity_of(take, tracks: PeopleTracks) -> np.ndarray:
+    """(T, N) the true person behind each track in each frame (-1: unseen); fails on a frame mixing two."""
+    out = np.full(tracks.present.shape, -1)
+    for t in range(tracks.members.shape[0]):
+        for i in range(len(tracks.ids)):
+            who = {int(take.identity[t][v][d]) for v, d in enumerate(tracks.members[t, i]) if d >= 0}
+            assert len(who) <= 1, f"frame {t}: track {tracks.ids[i]} mixes detections of people {who}"
+            out[t, i] = who.pop() if who else -1
+    return out
+
+
+def switches(identity: np.ndarray) -> int:
+    """Identity switches: changes of the true person along each track (unseen frames skipped)."""
+    count = 0
+    for col in identity.T:
+        seen = col[col >= 0]
+        count += int(np.count_nonzero(seen[1:] != seen[:-1]))
+    return count
+
+
+@pytest.mark.parametrize("cams, seed", [(4, 0), (4, 1), (3, 2), (2, 3), (8, 4)])
+def test_crossing_people_keep_their_ids(cams, seed):
+    rig = ring_rig(cams, radius=4.0, size=(640, 480))
+    truth = crossing_walk(T, separation_m=0.4)
+    drop = [(t, 1, 0) for t in range(8, 14)] + [(20, 0, 1)]
+    take, tracks = _track(rig, truth, seed=seed, drop=drop, extra=[(5, 0), (30, cams - 1)])
+    ident = identity_of(take, tracks)
+    assert tracks.ids == (1, 2) and switches(ident) == 0 and not tracks.ambiguous.any()
+    assert sorted(set(ident[:, 0]) - {-1}) != sorted(set(ident[:, 1]) - {-1})
+    seen = tracks.present.sum(axis=0)
+    assert seen.min() >= T - (6 if cams == 2 else 0)  # with 2 views a person dropped in one is not seen
+    for i in range(2):
+        person = ident[ident[:, i] >= 0, i][0]
+        err = np.linalg.norm(tracks.joints[:, i] - truth[:, person], axis=-1)
+        assert np.nanmean(err) < (0.03 if cams == 2 else 0.015)  # 1 px noise
+
+
+def test_ids_do_not_depend_on_the_order_of_the_detections():
+    rig = ring_rig(4, radius=4.0, size=(640, 480))
+    truth = crossing_walk(T)
+    who = set()
+    for seed in range(3):
+        take, tracks = _track(rig, truth, seed=seed)
+        ident = identity_of(take, tracks)
+        who.add(tuple(ident[0]))
+    assert who == {(0, 1)}  # ID 1 is the larger person (0) for every shuffle
+
+
+def test_people_walking_through_each_other_are_never_mixed():
+    rig = ring_rig(4, radius=4.0, size=(640, 480))
+    truth = crossing_walk(T + 1, separation_m=0.0)  # they walk through each other (at frame 20)
+    take, tracks = _track(rig, truth, seed=5, occlude=False)
+    ident = identity_of(take, tracks)  # fails on a frame whose detections are of both people
+    assert tracks.ids == (1, 2) and switches(ident) == 0
+    missing = np.flatnonzero(~tracks.present.all(axis=1))
+    assert missing.size <= 3 and np.abs(missing - 20).max() <= 2  # closer than max_ray_m: taken as one person
+
+
+def _candidate(where, size=1000.0) -> PersonCandidate:
+    rest = BodyModel.default().rest_joints26
+    return PersonCandidate(members={0: 0, 1: 0}, joints=rest + np.asarray(where), error_px={0: 1.0, 1: 1.0},
+                           size=size)
+
+
+def test_a_person_equally_near_two_tracks_is_given_to_neither():
+    frames = []
+    for t in range(12):
+        a, b = [0.05 * t, 0.2, 0.0], [0.05 * t, -0.2, 0.0]
+        frames.append([_candidate([0.05 * t, 0.0, 0.0])] if t == 6 else [_candidate(a, 1100.0), _candidate(b)])
+    tracks = track_people(frames, views=2)
+    assert tracks.ids == (1, 2)
+    np.testing.assert_array_equal(np.flatnonzero(tracks.ambiguous.any(axis=1)), [6])
+    assert tracks.ambiguous[6].all() and not tracks.present[6].any()
+    np.testing.assert_allclose(tracks.joints[7:, 0, 0, 1], 0.2 + BodyModel.default().rest_joints26[0, 1])
+    assert tracks.present.sum() == 22  # the others are followed on, no new track
+
+
+def test_a_newcomer_gets_a_new_id_and_a_short_ghost_is_dropped():
+    rig = ring_rig(4, radius=4.0, size=(640, 480))
+    truth = crossing_walk(T, separation_m=0.6)
+    drop = [(t, v, 1) for t in range(12) for v in range(4)]  # person 1 enters at frame 12
+    drop += [(t, v, 0) for t in range(3, T) for v in range(4)]  # person 0 is seen in frames 0-2 only
+    take, tracks = _track(rig, truth, TrackingConfig(min_frames=5), seed=6, drop=drop)
+    assert tracks.ids == (1,) and tracks.present[:12, 0].sum() == 0 and tracks.present[12:, 0].all()
+    assert set(identity_of(take, tracks)[12:, 0]) == {1}
+
+
+def _tracks(sizes: np.ndarray, where: np.ndarray) -> PeopleTracks:
+    t, n = sizes.shape
+    joints = np.broadcast_to(where[:, :, None, :], (t, n, N_JOINTS, 3)).copy()
+    return PeopleTracks(ids=tuple(range(1, n + 1)), members=np.zeros((t, n, 2), dtype=np.int64), joints=joints,
+                        ambiguous=np.zeros((t, n), dtype=bool), sizes=sizes)
+
+
+def test_choose_subject_by_size_centre_or_id_and_refuse_a_tie():
+    where = np.zeros((10, 2, 3))
+    where[:, 0] = [2.0, 0.0, 1.0]
+    where[:, 1] = [0.1, 0.0, 1.0]
+    tracks = _tracks(np.stack([np.full(10, 900.0), np.full(10, 1000.0)], 1), where)
+    assert choose_subject(tracks, "largest") == 2
+    assert choose_subject(tracks, "centre", target=np.array([0.0, 0.0, 1.0])) == 2
+    assert choose_subject(tracks, "1") == 1
+    with pytest.raises(ConfigError, match="people 1, 2"):
+        choose_subject(tracks, "3")
+    with pytest.raises(ConfigError, match="largest, centre"):
+        choose_subject(tracks, "tallest")
+    tie = _tracks(np.stack([np.full(10, 990.0), np.full(10, 1000.0)], 1), where)
+    with pytest.raises(NoSubjectError, match=r"people 2 and 1 .*--subject 2 or 1"):
+        choose_subject(tie, "largest")
+    with pytest.raises(NoSubjectError, match="no person"):
+        choose_subject(_tracks(np.zeros((10, 0)), np.zeros((10, 0, 3))), "largest")
+
+
+def test_tracking_settings_are_checked():
+    with pytest.raises(ConfigError):
+        TrackingConfig(max_jump_m=0)
+    with pytest.raises(ConfigError):
+        TrackingConfig(min_frames=0)
