@@ -13,10 +13,11 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.geometry.camera import Camera
+from semvol_cli.io.keypoints import write_openpose_json
 from semvol_cli.io.stores import record_manifest
 
 __all__ = ["articulated_joints", "camera_ring", "edited_store", "one_line_error", "result_store_from_truth",
-           "run_cli", "truth_joints", "truth_volumes", "write_dlc_csv", "write_volume_store"]
+           "run_cli", "truth_joints", "truth_volumes", "write_dlc_csv", "write_openpose_take", "write_volume_store"]
 
 
 def run_cli(*args: object):
@@ -242,3 +243,15 @@ def write_dlc_csv(path: Path, xy: np.ndarray, conf: np.ndarray, parts: Sequence[
                 vals += ["" if not np.isfinite(v) else repr(float(v)) for v in trip]
         lines.append(f"{f}," + ",".join(vals))
     path.write_text("\n".join(lines) + "\n")
+
+
+def write_openpose_take(folder: Path, cameras: Sequence[str], detections: Sequence[Sequence[np.ndarray]]) -> Path:
+    """OpenPose JSON files of the 26 joints (``keypoint_format`` semvol26) as Pose2Sim lays them out:
+    ``folder/<cam>_json/<cam>.<frame:04d>.json`` holding every person of ``detections[frame][view]``
+    ((P, 26, 3) each, e.g. :func:`semvol_cli.synth.people.detect_people`). Returns ``folder``."""
+    for v, cam in enumerate(cameras):
+        sub = Path(folder) / f"{cam}_json"
+        sub.mkdir(parents=True, exist_ok=True)
+        for f, views in enumerate(detections):
+            write_openpose_json(sub / f"{cam}.{f:04d}.json", views[v], keypoint_format="semvol26")
+    return Path(folder)
