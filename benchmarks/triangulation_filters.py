@@ -28,6 +28,7 @@ import numpy as np
 from semvol_cli.geometry.joint_filters import fill_gaps, jitter
 from semvol_cli.geometry.skeleton_fit import fit_skeleton, forward_kinematics
 from semvol_cli.io.calibration import read_calibration
+from semvol_cli.io.trc import read_trc
 from semvol_cli.markers import markers_from_joints
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig, clean_joints
 from semvol_cli.pipeline.triangulate import triangulate_keypoints
@@ -43,15 +44,6 @@ CLEANUPS = {
                                                  interpolation="cubic", filter="butterworth", fps=FPS),
     "one-euro (1 Hz, beta 0.5)": CleanupConfig(filter="one-euro", fps=FPS),
 }
-
-
-def read_trc(path: Path) -> tuple[list[str], np.ndarray]:
-    """Marker names and (T, M, 3) in the Z-up world (TRC is Y-up: (y, z, x))."""
-    lines = path.read_text().splitlines()
-    names = [n for n in lines[3].split("\t")[2:] if n.strip()]
-    rows = [ln.split("\t") for ln in lines[5:] if ln.strip()]
-    data = np.array([[float(v) for v in r[2:2 + 3 * len(names)]] for r in rows])
-    return names, data.reshape(len(rows), len(names), 3)[:, :, [2, 0, 1]]
 
 
 def _mm(a: np.ndarray, b: np.ndarray) -> float:
@@ -78,8 +70,8 @@ def main() -> None:
     trial = args.demo / TRIAL
     rig = read_calibration(args.demo / "S00_Demo_Session/S00_Calibration/Calib.qca.txt")
     kp, frames, _ = read_keypoint_files(rig, trial / "pose")
-    p2s_names, p2s_filt = read_trc(next((trial / "pose-3d").glob("*_filt_butterworth.trc")))
-    _, p2s_raw = read_trc(next(p for p in (trial / "pose-3d").glob("*.trc") if "filt" not in p.name))
+    p2s_names, _, p2s_filt = read_trc(next((trial / "pose-3d").glob("*_filt_butterworth.trc")))
+    _, _, p2s_raw = read_trc(next(p for p in (trial / "pose-3d").glob("*.trc") if "filt" not in p.name))
     ours = list(markers_from_joints(np.zeros((1, 26, 3)), "body25b")[0])
     shared = [n for n in ours if n in p2s_names]
     p2s_f, p2s_r = (_common(p2s_names, x, shared) for x in (p2s_filt, p2s_raw))

@@ -22,11 +22,11 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ConfigError, KeypointError, check_shape
 from semvol_cli.io.atomic import write_text
 from semvol_cli.io.joints_csv import blank_nonfinite
 
-__all__ = ["write_trc", "zup_to_trc"]
+__all__ = ["read_trc", "write_trc", "zup_to_trc"]
 
 
 def zup_to_trc(points: np.ndarray) -> np.ndarray:
@@ -73,3 +73,36 @@ def write_trc(path: Path, frames: np.ndarray, points: np.ndarray, names: Sequenc
         vals = ["NaN" if math.isnan(v) else f"{v:.{precision}f}" for v in row]
         lines.append("\t".join([str(k), repr(k / fps)] + vals))
     write_text(path, "\n".join(lines) + "\n")
+
+
+def read_trc(path: Path) -> tuple[list[str], np.ndarray, np.ndarray]:
+    """Read a TRC file written by Pose2Sim or :func:`write_trc`.
+
+    Returns
+    -------
+    names : list of str
+        The M marker names.
+    frames : (T,) int ndarray
+        Each row's frame index from 0 (``Frame#`` - 1).
+    points : (T, M, 3) ndarray
+        World (x, y, z) metres, Z up (the file's Y-up ``(X, Y, Z)`` is ``(y, z, x)``); NaN where unknown.
+
+    Raises
+    ------
+    KeypointError
+        If the file is not a TRC of that layout.
+    """
+    path = Path(path)
+    lines = path.read_text().splitlines()
+    if len(lines) < 5 or not lines[0].startswith("PathFileType"):
+        raise KeypointError(f"{path}: not a TRC file (no PathFileType header); is it a marker file?")
+    names = [n for n in lines[3].split("\t")[2:] if n.strip()]
+    rows = [ln.split("\t") for ln in lines[5:] if ln.strip()]
+    try:
+        data = np.array([[float(v) for v in r[:2 + 3 * len(names)]] for r in rows], dtype=np.float64)
+    except ValueError as exc:
+        raise KeypointError(f"{path}: a row holds a value that is not a number ({exc})") from exc
+    if data.size and data.shape[1] != 2 + 3 * len(names):
+        raise KeypointError(f"{path}: rows of {data.shape[1]} values for {len(names)} markers")
+    points = data[:, 2:].reshape(len(rows), len(names), 3)[:, :, [2, 0, 1]]
+    return names, data[:, 0].astype(np.int64) - 1, points
