@@ -18,7 +18,11 @@ detection).  :func:`associate_frame` groups them into 3D people:
    view and person) (:func:`group_detections`).
 3. **Check in 3D.**  Each group of at least 2 views is triangulated (per joint, RANSAC over its
    views, :func:`~semvol_cli.geometry.triangulation.triangulate_ransac`); a view whose median
-   reprojection error exceeds ``max_error_px`` leaves the group, which is triangulated again.
+   reprojection error, taken to metres at the joints' depth (``px x depth / focal``, so that it does
+   not depend on the image size), exceeds ``max_error_m`` leaves the group, which is triangulated
+   again (a detection of another person is off by the distance between the two; a detection of
+   this person off by some centimetres, from the calibration or the detector, stays: the final
+   triangulation's RANSAC weighs its joints one by one).
    Groups left with fewer than 2 views or ``min_joints`` joints are no person (a bystander seen by
    one camera, a false detection).  Two groups whose 3D joints lie within ``max_ray_m`` of each
    other (median) are one person: split in two, or detected twice in a view (OpenPose does).  The
@@ -58,8 +62,8 @@ class AssociationConfig:
         distance below which two groups of disjoint views are merged.
     min_joints : int
         Joints confident in both detections needed to compare them, and joints a person needs in 3D.
-    max_error_px : float
-        Largest median reprojection error (pixels) of a view kept in a person.
+    max_error_m : float
+        Largest median reprojection error of a view kept in a person, in metres at the joints' depth.
     threshold_px : float
         RANSAC inlier threshold of the triangulation (pixels).
     """
@@ -67,13 +71,13 @@ class AssociationConfig:
     min_conf: float = 0.3
     max_ray_m: float = 0.2
     min_joints: int = 4
-    max_error_px: float = 25.0
+    max_error_m: float = 0.15
     threshold_px: float = 15.0
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_conf <= 1:
             raise ConfigError(f"min_conf must be in [0, 1], got {self.min_conf}")
-        for name in ("max_ray_m", "max_error_px", "threshold_px"):
+        for name in ("max_ray_m", "max_error_m", "threshold_px"):
             if not getattr(self, name) > 0:
                 raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
         if self.min_joints < 1:
@@ -272,6 +276,12 @@ def _member_pixels(people: Sequence[np.ndarray], members: dict[int, int]) -> tup
     return pixels, conf
 
 
+def _median(values: np.ndarray) -> float:
+    """The median of the finite values, inf when there are none."""
+    v = values[np.isfinite(values)]
+    return float(np.median(v)) if v.size else np.inf
+
+
 def _triangulate_group(cameras: Sequence[Camera], people: Sequence[np.ndarray], members: dict[int, int],
                        config: AssociationConfig) -> PersonCandidate | None:
     """Triangulate a group, dropping views that do not fit, until it holds; None when it is no person."""
@@ -280,11 +290,12 @@ def _triangulate_group(cameras: Sequence[Camera], people: Sequence[np.ndarray], 
         pixels, conf = _member_pixels(people, members)
         weights = np.where((conf >= config.min_conf) & (conf > 0), conf, 0.0)
         joints, _ = triangulate_ransac(list(cameras), pixels, weights, threshold_px=config.threshold_px)
-        err = reprojection_errors(list(cameras), joints, pixels)
-        err = np.where(weights > 0, err, np.nan)
-        medians = {v: float(np.nanmedian(err[v])) if np.isfinite(err[v]).any() else np.inf for v in members}
-        worst = max(medians, key=lambda v: medians[v])
-        if medians[worst] <= config.max_error_px:
+        err = np.where(weights > 0, reprojection_errors(list(cameras), joints, pixels), np.nan)
+        medians = {v: _median(err[v]) for v in members}
+        metres = {v: _median(err[v] * cameras[v].world_to_camera(joints)[:, 2] / np.mean(np.diag(
+            cameras[v].matrix)[:2])) for v in members}
+        worst = max(metres, key=lambda v: metres[v])
+        if metres[worst] <= config.max_error_m:
             if np.isfinite(joints).all(axis=1).sum() < config.min_joints:
                 return None
             size = sum(detection_size(people[v][i], min_conf=config.min_conf) for v, i in members.items())

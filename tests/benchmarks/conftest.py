@@ -53,3 +53,9 @@ def pose2sim_script() -> ModuleType:
 def faults_script() -> ModuleType:
     """``benchmarks/faults.py`` imported."""
     return import_script("faults.py")
+
+
+@pytest.fixture(scope="session")
+def people_script() -> ModuleType:
+    """``benchmarks/people_pose2sim.py`` imported."""
+    return import_script("people_pose2sim.py")
