@@ -103,12 +103,19 @@ def run_triangulation(*, capture: Path | None, output: Path, labels: Path | None
                                 keypoint_format=keypoint_format, frames=frames, min_conf=min_conf,
                                 threshold_px=threshold_px, resolve_sides=resolve_sides, config=config,
                                 provenance=provenance, overwrite=overwrite)]
-    for result in results if export is not None else ():
-        frame_index, joints = read_joints_csv(result.path)
-        target = export if people is None else person_path(export, result.summary["person"]["id"])
-        write_joints_file(target, frame_index, joints, format=fmt, fps=config.fps, markers=markers)
-        log.info("wrote %s (%s) beside %s", target, fmt, result.path)
+    if export is not None:
+        _export(results, export, each=people is not None, fps=config.fps, markers=markers)
     return results
+
+
+def _export(results: list[TriangulationResult], export: Path, *, each: bool, fps: float | None, markers: str) -> None:
+    """Write the TRC / C3D / BVH ``export`` beside each joints CSV (``<stem>_P<ID>`` of it for each person)."""
+    fmt = joint_format(export, None)
+    for result in results:
+        frame_index, joints = read_joints_csv(result.path)
+        target = person_path(export, result.summary["person"]["id"]) if each else export
+        write_joints_file(target, frame_index, joints, format=fmt, fps=fps, markers=markers)
+        log.info("wrote %s (%s) beside %s", target, fmt, result.path)
 
 
 def _triangulate(rig: Rig, chosen: list[str] | None, output: Path, *, labels: Path | None, keypoints: Path | None,
