@@ -57,13 +57,13 @@ def crossing_walk(frames: int = 60, *, length_m: float = 2.4, separation_m: floa
 
     Person 0 (the body model's rest joints) walks from ``-length_m / 2`` to ``+length_m / 2`` at
     ``y = +separation_m / 2``; person 1 (turned round about the vertical and scaled by ``scale``
-    about its feet) walks back at ``y = -separation_m / 2``.  They pass each other half-way, their
-    trunks ``separation_m`` apart; both bob 2 cm up and down.
+    about the floor under its hips) walks back at ``y = -separation_m / 2``.  They pass each other
+    half-way, their hips ``separation_m`` apart; both bob 2 cm up and down.
     """
     if frames < 2 or not length_m > 0 or not separation_m >= 0 or not scale > 0:
         raise ConfigError("crossing_walk: frames >= 2, length_m > 0, separation_m >= 0 and scale > 0")
     rest = BodyModel.default().rest_joints26
-    foot = np.array([rest[:, 0].mean(), rest[:, 1].mean(), 0.0])
+    foot = np.array([rest[0, 0], rest[0, 1], 0.0])  # on the floor under the hips (joint 0)
     body = rest - foot
     turned = scale * body * np.array([-1.0, -1.0, 1.0])
     s = np.linspace(-length_m / 2, length_m / 2, frames)
