@@ -17,7 +17,8 @@ nearest to one participant for some markers and to the other for others (a blend
 
 Synthetic: two people passing 0.4 m apart (``semvol_cli.synth.people``), 4 and 2 cameras, 1 px noise,
 people hidden behind each other: each person's MPJPE with ``--people all`` against the same person
-filmed alone (the issue's target: within 1.3x; the chosen subject within 1.2x).
+filmed alone (the issue's target: within 1.3x; the chosen subject within 1.2x), and the frames where
+today's default blends the two.
 
 Run::
 
@@ -85,7 +86,8 @@ def blended_frames(markers: np.ndarray, ref: np.ndarray, *, min_markers: int = 2
     """Frames where at least ``min_markers`` markers are nearest to one participant and as many to the other."""
     d = np.stack([np.linalg.norm(markers - ref[:, k], axis=-1) for k in range(2)])  # (2, T, M)
     nearer = np.where(np.isfinite(d).all(axis=0), np.argmin(np.nan_to_num(d, nan=1e9), axis=0), -1)
-    return int(np.count_nonzero(((nearer == 0).sum(axis=1) >= min_markers) & ((nearer == 1).sum(axis=1) >= min_markers)))
+    both = ((nearer == 0).sum(axis=1) >= min_markers) & ((nearer == 1).sum(axis=1) >= min_markers)
+    return int(np.count_nonzero(both))
 
 
 def real_take(demo: Path, work: Path) -> None:
@@ -115,6 +117,9 @@ def synthetic(work: Path) -> None:
         write_openpose_take(work / f"syn{cams}", rig.names, both.detections)
         results = triangulate_people_files(rig, work / f"syn{cams}", work / f"syn{cams}.csv", people="all")
         (subject,) = triangulate_people_files(rig, work / f"syn{cams}", work / f"sub{cams}.csv", subject="largest")
+        default = triangulate_keypoint_files(rig, work / f"syn{cams}", work / f"default{cams}.csv")
+        blends = blended_frames(read_joints_csv(default.path)[1], truth)
+        print(f"  synthetic, {cams} cameras, today's default: {blends} of {truth.shape[0]} frames blend both people")
         for n, result in enumerate(results):
             write_openpose_take(work / f"alone{cams}_{n}", rig.names,
                                 detect_people(rig, truth[:, [n]], seed=11).detections)
