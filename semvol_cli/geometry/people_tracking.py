@@ -285,7 +285,7 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
         scores = {pid: float(tracks.sizes[:, i].mean()) for i, pid in enumerate(tracks.ids)}
         order = _ranked(scores, higher=True)
         close = len(order) > 1 and scores[order[1]] >= (1 - tie) * scores[order[0]]
-        what = "as large in the images as each other (mean size {} and {} px)"
+        what, unit = "as large in the images as each other (mean size {} and {} px)", "{:.0f}"
     elif name in ("centre", "center"):
         if target is None:
             raise ConfigError("--subject centre: the calibration does not say where the cameras look; pass an ID")
@@ -297,12 +297,12 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
                 scores[pid] = float(np.nanmedian(np.linalg.norm(where - target, axis=1)))
         order = _ranked(scores, higher=False)
         close = len(order) > 1 and scores[order[1]] - scores[order[0]] < tie_m
-        what = "as near the centre as each other ({} and {} m from where the cameras look)"
+        what, unit = "as near the centre as each other ({} and {} m from where the cameras look)", "{:.2f}"
     else:
         raise ConfigError(f"--subject {subject}: give largest, centre or a person's ID (1, 2, ...)")
     if close:
         a, b = order[:2]
         raise NoSubjectError(f"--subject {name}: people {a} and {b} are " + what.format(
-            f"{scores[a]:.3g}", f"{scores[b]:.3g}") + f"; pick one by ID (--subject {a} or {b}; --people all "
+            unit.format(scores[a]), unit.format(scores[b])) + f"; pick one by ID (--subject {a} or {b}; --people all "
             "writes each)")
     return order[0]
