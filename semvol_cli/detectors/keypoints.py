@@ -116,6 +116,12 @@ class KeypointFileDetector:
                                 "--keypoint-format")
         return to_joints26(people.reshape(-1, self.joint_set.count, 3), self.joint_set)
 
+    def check_people(self, people26: np.ndarray, *, camera: str, index: int) -> None:
+        """Refuse, as :meth:`detect` does for the subject, people whose keypoints reach well beyond the
+        frames of ``camera`` (detections of another video)."""
+        for kp in people26:
+            self._check_inside(kp, camera, self.cameras[camera].path_of(index))
+
     def _check_inside(self, kp: np.ndarray, camera: str, where: Path) -> None:
         w, h = self.sizes[camera]
         ok = kp[:, 2] > 0

@@ -175,6 +175,9 @@ def triangulate_people_files(rig: Rig, keypoints_dir: Path, out: Path, *, views:
     sub = rig if views is None else rig.subset(list(views))
     detector, chosen = open_keypoint_files(sub, keypoints_dir, keypoint_format=keypoint_format, frames=frames)
     seen = [[detector.people(camera=name, index=f) for name in sub.names] for f in chosen]
+    for f, views in zip(chosen, seen, strict=True):
+        for name, found in zip(sub.names, views, strict=True):
+            detector.check_people(found, camera=name, index=f)
     tracks = find_people(sub, seen, association=AssociationConfig(min_conf=min_conf, threshold_px=threshold_px),
                          room=cleanup.room(list(sub)))
     columns = _chosen(tracks, sub, people, subject)

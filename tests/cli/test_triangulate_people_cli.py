@@ -80,3 +80,15 @@ def test_an_existing_person_file_stops_the_run_before_any_is_written(take, tmp_p
     assert sorted(p.name for p in tmp_path.iterdir()) == ["j_P2.csv"]
     r = run(*_args(root, tmp_path / "j.csv", "--people", "all", "--overwrite"))
     assert r.exit_code == 0, r.output
+
+
+def test_people_beyond_the_frames_are_refused(tmp_path):
+    rig = ring_rig(3, radius=4.0, size=(640, 480))
+    detections = detect_people(rig, crossing_walk(6), seed=2).detections
+    detections[3][1] = detections[3][1].copy()
+    detections[3][1][-1, :, :2] += [2000.0, 0.0]  # one person of one file detected on a wider video
+    write_openpose_take(tmp_path / "pose", rig.names, detections)
+    write_calibration(rig, tmp_path / "calibration.toml")
+    msg = one_line_error(run("triangulate", "--keypoints", tmp_path / "pose", "--calibration",
+                             tmp_path / "calibration.toml", "-o", tmp_path / "j.csv", "--people", "all"))
+    assert "cam_02.0003.json" in msg and "outside the 640x480 frames" in msg
