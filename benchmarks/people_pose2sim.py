@@ -65,6 +65,11 @@ def on_markers(joints: np.ndarray, shared: list[str]) -> np.ndarray:
     return markers[:, [list(names).index(n) for n in shared]]
 
 
+def _row_medians(x: np.ndarray) -> np.ndarray:
+    """(T,) the median of each row's finite values; NaN for a row without any (and no warning)."""
+    return np.array([np.median(r[np.isfinite(r)]) if np.isfinite(r).any() else np.nan for r in x])
+
+
 def compare(ours: list[np.ndarray], ref: np.ndarray) -> list[dict]:
     """Per person of ``ours`` ((T, M, 3) each): its Pose2Sim person, MPJPE, frames seen, switches."""
     d = np.array([[np.nanmean(np.linalg.norm(o - ref[:, k], axis=-1)) for k in range(ref.shape[1])] for o in ours])
@@ -72,8 +77,7 @@ def compare(ours: list[np.ndarray], ref: np.ndarray) -> list[dict]:
     out = []
     for i, k in zip(rows, cols, strict=True):
         err = 1000 * np.linalg.norm(ours[i] - ref[:, k], axis=-1)
-        per_frame = np.stack([np.nanmedian(np.linalg.norm(ours[i] - ref[:, j], axis=-1), axis=1)
-                              for j in range(ref.shape[1])])
+        per_frame = np.stack([_row_medians(np.linalg.norm(ours[i] - ref[:, j], axis=-1)) for j in range(ref.shape[1])])
         seen = np.isfinite(per_frame).all(axis=0)
         nearest = np.argmin(per_frame[:, seen], axis=0)
         out.append({"person": int(i) + 1, "pose2sim": f"P{k + 1}", "frames": int(seen.sum()),
@@ -109,6 +113,24 @@ def real_take(demo: Path, work: Path) -> None:
               f"both participants; {d[0]:.0f} / {d[1]:.0f} mm from P1 / P2")
 
 
+def view_subsets(demo: Path, work: Path) -> None:
+    """``--people all`` from 2 and 3 neighbouring cameras (the raw qca calibration)."""
+    shared, ref = reference(demo)
+    rig = read_calibration(demo / "S00_Demo_Session" / "S00_Calibration" / CALIBRATIONS[0])
+    names = list(rig.names)
+    subsets = [[names[i], names[(i + 1) % 4]] for i in range(4)] + [names[:3], names[1:]]
+    for views in subsets:
+        results = triangulate_people_files(rig, demo / TAKE / "pose", work / "subset.csv", views=views,
+                                           people="all", overwrite=True)
+        rows = compare([on_markers(read_joints_csv(r.path)[1], shared) for r in results], ref)
+        default = triangulate_keypoint_files(rig.subset(views), demo / TAKE / "pose", work / "subset_default.csv",
+                                             overwrite=True)
+        blends = blended_frames(on_markers(read_joints_csv(default.path)[1], shared), ref)
+        print(f"  {'+'.join(views)}: {len(results)} people; " + "; ".join(
+            f"Pose2Sim {r['pose2sim']} {r['mpjpe_mm']:.1f} mm in {r['frames']} frames, {r['switches']} switches"
+            for r in sorted(rows, key=lambda r: r["pose2sim"])) + f"; today's default blends {blends} frames")
+
+
 def synthetic(work: Path) -> None:
     truth = crossing_walk(60, separation_m=0.4)
     for cams in (4, 2):
@@ -140,6 +162,7 @@ def main() -> None:
     args = ap.parse_args()
     with tempfile.TemporaryDirectory() as tmp:
         real_take(args.demo, Path(tmp))
+        view_subsets(args.demo, Path(tmp))
         synthetic(Path(tmp))
 
 
