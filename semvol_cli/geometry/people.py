@@ -8,7 +8,9 @@ detection).  :func:`associate_frame` groups them into 3D people:
 1. **Pairs of views.**  For two detections in two views, every joint confident in both gives two
    rays (from each camera centre through the joint's pixel); their distance (the shortest segment
    between the two lines, infinite when they meet behind a camera) is small for the same person and
-   large for two people.  The pair's distance is the median over those joints, the smaller of the
+   mostly large for two (but two views at right angles can see one person's rays pass a few
+   centimetres from another's: hence the groups over all views, 2., and the check in 3D, 3.).  The
+   pair's distance is the median over those joints, the smaller of the
    detections as given and with the second's left and right exchanged (detectors swap sides on
    back views), so that a few wrong joints or swapped limbs do not count
    (:func:`pair_distances`, metres: independent of the image resolution).
@@ -59,7 +61,7 @@ class AssociationConfig:
         Joints below this confidence are ignored.
     max_ray_m : float
         Largest median ray distance (metres) between two detections of one person; also the 3D
-        distance below which two groups of disjoint views are merged.
+        distance (median over the joints) below which two groups are one person.
     min_joints : int
         Joints confident in both detections needed to compare them, and joints a person needs in 3D.
     max_error_m : float
