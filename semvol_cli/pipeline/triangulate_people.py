@@ -114,8 +114,6 @@ def _person_block(tracks: PeopleTracks, column: int, frame_index: np.ndarray, ru
 def _chosen(tracks: PeopleTracks, rig: Rig, people: str | None, subject: str | None) -> list[int]:
     """The columns to write."""
     if people is not None:
-        if people != PEOPLE_ALL:
-            raise ConfigError(f"--people {people}: the one value is 'all' (or pick one person with --subject)")
         if not tracks.ids:
             raise NoSubjectError("--people all: no person is seen in 2 views of any frame; check the detections "
                                  "and the calibration")
@@ -170,6 +168,8 @@ def triangulate_people_files(rig: Rig, keypoints_dir: Path, out: Path, *, views:
     """
     if people is not None and subject is not None:
         raise ConfigError("--people all writes every person and --subject picks one: give one of the two")
+    if people not in (None, PEOPLE_ALL):
+        raise ConfigError(f"--people {people}: the one value is 'all' (or pick one person with --subject)")
     out = Path(out)
     cleanup = cleanup or CleanupConfig()
     sub = rig if views is None else rig.subset(list(views))
