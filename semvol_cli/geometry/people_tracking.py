@@ -32,7 +32,7 @@ from semvol_cli.errors import ConfigError, NoSubjectError
 from semvol_cli.geometry.people import PersonCandidate, pose_distance
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
-__all__ = ["PeopleTracks", "TrackingConfig", "choose_subject", "track_people", "where_is"]
+__all__ = ["PeopleTracks", "TrackingConfig", "check_subject", "choose_subject", "track_people", "where_is"]
 
 #: a cost no pair within the gate reaches
 _BLOCKED = 1e9
@@ -247,6 +247,20 @@ def _ranked(scores: dict[int, float], *, higher: bool) -> list[int]:
     return sorted(scores, key=lambda i: -scores[i] if higher else scores[i])
 
 
+def check_subject(subject: str) -> str:
+    """``subject`` as :func:`choose_subject` reads it (``largest``, ``centre`` or digits); refuses others.
+
+    Raises
+    ------
+    ConfigError
+        For anything else, naming the choices.
+    """
+    name = subject.strip().lower().replace("center", "centre")
+    if name in ("largest", "centre") or (name.isdigit() and int(name) > 0):
+        return name
+    raise ConfigError(f"--subject {subject}: give largest, centre or a person's ID (1, 2, ...)")
+
+
 def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | None = None,
                    tie: float = 0.05, tie_m: float = 0.1) -> int:
     """The ID of the person ``subject`` names.
@@ -273,9 +287,9 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
     ConfigError
         For an unknown rule or ID.
     """
+    name = check_subject(subject)
     if not tracks.ids:
         raise NoSubjectError("no person is seen in 2 views of any frame; check the detections and the calibration")
-    name = subject.strip().lower()
     if name.isdigit():
         if int(name) not in tracks.ids:
             raise ConfigError(f"--subject {subject}: the take has people {', '.join(map(str, tracks.ids))} "
@@ -286,7 +300,7 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
         order = _ranked(scores, higher=True)
         close = len(order) > 1 and scores[order[1]] >= (1 - tie) * scores[order[0]]
         what, unit = "as large in the images as each other (mean size {} and {} px)", "{:.0f}"
-    elif name in ("centre", "center"):
+    else:
         if target is None:
             raise ConfigError("--subject centre: the calibration does not say where the cameras look; pass an ID")
         frames = tracks.present.sum(axis=0)
@@ -298,8 +312,6 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
         order = _ranked(scores, higher=False)
         close = len(order) > 1 and scores[order[1]] - scores[order[0]] < tie_m
         what, unit = "as near the centre as each other ({} and {} m from where the cameras look)", "{:.2f}"
-    else:
-        raise ConfigError(f"--subject {subject}: give largest, centre or a person's ID (1, 2, ...)")
     if close:
         a, b = order[:2]
         raise NoSubjectError(f"--subject {name}: people {a} and {b} are " + what.format(

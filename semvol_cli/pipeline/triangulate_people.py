@@ -28,7 +28,14 @@ import numpy as np
 from semvol_cli.errors import ConfigError, NoSubjectError
 from semvol_cli.geometry.joint_bounds import CaptureVolume
 from semvol_cli.geometry.people import AssociationConfig, associate_frame
-from semvol_cli.geometry.people_tracking import PeopleTracks, TrackingConfig, choose_subject, track_people, where_is
+from semvol_cli.geometry.people_tracking import (
+    PeopleTracks,
+    TrackingConfig,
+    check_subject,
+    choose_subject,
+    track_people,
+    where_is,
+)
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.geometry.sanity import rig_target
 from semvol_cli.io.detections import format_frames
@@ -170,6 +177,8 @@ def triangulate_people_files(rig: Rig, keypoints_dir: Path, out: Path, *, views:
         raise ConfigError("--people all writes every person and --subject picks one: give one of the two")
     if people not in (None, PEOPLE_ALL):
         raise ConfigError(f"--people {people}: the one value is 'all' (or pick one person with --subject)")
+    if subject is not None:
+        check_subject(subject)
     out = Path(out)
     cleanup = cleanup or CleanupConfig()
     sub = rig if views is None else rig.subset(list(views))
