@@ -9,7 +9,8 @@ Ground truth for the association and tracking of several people
 * :func:`detect_people`: their detections in every camera of a rig as a detector gives them
   (OpenPose's ``person_id`` is -1): pixel noise, the people in a random order in each view and
   frame, the joints of a person hidden behind the one nearer to the camera missing (a person with
-  fewer than 4 joints left is not detected), and optional dropped people and extra detections.
+  fewer than 4 joints left is not detected), and optional dropped people, extra detections and
+  detections with left and right exchanged.
   The true person of each detection is kept beside it.
 """
 
@@ -22,7 +23,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.rig import Rig
-from semvol_cli.joints import N_JOINTS
+from semvol_cli.joints import MIRROR, N_JOINTS
 from semvol_cli.synth.body import BodyModel
 
 __all__ = ["PeopleTake", "crossing_walk", "detect_people"]
@@ -98,7 +99,7 @@ def _view(cam, people3d: np.ndarray, rng: np.random.Generator, noise_px: float, 
 
 def detect_people(rig: Rig, truth: np.ndarray, *, noise_px: float = 1.0, seed: int = 0, shuffle: bool = True,
                   occlude: bool = True, drop: Sequence[tuple[int, int, int]] = (),
-                  extra: Sequence[tuple[int, int]] = ()) -> PeopleTake:
+                  extra: Sequence[tuple[int, int]] = (), swap: Sequence[tuple[int, int, int]] = ()) -> PeopleTake:
     """The detections of the people of ``truth`` in every camera of ``rig``.
 
     Parameters
@@ -118,17 +119,20 @@ def detect_people(rig: Rig, truth: np.ndarray, *, noise_px: float = 1.0, seed: i
         Detections to leave out.
     extra : sequence of (frame, view)
         Where to add a false detection (26 random points in the image, confidence 0.5).
+    swap : sequence of (frame, view, person)
+        Detections whose left and right are exchanged (as OpenPose does on back views).
     """
     truth = np.asarray(truth, dtype=np.float64)
     if truth.ndim != 4 or truth.shape[2:] != (N_JOINTS, 3):
         raise ConfigError(f"detect_people: truth must be (T, N, {N_JOINTS}, 3), got {truth.shape}")
     rng = np.random.default_rng(seed)
-    dropped, added = set(drop), set(extra)
+    dropped, added, swapped = set(drop), set(extra), set(swap)
     detections, identity = [], []
     for t in range(truth.shape[0]):
         frame_kp, frame_id = [], []
         for v, cam in enumerate(rig):
             seen = _view(cam, truth[t], rng, noise_px, occlude)
+            seen = [p[list(MIRROR)] if p is not None and (t, v, n) in swapped else p for n, p in enumerate(seen)]
             kps = [p for n, p in enumerate(seen) if p is not None and (t, v, n) not in dropped]
             ids = [n for n, p in enumerate(seen) if p is not None and (t, v, n) not in dropped]
             if (t, v) in added:

@@ -59,6 +59,17 @@ def test_crossing_people_keep_their_ids(cams, seed):
         assert np.nanmean(err) < (0.03 if cams == 2 else 0.015)  # 1 px noise
 
 
+def test_detections_with_left_and_right_exchanged_keep_their_person():
+    rig = ring_rig(4, radius=4.0, size=(640, 480))
+    truth = crossing_walk(T, separation_m=0.4)
+    rng = np.random.default_rng(9)
+    swap = [(t, v, n) for t in range(T) for v in range(4) for n in range(2) if rng.random() < 0.3]
+    take, tracks = _track(rig, truth, seed=9, swap=swap)
+    ident = identity_of(take, tracks)
+    assert len(swap) > 60 and tracks.ids == (1, 2) and switches(ident) == 0
+    assert tracks.present.sum() == 2 * T and not tracks.ambiguous.any()
+
+
 def test_ids_do_not_depend_on_the_order_of_the_detections():
     rig = ring_rig(4, radius=4.0, size=(640, 480))
     truth = crossing_walk(T)

@@ -100,3 +100,13 @@ def test_person_paths_and_keypoints():
     assert kp.shape == (3, 4, N_JOINTS, 3)
     np.testing.assert_array_equal(kp[:, 0], np.stack([d.detections[t][0][0] for t in range(3)]))
     assert np.isnan(kp[:, 2, :, :2]).all() and (kp[:, 2, :, 2] == 0).all()
+
+
+def test_each_person_has_its_sides_resolved_on_its_own(tmp_path):
+    truth = crossing_walk(T, separation_m=0.4)
+    rng = np.random.default_rng(9)
+    swap = [(t, v, n) for t in range(T) for v in range(4) for n in range(2) if rng.random() < 0.3]
+    write_openpose_take(tmp_path / "pose", RIG.names, detect_people(RIG, truth, seed=9, swap=swap).detections)
+    results = triangulate_people_files(RIG, tmp_path / "pose", tmp_path / "j.csv", people="all", resolve_sides=True)
+    for n, result in enumerate(results):
+        assert _mpjpe(read_joints_csv(result.path)[1], truth[:, n]) < 0.012  # 30 % of the detections swapped
