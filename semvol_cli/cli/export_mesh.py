@@ -8,7 +8,6 @@ from typing import Annotated
 import typer
 
 from semvol_cli.cli._common import OverwriteOpt, handle_errors, progress_bar
-from semvol_cli.pipeline.selection import parse_frames
 
 
 def register(app: typer.Typer) -> None:
@@ -40,26 +39,10 @@ def export_mesh(
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Extract a surface per frame by marching cubes, in world metres (CONTRACT §5)."""
-    from semvol_cli.io.stores import check_output_path, open_store
-    from semvol_cli.pipeline.mesh import VOLUME_STAGES, export_meshes
+    from semvol_cli.pipeline.mesh import export_mesh_frames
     from semvol_cli.volume.body_shape import BodyShapeConfig
     from semvol_cli.volume.mesh import MeshConfig
 
-    check_output_path(output, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
     cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate, upsample=upsample, largest=largest)
-    body = BodyShapeConfig(voxel_m=body_voxel)
-    group = open_store(store, stage=tuple(VOLUME_STAGES))
-    positions = parse_frames(frames, group["frame_index"].shape[0])
-    with progress_bar("export-mesh", len(positions)) as advance:
-        export_meshes(
-            store,
-            output,
-            format=format,
-            channel=channel,
-            config=cfg,
-            positions=positions,
-            overwrite=overwrite,
-            advance=advance,
-            shape=shape,
-            body=body,
-        )
+    export_mesh_frames(store, output, progress=progress_bar, frames=frames, format=format, channel=channel,
+                       config=cfg, shape=shape, body=BodyShapeConfig(voxel_m=body_voxel), overwrite=overwrite)

@@ -8,7 +8,6 @@ from typing import Annotated
 import typer
 
 from semvol_cli.cli._common import CalibrationOpt, CaptureArg, MaxMemoryOpt, OverwriteOpt, handle_errors, progress_bar
-from semvol_cli.pipeline.selection import parse_frames, parse_names
 
 
 def register(app: typer.Typer) -> None:
@@ -43,25 +42,9 @@ def mattes(
 ) -> None:
     """Soft foreground occupancy per camera and frame, from clean-plate differences in HSV."""
     from semvol_cli.imaging.mattes import MatteConfig
-    from semvol_cli.io.capture import load_capture
-    from semvol_cli.io.stores import check_output_path
-    from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.resources import MemoryBudget
+    from semvol_cli.pipeline.mattes import run_mattes
 
-    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:mattes")
-    budget = MemoryBudget.from_option(max_memory)
-    cfg = MatteConfig(
-        threshold=threshold,
-        softness=softness,
-        value_weight=value_weight,
-        shadow_weight=shadow_weight,
-        clean_radius=clean_radius,
-        min_area=min_area,
-    )
-    sel = None if frames is None else (lambda n: parse_frames(frames, n))
-    with load_capture(capture, calibration=calibration, frames=sel) as cap:
-        with progress_bar("mattes", len(cap.frames)) as advance:
-            write_mattes_store(
-                cap, output, config=cfg, cameras=parse_names(views), overwrite=overwrite, advance=advance,
-                budget=budget,
-            )
+    cfg = MatteConfig(threshold=threshold, softness=softness, value_weight=value_weight, shadow_weight=shadow_weight,
+                      clean_radius=clean_radius, min_area=min_area)
+    run_mattes(capture, output, progress=progress_bar, config=cfg, views=views, frames=frames,
+               calibration=calibration, max_memory=max_memory, overwrite=overwrite)

@@ -6,6 +6,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Callable
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -20,7 +21,7 @@ from semvol_cli.io.trc import write_trc
 from semvol_cli.markers import MARKER_SETS, markers_from_joints
 from semvol_cli.synth.body import BodyModel
 
-__all__ = ["JOINT_FORMATS", "JOINT_KINDS", "export_joints", "joint_format", "write_joints_file"]
+__all__ = ["JOINT_FORMATS", "JOINT_KINDS", "export_joints", "joint_format", "result_joints", "write_joints_file"]
 
 log = logging.getLogger(__name__)
 
@@ -88,6 +89,22 @@ def write_joints_file(out: Path, frames: np.ndarray, joints: np.ndarray, *, form
 JOINT_KINDS = {"final": "joints", "lstm": "joints_lstm", "raw": "joints_raw"}
 
 
+def result_joints(group: Any, which: str = "final") -> tuple[np.ndarray, np.ndarray]:
+    """The frame numbers and joints of an opened result store (:func:`export_joints`'s ``which``).
+
+    Returns
+    -------
+    frames : (T,) int ndarray
+        The take's frame numbers.
+    joints : (T, 26, 3) float ndarray
+        World metres, Z up (CONTRACT §3's joint order); NaN where a joint was not estimated.
+    """
+    if which not in JOINT_KINDS:
+        raise ConfigError(f"--joints {which!r}: choose {', '.join(JOINT_KINDS)}")
+    name = lstm_joints_name(group) if which == "lstm" else JOINT_KINDS[which]
+    return np.asarray(group["frame_index"][:]), np.asarray(group[name][:])
+
+
 def export_joints(store: Path, out: Path, *, which: str = "final", format: str | None = None,
                   fps: float | None = None, markers: str = "semvol26", overwrite: bool = False) -> Path:
     """Write the joints of a result store.
@@ -125,9 +142,8 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str |
     g = open_store(store, stage="result")
     check_output_path(out, overwrite=overwrite, folder=False, replaces=tuple(f".{f}" for f in JOINT_FORMATS),
                       within=[semvol_attrs(g).get("capture")])
+    frames, joints = result_joints(g, which)
     name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]
-    joints = np.asarray(g[name][:])
-    frames = np.asarray(g["frame_index"][:])
     if frames.size and not np.isfinite(joints).any():
         log.warning("%s has no %s joints in any of its %d frames (no subject found, or a damaged store): the "
                     "file's fields are empty", store, which, len(frames))

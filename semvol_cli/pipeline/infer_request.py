@@ -54,11 +54,12 @@ def parse_fuse_weight(text: str) -> float | str:
 
 @dataclass(frozen=True, kw_only=True)
 class InferRequest:
-    """A checked ``semvol infer`` request.
+    """A checked ``semvol infer`` request (``semvol_cli.api.infer`` makes one from Python values).
 
     The views (``cams``, ``start_view``, ``views``) and ``frames`` stay the option text:
     :func:`run_infer` resolves them against the capture (a PVH store has its own).
-    ``fusion`` is None with ``--no-fuse``.
+    ``fusion`` is None with ``--no-fuse``. Made, it has checked the output path (first), ``tta``
+    and ``matte_side``.
     """
 
     input: Path
@@ -77,17 +78,19 @@ class InferRequest:
     matte_side: int = 0
     budget: MemoryBudget = field(default_factory=MemoryBudget.from_option)
 
+    def __post_init__(self) -> None:
+        check_output_path(self.output, overwrite=self.overwrite, folder=True, replaces="store:result")
+        check_quarter_turns(self.tta, name="--tta")
+        if self.matte_side < 0:
+            raise ConfigError(f"--matte-side {self.matte_side}: give 0 (full resolution) or a number of pixels")
+
     @classmethod
     def from_options(cls, *, input: Path, output: Path, model: Path | None, cams: int | None,
                      start_view: str | None, views: str | None, frames: str | None, device: str,
                      calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
                      overwrite: bool, matte_side: int = 0, max_memory: float | None = None) -> InferRequest:
-        """Parse and check the option values (the output path first; each error names its flag)."""
-        check_output_path(output, overwrite=overwrite, folder=True, replaces="store:result")
-        check_quarter_turns(tta, name="--tta")
-        if matte_side < 0:
-            raise ConfigError(f"--matte-side {matte_side}: give 0 (full resolution) or a number of pixels")
+        """Parse and check the option values (each error names its flag)."""
         if fuse_sides not in FUSION_SIDES:
             raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
         fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,

@@ -27,13 +27,15 @@ from semvol_cli.imaging.mattes import (
     matte_scale,
     quantize_matte,
 )
-from semvol_cli.io.capture import Capture
+from semvol_cli.io.capture import Capture, load_capture
 from semvol_cli.io.codecs import array_options
-from semvol_cli.io.stores import FINGERPRINT_KEY, create_store, recorded_path
+from semvol_cli.io.stores import FINGERPRINT_KEY, check_output_path, create_store, recorded_path
+from semvol_cli.pipeline.pvh import Progress
+from semvol_cli.pipeline.selection import parse_frames, parse_names
 from semvol_cli.profiling import stage, timed
 from semvol_cli.resources import MemoryBudget
 
-__all__ = ["MAX_CLEAN_RADIUS", "MattesResult", "write_mattes_store"]
+__all__ = ["MAX_CLEAN_RADIUS", "MattesResult", "run_mattes", "write_mattes_store"]
 
 log = logging.getLogger(__name__)
 
@@ -163,3 +165,18 @@ def write_mattes_store(
              t_count, len(names), capture.root, out, wmax, hmax,
              f"; clean plates estimated for {', '.join(est)}" if est else "")
     return MattesResult(path=Path(out), frames=t_count, cameras=tuple(names), estimated_plates=est)
+
+
+def run_mattes(capture: Path, output: Path, *, progress: Progress, config: MatteConfig, views: str | None = None,
+               frames: str | None = None, calibration: Path | None = None, max_memory: float | None = None,
+               overwrite: bool = False) -> MattesResult:
+    """``semvol mattes``: the output path checked first, then :func:`write_mattes_store` of the
+    capture folder's ``views`` (``a,b`` text; all by default) and ``frames`` (``START:STOP[:STEP]``
+    text; all by default) under ``progress("mattes", count)``, in at most ``max_memory`` GiB."""
+    check_output_path(output, overwrite=overwrite, folder=True, replaces="store:mattes")
+    budget = MemoryBudget.from_option(max_memory)
+    sel = None if frames is None else (lambda n: parse_frames(frames, n))
+    with load_capture(capture, calibration=calibration, frames=sel) as cap:
+        with progress("mattes", len(cap.frames)) as advance:
+            return write_mattes_store(cap, output, config=config, cameras=parse_names(views), overwrite=overwrite,
+                                      advance=advance, budget=budget)

@@ -14,13 +14,14 @@ from semvol_cli.errors import ConfigError, StoreError
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
 from semvol_cli.io.stores import STAGE_COMMANDS, check_output_path, open_store, semvol_attrs
-from semvol_cli.pipeline.pvh import read_grid
+from semvol_cli.pipeline.pvh import Progress, read_grid
+from semvol_cli.pipeline.selection import parse_frames
 from semvol_cli.profiling import stage
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.volume.body_shape import BodyShapeConfig, body_occupancy, bone_radii, size_scale
 from semvol_cli.volume.mesh import MeshConfig, extract_mesh
 
-__all__ = ["MeshExportResult", "SHAPES", "export_meshes", "VOLUME_STAGES"]
+__all__ = ["MeshExportResult", "SHAPES", "export_mesh_frames", "export_meshes", "VOLUME_STAGES"]
 
 log = logging.getLogger(__name__)
 
@@ -164,6 +165,22 @@ def export_meshes(
              "the capsule body of its joints" if mesher else f"channel {ch!r}",
              len(written), fmt.upper(), out_dir, f", {len(skipped)} frames empty" if skipped else "")
     return MeshExportResult(path=out_dir, written=tuple(written), skipped=tuple(skipped))
+
+
+def export_mesh_frames(store: Path, out_dir: Path, *, progress: Progress, frames: str | None = None,
+                       format: str = "obj", channel: str | None = None, config: MeshConfig | None = None,
+                       shape: str | None = None, body: BodyShapeConfig | None = None,
+                       overwrite: bool = False) -> MeshExportResult:
+    """``semvol export-mesh``: the output path checked before the store is read, then
+    :func:`export_meshes` of the store's entries ``frames`` (``START:STOP[:STEP]`` text; all by
+    default) under ``progress("export-mesh", count)``. The other parameters are :func:`export_meshes`'s.
+    """
+    check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
+    group = open_store(store, stage=tuple(VOLUME_STAGES))
+    positions = parse_frames(frames, group["frame_index"].shape[0])
+    with progress("export-mesh", len(positions)) as advance:
+        return export_meshes(store, out_dir, format=format, channel=channel, config=config, positions=positions,
+                             overwrite=overwrite, advance=advance, shape=shape, body=body)
 
 
 class _BodyMesher:

@@ -1,0 +1,96 @@
+"""semvol_cli.api: docs/api.md's script runs as written, without Typer or Rich, and writes the joints
+the CLI writes; the functions raise SemvolErrors."""
+
+from __future__ import annotations
+
+import os
+import re
+import subprocess
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from semvol_cli import api
+from semvol_cli.errors import ConfigError, OutputExistsError, SemvolError, StoreNotFoundError
+from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.pipeline.infer import DEFAULT_MODEL
+from semvol_cli.testing import run_cli
+
+ROOT = Path(__file__).resolve().parents[1]
+EXAMPLE = ROOT / "semvol_cli" / "data" / "example_capture"
+
+needs_model = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no packaged volumetric model")
+
+#: runs the script, then fails if it loaded the CLI's libraries
+RUNNER = ("import runpy, sys; runpy.run_path('take.py', run_name='__main__'); "
+          "loaded = [m for m in ('typer', 'rich', 'click') if m in sys.modules]; "
+          "sys.exit(f'the script loaded {loaded}' if loaded else 0)")
+
+
+def doc_script() -> str:
+    """The first ```python block of docs/api.md."""
+    found = re.search(r"```python\n(.*?)```", (ROOT / "docs" / "api.md").read_text(), re.S)
+    assert found, "docs/api.md has no ```python block"
+    return found.group(1)
+
+
+@pytest.fixture(scope="module")
+def script_run(tmp_path_factory) -> Path:
+    """The folder docs/api.md's script ran in."""
+    here = tmp_path_factory.mktemp("script")
+    (here / "take.py").write_text(doc_script())
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    done = subprocess.run([sys.executable, "-c", RUNNER], cwd=here, env=env, capture_output=True, text=True,
+                          timeout=300)
+    assert done.returncode == 0, done.stderr[-3000:]
+    assert "3 frames, 3 with a subject: result.zarr" in done.stdout
+    return here
+
+
+def test_doc_script_is_short():
+    lines = [line for line in doc_script().splitlines() if line.strip()]
+    assert len(lines) <= 12
+
+
+@needs_model
+def test_doc_script_writes_a_result_meshes_and_joints(script_run):
+    assert (script_run / "result.zarr" / "zarr.json").is_file()
+    meshes = sorted((script_run / "meshes").glob("frame_*.obj"))
+    assert [m.name for m in meshes] == ["frame_000000.obj", "frame_000001.obj", "frame_000002.obj"]
+    frames, joints = read_joints_csv(script_run / "joints.csv")
+    assert frames.tolist() == [0, 1, 2] and joints.shape == (3, 26, 3)
+    assert np.isfinite(joints[:, 0]).all()  # the hips of every frame
+    read_frames, read = api.read_joints(script_run / "result.zarr")
+    assert read_frames.tolist() == [0, 1, 2]
+    np.testing.assert_allclose(read, joints, atol=1e-6)  # the CSV holds 6 decimals of a metre
+
+
+@needs_model
+def test_doc_script_joints_equal_the_clis(script_run, tmp_path):
+    assert 'cams=2, frames="0:3"' in doc_script(), "docs/api.md's call changed: change the CLI call below too"
+    r = run_cli("infer", EXAMPLE, "-o", tmp_path / "result.zarr", "--cams", "2", "--frames", "0:3")
+    assert r.exit_code == 0, r.output
+    r = run_cli("export-joints", tmp_path / "result.zarr", "-o", tmp_path / "joints.csv")
+    assert r.exit_code == 0, r.output
+    cli_frames, cli_joints = read_joints_csv(tmp_path / "joints.csv")
+    frames, joints = read_joints_csv(script_run / "joints.csv")
+    assert frames.tolist() == cli_frames.tolist()
+    np.testing.assert_allclose(joints, cli_joints, atol=1e-6, rtol=0)
+    assert np.isfinite(cli_joints).sum() == np.isfinite(joints).sum() > 0
+
+
+@needs_model
+def test_errors_are_semvol_errors(script_run, tmp_path):
+    with pytest.raises(OutputExistsError, match="joints.csv"):
+        api.export_joints(script_run / "result.zarr", script_run / "joints.csv")
+    with pytest.raises(ConfigError, match="--joints 'best'"):
+        api.read_joints(script_run / "result.zarr", joints="best")
+    with pytest.raises(StoreNotFoundError):
+        api.export_mesh(tmp_path / "missing.zarr", tmp_path / "meshes")
+    assert not (tmp_path / "meshes").exists()
+    with pytest.raises(ConfigError, match="--tta"):
+        api.infer(EXAMPLE, tmp_path / "result.zarr", tta=5)
+    with pytest.raises(SemvolError):
+        api.mattes(tmp_path / "no_capture", tmp_path / "mattes.zarr")
