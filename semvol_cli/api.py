@@ -199,7 +199,8 @@ def triangulate(capture: str | Path | None, output: str | Path, *, labels: str |
                 keypoints: str | Path | None = None, keypoint_format: str = "auto", cams: int | None = None,
                 start_view: str | None = None, views: str | None = None, min_conf: float = 0.3,
                 threshold_px: float = 15.0, frames: str | None = None, resolve_sides: bool = False,
-                cleanup: CleanupConfig | None = None, calibration: str | Path | None = None,
+                cleanup: CleanupConfig | Callable[[float | None], CleanupConfig] | None = None,
+                calibration: str | Path | None = None,
                 markers: str = "semvol26", people: str | None = None, subject: str | None = None,
                 overwrite: bool = False) -> list[TriangulationResult]:
     """``semvol triangulate``: 2D joints (a labels store, or detection files) + calibration -> joints CSV.
@@ -217,9 +218,10 @@ def triangulate(capture: str | Path | None, output: str | Path, *, labels: str |
         Detections below this confidence are ignored.
     threshold_px : float
         RANSAC inlier reprojection error with more than 2 views, pixels.
-    cleanup : CleanupConfig, optional
+    cleanup : CleanupConfig or callable, optional
         Outlier rejection, gap filling and filtering (none by default); its ``fps``, when None, is
-        the capture's.
+        the capture's. A filter needs a frame rate when it is made: pass a function of the capture's
+        frame rate (None when unknown), ``lambda fps: CleanupConfig(filter="butterworth", fps=fps)``.
     people, subject : str, optional
         ``"all"``, or one person (``"largest"``, ``"centre"``, an ID), of detections with several
         people per view.
@@ -230,11 +232,12 @@ def triangulate(capture: str | Path | None, output: str | Path, *, labels: str |
         One per joints CSV written (``path``, ``summary_path``, ``frames``, ``views``, ``summary``).
     """
     given = cleanup or CleanupConfig()
+    make = given if callable(given) else (lambda rate: dataclasses.replace(given, fps=given.fps or rate))
     return run_triangulation(
         capture=_path(capture), output=Path(output), labels=_path(labels), keypoints=_path(keypoints),
         keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views, min_conf=min_conf,
         threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
-        cleanup=lambda rate: dataclasses.replace(given, fps=given.fps or rate), calibration=_path(calibration),
+        cleanup=make, calibration=_path(calibration),
         markers=markers, people=people, subject=subject, overwrite=overwrite)
 
 

@@ -14,8 +14,13 @@ import pytest
 
 from semvol_cli import api
 from semvol_cli.errors import ConfigError, OutputExistsError, SemvolError, StoreNotFoundError
+from semvol_cli.io.calibration import write_calibration
 from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.keypoints import write_openpose_json
+from semvol_cli.joints import N_JOINTS
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
+from semvol_cli.synth.body import BodyModel
+from semvol_cli.synth.rigs import ring_rig
 from semvol_cli.testing import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
@@ -94,3 +99,30 @@ def test_errors_are_semvol_errors(script_run, tmp_path):
         api.infer(EXAMPLE, tmp_path / "result.zarr", tta=5)
     with pytest.raises(SemvolError):
         api.mattes(tmp_path / "no_capture", tmp_path / "mattes.zarr")
+
+
+def test_triangulate_detection_files_with_a_cleanup_config(tmp_path):
+    rig = ring_rig(3, radius=3.5, size=(640, 480))
+    write_calibration(rig, tmp_path / "calibration.toml")
+    truth = np.repeat(BodyModel.default().rest_joints26[None], 6, axis=0)
+    for cam in rig:
+        uv, _ = cam.project(truth.reshape(-1, 3))
+        kp = np.concatenate([uv.reshape(6, N_JOINTS, 2), np.full((6, N_JOINTS, 1), 0.9)], -1)
+        (tmp_path / "pose" / cam.name).mkdir(parents=True)
+        for f in range(6):
+            write_openpose_json(tmp_path / "pose" / cam.name / f"{f:04d}.json", kp[f][None],
+                                keypoint_format="semvol26")
+    def butterworth(fps):  # a calibration alone has no frame rate: None
+        return api.CleanupConfig(filter="butterworth", cutoff_hz=4.0, fps=fps)
+
+    with pytest.raises(ConfigError, match="frame rate"):
+        api.triangulate(None, tmp_path / "b.csv", keypoints=tmp_path / "pose",
+                        calibration=tmp_path / "calibration.toml", cleanup=butterworth)
+    assert not (tmp_path / "b.csv").exists()
+    (result,) = api.triangulate(None, tmp_path / "j.csv", keypoints=tmp_path / "pose",
+                                calibration=tmp_path / "calibration.toml",
+                                cleanup=api.CleanupConfig(fill_gaps=2), views="cam_01,cam_02")
+    assert result.path == tmp_path / "j.csv" and result.views == ("cam_01", "cam_02")
+    frames, joints = read_joints_csv(result.path)
+    assert frames.tolist() == list(range(6))
+    np.testing.assert_allclose(joints, truth, atol=1e-4)  # exact detections: the true joints
