@@ -21,7 +21,6 @@ from semvol_cli.joints import N_JOINTS
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.synth.rigs import ring_rig
-from semvol_cli.testing import run_cli
 
 ROOT = Path(__file__).resolve().parents[1]
 EXAMPLE = ROOT / "semvol_cli" / "data" / "example_capture"
@@ -32,6 +31,11 @@ needs_model = pytest.mark.skipif(not DEFAULT_MODEL.is_file(), reason="no package
 RUNNER = ("import runpy, sys; runpy.run_path('take.py', run_name='__main__'); "
           "loaded = [m for m in ('typer', 'rich', 'click') if m in sys.modules]; "
           "sys.exit(f'the script loaded {loaded}' if loaded else 0)")
+
+
+def _env() -> dict[str, str]:
+    """This checkout first on the path of a subprocess."""
+    return {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
 
 
 def doc_script() -> str:
@@ -46,8 +50,7 @@ def script_run(tmp_path_factory) -> Path:
     """The folder docs/api.md's script ran in."""
     here = tmp_path_factory.mktemp("script")
     (here / "take.py").write_text(doc_script())
-    env = {**os.environ, "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
-    done = subprocess.run([sys.executable, "-c", RUNNER], cwd=here, env=env, capture_output=True, text=True,
+    done = subprocess.run([sys.executable, "-c", RUNNER], cwd=here, env=_env(), capture_output=True, text=True,
                           timeout=300)
     assert done.returncode == 0, done.stderr[-3000:]
     assert "3 frames, 3 with a subject: result.zarr" in done.stdout
@@ -75,15 +78,21 @@ def test_doc_script_writes_a_result_meshes_and_joints(script_run):
 @needs_model
 def test_doc_script_joints_equal_the_clis(script_run, tmp_path):
     assert 'cams=2, frames="0:3"' in doc_script(), "docs/api.md's call changed: change the CLI call below too"
-    r = run_cli("infer", EXAMPLE, "-o", tmp_path / "result.zarr", "--cams", "2", "--frames", "0:3")
-    assert r.exit_code == 0, r.output
-    r = run_cli("export-joints", tmp_path / "result.zarr", "-o", tmp_path / "joints.csv")
-    assert r.exit_code == 0, r.output
+    for args in (("infer", EXAMPLE, "-o", tmp_path / "result.zarr", "--cams", "2", "--frames", "0:3"),
+                 ("export-joints", tmp_path / "result.zarr", "-o", tmp_path / "joints.csv")):
+        done = subprocess.run([sys.executable, "-m", "semvol_cli", *map(str, args)], env=_env(), capture_output=True,
+                              text=True, timeout=300)  # a fresh process, as the script's
+        assert done.returncode == 0, done.stderr[-3000:]
     cli_frames, cli_joints = read_joints_csv(tmp_path / "joints.csv")
     frames, joints = read_joints_csv(script_run / "joints.csv")
     assert frames.tolist() == cli_frames.tolist()
-    np.testing.assert_allclose(joints, cli_joints, atol=1e-6, rtol=0)
     assert np.isfinite(cli_joints).sum() == np.isfinite(joints).sum() > 0
+    # the stores' joints to 1e-6 m ...
+    _, stored = api.read_joints(script_run / "result.zarr")
+    _, cli_stored = api.read_joints(tmp_path / "result.zarr")
+    np.testing.assert_allclose(stored, cli_stored, atol=1e-6, rtol=0)
+    # ... and the CSVs, rounded to 6 decimals: a value on a rounding edge may differ by one last digit
+    np.testing.assert_allclose(joints, cli_joints, atol=1e-6 + 1e-9, rtol=0)
 
 
 @needs_model
