@@ -4,7 +4,11 @@ For each capture folder (made with settings training never used: held-out perfor
 scene seeds, lighting) and each model, runs ``semvol infer CAPTURE --cams N --start-view V`` for
 the view sets below, and scores the network alone (``joints_raw``, ``joints_lstm``) and the
 default fused output (``joints``) against ``joints3d.csv``; the baseline is ``semvol triangulate``
-of the built-in detector's labels of the same views. Prints one Markdown table per model and
+of the built-in detector's labels of the same views, labelled alone (``semvol label --views``: their
+left and right resolved over those views, as ``infer`` resolves its own; before 2026-12-23 night the
+labels of every camera were triangulated, whose sides resolved over all 8 flattered the 2-view
+baseline, still printed as the last column). The network's and the fused figures are also given on
+the joint-frames the triangulation has (it leaves some out). Prints one Markdown table per model and
 writes ``results.json``.
 
 View sets: 8-camera rigs get 2 neighbouring views from two start views, 4 views and all 8; 4-camera
@@ -25,7 +29,7 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.stores import open_store
+from semvol_cli.io.stores import open_store, semvol_attrs
 from semvol_cli.metrics.pose import joint_errors_mm
 
 
@@ -64,6 +68,24 @@ def _on_triangulated(pred: np.ndarray, frames: np.ndarray, tri: dict[int, np.nda
     return float(np.nanmean(np.where(has, e, np.nan)))
 
 
+def _triangulation(cap: Path, work: Path, views: list[str], n_cams: int,
+                   truth: dict[int, np.ndarray]) -> tuple[dict[str, float], dict[int, np.ndarray]]:
+    """The baseline of a view set: ``semvol triangulate`` of the built-in detector's labels of
+    those views alone (``semvol label --views``: their left and right resolved over them, as
+    ``infer`` resolves its own), its figures and its joints by frame."""
+    if len(views) == n_cams:
+        labels = work / "labels.zarr"
+    else:
+        labels = work / f"labels_{'_'.join(views)}.zarr"
+        if not labels.exists():
+            _semvol("label", cap, "--mattes", work / "mattes.zarr", "--views", ",".join(views), "-o", labels)
+    tri = work / f"tri_{'_'.join(views)}.csv"
+    if not tri.exists():
+        _semvol("triangulate", cap, "-l", labels, "-o", tri)
+    tf, tj = read_joints_csv(tri)
+    return _summ(_errors(tj, tf, truth)), {int(f): j for f, j in zip(tf, tj, strict=True)}
+
+
 def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]:
     work = out / cap.name
     work.mkdir(parents=True, exist_ok=True)
@@ -75,19 +97,24 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
         _semvol("label", cap, "--mattes", work / "mattes.zarr", "-o", work / "labels.zarr")
     rows = []
     for cams, start in _view_sets(n_cams):
-        tri = work / f"tri_{cams}_{start}.csv"
-        if not tri.exists():
-            _semvol("triangulate", cap, "-l", work / "labels.zarr", "--cams", cams, "--start-view", start, "-o", tri)
-        tf, tj = read_joints_csv(tri)
-        base = _summ(_errors(tj, tf, truth))
-        tri_by_frame = {int(f): j for f, j in zip(tf, tj, strict=True)}
+        results = {}
         for name, model in models.items():
             res = work / f"{name}_{cams}_{start}.zarr"
             if not res.exists():
                 _semvol("infer", cap, "--cams", cams, "--start-view", start, "--model", model, "-o", res)
+            results[name] = res
+        views = list(semvol_attrs(open_store(next(iter(results.values())), stage="result"))["views"])
+        base, tri_by_frame = _triangulation(cap, work, views, n_cams, truth)
+        old = work / f"tri_{cams}_{start}.csv"  # the labels of every camera: sides resolved over all of them
+        if not old.exists():
+            _semvol("triangulate", cap, "-l", work / "labels.zarr", "--cams", cams, "--start-view", start, "-o", old)
+        of, oj = read_joints_csv(old)
+        all_sides = _summ(_errors(oj, of, truth))
+        for name, res in results.items():
             g = open_store(res, stage="result")
             fi = np.asarray(g["frame_index"][:])
-            row = {"capture": cap.name, "model": name, "cams": cams, "start": start, "triangulate": base}
+            row = {"capture": cap.name, "model": name, "cams": cams, "start": start, "views": views,
+                   "triangulate": base, "triangulate_all_camera_sides": all_sides}
             for key in ("joints_raw", "joints_lstm", "joints"):
                 row[key] = _summ(_errors(np.asarray(g[key][:]), fi, truth))
                 row[key]["on_triangulated_mm"] = _on_triangulated(np.asarray(g[key][:]), fi, tri_by_frame, truth)
@@ -95,29 +122,31 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
             print(f"{cap.name} {name} {cams} cams from {start}: raw {row['joints_raw']['mpjpe_mm']:.1f}, lstm "
                   f"{row['joints_lstm']['mpjpe_mm']:.1f}, fused {row['joints']['mpjpe_mm']:.1f}, triangulate "
                   f"{base['mpjpe_mm']:.1f} mm ({100 * base['missing']:.0f} % missing; on its joint-frames the network "
-                  f"{row['joints_lstm']['on_triangulated_mm']:.1f}, fused {row['joints']['on_triangulated_mm']:.1f})",
-                  flush=True)
+                  f"{row['joints_lstm']['on_triangulated_mm']:.1f}, fused {row['joints']['on_triangulated_mm']:.1f}); "
+                  f"triangulated from labels with all {n_cams} cameras' sides {all_sides['mpjpe_mm']:.1f}", flush=True)
     return rows
 
 
 def table(rows: list[dict], model: str) -> str:
     lines = [f"### {model}", "", "| capture | cams | start | network (raw) | network (LSTM) | fused (default) | "
-             "triangulate | tri. missing | fused where tri. has |", "|---|---:|---|---:|---:|---:|---:|---:|---:|"]
+             "triangulate | tri. missing | fused where tri. has | tri., all cameras' sides |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         if r["model"] != model:
             continue
         lines.append(f"| {r['capture']} | {r['cams']} | {r['start']} | {r['joints_raw']['mpjpe_mm']:.1f} | "
                      f"{r['joints_lstm']['mpjpe_mm']:.1f} | {r['joints']['mpjpe_mm']:.1f} | "
                      f"{r['triangulate']['mpjpe_mm']:.1f} | {100 * r['triangulate']['missing']:.0f} % | "
-                     f"{r['joints']['on_triangulated_mm']:.1f} |")
+                     f"{r['joints']['on_triangulated_mm']:.1f} | {r['triangulate_all_camera_sides']['mpjpe_mm']:.1f} |")
     for cams in sorted({r["cams"] for r in rows}):
         sel = [r for r in rows if r["model"] == model and r["cams"] == cams]
         if sel:
             m = {k: np.mean([r[k]["mpjpe_mm"] for r in sel]) for k in ("joints_raw", "joints_lstm", "joints",
                                                                       "triangulate")}
             on = np.mean([r["joints"]["on_triangulated_mm"] for r in sel])
+            sides = np.mean([r["triangulate_all_camera_sides"]["mpjpe_mm"] for r in sel])
             lines.append(f"| **mean, {cams} cams** | {cams} | | {m['joints_raw']:.1f} | {m['joints_lstm']:.1f} | "
-                         f"{m['joints']:.1f} | {m['triangulate']:.1f} | | {on:.1f} |")
+                         f"{m['joints']:.1f} | {m['triangulate']:.1f} | | {on:.1f} | {sides:.1f} |")
     return "\n".join(lines)
 
 
