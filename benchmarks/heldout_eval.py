@@ -103,7 +103,7 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
             if not res.exists():
                 _semvol("infer", cap, "--cams", cams, "--start-view", start, "--model", model, "-o", res)
             results[name] = res
-        views = list(semvol_attrs(open_store(next(iter(results.values())), stage="result"))["views"])
+        views = list(semvol_attrs(open_store(next(iter(results.values())), stage="result"))["cameras"])
         base, tri_by_frame = _triangulation(cap, work, views, n_cams, truth)
         old = work / f"tri_{cams}_{start}.csv"  # the labels of every camera: sides resolved over all of them
         if not old.exists():
