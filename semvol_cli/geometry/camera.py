@@ -355,6 +355,27 @@ class Camera:
         d = d @ self.rotation  # R^T d, row-vector form
         return d / np.linalg.norm(d, axis=-1, keepdims=True)
 
+    def keypoint_rays(self, pixels: np.ndarray) -> np.ndarray:
+        """:meth:`pixel_rays` of detections some of which are missing.
+
+        Parameters
+        ----------
+        pixels : (..., 2) ndarray
+            NaN rows for missing keypoints.
+
+        Returns
+        -------
+        (..., 3) ndarray
+            Unit world directions; NaN where the pixel is not finite.
+        """
+        px = np.asarray(pixels, dtype=np.float64)
+        flat = px.reshape(-1, 2)
+        out = np.full((flat.shape[0], 3), np.nan)
+        ok = np.isfinite(flat).all(axis=1)
+        if ok.any():
+            out[ok] = self.pixel_rays(flat[ok])
+        return out.reshape(px.shape[:-1] + (3,))
+
     def in_image(self, pixels: np.ndarray, depth: np.ndarray | None = None) -> np.ndarray:
         """Boolean mask of pixels inside the image (and in front of the camera)."""
         uv = np.asarray(pixels)

@@ -45,6 +45,7 @@ import numpy as np
 from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.triangulation import reprojection_errors, triangulate_ransac
+from semvol_cli.imaging.joint_maps import size_score
 from semvol_cli.joints import MIRROR, N_JOINTS
 
 __all__ = ["AssociationConfig", "PersonCandidate", "associate_frame", "detection_size", "group_detections",
@@ -114,23 +115,9 @@ def _confident(people: np.ndarray, min_conf: float) -> np.ndarray:
 
 
 def detection_size(person: np.ndarray, *, min_conf: float = 0.3) -> float:
-    """Sum of the confidences of a detection's confident joints times the diagonal of their box, px
-    (the rule that picks the subject among several people in one image, ``select_person``)."""
-    ok = _confident(person, min_conf)
-    if ok.sum() < 2:
-        return 0.0
-    xy = person[ok, :2]
-    return float(person[ok, 2].sum() * np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
-
-
-def _rays(cam: Camera, people: np.ndarray) -> np.ndarray:
-    """(P, 26, 3) unit world directions through the joints' pixels (NaN where missing)."""
-    px = people[..., :2].reshape(-1, 2)
-    out = np.full((px.shape[0], 3), np.nan)
-    ok = np.isfinite(px).all(axis=1)
-    if ok.any():
-        out[ok] = cam.pixel_rays(px[ok])
-    return out.reshape(people.shape[:2] + (3,))
+    """:func:`~semvol_cli.imaging.joint_maps.size_score` of a detection's confident joints, px (the
+    rule that picks the subject among several people in one image, ``select_person``)."""
+    return size_score(person, _confident(person, min_conf))
 
 
 def _line_distances(oa: np.ndarray, da: np.ndarray, ob: np.ndarray, db: np.ndarray) -> np.ndarray:
@@ -175,7 +162,7 @@ def pair_distances(cam_a: Camera, people_a: np.ndarray, cam_b: Camera, people_b:
     people_b = np.asarray(people_b, dtype=np.float64)
     check_shape("people_a", people_a, (None, N_JOINTS, 3))
     check_shape("people_b", people_b, (None, N_JOINTS, 3))
-    ra, rb = _rays(cam_a, people_a), _rays(cam_b, people_b)
+    ra, rb = cam_a.keypoint_rays(people_a[..., :2]), cam_b.keypoint_rays(people_b[..., :2])
     oka, okb = _confident(people_a, min_conf), _confident(people_b, min_conf)
     best = np.full((people_a.shape[0], people_b.shape[0]), np.nan)
     for order in (np.arange(N_JOINTS), np.asarray(MIRROR)):

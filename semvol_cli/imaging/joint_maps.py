@@ -44,6 +44,7 @@ __all__ = [
     "labels_from_keypoints",
     "person_scale_px",
     "select_person",
+    "size_score",
 ]
 
 #: relative drop of a half-bone ridge from the joint (1) to the bone's midpoint
@@ -378,6 +379,24 @@ class PersonChoice:
         return len(self.scores) - (self.index is not None)
 
 
+def size_score(person: np.ndarray, counted: np.ndarray) -> float:
+    """How large and complete one detection is: the sum of the confidences of its ``counted``
+    joints times the diagonal of their box, px (0 with fewer than 2): :func:`select_person`'s rule
+    without a matte.
+
+    Parameters
+    ----------
+    person : (K, 3) ndarray
+        ``x, y, confidence``.
+    counted : (K,) bool ndarray
+        The joints that count (confident, finite).
+    """
+    if counted.sum() < 2:
+        return 0.0
+    xy = person[counted, :2]
+    return float(person[counted, 2].sum() * np.hypot(*(xy.max(axis=0) - xy.min(axis=0))))
+
+
 def select_person(people: np.ndarray, *, matte: np.ndarray | None = None, min_conf: float = 0.1,
                   min_matte_score: float = 0.25) -> PersonChoice:
     """Pick the subject among the people detected in one image.
@@ -411,10 +430,7 @@ def select_person(people: np.ndarray, *, matte: np.ndarray | None = None, min_co
         return PersonChoice(index=None, scores=scores, rule="none")
     ok = (people[..., 2] >= min_conf) & np.isfinite(people[..., :2]).all(axis=-1)
     if matte is None:
-        for p in range(n):
-            if ok[p].sum() >= 2:
-                span = people[p, ok[p], :2].max(axis=0) - people[p, ok[p], :2].min(axis=0)
-                scores[p] = people[p, ok[p], 2].sum() * float(np.hypot(*span))
+        scores[:] = [size_score(people[p], ok[p]) for p in range(n)]
         best = int(np.argmax(scores))
         return PersonChoice(index=best if scores[best] > 0 else None, scores=scores, rule="size")
     fg = np.asarray(matte) >= 0.5

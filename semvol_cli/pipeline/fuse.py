@@ -134,14 +134,7 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
     t = len(rows)
     kp = np.full((t, len(used), N_JOINTS, 3), np.nan)
     kp[rows >= 0] = kp_all[rows[rows >= 0]]
-    directions = np.full((t, len(used), N_JOINTS, 3), np.nan)
-    for i, cam in enumerate(cams):
-        px = kp[:, i, :, :2].reshape(-1, 2)
-        ok = np.all(np.isfinite(px), axis=1)
-        d = np.full((px.shape[0], 3), np.nan)
-        if np.any(ok):
-            d[ok] = cam.pixel_rays(px[ok])
-        directions[:, i] = d.reshape(t, N_JOINTS, 3)
+    directions = np.stack([cam.keypoint_rays(kp[:, i, :, :2]) for i, cam in enumerate(cams)], axis=1)
     return DetectionRays(views=used, keypoints=kp, centres=np.stack([cam.center for cam in cams]),
                          directions=directions, block=block)
 

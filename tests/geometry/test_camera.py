@@ -107,6 +107,24 @@ def test_pixel_rays_pass_through_points():
     np.testing.assert_allclose(rays, to_pts, atol=1e-10)
 
 
+def test_keypoint_rays_pass_through_points_and_keep_missing_ones_missing():
+    rng = np.random.default_rng(12)
+    cam = random_camera(rng)
+    pts = rng.normal(scale=0.5, size=(4, 6, 3))
+    pix, _ = cam.project(pts.reshape(-1, 3))
+    pix = pix.reshape(4, 6, 2)
+    pix[1, 2] = np.nan
+    pix[3] = np.nan
+    rays = cam.keypoint_rays(pix)
+    assert rays.shape == (4, 6, 3)
+    missing = ~np.isfinite(pix).all(axis=-1)
+    assert np.isnan(rays[missing]).all() and np.isfinite(rays[~missing]).all()
+    to_pts = pts - cam.center
+    to_pts /= np.linalg.norm(to_pts, axis=-1, keepdims=True)
+    np.testing.assert_allclose(rays[~missing], to_pts[~missing], atol=1e-10)
+    assert cam.keypoint_rays(np.full((0, 2), np.nan)).shape == (0, 3)
+
+
 def test_scaled_camera_uses_pixel_centres():
     cam = random_camera(np.random.default_rng(5))
     half = cam.scaled(0.5)
