@@ -61,11 +61,9 @@ def _on_triangulated(pred: np.ndarray, frames: np.ndarray, tri: dict[int, np.nda
                      truth: dict[int, np.ndarray]) -> float:
     """MPJPE (mm) of ``pred`` on the joint-frames the triangulation has (it leaves some out): the
     like-for-like comparison with its figure."""
-    rows = [(p, truth[int(f)], tri[int(f)]) for p, f in zip(pred, frames, strict=True)
-            if int(f) in truth and int(f) in tri]
-    e = joint_errors_mm(np.stack([r[0] for r in rows]), np.stack([r[1] for r in rows]))
-    has = np.all(np.isfinite(np.stack([r[2] for r in rows])), axis=-1)
-    return float(np.nanmean(np.where(has, e, np.nan)))
+    has = np.array([np.isfinite(tri[int(f)]).all(axis=-1) if int(f) in tri else np.zeros(pred.shape[1], bool)
+                    for f in frames])
+    return float(np.nanmean(_errors(np.where(has[..., None], pred, np.nan), frames, truth)))
 
 
 def _triangulation(cap: Path, work: Path, views: list[str], n_cams: int,
@@ -84,6 +82,16 @@ def _triangulation(cap: Path, work: Path, views: list[str], n_cams: int,
         _semvol("triangulate", cap, "-l", labels, "-o", tri)
     tf, tj = read_joints_csv(tri)
     return _summ(_errors(tj, tf, truth)), {int(f): j for f, j in zip(tf, tj, strict=True)}
+
+
+def _all_camera_sides(cap: Path, work: Path, cams: int, start: str, truth: dict[int, np.ndarray]) -> dict[str, float]:
+    """The earlier baseline: the views triangulated from the labels of every camera (their sides
+    resolved over all of them)."""
+    old = work / f"tri_{cams}_{start}.csv"
+    if not old.exists():
+        _semvol("triangulate", cap, "-l", work / "labels.zarr", "--cams", cams, "--start-view", start, "-o", old)
+    of, oj = read_joints_csv(old)
+    return _summ(_errors(oj, of, truth))
 
 
 def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]:
@@ -105,11 +113,7 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
             results[name] = res
         views = list(semvol_attrs(open_store(next(iter(results.values())), stage="result"))["cameras"])
         base, tri_by_frame = _triangulation(cap, work, views, n_cams, truth)
-        old = work / f"tri_{cams}_{start}.csv"  # the labels of every camera: sides resolved over all of them
-        if not old.exists():
-            _semvol("triangulate", cap, "-l", work / "labels.zarr", "--cams", cams, "--start-view", start, "-o", old)
-        of, oj = read_joints_csv(old)
-        all_sides = _summ(_errors(oj, of, truth))
+        all_sides = base if len(views) == n_cams else _all_camera_sides(cap, work, cams, start, truth)
         for name, res in results.items():
             g = open_store(res, stage="result")
             fi = np.asarray(g["frame_index"][:])
