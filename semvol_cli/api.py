@@ -20,8 +20,7 @@ A take from its capture folder to a result store, meshes and joints (docs/api.md
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable, Iterator
-from contextlib import contextmanager
+from collections.abc import Callable
 from pathlib import Path
 
 import numpy as np
@@ -33,12 +32,13 @@ from semvol_cli.io.stores import open_store
 from semvol_cli.pipeline.export_joints import export_joints as _export_joints
 from semvol_cli.pipeline.export_joints import result_joints
 from semvol_cli.pipeline.infer import InferResult
-from semvol_cli.pipeline.infer_request import InferRequest, Progress, run_infer
+from semvol_cli.pipeline.infer_request import InferRequest, run_infer
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.mattes import MattesResult, run_mattes
 from semvol_cli.pipeline.mesh import MeshExportResult, export_mesh_frames
 from semvol_cli.pipeline.triangulate import TriangulationResult
 from semvol_cli.pipeline.triangulate_request import run_triangulation
+from semvol_cli.progress import Progress, no_progress
 from semvol_cli.resources import MemoryBudget
 from semvol_cli.volume.body_shape import BodyShapeConfig
 from semvol_cli.volume.mesh import MeshConfig
@@ -48,12 +48,6 @@ __all__ = [
     "MeshExportResult", "TriangulationResult", "export_joints", "export_mesh", "infer", "load_capture", "mattes",
     "no_progress", "read_joints", "triangulate",
 ]
-
-
-@contextmanager
-def no_progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
-    """The default ``progress``: draws nothing (``advance(n)`` does nothing)."""
-    yield lambda n=1: None
 
 
 def infer(capture: str | Path, output: str | Path, *, model: str | Path | None = None, cams: int | None = None,

@@ -45,8 +45,8 @@ import logging
 import math
 import shutil
 import time
-from collections.abc import Callable, Iterator, Sequence
-from contextlib import ExitStack, contextmanager
+from collections.abc import Sequence
+from contextlib import ExitStack
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -69,6 +69,7 @@ from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
+from semvol_cli.progress import no_progress
 
 __all__ = ["EvaluateOptions", "EvaluationInput", "EvaluationResult", "evaluate", "pair_inputs", "unique_names"]
 
@@ -204,11 +205,6 @@ def pair_inputs(results: Sequence[Path], *, truths: Sequence[str] = (), referenc
 
 
 # --------------------------------------------------------------------------------- helpers
-@contextmanager
-def _no_progress(description: str, total: int) -> Iterator[Callable[[int], None]]:
-    yield lambda n=1: None
-
-
 def _clean(obj: Any) -> Any:
     """JSON-ready: NaN/inf -> None, numpy scalars -> Python, Paths -> str."""
     if isinstance(obj, dict):
@@ -545,7 +541,7 @@ def evaluate(inputs: Sequence[EvaluationInput], out: Path, *, options: EvaluateO
     ConfigError, OutputExistsError
     """
     options = options or EvaluateOptions()
-    progress = progress or _no_progress
+    progress = progress or no_progress
     out = Path(out)
     check_output_path(out, overwrite=overwrite, folder=True, replaces="report",
                       inputs=[p for i in inputs for p in (i.result, i.truth, i.reference_pvh) if p is not None])

@@ -48,6 +48,7 @@ from semvol_cli.pipeline.jobs import single_thread
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
 from semvol_cli.pipeline.selection import parse_frames
+from semvol_cli.progress import no_progress
 
 __all__ = ["BatchConfig", "BatchSummary", "DONE", "CACHED", "FAILED", "NOT_RUN", "TakeResult", "batch_client",
            "finished_take", "run_batch", "run_take", "summary_csv", "summary_markdown"]
@@ -158,10 +159,6 @@ def finished_take(take: Take, out: Path, config: BatchConfig) -> TakeResult | No
                       cpu_seconds=float(record.get("cpu_seconds", 0.0)), output=str(folder / RESULT))
 
 
-def _quiet(description: str, total: int):
-    return nullcontext(lambda n=1: None)
-
-
 def _import_labels(take: Take, out: Path, config: BatchConfig, calibration: Path | None) -> Path:
     """``semvol label TAKE --keypoints TAKE/pose -o OUT/labels.zarr`` for the frames of ``config``."""
     sel = None if config.frames is None else (lambda n: parse_frames(config.frames, n))
@@ -191,7 +188,7 @@ def run_take(take: Take, out: Path, config: BatchConfig) -> TakeResult:
                                    calibration=calibration, cams=config.cams, start_view=None, views=None,
                                    frames=config.frames, fusion=FusionConfig() if config.fuse else None, tta=1,
                                    labels=labels, overwrite=True, matte_side=config.matte_side)
-            result = run_infer(request, progress=_quiet)
+            result = run_infer(request, progress=no_progress)
     except Exception as exc:  # noqa: BLE001 - any failure of one take is that take's, never the batch's
         log.warning("take %s failed: %s", take.name, _one_line(exc))
         return TakeResult(take=take.name, status=FAILED, seconds=time.perf_counter() - start,

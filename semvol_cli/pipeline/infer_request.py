@@ -7,8 +7,6 @@ whose mattes, labels and PVH are made first, through the model (:mod:`semvol_cli
 
 from __future__ import annotations
 
-from collections.abc import Callable
-from contextlib import AbstractContextManager
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -31,12 +29,12 @@ from semvol_cli.pipeline.infer import (
 from semvol_cli.pipeline.pvh import check_pvh_size
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.profiling import stage
+from semvol_cli.progress import Progress
 from semvol_cli.resources import MemoryBudget
 
 __all__ = ["InferRequest", "parse_fuse_weight", "run_infer"]
 
 #: ``progress(description, total)`` -> a context manager giving ``advance(n)``
-Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None]]]
 
 
 def parse_fuse_weight(text: str) -> float | str:

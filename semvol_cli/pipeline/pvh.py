@@ -19,7 +19,6 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Callable, Sequence
-from contextlib import AbstractContextManager
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
@@ -43,6 +42,7 @@ from semvol_cli.io.stores import (
 )
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.profiling import stage
+from semvol_cli.progress import Progress
 from semvol_cli.resources import MemoryBudget
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.locate import SearchBox, SubjectLocator
@@ -62,7 +62,6 @@ __all__ = ["AXES_NOTE", "BuildPVHRequest", "PVHStageResult", "build_pvh_store", 
 log = logging.getLogger(__name__)
 
 #: ``progress(description, total)`` -> a context manager giving ``advance(n)``
-Progress = Callable[[str, int], AbstractContextManager[Callable[[int], None]]]
 
 AXES_NOTE = ("volume axes (z, y, x); voxel [k, j, i] centre = origin + voxel_size_m * (i, j, k) "
              "in world (x, y, z) metres, Z up")
