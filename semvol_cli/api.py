@@ -178,15 +178,18 @@ def read_joints(store: str | Path, *, joints: str = "final") -> tuple[np.ndarray
 
 def mattes(capture: str | Path, output: str | Path, *, config: MatteConfig | None = None, views: str | None = None,
            frames: str | None = None, calibration: str | Path | None = None, max_memory: float | None = None,
-           overwrite: bool = False, progress: Progress = no_progress) -> MattesResult:
+           overwrite: bool = False, plate_labels: str | Path | None = None,
+           progress: Progress = no_progress) -> MattesResult:
     """``semvol mattes``: a capture folder -> a mattes store (soft occupancy per camera and frame).
 
     ``views`` is ``"cam_01,cam_02"`` (all by default), ``frames`` ``"START:STOP[:STEP]"``; ``config``
-    the matte's thresholds (the CLI's defaults). Returns a ``MattesResult`` (``path``, ``frames``,
-    ``cameras``, ``estimated_plates``).
+    the matte's thresholds (the CLI's defaults); ``plate_labels`` a labels store of the performer's
+    detections, left out of the clean plates estimated for cameras without one (``--plate-labels``).
+    Returns a ``MattesResult`` (``path``, ``frames``, ``cameras``, ``estimated_plates``).
     """
     return run_mattes(Path(capture), Path(output), progress=progress, config=config or MatteConfig(), views=views,
-                      frames=frames, calibration=_path(calibration), max_memory=max_memory, overwrite=overwrite)
+                      frames=frames, calibration=_path(calibration), max_memory=max_memory, overwrite=overwrite,
+                      plate_labels=_path(plate_labels))
 
 
 def triangulate(capture: str | Path | None, output: str | Path, *, labels: str | Path | None = None,

@@ -36,6 +36,12 @@ def mattes(
     ] = 0,
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
+    plate_labels: Annotated[
+        Path | None,
+        typer.Option("--plate-labels", help="A labels store of the performer's detections "
+                     "(`semvol label --keypoints`): "
+                     "a camera without a clean plate has it estimated with the performer left out of the median."),
+    ] = None,
     calibration: CalibrationOpt = None,
     max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
@@ -47,4 +53,4 @@ def mattes(
     cfg = MatteConfig(threshold=threshold, softness=softness, value_weight=value_weight, shadow_weight=shadow_weight,
                       clean_radius=clean_radius, min_area=min_area)
     run_mattes(capture, output, progress=progress_bar, config=cfg, views=views, frames=frames,
-               calibration=calibration, max_memory=max_memory, overwrite=overwrite)
+               calibration=calibration, max_memory=max_memory, overwrite=overwrite, plate_labels=plate_labels)

@@ -1,25 +1,42 @@
-"""Clean-plate estimation by temporal median (pure numpy).
+"""Clean-plate estimation by temporal median (numpy and OpenCV drawing, no I/O).
 
 When a capture brings no ``background/<cam>.png``, the clean plate P of a camera is estimated as
 the per-pixel, per-channel median of frames sampled evenly over the take. The median recovers
 the background at every pixel that the moving subject covers in fewer than half of the sampled
 frames; where the subject stands still for most of the take it stays in the plate (and so drops
 out of the matte), which is why a real clean plate is better.
+
+Where the performer's 2D detections are known (``semvol mattes --plate-labels``, ``semvol infer
+--labels``), the median can leave the performer out: :func:`subject_mask` draws, per sampled frame,
+the pixels the detected skeleton may cover (a capsule per bone, the torso's quadrilateral, a disc
+around the head, all as wide as a share of the person's size in the image), and
+:func:`estimate_clean_plate` given those masks takes each pixel's median over the frames where it is
+not covered. A pixel covered in every sampled frame (a performer who never leaves a spot) is filled
+from the background around it (``cv2.inpaint``): the plain median there would be the performer. On a
+take where the performer stays in one place most of the time (the Pose2Sim balancing trial) the
+plain median holds the performer's blurred body and the matte loses most of it; docs/mattes.md has
+the measurement.
 """
 
 from __future__ import annotations
 
-from collections.abc import Iterable
+from collections.abc import Iterable, Sequence
+from dataclasses import dataclass
 
+import cv2
 import numpy as np
 
 from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.joints import BONES26, JOINT_NAMES, N_JOINTS
 
-__all__ = ["DEFAULT_PLATE_FRAMES", "estimate_clean_plate", "plate_sample_frames"]
+__all__ = ["DEFAULT_PLATE_FRAMES", "SubjectMaskConfig", "estimate_clean_plate", "plate_sample_frames",
+           "subject_mask"]
 
 #: frames sampled for a clean plate by default (about 156 MB at 1920x1080)
 DEFAULT_PLATE_FRAMES = 25
 
+#: pixels around a pixel the performer covered in every frame that :func:`estimate_clean_plate` fills it from
+_INPAINT_RADIUS = 5
 #: rows of the frame stack reduced at a time (bounds the median's temporary memory)
 _ROWS_PER_BLOCK = 64
 
@@ -66,7 +83,8 @@ def plate_sample_frames(frames: range | int, max_frames: int = DEFAULT_PLATE_FRA
     return range(picked.start, picked[-1] + 1, picked.step)
 
 
-def estimate_clean_plate(frames: Iterable[np.ndarray]) -> np.ndarray:
+def estimate_clean_plate(frames: Iterable[np.ndarray], *, masks: Sequence[np.ndarray | None] | None = None
+                         ) -> np.ndarray:
     """Temporal median of frames: the clean plate of a static camera.
 
     Parameters
@@ -74,6 +92,11 @@ def estimate_clean_plate(frames: Iterable[np.ndarray]) -> np.ndarray:
     frames : iterable of (H, W, 3) uint8 ndarray
         Frames of one camera, all of the same size (consumed once; hold only the ones you want
         to sample, see :func:`plate_sample_frames`).
+    masks : sequence of (H, W) bool ndarray or None, optional
+        One per frame: the pixels where the performer may be (:func:`subject_mask`), left out of
+        that pixel's median; None for a frame leaves it out entirely (no detection: the performer
+        may be anywhere). A pixel masked in every frame is filled from the unmasked pixels around it
+        (``cv2.inpaint``, Telea's method): the median of all frames there would be the performer.
 
     Returns
     -------
@@ -101,6 +124,18 @@ def estimate_clean_plate(frames: Iterable[np.ndarray]) -> np.ndarray:
         stack.append(frame)
     if not stack:
         raise ShapeError("clean plate: no frame given")
+    plate = _median(stack)
+    if masks is not None:
+        masks = _checked_masks(masks, len(stack), stack[0].shape[:2])
+        _masked_median(stack, masks, plate)
+        held = np.logical_and.reduce(masks, axis=0)
+        if held.any() and not held.all():
+            plate = cv2.inpaint(plate, held.astype(np.uint8), _INPAINT_RADIUS, cv2.INPAINT_TELEA)
+    return plate
+
+
+def _median(stack: list[np.ndarray]) -> np.ndarray:
+    """Per-pixel, per-channel median of equal-shaped uint8 frames (:func:`estimate_clean_plate`)."""
     n = len(stack)
     h = stack[0].shape[0]
     plate = np.empty_like(stack[0])
@@ -114,3 +149,119 @@ def estimate_clean_plate(frames: Iterable[np.ndarray]) -> np.ndarray:
             total = part[lo].astype(np.uint16) + part[hi].astype(np.uint16) + 1
             plate[top:top + _ROWS_PER_BLOCK] = (total // 2).astype(np.uint8)
     return plate
+
+
+def _checked_masks(masks: Sequence[np.ndarray | None], n: int, shape: tuple[int, int]) -> np.ndarray:
+    """``(n, H, W)`` bool: the masks, a None frame masked everywhere; shapes checked."""
+    if len(masks) != n:
+        raise ShapeError(f"clean plate: {len(masks)} masks for {n} frames")
+    out = np.ones((n, *shape), dtype=bool)
+    for i, m in enumerate(masks):
+        if m is None:
+            continue
+        m = np.asarray(m)
+        if m.shape != shape:
+            raise ShapeError(f"clean plate: mask {i} has shape {m.shape}, the frames {shape}")
+        out[i] = m.astype(bool)
+    return out
+
+
+def _masked_median(stack: list[np.ndarray], masks: np.ndarray, plate: np.ndarray) -> None:
+    """Replace ``plate``'s pixels that some frame leaves unmasked by their median over those frames
+    (the mean of the two middle values, rounded half up, for an even count)."""
+    h = stack[0].shape[0]
+    for top in range(0, h, _ROWS_PER_BLOCK):
+        rows = slice(top, top + _ROWS_PER_BLOCK)
+        free = ~masks[:, rows]  # (n, b, W)
+        count = free.sum(axis=0)
+        if not count.any():
+            continue
+        block = np.stack([f[rows] for f in stack]).astype(np.uint16)  # (n, b, W, 3)
+        block[~free] = np.iinfo(np.uint16).max  # masked samples sort last
+        block.sort(axis=0)
+        c = np.maximum(count, 1)[None, ..., None]
+        lo = np.take_along_axis(block, np.broadcast_to((c - 1) // 2, (1, *block.shape[1:])), axis=0)[0]
+        hi = np.take_along_axis(block, np.broadcast_to(c // 2, (1, *block.shape[1:])), axis=0)[0]
+        value = ((lo.astype(np.uint32) + hi + 1) // 2).astype(np.uint8)
+        plate[rows] = np.where((count > 0)[..., None], value, plate[rows])
+
+
+@dataclass(frozen=True, kw_only=True)
+class SubjectMaskConfig:
+    """How wide :func:`subject_mask` draws the performer, as shares of the person's size in the
+    image (the diagonal of the box of its confident keypoints, pixels).
+
+    Parameters
+    ----------
+    limb : float
+        Radius of the capsule along each bone (a thigh is about 0.05 of the body's height; the
+        default leaves room for clothing and for the detection's error).
+    head : float
+        Radius of the disc around the head joints.
+    min_confidence : float
+        Keypoints below it are not drawn.
+    min_keypoints : int
+        A detection with fewer confident keypoints is no detection (the frame is left out).
+    """
+
+    limb: float = 0.07
+    head: float = 0.1
+    min_confidence: float = 0.1
+    min_keypoints: int = 4
+
+    def __post_init__(self) -> None:
+        for name in ("limb", "head"):
+            value = getattr(self, name)
+            if not (np.isfinite(value) and 0 < value <= 1):
+                raise ConfigError(f"subject mask {name} {value}: give a share of the person's size in (0, 1]")
+        if not 0 <= self.min_confidence <= 1:
+            raise ConfigError(f"subject mask min_confidence {self.min_confidence}: give a confidence in [0, 1]")
+        if self.min_keypoints < 2:
+            raise ConfigError(f"subject mask min_keypoints {self.min_keypoints}: give 2 or more")
+
+
+_HEAD = tuple(JOINT_NAMES.index(n) for n in ("Head", "HeadEnd"))
+_TORSO = tuple(JOINT_NAMES.index(n) for n in ("LeftShoulder", "RightShoulder", "RightUpLeg", "LeftUpLeg"))
+
+
+def subject_mask(keypoints: np.ndarray, size: tuple[int, int], *,
+                 config: SubjectMaskConfig = SubjectMaskConfig()) -> np.ndarray | None:
+    """The pixels a detected person may cover in one image, for :func:`estimate_clean_plate`.
+
+    Parameters
+    ----------
+    keypoints : (26, 3) ndarray
+        Pixels (x, y) and confidence of the 26 joints (NaN or confidence 0 where missing).
+    size : (int, int)
+        The image's (width, height), pixels.
+    config : SubjectMaskConfig
+
+    Returns
+    -------
+    (H, W) bool ndarray or None
+        True where the person may be; None when fewer than ``config.min_keypoints`` keypoints are
+        confident (no detection: the performer may be anywhere).
+    """
+    kp = np.asarray(keypoints, dtype=np.float64)
+    if kp.shape != (N_JOINTS, 3):
+        raise ShapeError(f"keypoints: expected shape ({N_JOINTS}, 3), got {kp.shape}")
+    w, h = int(size[0]), int(size[1])
+    ok = np.isfinite(kp).all(axis=1) & (kp[:, 2] >= config.min_confidence) & (kp[:, 2] > 0)
+    if ok.sum() < config.min_keypoints:
+        return None
+    xy = kp[ok, :2]
+    scale = float(np.linalg.norm(xy.max(axis=0) - xy.min(axis=0)))
+    limb = max(2, round(config.limb * scale))
+    canvas = np.zeros((h, w), dtype=np.uint8)
+    pts = np.where(ok[:, None], np.nan_to_num(np.round(kp[:, :2])), 0).astype(np.int64)
+    for a, b in BONES26:
+        if ok[a] and ok[b]:
+            cv2.line(canvas, tuple(map(int, pts[a])), tuple(map(int, pts[b])), 1, thickness=2 * limb)
+    for j in np.flatnonzero(ok):
+        cv2.circle(canvas, tuple(map(int, pts[j])), limb, 1, thickness=-1)
+    if all(ok[list(_TORSO)]):
+        cv2.fillConvexPoly(canvas, pts[list(_TORSO)].astype(np.int32), 1)
+    for j in _HEAD:
+        if ok[j]:
+            cv2.circle(canvas, tuple(map(int, pts[j])), max(2, round(config.head * scale)), 1, thickness=-1)
+    return canvas.astype(bool)

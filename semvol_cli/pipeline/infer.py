@@ -53,6 +53,7 @@ from semvol_cli.pipeline.fuse import check_labels_views, fuse_with_labels, label
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
+from semvol_cli.pipeline.plates import read_plate_guide
 from semvol_cli.pipeline.pvh import build_pvh_store
 from semvol_cli.profiling import stage
 from semvol_cli.resources import GIB, MemoryBudget
@@ -285,7 +286,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     user_labels : Path, optional
         The user's own labels store (``--labels``). A model whose channels are made from keypoints
         (:func:`model_reads_keypoints`) reads its keypoints for its semantic channels, and the
-        model's labeller is not run.
+        model's labeller is not run. A camera without a clean plate has it estimated with these
+        detections left out of the median (:func:`~semvol_cli.pipeline.plates.guided_plate`).
     matte_side : int
         Compute the mattes with the long side of the images reduced to this many pixels (0: full
         resolution; :func:`~semvol_cli.pipeline.mattes.write_mattes_store`).
@@ -303,9 +305,10 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     work = Path(work)
     views, n = list(views), len(cap.frames)
     mattes = work / "mattes.zarr"
+    guide = None if user_labels is None else read_plate_guide(user_labels, views)  # the performer left out
     with steps("mattes", n) as advance:
         write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance, max_side=matte_side,
-                           budget=budget)
+                           budget=budget, plate_guide=guide)
     labeller = model_labeller(loaded)
     labels = None
     from_keypoints = labeller is not None and model_reads_keypoints(loaded)

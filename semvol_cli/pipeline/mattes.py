@@ -7,7 +7,8 @@ Store layout (format 1)::
                                             smaller images are padded with zeros at the right/bottom
       frame_index  (t,) int64               frame of the take each t comes from
       attrs["semvol"]: stage "mattes", cameras, image_sizes [[w, h], ...], matte config,
-                       clean_plates {camera: file or "estimated"}, capture, calibration
+                       clean_plates {camera: file, "estimated" or "estimated, performer left out"},
+                       plate_guide {labels, held_share {camera: share}} (with a guide), capture, calibration
 """
 
 from __future__ import annotations
@@ -30,6 +31,7 @@ from semvol_cli.imaging.mattes import (
 from semvol_cli.io.capture import Capture, load_capture
 from semvol_cli.io.codecs import array_options
 from semvol_cli.io.stores import FINGERPRINT_KEY, check_output_path, create_store, recorded_path
+from semvol_cli.pipeline.plates import PlateGuide, guided_plate, read_plate_guide
 from semvol_cli.pipeline.pvh import Progress
 from semvol_cli.pipeline.selection import parse_frames, parse_names
 from semvol_cli.profiling import stage, timed
@@ -75,6 +77,7 @@ def write_mattes_store(
     advance: Callable[[int], None] | None = None,
     max_side: int = 0,
     budget: MemoryBudget | None = None,
+    plate_guide: PlateGuide | None = None,
 ) -> MattesResult:
     """Compute the soft occupancy matte of every selected camera and frame and store them.
 
@@ -98,6 +101,10 @@ def write_mattes_store(
     budget : MemoryBudget, optional
         The memory the run may take (default: a share of the available memory); a larger estimate
         (:func:`~semvol_cli.imaging.mattes.matte_memory_bytes`) is refused before any frame is read.
+    plate_guide : PlateGuide, optional
+        The performer's detections (:func:`~semvol_cli.pipeline.plates.read_plate_guide`): a camera
+        without a clean-plate file has its plate estimated with them left out
+        (:func:`~semvol_cli.pipeline.plates.guided_plate`).
     """
     names = list(capture.names if cameras is None else cameras)
     for n in names:
@@ -117,13 +124,8 @@ def write_mattes_store(
     wmax = max(s[0] for s in sizes)
     hmax = max(s[1] for s in sizes)
     _check_memory((wmax, hmax), len(names), config.clean_radius, budget or MemoryBudget.from_option())
-    plates = {}
-    plate_src = {}
     scales = {n: matte_scale(s, max_side) for n, s in zip(names, sizes, strict=True)}
-    for n in names:
-        with stage("clean plates"):
-            plates[n] = ReducedMatte.prepare(capture.clean_plate(n), config, scales[n])
-        plate_src[n] = str(capture.backgrounds[n]) if n in capture.backgrounds else "estimated"
+    plates, plate_src, held = _plates(capture, names, config, scales, plate_guide)
     attrs = {
         "cameras": names,
         "image_sizes": [list(s) for s in sizes],
@@ -136,6 +138,8 @@ def write_mattes_store(
         "encoding": "uint8 probability x 255",
         "computed_at": {"max_side": max_side, "scale": scales},
     }
+    if plate_guide is not None:
+        attrs["plate_guide"] = {"labels": recorded_path(plate_guide.path), "held_share": held}
     t_count = len(frames)
     with create_store(out, stage="mattes", overwrite=overwrite, attrs=attrs) as g:
         arr = g.create_array("matte", shape=(t_count, len(names), hmax, wmax),
@@ -167,16 +171,37 @@ def write_mattes_store(
     return MattesResult(path=Path(out), frames=t_count, cameras=tuple(names), estimated_plates=est)
 
 
+def _plates(capture: Capture, names: Sequence[str], config: MatteConfig, scales: dict[str, float],
+            guide: PlateGuide | None) -> tuple[dict[str, ReducedMatte], dict[str, str], dict[str, float]]:
+    """Each camera's prepared clean plate, where it comes from, and (with ``guide``) the share of the
+    image the performer covered in every frame sampled for it."""
+    plates, sources, held = {}, {}, {}
+    for n in names:
+        with stage("clean plates"):
+            if n not in capture.backgrounds and guide is not None and n in guide.keypoints:
+                estimate = guided_plate(capture, n, guide)
+                plate, sources[n] = estimate.plate, "estimated, performer left out"
+                held[n] = round(estimate.held_share, 4)
+            else:
+                plate = capture.clean_plate(n)
+                sources[n] = str(capture.backgrounds[n]) if n in capture.backgrounds else "estimated"
+            plates[n] = ReducedMatte.prepare(plate, config, scales[n])
+    return plates, sources, held
+
+
 def run_mattes(capture: Path, output: Path, *, progress: Progress, config: MatteConfig, views: str | None = None,
                frames: str | None = None, calibration: Path | None = None, max_memory: float | None = None,
-               overwrite: bool = False) -> MattesResult:
+               overwrite: bool = False, plate_labels: Path | None = None) -> MattesResult:
     """``semvol mattes``: the output path checked first, then :func:`write_mattes_store` of the
     capture folder's ``views`` (``a,b`` text; all by default) and ``frames`` (``START:STOP[:STEP]``
-    text; all by default) under ``progress("mattes", count)``, in at most ``max_memory`` GiB."""
+    text; all by default) under ``progress("mattes", count)``, in at most ``max_memory`` GiB; with
+    ``plate_labels`` (a labels store) the estimated clean plates leave its detections out."""
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:mattes")
     budget = MemoryBudget.from_option(max_memory)
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
+        names = parse_names(views)
+        guide = None if plate_labels is None else read_plate_guide(plate_labels, names or cap.names)
         with progress("mattes", len(cap.frames)) as advance:
-            return write_mattes_store(cap, output, config=config, cameras=parse_names(views), overwrite=overwrite,
-                                      advance=advance, budget=budget)
+            return write_mattes_store(cap, output, config=config, cameras=names, overwrite=overwrite,
+                                      advance=advance, budget=budget, plate_guide=guide)

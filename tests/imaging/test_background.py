@@ -1,4 +1,4 @@
-"""Clean plate by temporal median."""
+"""Clean plate by temporal median, and with the performer left out (masks from its detections)."""
 
 from __future__ import annotations
 
@@ -8,7 +8,8 @@ from hypothesis import given
 from hypothesis import strategies as st
 
 from semvol_cli.errors import ConfigError, ShapeError
-from semvol_cli.imaging.background import estimate_clean_plate, plate_sample_frames
+from semvol_cli.imaging.background import SubjectMaskConfig, estimate_clean_plate, plate_sample_frames, subject_mask
+from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
 H, W = 60, 90
 
@@ -100,3 +101,97 @@ def test_sample_frames_examples_and_errors() -> None:
         plate_sample_frames(0)
     with pytest.raises(ConfigError, match="max_frames"):
         plate_sample_frames(10, 0)
+
+
+def _still_performer_take():
+    """A smooth plate (a gradient: what inpainting can restore) and 9 frames: a block stands at one place
+    in 6 of them and elsewhere in 3; a bar at the left edge is in every frame. Returns the plate, the
+    frames and each frame's mask (the block's and the bar's pixels, a margin around them)."""
+    yy, xx = np.mgrid[0:H, 0:W]
+    plate = np.stack([60 + xx, 80 + yy, 120 + 0 * xx], axis=-1).astype(np.uint8)
+    frames, masks = [], []
+    for k in range(9):
+        x0 = 50 if k < 6 else 10 + 8 * (k - 6)
+        frame = plate.copy()
+        frame[20:40, x0:x0 + 12] = (250, 10, 10)
+        frame[25:35, 0:4] = 255  # always there
+        mask = np.zeros((H, W), bool)
+        mask[18:42, x0 - 2:x0 + 14] = True
+        mask[23:37, 0:6] = True
+        frames.append(frame)
+        masks.append(mask)
+    return plate, frames, masks
+
+
+def test_masked_median_recovers_the_plate_behind_a_still_performer():
+    plate, frames, masks = _still_performer_take()
+    plain = estimate_clean_plate(frames)
+    guided = estimate_clean_plate(frames, masks=masks)
+    stance = (slice(20, 40), slice(50, 62))
+    assert np.abs(plain[stance].astype(int) - plate[stance]).mean() > 20  # the plain median keeps the block
+    np.testing.assert_array_equal(guided[stance], plate[stance])  # free in 3 frames: their median, exact
+    held = (slice(25, 35), slice(0, 4))  # covered in every frame: filled from around it
+    assert np.abs(guided[held].astype(int) - plate[held]).max() <= 12
+    assert np.abs(plain[held].astype(int) - plate[held]).min() > 100
+    free = np.ones((H, W), bool)
+    free[18:42, 8:64] = free[23:37, 0:6] = False
+    np.testing.assert_array_equal(guided[free], plain[free])  # pixels never masked: the plain median
+
+
+def test_masked_median_of_an_even_count_rounds_half_up_and_a_frame_without_mask_is_left_out():
+    a, b, c = (np.full((4, 4, 3), v, np.uint8) for v in (1, 2, 250))
+    no = np.zeros((4, 4), bool)
+    assert np.all(estimate_clean_plate([a, b, c], masks=[no, no, None]) == 2)  # (1 + 2 + 1) // 2
+    everywhere = np.ones((4, 4), bool)
+    assert np.all(estimate_clean_plate([a, b, c], masks=[everywhere, no, no]) == 126)  # (2 + 250 + 1) // 2
+    np.testing.assert_array_equal(estimate_clean_plate([a, b, c], masks=[None, None, None]),
+                                  estimate_clean_plate([a, b, c]))  # nothing known: the plain median
+    with pytest.raises(ShapeError, match="2 masks for 3 frames"):
+        estimate_clean_plate([a, b, c], masks=[no, no])
+    with pytest.raises(ShapeError, match="mask 1"):
+        estimate_clean_plate([a, b, c], masks=[no, np.zeros((3, 4), bool), no])
+
+
+def _standing(scale: float = 100.0) -> np.ndarray:
+    """(26, 3) keypoints of a figure standing upright, ``scale`` px tall, centred at (160, 120)."""
+    kp = np.zeros((N_JOINTS, 3))
+    for name, (x, y) in {"Hips": (0, 0), "LowerBack": (0, -0.1), "Spine1": (0, -0.25), "Neck": (0, -0.4),
+                         "Head": (0, -0.45), "HeadEnd": (0, -0.55), "LeftShoulder": (0.1, -0.38),
+                         "RightShoulder": (-0.1, -0.38), "LeftUpLeg": (0.06, 0.02),
+                         "RightUpLeg": (-0.06, 0.02)}.items():
+        kp[JOINT_NAMES.index(name)] = (x, y, 1)
+    for side, sx in (("Left", 1), ("Right", -1)):
+        for part, (x, y) in {"Leg": (0.07, 0.25), "Foot": (0.07, 0.45), "ToeBase": (0.09, 0.47),
+                             "ToeEnd": (0.11, 0.47), "Arm": (0.14, -0.36), "ForeArm": (0.16, -0.15),
+                             "Hand": (0.17, 0.0), "HandEnd": (0.17, 0.05)}.items():
+            kp[JOINT_NAMES.index(side + part)] = (sx * x, y, 1)
+    kp[:, :2] = kp[:, :2] * scale + (160, 120)
+    return kp
+
+
+def test_subject_mask_covers_the_skeleton_as_wide_as_its_share_of_the_person():
+    kp = _standing()
+    mask = subject_mask(kp, (320, 240))
+    assert mask.shape == (240, 320)
+    xy = np.round(kp[:, :2]).astype(int)
+    assert mask[xy[:, 1], xy[:, 0]].all()  # every joint
+    mid = (xy[JOINT_NAMES.index("LeftLeg")] + xy[JOINT_NAMES.index("LeftFoot")]) // 2
+    assert mask[mid[1], mid[0]]  # along the bones
+    assert not mask[10, 10] and not mask[120, 300]  # far from the person
+    wide = subject_mask(kp, (320, 240), config=SubjectMaskConfig(limb=0.14))
+    assert wide.sum() > 1.4 * mask.sum() and (wide | mask).sum() == wide.sum()
+
+
+def test_subject_mask_is_none_without_enough_confident_keypoints_and_checks_its_input():
+    kp = _standing()
+    kp[4:, 2] = 0.05  # only 4 confident (above 0.1)
+    assert subject_mask(kp, (320, 240)) is not None
+    kp[3, 2] = 0.0
+    assert subject_mask(kp, (320, 240)) is None
+    nan = _standing()
+    nan[:, :2] = np.nan
+    assert subject_mask(nan, (320, 240)) is None
+    with pytest.raises(ShapeError):
+        subject_mask(np.zeros((25, 3)), (320, 240))
+    with pytest.raises(ConfigError, match="limb"):
+        SubjectMaskConfig(limb=0)
