@@ -70,6 +70,8 @@ def capture(
     scheme: Annotated[str | None, typer.Option("--scheme", help="BVH naming scheme (default: detected).")] = None,
     bvh_map: Annotated[Path | None, typer.Option("--bvh-map", help="Name-map TOML for other BVH skeletons.")] = None,
     workers: Annotated[int, typer.Option("--workers", help="Processes rendering frames (2 on 2 cores).")] = 1,
+    people: Annotated[int, typer.Option("--people", help="1, or 2: a second body passes the subject (docs/synth.md).")
+                      ] = 1,
     overwrite: Annotated[bool, typer.Option("--overwrite", help="Replace OUTPUT if it is a capture.")] = False,
 ) -> None:
     """Render one synthetic capture folder (CONTRACT §1-3) with ground truth."""
@@ -87,7 +89,7 @@ def capture(
     cfg = SynthConfig(motion=str(bvh) if bvh else None, scheme=scheme, name_map=str(bvh_map) if bvh_map else None,
                       fps=fps, start=start, max_frames=frames, rig=rig, size=parse_size(size), distortion=distortion,
                       seed=seed, jpeg_quality=None if png else jpeg, masks=masks, grid_size_m=grid_size,
-                      grid_resolution=resolution)
+                      grid_resolution=resolution, people=people)
     check_capture_dest(output, overwrite)
     path = bvh or DEFAULT_MOTION
     clip = load_motion(path, scheme=scheme, name_map=bvh_map, fps=fps)

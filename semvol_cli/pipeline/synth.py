@@ -21,6 +21,16 @@ Layout (CONTRACT §1-3 plus ground truth)::
           frame_index  (t,) int64
           attrs["semvol"]: voxel_size_m, grid_size_m, grid_shape, axes, supersample, centre, capture
 
+With ``config.people = 2`` (:mod:`~semvol_cli.synth.crowd`: a second person passing the subject)
+the images show both people, and these are added (:func:`write_people_truth`); everything above
+is the subject's (its masks are its whole silhouette, the parts behind the other person included)::
+
+      joints3d_P2.csv                  the second person's 26 joints (CONTRACT §3 layout)
+      ground_truth/
+        joints2d_P2/<cam>.csv          its 2D joints; visibility counts either person as cover
+        keypoints/<cam>_json/<cam>.<frame:04d>.json
+                                       both people's visible joints as a detector's OpenPose files
+
 The capture is written under ``.DEST.partial`` beside ``DEST`` and renamed when complete, so a
 folder under the final name is always a finished capture.  Frames are rendered, written and
 dropped one at a time (with ``workers > 1``, by a pool of processes, each rendering whole frames
@@ -44,16 +54,21 @@ from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.calibration import write_calibration
 from semvol_cli.io.joints2d_csv import write_joints2d_csv
 from semvol_cli.io.joints_csv import write_joints_csv
+from semvol_cli.io.keypoints import write_openpose_json
 from semvol_cli.io.stores import check_output_path, create_store
 from semvol_cli.io.toml_writer import write_toml_file
+from semvol_cli.joints import N_JOINTS
 from semvol_cli.pipeline.pvh import AXES_NOTE
-from semvol_cli.synth.config import SynthConfig
+from semvol_cli.synth.config import SynthConfig, stream
 from semvol_cli.synth.motion import load_motion
 from semvol_cli.synth.scene import DEFAULT_MOTION, SynthScene, build_scene
 
 __all__ = ["OCCUPANCY_STAGE", "SynthCaptureResult", "check_capture_dest", "write_synth_capture"]
 
 log = logging.getLogger(__name__)
+
+#: joints in view a person needs to be written to a keypoint file (as a detector needs some)
+MIN_DETECTED_JOINTS = 4
 
 OCCUPANCY_STAGE = "occupancy"
 #: frames per shard (one file) of the occupancy array, written together: 32 x 256 KiB at 64^3
@@ -84,6 +99,7 @@ class _Encoded:
     origin: np.ndarray
     clipped: bool
     lighting: tuple[float, ...]
+    others: tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...] = ()  # (joints2d, depth, visible) a person
 
 
 def _encode(image: np.ndarray, ext: str, params: list[int], what: str) -> bytes:
@@ -118,7 +134,8 @@ def _render(scene: SynthScene, i: int) -> _Encoded:
         index=i, images=tuple(_encode(im, ext, params, f"frame {i}") for im in f.images), masks=masks,
         joints2d=f.joints2d, depth=f.depth, visible=f.visible,
         occupancy=np.rint(f.occupancy * 255.0).astype(np.uint8), origin=f.grid.origin, clipped=f.clipped,
-        lighting=(light.exposure, light.intensity, light.ambient, light.temperature_k, *light.direction))
+        lighting=(light.exposure, light.intensity, light.ambient, light.temperature_k, *light.direction),
+        others=tuple((o.joints2d, o.depth, o.visible) for o in f.others))
 
 
 # ------------------------------------------------------------------------------------ workers
@@ -172,6 +189,60 @@ def check_capture_dest(dest: Path, overwrite: bool) -> None:
                                 "choose another output")
 
 
+@dataclass(frozen=True, kw_only=True, eq=False)
+class _Truth2D:
+    """The 2D ground truth of every person, gathered frame by frame (person 0: the subject).
+
+    ``joints2d`` (P, C, T, 26, 2) pixels, NaN behind a camera; ``visible`` (P, C, T, 26) bool.
+    """
+
+    joints2d: np.ndarray
+    visible: np.ndarray
+
+    @classmethod
+    def empty(cls, people: int, cameras: int, frames: int) -> _Truth2D:
+        return cls(joints2d=np.full((people, cameras, frames, N_JOINTS, 2), np.nan),
+                   visible=np.zeros((people, cameras, frames, N_JOINTS), dtype=bool))
+
+    def add(self, e: _Encoded) -> None:
+        """Frame ``e.index`` of every person."""
+        for k, (uv, depth, visible) in enumerate(((e.joints2d, e.depth, e.visible), *e.others)):
+            front = depth > 0
+            self.joints2d[k, :, e.index] = np.where(front[..., None], uv, np.nan)
+            self.visible[k, :, e.index] = visible & front
+
+
+def write_people_truth(tmp: Path, scene: SynthScene, truth2d: _Truth2D) -> None:
+    """The other people's ground truth and every person's keypoint files (module notes).
+
+    ``joints3d_P<k>.csv``, ``ground_truth/joints2d_P<k>/<cam>.csv`` for person ``k`` = 2, 3, ...;
+    ``ground_truth/keypoints/<cam>_json/<cam>.<frame:04d>.json``: OpenPose files of the 26 joints
+    (``keypoint_format`` semvol26), every person with at least :data:`MIN_DETECTED_JOINTS` joints
+    in view in a seeded random order (``person_id`` -1, as a detector writes them), a joint
+    hidden or outside the image written ``0, 0, 0``, confidence 1 otherwise.
+    """
+    names = scene.rig.names
+    n = scene.n_frames
+    frames = np.arange(n)
+    for k, other in enumerate(scene.others, start=2):
+        write_joints_csv(tmp / f"joints3d_P{k}.csv", frames, other.posed.joints26)
+        folder = tmp / "ground_truth" / f"joints2d_P{k}"
+        folder.mkdir()
+        for c, name in enumerate(names):
+            write_joints2d_csv(folder / f"{name}.csv", frames, truth2d.joints2d[k - 1, c], truth2d.visible[k - 1, c])
+    kp = np.concatenate([truth2d.joints2d, truth2d.visible[..., None].astype(np.float64)], axis=-1)
+    kp[~truth2d.visible] = np.nan
+    for c, name in enumerate(names):
+        folder = tmp / "ground_truth" / "keypoints" / f"{name}_json"
+        folder.mkdir(parents=True)
+        for i in range(n):
+            people = [p for p in kp[:, c, i] if (p[:, 2] > 0).sum() >= MIN_DETECTED_JOINTS]
+            order = stream(scene.config.seed, "people", i, c).permutation(len(people))
+            write_openpose_json(folder / f"{name}.{i:04d}.json",
+                                np.stack([people[j] for j in order]) if people else np.zeros((0, N_JOINTS, 3)),
+                                keypoint_format="semvol26")
+
+
 def _write_lighting(path: Path, rows: list[tuple[float, ...]]) -> None:
     head = "frame,exposure,intensity,ambient,temperature_k,direction_x,direction_y,direction_z\n"
     body = "".join(f"{i}," + ",".join(f"{v:.6g}" for v in r) + "\n" for i, r in enumerate(rows))
@@ -190,6 +261,9 @@ def _capture_toml(scene: SynthScene, n: int) -> dict[str, Any]:
              f"mocap.cs.cmu.edu) in a textured room, {len(scene.rig)} cameras. Ground truth: joints3d.csv, "
              "ground_truth/ (2D joints with visibility, silhouettes, lighting, occupancy.zarr). The [synth] "
              "table records every seeded choice; its config regenerates the capture bit for bit.")
+    if cfg.people > 1:
+        notes += (f" {cfg.people} people: a second body passes the subject ([synth.people]); its ground truth is "
+                  "joints3d_P2.csv and ground_truth/joints2d_P2/, both people's keypoints ground_truth/keypoints/.")
     return {"fps": cfg.fps, "up_axis": "z", "subject": subject, "sequence": sequence, "notes": notes,
             "synth": {**rec, "software": f"semvol {__version__}"}}
 
@@ -258,8 +332,7 @@ def write_synth_capture(
                 (tmp / "ground_truth" / "masks" / name).mkdir(parents=True)
         grid = config.grid
         res = grid.resolution
-        joints2d = np.full((len(names), n, 26, 2), np.nan)
-        visible = np.zeros((len(names), n, 26), dtype=bool)
+        truth2d = _Truth2D.empty(config.people, len(names), n)
         lighting: list[tuple[float, ...]] = []
         attrs = {"channel_names": ["occupancy"], "voxel_size_m": grid.voxel_size, "grid_size_m": grid.size_m,
                  "grid_shape": list(grid.shape), "axes": AXES_NOTE, "dtype_note": "uint8: fraction of the voxel "
@@ -279,9 +352,7 @@ def write_synth_capture(
                     (tmp / "images" / name / f"{i:04d}{ext}").write_bytes(e.images[c])
                     if e.masks is not None:
                         (tmp / "ground_truth" / "masks" / name / f"{i:04d}.png").write_bytes(e.masks[c])
-                front = e.depth > 0
-                joints2d[:, i] = np.where(front[..., None], e.joints2d, np.nan)
-                visible[:, i] = e.visible & front
+                truth2d.add(e)
                 origin[i], clipped[i] = e.origin, e.clipped
                 lighting.append(e.lighting)
                 block.append(e.occupancy)
@@ -299,7 +370,10 @@ def write_synth_capture(
         frames = np.arange(n)
         write_joints_csv(tmp / "joints3d.csv", frames, scene.joints3d)
         for c, name in enumerate(names):
-            write_joints2d_csv(tmp / "ground_truth" / "joints2d" / f"{name}.csv", frames, joints2d[c], visible[c])
+            write_joints2d_csv(tmp / "ground_truth" / "joints2d" / f"{name}.csv", frames, truth2d.joints2d[0, c],
+                               truth2d.visible[0, c])
+        if config.people > 1:
+            write_people_truth(tmp, scene, truth2d)
         _write_lighting(tmp / "ground_truth" / "lighting.csv", lighting)
         record = _capture_toml(scene, n)
         record["synth"]["occupancy"]["clipped_frames"] = int(clipped.sum())

@@ -25,7 +25,7 @@ __all__ = ["DEFAULT_MOTION", "RING", "STREAMS", "SynthConfig", "stream"]
 DEFAULT_MOTION = Path(__file__).resolve().parents[1] / "data" / "motion" / "02_01.bvh"
 #: RNG stream numbers (``spawn_key[0]``) of the seeded choices
 STREAMS = {"rig": 1, "body": 2, "appearance": 3, "lighting": 4, "placement": 5, "room": 6,
-           "noise": 7, "frame_noise": 8}
+           "noise": 7, "frame_noise": 8, "people": 9}
 #: rig kinds ``ring<N>``: N cameras of :func:`~semvol_cli.synth.rigs.totalcapture_rig`
 RING = re.compile(r"ring(\d+)")
 
@@ -88,6 +88,9 @@ class SynthConfig:
         Occupancy samples per voxel edge (the stored value is the fraction inside).
     masks : bool
         Also write the true silhouettes (``ground_truth/masks``).
+    people : int
+        People in the take: 1 (the subject) or 2 (a second person passing the subject,
+        :mod:`~semvol_cli.synth.crowd`); recorded only when not 1.
     """
 
     motion: str | None = None
@@ -114,6 +117,7 @@ class SynthConfig:
     grid_resolution: int = 64
     supersample: int = 2
     masks: bool = True
+    people: int = 1
 
     def __post_init__(self) -> None:
         def bad(msg: str) -> ConfigError:
@@ -157,6 +161,9 @@ class SynthConfig:
             raise bad(f"lighting_variation {self.lighting_variation} must lie in 0-0.5")
         if not 1 <= int(self.supersample) <= 4:
             raise bad(f"supersample {self.supersample} must lie in 1-4")
+        if not isinstance(self.people, (int, np.integer)) or isinstance(self.people, bool) \
+                or not 1 <= self.people <= 2:
+            raise bad(f"people {self.people!r} must be 1 or 2")
         GridConfig(size_m=float(self.grid_size_m), resolution=int(self.grid_resolution))
         if self.body_shape is not None:
             object.__setattr__(self, "body_shape", dict(self.body_shape))
@@ -187,8 +194,8 @@ class SynthConfig:
     def to_dict(self) -> dict[str, Any]:
         """Plain values (lists for tuples; TOML-ready): :meth:`from_dict` reads it back.
 
-        ``None`` fields are left out (their default is None), but ``jpeg_quality = None`` (PNG) is
-        written as 0.
+        ``None`` fields are left out (their default is None), and so is ``people = 1`` (a take of
+        one person reads as before); ``jpeg_quality = None`` (PNG) is written as 0.
         """
         out: dict[str, Any] = {}
         for f in fields(self):
@@ -197,6 +204,8 @@ class SynthConfig:
                 out[f.name] = list(v) if isinstance(v, tuple) else v
         if self.jpeg_quality is None:
             out["jpeg_quality"] = 0
+        if self.people == 1:
+            del out["people"]
         return out
 
     @classmethod

@@ -22,7 +22,7 @@ from __future__ import annotations
 import hashlib
 import logging
 from collections.abc import Iterator, Mapping
-from dataclasses import dataclass, field, replace
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
 
@@ -38,6 +38,15 @@ from semvol_cli.synth.analytic import FLOOR_BGR, ROOM_HALF_M, ROOM_HEIGHT_M, tex
 from semvol_cli.synth.appearance import Appearance, random_appearance
 from semvol_cli.synth.body import BodyModel, random_shape
 from semvol_cli.synth.config import DEFAULT_MOTION, RING, SynthConfig, stream
+from semvol_cli.synth.crowd import (
+    OtherPerson,
+    PersonTruth,
+    extended_bones,
+    people_fragments,
+    place_take,
+    second_person,
+    select_frames,
+)
 from semvol_cli.synth.ground_truth import (
     VISIBILITY_TOLERANCE_M,
     joint_adjacency,
@@ -201,6 +210,10 @@ class SynthFrame:
         Part of the body lies outside the cube.
     lighting : Lighting
         The lighting of this instant.
+    others : tuple of PersonTruth
+        The ground truth of the other people (``config.people > 1``); ``images`` show them all and
+        ``visible`` counts them as cover, while ``masks``, ``occupancy`` and ``clipped`` are the
+        subject's alone (its whole silhouette, the parts behind another person included).
     """
 
     index: int
@@ -215,6 +228,7 @@ class SynthFrame:
     grid: VoxelGrid
     clipped: bool
     lighting: Lighting
+    others: tuple[PersonTruth, ...] = ()
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -222,7 +236,7 @@ class SynthScene:
     """Everything drawn for a take; :meth:`frame` renders instant ``i`` (a pure function of ``i``).
 
     Build with :func:`build_scene`.  ``posed`` already holds the selected frames only, turned
-    and moved onto the centre of the capture area.
+    and moved onto the centre of the capture area; ``others`` the other people, placed.
     """
 
     config: SynthConfig
@@ -235,6 +249,7 @@ class SynthScene:
     noise_sigma: tuple[float, ...]
     noise_shot: tuple[float, ...]
     record: dict[str, Any] = field(default_factory=dict)
+    others: tuple[OtherPerson, ...] = ()
     _cache: dict[str, Any] = field(default_factory=dict, repr=False)
 
     @property
@@ -283,31 +298,18 @@ class SynthScene:
         """
         if not 0 <= i < self.n_frames:
             raise ConfigError(f"frame {i} is outside this {self.n_frames}-frame take")
-        st = self._static()
-        body = self.posed.body
-        faces = body.faces
+        faces = self.posed.body.faces
         t = i / self.fps
         light = self.lighting.at(t)
         v = self.posed.vertices(i)
-        normals = vertex_normals(v, faces)
-        shadow = floor_shadow(v, faces, light)
         j3 = self.posed.joints26[i]
         cams = range(len(self.rig)) if cameras is None else cameras
-        images, masks, uvs, depths, vis = [], [], [], [], []
-        for c in cams:
-            cam = self.rig.cameras[c]
-            fr = rasterize(cam, v, faces)
-            albedo = self.appearance.pixel_albedo(fr, st["regions"], body.vertices)
-            img, mask = compose(self.room_plates[c], fr, shade(fr, normals, albedo, light),
-                                shadow_factor(shadow, st["floor_maps"][c]), plate_gain=light.exposure)
-            rng = stream(self.config.seed, "frame_noise", i, c)
-            images.append(add_sensor_noise(optics_blur(img), self.noise_sigma[c], rng, shot=self.noise_shot[c]))
-            masks.append(mask)
-            uv, depth, visible = joint_visibility(cam, fr, j3, vertex_bones=st["vertex_bones"],
-                                                  adjacency=st["adjacency"])
-            uvs.append(uv)
-            depths.append(depth)
-            vis.append(visible)
+        others: tuple[PersonTruth, ...] = ()
+        if self.others:
+            images, masks, seen, others = self._people_views(i, v, light, cams)
+        else:
+            images, masks, seen = self._views(i, v, light, cams)
+        uvs, depths, vis = zip(*seen, strict=True) if seen else ((), (), ())
         grid = self.config.grid.grid_at(j3[0])
         lo = grid.origin - grid.voxel_size / 2
         hi = lo + grid.voxel_size * np.array(grid.shape[::-1])
@@ -317,7 +319,85 @@ class SynthScene:
                           joints2d=np.array(uvs).reshape(len(uvs), N_JOINTS, 2),
                           depth=np.array(depths).reshape(len(uvs), N_JOINTS),
                           visible=np.array(vis, dtype=bool).reshape(len(vis), N_JOINTS),
-                          joints3d=j3, occupancy=occ, grid=grid, clipped=clipped, lighting=light)
+                          joints3d=j3, occupancy=occ, grid=grid, clipped=clipped, lighting=light, others=others)
+
+    def _finish(self, i: int, c: int, image: np.ndarray) -> np.ndarray:
+        """Optics blur and sensor noise of camera ``c``'s frame ``i``."""
+        rng = stream(self.config.seed, "frame_noise", i, c)
+        return add_sensor_noise(optics_blur(image), self.noise_sigma[c], rng, shot=self.noise_shot[c])
+
+    def _views(self, i: int, v: np.ndarray, light: Lighting, cams: range) -> tuple[list, list, list]:
+        """The subject alone: images, silhouettes and (uv, depth, visible) per camera."""
+        st = self._static()
+        body = self.posed.body
+        faces = body.faces
+        normals = vertex_normals(v, faces)
+        shadow = floor_shadow(v, faces, light)
+        j3 = self.posed.joints26[i]
+        images, masks, seen = [], [], []
+        for c in cams:
+            cam = self.rig.cameras[c]
+            fr = rasterize(cam, v, faces)
+            albedo = self.appearance.pixel_albedo(fr, st["regions"], body.vertices)
+            img, mask = compose(self.room_plates[c], fr, shade(fr, normals, albedo, light),
+                                shadow_factor(shadow, st["floor_maps"][c]), plate_gain=light.exposure)
+            images.append(self._finish(i, c, img))
+            masks.append(mask)
+            seen.append(joint_visibility(cam, fr, j3, vertex_bones=st["vertex_bones"], adjacency=st["adjacency"]))
+        return images, masks, seen
+
+    def _person_static(self, k: int) -> dict[str, Any]:
+        """:meth:`_static`'s per-body items of person ``k`` (0: the subject)."""
+        if k == 0:
+            return self._static()
+        key = f"person{k}"
+        if key not in self._cache:
+            other = self.others[k - 1]
+            body = other.posed.body
+            self._cache[key] = {
+                "regions": other.appearance.clothing_regions(body.regions, REGION_NAMES, vertices=body.vertices),
+                "vertex_bones": body.weights.argmax(axis=1),
+                "adjacency": joint_adjacency(body.bone_names, body.parents)}
+        return self._cache[key]
+
+    def _people_views(self, i: int, v: np.ndarray, light: Lighting, cams: range
+                      ) -> tuple[list, list, list, tuple[PersonTruth, ...]]:
+        """Every person in one z-buffer: images, the subject's silhouettes and (uv, depth, visible)
+        per camera, and the other people's ground truth."""
+        posed = [self.posed] + [o.posed for o in self.others]
+        looks = [self.appearance] + [o.appearance for o in self.others]
+        statics = [self._person_static(k) for k in range(len(posed))]
+        verts = [v] + [p.vertices(i) for p in posed[1:]]
+        faces = [p.body.faces for p in posed]
+        starts = np.cumsum([0] + [len(x) for x in verts])
+        normals = np.concatenate([vertex_normals(x, f) for x, f in zip(verts, faces, strict=True)])
+        all_faces = np.concatenate([f + s for f, s in zip(faces, starts, strict=False)])
+        shadow = floor_shadow(np.concatenate(verts), all_faces, light)
+        regions = np.concatenate([s["regions"] for s in statics])
+        surface = np.concatenate([p.body.vertices for p in posed])
+        bones = [s["vertex_bones"] for s in statics]
+        images, per_person = [], [[] for _ in posed]
+        for c in cams:
+            cam = self.rig.cameras[c]
+            fr, owner = people_fragments(cam, verts, faces)
+            albedo = np.zeros((*fr.shape, 3), dtype=np.float32)
+            for k, look in enumerate(looks):
+                mine = owner == k
+                albedo[mine] = look.pixel_albedo(fr, regions, surface)[mine]
+            img, _ = compose(self.room_plates[c], fr, shade(fr, normals, albedo, light, albedo_per="pixel"),
+                             shadow_factor(shadow, self._static()["floor_maps"][c]), plate_gain=light.exposure)
+            images.append(self._finish(i, c, img))
+            for k, st in enumerate(statics):
+                adjacency = np.hstack([st["adjacency"], np.zeros((st["adjacency"].shape[0], 1), dtype=bool)])
+                seen = joint_visibility(cam, fr, posed[k].joints26[i], adjacency=adjacency,
+                                        vertex_bones=extended_bones(bones, k, st["adjacency"].shape[1]))
+                per_person[k].append((rasterize(cam, verts[k], faces[k]).mask, seen))
+        others = tuple(PersonTruth(joints3d=posed[k].joints26[i], masks=tuple(m for m, _ in per_person[k]),
+                                   joints2d=np.array([s[0] for _, s in per_person[k]]).reshape(-1, N_JOINTS, 2),
+                                   depth=np.array([s[1] for _, s in per_person[k]]).reshape(-1, N_JOINTS),
+                                   visible=np.array([s[2] for _, s in per_person[k]], dtype=bool).reshape(-1, N_JOINTS))
+                       for k in range(1, len(posed)))
+        return images, [m for m, _ in per_person[0]], [s for _, s in per_person[0]], others
 
     def frames(self, start: int = 0, stop: int | None = None, *, occupancy: bool = True) -> Iterator[SynthFrame]:
         """Frames ``start:stop`` one at a time (never all in memory)."""
@@ -435,25 +515,6 @@ def _sha256(path: Path) -> str:
     return hashlib.sha256(Path(path).read_bytes()).hexdigest()
 
 
-def _place(posed: Any, target_xy: np.ndarray, heading: float) -> tuple[Any, np.ndarray, np.ndarray]:
-    """Turn the take by ``heading`` about the middle of its hips path and move that onto ``target_xy``."""
-    hips = posed.joints26[:, 0, :2]
-    centre = 0.5 * (hips.min(axis=0) + hips.max(axis=0))
-    c, s = np.cos(heading), np.sin(heading)
-    rz = np.array([[c, -s, 0.0], [s, c, 0.0], [0.0, 0.0, 1.0]])
-    pivot = np.array([centre[0], centre[1], 0.0])
-    shift = np.array([target_xy[0], target_xy[1], 0.0])
-
-    def move(p: np.ndarray) -> np.ndarray:
-        return (p - pivot) @ rz.T + shift
-
-    heads = move(posed.heads)
-    placed = replace(posed, rotations=rz @ posed.rotations, heads=heads, tails=move(posed.tails),
-                     joints26=move(posed.joints26),
-                     root_translations=heads[:, 0] - posed.body.rest_heads[0])
-    return placed, centre, shift[:2] - centre
-
-
 def build_scene(config: SynthConfig, *, clip: Any = None, room_plates: tuple[np.ndarray, ...] | None = None
                 ) -> SynthScene:
     """Draw every choice of a take from ``config`` (motion, body, clothes, rig, room, lighting, noise).
@@ -488,16 +549,13 @@ def build_scene(config: SynthConfig, *, clip: Any = None, room_plates: tuple[np.
     shape = dict(config.body_shape) if config.body_shape else random_shape(stream(subject_seed, "body"))
     body = BodyModel.default().shaped(**shape)
     posed_all = retarget(body, clip)
-    sel = slice(config.start, config.start + count)
-    posed = replace(posed_all, rotations=posed_all.rotations[sel], root_translations=posed_all.root_translations[sel],
-                    heads=posed_all.heads[sel], tails=posed_all.tails[sel], joints26=posed_all.joints26[sel],
-                    floor_offsets=posed_all.floor_offsets[sel], contact=posed_all.contact[sel])
+    posed = select_frames(posed_all, slice(config.start, config.start + count))
     rig, rig_info = _rig(config)
     _check_room(rig)
     place_rng = stream(seed, "placement")
     heading = float(place_rng.uniform(0.0, 2.0 * np.pi))
     target = rig.look_at_point()[:2]
-    posed, centre, offset = _place(posed, target, heading)
+    posed, centre, offset = place_take(posed, target, heading)
 
     appearance = random_appearance(stream(subject_seed, "appearance"), background_bgr=FLOOR_BGR)
     lighting = TakeLighting.draw(stream(seed, "lighting"), config.lighting_variation)
@@ -533,8 +591,13 @@ def build_scene(config: SynthConfig, *, clip: Any = None, room_plates: tuple[np.
                        "rule": "in the image and in front, and the z-buffer surface at the joint's pixel is "
                                "absent, within the tolerance in front of it, or of the joint's own bones"},
     }
+    others: tuple[OtherPerson, ...] = ()
+    if config.people > 1:
+        others = (second_person(clip, subject=posed, subject_seed=subject_seed, start=int(config.start), count=count,
+                                fps=config.fps, heading=heading, target_xy=target, background_bgr=FLOOR_BGR),)
+        record["people"] = others[0].record
     log.info("scene: %s, %d frames at %g fps, %d cameras, body %.2f m, seed %d",
              motion_path.name, count, config.fps, len(rig), body.height, seed)
     return SynthScene(config=config, rig=rig, posed=posed, appearance=appearance, lighting=lighting,
                       room_plates=tuple(room_plates), room_seed=room_seed, noise_sigma=sigma,
-                      noise_shot=shot, record=record)
+                      noise_shot=shot, record=record, others=others)
