@@ -69,6 +69,10 @@ def label(
                           "auto (when the detector orders them by image position, as the built-in cpm), "
                           "resolve (always) or keep.")
     ] = "auto",
+    subject: Annotated[
+        str | None, typer.Option("--subject", help="Keypoint files with several people: label only this one, "
+                                 "followed over views and frames: largest, centre or an ID (docs/labels.md).")
+    ] = None,
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
     calibration: CalibrationOpt = None,
@@ -94,4 +98,5 @@ def label(
                 cap, mattes, output, backend=backend, beliefs=beliefs, belief_scale=belief_scale,
                 sigma_rel=sigma, min_belief=min_belief, limbs=not no_limbs, cameras=parse_names(views),
                 overwrite=overwrite, advance=advance, preview_dir=preview, sides=sides, max_memory=max_memory,
+                subject=subject,
             )

@@ -34,6 +34,7 @@ import numpy as np
 
 from semvol_cli.detectors import Detection, Detector, create_detector
 from semvol_cli.errors import ConfigError, FrameReadError, StoreError
+from semvol_cli.geometry.people_tracking import check_subject
 from semvol_cli.geometry.sides import resolve_sides
 from semvol_cli.imaging.joint_maps import (
     DEFAULT_MIN_BELIEF,
@@ -51,6 +52,7 @@ from semvol_cli.io.codecs import array_options
 from semvol_cli.io.detections import default_detections_dir, format_frames
 from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
+from semvol_cli.pipeline.label_subject import SubjectKeypoints
 from semvol_cli.profiling import stage, timed
 from semvol_cli.resources import MemoryBudget
 
@@ -251,6 +253,9 @@ class LabelConfig:
     max_memory : float, optional
         GiB the run may take (``--max-memory``; default: a share of the available memory,
         :class:`~semvol_cli.resources.MemoryBudget`): belief maps beyond it are refused before any frame.
+    subject : str, optional
+        ``largest``, ``centre`` or an ID: with keypoint files holding several people, label only that
+        person, followed over the views and frames (:class:`~semvol_cli.pipeline.label_subject.SubjectKeypoints`).
     """
 
     keypoints_dir: Path | None = None
@@ -265,8 +270,11 @@ class LabelConfig:
     preview_dir: Path | None = None
     sides: str = "auto"
     max_memory: float | None = None
+    subject: str | None = None
 
     def __post_init__(self) -> None:
+        if self.subject is not None:
+            check_subject(self.subject)
         if self.sides not in SIDES_MODES:
             raise ConfigError(f"--sides {self.sides!r}: choose one of {', '.join(SIDES_MODES)}")
         check_belief_scale(self.belief_scale)
@@ -317,6 +325,8 @@ def _start_job(capture: Capture, mattes_store: Path | None, backend: Detector | 
             opts = {"keypoints_dir": config.keypoints_dir or default_detections_dir(capture.root),
                     "keypoint_format": config.keypoint_format}
         backend = create_detector(backend, **opts)
+    if config.subject is not None:
+        backend = SubjectKeypoints(backend, rig=capture.rig, subject=config.subject)
     scale = (config.belief_scale or default_belief_scale(list(sizes.values()))) if config.beliefs else None
     if scale is not None:
         check_belief_memory(scale, frame_size, len(names), budget=MemoryBudget.from_option(config.max_memory))
@@ -497,7 +507,7 @@ def write_label_store(
     with create_store(out, stage="labels", overwrite=overwrite, attrs=_label_attrs(job, mattes_store)) as g:
         lab_arr, bel_arr = _write_labels(job, g, advance)
         _finish_labels(job, g, _store_sides(job, lab_arr, bel_arr))
-    _log_people(job.stats, len(job.frames))
+    _log_people(job.stats, len(job.frames), followed=isinstance(job.backend, SubjectKeypoints))
     return LabelsResult(path=Path(out), frames=len(job.frames), cameras=tuple(job.names),
                         dropped={n: s["dropped"] for n, s in job.stats.items()},
                         no_subject={n: s["no_subject"] for n, s in job.stats.items()})
@@ -568,9 +578,15 @@ def _write_preview(path: Path, image: np.ndarray, labels: np.ndarray, kp: np.nda
         raise FrameReadError(f"{path}: cannot write the preview image; check the folder")
 
 
-def _log_people(stats: dict[str, dict[str, int]], frames: int) -> None:
+def _log_people(stats: dict[str, dict[str, int]], frames: int, *, followed: bool) -> None:
+    """Log the people counts; several people without ``--subject`` (``followed``) is a warning: each
+    view and frame then keeps its own choice, which may be another person from view to view."""
     for n, s in stats.items():
-        if s["several"] or s["dropped"]:
+        if s["several"] and not followed:
+            log.warning("%s: several people in %d of %d frames; each view and frame kept its own choice (the "
+                        "matte's, else the largest), which may be another person; pass --subject "
+                        "largest|centre|ID to follow one person", n, s["several"], frames)
+        elif s["several"] or s["dropped"]:
             log.info("%s: several people in %d of %d frames; kept the subject, dropped %d "
                      "detection(s)", n, s["several"], frames, s["dropped"])
         if s["no_subject"]:

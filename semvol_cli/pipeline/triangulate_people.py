@@ -45,7 +45,8 @@ from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.triangulate import TriangulationResult, summary_path, triangulate_and_write
 from semvol_cli.pipeline.triangulate_files import open_keypoint_files
 
-__all__ = ["PEOPLE_ALL", "find_people", "person_keypoints", "person_path", "triangulate_people_files"]
+__all__ = ["PEOPLE_ALL", "find_people", "person_block", "person_keypoints", "person_path", "subject_column",
+           "triangulate_people_files"]
 
 log = logging.getLogger(__name__)
 
@@ -112,7 +113,9 @@ def person_keypoints(people: Sequence[Sequence[np.ndarray]], tracks: PeopleTrack
     return kp
 
 
-def _person_block(tracks: PeopleTracks, column: int, frame_index: np.ndarray, rule: str | None) -> dict:
+def person_block(tracks: PeopleTracks, column: int, frame_index: np.ndarray, rule: str | None) -> dict:
+    """The ``person`` block of a summary or a store: the ID, the rule that chose it (None: ``--people
+    all``), the people of the take, the frames seen and the ambiguous frames (of ``frame_index``)."""
     ambiguous = frame_index[tracks.ambiguous[:, column]]
     return {"id": tracks.ids[column], "subject": rule, "people": list(tracks.ids),
             "frames_seen": int(tracks.present[:, column].sum()), "ambiguous_frames": [int(f) for f in ambiguous]}
@@ -125,8 +128,20 @@ def _chosen(tracks: PeopleTracks, rig: Rig, people: str | None, subject: str | N
             raise NoSubjectError("--people all: no person is seen in 2 views of any frame; check the detections "
                                  "and the calibration")
         return list(range(len(tracks.ids)))
-    pid = choose_subject(tracks, subject or "largest", target=rig_target(list(rig)))
-    return [tracks.column(pid)]
+    return [subject_column(tracks, rig, subject or "largest")]
+
+
+def subject_column(tracks: PeopleTracks, rig: Rig, subject: str) -> int:
+    """The ``tracks`` column of the person ``subject`` names
+    (:func:`~semvol_cli.geometry.people_tracking.choose_subject`; ``centre`` is the point the cameras
+    of ``rig`` look at together).
+
+    Raises
+    ------
+    NoSubjectError, ConfigError
+        As :func:`~semvol_cli.geometry.people_tracking.choose_subject`.
+    """
+    return tracks.column(choose_subject(tracks, subject, target=rig_target(list(rig))))
 
 
 def _outputs(out: Path, tracks: PeopleTracks, columns: list[int], every: bool, also: Sequence[str],
@@ -195,7 +210,7 @@ def triangulate_people_files(rig: Rig, keypoints_dir: Path, out: Path, *, views:
     described = detector.describe()
     results = []
     for column, path in zip(columns, paths, strict=True):
-        block = _person_block(tracks, column, frame_index, None if people is not None else (subject or "largest"))
+        block = person_block(tracks, column, frame_index, None if people is not None else (subject or "largest"))
         if block["ambiguous_frames"]:
             log.warning("person %d could not be told apart from another in %d frame(s) (%s): left empty",
                         block["id"], len(block["ambiguous_frames"]), format_frames(block["ambiguous_frames"]))
