@@ -89,6 +89,14 @@ def build_pvh(
             "majority vote) or 'product' (every view must agree). Default: mean.",
         ),
     ] = None,
+    subject_joints: Annotated[
+        Path | None, typer.Option("--subject-joints", help="The subject's joints CSV: with --other-joints, the PVH "
+                                  "of the subject alone (docs/pvh.md, 'Several people').")
+    ] = None,
+    other_joints: Annotated[
+        list[Path] | None, typer.Option("--other-joints", help="Another person's joints CSV (repeat it per person; "
+                                        "e.g. joints_P2.csv of `triangulate --people all`): cleared from the mattes.")
+    ] = None,
     calibration: CalibrationOpt = None,
     max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
@@ -100,5 +108,6 @@ def build_pvh(
         capture=capture, mattes=mattes, output=output, cams=cams, start_view=start_view, views=views, size=size,
         resolution=resolution, combine=combine, outside=outside, frames=frames, search_box=search_box,
         grid_like=grid_like, labels=labels, semantic=semantic, semantic_combine=semantic_combine,
-        calibration=calibration, overwrite=overwrite, max_memory=max_memory)
+        calibration=calibration, overwrite=overwrite, max_memory=max_memory, subject_joints=subject_joints,
+        other_joints=other_joints or [])
     run_build_pvh(request, progress=progress_bar)

@@ -17,6 +17,7 @@ form, ``part:<group>`` per joint group for the parts form; docs/pvh.md).
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -40,6 +41,7 @@ from semvol_cli.io.stores import (
     recorded_path,
     semvol_attrs,
 )
+from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.profiling import stage
 from semvol_cli.progress import Progress
@@ -228,6 +230,7 @@ class _MatteInput:
     frame_index: np.ndarray
     positions: list[int]
     cameras: list
+    exclude: PeopleExclusion | None = None
 
     @classmethod
     def open(cls, path: Path, rig: Rig, views: Sequence[str], frames: Sequence[int] | None,
@@ -262,8 +265,14 @@ class _MatteInput:
         return [int(self.frame_index[p]) for p in positions]
 
     def read(self, positions: Sequence[int]) -> list[np.ndarray]:
-        """Per camera, ``(len(positions), H, W)`` uint8 mattes (padded to the store's largest frame)."""
-        return _read_block(self.array, positions, self.cols)
+        """Per camera, ``(len(positions), H, W)`` uint8 mattes (padded to the store's largest frame), the
+        other people cleared when ``exclude`` says who they are."""
+        blocks = _read_block(self.array, positions, self.cols)
+        if self.exclude is not None:
+            for block, cam in zip(blocks, self.cameras, strict=True):
+                for bi, f in enumerate(self.frames(positions)):
+                    block[bi, :cam.height, :cam.width] = self.exclude.apply(f, cam, block[bi, :cam.height, :cam.width])
+        return blocks
 
 
 def check_semantic_inputs(semantic: SemanticConfig, labels_path: Path | None, *, combine_given: bool = False) -> None:
@@ -445,6 +454,7 @@ def build_pvh_store(
     labels_from_keypoints: bool = False,
     made_from: Provenance | None = None,
     budget: MemoryBudget | None = None,
+    exclude: PeopleExclusion | None = None,
 ) -> PVHStageResult:
     """Build the PVH of the selected views for the selected frames and write a store.
 
@@ -483,10 +493,13 @@ def build_pvh_store(
     budget : MemoryBudget, optional
         The memory the run may take (default: a share of the available memory); a larger estimate
         (:func:`pvh_memory_bytes`) is refused before any frame is built.
+    exclude : PeopleExclusion, optional
+        Other people to clear from every matte first (:mod:`~semvol_cli.pipeline.pvh_people`): the PVH
+        of the subject alone; recorded as ``people_mask``.
     """
     semantic = semantic or SemanticConfig()
     check_semantic_inputs(semantic, labels_path)
-    mattes = _MatteInput.open(mattes_path, rig, views, frames, made_from)
+    mattes = dataclasses.replace(_MatteInput.open(mattes_path, rig, views, frames, made_from), exclude=exclude)
     like_origin = None if grid_like is None else _like_origins(grid_like, grid_config, mattes, made_from)
     labels = None
     if semantic.form is not SemanticForm.NONE:
@@ -500,6 +513,8 @@ def build_pvh_store(
     attrs = _pvh_attrs(builder=builder, views=views, grid_config=grid_config, pvh_config=pvh_config,
                        semantic=semantic, labels_path=labels_path, labels_from_keypoints=labels_from_keypoints,
                        box=box, grid_like=grid_like, mattes=mattes, capture_path=capture_path, made_from=made_from)
+    if exclude is not None:
+        attrs["people_mask"] = exclude.describe()
     n = len(mattes.positions)
     with create_store(out, stage="pvh", overwrite=overwrite, attrs=attrs) as g:
         present_count = _write_pvh(
@@ -554,19 +569,25 @@ class BuildPVHRequest:
     search_box: str | None
     overwrite: bool
     budget: MemoryBudget
+    exclude: PeopleExclusion | None = None
 
     @classmethod
     def from_options(cls, *, capture: Path, mattes: Path, output: Path, cams: int | None, start_view: str | None,
                      views: str | None, size: float, resolution: int, combine: str, outside: str,
                      frames: str | None, search_box: str | None, grid_like: Path | None, labels: Path | None,
                      semantic: str | None, semantic_combine: str | None, calibration: Path | None,
-                     overwrite: bool, max_memory: float | None = None) -> BuildPVHRequest:
+                     overwrite: bool, max_memory: float | None = None, subject_joints: Path | None = None,
+                     other_joints: Sequence[Path] = ()) -> BuildPVHRequest:
         """Parse and check the option values (the output path first; each error names its flag)."""
         check_output_path(output, overwrite=overwrite, folder=True, replaces="store:pvh",
                           inputs=[p for p in (mattes, grid_like, capture) if p is not None])
         pvh_cfg, sem_cfg = _parse_pvh_options(combine, outside, semantic, semantic_combine)
         check_semantic_inputs(sem_cfg, labels, combine_given=semantic_combine is not None)
-        return cls(capture=capture, mattes=mattes, output=output, calibration=calibration,
+        if other_joints and subject_joints is None:
+            raise ConfigError(f"--other-joints {other_joints[0]}: give the subject's joints too "
+                              "(--subject-joints FILE): they keep the pixels the subject may be on")
+        exclude = None if subject_joints is None else PeopleExclusion.from_files(subject_joints, list(other_joints))
+        return cls(exclude=exclude, capture=capture, mattes=mattes, output=output, calibration=calibration,
                    grid_config=GridConfig(size_m=size, resolution=resolution), pvh_config=pvh_cfg, semantic=sem_cfg,
                    labels=labels, grid_like=grid_like, cams=cams, start_view=start_view, views=views, frames=frames,
                    search_box=search_box, overwrite=overwrite, budget=MemoryBudget.from_option(max_memory))
@@ -585,4 +606,5 @@ def run_build_pvh(request: BuildPVHRequest, *, progress: Progress) -> PVHStageRe
                                pvh_config=request.pvh_config, frames=positions, search_box=box,
                                grid_like=request.grid_like, overwrite=request.overwrite, advance=advance,
                                capture_path=str(request.capture), labels_path=request.labels,
-                               semantic=request.semantic, made_from=provenance, budget=request.budget)
+                               semantic=request.semantic, made_from=provenance, budget=request.budget,
+                               exclude=request.exclude)

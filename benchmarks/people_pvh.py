@@ -1,0 +1,87 @@
+"""`semvol infer` of the subject of a rendered two-person take, with and without the other person
+cleared from the mattes (``PeopleExclusion``), and of the same subject rendered alone.
+
+    python benchmarks/people_pvh.py --frames 24 --start 30 --seed 5 --work /tmp/people_pvh
+
+Renders (or reuses) ``WORK/p2`` (``synth capture --people 2``) and ``WORK/p1`` (the same seed: the
+same subject, alone); triangulates ``WORK/p2``'s keypoint files with ``--people all`` and takes the
+person nearer the subject's ground truth as the subject, the other as the other person (their
+triangulated joints, not the truth, feed the exclusion); then runs ``semvol infer --cams N`` on each
+(the exclusion through the ``exclude`` of ``build_pvh_store``, given to infer's own PVH step) and
+prints the MPJPE of the fused joints and of the network's (``joints_lstm``) against ``joints3d.csv``.
+"""
+
+from __future__ import annotations
+
+import argparse
+import functools
+import json
+from pathlib import Path
+
+import numpy as np
+import zarr
+
+import semvol_cli.pipeline.infer as infer_module
+from semvol_cli.io.calibration import read_calibration
+from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh_people import PeopleExclusion
+from semvol_cli.pipeline.synth import write_synth_capture
+from semvol_cli.pipeline.triangulate_people import triangulate_people_files
+from semvol_cli.synth.config import SynthConfig
+from semvol_cli.testing import run_cli
+
+
+def _mpjpe(a: np.ndarray, b: np.ndarray) -> float:
+    return float(np.nanmean(np.linalg.norm(a - b, axis=-1))) * 1000.0
+
+
+def _infer(cap: Path, out: Path, cams: int, start_view: str, exclude: PeopleExclusion | None) -> dict[str, float]:
+    original = infer_module.build_pvh_store
+    if exclude is not None:
+        infer_module.build_pvh_store = functools.partial(build_pvh_store, exclude=exclude)
+    try:
+        r = run_cli("infer", cap, "-o", out, "--cams", cams, "--start-view", start_view, "--overwrite")
+    finally:
+        infer_module.build_pvh_store = original
+    if r.exit_code != 0:
+        raise SystemExit(r.output)
+    g = zarr.open_group(str(out), mode="r")
+    truth = read_joints_csv(cap / "joints3d.csv")[1]
+    return {k: round(_mpjpe(np.asarray(g[k][:]), truth), 1) for k in ("joints", "joints_lstm") if k in g}
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--work", type=Path, default=Path("/tmp/people_pvh"))
+    ap.add_argument("--frames", type=int, default=24)
+    ap.add_argument("--start", type=int, default=30)
+    ap.add_argument("--seed", type=int, default=5)
+    ap.add_argument("--cams", type=int, default=2)
+    ap.add_argument("--start-views", default="cam_01")
+    args = ap.parse_args()
+    caps = {}
+    for people in (2, 1):
+        caps[people] = args.work / f"p{people}"
+        if not (caps[people] / "capture.toml").exists():
+            write_synth_capture(SynthConfig(seed=args.seed, rig="ring8", size=(320, 180), start=args.start,
+                                            max_frames=args.frames, people=people), caps[people])
+    two = caps[2]
+    rig = read_calibration(two / "calibration.toml")
+    results = triangulate_people_files(rig, two / "ground_truth" / "keypoints", args.work / "tri" / "j.csv",
+                                       people="all", overwrite=True)
+    truth = read_joints_csv(two / "joints3d.csv")[1]
+    paths = sorted((r.path for r in results), key=lambda p: _mpjpe(read_joints_csv(p)[1], truth))
+    exclude = PeopleExclusion.from_files(paths[0], paths[1:])
+    rows = {"subject_triangulated_mm": round(_mpjpe(read_joints_csv(paths[0])[1], truth), 1)}
+    for view in args.start_views.split(","):
+        rows[view] = {
+            "two_people": _infer(two, args.work / f"r2_{view}.zarr", args.cams, view, None),
+            "two_people_masked": _infer(two, args.work / f"r2m_{view}.zarr", args.cams, view, exclude),
+            "alone": _infer(caps[1], args.work / f"r1_{view}.zarr", args.cams, view, None),
+        }
+    print(json.dumps(rows, indent=1))
+
+
+if __name__ == "__main__":
+    main()
