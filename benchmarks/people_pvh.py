@@ -7,25 +7,21 @@ Renders (or reuses) ``WORK/p2`` (``synth capture --people 2``) and ``WORK/p1`` (
 same subject, alone); triangulates ``WORK/p2``'s keypoint files with ``--people all`` and takes the
 person nearer the subject's ground truth as the subject, the other as the other person (their
 triangulated joints, not the truth, feed the exclusion); then runs ``semvol infer --cams N`` on each
-(the exclusion through the ``exclude`` of ``build_pvh_store``, given to infer's own PVH step) and
+(``--subject-joints``/``--other-joints``: the other person cleared from infer's own mattes) and
 prints the MPJPE of the fused joints and of the network's (``joints_lstm``) against ``joints3d.csv``.
 """
 
 from __future__ import annotations
 
 import argparse
-import functools
 import json
 from pathlib import Path
 
 import numpy as np
 import zarr
 
-import semvol_cli.pipeline.infer as infer_module
 from semvol_cli.io.calibration import read_calibration
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.pipeline.pvh import build_pvh_store
-from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.pipeline.triangulate_people import triangulate_people_files
 from semvol_cli.synth.config import SynthConfig
@@ -36,16 +32,14 @@ def _mpjpe(a: np.ndarray, b: np.ndarray) -> float:
     return float(np.nanmean(np.linalg.norm(a - b, axis=-1))) * 1000.0
 
 
-def _infer(cap: Path, out: Path, cams: int, start_view: str, exclude: PeopleExclusion | None) -> dict[str, float]:
-    original = infer_module.build_pvh_store
-    if exclude is not None:
-        infer_module.build_pvh_store = functools.partial(build_pvh_store, exclude=exclude)
-    try:
-        r = run_cli("infer", cap, "-o", out, "--cams", cams, "--start-view", start_view, "--overwrite")
-    finally:
-        infer_module.build_pvh_store = original
-    if r.exit_code != 0:
-        raise SystemExit(r.output)
+def _infer(cap: Path, out: Path, cams: int, start_view: str, exclude: tuple[Path, ...], reuse: bool
+           ) -> dict[str, float]:
+    if not (reuse and out.exists()):
+        people = [a for p in exclude[1:] for a in ("--other-joints", p)]
+        people = ["--subject-joints", exclude[0], *people] if exclude else []
+        r = run_cli("infer", cap, "-o", out, "--cams", cams, "--start-view", start_view, "--overwrite", *people)
+        if r.exit_code != 0:
+            raise SystemExit(r.output)
     g = zarr.open_group(str(out), mode="r")
     truth = read_joints_csv(cap / "joints3d.csv")[1]
     return {k: round(_mpjpe(np.asarray(g[k][:]), truth), 1) for k in ("joints", "joints_lstm") if k in g}
@@ -59,6 +53,7 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--cams", type=int, default=2)
     ap.add_argument("--start-views", default="cam_01")
+    ap.add_argument("--reuse", action="store_true", help="Read result stores already in WORK instead of inferring")
     args = ap.parse_args()
     caps = {}
     for people in (2, 1):
@@ -72,13 +67,13 @@ def main() -> None:
                                        people="all", overwrite=True)
     truth = read_joints_csv(two / "joints3d.csv")[1]
     paths = sorted((r.path for r in results), key=lambda p: _mpjpe(read_joints_csv(p)[1], truth))
-    exclude = PeopleExclusion.from_files(paths[0], paths[1:])
+    exclude = tuple(paths)
     rows = {"subject_triangulated_mm": round(_mpjpe(read_joints_csv(paths[0])[1], truth), 1)}
     for view in args.start_views.split(","):
         rows[view] = {
-            "two_people": _infer(two, args.work / f"r2_{view}.zarr", args.cams, view, None),
-            "two_people_masked": _infer(two, args.work / f"r2m_{view}.zarr", args.cams, view, exclude),
-            "alone": _infer(caps[1], args.work / f"r1_{view}.zarr", args.cams, view, None),
+            "two_people": _infer(two, args.work / f"r2_{view}.zarr", args.cams, view, (), args.reuse),
+            "two_people_masked": _infer(two, args.work / f"r2m_{view}.zarr", args.cams, view, exclude, args.reuse),
+            "alone": _infer(caps[1], args.work / f"r1_{view}.zarr", args.cams, view, (), args.reuse),
         }
     print(json.dumps(rows, indent=1))
 

@@ -70,6 +70,11 @@ def infer(
                                             "images reduced to this many pixels, then brought back to full "
                                             "resolution (0: at full resolution). 640 makes a 1080x1920 take's "
                                             "mattes about 6 times cheaper (docs/performance.md).")] = 0,
+    subject_joints: Annotated[Path | None, typer.Option("--subject-joints", help="The subject's joints CSV: with "
+                                                        "--other-joints, the others are cleared from the mattes "
+                                                        "(docs/pvh.md, 'Several people').")] = None,
+    other_joints: Annotated[list[Path] | None, typer.Option("--other-joints", help="Another person's joints CSV "
+                                                            "(repeat it per person).")] = None,
     max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -85,5 +90,6 @@ def infer(
         input=input, output=output, model=model, cams=cams, start_view=start_view, views=views, frames=frames,
         device=device, calibration=calibration, fuse=fuse, fuse_weight=fuse_weight, fuse_agree=fuse_agree,
         smooth_s=smooth_s, fuse_sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m, tta=tta,
-        labels=labels, overwrite=overwrite, matte_side=matte_side, max_memory=max_memory)
+        labels=labels, overwrite=overwrite, matte_side=matte_side, max_memory=max_memory,
+        subject_joints=subject_joints, other_joints=other_joints or [])
     run_infer(request, progress=progress_bar)

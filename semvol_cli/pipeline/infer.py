@@ -54,6 +54,7 @@ from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.profiling import stage
 from semvol_cli.resources import GIB, MemoryBudget
 from semvol_cli.training.distributed import resolve_device
@@ -264,7 +265,7 @@ def frames_at_once(loaded: LoadedModel, budget: MemoryBudget) -> int:
 def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded: LoadedModel,
                       progress: Progress | None = None, label_for_fusion: bool = False,
                       user_labels: Path | None = None, matte_side: int = 0,
-                      budget: MemoryBudget | None = None) -> Path:
+                      budget: MemoryBudget | None = None, exclude: PeopleExclusion | None = None) -> Path:
     """The PVH store the model reads, made from a capture in ``work``: mattes of ``views``, their
     labels by the model's labeller when it has semantic channels, and their PVH on the model's
     grid with its options.
@@ -291,6 +292,9 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         resolution; :func:`~semvol_cli.pipeline.mattes.write_mattes_store`).
     budget : MemoryBudget, optional
         The memory each step may take (default: a share of the available memory).
+    exclude : PeopleExclusion, optional
+        Other people cleared from the mattes, so that the labeller's crops, the PVH and the fusion
+        see the subject alone (:mod:`~semvol_cli.pipeline.pvh_people`).
 
     Returns
     -------
@@ -305,7 +309,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     mattes = work / "mattes.zarr"
     with steps("mattes", n) as advance:
         write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance, max_side=matte_side,
-                           budget=budget)
+                           budget=budget, exclude=exclude)
     labeller = model_labeller(loaded)
     labels = None
     from_keypoints = labeller is not None and model_reads_keypoints(loaded)

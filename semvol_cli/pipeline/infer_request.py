@@ -7,6 +7,7 @@ whose mattes, labels and PVH are made first, through the model (:mod:`semvol_cli
 
 from __future__ import annotations
 
+from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -27,6 +28,7 @@ from semvol_cli.pipeline.infer import (
     model_pvh_options,
 )
 from semvol_cli.pipeline.pvh import check_pvh_size
+from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.profiling import stage
 from semvol_cli.progress import Progress
@@ -75,6 +77,7 @@ class InferRequest:
     overwrite: bool
     matte_side: int = 0
     budget: MemoryBudget = field(default_factory=MemoryBudget.from_option)
+    exclude: PeopleExclusion | None = None
 
     def __post_init__(self) -> None:
         check_output_path(self.output, overwrite=self.overwrite, folder=True, replaces="store:result")
@@ -87,7 +90,8 @@ class InferRequest:
                      start_view: str | None, views: str | None, frames: str | None, device: str,
                      calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
-                     overwrite: bool, matte_side: int = 0, max_memory: float | None = None) -> InferRequest:
+                     overwrite: bool, matte_side: int = 0, max_memory: float | None = None,
+                     subject_joints: Path | None = None, other_joints: Sequence[Path] = ()) -> InferRequest:
         """Parse and check the option values (each error names its flag)."""
         if fuse_sides not in FUSION_SIDES:
             raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
@@ -95,13 +99,17 @@ class InferRequest:
                                sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
         return cls(input=input, output=output, model=model, device=device, calibration=calibration, cams=cams,
                    start_view=start_view, views=views, frames=frames, fusion=fusion, tta=tta, labels=labels,
-                   overwrite=overwrite, matte_side=matte_side, budget=MemoryBudget.from_option(max_memory))
+                   overwrite=overwrite, matte_side=matte_side, budget=MemoryBudget.from_option(max_memory),
+                   exclude=PeopleExclusion.from_options(subject_joints, other_joints))
 
 
 def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
     """The model on a PVH store: no view or frame choice applies."""
     if request.cams is not None or request.views is not None:
         raise ConfigError("--cams/--views apply to a capture folder; a PVH store already has its views")
+    if request.exclude is not None:
+        raise ConfigError("--subject-joints/--other-joints apply to a capture folder; for a PVH store, give them "
+                          "to `semvol build-pvh`")
     if request.frames is not None:
         raise ConfigError("--frames applies to a capture folder; a PVH store already has its frames (build "
                           "one of fewer with `semvol build-pvh --frames`)")
@@ -133,7 +141,8 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
         with output_lock(output), work_dir(output) as tmp:  # one writer for the whole run, not only its last step
             pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress,
                                     label_for_fusion=fusion is not None and labels is None, user_labels=labels,
-                                    matte_side=request.matte_side, budget=request.budget)
+                                    matte_side=request.matte_side, budget=request.budget,
+                                    exclude=request.exclude)
             made = Path(tmp) / "labels.zarr"
             with progress("infer", n) as advance:
                 return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,

@@ -31,6 +31,7 @@ from semvol_cli.io.capture import Capture, load_capture
 from semvol_cli.io.codecs import array_options
 from semvol_cli.io.stores import FINGERPRINT_KEY, check_output_path, create_store, recorded_path
 from semvol_cli.pipeline.pvh import Progress
+from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.selection import parse_frames, parse_names
 from semvol_cli.profiling import stage, timed
 from semvol_cli.resources import MemoryBudget
@@ -75,6 +76,7 @@ def write_mattes_store(
     advance: Callable[[int], None] | None = None,
     max_side: int = 0,
     budget: MemoryBudget | None = None,
+    exclude: PeopleExclusion | None = None,
 ) -> MattesResult:
     """Compute the soft occupancy matte of every selected camera and frame and store them.
 
@@ -98,6 +100,9 @@ def write_mattes_store(
     budget : MemoryBudget, optional
         The memory the run may take (default: a share of the available memory); a larger estimate
         (:func:`~semvol_cli.imaging.mattes.matte_memory_bytes`) is refused before any frame is read.
+    exclude : PeopleExclusion, optional
+        Other people cleared from every matte (:mod:`~semvol_cli.pipeline.pvh_people`; ``infer
+        --subject-joints``); recorded as ``people_mask``.
     """
     names = list(capture.names if cameras is None else cameras)
     for n in names:
@@ -136,6 +141,8 @@ def write_mattes_store(
         "encoding": "uint8 probability x 255",
         "computed_at": {"max_side": max_side, "scale": scales},
     }
+    if exclude is not None:
+        attrs["people_mask"] = exclude.describe()
     t_count = len(frames)
     with create_store(out, stage="mattes", overwrite=overwrite, attrs=attrs) as g:
         arr = g.create_array("matte", shape=(t_count, len(names), hmax, wmax),
@@ -148,8 +155,10 @@ def write_mattes_store(
         done = 0
         for t, items in enumerate(timed("read+decode", zip(*iters, strict=False))):
             with stage("mattes"):
-                for c, (n, (_, frame)) in enumerate(zip(names, items, strict=True)):
+                for c, (n, (f, frame)) in enumerate(zip(names, items, strict=True)):
                     m = quantize_matte(plates[n](frame))
+                    if exclude is not None:
+                        m = exclude.apply(f, capture.rig[n], m)
                     buf[c, : m.shape[0], : m.shape[1]] = m
             with stage("write"):
                 arr[t] = buf

@@ -583,10 +583,7 @@ class BuildPVHRequest:
                           inputs=[p for p in (mattes, grid_like, capture) if p is not None])
         pvh_cfg, sem_cfg = _parse_pvh_options(combine, outside, semantic, semantic_combine)
         check_semantic_inputs(sem_cfg, labels, combine_given=semantic_combine is not None)
-        if other_joints and subject_joints is None:
-            raise ConfigError(f"--other-joints {other_joints[0]}: give the subject's joints too "
-                              "(--subject-joints FILE): they keep the pixels the subject may be on")
-        exclude = None if subject_joints is None else PeopleExclusion.from_files(subject_joints, list(other_joints))
+        exclude = PeopleExclusion.from_options(subject_joints, other_joints)
         return cls(exclude=exclude, capture=capture, mattes=mattes, output=output, calibration=calibration,
                    grid_config=GridConfig(size_m=size, resolution=resolution), pvh_config=pvh_cfg, semantic=sem_cfg,
                    labels=labels, grid_like=grid_like, cams=cams, start_view=start_view, views=views, frames=frames,

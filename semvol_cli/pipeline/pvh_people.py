@@ -70,6 +70,22 @@ class PeopleExclusion:
         return cls(subject=_by_frame(subject), others=tuple(_by_frame(o) for o in others), radius_m=float(radius_m),
                    sources={"subject": str(subject), "others": [str(o) for o in others], "radius_m": float(radius_m)})
 
+    @classmethod
+    def from_options(cls, subject_joints: Path | None, other_joints: Sequence[Path]) -> PeopleExclusion | None:
+        """``--subject-joints`` and ``--other-joints`` (of ``build-pvh``, ``infer``): None when neither is given.
+
+        Raises
+        ------
+        ConfigError
+            Other people without the subject, or as :meth:`from_files`.
+        """
+        if subject_joints is None:
+            if other_joints:
+                raise ConfigError(f"--other-joints {other_joints[0]}: give the subject's joints too "
+                                  "(--subject-joints FILE): they keep the pixels the subject may be on")
+            return None
+        return cls.from_files(subject_joints, list(other_joints))
+
     def apply(self, frame: int, camera: Camera, matte: np.ndarray) -> np.ndarray:
         """``matte`` ((H, W) uint8 of ``camera``, frame ``frame`` of the take) with the others cleared (a copy)."""
         subject = self.subject.get(int(frame))

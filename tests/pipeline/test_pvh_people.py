@@ -105,3 +105,24 @@ def test_build_pvh_options(take, tmp_path):
     r = run_cli("build-pvh", cap, "-m", root / "mattes.zarr", "-o", tmp_path / "q.zarr",
                 "--other-joints", cap / "joints3d_P2.csv")
     assert "--subject-joints FILE" in one_line_error(r) and not (tmp_path / "q.zarr").exists()
+
+
+def test_mattes_of_the_subject_alone(take, tmp_path):
+    root, cap, rig = take
+    exclude = PeopleExclusion.from_options(cap / "joints3d.csv", [cap / "joints3d_P2.csv"])
+    with load_capture(cap, frames=lambda n: range(2, 4)) as c:
+        write_mattes_store(c, tmp_path / "m.zarr", config=MatteConfig(), exclude=exclude)
+    g = open_store(tmp_path / "m.zarr", stage="mattes")
+    both = open_store(root / "mattes.zarr", stage="mattes")["matte"][2:4]
+    alone = np.asarray(g["matte"][:])
+    subject = read_joints_csv(cap / "joints3d.csv")[1]
+    other = read_joints_csv(cap / "joints3d_P2.csv")[1]
+    for t, f in enumerate((2, 3)):
+        for v, cam in enumerate(rig):
+            clear = others_footprint(cam, subject[f], [other[f]], radius_m=exclude.radius_m)
+            assert not alone[t, v][clear].any()
+            np.testing.assert_array_equal(alone[t, v][~clear], both[t, v][~clear])
+    assert semvol_attrs(g)["people_mask"]["radius_m"] == exclude.radius_m
+    assert PeopleExclusion.from_options(None, []) is None
+    r = run_cli("infer", cap, "-o", tmp_path / "r.zarr", "--other-joints", cap / "joints3d_P2.csv")
+    assert "--subject-joints FILE" in one_line_error(r)
