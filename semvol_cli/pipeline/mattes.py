@@ -33,6 +33,7 @@ from semvol_cli.io.codecs import array_options
 from semvol_cli.io.stores import FINGERPRINT_KEY, check_output_path, create_store, recorded_path
 from semvol_cli.pipeline.plates import PlateGuide, guided_plate, read_plate_guide
 from semvol_cli.pipeline.pvh import Progress
+from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.selection import parse_frames, parse_names
 from semvol_cli.profiling import stage, timed
 from semvol_cli.resources import MemoryBudget
@@ -78,6 +79,7 @@ def write_mattes_store(
     max_side: int = 0,
     budget: MemoryBudget | None = None,
     plate_guide: PlateGuide | None = None,
+    exclude: PeopleExclusion | None = None,
 ) -> MattesResult:
     """Compute the soft occupancy matte of every selected camera and frame and store them.
 
@@ -105,6 +107,9 @@ def write_mattes_store(
         The performer's detections (:func:`~semvol_cli.pipeline.plates.read_plate_guide`): a camera
         without a clean-plate file has its plate estimated with them left out
         (:func:`~semvol_cli.pipeline.plates.guided_plate`).
+    exclude : PeopleExclusion, optional
+        Other people cleared from every matte (:mod:`~semvol_cli.pipeline.pvh_people`; ``infer
+        --subject-joints``); recorded as ``people_mask``.
     """
     names = list(capture.names if cameras is None else cameras)
     for n in names:
@@ -140,6 +145,8 @@ def write_mattes_store(
     }
     if plate_guide is not None:
         attrs["plate_guide"] = {"labels": recorded_path(plate_guide.path), "held_share": held}
+    if exclude is not None:
+        attrs["people_mask"] = exclude.describe()
     t_count = len(frames)
     with create_store(out, stage="mattes", overwrite=overwrite, attrs=attrs) as g:
         arr = g.create_array("matte", shape=(t_count, len(names), hmax, wmax),
@@ -152,8 +159,10 @@ def write_mattes_store(
         done = 0
         for t, items in enumerate(timed("read+decode", zip(*iters, strict=False))):
             with stage("mattes"):
-                for c, (n, (_, frame)) in enumerate(zip(names, items, strict=True)):
+                for c, (n, (f, frame)) in enumerate(zip(names, items, strict=True)):
                     m = quantize_matte(plates[n](frame))
+                    if exclude is not None:
+                        m = exclude.apply(f, capture.rig[n], m)
                     buf[c, : m.shape[0], : m.shape[1]] = m
             with stage("write"):
                 arr[t] = buf
