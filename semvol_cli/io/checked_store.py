@@ -117,16 +117,30 @@ class CheckedArray:
 class CheckedGroup:
     """A zarr group whose arrays are :class:`CheckedArray`; everything else is the group's."""
 
-    __slots__ = ("_group", "_path", "_command")
+    __slots__ = ("_group", "_path", "_command", "_meta")
 
-    def __init__(self, group: Any, *, path: Path, command: str) -> None:
-        self._group, self._path, self._command = group, Path(path), command
+    def __init__(self, group: Any, *, path: Path, command: str, meta: Any = None) -> None:
+        self._group, self._path, self._command, self._meta = group, Path(path), command, meta
+
+    @property
+    def meta(self) -> Any:
+        """The store's typed ``semvol`` block (:mod:`semvol_cli.io.schema`), None for a kind without a schema.
+
+        Raises
+        ------
+        StoreError
+            The block lacks a key its kind requires (found when the store was opened, raised here: a
+            reader of the arrays alone does not need every key).
+        """
+        if isinstance(self._meta, StoreError):
+            raise self._meta
+        return self._meta
 
     def __getitem__(self, key: str) -> Any:
         item = self._group[key]
         if hasattr(item, "shape") and hasattr(item, "dtype"):
             return CheckedArray(item, name=key, path=self._path, command=self._command)
-        return CheckedGroup(item, path=self._path / key, command=self._command)
+        return CheckedGroup(item, path=self._path / key, command=self._command)  # a subgroup: no block
 
     def __contains__(self, key: object) -> bool:
         return key in self._group

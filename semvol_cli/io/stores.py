@@ -28,6 +28,14 @@ from semvol_cli.errors import OutputExistsError, OutputPathError, StoreError, St
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.checked_store import CheckedGroup
 from semvol_cli.io.manifest import array_folders, check_files, manifest_of
+from semvol_cli.io.schema import (
+    SCHEMAS,
+    STAGE_COMMANDS,
+    STORE_FORMAT,
+    MissingKeyError,
+    StoreMeta,
+    meta_from_attrs,
+)
 
 __all__ = [
     "FINGERPRINT_KEY",
@@ -41,6 +49,7 @@ __all__ = [
     "create_store",
     "lstm_joints_name",
     "open_store",
+    "open_typed",
     "record_manifest",
     "recorded_path",
     "semvol_attrs",
@@ -49,16 +58,6 @@ __all__ = [
 
 log = logging.getLogger(__name__)
 
-#: version of the store layout written by this semvol; readers refuse newer ones
-STORE_FORMAT = 1
-
-#: which command writes each kind of store (for messages)
-STAGE_COMMANDS = {
-    "mattes": "semvol mattes",
-    "labels": "semvol label",
-    "pvh": "semvol build-pvh",
-    "result": "semvol infer",
-}
 
 #: the arrays every store of a stage has (a store without one is damaged)
 STAGE_ARRAYS = {
@@ -357,7 +356,8 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
     -------
     CheckedGroup
         The zarr group, whose arrays raise a :class:`StoreError` naming the store when a chunk
-        cannot be decoded (:mod:`semvol_cli.io.checked_store`).
+        cannot be decoded (:mod:`semvol_cli.io.checked_store`); its ``meta`` is the typed ``semvol``
+        block of a kind in :data:`~semvol_cli.io.schema.SCHEMAS` (:func:`open_typed`), else None.
 
     Raises
     ------
@@ -382,12 +382,10 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
     found = block.get("stage")
     if found not in stages:
         raise StoreError(f"{path} is a {found!r} store; this command needs {want}")
-    fmt = int(block.get("format", 0))
-    if fmt > STORE_FORMAT:
-        raise StoreError(
-            f"{path} has store format {fmt}, written by a newer semvol ({block.get('software')}); "
-            f"this semvol reads format {STORE_FORMAT} and older: upgrade semvol"
-        )
+    try:  # refuses a newer format or a mistyped key now; a missing key when the typed block is asked for
+        meta: StoreMeta | MissingKeyError | None = meta_from_attrs(block, path=path)
+    except MissingKeyError as exc:
+        meta = exc
     if not block.get("complete", False):
         raise StoreError(f"{path} is incomplete (its stage did not finish); run the stage again")
     _check_metadata(path, found)
@@ -399,7 +397,36 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
     _check_shapes(group, path, found, block)
     if made_from is not None:
         check_provenance(path, block, made_from)
-    return CheckedGroup(group, path=path, command=STAGE_COMMANDS.get(found, found))
+    return CheckedGroup(group, path=path, command=STAGE_COMMANDS.get(found, found), meta=meta)
+
+
+def open_typed(path: Path, kind: str | Sequence[str], **options: Any) -> tuple[Any, StoreMeta]:
+    """Open a finished store of a kind in :data:`~semvol_cli.io.schema.SCHEMAS` and its typed block.
+
+    Parameters
+    ----------
+    path : Path
+    kind : str or sequence of str
+        Acceptable kinds (``"mattes"``, ``"labels"``, ``"pvh"``, ``"result"``, ``"pairs"``).
+    **options
+        As :func:`open_store` (``mode``, ``arrays``, ``made_from``).
+
+    Returns
+    -------
+    group : CheckedGroup
+    meta : StoreMeta
+        The store's ``semvol`` block as its kind's dataclass (:mod:`semvol_cli.io.schema`), checked.
+
+    Raises
+    ------
+    StoreNotFoundError, StoreError
+    """
+    kinds = (kind,) if isinstance(kind, str) else tuple(kind)
+    unknown = [k for k in kinds if k not in SCHEMAS]
+    if unknown:
+        raise ValueError(f"kind {unknown[0]!r} has no schema; kinds: {', '.join(SCHEMAS)}")
+    group = open_store(path, stage=kinds, **options)
+    return group, group.meta
 
 
 #: per-frame arrays whose trailing shape is fixed: (name, trailing shape; -1 any, "cameras" the store's count)
