@@ -65,7 +65,8 @@ from semvol_cli.evaluation.evaluate_inputs import (
 )
 from semvol_cli.evaluation.evaluate_report import Progress, summary_markdown, write_plots, write_report
 from semvol_cli.io.atomic import atomic_dir
-from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
+from semvol_cli.io.schema import ResultMeta
+from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_typed
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.pose import DEFAULT_PCK_MM, PoseSummary, summarize_pose
 from semvol_cli.metrics.volume import ResampleMethod, iou, resample_volume, volume_mse
@@ -306,7 +307,7 @@ class _Scoring:
     """One result store being scored: what it holds, its truth, and the volumes it is compared with."""
 
     store: Path
-    block: dict[str, Any]
+    block: ResultMeta
     result: Volumes
     truth: Truth
     estimates: dict[str, np.ndarray]
@@ -321,8 +322,7 @@ class _Scoring:
 def _read_result(inp: EvaluationInput, options: EvaluateOptions) -> _Scoring:
     """Open the result store and its truth, and score its joints."""
     store = inp.result
-    g = open_store(store, stage="result")
-    block = semvol_attrs(g)
+    g, block = open_typed(store, "result")
     missing = [a for a in RESULT_ARRAYS if a not in g]
     if missing:
         raise StoreError(f"{store} lacks array(s) {', '.join(missing)}; rerun `semvol infer`")
@@ -356,7 +356,7 @@ def _open_pvhs(s: _Scoring, inp: EvaluationInput) -> None:
         s.reference.require(frames, store, fix)
         check_same_grids(s.reference, s.result, store, fix)
         s.ref_source = "given"
-    src = s.block.get("source_pvh")
+    src = s.block.source_pvh
     if src and Path(src).exists():
         try:
             s.source_pvh = Volumes(Path(src), "pvh", "pvh")
@@ -416,7 +416,7 @@ def _store_record(s: _Scoring, inp: EvaluationInput, name: str, *, ref_cameras: 
     block, truth, result, frames = s.block, s.truth, s.result, s.result.frames
     ref_path = (Path(inp.reference_pvh) if s.ref_source == "given" else
                 (Path(name) / "reference_pvh.zarr" if s.ref_source == "built" and options.keep_reference else None))
-    src = block.get("source_pvh")
+    src = block.source_pvh
     return {
         "name": name, "result": str(s.store), "sequence": truth.sequence,
         "capture": str(truth.capture), "truth": truth.source, "joints3d": str(truth.joints_csv),
@@ -425,17 +425,17 @@ def _store_record(s: _Scoring, inp: EvaluationInput, name: str, *, ref_cameras: 
                           "cameras": ref_cameras},
         "input_pvh": {"source": None if s.source_pvh is None else
                       ("source_pvh" if src and s.source_pvh.path == Path(src) else "rebuilt"),
-                      "cameras": block.get("cameras")},
-        "cameras": block.get("cameras"),
-        "model": (block.get("model") or {}).get("path"),
+                      "cameras": list(block.cameras) or None},
+        "cameras": list(block.cameras) or None,
+        "model": block.model.get("path"),
         "frames": {"total": len(frames), "present": int(result.present.sum()), "scored": int(s.scored.sum()),
                    "absent": [int(f) for f in frames[~result.present]], "scored_frame_index": frames[s.scored]},
         "joints": s.pose["joints"].to_dict(JOINT_NAMES),
         "joints_raw": s.pose["joints_raw"].to_dict(JOINT_NAMES),
         "joints_lstm": s.pose["joints_lstm"].to_dict(JOINT_NAMES),
-        "fusion": block.get("fusion"),
+        "fusion": block.fusion or None,
         "volume": {
-            "channel": (block.get("channel_names") or ["occupancy"])[0],
+            "channel": (block.channel_names or ("occupancy",))[0],
             "mse": _mean(sel["mse"]), "mse_x1e3": _mean(sel["mse"]) * 1e3, "iou": _mean(sel["iou"]),
             "iou_threshold": options.iou_threshold, "resample": options.resample.value,
             "input_pvh_mse": _mean(sel["input_mse"]), "input_pvh_iou": _mean(sel["input_iou"]),
@@ -466,7 +466,7 @@ def _evaluate_store(inp: EvaluationInput, name: str, out_dir: Path, work: Path, 
 
 
 # ------------------------------------------------------------------------------- render choices
-def _choose_camera(cap, block: dict[str, Any], options: EvaluateOptions) -> str | None:
+def _choose_camera(cap, block: ResultMeta, options: EvaluateOptions) -> str | None:
     """The camera of the joint reprojection: ``--camera``, else the store's first input camera."""
     if cap is None:
         return None
@@ -475,7 +475,7 @@ def _choose_camera(cap, block: dict[str, Any], options: EvaluateOptions) -> str 
         if options.camera not in names:
             raise ConfigError(f"--camera {options.camera}: {cap.root} has cameras {', '.join(names)}")
         return options.camera
-    return next((c for c in block.get("cameras", []) if c in names), names[0])
+    return next((c for c in block.cameras if c in names), names[0])
 
 
 def unique_names(paths: Sequence[Path]) -> list[str]:

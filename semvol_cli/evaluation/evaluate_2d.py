@@ -50,7 +50,8 @@ from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_sets import derived_joints
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.capture import Capture, load_capture
-from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
+from semvol_cli.io.schema import LabelsMeta, ResultMeta, check_same_rig
+from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_typed
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
 from semvol_cli.pipeline.triangulate import triangulate_keypoints
@@ -122,17 +123,17 @@ def scored_joints(detector: dict[str, Any], *, all_joints: bool = False) -> list
     return [j for j, name in enumerate(JOINT_NAMES) if name not in derived]
 
 
-def _labels_of(store: Path, block: dict[str, Any], given: Path | None) -> Path:
+def _labels_of(store: Path, block: ResultMeta, given: Path | None) -> Path:
     if given is not None:
         return Path(given)
-    recorded = (block.get("fusion") or {}).get("labels") or (block.get("semantic") or {}).get("labels")
+    recorded = block.fusion.get("labels") or block.semantic.get("labels")
     if recorded and (Path(recorded) / "zarr.json").is_file():
         return Path(recorded)
     raise StoreError(f"{store} records no labels store that still exists; pass --labels LABELS (from `semvol "
                      "label` of the capture, best of all its cameras)")
 
 
-def _rig_of(store: Path, block: dict[str, Any], capture: Path | None, calibration: Path | None):
+def _rig_of(store: Path, block: ResultMeta, capture: Path | None, calibration: Path | None):
     if capture is not None and not Path(capture).is_dir():
         raise CaptureError(f"--capture {capture}: no such capture folder; give the capture {store} was made from")
     root = Path(capture) if capture is not None else recorded_capture(store, block)
@@ -147,10 +148,10 @@ def _recorded_inputs(results: Sequence[Path]) -> list[Path]:
     out: list[Path] = []
     for store in results:
         try:
-            block = semvol_attrs(open_store(Path(store), stage="result"))
+            block = open_typed(Path(store), "result")[1]
         except (SemvolError, OSError):
             continue
-        for p in ((block.get("fusion") or {}).get("labels"), (block.get("semantic") or {}).get("labels"),
+        for p in (block.fusion.get("labels"), block.semantic.get("labels"),
                   recorded_capture(Path(store), block)):
             if p:
                 out.append(Path(p))
@@ -183,7 +184,7 @@ def _score(rig, names: Sequence[str], views: Sequence[str], est: np.ndarray, kp:
     return out
 
 
-def _labelled_rig(cap: Capture, labels: Path, lab_block: dict[str, Any], names: list[str]) -> Rig:
+def _labelled_rig(cap: Capture, labels: Path, lab_block: LabelsMeta, names: list[str]) -> Rig:
     """The rig of the capture's cameras ``names`` that a labels store labels, checked to be of its take.
 
     Raises
@@ -198,13 +199,10 @@ def _labelled_rig(cap: Capture, labels: Path, lab_block: dict[str, Any], names: 
         raise CaptureError(f"{labels} labels camera(s) {', '.join(missing)} that {cap.root} lacks; pass the "
                            "capture (--capture) and labels of the same take")
     rig = cap.rig.subset(names)
-    sizes = dict(zip(names, (tuple(int(v) for v in s) for s in lab_block.get("image_sizes") or ()), strict=False))
-    for cam in rig:
-        if cam.name in sizes and sizes[cam.name] != tuple(cam.size):
-            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
-                             f"calibration of {cap.root} fits {tuple(cam.size)}: labels and capture are of "
-                             "different takes; pass the labels and capture (--capture) of the same take")
-    labelled_from = lab_block.get("capture")
+    check_same_rig({c.name: tuple(c.size) for c in rig}, lab_block, path=labels,
+                   against=f"the calibration of {cap.root}", fix="labels and capture are of different takes: pass "
+                   "the labels and capture (--capture) of the same take")
+    labelled_from = lab_block.capture
     if labelled_from and Path(labelled_from).resolve() != Path(cap.root).resolve():
         log.warning("%s was labelled from %s, not %s: check they are the same take", labels, labelled_from,
                     cap.root)
@@ -213,17 +211,15 @@ def _labelled_rig(cap: Capture, labels: Path, lab_block: dict[str, Any], names: 
 
 def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | None, capture: Path | None,
                     calibration: Path | None, options: Evaluate2DOptions) -> dict[str, Any]:
-    g = open_store(store, stage="result")
-    block = semvol_attrs(g)
+    g, block = open_typed(store, "result")
     frames = np.asarray(g["frame_index"][:], dtype=np.int64)
-    views = [str(v) for v in block.get("cameras") or ()]
+    views = list(block.cameras)
     labels = _labels_of(store, block, labels)
-    lab = open_store(labels, stage="labels")
-    lab_block = semvol_attrs(lab)
-    names = [str(n) for n in lab_block["cameras"]]
+    lab, lab_block = open_typed(labels, "labels")
+    names = list(lab_block.cameras)
     pos = _positions(frames, np.asarray(lab["frame_index"][:]), store, labels)
     kp = np.asarray(lab["keypoints"][:], dtype=np.float64)[pos] if len(pos) else np.zeros((0, len(names), 26, 3))
-    scored = scored_joints(lab_block.get("detector") or {}, all_joints=options.all_joints)
+    scored = scored_joints(lab_block.detector, all_joints=options.all_joints)
     estimates = {"joints": np.asarray(g["joints"][:], dtype=np.float64)}
     if lstm_joints_name(g) != "joints":
         estimates["network"] = np.asarray(g[lstm_joints_name(g)][:], dtype=np.float64)
@@ -250,7 +246,7 @@ def _evaluate_store(store: Path, name: str, out_dir: Path, *, labels: Path | Non
         record: dict[str, Any] = {
             "store": str(store), "name": name, "labels": str(labels), "capture": str(cap.root),
             "calibration": str(cap.calibration) if cap.calibration else None,
-            "detector": (lab_block.get("detector") or {}).get("name"), "input_views": views,
+            "detector": lab_block.detector.get("name"), "input_views": views,
             "held_out_views": [n for n in names if n not in views], "frames": int(len(frames)),
             "present": int(np.asarray(g["present"][:]).sum()),
             "scored_joints": [JOINT_NAMES[j] for j in scored],

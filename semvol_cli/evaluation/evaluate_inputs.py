@@ -16,7 +16,6 @@ from __future__ import annotations
 import logging
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
 
 import numpy as np
 
@@ -25,7 +24,8 @@ from semvol_cli.evaluation.evaluate_report import Progress
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import CAPTURE_TOML, load_capture, read_capture_meta
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.stores import create_store, open_store, semvol_attrs
+from semvol_cli.io.schema import ResultMeta
+from semvol_cli.io.stores import create_store, open_store, open_typed, semvol_attrs
 from semvol_cli.metrics.volume import to_probability
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.pvh import build_pvh_store
@@ -48,20 +48,20 @@ class Truth:
     sequence: str
 
 
-def recorded_capture(store: Path, block: dict[str, Any]) -> Path | None:
-    if block.get("capture"):
-        return Path(block["capture"])
-    src = block.get("source_pvh")
+def recorded_capture(store: Path, block: ResultMeta) -> Path | None:
+    if block.capture:
+        return Path(block.capture)
+    src = block.source_pvh
     if src and Path(src).exists():
         try:
-            cap = semvol_attrs(open_store(Path(src), stage="pvh")).get("capture")
+            cap = open_typed(Path(src), "pvh")[1].capture
         except StoreError:
             return None
         return Path(cap) if cap else None
     return None
 
 
-def find_truth(store: Path, block: dict[str, Any], frames: np.ndarray, given: Path | None) -> Truth:
+def find_truth(store: Path, block: ResultMeta, frames: np.ndarray, given: Path | None) -> Truth:
     if given is not None:
         capture, source = Path(given), "given"
         if not capture.is_dir():

@@ -218,8 +218,9 @@ class StoreMeta:
         block: dict[str, Any] = {"format": self.format, "stage": self.KIND, "complete": self.complete,
                                  "software": self.software}
         for f in dataclasses.fields(self):
-            if f.metadata.get("parse") is not None and f.name not in block:
-                block[f.name] = _jsonable(getattr(self, f.name))
+            value = getattr(self, f.name)
+            if f.metadata.get("parse") is not None and f.name not in block and (value is not None or f.default):
+                block[f.name] = _jsonable(value)  # an optional key left unset is not written
         return block | _jsonable(self.extra)
 
     def stage_attrs(self) -> dict[str, Any]:
@@ -291,6 +292,8 @@ class LabelsMeta(StoreMeta):
         The mattes store that gated the labels.
     calibration : str or None
         The calibration file, where not the capture's own.
+    sides : dict
+        Whose left and right the detections name (``detector``: ``"image"`` or ``"body"``, ...).
     """
 
     KIND: ClassVar[str] = "labels"
@@ -303,6 +306,7 @@ class LabelsMeta(StoreMeta):
     belief_scale: float | None = _key(_number_or_none, None)
     mattes: str | None = _key(_text_or_none, None)
     calibration: str | None = _key(_text_or_none, None)
+    sides: dict[str, Any] = _key(_mapping, factory=dict)
 
     def _check(self, path: Path | str) -> None:
         _check_sizes(self, path)
@@ -315,7 +319,7 @@ class PVHMeta(StoreMeta):
     Attributes
     ----------
     channel_names : tuple of str
-        The volume's channels (``occupancy``, then the semantic ones).
+        The volume's channels (``occupancy``, then the semantic ones); empty in a grids-only store.
     voxel_size_m : float
         Edge of a voxel, metres.
     grid_shape : (int, int, int)
@@ -335,7 +339,7 @@ class PVHMeta(StoreMeta):
     KIND: ClassVar[str] = "pvh"
     COMMAND: ClassVar[str] = STAGE_COMMANDS["pvh"]
 
-    channel_names: tuple[str, ...] = _key(_names)
+    channel_names: tuple[str, ...] = _key(_names, ())
     voxel_size_m: float = _key(_positive)
     grid_shape: tuple[int, int, int] = _key(_shape)
     grid_size_m: float = _key(_positive)
@@ -393,7 +397,7 @@ class PairsMeta(StoreMeta):
     COMMAND: ClassVar[str] = "semvol train"
 
     variants: tuple[dict[str, Any], ...] = _key(_variants)
-    cameras: tuple[str, ...] = _key(_names)
+    cameras: tuple[str, ...] = _key(_names, ())
     channel_names: tuple[str, ...] = _key(_names)
     voxel_size_m: float = _key(_positive)
     grid_size_m: float = _key(_positive)
@@ -420,20 +424,22 @@ def meta_from_attrs(block: Mapping[str, Any], *, path: Path | str) -> StoreMeta 
     return None if schema is None else schema.from_attrs(block, path=path)
 
 
-def check_same_rig(want: Mapping[str, tuple[int, int]], meta: StoreMeta, *, path: Path | str, against: str,
+def check_same_rig(want: Mapping[str, tuple[int, int] | None], meta: StoreMeta, *, path: Path | str, against: str,
                    fix: str | None = None, any_of: bool = False) -> list[str]:
     """Check that a store holds the cameras ``want`` at their image sizes.
 
     Parameters
     ----------
-    want : mapping of str to (int, int)
-        Camera name -> (width, height) in pixels, as the capture (or the other store) has them.
+    want : mapping of str to (int, int) or None
+        Camera name -> (width, height) in pixels, as the capture (or the other store) has them (None: the
+        name only).
     meta : StoreMeta
         The store's block; its ``cameras`` and, where it records them, ``image_sizes``.
     path : Path or str
         The store, for the message.
     against : str
-        What ``want`` comes from, for the message ("the calibration of CAPTURE", "the result store R").
+        What ``want`` comes from, for the message ("the calibration of CAPTURE", "the result store R"):
+        "STORE has no labels of camera(s) ... for AGAINST", "... are W1xH1 px, not W2xH2 as in AGAINST".
     fix : str, optional
         What to do (default: make the store again from the same capture with its command).
     any_of : bool
@@ -456,11 +462,13 @@ def check_same_rig(want: Mapping[str, tuple[int, int]], meta: StoreMeta, *, path
     if (missing and not any_of) or not used:
         lacks = missing if not any_of else list(want)
         raise StoreError(f"{path} has no {meta.KIND} of camera(s) {', '.join(lacks)} (it has "
-                         f"{', '.join(stored) or 'none'}) that {against} has; {fix}")
+                         f"{', '.join(stored) or 'none'}) for {against}; {fix}")
     sizes = dict(zip(stored, getattr(meta, "image_sizes", ()), strict=False))
     for name in used:
+        if want[name] is None:
+            continue  # a size not compared (a view named without its camera)
         have, need = sizes.get(name), tuple(int(v) for v in want[name])
         if have is not None and have != need:
-            raise StoreError(f"{path}: the {meta.KIND} of camera {name!r} are {have[0]}x{have[1]} but {against} "
-                             f"says {need[0]}x{need[1]}; {fix}")
+            raise StoreError(f"{path}: the {meta.KIND} of camera {name!r} are {have[0]}x{have[1]} px, not "
+                             f"{need[0]}x{need[1]} as in {against}; {fix}")
     return used

@@ -16,7 +16,7 @@ from semvol_cli.geometry.skeleton_fit import fit_skeleton
 from semvol_cli.io.bvh_export import write_skeleton_bvh
 from semvol_cli.io.c3d_export import write_c3d
 from semvol_cli.io.joints_csv import write_joints_csv
-from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_store, semvol_attrs
+from semvol_cli.io.stores import check_output_path, lstm_joints_name, open_typed
 from semvol_cli.io.trc import write_trc
 from semvol_cli.markers import MARKER_SETS, markers_from_joints
 from semvol_cli.synth.body import BodyModel
@@ -139,15 +139,15 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str |
     if fps is not None and not (np.isfinite(fps) and fps > 0):
         raise ConfigError(f"--fps {fps:g}: give the take's frame rate, a number > 0")
     check_output_path(out, overwrite=overwrite, folder=False, replaces=tuple(f".{f}" for f in JOINT_FORMATS))
-    g = open_store(store, stage="result")
+    g, meta = open_typed(store, "result")
     check_output_path(out, overwrite=overwrite, folder=False, replaces=tuple(f".{f}" for f in JOINT_FORMATS),
-                      within=[semvol_attrs(g).get("capture")])
+                      within=[meta.capture])
     frames, joints = result_joints(g, which)
     name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]
     if frames.size and not np.isfinite(joints).any():
         log.warning("%s has no %s joints in any of its %d frames (no subject found, or a damaged store): the "
                     "file's fields are empty", store, which, len(frames))
-    rate = fps or semvol_attrs(g).get("fps")
+    rate = fps or meta.fps
     write_joints_file(out, frames, joints, format=fmt, fps=rate, markers=markers)
     log.info("read %s (%d frames); wrote its %s (%s joints) to %s", store, len(frames), name, which, out)
     return out

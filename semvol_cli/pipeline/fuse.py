@@ -32,7 +32,8 @@ from semvol_cli.geometry.fusion import (
     usable_rays,
 )
 from semvol_cli.geometry.sides import apply_swaps, prior_swaps
-from semvol_cli.io.stores import open_store, recorded_path, semvol_attrs
+from semvol_cli.io.schema import LabelsMeta, PVHMeta, check_same_rig
+from semvol_cli.io.stores import open_typed, recorded_path
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 
 if TYPE_CHECKING:
@@ -68,27 +69,23 @@ def frame_step(frames: np.ndarray) -> int:
     return max(int(np.median(d)), 1) if d.size else 1
 
 
-def labels_for_fusion(block: dict[str, Any]) -> Path | None:
+def labels_for_fusion(meta: PVHMeta) -> Path | None:
     """The labels store a PVH store's semantic channels were made from, if it still exists."""
-    path = (block.get("semantic") or {}).get("labels")
+    path = meta.semantic.get("labels")
     if not path:
         return None
     path = Path(path)
     return path if (path / "zarr.json").is_file() else None
 
 
-def check_labels_views(labels: Path, views: Sequence[str], *, stored: Sequence[str] | None = None) -> list[str]:
+def check_labels_views(labels: Path, views: Sequence[str], *, stored: LabelsMeta | None = None) -> list[str]:
     """The ``views`` a labels store has (a :class:`StoreError` naming them if it has none).
 
-    ``stored``: the store's cameras when the caller has already opened it.
+    ``stored``: the store's block when the caller has already opened it.
     """
-    if stored is None:
-        stored = list(semvol_attrs(open_store(labels, stage="labels"))["cameras"])
-    used = [v for v in views if v in stored]
-    if not used:
-        raise StoreError(f"{labels} has labels of {', '.join(stored)} but the result's views are "
-                         f"{', '.join(views)}; pass the labels store of those views")
-    return used
+    meta = open_typed(labels, "labels")[1] if stored is None else stored
+    return check_same_rig(dict.fromkeys(views), meta, path=labels, against="the result's views", any_of=True,
+                          fix="pass the labels store of those views")
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -99,7 +96,7 @@ class DetectionRays:
     keypoints: np.ndarray  # (T, V, 26, 3) pixels x, y and confidence; NaN rows for frames the store lacks
     centres: np.ndarray  # (V, 3) camera centres, world metres
     directions: np.ndarray  # (T, V, 26, 3) unit world directions through the (undistorted) detections; NaN where none
-    block: dict[str, Any]  # the store's semvol attributes
+    meta: LabelsMeta  # the store's semvol block
 
 
 def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.ndarray) -> DetectionRays:
@@ -110,16 +107,12 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
     StoreError
         If the store has none of the views or was labelled on frames of another size.
     """
-    g = open_store(labels, stage="labels")
-    block = semvol_attrs(g)
-    stored = list(block["cameras"])
-    used = check_labels_views(labels, views, stored=stored)
-    sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
+    g, meta = open_typed(labels, "labels")
+    stored = list(meta.cameras)
+    used = check_labels_views(labels, views, stored=meta)
     cams = list(rig.subset(used))
-    for cam in cams:
-        if sizes[cam.name] != cam.size:
-            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} frames but the "
-                             f"calibration fits {cam.size}; label this capture again")
+    check_same_rig({c.name: tuple(c.size) for c in cams}, meta, path=labels, against="the calibration",
+                   fix="label this capture again")
     lookup = {int(f): i for i, f in enumerate(np.asarray(g["frame_index"][:]))}
     rows = np.array([lookup.get(int(f), -1) for f in np.asarray(frames)], dtype=np.int64)
     if len(rows) and not (rows >= 0).any():
@@ -136,10 +129,10 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
     kp[rows >= 0] = kp_all[rows[rows >= 0]]
     directions = np.stack([cam.keypoint_rays(kp[:, i, :, :2]) for i, cam in enumerate(cams)], axis=1)
     return DetectionRays(views=used, keypoints=kp, centres=np.stack([cam.center for cam in cams]),
-                         directions=directions, block=block)
+                         directions=directions, meta=meta)
 
 
-def _prior_sides(config: FusionConfig, block: dict[str, Any], rig: Rig, views: Sequence[str],
+def _prior_sides(config: FusionConfig, meta: LabelsMeta, rig: Rig, views: Sequence[str],
                  keypoints: np.ndarray, prior: np.ndarray) -> tuple[dict[str, Any], np.ndarray | None]:
     """``FusionConfig.sides == "prior"``: the network's joints choose the views' arms
     (:func:`~semvol_cli.geometry.sides.prior_swaps`) where the labeller cannot tell left from
@@ -154,7 +147,7 @@ def _prior_sides(config: FusionConfig, block: dict[str, Any], rig: Rig, views: S
     record: dict[str, Any] = {"mode": config.sides, "applied": False}
     if config.sides != "prior":
         return record, None
-    detector_sides = (block.get("sides") or {}).get("detector", "body")
+    detector_sides = meta.sides.get("detector", "body")
     if detector_sides != "image":
         record["reason"] = f"the labeller's sides are its own ({detector_sides}), not image-ordered"
         return record, None
@@ -197,9 +190,9 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     frames = np.asarray(frames)
     check_shape("frames", frames, (prior.shape[0],))
     rays = detection_rays(labels, rig=rig, views=views, frames=frames)
-    used, centres, directions, block = rays.views, rays.centres, rays.directions, rays.block
+    used, centres, directions, meta = rays.views, rays.centres, rays.directions, rays.meta
     keypoints = rays.keypoints
-    sides, swaps = _prior_sides(config, block, rig, used, keypoints, prior)
+    sides, swaps = _prior_sides(config, meta, rig, used, keypoints, prior)
     if swaps is not None:
         keypoints, directions = apply_swaps(keypoints, swaps), apply_swaps(directions, swaps)
     conf = keypoints[..., 2]
@@ -209,7 +202,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     estimate = estimate_prior_weight(prior, centres, directions, weights) if config.prior_weight == AUTO else None
     weight = estimate.weight if estimate is not None else float(config.prior_weight)
     fused = fuse_joints(prior, centres, directions, weights, prior_weight=weight)
-    fps = fps or block.get("fps")
+    fps = fps or meta.fps
     rate = float(fps) if fps else ASSUMED_FPS
     step = frame_step(frames)
     rate /= step  # entries per second: a take read every STEP-th frame is smoothed over the same seconds
@@ -230,7 +223,7 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
               "prior_weight_estimate": estimate.to_dict() if estimate is not None else None,
               "fps_for_smoothing": rate * step, "fps_assumed": not fps, "frame_step": step,
               "sigma_frames": round(sigma, 4),
-              "detector": (block.get("detector") or {}).get("name"),
+              "detector": meta.detector.get("name"),
               "agreeing_rays_per_joint_share": {str(k): v for k, v in share.items()},
               "low_agreement": low, "sides": sides,
               "gap_fill": gaps,

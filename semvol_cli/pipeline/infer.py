@@ -46,7 +46,8 @@ from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.codecs import array_options, create_unit_volume
 from semvol_cli.io.model_file import MODEL_FILE, read_model_file
-from semvol_cli.io.stores import create_store, lstm_joints_name, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.schema import PVHMeta
+from semvol_cli.io.stores import create_store, lstm_joints_name, open_typed, recorded_path
 from semvol_cli.models import build_model, denormalize_joints, quarter_turn_average, smooth_sequence
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.pipeline.fuse import check_labels_views, fuse_with_labels, labels_for_fusion
@@ -183,24 +184,24 @@ def rebuild_hint(loaded: LoadedModel) -> str:
     return f"`semvol build-pvh {' '.join(opts)}` ({made}), or give the capture folder to `semvol infer`"
 
 
-def _check_pvh_store(block: dict[str, Any], path: Path, loaded: LoadedModel) -> None:
+def _check_pvh_store(block: PVHMeta, path: Path, loaded: LoadedModel) -> None:
     """Refuse a PVH store on another grid, with other channels or made with other options."""
     res = int(loaded.grid["resolution"])
     hint = rebuild_hint(loaded)
-    if tuple(block["grid_shape"]) != (res,) * 3 or abs(float(block["grid_size_m"]) - loaded.grid["size_m"]) > 1e-6:
-        raise StoreError(f"{path}: its grid ({block['grid_size_m']} m, {block['grid_shape']}) is not the model's "
+    if block.grid_shape != (res,) * 3 or abs(block.grid_size_m - loaded.grid["size_m"]) > 1e-6:
+        raise StoreError(f"{path}: its grid ({block.grid_size_m} m, {list(block.grid_shape)}) is not the model's "
                          f"({loaded.grid['size_m']} m, {res}³); rebuild it with {hint}")
-    names, want = list(block["channel_names"]), _channel_names(loaded)
+    names, want = list(block.channel_names), _channel_names(loaded)
     problems = []
     if not set(want) <= set(names):
         problems.append(f"channels {', '.join(names)} (the model reads {', '.join(want)})")
     sem = model_semantic(loaded)
     if sem.form is not SemanticForm.NONE:
-        have = block.get("semantic") or {}
+        have = block.semantic
         if (have.get("form"), have.get("combine")) != (sem.form.value, sem.combine.value) and not problems:
             problems.append(f"semantic {have.get('form')}/{have.get('combine')} (the model's: "
                             f"{sem.form.value}/{sem.combine.value})")
-    have_pvh, want_pvh = block.get("pvh") or {}, loaded.pvh
+    have_pvh, want_pvh = block.pvh, loaded.pvh
     for key in ("combine", "outside"):
         if key in want_pvh and key in have_pvh and have_pvh[key] != want_pvh[key]:
             problems.append(f"--{key} {have_pvh[key]} (the model's: {want_pvh[key]})")
@@ -321,7 +322,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
                               max_memory=None if budget is None or budget.limit is None else budget.limit / GIB)
         if labeller is not None:
             labels = made
-            _warn_other_weights(loaded, semvol_attrs(open_store(labels, stage="labels")).get("detector") or {})
+            _warn_other_weights(loaded, open_typed(labels, "labels")[1].detector)
     grid, pvh_cfg = model_pvh_options(loaded)
     pvh = work / "pvh.zarr"
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
@@ -331,9 +332,9 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     return pvh
 
 
-def _warn_other_camera_count(block: dict[str, Any], path: Path, loaded: LoadedModel) -> None:
+def _warn_other_camera_count(block: PVHMeta, path: Path, loaded: LoadedModel) -> None:
     """A warning when the PVH has another number of views than the model's training inputs."""
-    n = len(block.get("cameras") or ())
+    n = len(block.cameras)
     if loaded.cams and n and n not in loaded.cams:
         trained = "/".join(map(str, loaded.cams))
         log.warning("%s has %d views but %s was trained on %s-camera inputs only: its joints and refined volume "
@@ -389,8 +390,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     """
     turns = check_quarter_turns(turns, name="--tta")
 
-    src = open_store(pvh_path, stage="pvh", arrays=("pvh",))
-    block = semvol_attrs(src)
+    src, block = open_typed(pvh_path, "pvh", arrays=("pvh",))
     net = loaded.model
     cfg = net.config
     res = int(loaded.grid["resolution"])
@@ -403,8 +403,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     chunk = frames_at_once(loaded, budget or MemoryBudget.from_option())
     _warn_other_camera_count(block, Path(pvh_path), loaded)
     if fusion is not None and labels is not None:  # refuse a wrong --labels before the network runs
-        check_labels_views(labels, list(block.get("cameras") or ()))
-    names = list(block["channel_names"])
+        check_labels_views(labels, list(block.cameras))
+    names = list(block.channel_names)
     reads = [names.index(c) for c in _channel_names(loaded)]  # the model's channels, by name
     prefix = reads == list(range(len(reads)))
     pv = src["pvh"]
@@ -416,9 +416,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         more = f" and {bad.size - 1} more" if bad.size > 1 else ""
         raise StoreError(f"{pvh_path}: the grid origin of frame {int(frames[bad[0]])}{more} is not finite; the "
                          "store is damaged: build it again with `semvol build-pvh`")
-    vs = float(block["voxel_size_m"])
-    keep = {k: v for k, v in block.items() if k not in ("format", "stage", "complete", "software")}
-    attrs = keep | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
+    vs = block.voxel_size_m
+    attrs = block.stage_attrs() | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
                     "source_pvh": recorded_path(pvh_path), "fps": fps,
                     "model": {"path": str(loaded.path), "config": cfg.to_dict(),
                               "phases_done": list(loaded.phases_done), "quarter_turns": turns},
@@ -492,7 +491,7 @@ def _world_joints(loaded: LoadedModel, norm: np.ndarray, origin: np.ndarray, pre
     return raw, smooth
 
 
-def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any], *, fusion: FusionConfig | None,
+def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: PVHMeta, *, fusion: FusionConfig | None,
                   labels: Path | None, rig: Rig | None, fps: float | None,
                   calibration: Path | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """``joints`` of the result store and the ``fusion`` record of its attrs."""
@@ -508,14 +507,14 @@ def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: dict[str, Any],
         rig = _recorded_rig(block, required=given or calibration is not None, calibration=calibration)
         if rig is None:
             return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
-    views = list(block.get("cameras") or ())
+    views = list(block.cameras)
     res = fuse_with_labels(smooth, frames, labels=labels, rig=rig, views=views, config=fusion, fps=fps)
     return res.joints, {"applied": True, **res.record}
 
 
-def _recorded_rig(block: dict[str, Any], *, required: bool, calibration: Path | None = None) -> Rig | None:
+def _recorded_rig(block: PVHMeta, *, required: bool, calibration: Path | None = None) -> Rig | None:
     """The calibration of the capture a PVH store records, sized as its frames (None if gone)."""
-    capture = block.get("capture")
+    capture = block.capture
     if not capture or not Path(capture).is_dir():
         msg = (f"the PVH store records no capture folder ({capture or 'none'}) whose calibration the fusion "
                "with the 2D detections needs")

@@ -14,7 +14,7 @@ from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.fusion import AUTO, FUSION_SIDES, FusionConfig
 from semvol_cli.io.atomic import output_lock, work_dir
 from semvol_cli.io.capture import load_capture
-from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
+from semvol_cli.io.stores import check_output_path, open_typed
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.pipeline.fuse import check_labels_views
 from semvol_cli.pipeline.infer import (
@@ -105,10 +105,10 @@ def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progr
     if request.frames is not None:
         raise ConfigError("--frames applies to a capture folder; a PVH store already has its frames (build "
                           "one of fewer with `semvol build-pvh --frames`)")
-    src = open_store(request.input, stage="pvh", arrays=("pvh",))
+    src, meta = open_typed(request.input, "pvh", arrays=("pvh",))
     n = src["frame_index"].shape[0]
     if request.labels is not None and request.fusion is not None:
-        check_labels_views(request.labels, list(semvol_attrs(src).get("cameras") or ()))
+        check_labels_views(request.labels, list(meta.cameras))
     with progress("infer", n) as advance:
         return infer_store(request.input, request.output, loaded=loaded, overwrite=request.overwrite,
                            advance=advance, fusion=request.fusion, labels=request.labels,

@@ -49,7 +49,8 @@ from semvol_cli.imaging.overlays import draw_labels
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.codecs import array_options
 from semvol_cli.io.detections import default_detections_dir, format_frames
-from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.schema import check_same_rig
+from semvol_cli.io.stores import FINGERPRINT_KEY, Provenance, create_store, open_typed, recorded_path
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
 from semvol_cli.profiling import stage, timed
 from semvol_cli.resources import MemoryBudget
@@ -144,19 +145,10 @@ class _Mattes:
 
     def __init__(self, path: Path, cameras: Sequence[str], sizes: dict[str, tuple[int, int]],
                  frames: Sequence[int], made_from: Provenance) -> None:
-        self.group = open_store(path, stage="mattes", made_from=made_from)
-        block = semvol_attrs(self.group)
-        names = list(block.get("cameras", []))
-        missing = [c for c in cameras if c not in names]
-        if missing:
-            raise StoreError(f"{path}: no mattes for camera(s) {', '.join(missing)} (it has "
-                             f"{', '.join(names)}); run `semvol mattes` on the same capture")
-        stored = {c: tuple(s) for c, s in zip(names, block.get("image_sizes", []), strict=False)}
-        wrong = [c for c in cameras if stored.get(c) != sizes[c]]
-        if wrong:
-            c = wrong[0]
-            raise StoreError(f"{path}: mattes of camera {c!r} are {stored.get(c)} but its frames "
-                             f"are {sizes[c]}; recompute the mattes for this capture")
+        self.group, meta = open_typed(path, "mattes", made_from=made_from)
+        names = list(meta.cameras)
+        check_same_rig({c: sizes[c] for c in cameras}, meta, path=path, against="the capture's frames",
+                       fix="run `semvol mattes` on the same capture")
         index = {int(f): t for t, f in enumerate(self.group["frame_index"][:])}
         absent = [f for f in frames if f not in index]
         if absent:

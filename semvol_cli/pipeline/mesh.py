@@ -13,7 +13,7 @@ import numpy as np
 from semvol_cli.errors import ConfigError, StoreError
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
-from semvol_cli.io.stores import STAGE_COMMANDS, check_output_path, open_store, semvol_attrs
+from semvol_cli.io.stores import check_output_path, open_store, open_typed
 from semvol_cli.pipeline.pvh import Progress, read_grid
 from semvol_cli.pipeline.selection import parse_frames
 from semvol_cli.profiling import stage
@@ -95,19 +95,19 @@ def export_meshes(
     fmt = format.lower()
     if fmt not in MESH_FORMATS:
         raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}")
-    group = open_store(store, stage=tuple(VOLUME_STAGES))
-    block = semvol_attrs(group)
-    shape = shape or ("body" if block["stage"] == "result" else "volume")
+    group, stored = open_typed(store, tuple(VOLUME_STAGES))
+    kind = stored.KIND
+    shape = shape or ("body" if kind == "result" else "volume")
     if shape not in SHAPES:
         raise ConfigError(f"--shape {shape!r}: choose {' or '.join(SHAPES)}")
-    if shape == "body" and block["stage"] != "result":
+    if shape == "body" and kind != "result":
         raise ConfigError(f"--shape body needs a result store (`semvol infer`), and {store} is a "
-                          f"{block['stage']!r} store; mesh its volume with --shape volume")
+                          f"{kind!r} store; mesh its volume with --shape volume")
     if shape == "body" and channel is not None:
         raise ConfigError("--channel meshes a channel of the volume: give it with --shape volume")
-    group = open_store(store, stage=block["stage"], arrays=(VOLUME_STAGES[block["stage"]],))
-    arr = group[VOLUME_STAGES[block["stage"]]]
-    names = list(block["channel_names"])
+    group = open_store(store, stage=kind, arrays=(VOLUME_STAGES[kind],))
+    arr = group[VOLUME_STAGES[kind]]
+    names = list(stored.channel_names)
     ch = names[0] if channel is None else channel
     if ch not in names:
         raise ConfigError(f"{store} has no channel {ch!r}; its channels are {', '.join(names)}")
@@ -136,7 +136,7 @@ def export_meshes(
                 origin = np.asarray(group["origin"][p])
                 if not (np.isfinite(volume).all() and np.isfinite(origin).all()):
                     what = "volume" if np.isfinite(origin).all() else "grid origin"
-                    again = STAGE_COMMANDS.get(block["stage"], "its stage")
+                    again = stored.COMMAND
                     raise StoreError(f"{store}: frame {f} has a {what} that is not finite (NaN or infinite); the store "
                                      f"is damaged: make it again with `{again}`")
                 with stage("mesh"):
@@ -156,7 +156,7 @@ def export_meshes(
             raise StoreError(f"{store}: no frame has anything at level {config.level:g} of {ch!r} (every frame "
                              f"{'has no subject' if not present[pos].any() else 'is empty there'}); no mesh written"
                              + ("" if not out_dir.exists() else f" and {out_dir} left as it was"))
-        meta = {"source": str(store), "source_stage": block["stage"], "shape": shape,
+        meta = {"source": str(store), "source_stage": kind, "shape": shape,
                 "channel": None if mesher else ch, "format": fmt, "mesh": config.to_dict(),
                 "body": mesher.record() if mesher else None, "units": "metres, world frame of the calibration (Z up)",
                 "written": [p.name for p in written], "skipped_frames": skipped}

@@ -31,14 +31,15 @@ from semvol_cli.imaging.joint_maps import keypoint_labels
 from semvol_cli.imaging.mattes import dequantize_matte
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.codecs import array_options, create_unit_volume
+from semvol_cli.io.schema import MattesMeta, check_same_rig
 from semvol_cli.io.stores import (
     FINGERPRINT_KEY,
     Provenance,
     check_output_path,
     create_store,
     open_store,
+    open_typed,
     recorded_path,
-    semvol_attrs,
 )
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.profiling import stage
@@ -137,10 +138,9 @@ class PVHStageResult:
 
 
 def read_grid(group, t: int) -> VoxelGrid:
-    """The voxel grid of entry ``t`` of a PVH (or result) store."""
-    block = semvol_attrs(group)
-    return VoxelGrid(origin=np.asarray(group["origin"][t]), voxel_size=float(block["voxel_size_m"]),
-                     shape=tuple(block["grid_shape"]))
+    """The voxel grid of entry ``t`` of a PVH (or result) store opened by :func:`~semvol_cli.io.stores.open_store`."""
+    meta = group.meta
+    return VoxelGrid(origin=np.asarray(group["origin"][t]), voxel_size=meta.voxel_size_m, shape=meta.grid_shape)
 
 
 def _format_frames(frames: Sequence[int]) -> str:
@@ -152,19 +152,10 @@ class _Labels:
     """The label images of the selected views and frames, from a ``labels`` store."""
 
     def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int], made_from: Provenance | None) -> None:
-        self.group = open_store(path, stage="labels", made_from=made_from)
-        block = semvol_attrs(self.group)
-        names = list(block.get("cameras", []))
-        missing = [c.name for c in cameras if c.name not in names]
-        if missing:
-            raise StoreError(f"{path} has no labels for camera(s) {', '.join(missing)} (it has "
-                             f"{', '.join(names)}); run `semvol label` on this capture with those cameras")
-        sizes = {n: tuple(sz) for n, sz in zip(names, block.get("image_sizes", []), strict=False)}
-        for cam in cameras:
-            if sizes.get(cam.name) != tuple(cam.size):
-                w, h = sizes.get(cam.name, ("?", "?"))
-                raise StoreError(f"{path}: labels of {cam.name!r} are {w}x{h} but the calibration says "
-                                 f"{cam.width}x{cam.height}; label this capture's frames")
+        self.group, meta = open_typed(path, "labels", made_from=made_from)
+        names = list(meta.cameras)
+        check_same_rig({c.name: tuple(c.size) for c in cameras}, meta, path=path, against="the calibration",
+                       fix="run `semvol label` on this capture with those cameras")
         index = {int(f): t for t, f in enumerate(self.group["frame_index"][:])}
         absent = [int(f) for f in frames if int(f) not in index]
         if absent:
@@ -222,7 +213,7 @@ class _MatteInput:
     """The mattes of the selected views and frames, from a ``mattes`` store."""
 
     path: Path
-    block: dict
+    meta: MattesMeta
     array: Any
     cols: list[int]
     frame_index: np.ndarray
@@ -233,28 +224,16 @@ class _MatteInput:
     def open(cls, path: Path, rig: Rig, views: Sequence[str], frames: Sequence[int] | None,
              made_from: Provenance | None) -> _MatteInput:
         """Open and check the store: it holds ``views`` at the calibration's sizes, and ``frames``."""
-        mattes = open_store(path, stage="mattes", made_from=made_from)
-        block = semvol_attrs(mattes)
-        m_cams = list(block["cameras"])
-        missing = [v for v in views if v not in m_cams]
-        if missing:
-            raise StoreError(
-                f"{path} has no mattes for camera(s) {', '.join(missing)} (it has {', '.join(m_cams)}); "
-                "rerun `semvol mattes` with those cameras"
-            )
+        mattes, meta = open_typed(path, "mattes", made_from=made_from)
+        m_cams = list(meta.cameras)
         sel = rig.subset(list(views))
-        sizes = {name: tuple(s) for name, s in zip(m_cams, block["image_sizes"], strict=True)}
-        for cam in sel:
-            if tuple(cam.size) != sizes[cam.name]:
-                raise StoreError(
-                    f"{path}: mattes of {cam.name!r} are {sizes[cam.name][0]}x{sizes[cam.name][1]} "
-                    f"but the calibration says {cam.width}x{cam.height}; make the mattes from this capture"
-                )
+        check_same_rig({c.name: tuple(c.size) for c in sel}, meta, path=path, against="the calibration",
+                       fix="rerun `semvol mattes` on this capture with those cameras")
         m_frames = np.asarray(mattes["frame_index"][:])
         positions = list(range(len(m_frames))) if frames is None else list(frames)
         if positions and (min(positions) < 0 or max(positions) >= len(m_frames)):
             raise CaptureError(f"--frames selects beyond the {len(m_frames)} frames of {path}")
-        return cls(path=path, block=block, array=mattes["matte"], cols=[m_cams.index(v) for v in views],
+        return cls(path=path, meta=meta, array=mattes["matte"], cols=[m_cams.index(v) for v in views],
                    frame_index=m_frames, positions=positions, cameras=list(sel))
 
     def frames(self, positions: Sequence[int]) -> list[int]:
@@ -281,10 +260,9 @@ def check_semantic_inputs(semantic: SemanticConfig, labels_path: Path | None, *,
 def _like_origins(grid_like: Path, grid_config: GridConfig, mattes: _MatteInput,
                   made_from: Provenance | None) -> dict[int, np.ndarray | None]:
     """Per frame of ``mattes``, the grid origin of the ``grid_like`` PVH store (None without a subject)."""
-    like = open_store(grid_like, stage="pvh", made_from=made_from)
-    lb = semvol_attrs(like)
-    if tuple(lb["grid_shape"]) != grid_config.shape or abs(lb["voxel_size_m"] - grid_config.voxel_size) > 1e-9:
-        raise StoreError(f"{grid_like}: its grid ({lb['grid_size_m']} m, {lb['grid_shape']}) differs "
+    like, lb = open_typed(grid_like, "pvh", made_from=made_from)
+    if lb.grid_shape != tuple(grid_config.shape) or abs(lb.voxel_size_m - grid_config.voxel_size) > 1e-9:
+        raise StoreError(f"{grid_like}: its grid ({lb.grid_size_m} m, {list(lb.grid_shape)}) differs "
                          "from --size/--resolution; give the same grid options")
     lf = {int(f): i for i, f in enumerate(like["frame_index"][:])}
     lorig, lpres = like["origin"][:], like["present"][:]
@@ -335,7 +313,7 @@ def _pvh_attrs(*, builder: SemanticPVHBuilder, views: Sequence[str], grid_config
         "grid_like": str(grid_like) if grid_like else None,
         "mattes": recorded_path(mattes.path),
         "capture": recorded_path(capture_path),
-        FINGERPRINT_KEY: made_from.fingerprint if made_from is not None else mattes.block.get(FINGERPRINT_KEY),
+        FINGERPRINT_KEY: made_from.fingerprint if made_from is not None else mattes.meta.capture_fingerprint,
     }
 
 

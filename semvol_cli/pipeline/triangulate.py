@@ -35,7 +35,8 @@ from semvol_cli.geometry.triangulation import (
 )
 from semvol_cli.io.atomic import write_text
 from semvol_cli.io.joints_csv import write_joints_csv
-from semvol_cli.io.stores import Provenance, check_output_path, open_store, recorded_path, semvol_attrs
+from semvol_cli.io.schema import check_same_rig
+from semvol_cli.io.stores import Provenance, check_output_path, open_typed, recorded_path
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig, clean_joints
 
@@ -187,27 +188,21 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
     out = Path(out)
     check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv",))
     check_output_path(summary_path(out), overwrite=overwrite, folder=False, replaces=(".json",))
-    g = open_store(labels, stage="labels", made_from=made_from)
-    block = semvol_attrs(g)
-    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv",), within=[block.get("capture")])
-    stored = list(block["cameras"])
+    g, meta = open_typed(labels, "labels", made_from=made_from)
+    check_output_path(out, overwrite=overwrite, folder=False, replaces=(".csv",), within=[meta.capture])
+    stored = list(meta.cameras)
     chosen = list(stored if views is None else views)
     if len(chosen) < 2:
         raise ConfigError(f"triangulation needs at least 2 views, got {', '.join(chosen) or 'none'}")
-    absent = [v for v in chosen if v not in stored]
-    if absent:
-        raise StoreError(f"{labels}: no labels for view(s) {', '.join(absent)} (it has "
-                         f"{', '.join(stored)}); label them with `semvol label`")
+    check_same_rig(dict.fromkeys(chosen), meta, path=labels, against="the views to triangulate",
+                   fix="label them with `semvol label`")
     unknown = [v for v in chosen if v not in rig.names]
     if unknown:
         raise StoreError(f"{labels}: its view(s) {', '.join(unknown)} are not cameras of the calibration "
                          f"({', '.join(rig.names)}); pass the labels store of this capture, or --views")
     sub = rig.subset(chosen)
-    sizes = dict(zip(stored, (tuple(s) for s in block["image_sizes"]), strict=True))
-    for cam in sub:
-        if sizes[cam.name] != cam.size:
-            raise StoreError(f"{labels}: camera {cam.name!r} was labelled on {sizes[cam.name]} "
-                             f"frames but the calibration fits {cam.size}; label this capture again")
+    check_same_rig({c.name: tuple(c.size) for c in sub}, meta, path=labels, against="the calibration",
+                   fix="label this capture again")
     cols = [stored.index(v) for v in chosen]
     t_all = g["frame_index"].shape[0]
     pos = list(range(t_all)) if positions is None else list(positions)
@@ -218,8 +213,8 @@ def triangulate_label_store(rig: Rig, labels: Path, out: Path, *, views: Sequenc
         raise StoreError(f"{labels}: no joint has detections of confidence >= {min_conf:g} in 2 of the views "
                          f"{', '.join(chosen)} in any frame, so there is nothing to triangulate; check the detections "
                          "(`semvol label --preview DIR`) or lower --min-conf")
-    head = {"labels": recorded_path(labels), "detector": block.get("detector", {}).get("name"),
-            "sides": {"store": block.get("sides")}}
+    head = {"labels": recorded_path(labels), "detector": meta.detector.get("name"),
+            "sides": {"store": meta.sides or None}}
     return triangulate_and_write(sub, kp, frame_index, out, head=head, min_conf=min_conf,
                                  threshold_px=threshold_px, resolve_sides=resolve_sides, cleanup=cleanup)
 

@@ -28,7 +28,7 @@ import numpy as np
 import torch
 
 from semvol_cli.errors import ConfigError, StoreError
-from semvol_cli.io.stores import open_store, semvol_attrs
+from semvol_cli.io.stores import open_typed
 from semvol_cli.models.augment import rotate_joints, rotate_volume
 from semvol_cli.training.pairs import PAIRS_STAGE
 
@@ -88,7 +88,7 @@ def load_pairs(paths: Sequence[Path], *, lazy: bool | None = None,
     -------
     list of StoreData
     """
-    groups = [(Path(p), open_store(Path(p), stage=PAIRS_STAGE)) for p in paths]
+    groups = [(Path(p), open_typed(Path(p), PAIRS_STAGE)[0]) for p in paths]
     total = sum(_volume_bytes(g) for _, g in groups)
     if lazy is None:
         lazy = total > memory_budget
@@ -100,15 +100,14 @@ def load_pairs(paths: Sequence[Path], *, lazy: bool | None = None,
                  "read from the stores per batch (lazy)" if lazy else "read into memory")
     out = []
     for p, g in groups:
-        b = semvol_attrs(g)
+        b = g.meta
         inputs, target = (g["inputs"], g["target"]) if lazy else (np.asarray(g["inputs"][:]),
                                                                  np.asarray(g["target"][:]))
-        out.append(StoreData(path=p, split=str(b.get("split") or "train"), inputs=inputs, target=target,
+        out.append(StoreData(path=p, split=b.split or "train", inputs=inputs, target=target,
                              joints=np.asarray(g["joints"][:]), origin=np.asarray(g["origin"][:]),
                              present=np.asarray(g["present"][:]), frame_index=np.asarray(g["frame_index"][:]),
-                             cams=tuple(int(v["cams"]) for v in b["variants"]),
-                             voxel_size_m=float(b["voxel_size_m"]), grid_size_m=float(b["grid_size_m"]),
-                             channel_names=tuple(b["channel_names"]), lazy=bool(lazy)))
+                             cams=tuple(int(v["cams"]) for v in b.variants), voxel_size_m=b.voxel_size_m,
+                             grid_size_m=b.grid_size_m, channel_names=b.channel_names, lazy=bool(lazy)))
     if out:
         ref = out[0]
         for s in out[1:]:

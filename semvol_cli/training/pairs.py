@@ -57,7 +57,8 @@ from semvol_cli.errors import CaptureError, ConfigError, StoreError
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.stores import create_store, open_store, recorded_path, semvol_attrs, stored_block
+from semvol_cli.io.schema import PairsMeta
+from semvol_cli.io.stores import create_store, open_store, open_typed, recorded_path, stored_block
 from semvol_cli.models.augment import normalize_joints
 from semvol_cli.pipeline.jobs import run_jobs
 from semvol_cli.pipeline.label import write_label_store
@@ -276,8 +277,7 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
         if advance:
             advance(1)
         variants = variant_views(rig, config)
-        tgt = open_store(target_path, stage="pvh")
-        tb = semvol_attrs(tgt)
+        tgt, tb = open_typed(target_path, "pvh")
         frames = np.asarray(tgt["frame_index"][:])
         origin = np.asarray(tgt["origin"][:])
         present = np.asarray(tgt["present"][:])
@@ -292,9 +292,9 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
                                 grid.resolution).numpy().astype(np.float32)
         norm[~present] = np.nan
         t, g = len(frames), grid.resolution
-        nch = len(tb["channel_names"])
+        nch = len(tb.channel_names)
         attrs = {"variants": variants, "cameras": list(rig.names), "voxel_size_m": grid.voxel_size,
-                 "grid_size_m": grid.size_m, "grid_shape": list(grid.shape), "channel_names": tb["channel_names"],
+                 "grid_size_m": grid.size_m, "grid_shape": list(grid.shape), "channel_names": list(tb.channel_names),
                  "pairs": config.to_dict(), "pvh": pvh_info, "capture": recorded_path(source.capture),
                  "split": source.split, "subject": source.subject, "sequence": source.sequence, "fps": fps,
                  "encoding": "volumes uint8 probability x 255; joints normalised: (p - centre) / (size / 2)"}
@@ -325,9 +325,9 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     return out
 
 
-def _stored_options(block: dict[str, Any]) -> dict[str, Any]:
+def _stored_options(block: PairsMeta) -> dict[str, Any]:
     """The ``pairs`` options of a store; stores from before the semantic options have none."""
-    stored = dict(block.get("pairs") or {})
+    stored = dict(block.pairs)
     stored.setdefault("semantic", "none")
     return stored
 
@@ -342,7 +342,7 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
     if not path.exists():
         return False
     try:
-        block = semvol_attrs(open_store(path, stage=PAIRS_STAGE))
+        block = open_typed(path, PAIRS_STAGE)[1]
     except StoreError as exc:
         if _unfinished_pairs(path):
             return False  # an interrupted build of this very store: build it again
@@ -353,7 +353,7 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
         diff = ", ".join(f"{k} {stored.get(k, '-')} (asked: {wanted.get(k, '-')})"
                          for k in sorted(stored.keys() | wanted.keys()) if stored.get(k) != wanted.get(k))
         raise ConfigError(f"{path} holds pairs of other options: {diff}; use another --pairs folder or delete it")
-    made_with = ((block.get("pvh") or {}).get("labels") or {}).get("sha256")
+    made_with = (block.pvh.get("labels") or {}).get("sha256")
     if made_with and config.semantic != "none" and config.detector == "cpm":
         weights = cpm.DEFAULT_WEIGHTS  # read at call time: the packaged weights' path
         now = hashlib.sha256(weights.read_bytes()).hexdigest() if weights.is_file() else None

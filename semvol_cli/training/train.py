@@ -59,7 +59,7 @@ from semvol_cli.io.model_file import (
     write_checkpoint,
     write_model_file,
 )
-from semvol_cli.io.stores import open_store, semvol_attrs
+from semvol_cli.io.stores import open_typed
 from semvol_cli.models import (
     JOINT_HEADS,
     ModelConfig,
@@ -671,7 +671,7 @@ def _train(ctx: DistContext, run_dir: Path, pairs: Sequence[Path], *, config: Mo
     data = _make_data(stores, config=config, options=options, world_size=ctx.world_size)
     grid_info = {"size_m": ref.grid_size_m, "resolution": ref.target.shape[-1], "voxel_size_m": ref.voxel_size_m,
                  "channel_names": list(ref.channel_names)}
-    pvh_info = semvol_attrs(open_store(ref.path, stage="pairs")).get("pvh", {})
+    pvh_info = open_typed(ref.path, "pairs")[1].pvh
     _check_trainable(config, options, ref, data, ckpt)
     run = _Session(ctx=ctx, run_dir=run_dir, config=config, options=options, data=data,
                    grid_info=grid_info, pvh_info=pvh_info, unit_m=ref.grid_size_m / 2.0,

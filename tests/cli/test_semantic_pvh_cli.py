@@ -187,7 +187,7 @@ def test_bad_semantic_inputs(setup, tmp_path):
     # a labels store of other cameras, other frames, other sizes
     few = write_labels(tmp_path / "few.zarr", rig, bodies, cameras=["cam_01", "cam_02"])
     text = one_line_error(run(*base, "--labels", few, "--semantic", "parts"))
-    assert "no labels for camera(s) cam_03, cam_04" in text and "semvol label" in text
+    assert "no labels of camera(s) cam_03, cam_04" in text and "semvol label" in text
     r = run(*base[:-2], "-o", tmp_path / "ok.zarr", "--labels", few, "--semantic", "parts",
             "--views", "cam_01,cam_02", "--frames", "0:1")
     assert r.exit_code == 0, r.output
@@ -197,7 +197,7 @@ def test_bad_semantic_inputs(setup, tmp_path):
     wide = tmp_path / "wide.zarr"
     write_labels(wide, rig, bodies, frames=[0], size=(200, 108))
     text = one_line_error(run(*base, "--labels", wide, "--semantic", "parts", "--frames", "0:1"))
-    assert "are 200x108 but the calibration says 192x108" in text
+    assert "are 200x108 px, not 192x108 as in the calibration" in text
     mattes = one_line_error(run(*base, "--labels", root / "mattes.zarr", "--semantic", "parts"))
     assert "mattes.zarr" in mattes
     assert not (tmp_path / "p.zarr").exists()

@@ -27,9 +27,10 @@ PVH = {"channel_names": ["occupancy"], "voxel_size_m": 0.05, "grid_shape": [44, 
 #: full blocks as the current writers make them (with keys the schema keeps in ``extra``)
 BLOCKS = {
     "mattes": {"cameras": ["cam_01", "cam_02"], "image_sizes": [[64, 48], [32, 24]], "matte": {"threshold": 0.5},
-               "calibration": None, "clean_plates": {"cam_01": "estimated"}, "encoding": "uint8"},
+               "calibration": "/data/c.toml", "clean_plates": {"cam_01": "estimated"}, "encoding": "uint8"},
     "labels": {"cameras": ["cam_01"], "image_sizes": [[64, 48]], "joint_names": ["Hips"], "detector": {"name": "cpm"},
-               "belief_scale": 0.25, "mattes": "/data/m.zarr", "calibration": "/data/c.toml", "sides": {}},
+               "belief_scale": 0.25, "mattes": "/data/m.zarr", "calibration": "/data/c.toml",
+               "sides": {"detector": "image"}},
     "pvh": PVH,
     "result": PVH | {"model": {"path": "model.pt"}, "source_pvh": "/data/p.zarr", "fusion": {"applied": True}},
     "pairs": {"variants": [{"cams": 2, "start": 0, "views": ["cam_01", "cam_02"]}], "cameras": ["cam_01", "cam_02"],
@@ -114,7 +115,7 @@ def test_store_lacking_a_required_key_opens_but_refuses_typed(tmp_path):
                                    ("present", (1,), "bool")):
             g.create_array(name, shape=shape, dtype=dtype, fill_value=0)
     assert "frame_index" in open_store(path, stage="pvh")  # a reader of arrays alone
-    with pytest.raises(MissingKeyError, match=rf"^{path} records no 'channel_names', 'voxel_size_m'"):
+    with pytest.raises(MissingKeyError, match=rf"^{path} records no 'voxel_size_m', 'grid_shape'"):
         open_typed(path, "pvh")
 
 
@@ -123,10 +124,10 @@ def test_check_same_rig_messages():
     sizes = {"cam_01": (64, 48), "cam_02": (32, 24)}
     assert check_same_rig(sizes, meta, path="m.zarr", against="the calibration of take") == ["cam_01", "cam_02"]
     with pytest.raises(StoreError, match=r"^m\.zarr has no mattes of camera\(s\) cam_03 \(it has cam_01, cam_02\) "
-                                         r"that the calibration of take has; make it again .*`semvol mattes`$"):
+                                         r"for the calibration of take; make it again .*`semvol mattes`$"):
         check_same_rig(sizes | {"cam_03": (8, 8)}, meta, path="m.zarr", against="the calibration of take")
-    with pytest.raises(StoreError, match=r"^m\.zarr: the mattes of camera 'cam_02' are 32x24 but the labels store "
-                                         r"l\.zarr says 30x20; label again$"):
+    with pytest.raises(StoreError, match=r"^m\.zarr: the mattes of camera 'cam_02' are 32x24 px, not 30x20 as in "
+                                         r"the labels store l\.zarr; label again$"):
         check_same_rig(sizes | {"cam_02": (30, 20)}, meta, path="m.zarr", against="the labels store l.zarr",
                        fix="label again")
     assert check_same_rig({"cam_03": (8, 8), "cam_01": (64, 48)}, meta, path="m.zarr", against="r",
