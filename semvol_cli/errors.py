@@ -63,8 +63,34 @@ class NoSubjectError(SemvolError, ValueError):
     mattes, a search box beside the subject)."""
 
 
-class ConfigError(SemvolError, ValueError):
-    """An option or a configuration value is out of its valid range."""
+class ModelFileError(SemvolError, ValueError):
+    """A model file (a trained network, a labeller's weights) is missing, unreadable, damaged or of
+    another kind (``detectors.cpm.WeightsError`` is this class)."""
+
+
+class UsageError(SemvolError, ValueError):
+    """The caller's request is wrong: an option, a parameter or a configuration value out of its valid range,
+    or options that do not go together."""
+
+
+class ConfigError(UsageError):
+    """An option or a configuration value is out of its valid range (the usage error most code raises)."""
+
+
+class ParameterError(ConfigError):
+    """A parameter of pure computation (a function's or a config's) is out of its range.
+
+    Pure modules name no CLI flag: their messages write a parameter as a Python keyword, ``name=value``
+    (``"level=1.5: the iso-level of a probability; ..."``), which the CLI words as its option
+    (``semvol_cli.cli._common.word_options``: ``"--level 1.5: ..."``). ``parameter`` holds the name.
+    """
+
+    def __init__(self, message: str, parameter: str = "") -> None:
+        super().__init__(message, parameter)
+        self.parameter = parameter
+
+    def __str__(self) -> str:
+        return str(self.args[0])
 
 
 def check_shape(name: str, array, expected: tuple[int | None, ...]) -> None:

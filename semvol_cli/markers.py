@@ -31,7 +31,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
 __all__ = ["MARKER_SETS", "markers_from_joints"]
@@ -73,7 +73,7 @@ def markers_from_joints(joints: np.ndarray, marker_set: str = "semvol26") -> tup
         NaN where one of a marker's joints is.
     """
     if marker_set not in MARKER_SETS:
-        raise ConfigError(f"--markers {marker_set!r}: choose {', '.join(MARKER_SETS)}")
+        raise ParameterError(f"marker_set={marker_set!r}: choose {', '.join(MARKER_SETS)}", "marker_set")
     joints = np.asarray(joints, dtype=np.float64)
     check_shape("joints", joints, (None, N_JOINTS, 3))
     chosen = MARKER_SETS[marker_set]

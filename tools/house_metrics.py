@@ -1,8 +1,10 @@
-"""The four figures of the package's architecture (issue 19), measured with ``ast``.
+"""The five figures of the package's architecture (issue 19), measured with ``ast``.
 
 * the share of ``semvol_cli/``'s lines held by its largest first-level subpackage;
 * the longest function body (lines), outside the CLI and inside it (command bodies);
-* imports of the package's own modules made inside functions outside ``cli/``.
+* imports of the package's own modules made inside functions outside ``cli/``;
+* lines of the pure-computation modules (:data:`PURE`) whose strings name a CLI flag (``--something``;
+  docstrings aside): pure computation names its parameters in its errors, the CLI alone words flags.
 
 Prints them with the limits; ``--check`` exits 1 when a figure is over its limit.
 
@@ -13,12 +15,18 @@ from __future__ import annotations
 
 import argparse
 import ast
+import re
 import sys
 from collections import Counter
 from pathlib import Path
 
 ROOT = Path(__file__).resolve().parents[1] / "semvol_cli"
-LIMITS = {"largest_subpackage_share": 0.18, "longest_function": 80, "longest_cli_command": 30, "inner_imports": 10}
+LIMITS = {"largest_subpackage_share": 0.18, "longest_function": 80, "longest_cli_command": 30, "inner_imports": 10,
+          "pure_flag_messages": 0}
+#: the pure-computation modules (first-level subpackages, or modules at the top) whose errors name no CLI flag
+PURE = ("geometry", "imaging", "volume", "models", "metrics", "synth", "markers.py", "joints.py")
+#: a CLI flag in a message: ``--`` then a letter, not inside a word (``a--b``) or a longer dash run
+FLAG = re.compile(r"(?<![\w-])--[a-z]")
 
 
 def _body_lines(node: ast.AST) -> int:
@@ -50,20 +58,31 @@ def _inner_imports(tree: ast.AST, package: str) -> list[tuple[int, str]]:
     return sorted(found.values())
 
 
+def _flag_strings(tree: ast.AST) -> list[int]:
+    """Lines (each once) of the strings, f-string parts too, that name a CLI flag: in messages of errors and
+    warnings or in what builds them; docstrings do not count."""
+    docs = {id(node.body[0].value) for node in ast.walk(tree)
+            if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body
+            and isinstance(node.body[0], ast.Expr) and isinstance(node.body[0].value, ast.Constant)}
+    return sorted({node.lineno for node in ast.walk(tree) if isinstance(node, ast.Constant)
+                   and isinstance(node.value, str) and id(node) not in docs and FLAG.search(node.value)})
+
+
 def measure(root: Path = ROOT) -> dict:
-    """The four figures of the package at ``root`` (its folder name is the package's import name).
+    """The five figures of the package at ``root`` (its folder name is the package's import name).
 
     Returns a dict: ``total_lines``, ``subpackages`` (lines by first-level subpackage, "(top)" for the
     modules directly under ``root``), ``largest_subpackage`` and its ``largest_subpackage_share``,
     ``functions`` and ``commands`` (``(body lines, "path:name")``, longest first; ``cli/`` functions are
     commands), ``longest_function``, ``longest_cli_command``, ``inner_imports`` (imports of the package's
-    own modules inside functions outside ``cli/``) and ``inner_import_sites`` (``"path:line function:
-    source line"`` each).
+    own modules inside functions outside ``cli/``), ``inner_import_sites`` (``"path:line function:
+    source line"`` each), ``pure_flag_messages`` (lines of :data:`PURE` modules whose strings name a CLI
+    flag, docstrings aside) and ``pure_flag_sites`` (``"path:line"`` each).
     """
     root = Path(root)
     package = root.name
     lines: Counter[str] = Counter()
-    funcs, commands, inner = [], [], []
+    funcs, commands, inner, flags = [], [], [], []
     for path in sorted(root.rglob("*.py")):
         rel = path.relative_to(root)
         text = path.read_text(encoding="utf-8")
@@ -74,6 +93,8 @@ def measure(root: Path = ROOT) -> dict:
         for node in ast.walk(tree):
             if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
                 (commands if in_cli else funcs).append((_body_lines(node), f"{rel.as_posix()}:{node.name}"))
+        if rel.parts[0] in PURE:
+            flags += [f"{rel.as_posix()}:{line}" for line in _flag_strings(tree)]
         if not in_cli:
             inner += [f"{rel.as_posix()}:{line} {name}: {source[line - 1].strip()}"
                       for line, name in _inner_imports(tree, package)]
@@ -84,7 +105,8 @@ def measure(root: Path = ROOT) -> dict:
             "functions": sorted(funcs, reverse=True), "commands": sorted(commands, reverse=True),
             "longest_function": max(funcs, default=(0, ""))[0],
             "longest_cli_command": max(commands, default=(0, ""))[0],
-            "inner_imports": len(inner), "inner_import_sites": inner}
+            "inner_imports": len(inner), "inner_import_sites": inner,
+            "pure_flag_messages": len(flags), "pure_flag_sites": flags}
 
 
 def over_limits(m: dict) -> list[str]:
@@ -106,7 +128,9 @@ def main() -> int:
              f"<= {LIMITS['longest_function']}"),
             ("longest_cli_command", f"{m['longest_cli_command']} lines ({m['commands'][0][1]})",
              f"<= {LIMITS['longest_cli_command']}"),
-            ("inner_imports", f"{m['inner_imports']}", f"<= {LIMITS['inner_imports']}")]
+            ("inner_imports", f"{m['inner_imports']}", f"<= {LIMITS['inner_imports']}"),
+            ("pure_flag_messages", f"{m['pure_flag_messages']} (flag names in pure modules' errors)",
+             f"<= {LIMITS['pure_flag_messages']}")]
     over = over_limits(m)
     for key, value, limit in rows:
         print(f"{key:26s} {value:60s} limit {limit}{'   OVER' if key in over else ''}")
@@ -114,6 +138,8 @@ def main() -> int:
     print("longest CLI functions: " + "; ".join(f"{n} {w}" for n, w in m["commands"][:args.top]))
     if m["inner_import_sites"]:
         print("inner imports:\n  " + "\n  ".join(m["inner_import_sites"]))
+    if m["pure_flag_sites"]:
+        print("flag names in pure modules' errors:\n  " + "\n  ".join(m["pure_flag_sites"]))
     return 1 if args.check and over else 0
 
 

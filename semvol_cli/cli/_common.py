@@ -8,6 +8,7 @@ from __future__ import annotations
 import functools
 import logging
 import os
+import re
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from enum import StrEnum
@@ -91,6 +92,24 @@ def setup_logging(verbose: bool = False) -> None:
     del root
 
 
+#: the library's parameters, as pure modules' messages write them (``name=value``), and the options that set them
+OPTIONS = {
+    "prior_weight": "--fuse-weight", "agree_m": "--fuse-agree", "smooth_s": "--smooth-s", "gap_fill_s": "--gap-fill-s",
+    "lone_ray_m": "--lone-ray-m", "sides": "--fuse-sides", "level": "--level", "smooth_iterations": "--smooth",
+    "decimate": "--decimate", "upsample": "--upsample", "search_box": "--search-box", "marker_set": "--markers",
+    "volume": "--volume", "max_px": "--max-error-px", "factor": "--bone-factor", "subject": "--subject",
+    "people": "--people", "count": "--cams", "keypoint_format": "--keypoint-format", "rig": "--rig", "size": "--size",
+    "bvh_map": "--bvh-map", "scheme": "--bvh-scheme",
+}
+_PARAMETER = re.compile(r"(?<![\w.])(" + "|".join(OPTIONS) + r")=")
+
+
+def word_options(message: str) -> str:
+    """``message`` with each parameter the library names (``level=0.5``, :data:`OPTIONS`) written as the
+    option that sets it (``--level 0.5``): the CLI alone words flags."""
+    return _PARAMETER.sub(lambda m: OPTIONS[m.group(1)] + " ", message)
+
+
 def handle_errors(func: F) -> F:
     """Turn a :class:`SemvolError`, or an ``OSError`` of the file system, into one line on stderr and exit
     code 1."""
@@ -101,7 +120,7 @@ def handle_errors(func: F) -> F:
         try:
             return func(*args, **kwargs)
         except SemvolError as exc:
-            msg = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
+            msg = word_options(str(exc).splitlines()[0]) if str(exc) else type(exc).__name__
         except OSError as exc:  # the file system refused: a missing or read-only folder, a full disk
             where = f"{exc.filename}: " if exc.filename else ""
             msg = (f"{where}{exc.strerror or exc} ({type(exc).__name__}); check the path, its permissions and the "

@@ -49,7 +49,7 @@ import torch
 
 from semvol_cli.detectors import Detection
 from semvol_cli.detectors.cpm_model import CPM, STRIDE, CPMConfig, decode_peaks, normalise_images
-from semvol_cli.errors import ConfigError, SemvolError, check_shape
+from semvol_cli.errors import ConfigError, ModelFileError, check_shape
 from semvol_cli.imaging.side_peaks import separate_merged_sides
 from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.torch_files import read_torch_file
@@ -84,8 +84,8 @@ _TRAIN_HINT = ("train one with `semvol train-labeller DATASET -o cpm.pt` on a `s
                "and pass it with --model")
 
 
-class WeightsError(SemvolError, ValueError):
-    """A cpm weights file is missing, unreadable or not a cpm model."""
+#: a cpm weights file is missing, unreadable or not a cpm model (the model-file error of :mod:`semvol_cli.errors`)
+WeightsError = ModelFileError
 
 
 @contextmanager

@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ConfigError, ParameterError, check_shape
 from semvol_cli.geometry.joint_filters import fill_gaps as fill_gaps_within
 from semvol_cli.geometry.joint_filters import runs as segments
 
@@ -125,20 +125,19 @@ class FusionConfig:
         w = self.prior_weight
         if isinstance(w, str):
             if w != AUTO:
-                raise ConfigError(f"--fuse-weight {w!r}: give a number > 0 (per m²) or {AUTO}")
+                raise ParameterError(f"prior_weight={w!r}: give a number > 0 (per m²) or {AUTO}", "prior_weight")
         elif isinstance(w, bool) or not np.isfinite(w) or w <= 0:
-            raise ConfigError(f"--fuse-weight {w}: give a number > 0 (per m²) or {AUTO}")
+            raise ParameterError(f"prior_weight={w}: give a number > 0 (per m²) or {AUTO}", "prior_weight")
         if not 0 <= self.min_confidence <= 1:
             raise ConfigError(f"fusion min_confidence {self.min_confidence}: give a confidence in [0, 1]")
-        # (option, value, unit, upper bound): the bounds keep the smoothing kernels and searches finite
-        for option, value, unit, most in (("--fuse-agree", self.agree_m, "metres", MAX_DISTANCE_M),
-                                          ("--smooth-s", self.smooth_s, "seconds", MAX_SMOOTH_S),
-                                          ("--gap-fill-s", self.gap_fill_s, "seconds", MAX_GAP_FILL_S),
-                                          ("--lone-ray-m", self.lone_ray_m, "metres", MAX_DISTANCE_M)):
+        # (parameter, unit, upper bound): the bounds keep the smoothing kernels and searches finite
+        for name, unit, most in (("agree_m", "metres", MAX_DISTANCE_M), ("smooth_s", "seconds", MAX_SMOOTH_S),
+                                 ("gap_fill_s", "seconds", MAX_GAP_FILL_S), ("lone_ray_m", "metres", MAX_DISTANCE_M)):
+            value = getattr(self, name)
             if not (np.isfinite(value) and 0 <= value <= most):
-                raise ConfigError(f"{option} {value}: give {unit} from 0 (off) to {most:g}")
+                raise ParameterError(f"{name}={value}: give {unit} from 0 (off) to {most:g}", name)
         if self.sides not in FUSION_SIDES:
-            raise ConfigError(f"--fuse-sides {self.sides!r}: choose {' or '.join(FUSION_SIDES)}")
+            raise ParameterError(f"sides={self.sides!r}: choose {' or '.join(FUSION_SIDES)}", "sides")
 
     def to_dict(self) -> dict[str, float | str]:
         return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence, "agree_m": self.agree_m,

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ConfigError, ParameterError, check_shape
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.sanity import axis_crossings, rig_target
 
@@ -97,7 +97,7 @@ def parse_volume(text: str) -> CaptureVolume:
     except ValueError:
         v = []
     if len(v) != 6:
-        raise ConfigError(f"--volume {text!r}: give auto, none or XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX in metres")
+        raise ParameterError(f"volume={text!r}: give auto, none or XMIN,XMAX,YMIN,YMAX,ZMIN,ZMAX in metres", "volume")
     return CaptureVolume(low=(v[0], v[2], v[4]), high=(v[1], v[3], v[5]))
 
 
@@ -129,7 +129,7 @@ def reject_reprojection(joints: np.ndarray, errors: np.ndarray, max_px: float | 
     errors = np.asarray(errors, dtype=np.float64)
     check_shape("errors", errors, (joints.shape[0], None, joints.shape[1]))
     if max_px is not None and not max_px > 0:
-        raise ConfigError(f"--max-error-px {max_px}: give a reprojection error in pixels > 0")
+        raise ParameterError(f"max_px={max_px}: give a reprojection error in pixels > 0", "max_px")
     worst = np.max(np.where(np.isnan(errors), -1.0, errors), axis=1)
     return _drop(joints, np.isinf(worst) | (worst > (np.inf if max_px is None else max_px)))
 
@@ -161,7 +161,7 @@ def reject_bones(joints: np.ndarray, bones: Sequence[tuple[int, int]], factor: f
     """
     joints = _joints(joints)
     if not (np.isfinite(factor) and factor > 1):
-        raise ConfigError(f"--bone-factor {factor}: give a factor > 1 (e.g. 1.5)")
+        raise ParameterError(f"factor={factor}: give a factor > 1 (e.g. 1.5)", "factor")
     b = np.asarray(bones, dtype=np.int64).reshape(-1, 2)
     lengths = bone_lengths(joints, b)
     known = np.isfinite(lengths)

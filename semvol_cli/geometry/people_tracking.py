@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from semvol_cli.errors import ConfigError, NoSubjectError
+from semvol_cli.errors import ConfigError, NoSubjectError, ParameterError
 from semvol_cli.geometry.people import PersonCandidate, pose_distance
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
@@ -258,7 +258,7 @@ def check_subject(subject: str) -> str:
     name = subject.strip().lower().replace("center", "centre")
     if name in ("largest", "centre") or (name.isdigit() and int(name) > 0):
         return name
-    raise ConfigError(f"--subject {subject}: give largest, centre or a person's ID (1, 2, ...)")
+    raise ParameterError(f"subject={subject}: give largest, centre or a person's ID (1, 2, ...)", "subject")
 
 
 def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | None = None,
@@ -292,8 +292,8 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
         raise NoSubjectError("no person is seen in 2 views of any frame; check the detections and the calibration")
     if name.isdigit():
         if int(name) not in tracks.ids:
-            raise ConfigError(f"--subject {subject}: the take has people {', '.join(map(str, tracks.ids))} "
-                              "(see --people all)")
+            raise ParameterError(f"subject={subject}: the take has people {', '.join(map(str, tracks.ids))} "
+                                 "(see people=all)", "subject")
         return int(name)
     if name == "largest":
         scores = {pid: float(tracks.sizes[:, i].mean()) for i, pid in enumerate(tracks.ids)}
@@ -302,7 +302,8 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
         what, unit = "as large in the images as each other (mean size {} and {} px)", "{:.0f}"
     else:
         if target is None:
-            raise ConfigError("--subject centre: the calibration does not say where the cameras look; pass an ID")
+            raise ParameterError("subject=centre: the calibration does not say where the cameras look; pass an ID",
+                                 "subject")
         frames = tracks.present.sum(axis=0)
         scores = {}
         for i, pid in enumerate(tracks.ids):
@@ -314,7 +315,7 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
         what, unit = "as near the centre as each other ({} and {} m from where the cameras look)", "{:.2f}"
     if close:
         a, b = order[:2]
-        raise NoSubjectError(f"--subject {name}: people {a} and {b} are " + what.format(
-            unit.format(scores[a]), unit.format(scores[b])) + f"; pick one by ID (--subject {a} or {b}; --people all "
+        raise NoSubjectError(f"subject={name}: people {a} and {b} are " + what.format(
+            unit.format(scores[a]), unit.format(scores[b])) + f"; pick one by ID (subject={a} or {b}; people=all "
             "writes each)")
     return order[0]

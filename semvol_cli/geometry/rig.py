@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import CalibrationError, ConfigError
+from semvol_cli.errors import CalibrationError, ConfigError, ParameterError
 from semvol_cli.geometry.camera import Camera
 
 __all__ = ["Rig", "normalize_name"]
@@ -153,9 +153,7 @@ class Rig:
             Name of the first view; the first camera of the calibration by default.
         """
         if not 1 <= count <= len(self):
-            raise ConfigError(
-                f"--cams {count}: this rig has {len(self)} cameras (choose 1 to {len(self)})"
-            )
+            raise ParameterError(f"count={count}: this rig has {len(self)} cameras (choose 1 to {len(self)})", "count")
         order = self.ring_order()
         first = 0 if start is None else self.names.index(self.subset([start]).names[0])
         pos = order.index(first)

@@ -336,7 +336,7 @@ def guess_joint_set(samples: list[np.ndarray], *, declared: str | None = None,
     counts = {s.shape[1] for s in samples if s.shape[0]}
     if not counts:
         raise KeypointError(f"{where}: no person detected in the frames sampled; pass "
-                            "--keypoint-format")
+                            "keypoint_format=NAME")
     if len(counts) > 1:
         raise KeypointError(f"{where}: files have {sorted(counts)} keypoints per person; one "
                             "joint set per take")
@@ -358,4 +358,4 @@ def guess_joint_set(samples: list[np.ndarray], *, declared: str | None = None,
     if median > 0.25:
         return "body25b"
     raise KeypointError(f"{where}: 25 keypoints, but BODY_25 and BODY_25B cannot be told apart "
-                        "from these detections; pass --keypoint-format body25 or body25b")
+                        "from these detections; pass keypoint_format=body25 or body25b")

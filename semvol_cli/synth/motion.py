@@ -339,9 +339,9 @@ def detect_scheme(names, maps: dict[str, NameMap] | None = None) -> NameMap:
     if not hits:
         raise MotionError(f"joint names ({', '.join(list(names)[:6])}, ...) match no known BVH "
                           f"naming scheme ({known}); write a name map TOML (docs/motion.md) and "
-                          "pass it with --bvh-map")
+                          "pass it as bvh_map=FILE")
     raise MotionError(f"joint names match several schemes ({', '.join(m.name for m in hits)}); "
-                      "choose one with scheme=/--bvh-scheme")
+                      "choose one with scheme=NAME")
 
 
 def motion_from_bvh(bvh: BvhFile, name_map: NameMap, *, fps: float | None = None,

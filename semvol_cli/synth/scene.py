@@ -339,7 +339,7 @@ def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
 
     path = Path(config.rig)
     if not path.exists():
-        raise ConfigError(f"{path}: no such calibration file; give --rig ring8, h36m4 or an existing "
+        raise ConfigError(f"{path}: no such calibration file; give rig=ring8, h36m4 or an existing "
                           "calibration.toml")
     rig = read_calibration(path)
     if config.size is not None:
@@ -347,7 +347,7 @@ def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
         for cam in rig:
             sx, sy = config.size[0] / cam.width, config.size[1] / cam.height
             if abs(sx - sy) > 0.01 * max(sx, sy):
-                raise ConfigError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height}; --size "
+                raise ConfigError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height}; size="
                                   f"{config.size[0]}x{config.size[1]} changes its aspect ratio; give "
                                   "a size of the same aspect or none")
             cams.append(cam.scaled(sx, sy))
@@ -355,7 +355,7 @@ def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
     for cam in rig:
         if not (16 <= cam.width <= 8192 and 16 <= cam.height <= 8192):
             raise ConfigError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height} px, outside the 16-8192 px a "
-                              "synthetic capture renders; give --size WIDTHxHEIGHT of the same aspect")
+                              "synthetic capture renders; give size=WIDTHxHEIGHT of the same aspect")
     if len(rig) < 2:
         raise ConfigError(f"{path} has {len(rig)} camera; a capture needs 2 or more to be of use (the PVH, the "
                           "triangulation and the network all need 2 views)")

@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ParameterError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.volume.grid import VoxelGrid
@@ -55,7 +55,8 @@ class SearchBox:
         except ValueError:
             v = []
         if len(v) != 6:
-            raise ConfigError(f"--search-box {text!r}: give six numbers xmin,ymin,zmin,xmax,ymax,zmax (m)")
+            raise ParameterError(f"search_box={text!r}: give six numbers xmin,ymin,zmin,xmax,ymax,zmax (m)",
+                                 "search_box")
         return cls(lo=np.array(v[:3]), hi=np.array(v[3:]))
 
     @classmethod

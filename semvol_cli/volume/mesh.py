@@ -9,7 +9,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.volume.grid import VoxelGrid
 
 __all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "decimate_clustering", "extract_mesh",
@@ -93,15 +93,16 @@ class MeshConfig:
 
     def __post_init__(self) -> None:
         if not (np.isfinite(self.level) and 0.0 < self.level < 1.0):
-            raise ConfigError(f"--level {self.level}: the iso-level of a probability; give a number in (0, 1) "
-                              "(0.5 by default)")
+            raise ParameterError(f"level={self.level}: the iso-level of a probability; give a number in (0, 1) "
+                                 "(0.5 by default)", "level")
         if not 0 <= self.smooth_iterations <= MAX_SMOOTH_ITERATIONS:
-            raise ConfigError(f"--smooth {self.smooth_iterations}: give 0 (no smoothing) to "
-                              f"{MAX_SMOOTH_ITERATIONS} Taubin iterations (10-50 are typical)")
+            raise ParameterError(f"smooth_iterations={self.smooth_iterations}: give 0 (no smoothing) to "
+                                 f"{MAX_SMOOTH_ITERATIONS} Taubin iterations (10-50 are typical)", "smooth_iterations")
         if not 0.0 < self.decimate <= 1.0:
-            raise ConfigError(f"--decimate {self.decimate}: give the fraction of faces to keep, in (0, 1]")
+            raise ParameterError(f"decimate={self.decimate}: give the fraction of faces to keep, in (0, 1]",
+                                 "decimate")
         if not 1 <= self.upsample <= MAX_UPSAMPLE:
-            raise ConfigError(f"--upsample {self.upsample}: give 1 (none) to {MAX_UPSAMPLE}")
+            raise ParameterError(f"upsample={self.upsample}: give 1 (none) to {MAX_UPSAMPLE}", "upsample")
 
     def to_dict(self) -> dict[str, float | int]:
         return {"level": self.level, "smooth_iterations": self.smooth_iterations,

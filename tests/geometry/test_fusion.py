@@ -5,7 +5,8 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.cli._common import word_options
+from semvol_cli.errors import ConfigError, ParameterError, ShapeError
 from semvol_cli.geometry.fusion import (
     AUTO,
     FALLBACK_WEIGHT,
@@ -257,18 +258,19 @@ def test_fusion_config_takes_auto_or_a_positive_number():
     assert FusionConfig().prior_weight == AUTO and FusionConfig().to_dict()["prior_weight"] == AUTO
     assert FusionConfig(prior_weight=0.3).prior_weight == 0.3
     for bad in ("fixed", 0.0, -1.0, float("nan"), True):
-        with pytest.raises(ConfigError, match="--fuse-weight"):
+        with pytest.raises(ConfigError, match="prior_weight="):
             FusionConfig(prior_weight=bad)
 
 
-def test_fusion_distances_and_times_are_finite_and_bounded_by_option_name():
+def test_fusion_distances_and_times_are_finite_and_bounded_by_parameter_name():
     for field, option in (("agree_m", "--fuse-agree"), ("smooth_s", "--smooth-s"), ("gap_fill_s", "--gap-fill-s"),
                           ("lone_ray_m", "--lone-ray-m")):
         assert FusionConfig(**{field: 0.0}).to_dict()[field] == 0.0
         for bad in (-1.0, float("nan"), float("inf"), 1e9):
-            with pytest.raises(ConfigError, match=f"^{option} "):
+            with pytest.raises(ParameterError, match=f"^{field}=") as info:
                 FusionConfig(**{field: bad})
-    with pytest.raises(ConfigError, match="--fuse-sides"):
+            assert info.value.parameter == field and word_options(str(info.value)).startswith(f"{option} ")
+    with pytest.raises(ConfigError, match="sides="):
         FusionConfig(sides="both")
 
 

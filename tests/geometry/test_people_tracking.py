@@ -140,7 +140,7 @@ def test_choose_subject_by_size_centre_or_id_and_refuse_a_tie():
     with pytest.raises(ConfigError, match="largest, centre"):
         choose_subject(tracks, "tallest")
     tie = _tracks(np.stack([np.full(10, 990.0), np.full(10, 1000.0)], 1), where)
-    with pytest.raises(NoSubjectError, match=r"people 2 and 1 .*--subject 2 or 1"):
+    with pytest.raises(NoSubjectError, match=r"people 2 and 1 .*subject=2 or 1"):
         choose_subject(tie, "largest")
     with pytest.raises(NoSubjectError, match="no person"):
         choose_subject(_tracks(np.zeros((10, 0)), np.zeros((10, 0, 3))), "largest")

@@ -307,7 +307,7 @@ def test_guess_joint_set():
     assert guess_joint_set([np.ones((1, 18, 3))]) == "coco18"
     assert guess_joint_set([np.ones((1, 26, 3))]) == "halpe26"
     assert guess_joint_set([np.ones((1, 26, 3))], declared="semvol26") == "semvol26"
-    with pytest.raises(KeypointError, match="--keypoint-format"):
+    with pytest.raises(KeypointError, match="keypoint_format="):
         guess_joint_set([np.zeros((0, 25, 3))])
     with pytest.raises(KeypointError, match="no known joint set"):
         guess_joint_set([np.ones((1, 33, 3))])

@@ -73,7 +73,7 @@ def test_the_subject_is_one_person_in_every_frame(take, tmp_path, rule, person):
 
 def test_a_subject_that_cannot_be_told_apart_is_refused(take, tmp_path):
     root, _ = take  # the two walk symmetrically about the rig's centre
-    with pytest.raises(NoSubjectError, match=r"as near the centre .*--subject 1 or 2"):
+    with pytest.raises(NoSubjectError, match=r"as near the centre .*subject=1 or 2"):
         triangulate_people_files(RIG, root / "pose", tmp_path / "c.csv", subject="centre")
     assert not (tmp_path / "c.csv").exists()
 

@@ -432,7 +432,7 @@ def test_custom_name_map_loads_a_renamed_copy(tmp_path, parsed):
         text = text.replace(f"JOINT {name}\n", f"JOINT mx:{name}\n")
     renamed = tmp_path / "walk.bvh"
     renamed.write_text(text)
-    with pytest.raises(MotionError, match="--bvh-map"):
+    with pytest.raises(MotionError, match="bvh_map="):
         load_motion(renamed)
     builtin = builtin_name_maps()["cmu_mb"]
     lines = ["[scheme]", 'name = "mixamo_like"', f"metres_per_unit = {builtin.metres_per_unit!r}",

@@ -27,7 +27,7 @@ def metrics():
 
 def test_the_limits_are_the_issues(metrics):
     assert metrics.LIMITS == {"largest_subpackage_share": 0.18, "longest_function": 80, "longest_cli_command": 30,
-                              "inner_imports": 10}
+                              "inner_imports": 10, "pure_flag_messages": 0}
 
 
 def test_the_package_is_within_the_limits(metrics):
@@ -99,6 +99,32 @@ def test_the_counter_counts_a_known_tree(metrics, tree):
     assert [s.split(": ")[0] for s in m["inner_import_sites"]] == [
         "a/mod.py:8 five", "a/mod.py:9 five", "a/mod.py:10 five", "a/mod.py:16 nested"]
     assert metrics.over_limits(m) == ["largest_subpackage_share"]
+
+
+def test_flag_names_are_counted_in_pure_modules_only(metrics, tree):
+    assert metrics.measure(tree)["pure_flag_messages"] == 0
+    _write(tree, "geometry/g.py", '''
+        """A docstring may name --cams: not counted."""
+
+
+        def f(cams, name):
+            """Nor here: --level."""
+            if cams < 2:
+                raise ValueError(f"--cams {cams}: give 2 or more")  # counted
+            if name == "a--b":
+                raise ValueError("a--b and -- alone are not flags")
+            raise ValueError(f"cams={cams}: the parameter, not the flag")
+        ''')  # line 7 names a flag
+    _write(tree, "markers.py", '''
+        OPTIONS = ("--markers", "x")  # counted: what builds a message
+        ''')
+    _write(tree, "pipeline/p.py", '''
+        def g():
+            raise ValueError("--frames 3: the pipeline knows its flags")
+        ''')
+    m = metrics.measure(tree)
+    assert m["pure_flag_messages"] == 2 and m["pure_flag_sites"] == ["geometry/g.py:7", "markers.py:1"]
+    assert "pure_flag_messages" in metrics.over_limits(m)
 
 
 def test_a_long_function_and_many_inner_imports_are_over(metrics, tree):
