@@ -321,7 +321,7 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     finally:
         shutil.rmtree(work, ignore_errors=True)
     log.info("wrote pairs %s: %d frames (%d with a subject), %d input variants, channels %s", out, t,
-             int(present.sum()), len(variants), ", ".join(tb["channel_names"]))
+             int(present.sum()), len(variants), ", ".join(tb.channel_names))
     return out
 
 
