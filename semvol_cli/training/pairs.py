@@ -57,7 +57,6 @@ from semvol_cli.errors import CaptureError, ConfigError, StoreError
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.schema import PairsMeta
 from semvol_cli.io.stores import create_store, open_store, open_typed, recorded_path, stored_block
 from semvol_cli.models.augment import normalize_joints
 from semvol_cli.pipeline.jobs import run_jobs
@@ -325,9 +324,10 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
     return out
 
 
-def _stored_options(block: PairsMeta) -> dict[str, Any]:
-    """The ``pairs`` options of a store; stores from before the semantic options have none."""
-    stored = dict(block.pairs)
+def _stored_options(options: dict[str, Any]) -> dict[str, Any]:
+    """The ``pairs`` options a store records (:attr:`~semvol_cli.io.schema.PairsMeta.pairs`) as asked today;
+    stores from before the semantic options have none."""
+    stored = dict(options)
     stored.setdefault("semantic", "none")
     return stored
 
@@ -348,7 +348,7 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
             return False  # an interrupted build of this very store: build it again
         raise ConfigError(f"{path} is not a finished pair store ({exc}); semvol will not replace it: move it or "
                           "use another --pairs folder") from None
-    stored, wanted = _stored_options(block), config.to_dict()
+    stored, wanted = _stored_options(block.pairs), config.to_dict()
     if stored != wanted:
         diff = ", ".join(f"{k} {stored.get(k, '-')} (asked: {wanted.get(k, '-')})"
                          for k in sorted(stored.keys() | wanted.keys()) if stored.get(k) != wanted.get(k))

@@ -118,8 +118,8 @@ def test_a_cached_store_of_other_semantic_options_is_refused(dual, capture):
     # stores made before the semantic options count as semantic none; without semantic channels
     # the combine and labeller do not matter
     old = {k: v for k, v in PairsConfig().to_dict().items() if k != "semantic"}
-    assert _stored_options({"pairs": old}) == PairsConfig(detector="truth", semantic_combine="product").to_dict()
-    assert _stored_options({"pairs": old}) != PairsConfig(semantic="dual").to_dict()
+    assert _stored_options(old) == PairsConfig(detector="truth", semantic_combine="product").to_dict()
+    assert _stored_options(old) != PairsConfig(semantic="dual").to_dict()
 
 
 def test_lazy_reading_of_semantic_pairs_gives_the_same_batches(parts):
@@ -182,18 +182,22 @@ def test_infer_labels_the_views_for_a_semantic_model_and_refuses_an_occupancy_pv
 
 def test_a_pvh_store_of_other_semantic_or_hull_options_is_refused(run_dir, tmp_path):
     from semvol_cli.errors import StoreError
+    from semvol_cli.io.schema import PVHMeta
     from semvol_cli.pipeline.infer import _check_pvh_store, load_trained
+
+    def typed(block):
+        return PVHMeta.from_attrs({"voxel_size_m": 2.2 / 16} | block, path=tmp_path / "p.zarr")
 
     loaded = load_trained(run_dir, device="cpu")
     good = {"grid_shape": [16] * 3, "grid_size_m": 2.2, "channel_names": ["occupancy", "label"],
             "semantic": {"form": "dual", "combine": "mean"}, "pvh": {"combine": "product", "outside": "empty"}}
-    _check_pvh_store(good, tmp_path / "p.zarr", loaded)
+    _check_pvh_store(typed(good), tmp_path / "p.zarr", loaded)
     for change, said in (({"semantic": {"form": "dual", "combine": "product"}}, "semantic dual/product"),
                          ({"pvh": {"combine": "paper", "outside": "empty"}}, "--combine paper"),
                          ({"channel_names": ["occupancy", "part:head"]}, "channels occupancy, part:head"),
                          ({"grid_shape": [32] * 3}, "not the model's")):
         with pytest.raises(StoreError, match="--semantic-combine mean") as err:
-            _check_pvh_store(good | change, tmp_path / "p.zarr", loaded)
+            _check_pvh_store(typed(good | change), tmp_path / "p.zarr", loaded)
         assert said in str(err.value)
 
 

@@ -179,14 +179,18 @@ def test_bad_inputs_exit_1_with_one_line(run_dir, pairs, tmp_path, monkeypatch):
 
 
 def test_infer_warns_when_the_view_count_differs_from_training(run_dir, caplog):
+    from semvol_cli.io.schema import PVHMeta
     from semvol_cli.pipeline.infer import _warn_other_camera_count, load_trained
+
+    def pvh(cameras):
+        return PVHMeta(cameras=cameras, voxel_size_m=0.1, grid_shape=(16,) * 3, grid_size_m=1.6)
 
     loaded = load_trained(run_dir, device="cpu")
     assert loaded.cams == (2,)  # the run's pairs had 2-camera inputs only
     with caplog.at_level("WARNING", logger="semvol_cli.pipeline.infer"):
-        _warn_other_camera_count({"cameras": ["a", "b"]}, Path("p.zarr"), loaded)
+        _warn_other_camera_count(pvh(("a", "b")), Path("p.zarr"), loaded)
         assert caplog.text == ""
-        _warn_other_camera_count({"cameras": ["a", "b", "c", "d"]}, Path("p.zarr"), loaded)
+        _warn_other_camera_count(pvh(("a", "b", "c", "d")), Path("p.zarr"), loaded)
     assert "4 views" in caplog.text and "2-camera inputs only" in caplog.text
 
 
