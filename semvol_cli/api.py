@@ -53,7 +53,7 @@ __all__ = [
 def infer(capture: str | Path, output: str | Path, *, model: str | Path | None = None, cams: int | None = None,
           start_view: str | None = None, views: str | None = None, frames: str | None = None, device: str = "auto",
           calibration: str | Path | None = None, fusion: FusionConfig | None = FusionConfig(), tta: int = 1,
-          labels: str | Path | None = None, matte_side: int = 0, max_memory: float | None = None,
+          labels: str | Path | None = None, matte_side: int | str = "auto", max_memory: float | None = None,
           overwrite: bool = False, progress: Progress = no_progress) -> InferResult:
     """``semvol infer``: a capture folder (or a PVH store) and a trained model -> a result store.
 
@@ -81,8 +81,10 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
         Quarter turns of the input the network is averaged over (1 to 4).
     labels : path, optional
         A labels store to fuse with (default: the labels made for the model's semantic channels).
-    matte_side : int
-        Mattes computed with the images' long side reduced to this many pixels (0: full size).
+    matte_side : int or "auto"
+        Mattes computed with the images' long side reduced to this many pixels (0: full size;
+        "auto": chosen from the calibration so that a voxel spans 10 px or more, full size for small
+        images; docs/performance.md).
     max_memory : float, optional
         GiB the run may take (default: 60 % of the available memory).
     overwrite : bool

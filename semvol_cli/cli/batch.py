@@ -33,8 +33,8 @@ def batch(
                                             "detections (pose/ or keypoints/) and fuse with them.")] = True,
     fuse: Annotated[bool, typer.Option("--fuse/--no-fuse", help="Fuse the network's joints with the 2D "
                                        "detections.")] = True,
-    matte_side: Annotated[int, typer.Option("--matte-side", help="As `semvol infer --matte-side` (0: mattes at "
-                                            "full resolution).")] = 0,
+    matte_side: Annotated[str, typer.Option("--matte-side", help="As `semvol infer --matte-side` (auto: from each "
+                                            "take's calibration; 0: mattes at full resolution).")] = "auto",
     calibration: CalibrationOpt = None,
 ) -> None:
     """Run `semvol infer` on every take of SESSION, one Dask task per take, and write a summary."""

@@ -66,10 +66,12 @@ def infer(
     labels: Annotated[Path | None, typer.Option("--labels", help="The labels store to fuse with, e.g. your own "
                                                 "detections imported by `semvol label --detector openpose` (default: "
                                                 "the labels the model's semantic channels are made from).")] = None,
-    matte_side: Annotated[int, typer.Option("--matte-side", help="Compute the mattes with the long side of the "
+    matte_side: Annotated[str, typer.Option("--matte-side", help="Compute the mattes with the long side of the "
                                             "images reduced to this many pixels, then brought back to full "
-                                            "resolution (0: at full resolution). 640 makes a 1080x1920 take's "
-                                            "mattes about 6 times cheaper (docs/performance.md).")] = 0,
+                                            "resolution (0: at full resolution). auto: from the calibration, so "
+                                            "that a grid voxel still spans 10 px or more (a 1080x1920 take: 640, "
+                                            "about 6 times cheaper; small images: full resolution; "
+                                            "docs/performance.md).")] = "auto",
     subject_joints: Annotated[Path | None, typer.Option("--subject-joints", help="The subject's joints CSV: with "
                                                         "--other-joints, the others are cleared from the mattes "
                                                         "(docs/pvh.md, 'Several people').")] = None,

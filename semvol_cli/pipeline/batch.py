@@ -47,6 +47,7 @@ from semvol_cli.pipeline.infer_request import InferRequest, run_infer
 from semvol_cli.pipeline.jobs import single_thread
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
+from semvol_cli.pipeline.mattes import AUTO_SIDE, parse_matte_side
 from semvol_cli.pipeline.selection import parse_frames
 from semvol_cli.progress import no_progress
 
@@ -87,9 +88,9 @@ class BatchConfig:
         One calibration file for every take (default: the take's own, else the session's).
     fuse : bool
         Fuse the network's joints with the 2D detections (``--fuse``).
-    matte_side : int
+    matte_side : int or "auto"
         Compute the mattes with the long side of the images reduced to this many pixels (0: full
-        resolution; ``semvol infer --matte-side``).
+        resolution; "auto": from each take's calibration; ``semvol infer --matte-side``).
     """
 
     cams: int = 2
@@ -99,9 +100,10 @@ class BatchConfig:
     keypoints: bool = True
     calibration: Path | None = None
     fuse: bool = True
-    matte_side: int = 0
+    matte_side: int | str = AUTO_SIDE
 
     def __post_init__(self) -> None:
+        object.__setattr__(self, "matte_side", parse_matte_side(self.matte_side))
         if self.cams < 2:
             raise ConfigError(f"--cams {self.cams}: the network needs 2 or more views")
 

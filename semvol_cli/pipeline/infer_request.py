@@ -7,14 +7,17 @@ whose mattes, labels and PVH are made first, through the model (:mod:`semvol_cli
 
 from __future__ import annotations
 
+import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 
 from semvol_cli.errors import ConfigError
+from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.fusion import AUTO, FUSION_SIDES, FusionConfig
+from semvol_cli.geometry.sanity import rig_target
 from semvol_cli.io.atomic import output_lock, work_dir
-from semvol_cli.io.capture import load_capture
+from semvol_cli.io.capture import Capture, load_capture
 from semvol_cli.io.stores import check_output_path, open_store, semvol_attrs
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.pipeline.fuse import check_labels_views
@@ -27,6 +30,7 @@ from semvol_cli.pipeline.infer import (
     load_trained,
     model_pvh_options,
 )
+from semvol_cli.pipeline.mattes import AUTO_SIDE, auto_matte_side, parse_matte_side
 from semvol_cli.pipeline.pvh import check_pvh_size
 from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.selection import choose_views, parse_frames
@@ -36,7 +40,7 @@ from semvol_cli.resources import MemoryBudget
 
 __all__ = ["InferRequest", "parse_fuse_weight", "run_infer"]
 
-#: ``progress(description, total)`` -> a context manager giving ``advance(n)``
+log = logging.getLogger(__name__)
 
 
 def parse_fuse_weight(text: str) -> float | str:
@@ -58,8 +62,9 @@ class InferRequest:
 
     The views (``cams``, ``start_view``, ``views``) and ``frames`` stay the option text:
     :func:`run_infer` resolves them against the capture (a PVH store has its own).
-    ``fusion`` is None with ``--no-fuse``. Made, it has checked the output path (first), ``tta``
-    and ``matte_side``.
+    ``fusion`` is None with ``--no-fuse``. ``matte_side`` is a number of pixels (0: full resolution)
+    or ``"auto"`` (:func:`~semvol_cli.pipeline.mattes.auto_matte_side`, resolved against the capture's
+    calibration). Made, it has checked the output path (first), ``tta`` and ``matte_side``.
     """
 
     input: Path
@@ -75,22 +80,22 @@ class InferRequest:
     tta: int
     labels: Path | None
     overwrite: bool
-    matte_side: int = 0
+    matte_side: int | str = AUTO_SIDE
     budget: MemoryBudget = field(default_factory=MemoryBudget.from_option)
     exclude: PeopleExclusion | None = None
 
     def __post_init__(self) -> None:
         check_output_path(self.output, overwrite=self.overwrite, folder=True, replaces="store:result")
         check_quarter_turns(self.tta, name="--tta")
-        if self.matte_side < 0:
-            raise ConfigError(f"--matte-side {self.matte_side}: give 0 (full resolution) or a number of pixels")
+        if parse_matte_side(self.matte_side) != self.matte_side:
+            raise ConfigError(f"--matte-side {self.matte_side!r}: give {AUTO_SIDE!r} or a number of pixels as an int")
 
     @classmethod
     def from_options(cls, *, input: Path, output: Path, model: Path | None, cams: int | None,
                      start_view: str | None, views: str | None, frames: str | None, device: str,
                      calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
-                     overwrite: bool, matte_side: int = 0, max_memory: float | None = None,
+                     overwrite: bool, matte_side: int | str = AUTO_SIDE, max_memory: float | None = None,
                      subject_joints: Path | None = None, other_joints: Sequence[Path] = ()) -> InferRequest:
         """Parse and check the option values (each error names its flag)."""
         if fuse_sides not in FUSION_SIDES:
@@ -99,7 +104,8 @@ class InferRequest:
                                sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
         return cls(input=input, output=output, model=model, device=device, calibration=calibration, cams=cams,
                    start_view=start_view, views=views, frames=frames, fusion=fusion, tta=tta, labels=labels,
-                   overwrite=overwrite, matte_side=matte_side, budget=MemoryBudget.from_option(max_memory),
+                   overwrite=overwrite, matte_side=parse_matte_side(matte_side),
+                   budget=MemoryBudget.from_option(max_memory),
                    exclude=PeopleExclusion.from_options(subject_joints, other_joints))
 
 
@@ -141,13 +147,23 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
         with output_lock(output), work_dir(output) as tmp:  # one writer for the whole run, not only its last step
             pvh = build_capture_pvh(cap, chosen, Path(tmp), loaded=loaded, progress=progress,
                                     label_for_fusion=fusion is not None and labels is None, user_labels=labels,
-                                    matte_side=request.matte_side, budget=request.budget,
-                                    exclude=request.exclude)
+                                    matte_side=_matte_side(request.matte_side, cap, cams, grid.voxel_size),
+                                    budget=request.budget, exclude=request.exclude)
             made = Path(tmp) / "labels.zarr"
             with progress("infer", n) as advance:
                 return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,
                                    advance=advance, fusion=fusion, labels=labels or (made if made.exists() else None),
                                    rig=cap.rig, turns=request.tta, budget=request.budget)
+
+
+def _matte_side(option: int | str, cap: Capture, cams: list[Camera], voxel_m: float) -> int:
+    """The long side (px, 0: full resolution) the mattes of ``cams`` are computed at for ``--matte-side``."""
+    if option != AUTO_SIDE:
+        return int(option)
+    side = auto_matte_side(cams, voxel_m, point=rig_target(list(cap.rig)))
+    log.info("--matte-side auto: %s (%.0f mm voxels)", f"mattes at {side} px" if side else "mattes at full resolution",
+             1000 * voxel_m)
+    return side
 
 
 def run_infer(request: InferRequest, *, progress: Progress) -> InferResult:

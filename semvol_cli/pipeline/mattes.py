@@ -14,6 +14,7 @@ Store layout (format 1)::
 from __future__ import annotations
 
 import logging
+import math
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from pathlib import Path
@@ -21,6 +22,8 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import ConfigError, FrameReadError
+from semvol_cli.geometry.camera import Camera
+from semvol_cli.geometry.sanity import rig_target
 from semvol_cli.imaging.mattes import (
     MatteConfig,
     ReducedMatte,
@@ -38,13 +41,26 @@ from semvol_cli.pipeline.selection import parse_frames, parse_names
 from semvol_cli.profiling import stage, timed
 from semvol_cli.resources import MemoryBudget
 
-__all__ = ["MAX_CLEAN_RADIUS", "MattesResult", "run_mattes", "write_mattes_store"]
+__all__ = ["AUTO_SIDE", "MAX_CLEAN_RADIUS", "MIN_REDUCTION", "MattesResult", "VOXEL_PX", "auto_matte_side",
+           "parse_matte_side", "run_mattes", "voxel_pixels", "write_mattes_store"]
 
 log = logging.getLogger(__name__)
 
 #: ``--clean-radius`` is at most this many px: the opening and closing take time in proportion to the radius; on
 #: the bundled example 12 px took 2.03x the default's CPU time, 10 px 1.8x (``benchmarks/option_ranges.py``)
 MAX_CLEAN_RADIUS = 10
+
+#: ``--matte-side auto``: the side chosen from the calibration (:func:`auto_matte_side`)
+AUTO_SIDE = "auto"
+#: the pixels a voxel spans in the reduced matte that ``auto`` keeps (at least): the Pose2Sim take's 1080 x 1920
+#: views see a 69 mm voxel across 31-35 px, and mattes at 640 px (10-12 px a voxel) moved its fused joints 1.7 mm
+#: on average (docs/performance.md)
+VOXEL_PX = 10.0
+#: ``auto`` reduces a camera's images only when that at least divides their sides by this: a smaller reduction
+#: saves little and would still change the result (the bundled example, 4-5 px a voxel, is matted as it is)
+MIN_REDUCTION = 2.0
+#: ``auto`` rounds the long side up to a multiple of this many pixels
+SIDE_STEP = 32
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -65,6 +81,73 @@ def _check_memory(size: tuple[int, int], cameras: int, radius: int, budget: Memo
     change = "use fewer cameras (--views)" if most is None else f"choose --clean-radius {most} or less"
     budget.refuse(need, what=f"mattes of {cameras} camera(s) of {size[0]}x{size[1]} px with --clean-radius {radius}",
                   change=change)
+
+
+def parse_matte_side(value: int | str) -> int | str:
+    """``--matte-side``: :data:`AUTO_SIDE`, or a number of pixels >= 0 (0: full resolution).
+
+    Raises
+    ------
+    ConfigError
+        For anything else (the message names the flag).
+    """
+    text = str(value).strip().lower()
+    if text == AUTO_SIDE:
+        return AUTO_SIDE
+    try:
+        side = int(text)
+    except ValueError:
+        side = -1
+    if side < 0:
+        raise ConfigError(f"--matte-side {value}: give {AUTO_SIDE} (chosen from the calibration), 0 (full "
+                          "resolution) or a number of pixels")
+    return side
+
+
+def voxel_pixels(camera: Camera, voxel_m: float, point: np.ndarray) -> float:
+    """How many pixels of ``camera`` a voxel of edge ``voxel_m`` metres at world ``point`` (3,) spans:
+    ``f * voxel_m / Z``, with ``f`` the mean focal length (px) and ``Z`` the point's depth (m)."""
+    depth = float(camera.world_to_camera(np.asarray(point, dtype=float)[None])[0, 2])
+    focal = 0.5 * (float(camera.matrix[0, 0]) + float(camera.matrix[1, 1]))
+    return focal * voxel_m / max(depth, 1e-6)
+
+
+def auto_matte_side(cameras: Sequence[Camera], voxel_m: float, *, point: np.ndarray | None = None) -> int:
+    """``--matte-side auto``: the long side the mattes of ``cameras`` are computed at, from the calibration.
+
+    Each camera needs the long side at which a voxel at ``point`` spans :data:`VOXEL_PX` pixels
+    (:func:`voxel_pixels`); the largest of these, rounded up to a multiple of :data:`SIDE_STEP`, is
+    the answer, unless it would not divide some camera's long side by :data:`MIN_REDUCTION` or more:
+    then 0 (full resolution, exactly the mattes of ``--matte-side 0``).
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        The views to matte.
+    voxel_m : float
+        The grid's voxel edge, metres (cube size / resolution).
+    point : (3,) array, optional
+        Where the subject is, world metres (default: where the cameras look together,
+        :func:`~semvol_cli.geometry.sanity.rig_target`).
+
+    Returns
+    -------
+    int
+        Pixels (0: full resolution).
+    """
+    cams = list(cameras)
+    if point is None:
+        point = rig_target(cams)
+    if point is None or not cams:
+        return 0
+    side = 0
+    for cam in cams:
+        long_side = max(int(cam.size[0]), int(cam.size[1]))
+        need = long_side * min(1.0, VOXEL_PX / voxel_pixels(cam, voxel_m, point))
+        if need * MIN_REDUCTION > long_side:
+            return 0
+        side = max(side, SIDE_STEP * math.ceil(need / SIDE_STEP))
+    return side
 
 
 def write_mattes_store(

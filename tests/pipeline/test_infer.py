@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from semvol_cli.api import infer
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.codecs import UNIT_MAX_ERROR
 from semvol_cli.io.stores import open_store
@@ -93,7 +94,7 @@ def test_mattes_at_a_side_the_images_do_not_exceed_change_nothing(both, tmp_path
 
 #: mattes computed at half the example's resolution (160 x 90, where a 69 mm voxel spans 2-3 px): how
 #: far the joints may move (metres, mean over joints and frames). Measured 2026-12-23: 27 mm for the
-#: network's joints; too coarse for this small example, which is why --matte-side is not the default
+#: network's joints; too coarse for this small example, which `--matte-side auto` leaves at full resolution
 #: (docs/performance.md has the 1080 x 1920 take at 640 px)
 HALF_RES_JOINT_MEAN_M = 0.05
 
@@ -106,3 +107,14 @@ def test_mattes_at_half_resolution_move_the_joints_little(both, tmp_path):
     for key in ("joints_raw", "joints"):
         d = np.linalg.norm(np.asarray(res[key][:]) - np.asarray(ref[key][:]), axis=-1)
         assert np.nanmean(d) < HALF_RES_JOINT_MEAN_M, (key, np.nanmean(d))
+
+
+def test_infer_chooses_full_resolution_mattes_for_the_example_by_default(both, tmp_path, caplog):
+    """``semvol infer``'s default ``--matte-side auto`` keeps the bundled example (a voxel spans 4-5 px)
+    at full resolution: the network's joints are those of ``--matte-side 0`` exactly."""
+    caplog.set_level("INFO", logger="semvol_cli.pipeline.infer_request")
+    infer(EXAMPLE, tmp_path / "result.zarr", views="cam_01,cam_02", frames="0:6", device="cpu")
+    assert "--matte-side auto: mattes at full resolution" in caplog.text
+    res, ref = open_store(tmp_path / "result.zarr", stage="result"), both["new"][1]
+    for key in ("joints_raw", "joints_lstm"):  # `joints` is smoothed over the take's fps, which `both` lacks
+        np.testing.assert_array_equal(np.asarray(res[key][:]), np.asarray(ref[key][:]))
