@@ -82,7 +82,7 @@ def _loaded(preset: str, model: Path | None, device: torch.device):
 
 
 def _profile_one(capture: Path, labels: Path | None, frames: str | None, cams: int, threads: int,
-                 matte_side: int = 0) -> None:
+                 matte_side: int | str = "auto") -> None:
     """Profile ``semvol infer CAPTURE`` + ``export-mesh`` in this process and print the table (module notes)."""
     import resource
 
@@ -108,7 +108,7 @@ def _profile_one(capture: Path, labels: Path | None, frames: str | None, cams: i
     rows = [(k, prof.wall.get(k, 0.0), prof.cpu.get(k, 0.0)) for k in STAGES]
     rows += [(k, prof.wall[k], prof.cpu[k]) for k in prof.wall if k not in STAGES]
     rows.append(("other (untimed)", wall - sum(prof.wall.values()), cpu - sum(prof.cpu.values())))
-    side = f" --matte-side {matte_side}" if matte_side else ""
+    side = f" --matte-side {matte_side}"
     print(f"\n### {capture.name}: `semvol infer --cams {cams}`{' --labels' if labels else ''}{side} + export-mesh, "
           f"{n} frames, {threads} torch thread(s)\n")
     print("| stage | wall ms/frame | CPU ms/frame | share of wall |\n|---|---:|---:|---:|")
@@ -153,7 +153,8 @@ def main() -> None:
     ap.add_argument("--take-frames", action="append", help="START:STOP (infer --frames) of the --capture at the "
                     "same position (- for all)")
     ap.add_argument("--cams", type=int, default=2)
-    ap.add_argument("--matte-side", type=int, default=0, help="infer --matte-side (0: full-resolution mattes)")
+    ap.add_argument("--matte-side", default="auto", help="infer --matte-side (auto, the default: from the "
+                    "calibration; 0: full-resolution mattes)")
     ap.add_argument("--one", default=None, help=argparse.SUPPRESS)
     args = ap.parse_args()
     logging.basicConfig(level=logging.WARNING)

@@ -79,8 +79,9 @@ log = logging.getLogger(__name__)
 #: the packaged default model (``cpu`` preset, occupancy + ``parts`` input; docs/training.md,
 #: "The shipped default model")
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "volumetric_default.pt"
-#: frames run through the generator at once
-CHUNK = 16
+#: frames run through the generator at once (on 2 CPU threads the default model's forward took 99, 86 and
+#: 84 CPU ms/frame in batches of 16, 32 and 64; the joints move by float rounding only, < 1e-6 m)
+CHUNK = 32
 
 
 @dataclass(frozen=True, kw_only=True)
