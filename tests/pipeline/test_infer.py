@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from semvol_cli.api import infer
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.codecs import UNIT_MAX_ERROR
 from semvol_cli.io.stores import open_store
@@ -36,7 +37,7 @@ def both(tmp_path_factory):
         pytest.skip("no packaged default model")
     loaded = load_trained(None, device="cpu")
     root = tmp_path_factory.mktemp("infer_compact")
-    out = {}
+    out = {"dirs": {}}
     with pytest.MonkeyPatch.context() as mp, load_capture(EXAMPLE, frames=slice(0, 6)) as cap:
         for name in ("old", "new"):
             if name == "old":
@@ -46,6 +47,7 @@ def both(tmp_path_factory):
                 mp.undo()
             work = root / name
             work.mkdir()
+            out["dirs"][name] = work
             pvh = build_capture_pvh(cap, ["cam_01", "cam_02"], work, loaded=loaded)
             infer_store(pvh, work / "result.zarr", loaded=loaded, rig=cap.rig, labels=work / "labels.zarr")
             out[name] = (open_store(pvh, stage="pvh", arrays=("pvh",)), open_store(work / "result.zarr",
@@ -93,7 +95,7 @@ def test_mattes_at_a_side_the_images_do_not_exceed_change_nothing(both, tmp_path
 
 #: mattes computed at half the example's resolution (160 x 90, where a 69 mm voxel spans 2-3 px): how
 #: far the joints may move (metres, mean over joints and frames). Measured 2026-12-23: 27 mm for the
-#: network's joints; too coarse for this small example, which is why --matte-side is not the default
+#: network's joints; too coarse for this small example, which `--matte-side auto` leaves at full resolution
 #: (docs/performance.md has the 1080 x 1920 take at 640 px)
 HALF_RES_JOINT_MEAN_M = 0.05
 
@@ -106,3 +108,29 @@ def test_mattes_at_half_resolution_move_the_joints_little(both, tmp_path):
     for key in ("joints_raw", "joints"):
         d = np.linalg.norm(np.asarray(res[key][:]) - np.asarray(ref[key][:]), axis=-1)
         assert np.nanmean(d) < HALF_RES_JOINT_MEAN_M, (key, np.nanmean(d))
+
+
+def test_infer_chooses_full_resolution_mattes_for_the_example_by_default(both, tmp_path, caplog):
+    """``semvol infer``'s default ``--matte-side auto`` keeps the bundled example (a voxel spans 4-5 px)
+    at full resolution: the network's joints are those of ``--matte-side 0`` exactly."""
+    caplog.set_level("INFO", logger="semvol_cli.pipeline.infer_request")
+    infer(EXAMPLE, tmp_path / "result.zarr", views="cam_01,cam_02", frames="0:6", device="cpu")
+    assert "--matte-side auto: mattes at full resolution" in caplog.text
+    res, ref = open_store(tmp_path / "result.zarr", stage="result"), both["new"][1]
+    for key in ("joints_raw", "joints_lstm"):  # `joints` is smoothed over the take's fps, which `both` lacks
+        np.testing.assert_array_equal(np.asarray(res[key][:]), np.asarray(ref[key][:]))
+
+
+def test_the_frames_the_network_takes_at_once_change_nothing(both, tmp_path, monkeypatch):
+    """:data:`~semvol_cli.pipeline.infer.CHUNK` (32 frames at once) is a speed setting only: the same
+    PVH run 2 frames at a time gives the same joints but for float rounding (measured: 2e-7 m at most)
+    and the same stored volume but where rounding crosses a 1/255 step."""
+    loaded = load_trained(None, device="cpu")
+    assert infer_mod.CHUNK == 32
+    monkeypatch.setattr(infer_mod, "CHUNK", 2)
+    infer_store(both["dirs"]["new"] / "pvh.zarr", tmp_path / "r.zarr", loaded=loaded, fusion=None)
+    res, ref = open_store(tmp_path / "r.zarr", stage="result"), both["new"][1]
+    for key in ("joints_raw", "joints_lstm"):
+        np.testing.assert_allclose(np.asarray(res[key][:]), np.asarray(ref[key][:]), rtol=0, atol=1e-6)
+    va, vb = np.asarray(res["volume"][:]), np.asarray(ref["volume"][:])
+    assert np.abs(va - vb).max() <= 1 / 255 + 1e-6 and (va != vb).mean() < 1e-3
