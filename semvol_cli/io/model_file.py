@@ -28,7 +28,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ModelFileError
 from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.joints import JOINT_NAMES
@@ -161,32 +161,37 @@ class ModelFile:
 
         Raises
         ------
-        ConfigError
+        ModelFileError
             Naming ``path`` and what is wrong.
         """
         missing = [k for k in _REQUIRED if k not in data]
         if missing:
-            raise ConfigError(f"{path} is not a complete semvol model file (no {', '.join(missing)}); give a "
-                              "`semvol train` run folder or its model.pt")
+            raise ModelFileError(f"{path} is not a complete semvol model file (no {', '.join(missing)}); give a "
+                                 "`semvol train` run folder or its model.pt")
         version = int(data.get("format") or 1)
         if version > FORMAT:
-            raise ConfigError(f"{path}: model file format {version} is newer than this semvol reads ({FORMAT}); "
-                              "upgrade semvol")
+            raise ModelFileError(f"{path}: model file format {version} is newer than this semvol reads ({FORMAT}); "
+                                 "upgrade semvol")
         import torch  # only where a file is read or written: importing the layout stays cheap (no torch)
 
         from semvol_cli.models.config import ModelConfig  # inner import: the models package loads torch
 
         weights = data["model"]
         if not isinstance(weights, Mapping) or not all(torch.is_tensor(v) for v in weights.values()):
-            raise ConfigError(f"{path}: its weights are not a mapping of tensors; the file is damaged: retrain it")
+            raise ModelFileError(f"{path}: its weights are not a mapping of tensors; the file is damaged: retrain it")
         joints = tuple(data.get("joints") or JOINT_NAMES)
         if joints != JOINT_NAMES:
-            raise ConfigError(f"{path}: the model outputs {len(joints)} joints ({', '.join(joints[:3])}, ...) that are "
-                              "not the contract's 26 in order; retrain it with this semvol")
+            raise ModelFileError(f"{path}: the model outputs {len(joints)} joints ({', '.join(joints[:3])}, ...) that "
+                                 "are not the contract's 26 in order; retrain it with this semvol")
         known = {"kind", "format", "joints", *_REQUIRED, "pvh", *TrainingRecord.__dataclass_fields__}
-        return cls(weights=dict(weights), config=ModelConfig.from_dict(data["config"]), grid=dict(data["grid"]),
-                   pvh=dict(data.get("pvh") or {}), training=TrainingRecord.from_dict(data), joints=joints,
-                   extra={k: v for k, v in data.items() if k not in known}, format=version)
+        try:
+            return cls(weights=dict(weights), config=ModelConfig.from_dict(data["config"]), grid=dict(data["grid"]),
+                       pvh=dict(data.get("pvh") or {}), training=TrainingRecord.from_dict(data), joints=joints,
+                       extra={k: v for k, v in data.items() if k not in known}, format=version)
+        except (ValueError, TypeError, KeyError, AttributeError) as exc:  # ConfigError is a ValueError
+            raise ModelFileError(f"{path}: its config, grid or training record cannot be read "
+                                 f"({str(exc).splitlines()[0]}); the file is damaged or hand-edited: "
+                                 "retrain it") from None
 
 
 def model_file_in(path: Path) -> Path:
@@ -217,7 +222,7 @@ def read_model_file(path: Path, *, kinds: Collection[str] = (MODEL_KIND, CHECKPO
 
     Raises
     ------
-    ConfigError
+    ModelFileError
         If the file is missing, unreadable, of another kind or incomplete (the message names it
         and ``fix``).
     """

@@ -12,13 +12,13 @@ from collections.abc import Collection
 from pathlib import Path
 from typing import Any
 
-from semvol_cli.errors import ConfigError, SemvolError
+from semvol_cli.errors import ModelFileError, SemvolError
 
 __all__ = ["read_torch_file"]
 
 
 def read_torch_file(path: Path, *, kinds: Collection[str], what: str, fix: str,
-                    error: type[SemvolError] = ConfigError) -> dict[str, Any]:
+                    error: type[SemvolError] = ModelFileError) -> dict[str, Any]:
     """The dictionary saved in ``path``, whose ``"kind"`` is one of ``kinds``.
 
     Parameters
@@ -32,7 +32,7 @@ def read_torch_file(path: Path, *, kinds: Collection[str], what: str, fix: str,
     fix : str
         What the user should do instead, for the message.
     error : type
-        The error class raised.
+        The error class raised (a :class:`~semvol_cli.errors.ModelFileError` unless told).
 
     Raises
     ------

@@ -40,7 +40,7 @@ from typing import TYPE_CHECKING, Any
 import numpy as np
 import torch
 
-from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
+from semvol_cli.errors import ModelFileError, NoSubjectError, StoreError
 from semvol_cli.geometry.fusion import FusionConfig, segments
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import load_capture
@@ -108,15 +108,16 @@ def resolve_model_path(model: Path | None) -> Path:
     if model is None:
         if DEFAULT_MODEL.is_file():
             return DEFAULT_MODEL
-        raise ConfigError("no trained model: pass --model RUN_DIR (train one with `semvol train DATASET -o RUN_DIR`; "
-                          "the packaged default model is missing from this install)")
+        raise ModelFileError("no trained model: pass --model RUN_DIR (train one with `semvol train DATASET -o "
+                             "RUN_DIR`; the packaged default model is missing from this install)")
     model = Path(model)
     if model.is_dir():
         if not (model / MODEL_FILE).is_file():
-            raise ConfigError(f"{model} has no {MODEL_FILE}; give a `semvol train` run folder that finished an epoch")
+            raise ModelFileError(f"{model} has no {MODEL_FILE}; give a `semvol train` run folder that finished an "
+                                 "epoch")
         return model / MODEL_FILE
     if not model.is_file():
-        raise ConfigError(f"--model {model} does not exist; give a `semvol train` run folder or its model.pt")
+        raise ModelFileError(f"--model {model} does not exist; give a `semvol train` run folder or its model.pt")
     return model
 
 
@@ -132,20 +133,20 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
     # a model trained on some of the pairs' channels (`TrainOptions.channels`) records them in its grid
     reads = list(data.grid.get("channel_names") or made)
     if "semantic" in loaded_pvh and (config.in_channels != len(reads) or not set(reads) <= set(made)):
-        raise ConfigError(f"{path}: the model reads {config.in_channels} channel(s) ({', '.join(reads)}) but its PVH "
-                          f"options (--semantic {semantic.form.value}) make {', '.join(made)}; the file is "
-                          "inconsistent, retrain it")
+        raise ModelFileError(f"{path}: the model reads {config.in_channels} channel(s) ({', '.join(reads)}) but its "
+                             f"PVH options (--semantic {semantic.form.value}) make {', '.join(made)}; the file is "
+                             "inconsistent, retrain it")
     bad = [k for k, v in data.weights.items() if torch.is_tensor(v) and v.is_floating_point()
            and not bool(torch.isfinite(v).all())]
     if bad:
-        raise ConfigError(f"{path}: {len(bad)} weight tensor(s) are not finite (e.g. {bad[0]}): a diverged run; "
-                          "train it again with a lower learning rate")
+        raise ModelFileError(f"{path}: {len(bad)} weight tensor(s) are not finite (e.g. {bad[0]}): a diverged run; "
+                             "train it again with a lower learning rate")
     net = build_model(config)
     try:
         net.load_state_dict(data.weights)
     except RuntimeError as exc:  # missing, unexpected or mis-shaped weights
-        raise ConfigError(f"{path}: its weights do not fit its own config ({str(exc).splitlines()[0]}); the file "
-                          "is damaged or hand-edited: retrain it") from None
+        raise ModelFileError(f"{path}: its weights do not fit its own config ({str(exc).splitlines()[0]}); the file "
+                             "is damaged or hand-edited: retrain it") from None
     net.to(dev).eval()
     return LoadedModel(model=net, path=path, grid=dict(data.grid), pvh=loaded_pvh,
                        phases_done=data.training.phases_done, device=dev, cams=data.training.cams)

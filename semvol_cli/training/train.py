@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from semvol_cli.errors import ConfigError, OutputExistsError
+from semvol_cli.errors import ConfigError, ModelFileError, OutputExistsError
 from semvol_cli.io.model_file import (
     CHECKPOINT,
     MODEL_FILE,
@@ -446,7 +446,8 @@ def _load_init(path: Path) -> ModelFile:
     """The weights, config and grid of ``TrainOptions.init_from`` (a run folder or its ``model.pt``)."""
     file = model_file_in(path)
     if not file.is_file():
-        raise ConfigError(f"--init-from {path}: no such model; give a `semvol train` run folder or its {MODEL_FILE}")
+        raise ModelFileError(f"--init-from {path}: no such model; give a `semvol train` run folder or its "
+                             f"{MODEL_FILE}")
     return read_model_file(file, fix=f"give --init-from a `semvol train` run folder or its {MODEL_FILE}")
 
 
@@ -462,14 +463,12 @@ def check_init_model(path: Path, *, grid: int | None = None,
 
     Raises
     ------
+    ModelFileError
+        If the file is missing, unreadable or damaged (one line naming it).
     ConfigError
-        One line naming the file and what does not fit.
+        If it does not fit this run (its grid, its channels).
     """
-    try:
-        data = _load_init(Path(path))
-    except (TypeError, KeyError, ValueError) as exc:
-        raise ConfigError(f"--init-from {path}: its model config cannot be read ({exc}); give a `semvol train` run "
-                          "folder or its model.pt") from None
+    data = _load_init(Path(path))
     saved = data.config
     if grid is not None and saved.grid != grid:
         raise ConfigError(f"--init-from {path}: its network reads {saved.grid}³ grids but this run's are {grid}³; "

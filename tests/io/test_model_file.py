@@ -8,7 +8,7 @@ import pickle
 import pytest
 import torch
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ModelFileError, SemvolError, UsageError
 from semvol_cli.io.model_file import (
     CHECKPOINT_KIND,
     FORMAT,
@@ -57,7 +57,7 @@ def test_a_checkpoint_keeps_what_resuming_needs_and_a_model_file_does_not(tmp_pa
     assert set(model.extra) == {"packaged_from"}
     raw = torch.load(tmp_path / "model.pt", weights_only=True)
     assert raw["kind"] == MODEL_KIND and raw["format"] == FORMAT and raw["joints"] == list(JOINT_NAMES)
-    with pytest.raises(ConfigError, match="not a semvol training checkpoint"):
+    with pytest.raises(ModelFileError, match="not a semvol training checkpoint"):
         read_checkpoint(tmp_path / "model.pt", fix="start again")
     assert torch.load(tmp_path / "checkpoint.pt", weights_only=True)["kind"] == CHECKPOINT_KIND
 
@@ -76,14 +76,18 @@ def test_a_file_written_before_the_joint_names_reads_as_the_contracts_joints(tmp
     (lambda d: d.update(format=FORMAT + 1), "upgrade semvol"),
     (lambda d: d.update(joints=list(JOINT_NAMES[::-1])), "not the contract's 26"),
     (lambda d: d.update(model={"w": [1.0, 2.0]}), "not a mapping of tensors"),
+    (lambda d: d["config"].update(wings=2), "config, grid or training record cannot be read .*unknown keys wings"),
+    (lambda d: d.update(grid=3), "config, grid or training record cannot be read"),
+    (lambda d: d.update(epoch="two"), "config, grid or training record cannot be read"),
 ])
 def test_incomplete_newer_or_foreign_files_are_refused_with_the_fix(tmp_path, change, message):
     data = _model_file().to_dict()
     change(data)
     torch.save(data, tmp_path / "m.pt")
-    with pytest.raises(ConfigError, match=message) as info:
+    with pytest.raises(ModelFileError, match=message) as info:
         read_model_file(tmp_path / "m.pt")
     assert str(tmp_path / "m.pt") in str(info.value) and "\n" not in str(info.value)
+    assert isinstance(info.value, SemvolError) and not isinstance(info.value, UsageError)  # not the caller's options
 
 
 class _Payload:
@@ -101,6 +105,6 @@ def test_a_model_file_holding_code_is_refused_without_running_it(tmp_path):
     path = tmp_path / "evil.pt"
     with path.open("wb") as f:
         pickle.dump({"kind": MODEL_KIND, "model": _Payload(str(marker))}, f)
-    with pytest.raises(ConfigError, match="unreadable"):
+    with pytest.raises(ModelFileError, match="unreadable"):
         read_model_file(path)
     assert not marker.exists()

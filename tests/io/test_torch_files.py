@@ -5,7 +5,7 @@ from __future__ import annotations
 import pytest
 import torch
 
-from semvol_cli.errors import ConfigError, SemvolError
+from semvol_cli.errors import ModelFileError, SemvolError
 from semvol_cli.io.torch_files import read_torch_file
 
 
@@ -34,7 +34,7 @@ def test_missing_truncated_foreign_and_mislabelled_files_are_named_with_the_fix(
     cases = ((tmp_path / "none.pt", "no such file"), (truncated, "unreadable"), (text, "unreadable"),
              (other, "its kind is 'z'"), (listed, "is not a model"))
     for path, message in cases:
-        with pytest.raises(ConfigError) as info:
+        with pytest.raises(ModelFileError) as info:
             read_torch_file(path, kinds=("a",), what="a model", fix="retrain it")
         text_ = str(info.value)
         assert str(path) in text_ and message in text_ and text_.endswith("retrain it") and "\n" not in text_

@@ -9,7 +9,7 @@ import pytest
 import torch
 import zarr
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ModelFileError
 from semvol_cli.testing import one_line_error, run_cli
 from semvol_cli.training.train import TrainOptions, train
 
@@ -115,7 +115,7 @@ def test_init_from_a_missing_or_foreign_model_is_refused_before_any_run_is_writt
     for init, message in ((tmp_path / "nothing", "no such model"), (junk, "is not a semvol model file")):
         opts = TrainOptions(phases=("encoder",), epochs=(1, 0, 0), cams=(2,), batch_size=2, steps_per_epoch=1,
                             init_from=str(init))
-        with pytest.raises(ConfigError, match=f"{init}.*{message}") as info:
+        with pytest.raises(ModelFileError, match=f"{init}.*{message}") as info:
             train(pairs, tmp_path / "run", config=tiny_model_config, options=opts)
         assert "--init-from" in str(info.value)
         assert not (tmp_path / "run" / "model.pt").exists()
@@ -127,7 +127,7 @@ def test_resume_from_a_damaged_checkpoint_is_refused_and_keeps_it(pairs, tiny_mo
     ckpt = tmp_path / "run" / "checkpoint.pt"
     ckpt.write_bytes(ckpt.read_bytes()[:1000])
     damaged = ckpt.read_bytes()
-    with pytest.raises(ConfigError, match="checkpoint.pt is not a semvol training checkpoint.*--overwrite"):
+    with pytest.raises(ModelFileError, match="checkpoint.pt is not a semvol training checkpoint.*--overwrite"):
         train(pairs, tmp_path / "run", config=tiny_model_config, options=opts, resume=True)
     assert ckpt.read_bytes() == damaged
 
