@@ -3,10 +3,13 @@
 Every error that a user can cause by their input derives from :class:`SemvolError` and from the
 builtin exception that fits it, so that callers may catch either.  The CLI turns a
 ``SemvolError`` into one line on stderr and exit code 1; its message must name the file at fault
-and say how to fix it.
+and say how to fix it.  Pure computation writes a parameter as ``name=value``; :func:`word_options`
+words it as the CLI option that sets it, for the CLI's line and for a batch summary.
 """
 
 from __future__ import annotations
+
+import re
 
 
 class SemvolError(Exception):
@@ -82,7 +85,7 @@ class ParameterError(ConfigError):
 
     Pure modules name no CLI flag: their messages write a parameter as a Python keyword, ``name=value``
     (``"level=1.5: the iso-level of a probability; ..."``), which the CLI words as its option
-    (``semvol_cli.cli._common.word_options``: ``"--level 1.5: ..."``). ``parameter`` holds the name.
+    (:func:`word_options`: ``"--level 1.5: ..."``). ``parameter`` holds the name.
     """
 
     def __init__(self, message: str, parameter: str = "") -> None:
@@ -91,6 +94,25 @@ class ParameterError(ConfigError):
 
     def __str__(self) -> str:
         return str(self.args[0])
+
+
+#: the library's parameters, as pure modules' messages write them (``name=value``), and the options that set them
+OPTIONS = {
+    "prior_weight": "--fuse-weight", "agree_m": "--fuse-agree", "smooth_s": "--smooth-s", "gap_fill_s": "--gap-fill-s",
+    "lone_ray_m": "--lone-ray-m", "sides": "--fuse-sides", "level": "--level", "smooth_iterations": "--smooth",
+    "decimate": "--decimate", "upsample": "--upsample", "search_box": "--search-box", "marker_set": "--markers",
+    "volume": "--volume", "max_px": "--max-error-px", "factor": "--bone-factor", "subject": "--subject",
+    "people": "--people", "count": "--cams", "keypoint_format": "--keypoint-format", "rig": "--rig", "size": "--size",
+    "bvh_map": "--bvh-map", "scheme": "--bvh-scheme",
+}
+_PARAMETER = re.compile(r"(?<![\w.])(" + "|".join(OPTIONS) + r")=")
+
+
+def word_options(message: str) -> str:
+    """``message`` with each parameter the library names (``level=0.5``, :data:`OPTIONS`) written as the
+    option that sets it (``--level 0.5``): how the CLI's one error line and a batch summary word a message
+    of pure computation, which names no flag."""
+    return _PARAMETER.sub(lambda m: OPTIONS[m.group(1)] + " ", message)
 
 
 def check_shape(name: str, array, expected: tuple[int | None, ...]) -> None:

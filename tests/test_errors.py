@@ -7,9 +7,9 @@ import pickle
 import numpy as np
 import pytest
 
-from semvol_cli.cli._common import OPTIONS, word_options
 from semvol_cli.detectors.cpm import WeightsError
 from semvol_cli.errors import (
+    OPTIONS,
     CaptureError,
     ConfigError,
     ModelFileError,
@@ -21,6 +21,7 @@ from semvol_cli.errors import (
     check_distinct,
     check_shape,
     frame_list,
+    word_options,
 )
 
 

@@ -8,7 +8,6 @@ from __future__ import annotations
 import functools
 import logging
 import os
-import re
 from collections.abc import Callable, Iterator
 from contextlib import contextmanager
 from enum import StrEnum
@@ -21,7 +20,7 @@ from rich.logging import RichHandler
 from rich.markup import escape
 from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeRemainingColumn
 
-from semvol_cli.errors import SemvolError
+from semvol_cli.errors import SemvolError, word_options
 
 console = Console(stderr=True)
 #: set to 1 to draw progress bars also when stderr is not a terminal (a log file, a pipe), as ``semvol --progress``
@@ -90,24 +89,6 @@ def setup_logging(verbose: bool = False) -> None:
             )
         lg.propagate = False
     del root
-
-
-#: the library's parameters, as pure modules' messages write them (``name=value``), and the options that set them
-OPTIONS = {
-    "prior_weight": "--fuse-weight", "agree_m": "--fuse-agree", "smooth_s": "--smooth-s", "gap_fill_s": "--gap-fill-s",
-    "lone_ray_m": "--lone-ray-m", "sides": "--fuse-sides", "level": "--level", "smooth_iterations": "--smooth",
-    "decimate": "--decimate", "upsample": "--upsample", "search_box": "--search-box", "marker_set": "--markers",
-    "volume": "--volume", "max_px": "--max-error-px", "factor": "--bone-factor", "subject": "--subject",
-    "people": "--people", "count": "--cams", "keypoint_format": "--keypoint-format", "rig": "--rig", "size": "--size",
-    "bvh_map": "--bvh-map", "scheme": "--bvh-scheme",
-}
-_PARAMETER = re.compile(r"(?<![\w.])(" + "|".join(OPTIONS) + r")=")
-
-
-def word_options(message: str) -> str:
-    """``message`` with each parameter the library names (``level=0.5``, :data:`OPTIONS`) written as the
-    option that sets it (``--level 0.5``): the CLI alone words flags."""
-    return _PARAMETER.sub(lambda m: OPTIONS[m.group(1)] + " ", message)
 
 
 def handle_errors(func: F) -> F:

@@ -37,7 +37,7 @@ import dask
 from distributed import Client, LocalCluster, as_completed
 
 from semvol_cli import __version__
-from semvol_cli.errors import ConfigError, SemvolError
+from semvol_cli.errors import ConfigError, SemvolError, word_options
 from semvol_cli.geometry.fusion import FusionConfig
 from semvol_cli.io.atomic import write_text
 from semvol_cli.io.capture import load_capture
@@ -140,9 +140,11 @@ class BatchSummary:
 
 
 def _one_line(exc: BaseException) -> str:
+    """A take's error for the summary: a SemvolError's first line, its parameters worded as the CLI's options
+    (``level=1.5`` -> ``--level 1.5``, as ``semvol`` prints it), else the exception's type and first line."""
     text = str(exc).strip().splitlines()
     msg = text[0] if text else ""
-    return msg if isinstance(exc, SemvolError) else f"{type(exc).__name__}: {msg}".rstrip(": ")
+    return word_options(msg) if isinstance(exc, SemvolError) else f"{type(exc).__name__}: {msg}".rstrip(": ")
 
 
 def finished_take(take: Take, out: Path, config: BatchConfig) -> TakeResult | None:

@@ -5,8 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.cli._common import word_options
-from semvol_cli.errors import ConfigError, ParameterError, ShapeError
+from semvol_cli.errors import ConfigError, ParameterError, ShapeError, word_options
 from semvol_cli.geometry.fusion import (
     AUTO,
     FALLBACK_WEIGHT,

@@ -125,3 +125,20 @@ def test_a_worker_killed_mid_take_costs_only_its_task(session, client, serial, t
     assert [r.status for r in summary.results] == [DONE, DONE]
     for name in ("take_a", "take_b"):
         _same_results(tmp_path / name / "result.zarr", serial / name / "result.zarr")
+
+
+def test_a_failed_takes_error_names_the_options_as_the_cli_does(tmp_path, monkeypatch):
+    from semvol_cli.errors import ParameterError
+    from semvol_cli.io.session import Take
+
+    def refuse(request, progress):
+        if request.output.parent.name == "param":
+            raise ParameterError("level=1.5: the iso-level of a probability; give a number in (0, 1)", "level")
+        raise ValueError("level=2 is a bug's message\nsecond line")
+
+    monkeypatch.setattr(batch_mod, "run_infer", refuse)
+    said = run_take(Take(name="param", path=tmp_path / "param"), tmp_path / "out", CONFIG)
+    assert said.status == FAILED
+    assert said.error == "--level 1.5: the iso-level of a probability; give a number in (0, 1)"
+    bug = run_take(Take(name="bug", path=tmp_path / "bug"), tmp_path / "out", CONFIG)
+    assert bug.status == FAILED and bug.error == "ValueError: level=2 is a bug's message"  # not the user's option
