@@ -14,6 +14,7 @@ from pathlib import Path
 
 from semvol_cli.errors import StoreError
 from semvol_cli.io.manifest import has_checksums, verify_checksums
+from semvol_cli.io.schema import StoreMeta
 from semvol_cli.io.stores import STAGE_COMMANDS, open_store, semvol_attrs
 
 __all__ = ["StoreCheck", "check_store"]
@@ -48,17 +49,17 @@ def check_store(path: Path) -> StoreCheck:
     except (StoreError, FileNotFoundError) as exc:
         return StoreCheck(path=path, stage=None, verified=0, checksums=False, problem=str(exc).splitlines()[0])
     block = semvol_attrs(group)
-    stage = str(block.get("stage"))
-    command = STAGE_COMMANDS.get(stage, stage)
-    manifest = block.get("manifest")
-    if not isinstance(manifest, dict):
-        log.warning("%s records no chunk manifest (made by %s): nothing to verify beyond its arrays", path,
-                    block.get("software", "an older semvol"))
+    meta = StoreMeta.from_attrs(block, path=path)  # the keys every store has: its stage's own are not checked here
+    stage = str(block["stage"])
+    command, manifest = STAGE_COMMANDS[stage], meta.manifest
+    made_by = meta.software or "an older semvol"
+    if manifest is None:
+        log.warning("%s records no chunk manifest (made by %s): nothing to verify beyond its arrays", path, made_by)
         return StoreCheck(path=path, stage=stage, verified=0, checksums=False, problem=None)
     checksums = has_checksums(manifest)
     if not checksums:
         log.warning("%s records no checksums (made by %s): verified its chunk counts only; rerun `%s` to make one "
-                    "that records them", path, block.get("software", "an older semvol"), command)
+                    "that records them", path, made_by, command)
     damage, verified = verify_checksums(path, manifest)
     problem = None
     if damage is not None:
