@@ -43,7 +43,7 @@ def test_the_walkthrough_runs_on_the_real_demo_and_agrees_with_the_triangulation
     rows = [list(tri_frames).index(f) for f in frames]
     err = np.linalg.norm(ours[:, idx] - tri[rows][:, idx], axis=-1)
     # cam01+cam02 fused with their OpenPose detections: 51.0 mm from the 4-view triangulation over
-    # the 100 frames (docs/results_real.md); the network alone is over 400 mm
+    # the 100 frames (docs/results_real.md); the network alone about 80 mm
     assert np.nanmean(err) < 0.1, np.nanmean(err)
     # step 6: the held-out check agrees with the figure above and names the 2 unseen cameras
     import json
