@@ -357,7 +357,7 @@ def _dataset_motion(load_motion: Callable[..., Any], path: Path) -> Any:
     try:
         return load_motion(path, fps=30.0)
     except MotionError as exc:
-        text = str(exc).replace("write a name map TOML (docs/motion.md) and pass it with --bvh-map",
+        text = str(exc).replace("write a name map TOML (docs/motion.md) and pass it as bvh_map=FILE",
                                 "a dataset reads the known schemes only: move the file out of --mocap, or render it "
                                 "alone with `semvol synth capture --bvh-map`")
         raise MotionError(text) from None

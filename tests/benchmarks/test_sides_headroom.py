@@ -22,7 +22,7 @@ def _rays(cams, truth, swap_views):
         kp[:, v, left], kp[:, v, right] = kp[:, v, right].copy(), kp[:, v, left].copy()
     directions = np.stack([cam.keypoint_rays(kp[:, i, :, :2]) for i, cam in enumerate(cams)], axis=1)
     return DetectionRays(views=[c.name for c in cams], keypoints=kp, centres=np.stack([c.center for c in cams]),
-                         directions=directions, block={})
+                         directions=directions, meta=None)
 
 
 def test_the_oracle_undoes_a_views_exchanged_legs_and_leaves_the_arms():
