@@ -72,8 +72,10 @@ def test_sigterm_stops_build_pvh_between_frames(mattes, tmp_path):
 
 def test_sigint_stops_infer_from_a_capture_and_the_next_run_cleans_up(tmp_path):
     out = tmp_path / "result.zarr"
-    code, err, took = _stop_while_writing(["infer", EXAMPLE, "--frames", "0:12", "-o", out],
-                                          tmp_path / ".result.zarr.work-*", signal.SIGINT, after_s=2.0)
+    # all 30 frames, signalled 0.5 s into its work folder (its mattes and labels): on an idle machine 12 frames
+    # were done within 2 s, and a signal after the result is written tests nothing
+    code, err, took = _stop_while_writing(["infer", EXAMPLE, "-o", out],
+                                          tmp_path / ".result.zarr.work-*", signal.SIGINT, after_s=0.5)
     _assert_stopped(code, err, took, signal.SIGINT, out)
     from semvol_cli.io.atomic import remove_stale_work
 
