@@ -28,7 +28,7 @@ from semvol_cli.imaging.background import (
     subject_mask,
 )
 from semvol_cli.io.capture import Capture
-from semvol_cli.io.stores import open_store, recorded_path, semvol_attrs
+from semvol_cli.io.stores import open_typed, recorded_path
 
 __all__ = ["GuidedPlate", "PlateGuide", "guided_plate", "read_plate_guide"]
 
@@ -87,15 +87,17 @@ def read_plate_guide(labels: Path, cameras: Sequence[str]) -> PlateGuide:
     StoreNotFoundError, StoreError
         If the store is not a finished labels store or has none of the cameras.
     """
-    g = open_store(labels, stage="labels")
-    block = semvol_attrs(g)
-    stored = list(block["cameras"])
+    g, meta = open_typed(labels, "labels")
+    stored = list(meta.cameras)
     used = [c for c in cameras if c in stored]
     if not used:
         raise StoreError(f"{labels} labels cameras {', '.join(stored)}, none of {', '.join(cameras)}; give the labels "
                          "store of this capture's cameras (`semvol label`)")
     kp = np.asarray(g["keypoints"][:], dtype=np.float64)
-    sizes = {c: tuple(int(v) for v in s) for c, s in zip(stored, block["image_sizes"], strict=True)}
+    if len(meta.image_sizes) != len(stored):
+        raise StoreError(f"{labels} records no frame size of its cameras (an older semvol's); label this capture "
+                         "again (`semvol label`)")
+    sizes = {c: tuple(int(v) for v in s) for c, s in zip(stored, meta.image_sizes, strict=True)}
     return PlateGuide(path=Path(labels), frames=np.asarray(g["frame_index"][:], dtype=np.int64),
                       keypoints={c: kp[:, stored.index(c)] for c in used}, sizes={c: sizes[c] for c in used})
 
