@@ -20,7 +20,7 @@ A take from its capture folder to a result store, meshes and joints (docs/api.md
 from __future__ import annotations
 
 import dataclasses
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 from pathlib import Path
 
 import numpy as np
@@ -36,6 +36,7 @@ from semvol_cli.pipeline.infer_request import InferRequest, run_infer
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.mattes import MattesResult, run_mattes
 from semvol_cli.pipeline.mesh import MeshExportResult, export_mesh_frames
+from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.triangulate import TriangulationResult
 from semvol_cli.pipeline.triangulate_request import run_triangulation
 from semvol_cli.progress import Progress, no_progress
@@ -54,6 +55,7 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
           start_view: str | None = None, views: str | None = None, frames: str | None = None, device: str = "auto",
           calibration: str | Path | None = None, fusion: FusionConfig | None = FusionConfig(), tta: int = 1,
           labels: str | Path | None = None, matte_side: int | str = "auto", max_memory: float | None = None,
+          subject_joints: str | Path | None = None, other_joints: Sequence[str | Path] = (),
           overwrite: bool = False, progress: Progress = no_progress) -> InferResult:
     """``semvol infer``: a capture folder (or a PVH store) and a trained model -> a result store.
 
@@ -87,6 +89,10 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
         images; docs/performance.md).
     max_memory : float, optional
         GiB the run may take (default: 60 % of the available memory).
+    subject_joints, other_joints : path, optional
+        With several people in view: the subject's joints CSV and the other people's (``semvol
+        triangulate --people all``); the others are cleared from the mattes (``--subject-joints``,
+        ``--other-joints``; docs/pvh.md, "Several people").
     overwrite : bool
         Replace an existing result store.
     progress : callable
@@ -100,7 +106,9 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
     request = InferRequest(input=Path(capture), output=Path(output), model=_path(model), device=device,
                            calibration=_path(calibration), cams=cams, start_view=start_view, views=views,
                            frames=frames, fusion=fusion, tta=tta, labels=_path(labels), overwrite=overwrite,
-                           matte_side=matte_side, budget=MemoryBudget.from_option(max_memory))
+                           matte_side=matte_side, budget=MemoryBudget.from_option(max_memory),
+                           exclude=PeopleExclusion.from_options(_path(subject_joints),
+                                                                [Path(p) for p in other_joints]))
     return run_infer(request, progress=progress)
 
 

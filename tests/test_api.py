@@ -15,7 +15,7 @@ import pytest
 from semvol_cli import api
 from semvol_cli.errors import ConfigError, OutputExistsError, SemvolError, StoreNotFoundError
 from semvol_cli.io.calibration import write_calibration
-from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.joints_csv import read_joints_csv, write_joints_csv
 from semvol_cli.io.keypoints import write_openpose_json
 from semvol_cli.joints import N_JOINTS
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
@@ -135,3 +135,16 @@ def test_triangulate_detection_files_with_a_cleanup_config(tmp_path):
     frames, joints = read_joints_csv(result.path)
     assert frames.tolist() == list(range(6))
     np.testing.assert_allclose(joints, truth, atol=1e-4)  # exact detections: the true joints
+
+
+def test_infer_takes_the_other_peoples_joints_to_clear_from_the_mattes(tmp_path, monkeypatch):
+    with pytest.raises(ConfigError, match="--subject-joints"):
+        api.infer(EXAMPLE, tmp_path / "result.zarr", other_joints=[EXAMPLE / "joints3d.csv"])
+    other = tmp_path / "other.csv"  # a second person 3 m away
+    frames, joints = read_joints_csv(EXAMPLE / "joints3d.csv")
+    write_joints_csv(other, frames, joints + np.array([3.0, 0.0, 0.0]))
+    requests = []
+    monkeypatch.setattr(api, "run_infer", lambda request, progress: requests.append(request))
+    api.infer(EXAMPLE, tmp_path / "result.zarr", subject_joints=EXAMPLE / "joints3d.csv", other_joints=[str(other)])
+    api.infer(EXAMPLE, tmp_path / "result.zarr")
+    assert requests[0].exclude is not None and requests[1].exclude is None
