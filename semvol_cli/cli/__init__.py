@@ -92,6 +92,19 @@ def _stopped_line(signum: int) -> str:
             "under a temporary name is removed, now or by the next run on that output); run it again")
 
 
+def _stop_after_finish(signum: int, frame: object) -> None:
+    """A stop signal after the command has returned (while the interpreter exits): its output is complete, so
+    nothing is left to clean up; say so in one line and end at once with ``128 + signum``."""
+    import os
+    import signal
+    import sys
+
+    name = signal.Signals(signum).name
+    sys.stderr.write(f"error: interrupted by {name} after the command finished: its output is complete\n")
+    sys.stderr.flush()
+    os._exit(128 + signum)
+
+
 def main() -> None:
     """Console-script entry point."""
     import os
@@ -103,6 +116,9 @@ def main() -> None:
     for signum in (signal.SIGINT, signal.SIGTERM):
         signal.signal(signum, _stop)
     code = run_command_line(sys.argv[1:])
+    if not _STOPPED:  # the command is done: a signal from now on interrupts only the interpreter's exit
+        for signum in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(signum, _stop_after_finish)
     if _STOPPED or code == 1:  # stopped or refused: end now, not after the I/O threads' and libraries' exit
         sys.stdout.flush()      # handlers (seconds on a busy machine); the stage has closed what it wrote
         sys.stderr.flush()

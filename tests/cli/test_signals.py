@@ -81,3 +81,24 @@ def test_sigint_stops_infer_from_a_capture_and_the_next_run_cleans_up(tmp_path):
 
     remove_stale_work(out)  # what the next run on the output does first
     assert not list(tmp_path.glob(".result.zarr.*"))
+
+
+
+def test_a_signal_after_the_command_finished_ends_the_process_in_one_line():
+    """Once the command has returned (its output complete) a signal interrupts only the interpreter's exit
+    (here made slow): one line that says the output is complete, exit code 128 + signum, no traceback.
+    Before, the stages' handler raised KeyboardInterrupt there and the process died of the signal."""
+    script = ("import os, signal, sys, threading, time\n"
+              "import semvol_cli.cli as cli\n"
+              "cli.run_command_line = lambda argv: 0\n"
+              "def slow_exit(code):\n"
+              "    time.sleep(10)\n"
+              "    raise SystemExit(code)\n"
+              "sys.exit = slow_exit\n"
+              "threading.Timer(0.5, lambda: os.kill(os.getpid(), signal.SIGINT)).start()\n"
+              "cli.main()\n")
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=60,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+    assert done.returncode == 128 + signal.SIGINT, (done.returncode, done.stderr)
+    assert done.stderr.strip().splitlines() == [
+        "error: interrupted by SIGINT after the command finished: its output is complete"], done.stderr
