@@ -312,7 +312,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     work = Path(work)
     views, n = list(views), len(cap.frames)
     mattes = work / "mattes.zarr"
-    guide = None if user_labels is None else read_plate_guide(user_labels, views)  # the performer left out
+    guide = None if user_labels is None else read_plate_guide(user_labels, cap, views)  # performer left out
     with steps("mattes", n) as advance:
         write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance, max_side=matte_side,
                            budget=budget, plate_guide=guide, exclude=exclude)

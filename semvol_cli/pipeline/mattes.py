@@ -293,7 +293,7 @@ def run_mattes(capture: Path, output: Path, *, progress: Progress, config: Matte
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
         names = parse_names(views)
-        guide = None if plate_labels is None else read_plate_guide(plate_labels, names or cap.names)
+        guide = None if plate_labels is None else read_plate_guide(plate_labels, cap, names or cap.names)
         with progress("mattes", len(cap.frames)) as advance:
             return write_mattes_store(cap, output, config=config, cameras=names, overwrite=overwrite,
                                       advance=advance, budget=budget, plate_guide=guide)

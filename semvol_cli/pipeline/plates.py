@@ -28,6 +28,7 @@ from semvol_cli.imaging.background import (
     subject_mask,
 )
 from semvol_cli.io.capture import Capture
+from semvol_cli.io.schema import check_same_rig
 from semvol_cli.io.stores import open_typed, recorded_path
 
 __all__ = ["GuidedPlate", "PlateGuide", "guided_plate", "read_plate_guide"]
@@ -46,15 +47,13 @@ class PlateGuide:
     frames : (T,) int ndarray
         The labelled frames of the take.
     keypoints : dict of str to (T, 26, 3) ndarray
-        Per camera: pixels and confidence of the 26 joints (NaN where missing).
-    sizes : dict of str to (int, int)
-        Per camera: the (width, height) of the labelled frames.
+        Per camera: pixels and confidence of the 26 joints (NaN where missing), in the camera's
+        full-frame pixels (:func:`read_plate_guide` checked the labelled frames' size).
     """
 
     path: Path
     frames: np.ndarray
     keypoints: dict[str, np.ndarray]
-    sizes: dict[str, tuple[int, int]]
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -79,27 +78,31 @@ class GuidedPlate:
     held_share: float
 
 
-def read_plate_guide(labels: Path, cameras: Sequence[str]) -> PlateGuide:
-    """The detections of ``cameras`` in a labels store (those it lacks are left out).
+def read_plate_guide(labels: Path, capture: Capture, cameras: Sequence[str]) -> PlateGuide | None:
+    """The detections in a labels store of those of ``cameras`` that have no clean plate (those the
+    store lacks are left out); None when every one of ``cameras`` has its clean plate (the store is
+    not read).
 
     Raises
     ------
     StoreNotFoundError, StoreError
-        If the store is not a finished labels store or has none of the cameras.
+        If the store is not a finished labels store, has none of those cameras, records no frame
+        sizes, or was labelled on frames of another size than the capture's
+        (:func:`~semvol_cli.io.schema.check_same_rig`).
     """
+    need = [c for c in cameras if not capture.has_clean_plate(c)]
+    if not need:
+        return None
     g, meta = open_typed(labels, "labels")
-    stored = list(meta.cameras)
-    used = [c for c in cameras if c in stored]
-    if not used:
-        raise StoreError(f"{labels} labels cameras {', '.join(stored)}, none of {', '.join(cameras)}; give the labels "
-                         "store of this capture's cameras (`semvol label`)")
-    kp = np.asarray(g["keypoints"][:], dtype=np.float64)
-    if len(meta.image_sizes) != len(stored):
+    if len(meta.image_sizes) != len(meta.cameras):
         raise StoreError(f"{labels} records no frame size of its cameras (an older semvol's); label this capture "
                          "again (`semvol label`)")
-    sizes = {c: tuple(int(v) for v in s) for c, s in zip(stored, meta.image_sizes, strict=True)}
+    used = check_same_rig({c: capture.source(c).size for c in need}, meta, path=labels, any_of=True,
+                          against="the capture's frames", fix="label this capture again (`semvol label`)")
+    kp = np.asarray(g["keypoints"][:], dtype=np.float64)
+    stored = list(meta.cameras)
     return PlateGuide(path=Path(labels), frames=np.asarray(g["frame_index"][:], dtype=np.int64),
-                      keypoints={c: kp[:, stored.index(c)] for c in used}, sizes={c: sizes[c] for c in used})
+                      keypoints={c: kp[:, stored.index(c)] for c in used})
 
 
 def guided_plate(capture: Capture, name: str, guide: PlateGuide, *, max_frames: int = DEFAULT_PLATE_FRAMES,
@@ -110,13 +113,9 @@ def guided_plate(capture: Capture, name: str, guide: PlateGuide, *, max_frames: 
     Raises
     ------
     StoreError
-        If the guide's frames of that camera are of another size than the capture's, or it
-        labels no frame of the take.
+        If the guide labels no frame of the take.
     """
     size = capture.source(name).size
-    if tuple(guide.sizes[name]) != tuple(size):
-        raise StoreError(f"{guide.path}: camera {name!r} was labelled on {guide.sizes[name]} frames but the capture's "
-                         f"are {size}; label this capture again (`semvol label`)")
     held = guide.frames[(guide.frames >= 0) & (guide.frames < capture.frame_count)]
     if held.size == 0:
         raise StoreError(f"{guide.path} labels none of the take's {capture.frame_count} frames; label this capture "

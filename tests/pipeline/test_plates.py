@@ -20,7 +20,7 @@ from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import GroundTruthDetector
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.plates import PlateGuide, guided_plate, read_plate_guide
-from semvol_cli.testing import run_cli
+from semvol_cli.testing import edited_store, run_cli
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
 CAMS = ("cam_01", "cam_02")
@@ -57,20 +57,19 @@ def still_take(tmp_path_factory) -> Path:
     return root
 
 
-def _guide(sizes) -> PlateGuide:
+def _guide() -> PlateGuide:
     return PlateGuide(path=Path("truth"), frames=np.arange(len(SOURCE_FRAMES)),
-                      keypoints={c: _keypoints(c) for c in CAMS}, sizes=sizes)
+                      keypoints={c: _keypoints(c) for c in CAMS})
 
 
 def test_the_guided_plate_is_the_room_where_the_plain_median_keeps_the_performer(still_take):
     import cv2
 
     with load_capture(still_take) as cap:
-        sizes = {c: cap.source(c).size for c in CAMS}
         for cam in CAMS:
             truth = cv2.imread(str(EXAMPLE / "background" / f"{cam}.png")).astype(int)
             plain = cap.clean_plate(cam).astype(int)
-            guided = guided_plate(cap, cam, _guide(sizes))
+            guided = guided_plate(cap, cam, _guide())
             wrong = np.abs(plain - truth).max(axis=-1) > 40  # where the plain median holds the performer
             assert wrong.sum() > 300
             err_plain = np.abs(plain - truth)[wrong].mean()
@@ -82,10 +81,9 @@ def test_the_guided_plate_is_the_room_where_the_plain_median_keeps_the_performer
 
 def test_mattes_guided_by_the_detections_hold_the_still_performer(still_take, tmp_path):
     with load_capture(still_take) as cap:
-        sizes = {c: cap.source(c).size for c in CAMS}
         write_mattes_store(cap, tmp_path / "plain.zarr", config=MatteConfig(), cameras=list(CAMS))
         write_mattes_store(cap, tmp_path / "guided.zarr", config=MatteConfig(), cameras=list(CAMS),
-                           plate_guide=_guide(sizes))
+                           plate_guide=_guide())
     with load_capture(EXAMPLE, frames=lambda n: range(1)) as cap:  # the true plates: the reference matte
         write_mattes_store(cap, tmp_path / "truth.zarr", config=MatteConfig(), cameras=list(CAMS))
     ref = np.asarray(open_store(tmp_path / "truth.zarr", stage="mattes")["matte"][0]) > 127
@@ -104,21 +102,23 @@ def test_mattes_guided_by_the_detections_hold_the_still_performer(still_take, tm
     assert "plate_guide" not in semvol_attrs(plain_store)
 
 
-def test_a_labels_store_is_read_as_a_guide_and_checked_against_the_capture(tmp_path):
-    with load_capture(EXAMPLE, frames=lambda n: range(3)) as cap:
+def test_a_labels_store_is_read_as_a_guide_and_checked_against_the_capture(still_take, tmp_path):
+    with load_capture(still_take, frames=lambda n: range(3)) as cap:
         write_mattes_store(cap, tmp_path / "m.zarr", config=MatteConfig(), cameras=list(CAMS))
         write_label_store(cap, tmp_path / "m.zarr", tmp_path / "l.zarr", cameras=list(CAMS),
-                          backend=GroundTruthDetector(capture_root=EXAMPLE))
-        guide = read_plate_guide(tmp_path / "l.zarr", ["cam_02", "cam_07"])  # cam_07 is not labelled: left out
+                          backend=GroundTruthDetector(capture_root=still_take))
+        guide = read_plate_guide(tmp_path / "l.zarr", cap, ["cam_02", "cam_07"])  # cam_07 is not labelled: left out
         assert list(guide.keypoints) == ["cam_02"] and guide.keypoints["cam_02"].shape == (3, N_JOINTS, 3)
         np.testing.assert_array_equal(guide.frames, [0, 1, 2])
         assert guided_plate(cap, "cam_02", guide).masked_frames == 3
-        wrong = PlateGuide(path=Path("l.zarr"), frames=guide.frames, keypoints=guide.keypoints,
-                           sizes={"cam_02": (640, 360)})
-        with pytest.raises(StoreError, match="labelled on"):
-            guided_plate(cap, "cam_02", wrong)
-    with pytest.raises(StoreError, match="none of cam_05"):
-        read_plate_guide(tmp_path / "l.zarr", ["cam_05"])
+        with pytest.raises(StoreError, match=r"has no labels of camera\(s\) cam_05"):
+            read_plate_guide(tmp_path / "l.zarr", cap, ["cam_05"])
+        with edited_store(tmp_path / "l.zarr") as g:  # labelled on frames of another size
+            g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "image_sizes": [[320, 180], [640, 360]]}
+        with pytest.raises(StoreError, match="cam_02.* are 640x360 px, not 320x180"):
+            read_plate_guide(tmp_path / "l.zarr", cap, ["cam_02"])
+    with load_capture(EXAMPLE, frames=lambda n: range(3)) as cap:  # its cameras have clean plates: not read
+        assert read_plate_guide(tmp_path / "nothing.zarr", cap, list(CAMS)) is None
 
 
 def test_semvol_mattes_plate_labels_guides_the_estimated_plates(still_take, tmp_path):
