@@ -24,7 +24,13 @@ from semvol_cli.geometry.people_tracking import check_subject
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.io.detections import format_frames
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig
-from semvol_cli.pipeline.triangulate_people import find_people, person_block, person_keypoints, subject_column
+from semvol_cli.pipeline.triangulate_people import (
+    find_people,
+    person_block,
+    person_keypoints,
+    read_people,
+    subject_column,
+)
 
 __all__ = ["SubjectKeypoints"]
 
@@ -73,10 +79,7 @@ class SubjectKeypoints:
         """Read every person of every view and frame, follow them, and choose the subject."""
         self.inner.prepare(cameras=cameras, sizes=sizes, frames=frames)
         rig = self.rig.subset(list(cameras))
-        seen = [[self.inner.people(camera=n, index=f) for n in rig.names] for f in frames]
-        for f, views in zip(frames, seen, strict=True):
-            for n, found in zip(rig.names, views, strict=True):
-                self.inner.check_people(found, camera=n, index=f)
+        seen = read_people(self.inner, rig.names, frames)
         tracks = find_people(rig, seen, association=self.association, room=CleanupConfig().room(list(rig)))
         column = subject_column(tracks, rig, self.subject)
         self._kp = person_keypoints(seen, tracks, column)

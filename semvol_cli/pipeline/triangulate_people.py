@@ -22,6 +22,7 @@ from __future__ import annotations
 import logging
 from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -45,8 +46,8 @@ from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.triangulate import TriangulationResult, summary_path, triangulate_and_write
 from semvol_cli.pipeline.triangulate_files import open_keypoint_files
 
-__all__ = ["PEOPLE_ALL", "find_people", "person_block", "person_keypoints", "person_path", "subject_column",
-           "triangulate_people_files"]
+__all__ = ["PEOPLE_ALL", "find_people", "person_block", "person_keypoints", "person_path", "read_people",
+           "subject_column", "triangulate_people_files"]
 
 log = logging.getLogger(__name__)
 
@@ -58,6 +59,17 @@ def person_path(out: Path, person_id: int) -> Path:
     """``joints.csv`` -> ``joints_P1.csv`` (any suffix alike)."""
     out = Path(out)
     return out.with_name(f"{out.stem}_P{person_id}{out.suffix}")
+
+
+def read_people(detector: Any, cameras: Sequence[str], frames: Sequence[int]) -> list[list[np.ndarray]]:
+    """Every person of every view and frame in a prepared keypoint-file detector, each view's checked
+    (``detector.check_people``): ``T`` frames of ``C`` views' ``(P_c, 26, 3)`` detections, for
+    :func:`find_people`."""
+    seen = [[detector.people(camera=name, index=f) for name in cameras] for f in frames]
+    for f, views in zip(frames, seen, strict=True):
+        for name, found in zip(cameras, views, strict=True):
+            detector.check_people(found, camera=name, index=f)
+    return seen
 
 
 def find_people(rig: Rig, people: Sequence[Sequence[np.ndarray]], *, association: AssociationConfig | None = None,
@@ -198,10 +210,7 @@ def triangulate_people_files(rig: Rig, keypoints_dir: Path, out: Path, *, views:
     cleanup = cleanup or CleanupConfig()
     sub = rig if views is None else rig.subset(list(views))
     detector, chosen = open_keypoint_files(sub, keypoints_dir, keypoint_format=keypoint_format, frames=frames)
-    seen = [[detector.people(camera=name, index=f) for name in sub.names] for f in chosen]
-    for f, views in zip(chosen, seen, strict=True):
-        for name, found in zip(sub.names, views, strict=True):
-            detector.check_people(found, camera=name, index=f)
+    seen = read_people(detector, sub.names, chosen)
     tracks = find_people(sub, seen, association=AssociationConfig(min_conf=min_conf, threshold_px=threshold_px),
                          room=cleanup.room(list(sub)))
     columns = _chosen(tracks, sub, people, subject)
