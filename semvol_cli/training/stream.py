@@ -43,6 +43,7 @@ import numpy as np
 from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.imaging.joint_maps import keypoint_labels, person_scale_px
+from semvol_cli.joints import JOINT_NAMES, SIDE_CHAINS
 from semvol_cli.synth.body import BONE_NAMES, BodyModel, rotation_about
 from semvol_cli.synth.random_rig import RigRanges, random_rig
 from semvol_cli.synth.retarget import retarget
@@ -58,7 +59,7 @@ from semvol_cli.volume.semantic import SemanticConfig, SemanticPVHBuilder
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Sample", "SampleMaker", "StreamConfig"]
+__all__ = ["Sample", "SampleMaker", "StreamConfig", "leg_swap_index"]
 
 _MIRROR = np.diag([-1.0, 1.0, 1.0])
 
@@ -93,6 +94,11 @@ class StreamConfig:
         Largest distance of the performer's start from the stage centre.
     bystander : float
         Probability that a second person stands in the input views' mattes.
+    leg_swap : float
+        Probability that a window's legs are swapped in **every** input view and frame, from the
+        knees, the ankles or the hips down (a detector's consistent mistake on crossed or close legs,
+        which no view can undo: the labels then agree on the wrong 3D handedness), so that the
+        network learns the legs' sides from the body itself rather than copying the channels.
     px_per_voxel : float
         Working resolution: pixels a voxel spans at the performer.
     semantic : SemanticConfig
@@ -119,6 +125,7 @@ class StreamConfig:
     proportions: float = 0.08
     stage_m: float = 1.0
     bystander: float = 0.05
+    leg_swap: float = 0.12
     px_per_voxel: float = 3.0
     semantic: SemanticConfig = field(default_factory=lambda: SemanticConfig(form="parts"))
     pvh: PVHConfig = field(default_factory=PVHConfig)
@@ -132,6 +139,8 @@ class StreamConfig:
             raise ConfigError(f"stream: window {self.window}; give at least 1 frame")
         if not self.cams or min(self.cams) < 1 or max(self.cams) > self.rig.cameras[1]:
             raise ConfigError(f"stream: input view counts {self.cams} must be 1..{self.rig.cameras[1]}")
+        if not 0.0 <= self.leg_swap <= 1.0:
+            raise ConfigError(f"stream: leg_swap {self.leg_swap}; give a probability in [0, 1]")
         if self.split not in ("train", "test"):
             raise ConfigError(f"stream: split {self.split!r}; choose train or test")
         GridConfig(size_m=self.size_m, resolution=self.grid)
@@ -149,7 +158,8 @@ class StreamConfig:
         return {"grid": self.grid, "size_m": self.size_m, "window": self.window, "cams": list(self.cams),
                 "neighbours": self.neighbours, "fps": list(self.fps), "speed": list(self.speed),
                 "mirror": self.mirror, "height_m": list(self.height_m), "girth": list(self.girth),
-                "proportions": self.proportions, "bystander": self.bystander, "px_per_voxel": self.px_per_voxel,
+                "proportions": self.proportions, "bystander": self.bystander, "leg_swap": self.leg_swap,
+                "px_per_voxel": self.px_per_voxel,
                 "semantic": self.semantic.to_dict(), "pvh": self.pvh.to_dict(), "split": self.split,
                 "rig": dict(vars(self.rig)), "matte": dict(vars(self.matte)), "detector": dict(vars(self.detector))}
 
@@ -200,6 +210,33 @@ def _mirror(ns: SimpleNamespace) -> SimpleNamespace:
     return SimpleNamespace(fps=ns.fps, bone_names=ns.bone_names, rest_heads=ns.rest_heads[m] @ _MIRROR,
                            rest_tails=ns.rest_tails[m] @ _MIRROR, heads=ns.heads[:, m] @ _MIRROR,
                            tails=ns.tails[:, m] @ _MIRROR, rotations=_MIRROR @ ns.rotations[:, m] @ _MIRROR)
+
+
+#: where a swapped leg starts: the hips, the knees or the ankles (with their probabilities)
+_LEG_SWAP_FROM = (("UpLeg", 0.3), ("Leg", 0.4), ("Foot", 0.3))
+
+
+def leg_swap_index(start: str) -> np.ndarray:
+    """The joint order of a detector that swaps the legs from ``start`` down.
+
+    Parameters
+    ----------
+    start : {"UpLeg", "Leg", "Foot"}
+        The first joint of the swapped part of each leg (hips, knees, ankles).
+
+    Returns
+    -------
+    (26,) int ndarray
+        ``detected = truth[index]``: the left leg's joints from ``start`` on are the right leg's, and back.
+    """
+    left, right = SIDE_CHAINS["legs"]
+    names = [JOINT_NAMES[j][4:] for j in left]
+    if start not in names:
+        raise ConfigError(f"leg_swap_index: start={start!r}; choose one of {', '.join(names[:3])}")
+    k = names.index(start)
+    idx = np.arange(len(JOINT_NAMES))
+    idx[list(left[k:])], idx[list(right[k:])] = right[k:], left[k:]
+    return idx
 
 
 def _yaw(angle: float) -> np.ndarray:
@@ -283,19 +320,20 @@ class SampleMaker:
         return work
 
     def _view_inputs(self, rng: np.random.Generator, work: list[Camera], proxy: np.ndarray,
-                     other: np.ndarray | None, joints: np.ndarray, *,
-                     joint_set: str) -> tuple[list[np.ndarray], list[np.ndarray]]:
+                     other: np.ndarray | None, joints: np.ndarray, *, joint_set: str,
+                     order: np.ndarray | None = None) -> tuple[list[np.ndarray], list[np.ndarray]]:
         """One frame's mattes and keypoint labels in each of ``work``'s views, with the error models' errors.
 
         ``proxy`` (V, 3) and ``other`` (V, 3) or None: the performer's and a bystander's proxy vertices,
-        ``joints`` (26, 3): the frame's true joints, world metres.
+        ``joints`` (26, 3): the frame's true joints, world metres; ``order`` (26,): the detector's joint
+        order (:func:`leg_swap_index`), None for the true one.
         """
         c = self.config
         mattes, labels = [], []
         for cam in work:
             mask = silhouette(cam, proxy, self.proxy_faces)
             extra = silhouette(cam, other, self.proxy_faces) if other is not None else None
-            pix, depth = cam.project(joints)
+            pix, depth = cam.project(joints if order is None else joints[order])
             truth = np.where((depth > 0.1)[:, None], pix, np.nan)
             size_px = person_scale_px(np.concatenate([truth, np.ones((26, 1))], axis=1))
             matte = corrupt_matte(mask, rng, c.matte, person_px=size_px, keypoints=truth, extra=extra)
@@ -337,6 +375,10 @@ class SampleMaker:
             d, b = rng.uniform(0.9, 2.5), rng.uniform(0, 2 * np.pi)
             bystander = (np.array([d * np.cos(b), d * np.sin(b), 0.0]), _yaw(rng.uniform(0, 2 * np.pi)))
         joint_set = c.detector.draw_joint_set(rng)
+        order, swap_from = None, None
+        if rng.random() < c.leg_swap:
+            swap_from = _LEG_SWAP_FROM[int(rng.choice(3, p=[w for _, w in _LEG_SWAP_FROM]))][0]
+            order = leg_swap_index(swap_from)
         rig_work = type(rig)(cameras=tuple(work), source=rig.source)
         locator = SubjectLocator(work, SearchBox.around_rig(rig_work), config=c.pvh)
         builder = SemanticPVHBuilder(work, c.pvh, c.semantic)
@@ -353,7 +395,8 @@ class SampleMaker:
             if bystander is not None:
                 off, yaw = bystander
                 other = (verts[self.proxy_index] - centre * np.array([1, 1, 0])) @ yaw.T + centre * [1, 1, 0] + off
-            mattes, labels = self._view_inputs(rng, work, proxy, other, joints[t], joint_set=joint_set)
+            mattes, labels = self._view_inputs(rng, work, proxy, other, joints[t], joint_set=joint_set,
+                                                order=order)
             found = locator.locate(mattes)
             if found is None:
                 found = joints[t, 0] + rng.normal(0, 0.1, 3)
@@ -365,7 +408,8 @@ class SampleMaker:
         centres = origins + grid_cfg.voxel_size * (g - 1) / 2.0
         norm = (joints - centres[:, None, :]) / half
         info |= {"index": int(index), "views": len(work), "rig_cameras": len(rig), "layout": layout,
-                 "joint_set": joint_set, "bystander": bystander is not None, "height_m": round(body.height, 3),
+                 "joint_set": joint_set, "legs_swapped_from": swap_from,
+                 "bystander": bystander is not None, "height_m": round(body.height, 3),
                  "image_size": list(views[0].size)}
         return Sample(inputs=inputs, target=target, joints=norm.astype(np.float32),
                       offsets=((centres - centres[-1]) / half).astype(np.float32), joints_world=joints,

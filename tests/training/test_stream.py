@@ -75,3 +75,44 @@ def test_bad_config_refused(library):
         StreamConfig(window=0)
     with pytest.raises(ConfigError, match="no test clip"):
         SampleMaker(_config(split="test"), library)
+
+
+def test_leg_swap_index_swaps_each_leg_from_its_start_down():
+    from semvol_cli.joints import JOINT_NAMES
+    from semvol_cli.training.stream import leg_swap_index
+
+    idx = leg_swap_index("Leg")
+    named = {JOINT_NAMES[i]: JOINT_NAMES[j] for i, j in enumerate(idx) if i != j}
+    assert named == {f"{a}{p}": f"{b}{p}" for a, b in (("Left", "Right"), ("Right", "Left"))
+                     for p in ("Leg", "Foot", "ToeBase", "ToeEnd")}
+    assert (leg_swap_index("UpLeg")[leg_swap_index("UpLeg")] == np.arange(26)).all()
+    with pytest.raises(ConfigError, match="start='Arm'"):
+        leg_swap_index("Arm")
+    with pytest.raises(ConfigError, match="leg_swap"):
+        StreamConfig(leg_swap=1.5)
+
+
+@pytest.mark.parametrize("swap", [0.0, 1.0])
+def test_swapped_legs_put_each_foot_channel_on_the_other_foot(library, swap):
+    """With ``leg_swap`` the labels of every view agree on the wrong leg; the target joints stay true."""
+    cfg = _config(grid=32, window=2, matte=MatteNoise.clean(), detector=DetectorNoise.clean(), cams=(4,),
+                  bystander=0.0, leg_swap=swap)
+    maker = SampleMaker(cfg, library, seed=2)
+    left_ch, right_ch = cfg.channels.index("part:left_shin_foot"), cfg.channels.index("part:right_shin_foot")
+    votes = []
+    for i in range(4):
+        s = maker.sample(i)
+        assert (s.info["legs_swapped_from"] is not None) == bool(swap)
+        g = cfg.grid
+        axis = (np.arange(g) + 0.5) / g * 2 - 1  # normalised voxel centres
+        zz, yy, xx = np.meshgrid(axis, axis, axis, indexing="ij")
+        for t in range(cfg.window):
+            w = s.inputs[t, left_ch]
+            centroid = np.array([(w * xx).sum(), (w * yy).sum(), (w * zz).sum()]) / w.sum()
+            d_left = np.linalg.norm(centroid - s.joints[t, 8])  # LeftFoot (true)
+            d_right = np.linalg.norm(centroid - s.joints[t, 13])  # RightFoot (true)
+            if abs(d_left - d_right) > 0.03:
+                votes.append(d_right < d_left)
+        assert s.inputs[:, right_ch].sum() > 0
+    assert len(votes) >= 4
+    assert np.mean(votes) == (1.0 if swap else 0.0)
