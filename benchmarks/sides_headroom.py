@@ -7,6 +7,7 @@ labelled alone (``labels_<views>.zarr``). For each, the network's joints (``join
 again (:func:`semvol_cli.pipeline.fuse.fuse_with_labels`, the default :class:`FusionConfig`) with
 
 * the detections as they are (what ``semvol infer`` did: the check that the re-run matches);
+* the network deciding the legs' sides as well as the arms' (``FusionConfig(side_chains=("arms", "legs"))``);
 * each view-frame's leg chain swapped where that brings its joints nearer the true joints'
   projections (an oracle of the legs' sides), and the same for legs and arms (``sides="labels"``,
   so that the fusion's own choice of the arms does not undo it);
@@ -76,8 +77,9 @@ def oracle_sides(rays: fuse.DetectionRays, cameras: list, truth: np.ndarray, cha
     return dataclasses.replace(rays, keypoints=kp, directions=directions)
 
 
-def fused_mm(items: list[dict], chains: tuple[str, ...] | None) -> float:
-    """Mean over ``items`` of the fused MPJPE (mm), with the oracle sides of ``chains`` (None: as detected)."""
+def fused_mm(items: list[dict], chains: tuple[str, ...] | None, config: FusionConfig | None = None) -> float:
+    """Mean over ``items`` of the fused MPJPE (mm), with the oracle sides of ``chains`` (None: as detected),
+    by ``config`` (default: :class:`FusionConfig`'s, ``sides="labels"`` with an oracle)."""
     original = fuse.detection_rays
     errors = []
     try:
@@ -86,9 +88,9 @@ def fused_mm(items: list[dict], chains: tuple[str, ...] | None) -> float:
                 cams = list(it["rig"].subset(it["views"]))
                 fuse.detection_rays = lambda *a, _it=it, _cams=cams, **k: oracle_sides(  # noqa: E731
                     original(*a, **k), _cams, _it["truth"], chains)
-            config = FusionConfig() if chains is None else FusionConfig(sides="labels")
+            cfg = config or (FusionConfig() if chains is None else FusionConfig(sides="labels"))
             joints = fuse.fuse_with_labels(it["prior"], it["frames"], labels=it["labels"], rig=it["rig"],
-                                           views=it["views"], config=config, fps=it["fps"]).joints
+                                           views=it["views"], config=cfg, fps=it["fps"]).joints
             errors.append(1000 * np.nanmean(np.linalg.norm(joints - it["truth"], axis=-1)))
     finally:
         fuse.detection_rays = original
@@ -136,6 +138,8 @@ def main() -> None:
     for label, chains in (("as detected (infer's own)", None), ("legs from the truth", ("legs",)),
                           ("legs and arms from the truth", ("legs", "arms"))):
         print(f"| {label} | {fused_mm(items, chains):.1f} |")
+    print(f"| legs and arms by the network (side_chains arms, legs) | "
+          f"{fused_mm(items, None, FusionConfig(side_chains=('arms', 'legs'))):.1f} |")
     print("\nleft and right exchanged in 3D (frames where they are >= 10 cm apart):")
     print("| joint | 2-view triangulation | network |\n|---|---:|---:|")
     for name, (tri, net) in handedness_errors(items).items():

@@ -48,6 +48,7 @@ import numpy as np
 from semvol_cli.errors import ConfigError, ParameterError, check_shape
 from semvol_cli.geometry.joint_filters import fill_gaps as fill_gaps_within
 from semvol_cli.geometry.joint_filters import runs as segments
+from semvol_cli.joints import SIDE_CHAINS
 
 __all__ = ["AUTO", "FUSION_SIDES", "PRIOR_SIDE_CHAINS", "FusionConfig", "PriorWeightEstimate", "consistent_rays",
            "correct_prior", "estimate_prior_weight", "fill_gaps", "fuse_joints", "lone_ray_weights", "ray_distances",
@@ -103,6 +104,9 @@ class FusionConfig:
         views every assignment, with more only left and right in 3D), for labels whose sides
         are image-ordered (the cpm's; a detector's own body sides are kept); ``"labels"``: the
         labels store's sides as they are.
+    side_chains : tuple of str
+        The limb chains (:data:`~semvol_cli.joints.SIDE_CHAINS` names) that ``sides="prior"``
+        decides (default :data:`PRIOR_SIDE_CHAINS`).
     gap_fill_s : float
         Joint-frames with fewer than 2 agreeing rays are fused again around the network's joint
         corrected by the fusion's offset in the nearest frames that had them
@@ -118,6 +122,7 @@ class FusionConfig:
     agree_m: float = 0.1
     smooth_s: float = 0.067
     sides: str = "prior"
+    side_chains: tuple[str, ...] = PRIOR_SIDE_CHAINS
     gap_fill_s: float = 1.0
     lone_ray_m: float = 0.3
 
@@ -138,11 +143,15 @@ class FusionConfig:
                 raise ParameterError(f"{name}={value}: give {unit} from 0 (off) to {most:g}", name)
         if self.sides not in FUSION_SIDES:
             raise ParameterError(f"sides={self.sides!r}: choose {' or '.join(FUSION_SIDES)}", "sides")
+        bad = [k for k in self.side_chains if k not in SIDE_CHAINS]
+        if bad or not self.side_chains:
+            raise ParameterError(f"side_chains={list(self.side_chains)}: choose from {', '.join(SIDE_CHAINS)}",
+                                 "side_chains")
 
-    def to_dict(self) -> dict[str, float | str]:
+    def to_dict(self) -> dict[str, float | str | list[str]]:
         return {"prior_weight": self.prior_weight, "min_confidence": self.min_confidence, "agree_m": self.agree_m,
-                "smooth_s": self.smooth_s, "sides": self.sides, "gap_fill_s": self.gap_fill_s,
-                "lone_ray_m": self.lone_ray_m}
+                "smooth_s": self.smooth_s, "sides": self.sides, "side_chains": list(self.side_chains),
+                "gap_fill_s": self.gap_fill_s, "lone_ray_m": self.lone_ray_m}
 
 
 def _line_gaps(o1: np.ndarray, d1: np.ndarray, o2: np.ndarray, d2: np.ndarray) -> np.ndarray:

@@ -21,7 +21,6 @@ from semvol_cli.errors import StoreError, check_shape, frame_list
 from semvol_cli.geometry.fusion import (
     AUTO,
     GAP_FILL_MIN_SHARE,
-    PRIOR_SIDE_CHAINS,
     FusionConfig,
     correct_prior,
     estimate_prior_weight,
@@ -151,9 +150,9 @@ def _prior_sides(config: FusionConfig, meta: LabelsMeta, rig: Rig, views: Sequen
     if detector_sides != "image":
         record["reason"] = f"the labeller's sides are its own ({detector_sides}), not image-ordered"
         return record, None
-    swaps = prior_swaps(list(rig.subset(views)), keypoints, prior, chains=PRIOR_SIDE_CHAINS,
+    swaps = prior_swaps(list(rig.subset(views)), keypoints, prior, chains=config.side_chains,
                         min_conf=config.min_confidence)
-    record |= {"applied": True, "chains": list(SIDE_CHAINS),
+    record |= {"applied": True, "chains": list(SIDE_CHAINS), "decided": list(config.side_chains),
                "swapped_share": [round(float(x), 4) for x in swaps.mean(axis=(0, 1))],
                "frames_changed": [int(x) for x in swaps.any(axis=1).sum(axis=0)]}
     return record, swaps

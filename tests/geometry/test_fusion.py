@@ -139,7 +139,7 @@ def test_smoothing_does_not_cross_absent_frames():
 
 @pytest.mark.parametrize("kw", [{"prior_weight": 0.0}, {"prior_weight": float("nan")}, {"min_confidence": 1.5},
                                 {"agree_m": -1.0}, {"smooth_s": -0.1}, {"sides": "mirror"}, {"gap_fill_s": -1.0},
-                                {"lone_ray_m": float("nan")}])
+                                {"lone_ray_m": float("nan")}, {"side_chains": ("tails",)}, {"side_chains": ()}])
 def test_fusion_config_refuses_bad_values(kw):
     with pytest.raises(ConfigError):
         FusionConfig(**kw)

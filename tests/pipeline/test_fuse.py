@@ -75,3 +75,37 @@ def test_a_strided_take_is_smoothed_over_the_same_seconds(tmp_path):
     assert every["sigma_frames"] == round(0.067 * fps, 4)
     assert third["sigma_frames"] * 3 == pytest.approx(every["sigma_frames"])
     assert frame_step(np.array([5, 6, 8, 9, 10])) == 1 and frame_step(np.array([7])) == 1
+
+
+def test_the_network_decides_the_legs_sides_where_every_view_has_them_exchanged(tmp_path):
+    """Both views' legs swapped (the 3D handedness wrong, as a detector gets crossed legs): the default
+    (the network decides the arms only) keeps the wrong legs, ``side_chains=("arms", "legs")`` undoes it."""
+    from semvol_cli.geometry.fusion import FusionConfig
+    from semvol_cli.joints import SIDE_CHAINS
+
+    labels, frames, truth = _truth_labels(tmp_path)
+    with load_capture(EXAMPLE, frames=slice(0, 1)) as cap:
+        rig = cap.rig
+    g = zarr.open_group(str(labels), mode="r+")
+    kp = np.asarray(g["keypoints"][:])
+    left, right = (list(c) for c in SIDE_CHAINS["legs"])
+    kp[:, :, left + right] = kp[:, :, right + left]
+    g["keypoints"][:] = kp
+    attrs = dict(g.attrs["semvol"])
+    attrs["sides"] = dict(attrs.get("sides") or {}) | {"detector": "image"}  # image-ordered, as the cpm's
+    g.attrs["semvol"] = attrs
+    record_manifest(Path(labels))
+    prior = truth + np.random.default_rng(1).normal(0, 0.02, truth.shape)  # a network 2 cm off per axis
+    legs = left + right
+    apart = np.linalg.norm(truth[:, left] - truth[:, right], axis=-1).mean() * 1000
+
+    def leg_error_mm(config):
+        res = fuse_with_labels(prior, frames, labels=labels, rig=rig, views=VIEWS, config=config)
+        return 1000 * np.linalg.norm(res.joints[:, legs] - truth[:, legs], axis=-1).mean(), res.record
+
+    kept, record = leg_error_mm(FusionConfig())
+    assert record["sides"]["decided"] == ["arms"]
+    fixed, record = leg_error_mm(FusionConfig(side_chains=("arms", "legs")))
+    assert record["sides"]["decided"] == ["arms", "legs"] and record["sides"]["applied"]
+    assert apart > 100 and kept > 0.3 * apart  # the fusion with the wrong legs lands between the legs or beyond
+    assert fixed < 25.0 and fixed < 0.25 * kept, (fixed, kept)
