@@ -56,7 +56,7 @@ from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.plates import read_plate_guide
 from semvol_cli.pipeline.pvh import build_pvh_store
-from semvol_cli.pipeline.pvh_people import PeopleExclusion
+from semvol_cli.pipeline.pvh_people import OthersBlanked, PeopleExclusion
 from semvol_cli.profiling import stage
 from semvol_cli.resources import GIB, MemoryBudget
 from semvol_cli.training.distributed import resolve_device
@@ -298,8 +298,9 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     budget : MemoryBudget, optional
         The memory each step may take (default: a share of the available memory).
     exclude : PeopleExclusion, optional
-        Other people cleared from the mattes, so that the labeller's crops, the PVH and the fusion
-        see the subject alone (:mod:`~semvol_cli.pipeline.pvh_people`).
+        Other people cleared from the mattes and painted over by the clean plate in the frames the
+        labeller sees (:class:`~semvol_cli.pipeline.pvh_people.OthersBlanked`), so that its
+        detections, the PVH and the fusion see the subject alone (:mod:`~semvol_cli.pipeline.pvh_people`).
 
     Returns
     -------
@@ -325,8 +326,11 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     if labeller is not None or (label_for_fusion and labels is None):
         name = labeller or DEFAULT_LABELLER
         made = work / "labels.zarr"
+        backend = make_labeller(name, capture_root=cap.root)
+        if exclude is not None:  # the labeller sees the subject alone, its crops and the fusion too
+            backend = OthersBlanked(backend, exclude=exclude, rig=cap.rig, plate=cap.clean_plate)
         with steps(f"label ({name})", n) as advance:
-            write_label_store(cap, mattes, made, backend=make_labeller(name, capture_root=cap.root),
+            write_label_store(cap, mattes, made, backend=backend,
                               cameras=views, advance=advance,
                               max_memory=None if budget is None or budget.limit is None else budget.limit / GIB)
         if labeller is not None:

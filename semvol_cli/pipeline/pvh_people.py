@@ -5,23 +5,31 @@ capsules round their bones that are not also the subject's
 (:func:`~semvol_cli.imaging.people_mask.others_footprint`), from their joints CSVs (CONTRACT §3:
 e.g. ``semvol triangulate --keypoints DIR --people all`` writes one per person).  The subject's
 joints say where the subject may be; a frame where they are missing is left as it is.
+
+:class:`OthersBlanked` gives a labeller (``infer``'s ``cpm``) the frames with the same pixels
+painted over by the camera's clean plate, so that it sees the subject alone: a matte cleared of
+the others still crops the image round the subject, and the other person's limbs inside the crop
+drew about a third of the packaged ``cpm``'s joints on the two-person benchmark
+(``benchmarks/people_pvh.py``), which the fusion then trusted.
 """
 
 from __future__ import annotations
 
-from collections.abc import Sequence
+from collections.abc import Callable, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.detectors import Detection, Detector
+from semvol_cli.errors import ConfigError, check_shape
 from semvol_cli.geometry.camera import Camera
+from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.people_mask import CAPSULE_RADIUS_M, others_footprint
 from semvol_cli.io.joints_csv import read_joints_csv
 
-__all__ = ["PeopleExclusion"]
+__all__ = ["OthersBlanked", "PeopleExclusion"]
 
 
 def _by_frame(path: Path) -> dict[int, np.ndarray]:
@@ -86,17 +94,81 @@ class PeopleExclusion:
             return None
         return cls.from_files(subject_joints, list(other_joints))
 
-    def apply(self, frame: int, camera: Camera, matte: np.ndarray) -> np.ndarray:
-        """``matte`` ((H, W) uint8 of ``camera``, frame ``frame`` of the take) with the others cleared (a copy)."""
+    def footprint(self, frame: int, camera: Camera) -> np.ndarray | None:
+        """(H, W) bool: the pixels of ``camera`` to clear at frame ``frame`` of the take
+        (:func:`~semvol_cli.imaging.people_mask.others_footprint`); None where the frame has no
+        subject's joints or no other person's."""
         subject = self.subject.get(int(frame))
         others = [o[int(frame)] for o in self.others if int(frame) in o]
         if subject is None or not others:
+            return None
+        return others_footprint(camera, subject, others, radius_m=self.radius_m)
+
+    def apply(self, frame: int, camera: Camera, matte: np.ndarray) -> np.ndarray:
+        """``matte`` ((H, W) uint8 of ``camera``, frame ``frame`` of the take) with the others cleared (a copy)."""
+        clear = self.footprint(frame, camera)
+        if clear is None:
             return matte
-        clear = others_footprint(camera, subject, others, radius_m=self.radius_m)
         out = matte.copy()
         out[clear[:out.shape[0], :out.shape[1]]] = 0
+        return out
+
+    def blank(self, frame: int, camera: Camera, image: np.ndarray, plate: np.ndarray) -> np.ndarray:
+        """``image`` ((H, W, 3) uint8 of ``camera``) with the others' pixels taken from ``plate``
+        (the camera's clean plate, the same shape), a copy; ``image`` itself where none is cleared."""
+        check_shape("plate", plate, image.shape)
+        clear = self.footprint(frame, camera)
+        if clear is None or not clear.any():
+            return image
+        out = np.array(image, copy=True)
+        clear = clear[:out.shape[0], :out.shape[1]]
+        out[clear] = plate[clear]
         return out
 
     def describe(self) -> dict[str, Any]:
         """What the store records (``attrs.semvol.people_mask``)."""
         return dict(self.sources or {"radius_m": self.radius_m})
+
+
+class OthersBlanked:
+    """A labeller that sees every frame with the other people painted over by the clean plate.
+
+    Wraps any backend (:class:`~semvol_cli.detectors.Detector`); one that does not look at the pixels
+    (``needs_frames`` false: imported keypoints) is served as it is.
+
+    Parameters
+    ----------
+    inner : Detector
+    exclude : PeopleExclusion
+    rig : Rig
+        The capture's cameras, sized as its frames.
+    plate : callable
+        ``plate(camera)`` -> the camera's ``(H, W, 3) uint8`` clean plate
+        (:meth:`~semvol_cli.io.capture.Capture.clean_plate`).
+    """
+
+    def __init__(self, inner: Detector, *, exclude: PeopleExclusion, rig: Rig,
+                 plate: Callable[[str], np.ndarray]) -> None:
+        self.inner, self.exclude, self.rig, self.plate = inner, exclude, rig, plate
+        self.name = inner.name
+        self.needs_frames = inner.needs_frames
+
+    @property
+    def sides(self) -> str:
+        """The inner backend's (read after its :meth:`prepare`)."""
+        return getattr(self.inner, "sides", "body")
+
+    def prepare(self, *, cameras: Sequence[str], sizes: Mapping[str, tuple[int, int]],
+                frames: Sequence[int]) -> None:
+        self.inner.prepare(cameras=cameras, sizes=sizes, frames=frames)
+
+    def detect(self, frame: np.ndarray | None, *, camera: str, index: int,
+               matte: np.ndarray | None = None) -> Detection:
+        """The inner backend's detection in ``frame`` with the others painted over."""
+        if frame is not None:
+            frame = self.exclude.blank(index, self.rig[camera], frame, self.plate(camera))
+        return self.inner.detect(frame, camera=camera, index=index, matte=matte)
+
+    def describe(self) -> dict[str, Any]:
+        """The inner backend's block with ``others_blanked`` (the exclusion's files and radius)."""
+        return {**self.inner.describe(), "others_blanked": self.exclude.describe()}

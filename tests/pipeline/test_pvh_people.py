@@ -1,6 +1,7 @@
 """The PVH of the subject alone (semvol_cli.pipeline.pvh_people, imaging.people_mask): on a rendered
 take of two people passing each other, the other person's capsules cleared from the mattes empty
-its voxels and keep the subject's."""
+its voxels and keep the subject's; painted over by the clean plate in the frames the labeller sees
+(``OthersBlanked``), the fused joints of ``infer`` follow the subject instead of the other person."""
 
 from __future__ import annotations
 
@@ -9,6 +10,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from semvol_cli.detectors import Detection
 from semvol_cli.errors import ConfigError
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.imaging.people_mask import capsule_footprint, others_footprint
@@ -16,9 +18,13 @@ from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.io.stores import open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
+from semvol_cli.pipeline.fuse import fuse_with_labels
+from semvol_cli.pipeline.infer import DEFAULT_MODEL, build_capture_pvh, infer_store, load_trained
+from semvol_cli.pipeline.label import write_label_store
+from semvol_cli.pipeline.labellers import make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.pvh import build_pvh_store
-from semvol_cli.pipeline.pvh_people import PeopleExclusion
+from semvol_cli.pipeline.pvh_people import OthersBlanked, PeopleExclusion
 from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.synth.config import SynthConfig
@@ -126,3 +132,78 @@ def test_mattes_of_the_subject_alone(take, tmp_path):
     assert PeopleExclusion.from_options(None, []) is None
     r = run_cli("infer", cap, "-o", tmp_path / "r.zarr", "--other-joints", cap / "joints3d_P2.csv")
     assert "--subject-joints FILE" in one_line_error(r)
+
+
+class _Seen:
+    """A labeller that records the frames it is given."""
+
+    name, needs_frames, sides = "seen", True, "body"
+
+    def __init__(self) -> None:
+        self.frames: list[np.ndarray] = []
+
+    def prepare(self, **_) -> None:
+        pass
+
+    def detect(self, frame, *, camera, index, matte=None) -> Detection:
+        self.frames.append(frame)
+        return Detection(keypoints=np.full((26, 3), np.nan))
+
+    def describe(self) -> dict:
+        return {"name": self.name}
+
+
+def test_the_labeller_sees_the_clean_plate_where_the_others_are(take):
+    _, cap, rig = take
+    exclude = PeopleExclusion.from_files(cap / "joints3d.csv", [cap / "joints3d_P2.csv"])
+    with load_capture(cap, frames=lambda n: range(2, 3)) as c:
+        seen = _Seen()
+        blanked = OthersBlanked(seen, exclude=exclude, rig=c.rig, plate=c.clean_plate)
+        for cam in rig:
+            (_, image), = c.iter_frames(cam.name, c.frames)
+            blanked.detect(image, camera=cam.name, index=2)
+            clear = exclude.footprint(2, cam)
+            assert clear.any() and clear.mean() < 0.5
+            np.testing.assert_array_equal(seen.frames[-1][clear], c.clean_plate(cam.name)[clear])
+            np.testing.assert_array_equal(seen.frames[-1][~clear], image[~clear])
+            assert exclude.blank(99, cam, image, c.clean_plate(cam.name)) is image  # no joints at frame 99
+    assert blanked.describe()["others_blanked"]["others"] == [str(cap / "joints3d_P2.csv")]
+    assert blanked.needs_frames and blanked.sides == "body" and blanked.detect(None, camera="cam_01", index=2)
+
+
+@pytest.fixture(scope="module")
+def passing(tmp_path_factory):
+    """4 cameras at 320 x 180, 6 frames where the two people pass each other (the hips 0.7-0.8 m apart)."""
+    if not DEFAULT_MODEL.is_file():
+        pytest.skip("no packaged default model")
+    root = tmp_path_factory.mktemp("infer_people")
+    cap = write_synth_capture(SynthConfig(seed=5, rig="ring4", size=(320, 180), start=40, max_frames=6, people=2,
+                                          grid_resolution=16), root / "cap").path
+    return root, cap
+
+
+@pytest.mark.slow
+def test_infer_fuses_the_subjects_detections_not_the_other_persons(passing):
+    root, cap = passing
+    views = ["cam_01", "cam_02"]
+    exclude = PeopleExclusion.from_files(cap / "joints3d.csv", [cap / "joints3d_P2.csv"])
+    loaded = load_trained(None, device="cpu")
+    truth = read_joints_csv(cap / "joints3d.csv")[1]
+
+    def mpjpe(joints: np.ndarray) -> float:
+        return float(np.nanmean(np.linalg.norm(joints - truth, axis=-1)))
+
+    with load_capture(cap) as c:
+        pvh = build_capture_pvh(c, views, root, loaded=loaded, label_for_fusion=True, exclude=exclude)
+        infer_store(pvh, root / "result.zarr", loaded=loaded, rig=c.rig, labels=root / "labels.zarr")
+        # the cpm on the same cleared mattes but the frames as they are: the other person's limbs in its crops
+        write_label_store(c, root / "mattes.zarr", root / "unblanked.zarr", cameras=views,
+                          backend=make_labeller("cpm", capture_root=c.root))
+        rig = c.rig
+    result = open_store(root / "result.zarr", stage="result")
+    unblanked = fuse_with_labels(np.asarray(result["joints_lstm"][:]), np.asarray(result["frame_index"][:]),
+                                 labels=root / "unblanked.zarr", rig=rig, views=views).joints
+    # measured 2026-12-24: 64 mm, and 256 mm with the unblanked frames (the network's own: 94 mm)
+    assert mpjpe(np.asarray(result["joints"][:])) < 0.09
+    assert mpjpe(unblanked) > 0.18
+    assert semvol_attrs(open_store(root / "labels.zarr", stage="labels"))["detector"].get("others_blanked")
