@@ -7,8 +7,12 @@ Renders (or reuses) ``WORK/p2`` (``synth capture --people 2``) and ``WORK/p1`` (
 same subject, alone); triangulates ``WORK/p2``'s keypoint files with ``--people all`` and takes the
 person nearer the subject's ground truth as the subject, the other as the other person (their
 triangulated joints, not the truth, feed the exclusion); then runs ``semvol infer --cams N`` on each
-(``--subject-joints``/``--other-joints``: the other person cleared from infer's own mattes) and
-prints the MPJPE of the fused joints and of the network's (``joints_lstm``) against ``joints3d.csv``.
+(``--subject-joints``/``--other-joints``: the other person cleared from infer's own mattes and
+painted over by the clean plate in the frames its labeller sees) and prints the MPJPE of the fused
+joints and of the network's (``joints_lstm``) against ``joints3d.csv``.  ``--joints-noise-mm S``
+adds seeded Gaussian noise of S mm per axis to every joint of both people's triangulated joints
+before they feed the exclusion (the triangulation of real detections is not exact), their results
+kept apart as ``r2m<S>_VIEW.zarr``.
 """
 
 from __future__ import annotations
@@ -21,7 +25,7 @@ import numpy as np
 import zarr
 
 from semvol_cli.io.calibration import read_calibration
-from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.joints_csv import read_joints_csv, write_joints_csv
 from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.pipeline.triangulate_people import triangulate_people_files
 from semvol_cli.synth.config import SynthConfig
@@ -45,6 +49,19 @@ def _infer(cap: Path, out: Path, cams: int, start_view: str, exclude: tuple[Path
     return {k: round(_mpjpe(np.asarray(g[k][:]), truth), 1) for k in ("joints", "joints_lstm") if k in g}
 
 
+def _noisy(paths: list[Path], noise_mm: float, work: Path, seed: int) -> list[Path]:
+    """``paths`` (joints CSVs) with Gaussian noise of ``noise_mm`` per axis, written to ``work``."""
+    if noise_mm <= 0:
+        return paths
+    rng = np.random.default_rng(seed)
+    out = []
+    for p in paths:
+        frames, joints = read_joints_csv(p)
+        out.append(work / f"noise{noise_mm:g}_{p.name}")
+        write_joints_csv(out[-1], frames, joints + rng.normal(0.0, noise_mm / 1000.0, joints.shape))
+    return out
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--work", type=Path, default=Path("/tmp/people_pvh"))
@@ -53,6 +70,8 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--cams", type=int, default=2)
     ap.add_argument("--start-views", default="cam_01")
+    ap.add_argument("--joints-noise-mm", type=float, default=0.0,
+                    help="Gaussian noise (mm per axis) added to the people's joints that feed the exclusion")
     ap.add_argument("--reuse", action="store_true", help="Read result stores already in WORK instead of inferring")
     args = ap.parse_args()
     caps = {}
@@ -67,12 +86,13 @@ def main() -> None:
                                        people="all", overwrite=True)
     truth = read_joints_csv(two / "joints3d.csv")[1]
     paths = sorted((r.path for r in results), key=lambda p: _mpjpe(read_joints_csv(p)[1], truth))
-    exclude = tuple(paths)
-    rows = {"subject_triangulated_mm": round(_mpjpe(read_joints_csv(paths[0])[1], truth), 1)}
+    exclude = tuple(_noisy(paths, args.joints_noise_mm, args.work / "tri", args.seed))
+    rows = {"subject_triangulated_mm": round(_mpjpe(read_joints_csv(exclude[0])[1], truth), 1)}
+    masked = f"r2m{args.joints_noise_mm:g}" if args.joints_noise_mm > 0 else "r2m"
     for view in args.start_views.split(","):
         rows[view] = {
             "two_people": _infer(two, args.work / f"r2_{view}.zarr", args.cams, view, (), args.reuse),
-            "two_people_masked": _infer(two, args.work / f"r2m_{view}.zarr", args.cams, view, exclude, args.reuse),
+            "two_people_masked": _infer(two, args.work / f"{masked}_{view}.zarr", args.cams, view, exclude, args.reuse),
             "alone": _infer(caps[1], args.work / f"r1_{view}.zarr", args.cams, view, (), args.reuse),
         }
     print(json.dumps(rows, indent=1))
