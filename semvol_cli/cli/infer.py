@@ -74,7 +74,8 @@ def infer(
                                             "docs/performance.md).")] = "auto",
     subject_joints: Annotated[Path | None, typer.Option("--subject-joints", help="The subject's joints CSV: with "
                                                         "--other-joints, the others are cleared from the mattes "
-                                                        "(docs/pvh.md, 'Several people').")] = None,
+                                                        "and painted over by the clean plate in the frames the "
+                                                        "detector sees (docs/pvh.md, 'Several people').")] = None,
     other_joints: Annotated[list[Path] | None, typer.Option("--other-joints", help="Another person's joints CSV "
                                                             "(repeat it per person).")] = None,
     max_memory: MaxMemoryOpt = None,
