@@ -15,13 +15,20 @@ A take from its capture folder to a result store, meshes and joints (docs/api.md
     api.export_mesh(result.path, "meshes")
     api.export_joints(result.path, "joints.csv")
     frames, joints = api.read_joints(result.path)  # (T,), (T, 26, 3) world metres
+
+Several people in view, one result store each (``result_P1.zarr``, ...)::
+
+    for person in api.infer_people("capture", "result.zarr", ["joints_P1.csv", "joints_P2.csv"], cams=2):
+        api.export_joints(person.path, person.path.with_suffix(".csv"))
 """
 
 from __future__ import annotations
 
 import dataclasses
+import inspect
 from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
@@ -32,7 +39,7 @@ from semvol_cli.io.stores import open_store
 from semvol_cli.pipeline.export_joints import export_joints as _export_joints
 from semvol_cli.pipeline.export_joints import result_joints
 from semvol_cli.pipeline.infer import InferResult
-from semvol_cli.pipeline.infer_request import InferRequest, run_infer
+from semvol_cli.pipeline.infer_request import InferRequest, run_infer, run_infer_people
 from semvol_cli.pipeline.joint_cleanup import CleanupConfig
 from semvol_cli.pipeline.mattes import MattesResult, run_mattes
 from semvol_cli.pipeline.mesh import MeshExportResult, export_mesh_frames
@@ -46,8 +53,8 @@ from semvol_cli.volume.mesh import MeshConfig
 
 __all__ = [
     "BodyShapeConfig", "CleanupConfig", "FusionConfig", "InferResult", "MatteConfig", "MattesResult", "MeshConfig",
-    "MeshExportResult", "TriangulationResult", "export_joints", "export_mesh", "infer", "load_capture", "mattes",
-    "no_progress", "read_joints", "triangulate",
+    "MeshExportResult", "TriangulationResult", "export_joints", "export_mesh", "infer", "infer_people",
+    "load_capture", "mattes", "no_progress", "read_joints", "triangulate",
 ]
 
 
@@ -103,13 +110,54 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
     InferResult
         ``path`` (the result store), ``frames`` (its count) and ``present`` (frames with a subject).
     """
-    request = InferRequest(input=Path(capture), output=Path(output), model=_path(model), device=device,
-                           calibration=_path(calibration), cams=cams, start_view=start_view, views=views,
-                           frames=frames, fusion=fusion, tta=tta, labels=_path(labels), overwrite=overwrite,
-                           matte_side=matte_side, budget=MemoryBudget.from_option(max_memory),
-                           exclude=PeopleExclusion.from_options(_path(subject_joints),
-                                                                [Path(p) for p in other_joints]))
-    return run_infer(request, progress=progress)
+    options = {k: v for k, v in locals().items() if k not in ("capture", "output", "progress")}
+    return run_infer(_infer_request(capture, output, (), options), progress=progress)
+
+
+def infer_people(capture: str | Path, output: str | Path, people_joints: Sequence[str | Path], **options: Any
+                 ) -> list[InferResult]:
+    """``semvol infer --people-joints``: one result store per person in view of a capture folder.
+
+    Each person in turn is the subject and the others are cleared from the mattes and painted over
+    in the labeller's frames (docs/pvh.md, "Several people").
+
+    Parameters
+    ----------
+    capture, output : path
+        The capture folder; ``output`` names the stores: ``result.zarr`` with ``joints_P1.csv``,
+        ``joints_P2.csv`` writes ``result_P1.zarr`` and ``result_P2.zarr`` (the CSVs' stems less the
+        prefix they share).
+    people_joints : sequence of path
+        Every person's joints CSV (``semvol triangulate --people all``), two or more, each with a
+        row for every frame of the take.
+    **options
+        Those of :func:`infer` but ``subject_joints`` and ``other_joints``.
+
+    Returns
+    -------
+    list of InferResult
+        One per person, in the order of ``people_joints``.
+    """
+    known = {k: p.default for k, p in inspect.signature(infer).parameters.items() if p.kind is p.KEYWORD_ONLY}
+    wrong = sorted(set(options) - set(known) | {"subject_joints", "other_joints"} & set(options))
+    if wrong:
+        raise TypeError(f"infer_people() got unexpected keyword arguments {wrong} (those of infer() but "
+                        "subject_joints and other_joints)")
+    chosen = {**known, **options}
+    request = _infer_request(capture, output, tuple(Path(p) for p in people_joints), chosen)
+    return run_infer_people(request, progress=chosen.pop("progress"))
+
+
+def _infer_request(capture: str | Path, output: str | Path, people: tuple[Path, ...], o: dict[str, Any]
+                   ) -> InferRequest:
+    """The request of :func:`infer` (``o``: its keyword arguments) or of :func:`infer_people` (``people``)."""
+    return InferRequest(input=Path(capture), output=Path(output), model=_path(o["model"]), device=o["device"],
+                        calibration=_path(o["calibration"]), cams=o["cams"], start_view=o["start_view"],
+                        views=o["views"], frames=o["frames"], fusion=o["fusion"], tta=o["tta"],
+                        labels=_path(o["labels"]), overwrite=o["overwrite"], matte_side=o["matte_side"],
+                        budget=MemoryBudget.from_option(o["max_memory"]),
+                        exclude=PeopleExclusion.from_options(_path(o["subject_joints"]),
+                                                             [Path(p) for p in o["other_joints"]]), people=people)
 
 
 def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", shape: str | None = None,

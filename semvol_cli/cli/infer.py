@@ -78,6 +78,11 @@ def infer(
                                                         "detector sees (docs/pvh.md, 'Several people').")] = None,
     other_joints: Annotated[list[Path] | None, typer.Option("--other-joints", help="Another person's joints CSV "
                                                             "(repeat it per person).")] = None,
+    people_joints: Annotated[list[Path] | None, typer.Option("--people-joints", help="Every person's joints CSV, "
+                                                             "once per person (`semvol triangulate --people all`'s "
+                                                             "joints_P1.csv ...): one result store per person, that "
+                                                             "person the subject, named after its CSV (-o result.zarr: "
+                                                             "result_P1.zarr ...).")] = None,
     max_memory: MaxMemoryOpt = None,
     overwrite: OverwriteOpt = False,
 ) -> None:
@@ -87,12 +92,16 @@ def infer(
     model trained with semantic channels, labels of the chosen views by the same labeller. The
     final joints fuse the network's with those 2D detections (``--no-fuse`` keeps the network's).
     """
-    from semvol_cli.pipeline.infer_request import InferRequest, run_infer
+    from semvol_cli.pipeline.infer_request import InferRequest, run_infer, run_infer_people
 
     request = InferRequest.from_options(
         input=input, output=output, model=model, cams=cams, start_view=start_view, views=views, frames=frames,
         device=device, calibration=calibration, fuse=fuse, fuse_weight=fuse_weight, fuse_agree=fuse_agree,
         smooth_s=smooth_s, fuse_sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m, tta=tta,
         labels=labels, overwrite=overwrite, matte_side=matte_side, max_memory=max_memory,
-        subject_joints=subject_joints, other_joints=other_joints or [])
-    run_infer(request, progress=progress_bar)
+        subject_joints=subject_joints, other_joints=other_joints or [], people_joints=people_joints or [])
+    if not people_joints:
+        run_infer(request, progress=progress_bar)
+        return
+    for person, result in zip(people_joints, run_infer_people(request, progress=progress_bar), strict=True):
+        typer.echo(f"{result.path}: {person}'s joints ({result.present} of {result.frames} frames with the person)")

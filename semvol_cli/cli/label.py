@@ -73,6 +73,14 @@ def label(
         str | None, typer.Option("--subject", help="Keypoint files with several people: label only this one, "
                                  "followed over views and frames: largest, centre or an ID (docs/labels.md).")
     ] = None,
+    subject_joints: Annotated[
+        Path | None, typer.Option("--subject-joints", help="The subject's joints CSV: with --other-joints, a detector "
+                                  "that looks at the frames (cpm, mediapipe) sees the others painted over by the "
+                                  "clean plate (docs/pvh.md, 'Several people').")
+    ] = None,
+    other_joints: Annotated[
+        list[Path] | None, typer.Option("--other-joints", help="Another person's joints CSV (repeat it per person).")
+    ] = None,
     views: Annotated[str | None, typer.Option("--views", help="Only these cameras: a,b,c (default: all).")] = None,
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] frames of the take.")] = None,
     calibration: CalibrationOpt = None,
@@ -84,15 +92,18 @@ def label(
     from semvol_cli.io.stores import check_output_path
     from semvol_cli.pipeline.label import check_belief_scale, write_label_store
     from semvol_cli.pipeline.labellers import label_detector
+    from semvol_cli.pipeline.pvh_people import PeopleExclusion, blank_others
     from semvol_cli.resources import MemoryBudget
 
     check_output_path(output, overwrite=overwrite, folder=True, replaces="store:labels")
     check_belief_scale(belief_scale)
     MemoryBudget.from_option(max_memory)  # a bad value, before the detector is made
+    exclude = PeopleExclusion.from_options(subject_joints, other_joints or [])
     sel = None if frames is None else (lambda n: parse_frames(frames, n))
     backend = label_detector(detector, capture=capture, keypoints=keypoints, keypoint_format=keypoint_format,
                              model=model)
     with load_capture(capture, calibration=calibration, frames=sel) as cap:
+        backend = blank_others(backend, exclude, cap)
         with progress_bar("label", len(cap.frames)) as advance:
             write_label_store(
                 cap, mattes, output, backend=backend, beliefs=beliefs, belief_scale=belief_scale,

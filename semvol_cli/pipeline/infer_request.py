@@ -7,6 +7,7 @@ whose mattes, labels and PVH are made first, through the model (:mod:`semvol_cli
 
 from __future__ import annotations
 
+import dataclasses
 import logging
 from collections.abc import Sequence
 from dataclasses import dataclass, field
@@ -32,13 +33,13 @@ from semvol_cli.pipeline.infer import (
 )
 from semvol_cli.pipeline.mattes import AUTO_SIDE, auto_matte_side, parse_matte_side
 from semvol_cli.pipeline.pvh import check_pvh_size
-from semvol_cli.pipeline.pvh_people import PeopleExclusion
+from semvol_cli.pipeline.pvh_people import PeopleExclusion, every_person, people_outputs
 from semvol_cli.pipeline.selection import choose_views, parse_frames
 from semvol_cli.profiling import stage
 from semvol_cli.progress import Progress
 from semvol_cli.resources import MemoryBudget
 
-__all__ = ["InferRequest", "parse_fuse_weight", "run_infer"]
+__all__ = ["InferRequest", "parse_fuse_weight", "person_requests", "run_infer", "run_infer_people"]
 
 log = logging.getLogger(__name__)
 
@@ -65,6 +66,8 @@ class InferRequest:
     ``fusion`` is None with ``--no-fuse``. ``matte_side`` is a number of pixels (0: full resolution)
     or ``"auto"`` (:func:`~semvol_cli.pipeline.mattes.auto_matte_side`, resolved against the capture's
     calibration). Made, it has checked the output path (first), ``tta`` and ``matte_side``.
+    ``people`` (``--people-joints``) holds every person's joints CSV: :func:`run_infer_people` writes
+    one result store per person (:func:`person_requests`), ``output`` names them and is not itself written.
     """
 
     input: Path
@@ -83,9 +86,14 @@ class InferRequest:
     matte_side: int | str = AUTO_SIDE
     budget: MemoryBudget = field(default_factory=MemoryBudget.from_option)
     exclude: PeopleExclusion | None = None
+    people: tuple[Path, ...] = ()
 
     def __post_init__(self) -> None:
-        check_output_path(self.output, overwrite=self.overwrite, folder=True, replaces="store:result")
+        if self.people and self.exclude is not None:
+            raise ConfigError(f"--people-joints {self.people[0]}: give either every person's joints (--people-joints) "
+                              "or the subject's and the others' (--subject-joints, --other-joints), not both")
+        if not self.people:
+            check_output_path(self.output, overwrite=self.overwrite, folder=True, replaces="store:result")
         check_quarter_turns(self.tta, name="--tta")
         if parse_matte_side(self.matte_side) != self.matte_side:
             raise ConfigError(f"--matte-side {self.matte_side!r}: give {AUTO_SIDE!r} or a number of pixels as an int")
@@ -96,7 +104,8 @@ class InferRequest:
                      calibration: Path | None, fuse: bool, fuse_weight: str, fuse_agree: float, smooth_s: float,
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
                      overwrite: bool, matte_side: int | str = AUTO_SIDE, max_memory: float | None = None,
-                     subject_joints: Path | None = None, other_joints: Sequence[Path] = ()) -> InferRequest:
+                     subject_joints: Path | None = None, other_joints: Sequence[Path] = (),
+                     people_joints: Sequence[Path] = ()) -> InferRequest:
         """Parse and check the option values (each error names its flag)."""
         if fuse_sides not in FUSION_SIDES:
             raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
@@ -106,7 +115,8 @@ class InferRequest:
                    start_view=start_view, views=views, frames=frames, fusion=fusion, tta=tta, labels=labels,
                    overwrite=overwrite, matte_side=parse_matte_side(matte_side),
                    budget=MemoryBudget.from_option(max_memory),
-                   exclude=PeopleExclusion.from_options(subject_joints, other_joints))
+                   exclude=PeopleExclusion.from_options(subject_joints, other_joints),
+                   people=tuple(Path(p) for p in people_joints))
 
 
 def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -137,6 +147,8 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
         opened = load_capture(request.input, calibration=request.calibration, frames=sel)
     with opened as cap:
         fps, n = cap.fps, len(cap.frames)
+        if request.exclude is not None:
+            request.exclude.check_frames(cap.frames, take=request.input, frame_count=cap.frame_count)
         chosen = choose_views(cap.rig, request.cams, request.start_view, request.views, default=2)
         if labels is not None and fusion is not None:
             check_labels_views(labels, chosen)
@@ -166,11 +178,50 @@ def _matte_side(option: int | str, cap: Capture, cams: list[Camera], voxel_m: fl
     return side
 
 
-def run_infer(request: InferRequest, *, progress: Progress) -> InferResult:
-    """Load the model and write the result store of ``request.input`` (a PVH store or a capture folder)."""
+def _load(request: InferRequest) -> LoadedModel:
     with stage("load model"):
         loaded = load_trained(request.model, device=request.device)
     frames_at_once(loaded, request.budget)  # a model one frame of which does not fit, before any work
+    return loaded
+
+
+def run_infer(request: InferRequest, *, progress: Progress) -> InferResult:
+    """Load the model and write the result store of ``request.input`` (a PVH store or a capture folder)."""
+    if request.people:
+        raise ConfigError("--people-joints writes one result store per person: run it with run_infer_people")
+    loaded = _load(request)
     if (request.input / "zarr.json").is_file():
         return _infer_pvh_store(request, loaded, progress)
     return _infer_capture(request, loaded, progress)
+
+
+def person_requests(request: InferRequest) -> list[InferRequest]:
+    """One request per person of ``request.people``: that person the subject, the others excluded, the
+    result store named after its CSV (:func:`~semvol_cli.pipeline.pvh_people.people_outputs`); every
+    output path checked before any work.
+
+    Raises
+    ------
+    ConfigError
+        Fewer than two people, two CSVs of the same name, or a PVH store as the input.
+    OutputExistsError
+        A person's result store exists without ``overwrite``.
+    """
+    if (request.input / "zarr.json").is_file():
+        raise ConfigError("--people-joints applies to a capture folder; for a PVH store, build one per person "
+                          "with `semvol build-pvh --subject-joints`")
+    return [dataclasses.replace(request, output=out, exclude=exclude, people=())
+            for out, exclude in zip(people_outputs(request.output, request.people), every_person(request.people),
+                                    strict=True)]
+
+
+def run_infer_people(request: InferRequest, *, progress: Progress) -> list[InferResult]:
+    """``semvol infer --people-joints``: a result store per person of a capture folder, each person in turn
+    the subject (the others cleared from the mattes and painted over in the labeller's frames).
+
+    The model is loaded once; each store is written atomically as :func:`run_infer` writes one, so
+    a run stopped at the second person leaves the first person's store whole and no other.
+    """
+    requests = person_requests(request)
+    loaded = _load(request)
+    return [_infer_capture(r, loaded, progress) for r in requests]

@@ -10,12 +10,14 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from semvol_cli import api
 from semvol_cli.detectors import Detection
 from semvol_cli.errors import ConfigError
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.imaging.people_mask import capsule_footprint, others_footprint
 from semvol_cli.io.capture import load_capture
-from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.joints2d_csv import read_joints2d_csv
+from semvol_cli.io.joints_csv import read_joints_csv, write_joints_csv
 from semvol_cli.io.stores import open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.pipeline.fuse import fuse_with_labels
@@ -24,7 +26,14 @@ from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.pvh import build_pvh_store
-from semvol_cli.pipeline.pvh_people import OthersBlanked, PeopleExclusion
+from semvol_cli.pipeline.pvh_people import (
+    OthersBlanked,
+    PeopleExclusion,
+    blank_others,
+    every_person,
+    people_outputs,
+    person_labels,
+)
 from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.synth.config import SynthConfig
@@ -207,3 +216,130 @@ def test_infer_fuses_the_subjects_detections_not_the_other_persons(passing):
     assert mpjpe(np.asarray(result["joints"][:])) < 0.09
     assert mpjpe(unblanked) > 0.18
     assert semvol_attrs(open_store(root / "labels.zarr", stage="labels"))["detector"].get("others_blanked")
+
+
+def _people_csvs(cap: Path, into: Path, *, drop: int = 0, extra: bool = False) -> list[Path]:
+    """The take's two people as ``j_P1.csv`` (the subject) and ``j_P2.csv``, the last ``drop`` rows of
+    P2 left out, or a row beyond the take's frames added (``extra``)."""
+    out = []
+    for name, truth in (("j_P1.csv", "joints3d.csv"), ("j_P2.csv", "joints3d_P2.csv")):
+        frames, joints = read_joints_csv(cap / truth)
+        if name == "j_P2.csv":
+            frames, joints = frames[:len(frames) - drop], joints[:len(joints) - drop]
+            if extra:
+                frames, joints = np.append(frames, frames[-1] + 10), np.concatenate([joints, joints[-1:]])
+        write_joints_csv(into / name, frames, joints)
+        out.append(into / name)
+    return out
+
+
+def test_every_person_is_the_subject_once(take, tmp_path):
+    _, cap, rig = take
+    paths = _people_csvs(cap, tmp_path)
+    assert person_labels(paths) == ["P1", "P2"]
+    assert person_labels([Path("anna.csv"), Path("ben.csv")]) == ["anna", "ben"]
+    assert people_outputs(tmp_path / "result.zarr", paths) == [tmp_path / "result_P1.zarr", tmp_path / "result_P2.zarr"]
+    first, second = every_person(paths)
+    cam = rig.cameras[0]
+    truth = [read_joints_csv(p)[1][2] for p in paths]
+    (u1, v1), (u2, v2) = (np.rint(cam.project(t[HIPS:HIPS + 1])[0][0]).astype(int) for t in truth)
+    # frame 2: the first person's exclusion clears the second one's hips and keeps its own, and the other way round
+    assert first.footprint(2, cam)[v2, u2] and not first.footprint(2, cam)[v1, u1]
+    assert second.footprint(2, cam)[v1, u1] and not second.footprint(2, cam)[v2, u2]
+    assert first.sources["others"] == [str(paths[1])] and second.sources["subject"] == str(paths[1])
+    with pytest.raises(ConfigError, match="two or more"):
+        every_person(paths[:1])
+    with pytest.raises(ConfigError, match="named 'j_P1'"):
+        every_person([paths[0], tmp_path / "x" / "j_P1.csv"])
+
+
+def test_a_persons_csv_of_another_take_is_refused(take, tmp_path):
+    _, cap, _ = take
+    short = _people_csvs(cap, tmp_path, drop=2)
+    with pytest.raises(ConfigError, match=r"j_P2.csv: no rows for frames 4, 5 of .*triangulate --people all"):
+        PeopleExclusion.from_files(short[0], short[1:]).check_frames(range(6), take=cap, frame_count=6)
+    PeopleExclusion.from_files(short[0], short[1:]).check_frames(range(4), take=cap, frame_count=6)  # frames 0-3
+    (tmp_path / "b").mkdir()
+    beyond = _people_csvs(cap, tmp_path / "b", extra=True)
+    with pytest.raises(ConfigError, match=r"j_P2.csv: frames 15 are beyond the 6 frames of .*another take"):
+        PeopleExclusion.from_files(beyond[0], beyond[1:]).check_frames(range(6), take=cap, frame_count=6)
+
+
+def test_infer_people_joints_refusals(take, tmp_path):
+    _, cap, _ = take
+    paths = _people_csvs(cap, tmp_path, drop=2)
+    r = run_cli("infer", cap, "-o", tmp_path / "r.zarr", "--people-joints", paths[0])
+    assert "give every person's joints CSV" in one_line_error(r)
+    r = run_cli("infer", cap, "-o", tmp_path / "r.zarr", "--people-joints", paths[0], "--people-joints", paths[1],
+                "--subject-joints", paths[0], "--other-joints", paths[1])
+    assert "not both" in one_line_error(r)
+    (tmp_path / "r_P2.zarr").mkdir()
+    r = run_cli("infer", cap, "-o", tmp_path / "r.zarr", "--people-joints", paths[0], "--people-joints", paths[1])
+    assert "r_P2.zarr" in one_line_error(r)  # every person's store is checked before any work
+    if DEFAULT_MODEL.is_file():
+        r = run_cli("infer", cap, "-o", tmp_path / "s.zarr", "--people-joints", paths[0], "--people-joints", paths[1])
+        assert "j_P2.csv: no rows for frames 4, 5" in one_line_error(r)
+        assert not list(tmp_path.glob("s_*.zarr"))
+    with pytest.raises(TypeError, match="subject_joints"):
+        api.infer_people(cap, tmp_path / "t.zarr", paths, subject_joints=paths[0])
+
+
+def test_label_paints_the_others_over_for_a_detector_of_the_frames(take):
+    _, cap, rig = take
+    exclude = PeopleExclusion.from_files(cap / "joints3d.csv", [cap / "joints3d_P2.csv"])
+    with load_capture(cap, frames=lambda n: range(2, 3)) as c:
+        seen = _Matte()
+        blanked = blank_others(seen, exclude, c)
+        cam = rig.cameras[1]
+        matte = np.ones((cam.height, cam.width), np.float32)
+        blanked.detect(None, camera=cam.name, index=2, matte=matte)
+        clear = exclude.footprint(2, cam)
+        assert clear.any() and not seen.mattes[-1][clear].any() and seen.mattes[-1][~clear].all() and matte.all()
+        assert blank_others(seen, None, c) is seen
+        with pytest.raises(ConfigError, match="'keypoints' detector does not look at the frames.*--subject"):
+            blank_others(_Files(), exclude, c)
+
+
+class _Matte(_Seen):
+    """A labeller that records the mattes it is given."""
+
+    def __init__(self) -> None:
+        super().__init__()
+        self.mattes: list[np.ndarray] = []
+
+    def detect(self, frame, *, camera, index, matte=None) -> Detection:
+        self.mattes.append(matte)
+        return super().detect(frame, camera=camera, index=index, matte=matte)
+
+
+class _Files(_Seen):
+    """Imported keypoints: a labeller that does not look at the pixels."""
+
+    name, needs_frames = "keypoints", False
+
+
+def _nearer_the_other(cap: Path, labels: Path, views: list[str]) -> tuple[int, int]:
+    """(detected joints, those nearer the other person's true 2D joints than the subject's) of a labels store."""
+    kp = np.asarray(open_store(labels, stage="labels")["keypoints"][:])
+    seen = near = 0
+    for c, cam in enumerate(views):
+        subject = read_joints2d_csv(cap / "ground_truth" / "joints2d" / f"{cam}.csv")[1]
+        other = read_joints2d_csv(cap / "ground_truth" / "joints2d_P2" / f"{cam}.csv")[1]
+        ok = kp[:, c, :, 2] > 0
+        uv = kp[:, c, :, :2]
+        seen += int(ok.sum())
+        near += int((ok & (np.linalg.norm(uv - other, axis=-1) < np.linalg.norm(uv - subject, axis=-1))).sum())
+    return seen, near
+
+
+@pytest.mark.slow
+def test_label_with_the_cpm_sees_the_subject_alone(passing, tmp_path):
+    _, cap = passing
+    r = run_cli("label", cap, "-o", tmp_path / "l.zarr", "--detector", "cpm", "--views", "cam_01,cam_02",
+                "--subject-joints", cap / "joints3d.csv", "--other-joints", cap / "joints3d_P2.csv")
+    assert r.exit_code == 0, r.output
+    seen, near = _nearer_the_other(cap, tmp_path / "l.zarr", ["cam_01", "cam_02"])
+    # measured 2026-12-24: 28 of 312 joints nearer the other person, 124 of 312 with the frames as they are
+    assert seen > 250 and near < 0.15 * seen
+    detector = semvol_attrs(open_store(tmp_path / "l.zarr", stage="labels"))["detector"]
+    assert detector["others_blanked"]["others"] == [str(cap / "joints3d_P2.csv")]
