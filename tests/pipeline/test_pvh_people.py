@@ -343,3 +343,22 @@ def test_label_with_the_cpm_sees_the_subject_alone(passing, tmp_path):
     assert seen > 250 and near < 0.15 * seen
     detector = semvol_attrs(open_store(tmp_path / "l.zarr", stage="labels"))["detector"]
     assert detector["others_blanked"]["others"] == [str(cap / "joints3d_P2.csv")]
+
+
+@pytest.mark.slow
+def test_infer_every_person_of_the_take(passing, tmp_path):
+    _, cap = passing
+    paths = _people_csvs(cap, tmp_path)
+    r = run_cli("infer", cap, "-o", tmp_path / "res.zarr", "--views", "cam_01,cam_02",
+                "--people-joints", paths[0], "--people-joints", paths[1])
+    assert r.exit_code == 0, r.output
+    assert f"{tmp_path / 'res_P2.zarr'}: {paths[1]}'s joints" in " ".join(r.output.split())
+    truths = [read_joints_csv(cap / t)[1] for t in ("joints3d.csv", "joints3d_P2.csv")]
+    for person, (own, other) in enumerate((truths, truths[::-1]), start=1):
+        out = tmp_path / f"P{person}.csv"
+        assert run_cli("export-joints", tmp_path / f"res_P{person}.zarr", "-o", out).exit_code == 0
+        joints = read_joints_csv(out)[1]
+        # measured 2026-12-24: P1 63 mm and P2 88 mm of their own joints, 730 mm of the other's
+        assert np.nanmean(np.linalg.norm(joints - own, axis=-1)) < 0.13
+        assert np.nanmean(np.linalg.norm(joints - other, axis=-1)) > 0.5
+    assert not (tmp_path / "res.zarr").exists()  # only the people's stores
