@@ -19,6 +19,7 @@ from semvol_cli.io.joints_csv import read_joints_csv, write_joints_csv
 from semvol_cli.io.keypoints import write_openpose_json
 from semvol_cli.joints import N_JOINTS
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
+from semvol_cli.pipeline.infer_request import person_requests
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.synth.rigs import ring_rig
 
@@ -148,3 +149,21 @@ def test_infer_takes_the_other_peoples_joints_to_clear_from_the_mattes(tmp_path,
     api.infer(EXAMPLE, tmp_path / "result.zarr", subject_joints=EXAMPLE / "joints3d.csv", other_joints=[str(other)])
     api.infer(EXAMPLE, tmp_path / "result.zarr")
     assert requests[0].exclude is not None and requests[1].exclude is None
+
+
+def test_infer_people_makes_a_request_per_person(tmp_path, monkeypatch):
+    frames, joints = read_joints_csv(EXAMPLE / "joints3d.csv")
+    people = [tmp_path / "j_P1.csv", tmp_path / "j_P2.csv"]
+    for k, path in enumerate(people):  # two people 3 m apart
+        write_joints_csv(path, frames, joints + np.array([3.0 * k, 0.0, 0.0]))
+    asked = []
+    monkeypatch.setattr(api, "run_infer_people", lambda request, progress: asked.append(request))
+    api.infer_people(EXAMPLE, tmp_path / "result.zarr", people, cams=3)
+    (request,) = asked
+    assert request.people == tuple(people) and request.cams == 3 and request.exclude is None
+    first, second = person_requests(request)
+    assert (first.output, second.output) == (tmp_path / "result_P1.zarr", tmp_path / "result_P2.zarr")
+    assert first.exclude.sources["subject"] == str(people[0]) and second.exclude.sources["others"] == [str(people[0])]
+    assert first.cams == second.cams == 3 and not first.people
+    with pytest.raises(TypeError, match="unexpected keyword arguments \\['camz'\\]"):
+        api.infer_people(EXAMPLE, tmp_path / "result.zarr", people, camz=3)
