@@ -572,9 +572,12 @@ def run_build_pvh(request: BuildPVHRequest, *, progress: Progress) -> PVHStageRe
     """Read the capture's calibration, pick the views and frames, and build the PVH store."""
     m = open_store(request.mattes, stage="mattes")
     with load_capture(request.capture, calibration=request.calibration, frames=slice(0, None)) as cap:
-        rig, provenance = cap.rig, cap.provenance
+        rig, provenance, frame_count = cap.rig, cap.provenance, cap.frame_count
     chosen = choose_views(rig, request.cams, request.start_view, request.views) or list(rig.names)
     positions = parse_frames(request.frames, m["frame_index"].shape[0])
+    if request.exclude is not None:  # the people's CSVs of this take, a row for every frame to carve
+        taken = np.asarray(m["frame_index"][:])[list(positions)]
+        request.exclude.check_frames(taken.tolist(), take=request.capture, frame_count=frame_count)
     box = SearchBox.parse(request.search_box) if request.search_box else None
     with progress("build-pvh", len(positions)) as advance:
         return build_pvh_store(rig, request.mattes, request.output, views=chosen, grid_config=request.grid_config,

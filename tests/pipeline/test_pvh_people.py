@@ -120,6 +120,10 @@ def test_build_pvh_options(take, tmp_path):
     r = run_cli("build-pvh", cap, "-m", root / "mattes.zarr", "-o", tmp_path / "q.zarr",
                 "--other-joints", cap / "joints3d_P2.csv")
     assert "--subject-joints FILE" in one_line_error(r) and not (tmp_path / "q.zarr").exists()
+    short = _people_csvs(cap, tmp_path, drop=3)  # P2's rows of frames 3-5 left out
+    r = run_cli("build-pvh", cap, "-m", root / "mattes.zarr", "-o", tmp_path / "q.zarr", "--resolution", "16",
+                "--frames", "2:4", "--subject-joints", short[0], "--other-joints", short[1])
+    assert "j_P2.csv: no rows for frames 3 of" in one_line_error(r) and not (tmp_path / "q.zarr").exists()
 
 
 def test_mattes_of_the_subject_alone(take, tmp_path):
