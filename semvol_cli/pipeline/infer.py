@@ -341,7 +341,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
         build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
                         capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded),
-                        labels_from_keypoints=from_keypoints, made_from=cap.provenance, budget=budget)
+                        labels_from_keypoints=from_keypoints, made_from=cap.provenance, budget=budget,
+                        exclude=exclude)  # the mattes are cleared already: recorded (people_mask) for the result
     return pvh
 
 

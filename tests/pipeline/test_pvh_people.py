@@ -365,4 +365,6 @@ def test_infer_every_person_of_the_take(passing, tmp_path):
         # measured 2026-12-24: P1 63 mm and P2 88 mm of their own joints, 730 mm of the other's
         assert np.nanmean(np.linalg.norm(joints - own, axis=-1)) < 0.13
         assert np.nanmean(np.linalg.norm(joints - other, axis=-1)) > 0.5
+        mask = semvol_attrs(open_store(tmp_path / f"res_P{person}.zarr", stage="result"))["people_mask"]
+        assert mask["subject"] == str(paths[person - 1]) and mask["others"] == [str(paths[2 - person])]
     assert not (tmp_path / "res.zarr").exists()  # only the people's stores
