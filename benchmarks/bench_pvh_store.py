@@ -53,15 +53,12 @@ def child(mattes: str, out: str, n_views: int) -> None:
     from bench_pvh import ring
 
     from semvol_cli.geometry.rig import Rig
-    from semvol_cli.pipeline.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
+    from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 
     rig = Rig(cameras=tuple(ring(8)))
     views = list(rig.neighbours(n_views).names)
     t0 = time.perf_counter()
-    res = build_pvh_store(rig, Path(mattes), Path(out), views=views, grid_config=GridConfig(),
-                          pvh_config=PVHConfig(), overwrite=True)
+    res = build_pvh_store(rig, Path(mattes), Path(out), PVHStoreConfig(views=views), overwrite=True)
     dt = time.perf_counter() - t0
     print(json.dumps({"frames": res.frames, "present": res.present, "seconds": dt,
                       "peak_rss_mib": resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024}))

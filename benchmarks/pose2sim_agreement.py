@@ -173,7 +173,7 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
     from semvol_cli.pipeline.label import write_label_store
     from semvol_cli.pipeline.labellers import make_labeller
     from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
+    from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
     from semvol_cli.pipeline.triangulate import summary_path, triangulate_label_store
 
     work = Path(work)
@@ -221,9 +221,10 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
                 overwrite=True))
         step(f"pvh {vs.name}", pvh[vs.name], "pvh", ("mattes", f"labels {labeller} {vs.name}"),
              lambda p, vs=vs, own=own: build_pvh_store(
-                 cap.rig, mattes, p, views=list(vs.views), grid_config=grid, pvh_config=pvh_cfg,
-                 capture_path=str(cap.root), overwrite=True, labels_path=own, semantic=semantic,
-                 labels_from_keypoints=own is not None and model_reads_keypoints(loaded)))
+                 cap.rig, mattes, p, PVHStoreConfig(
+                     views=vs.views, grid_config=grid, pvh_config=pvh_cfg, labels_path=own, semantic=semantic,
+                     labels_from_keypoints=own is not None and model_reads_keypoints(loaded)),
+                 capture_path=str(cap.root), overwrite=True))
         step(f"infer {vs.name}", results[vs.name], "result", (f"pvh {vs.name}",), lambda p, vs=vs: infer_store(
             pvh[vs.name], p, loaded=loaded, overwrite=True, fps=cap.fps, rig=cap.rig))
     return Stores(labels=labels, mattes=mattes, triangulation=tri, view_sets=tuple(sets), pvh=pvh,

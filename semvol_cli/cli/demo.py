@@ -79,15 +79,12 @@ def _demo(src: Path, output: Path, cams: int) -> None:
 def _demo_pvh(src: Path, rig: Rig, mattes_path: Path, output: Path, n: int, *, frames: int) -> MeshExportResult:
     """The PVH of ``n`` neighbouring views of ``rig`` from the demo's mattes, and its meshes."""
     from semvol_cli.pipeline.mesh import export_meshes
-    from semvol_cli.pipeline.pvh import build_pvh_store
-    from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
+    from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 
-    views = list(rig.neighbours(n).names)
     pvh_path = output / f"pvh_{n}cams.zarr"
     with progress_bar(f"build-pvh ({n} views)", frames) as advance:
-        build_pvh_store(rig, mattes_path, pvh_path, views=views, grid_config=GridConfig(), pvh_config=PVHConfig(),
-                        overwrite=True, advance=advance, capture_path=str(src))
+        build_pvh_store(rig, mattes_path, pvh_path, PVHStoreConfig(views=rig.neighbours(n).names), overwrite=True,
+                        advance=advance, capture_path=str(src))
     with progress_bar(f"export-mesh ({n} views)", frames) as advance:
         return export_meshes(pvh_path, output / f"meshes_{n}cams", format="obj", overwrite=True, advance=advance)
 

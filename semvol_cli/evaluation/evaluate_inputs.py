@@ -28,7 +28,7 @@ from semvol_cli.io.schema import ResultMeta
 from semvol_cli.io.stores import create_store, open_store, open_typed, semvol_attrs
 from semvol_cli.metrics.volume import to_probability
 from semvol_cli.pipeline.mattes import write_mattes_store
-from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.pvh import PVHConfig
 
@@ -201,6 +201,6 @@ def build_pvhs(cap, result: Volumes, work: Path, reference_out: Path | None, inp
         if out is None or key not in views:
             continue
         with progress(f"{key} PVH ({len(views[key])} views)", len(positions)) as advance:
-            build_pvh_store(rig, mattes, out, views=views[key], grid_config=grid, pvh_config=pvh_cfg,
-                            frames=positions, grid_like=like, overwrite=True, advance=advance,
-                            capture_path=str(cap.root))
+            config = PVHStoreConfig(views=views[key], grid_config=grid, pvh_config=pvh_cfg, frames=positions,
+                                    grid_like=like)
+            build_pvh_store(rig, mattes, out, config, overwrite=True, advance=advance, capture_path=str(cap.root))

@@ -37,7 +37,7 @@ from semvol_cli.pipeline.jobs import run_jobs, single_thread
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
-from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 from semvol_cli.pipeline.triangulate import summary_path, triangulate_label_store
 from semvol_cli.training.pairs import PairsConfig
 from semvol_cli.volume.grid import GridConfig
@@ -527,17 +527,19 @@ def prepare_test_capture(job: TestCaptureJob) -> dict[str, Any]:
                                   backend=make_labeller(job.labeller, capture_root=cap.root))
     semantic = pcfg.semantic_config() if job.labeller is not None else SemanticConfig()
     opts = {"grid_config": GridConfig(size_m=pcfg.size_m, resolution=pcfg.resolution),
-            "pvh_config": PVHConfig(combine=pcfg.combine, outside=pcfg.outside), "capture_path": str(job.capture)}
+            "pvh_config": PVHConfig(combine=pcfg.combine, outside=pcfg.outside)}
     for c in sorted({min(int(c), n) for c in job.cams}):
         views = capture_views(rig, c)
         pvh = out / f"pvh_c{c}.zarr"
         if not pvh.exists():
             sem = ({"labels_path": subset_labels[c], "semantic": semantic}
                    if semantic.form is not SemanticForm.NONE else {})
-            build_pvh_store(rig, mattes, pvh, views=views, **opts, **sem)
+            build_pvh_store(rig, mattes, pvh, PVHStoreConfig(views=views, **opts, **sem),
+                            capture_path=str(job.capture))
         ref = pvh if c >= n else out / f"ref_c{c}.zarr"
         if not ref.exists():
-            build_pvh_store(rig, mattes, ref, views=list(rig.names), grid_like=pvh, **opts)
+            build_pvh_store(rig, mattes, ref, PVHStoreConfig(views=rig.names, grid_like=pvh, **opts),
+                            capture_path=str(job.capture))
         made |= {f"pvh_{c}": pvh, f"ref_{c}": ref, f"views_{c}": views}
     for c in sorted({min(int(c), n) for c in job.triangulate}):
         if job.labeller is None:

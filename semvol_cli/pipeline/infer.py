@@ -55,7 +55,7 @@ from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
 from semvol_cli.pipeline.plates import read_plate_guide
-from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.profiling import stage
 from semvol_cli.resources import GIB, MemoryBudget
@@ -335,9 +335,10 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     grid, pvh_cfg = model_pvh_options(loaded)
     pvh = work / "pvh.zarr"
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
-        build_pvh_store(cap.rig, mattes, pvh, views=views, grid_config=grid, pvh_config=pvh_cfg, advance=advance,
-                        capture_path=str(cap.root), labels_path=labels, semantic=model_semantic(loaded),
-                        labels_from_keypoints=from_keypoints, made_from=cap.provenance, budget=budget)
+        config = PVHStoreConfig(views=views, grid_config=grid, pvh_config=pvh_cfg, labels_path=labels,
+                                semantic=model_semantic(loaded), labels_from_keypoints=from_keypoints)
+        build_pvh_store(cap.rig, mattes, pvh, config, advance=advance, capture_path=str(cap.root),
+                        made_from=cap.provenance, budget=budget)
     return pvh
 
 

@@ -26,7 +26,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, StoreError
+from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, ParameterError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_maps import keypoint_labels
 from semvol_cli.imaging.mattes import dequantize_matte
@@ -59,7 +59,7 @@ from semvol_cli.volume.semantic import (
     SemanticPVHBuilder,
 )
 
-__all__ = ["AXES_NOTE", "BuildPVHRequest", "PVHStageResult", "build_pvh_store", "check_pvh_size",
+__all__ = ["AXES_NOTE", "BuildPVHRequest", "PVHStageResult", "PVHStoreConfig", "build_pvh_store", "check_pvh_size",
            "pvh_memory_bytes", "check_semantic_inputs", "read_grid", "run_build_pvh"]
 
 log = logging.getLogger(__name__)
@@ -413,27 +413,79 @@ def _write_pvh(g, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: 
     return filled.count
 
 
-def build_pvh_store(
-    rig: Rig,
-    mattes_path: Path,
-    out: Path,
-    *,
-    views: Sequence[str],
-    grid_config: GridConfig,
-    pvh_config: PVHConfig,
-    frames: Sequence[int] | None = None,
-    search_box: SearchBox | None = None,
-    grid_like: Path | None = None,
-    overwrite: bool = False,
-    advance: Callable[[int], None] | None = None,
-    capture_path: str = "",
-    labels_path: Path | None = None,
-    semantic: SemanticConfig | None = None,
-    labels_from_keypoints: bool = False,
-    made_from: Provenance | None = None,
-    budget: MemoryBudget | None = None,
-    exclude: PeopleExclusion | None = None,
-) -> PVHStageResult:
+@dataclass(frozen=True, kw_only=True)
+class PVHStoreConfig:
+    """What a PVH store is built of: the views, the frames, the grid and the channels.
+
+    Parameters
+    ----------
+    views : sequence of str
+        Names of the cameras to combine (at least one, each once); kept as a tuple.
+    grid_config, pvh_config
+        Cube size/resolution and combination options.
+    frames : sequence of int, optional
+        Positions in the mattes store (all by default); kept as a tuple.
+    search_box : SearchBox, optional
+        Where to look for the subject (around the rig by default).
+    grid_like : Path, optional
+        Another PVH store whose per-frame grids are reused (e.g. an 8-view target for a 2-view
+        input), instead of locating the subject from these views.
+    labels_path : Path, optional
+        A ``labels`` store (`semvol label`) of the same capture covering the cameras and frames;
+        needed by the semantic forms, and only by them.
+    semantic : SemanticConfig
+        Semantic channels (none by default).
+    labels_from_keypoints : bool
+        Make each view's labels again from the labels store's keypoints and the mattes
+        (:meth:`_Labels.relabel`) instead of reading its label images: the channels of a model
+        trained on streamed samples (``semvol train --stream``), the same for every detector.
+    exclude : PeopleExclusion, optional
+        Other people to clear from every matte first (:mod:`~semvol_cli.pipeline.pvh_people`): the PVH
+        of the subject alone; recorded as ``people_mask``.
+
+    Raises
+    ------
+    ParameterError
+        No view or a view given twice, a frame position that is not a whole number, a semantic form
+        without ``labels_path`` (or ``labels_path`` without one), ``labels_from_keypoints`` without it.
+    """
+
+    views: Sequence[str]
+    grid_config: GridConfig = GridConfig()
+    pvh_config: PVHConfig = PVHConfig()
+    frames: Sequence[int] | None = None
+    search_box: SearchBox | None = None
+    grid_like: Path | None = None
+    labels_path: Path | None = None
+    semantic: SemanticConfig = SemanticConfig()
+    labels_from_keypoints: bool = False
+    exclude: PeopleExclusion | None = None
+
+    def __post_init__(self) -> None:
+        views = tuple(self.views)
+        if not views or not all(isinstance(v, str) for v in views):
+            raise ParameterError(f"views={list(views)}: give the names of the cameras to combine", "views")
+        if len(set(views)) < len(views):
+            raise ParameterError(f"views={list(views)}: give each camera once", "views")
+        object.__setattr__(self, "views", views)
+        if self.frames is not None:
+            if not all(isinstance(f, (int, np.integer)) and not isinstance(f, bool) for f in self.frames):
+                raise ParameterError("frames=...: give positions in the mattes store as whole numbers", "frames")
+            object.__setattr__(self, "frames", tuple(int(f) for f in self.frames))
+        semantic = self.semantic.form is not SemanticForm.NONE
+        if semantic and self.labels_path is None:
+            raise ParameterError(f"semantic form {self.semantic.form.value!r} needs labels_path=LABELS (a labels "
+                                 "store from `semvol label`)", "labels_path")
+        if not semantic and self.labels_path is not None:
+            raise ParameterError(f"labels_path={self.labels_path} is read by a semantic form only; give "
+                                 "semantic=SemanticConfig(form='parts' or 'dual') or no labels", "labels_path")
+        if self.labels_from_keypoints and self.labels_path is None:
+            raise ParameterError("labels_from_keypoints=True needs labels_path=LABELS", "labels_from_keypoints")
+
+
+def build_pvh_store(rig: Rig, mattes_path: Path, out: Path, config: PVHStoreConfig, *, overwrite: bool = False,
+                    advance: Callable[[int], None] | None = None, capture_path: str = "",
+                    made_from: Provenance | None = None, budget: MemoryBudget | None = None) -> PVHStageResult:
     """Build the PVH of the selected views for the selected frames and write a store.
 
     Parameters
@@ -444,26 +496,14 @@ def build_pvh_store(
         A ``mattes`` store of the same capture.
     out : Path
         The PVH store to write.
-    views : sequence of str
-        Names of the cameras to combine.
-    grid_config, pvh_config
-        Cube size/resolution and combination options.
-    frames : sequence of int, optional
-        Positions in the mattes store (all by default).
-    search_box : SearchBox, optional
-        Where to look for the subject (around the rig by default).
-    grid_like : Path, optional
-        Another PVH store whose per-frame grids are reused (e.g. an 8-view target for a 2-view
-        input), instead of locating the subject from these views.
-    labels_path : Path, optional
-        A ``labels`` store (`semvol label`) of the same capture covering the cameras and frames;
-        needed by the semantic forms.
-    semantic : SemanticConfig, optional
-        Semantic channels (none by default).
-    labels_from_keypoints : bool
-        Make each view's labels again from the labels store's keypoints and these mattes
-        (:meth:`_Labels.relabel`) instead of reading its label images: the channels of a model
-        trained on streamed samples (``semvol train --stream``), the same for every detector.
+    config : PVHStoreConfig
+        The views, frames, grid and channels.
+    overwrite : bool
+        Replace an existing PVH store at ``out``.
+    advance : callable, optional
+        Called with the number of frames done, block by block.
+    capture_path : str
+        The capture folder, recorded in the store.
     made_from : Provenance, optional
         The capture of ``rig``: the mattes, labels and ``grid_like`` stores must come from it
         (:func:`~semvol_cli.io.stores.check_provenance`). The PVH store records its fingerprint, else
@@ -471,37 +511,35 @@ def build_pvh_store(
     budget : MemoryBudget, optional
         The memory the run may take (default: a share of the available memory); a larger estimate
         (:func:`pvh_memory_bytes`) is refused before any frame is built.
-    exclude : PeopleExclusion, optional
-        Other people to clear from every matte first (:mod:`~semvol_cli.pipeline.pvh_people`): the PVH
-        of the subject alone; recorded as ``people_mask``.
     """
-    semantic = semantic or SemanticConfig()
-    check_semantic_inputs(semantic, labels_path)
-    mattes = dataclasses.replace(_MatteInput.open(mattes_path, rig, views, frames, made_from), exclude=exclude)
-    like_origin = None if grid_like is None else _like_origins(grid_like, grid_config, mattes, made_from)
+    views, grid = list(config.views), config.grid_config
+    mattes = dataclasses.replace(_MatteInput.open(mattes_path, rig, views, config.frames, made_from),
+                                 exclude=config.exclude)
+    like_origin = None if config.grid_like is None else _like_origins(config.grid_like, grid, mattes, made_from)
     labels = None
-    if semantic.form is not SemanticForm.NONE:
-        labels = _Labels(Path(labels_path), mattes.cameras, mattes.frames(mattes.positions), made_from)
-    builder = SemanticPVHBuilder(mattes.cameras, pvh_config, semantic)
-    check_pvh_size(grid_config.resolution, len(builder.channel_names), cameras=len(mattes.cameras),
+    if config.semantic.form is not SemanticForm.NONE:
+        labels = _Labels(Path(config.labels_path), mattes.cameras, mattes.frames(mattes.positions), made_from)
+    builder = SemanticPVHBuilder(mattes.cameras, config.pvh_config, config.semantic)
+    check_pvh_size(grid.resolution, len(builder.channel_names), cameras=len(mattes.cameras),
                    image_px=max(int(c.size[0]) * int(c.size[1]) for c in mattes.cameras), budget=budget)
-    box = search_box or SearchBox.around_rig(rig)
-    locator = SubjectLocator(mattes.cameras, box, config=pvh_config) if like_origin is None else None
-    framing = _Framing(grid_config=grid_config, like_origin=like_origin, locator=locator)
-    attrs = _pvh_attrs(builder=builder, views=views, grid_config=grid_config, pvh_config=pvh_config,
-                       semantic=semantic, labels_path=labels_path, labels_from_keypoints=labels_from_keypoints,
-                       box=box, grid_like=grid_like, mattes=mattes, capture_path=capture_path, made_from=made_from)
-    if exclude is not None:
-        attrs["people_mask"] = exclude.describe()
+    box = config.search_box or SearchBox.around_rig(rig)
+    locator = SubjectLocator(mattes.cameras, box, config=config.pvh_config) if like_origin is None else None
+    framing = _Framing(grid_config=grid, like_origin=like_origin, locator=locator)
+    attrs = _pvh_attrs(builder=builder, views=views, grid_config=grid, pvh_config=config.pvh_config,
+                       semantic=config.semantic, labels_path=config.labels_path,
+                       labels_from_keypoints=config.labels_from_keypoints, box=box, grid_like=config.grid_like,
+                       mattes=mattes, capture_path=capture_path, made_from=made_from)
+    if config.exclude is not None:
+        attrs["people_mask"] = config.exclude.describe()
     n = len(mattes.positions)
     with create_store(out, stage="pvh", overwrite=overwrite, attrs=attrs) as g:
         present_count = _write_pvh(
-            g, mattes, builder=builder, framing=framing, labels=labels, labels_from_keypoints=labels_from_keypoints,
-            views=views, advance=advance,
-            no_subject=lambda foreground: _no_subject(mattes_path, views, n, foreground, grid_like, box))
+            g, mattes, builder=builder, framing=framing, labels=labels,
+            labels_from_keypoints=config.labels_from_keypoints, views=views, advance=advance,
+            no_subject=lambda foreground: _no_subject(mattes_path, views, n, foreground, config.grid_like, box))
     log.info("read %s (%d frames, views %s)%s; wrote %s (%d frames, %d with a subject, %d^3 voxels of %.1f mm, "
-             "channels %s)", mattes_path, n, ", ".join(views), f" and {labels_path}" if labels else "", out, n,
-             present_count, grid_config.resolution, grid_config.voxel_size * 1000, ", ".join(builder.channel_names))
+             "channels %s)", mattes_path, n, ", ".join(views), f" and {config.labels_path}" if labels else "", out,
+             n, present_count, grid.resolution, grid.voxel_size * 1000, ", ".join(builder.channel_names))
     return PVHStageResult(path=Path(out), frames=n, present=present_count, cameras=tuple(views))
 
 
@@ -577,9 +615,9 @@ def run_build_pvh(request: BuildPVHRequest, *, progress: Progress) -> PVHStageRe
     positions = parse_frames(request.frames, m["frame_index"].shape[0])
     box = SearchBox.parse(request.search_box) if request.search_box else None
     with progress("build-pvh", len(positions)) as advance:
-        return build_pvh_store(rig, request.mattes, request.output, views=chosen, grid_config=request.grid_config,
-                               pvh_config=request.pvh_config, frames=positions, search_box=box,
-                               grid_like=request.grid_like, overwrite=request.overwrite, advance=advance,
-                               capture_path=str(request.capture), labels_path=request.labels,
-                               semantic=request.semantic, made_from=provenance, budget=request.budget,
-                               exclude=request.exclude)
+        config = PVHStoreConfig(views=chosen, grid_config=request.grid_config, pvh_config=request.pvh_config,
+                                frames=positions, search_box=box, grid_like=request.grid_like,
+                                labels_path=request.labels, semantic=request.semantic, exclude=request.exclude)
+        return build_pvh_store(rig, request.mattes, request.output, config, overwrite=request.overwrite,
+                               advance=advance, capture_path=str(request.capture), made_from=provenance,
+                               budget=request.budget)

@@ -63,7 +63,7 @@ from semvol_cli.pipeline.jobs import run_jobs
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import check_labeller, make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
-from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 from semvol_cli.volume.grid import GridConfig
 from semvol_cli.volume.pvh import PVHConfig
 from semvol_cli.volume.semantic import SemanticCombine, SemanticConfig, SemanticForm
@@ -269,10 +269,10 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
         pvh_info: dict[str, Any] = pvh_cfg.to_dict() | {"semantic": semantic.to_dict()}
         if labeller is not None:
             pvh_info["labels"] = {"detector": config.detector} | labeller.describe()
-        pvh_opts = {"grid_config": grid, "pvh_config": pvh_cfg, "capture_path": str(source.capture),
-                    "labels_path": labels_path, "semantic": semantic}
+        pvh_opts = {"grid_config": grid, "pvh_config": pvh_cfg, "labels_path": labels_path, "semantic": semantic}
         target_path = work / "target.zarr"
-        build_pvh_store(rig, work / "mattes.zarr", target_path, views=list(rig.names), **pvh_opts)
+        build_pvh_store(rig, work / "mattes.zarr", target_path, PVHStoreConfig(views=rig.names, **pvh_opts),
+                        capture_path=str(source.capture))
         if advance:
             advance(1)
         variants = variant_views(rig, config)
@@ -306,7 +306,9 @@ def build_pair_store(source: PairSource, out: Path, *, config: PairsConfig, work
                                       dimension_names=("v", "t", "c", "z", "y", "x"))
             for vi, var in enumerate(variants):
                 p = work / f"input_{vi}.zarr"
-                build_pvh_store(rig, work / "mattes.zarr", p, views=var["views"], grid_like=target_path, **pvh_opts)
+                build_pvh_store(rig, work / "mattes.zarr", p,
+                                PVHStoreConfig(views=var["views"], grid_like=target_path, **pvh_opts),
+                                capture_path=str(source.capture))
                 _copy_quantized(open_store(p, stage="pvh")["pvh"], inputs, (vi,))
                 shutil.rmtree(p)
                 if advance:

@@ -18,11 +18,10 @@ from semvol_cli.models import ModelConfig
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import GroundTruthDetector
 from semvol_cli.pipeline.mattes import write_mattes_store
-from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 from semvol_cli.testing import run_cli
 from semvol_cli.training.detector_noise import SWAP
 from semvol_cli.volume.grid import GridConfig
-from semvol_cli.volume.pvh import PVHConfig
 from semvol_cli.volume.semantic import SemanticConfig
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
@@ -53,9 +52,9 @@ def stores(tmp_path_factory):
 
 def _pvh(root: Path, rig, labels: str, from_keypoints: bool, name: str) -> np.ndarray:
     out = root / f"{name}.zarr"
-    build_pvh_store(rig, root / "mattes.zarr", out, views=VIEWS, grid_config=GridConfig(size_m=2.2, resolution=24),
-                    pvh_config=PVHConfig(), labels_path=root / labels, semantic=SemanticConfig(form="parts"),
-                    labels_from_keypoints=from_keypoints, grid_like=None)
+    build_pvh_store(rig, root / "mattes.zarr", out, PVHStoreConfig(
+        views=VIEWS, grid_config=GridConfig(size_m=2.2, resolution=24), labels_path=root / labels,
+        semantic=SemanticConfig(form="parts"), labels_from_keypoints=from_keypoints))
     return np.asarray(open_store(out, stage="pvh")["pvh"][:])
 
 

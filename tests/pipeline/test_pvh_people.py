@@ -17,7 +17,7 @@ from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.io.stores import open_store, semvol_attrs
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.pipeline.mattes import write_mattes_store
-from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.synth import write_synth_capture
 from semvol_cli.synth.body import BodyModel
@@ -25,7 +25,6 @@ from semvol_cli.synth.config import SynthConfig
 from semvol_cli.synth.rigs import ring_rig
 from semvol_cli.testing import one_line_error, run_cli
 from semvol_cli.volume.grid import GridConfig
-from semvol_cli.volume.pvh import PVHConfig
 
 pytest.importorskip("cv2")
 
@@ -61,8 +60,8 @@ def take(tmp_path_factory):
 
 def _pvh(root: Path, rig, name: str, exclude=None):
     out = root / f"{name}.zarr"
-    build_pvh_store(rig, root / "mattes.zarr", out, views=list(rig.names), grid_config=GridConfig(size_m=2.2,
-                    resolution=24), pvh_config=PVHConfig(), frames=[2, 3], exclude=exclude)
+    build_pvh_store(rig, root / "mattes.zarr", out, PVHStoreConfig(
+        views=rig.names, grid_config=GridConfig(size_m=2.2, resolution=24), frames=[2, 3], exclude=exclude))
     return open_store(out, stage="pvh")
 
 

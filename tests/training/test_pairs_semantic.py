@@ -165,15 +165,14 @@ def test_infer_labels_the_views_for_a_semantic_model_and_refuses_an_occupancy_pv
     from semvol_cli.imaging.mattes import MatteConfig
     from semvol_cli.io.capture import load_capture
     from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
+    from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
     from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
 
     with load_capture(capture) as cap:
         write_mattes_store(cap, tmp_path / "mattes.zarr", config=MatteConfig(), cameras=["cam_01", "cam_02"])
         rig = cap.rig
-    build_pvh_store(rig, tmp_path / "mattes.zarr", tmp_path / "pvh.zarr", views=["cam_01", "cam_02"],
-                    grid_config=GridConfig(size_m=2.2, resolution=16), pvh_config=PVHConfig())
+    build_pvh_store(rig, tmp_path / "mattes.zarr", tmp_path / "pvh.zarr",
+                    PVHStoreConfig(views=["cam_01", "cam_02"], grid_config=GridConfig(size_m=2.2, resolution=16)))
     msg = one_line_error(run_cli("infer", tmp_path / "pvh.zarr", "-o", tmp_path / "r.zarr", "--model", run_dir))
     assert "channels occupancy" in msg and "--semantic dual --semantic-combine mean --labels" in msg
     assert "--detector cpm" in msg and "--resolution 16" in msg

@@ -205,10 +205,9 @@ def test_infer_on_a_pvh_store_fuses_with_the_given_labels_only(run_dir, captures
     from semvol_cli.pipeline.label import write_label_store
     from semvol_cli.pipeline.labellers import GroundTruthDetector
     from semvol_cli.pipeline.mattes import write_mattes_store
-    from semvol_cli.pipeline.pvh import build_pvh_store
+    from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
     from semvol_cli.testing import truth_joints
     from semvol_cli.volume.grid import GridConfig
-    from semvol_cli.volume.pvh import PVHConfig
 
     capture, views = captures[0], ["cam_01", "cam_02"]
     with load_capture(capture) as cap:
@@ -216,8 +215,8 @@ def test_infer_on_a_pvh_store_fuses_with_the_given_labels_only(run_dir, captures
         write_label_store(cap, tmp_path / "mattes.zarr", tmp_path / "labels.zarr",
                           backend=GroundTruthDetector(capture_root=capture), cameras=views)
         rig = cap.rig
-    build_pvh_store(rig, tmp_path / "mattes.zarr", tmp_path / "pvh.zarr", views=views,
-                    grid_config=GridConfig(size_m=2.2, resolution=16), pvh_config=PVHConfig(),
+    build_pvh_store(rig, tmp_path / "mattes.zarr", tmp_path / "pvh.zarr",
+                    PVHStoreConfig(views=views, grid_config=GridConfig(size_m=2.2, resolution=16)),
                     capture_path=str(capture))
     res = run("infer", tmp_path / "pvh.zarr", "-o", tmp_path / "plain.zarr", "--model", run_dir)
     assert res.exit_code == 0, res.output
