@@ -38,7 +38,7 @@ from semvol_cli.pipeline.mattes import MattesResult, run_mattes
 from semvol_cli.pipeline.mesh import MeshExportResult, export_mesh_frames
 from semvol_cli.pipeline.pvh_people import PeopleExclusion
 from semvol_cli.pipeline.triangulate import TriangulationResult
-from semvol_cli.pipeline.triangulate_request import run_triangulation
+from semvol_cli.pipeline.triangulate_request import TriangulationOptions, run_triangulation
 from semvol_cli.progress import Progress, no_progress
 from semvol_cli.resources import MemoryBudget
 from semvol_cli.volume.body_shape import BodyShapeConfig
@@ -240,12 +240,13 @@ def triangulate(capture: str | Path | None, output: str | Path, *, labels: str |
     """
     given = cleanup or CleanupConfig()
     make = given if callable(given) else (lambda rate: dataclasses.replace(given, fps=given.fps or rate))
-    return run_triangulation(
-        capture=_path(capture), output=Path(output), labels=_path(labels), keypoints=_path(keypoints),
-        keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views, min_conf=min_conf,
-        threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
-        cleanup=make, calibration=_path(calibration),
-        markers=markers, people=people, subject=subject, overwrite=overwrite)
+    options = TriangulationOptions(keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views,
+                                   min_conf=min_conf, threshold_px=threshold_px, frames=frames,
+                                   resolve_sides=resolve_sides, cleanup=make, markers=markers, people=people,
+                                   subject=subject)
+    return run_triangulation(capture=_path(capture), output=Path(output), labels=_path(labels),
+                             keypoints=_path(keypoints), calibration=_path(calibration), options=options,
+                             overwrite=overwrite)
 
 
 def _path(value: str | Path | None) -> Path | None:

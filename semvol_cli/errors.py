@@ -103,7 +103,7 @@ OPTIONS = {
     "decimate": "--decimate", "upsample": "--upsample", "search_box": "--search-box", "marker_set": "--markers",
     "volume": "--volume", "max_px": "--max-error-px", "factor": "--bone-factor", "subject": "--subject",
     "people": "--people", "count": "--cams", "keypoint_format": "--keypoint-format", "rig": "--rig", "size": "--size",
-    "bvh_map": "--bvh-map", "scheme": "--bvh-scheme",
+    "bvh_map": "--bvh-map", "scheme": "--bvh-scheme", "min_conf": "--min-conf", "threshold_px": "--threshold-px",
 }
 _PARAMETER = re.compile(r"(?<![\w.])(" + "|".join(OPTIONS) + r")=")
 

@@ -116,14 +116,15 @@ def triangulate(
     """Triangulate 2D joints (confidence-weighted DLT, RANSAC over >2 views), then optionally reject outliers,
     fill gaps and low-pass filter the tracks (docs/triangulation.md)."""
     from semvol_cli.pipeline.joint_cleanup import CleanupConfig
-    from semvol_cli.pipeline.triangulate_request import run_triangulation
+    from semvol_cli.pipeline.triangulate_request import TriangulationOptions, run_triangulation
 
     settings = dict(max_error_px=max_error_px, volume=volume, volume_margin_m=volume_margin, bone_factor=bone_factor,
                     fill_gaps=fill_gaps, interpolation=interpolation.value, filter=filter.value, cutoff_hz=cutoff,
                     order=order, min_cutoff_hz=min_cutoff, beta=beta)
-    run_triangulation(capture=capture, output=output, labels=labels, keypoints=keypoints,
-                      keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views,
-                      min_conf=min_conf, threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
-                      cleanup=lambda rate: CleanupConfig(**settings, fps=fps or rate), calibration=calibration,
-                      markers=markers.value, people=None if people is None else people.value, subject=subject,
-                      overwrite=overwrite)
+    options = TriangulationOptions(
+        keypoint_format=keypoint_format, cams=cams, start_view=start_view, views=views, min_conf=min_conf,
+        threshold_px=threshold_px, frames=frames, resolve_sides=resolve_sides,
+        cleanup=lambda rate: CleanupConfig(**settings, fps=fps or rate), markers=markers.value,
+        people=None if people is None else people.value, subject=subject)
+    run_triangulation(capture=capture, output=output, labels=labels, keypoints=keypoints, calibration=calibration,
+                      options=options, overwrite=overwrite)

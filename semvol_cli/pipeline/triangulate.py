@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.errors import ConfigError, ParameterError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.geometry.sides import resolve_sides as resolve_sides_of
 from semvol_cli.geometry.triangulation import (
@@ -65,11 +65,18 @@ def summary_path(csv_path: Path) -> Path:
 
 
 def check_triangulation_options(*, min_conf: float, threshold_px: float) -> None:
-    """Refuse a confidence outside [0, 1] or a non-positive RANSAC threshold, naming the option."""
+    """Refuse a confidence outside [0, 1] or a non-positive RANSAC threshold, naming the parameter
+    (``min_conf=2.0``; the CLI words it as its option, :func:`~semvol_cli.errors.word_options`).
+
+    Raises
+    ------
+    ParameterError
+        Naming ``min_conf`` or ``threshold_px``.
+    """
     if not (math.isfinite(min_conf) and 0 <= min_conf <= 1):
-        raise ConfigError(f"--min-conf {min_conf}: give a confidence in [0, 1]")
+        raise ParameterError(f"min_conf={min_conf}: give a confidence in [0, 1]", "min_conf")
     if not (math.isfinite(threshold_px) and threshold_px > 0):
-        raise ConfigError(f"--threshold-px {threshold_px}: give a reprojection error in pixels > 0")
+        raise ParameterError(f"threshold_px={threshold_px}: give a reprojection error in pixels > 0", "threshold_px")
 
 
 def triangulate_keypoints(rig: Rig, keypoints: np.ndarray, *, min_conf: float = 0.3,
