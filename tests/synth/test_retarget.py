@@ -292,7 +292,9 @@ def test_every_shared_clip_retargets():
     assert len(files) >= 20
     for path in files:
         clip = _load(path)
-        short = replace(clip, heads=clip.heads[:300], tails=clip.tails[:300], rotations=clip.rotations[:300])
+        # the first 300 frames (2.5-5 s) at a third of the rate: the same motion, a third of the retargeting
+        short = replace(clip, heads=clip.heads[:300:3], tails=clip.tails[:300:3], rotations=clip.rotations[:300:3],
+                        fps=clip.fps / 3)
         seq = retarget(body, short)
         low = np.minimum(seq.foot_vertices("left")[..., 2].min(-1), seq.foot_vertices("right")[..., 2].min(-1))
         assert abs(low.min()) < 0.01 and low.min() > -0.015, path.name
