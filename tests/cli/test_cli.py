@@ -147,39 +147,42 @@ def test_export_mesh(stores, tmp_path, fmt):
     assert mesh.bounds[0][2] < 0.5 and 1.4 < mesh.bounds[1][2] < 2.1
 
 
-def test_demo_and_example_capture(tmp_path):
-    r = run("demo", "-o", tmp_path / "demo")
-    assert r.exit_code == 0, r.output
-    assert len(list((tmp_path / "demo" / "meshes_2cams").glob("*.obj"))) == 30
-    from semvol_cli.pipeline.infer import DEFAULT_MODEL
-
-    if DEFAULT_MODEL.is_file():  # the packaged network ran too: joints and refined meshes
-        from semvol_cli.io.joints_csv import read_joints_csv
-
-        frames, joints = read_joints_csv(tmp_path / "demo" / "joints.csv")
-        assert joints.shape == (30, 26, 3) and np.isfinite(joints).all()
-        assert len(list((tmp_path / "demo" / "meshes_refined").glob("*.obj"))) == 30
-        body = sorted((tmp_path / "demo" / "meshes_body").glob("*.obj"))
-        assert len(body) == 30 and trimesh.load(body[0], force="mesh").is_watertight
-    r = run("example-capture", tmp_path / "ex")
-    assert r.exit_code == 0 and (tmp_path / "ex" / "calibration.toml").exists()
-
-
-def test_demo_checks_cams_first_and_a_failed_demo_leaves_no_folder(tmp_path, monkeypatch):
+def test_demo_checks_cams_first_a_failed_demo_leaves_no_folder_and_a_demo_overwrites_its_own(tmp_path, monkeypatch):
+    demo = tmp_path / "demo"
     for bad in ("0", "1", "9"):
-        r = run("demo", "-o", tmp_path / "d", "--cams", bad)
-        assert r.exit_code == 1 and f"--cams {bad}" in r.output and not (tmp_path / "d").exists()
+        r = run("demo", "-o", demo, "--cams", bad)
+        assert r.exit_code == 1 and f"--cams {bad}" in r.output and not demo.exists()
 
     def fail(*args, **kwargs):
         raise KeyboardInterrupt
 
     monkeypatch.setattr("semvol_cli.cli.demo._demo_network", fail)
-    r = run("demo", "-o", tmp_path / "d")
-    assert r.exit_code != 0 and not (tmp_path / "d").exists()
+    r = run("demo", "-o", demo)  # interrupted after the mattes, PVHs and meshes
+    assert r.exit_code != 0 and not demo.exists()
     monkeypatch.undo()
-    assert run("demo", "-o", tmp_path / "d", "--cams", "2").exit_code == 0
-    r = run("demo", "-o", tmp_path / "d", "--overwrite")  # the same folder again
+    # where the failed demo was, the whole demo (--cams 2 by default)
+    r = run("demo", "-o", demo)
     assert r.exit_code == 0, r.output
+    assert len(list((demo / "meshes_2cams").glob("*.obj"))) == 30
+    from semvol_cli.pipeline.infer import DEFAULT_MODEL
+
+    if DEFAULT_MODEL.is_file():  # the packaged network ran too: joints and refined meshes
+        from semvol_cli.io.joints_csv import read_joints_csv
+
+        frames, joints = read_joints_csv(demo / "joints.csv")
+        assert joints.shape == (30, 26, 3) and np.isfinite(joints).all()
+        assert len(list((demo / "meshes_refined").glob("*.obj"))) == 30
+        body = sorted((demo / "meshes_body").glob("*.obj"))
+        assert len(body) == 30 and trimesh.load(body[0], force="mesh").is_watertight
+    assert "pass --overwrite" in one_line_error(run("demo", "-o", demo))  # its own folder: only with --overwrite
+    r = run("demo", "-o", demo, "--overwrite", "--cams", "2")  # the same folder again
+    assert r.exit_code == 0, r.output
+    assert len(list((demo / "meshes_2cams").glob("*.obj"))) == 30
+
+
+def test_example_capture(tmp_path):
+    r = run("example-capture", tmp_path / "ex")
+    assert r.exit_code == 0 and (tmp_path / "ex" / "calibration.toml").exists()
 
 
 # --------------------------------------------------------------------------- bad input
