@@ -26,6 +26,7 @@ from semvol_cli.detectors.cpm_model import CPM, FLIP_PERMUTATION, CPMConfig, cpm
 from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.evaluation.evaluate_labeller import evaluate_labeller, pck
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
+from semvol_cli.pipeline.jobs import single_thread
 from semvol_cli.training.train_labeller import TrainLabellerConfig, make_example, train_labeller
 
 runner = CliRunner()
@@ -111,8 +112,11 @@ def tiny_models(tiny_capture, tmp_path_factory) -> tuple[Path, Path, list[dict]]
     untrained = folder / "untrained.pt"
     save_cpm(untrained, CPM(TINY).eval())
     trained = folder / "trained.pt"
-    res = train_labeller([tiny_capture], trained, model_config=TINY,
-                         config=TrainLabellerConfig(epochs=20, batch=8, lr=5e-3, val_fraction=0.0, seed=0))
+    # one torch thread: this network is too small to gain from two, and on a busy 2-core machine two
+    # made its 20 epochs 8 times slower (37 s of CPU against 4.5 s)
+    with single_thread():
+        res = train_labeller([tiny_capture], trained, model_config=TINY,
+                             config=TrainLabellerConfig(epochs=20, batch=8, lr=5e-3, val_fraction=0.0, seed=0))
     return untrained, trained, res.history
 
 
@@ -122,7 +126,7 @@ def _loss(path: Path, capture: Path) -> float:
 
     model, _ = load_cpm(path)
     total = []
-    with load_capture(capture) as cap, torch.inference_mode():
+    with load_capture(capture) as cap, torch.inference_mode(), single_thread():
         for name in cap.names:
             fr, uv, _ = read_joints2d_csv(capture / "ground_truth" / "joints2d" / f"{name}.csv")
             ex = [make_example(cap.read(name, int(f)), u, model.config) for f, u in zip(fr, uv, strict=True)]
@@ -157,8 +161,9 @@ def test_resized_keeps_the_weights_and_scales_the_target_sigma():
 def test_train_labeller_fine_tunes_weights_at_another_input_size(tiny_capture, tiny_models, tmp_path):
     _, trained, _ = tiny_models
     out = tmp_path / "big.pt"
-    res = train_labeller([tiny_capture], out, init=trained, input_size=48,
-                         config=TrainLabellerConfig(epochs=1, batch=8, lr=1e-3, val_fraction=0.0, seed=0))
+    with single_thread():
+        res = train_labeller([tiny_capture], out, init=trained, input_size=48,
+                             config=TrainLabellerConfig(epochs=1, batch=8, lr=1e-3, val_fraction=0.0, seed=0))
     model, meta = load_cpm(out)
     assert model.config.input_size == 48 and res.steps > 0
     assert model.config.sigma_px == pytest.approx(TINY.sigma_px * 1.5)
