@@ -25,7 +25,7 @@ from semvol_cli.pipeline.infer import DEFAULT_MODEL, build_capture_pvh, infer_st
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
-from semvol_cli.pipeline.pvh import build_pvh_store
+from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
 from semvol_cli.pipeline.pvh_people import (
     OthersBlanked,
     PeopleExclusion,
@@ -40,7 +40,6 @@ from semvol_cli.synth.config import SynthConfig
 from semvol_cli.synth.rigs import ring_rig
 from semvol_cli.testing import one_line_error, run_cli
 from semvol_cli.volume.grid import GridConfig
-from semvol_cli.volume.pvh import PVHConfig
 
 pytest.importorskip("cv2")
 
@@ -76,8 +75,8 @@ def take(tmp_path_factory):
 
 def _pvh(root: Path, rig, name: str, exclude=None):
     out = root / f"{name}.zarr"
-    build_pvh_store(rig, root / "mattes.zarr", out, views=list(rig.names), grid_config=GridConfig(size_m=2.2,
-                    resolution=24), pvh_config=PVHConfig(), frames=[2, 3], exclude=exclude)
+    build_pvh_store(rig, root / "mattes.zarr", out, PVHStoreConfig(
+        views=rig.names, grid_config=GridConfig(size_m=2.2, resolution=24), frames=[2, 3], exclude=exclude))
     return open_store(out, stage="pvh")
 
 
