@@ -67,11 +67,11 @@ def infer(
                                                 "detections imported by `semvol label --detector openpose` (default: "
                                                 "the labels the model's semantic channels are made from).")] = None,
     matte_side: Annotated[str, typer.Option("--matte-side", help="Compute the mattes with the long side of the "
-                                            "images reduced to this many pixels, then brought back to full "
-                                            "resolution (0: at full resolution). auto: from the calibration, so "
-                                            "that a grid voxel still spans 10 px or more (a 1080x1920 take: 640, "
-                                            "about 6 times cheaper; small images: full resolution; "
-                                            "docs/performance.md).")] = "auto",
+                                            "images reduced to this many pixels, and keep them, and the label "
+                                            "images, at that size (0: at full resolution). auto: from the "
+                                            "calibration, so that a grid voxel still spans 10 px or more (a "
+                                            "1080x1920 take: 640, about 6 times cheaper; small images: full "
+                                            "resolution; docs/performance.md).")] = "auto",
     subject_joints: Annotated[Path | None, typer.Option("--subject-joints", help="The subject's joints CSV: with "
                                                         "--other-joints, the others are cleared from the mattes "
                                                         "(docs/pvh.md, 'Several people').")] = None,

@@ -13,7 +13,7 @@ import numpy as np
 
 from semvol_cli.errors import CalibrationError, check_shape
 
-__all__ = ["Camera", "rodrigues", "rodrigues_vector"]
+__all__ = ["Camera", "held_camera", "rodrigues", "rodrigues_vector"]
 
 
 def rodrigues(rvec: np.ndarray) -> np.ndarray:
@@ -384,3 +384,13 @@ class Camera:
         if depth is not None:
             ok &= depth > 0
         return ok
+
+
+def held_camera(camera: Camera, size: tuple[int, int]) -> Camera:
+    """``camera`` for its images resized to ``size`` ``(width, height)`` pixels (:meth:`Camera.scaled` by
+    the ratio of each side, as OpenCV resizes them), or itself at its own size: the camera of a matte
+    stored at a reduced resolution (``infer --matte-side``)."""
+    w, h = int(size[0]), int(size[1])
+    if (w, h) == tuple(camera.size):
+        return camera
+    return camera.scaled(w / camera.width, h / camera.height)

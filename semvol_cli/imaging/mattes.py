@@ -45,6 +45,7 @@ __all__ = [
     "ReducedMatte",
     "clean_matte",
     "dequantize_matte",
+    "enlarge_matte",
     "hsv_distance",
     "hsv_features",
     "matte_scale",
@@ -437,10 +438,11 @@ class ReducedMatte:
     so the matte's decisions need not be made per full-resolution pixel. The frame is reduced by
     ``scale`` (area averaging), matted against the plate reduced the same way with the pixel
     sizes of ``config`` (``clean_radius``, ``blur_sigma``, ``min_area``, ``max_hole_area``) scaled
-    with it, and the soft matte is enlarged back (bilinear) to the frame's size, so that every
-    stage after it is unchanged. ``scale == 1`` is exactly :func:`soft_matte`.
+    with it. :meth:`reduced` gives the soft matte at that size (what ``infer --matte-side`` stores,
+    sampled with the camera scaled to it); calling it enlarges it back (bilinear) to the frame's
+    size. ``scale == 1`` is exactly :func:`soft_matte`.
 
-    Build one per camera with :meth:`prepare`; call it on each frame.
+    Build one per camera with :meth:`prepare`; call it (or :meth:`reduced`) on each frame.
     """
 
     plate: PlateFeatures
@@ -463,14 +465,35 @@ class ReducedMatte:
                                     "max_hole_area": round(config.max_hole_area * scale**2)})
         return cls(plate=prepare_plate(plate_bgr, config), config=config, scale=scale, size=size)
 
-    def __call__(self, frame_bgr: np.ndarray) -> np.ndarray:
-        """``(H, W)`` float32 matte in [0, 1] of a full-resolution BGR frame."""
+    @property
+    def held_size(self) -> tuple[int, int]:
+        """``(width, height)`` of the matte :meth:`reduced` returns (the frame's size at ``scale == 1``)."""
+        return self.plate.size
+
+    def reduced(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """``(h, w)`` float32 matte in [0, 1] of a full-resolution BGR frame at :attr:`held_size`, not
+        enlarged: what a mattes store holds, sampled by the PVH with the camera scaled to it
+        (:meth:`~semvol_cli.geometry.camera.Camera.scaled`)."""
         if self.scale >= 1.0:
             return soft_matte(frame_bgr, self.plate, self.config)
         frame_bgr = _check_image("frame", frame_bgr)
         small = cv2.resize(frame_bgr, self.plate.size, interpolation=cv2.INTER_AREA)
-        m = soft_matte(small, self.plate, self.config)
-        return cv2.resize(m, (frame_bgr.shape[1], frame_bgr.shape[0]), interpolation=cv2.INTER_LINEAR)
+        return soft_matte(small, self.plate, self.config)
+
+    def __call__(self, frame_bgr: np.ndarray) -> np.ndarray:
+        """``(H, W)`` float32 matte in [0, 1] of a full-resolution BGR frame (:meth:`reduced`, enlarged back)."""
+        m = self.reduced(frame_bgr)
+        if self.scale >= 1.0:
+            return m
+        return enlarge_matte(m, (frame_bgr.shape[1], frame_bgr.shape[0]))
+
+
+def enlarge_matte(matte: np.ndarray, size: tuple[int, int]) -> np.ndarray:
+    """A float matte ``(h, w)`` brought to ``size`` ``(width, height)`` by bilinear interpolation (itself
+    when it has that size already)."""
+    if (matte.shape[1], matte.shape[0]) == tuple(size):
+        return matte
+    return cv2.resize(matte, tuple(size), interpolation=cv2.INTER_LINEAR)
 
 
 def _reduced_size(size: tuple[int, int], scale: float) -> tuple[int, int]:

@@ -258,6 +258,10 @@ class MattesMeta(StoreMeta):
         The :class:`~semvol_cli.imaging.mattes.MatteConfig` used.
     calibration : str or None
         The calibration file, where not the capture's own.
+    stored_sizes : tuple of (int, int)
+        Per camera, the size (width, height) of the mattes the store holds, where the mattes were kept at
+        a reduced resolution (``infer --matte-side``); empty in a store that holds them at the frames'
+        sizes (every store written before that). :meth:`held_size` reads either.
     """
 
     KIND: ClassVar[str] = "mattes"
@@ -267,9 +271,19 @@ class MattesMeta(StoreMeta):
     image_sizes: tuple[tuple[int, int], ...] = _key(_sizes)
     matte: dict[str, Any] = _key(_mapping, factory=dict)
     calibration: str | None = _key(_text_or_none, None)
+    stored_sizes: tuple[tuple[int, int], ...] = _key(_sizes, ())
 
     def _check(self, path: Path | str) -> None:
         _check_sizes(self, path)
+        if self.stored_sizes and len(self.stored_sizes) != len(self.cameras):
+            raise StoreError(f"{path} records {len(self.stored_sizes)} stored size(s) for {len(self.cameras)} "
+                             f"camera(s) (a damaged mattes store); make it again with `{self.COMMAND}`")
+
+    def held_size(self, camera: str) -> tuple[int, int]:
+        """``(width, height)`` in pixels of the mattes of ``camera`` the store holds: its stored size, or the
+        frame's in a store at full resolution."""
+        sizes = self.stored_sizes or self.image_sizes
+        return sizes[self.cameras.index(camera)]
 
 
 @dataclass(frozen=True, kw_only=True)

@@ -293,8 +293,9 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         model's labeller is not run. A camera without a clean plate has it estimated with these
         detections left out of the median (:func:`~semvol_cli.pipeline.plates.guided_plate`).
     matte_side : int
-        Compute the mattes with the long side of the images reduced to this many pixels (0: full
-        resolution; :func:`~semvol_cli.pipeline.mattes.write_mattes_store`).
+        Compute and store the mattes with the long side of the images reduced to this many pixels, and
+        make the PVH (and the label images it samples) at that size (0: full resolution;
+        :func:`~semvol_cli.pipeline.mattes.write_mattes_store`).
     budget : MemoryBudget, optional
         The memory each step may take (default: a share of the available memory).
     exclude : PeopleExclusion, optional

@@ -46,6 +46,7 @@ from semvol_cli.imaging.joint_maps import (
     keypoint_labels,
     labels_from_beliefs,
 )
+from semvol_cli.imaging.mattes import enlarge_matte
 from semvol_cli.imaging.overlays import draw_labels
 from semvol_cli.io.capture import Capture
 from semvol_cli.io.codecs import array_options
@@ -158,16 +159,18 @@ class _Mattes:
                              "`semvol mattes` with the same --frames, or restrict --frames")
         self.col = {c: names.index(c) for c in cameras}
         self.index, self.sizes = index, sizes
+        self.held = {c: meta.held_size(c) for c in cameras}  # reduced in an ``infer --matte-side`` store
         self.array = self.group["matte"]  # opening it reads its metadata: once, not per image
         cols = sorted(self.col.values())
         # the cameras' columns as one slice when they are contiguous (the usual case: all of them)
         self._cols = slice(cols[0], cols[-1] + 1) if cols == list(range(cols[0], cols[-1] + 1)) else None
 
     def read(self, camera: str, frame: int) -> np.ndarray:
-        """The ``(H, W)`` float32 matte in [0, 1] of one camera and frame."""
-        w, h = self.sizes[camera]
+        """The ``(H, W)`` float32 matte in [0, 1] of one camera and frame (at the frame's size: one the
+        store holds reduced is enlarged, :func:`~semvol_cli.imaging.mattes.enlarge_matte`)."""
+        w, h = self.held[camera]
         m = self.array[self.index[frame], self.col[camera], :h, :w]
-        return np.asarray(m, dtype=np.float32) / 255.0
+        return enlarge_matte(np.asarray(m, dtype=np.float32) / 255.0, self.sizes[camera])
 
     def read_frame(self, frame: int) -> dict[str, np.ndarray]:
         """The mattes of every camera at ``frame`` (as :meth:`read`), from one store read (zarr
@@ -177,8 +180,9 @@ class _Mattes:
         raw = np.asarray(self.array[self.index[frame], self._cols])
         out = {}
         for c, col in self.col.items():
-            w, h = self.sizes[c]
-            out[c] = np.asarray(raw[col - self._cols.start, :h, :w], dtype=np.float32) / 255.0
+            w, h = self.held[c]
+            out[c] = enlarge_matte(np.asarray(raw[col - self._cols.start, :h, :w], dtype=np.float32) / 255.0,
+                                   self.sizes[c])
         return out
 
 

@@ -6,7 +6,9 @@ Store layout (format 1)::
       matte        (t, camera, y, x) uint8  probability x 255; chunks (1, 1, H, W); cameras with
                                             smaller images are padded with zeros at the right/bottom
       frame_index  (t,) int64               frame of the take each t comes from
-      attrs["semvol"]: stage "mattes", cameras, image_sizes [[w, h], ...], matte config,
+      attrs["semvol"]: stage "mattes", cameras, image_sizes [[w, h], ...] (the frames'), matte config,
+                       computed_at {max_side, scale {camera: s}}, stored_sizes [[w, h], ...] (the mattes'
+                       held, where reduced: ``max_side`` > 0; absent in older stores: the frames' sizes),
                        clean_plates {camera: file, "estimated" or "estimated, performer left out"},
                        plate_guide {labels, held_share {camera: share}} (with a guide), capture, calibration
 """
@@ -22,7 +24,7 @@ from pathlib import Path
 import numpy as np
 
 from semvol_cli.errors import ConfigError, FrameReadError
-from semvol_cli.geometry.camera import Camera
+from semvol_cli.geometry.camera import Camera, held_camera
 from semvol_cli.geometry.sanity import rig_target
 from semvol_cli.imaging.mattes import (
     MatteConfig,
@@ -180,9 +182,10 @@ def write_mattes_store(
     frames : range, optional
         Absolute frame indices (``capture.frames`` by default).
     max_side : int
-        Compute each camera's matte with the long side of its images reduced to this many pixels
-        and bring it back to full resolution (:class:`~semvol_cli.imaging.mattes.ReducedMatte`);
-        0 (default) computes it at full resolution. The store is the same size either way.
+        Compute and store each camera's matte with the long side of its images reduced to this many
+        pixels (:meth:`~semvol_cli.imaging.mattes.ReducedMatte.reduced`; the store records the sizes it
+        holds as ``stored_sizes``, and its readers sample it with the camera scaled to them); 0
+        (default) computes and stores it at full resolution.
     budget : MemoryBudget, optional
         The memory the run may take (default: a share of the available memory); a larger estimate
         (:func:`~semvol_cli.imaging.mattes.matte_memory_bytes`) is refused before any frame is read.
@@ -209,11 +212,13 @@ def write_mattes_store(
         raise ConfigError(f"--clean-radius {config.clean_radius} px: at most {MAX_CLEAN_RADIUS} px (the clean-up's "
                           "time grows with the radius; for larger specks use --min-area); choose "
                           f"--clean-radius {most} or less")
-    wmax = max(s[0] for s in sizes)
-    hmax = max(s[1] for s in sizes)
-    _check_memory((wmax, hmax), len(names), config.clean_radius, budget or MemoryBudget.from_option())
+    _check_memory((max(s[0] for s in sizes), max(s[1] for s in sizes)), len(names), config.clean_radius,
+                  budget or MemoryBudget.from_option())
     scales = {n: matte_scale(s, max_side) for n, s in zip(names, sizes, strict=True)}
     plates, plate_src, held = _plates(capture, names, config, scales, plate_guide)
+    stored = [plates[n].held_size for n in names]
+    wmax, hmax = max(s[0] for s in stored), max(s[1] for s in stored)
+    rig = {n: held_camera(capture.rig[n], size) for n, size in zip(names, stored, strict=True)}
     attrs = {
         "cameras": names,
         "image_sizes": [list(s) for s in sizes],
@@ -226,6 +231,8 @@ def write_mattes_store(
         "encoding": "uint8 probability x 255",
         "computed_at": {"max_side": max_side, "scale": scales},
     }
+    if stored != [tuple(s) for s in sizes]:
+        attrs["stored_sizes"] = [list(s) for s in stored]
     if plate_guide is not None:
         attrs["plate_guide"] = {"labels": recorded_path(plate_guide.path), "held_share": held}
     if exclude is not None:
@@ -243,9 +250,9 @@ def write_mattes_store(
         for t, items in enumerate(timed("read+decode", zip(*iters, strict=False))):
             with stage("mattes"):
                 for c, (n, (f, frame)) in enumerate(zip(names, items, strict=True)):
-                    m = quantize_matte(plates[n](frame))
+                    m = quantize_matte(plates[n].reduced(frame))
                     if exclude is not None:
-                        m = exclude.apply(f, capture.rig[n], m)
+                        m = exclude.apply(f, rig[n], m)
                     buf[c, : m.shape[0], : m.shape[1]] = m
             with stage("write"):
                 arr[t] = buf

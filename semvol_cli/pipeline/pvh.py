@@ -24,9 +24,11 @@ from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
+import cv2
 import numpy as np
 
 from semvol_cli.errors import CaptureError, ConfigError, NoSubjectError, StoreError
+from semvol_cli.geometry.camera import held_camera
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.joint_maps import keypoint_labels
 from semvol_cli.imaging.mattes import dequantize_matte
@@ -151,13 +153,16 @@ def _format_frames(frames: Sequence[int]) -> str:
 
 
 class _Labels:
-    """The label images of the selected views and frames, from a ``labels`` store."""
+    """The label images of the selected views and frames, from a ``labels`` store (at the frames' sizes,
+    ``cameras``), at the sizes of the mattes they meet (``held``: the cameras scaled to them)."""
 
-    def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int], made_from: Provenance | None) -> None:
+    def __init__(self, path: Path, cameras: Sequence, frames: Sequence[int], made_from: Provenance | None,
+                 held: Sequence | None = None) -> None:
         self.group, meta = open_typed(path, "labels", made_from=made_from)
         names = list(meta.cameras)
         check_same_rig({c.name: tuple(c.size) for c in cameras}, meta, path=path, against="the calibration",
                        fix="run `semvol label` on this capture with those cameras")
+        self.cameras, self.held = list(cameras), list(cameras if held is None else held)
         index = {int(f): t for t, f in enumerate(self.group["frame_index"][:])}
         absent = [int(f) for f in frames if int(f) not in index]
         if absent:
@@ -169,20 +174,43 @@ class _Labels:
         self.array = self.group["labels"]
 
     def read(self, frames: Sequence[int]) -> list[np.ndarray]:
-        """Per camera, ``(len(frames), H, W)`` uint8 labels (padded to the store's largest frame)."""
-        return _read_block(self.array, [self.index[int(f)] for f in frames], self.cols)
+        """Per camera, ``(len(frames), H, W)`` uint8 labels (padded to the store's largest frame); reduced
+        (nearest label) to the held size of a camera whose mattes are held reduced, ``(len(frames), h, w)``."""
+        blocks = _read_block(self.array, [self.index[int(f)] for f in frames], self.cols)
+        for ci, (cam, held) in enumerate(zip(self.cameras, self.held, strict=True)):
+            if held.size != cam.size:
+                blocks[ci] = np.stack([cv2.resize(np.ascontiguousarray(b[:cam.height, :cam.width]), held.size,
+                                                  interpolation=cv2.INTER_NEAREST) for b in blocks[ci]])
+        return blocks
 
     def keypoints(self, frames: Sequence[int]) -> list[np.ndarray]:
         """Per camera, ``(len(frames), 26, 3)`` keypoints (pixels, confidence) of the labels."""
         return _read_block(self.group["keypoints"], [self.index[int(f)] for f in frames], self.cols)
 
-    def relabel(self, frames: Sequence[int], mattes: Sequence[np.ndarray], cameras: Sequence) -> list[np.ndarray]:
-        """Per camera, ``(len(frames), H, W)`` labels made again from the stored keypoints, gated by
+    def relabel(self, frames: Sequence[int], mattes: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """Per camera, ``(len(frames), h, w)`` labels made again from the stored keypoints, gated by
         these mattes (:func:`~semvol_cli.imaging.joint_maps.keypoint_labels`): what a model trained on
-        keypoint channels reads, whatever detector made the store."""
+        keypoint channels reads, whatever detector made the store. They are made at the mattes' held
+        size (the keypoints' pixels scaled to it, and with them the belief width)."""
         kps = self.keypoints(frames)
-        return [np.stack([keypoint_labels(kp[i], cam.size, matte=dequantize_matte(m[i, :cam.height, :cam.width]))[0]
-                          for i in range(len(frames))]) for kp, m, cam in zip(kps, mattes, cameras, strict=True)]
+        out = []
+        for kp, m, cam, held in zip(kps, mattes, self.cameras, self.held, strict=True):
+            kp = _scaled_keypoints(kp, cam, held)
+            out.append(np.stack([keypoint_labels(kp[i], held.size,
+                                                 matte=dequantize_matte(m[i, :held.height, :held.width]))[0]
+                                 for i in range(len(frames))]))
+        return out
+
+
+def _scaled_keypoints(keypoints: np.ndarray, camera, held) -> np.ndarray:
+    """``(..., 26, 3)`` keypoints (pixels of ``camera``'s frames, confidence) in the pixels of ``held`` (the same
+    camera for its images resized; pixel centres: ``x' + 0.5 = s (x + 0.5)``)."""
+    if held.size == camera.size:
+        return keypoints
+    out = np.array(keypoints, dtype=np.float64, copy=True)
+    for axis, s in ((0, held.width / camera.width), (1, held.height / camera.height)):
+        out[..., axis] = s * (out[..., axis] + 0.5) - 0.5
+    return out
 
 
 def _read_block(arr, positions: Sequence[int], cols: Sequence[int]) -> list[np.ndarray]:
@@ -220,7 +248,8 @@ class _MatteInput:
     cols: list[int]
     frame_index: np.ndarray
     positions: list[int]
-    cameras: list
+    cameras: list  # the calibration's cameras scaled to the mattes the store holds (its stored_sizes)
+    full: list  # the calibration's cameras, at the frames' sizes
     exclude: PeopleExclusion | None = None
 
     @classmethod
@@ -236,8 +265,9 @@ class _MatteInput:
         positions = list(range(len(m_frames))) if frames is None else list(frames)
         if positions and (min(positions) < 0 or max(positions) >= len(m_frames)):
             raise CaptureError(f"--frames selects beyond the {len(m_frames)} frames of {path}")
+        held = [held_camera(c, meta.held_size(c.name)) for c in sel]
         return cls(path=path, meta=meta, array=mattes["matte"], cols=[m_cams.index(v) for v in views],
-                   frame_index=m_frames, positions=positions, cameras=list(sel))
+                   frame_index=m_frames, positions=positions, cameras=held, full=list(sel))
 
     def frames(self, positions: Sequence[int]) -> list[int]:
         """The take's frames at ``positions`` of the store."""
@@ -336,13 +366,14 @@ class _Filled:
     foreground: float = 0.0  # the largest fraction of foreground pixels in any view, while no frame has a subject
 
 
-def _block_labels(labels: _Labels | None, frames: Sequence[int], mattes: list[np.ndarray], cameras: Sequence,
+def _block_labels(labels: _Labels | None, frames: Sequence[int], mattes: list[np.ndarray],
                   from_keypoints: bool) -> list[np.ndarray] | None:
-    """The label images of a block of frames: read, made again from the keypoints, or none."""
+    """The label images of a block of frames at the mattes' held sizes: read, made again from the
+    keypoints, or none."""
     if labels is None:
         return None
     if from_keypoints:
-        return labels.relabel(frames, mattes, cameras)
+        return labels.relabel(frames, mattes)
     return labels.read(frames)
 
 
@@ -360,7 +391,7 @@ def _fill_pvh(pv, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: 
             raw = mattes.read(block_pos)
         block_frames = mattes.frames(block_pos)
         with stage("detector/labels"):
-            raw_labels = _block_labels(labels, block_frames, raw, sel, labels_from_keypoints)
+            raw_labels = _block_labels(labels, block_frames, raw, labels_from_keypoints)
         for bi, f in enumerate(block_frames):
             images = [raw[ci][bi, :cam.height, :cam.width] for ci, cam in enumerate(sel)]
             if not filled.count:  # what the views see, for the message when no frame has a subject
@@ -481,7 +512,8 @@ def build_pvh_store(
     like_origin = None if grid_like is None else _like_origins(grid_like, grid_config, mattes, made_from)
     labels = None
     if semantic.form is not SemanticForm.NONE:
-        labels = _Labels(Path(labels_path), mattes.cameras, mattes.frames(mattes.positions), made_from)
+        labels = _Labels(Path(labels_path), mattes.full, mattes.frames(mattes.positions), made_from,
+                         held=mattes.cameras)
     builder = SemanticPVHBuilder(mattes.cameras, pvh_config, semantic)
     check_pvh_size(grid_config.resolution, len(builder.channel_names), cameras=len(mattes.cameras),
                    image_px=max(int(c.size[0]) * int(c.size[1]) for c in mattes.cameras), budget=budget)

@@ -77,6 +77,16 @@ def test_sizes_of_other_cameras_refused():
         LabelsMeta.from_attrs(block, path="l.zarr")
 
 
+def test_mattes_held_reduced_say_so_and_older_stores_hold_the_frames_size():
+    old = MattesMeta.from_attrs(BLOCKS["mattes"], path="m.zarr")
+    assert old.stored_sizes == () and old.held_size("cam_02") == (32, 24)
+    new = MattesMeta.from_attrs(BLOCKS["mattes"] | {"stored_sizes": [[32, 24], [16, 12]]}, path="m.zarr")
+    assert new.held_size("cam_01") == (32, 24) and new.held_size("cam_02") == (16, 12)
+    assert new.image_sizes == ((64, 48), (32, 24))
+    with pytest.raises(StoreError, match="1 stored size.* for 2 camera"):
+        MattesMeta.from_attrs(BLOCKS["mattes"] | {"stored_sizes": [[32, 24]]}, path="m.zarr")
+
+
 def test_newer_format_refused():
     with pytest.raises(StoreError, match=rf"format {STORE_FORMAT + 1}, written by a newer semvol .*upgrade semvol"):
         meta_from_attrs({"stage": "pvh", "format": STORE_FORMAT + 1} | PVH, path="p.zarr")

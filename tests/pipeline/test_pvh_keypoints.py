@@ -100,3 +100,75 @@ def test_infer_labels_feed_a_streamed_models_channels(stores, tmp_path):
     # reads its input yet, so the move is small, but it is there)
     np.testing.assert_array_equal(joints["a"], joints["b"])
     assert np.abs(joints["a"] - joints["c"]).max() > 1e-6
+
+
+def _enlarged_copy(src: Path, out: Path) -> None:
+    """The mattes store ``src`` (held reduced) enlarged back to the frames' sizes, as ``infer --matte-side``
+    stored it before it kept them reduced (bilinear, then quantised again)."""
+    from semvol_cli.imaging.mattes import dequantize_matte, enlarge_matte, quantize_matte
+    from semvol_cli.io.stores import create_store, open_typed
+
+    group, meta = open_typed(src, "mattes")
+    attrs = {k: v for k, v in meta.stage_attrs().items() if k != "stored_sizes"}
+    (w, h), held = meta.image_sizes[0], meta.held_size(meta.cameras[0])
+    small = np.asarray(group["matte"][:])[..., :held[1], :held[0]]
+    with create_store(out, stage="mattes", overwrite=True, attrs=attrs) as g:
+        g.create_array("matte", shape=(*small.shape[:2], h, w), chunks=(1, 1, h, w), dtype="uint8")[:] = np.stack(
+            [[quantize_matte(enlarge_matte(dequantize_matte(m), (w, h))) for m in frame] for frame in small])
+        g.create_array("frame_index", shape=(len(small),), chunks=(len(small),), dtype="int64")[:] = group[
+            "frame_index"][:]
+
+
+@pytest.fixture(scope="module")
+def halved(stores):
+    """The example's mattes computed and kept at half its size (160 x 90), and the same enlarged back."""
+    root, rig = stores
+    with load_capture(EXAMPLE, frames=lambda n: FRAMES) as cap:
+        write_mattes_store(cap, root / "half.zarr", config=MatteConfig(), cameras=VIEWS, max_side=160)
+    _enlarged_copy(root / "half.zarr", root / "half_enlarged.zarr")
+    return root, rig
+
+
+def _pvh_of(root: Path, rig, mattes: str, from_keypoints: bool, name: str) -> np.ndarray:
+    out = root / f"{name}.zarr"
+    build_pvh_store(rig, root / mattes, out, views=VIEWS, grid_config=GridConfig(size_m=2.2, resolution=24),
+                    pvh_config=PVHConfig(), labels_path=root / "truth.zarr", semantic=SemanticConfig(form="parts"),
+                    labels_from_keypoints=from_keypoints, grid_like=None)
+    return np.asarray(open_store(out, stage="pvh")["pvh"][:])
+
+
+def test_mattes_kept_reduced_record_their_size_and_the_labeller_reads_them_at_the_frames(halved):
+    from semvol_cli.pipeline.label import _Mattes
+
+    root, _ = halved
+    m = open_store(root / "half.zarr", stage="mattes")
+    assert m["matte"].shape == (3, 2, 90, 160)
+    assert m.attrs["semvol"]["stored_sizes"] == [[160, 90], [160, 90]]
+    assert m.attrs["semvol"]["image_sizes"] == [[320, 180], [320, 180]]
+    assert "stored_sizes" not in open_store(root / "mattes.zarr", stage="mattes").attrs["semvol"]
+    reader = _Mattes(root / "half.zarr", VIEWS, {v: (320, 180) for v in VIEWS}, list(FRAMES), made_from=None)
+    full = _Mattes(root / "half_enlarged.zarr", VIEWS, {v: (320, 180) for v in VIEWS}, list(FRAMES), made_from=None)
+    a, b = reader.read_frame(1)["cam_01"], full.read_frame(1)["cam_01"]
+    assert a.shape == (180, 320) and a.max() > 0.9
+    assert np.abs(a - b).max() <= 1 / 255 + 1e-6  # the same enlargement, quantised once or twice
+    np.testing.assert_array_equal(reader.read("cam_02", 2), reader.read_frame(2)["cam_02"])
+
+
+#: the PVH of mattes kept at half the example's size against the same mattes enlarged back (the path before
+#: they were kept reduced), 3 frames, 24³: the largest difference of a voxel's probability, and the mean
+#: (measured 2026-12-24: 0.16 and 0.0003 from keypoints, 0.24 and 0.0004 from label images; docs/performance.md)
+HELD_MAX, HELD_MEAN = 0.3, 0.002
+
+
+@pytest.mark.parametrize("from_keypoints", [True, False])
+def test_the_pvh_of_mattes_kept_reduced_is_that_of_the_mattes_enlarged(halved, from_keypoints):
+    root, rig = halved
+    kept = _pvh_of(root, rig, "half.zarr", from_keypoints, f"kept_{from_keypoints}")
+    enlarged = _pvh_of(root, rig, "half_enlarged.zarr", from_keypoints, f"enlarged_{from_keypoints}")
+    assert kept[:, 0].max() > 0.5 and kept[:, 1:].sum() > 10
+    d = np.abs(kept - enlarged)
+    print(f"keypoints={from_keypoints}: max {d.max():.4f} mean {d.mean():.5f} "
+          f"occ mean {d[:, 0].mean():.5f} parts mean {d[:, 1:].mean():.5f}")
+    assert d.max() < HELD_MAX and d.mean() < HELD_MEAN
+    inside_a, inside_b = kept[:, 0] >= 0.5, enlarged[:, 0] >= 0.5
+    assert (inside_a & inside_b).sum() / (inside_a | inside_b).sum() > 0.95
