@@ -17,7 +17,8 @@ from __future__ import annotations
 
 import logging
 import math
-from collections.abc import Callable, Sequence
+from collections.abc import Callable, Iterable, Sequence
+from contextlib import closing
 from dataclasses import dataclass
 from pathlib import Path
 
@@ -35,6 +36,7 @@ from semvol_cli.imaging.mattes import (
 )
 from semvol_cli.io.capture import Capture, load_capture
 from semvol_cli.io.codecs import array_options
+from semvol_cli.io.prefetch import prefetched
 from semvol_cli.io.stores import FINGERPRINT_KEY, check_output_path, create_store, recorded_path
 from semvol_cli.pipeline.plates import PlateGuide, guided_plate, read_plate_guide
 from semvol_cli.pipeline.pvh import Progress
@@ -246,19 +248,10 @@ def write_mattes_store(
                               dtype="int64", fill_value=-1, dimension_names=("t",), **array_options())
         iters = [capture.iter_frames(n, frames) for n in names]
         buf = np.zeros((len(names), hmax, wmax), dtype=np.uint8)
-        done = 0
-        for t, items in enumerate(timed("read+decode", zip(*iters, strict=False))):
-            with stage("mattes"):
-                for c, (n, (f, frame)) in enumerate(zip(names, items, strict=True)):
-                    m = quantize_matte(plates[n].reduced(frame))
-                    if exclude is not None:
-                        m = exclude.apply(f, rig[n], m)
-                    buf[c, : m.shape[0], : m.shape[1]] = m
-            with stage("write"):
-                arr[t] = buf
-            done += 1
-            if advance:
-                advance(1)
+        # the next frames decoded in a reader thread while these are matted and written
+        reader = closing(prefetched(zip(*iters, strict=False), close=iters))
+        with reader as decoded:
+            done = _matte_frames(timed("read+decode", decoded), names, plates, rig, exclude, buf, arr, advance)
         if done != t_count:
             raise FrameReadError(f"{capture.root}: only {done} of {t_count} frames could be read from "
                                  "every camera; check the videos or pass --frames")
@@ -268,6 +261,26 @@ def write_mattes_store(
              t_count, len(names), capture.root, out, wmax, hmax,
              f"; clean plates estimated for {', '.join(est)}" if est else "")
     return MattesResult(path=Path(out), frames=t_count, cameras=tuple(names), estimated_plates=est)
+
+
+def _matte_frames(decoded: Iterable, names: Sequence[str], plates: dict[str, ReducedMatte], rig: dict[str, Camera],
+                  exclude: PeopleExclusion | None, buf: np.ndarray, arr, advance: Callable[[int], None] | None) -> int:
+    """Matte each decoded frame of every camera (``(index, image)`` per camera) into ``buf`` and write it as
+    entry ``t`` of the store's array ``arr``; returns the frames done."""
+    done = 0
+    for t, items in enumerate(decoded):
+        with stage("mattes"):
+            for c, (n, (f, frame)) in enumerate(zip(names, items, strict=True)):
+                m = quantize_matte(plates[n].reduced(frame))
+                if exclude is not None:
+                    m = exclude.apply(f, rig[n], m)
+                buf[c, : m.shape[0], : m.shape[1]] = m
+        with stage("write"):
+            arr[t] = buf
+        done += 1
+        if advance:
+            advance(1)
+    return done
 
 
 def _plates(capture: Capture, names: Sequence[str], config: MatteConfig, scales: dict[str, float],
