@@ -103,8 +103,10 @@ HALF_RES_JOINT_MEAN_M = 0.05
 def test_mattes_at_half_resolution_move_the_joints_little(both, tmp_path):
     pvh, res = _reduced(tmp_path, 160)
     ref = both["new"][1]
-    made = open_store(tmp_path / "mattes.zarr", stage="mattes").attrs["semvol"]["computed_at"]
-    assert made == {"max_side": 160, "scale": {"cam_01": 0.5, "cam_02": 0.5}}
+    mattes = open_store(tmp_path / "mattes.zarr", stage="mattes")
+    assert mattes.attrs["semvol"]["computed_at"] == {"max_side": 160, "scale": {"cam_01": 0.5, "cam_02": 0.5}}
+    # kept at that size, never enlarged back: the PVH samples them with the cameras scaled to them
+    assert mattes["matte"].shape == (6, 2, 90, 160) and mattes.attrs["semvol"]["stored_sizes"] == [[160, 90]] * 2
     for key in ("joints_raw", "joints"):
         d = np.linalg.norm(np.asarray(res[key][:]) - np.asarray(ref[key][:]), axis=-1)
         assert np.nanmean(d) < HALF_RES_JOINT_MEAN_M, (key, np.nanmean(d))
