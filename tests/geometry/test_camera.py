@@ -7,7 +7,7 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import CalibrationError
-from semvol_cli.geometry.camera import Camera, rodrigues, rodrigues_vector
+from semvol_cli.geometry.camera import Camera, held_camera, rodrigues, rodrigues_vector
 
 
 def random_camera(rng: np.random.Generator, *, fisheye: bool = False, name: str = "cam") -> Camera:
@@ -133,6 +133,19 @@ def test_scaled_camera_uses_pixel_centres():
     half_px, _ = half.project(pts)
     np.testing.assert_allclose(half_px + 0.5, (full_px + 0.5) * 0.5, atol=1e-9)
     assert half.size == (960, 540)
+
+
+def test_held_camera_scales_each_side_to_the_size_held():
+    cam = random_camera(np.random.default_rng(7))
+    assert held_camera(cam, (1920, 1080)) is cam
+    held = held_camera(cam, (640, 360))  # a third: --matte-side 640 of a 1920 x 1080 view
+    assert held.size == (640, 360)
+    pts = np.random.default_rng(8).normal(scale=0.5, size=(20, 3))
+    full_px, _ = cam.project(pts)
+    held_px, _ = held.project(pts)
+    np.testing.assert_allclose(held_px + 0.5, (full_px + 0.5) / 3, atol=1e-9)
+    odd = held_camera(cam, (641, 361))  # each side by its own ratio, as OpenCV resizes
+    np.testing.assert_allclose(odd.project(pts)[0] + 0.5, (full_px + 0.5) * [641 / 1920, 361 / 1080], atol=1e-9)
 
 
 def test_rodrigues_matches_opencv_and_round_trips():
