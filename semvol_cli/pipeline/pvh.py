@@ -274,8 +274,8 @@ class _MatteInput:
         return [int(self.frame_index[p]) for p in positions]
 
     def read(self, positions: Sequence[int]) -> list[np.ndarray]:
-        """Per camera, ``(len(positions), H, W)`` uint8 mattes (padded to the store's largest frame), the
-        other people cleared when ``exclude`` says who they are."""
+        """Per camera, ``(len(positions), H, W)`` uint8 mattes at the size the store holds (:attr:`cameras`';
+        padded to its largest), the other people cleared when ``exclude`` says who they are."""
         blocks = _read_block(self.array, positions, self.cols)
         if self.exclude is not None:
             for block, cam in zip(blocks, self.cameras, strict=True):
