@@ -219,8 +219,9 @@ class StoreMeta:
                                  "software": self.software}
         for f in dataclasses.fields(self):
             value = getattr(self, f.name)
-            if f.metadata.get("parse") is not None and f.name not in block and (value is not None or f.default):
-                block[f.name] = _jsonable(value)  # an optional key left unset is not written
+            unset = value is None if f.default is None else (value == () and f.default == ())
+            if f.metadata.get("parse") is not None and f.name not in block and not unset:
+                block[f.name] = _jsonable(value)  # an optional key left unset (None, an empty default) is not written
         return block | _jsonable(self.extra)
 
     def stage_attrs(self) -> dict[str, Any]:
