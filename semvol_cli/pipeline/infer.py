@@ -50,6 +50,7 @@ from semvol_cli.io.schema import PVHMeta
 from semvol_cli.io.stores import create_store, lstm_joints_name, open_typed, recorded_path
 from semvol_cli.models import build_model, denormalize_joints, quarter_turn_average, smooth_sequence
 from semvol_cli.models.augment import check_quarter_turns
+from semvol_cli.models.inference import inference_generator
 from semvol_cli.pipeline.fuse import check_labels_views, fuse_with_labels, labels_for_fusion
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
@@ -94,6 +95,14 @@ class LoadedModel:
     phases_done: tuple[str, ...]
     device: Any
     cams: tuple[int, ...] = ()  # input camera counts of its training pairs (empty: not recorded)
+    #: the generator folded for inference on the CPU (:func:`~semvol_cli.models.inference.inference_generator`),
+    #: which :func:`infer_store` runs; None: the generator itself (``model.generator``, also what trains)
+    inference: Any = None
+
+    @property
+    def network(self) -> Any:
+        """What :func:`infer_store` runs: :attr:`inference`, or the plain generator without one."""
+        return self.model.generator if self.inference is None else self.inference
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -121,8 +130,14 @@ def resolve_model_path(model: Path | None) -> Path:
     return model
 
 
-def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
-    """Load a trained model (:func:`resolve_model_path`) onto ``device`` in eval mode."""
+def load_trained(model: Path | None, *, device: str = "auto", fast: bool = True) -> LoadedModel:
+    """Load a trained model (:func:`resolve_model_path`) onto ``device`` in eval mode.
+
+    With ``fast`` on the CPU, :attr:`LoadedModel.inference` is the generator folded for inference
+    (batch normalisations folded, channels-last; 1.6 x fewer CPU ms/frame for the default model, the
+    same joints within 1e-6 m: docs/performance.md), which :func:`infer_store` runs; ``fast=False``
+    (or a GPU) runs the plain generator. ``model`` is the plain model either way.
+    """
     path = resolve_model_path(model)
     data = read_model_file(path)
     dev = resolve_device(device)
@@ -148,8 +163,10 @@ def load_trained(model: Path | None, *, device: str = "auto") -> LoadedModel:
         raise ModelFileError(f"{path}: its weights do not fit its own config ({str(exc).splitlines()[0]}); the file "
                              "is damaged or hand-edited: retrain it") from None
     net.to(dev).eval()
+    fold = fast and dev.type == "cpu"
     return LoadedModel(model=net, path=path, grid=dict(data.grid), pvh=loaded_pvh,
-                       phases_done=data.training.phases_done, device=dev, cams=data.training.cams)
+                       phases_done=data.training.phases_done, device=dev, cams=data.training.cams,
+                       inference=inference_generator(net.generator) if fold else None)
 
 
 def _semantic_of(pvh: dict[str, Any]) -> SemanticConfig:
@@ -449,7 +466,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                                          "infinite); the store is damaged: build it again with `semvol build-pvh`")
                     x = torch.from_numpy(x_np)
                     with stage("network"):
-                        volume, joints = quarter_turn_average(net.generator, x.to(loaded.device), turns)
+                        volume, joints = quarter_turn_average(loaded.network, x.to(loaded.device), turns)
                         vol = np.zeros((b1 - b0, cfg.out_channels, res, res, res), dtype=np.float32)
                         vol[sel - b0] = volume.cpu().numpy()
                         norm[sel] = joints.cpu().double().numpy()

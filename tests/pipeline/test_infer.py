@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import torch
 
 from semvol_cli.api import infer
 from semvol_cli.io.capture import load_capture
@@ -134,3 +135,31 @@ def test_the_frames_the_network_takes_at_once_change_nothing(both, tmp_path, mon
         np.testing.assert_allclose(np.asarray(res[key][:]), np.asarray(ref[key][:]), rtol=0, atol=1e-6)
     va, vb = np.asarray(res["volume"][:]), np.asarray(ref["volume"][:])
     assert np.abs(va - vb).max() <= 1 / 255 + 1e-6 and (va != vb).mean() < 1e-3
+
+
+#: the generator folded for inference (``LoadedModel.inference``, what ``infer_store`` runs on the CPU)
+#: against the plain generator on the example's PVH: how far the joints (metres) and the volume
+#: (probability per voxel) may be apart. Measured 2026-12-24: 0.0007 mm and 2e-6 at most (float rounding)
+FAST_JOINT_TOLERANCE_M = 5e-5
+FAST_VOLUME_TOLERANCE = 1e-4
+
+
+def test_the_folded_network_gives_the_plain_generators_joints_and_volume(both, tmp_path):
+    fast, plain = load_trained(None, device="cpu"), load_trained(None, device="cpu", fast=False)
+    assert fast.inference is not None and fast.network is fast.inference
+    assert plain.inference is None and plain.network is plain.model.generator
+    x = torch.from_numpy(np.asarray(both["new"][0]["pvh"][:], dtype=np.float32)[:, :fast.model.config.in_channels])
+    with torch.no_grad():
+        got, want = fast.network(x), plain.model.generator(x)
+    metres = fast.grid["size_m"] / 2  # normalised grid coordinates -> metres
+    assert float(torch.linalg.norm(got.joints - want.joints, dim=-1).max()) * metres < FAST_JOINT_TOLERANCE_M
+    assert float((got.volume - want.volume).abs().max()) < FAST_VOLUME_TOLERANCE
+    assert float(want.volume.max()) > 0.5  # a body, not an empty volume both agree on
+    # end to end: the result store of the plain path against the fast one's (`both`, the default)
+    infer_store(both["dirs"]["new"] / "pvh.zarr", tmp_path / "plain.zarr", loaded=plain, fusion=None)
+    res, ref = open_store(tmp_path / "plain.zarr", stage="result"), both["new"][1]
+    for key in ("joints_raw", "joints_lstm"):
+        d = np.linalg.norm(np.asarray(res[key][:]) - np.asarray(ref[key][:]), axis=-1)
+        assert np.nanmax(d) < FAST_JOINT_TOLERANCE_M, (key, np.nanmax(d))
+    va, vb = np.asarray(res["volume"][:]), np.asarray(ref["volume"][:])
+    assert np.abs(va - vb).max() <= 1 / 255 + 1e-6 and (va != vb).mean() < 1e-3  # a 1/255 step crossed at most
