@@ -26,7 +26,7 @@ from typing import NamedTuple
 
 import torch
 from torch import nn
-from torch.nn.utils.fusion import fuse_conv_bn_eval
+from torch.nn.utils.fusion import fuse_conv_bn_weights
 
 from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.models.config import ModelConfig
@@ -52,8 +52,42 @@ class InferenceOutput(NamedTuple):
     joints: torch.Tensor
 
 
-def as_convolution(up: nn.ConvTranspose3d) -> nn.Conv3d:
-    """The :class:`~torch.nn.Conv3d` equal to a transposed convolution of stride 1 (no dilation, one group).
+class _Folded(nn.Module):
+    """A convolution (``transposed``: a transposed one) or, without ``geometry``, a linear layer with
+    fixed weights: made without initialising weights of its own (no gradients, nothing to train)."""
+
+    def __init__(self, weight: torch.Tensor, bias: torch.Tensor, *, transposed: bool = False,
+                 **geometry: tuple[int, ...]) -> None:
+        super().__init__()
+        self.register_buffer("weight", weight.detach().clone())
+        self.register_buffer("bias", bias.detach().clone())
+        self.transposed, self.geometry = transposed, geometry
+
+    def forward(self, x: torch.Tensor) -> torch.Tensor:
+        if not self.geometry:
+            return nn.functional.linear(x, self.weight, self.bias)
+        if self.transposed:
+            return nn.functional.conv_transpose3d(x, self.weight, self.bias, **self.geometry)
+        return nn.functional.conv3d(x, self.weight, self.bias, **self.geometry)
+
+
+def _geometry(conv: nn.Conv3d | nn.ConvTranspose3d) -> dict[str, tuple[int, ...]]:
+    out = dict(stride=conv.stride, padding=conv.padding, dilation=conv.dilation, groups=conv.groups)
+    if isinstance(conv, nn.ConvTranspose3d):
+        out["output_padding"] = conv.output_padding
+    return out
+
+
+def as_convolution(up: nn.ConvTranspose3d, weight: torch.Tensor | None = None,
+                   bias: torch.Tensor | None = None) -> nn.Module:
+    """The convolution (a module calling ``conv3d``) equal to a transposed convolution of stride 1 (no
+    dilation, one group).
+
+    Parameters
+    ----------
+    up : ConvTranspose3d
+    weight, bias : tensors, optional
+        Weights ``(C_in, C_out, k, k, k)`` and ``(C_out,)`` to use instead of ``up``'s.
 
     Raises
     ------
@@ -64,31 +98,33 @@ def as_convolution(up: nn.ConvTranspose3d) -> nn.Conv3d:
     if (up.stride, up.dilation, up.output_padding, up.groups) != ((1, 1, 1), (1, 1, 1), (0, 0, 0), 1):
         raise ShapeError(f"as_convolution: expected stride 1, dilation 1, output_padding 0 and groups 1, got stride "
                          f"{up.stride}, dilation {up.dilation}, output_padding {up.output_padding}, groups {up.groups}")
+    if weight is None:
+        weight, bias = up.weight, up.bias
+    if bias is None:
+        bias = weight.new_zeros(up.out_channels)
     pad = tuple(ki - 1 - pi for ki, pi in zip(k, p, strict=True))
-    conv = nn.Conv3d(up.in_channels, up.out_channels, k, padding=pad, bias=up.bias is not None)
-    conv = conv.to(up.weight.device, up.weight.dtype)
+    return _Folded(weight.detach().transpose(0, 1).flip(2, 3, 4), bias, stride=(1, 1, 1), padding=pad)
+
+
+def _folded(conv: nn.Conv3d | nn.ConvTranspose3d, norm: nn.BatchNorm3d) -> nn.Module:
+    """``norm(conv(x))`` (running statistics) as one convolution; a transposed one of stride 1 as a convolution."""
+    transpose = isinstance(conv, nn.ConvTranspose3d)
+    weight, bias = fuse_conv_bn_weights(conv.weight, conv.bias, norm.running_mean, norm.running_var, norm.eps,
+                                        norm.weight, norm.bias, transpose=transpose)
+    if transpose and conv.stride == (1, 1, 1):
+        return as_convolution(conv, weight, bias)
+    return _Folded(weight, bias, transposed=transpose, **_geometry(conv))
+
+
+def _folded_linear(linear: nn.Linear, norm: nn.BatchNorm3d, voxels: int) -> nn.Module:
+    """``norm(linear(code).reshape(B, C, g, g, g))`` as one linear layer (``voxels = g³`` outputs per channel)."""
     with torch.no_grad():
-        conv.weight.copy_(up.weight.transpose(0, 1).flip(2, 3, 4))
-        if up.bias is not None:
-            conv.bias.copy_(up.bias)
-    return conv
-
-
-def _fold_linear(linear: nn.Linear, norm: nn.BatchNorm3d, voxels: int) -> nn.Linear:
-    """``BN(linear(code).reshape(B, C, g, g, g))`` as one linear layer (``voxels = g³`` outputs per channel)."""
-    scale = norm.weight / torch.sqrt(norm.running_var + norm.eps)
-    shift = norm.bias - norm.running_mean * scale
-    out = nn.Linear(linear.in_features, linear.out_features, bias=True).to(linear.weight.device, linear.weight.dtype)
-    with torch.no_grad():
-        out.weight.copy_(linear.weight * scale.repeat_interleave(voxels)[:, None])
-        bias = shift.repeat_interleave(voxels)
-        out.bias.copy_(bias if linear.bias is None else bias + linear.bias * scale.repeat_interleave(voxels))
-    return out
-
-
-def _decoder_layer(up: nn.ConvTranspose3d, norm: nn.BatchNorm3d) -> nn.Module:
-    fused = fuse_conv_bn_eval(up, norm, transpose=True)
-    return as_convolution(fused) if fused.stride == (1, 1, 1) else fused
+        per_channel = norm.weight / torch.sqrt(norm.running_var + norm.eps)
+        scale = per_channel.repeat_interleave(voxels)
+        bias = (norm.bias - norm.running_mean * per_channel).repeat_interleave(voxels)
+        if linear.bias is not None:
+            bias = bias + linear.bias * scale
+        return _Folded(linear.weight * scale[:, None], bias)
 
 
 class InferenceGenerator(nn.Module):
@@ -103,21 +139,21 @@ class InferenceGenerator(nn.Module):
 
     def __init__(self, generator: Generator) -> None:
         super().__init__()
-        g = copy.deepcopy(generator).eval()
+        g = generator
         cfg: ModelConfig = g.config
         self.config = cfg
-        self.encoder = nn.ModuleList(fuse_conv_bn_eval(seq[0], seq[1]) for seq in g.encoder.layers)
+        self.encoder = nn.ModuleList(_folded(seq[0], seq[1]) for seq in g.encoder.layers)
         self.heatmap = None
         if g.encoder.heatmap is not None:
             conv, norm, _, scores = g.encoder.heatmap
-            self.heatmap = nn.ModuleList([fuse_conv_bn_eval(conv, norm), scores])
-        self.bottleneck = g.encoder.bottleneck
+            self.heatmap = nn.ModuleList([_folded(conv, norm), copy.deepcopy(scores)])
+        self.bottleneck = copy.deepcopy(g.encoder.bottleneck)
         d = g.decoder
-        self.expand = _fold_linear(d.expand, d.expand_norm, cfg.bottleneck_grid ** 3)
-        self.decoder = nn.ModuleList(_decoder_layer(up, norm) for up, norm in zip(d.convs, d.norms, strict=True))
-        self.head = as_convolution(d.head) if d.head.stride == (1, 1, 1) else d.head
+        self.expand = _folded_linear(d.expand, d.expand_norm, cfg.bottleneck_grid ** 3)
+        self.decoder = nn.ModuleList(_folded(up, norm) for up, norm in zip(d.convs, d.norms, strict=True))
+        self.head = as_convolution(d.head) if d.head.stride == (1, 1, 1) else copy.deepcopy(d.head)
         self.skip_from = d.skip_from
-        self.joint_maps = g.joint_maps
+        self.joint_maps = copy.deepcopy(g.joint_maps)
         self.to(memory_format=_LAYOUT)
         self.requires_grad_(False)
 

@@ -66,7 +66,8 @@ def test_the_generator_is_copied_not_changed_and_still_trains(tiny_config):
     assert all(p.requires_grad for p in g.parameters()) and not any(p.requires_grad for p in fast.parameters())
     assert not any(isinstance(m, nn.BatchNorm3d) for m in fast.modules())  # every normalisation folded
     assert any(isinstance(m, nn.BatchNorm3d) for m in g.modules())
-    assert all(p.data_ptr() != q.data_ptr() for p in g.parameters() for q in fast.parameters())
+    theirs = [*fast.parameters(), *fast.buffers()]
+    assert all(p.data_ptr() != q.data_ptr() for p in g.parameters() for q in theirs)
 
 
 def test_a_generator_in_training_mode_is_refused(tiny_config):
