@@ -37,6 +37,8 @@ from pathlib import Path
 import numpy as np
 import torch
 
+from semvol_cli import ENVIRONMENT_DEFAULTS
+
 
 def _pvh_store(work: Path, frames: int, loaded) -> tuple[Path, Path]:
     """A 2-view 32^3 PVH store of the example capture as ``loaded`` reads it (occupancy, and the
@@ -135,7 +137,9 @@ def _profile(args) -> None:
             cmd += ["--labels", labels[i]]
         if i < len(takes) and takes[i] != "-":
             cmd += ["--take-frames", takes[i]]
-        done = subprocess.run(cmd, env=os.environ, stderr=subprocess.PIPE, text=True)
+        # as `semvol` has them (this script imports torch before the package sets them)
+        env = {**ENVIRONMENT_DEFAULTS, **os.environ}
+        done = subprocess.run(cmd, env=env, stderr=subprocess.PIPE, text=True)
         if done.returncode:
             raise SystemExit(f"{cap}: the profile failed\n{done.stderr[-3000:]}")
 
