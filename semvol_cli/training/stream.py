@@ -214,6 +214,8 @@ def _mirror(ns: SimpleNamespace) -> SimpleNamespace:
 
 #: where a swapped leg starts: the hips, the knees or the ankles (with their probabilities)
 _LEG_SWAP_FROM = (("UpLeg", 0.3), ("Leg", 0.4), ("Foot", 0.3))
+#: the third word of the seed of a sample's leg-swap draw (``[seed, index, _LEG_SWAP_STREAM]``)
+_LEG_SWAP_STREAM = 1729
 
 
 def leg_swap_index(start: str) -> np.ndarray:
@@ -376,8 +378,10 @@ class SampleMaker:
             bystander = (np.array([d * np.cos(b), d * np.sin(b), 0.0]), _yaw(rng.uniform(0, 2 * np.pi)))
         joint_set = c.detector.draw_joint_set(rng)
         order, swap_from = None, None
-        if rng.random() < c.leg_swap:
-            swap_from = _LEG_SWAP_FROM[int(rng.choice(3, p=[w for _, w in _LEG_SWAP_FROM]))][0]
+        # drawn apart from ``rng``: the other draws of a sample are those of a stream without leg swaps
+        side_rng = np.random.default_rng([self.seed, int(index), _LEG_SWAP_STREAM])
+        if side_rng.random() < c.leg_swap:
+            swap_from = _LEG_SWAP_FROM[int(side_rng.choice(3, p=[w for _, w in _LEG_SWAP_FROM]))][0]
             order = leg_swap_index(swap_from)
         rig_work = type(rig)(cameras=tuple(work), source=rig.source)
         locator = SubjectLocator(work, SearchBox.around_rig(rig_work), config=c.pvh)
