@@ -359,7 +359,7 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     with steps(f"build-pvh ({len(views)} views)", n) as advance:
         config = PVHStoreConfig(views=views, grid_config=grid, pvh_config=pvh_cfg, labels_path=labels,
                                 semantic=model_semantic(loaded), labels_from_keypoints=from_keypoints,
-                                exclude=exclude)  # the mattes are cleared already: recorded (people_mask)
+                                exclude=exclude)  # recorded (people_mask); the mattes are cleared already
         build_pvh_store(cap.rig, mattes, pvh, config, advance=advance, capture_path=str(cap.root),
                         made_from=cap.provenance, budget=budget)
     return pvh

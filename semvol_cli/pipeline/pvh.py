@@ -472,7 +472,8 @@ class PVHStoreConfig:
         trained on streamed samples (``semvol train --stream``), the same for every detector.
     exclude : PeopleExclusion, optional
         Other people to clear from every matte first (:mod:`~semvol_cli.pipeline.pvh_people`): the PVH
-        of the subject alone; recorded as ``people_mask``.
+        of the subject alone; recorded as ``people_mask``. Mattes whose store records the same
+        ``people_mask`` (``write_mattes_store(exclude=)``) are cleared already and used as they are.
 
     Raises
     ------
@@ -544,8 +545,9 @@ def build_pvh_store(rig: Rig, mattes_path: Path, out: Path, config: PVHStoreConf
         (:func:`pvh_memory_bytes`) is refused before any frame is built.
     """
     views, grid = list(config.views), config.grid_config
-    mattes = dataclasses.replace(_MatteInput.open(mattes_path, rig, views, config.frames, made_from),
-                                 exclude=config.exclude)
+    mattes = _MatteInput.open(mattes_path, rig, views, config.frames, made_from)
+    if config.exclude is not None and mattes.meta.get("people_mask") != config.exclude.describe():
+        mattes = dataclasses.replace(mattes, exclude=config.exclude)  # not cleared of them when they were made
     like_origin = None if config.grid_like is None else _like_origins(config.grid_like, grid, mattes, made_from)
     labels = None
     if config.semantic.form is not SemanticForm.NONE:
