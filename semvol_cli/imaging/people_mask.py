@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from collections.abc import Sequence
 
+import cv2
 import numpy as np
 
 from semvol_cli.errors import check_shape
@@ -39,8 +40,6 @@ def capsule_footprint(camera: Camera, joints: np.ndarray, *, radius_m: float = C
     radius_m : float
         Capsule radius, metres.
     """
-    import cv2
-
     joints = np.asarray(joints, dtype=np.float64)
     check_shape("joints", joints, (N_JOINTS, 3))
     w, h = camera.size
