@@ -28,6 +28,10 @@ def train(
     max_minutes: Annotated[float, typer.Option("--max-minutes", help="--stream: wall-clock budget of this call; "
                                                                      "--resume goes on.")] = 150.0,
     windows: Annotated[int, typer.Option("--windows", help="--stream: windows of T frames per batch.")] = 4,
+    stream_json: Annotated[Path | None, typer.Option(
+        "--stream-json", help="--stream: JSON of StreamConfig fields that replace the defaults (e.g. "
+                              "{\"cams\": [2, 2, 4], \"leg_swap\": 0.1}); with --resume, they replace the run's "
+                              "recorded ones.")] = None,
     validate_every: Annotated[int, typer.Option("--validate-every", help="--stream: steps between held-out "
                                                                          "validations.")] = 250,
     preset: Annotated[str, typer.Option("--preset", help="Model size: cpu or paper.")] = "cpu",
@@ -81,7 +85,8 @@ def train(
             raise ConfigError("--stream makes its own samples: give no DATA (use --mocap for the clips)")
         return run_stream(output=output, mocap=mocap, preset=preset, model_json=model_json, minutes=max_minutes,
                           windows=windows, workers=workers, validate_every=validate_every, seed=seed, resume=resume,
-                          overwrite=overwrite, init_from=init_from, device=device, adversarial=True)
+                          overwrite=overwrite, init_from=init_from, device=device, adversarial=True,
+                          stream_json=stream_json)
     from semvol_cli.training.train_request import TrainRequest, run_train_request
 
     request = TrainRequest.from_options(

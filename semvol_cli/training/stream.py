@@ -34,7 +34,7 @@ samples to a torch ``DataLoader`` from worker processes.
 from __future__ import annotations
 
 import logging
-from dataclasses import dataclass, field
+from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 from typing import Any
 
@@ -99,6 +99,8 @@ class StreamConfig:
         knees, the ankles or the hips down (a detector's consistent mistake on crossed or close legs,
         which no view can undo: the labels then agree on the wrong 3D handedness), so that the
         network learns the legs' sides from the body itself rather than copying the channels.
+    leg_swap_from : (float, float, float)
+        Relative weights of a swap starting at the hips, the knees and the ankles.
     px_per_voxel : float
         Working resolution: pixels a voxel spans at the performer.
     semantic : SemanticConfig
@@ -126,6 +128,7 @@ class StreamConfig:
     stage_m: float = 1.0
     bystander: float = 0.05
     leg_swap: float = 0.12
+    leg_swap_from: tuple[float, float, float] = (0.3, 0.4, 0.3)
     px_per_voxel: float = 3.0
     semantic: SemanticConfig = field(default_factory=lambda: SemanticConfig(form="parts"))
     pvh: PVHConfig = field(default_factory=PVHConfig)
@@ -141,6 +144,9 @@ class StreamConfig:
             raise ConfigError(f"stream: input view counts {self.cams} must be 1..{self.rig.cameras[1]}")
         if not 0.0 <= self.leg_swap <= 1.0:
             raise ConfigError(f"stream: leg_swap {self.leg_swap}; give a probability in [0, 1]")
+        if len(self.leg_swap_from) != 3 or min(self.leg_swap_from) < 0 or sum(self.leg_swap_from) <= 0:
+            raise ConfigError(f"stream: leg_swap_from {self.leg_swap_from}; give 3 weights >= 0 (hips, knees, "
+                              "ankles), not all 0")
         if self.split not in ("train", "test"):
             raise ConfigError(f"stream: split {self.split!r}; choose train or test")
         GridConfig(size_m=self.size_m, resolution=self.grid)
@@ -159,9 +165,43 @@ class StreamConfig:
                 "neighbours": self.neighbours, "fps": list(self.fps), "speed": list(self.speed),
                 "mirror": self.mirror, "height_m": list(self.height_m), "girth": list(self.girth),
                 "proportions": self.proportions, "bystander": self.bystander, "leg_swap": self.leg_swap,
-                "px_per_voxel": self.px_per_voxel,
+                "leg_swap_from": list(self.leg_swap_from), "px_per_voxel": self.px_per_voxel,
                 "semantic": self.semantic.to_dict(), "pvh": self.pvh.to_dict(), "split": self.split,
                 "rig": dict(vars(self.rig)), "matte": dict(vars(self.matte)), "detector": dict(vars(self.detector))}
+
+    @classmethod
+    def from_dict(cls, data: dict[str, Any], *, base: StreamConfig | None = None) -> StreamConfig:
+        """The configuration :meth:`describe` recorded, or ``base`` with the fields that ``data`` gives.
+
+        ``rig``, ``matte`` and ``detector`` may give some of their fields only (the others are
+        ``base``'s); lists become tuples. An unknown field raises :class:`ConfigError` naming it.
+        """
+        base = cls() if base is None else base
+        if not isinstance(data, dict):
+            raise ConfigError(f"stream: expected a JSON object of stream fields, got {type(data).__name__}")
+        known = set(cls.__dataclass_fields__)
+        unknown = sorted(set(data) - known)
+        if unknown:
+            raise ConfigError(f"stream: unknown field(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}")
+        values: dict[str, Any] = {}
+        for name, value in data.items():
+            if name == "semantic":
+                values[name] = SemanticConfig.from_dict(value)
+            elif name == "pvh":
+                values[name] = PVHConfig.from_dict(value)
+            elif name in ("rig", "matte", "detector"):
+                part = getattr(base, name)
+                fields = set(type(part).__dataclass_fields__)
+                wrong = sorted(set(value) - fields) if isinstance(value, dict) else value
+                if not isinstance(value, dict) or wrong:
+                    raise ConfigError(f"stream: {name} fields {wrong!r} unknown; known: {', '.join(sorted(fields))}")
+                values[name] = replace(part, **{k: _tuples(v) for k, v in value.items()})
+            else:
+                values[name] = _tuples(value)
+        try:
+            return replace(base, **values)
+        except TypeError as exc:
+            raise ConfigError(f"stream: {exc}") from None
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -212,10 +252,15 @@ def _mirror(ns: SimpleNamespace) -> SimpleNamespace:
                            tails=ns.tails[:, m] @ _MIRROR, rotations=_MIRROR @ ns.rotations[:, m] @ _MIRROR)
 
 
-#: where a swapped leg starts: the hips, the knees or the ankles (with their probabilities)
-_LEG_SWAP_FROM = (("UpLeg", 0.3), ("Leg", 0.4), ("Foot", 0.3))
+#: where a swapped leg starts: the hips, the knees or the ankles (weighted by ``StreamConfig.leg_swap_from``)
+_LEG_SWAP_FROM = ("UpLeg", "Leg", "Foot")
 #: the third word of the seed of a sample's leg-swap draw (``[seed, index, _LEG_SWAP_STREAM]``)
 _LEG_SWAP_STREAM = 1729
+
+
+def _tuples(value: Any) -> Any:
+    """JSON lists as tuples, nested (the frozen configs hold tuples)."""
+    return tuple(_tuples(v) for v in value) if isinstance(value, list) else value
 
 
 def leg_swap_index(start: str) -> np.ndarray:
@@ -381,7 +426,8 @@ class SampleMaker:
         # drawn apart from ``rng``: the other draws of a sample are those of a stream without leg swaps
         side_rng = np.random.default_rng([self.seed, int(index), _LEG_SWAP_STREAM])
         if side_rng.random() < c.leg_swap:
-            swap_from = _LEG_SWAP_FROM[int(side_rng.choice(3, p=[w for _, w in _LEG_SWAP_FROM]))][0]
+            weights = np.asarray(c.leg_swap_from, dtype=float)
+            swap_from = _LEG_SWAP_FROM[int(side_rng.choice(3, p=weights / weights.sum()))]
             order = leg_swap_index(swap_from)
         rig_work = type(rig)(cameras=tuple(work), source=rig.source)
         locator = SubjectLocator(work, SearchBox.around_rig(rig_work), config=c.pvh)

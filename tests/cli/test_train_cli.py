@@ -104,3 +104,28 @@ def test_init_from_is_checked_before_any_pair_is_built_and_leaves_nothing(captur
     for case in ("missing", "a pickle"):
         msg = one_line_error(run_cli("train", "--stream", "--init-from", bad[case], "-o", tmp_path / "srun"))
         assert str(bad[case]) in msg and not (tmp_path / "srun").exists(), (case, msg)
+
+
+def test_stream_json_is_read_checked_and_laid_over_a_resumed_run(tmp_path):
+    import json
+
+    from semvol_cli.cli.train_stream import stream_config
+    from semvol_cli.training.stream import StreamConfig
+
+    bad = tmp_path / "bad.json"
+    bad.write_text("{cams: 2")
+    r = run_cli("train", "--stream", "-o", tmp_path / "run", "--stream-json", bad)
+    assert r.exit_code == 1 and "bad.json" in r.output and "not a readable JSON" in r.output, r.output
+    bad.write_text(json.dumps({"camz": [2]}))
+    r = run_cli("train", "--stream", "-o", tmp_path / "run", "--stream-json", bad)
+    assert r.exit_code == 1 and "camz" in r.output, r.output
+    assert not (tmp_path / "run").exists()
+    run = tmp_path / "run"
+    run.mkdir()
+    recorded = StreamConfig(cams=(2, 2, 4), leg_swap=0.3)
+    (run / "config.json").write_text(json.dumps({"stream": recorded.describe()}))
+    assert stream_config(run, None) == recorded  # a resumed run keeps its stream
+    over = tmp_path / "over.json"
+    over.write_text(json.dumps({"leg_swap": 0.05}))
+    assert stream_config(run, over) == StreamConfig(cams=(2, 2, 4), leg_swap=0.05)
+    assert stream_config(None, over) == StreamConfig(leg_swap=0.05)

@@ -116,3 +116,27 @@ def test_swapped_legs_put_each_foot_channel_on_the_other_foot(library, swap):
         assert s.inputs[:, right_ch].sum() > 0
     assert len(votes) >= 4
     assert np.mean(votes) == (1.0 if swap else 0.0)
+
+
+def test_leg_swap_from_weights_choose_where_the_swap_starts(library):
+    cfg = _config(grid=16, window=1, cams=(2,), bystander=0.0, leg_swap=1.0, leg_swap_from=(0.0, 1.0, 0.0))
+    maker = SampleMaker(cfg, library, seed=3)
+    assert {maker.sample(i).info["legs_swapped_from"] for i in range(3)} == {"Leg"}
+    with pytest.raises(ConfigError, match="leg_swap_from"):
+        StreamConfig(leg_swap_from=(0.0, 0.0, 0.0))
+
+
+def test_from_dict_gives_back_the_recorded_config_and_overrides_parts():
+    import json
+
+    cfg = StreamConfig(cams=(2, 2, 4), leg_swap=0.2, leg_swap_from=(0.0, 0.5, 0.5))
+    back = StreamConfig.from_dict(json.loads(json.dumps(cfg.describe())))
+    assert back == cfg and back.describe() == cfg.describe()
+    part = StreamConfig.from_dict({"cams": [2, 3], "rig": {"cameras": [2, 6]}, "detector": {"swap_view": 0.1}},
+                                  base=cfg)
+    assert part.cams == (2, 3) and part.rig.cameras == (2, 6) and part.rig.radius_m == cfg.rig.radius_m
+    assert part.detector.swap_view == 0.1 and part.leg_swap == 0.2
+    with pytest.raises(ConfigError, match="unknown field.*camz"):
+        StreamConfig.from_dict({"camz": [2]})
+    with pytest.raises(ConfigError, match="rig fields"):
+        StreamConfig.from_dict({"rig": {"lens": 1}})
