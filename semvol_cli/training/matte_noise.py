@@ -45,7 +45,16 @@ class MatteNoise:
         Probability of 1-2 foreground blobs in the background (things that moved).
     no_plate : float
         Probability of a matte estimated without a clean plate (a temporal median): stronger
-        background noise and holes.
+        background noise and holes, and the plate's ghost of the performer (the silhouette moved
+        by ``ghost_shift`` of the person's height: the body is lost where it overlaps the ghost,
+        the ghost is foreground where the body is not).
+    camouflage : float
+        Probability that parts of the body match the plate (skin or clothing of the background's
+        colour): smooth patches covering ``camouflage_share`` of the body fall to a low matte.
+    camouflage_share : (float, float)
+        Range of the share of the body in those patches.
+    ghost_shift : (float, float)
+        Range of the ghost's offset, as a fraction of the person's height.
     """
 
     edge_blur: tuple[float, float] = (0.002, 0.012)
@@ -56,13 +65,16 @@ class MatteNoise:
     lost_limb: float = 0.08
     shadow: float = 0.35
     blobs: float = 0.25
-    no_plate: float = 0.1
+    no_plate: float = 0.15
+    camouflage: float = 0.3
+    camouflage_share: tuple[float, float] = (0.05, 0.4)
+    ghost_shift: tuple[float, float] = (0.02, 0.2)
 
     def __post_init__(self) -> None:
-        for name in ("holes", "lost_limb", "shadow", "blobs", "no_plate"):
+        for name in ("holes", "lost_limb", "shadow", "blobs", "no_plate", "camouflage"):
             if not 0.0 <= getattr(self, name) <= 1.0:
                 raise ConfigError(f"matte noise: {name} is a probability, got {getattr(self, name)}")
-        for name in ("edge_blur", "foreground", "background", "background_noise"):
+        for name in ("edge_blur", "foreground", "background", "background_noise", "camouflage_share", "ghost_shift"):
             a, b = getattr(self, name)
             if not 0.0 <= a <= b <= 1.0:
                 raise ConfigError(f"matte noise: {name} {(a, b)} must be within [0, 1], low <= high")
@@ -72,7 +84,7 @@ class MatteNoise:
         """No error at all: the matte is the silhouette (for tests and upper bounds)."""
         z = (0.0, 0.0)
         return cls(edge_blur=z, foreground=(1.0, 1.0), background=z, background_noise=z, holes=0.0,
-                   lost_limb=0.0, shadow=0.0, blobs=0.0, no_plate=0.0)
+                   lost_limb=0.0, shadow=0.0, blobs=0.0, no_plate=0.0, camouflage=0.0)
 
 
 def _smooth_noise(shape: tuple[int, int], rng: np.random.Generator, cells: int = 6) -> np.ndarray:
@@ -85,6 +97,34 @@ def _ellipse(img: np.ndarray, centre, axes, value: float, angle: float = 0.0) ->
     c = (int(round(centre[0] * 8)), int(round(centre[1] * 8)))
     a = (max(1, int(round(axes[0] * 8))), max(1, int(round(axes[1] * 8))))
     cv2.ellipse(img, c, a, angle, 0, 360, float(value), thickness=-1, lineType=cv2.LINE_8, shift=3)
+
+
+def _smooth_patches(body: np.ndarray, share: float, rng: np.random.Generator, person_px: float) -> np.ndarray:
+    """(H, W) bool: smooth patches covering about ``share`` of ``body`` (bool), a limb's size across."""
+    h, w = body.shape
+    cells = int(np.clip(max(h, w) / max(0.12 * person_px, 2.0), 3, 64))
+    field = _smooth_noise((h, w), rng, cells=cells)
+    inside = field[body]
+    if inside.size == 0:
+        return np.zeros_like(body)
+    return body & (field <= np.quantile(inside, share))
+
+
+def _plate_ghost(m: np.ndarray, rng: np.random.Generator, noise: MatteNoise, s: float) -> np.ndarray:
+    """``m`` with an estimated plate's ghost of the performer: the silhouette moved, lost where it
+    overlaps the body (the plate holds the person there too), foreground where it does not."""
+    h, w = m.shape
+    d = rng.uniform(*noise.ghost_shift) * s
+    a = rng.uniform(0, 2 * np.pi)
+    scale = rng.uniform(0.95, 1.05)
+    ys, xs = np.nonzero(m > 0.5)
+    c = (float(xs.mean()), float(ys.mean())) if len(xs) else (w / 2, h / 2)
+    warp = cv2.getRotationMatrix2D(c, rng.uniform(-8, 8), scale)
+    warp[:, 2] += (d * np.cos(a), d * np.sin(a))
+    ghost = cv2.warpAffine(m, warp, (w, h), flags=cv2.INTER_LINEAR, borderValue=0.0)
+    both = np.minimum(m, ghost)
+    lost = both * rng.uniform(0.4, 1.0) * (_smooth_noise((h, w), rng) > rng.uniform(-1.0, 0.5))
+    return np.clip(np.maximum(m - lost, (ghost - m) * rng.uniform(0.5, 1.0)), 0.0, 1.0)
 
 
 def corrupt_matte(mask: np.ndarray, rng: np.random.Generator, noise: MatteNoise, *, person_px: float,
@@ -129,6 +169,11 @@ def corrupt_matte(mask: np.ndarray, rng: np.random.Generator, noise: MatteNoise,
             hole = np.zeros_like(m)
             _ellipse(hole, (xs[i], ys[i]), rng.uniform(0.015, 0.07, 2) * s, 1.0, rng.uniform(0, 180))
             m *= 1.0 - hole * rng.uniform(0.5, 1.0)
+    if noise.camouflage > 0 and rng.random() < noise.camouflage:
+        patches = _smooth_patches(m > 0.5, rng.uniform(*noise.camouflage_share), rng, s)
+        m = np.where(patches, m * rng.uniform(0.0, 0.4), m).astype(np.float32)
+    if no_plate:
+        m = _plate_ghost(m, rng, noise, s).astype(np.float32)
     if kp is not None and rng.random() < noise.shadow:
         feet = kp[[8, 9, 13, 14]]
         feet = feet[np.isfinite(feet).all(axis=1)]

@@ -52,3 +52,33 @@ def test_each_error_on_its_own():
 def test_bad_values_refused():
     with pytest.raises(ConfigError, match="probability"):
         MatteNoise(holes=2.0)
+
+
+def test_camouflage_loses_about_the_drawn_share_of_the_body_in_smooth_patches():
+    base = dict(MatteNoise.clean().__dict__)
+    noise = MatteNoise(**base | {"camouflage": 1.0, "camouflage_share": (0.3, 0.3)})
+    body = _mask() > 0
+    for seed in range(3):
+        out = corrupt_matte(_mask(), np.random.default_rng(seed), noise, person_px=80)
+        lost = out[body] < 0.5
+        assert 0.25 < lost.mean() < 0.35  # the quantile of the field inside the body
+        assert out[~body].max() == 0
+        # patches, not speckle: most lost pixels have lost 4-neighbours
+        lost_img = (out < 0.5) & body
+        inner = (lost_img[1:-1, 1:-1] & lost_img[:-2, 1:-1] & lost_img[2:, 1:-1]
+                 & lost_img[1:-1, :-2] & lost_img[1:-1, 2:])
+        assert inner.sum() > 0.5 * lost_img.sum()  # speckle of that share would give about 0.3 ** 4
+
+
+def test_no_plate_leaves_a_ghost_beside_the_body_and_holes_where_they_overlap():
+    base = dict(MatteNoise.clean().__dict__)
+    noise = MatteNoise(**base | {"no_plate": 1.0, "ghost_shift": (0.25, 0.25)})
+    body = _mask() > 0
+    ghosts, losses = [], []
+    for seed in range(6):
+        out = corrupt_matte(_mask(), np.random.default_rng(seed), noise, person_px=80)
+        assert out.min() >= 0 and out.max() <= 1
+        ghosts.append((out[~body] > 0.4).sum())  # the moved silhouette, 20 px away: outside the body
+        losses.append((out[body] < 0.5).mean())
+    assert min(ghosts) > 100
+    assert max(losses) > 0.2

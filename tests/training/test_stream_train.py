@@ -26,12 +26,12 @@ def _options(**kw) -> StreamTrainOptions:
 def test_a_tiny_model_overfits_a_tiny_streamed_set(tmp_path):
     cfg = default_stream_model(TINY, STREAM)
     res = train_streamed(tmp_path / "run", config=cfg, stream=STREAM,
-                         options=_options(cycle=2, windows=1, max_steps=120, validate_every=20))
+                         options=_options(cycle=2, windows=1, max_steps=160, validate_every=20))
     joints = [r["train_joints"] for r in res.history]
-    assert res.steps == 120 and len(joints) == 6
+    assert res.steps == 160 and len(joints) == 8
     assert joints[-1] < 0.2 * joints[0]
     model = read_torch_file(tmp_path / "run" / "model.pt", kinds=("semvol-volumetric-model",), what="model", fix="")
-    assert model["phase"] == "stream" and model["frames_seen"] == 120 * 3
+    assert model["phase"] == "stream" and model["frames_seen"] == 160 * 3
 
 
 def test_a_stopped_run_resumes_to_the_same_weights_and_curve(tmp_path):
