@@ -300,6 +300,21 @@ def _save(run_dir: Path, model, opts, *, state: dict[str, Any], config: ModelCon
     write_curves_png(run_dir / "curves.png", state["history"])
 
 
+def _record_stream(run_dir: Path, stream: StreamConfig) -> None:
+    """A resumed run whose stream was changed (``--stream-json``) records the new one in its
+    ``config.json``, so that a later ``--resume`` goes on with it."""
+    path = run_dir / "config.json"
+    record = json.loads(path.read_text()) if path.is_file() else {}
+    old = record.get("stream", {})
+    new = stream.describe()
+    changed = sorted(k for k in new if old.get(k) != json.loads(json.dumps(new[k])))
+    if not changed:
+        return
+    log.info("stream changed on resume: %s (recorded in %s)", ", ".join(changed), path)
+    with atomic_file(path) as tmp:
+        Path(tmp).write_text(json.dumps(record | {"stream": new}, indent=2))
+
+
 def _read_checkpoint(run_dir: Path) -> ModelFile:
     ckpt = read_checkpoint(run_dir / CHECKPOINT, fix="start the run again without --resume")
     if ckpt.training.phase != "stream":
@@ -363,6 +378,7 @@ def train_streamed(run_dir: Path, *, config: ModelConfig, stream: StreamConfig, 
     base_lr = [[g["lr"] for g in o.param_groups] for o in opts]
     if ckpt is not None:
         state = _resume(run_dir, ckpt, model, opts)
+        _record_stream(run_dir, stream)
     else:
         state = {"steps": 0, "frames_seen": 0, "next_sample": 0, "history": []}
         if options.init_from is not None:

@@ -68,3 +68,21 @@ def test_init_from_a_streamed_model_continues_its_schedule_and_stream(tmp_path):
                          options=_options(max_steps=1, init_from=tmp_path / "a" / "model.pt"))
     assert res.frames_seen == 3 * 2 * 3
     assert torch.load(tmp_path / "b" / "model.pt", weights_only=True)["next_sample"] == 3 * 2
+
+
+def test_a_run_resumed_with_another_stream_records_it_for_the_next_resume(tmp_path):
+    import json
+    from dataclasses import replace
+
+    from semvol_cli.cli.train_stream import stream_config
+
+    cfg = default_stream_model(TINY, STREAM)
+    train_streamed(tmp_path / "r", config=cfg, stream=STREAM, options=_options(max_steps=1))
+    assert stream_config(tmp_path / "r", None) == STREAM
+    harsher = replace(STREAM, leg_swap=0.5, matte=replace(STREAM.matte, camouflage=0.9))
+    res = train_streamed(tmp_path / "r", config=cfg, stream=harsher, options=_options(max_steps=1), resume=True)
+    assert res.steps == 1 and res.frames_seen == 2 * 2 * 3
+    assert stream_config(tmp_path / "r", None) == harsher
+    assert json.loads((tmp_path / "r" / "config.json").read_text())["model"] == cfg.to_dict()
+    model = torch.load(tmp_path / "r" / "model.pt", weights_only=True)
+    assert model["stream"]["matte"]["camouflage"] == 0.9 and model["stream"]["leg_swap"] == 0.5
