@@ -297,7 +297,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     views : sequence of str
         The cameras to use.
     work : Path
-        A folder for the intermediate stores (``mattes.zarr``, ``labels.zarr``, ``pvh.zarr``).
+        A folder for the intermediate stores (``mattes.zarr``, ``labels.zarr``, ``pvh.zarr``, and
+        ``mattes_guided.zarr`` where plates were estimated without the user's labels).
     loaded : LoadedModel
     progress : callable, optional
         ``progress(description, total)``: a context manager giving ``advance(n)`` per step.
@@ -308,7 +309,8 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         The user's own labels store (``--labels``). A model whose channels are made from keypoints
         (:func:`model_reads_keypoints`) reads its keypoints for its semantic channels, and the
         model's labeller is not run. A camera without a clean plate has it estimated with these
-        detections left out of the median (:func:`~semvol_cli.pipeline.plates.guided_plate`).
+        detections left out of the median (:func:`~semvol_cli.pipeline.plates.guided_plate`); without
+        them, with the labeller's (the mattes are made twice: the labeller's crops need the first).
     matte_side : int
         Compute and store the mattes with the long side of the images reduced to this many pixels, and
         make the PVH (and the label images it samples) at that size (0: full resolution;
@@ -333,10 +335,10 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
     mattes = work / "mattes.zarr"
     guide = None if user_labels is None else read_plate_guide(user_labels, cap, views)  # performer left out
     with steps("mattes", n) as advance:
-        write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance, max_side=matte_side,
-                           budget=budget, plate_guide=guide, exclude=exclude)
+        first = write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance,
+                                   max_side=matte_side, budget=budget, plate_guide=guide, exclude=exclude)
     labeller = model_labeller(loaded)
-    labels = None
+    labels = made = None
     from_keypoints = labeller is not None and model_reads_keypoints(loaded)
     if from_keypoints and user_labels is not None:
         labels, labeller = Path(user_labels), None
@@ -354,6 +356,14 @@ def build_capture_pvh(cap: Capture, views: Sequence[str], work: Path, *, loaded:
         if labeller is not None:
             labels = made
             _warn_other_weights(loaded, open_typed(labels, "labels")[1].detector)
+    if guide is None and first.estimated_plates and made is not None:
+        mattes = work / "mattes_guided.zarr"
+        with steps("mattes (plates without the performer)", n) as advance:
+            write_mattes_store(cap, mattes, config=MatteConfig(), cameras=views, advance=advance,
+                               max_side=matte_side, budget=budget, exclude=exclude,
+                               plate_guide=read_plate_guide(made, cap, views))
+        log.info("no clean plate for %s: plates estimated again with %s's detections left out (%s)",
+                 ", ".join(first.estimated_plates), made.name, mattes)
     grid, pvh_cfg = model_pvh_options(loaded)
     pvh = work / "pvh.zarr"
     with steps(f"build-pvh ({len(views)} views)", n) as advance:

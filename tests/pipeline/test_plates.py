@@ -136,3 +136,26 @@ def test_semvol_mattes_plate_labels_guides_the_estimated_plates(still_take, tmp_
     r = run_cli("mattes", still_take, "--plate-labels", tmp_path / "nothing.zarr", "-o", tmp_path / "x.zarr")
     assert r.exit_code == 1 and "nothing.zarr does not exist" in r.output
     assert not (tmp_path / "x.zarr").exists()
+
+
+def test_infer_without_labels_estimates_the_plates_again_without_the_labellers_performer(still_take, tmp_path):
+    """No clean plate and no --labels: the mattes are made again with plates guided by the labeller's
+    own detections, so the still performer is in the PVH's mattes (the plain plate had lost it)."""
+    from semvol_cli.pipeline.infer import build_capture_pvh, load_trained
+
+    loaded = load_trained(None, device="cpu")
+    with load_capture(still_take) as cap:
+        pvh = build_capture_pvh(cap, list(CAMS), tmp_path, loaded=loaded, label_for_fusion=True)
+    with load_capture(EXAMPLE, frames=lambda n: range(1)) as cap:
+        write_mattes_store(cap, tmp_path / "truth.zarr", config=MatteConfig(), cameras=list(CAMS))
+    ref = np.asarray(open_store(tmp_path / "truth.zarr", stage="mattes")["matte"][0]) > 127
+    plain = np.asarray(open_store(tmp_path / "mattes.zarr", stage="mattes")["matte"][0]) > 127
+    guided_store = open_store(tmp_path / "mattes_guided.zarr", stage="mattes")
+    guided = np.asarray(guided_store["matte"][0]) > 127
+    assert semvol_attrs(guided_store)["plate_guide"]["labels"].endswith("labels.zarr")
+
+    def iou(a, b):
+        return (a & b).sum() / max((a | b).sum(), 1)
+
+    assert iou(plain, ref) < 0.2 and iou(guided, ref) > 0.8
+    assert semvol_attrs(open_store(pvh, stage="pvh"))["mattes"].endswith("mattes_guided.zarr")
