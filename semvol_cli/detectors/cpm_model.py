@@ -28,7 +28,7 @@ import numpy as np
 import torch
 from torch import nn
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ConfigError, ShapeError, check_shape
 from semvol_cli.joints import MIRROR, N_JOINTS, SIDE_CHAINS
 
 __all__ = [
@@ -195,7 +195,7 @@ class CPM(nn.Module):
         """
         s = self.config.input_size
         if images.ndim != 4 or tuple(images.shape[1:]) != (3, s, s):
-            raise ConfigError(f"cpm input must be (N, 3, {s}, {s}), got {tuple(images.shape)}")
+            raise ShapeError(f"cpm input must be (N, 3, {s}, {s}), got {tuple(images.shape)}")
         feats = self.backbone(images)
         out = [self.stage1(feats)]
         for stage in self.refine:

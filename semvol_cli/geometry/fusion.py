@@ -45,7 +45,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ParameterError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.geometry.joint_filters import fill_gaps as fill_gaps_within
 from semvol_cli.geometry.joint_filters import runs as segments
 from semvol_cli.joints import SIDE_CHAINS
@@ -134,7 +134,7 @@ class FusionConfig:
         elif isinstance(w, bool) or not np.isfinite(w) or w <= 0:
             raise ParameterError(f"prior_weight={w}: give a number > 0 (per m²) or {AUTO}", "prior_weight")
         if not 0 <= self.min_confidence <= 1:
-            raise ConfigError(f"fusion min_confidence {self.min_confidence}: give a confidence in [0, 1]")
+            raise ParameterError(f"fusion min_confidence {self.min_confidence}: give a confidence in [0, 1]")
         # (parameter, unit, upper bound): the bounds keep the smoothing kernels and searches finite
         for name, unit, most in (("agree_m", "metres", MAX_DISTANCE_M), ("smooth_s", "seconds", MAX_SMOOTH_S),
                                  ("gap_fill_s", "seconds", MAX_GAP_FILL_S), ("lone_ray_m", "metres", MAX_DISTANCE_M)):
@@ -258,7 +258,7 @@ def fuse_joints(prior: np.ndarray, centres: np.ndarray, directions: np.ndarray, 
     t, j = prior.shape[:2]
     v = centres.shape[0]
     if not np.isfinite(prior_weight) or prior_weight <= 0:
-        raise ConfigError(f"prior_weight must be > 0 (got {prior_weight})")
+        raise ParameterError(f"prior_weight must be > 0 (got {prior_weight})")
     known = np.all(np.isfinite(prior), axis=-1)
     use = usable_rays(prior, centres, directions, confidence, min_confidence=min_confidence, agree_m=agree_m)
     a = np.broadcast_to(prior_weight * np.eye(3), (t, j, 3, 3)).copy()
@@ -305,7 +305,7 @@ def correct_prior(prior: np.ndarray, fused: np.ndarray, good: np.ndarray, *, max
     good = np.asarray(good, dtype=bool)
     check_shape("good", good, (t, j))
     if not np.isfinite(max_gap_frames) or max_gap_frames < 0:
-        raise ConfigError(f"max_gap_frames must be >= 0 (got {max_gap_frames})")
+        raise ParameterError(f"max_gap_frames must be >= 0 (got {max_gap_frames})")
     delta = fused - prior
     good = good & np.all(np.isfinite(delta), axis=-1)
     out = prior.copy()
@@ -338,7 +338,7 @@ def trusted_joints(good: np.ndarray, known: np.ndarray, *, min_share: float = GA
     check_shape("good", good, (None, None))
     check_shape("known", known, good.shape)
     if not 0 <= min_share <= 1:
-        raise ConfigError(f"min_share must be in [0, 1] (got {min_share})")
+        raise ParameterError(f"min_share must be in [0, 1] (got {min_share})")
     n_good = (good & known).sum(axis=0)
     return (n_good > 0) & (n_good >= min_share * known.sum(axis=0))
 
@@ -474,7 +474,7 @@ def estimate_prior_weight(prior: np.ndarray, centres: np.ndarray, directions: np
     """
     prior, centres, directions, weights = _checked_rays(prior, centres, directions, weights, "weights")
     if not 0 < trim <= 1:
-        raise ConfigError(f"trim must be in (0, 1] (got {trim})")
+        raise ParameterError(f"trim must be in (0, 1] (got {trim})")
     w = np.where(np.isfinite(weights) & (weights > 0), weights, 0.0)
     n = (w > 0).sum(axis=1)
     sel = (n >= 2) & np.all(np.isfinite(prior), axis=-1)
@@ -521,7 +521,7 @@ def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
     check_shape("joints", joints, (None, None, 3))
     out = joints.copy()
     if sigma_frames < 0 or not np.isfinite(sigma_frames):
-        raise ConfigError(f"sigma_frames must be >= 0 (got {sigma_frames})")
+        raise ParameterError(f"sigma_frames must be >= 0 (got {sigma_frames})")
     if sigma_frames == 0:
         return out
     from scipy.ndimage import gaussian_filter1d  # ~0.6 s to import: only when smoothing

@@ -22,7 +22,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ParameterError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.sanity import axis_crossings, rig_target
 
@@ -49,8 +49,8 @@ class CaptureVolume:
     def __post_init__(self) -> None:
         if len(self.low) != 3 or len(self.high) != 3 or not all(
                 np.isfinite(a) and np.isfinite(b) and a < b for a, b in zip(self.low, self.high, strict=True)):
-            raise ConfigError(f"capture volume {self.low}..{self.high}: give finite bounds with low < high on "
-                              "each axis")
+            raise ParameterError(f"capture volume {self.low}..{self.high}: give finite bounds with low < high on "
+                                 "each axis")
 
     def contains(self, points: np.ndarray) -> np.ndarray:
         """``(...,)`` bool: which of the ``(..., 3)`` points lie inside (NaN: False)."""
@@ -81,7 +81,7 @@ def capture_volume(cameras: Sequence[Camera], *, margin_m: float = 0.5) -> Captu
     """
     cams = list(cameras)
     if len(cams) < 2 or not margin_m >= 0:
-        raise ConfigError(f"capture volume: need 2 cameras and a margin >= 0 m (got {len(cams)}, {margin_m})")
+        raise ParameterError(f"capture volume: need 2 cameras and a margin >= 0 m (got {len(cams)}, {margin_m})")
     if not axis_crossings(cams):
         return None
     target = rig_target(cams)

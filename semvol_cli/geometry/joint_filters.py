@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 
 __all__ = ["INTERPOLATIONS", "butterworth", "fill_gaps", "jitter", "one_euro", "runs"]
 
@@ -65,9 +65,9 @@ def fill_gaps(joints: np.ndarray, max_gap: int | None = None, *, method: str = "
     """
     joints = _tracks(joints)
     if method not in INTERPOLATIONS:
-        raise ConfigError(f"interpolation {method!r}: choose {' or '.join(INTERPOLATIONS)}")
+        raise ParameterError(f"interpolation {method!r}: choose {' or '.join(INTERPOLATIONS)}")
     if max_gap is not None and max_gap < 0:
-        raise ConfigError(f"the largest gap to fill must be >= 0 frames, got {max_gap}")
+        raise ParameterError(f"the largest gap to fill must be >= 0 frames, got {max_gap}")
     out = joints.copy()
     flat = out.reshape(out.shape[0], -1)
     t = np.arange(flat.shape[0])
@@ -97,10 +97,10 @@ def fill_gaps(joints: np.ndarray, max_gap: int | None = None, *, method: str = "
 
 def _check_rate(fps: float, cutoff_hz: float, what: str) -> None:
     if not (np.isfinite(fps) and fps > 0):
-        raise ConfigError(f"{what}: the frame rate must be a positive number of frames per second, got {fps}")
+        raise ParameterError(f"{what}: the frame rate must be a positive number of frames per second, got {fps}")
     if not (np.isfinite(cutoff_hz) and 0 < cutoff_hz < fps / 2):
-        raise ConfigError(f"{what}: the cut-off {cutoff_hz:g} Hz must lie between 0 and half the frame rate "
-                          f"({fps / 2:g} Hz)")
+        raise ParameterError(f"{what}: the cut-off {cutoff_hz:g} Hz must lie between 0 and half the frame rate "
+                             f"({fps / 2:g} Hz)")
 
 
 def butterworth(joints: np.ndarray, *, fps: float, cutoff_hz: float, order: int = 4) -> tuple[np.ndarray, int]:
@@ -129,7 +129,7 @@ def butterworth(joints: np.ndarray, *, fps: float, cutoff_hz: float, order: int 
     joints = _tracks(joints)
     _check_rate(fps, cutoff_hz, "butterworth")
     if order < 2 or order % 2:
-        raise ConfigError(f"butterworth: the order must be an even number >= 2, got {order}")
+        raise ParameterError(f"butterworth: the order must be an even number >= 2, got {order}")
     b, a = butter(order // 2, cutoff_hz / (fps / 2), btype="low")
     pad = 3 * max(len(a), len(b))
     out = joints.copy()
@@ -174,7 +174,7 @@ def one_euro(joints: np.ndarray, *, fps: float, min_cutoff_hz: float = 1.0, beta
     _check_rate(fps, min_cutoff_hz, "one-euro")
     _check_rate(fps, d_cutoff_hz, "one-euro speed")
     if not (np.isfinite(beta) and beta >= 0):
-        raise ConfigError(f"one-euro: beta must be >= 0, got {beta}")
+        raise ParameterError(f"one-euro: beta must be >= 0, got {beta}")
     out = np.full_like(joints, np.nan)
     prev = np.full(joints.shape[1:], np.nan)
     speed = np.zeros(joints.shape[1:])

@@ -42,7 +42,7 @@ from itertools import combinations
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.triangulation import reprojection_errors, triangulate_ransac
 from semvol_cli.imaging.joint_maps import size_score
@@ -79,12 +79,12 @@ class AssociationConfig:
 
     def __post_init__(self) -> None:
         if not 0 <= self.min_conf <= 1:
-            raise ConfigError(f"min_conf must be in [0, 1], got {self.min_conf}")
+            raise ParameterError(f"min_conf must be in [0, 1], got {self.min_conf}")
         for name in ("max_ray_m", "max_error_m", "threshold_px"):
             if not getattr(self, name) > 0:
-                raise ConfigError(f"{name} must be positive, got {getattr(self, name)}")
+                raise ParameterError(f"{name} must be positive, got {getattr(self, name)}")
         if self.min_joints < 1:
-            raise ConfigError(f"min_joints must be at least 1, got {self.min_joints}")
+            raise ParameterError(f"min_joints must be at least 1, got {self.min_joints}")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -336,7 +336,7 @@ def associate_frame(cameras: Sequence[Camera], people: Sequence[np.ndarray],
     config = config or AssociationConfig()
     cams = list(cameras)
     if len(people) != len(cams):
-        raise ConfigError(f"associate_frame: {len(people)} views of detections for {len(cams)} cameras")
+        raise ShapeError(f"associate_frame: {len(people)} views of detections for {len(cams)} cameras")
     people = [np.asarray(p, dtype=np.float64).reshape(-1, N_JOINTS, 3) for p in people]
     found = []
     for members in group_detections(cams, people, config):

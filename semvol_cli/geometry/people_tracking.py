@@ -28,7 +28,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from scipy.optimize import linear_sum_assignment
 
-from semvol_cli.errors import ConfigError, NoSubjectError, ParameterError
+from semvol_cli.errors import NoSubjectError, ParameterError
 from semvol_cli.geometry.people import PersonCandidate, pose_distance
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
@@ -64,12 +64,12 @@ class TrackingConfig:
 
     def __post_init__(self) -> None:
         if not self.max_jump_m > 0:
-            raise ConfigError(f"max_jump_m must be positive, got {self.max_jump_m}")
+            raise ParameterError(f"max_jump_m must be positive, got {self.max_jump_m}")
         if not self.ambiguity_m >= 0:
-            raise ConfigError(f"ambiguity_m must be >= 0, got {self.ambiguity_m}")
+            raise ParameterError(f"ambiguity_m must be >= 0, got {self.ambiguity_m}")
         if self.max_missing < 0 or self.min_frames < 1:
-            raise ConfigError(f"max_missing must be >= 0 and min_frames >= 1, got {self.max_missing}, "
-                              f"{self.min_frames}")
+            raise ParameterError(f"max_missing must be >= 0 and min_frames >= 1, got {self.max_missing}, "
+                                 f"{self.min_frames}")
 
 
 @dataclass(frozen=True, kw_only=True, eq=False)
@@ -252,7 +252,7 @@ def check_subject(subject: str) -> str:
 
     Raises
     ------
-    ConfigError
+    ParameterError
         For anything else, naming the choices.
     """
     name = subject.strip().lower().replace("center", "centre")
@@ -284,7 +284,7 @@ def choose_subject(tracks: PeopleTracks, subject: str, *, target: np.ndarray | N
     ------
     NoSubjectError
         When the take has nobody, or two people fit the rule equally well.
-    ConfigError
+    ParameterError
         For an unknown rule or ID.
     """
     name = check_subject(subject)

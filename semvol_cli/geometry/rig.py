@@ -7,7 +7,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import CalibrationError, ConfigError, ParameterError
+from semvol_cli.errors import CalibrationError, ParameterError
 from semvol_cli.geometry.camera import Camera
 
 __all__ = ["Rig", "normalize_name"]
@@ -136,7 +136,7 @@ class Rig:
         """The rig restricted to ``names``, in that order."""
         missing = [n for n in names if n not in self.names]
         if missing:
-            raise ConfigError(
+            raise ParameterError(
                 f"no camera named {', '.join(map(repr, missing))}; "
                 f"this rig has {', '.join(self.names)}"
             )

@@ -41,7 +41,7 @@ from itertools import combinations, product
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.triangulation import reprojection_errors, triangulate_dlt, triangulate_ransac
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS
@@ -84,9 +84,9 @@ def _check(cameras: Sequence[Camera], keypoints: np.ndarray) -> np.ndarray:
     kp = np.asarray(keypoints, dtype=np.float64)
     c = len(cameras)
     if kp.ndim != 4 or kp.shape[1:] != (c, N_JOINTS, 3):
-        raise ConfigError(f"keypoints: expected (T, {c}, {N_JOINTS}, 3), got {kp.shape}")
+        raise ShapeError(f"keypoints: expected (T, {c}, {N_JOINTS}, 3), got {kp.shape}")
     if c < 1:
-        raise ConfigError("side resolution needs at least one view")
+        raise ParameterError("side resolution needs at least one view")
     return kp
 
 
@@ -117,7 +117,7 @@ def apply_swaps(keypoints: np.ndarray, swaps: np.ndarray) -> np.ndarray:
     kp = np.array(keypoints, copy=True)
     sw = np.asarray(swaps, dtype=bool)
     if sw.shape != kp.shape[:2] + (len(SIDE_CHAINS),):
-        raise ConfigError(f"swaps: expected {kp.shape[:2] + (len(SIDE_CHAINS),)}, got {sw.shape}")
+        raise ShapeError(f"swaps: expected {kp.shape[:2] + (len(SIDE_CHAINS),)}, got {sw.shape}")
     for k, (lefts, rights) in enumerate(SIDE_CHAINS.values()):
         t, c = np.nonzero(sw[..., k])
         if t.size:
@@ -217,7 +217,7 @@ def handedness(joints: np.ndarray) -> np.ndarray:
     """
     j = np.asarray(joints, dtype=np.float64)
     if j.ndim != 3 or j.shape[1:] != (N_JOINTS, 3):
-        raise ConfigError(f"joints: expected (T, {N_JOINTS}, 3), got {j.shape}")
+        raise ShapeError(f"joints: expected (T, {N_JOINTS}, 3), got {j.shape}")
     up = j[:, _J["Neck"]] - j[:, _J["Hips"]]
     length = np.linalg.norm(up, axis=-1, keepdims=True)
     up = np.where(length > 1e-9, up / np.where(length > 1e-9, length, 1.0), np.nan)
@@ -367,15 +367,15 @@ def prior_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, prior: np.ndar
     t_count, c = kp.shape[:2]
     prior = np.asarray(prior, dtype=np.float64)
     if prior.shape != (t_count, N_JOINTS, 3):
-        raise ConfigError(f"prior: expected ({t_count}, {N_JOINTS}, 3) for keypoints {kp.shape}, got {prior.shape}")
+        raise ShapeError(f"prior: expected ({t_count}, {N_JOINTS}, 3) for keypoints {kp.shape}, got {prior.shape}")
     if not (np.isfinite(clip_m) and clip_m > 0):
-        raise ConfigError(f"clip_m must be > 0 metres (got {clip_m})")
+        raise ParameterError(f"clip_m must be > 0 metres (got {clip_m})")
     if not (np.isfinite(margin_m) and margin_m >= 0):
-        raise ConfigError(f"margin_m must be >= 0 metres (got {margin_m})")
+        raise ParameterError(f"margin_m must be >= 0 metres (got {margin_m})")
     chosen = tuple(SIDE_CHAINS) if chains is None else tuple(chains)
     unknown = [k for k in chosen if k not in SIDE_CHAINS]
     if unknown:
-        raise ConfigError(f"chains: unknown {', '.join(map(repr, unknown))}; choose from {', '.join(SIDE_CHAINS)}")
+        raise ParameterError(f"chains: unknown {', '.join(map(repr, unknown))}; choose from {', '.join(SIDE_CHAINS)}")
     out = np.zeros((t_count, c, len(SIDE_CHAINS)), dtype=bool)
     if c < 2 or t_count == 0:
         return out

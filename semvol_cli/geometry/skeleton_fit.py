@@ -26,7 +26,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import NoSubjectError, check_shape
 from semvol_cli.geometry.joint_bounds import bone_lengths
 from semvol_cli.joints import BONES26, JOINT_NAMES, N_JOINTS
 
@@ -143,7 +143,7 @@ def fit_skeleton(joints: np.ndarray, rest: np.ndarray) -> SkeletonMotion:
     rest = np.asarray(rest, dtype=np.float64)
     check_shape("rest", rest, (N_JOINTS, 3))
     if not np.isfinite(joints[:, 0]).all(axis=-1).any():
-        raise ConfigError(f"no frame has the root joint {JOINT_NAMES[0]}: nothing to fit a skeleton to")
+        raise NoSubjectError(f"no frame has the root joint {JOINT_NAMES[0]}: nothing to fit a skeleton to")
     n = len(SKELETON_NAMES)
     x = np.concatenate([joints, joints[:, [_AT[r] for r in range(N_JOINTS, n)]]], axis=1)
     offsets = np.zeros((n, 3))

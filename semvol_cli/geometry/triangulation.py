@@ -12,7 +12,7 @@ from itertools import combinations
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.geometry.camera import Camera
 
 __all__ = ["reprojection_errors", "triangulate_dlt", "triangulate_ransac"]
@@ -137,7 +137,7 @@ def triangulate_ransac(cameras: Sequence[Camera], pixels: np.ndarray,
         The views used for each point.
     """
     if not threshold_px > 0:
-        raise ConfigError(f"threshold_px must be positive, got {threshold_px}")
+        raise ParameterError(f"threshold_px must be positive, got {threshold_px}")
     pixels, w = _inputs(cameras, pixels, weights)
     c, n = w.shape
     seen = w > 0

@@ -26,7 +26,7 @@ from dataclasses import dataclass
 import cv2
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import CaptureError, ParameterError, ShapeError
 from semvol_cli.joints import BONES26, JOINT_NAMES, N_JOINTS
 
 __all__ = ["DEFAULT_PLATE_FRAMES", "SubjectMaskConfig", "estimate_clean_plate", "plate_sample_frames",
@@ -70,12 +70,12 @@ def plate_sample_frames(frames: range | int, max_frames: int = DEFAULT_PLATE_FRA
     if isinstance(frames, int):
         frames = range(frames)
     if max_frames < 1:
-        raise ConfigError(f"clean plate: max_frames must be >= 1, got {max_frames}")
+        raise ParameterError(f"clean plate: max_frames must be >= 1, got {max_frames}")
     if frames.step < 1:
-        raise ConfigError(f"clean plate: frames must be an increasing range, got {frames}")
+        raise ParameterError(f"clean plate: frames must be an increasing range, got {frames}")
     n = len(frames)
     if n == 0:
-        raise ConfigError("clean plate: the take holds no frame to estimate it from")
+        raise CaptureError("clean plate: the take holds no frame to estimate it from")
     stride = -(-n // max_frames)  # ceil
     count = -(-n // stride)
     offset = (n - 1 - (count - 1) * stride) // 2
@@ -213,11 +213,11 @@ class SubjectMaskConfig:
         for name in ("limb", "head"):
             value = getattr(self, name)
             if not (np.isfinite(value) and 0 < value <= 1):
-                raise ConfigError(f"subject mask {name} {value}: give a share of the person's size in (0, 1]")
+                raise ParameterError(f"subject mask {name} {value}: give a share of the person's size in (0, 1]")
         if not 0 <= self.min_confidence <= 1:
-            raise ConfigError(f"subject mask min_confidence {self.min_confidence}: give a confidence in [0, 1]")
+            raise ParameterError(f"subject mask min_confidence {self.min_confidence}: give a confidence in [0, 1]")
         if self.min_keypoints < 2:
-            raise ConfigError(f"subject mask min_keypoints {self.min_keypoints}: give 2 or more")
+            raise ParameterError(f"subject mask min_keypoints {self.min_keypoints}: give 2 or more")
 
 
 _HEAD = tuple(JOINT_NAMES.index(n) for n in ("Head", "HeadEnd"))

@@ -29,7 +29,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.imaging.joint_sets import BONES26
 from semvol_cli.joints import N_JOINTS
 
@@ -70,13 +70,13 @@ def _check_keypoints(keypoints: np.ndarray) -> np.ndarray:
 def _check_size(size: tuple[int, int]) -> tuple[int, int]:
     w, h = (int(v) for v in size)
     if w < 1 or h < 1:
-        raise ConfigError(f"image size must be positive, got {size}")
+        raise ParameterError(f"image size must be positive, got {size}")
     return w, h
 
 
 def _scaled_shape(size: tuple[int, int], scale: float) -> tuple[int, int]:
     if not scale > 0:
-        raise ConfigError(f"scale must be positive, got {scale}")
+        raise ParameterError(f"scale must be positive, got {scale}")
     w, h = size
     return max(1, round(h * scale)), max(1, round(w * scale))
 
@@ -91,7 +91,7 @@ def _joint_windows(kp: np.ndarray, shape: tuple[int, int], sxy: tuple[float, flo
     sx, sy = sxy
     sigma = sigma_px * 0.5 * (sx + sy)
     if not sigma > 0:
-        raise ConfigError(f"sigma_px must be positive, got {sigma_px}")
+        raise ParameterError(f"sigma_px must be positive, got {sigma_px}")
     xy = np.empty((N_JOINTS, 2))
     xy[:, 0] = (kp[:, 0] + 0.5) * sx - 0.5
     xy[:, 1] = (kp[:, 1] + 0.5) * sy - 0.5

@@ -41,7 +41,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, KeypointError
+from semvol_cli.errors import KeypointError, ParameterError
 from semvol_cli.joints import BONES26, JOINT_NAMES, N_JOINTS
 
 __all__ = [
@@ -208,11 +208,11 @@ JOINT_SETS: dict[str, JointSet] = {
 
 
 def get_joint_set(name: str) -> JointSet:
-    """The joint set called ``name``; ConfigError listing the known ones otherwise."""
+    """The joint set called ``name``; ParameterError listing the known ones otherwise."""
     try:
         return JOINT_SETS[name.lower()]
     except KeyError:
-        raise ConfigError(f"unknown keypoint format {name!r}; known: {', '.join(JOINT_SETS)}") from None
+        raise ParameterError(f"unknown keypoint format {name!r}; known: {', '.join(JOINT_SETS)}") from None
 
 
 def _resolve(ref: str, jset: JointSet, person: np.ndarray, index: Mapping[str, int],

@@ -37,7 +37,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 
 __all__ = [
     "MatteConfig",
@@ -111,11 +111,11 @@ class MatteConfig:
             value = getattr(self, name)
             is_number = isinstance(value, (int, float)) and not isinstance(value, bool)
             if not is_number or not math.isfinite(value):
-                raise ConfigError(f"matte {name}: expected a finite number, got {value!r}")
+                raise ParameterError(f"matte {name}: expected a finite number, got {value!r}")
             if value < lo or (lo_open and value == lo) or value > hi:
                 left = "(" if lo_open else "["
                 right = "]" if math.isfinite(hi) else ")"
-                raise ConfigError(f"matte {name} = {value}: must be in {left}{lo}, {hi}{right}")
+                raise ParameterError(f"matte {name} = {value}: must be in {left}{lo}, {hi}{right}")
             object.__setattr__(self, name, float(value))
 
         def integer(name: str) -> None:
@@ -124,7 +124,7 @@ class MatteConfig:
             if isinstance(value, float) and value.is_integer():
                 ok, value = True, int(value)
             if not ok or value < 0:
-                raise ConfigError(
+                raise ParameterError(
                     f"matte {name} = {value!r}: must be a whole number of pixels >= 0"
                 )
             object.__setattr__(self, name, int(value))
@@ -135,18 +135,18 @@ class MatteConfig:
         number("shadow_weight", 0.0, 1.0)
         number("dark_value", 0.0, 1.0)
         if self.dark_value >= 1.0:
-            raise ConfigError(f"matte dark_value = {self.dark_value}: must be below 1")
+            raise ParameterError(f"matte dark_value = {self.dark_value}: must be below 1")
         number("blur_sigma", 0.0)
         for name in ("clean_radius", "min_area", "max_hole_area"):
             integer(name)
 
     @classmethod
     def from_dict(cls, data: dict[str, Any]) -> MatteConfig:
-        """Build from a mapping (a TOML table); unknown keys raise :class:`ConfigError`."""
+        """Build from a mapping (a TOML table); unknown keys raise :class:`~semvol_cli.errors.ParameterError`."""
         known = {f.name for f in fields(cls)}
         unknown = sorted(set(data) - known)
         if unknown:
-            raise ConfigError(
+            raise ParameterError(
                 f"unknown matte option(s) {', '.join(unknown)}; known: {', '.join(sorted(known))}"
             )
         return cls(**data)
@@ -392,14 +392,14 @@ def soft_matte(
     ------
     ShapeError
         If frame and plate differ in size, or are not ``(H, W, 3) uint8``.
-    ConfigError
+    ParameterError
         If ``plate`` was prepared with other ``blur_sigma``/``dark_value`` than ``config``.
     """
     config = config or MatteConfig()
     frame_bgr = _check_image("frame", frame_bgr)
     if isinstance(plate, PlateFeatures):
         if (plate.blur_sigma, plate.dark_value) != (config.blur_sigma, config.dark_value):
-            raise ConfigError(
+            raise ParameterError(
                 "plate features were prepared with blur_sigma/dark_value "
                 f"{plate.blur_sigma}/{plate.dark_value} but the config has "
                 f"{config.blur_sigma}/{config.dark_value}; call prepare_plate with this config"
@@ -424,7 +424,7 @@ def matte_scale(size: tuple[int, int], max_side: int) -> float:
     """The factor (at most 1) that brings the long side of a ``(width, height)`` image to ``max_side``
     pixels or fewer; 1 when ``max_side`` is 0 (full resolution) or the image is already that small."""
     if max_side < 0:
-        raise ConfigError(f"matte max_side {max_side}: give 0 (full resolution) or a number of pixels")
+        raise ParameterError(f"matte max_side {max_side}: give 0 (full resolution) or a number of pixels")
     long_side = max(size)
     return 1.0 if max_side == 0 or long_side <= max_side else max_side / long_side
 

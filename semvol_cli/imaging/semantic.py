@@ -28,7 +28,7 @@ from collections.abc import Sequence
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES, N_JOINTS
 
 __all__ = ["blur_radius_px", "gate_labels", "group_lookup", "part_planes"]
@@ -52,21 +52,21 @@ def group_lookup(groups: Groups = JOINT_GROUPS) -> np.ndarray:
 
     Raises
     ------
-    ConfigError
+    ParameterError
         An unknown joint name, a joint in two groups, or two groups of the same name.
     """
     lut = np.full(N_JOINTS + 1, -1, dtype=np.int16)
     names = [g[0] for g in groups]
     if len(set(names)) != len(names):
-        raise ConfigError(f"joint groups must have distinct names, got {names}")
+        raise ParameterError(f"joint groups must have distinct names, got {names}")
     for gi, (name, joints) in enumerate(groups):
         for joint in joints:
             if joint not in JOINT_NAMES:
-                raise ConfigError(f"joint group {name!r}: unknown joint {joint!r}; joints are "
-                                  f"{', '.join(JOINT_NAMES)}")
+                raise ParameterError(f"joint group {name!r}: unknown joint {joint!r}; joints are "
+                                     f"{', '.join(JOINT_NAMES)}")
             j = JOINT_NAMES.index(joint) + 1
             if lut[j] >= 0:
-                raise ConfigError(f"joint {joint!r} is in groups {names[lut[j]]!r} and {name!r}")
+                raise ParameterError(f"joint {joint!r} is in groups {names[lut[j]]!r} and {name!r}")
             lut[j] = gi
     return lut
 
@@ -134,7 +134,7 @@ def part_planes(labels: np.ndarray, matte: np.ndarray, *, groups: Groups = JOINT
 
     lab, m = _check(labels, matte)
     if not np.isfinite(sigma_px) or sigma_px < 0:
-        raise ConfigError(f"sigma_px must be >= 0, got {sigma_px}")
+        raise ParameterError(f"sigma_px must be >= 0, got {sigma_px}")
     lut = group_lookup(groups) if lut is None else lut
     h, w = lab.shape
     dtype = np.uint8 if m.dtype == np.uint8 else np.float32

@@ -32,7 +32,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.joints import N_JOINTS, SIDE_CHAINS, SIDE_PAIRS
 
 __all__ = ["MergedSides", "separate_merged_sides"]
@@ -99,8 +99,8 @@ def separate_merged_sides(maps: np.ndarray, *, merge_cells: float = 1.5, suppres
     b = np.asarray(maps, dtype=np.float32)
     check_shape("maps", b, (N_JOINTS, None, None))
     if not (merge_cells >= 0 and suppress_cells > 0 and 0 < min_ratio <= 1 and softness > 0):
-        raise ConfigError("separate_merged_sides: merge_cells >= 0, suppress_cells > 0, 0 < min_ratio <= 1 "
-                          "and softness > 0 are required")
+        raise ParameterError("separate_merged_sides: merge_cells >= 0, suppress_cells > 0, 0 < min_ratio <= 1 "
+                             "and softness > 0 are required")
     _, h, w = b.shape
     peak = np.stack([_argmax_xy(b[j]) for j in range(N_JOINTS)])
     alive = b.reshape(N_JOINTS, -1).max(axis=1) > 0

@@ -14,7 +14,7 @@ from pathlib import Path
 import c3d
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.io.atomic import atomic_file
 
 __all__ = ["write_c3d"]
@@ -38,7 +38,7 @@ def write_c3d(path: Path, points: np.ndarray, names: Sequence[str], *, fps: floa
     pts = np.asarray(points, dtype=np.float64)
     check_shape("markers", pts, (None, len(names), 3))
     if not (np.isfinite(fps) and fps > 0):
-        raise ConfigError(f"C3D: frame rate must be positive, got {fps}; pass --fps")
+        raise ParameterError(f"C3D: frame rate must be positive, got {fps}; pass --fps")
     writer = c3d.Writer(point_rate=float(fps), point_units="mm")
     writer.set_point_labels(list(names))
     writer.set_start_frame(int(first_frame) + 1)

@@ -27,7 +27,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, FrameReadError
+from semvol_cli.errors import CaptureError, ConfigError, FrameReadError, ParameterError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.geometry.sanity import require_sane_rig
@@ -206,7 +206,7 @@ class Capture:
         try:
             return self.sources[name]
         except KeyError:
-            raise ConfigError(
+            raise CaptureError(
                 f"no camera named {name!r} in {self.root}; cameras: {', '.join(self.names)}"
             ) from None
 
@@ -228,7 +228,7 @@ class Capture:
         src = self.source(name)
         frames = self.frames if frames is None else frames
         if not isinstance(frames, range) or frames.step < 1:
-            raise ConfigError(f"frames must be an increasing range, got {frames!r}")
+            raise ParameterError(f"frames must be an increasing range, got {frames!r}")
         if len(frames) == 0:
             return iter(())
         return src.iter_frames(frames.start, frames[-1] + 1, frames.step)
@@ -415,13 +415,13 @@ def _select_frames(
         stop = common if frames.stop is None else frames.stop
         step = 1 if frames.step is None else frames.step
         if min(start, stop) < 0:
-            raise ConfigError(f"frames {start}:{stop}: negative indices are not allowed")
+            raise ParameterError(f"frames {start}:{stop}: negative indices are not allowed")
         frames = range(start, stop, step)
     if not isinstance(frames, range):
-        raise ConfigError(f"frames must be a range or a slice, got {type(frames).__name__}")
+        raise ParameterError(f"frames must be a range or a slice, got {type(frames).__name__}")
     if frames.step < 1 or frames.start < 0 or len(frames) == 0:
-        raise ConfigError(f"frames {frames.start}:{frames.stop}:{frames.step}: select at least one "
-                          f"frame, increasing, within 0:{common}")
+        raise ParameterError(f"frames {frames.start}:{frames.stop}:{frames.step}: select at least one "
+                             f"frame, increasing, within 0:{common}")
     short = [f"{n} ({c} frames)" for n, c in counts.items() if frames[-1] >= c]
     if short:
         raise ConfigError(

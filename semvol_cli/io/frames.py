@@ -24,7 +24,7 @@ from pathlib import Path
 import cv2
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, FrameReadError
+from semvol_cli.errors import CaptureError, FrameReadError, ParameterError
 
 __all__ = [
     "IMAGE_SUFFIXES",
@@ -97,7 +97,7 @@ class FrameSource(ABC):
         ------
         FrameReadError
             If the frame cannot be decoded.
-        ConfigError
+        ParameterError
             If ``index`` is outside ``0 .. frame_count - 1``.
         """
 
@@ -137,9 +137,9 @@ class FrameSource(ABC):
     def _range(self, start: int, stop: int | None, step: int) -> range:
         stop = self.frame_count if stop is None else stop
         if step < 1:
-            raise ConfigError(f"{self.path}: frame step must be >= 1, got {step}")
+            raise ParameterError(f"{self.path}: frame step must be >= 1, got {step}")
         if not 0 <= start <= self.frame_count or not 0 <= stop <= self.frame_count:
-            raise ConfigError(
+            raise ParameterError(
                 f"{self.path}: frames {start}:{stop} are outside 0:{self.frame_count} "
                 f"(this source has {self.frame_count} frames)"
             )
@@ -148,7 +148,7 @@ class FrameSource(ABC):
     def _check_index(self, index: int) -> int:
         index = int(index)
         if not 0 <= index < self.frame_count:
-            raise ConfigError(
+            raise ParameterError(
                 f"{self.path}: frame {index} does not exist (frames 0 to {self.frame_count - 1})"
             )
         return index

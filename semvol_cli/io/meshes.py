@@ -5,7 +5,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from pathlib import Path
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.io.atomic import atomic_file
 
 __all__ = ["MESH_FORMATS", "write_mesh"]
@@ -31,5 +31,5 @@ def write_mesh(mesh, path: Path, *, format: str) -> None:
     try:
         writer = MESH_FORMATS[format.lower()]
     except KeyError:
-        raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}") from None
+        raise ParameterError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}") from None
     writer(mesh, Path(path))

@@ -28,7 +28,7 @@ from pathlib import Path
 from types import MappingProxyType
 from typing import TYPE_CHECKING, Any
 
-from semvol_cli.errors import ConfigError, ModelFileError
+from semvol_cli.errors import ModelFileError, ParameterError
 from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.joints import JOINT_NAMES
@@ -146,7 +146,7 @@ class ModelFile:
     def to_dict(self, kind: str = MODEL_KIND) -> dict[str, Any]:
         """The dictionary :func:`torch.save` writes (``kind`` :data:`MODEL_KIND` or :data:`CHECKPOINT_KIND`)."""
         if kind not in (MODEL_KIND, CHECKPOINT_KIND):
-            raise ConfigError(f"a model file's kind is {MODEL_KIND!r} or {CHECKPOINT_KIND!r}, not {kind!r}")
+            raise ParameterError(f"a model file's kind is {MODEL_KIND!r} or {CHECKPOINT_KIND!r}, not {kind!r}")
         extra = dict(self.extra) if kind == CHECKPOINT_KIND else \
             {k: v for k, v in self.extra.items() if k not in _EXTRA_KEYS}
         return extra | self.training.to_dict() | {

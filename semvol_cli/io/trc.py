@@ -22,7 +22,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, KeypointError, check_shape
+from semvol_cli.errors import KeypointError, ParameterError, check_shape
 from semvol_cli.io.atomic import write_text
 from semvol_cli.io.joints_csv import blank_nonfinite
 
@@ -55,7 +55,7 @@ def write_trc(path: Path, frames: np.ndarray, points: np.ndarray, names: Sequenc
     pts = np.asarray(points, dtype=np.float64)
     check_shape("markers", pts, (len(frames), len(names), 3))
     if not (math.isfinite(fps) and fps > 0):
-        raise ConfigError(f"TRC: frame rate must be positive, got {fps}; pass --fps")
+        raise ParameterError(f"TRC: frame rate must be positive, got {fps}; pass --fps")
     path = Path(path)
     pts = zup_to_trc(blank_nonfinite(pts, where=path))
     n, m = len(frames), len(names)

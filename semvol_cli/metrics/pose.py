@@ -24,7 +24,7 @@ from typing import Any, Literal
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 
 __all__ = [
     "DEFAULT_PCK_MM",
@@ -55,7 +55,7 @@ def _pair(pred: np.ndarray, truth: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
 
 def _axis(axis: Axis) -> int | None:
     if axis not in _AXES:
-        raise ConfigError(f"axis {axis!r}: choose None, 'frame' or 'joint'")
+        raise ParameterError(f"axis {axis!r}: choose None, 'frame' or 'joint'")
     return _AXES[axis]
 
 
@@ -190,7 +190,7 @@ def pa_mpjpe(pred: np.ndarray, truth: np.ndarray, *, axis: Axis = None, unit_m: 
 def _thresholds(thresholds_mm: Sequence[float]) -> np.ndarray:
     th = np.asarray(list(thresholds_mm), dtype=np.float64).reshape(-1)
     if th.size == 0 or not np.all(np.isfinite(th)) or np.any(th <= 0):
-        raise ConfigError(f"PCK thresholds must be positive millimetres, got {list(thresholds_mm)}")
+        raise ParameterError(f"PCK thresholds must be positive millimetres, got {list(thresholds_mm)}")
     return th
 
 
@@ -298,10 +298,10 @@ class PoseSummary:
     def concatenate(cls, parts: Sequence[PoseSummary]) -> PoseSummary:
         """The summary of all the frames of several summaries pooled (same thresholds)."""
         if not parts:
-            raise ConfigError("concatenate needs at least one pose summary")
+            raise ParameterError("concatenate needs at least one pose summary")
         th = parts[0].thresholds_mm
         if any(p.thresholds_mm != th for p in parts):
-            raise ConfigError("pose summaries with different PCK thresholds cannot be pooled")
+            raise ParameterError("pose summaries with different PCK thresholds cannot be pooled")
         return cls(thresholds_mm=th, errors_mm=np.concatenate([p.errors_mm for p in parts]),
                    pa_errors_mm=np.concatenate([p.pa_errors_mm for p in parts]),
                    counted=np.concatenate([p.counted for p in parts]))

@@ -22,7 +22,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.geometry.triangulation import reprojection_errors
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.metrics.pose import joint_errors_mm, mpjpe, pa_mpjpe
@@ -58,7 +58,7 @@ def reprojection_errors_px(cameras: Sequence[Any], joints3d: np.ndarray, keypoin
     check_shape("joints3d", pts, (None, N_JOINTS, 3))
     check_shape("keypoints", kp, (pts.shape[0], len(cameras), N_JOINTS, 3))
     if not 0 <= min_conf < 1:
-        raise ConfigError(f"min_conf {min_conf}: give a confidence in [0, 1)")
+        raise ParameterError(f"min_conf {min_conf}: give a confidence in [0, 1)")
     t, c = pts.shape[0], len(cameras)
     if t == 0:
         return np.zeros((0, c, N_JOINTS))
@@ -125,7 +125,7 @@ def agreement_mm(ours: np.ndarray, reference: np.ndarray, *, joints: Sequence[in
     check_shape("reference", b, a.shape)
     idx = list(range(N_JOINTS)) if joints is None else [int(j) for j in joints]
     if not idx or not all(0 <= j < N_JOINTS for j in idx):
-        raise ConfigError(f"joints {joints}: give indices of the 26 joints")
+        raise ParameterError(f"joints {joints}: give indices of the 26 joints")
     err = joint_errors_mm(a[:, idx], b[:, idx])
     ok = np.isfinite(err)
     diff = (a[:, idx] - b[:, idx])[ok] * 1000.0

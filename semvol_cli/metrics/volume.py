@@ -21,7 +21,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 from semvol_cli.volume.grid import VoxelGrid
 
 __all__ = ["ResampleMethod", "iou", "resample_volume", "to_probability", "volume_mse"]
@@ -102,7 +102,7 @@ def iou(pred: np.ndarray, truth: np.ndarray, *, threshold: float = 0.5) -> np.nd
         IoU in [0, 1]; NaN where neither volume has an occupied voxel.
     """
     if not 0.0 < threshold <= 1.0:
-        raise ConfigError(f"IoU threshold must lie in (0, 1], got {threshold}")
+        raise ParameterError(f"IoU threshold must lie in (0, 1], got {threshold}")
     p = to_probability(pred) >= threshold
     t = np.asarray(truth)
     t = t if t.dtype == np.bool_ else to_probability(t) >= threshold
@@ -167,7 +167,7 @@ def resample_volume(volume: np.ndarray, source: VoxelGrid, target: VoxelGrid, *,
     try:
         m = ResampleMethod(method)
     except ValueError:
-        raise ConfigError(f"resampling {method!r}: choose {' or '.join(x.value for x in ResampleMethod)}") from None
+        raise ParameterError(f"resampling {method!r}: choose {' or '.join(x.value for x in ResampleMethod)}") from None
     v = to_probability(volume)
     check_shape("volume", v, tuple(source.shape))
     v = np.pad(v, 1, mode="constant", constant_values=np.float32(fill))

@@ -39,7 +39,7 @@ import math
 import torch
 import torch.nn.functional as F
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 
 __all__ = ["denormalize_joints", "normalize_joints", "quarter_turn_average", "random_shifts",
            "random_vertical_rotation", "rotate_joints", "rotate_volume", "shift_joints", "shift_volume"]
@@ -254,13 +254,13 @@ def random_shifts(batch: int, max_voxels: int, generator: torch.Generator | None
 
 
 def check_quarter_turns(turns, *, name: str = "turns") -> int:
-    """``turns`` as an int if it is 1 to 4, else a :class:`~semvol_cli.errors.ConfigError` naming ``name``."""
+    """``turns`` as an int if it is 1 to 4, else a :class:`~semvol_cli.errors.ParameterError` naming ``name``."""
     try:
         value = int(turns)
     except (TypeError, ValueError):
         value = 0
     if value != turns or not 1 <= value <= 4:
-        raise ConfigError(f"{name} {turns}: give 1 to 4 quarter turns")
+        raise ParameterError(f"{name} {turns}: give 1 to 4 quarter turns")
     return value
 
 

@@ -28,7 +28,7 @@ import torch
 from torch import nn
 from torch.nn.utils.fusion import fuse_conv_bn_weights
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.models.config import ModelConfig
 from semvol_cli.models.generator import Generator, check_volume, soft_argmax3d
 
@@ -204,10 +204,10 @@ def inference_generator(generator: Generator) -> InferenceGenerator:
 
     Raises
     ------
-    ConfigError
+    ParameterError
         When ``generator`` is in training mode (its batch statistics cannot be folded).
     """
     if generator.training:
-        raise ConfigError("inference_generator: the generator is in training mode; call .eval() first (its batch "
+        raise ParameterError("inference_generator: the generator is in training mode; call .eval() first (its batch "
                          "normalisations must use their running statistics to be folded)")
     return InferenceGenerator(generator)

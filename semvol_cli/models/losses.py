@@ -32,7 +32,7 @@ from typing import NamedTuple
 import torch
 import torch.nn.functional as F
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.models.config import JOINT_LOSSES, LAMBDA_ON, VOLUME_LOSSES, ModelConfig
 
 __all__ = ["DualLoss", "discriminator_loss", "dual_loss", "dual_loss_for", "generator_adversarial_loss",
@@ -155,7 +155,7 @@ def joint_distance(pred: torch.Tensor, target: torch.Tensor, *, scale: float = 1
 def joint_loss(pred: torch.Tensor, target: torch.Tensor, *, kind: str = "mse", scale: float = 1.0) -> torch.Tensor:
     """:func:`joint_mse` (``"mse"``, the paper's) or :func:`joint_distance` (``"mpjpe"``)."""
     if kind not in JOINT_LOSSES:
-        raise ConfigError(f"joint loss must be one of {', '.join(JOINT_LOSSES)}, got {kind!r}")
+        raise ParameterError(f"joint loss must be one of {', '.join(JOINT_LOSSES)}, got {kind!r}")
     return joint_mse(pred, target, scale=scale) if kind == "mse" else joint_distance(pred, target, scale=scale)
 
 
@@ -187,12 +187,12 @@ def dual_loss(pred_volume: torch.Tensor, target_volume: torch.Tensor, pred_joint
         ``L_joint`` as :func:`joint_loss` computes it.
     """
     if lambda_on not in LAMBDA_ON:
-        raise ConfigError(f"dual_loss: lambda_on must be one of {', '.join(LAMBDA_ON)}, got {lambda_on!r}")
+        raise ParameterError(f"dual_loss: lambda_on must be one of {', '.join(LAMBDA_ON)}, got {lambda_on!r}")
     if volume_loss not in VOLUME_LOSSES:
-        raise ConfigError(f"dual_loss: volume_loss must be one of {', '.join(VOLUME_LOSSES)}, got {volume_loss!r}")
+        raise ParameterError(f"dual_loss: volume_loss must be one of {', '.join(VOLUME_LOSSES)}, got {volume_loss!r}")
     if volume_loss == "bce":
         if pred_logits is None:
-            raise ConfigError("dual_loss: volume_loss 'bce' needs pred_logits")
+            raise ParameterError("dual_loss: volume_loss 'bce' needs pred_logits")
         v = volume_bce(pred_logits, target_volume, occupancy_weight=occupancy_weight)
     else:
         v = volume_mse(pred_volume, target_volume, occupancy_weight=occupancy_weight)

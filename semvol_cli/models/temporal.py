@@ -20,7 +20,7 @@ from __future__ import annotations
 import torch
 from torch import nn
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.models.config import ModelConfig
 
 __all__ = ["JointLSTM", "shift_to_reference", "smooth_sequence"]
@@ -111,7 +111,7 @@ def smooth_sequence(model: JointLSTM, joints: torch.Tensor, *, window: int | Non
     cfg = model.config
     t_win = cfg.window if window is None else int(window)
     if t_win < 1:
-        raise ConfigError(f"smooth_sequence: window must be >= 1, got {t_win}")
+        raise ParameterError(f"smooth_sequence: window must be >= 1, got {t_win}")
     if joints.dim() != 3 or tuple(joints.shape[1:]) != (cfg.n_joints, 3):
         raise ShapeError(f"smooth_sequence: expected joints (N, {cfg.n_joints}, 3), got {tuple(joints.shape)}")
     n = joints.shape[0]

@@ -21,7 +21,7 @@ from typing import NamedTuple
 import torch
 from torch import nn
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.models.config import ModelConfig, get_preset
 from semvol_cli.models.discriminator import Discriminator
 from semvol_cli.models.generator import Generator
@@ -85,8 +85,8 @@ def build_model(preset_or_config: str | ModelConfig = "cpu", *, seed: int | None
     elif isinstance(preset_or_config, ModelConfig):
         config = preset_or_config
     else:
-        raise ConfigError("build_model: expected a preset name or a ModelConfig, got "
-                          f"{type(preset_or_config).__name__}")
+        raise ParameterError("build_model: expected a preset name or a ModelConfig, got "
+                             f"{type(preset_or_config).__name__}")
     if overrides:
         config = config.replace(**overrides)
     if seed is None:

@@ -101,8 +101,8 @@ def export_meshes(
     if shape not in SHAPES:
         raise ConfigError(f"--shape {shape!r}: choose {' or '.join(SHAPES)}")
     if shape == "body" and kind != "result":
-        raise ConfigError(f"--shape body needs a result store (`semvol infer`), and {store} is a "
-                          f"{kind!r} store; mesh its volume with --shape volume")
+        raise StoreError(f"--shape body needs a result store (`semvol infer`), and {store} is a "
+                         f"{kind!r} store; mesh its volume with --shape volume")
     if shape == "body" and channel is not None:
         raise ConfigError("--channel meshes a channel of the volume: give it with --shape volume")
     group = open_store(store, stage=kind, arrays=(VOLUME_STAGES[kind],))
@@ -110,7 +110,7 @@ def export_meshes(
     names = list(stored.channel_names)
     ch = names[0] if channel is None else channel
     if ch not in names:
-        raise ConfigError(f"{store} has no channel {ch!r}; its channels are {', '.join(names)}")
+        raise StoreError(f"{store} has no channel {ch!r}; its channels are {', '.join(names)}")
     c = names.index(ch)
     n = arr.shape[0]
     pos = list(range(n)) if positions is None else list(positions)

@@ -28,7 +28,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.detectors import Detection, Detector
-from semvol_cli.errors import ConfigError, check_shape, frame_list
+from semvol_cli.errors import CaptureError, ConfigError, check_shape, frame_list
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.imaging.people_mask import CAPSULE_RADIUS_M, others_footprint
@@ -106,7 +106,7 @@ class PeopleExclusion:
 
         Raises
         ------
-        ConfigError
+        CaptureError
             One line naming the file, the frames and the fix.
         """
         files = [self.sources["subject"], *self.sources["others"]] if self.sources else []
@@ -116,10 +116,10 @@ class PeopleExclusion:
             fix = (f"give the joints CSV that `semvol triangulate --people all` wrote for {take} "
                    "(a row per frame, empty where the person is unseen)")
             if beyond:
-                raise ConfigError(f"{path}: frames {frame_list(beyond)} are beyond the {frame_count} frames of "
-                                  f"{take} (a CSV of another take?); {fix}")
+                raise CaptureError(f"{path}: frames {frame_list(beyond)} are beyond the {frame_count} frames of "
+                                   f"{take} (a CSV of another take?); {fix}")
             if missing:
-                raise ConfigError(f"{path}: no rows for frames {frame_list(missing)} of {take}; {fix}")
+                raise CaptureError(f"{path}: no rows for frames {frame_list(missing)} of {take}; {fix}")
 
     def footprint(self, frame: int, camera: Camera) -> np.ndarray | None:
         """(H, W) bool: the pixels of ``camera`` to clear at frame ``frame`` of the take

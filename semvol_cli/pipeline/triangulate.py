@@ -25,7 +25,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ParameterError, StoreError
+from semvol_cli.errors import ConfigError, ParameterError, ShapeError, StoreError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.geometry.sides import resolve_sides as resolve_sides_of
 from semvol_cli.geometry.triangulation import (
@@ -107,7 +107,7 @@ def triangulate_keypoints(rig: Rig, keypoints: np.ndarray, *, min_conf: float = 
     cams = list(rig)
     c = len(cams)
     if kp.ndim != 4 or kp.shape[1:] != (c, N_JOINTS, 3):
-        raise ConfigError(f"keypoints: expected (T, {c}, {N_JOINTS}, 3), got {kp.shape}")
+        raise ShapeError(f"keypoints: expected (T, {c}, {N_JOINTS}, 3), got {kp.shape}")
     if c < 2:
         raise ConfigError(f"triangulation needs at least 2 views, got {c}")
     check_triangulation_options(min_conf=min_conf, threshold_px=threshold_px)

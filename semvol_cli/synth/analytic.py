@@ -18,7 +18,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 from semvol_cli.geometry.camera import Camera
 
 __all__ = [
@@ -223,7 +223,7 @@ class CapsuleBody:
             Standing height in metres; every length scales with it.
         """
         if not height > 0:
-            raise ConfigError(f"height must be positive metres, got {height}")
+            raise ParameterError(f"height must be positive metres, got {height}")
         caps, head = _walking_parts(float(t), float(height))
         return cls(capsules=caps, head=head, height=float(height), time=float(t))
 

@@ -16,7 +16,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 from semvol_cli.synth.analytic import FLOOR_BGR
 from semvol_cli.synth.raster import Fragments
 
@@ -31,7 +31,7 @@ TEXTURES = ("plain", "stripes", "checks", "noise")
 def _bgr(name: str, value: Any) -> tuple[float, float, float]:
     c = tuple(float(v) for v in np.asarray(value, dtype=np.float64).reshape(-1))
     if len(c) != 3 or not all(0.0 <= v <= 255.0 for v in c):
-        raise ConfigError(f"{name}: expected three BGR values in 0..255, got {value}")
+        raise ParameterError(f"{name}: expected three BGR values in 0..255, got {value}")
     return c  # type: ignore[return-value]
 
 
@@ -102,18 +102,18 @@ class Texture:
 
     def __post_init__(self) -> None:
         if self.kind not in TEXTURES:
-            raise ConfigError(f"texture kind {self.kind!r} is unknown; use one of {TEXTURES}")
+            raise ParameterError(f"texture kind {self.kind!r} is unknown; use one of {TEXTURES}")
         object.__setattr__(self, "colour", _bgr("texture colour", self.colour))
         object.__setattr__(self, "colour2", _bgr("texture colour2", self.colour2))
         a = np.asarray(self.axis, dtype=np.float64).reshape(-1)
         if a.size != 3 or not np.linalg.norm(a) > 0:
-            raise ConfigError(f"texture axis must be a non-zero 3-vector, got {self.axis}")
+            raise ParameterError(f"texture axis must be a non-zero 3-vector, got {self.axis}")
         object.__setattr__(self, "axis", tuple(float(v) for v in a / np.linalg.norm(a)))
         object.__setattr__(self, "period_m", float(self.period_m))
         object.__setattr__(self, "grain", float(self.grain))
         object.__setattr__(self, "seed", int(self.seed))
         if not self.period_m > 0 or not 0 <= self.grain < 1:
-            raise ConfigError("texture period_m must be positive and grain in [0, 1)")
+            raise ParameterError("texture period_m must be positive and grain in [0, 1)")
 
     def evaluate(self, points: np.ndarray) -> np.ndarray:
         """Albedo at surface points.
@@ -183,11 +183,11 @@ class Appearance:
     def __post_init__(self) -> None:
         object.__setattr__(self, "matches_background", tuple(self.matches_background))
         if self.sleeves not in ("long", "short") or self.legs not in ("long", "short"):
-            raise ConfigError(f"sleeves and legs must be 'long' or 'short', got {self.sleeves!r}, "
-                              f"{self.legs!r}")
+            raise ParameterError(f"sleeves and legs must be 'long' or 'short', got {self.sleeves!r}, "
+                                 f"{self.legs!r}")
         bad = set(self.matches_background) - set(REGIONS)
         if bad:
-            raise ConfigError(f"matches_background: unknown regions {sorted(bad)}; use {REGIONS}")
+            raise ParameterError(f"matches_background: unknown regions {sorted(bad)}; use {REGIONS}")
 
     @property
     def textures(self) -> tuple[Texture, ...]:

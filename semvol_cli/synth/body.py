@@ -29,7 +29,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ModelFileError, ParameterError, ShapeError, check_shape
 from semvol_cli.io.body import BONE_NAMES, BodyAssets, load_body_assets
 from semvol_cli.joints import JOINT_NAMES, JOINTS26
 
@@ -235,7 +235,7 @@ class BodyModel:
         weights = assets.dense_weights()
         sums = weights.sum(axis=1, keepdims=True)
         if np.any(sums <= 0):
-            raise ConfigError(f"{assets.source}: some vertices have no skinning weight; re-pack the body assets")
+            raise ModelFileError(f"{assets.source}: some vertices have no skinning weight; re-pack the body assets")
         model = cls._build(
             bone_names=names,
             parents=parents,
@@ -308,11 +308,11 @@ class BodyModel:
         return joints26(self.rest_heads, self.rest_tails)
 
     def bone_index(self, name: str) -> int:
-        """Index of bone ``name``; raises ConfigError listing the bones if unknown."""
+        """Index of bone ``name``; raises ParameterError listing the bones if unknown."""
         try:
             return self.bone_names.index(name)
         except ValueError:
-            raise ConfigError(f"unknown bone {name!r}; bones are: {', '.join(self.bone_names)}") from None
+            raise ParameterError(f"unknown bone {name!r}; bones are: {', '.join(self.bone_names)}") from None
 
     def descendants(self, name: str) -> list[int]:
         """Indices of bone ``name`` and of every bone below it."""
@@ -361,18 +361,18 @@ class BodyModel:
 
         Raises
         ------
-        ConfigError
+        ParameterError
             If a value is out of range or a proportion name is unknown.
         """
         props = dict.fromkeys(PROPORTION_BONES, 1.0)
         for k, v in (proportions or {}).items():
             if k not in PROPORTION_BONES:
-                raise ConfigError(f"unknown proportion {k!r}; use {', '.join(PROPORTION_BONES)}")
+                raise ParameterError(f"unknown proportion {k!r}; use {', '.join(PROPORTION_BONES)}")
             props[k] = float(v)
         if not 1.0 <= height_m <= 2.5:
-            raise ConfigError(f"body height {height_m} m is outside 1.0-2.5 m; give a human height")
+            raise ParameterError(f"body height {height_m} m is outside 1.0-2.5 m; give a human height")
         if not all(0.6 <= v <= 1.4 for v in props.values()) or not 0.6 <= girth <= 1.6:
-            raise ConfigError(f"proportions {props} / girth {girth} outside 0.6-1.4 / 0.6-1.6; use milder factors")
+            raise ParameterError(f"proportions {props} / girth {girth} outside 0.6-1.4 / 0.6-1.6; use milder factors")
         n = len(self.bone_names)
         length = np.ones(n)
         thick = np.ones(n)

@@ -24,7 +24,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError, OutputExistsError
+from semvol_cli.errors import CaptureError, OutputExistsError, ParameterError
 from semvol_cli.io.calibration import write_calibration
 from semvol_cli.synth.analytic import CapsuleBody, render, textured_background
 from semvol_cli.synth.rigs import ring_rig
@@ -109,14 +109,14 @@ def write_example_capture(
     ------
     OutputExistsError
         If ``dest`` is not empty and ``overwrite`` is false.
-    ConfigError
+    ParameterError
         If ``n_cameras`` or ``n_frames`` is below 1.
     """
     import cv2
 
 
     if n_cameras < 1 or n_frames < 1:
-        raise ConfigError(f"n_cameras and n_frames must be at least 1, got {n_cameras}, {n_frames}")
+        raise ParameterError(f"n_cameras and n_frames must be at least 1, got {n_cameras}, {n_frames}")
     dest = Path(dest)
     _prepare(dest, overwrite)
     rig = ring_rig(n_cameras, size=size, distortion=EXAMPLE_DISTORTION)

@@ -13,7 +13,7 @@ import re
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.io.bvh import BvhFile, NameMap
 
 __all__ = [
@@ -241,7 +241,7 @@ def resample_times(n_frames: int, fps_in: float, fps_out: float) -> tuple[np.nda
         Position in ``[0, 1)`` between ``index`` and ``index + 1``.
     """
     if not (fps_in > 0 and fps_out > 0):
-        raise ConfigError(f"frame rates must be > 0, got {fps_in} -> {fps_out}")
+        raise ParameterError(f"frame rates must be > 0, got {fps_in} -> {fps_out}")
     duration = (n_frames - 1) / fps_in
     count = int(np.floor(duration * fps_out + 1e-9)) + 1 if n_frames else 0
     times = np.arange(count) / fps_out

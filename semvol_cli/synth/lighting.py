@@ -21,7 +21,7 @@ from typing import Any
 import cv2
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.synth.raster import Fragments, rasterize
 
@@ -88,15 +88,15 @@ class Lighting:
     def __post_init__(self) -> None:
         d = np.asarray(self.direction, dtype=np.float64).reshape(-1)
         if d.size != 3 or not np.linalg.norm(d) > 0:
-            raise ConfigError(f"lighting direction must be a non-zero 3-vector, got {d}")
+            raise ParameterError(f"lighting direction must be a non-zero 3-vector, got {d}")
         d = d / np.linalg.norm(d)
         if d[2] < 0.1:
-            raise ConfigError("lighting direction must point upwards (z > 0.1): the light is above")
+            raise ParameterError("lighting direction must point upwards (z > 0.1): the light is above")
         object.__setattr__(self, "direction", tuple(float(v) for v in d))
         for name in ("intensity", "ambient", "temperature_k", "exposure"):
             value = float(getattr(self, name))
             if not value >= 0:
-                raise ConfigError(f"lighting {name} must be non-negative, got {value}")
+                raise ParameterError(f"lighting {name} must be non-negative, got {value}")
             object.__setattr__(self, name, value)
 
     @property
@@ -304,7 +304,7 @@ def floor_shadow(vertices: np.ndarray, faces: np.ndarray | None, lighting: Light
     v = np.asarray(vertices, dtype=np.float64)
     check_shape("vertices", v, (None, 3))
     if not 0 <= strength < 1:
-        raise ConfigError(f"floor_shadow: strength must lie in [0, 1), got {strength}")
+        raise ParameterError(f"floor_shadow: strength must lie in [0, 1), got {strength}")
     d = np.array(lighting.direction)
     h = np.maximum(v[:, 2] - floor_z, 0.0)
     flat = v[:, :2] - (h / d[2])[:, None] * d[:2]
@@ -324,7 +324,7 @@ def floor_shadow(vertices: np.ndarray, faces: np.ndarray | None, lighting: Light
     lo, hi = flat[used].min(axis=0) - margin, flat[used].max(axis=0) + margin
     n = np.ceil((hi - lo) / cell_m).astype(int) + 1
     if np.any(n > 1024):
-        raise ConfigError("floor_shadow: the casting part spans more than 10 m; lower max_height")
+        raise ParameterError("floor_shadow: the casting part spans more than 10 m; lower max_height")
     # a camera 1 km below the floor looking up sees the floor cells as pixels, and its z-buffer
     # keeps the lowest (darkest, sharpest) caster of each cell
     far = 1000.0
@@ -428,7 +428,7 @@ def add_sensor_noise(image: np.ndarray, sigma: float, rng: np.random.Generator, 
     """
     img = np.asarray(image)
     if not sigma >= 0 or not shot >= 0:
-        raise ConfigError(f"add_sensor_noise: sigma and shot must be >= 0, got {sigma}, {shot}")
+        raise ParameterError(f"add_sensor_noise: sigma and shot must be >= 0, got {sigma}, {shot}")
     # standard normal values by inverse-CDF lookup of random 16-bit integers: 3x faster than
     # rng.standard_normal (the tails stop at 4.3 sigma, which a sensor's noise never misses)
     noise = _normal_quantiles()[rng.integers(0, 65536, size=img.shape, dtype=np.uint16)]
@@ -467,7 +467,7 @@ def jpeg(image: np.ndarray, quality: int = 85) -> np.ndarray:
     uint8 ndarray, the shape of ``image``
     """
     if not 1 <= int(quality) <= 100:
-        raise ConfigError(f"jpeg: quality must lie in 1..100, got {quality}")
+        raise ParameterError(f"jpeg: quality must lie in 1..100, got {quality}")
     img = np.asarray(image)
     if img.dtype != np.uint8 or img.ndim not in (2, 3):
         raise ShapeError(f"jpeg: expected an (H, W[, 3]) uint8 image, got {img.dtype} {img.shape}")

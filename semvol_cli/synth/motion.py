@@ -29,7 +29,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, MotionError
+from semvol_cli.errors import MotionError, ParameterError
 from semvol_cli.io.bvh import BvhFile, NameMap, builtin_name_maps, read_bvh, read_name_map
 from semvol_cli.joints import JOINTS26
 from semvol_cli.synth.kinematics import (
@@ -187,7 +187,7 @@ class MotionClip:
         try:
             return self.bone_names.index(name)
         except ValueError:
-            raise ConfigError(f"no bone {name!r}; bones are {', '.join(self.bone_names)}") from None
+            raise MotionError(f"no bone {name!r}; bones are {', '.join(self.bone_names)}") from None
 
     def joint_positions26(self) -> np.ndarray:
         """(T, 26, 3) the 26 joints of CONTRACT §4 (bone heads and tails), metres.
@@ -373,7 +373,7 @@ def motion_from_bvh(bvh: BvhFile, name_map: NameMap, *, fps: float | None = None
     plan = _Plan(bvh, name_map)
     if source_fps is not None:
         if not source_fps > 0:
-            raise ConfigError(f"source_fps must be > 0, got {source_fps}")
+            raise ParameterError(f"source_fps must be > 0, got {source_fps}")
         src_fps, reason = float(source_fps), "override"
     else:
         src_fps, reason = true_fps(bvh, name_map)
@@ -390,7 +390,7 @@ def motion_from_bvh(bvh: BvhFile, name_map: NameMap, *, fps: float | None = None
     out_fps = src_fps
     if fps is not None:
         if not fps > 0:
-            raise ConfigError(f"fps must be > 0, got {fps}")
+            raise ParameterError(f"fps must be > 0, got {fps}")
         if abs(fps - src_fps) > 1e-9 * src_fps:
             rot, trans = resample_local(rot, trans, src_fps, fps)
         out_fps = float(fps)
@@ -414,8 +414,8 @@ def motion_from_bvh(bvh: BvhFile, name_map: NameMap, *, fps: float | None = None
             bvh, bvh.motion[rest:rest + 1], replace_offset=replace))
         rest = f"file frame {rest}"
     else:
-        raise ConfigError(f"rest must be 'offsets', 'upright' or a frame index in "
-                          f"0..{bvh.n_frames - 1} of {bvh.path}, got {rest!r}")
+        raise ParameterError(f"rest must be 'offsets', 'upright' or a frame index in "
+                             f"0..{bvh.n_frames - 1} of {bvh.path}, got {rest!r}")
     frames = np.array([plan.frame[b] for b in BONE_NAMES])
     rel = g[:, frames] @ np.swapaxes(g0[0, frames], -1, -2)[None]
     clip = MotionClip(
@@ -505,7 +505,7 @@ def load_motion(path: Path, *, scheme: str | None = None, name_map: Path | None 
         if user is not None:
             maps = {**maps, user.name: user}
         if scheme not in maps:
-            raise ConfigError(f"unknown BVH scheme {scheme!r}; known: {', '.join(sorted(maps))}")
+            raise MotionError(f"unknown BVH scheme {scheme!r}; known: {', '.join(sorted(maps))}")
         chosen = maps[scheme]
     else:
         try:

@@ -21,7 +21,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.joints import MIRROR, N_JOINTS
 from semvol_cli.synth.body import BodyModel
@@ -62,7 +62,7 @@ def crossing_walk(frames: int = 60, *, length_m: float = 2.4, separation_m: floa
     half-way, their hips ``separation_m`` apart; both bob 2 cm up and down.
     """
     if frames < 2 or not length_m > 0 or not separation_m >= 0 or not scale > 0:
-        raise ConfigError("crossing_walk: frames >= 2, length_m > 0, separation_m >= 0 and scale > 0")
+        raise ParameterError("crossing_walk: frames >= 2, length_m > 0, separation_m >= 0 and scale > 0")
     rest = BodyModel.default().rest_joints26
     foot = np.array([rest[0, 0], rest[0, 1], 0.0])  # on the floor under the hips (joint 0)
     body = rest - foot
@@ -124,7 +124,7 @@ def detect_people(rig: Rig, truth: np.ndarray, *, noise_px: float = 1.0, seed: i
     """
     truth = np.asarray(truth, dtype=np.float64)
     if truth.ndim != 4 or truth.shape[2:] != (N_JOINTS, 3):
-        raise ConfigError(f"detect_people: truth must be (T, N, {N_JOINTS}, 3), got {truth.shape}")
+        raise ShapeError(f"detect_people: truth must be (T, N, {N_JOINTS}, 3), got {truth.shape}")
     rng = np.random.default_rng(seed)
     dropped, added, swapped = set(drop), set(extra), set(swap)
     detections, identity = [], []

@@ -23,7 +23,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.synth.rigs import focal_from_fov, look_at_rotation, random_distortion
@@ -70,14 +70,14 @@ class RigRanges:
     def __post_init__(self) -> None:
         lo, hi = self.cameras
         if not 2 <= lo <= hi <= 12:
-            raise ConfigError(f"rig ranges: cameras {self.cameras} must be within 2-12, low <= high")
+            raise ParameterError(f"rig ranges: cameras {self.cameras} must be within 2-12, low <= high")
         for name, (a, b), limit in (("radius_m", self.radius_m, (1.0, 20.0)), ("height_m", self.height_m, (0.2, 6.0)),
                                     ("fov_deg", self.fov_deg, (10.0, 150.0))):
             if not limit[0] <= a <= b <= limit[1]:
-                raise ConfigError(f"rig ranges: {name} {(a, b)} must be within {limit}, low <= high")
+                raise ParameterError(f"rig ranges: {name} {(a, b)} must be within {limit}, low <= high")
         bad = [k for k in self.layouts if k not in LAYOUTS]
         if bad or not self.layouts:
-            raise ConfigError(f"rig ranges: unknown layout(s) {bad}; choose from {', '.join(LAYOUTS)}")
+            raise ParameterError(f"rig ranges: unknown layout(s) {bad}; choose from {', '.join(LAYOUTS)}")
 
 
 def _azimuths(layout: str, n: int, rng: np.random.Generator) -> np.ndarray:
@@ -126,7 +126,7 @@ def random_rig(rng: np.random.Generator, ranges: RigRanges | None = None, *, n_c
     r = ranges or RigRanges()
     n = int(n_cameras if n_cameras is not None else rng.integers(r.cameras[0], r.cameras[1] + 1))
     if n < 1:
-        raise ConfigError(f"random rig: {n} cameras; give at least 1")
+        raise ParameterError(f"random rig: {n} cameras; give at least 1")
     layout = str(rng.choice(r.layouts))
     if layout == "corners" and n > 8:
         layout = "ring"

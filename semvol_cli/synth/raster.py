@@ -44,7 +44,7 @@ from typing import NamedTuple
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ParameterError, ShapeError, check_shape
 from semvol_cli.geometry.camera import Camera
 
 __all__ = ["Fragments", "SUBPIXEL_STEPS", "rasterize"]
@@ -316,7 +316,7 @@ def rasterize(
     ------
     ShapeError
         If ``vertices`` or ``faces`` have the wrong shape or a face indexes a missing vertex.
-    ConfigError
+    ParameterError
         If ``near`` is not positive.
     """
     v = np.asarray(vertices, dtype=np.float64)
@@ -331,7 +331,7 @@ def rasterize(
             f"faces: vertex indices must lie in 0..{v.shape[0] - 1}, got {f.min()}..{f.max()}"
         )
     if not near > 0:
-        raise ConfigError(f"rasterize: near must be positive metres, got {near}")
+        raise ParameterError(f"rasterize: near must be positive metres, got {near}")
     w, h = camera.size
     depth_img = np.full(h * w, np.inf)
     face_img = np.full(h * w, -1, dtype=np.int32)

@@ -36,7 +36,7 @@ from typing import Protocol
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import MotionError, ParameterError, ShapeError
 from semvol_cli.synth.body import BONE_NAMES, BodyModel, joints26, rotation_between
 
 __all__ = ["FOOT_BONES", "BONE_ALIASES", "ClipLike", "PosedSequence", "retarget", "rest_alignment"]
@@ -119,7 +119,7 @@ class PosedSequence:
     def vertices(self, frame: int) -> np.ndarray:
         """(n_body, 3) posed body vertices of ``frame``, metres."""
         if not -len(self) <= frame < len(self):
-            raise ConfigError(f"frame {frame} is outside this {len(self)}-frame sequence")
+            raise ParameterError(f"frame {frame} is outside this {len(self)}-frame sequence")
         return self.body.skin(self.rotations[frame], self.heads[frame])
 
     def vertices_range(self, start: int, stop: int) -> np.ndarray:
@@ -141,7 +141,7 @@ def _clip_index(clip: ClipLike) -> np.ndarray:
                 out.append(names.index(cand))
                 break
         else:
-            raise ConfigError(f"the motion clip has no bone {b!r}; retargeting needs the 31 CMU MotionBuilder bones")
+            raise MotionError(f"the motion clip has no bone {b!r}; retargeting needs the 31 CMU MotionBuilder bones")
     return np.array(out)
 
 
@@ -151,7 +151,7 @@ def _forward(heads: np.ndarray) -> np.ndarray:
     f[2] = 0.0
     n = np.linalg.norm(f)
     if n < 1e-6:
-        raise ConfigError("a rest skeleton has coincident hips; cannot tell which way it faces")
+        raise MotionError("a rest skeleton has coincident hips; cannot tell which way it faces")
     return f / n
 
 
@@ -221,7 +221,7 @@ def retarget(body: BodyModel, clip: ClipLike, *, contact_height: float = 0.04) -
 
     Raises
     ------
-    ConfigError
+    MotionError
         If the clip lacks a rig bone, is empty, or its rest skeleton is not upright in Z.
     ShapeError
         If the clip's arrays have inconsistent shapes.
@@ -245,11 +245,11 @@ def retarget(body: BodyModel, clip: ClipLike, *, contact_height: float = 0.04) -
             f"{rest_heads.shape}, {c_heads.shape}, {c_tails.shape}, {rot.shape}"
         )
     if t == 0 or not float(clip.fps) > 0:
-        raise ConfigError(f"motion clip has {t} frames at {clip.fps} fps; need at least one frame and fps > 0")
+        raise MotionError(f"motion clip has {t} frames at {clip.fps} fps; need at least one frame and fps > 0")
     rest_heads, rest_tails = rest_heads[idx], rest_tails[idx]
     rot, c_heads, c_tails = rot[:, idx], c_heads[:, idx], c_tails[:, idx]
     if rest_heads[BONE_NAMES.index("Head"), 2] - rest_heads[0, 2] < 0.2:
-        raise ConfigError("motion clip: the rest head is not above the hips; convert the clip to Z up first")
+        raise MotionError("motion clip: the rest head is not above the hips; convert the clip to Z up first")
 
     g = rot @ rest_alignment(body, rest_heads, rest_tails)
     scale = _leg_length(body.rest_heads, body.rest_tails) / _leg_length(rest_heads, rest_tails)

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 
@@ -54,18 +54,18 @@ def look_at_rotation(center: np.ndarray, target: np.ndarray) -> np.ndarray:
 
     Raises
     ------
-    ConfigError
+    ParameterError
         If the camera would look straight up or down (no level orientation exists).
     """
     c = np.asarray(center, dtype=np.float64).reshape(3)
     forward = np.asarray(target, dtype=np.float64).reshape(3) - c
     norm = np.linalg.norm(forward)
     if norm < 1e-9:
-        raise ConfigError("look_at: the camera centre and its target coincide; move the target")
+        raise ParameterError("look_at: the camera centre and its target coincide; move the target")
     forward /= norm
     right = np.cross(forward, [0.0, 0.0, 1.0])
     if np.linalg.norm(right) < 1e-6:
-        raise ConfigError("look_at: a camera looking straight up or down has no level orientation")
+        raise ParameterError("look_at: a camera looking straight up or down has no level orientation")
     right /= np.linalg.norm(right)
     down = np.cross(forward, right)
     return np.stack([right, down, forward])
@@ -133,16 +133,16 @@ def ring_rig(
 
     Raises
     ------
-    ConfigError
+    ParameterError
         If ``n``, ``radius``, ``size`` or ``focal_px`` are out of range.
     """
     if n < 1:
-        raise ConfigError(f"ring_rig: n must be at least 1, got {n}")
+        raise ParameterError(f"ring_rig: n must be at least 1, got {n}")
     if radius <= 0:
-        raise ConfigError(f"ring_rig: radius must be positive metres, got {radius}")
+        raise ParameterError(f"ring_rig: radius must be positive metres, got {radius}")
     width, image_height = (int(size[0]), int(size[1]))
     if width <= 0 or image_height <= 0:
-        raise ConfigError(f"ring_rig: size must be two positive integers, got {size}")
+        raise ParameterError(f"ring_rig: size must be two positive integers, got {size}")
     target = np.asarray(look_at, dtype=np.float64).reshape(3)
     if np.isscalar(height):
         heights = np.full(n, float(height))
@@ -151,7 +151,7 @@ def ring_rig(
         heights = low + (high - low) * (np.arange(n) % 3) / 2.0
     f = default_focal_px(image_height, radius) if focal_px is None else float(focal_px)
     if f <= 0:
-        raise ConfigError(f"ring_rig: focal_px must be positive, got {focal_px}")
+        raise ParameterError(f"ring_rig: focal_px must be positive, got {focal_px}")
     k = np.array([[f, 0.0, (width - 1) / 2.0], [0.0, f, (image_height - 1) / 2.0], [0.0, 0.0, 1.0]])
     dist = np.zeros(5) if distortion is None else np.asarray(distortion, dtype=np.float64)
     cameras = []
@@ -181,7 +181,7 @@ def focal_from_fov(width: int, fov_deg: float) -> float:
     ``f = (width / 2) / tan(fov / 2)``; e.g. 502 px for 65 degrees at 640 px.
     """
     if not 1.0 <= fov_deg <= 170.0:
-        raise ConfigError(f"horizontal field of view {fov_deg} deg is outside 1-170 deg")
+        raise ParameterError(f"horizontal field of view {fov_deg} deg is outside 1-170 deg")
     return 0.5 * width / np.tan(np.deg2rad(fov_deg) / 2.0)
 
 
@@ -203,7 +203,7 @@ def _rng(rng: np.random.Generator | int | None) -> np.random.Generator:
     if isinstance(rng, np.random.Generator):
         return rng
     if rng is not None and (not isinstance(rng, (int, np.integer)) or rng < 0):
-        raise ConfigError(f"rig seed must be a non-negative integer or a numpy Generator, got {rng!r}")
+        raise ParameterError(f"rig seed must be a non-negative integer or a numpy Generator, got {rng!r}")
     return np.random.default_rng(rng)
 
 
@@ -211,9 +211,9 @@ def _size(size: Sequence[int], where: str) -> tuple[int, int]:
     try:
         w, h = (int(size[0]), int(size[1]))
     except (TypeError, ValueError, IndexError):
-        raise ConfigError(f"{where}: size must be (width, height) in pixels, got {size!r}") from None
+        raise ParameterError(f"{where}: size must be (width, height) in pixels, got {size!r}") from None
     if not (16 <= w <= 8192 and 16 <= h <= 8192):
-        raise ConfigError(f"{where}: size {w}x{h} is outside 16-8192 pixels per side")
+        raise ParameterError(f"{where}: size {w}x{h} is outside 16-8192 pixels per side")
     return w, h
 
 
@@ -284,9 +284,9 @@ def totalcapture_rig(
     """
     g = _rng(rng)
     if not 1 <= n <= 64:
-        raise ConfigError(f"totalcapture_rig: n must lie in 1-64 cameras, got {n}")
+        raise ParameterError(f"totalcapture_rig: n must lie in 1-64 cameras, got {n}")
     if not 0 < radius[0] <= radius[1] or not 0 < height[0] <= height[1]:
-        raise ConfigError(f"totalcapture_rig: radius {radius} and height {height} must be positive ranges")
+        raise ParameterError(f"totalcapture_rig: radius {radius} and height {height} must be positive ranges")
     wh = _size(size, "totalcapture_rig")
     centre = np.asarray(look_at, dtype=np.float64).reshape(3)
     offset = g.uniform(0.0, 2.0 * np.pi)
@@ -343,7 +343,7 @@ def h36m_rig(
     """
     g = _rng(rng)
     if not 2.0 <= room_m <= 13.0:
-        raise ConfigError(f"h36m_rig: room_m {room_m} m is outside 2-13 m")
+        raise ParameterError(f"h36m_rig: room_m {room_m} m is outside 2-13 m")
     wh = _size(size, "h36m_rig")
     centre = np.asarray(look_at, dtype=np.float64).reshape(3)
     cameras = []

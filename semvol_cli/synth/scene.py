@@ -28,7 +28,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import CaptureError, ConfigError
+from semvol_cli.errors import CalibrationError, CaptureError, ParameterError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.io.body import REGION_NAMES
@@ -297,7 +297,7 @@ class SynthScene:
             Camera indices into the rig; all by default.
         """
         if not 0 <= i < self.n_frames:
-            raise ConfigError(f"frame {i} is outside this {self.n_frames}-frame take")
+            raise ParameterError(f"frame {i} is outside this {self.n_frames}-frame take")
         faces = self.posed.body.faces
         t = i / self.fps
         light = self.lighting.at(t)
@@ -419,26 +419,26 @@ def _rig(config: SynthConfig) -> tuple[Rig, dict[str, Any]]:
 
     path = Path(config.rig)
     if not path.exists():
-        raise ConfigError(f"{path}: no such calibration file; give rig=ring8, h36m4 or an existing "
-                          "calibration.toml")
+        raise CalibrationError(f"{path}: no such calibration file; give rig=ring8, h36m4 or an existing "
+                               "calibration.toml")
     rig = read_calibration(path)
     if config.size is not None:
         cams = []
         for cam in rig:
             sx, sy = config.size[0] / cam.width, config.size[1] / cam.height
             if abs(sx - sy) > 0.01 * max(sx, sy):
-                raise ConfigError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height}; size="
-                                  f"{config.size[0]}x{config.size[1]} changes its aspect ratio; give "
-                                  "a size of the same aspect or none")
+                raise ParameterError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height}; size="
+                                     f"{config.size[0]}x{config.size[1]} changes its aspect ratio; give "
+                                     "a size of the same aspect or none")
             cams.append(cam.scaled(sx, sy))
         rig = Rig(cameras=tuple(cams), source=rig.source)
     for cam in rig:
         if not (16 <= cam.width <= 8192 and 16 <= cam.height <= 8192):
-            raise ConfigError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height} px, outside the 16-8192 px a "
-                              "synthetic capture renders; give size=WIDTHxHEIGHT of the same aspect")
+            raise CalibrationError(f"{path}: camera {cam.name!r} is {cam.width}x{cam.height} px, outside the 16-8192 "
+                                   "px a synthetic capture renders; give size=WIDTHxHEIGHT of the same aspect")
     if len(rig) < 2:
-        raise ConfigError(f"{path} has {len(rig)} camera; a capture needs 2 or more to be of use (the PVH, the "
-                          "triangulation and the network all need 2 views)")
+        raise CalibrationError(f"{path} has {len(rig)} camera; a capture needs 2 or more to be of use (the PVH, the "
+                               "triangulation and the network all need 2 views)")
     info.update(file=str(path), sha256=_sha256(path) if path.is_file() else None)
     return rig, info
 
@@ -447,7 +447,7 @@ def _check_room(rig: Rig) -> None:
     for cam in rig:
         c = cam.center
         if not (abs(c[0]) < ROOM_HALF_M and abs(c[1]) < ROOM_HALF_M and 0 < c[2] < ROOM_HEIGHT_M):
-            raise ConfigError(
+            raise CalibrationError(
                 f"{rig.source}: camera {cam.name!r} at ({c[0]:.2f}, {c[1]:.2f}, {c[2]:.2f}) m is outside "
                 f"the synthetic room (|x|, |y| < {ROOM_HALF_M:g} m, 0 < z < {ROOM_HEIGHT_M:g} m, Z up); "
                 "give a calibration in metres with the floor at z = 0 and the cameras inside that room"
@@ -532,8 +532,10 @@ def build_scene(config: SynthConfig, *, clip: Any = None, room_plates: tuple[np.
     ------
     MotionError
         If the BVH cannot be read.
-    ConfigError
-        If the frame selection is empty, or a calibration file does not fit the room.
+    ParameterError
+        If the frame selection is empty.
+    CalibrationError
+        If a calibration file does not fit the room.
     """
     seed = config.seed
     subject_seed = seed if config.subject_seed is None else config.subject_seed
@@ -542,7 +544,7 @@ def build_scene(config: SynthConfig, *, clip: Any = None, room_plates: tuple[np.
         clip = load_motion(motion_path, scheme=config.scheme,
                            name_map=Path(config.name_map) if config.name_map else None, fps=config.fps)
     elif abs(float(clip.fps) - config.fps) > 1e-6:
-        raise ConfigError(f"the clip plays at {clip.fps} fps but the config asks for {config.fps}")
+        raise ParameterError(f"the clip plays at {clip.fps} fps but the config asks for {config.fps}")
     n_clip = int(clip.n_frames)
     count = config.frame_count(n_clip, source=str(motion_path))
 

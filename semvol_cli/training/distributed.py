@@ -38,7 +38,7 @@ import torch
 import torch.distributed as dist
 from torch import nn
 
-from semvol_cli.errors import ConfigError, SemvolError
+from semvol_cli.errors import ConfigError, ParameterError, SemvolError
 
 __all__ = ["DistContext", "PhaseNets", "global_batches", "main_first", "prepare_model", "resolve_device", "setup",
            "shutdown", "wrap_for_phase"]
@@ -326,4 +326,4 @@ def wrap_for_phase(model, phase: str, ctx: DistContext, *, adversarial: bool = T
                          temporal=None)
     if phase == "lstm":
         return PhaseNets(config=model.config, generator=None, discriminator=None, temporal=wrap(model.temporal))
-    raise ConfigError(f"unknown phase {phase!r}")
+    raise ParameterError(f"unknown phase {phase!r}")

@@ -106,7 +106,7 @@ class MotionLibrary:
 
     Raises
     ------
-    ConfigError
+    MotionError
         If no clip could be read.
     """
 
@@ -141,7 +141,7 @@ class MotionLibrary:
         if skipped:
             log.warning("mocap: skipped %d clip(s): %s", len(skipped), "; ".join(skipped[:5]))
         if not self.clips:
-            raise ConfigError(f"--mocap {', '.join(map(str, folders))}: no readable BVH clip found")
+            raise MotionError(f"--mocap {', '.join(map(str, folders))}: no readable BVH clip found")
         log.info("mocap: %d clips (%d frames at %g fps) from %s; %d held out (performers %s)", len(self.clips),
                  sum(c.n_frames for c in self.clips), fps, ", ".join(map(str, folders)), len(self.split("test")),
                  ", ".join(sorted({c.subject for c in self.split("test")})) or "none")

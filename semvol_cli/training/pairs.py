@@ -348,20 +348,20 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
     except StoreError as exc:
         if _unfinished_pairs(path):
             return False  # an interrupted build of this very store: build it again
-        raise ConfigError(f"{path} is not a finished pair store ({exc}); semvol will not replace it: move it or "
-                          "use another --pairs folder") from None
+        raise StoreError(f"{path} is not a finished pair store ({exc}); semvol will not replace it: move it or "
+                         "use another --pairs folder") from None
     stored, wanted = _stored_options(block.pairs), config.to_dict()
     if stored != wanted:
         diff = ", ".join(f"{k} {stored.get(k, '-')} (asked: {wanted.get(k, '-')})"
                          for k in sorted(stored.keys() | wanted.keys()) if stored.get(k) != wanted.get(k))
-        raise ConfigError(f"{path} holds pairs of other options: {diff}; use another --pairs folder or delete it")
+        raise StoreError(f"{path} holds pairs of other options: {diff}; use another --pairs folder or delete it")
     made_with = (block.pvh.get("labels") or {}).get("sha256")
     if made_with and config.semantic != "none" and config.detector == "cpm":
         weights = cpm.DEFAULT_WEIGHTS  # read at call time: the packaged weights' path
         now = hashlib.sha256(weights.read_bytes()).hexdigest() if weights.is_file() else None
         if now is not None and now != made_with:
-            raise ConfigError(f"{path} holds pairs labelled by other cpm weights (sha256 {made_with[:12]}, the "
-                              f"packaged ones are {now[:12]}); use another --pairs folder or delete it")
+            raise StoreError(f"{path} holds pairs labelled by other cpm weights (sha256 {made_with[:12]}, the "
+                             f"packaged ones are {now[:12]}); use another --pairs folder or delete it")
     return True
 
 

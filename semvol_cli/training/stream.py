@@ -40,7 +40,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, MotionError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.imaging.joint_maps import keypoint_labels, person_scale_px
 from semvol_cli.joints import JOINT_NAMES, SIDE_CHAINS
@@ -305,7 +305,7 @@ class SampleMaker:
         self.config = config
         self.clips = library.split(config.split)
         if not self.clips:
-            raise ConfigError(f"stream: the mocap library has no {config.split} clip; give more clips")
+            raise MotionError(f"stream: the mocap library has no {config.split} clip; give more clips")
         lengths = np.array([c.n_frames for c in self.clips], dtype=np.float64)
         # clips weighted by the square root of their length: long takes do not drown short ones
         self.weights = np.sqrt(lengths) / np.sqrt(lengths).sum()

@@ -44,7 +44,7 @@ import numpy as np
 import torch
 from torch.utils.data import DataLoader, IterableDataset, get_worker_info
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ModelFileError
 from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.model_file import (
     CHECKPOINT,
@@ -303,7 +303,7 @@ def _save(run_dir: Path, model, opts, *, state: dict[str, Any], config: ModelCon
 def _read_checkpoint(run_dir: Path) -> ModelFile:
     ckpt = read_checkpoint(run_dir / CHECKPOINT, fix="start the run again without --resume")
     if ckpt.training.phase != "stream":
-        raise ConfigError(f"{run_dir}: its checkpoint is of an epoch-based run; resume it without --stream")
+        raise ModelFileError(f"{run_dir}: its checkpoint is of an epoch-based run; resume it without --stream")
     return ckpt
 
 

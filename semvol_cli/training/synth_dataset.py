@@ -36,7 +36,7 @@ from typing import Any
 import numpy as np
 
 from semvol_cli import __version__
-from semvol_cli.errors import ConfigError, MotionError, OutputExistsError
+from semvol_cli.errors import CaptureError, ConfigError, MotionError, OutputExistsError
 from semvol_cli.io.stores import check_output_path
 from semvol_cli.io.toml_writer import write_toml_file
 from semvol_cli.pipeline.synth import write_synth_capture
@@ -209,10 +209,10 @@ def _clips(mocap: Path) -> tuple[list[tuple[str, str]], bool]:
         with open(manifest, newline="", encoding="utf-8") as fh:
             rows = list(csv.DictReader(fh))
     except (OSError, UnicodeDecodeError, csv.Error) as exc:
-        raise ConfigError(f"{manifest}: cannot read it ({exc}); fix it or remove it to group all clips together"
+        raise MotionError(f"{manifest}: cannot read it ({exc}); fix it or remove it to group all clips together"
                           ) from None
     if rows and ("file" not in rows[0] or "action" not in rows[0]):
-        raise ConfigError(f"{manifest}: needs the columns 'file' and 'action'; fix it or remove it")
+        raise MotionError(f"{manifest}: needs the columns 'file' and 'action'; fix it or remove it")
     actions = {r["file"].strip(): r["action"] for r in rows}
     for f in sorted(set(actions) - set(files)):
         log.warning("%s lists %s, which is not in %s; skipped", manifest.name, f, mocap)
@@ -286,7 +286,9 @@ def plan_dataset(out: Path, mocap: Path, *, preset: str = "small", seed: int = 0
     Raises
     ------
     ConfigError
-        Unknown preset, a missing or empty mocap folder, a bad MANIFEST.
+        Unknown preset, a missing mocap folder.
+    MotionError
+        A mocap folder without BVH clips, a bad MANIFEST.
     """
     if preset not in PRESETS:
         raise ConfigError(f"unknown size preset {preset!r}; use one of {', '.join(PRESETS)}")
@@ -298,7 +300,7 @@ def plan_dataset(out: Path, mocap: Path, *, preset: str = "small", seed: int = 0
         raise ConfigError(f"{mocap}: no such mocap folder; --mocap takes a folder of .bvh files")
     clips, manifest = _clips(mocap)
     if not clips:
-        raise ConfigError(f"{mocap}: no .bvh files found; --mocap takes a folder of .bvh files")
+        raise MotionError(f"{mocap}: no .bvh files found; --mocap takes a folder of .bvh files")
     seqs = _sequences(clips, manifest)
     train = _take_in_turn([s for s in seqs if not s.held_out], p.train_sequences)
     test = _take_in_turn([s for s in seqs if s.held_out], p.test_sequences)
@@ -343,7 +345,7 @@ def _check_existing(plan: DatasetPlan, overwrite: bool) -> None:
     try:
         old = tomllib.loads(path.read_text(encoding="utf-8"))
     except (OSError, UnicodeDecodeError, tomllib.TOMLDecodeError) as exc:
-        raise ConfigError(f"{path}: unreadable ({exc}); delete it or choose another folder") from None
+        raise CaptureError(f"{path}: unreadable ({exc}); delete it or choose another folder") from None
     new = plan.to_dict(complete=False)
     same = all(old.get(k) == new[k] for k in ("preset", "seed", "captures"))
     if not same and not overwrite:

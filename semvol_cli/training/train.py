@@ -47,7 +47,7 @@ from typing import Any
 import numpy as np
 import torch
 
-from semvol_cli.errors import ConfigError, ModelFileError, OutputExistsError
+from semvol_cli.errors import ConfigError, ModelFileError, OutputExistsError, StoreError
 from semvol_cli.io.model_file import (
     CHECKPOINT,
     MODEL_FILE,
@@ -431,8 +431,8 @@ def _select_channels(stores: Sequence[StoreData], names: Sequence[str]) -> list[
     for s in stores:
         missing = [n for n in names if n not in s.channel_names]
         if missing:
-            raise ConfigError(f"{s.path} has no channel {', '.join(missing)} (it has {', '.join(s.channel_names)}); "
-                              "build the pairs with the --semantic form that makes it")
+            raise StoreError(f"{s.path} has no channel {', '.join(missing)} (it has {', '.join(s.channel_names)}); "
+                             "build the pairs with the --semantic form that makes it")
         idx = [s.channel_names.index(n) for n in names]
         if s.lazy:
             inputs, target = _ChannelView(s.inputs, idx), _ChannelView(s.target, idx)
@@ -465,18 +465,18 @@ def check_init_model(path: Path, *, grid: int | None = None,
     ------
     ModelFileError
         If the file is missing, unreadable or damaged (one line naming it).
-    ConfigError
+    ModelFileError
         If it does not fit this run (its grid, its channels).
     """
     data = _load_init(Path(path))
     saved = data.config
     if grid is not None and saved.grid != grid:
-        raise ConfigError(f"--init-from {path}: its network reads {saved.grid}³ grids but this run's are {grid}³; "
-                          f"give --model-json with grid {saved.grid} (or a model of this grid)")
+        raise ModelFileError(f"--init-from {path}: its network reads {saved.grid}³ grids but this run's are {grid}³; "
+                             f"give --model-json with grid {saved.grid} (or a model of this grid)")
     names = data.grid.get("channel_names")
     if channel_names is not None and names is not None and list(names) != list(channel_names):
-        raise ConfigError(f"--init-from {path} reads channels {', '.join(names)} but this run's pairs give "
-                          f"{', '.join(channel_names)}; build the pairs as the model's were (--semantic)")
+        raise ModelFileError(f"--init-from {path} reads channels {', '.join(names)} but this run's pairs give "
+                             f"{', '.join(channel_names)}; build the pairs as the model's were (--semantic)")
     return data
 
 
@@ -569,8 +569,8 @@ def _run_config(config: ModelConfig, *, ckpt: ModelFile | None, init: ModelFile 
             config = config.replace(joint_head=options.joint_head)
         names = init.grid.get("channel_names")
         if config.in_channels != nch or (names is not None and list(names) != list(ref.channel_names)):
-            raise ConfigError(f"--init-from {options.init_from} reads channels {', '.join(names or ['?'])} but the "
-                              f"pairs give {', '.join(ref.channel_names)}; build the pairs as the model's were")
+            raise ModelFileError(f"--init-from {options.init_from} reads channels {', '.join(names or ['?'])} but the "
+                                 f"pairs give {', '.join(ref.channel_names)}; build the pairs as the model's were")
     elif config.in_channels != nch or config.out_channels != nch:
         config = config.replace(in_channels=nch, out_channels=nch)
     if config.grid != grid:

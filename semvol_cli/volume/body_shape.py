@@ -19,7 +19,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.imaging.joint_sets import BONES26
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.volume.grid import VoxelGrid
@@ -64,11 +64,11 @@ class BodyShapeConfig:
     def __post_init__(self) -> None:
         lo, hi = VOXEL_RANGE_M
         if not (np.isfinite(self.voxel_m) and lo <= self.voxel_m <= hi):
-            raise ConfigError(f"body shape voxel {self.voxel_m} m: give {lo:g} to {hi:g} m")
+            raise ParameterError(f"body shape voxel {self.voxel_m} m: give {lo:g} to {hi:g} m")
         if not (np.isfinite(self.margin_m) and 0 <= self.margin_m <= 1):
-            raise ConfigError(f"body shape margin {self.margin_m} m: give 0 to 1 m")
+            raise ParameterError(f"body shape margin {self.margin_m} m: give 0 to 1 m")
         if not (np.isfinite(self.softness) and 0 < self.softness <= 4):
-            raise ConfigError(f"body shape softness {self.softness}: give (0, 4] voxels")
+            raise ParameterError(f"body shape softness {self.softness}: give (0, 4] voxels")
 
 
 def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.ndarray:

@@ -12,7 +12,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, check_shape
+from semvol_cli.errors import ParameterError, check_shape
 
 __all__ = ["GridConfig", "VoxelGrid"]
 
@@ -34,9 +34,9 @@ class GridConfig:
 
     def __post_init__(self) -> None:
         if not (0.05 <= self.size_m <= 50.0):
-            raise ConfigError(f"grid size {self.size_m} m is outside 0.05-50 m")
+            raise ParameterError(f"grid size {self.size_m} m is outside 0.05-50 m")
         if not (2 <= self.resolution <= 512):
-            raise ConfigError(f"grid resolution {self.resolution} is outside 2-512 voxels")
+            raise ParameterError(f"grid resolution {self.resolution} is outside 2-512 voxels")
 
     @property
     def voxel_size(self) -> float:
@@ -91,9 +91,9 @@ class VoxelGrid:
         o = np.asarray(self.origin, dtype=np.float64).reshape(-1)
         check_shape("origin", o, (3,))
         if not np.all(np.isfinite(o)):
-            raise ConfigError("grid origin must be finite")
+            raise ParameterError("grid origin must be finite")
         if self.voxel_size <= 0:
-            raise ConfigError(f"voxel size must be positive, got {self.voxel_size}")
+            raise ParameterError(f"voxel size must be positive, got {self.voxel_size}")
         object.__setattr__(self, "origin", o)
         object.__setattr__(self, "shape", tuple(int(s) for s in self.shape))
 

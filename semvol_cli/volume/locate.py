@@ -17,7 +17,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ParameterError
+from semvol_cli.errors import ParameterError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.rig import Rig
 from semvol_cli.volume.grid import VoxelGrid
@@ -43,7 +43,7 @@ class SearchBox:
         lo = np.asarray(self.lo, dtype=np.float64).reshape(3)
         hi = np.asarray(self.hi, dtype=np.float64).reshape(3)
         if not (np.all(np.isfinite(lo)) and np.all(np.isfinite(hi)) and np.all(hi > lo)):
-            raise ConfigError(f"search box must have finite corners with hi > lo, got {lo} .. {hi}")
+            raise ParameterError(f"search box must have finite corners with hi > lo, got {lo} .. {hi}")
         object.__setattr__(self, "lo", lo)
         object.__setattr__(self, "hi", hi)
 

@@ -25,7 +25,7 @@ from enum import StrEnum
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.volume.grid import VoxelGrid
 
@@ -138,7 +138,7 @@ class PVHConfig:
         object.__setattr__(self, "combine", Combine(self.combine))
         object.__setattr__(self, "outside", Outside(self.outside))
         if not 0.5 <= self.table_step <= 8:
-            raise ConfigError(f"table_step {self.table_step} px is outside 0.5-8")
+            raise ParameterError(f"table_step {self.table_step} px is outside 0.5-8")
 
     def to_dict(self) -> dict[str, object]:
         return {"combine": self.combine.value, "outside": self.outside.value,
@@ -447,7 +447,7 @@ class PVHBuilder:
 
     def __init__(self, cameras: Sequence[Camera], config: PVHConfig | None = None) -> None:
         if not cameras:
-            raise ConfigError("a PVH needs at least one camera")
+            raise ParameterError("a PVH needs at least one camera")
         self.config = config or PVHConfig()
         self.cameras = tuple(cameras)
         self.samplers = [CameraSampler(c, self.config.table_step) for c in self.cameras]

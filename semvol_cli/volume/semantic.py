@@ -44,7 +44,7 @@ from typing import Any
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.imaging.semantic import gate_labels, group_lookup, part_planes
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES, N_JOINTS
@@ -134,10 +134,10 @@ class SemanticConfig:
         groups = tuple((str(n), tuple(str(j) for j in js)) for n, js in self.groups)
         object.__setattr__(self, "groups", groups)
         if not groups:
-            raise ConfigError("the parts form needs at least one joint group")
+            raise ParameterError("the parts form needs at least one joint group")
         group_lookup(groups)
         if not (np.isfinite(self.blur) and 0 <= self.blur <= 4):
-            raise ConfigError(f"semantic blur {self.blur} (a fraction of the voxel footprint) is outside 0-4")
+            raise ParameterError(f"semantic blur {self.blur} (a fraction of the voxel footprint) is outside 0-4")
 
     def channel_names(self) -> list[str]:
         """Names of the semantic channels (after ``occupancy``)."""

@@ -40,7 +40,7 @@ def test_model_shapes_and_config_round_trip():
     assert len(out) == 3
     assert all(o.shape == (2, N_JOINTS + 1, 8, 8) for o in out)
     assert CPMConfig.from_dict(cfg.to_dict()) == cfg
-    with pytest.raises(ConfigError):
+    with pytest.raises(ShapeError):
         CPM(cfg)(torch.zeros(1, 3, 16, 16))
     with pytest.raises(ConfigError):
         CPMConfig(input_size=30)

@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ShapeError
 from semvol_cli.geometry.sides import (
     MAX_EXHAUSTIVE,
     apply_swaps,
@@ -124,7 +124,7 @@ def test_handedness_is_nan_without_neck_or_hips_or_any_facing_direction():
     both = np.stack([standing(), standing(knee_bend=0.0, toes=False)])
     h = handedness(both)
     assert np.isfinite(h[0]).all() and np.isnan(h[1]).all()
-    with pytest.raises(ConfigError):
+    with pytest.raises(ShapeError):
         handedness(standing())
 
 
@@ -156,19 +156,19 @@ def test_apply_swaps_exchanges_the_flagged_chains_only_and_twice_is_the_identity
     np.testing.assert_array_equal(out[1, 0, list(LEGS[0])], maps[1, 0, list(LEGS[0])])
     np.testing.assert_array_equal(out[0], maps[0])
     np.testing.assert_array_equal(out[1, 1], maps[1, 1])
-    with pytest.raises(ConfigError):
+    with pytest.raises(ShapeError):
         apply_swaps(kp, swaps[..., :1])
-    with pytest.raises(ConfigError):
+    with pytest.raises(ShapeError):
         apply_swaps(kp, swaps[:, :2])
 
 
 def test_wrong_keypoint_shapes_are_errors():
     cams = camera_ring(3)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ShapeError):
         view_swaps(cams, np.zeros((2, 2, N_JOINTS, 3)))
-    with pytest.raises(ConfigError):
+    with pytest.raises(ShapeError):
         resolve_sides(cams, np.zeros((2, 3, N_JOINTS, 2)))
-    with pytest.raises(ConfigError):
+    with pytest.raises(ShapeError):
         resolve_sides(cams, np.zeros((3, N_JOINTS, 3)))
 
 
@@ -329,7 +329,7 @@ def test_prior_swaps_keeps_the_detections_where_the_prior_cannot_decide(walk):
     kp = project(cams, walk)
     assert not prior_swaps(cams, kp, np.full_like(walk, np.nan)).any()  # no prior: every hypothesis ties
     assert not prior_swaps(cams[:1], kp[:, :1], walk).any()  # one view: nothing to triangulate
-    with pytest.raises(ConfigError, match="prior"):
+    with pytest.raises(ShapeError, match="prior"):
         prior_swaps(cams, kp, walk[:, :5])
     with pytest.raises(ConfigError, match="clip_m"):
         prior_swaps(cams, kp, walk, clip_m=0)

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import CaptureError, ConfigError, ShapeError
 from semvol_cli.imaging.background import SubjectMaskConfig, estimate_clean_plate, plate_sample_frames, subject_mask
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
@@ -97,7 +97,7 @@ def test_sample_frames_properties(n: int, m: int, start: int, step: int) -> None
 def test_sample_frames_examples_and_errors() -> None:
     assert plate_sample_frames(100, 25) == range(1, 98, 4)
     assert plate_sample_frames(10, 25) == range(10)
-    with pytest.raises(ConfigError, match="no frame"):
+    with pytest.raises(CaptureError, match="no frame"):
         plate_sample_frames(0)
     with pytest.raises(ConfigError, match="max_frames"):
         plate_sample_frames(10, 0)

@@ -89,7 +89,7 @@ def test_load_image_capture(tmp_path: Path) -> None:
     for i, f in got:
         assert np.array_equal(f, frame_image(1, i))
     assert np.array_equal(cap.read("cam03", 4), frame_image(2, 4))
-    with pytest.raises(ConfigError, match="no camera named 'cam09'.*cam01, cam02, cam03"):
+    with pytest.raises(CaptureError, match="no camera named 'cam09'.*cam01, cam02, cam03"):
         cap.read("cam09", 0)
     cap.close()
 

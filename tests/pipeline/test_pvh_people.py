@@ -12,7 +12,7 @@ import pytest
 
 from semvol_cli import api
 from semvol_cli.detectors import Detection
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import CaptureError, ConfigError
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.imaging.people_mask import capsule_footprint, others_footprint
 from semvol_cli.io.capture import load_capture
@@ -259,12 +259,12 @@ def test_every_person_is_the_subject_once(take, tmp_path):
 def test_a_persons_csv_of_another_take_is_refused(take, tmp_path):
     _, cap, _ = take
     short = _people_csvs(cap, tmp_path, drop=2)
-    with pytest.raises(ConfigError, match=r"j_P2.csv: no rows for frames 4, 5 of .*triangulate --people all"):
+    with pytest.raises(CaptureError, match=r"j_P2.csv: no rows for frames 4, 5 of .*triangulate --people all"):
         PeopleExclusion.from_files(short[0], short[1:]).check_frames(range(6), take=cap, frame_count=6)
     PeopleExclusion.from_files(short[0], short[1:]).check_frames(range(4), take=cap, frame_count=6)  # frames 0-3
     (tmp_path / "b").mkdir()
     beyond = _people_csvs(cap, tmp_path / "b", extra=True)
-    with pytest.raises(ConfigError, match=r"j_P2.csv: frames 15 are beyond the 6 frames of .*another take"):
+    with pytest.raises(CaptureError, match=r"j_P2.csv: frames 15 are beyond the 6 frames of .*another take"):
         PeopleExclusion.from_files(beyond[0], beyond[1:]).check_frames(range(6), take=cap, frame_count=6)
 
 

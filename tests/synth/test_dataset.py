@@ -9,7 +9,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, OutputExistsError
+from semvol_cli.errors import ConfigError, MotionError, OutputExistsError
 from semvol_cli.synth.config import DEFAULT_MOTION
 from semvol_cli.testing import mocap_folder
 from semvol_cli.training.synth_dataset import PRESETS, group_of, plan_dataset, write_dataset
@@ -128,7 +128,7 @@ def test_bad_inputs(tmp_path, mocap):
     with pytest.raises(ConfigError, match="no such mocap folder"):
         plan_dataset(tmp_path / "x", tmp_path / "nothing")
     (tmp_path / "empty").mkdir()
-    with pytest.raises(ConfigError, match="no .bvh files"):
+    with pytest.raises(MotionError, match="no .bvh files"):
         plan_dataset(tmp_path / "x", tmp_path / "empty")
     assert {"tiny", "small", "compact", "medium", "large"} <= set(PRESETS)  # scripts may register more
 

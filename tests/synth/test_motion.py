@@ -457,7 +457,7 @@ def test_scheme_selection_errors(tmp_path):
     path.write_text(_chain_bvh("ZXY", [[0] * 12]))
     with pytest.raises(MotionError, match=r"chain\.bvh.*match no known"):
         load_motion(path)
-    with pytest.raises(ConfigError, match="unknown BVH scheme"):
+    with pytest.raises(MotionError, match="unknown BVH scheme"):
         load_motion(path, scheme="nope")
     with pytest.raises(MotionError, match="'Hips'"):
         load_motion(path, scheme="cmu_mb")  # nothing maps to Hips

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ConfigError, MotionError, ShapeError
 from semvol_cli.synth.body import BONE_NAMES, JOINT_NAMES, BodyModel, rotation_about, rotation_between
 from semvol_cli.synth.retarget import FOOT_BONES, PosedSequence, _floor_offsets, rest_alignment, retarget
 
@@ -189,14 +189,14 @@ def test_bone_name_aliases_and_errors(body):
     ]
     clip = _clip(body, heads, tails, _still(2), np.tile(heads[0], (2, 1)), names=names)
     assert len(retarget(body, clip)) == 2
-    with pytest.raises(ConfigError, match="no bone 'Neck1'"):
+    with pytest.raises(MotionError, match="no bone 'Neck1'"):
         retarget(body, replace(clip, bone_names=tuple(n if n != "Neck1" else "Neck2" for n in names)))
     with pytest.raises(ShapeError):
         retarget(body, replace(clip, rotations=clip.rotations[:1]))
-    with pytest.raises(ConfigError, match="Z up"):
+    with pytest.raises(MotionError, match="Z up"):
         flip = np.diag([1.0, -1.0, -1.0])
         retarget(body, replace(clip, rest_heads=heads @ flip, rest_tails=tails @ flip))
-    with pytest.raises(ConfigError, match="fps"):
+    with pytest.raises(MotionError, match="fps"):
         retarget(body, replace(clip, fps=0.0))
 
 

@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import CalibrationError, ConfigError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.synth.config import SynthConfig, stream
 from semvol_cli.synth.ground_truth import joint_visibility, occupancy_of
@@ -95,7 +95,7 @@ def test_config_round_trips_and_validates(tmp_path):
             SynthConfig(**bad)
     with pytest.raises(ConfigError, match="unknown key"):
         SynthConfig.from_dict({"sede": 1})
-    with pytest.raises(ConfigError, match="no such calibration file"):
+    with pytest.raises(CalibrationError, match="no such calibration file"):
         build_scene(SynthConfig(rig=str(tmp_path / "none.toml"), max_frames=1))
     with pytest.raises(ConfigError, match="beyond the clip"):
         build_scene(SynthConfig(start=10_000, **{k: v for k, v in TINY.items() if k != "max_frames"}))

@@ -15,7 +15,7 @@ import numpy as np
 import pytest
 import torch
 
-from semvol_cli.errors import CaptureError, ConfigError
+from semvol_cli.errors import CaptureError, ConfigError, StoreError
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES
 from semvol_cli.models import ModelConfig
 from semvol_cli.pipeline.labellers import GroundTruthDetector
@@ -112,7 +112,7 @@ def test_a_cached_store_of_other_semantic_options_is_refused(dual, capture):
                         (PairsConfig(cams=(2,), starts=2, resolution=16, semantic="dual", detector="truth"),
                          "detector cpm"),
                         (PairsConfig(cams=(2,), starts=2, resolution=16), "semantic dual (asked: none)")):
-        with pytest.raises(ConfigError, match="other options") as err:
+        with pytest.raises(StoreError, match="other options") as err:
             build_pairs([capture], dual.parent, config=other)
         assert said in str(err.value)
     # stores made before the semantic options count as semantic none; without semantic channels
@@ -206,7 +206,7 @@ def test_a_cached_store_labelled_by_other_cpm_weights_is_refused(dual, capture, 
     other = tmp_path / "other_cpm.pt"
     other.write_bytes(cpm.DEFAULT_WEIGHTS.read_bytes() + b"\0")  # any other bytes: another sha256
     monkeypatch.setattr(cpm, "DEFAULT_WEIGHTS", other)
-    with pytest.raises(ConfigError, match="other cpm weights"):
+    with pytest.raises(StoreError, match="other cpm weights"):
         build_pairs([capture], dual.parent, config=DUAL)
     monkeypatch.undo()
     assert build_pairs([capture], dual.parent, config=DUAL).reused == 1

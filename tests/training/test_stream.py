@@ -7,7 +7,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, MotionError
 from semvol_cli.training.detector_noise import DetectorNoise
 from semvol_cli.training.matte_noise import MatteNoise
 from semvol_cli.training.motion_library import BONE_MIRROR, MotionLibrary, held_out_subject
@@ -73,7 +73,7 @@ def test_the_split_holds_out_whole_performers():
 def test_bad_config_refused(library):
     with pytest.raises(ConfigError, match="window"):
         StreamConfig(window=0)
-    with pytest.raises(ConfigError, match="no test clip"):
+    with pytest.raises(MotionError, match="no test clip"):
         SampleMaker(_config(split="test"), library)
 
 

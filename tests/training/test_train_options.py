@@ -9,7 +9,7 @@ import pytest
 import torch
 import zarr
 
-from semvol_cli.errors import ConfigError, ModelFileError
+from semvol_cli.errors import ConfigError, ModelFileError, StoreError
 from semvol_cli.testing import one_line_error, run_cli
 from semvol_cli.training.train import TrainOptions, train
 
@@ -194,7 +194,7 @@ def test_a_store_of_another_stage_in_the_pairs_folder_is_not_replaced(captures, 
     block = zarr.open_group(str(victim), mode="r+")
     attrs = dict(block.attrs["semvol"])
     block.attrs["semvol"] = attrs | {"stage": "pvh"}
-    with pytest.raises(ConfigError, match="is not a finished pair store.*will not replace it"):
+    with pytest.raises(StoreError, match="is not a finished pair store.*will not replace it"):
         build_pairs(captures, folder, config=pairs_config)
     assert dict(zarr.open_group(str(victim), mode="r").attrs["semvol"])["stage"] == "pvh"
 
