@@ -1,4 +1,4 @@
-"""``tools/house_metrics.py``: the house's four figures (issue 19) held to their limits, and the counter
+"""``tools/house_metrics.py``: the house's six figures (issue 19) held to their limits, and the counter
 itself checked on a small tree whose figures are known."""
 
 from __future__ import annotations
@@ -27,7 +27,7 @@ def metrics():
 
 def test_the_limits_are_the_issues(metrics):
     assert metrics.LIMITS == {"largest_subpackage_share": 0.18, "longest_function": 80, "longest_cli_command": 30,
-                              "inner_imports": 10, "pure_flag_messages": 0}
+                              "inner_imports": 10, "pure_flag_messages": 0, "config_errors": 170}
 
 
 def test_the_package_is_within_the_limits(metrics):
@@ -125,6 +125,31 @@ def test_flag_names_are_counted_in_pure_modules_only(metrics, tree):
     m = metrics.measure(tree)
     assert m["pure_flag_messages"] == 2 and m["pure_flag_sites"] == ["geometry/g.py:7", "markers.py:1"]
     assert "pure_flag_messages" in metrics.over_limits(m)
+
+
+def test_config_errors_are_counted_outside_the_cli_and_the_config_modules(metrics, tree):
+    assert metrics.measure(tree)["config_errors"] == 0
+    raises = """
+        from pkg import errors
+        from pkg.errors import ConfigError, StoreError
+
+
+        def f(x):
+            if x == 1:
+                raise ConfigError("an option")
+            if x == 2:
+                raise errors.ConfigError("an option, through the module")
+            if x == 3:
+                raise ConfigError
+            raise StoreError("a store: another kind")
+        """  # ConfigError raised on lines 7, 9 and 11
+    for rel in ("a/stage.py", "cli/cmd2.py", "a/config.py", "a/infer_request.py"):
+        _write(tree, rel, raises)
+    m = metrics.measure(tree)
+    assert m["config_errors"] == 3 and m["config_error_sites"] == ["a/stage.py:7", "a/stage.py:9", "a/stage.py:11"]
+    assert "config_errors" not in metrics.over_limits(m)
+    m["config_errors"] = metrics.LIMITS["config_errors"] + 1
+    assert "config_errors" in metrics.over_limits(m)
 
 
 def test_a_long_function_and_many_inner_imports_are_over(metrics, tree):
