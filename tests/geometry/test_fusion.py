@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ParameterError, ShapeError, word_options
+from semvol_cli.errors import ParameterError, ShapeError, word_options
 from semvol_cli.geometry.fusion import (
     AUTO,
     FALLBACK_WEIGHT,
@@ -106,7 +106,7 @@ def test_fuse_joints_checks_shapes_and_weight():
         fuse_joints(np.zeros((2, 26, 3)), CENTRES, np.zeros((2, 3, 26, 3)), np.ones((2, 2, 26)))
     with pytest.raises(ValueError, match="confidence"):
         fuse_joints(np.zeros((2, 26, 3)), CENTRES, np.zeros((2, 2, 26, 3)), np.ones((2, 26)))
-    with pytest.raises(ConfigError, match="prior_weight"):
+    with pytest.raises(ParameterError, match="prior_weight"):
         fuse_joints(np.zeros((2, 26, 3)), CENTRES, np.zeros((2, 2, 26, 3)), np.ones((2, 2, 26)), prior_weight=0)
 
 
@@ -141,7 +141,7 @@ def test_smoothing_does_not_cross_absent_frames():
                                 {"agree_m": -1.0}, {"smooth_s": -0.1}, {"sides": "mirror"}, {"gap_fill_s": -1.0},
                                 {"lone_ray_m": float("nan")}, {"side_chains": ("tails",)}, {"side_chains": ()}])
 def test_fusion_config_refuses_bad_values(kw):
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         FusionConfig(**kw)
 
 
@@ -257,7 +257,7 @@ def test_fusion_config_takes_auto_or_a_positive_number():
     assert FusionConfig().prior_weight == AUTO and FusionConfig().to_dict()["prior_weight"] == AUTO
     assert FusionConfig(prior_weight=0.3).prior_weight == 0.3
     for bad in ("fixed", 0.0, -1.0, float("nan"), True):
-        with pytest.raises(ConfigError, match="prior_weight="):
+        with pytest.raises(ParameterError, match="prior_weight="):
             FusionConfig(prior_weight=bad)
 
 
@@ -269,7 +269,7 @@ def test_fusion_distances_and_times_are_finite_and_bounded_by_parameter_name():
             with pytest.raises(ParameterError, match=f"^{field}=") as info:
                 FusionConfig(**{field: bad})
             assert info.value.parameter == field and word_options(str(info.value)).startswith(f"{option} ")
-    with pytest.raises(ConfigError, match="sides="):
+    with pytest.raises(ParameterError, match="sides="):
         FusionConfig(sides="both")
 
 
@@ -339,5 +339,5 @@ def test_a_joint_is_trusted_when_half_of_its_known_frames_are_good():
     # joint 3: never good
     np.testing.assert_array_equal(trusted_joints(good, known), [True, False, True, False])
     np.testing.assert_array_equal(trusted_joints(good, known, min_share=0.0), [True, True, True, False])
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         trusted_joints(good, known, min_share=1.5)

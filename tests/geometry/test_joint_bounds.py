@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.geometry.joint_bounds import (
     CaptureVolume,
     capture_volume,
@@ -37,7 +37,7 @@ def test_parse_volume_and_bad_boxes():
     v = parse_volume("-1,1,-2,2,0,3")
     assert v.low == (-1, -2, 0) and v.high == (1, 2, 3)
     for bad in ("1,2,3", "a,b,c,d,e,f", "1,0,0,1,0,1"):
-        with pytest.raises(ConfigError):
+        with pytest.raises(ParameterError):
             parse_volume(bad)
 
 
@@ -67,7 +67,7 @@ def test_reject_bones_removes_the_joint_that_breaks_two_bones_and_the_lone_end()
     got, bad = reject_bones(j, CHAIN, 1.5)
     assert set(zip(*np.nonzero(bad), strict=True)) == {(5, 1), (9, 3)}
     assert np.isfinite(got[5, [0, 2, 3]]).all()
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         reject_bones(j, CHAIN, 1.0)
 
 

@@ -3,7 +3,7 @@
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.geometry.joint_filters import butterworth, fill_gaps, jitter, one_euro, runs
 
 FPS = 60.0
@@ -91,7 +91,7 @@ def test_one_euro_smooths_and_follows():
 
 @pytest.mark.parametrize("kwargs", [dict(cutoff_hz=40.0), dict(cutoff_hz=0.0), dict(cutoff_hz=6.0, order=3)])
 def test_butterworth_refuses_bad_settings(kwargs):
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         butterworth(_truth(), fps=FPS, **kwargs)
 
 

@@ -4,7 +4,7 @@ a known rig: people in a random order per view, missing in a view, detected twic
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.people import AssociationConfig, associate_frame, group_detections, pair_distances
 from semvol_cli.joints import MIRROR, N_JOINTS
 from semvol_cli.synth.people import crossing_walk, detect_people
@@ -38,7 +38,7 @@ def test_pair_distance_needs_enough_shared_joints_and_checks_shapes():
     assert np.isnan(pair_distances(a, _kp(a, TRUTH[0, 0])[None], b, kp_b[None], min_joints=4)).all()
     with pytest.raises(ShapeError):
         pair_distances(a, np.zeros((1, 25, 3)), b, kp_b[None])
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         AssociationConfig(max_ray_m=0)
 
 

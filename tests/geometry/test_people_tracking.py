@@ -5,7 +5,7 @@ hidden behind each other and false detections; IDs must never switch and never m
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, NoSubjectError
+from semvol_cli.errors import NoSubjectError, ParameterError
 from semvol_cli.geometry.people import PersonCandidate, associate_frame
 from semvol_cli.geometry.people_tracking import PeopleTracks, TrackingConfig, choose_subject, track_people
 from semvol_cli.joints import N_JOINTS
@@ -135,9 +135,9 @@ def test_choose_subject_by_size_centre_or_id_and_refuse_a_tie():
     assert choose_subject(tracks, "largest") == 2
     assert choose_subject(tracks, "centre", target=np.array([0.0, 0.0, 1.0])) == 2
     assert choose_subject(tracks, "1") == 1
-    with pytest.raises(ConfigError, match="people 1, 2"):
+    with pytest.raises(ParameterError, match="people 1, 2"):
         choose_subject(tracks, "3")
-    with pytest.raises(ConfigError, match="largest, centre"):
+    with pytest.raises(ParameterError, match="largest, centre"):
         choose_subject(tracks, "tallest")
     tie = _tracks(np.stack([np.full(10, 990.0), np.full(10, 1000.0)], 1), where)
     with pytest.raises(NoSubjectError, match=r"people 2 and 1 .*subject=2 or 1"):
@@ -147,7 +147,7 @@ def test_choose_subject_by_size_centre_or_id_and_refuse_a_tie():
 
 
 def test_tracking_settings_are_checked():
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         TrackingConfig(max_jump_m=0)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         TrackingConfig(min_frames=0)

@@ -11,7 +11,7 @@ import warnings
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.sides import (
     MAX_EXHAUSTIVE,
     apply_swaps,
@@ -331,7 +331,7 @@ def test_prior_swaps_keeps_the_detections_where_the_prior_cannot_decide(walk):
     assert not prior_swaps(cams[:1], kp[:, :1], walk).any()  # one view: nothing to triangulate
     with pytest.raises(ShapeError, match="prior"):
         prior_swaps(cams, kp, walk[:, :5])
-    with pytest.raises(ConfigError, match="clip_m"):
+    with pytest.raises(ParameterError, match="clip_m"):
         prior_swaps(cams, kp, walk, clip_m=0)
 
 
@@ -347,7 +347,7 @@ def test_prior_swaps_decides_the_chains_asked_and_keeps_the_detections_within_th
     np.testing.assert_array_equal(arms[..., 1], swaps[..., 1])
     # a wrong view moves the chain's 10 joints by far less than 100 m: within the margin, kept
     assert not prior_swaps(cams, wrong, prior, margin_m=100.0).any()
-    with pytest.raises(ConfigError, match="chains"):
+    with pytest.raises(ParameterError, match="chains"):
         prior_swaps(cams, wrong, prior, chains=("tails",))
-    with pytest.raises(ConfigError, match="margin_m"):
+    with pytest.raises(ParameterError, match="margin_m"):
         prior_swaps(cams, wrong, prior, margin_m=-1.0)

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.geometry.triangulation import (
     reprojection_errors,
@@ -127,5 +127,5 @@ def test_shape_checks():
         triangulate_dlt(cams, np.zeros((3, 5, 2)), np.ones((3, 4)))
     with pytest.raises(ShapeError, match="points3d"):
         reprojection_errors(cams, np.zeros((5, 2)), np.zeros((3, 5, 2)))
-    with pytest.raises(ConfigError, match="threshold"):
+    with pytest.raises(ParameterError, match="threshold"):
         triangulate_ransac(cams, np.zeros((3, 5, 2)), threshold_px=0.0)

@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given
 from hypothesis import strategies as st
 
-from semvol_cli.errors import CaptureError, ConfigError, ShapeError
+from semvol_cli.errors import CaptureError, ParameterError, ShapeError
 from semvol_cli.imaging.background import SubjectMaskConfig, estimate_clean_plate, plate_sample_frames, subject_mask
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
@@ -99,7 +99,7 @@ def test_sample_frames_examples_and_errors() -> None:
     assert plate_sample_frames(10, 25) == range(10)
     with pytest.raises(CaptureError, match="no frame"):
         plate_sample_frames(0)
-    with pytest.raises(ConfigError, match="max_frames"):
+    with pytest.raises(ParameterError, match="max_frames"):
         plate_sample_frames(10, 0)
 
 
@@ -193,5 +193,5 @@ def test_subject_mask_is_none_without_enough_confident_keypoints_and_checks_its_
     assert subject_mask(nan, (320, 240)) is None
     with pytest.raises(ShapeError):
         subject_mask(np.zeros((25, 3)), (320, 240))
-    with pytest.raises(ConfigError, match="limb"):
+    with pytest.raises(ParameterError, match="limb"):
         SubjectMaskConfig(limb=0)

@@ -6,7 +6,7 @@ import cv2
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, KeypointError, ShapeError
+from semvol_cli.errors import KeypointError, ParameterError, ShapeError
 from semvol_cli.imaging.joint_maps import (
     belief_maps,
     belief_peaks,
@@ -98,9 +98,9 @@ def test_missing_joints_have_empty_maps():
 def test_bad_inputs():
     with pytest.raises(ShapeError):
         belief_maps(np.zeros((25, 3)), (10, 10), sigma_px=2.0)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         belief_maps(skeleton(), (10, 10), sigma_px=0.0)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         belief_maps(skeleton(), (0, 10), sigma_px=1.0)
     with pytest.raises(ShapeError):
         labels_from_beliefs(np.zeros((3, 4, 4)))

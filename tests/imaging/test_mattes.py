@@ -8,7 +8,7 @@ import cv2
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.imaging.mattes import (
     MatteConfig,
     ReducedMatte,
@@ -209,7 +209,7 @@ def test_prepared_plate_matches_and_checks_config() -> None:
     prepared = prepare_plate(plate, cfg)
     assert prepared.size == (W, H)
     assert np.array_equal(soft_matte(frame, prepared, cfg), soft_matte(frame, plate, cfg))
-    with pytest.raises(ConfigError, match="prepare_plate"):
+    with pytest.raises(ParameterError, match="prepare_plate"):
         soft_matte(frame, prepared, MatteConfig(blur_sigma=2.0))
 
 
@@ -229,7 +229,7 @@ def test_config_round_trip_and_validation() -> None:
     cfg = MatteConfig(threshold=0.2, softness=0.05, clean_radius=3, min_area=100)
     assert MatteConfig.from_dict(cfg.to_dict()) == cfg
     assert MatteConfig.from_dict({"clean_radius": 2.0}).clean_radius == 2
-    with pytest.raises(ConfigError, match="unknown matte option.*thresh"):
+    with pytest.raises(ParameterError, match="unknown matte option.*thresh"):
         MatteConfig.from_dict({"thresh": 0.1})
     with pytest.raises(TypeError):
         MatteConfig(0.1)  # keyword-only
@@ -243,7 +243,7 @@ def test_config_round_trip_and_validation() -> None:
     {"clean_radius": -1}, {"clean_radius": 1.5}, {"min_area": True}, {"threshold": "0.1"},
 ])
 def test_config_rejects_bad_values(bad) -> None:
-    with pytest.raises(ConfigError, match=next(iter(bad))):
+    with pytest.raises(ParameterError, match=next(iter(bad))):
         MatteConfig(**bad)
 
 
@@ -262,7 +262,7 @@ def test_matte_scale_brings_the_long_side_down_only() -> None:
     assert matte_scale((1920, 1080), 640) == pytest.approx(1 / 3)
     assert matte_scale((1080, 1920), 640) == pytest.approx(1 / 3)
     assert matte_scale((320, 180), 640) == 1.0 and matte_scale((1920, 1080), 0) == 1.0
-    with pytest.raises(ConfigError, match="max_side"):
+    with pytest.raises(ParameterError, match="max_side"):
         matte_scale((320, 180), -1)
 
 

@@ -7,7 +7,7 @@ import cv2
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.imaging.semantic import blur_radius_px, gate_labels, group_lookup, part_planes
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES, N_JOINTS
 
@@ -44,11 +44,11 @@ def test_default_groups_partition_the_joints():
 
 
 def test_bad_groups_are_refused():
-    with pytest.raises(ConfigError, match="unknown joint 'Tail'"):
+    with pytest.raises(ParameterError, match="unknown joint 'Tail'"):
         group_lookup([("a", ("Head", "Tail"))])
-    with pytest.raises(ConfigError, match="'Head' is in groups 'a' and 'b'"):
+    with pytest.raises(ParameterError, match="'Head' is in groups 'a' and 'b'"):
         group_lookup([("a", ("Head",)), ("b", ("Head", "Neck"))])
-    with pytest.raises(ConfigError, match="distinct names"):
+    with pytest.raises(ParameterError, match="distinct names"):
         group_lookup([("a", ("Head",)), ("a", ("Neck",))])
 
 
@@ -146,5 +146,5 @@ def test_bad_inputs():
         part_planes(lab, matte[:10])
     with pytest.raises(ShapeError, match="uint8"):
         part_planes(lab.astype(np.int32), matte)
-    with pytest.raises(ConfigError, match="sigma_px"):
+    with pytest.raises(ParameterError, match="sigma_px"):
         part_planes(lab, matte, sigma_px=-1.0)

@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.imaging.joint_maps import belief_maps
 from semvol_cli.imaging.side_peaks import separate_merged_sides
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS, SIDE_CHAINS, SIDE_PAIRS
@@ -161,5 +161,5 @@ def test_bad_shapes_and_options_are_errors():
     maps = true_maps(figure_cells())
     for bad in ({"min_ratio": 0.0}, {"min_ratio": 1.5}, {"softness": 0.0}, {"suppress_cells": 0.0},
                 {"merge_cells": -1.0}):
-        with pytest.raises(ConfigError):
+        with pytest.raises(ParameterError):
             separate_merged_sides(maps, **bad)

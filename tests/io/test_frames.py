@@ -9,7 +9,7 @@ import cv2
 import numpy as np
 import pytest
 
-from semvol_cli.errors import CaptureError, ConfigError, FrameReadError
+from semvol_cli.errors import CaptureError, FrameReadError, ParameterError
 from semvol_cli.io.frames import (
     ImageFolderSource,
     VideoSource,
@@ -100,11 +100,11 @@ def test_video_random_access_matches_sequential(mp4: Path) -> None:
 
 def test_video_index_errors(mp4: Path) -> None:
     src = open_frame_source(mp4)
-    with pytest.raises(ConfigError, match="frame 20 does not exist"):
+    with pytest.raises(ParameterError, match="frame 20 does not exist"):
         src.read(20)
-    with pytest.raises(ConfigError, match="outside"):
+    with pytest.raises(ParameterError, match="outside"):
         list(src.iter_frames(0, 21))
-    with pytest.raises(ConfigError, match="step"):
+    with pytest.raises(ParameterError, match="step"):
         list(src.iter_frames(0, 10, 0))
 
 

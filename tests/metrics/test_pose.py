@@ -7,7 +7,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.metrics import (
     PoseSummary,
     joint_errors_mm,
@@ -139,9 +139,9 @@ def test_bad_input():
         mpjpe(np.zeros((3, 26, 3)), np.zeros((3, 25, 3)))
     with pytest.raises(ShapeError):
         mpjpe(np.zeros((26, 3)), np.zeros((26, 3)))
-    with pytest.raises(ConfigError, match="thresholds"):
+    with pytest.raises(ParameterError, match="thresholds"):
         pck(np.zeros((1, 2, 3)), np.zeros((1, 2, 3)), thresholds_mm=[-5])
-    with pytest.raises(ConfigError, match="axis"):
+    with pytest.raises(ParameterError, match="axis"):
         mpjpe(np.zeros((1, 2, 3)), np.zeros((1, 2, 3)), axis="time")
 
 

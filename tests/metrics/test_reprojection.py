@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.metrics.reprojection import agreement_mm, pixel_summary, reprojection_errors_px
 from semvol_cli.testing import camera_ring
 
@@ -53,7 +53,7 @@ def test_unconfident_missing_and_behind_camera_detections():
     assert np.isinf(err[1, 0, 6])
     with pytest.raises(ShapeError):
         reprojection_errors_px(cams, joints, kp[:, :1])
-    with pytest.raises(ConfigError, match="min_conf"):
+    with pytest.raises(ParameterError, match="min_conf"):
         reprojection_errors_px(cams, joints, kp, min_conf=1.0)
 
 
@@ -79,7 +79,7 @@ def test_agreement_of_a_shifted_copy_is_the_shift_and_procrustes_removes_it():
     assert two["pairs"] == 10
     none = agreement_mm(np.full_like(ref, np.nan), ref)
     assert none["mpjpe_mm"] is None and none["pairs"] == 0 and none["offset_mm"] is None
-    with pytest.raises(ConfigError, match="joints"):
+    with pytest.raises(ParameterError, match="joints"):
         agreement_mm(ours, ref, joints=[26])
     with pytest.raises(ShapeError):
         agreement_mm(ours[:, :3], ref)

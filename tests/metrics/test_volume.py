@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.metrics import iou, resample_volume, to_probability, volume_mse
 from semvol_cli.volume.grid import VoxelGrid
 
@@ -83,13 +83,13 @@ def test_bad_input():
     g = VoxelGrid(origin=np.zeros(3), voxel_size=1.0, shape=(2, 2, 2))
     with pytest.raises(ShapeError, match="expected shape"):
         resample_volume(np.zeros((3, 2, 2)), g, g)
-    with pytest.raises(ConfigError, match="nearest or trilinear"):
+    with pytest.raises(ParameterError, match="nearest or trilinear"):
         resample_volume(np.zeros((2, 2, 2)), g, g, method="cubic")
     with pytest.raises(ShapeError):
         volume_mse(np.zeros((2, 2, 2)), np.zeros((2, 2, 3)))
     with pytest.raises(ShapeError):
         iou(np.zeros((4, 4)), np.zeros((4, 4)))
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         iou(np.zeros((2, 2, 2)), np.zeros((2, 2, 2)), threshold=0)
     with pytest.raises(ShapeError, match="int"):
         to_probability(np.zeros(3, dtype=np.int32))

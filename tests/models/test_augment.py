@@ -8,7 +8,7 @@ import numpy as np
 import pytest
 import torch
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.models import (
     denormalize_joints,
     normalize_joints,
@@ -184,5 +184,5 @@ def test_quarter_turn_average_of_an_equivariant_net_is_the_net_and_cancels_a_fix
     back = bias.new_tensor([(0.1 + -0.05) / 2, (-0.05 - 0.1) / 2, 0.02])
     torch.testing.assert_close(j2 - j1, back.expand_as(j1), atol=1e-12, rtol=0)
     for bad in (0, 5, 2.5, "x"):
-        with pytest.raises(ConfigError, match="1 to 4 quarter turns"):
+        with pytest.raises(ParameterError, match="1 to 4 quarter turns"):
             quarter_turn_average(equivariant, vol, bad)

@@ -7,7 +7,7 @@ import pytest
 import torch
 from torch import nn
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.models import Generator, quarter_turn_average
 from semvol_cli.models.inference import InferenceGenerator, as_convolution, inference_generator
 
@@ -71,7 +71,7 @@ def test_the_generator_is_copied_not_changed_and_still_trains(tiny_config):
 
 
 def test_a_generator_in_training_mode_is_refused(tiny_config):
-    with pytest.raises(ConfigError, match="training mode"):
+    with pytest.raises(ParameterError, match="training mode"):
         inference_generator(Generator(tiny_config()).train())
     assert isinstance(inference_generator(Generator(tiny_config()).eval()), InferenceGenerator)
 

@@ -7,7 +7,7 @@ import math
 import pytest
 import torch
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.models import (
     PRESETS,
     discriminator_loss,
@@ -43,7 +43,7 @@ def test_terms_and_lambda_placement():
     # λ on the volume with metres balances the terms as λ on the joints with mm does
     vm = dual_loss(pv, tv, pj, tj, lambda_=1e-3, lambda_on="volume", joint_scale=1.0)
     assert float(vm.total) / 1e-3 == pytest.approx(float(j.total), rel=1e-5)
-    with pytest.raises(ConfigError, match="lambda_on"):
+    with pytest.raises(ParameterError, match="lambda_on"):
         dual_loss(pv, tv, pj, tj, lambda_on="pose")
 
 
@@ -126,9 +126,9 @@ def test_the_bce_volume_loss_reads_logits_and_weights_occupancy():
     pj = tj = torch.zeros(1, 26, 3)
     d = dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="bce", pred_logits=logits)
     assert float(d.volume) == pytest.approx(float(volume_bce(logits, target)))
-    with pytest.raises(ConfigError, match="pred_logits"):
+    with pytest.raises(ParameterError, match="pred_logits"):
         dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="bce")
-    with pytest.raises(ConfigError, match="volume_loss"):
+    with pytest.raises(ParameterError, match="volume_loss"):
         dual_loss(torch.sigmoid(logits), target, pj, tj, volume_loss="l1")
 
 

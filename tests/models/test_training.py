@@ -7,7 +7,7 @@ import time
 import pytest
 import torch
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ConfigError, ParameterError
 from semvol_cli.models import (
     VolumetricModel,
     build_model,
@@ -164,7 +164,7 @@ def test_build_model_inputs():
     assert counts["total"] == sum(p.numel() for p in m.parameters())
     with pytest.raises(ConfigError, match="unknown model preset"):
         build_model("huge")
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         build_model(42)  # type: ignore[arg-type]
     with pytest.raises(ConfigError):
         build_model("cpu", grid=30)

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.synth.appearance import REGIONS, Appearance, Texture, random_appearance
 from semvol_cli.synth.lighting import Lighting, random_lighting
 from semvol_cli.synth.raster import rasterize
@@ -46,7 +46,7 @@ def test_clothing_can_be_dressed_in_the_background_colour_and_it_is_recorded():
         == ()
     assert random_appearance(np.random.default_rng(0), background_bgr=None,
                              match_probability=1.0).matches_background == ()
-    with pytest.raises(ConfigError, match="unknown regions"):
+    with pytest.raises(ParameterError, match="unknown regions"):
         Appearance(matches_background=("cape",))
 
 
@@ -68,7 +68,7 @@ def test_textures_follow_their_pattern():
     assert not np.array_equal(n1, dataclasses.replace(noise, seed=4).evaluate(along))
     plain = Texture(colour=(10, 20, 30))
     np.testing.assert_array_equal(plain.evaluate(along), np.tile([10, 20, 30], (400, 1)))
-    with pytest.raises(ConfigError, match="kind"):
+    with pytest.raises(ParameterError, match="kind"):
         Texture(kind="paisley")
 
 
@@ -109,5 +109,5 @@ def test_clothing_regions_follow_the_cut_of_the_outfit():
     assert np.all(hair[head[:, 2] > 1.68])
     face = (head[:, 1] < -0.07) & (np.abs(head[:, 2] - 1.6) < 0.03)
     assert face.any() and not np.any(hair[face])
-    with pytest.raises(ConfigError, match="sleeves"):
+    with pytest.raises(ParameterError, match="sleeves"):
         Appearance(sleeves="none")

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.io.body import load_body_assets
 from semvol_cli.synth.body import (
     BONE_NAMES,
@@ -124,7 +124,7 @@ def test_shape_errors(body):
         body.fk(EYE, np.zeros(2))
     with pytest.raises(ShapeError):
         joints26(np.zeros((30, 3)), np.zeros((30, 3)))
-    with pytest.raises(ConfigError, match="unknown bone"):
+    with pytest.raises(ParameterError, match="unknown bone"):
         body.bone_index("Tail")
 
 
@@ -214,9 +214,9 @@ def test_random_shape_seeded_and_in_range(body):
 
 
 def test_shaped_rejects_bad_values(body):
-    with pytest.raises(ConfigError, match="height"):
+    with pytest.raises(ParameterError, match="height"):
         body.shaped(3.0)
-    with pytest.raises(ConfigError, match="unknown proportion"):
+    with pytest.raises(ParameterError, match="unknown proportion"):
         body.shaped(1.7, proportions={"neck": 1.1})
-    with pytest.raises(ConfigError, match="milder"):
+    with pytest.raises(ParameterError, match="milder"):
         body.shaped(1.7, girth=3.0)

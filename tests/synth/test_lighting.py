@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.synth.appearance import random_appearance
 from semvol_cli.synth.lighting import (
     Lighting,
@@ -94,9 +94,9 @@ def test_lighting_is_seeded_and_validated():
     assert a.direction[2] > np.sin(np.deg2rad(34))
     b = a.varied(np.random.default_rng(2), 0.03)
     assert b != a and abs(b.exposure / a.exposure - 1) < 0.2
-    with pytest.raises(ConfigError, match="upwards"):
+    with pytest.raises(ParameterError, match="upwards"):
         Lighting(direction=(0.0, 0.0, -1.0))
-    with pytest.raises(ConfigError, match="intensity"):
+    with pytest.raises(ParameterError, match="intensity"):
         Lighting(intensity=-1.0)
 
 
@@ -171,7 +171,7 @@ def test_sensor_noise_is_seeded_and_has_the_requested_spread():
     np.testing.assert_array_equal(add_sensor_noise(img, 0.0, np.random.default_rng(1)), img)
     shot = add_sensor_noise(img, 0.0, np.random.default_rng(1), shot=0.5)
     assert (shot.astype(float) - 128).std() == pytest.approx(8.0, rel=0.05)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         add_sensor_noise(img, -1.0, np.random.default_rng(1))
 
 
@@ -184,7 +184,7 @@ def test_jpeg_changes_the_image_but_keeps_its_size():
     err = [np.abs(x.astype(int) - img).mean() for x in (low, high)]
     assert err[1] < err[0]
     assert jpeg(img[..., 0], 80).shape == (90, 120)
-    with pytest.raises(ConfigError, match="quality"):
+    with pytest.raises(ParameterError, match="quality"):
         jpeg(img, 0)
     with pytest.raises(ShapeError, match="uint8"):
         jpeg(img.astype(float), 80)

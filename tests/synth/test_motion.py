@@ -11,7 +11,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, MotionError
+from semvol_cli.errors import MotionError, ParameterError
 from semvol_cli.io.bvh import builtin_name_maps, read_bvh, read_name_map
 from semvol_cli.synth.kinematics import (
     forward_kinematics,
@@ -258,7 +258,7 @@ def test_resample_times():
     t, index, frac = resample_times(3, 30.0, 120.0)
     np.testing.assert_array_equal(index, [0, 0, 0, 0, 1, 1, 1, 1, 2])
     np.testing.assert_allclose(frac, [0, .25, .5, .75, 0, .25, .5, .75, 0])
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         resample_times(3, 0.0, 30.0)
 
 
@@ -376,7 +376,7 @@ def test_iclone_offset_skeleton_on_request(parsed):
                                atol=1e-12)
     np.testing.assert_allclose(upright.rest_tails, upright.tails[k], atol=1e-12)
     np.testing.assert_allclose(upright.heads, clip.heads, atol=1e-12)
-    with pytest.raises(ConfigError, match="rest"):
+    with pytest.raises(ParameterError, match="rest"):
         motion_from_bvh(bvh, m, rest="sideways")
 
 
@@ -476,9 +476,9 @@ def test_scheme_selection_errors(tmp_path):
         load_motion(path, name_map=upside)
     mapping = tmp_path / "synthetic.toml"
     mapping.write_text(SYNTH_MAP)
-    with pytest.raises(ConfigError, match="rest"):
+    with pytest.raises(ParameterError, match="rest"):
         load_motion(path, name_map=mapping, rest=5)
-    with pytest.raises(ConfigError, match="fps"):
+    with pytest.raises(ParameterError, match="fps"):
         load_motion(path, name_map=mapping, fps=-1.0)
     clip = load_motion(path, name_map=mapping, source_fps=50.0)
     assert clip.fps == 50.0 and clip.source.fps_reason == "override"

@@ -4,7 +4,7 @@ bookkeeping (which detection is whom), occlusion, drops and false detections."""
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.synth.people import crossing_walk, detect_people
 from semvol_cli.synth.rigs import ring_rig
@@ -20,7 +20,7 @@ def test_the_two_walk_towards_each_other_and_pass_side_by_side():
     assert hips[0, 0, 0] < -0.9 and hips[-1, 0, 0] > 0.9 and hips[0, 1, 0] > 0.9  # opposite directions
     height = walk[..., 2].max(axis=-1) - walk[..., 2].min(axis=-1)
     np.testing.assert_allclose(height[:, 1] / height[:, 0], 0.9, rtol=1e-6)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         crossing_walk(1)
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError
+from semvol_cli.errors import ParameterError
 from semvol_cli.synth.random_rig import LAYOUTS, RigRanges, random_rig
 
 
@@ -43,7 +43,7 @@ def test_cameras_are_named_in_ring_order_and_neighbours_are_adjacent():
 
 
 def test_bad_ranges_are_refused():
-    with pytest.raises(ConfigError, match="cameras"):
+    with pytest.raises(ParameterError, match="cameras"):
         RigRanges(cameras=(1, 4))
-    with pytest.raises(ConfigError, match="layout"):
+    with pytest.raises(ParameterError, match="layout"):
         RigRanges(layouts=("dome",))

@@ -9,7 +9,7 @@ import numpy as np
 import pytest
 import trimesh
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.synth.raster import rasterize
 from semvol_cli.synth.rigs import look_at_rotation
@@ -358,7 +358,7 @@ def test_rasterize_rejects_bad_input():
         rasterize(cam, tri, np.array([[0, 1, 3]]))
     with pytest.raises(ShapeError, match="integer"):
         rasterize(cam, tri, np.array([[0.0, 1.0, 2.0]]))
-    with pytest.raises(ConfigError, match="near"):
+    with pytest.raises(ParameterError, match="near"):
         rasterize(cam, tri, np.array([[0, 1, 2]]), near=0.0)
     empty = rasterize(cam, tri, np.zeros((0, 3), dtype=int))
     assert not empty.mask.any() and empty.pixels().size == 0

@@ -13,7 +13,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, MotionError, ShapeError
+from semvol_cli.errors import MotionError, ParameterError, ShapeError
 from semvol_cli.synth.body import BONE_NAMES, JOINT_NAMES, BodyModel, rotation_about, rotation_between
 from semvol_cli.synth.retarget import FOOT_BONES, PosedSequence, _floor_offsets, rest_alignment, retarget
 
@@ -213,7 +213,7 @@ def test_posed_sequence_accessors(body):
     np.testing.assert_allclose(seq.foot_vertices("left", slice(1, 2))[0], v[left], atol=1e-12)
     assert seq.faces is body.faces
     assert seq.joints26.shape == (3, len(JOINT_NAMES), 3)
-    with pytest.raises(ConfigError, match="outside"):
+    with pytest.raises(ParameterError, match="outside"):
         seq.vertices(3)
 
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 from scipy.spatial import cKDTree
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.imaging.joint_sets import BONES26
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.synth.body import BodyModel
@@ -66,5 +66,5 @@ def test_missing_joints_and_bad_options(body):
     with pytest.raises(ShapeError):
         body_occupancy(np.zeros((25, 3)), radii)
     for bad in ({"voxel_m": 0.0}, {"voxel_m": 0.5}, {"softness": 0.0}, {"margin_m": -1.0}):
-        with pytest.raises(ConfigError):
+        with pytest.raises(ParameterError):
             BodyShapeConfig(**bad)

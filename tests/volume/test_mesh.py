@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
 from semvol_cli.volume.mesh import MeshConfig, decimate_clustering, extract_mesh
 
@@ -53,7 +53,7 @@ def test_empty_volume_and_bad_input():
     assert extract_mesh(np.zeros(grid.shape), grid) is None
     with pytest.raises(ShapeError):
         extract_mesh(np.zeros((4, 4, 4)), grid)
-    with pytest.raises(ConfigError):
+    with pytest.raises(ParameterError):
         MeshConfig(decimate=0.0)
 
 

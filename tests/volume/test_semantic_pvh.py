@@ -6,7 +6,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from semvol_cli.errors import ConfigError, ShapeError
+from semvol_cli.errors import ParameterError, ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.imaging.semantic import gate_labels, part_planes
 from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES, N_JOINTS
@@ -248,9 +248,9 @@ def test_config_and_errors(cams8, grid, renders):
     assert SemanticConfig().channel_names() == []
     with pytest.raises(ValueError):
         SemanticConfig(form="bogus")
-    with pytest.raises(ConfigError, match="blur"):
+    with pytest.raises(ParameterError, match="blur"):
         SemanticConfig(blur=-1)
-    with pytest.raises(ConfigError, match="unknown joint"):
+    with pytest.raises(ParameterError, match="unknown joint"):
         SemanticConfig(groups=(("a", ("Nose",)),))
     views = renders["stack"]
     builder = SemanticPVHBuilder(cams8[:2], semantic=sem)
