@@ -11,8 +11,10 @@ import pytest
 import trimesh
 from scipy.spatial import cKDTree
 
+from semvol_cli.errors import StoreError
 from semvol_cli.io.capture import load_capture
 from semvol_cli.pipeline.infer import DEFAULT_MODEL
+from semvol_cli.pipeline.mesh import export_meshes
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
@@ -62,6 +64,10 @@ def test_the_volume_is_still_meshed_on_request_and_body_needs_a_result(stores, t
     assert json.loads((tmp_path / "v" / "export-mesh.json").read_text())["shape"] == "volume"
     msg = one_line_error(run("export-mesh", stores["pvh"], "-o", tmp_path / "b", "--shape", "body"))
     assert "needs a result store" in msg and not (tmp_path / "b").exists()
+    with pytest.raises(StoreError, match="needs a result store"):  # the library's kind: the store is the wrong one
+        export_meshes(stores["pvh"], tmp_path / "b", shape="body")
+    with pytest.raises(StoreError, match="has no channel 'nose'; its channels are occupancy"):
+        export_meshes(stores["pvh"], tmp_path / "c", shape="volume", channel="nose")
     msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "c", "--shape", "capsules"))
     assert "--shape 'capsules'" in msg
     msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "d", "--body-voxel", "0.5"))
