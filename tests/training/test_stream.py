@@ -140,3 +140,11 @@ def test_from_dict_gives_back_the_recorded_config_and_overrides_parts():
         StreamConfig.from_dict({"camz": [2]})
     with pytest.raises(ConfigError, match="rig fields"):
         StreamConfig.from_dict({"rig": {"lens": 1}})
+
+
+def test_a_mocap_folder_without_a_readable_clip_is_a_motion_error(tmp_path):
+    (tmp_path / "broken.bvh").write_text("HIERARCHY\nnot a skeleton\n", encoding="utf-8")
+    with pytest.raises(MotionError, match="no readable BVH clip found"):
+        MotionLibrary([tmp_path])
+    with pytest.raises(ConfigError, match="not a folder of BVH files"):  # the option is wrong, not a clip
+        MotionLibrary([tmp_path / "absent"])
