@@ -26,7 +26,6 @@ from collections.abc import Sequence
 from dataclasses import dataclass, field
 
 import numpy as np
-from scipy.optimize import linear_sum_assignment
 
 from semvol_cli.errors import ConfigError, NoSubjectError, ParameterError
 from semvol_cli.geometry.people import PersonCandidate, pose_distance
@@ -164,6 +163,8 @@ def _assign(cost: np.ndarray, config: TrackingConfig) -> tuple[list[tuple[int, i
     that must not start a track (they belong to an ambiguous pair)."""
     if cost.size == 0:
         return [], set(), set()
+    from scipy.optimize import linear_sum_assignment  # ~0.4 s to import: only when several people are tracked
+
     gate = np.where(np.isfinite(cost) & (cost <= config.max_jump_m), cost, _BLOCKED)
     rows, cols = linear_sum_assignment(gate)
     pairs = [(int(r), int(c)) for r, c in zip(rows, cols, strict=True) if gate[r, c] < _BLOCKED]

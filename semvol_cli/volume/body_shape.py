@@ -78,6 +78,35 @@ def _segment_distance(points: np.ndarray, a: np.ndarray, b: np.ndarray) -> np.nd
     return np.linalg.norm(points - (a + t[:, None] * ab), axis=1)
 
 
+def _box_segment_distance(axes: list[np.ndarray], a: np.ndarray, b: np.ndarray) -> np.ndarray:
+    """(nz, ny, nx) distances from the points of a box of voxels to the segment ``a``-``b``.
+
+    The same distance as :func:`_segment_distance` of the box's points (to 1e-12 m), computed from
+    the box's separable coordinates by broadcasting: ``|p - a|^2 - 2 t (p - a).ab + t^2 |ab|^2`` with
+    ``t`` the clipped projection, no (N, 3) array of points.
+
+    Parameters
+    ----------
+    axes : [x (nx,), y (ny,), z (nz,)] ndarrays
+        The box's voxel coordinates along each world axis, metres.
+    a, b : (3,) ndarray
+        The segment's ends, metres.
+    """
+    ab = b - a
+    length2 = max(float(ab @ ab), 1e-12)
+    dx, dy, dz = (axes[k] - a[k] for k in range(3))
+    plane = (dy * ab[1])[:, None] + dx * ab[0]  # (ny, nx)
+    proj = (dz * ab[2])[:, None, None] + plane  # (p - a).ab, (nz, ny, nx)
+    t = np.clip(proj / length2, 0.0, 1.0)
+    square = (dz * dz)[:, None, None] + ((dy * dy)[:, None] + dx * dx)
+    proj *= 2.0
+    proj -= t * length2
+    proj *= t
+    square -= proj
+    np.maximum(square, 0.0, out=square)  # rounding below zero on the axis
+    return np.sqrt(square, out=square)
+
+
 def _capsules(joints: np.ndarray, radii: np.ndarray) -> list[tuple[np.ndarray, np.ndarray, float]]:
     """(start, end, radius) of each bone with both ends finite; a leaf bone ends a radius short."""
     out = []
@@ -215,9 +244,7 @@ def body_occupancy(joints: np.ndarray, radii: np.ndarray,
         box_lo = np.clip(np.floor((np.minimum(a, b) - r - reach - lo) / s).astype(int), 0, n - 1)
         box_hi = np.clip(np.ceil((np.maximum(a, b) + r + reach - lo) / s).astype(int) + 1, 1, n)
         axes = [lo[k] + s * np.arange(box_lo[k], box_hi[k]) for k in range(3)]
-        pts = np.stack(np.meshgrid(axes[2], axes[1], axes[0], indexing="ij")[::-1], axis=-1)  # (z, y, x, 3)
-        d = (_segment_distance(pts.reshape(-1, 3), a, b) - r).reshape(pts.shape[:3])
         block = dist[box_lo[2]:box_hi[2], box_lo[1]:box_hi[1], box_lo[0]:box_hi[0]]
-        np.minimum(block, d, out=block)
+        np.minimum(block, _box_segment_distance(axes, a, b) - r, out=block)
     volume = 1.0 / (1.0 + np.exp(np.clip(dist / (config.softness * s), -50, 50)))
     return volume.astype(np.float32), grid

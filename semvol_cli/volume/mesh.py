@@ -56,6 +56,66 @@ def upsample_volume(volume: np.ndarray, grid: VoxelGrid, factor: int) -> tuple[n
                                               shape=tuple(n * factor for n in grid.shape))
 
 
+def occupied_box(volume: np.ndarray, level: float) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """The part of a volume that marching cubes at ``level`` needs, padded with zeros.
+
+    A cube of voxels yields triangles only if one of its corners is above ``level``; the box of
+    those voxels, one voxel wider on each side (zeros beyond the volume's edge, which close a
+    surface touching it), holds every such cube, so marching cubes over it finds the same triangles,
+    in the same order, as over the whole volume padded by one voxel.
+
+    Parameters
+    ----------
+    volume : (nz, ny, nx) float32 ndarray
+        With at least one voxel above ``level``.
+    level : float
+
+    Returns
+    -------
+    box : (mz, my, mx) float32 ndarray
+        The occupied voxels and a border of one voxel.
+    start : (3,) tuple of int
+        The index (z, y, x) in ``volume`` of ``box[1, 1, 1]``, the first occupied voxel along each
+        axis (``box[0, 0, 0]`` lies one voxel before it).
+    """
+    above = volume > level
+    lo, hi = [], []
+    for axis in range(3):
+        hit = np.flatnonzero(above.any(axis=tuple(k for k in range(3) if k != axis)))
+        lo.append(int(hit[0]))
+        hi.append(int(hit[-1]) + 1)
+    # one voxel of the volume around the occupied ones where there is one, zeros beyond it
+    inner = tuple(slice(max(a - 1, 0), min(b + 1, n)) for a, b, n in zip(lo, hi, volume.shape, strict=True))
+    box = np.zeros(tuple(b - a + 2 for a, b in zip(lo, hi, strict=True)), dtype=np.float32)
+    at = tuple(slice(sl.start - a + 1, sl.stop - a + 1) for sl, a in zip(inner, lo, strict=True))
+    box[at] = volume[inner]
+    return box, (lo[0], lo[1], lo[2])
+
+
+def encloses_negative_volume(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether a triangle mesh is closed (every edge in exactly two triangles, trimesh's
+    ``is_watertight``) and its triangles face inwards (its signed volume is negative).
+
+    Parameters
+    ----------
+    vertices : (V, 3) ndarray
+    faces : (F, 3) int ndarray
+
+    Returns
+    -------
+    bool
+        False for an open mesh (its volume has no sign) or one without triangles.
+    """
+    if len(faces) == 0:
+        return False
+    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
+    _, counts = np.unique(edges[:, 0] * (int(edges.max()) + 1) + edges[:, 1], return_counts=True)
+    if not np.all(counts == 2):
+        return False
+    corner = vertices[faces]  # (F, 3 corners, xyz)
+    return float(np.einsum("ij,ij->", corner[:, 0], np.cross(corner[:, 1], corner[:, 2]))) < 0.0
+
+
 def largest_piece(mesh):
     """The connected piece of ``mesh`` that encloses the most volume (or has the most faces)."""
     pieces = mesh.split(only_watertight=False)
@@ -134,19 +194,20 @@ def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None 
     config = config or MeshConfig()
     check_shape("volume", volume, grid.shape)
     volume, grid = upsample_volume(volume, grid, config.upsample)
-    vol = np.pad(np.asarray(volume, dtype=np.float32), 1, mode="constant", constant_values=0.0)
-    vmin, vmax = float(vol.min()), float(vol.max())
-    if not (vmin < config.level < vmax):
+    volume = np.asarray(volume, dtype=np.float32)
+    # the zeros of the padding are part of the range (NaN anywhere: nothing to mesh)
+    if not (min(float(volume.min()), 0.0) < config.level < max(float(volume.max()), 0.0)):
         return None
+    vol, start = occupied_box(volume, config.level)
     s = grid.voxel_size
     verts, faces, _normals, _ = marching_cubes(vol, level=config.level, spacing=(s, s, s),
                                                allow_degenerate=False)
-    # (z, y, x) -> world (x, y, z); minus one voxel for the padding
-    world = verts[:, ::-1] - s + grid.origin
+    # (z, y, x) -> world (x, y, z), from the box's first voxel (one before the occupied ones)
+    world = verts[:, ::-1] + s * (np.asarray(start[::-1], dtype=np.float64) - 1) + grid.origin
     mesh = trimesh.Trimesh(vertices=world, faces=faces, process=True)
     if config.largest:
         mesh = largest_piece(mesh)
-    if mesh.is_watertight and mesh.volume < 0:
+    if encloses_negative_volume(np.asarray(mesh.vertices), np.asarray(mesh.faces)):
         mesh.invert()  # outward-facing triangles
     if config.smooth_iterations:
         trimesh.smoothing.filter_taubin(mesh, iterations=config.smooth_iterations)

@@ -50,6 +50,8 @@ def test_a_result_is_meshed_as_one_watertight_body_of_its_skeletons_size(stores,
     assert len(files) == 2
     mesh = trimesh.load(files[0], force="mesh")
     assert mesh.is_watertight and len(mesh.split(only_watertight=False)) == 1
+    # the count of the export before its fast path (docs/performance.md, "Fast path, fifth step")
+    assert (len(mesh.vertices), len(mesh.faces)) == (6370, 12736)
     true = body.vertices + np.array([1.0, 2.0, 0.0])
     np.testing.assert_allclose(mesh.bounds[:, 2], [true[:, 2].min(), true[:, 2].max()], atol=0.03)
     gap = cKDTree(mesh.sample(4000, seed=1)).query(true[::10])[0]

@@ -68,3 +68,20 @@ def test_missing_joints_and_bad_options(body):
     for bad in ({"voxel_m": 0.0}, {"voxel_m": 0.5}, {"softness": 0.0}, {"margin_m": -1.0}):
         with pytest.raises(ConfigError):
             BodyShapeConfig(**bad)
+
+
+def test_the_occupancy_is_the_logistic_of_the_capsules_distance_at_every_voxel(body):
+    """body_occupancy's per-box distances (broadcast, separable) against capsule_distance of the grid's
+    points: the same occupancy to float32 rounding within the margin of the capsules (beyond it each
+    capsule's box ends, and the occupancy is below 0.04 either way)."""
+    radii = bone_radii(body.rest_joints26, body.vertices)
+    joints = body.rest_joints26 + np.array([0.3, -1.0, 0.2])
+    joints[JOINT_NAMES.index("LeftForeArm")] += [0.1, 0.25, 0.3]  # a bent elbow: a bone off the axes
+    config = BodyShapeConfig(voxel_m=0.03)
+    volume, grid = body_occupancy(joints, radii, config)
+    dist = capsule_distance(grid.points().reshape(-1, 3), joints, radii).reshape(grid.shape)
+    ref = 1.0 / (1.0 + np.exp(np.clip(dist / (config.softness * config.voxel_m), -50, 50)))
+    near = dist <= config.margin_m
+    np.testing.assert_allclose(volume[near], ref[near], atol=2e-7)
+    assert volume[~near].max() < 0.04 and ref[~near].max() < 0.04
+    assert 0.01 < (volume > 0.5).mean() < 0.5  # a body, not an empty or a full box

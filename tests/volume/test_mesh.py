@@ -89,3 +89,44 @@ def test_upsampled_sphere_is_closer_to_the_analytic_sphere_and_one_piece():
 
     assert radial_error(one) < radial_error(coarse)
     np.testing.assert_allclose(one.centroid, [0.8, 0.8, 0.8], atol=0.01)
+
+
+def _reference_marching_cubes(vol: np.ndarray, grid: VoxelGrid, level: float = 0.5):
+    """Marching cubes over the whole volume padded by one voxel of zeros (extract_mesh before the crop)."""
+    from skimage.measure import marching_cubes
+
+    s = grid.voxel_size
+    verts, faces, _, _ = marching_cubes(np.pad(vol, 1), level=level, spacing=(s, s, s), allow_degenerate=False)
+    return verts[:, ::-1].astype(np.float64) - s + grid.origin, faces
+
+
+@pytest.mark.parametrize("centre", [(0.1, -0.2, 0.0), (0.95, 0.0, -0.95)])  # inside; touching two faces
+def test_marching_cubes_on_the_occupied_box_finds_the_whole_volumes_triangles(centre):
+    import trimesh
+
+    from semvol_cli.volume.mesh import occupied_box
+
+    grid = GridConfig(size_m=2.2, resolution=48).grid_at(np.zeros(3))
+    vol = sphere_volume(grid, centre, 0.4)
+    box, start = occupied_box(vol, 0.5)
+    assert box.shape < vol.shape and np.all(np.asarray(start) >= 0)
+    assert box[1, 1, 1] == vol[start]
+    verts, faces = _reference_marching_cubes(vol, grid)
+    ref = trimesh.Trimesh(vertices=verts, faces=faces, process=True)
+    mesh = extract_mesh(vol, grid)
+    # the same triangles in the same order, the vertices to float32 rounding of the old offsets
+    assert len(mesh.vertices) == len(ref.vertices) and np.array_equal(mesh.faces, ref.faces)
+    np.testing.assert_allclose(mesh.vertices, ref.vertices, atol=1e-6)
+
+
+def test_encloses_negative_volume_is_trimeshs_watertight_and_volume_sign():
+    import trimesh
+
+    from semvol_cli.volume.mesh import encloses_negative_volume
+
+    ball = trimesh.creation.icosphere(subdivisions=2)
+    v, f = np.asarray(ball.vertices), np.asarray(ball.faces)
+    assert ball.is_watertight and ball.volume > 0 and not encloses_negative_volume(v, f)
+    assert encloses_negative_volume(v, f[:, ::-1])  # the triangles turned inwards
+    assert not encloses_negative_volume(v, f[1:, ::-1])  # open: no sign
+    assert not encloses_negative_volume(v, f[:0])
