@@ -151,15 +151,18 @@ def record_manifest(path: Path) -> dict[str, dict[str, Any]]:
     return manifest
 
 
-def _check_metadata(path: Path, stage: str) -> None:
-    """Refuse a store whose array metadata cannot be read (a truncated ``zarr.json``)."""
+def _check_metadata(path: Path, stage: str) -> dict[str, dict[str, Any]]:
+    """Refuse a store whose array metadata cannot be read (a truncated ``zarr.json``); else each array's
+    metadata (its ``zarr.json``, by array name), which the other checks read instead of opening the arrays."""
+    arrays = {}
     for name, folder in array_folders(path):
         try:
-            json.loads((folder / "zarr.json").read_text(encoding="utf-8"))
+            arrays[name] = json.loads((folder / "zarr.json").read_text(encoding="utf-8"))
         except (OSError, ValueError) as exc:
             raise StoreError(f"{path}: the metadata of its {name!r} array ({name}/zarr.json) is damaged "
                              f"({type(exc).__name__}); make the store again with "
                              f"`{STAGE_COMMANDS.get(stage, stage)}`") from None
+    return arrays
 
 
 def _check_files(path: Path, block: dict[str, Any], stage: str) -> None:
@@ -388,13 +391,13 @@ def open_store(path: Path, *, stage: str | Sequence[str], mode: str = "r", array
         meta = exc
     if not block.get("complete", False):
         raise StoreError(f"{path} is incomplete (its stage did not finish); run the stage again")
-    _check_metadata(path, found)
-    missing = [a for a in (*STAGE_ARRAYS.get(found, ()), *arrays) if a not in group]
+    stored = _check_metadata(path, found)
+    missing = [a for a in (*STAGE_ARRAYS.get(found, ()), *arrays) if a not in stored]
     if missing:
         raise StoreError(f"{path} is a damaged {found!r} store: it has no {', '.join(missing)} array; make it "
                          f"again with `{STAGE_COMMANDS.get(found, found)}`")
     _check_files(path, block, found)
-    _check_shapes(group, path, found, block)
+    _check_shapes(stored, path, found, block)
     if made_from is not None:
         check_provenance(path, block, made_from)
     return CheckedGroup(group, path=path, command=STAGE_COMMANDS.get(found, found), meta=meta)
@@ -435,16 +438,23 @@ _TRAILING = {"joints": (26, 3), "joints_raw": (26, 3), "joints_lstm": (26, 3), "
 _PER_FRAME = ("present", "origin", "joints", "joints_raw", "joints_lstm", "volume", "pvh", "keypoints", "matte")
 
 
-def _check_shapes(group: Any, path: Path, stage: str, block: dict[str, Any]) -> None:
-    """Refuse a store whose per-frame arrays disagree with its ``frame_index`` or their fixed shapes."""
-    if "frame_index" not in group:
+def _shape(metadata: dict[str, Any]) -> tuple[int, ...]:
+    """The shape an array's ``zarr.json`` records (``(-1,)`` where it records none: refused as damaged)."""
+    shape = metadata.get("shape") if isinstance(metadata, dict) else None
+    return tuple(int(n) for n in shape) if isinstance(shape, list) else (-1,)
+
+
+def _check_shapes(arrays: dict[str, dict[str, Any]], path: Path, stage: str, block: dict[str, Any]) -> None:
+    """Refuse a store whose per-frame arrays (their metadata ``arrays``, by name) disagree with its
+    ``frame_index`` or their fixed shapes."""
+    if "frame_index" not in arrays:
         return
-    frames = group["frame_index"].shape[0]
+    frames = _shape(arrays["frame_index"])[0]
     cameras = len(block.get("cameras") or ())
     for name in _PER_FRAME:
-        if name not in group:
+        if name not in arrays:
             continue
-        shape = tuple(group[name].shape)
+        shape = _shape(arrays[name])
         want = _TRAILING.get(name)
         expected = None
         if not shape or shape[0] != frames:

@@ -426,7 +426,9 @@ def _write_pvh(g, mattes: _MatteInput, *, builder: SemanticPVHBuilder, framing: 
         When no frame has a subject (``no_subject(foreground)`` says why).
     """
     n, nch, res = len(mattes.positions), len(builder.channel_names), framing.grid_config.resolution
-    pv = create_unit_volume(g, "pvh", shape=(n, nch, res, res, res), chunks=(1, 1, res, res, res),
+    # one chunk file per frame, its channels together: what infer and the pair stores read (a frame
+    # at a time), 11 times fewer files for the semantic PVH than one per channel
+    pv = create_unit_volume(g, "pvh", shape=(n, nch, res, res, res), chunks=(1, nch, res, res, res),
                             dimension_names=("t", "c", "z", "y", "x"))
     origin = g.create_array("origin", shape=(n, 3), chunks=(max(n, 1), 3), dtype="float64",
                             fill_value=float("nan"), dimension_names=("t", "xyz"), **array_options())
