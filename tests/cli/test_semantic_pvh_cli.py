@@ -104,7 +104,7 @@ def test_parts_store(setup):
     assert sem["groups"]["head"] == ["Head", "HeadEnd"]
     assert sem["labels"] == str(setup["root"] / "labels.zarr")
     pv = g["pvh"]
-    assert pv.shape == (FRAMES, 1 + len(JOINT_GROUPS), 64, 64, 64) and pv.chunks == (1, *pv.shape[1:])  # a frame a chunk
+    assert pv.shape == (FRAMES, 1 + len(JOINT_GROUPS), 64, 64, 64) and pv.chunks == (1, *pv.shape[1:])  # a frame each
     assert g["present"][:].all()
     for t in range(FRAMES):
         vol = pv[t]
