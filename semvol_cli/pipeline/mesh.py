@@ -19,7 +19,7 @@ from semvol_cli.pipeline.selection import parse_frames
 from semvol_cli.profiling import stage
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.volume.body_shape import BodyShapeConfig, body_occupancy, bone_radii, size_scale
-from semvol_cli.volume.mesh import MeshConfig, extract_mesh
+from semvol_cli.volume.mesh import MeshConfig, extract_mesh, extract_surface, needs_trimesh
 
 __all__ = ["MeshExportResult", "SHAPES", "export_mesh_frames", "export_meshes", "VOLUME_STAGES"]
 
@@ -124,13 +124,14 @@ def export_meshes(
     written: list[Path] = []
     skipped: list[int] = []
     mesher = _BodyMesher(group, pos, body or BodyShapeConfig(), store) if shape == "body" else None
+    extract = _extractor(fmt, config)
     with atomic_dir(out_dir) as tmp:
         for p in pos:
             f = int(frame_index[p])
             mesh = None
             if mesher is not None:
                 with stage("mesh"):
-                    mesh = mesher.mesh(p, config)
+                    mesh = mesher.mesh(p, config, extract)
             elif present[p]:
                 volume = np.asarray(arr[p, c])
                 origin = np.asarray(group["origin"][p])
@@ -140,7 +141,7 @@ def export_meshes(
                     raise StoreError(f"{store}: frame {f} has a {what} that is not finite (NaN or infinite); the store "
                                      f"is damaged: make it again with `{again}`")
                 with stage("mesh"):
-                    mesh = extract_mesh(volume, read_grid(group, p), config)
+                    mesh = extract(volume, read_grid(group, p), config)
             if mesh is None or len(mesh.faces) == 0:
                 skipped.append(f)
                 log.warning("frame %d: nothing at level %.2f of %r; no mesh written", f, config.level,
@@ -183,6 +184,12 @@ def export_mesh_frames(store: Path, out_dir: Path, *, progress: Progress, frames
                              overwrite=overwrite, advance=advance, shape=shape, body=body)
 
 
+def _extractor(fmt: str, config: MeshConfig) -> Callable:
+    """What makes each frame's mesh: the arrays of :func:`extract_surface` where the file is an OBJ of
+    plain marching cubes (the same mesh, without trimesh's import and objects), else :func:`extract_mesh`."""
+    return extract_surface if fmt == "obj" and not needs_trimesh(config) else extract_mesh
+
+
 class _BodyMesher:
     """Meshes of the capsule body around a result store's joints (``export-mesh --shape body``)."""
 
@@ -193,14 +200,14 @@ class _BodyMesher:
         self.present = np.asarray(group["present"][:])
         self.shape = _BodyShape(self.joints[list(positions)], config)
 
-    def mesh(self, p: int, config: MeshConfig):
+    def mesh(self, p: int, config: MeshConfig, extract: Callable = extract_mesh):
         joints = self.joints[p]
         if not self.present[p] or not np.isfinite(joints).any():
             return None
         made = self.shape.volume(joints)
         if made is None:
             return None
-        return extract_mesh(made[0], made[1], config)
+        return extract(made[0], made[1], config)
 
     def record(self) -> dict:
         return {"voxel_m": self.shape.config.voxel_m, "size_scale": round(self.shape.scale, 4),

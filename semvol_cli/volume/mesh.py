@@ -12,9 +12,9 @@ import numpy as np
 from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.volume.grid import VoxelGrid
 
-__all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "decimate_clustering", "extract_mesh",
-           "largest_piece",
-           "upsample_volume"]
+__all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "Surface", "decimate_clustering",
+           "encloses_negative_volume", "extract_mesh", "extract_surface", "largest_piece", "needs_trimesh",
+           "occupied_box", "upsample_volume"]
 
 
 #: more Taubin passes than this take minutes per frame and flatten the body's detail
@@ -108,12 +108,15 @@ def encloses_negative_volume(vertices: np.ndarray, faces: np.ndarray) -> bool:
     """
     if len(faces) == 0:
         return False
-    edges = np.sort(faces[:, [0, 1, 1, 2, 2, 0]].reshape(-1, 2), axis=1).astype(np.int64)
-    _, counts = np.unique(edges[:, 0] * (int(edges.max()) + 1) + edges[:, 1], return_counts=True)
-    if not np.all(counts == 2):
+    start, end = faces.astype(np.int64).ravel(), faces[:, [1, 2, 0]].astype(np.int64).ravel()
+    keys = np.sort(np.minimum(start, end) * (int(start.max()) + 1) + np.maximum(start, end))  # undirected edges
+    # every edge exactly twice: sorted, the keys pair up, and no pair's key is the next pair's
+    if len(keys) % 2 or np.any(keys[0::2] != keys[1::2]) or np.any(keys[1:-1:2] == keys[2::2]):
         return False
-    corner = vertices[faces]  # (F, 3 corners, xyz)
-    return float(np.einsum("ij,ij->", corner[:, 0], np.cross(corner[:, 1], corner[:, 2]))) < 0.0
+    a, b, c = (vertices[faces[:, k]].T for k in range(3))  # each (3, F)
+    # six times the signed volume: the sum of a . (b x c) over the triangles
+    six = a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2]) + a[2] * (b[0] * c[1] - b[1] * c[0])
+    return float(six.sum()) < 0.0
 
 
 def largest_piece(mesh):
@@ -169,11 +172,94 @@ class MeshConfig:
                 "decimate": self.decimate, "upsample": self.upsample, "largest": self.largest}
 
 
+@dataclass(frozen=True, kw_only=True)
+class Surface:
+    """A triangle mesh as arrays: what :func:`extract_surface` returns (no trimesh object).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64 ndarray
+        World metres.
+    faces : (F, 3) int64 ndarray
+        Vertex indices, counted from 0, outward-facing where the mesh is closed.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def needs_trimesh(config: MeshConfig) -> bool:
+    """Whether ``config`` asks for more than marching cubes (the largest piece, smoothing, decimation):
+    then only :func:`extract_mesh` makes the mesh; otherwise :func:`extract_surface` makes the same one."""
+    return config.largest or config.smooth_iterations > 0 or config.decimate < 1.0
+
+
+def _merged(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices at the same position to 1e-8 m made one, as ``trimesh.Trimesh(process=True)`` makes
+    them: first occurrences kept in order, vertices no face uses left out."""
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces] = True
+    keys = np.round(vertices[used] * 10**8).astype(np.int64)
+    ordered = keys[np.lexsort(keys.T[::-1])]
+    if not np.any(np.all(ordered[1:] == ordered[:-1], axis=1)):  # marching cubes' usual case: none to merge
+        index = np.cumsum(used) - 1
+        return vertices[used], index[faces]
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    order = first.argsort()
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    index = np.zeros(len(vertices), dtype=np.int64)
+    index[used] = rank[inverse.reshape(-1)]
+    return vertices[np.flatnonzero(used)[first[order]]], index[faces]
+
+
+def extract_surface(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None = None) -> Surface | None:
+    """:func:`extract_mesh` without trimesh, for a ``config`` that :func:`needs_trimesh` does not.
+
+    The same vertices (merged as trimesh merges them) and triangles (outward-facing where the mesh is
+    closed), as arrays: no trimesh import (0.3 s) and no mesh object to build.
+
+    Parameters
+    ----------
+    volume : (nz, ny, nx) ndarray
+    grid : VoxelGrid
+    config : MeshConfig, optional
+        Of ``level`` and ``upsample`` only.
+
+    Returns
+    -------
+    Surface or None
+        None when the level is never crossed.
+    """
+    from skimage.measure import marching_cubes
+
+    config = config or MeshConfig()
+    if needs_trimesh(config):
+        raise ParameterError("extract_surface makes no largest piece, smoothing or decimation: use extract_mesh",
+                             "config")
+    check_shape("volume", volume, grid.shape)
+    volume, grid = upsample_volume(volume, grid, config.upsample)
+    volume = np.asarray(volume, dtype=np.float32)
+    # the zeros of the padding are part of the range (NaN anywhere: nothing to mesh)
+    if not (min(float(volume.min()), 0.0) < config.level < max(float(volume.max()), 0.0)):
+        return None
+    vol, start = occupied_box(volume, config.level)
+    s = grid.voxel_size
+    verts, faces, _normals, _ = marching_cubes(vol, level=config.level, spacing=(s, s, s),
+                                               allow_degenerate=False)
+    # (z, y, x) -> world (x, y, z), from the box's first voxel (one before the occupied ones)
+    world = verts[:, ::-1] + s * (np.asarray(start[::-1], dtype=np.float64) - 1) + grid.origin
+    vertices, faces = _merged(world, np.asarray(faces, dtype=np.int64))
+    if encloses_negative_volume(vertices, faces):
+        faces = np.ascontiguousarray(faces[:, ::-1])  # outward-facing triangles
+    return Surface(vertices=vertices, faces=faces)
+
+
 def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None = None):
     """Marching-cubes surface of a volume at an iso-level, in world metres.
 
     The volume is padded by one voxel of zeros so that the surface is closed where the subject
-    touches the grid boundary.
+    touches the grid boundary; marching cubes runs over the occupied box only (:func:`occupied_box`).
 
     Parameters
     ----------
@@ -189,26 +275,24 @@ def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None 
         None when the level is never crossed (nothing to mesh).
     """
     import trimesh
-    from skimage.measure import marching_cubes
 
     config = config or MeshConfig()
-    check_shape("volume", volume, grid.shape)
-    volume, grid = upsample_volume(volume, grid, config.upsample)
-    volume = np.asarray(volume, dtype=np.float32)
-    # the zeros of the padding are part of the range (NaN anywhere: nothing to mesh)
-    if not (min(float(volume.min()), 0.0) < config.level < max(float(volume.max()), 0.0)):
+    plain = MeshConfig(level=config.level, upsample=config.upsample)
+    surface = extract_surface(volume, grid, plain)
+    if surface is None:
         return None
-    vol, start = occupied_box(volume, config.level)
-    s = grid.voxel_size
-    verts, faces, _normals, _ = marching_cubes(vol, level=config.level, spacing=(s, s, s),
-                                               allow_degenerate=False)
-    # (z, y, x) -> world (x, y, z), from the box's first voxel (one before the occupied ones)
-    world = verts[:, ::-1] + s * (np.asarray(start[::-1], dtype=np.float64) - 1) + grid.origin
-    mesh = trimesh.Trimesh(vertices=world, faces=faces, process=True)
-    if config.largest:
-        mesh = largest_piece(mesh)
+    if not config.largest:  # extract_surface's mesh, outward already
+        return _finished(trimesh.Trimesh(vertices=surface.vertices, faces=surface.faces, process=False), config)
+    mesh = largest_piece(trimesh.Trimesh(vertices=surface.vertices, faces=surface.faces, process=False))
     if encloses_negative_volume(np.asarray(mesh.vertices), np.asarray(mesh.faces)):
         mesh.invert()  # outward-facing triangles
+    return _finished(mesh, config)
+
+
+def _finished(mesh, config: MeshConfig):
+    """``mesh`` smoothed and decimated as ``config`` says."""
+    import trimesh
+
     if config.smooth_iterations:
         trimesh.smoothing.filter_taubin(mesh, iterations=config.smooth_iterations)
     if config.decimate < 1.0:

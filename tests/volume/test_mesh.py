@@ -130,3 +130,48 @@ def test_encloses_negative_volume_is_trimeshs_watertight_and_volume_sign():
     assert encloses_negative_volume(v, f[:, ::-1])  # the triangles turned inwards
     assert not encloses_negative_volume(v, f[1:, ::-1])  # open: no sign
     assert not encloses_negative_volume(v, f[:0])
+
+
+def test_vertices_are_merged_as_trimesh_merges_them():
+    import trimesh
+
+    from semvol_cli.volume.mesh import _merged
+
+    rng = np.random.default_rng(3)
+    vertices = rng.normal(size=(60, 3))
+    vertices[40:50] = vertices[5:15] + 1e-10  # the same to 1e-8 m
+    vertices[50:] = vertices[20:30]
+    faces = rng.integers(0, 58, size=(80, 3))  # vertices 58, 59 unused
+    merged, remapped = _merged(vertices, faces)
+    ref = trimesh.Trimesh(vertices=vertices, faces=faces, process=True)
+    assert len(merged) == len(ref.vertices) < 48
+    np.testing.assert_array_equal(merged, ref.vertices)
+    np.testing.assert_array_equal(remapped, ref.faces)
+    same, kept = _merged(vertices[:40], faces[faces.max(axis=1) < 40])  # nothing to merge
+    ref = trimesh.Trimesh(vertices=vertices[:40], faces=faces[faces.max(axis=1) < 40], process=True)
+    np.testing.assert_array_equal(same, ref.vertices)
+    np.testing.assert_array_equal(kept, ref.faces)
+
+
+@pytest.mark.parametrize("volume", ["sphere", "levels"])
+def test_the_surface_arrays_are_extract_meshs_mesh_without_trimesh(volume):
+    from semvol_cli.errors import ParameterError
+    from semvol_cli.volume.mesh import extract_surface
+
+    grid = GridConfig(size_m=2.2, resolution=32).grid_at(np.zeros(3))
+    vol = sphere_volume(grid, [0.2, 0.1, -0.3], 0.5)
+    if volume == "levels":  # voxels exactly at the level: vertices on voxel centres, shared by several edges
+        vol = np.round(vol * 2) / 2
+    surface = extract_surface(vol, grid)
+    mesh = extract_mesh(vol, grid)
+    import trimesh
+
+    ref = trimesh.Trimesh(*_reference_marching_cubes(vol, grid), process=True)  # the mesh before the fast path
+    assert len(surface.vertices) == len(mesh.vertices) == len(ref.vertices)
+    np.testing.assert_array_equal(surface.faces, mesh.faces)
+    np.testing.assert_array_equal(np.sort(mesh.faces, axis=1), np.sort(ref.faces, axis=1))  # ref not yet outward
+    np.testing.assert_allclose(surface.vertices, mesh.vertices, atol=1e-12)
+    assert mesh.is_watertight and mesh.volume > 0  # outward
+    with pytest.raises(ParameterError):
+        extract_surface(vol, grid, MeshConfig(largest=True))
+    assert extract_surface(np.zeros(grid.shape), grid) is None
