@@ -165,3 +165,26 @@ def test_the_folded_network_gives_the_plain_generators_joints_and_volume(both, t
         assert np.nanmax(d) < FAST_JOINT_TOLERANCE_M, (key, np.nanmax(d))
     va, vb = np.asarray(res["volume"][:]), np.asarray(ref["volume"][:])
     assert np.abs(va - vb).max() <= 1 / 255 + 1e-6 and (va != vb).mean() < 1e-3  # a 1/255 step crossed at most
+
+
+def test_a_pvh_store_of_one_chunk_a_channel_gives_the_same_joints(both, tmp_path, monkeypatch):
+    """PVH stores keep a frame's channels in one chunk file (docs/performance.md, "Fast path, fifth
+    step"); one of the older layout, a chunk file per frame and channel, gives the same PVH and joints."""
+    made = pvh_mod.create_unit_volume
+
+    def one_a_channel(group, name, *, shape, chunks, dimension_names):
+        return made(group, name, shape=shape, chunks=(1, 1, *chunks[2:]), dimension_names=dimension_names)
+
+    new_pvh = open_store(both["dirs"]["new"] / "pvh.zarr", stage="pvh", arrays=("pvh",))
+    assert new_pvh["pvh"]._array.chunks == (1, *new_pvh["pvh"].shape[1:])
+    monkeypatch.setattr(pvh_mod, "create_unit_volume", one_a_channel)
+    loaded = load_trained(None, device="cpu")
+    with load_capture(EXAMPLE, frames=slice(0, 6)) as cap:
+        pvh = build_capture_pvh(cap, ["cam_01", "cam_02"], tmp_path, loaded=loaded)
+        infer_store(pvh, tmp_path / "result.zarr", loaded=loaded, rig=cap.rig, labels=tmp_path / "labels.zarr")
+    old_pvh = open_store(pvh, stage="pvh", arrays=("pvh",))
+    assert old_pvh["pvh"]._array.chunks == (1, 1, *new_pvh["pvh"].shape[2:])
+    np.testing.assert_array_equal(np.asarray(old_pvh["pvh"][:]), np.asarray(new_pvh["pvh"][:]))
+    res, ref = open_store(tmp_path / "result.zarr", stage="result"), both["new"][1]
+    for key in ("joints_raw", "joints_lstm", "joints", "volume"):
+        np.testing.assert_allclose(np.asarray(res[key][:]), np.asarray(ref[key][:]), rtol=0, atol=1e-6)
