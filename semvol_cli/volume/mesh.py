@@ -12,9 +12,9 @@ import numpy as np
 from semvol_cli.errors import ParameterError, check_shape
 from semvol_cli.volume.grid import VoxelGrid
 
-__all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "decimate_clustering", "extract_mesh",
-           "largest_piece",
-           "upsample_volume"]
+__all__ = ["MAX_SMOOTH_ITERATIONS", "MAX_UPSAMPLE", "MeshConfig", "Surface", "decimate_clustering",
+           "encloses_negative_volume", "extract_mesh", "extract_surface", "largest_piece", "needs_trimesh",
+           "occupied_box", "upsample_volume"]
 
 
 #: more Taubin passes than this take minutes per frame and flatten the body's detail
@@ -54,6 +54,69 @@ def upsample_volume(volume: np.ndarray, grid: VoxelGrid, factor: int) -> tuple[n
     origin = np.asarray(grid.origin) - s / 2 + s / (2 * factor)
     return fine.astype(np.float32), VoxelGrid(origin=origin, voxel_size=s / factor,
                                               shape=tuple(n * factor for n in grid.shape))
+
+
+def occupied_box(volume: np.ndarray, level: float) -> tuple[np.ndarray, tuple[int, int, int]]:
+    """The part of a volume that marching cubes at ``level`` needs, padded with zeros.
+
+    A cube of voxels yields triangles only if one of its corners is above ``level``; the box of
+    those voxels, one voxel wider on each side (zeros beyond the volume's edge, which close a
+    surface touching it), holds every such cube, so marching cubes over it finds the same triangles,
+    in the same order, as over the whole volume padded by one voxel.
+
+    Parameters
+    ----------
+    volume : (nz, ny, nx) float32 ndarray
+        With at least one voxel above ``level``.
+    level : float
+
+    Returns
+    -------
+    box : (mz, my, mx) float32 ndarray
+        The occupied voxels and a border of one voxel.
+    start : (3,) tuple of int
+        The index (z, y, x) in ``volume`` of ``box[1, 1, 1]``, the first occupied voxel along each
+        axis (``box[0, 0, 0]`` lies one voxel before it).
+    """
+    above = volume > level
+    lo, hi = [], []
+    for axis in range(3):
+        hit = np.flatnonzero(above.any(axis=tuple(k for k in range(3) if k != axis)))
+        lo.append(int(hit[0]))
+        hi.append(int(hit[-1]) + 1)
+    # one voxel of the volume around the occupied ones where there is one, zeros beyond it
+    inner = tuple(slice(max(a - 1, 0), min(b + 1, n)) for a, b, n in zip(lo, hi, volume.shape, strict=True))
+    box = np.zeros(tuple(b - a + 2 for a, b in zip(lo, hi, strict=True)), dtype=np.float32)
+    at = tuple(slice(sl.start - a + 1, sl.stop - a + 1) for sl, a in zip(inner, lo, strict=True))
+    box[at] = volume[inner]
+    return box, (lo[0], lo[1], lo[2])
+
+
+def encloses_negative_volume(vertices: np.ndarray, faces: np.ndarray) -> bool:
+    """Whether a triangle mesh is closed (every edge in exactly two triangles, trimesh's
+    ``is_watertight``) and its triangles face inwards (its signed volume is negative).
+
+    Parameters
+    ----------
+    vertices : (V, 3) ndarray
+    faces : (F, 3) int ndarray
+
+    Returns
+    -------
+    bool
+        False for an open mesh (its volume has no sign) or one without triangles.
+    """
+    if len(faces) == 0:
+        return False
+    start, end = faces.astype(np.int64).ravel(), faces[:, [1, 2, 0]].astype(np.int64).ravel()
+    keys = np.sort(np.minimum(start, end) * (int(start.max()) + 1) + np.maximum(start, end))  # undirected edges
+    # every edge exactly twice: sorted, the keys pair up, and no pair's key is the next pair's
+    if len(keys) % 2 or np.any(keys[0::2] != keys[1::2]) or np.any(keys[1:-1:2] == keys[2::2]):
+        return False
+    a, b, c = (vertices[faces[:, k]].T for k in range(3))  # each (3, F)
+    # six times the signed volume: the sum of a . (b x c) over the triangles
+    six = a[0] * (b[1] * c[2] - b[2] * c[1]) + a[1] * (b[2] * c[0] - b[0] * c[2]) + a[2] * (b[0] * c[1] - b[1] * c[0])
+    return float(six.sum()) < 0.0
 
 
 def largest_piece(mesh):
@@ -109,11 +172,94 @@ class MeshConfig:
                 "decimate": self.decimate, "upsample": self.upsample, "largest": self.largest}
 
 
+@dataclass(frozen=True, kw_only=True)
+class Surface:
+    """A triangle mesh as arrays: what :func:`extract_surface` returns (no trimesh object).
+
+    Parameters
+    ----------
+    vertices : (V, 3) float64 ndarray
+        World metres.
+    faces : (F, 3) int64 ndarray
+        Vertex indices, counted from 0, outward-facing where the mesh is closed.
+    """
+
+    vertices: np.ndarray
+    faces: np.ndarray
+
+
+def needs_trimesh(config: MeshConfig) -> bool:
+    """Whether ``config`` asks for more than marching cubes (the largest piece, smoothing, decimation):
+    then only :func:`extract_mesh` makes the mesh; otherwise :func:`extract_surface` makes the same one."""
+    return config.largest or config.smooth_iterations > 0 or config.decimate < 1.0
+
+
+def _merged(vertices: np.ndarray, faces: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """The vertices at the same position to 1e-8 m made one, as ``trimesh.Trimesh(process=True)`` makes
+    them: first occurrences kept in order, vertices no face uses left out."""
+    used = np.zeros(len(vertices), dtype=bool)
+    used[faces] = True
+    keys = np.round(vertices[used] * 10**8).astype(np.int64)
+    ordered = keys[np.lexsort(keys.T[::-1])]
+    if not np.any(np.all(ordered[1:] == ordered[:-1], axis=1)):  # marching cubes' usual case: none to merge
+        index = np.cumsum(used) - 1
+        return vertices[used], index[faces]
+    _, first, inverse = np.unique(keys, axis=0, return_index=True, return_inverse=True)
+    order = first.argsort()
+    rank = np.empty_like(order)
+    rank[order] = np.arange(len(order))
+    index = np.zeros(len(vertices), dtype=np.int64)
+    index[used] = rank[inverse.reshape(-1)]
+    return vertices[np.flatnonzero(used)[first[order]]], index[faces]
+
+
+def extract_surface(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None = None) -> Surface | None:
+    """:func:`extract_mesh` without trimesh, for a ``config`` that :func:`needs_trimesh` does not.
+
+    The same vertices (merged as trimesh merges them) and triangles (outward-facing where the mesh is
+    closed), as arrays: no trimesh import (0.3 s) and no mesh object to build.
+
+    Parameters
+    ----------
+    volume : (nz, ny, nx) ndarray
+    grid : VoxelGrid
+    config : MeshConfig, optional
+        Of ``level`` and ``upsample`` only.
+
+    Returns
+    -------
+    Surface or None
+        None when the level is never crossed.
+    """
+    from skimage.measure import marching_cubes
+
+    config = config or MeshConfig()
+    if needs_trimesh(config):
+        raise ParameterError("extract_surface makes no largest piece, smoothing or decimation: use extract_mesh",
+                             "config")
+    check_shape("volume", volume, grid.shape)
+    volume, grid = upsample_volume(volume, grid, config.upsample)
+    volume = np.asarray(volume, dtype=np.float32)
+    # the zeros of the padding are part of the range (NaN anywhere: nothing to mesh)
+    if not (min(float(volume.min()), 0.0) < config.level < max(float(volume.max()), 0.0)):
+        return None
+    vol, start = occupied_box(volume, config.level)
+    s = grid.voxel_size
+    verts, faces, _normals, _ = marching_cubes(vol, level=config.level, spacing=(s, s, s),
+                                               allow_degenerate=False)
+    # (z, y, x) -> world (x, y, z), from the box's first voxel (one before the occupied ones)
+    world = verts[:, ::-1] + s * (np.asarray(start[::-1], dtype=np.float64) - 1) + grid.origin
+    vertices, faces = _merged(world, np.asarray(faces, dtype=np.int64))
+    if encloses_negative_volume(vertices, faces):
+        faces = np.ascontiguousarray(faces[:, ::-1])  # outward-facing triangles
+    return Surface(vertices=vertices, faces=faces)
+
+
 def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None = None):
     """Marching-cubes surface of a volume at an iso-level, in world metres.
 
     The volume is padded by one voxel of zeros so that the surface is closed where the subject
-    touches the grid boundary.
+    touches the grid boundary; marching cubes runs over the occupied box only (:func:`occupied_box`).
 
     Parameters
     ----------
@@ -129,25 +275,24 @@ def extract_mesh(volume: np.ndarray, grid: VoxelGrid, config: MeshConfig | None 
         None when the level is never crossed (nothing to mesh).
     """
     import trimesh
-    from skimage.measure import marching_cubes
 
     config = config or MeshConfig()
-    check_shape("volume", volume, grid.shape)
-    volume, grid = upsample_volume(volume, grid, config.upsample)
-    vol = np.pad(np.asarray(volume, dtype=np.float32), 1, mode="constant", constant_values=0.0)
-    vmin, vmax = float(vol.min()), float(vol.max())
-    if not (vmin < config.level < vmax):
+    plain = MeshConfig(level=config.level, upsample=config.upsample)
+    surface = extract_surface(volume, grid, plain)
+    if surface is None:
         return None
-    s = grid.voxel_size
-    verts, faces, _normals, _ = marching_cubes(vol, level=config.level, spacing=(s, s, s),
-                                               allow_degenerate=False)
-    # (z, y, x) -> world (x, y, z); minus one voxel for the padding
-    world = verts[:, ::-1] - s + grid.origin
-    mesh = trimesh.Trimesh(vertices=world, faces=faces, process=True)
-    if config.largest:
-        mesh = largest_piece(mesh)
-    if mesh.is_watertight and mesh.volume < 0:
+    if not config.largest:  # extract_surface's mesh, outward already
+        return _finished(trimesh.Trimesh(vertices=surface.vertices, faces=surface.faces, process=False), config)
+    mesh = largest_piece(trimesh.Trimesh(vertices=surface.vertices, faces=surface.faces, process=False))
+    if encloses_negative_volume(np.asarray(mesh.vertices), np.asarray(mesh.faces)):
         mesh.invert()  # outward-facing triangles
+    return _finished(mesh, config)
+
+
+def _finished(mesh, config: MeshConfig):
+    """``mesh`` smoothed and decimated as ``config`` says."""
+    import trimesh
+
     if config.smooth_iterations:
         trimesh.smoothing.filter_taubin(mesh, iterations=config.smooth_iterations)
     if config.decimate < 1.0:
