@@ -59,3 +59,9 @@ def faults_script() -> ModuleType:
 def people_script() -> ModuleType:
     """``benchmarks/people_pose2sim.py`` imported."""
     return import_script("people_pose2sim.py")
+
+
+@pytest.fixture(scope="session")
+def identity_script() -> ModuleType:
+    """``benchmarks/people_identity.py`` imported."""
+    return import_script("people_identity.py")

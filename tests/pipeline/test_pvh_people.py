@@ -12,6 +12,7 @@ import pytest
 
 from semvol_cli import api
 from semvol_cli.detectors import Detection
+from semvol_cli.detectors.cpm import DEFAULT_WEIGHTS as CPM_WEIGHTS
 from semvol_cli.errors import ConfigError
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.imaging.people_mask import capsule_footprint, others_footprint
@@ -19,7 +20,7 @@ from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints2d_csv import read_joints2d_csv
 from semvol_cli.io.joints_csv import read_joints_csv, write_joints_csv
 from semvol_cli.io.stores import open_store, semvol_attrs
-from semvol_cli.joints import JOINT_NAMES
+from semvol_cli.joints import JOINT_GROUPS, JOINT_NAMES
 from semvol_cli.pipeline.fuse import fuse_with_labels
 from semvol_cli.pipeline.infer import DEFAULT_MODEL, build_capture_pvh, infer_store, load_trained
 from semvol_cli.pipeline.label import write_label_store
@@ -321,13 +322,14 @@ class _Files(_Seen):
     name, needs_frames = "keypoints", False
 
 
-def _nearer_the_other(cap: Path, labels: Path, views: list[str]) -> tuple[int, int]:
-    """(detected joints, those nearer the other person's true 2D joints than the subject's) of a labels store."""
+def _nearer_the_other(cap: Path, labels: Path, views: list[str], frames: slice = slice(None)) -> tuple[int, int]:
+    """(detected joints, those nearer the other person's true 2D joints than the subject's) of a labels store
+    of the take's ``frames``."""
     kp = np.asarray(open_store(labels, stage="labels")["keypoints"][:])
     seen = near = 0
     for c, cam in enumerate(views):
-        subject = read_joints2d_csv(cap / "ground_truth" / "joints2d" / f"{cam}.csv")[1]
-        other = read_joints2d_csv(cap / "ground_truth" / "joints2d_P2" / f"{cam}.csv")[1]
+        subject = read_joints2d_csv(cap / "ground_truth" / "joints2d" / f"{cam}.csv")[1][frames]
+        other = read_joints2d_csv(cap / "ground_truth" / "joints2d_P2" / f"{cam}.csv")[1][frames]
         ok = kp[:, c, :, 2] > 0
         uv = kp[:, c, :, :2]
         seen += int(ok.sum())
@@ -367,3 +369,55 @@ def test_infer_every_person_of_the_take(passing, tmp_path):
         mask = semvol_attrs(open_store(tmp_path / f"res_P{person}.zarr", stage="result"))["people_mask"]
         assert mask["subject"] == str(paths[person - 1]) and mask["others"] == [str(paths[2 - person])]
     assert not (tmp_path / "res.zarr").exists()  # only the people's stores
+
+
+def _at_all(g, t: int, point: np.ndarray) -> np.ndarray:
+    """(channels,) the PVH's channels at the voxel of ``point`` in its position ``t``; NaN outside the grid."""
+    voxel = semvol_attrs(g)["voxel_size_m"]
+    n = g["pvh"].shape[-1]
+    i, j, k = np.rint((point - g["origin"][t]) / voxel).astype(int)
+    inside = all(0 <= v < n for v in (i, j, k))
+    return np.asarray(g["pvh"][t, :, k, j, i]) if inside else np.full(g["pvh"].shape[1], np.nan)
+
+
+@pytest.mark.slow
+@pytest.mark.skipif(not CPM_WEIGHTS.is_file(), reason="no packaged cpm weights")
+def test_label_with_the_others_blanked_then_build_pvh_of_the_subject(take, tmp_path):
+    """The chain ``label --subject-joints --other-joints`` -> ``build-pvh --labels``: the labels are the
+    subject's (the other person painted over), and the semantic PVH holds the subject, not the other one."""
+    root, cap, _ = take
+    people = ["--subject-joints", cap / "joints3d.csv", "--other-joints", cap / "joints3d_P2.csv"]
+    labels, pvh = tmp_path / "labels.zarr", tmp_path / "pvh.zarr"
+    r = run_cli("label", cap, "-o", labels, "--detector", "cpm", "-m", root / "mattes.zarr", "--frames", "2:4",
+                *people)
+    assert r.exit_code == 0, r.output
+    views = semvol_attrs(open_store(labels, stage="labels"))["cameras"]
+    seen, near = _nearer_the_other(cap, labels, views, frames=slice(2, 4))
+    # measured 2026-12-24: 18 of 208 joint detections nearer the other person (67 of 208 unpainted)
+    assert seen > 150 and near < 0.15 * seen
+    r = run_cli("build-pvh", cap, "-m", root / "mattes.zarr", "--labels", labels, "--semantic", "parts", "-o", pvh,
+                "--resolution", "24", "--frames", "2:4", *people)
+    assert r.exit_code == 0, r.output
+    g = open_store(pvh, stage="pvh")
+    meta = semvol_attrs(g)
+    assert meta["semantic"]["labels"] == str(labels)
+    assert meta["people_mask"]["others"] == [str(cap / "joints3d_P2.csv")]
+    subject = read_joints_csv(cap / "joints3d.csv")[1]
+    other = read_joints_csv(cap / "joints3d_P2.csv")[1]
+    groups = meta["channel_names"]
+    right = counted = 0
+    for t, f in enumerate(np.asarray(g["frame_index"][:])):
+        at_other = np.stack([_at_all(g, t, other[f, j]) for j in range(26)])
+        assert np.nanmax(at_other) < 0.1  # no channel holds the other person anywhere
+        at_subject = np.stack([_at_all(g, t, subject[f, j]) for j in range(26)])
+        assert np.nanmax(at_subject[:5, 0]) > 0.9  # the subject's trunk
+        for j, name in enumerate(JOINT_NAMES):
+            if at_subject[j, 0] >= 0.25:  # in the hull: its strongest part is its joint's group
+                counted += 1
+                right += groups[1 + int(np.argmax(at_subject[j, 1:]))] == f"part:{_group_of(name)}"
+    # measured 2026-12-24: 13 of 17 joints in the hull in their group's part (11 of 17 with unpainted labels)
+    assert counted >= 12 and right >= 0.6 * counted
+
+
+def _group_of(joint: str) -> str:
+    return next(name for name, joints in JOINT_GROUPS if joint in joints)
