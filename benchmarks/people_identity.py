@@ -27,6 +27,9 @@ and the default single-person path on each person alone, and prints per output:
   changes of the nearest person along the take;
 * MPJPE against its person's truth, that person's MPJPE alone (same noise, nobody else), and the ratio
   (issue 21's targets: 1.2x for the subject, 1.3x for each person of ``--people all``).
+
+``--stress`` runs the tracker alone (``find_people``, no rendering) on :func:`~semvol_cli.synth.people.crossing_walk`
+takes where the people pass closer (0.4 m down to through each other), 2 and 4 cameras (:func:`stress`).
 """
 
 from __future__ import annotations
@@ -43,7 +46,10 @@ from semvol_cli.io.joints2d_csv import read_joints2d_csv
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.pipeline.synth import write_synth_capture
+from semvol_cli.pipeline.triangulate_people import find_people
 from semvol_cli.synth.config import SynthConfig
+from semvol_cli.synth.people import crossing_walk, detect_people
+from semvol_cli.synth.rigs import ring_rig
 from semvol_cli.testing import one_line_error, run_cli, write_openpose_take
 
 sys.path.insert(0, str(Path(__file__).resolve().parent))
@@ -165,6 +171,25 @@ def run_views(work: Path, calibration: Path, truth: np.ndarray, views: tuple[str
     return rows
 
 
+def stress(separations: tuple[float, ...] = (0.4, 0.3, 0.2, 0.1, 0.0), seeds: tuple[int, ...] = (0, 1),
+           noise_px: float = 2.0) -> dict:
+    """The tracker on :func:`~semvol_cli.synth.people.crossing_walk` (two people passing ``separation``
+    metres apart, hips to hips; 0: through each other), 2 and 4 cameras 4 m away, 640 x 480: per case the
+    people found and per person (true person, frames kept of 60, switched frames, ambiguous frames)."""
+    out = {}
+    for cams in (2, 4):
+        rig = ring_rig(cams, radius=4.0, size=(640, 480))
+        for sep in separations:
+            truth = crossing_walk(60, separation_m=sep)
+            for seed in seeds:
+                tracks = find_people(rig, detect_people(rig, truth, seed=seed, noise_px=noise_px).detections)
+                rows = [identity(tracks.joints[:, i], truth.transpose(1, 0, 2, 3)) for i in range(len(tracks.ids))]
+                out[f"{cams} views, {sep:g} m, seed {seed}"] = [
+                    (r["person"], r["frames_kept"], r["switched_frames"], int(tracks.ambiguous[:, i].sum()))
+                    for i, r in enumerate(rows)]
+    return out
+
+
 def _render(work: Path, args: argparse.Namespace) -> None:
     config = {"seed": args.seed, "rig": "ring8", "size": (320, 180), "start": args.start, "max_frames": args.frames}
     if not (work / "p2" / "capture.toml").exists():
@@ -183,7 +208,11 @@ def main() -> None:
     ap.add_argument("--seed", type=int, default=5)
     ap.add_argument("--noise-px", type=float, default=1.0, help="Gaussian pixel noise per axis of the detections")
     ap.add_argument("--cams", default="2,4", help="The view counts to run (2, 4)")
+    ap.add_argument("--stress", action="store_true", help="Only the tracker on crossing_walk at smaller separations")
     args = ap.parse_args()
+    if args.stress:
+        print(json.dumps(stress(), indent=1))
+        return
     work = args.work
     _render(work, args)
     two = work / "p2"

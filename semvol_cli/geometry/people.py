@@ -32,6 +32,13 @@ detection).  :func:`associate_frame` groups them into 3D people:
 
 The result per frame is a list of :class:`PersonCandidate` (the member detection of each view,
 the 3D joints, the 2D size), which :mod:`~semvol_cli.geometry.people_tracking` follows over time.
+
+Two views alone cannot always tell which detection of one view is which of the other: two people of
+about the same height seen by two cameras at about their mid-height give crossed pairs whose rays
+meet as well as the true pairs' (a "ghost" person of one person's detection in one view and the
+other's in the other view).  :func:`frame_hypotheses` gives, for 2 views, every pairing of the
+frame's detections whose pairs all meet within ``max_ray_m``, for the tracking to choose the one
+that continues over the take (:func:`~semvol_cli.geometry.people_tracking.choose_hypotheses`).
 """
 
 from __future__ import annotations
@@ -48,7 +55,8 @@ from semvol_cli.geometry.triangulation import reprojection_errors, triangulate_r
 from semvol_cli.imaging.joint_maps import size_score
 from semvol_cli.joints import MIRROR, N_JOINTS
 
-__all__ = ["AssociationConfig", "PersonCandidate", "associate_frame", "detection_size", "group_detections",
+__all__ = ["AssociationConfig", "PersonCandidate", "associate_frame", "detection_size", "frame_hypotheses",
+           "group_detections",
            "pair_distances", "pose_distance"]
 
 
@@ -346,3 +354,70 @@ def associate_frame(cameras: Sequence[Camera], people: Sequence[np.ndarray],
                 found.append(cand)
     found = _merge_close(cams, people, found, config)
     return sorted(found, key=lambda c: -c.size)
+
+
+def _matchings(ok: np.ndarray, least: int, most: int) -> list[list[tuple[int, int]]] | None:
+    """Every set of disjoint (row, column) pairs of the True entries of ``ok`` with at least ``least``
+    pairs, largest first; None when there are more than ``most``."""
+    found: list[list[tuple[int, int]]] = []
+
+    def grow(row: int, used: frozenset[int], pairs: list[tuple[int, int]]) -> bool:
+        if row == ok.shape[0]:
+            if len(pairs) >= least:
+                found.append(pairs)
+            return len(found) <= most
+        if len(pairs) + ok.shape[0] - row < least:
+            return True
+        for col in np.flatnonzero(ok[row]):
+            if int(col) not in used and not grow(row + 1, used | {int(col)}, [*pairs, (row, int(col))]):
+                return False
+        return grow(row + 1, used, pairs)
+
+    if not grow(0, frozenset(), []):
+        return None
+    return sorted(found, key=len, reverse=True)
+
+
+def frame_hypotheses(cameras: Sequence[Camera], people: Sequence[np.ndarray], config: AssociationConfig | None = None,
+                     *, most: int = 16) -> list[list[PersonCandidate]]:
+    """The ways one frame's detections may be people (module notes): :func:`associate_frame`'s first,
+    then, for 2 views, every other one-to-one pairing of the two views' detections whose pairs' ray
+    distances are all below ``max_ray_m``, with at least as many pairs, each triangulated as
+    :func:`associate_frame` does.
+
+    Parameters
+    ----------
+    cameras : sequence of Camera
+        ``C`` cameras; for ``C != 2`` the result is ``[associate_frame(...)]``.
+    people : sequence of (P_c, 26, 3) ndarray
+        Each camera's detections, ``x, y`` pixels and confidence, in any order.
+    config : AssociationConfig, optional
+    most : int
+        More pairings than this: :func:`associate_frame`'s alone.
+
+    Returns
+    -------
+    list of list of PersonCandidate
+        One list of people per hypothesis, :func:`associate_frame`'s first; each list largest first.
+    """
+    config = config or AssociationConfig()
+    first = associate_frame(cameras, people, config)
+    cams = list(cameras)
+    if len(cams) != 2:
+        return [first]
+    people = [np.asarray(p, dtype=np.float64).reshape(-1, N_JOINTS, 3) for p in people]
+    dist = pair_distances(cams[0], people[0], cams[1], people[1], min_conf=config.min_conf,
+                          min_joints=config.min_joints)
+    matchings = _matchings(np.nan_to_num(dist, nan=np.inf) < config.max_ray_m, max(len(first), 1), most)
+    if matchings is None:
+        return [first]
+    seen = {frozenset((c.members.get(0), c.members.get(1)) for c in first)}
+    out = [first]
+    for pairs in matchings:
+        if frozenset(pairs) in seen:
+            continue
+        seen.add(frozenset(pairs))
+        found = [_triangulate_group(cams, people, {0: a, 1: b}, config) for a, b in pairs]
+        if all(c is not None for c in found) and len(found) >= len(first):
+            out.append(sorted(_merge_close(cams, people, found, config), key=lambda c: -c.size))
+    return out

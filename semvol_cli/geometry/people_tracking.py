@@ -18,6 +18,13 @@ and matches them to the tracks of the frames before:
   more than ``max_missing`` frames ends; tracks of fewer than ``min_frames`` frames are dropped.
 
 IDs are 1, 2, ... in the order the tracks start (of the tracks kept).  :func:`choose_subject` picks one of them.
+
+Where a frame's detections may be paired into people in several ways (2 views,
+:func:`~semvol_cli.geometry.people.frame_hypotheses`), :func:`choose_hypotheses` first picks one per frame:
+the sequence of least total change over the take (Viterbi over the frames; the change from one frame's
+people to the next's is the least-cost assignment of their median joint distances, a person left
+unmatched costing ``max_jump_m``), so that a pairing the two views cannot refute in a frame is decided by
+the frames before and after it, where it can be told.
 """
 
 from __future__ import annotations
@@ -32,7 +39,8 @@ from semvol_cli.errors import ConfigError, NoSubjectError, ParameterError
 from semvol_cli.geometry.people import PersonCandidate, pose_distance
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
-__all__ = ["PeopleTracks", "TrackingConfig", "check_subject", "choose_subject", "track_people", "where_is"]
+__all__ = ["PeopleTracks", "TrackingConfig", "check_subject", "choose_hypotheses", "choose_subject", "track_people",
+           "where_is"]
 
 #: a cost no pair within the gate reaches
 _BLOCKED = 1e9
@@ -207,6 +215,59 @@ def _follow(frames: Sequence[Sequence[PersonCandidate]], config: TrackingConfig)
             if np.isfinite(cands[d].joints).any():
                 tracks.append(_Track(last=cands[d].joints.copy(), last_t=t, seen={t: cands[d]}))
     return tracks
+
+
+def _change(a: Sequence[PersonCandidate], b: Sequence[PersonCandidate], penalty: float) -> float:
+    """The change from the people ``a`` to the people ``b``: the least total median joint distance of an
+    assignment (metres, each pair at most ``2 penalty``) plus ``penalty`` per person left unmatched."""
+    if not a or not b:
+        return penalty * (len(a) + len(b))
+    cost = np.array([[pose_distance(x.joints, y.joints) for y in b] for x in a])
+    cost = np.minimum(np.nan_to_num(cost, nan=2 * penalty), 2 * penalty)
+    rows, cols = linear_sum_assignment(cost)
+    return float(cost[rows, cols].sum()) + penalty * (len(a) + len(b) - 2 * len(rows))
+
+
+def choose_hypotheses(options: Sequence[Sequence[Sequence[PersonCandidate]]], config: TrackingConfig | None = None,
+                      *, prefer_first_m: float = 1e-3) -> tuple[list[list[PersonCandidate]], int]:
+    """One hypothesis per frame: the sequence of least total change over the take (module notes).
+
+    Parameters
+    ----------
+    options : sequence of sequence of sequence of PersonCandidate
+        ``T`` frames, each with its hypotheses (:func:`~semvol_cli.geometry.people.frame_hypotheses`:
+        the first is :func:`~semvol_cli.geometry.people.associate_frame`'s), each a list of people.
+    config : TrackingConfig, optional
+        ``max_jump_m`` is the cost of a person left unmatched between two frames.
+    prefer_first_m : float
+        Cost (metres) of each hypothesis other than the first: the first where the take cannot tell.
+
+    Returns
+    -------
+    frames : list of list of PersonCandidate
+        The chosen people of each frame (``[]`` for a frame without hypotheses).
+    changed : int
+        Frames where another hypothesis than the first was chosen.
+    """
+    config = config or TrackingConfig()
+    frames = [list(o[0]) if o else [] for o in options]
+    steps = [t for t, o in enumerate(options) if len(o) and any(len(h) for h in o)]
+    if not any(len(options[t]) > 1 for t in steps):
+        return frames, 0
+    total = [np.array([prefer_first_m * (h > 0) for h in range(len(options[steps[0]]))])]
+    back: list[np.ndarray] = []
+    for prev, t in zip(steps, steps[1:], strict=False):
+        change = np.array([[_change(a, b, config.max_jump_m) for b in options[t]] for a in options[prev]])
+        through = total[-1][:, None] + change
+        back.append(np.argmin(through, axis=0))
+        total.append(through.min(axis=0) + prefer_first_m * (np.arange(len(options[t])) > 0))
+    pick = [int(np.argmin(total[-1]))]
+    for b in reversed(back):
+        pick.append(int(b[pick[-1]]))
+    pick.reverse()
+    for t, h in zip(steps, pick, strict=True):
+        frames[t] = list(options[t][h])
+    return frames, sum(h > 0 for h in pick)
 
 
 def track_people(frames: Sequence[Sequence[PersonCandidate]], *, views: int,

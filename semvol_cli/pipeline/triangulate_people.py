@@ -28,11 +28,12 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, NoSubjectError
 from semvol_cli.geometry.joint_bounds import CaptureVolume
-from semvol_cli.geometry.people import AssociationConfig, associate_frame
+from semvol_cli.geometry.people import AssociationConfig, frame_hypotheses
 from semvol_cli.geometry.people_tracking import (
     PeopleTracks,
     TrackingConfig,
     check_subject,
+    choose_hypotheses,
     choose_subject,
     track_people,
     where_is,
@@ -92,17 +93,21 @@ def find_people(rig: Rig, people: Sequence[Sequence[np.ndarray]], *, association
     PeopleTracks
     """
     association = association or AssociationConfig()
-    frames, outside = [], 0
+    options, outside = [], 0
     for views in people:
-        cands = associate_frame(list(rig), views, association)
+        hypotheses = frame_hypotheses(list(rig), views, association)
         if room is not None:
-            inside = [c for c in cands if room.contains(where_is(c.joints))]
-            outside += len(cands) - len(inside)
-            cands = inside
-        frames.append(cands)
+            inside = [[c for c in h if room.contains(where_is(c.joints))] for h in hypotheses]
+            outside += len(hypotheses[0]) - len(inside[0])
+            hypotheses = inside
+        options.append(hypotheses)
     if outside:
         log.warning("people: %d person-frame(s) stand outside the capture volume (%s) and are left out; widen "
                     "--volume to keep them", outside, room.describe())
+    frames, changed = choose_hypotheses(options, tracking)
+    if changed:
+        log.info("people: %d frame(s) whose pairing of the 2 views' detections was ambiguous were paired as the "
+                 "frames around them", changed)
     tracks = track_people(frames, views=len(rig.names), config=tracking)
     seen = tracks.present.sum(axis=0)
     log.info("people: %d in %d frame(s): %s", len(tracks.ids), len(people),

@@ -6,8 +6,14 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError, NoSubjectError
-from semvol_cli.geometry.people import PersonCandidate, associate_frame
-from semvol_cli.geometry.people_tracking import PeopleTracks, TrackingConfig, choose_subject, track_people
+from semvol_cli.geometry.people import PersonCandidate, associate_frame, frame_hypotheses
+from semvol_cli.geometry.people_tracking import (
+    PeopleTracks,
+    TrackingConfig,
+    choose_hypotheses,
+    choose_subject,
+    track_people,
+)
 from semvol_cli.joints import N_JOINTS
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.synth.people import crossing_walk, detect_people
@@ -151,3 +157,47 @@ def test_tracking_settings_are_checked():
         TrackingConfig(max_jump_m=0)
     with pytest.raises(ConfigError):
         TrackingConfig(min_frames=0)
+
+
+#: two cameras 90 degrees apart at the people's mid-height, and two people of one height: in many frames a
+#: crossed pair (one person's detection in one view, the other's in the other) meets as well as a true pair
+GHOST_RIG = ring_rig(4, radius=4.0, size=(320, 180), height=1.0).subset(["cam_01", "cam_02"])
+
+
+@pytest.mark.parametrize("seed", [0, 1])
+def test_two_views_are_paired_as_the_frames_around_them(seed):
+    truth = crossing_walk(T, separation_m=0.7, length_m=2.4, scale=1.0)
+    take = detect_people(GHOST_RIG, truth, seed=seed, noise_px=3.0)
+    options = [frame_hypotheses(list(GHOST_RIG), views) for views in take.detections]
+    assert sum(len(o) > 1 for o in options) >= 5  # frames the two views alone cannot pair
+    frames, changed = choose_hypotheses(options)
+    tracks = track_people(frames, views=2)
+    ident = identity_of(take, tracks)  # fails on a ghost: one track holding detections of both people
+    assert changed > 0 and len(tracks.ids) == 2 and switches(ident) == 0
+    assert (ident >= 0).sum(axis=0).min() >= T - 2  # each person in (nearly) every frame
+    # before (each frame's first pairing alone): seed 0 split person 1 in two tracks, seed 1 made two ghosts
+
+
+def _person(x: float) -> PersonCandidate:
+    joints = np.zeros((N_JOINTS, 3)) + [x, 0.0, 1.0]
+    return PersonCandidate(members={0: 0, 1: 0}, joints=joints, error_px={0: 0.0, 1: 0.0}, size=1.0)
+
+
+def test_choose_hypotheses_takes_the_sequence_of_least_change():
+    steady = [[[_person(0.0), _person(1.0)]], [[_person(0.05), _person(1.05)]], [[_person(0.1), _person(1.1)]]]
+    frames, changed = choose_hypotheses(steady)
+    assert changed == 0 and [len(f) for f in frames] == [2, 2, 2]
+    ghost = [_person(3.0), _person(-2.0)]  # the first pairing of frame 1: two people far from both
+    options = [steady[0], [ghost, steady[1][0]], [], steady[2]]  # frame 2 has nobody
+    frames, changed = choose_hypotheses(options)
+    assert changed == 1 and frames[1] is not ghost and frames[1][0].joints[0, 0] == 0.05 and frames[2] == []
+    # where the take cannot tell (one frame), the first hypothesis
+    frames, changed = choose_hypotheses([[ghost, steady[1][0]]])
+    assert changed == 0 and frames[0][0].joints[0, 0] == 3.0
+
+
+def test_frame_hypotheses_are_one_beyond_two_views():
+    rig = ring_rig(3, radius=4.0, size=(320, 180), height=1.0)
+    truth = crossing_walk(T, separation_m=0.7, length_m=2.4, scale=1.0)
+    take = detect_people(rig, truth, seed=0, noise_px=3.0)
+    assert all(len(frame_hypotheses(list(rig), views)) == 1 for views in take.detections[:5])
