@@ -46,7 +46,8 @@ from semvol_cli.io.joints2d_csv import read_joints2d_csv
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 from semvol_cli.pipeline.synth import write_synth_capture
-from semvol_cli.pipeline.triangulate_people import find_people
+from semvol_cli.pipeline.triangulate import summary_path
+from semvol_cli.pipeline.triangulate_people import find_people, person_path
 from semvol_cli.synth.config import SynthConfig
 from semvol_cli.synth.people import crossing_walk, detect_people
 from semvol_cli.synth.rigs import ring_rig
@@ -138,8 +139,9 @@ def _triangulate(keypoints: Path, calibration: Path, out: Path, views: tuple[str
                 "--views", ",".join(views), "--overwrite", *options)
     if r.exit_code != 0:
         return [], one_line_error(r)
-    if "--people" in options:
-        return sorted(out.parent.glob(f"{out.stem}_P*{out.suffix}")), None
+    if "--people" in options:  # the people of this run (not the files an earlier run may have left)
+        first = json.loads(summary_path(person_path(out, 1)).read_text(encoding="utf-8"))
+        return [person_path(out, pid) for pid in first["person"]["people"]], None
     return [out], None
 
 
@@ -147,7 +149,7 @@ def score(csv: Path, truth: np.ndarray, alone: list[float]) -> dict:
     """:func:`identity` of ``csv``, its MPJPE to its person's truth, that person's MPJPE ``alone`` and the ratio."""
     joints = read_joints_csv(csv)[1]
     row = identity(joints, truth)
-    summary = json.loads(csv.with_name(csv.name + ".json").read_text(encoding="utf-8"))
+    summary = json.loads(summary_path(csv).read_text(encoding="utf-8"))
     row["ambiguous_frames"] = len(summary.get("person", {}).get("ambiguous_frames", []))
     own = row["person"] - 1
     got = _mpjpe(joints, truth[own])

@@ -37,8 +37,9 @@ Two views alone cannot always tell which detection of one view is which of the o
 about the same height seen by two cameras at about their mid-height give crossed pairs whose rays
 meet as well as the true pairs' (a "ghost" person of one person's detection in one view and the
 other's in the other view).  :func:`frame_hypotheses` gives, for 2 views, every pairing of the
-frame's detections whose pairs all meet within ``max_ray_m``, for the tracking to choose the one
-that continues over the take (:func:`~semvol_cli.geometry.people_tracking.choose_hypotheses`).
+frame's detections whose pairs all meet within ``max_ray_m`` and how well it meets (the sum of its
+pairs' ray distances), for the tracking to choose the one that meets best and continues over the
+take (:func:`~semvol_cli.geometry.people_tracking.choose_hypotheses`).
 """
 
 from __future__ import annotations
@@ -55,8 +56,8 @@ from semvol_cli.geometry.triangulation import reprojection_errors, triangulate_r
 from semvol_cli.imaging.joint_maps import size_score
 from semvol_cli.joints import MIRROR, N_JOINTS
 
-__all__ = ["AssociationConfig", "PersonCandidate", "associate_frame", "detection_size", "frame_hypotheses",
-           "group_detections",
+__all__ = ["AssociationConfig", "Hypothesis", "PersonCandidate", "associate_frame", "detection_size",
+           "frame_hypotheses", "group_detections",
            "pair_distances", "pose_distance"]
 
 
@@ -116,6 +117,23 @@ class PersonCandidate:
     joints: np.ndarray
     error_px: dict[int, float]
     size: float
+
+
+@dataclass(frozen=True, kw_only=True, eq=False)
+class Hypothesis:
+    """One way of pairing a frame's detections into people (:func:`frame_hypotheses`).
+
+    Attributes
+    ----------
+    people : list of PersonCandidate
+        Largest first.
+    ray_m : float
+        The sum over its people of the median ray distance of their two views' detections, metres (how
+        well the pairing meets); 0 beyond 2 views.
+    """
+
+    people: list[PersonCandidate]
+    ray_m: float
 
 
 def _confident(people: np.ndarray, min_conf: float) -> np.ndarray:
@@ -379,7 +397,7 @@ def _matchings(ok: np.ndarray, least: int, most: int) -> list[list[tuple[int, in
 
 
 def frame_hypotheses(cameras: Sequence[Camera], people: Sequence[np.ndarray], config: AssociationConfig | None = None,
-                     *, most: int = 16) -> list[list[PersonCandidate]]:
+                     *, most: int = 16) -> list[Hypothesis]:
     """The ways one frame's detections may be people (module notes): :func:`associate_frame`'s first,
     then, for 2 views, every other one-to-one pairing of the two views' detections whose pairs' ray
     distances are all below ``max_ray_m``, with at least as many pairs, each triangulated as
@@ -388,7 +406,7 @@ def frame_hypotheses(cameras: Sequence[Camera], people: Sequence[np.ndarray], co
     Parameters
     ----------
     cameras : sequence of Camera
-        ``C`` cameras; for ``C != 2`` the result is ``[associate_frame(...)]``.
+        ``C`` cameras; for ``C != 2`` the result is :func:`associate_frame`'s alone.
     people : sequence of (P_c, 26, 3) ndarray
         Each camera's detections, ``x, y`` pixels and confidence, in any order.
     config : AssociationConfig, optional
@@ -397,27 +415,32 @@ def frame_hypotheses(cameras: Sequence[Camera], people: Sequence[np.ndarray], co
 
     Returns
     -------
-    list of list of PersonCandidate
-        One list of people per hypothesis, :func:`associate_frame`'s first; each list largest first.
+    list of Hypothesis
+        :func:`associate_frame`'s first.
     """
     config = config or AssociationConfig()
     first = associate_frame(cameras, people, config)
     cams = list(cameras)
     if len(cams) != 2:
-        return [first]
+        return [Hypothesis(people=first, ray_m=0.0)]
     people = [np.asarray(p, dtype=np.float64).reshape(-1, N_JOINTS, 3) for p in people]
     dist = pair_distances(cams[0], people[0], cams[1], people[1], min_conf=config.min_conf,
                           min_joints=config.min_joints)
+
+    def ray(found: Sequence[PersonCandidate]) -> float:
+        return float(sum(np.nan_to_num(dist[c.members[0], c.members[1]], nan=config.max_ray_m) for c in found))
+
+    out = [Hypothesis(people=first, ray_m=ray(first))]
     matchings = _matchings(np.nan_to_num(dist, nan=np.inf) < config.max_ray_m, max(len(first), 1), most)
     if matchings is None:
-        return [first]
-    seen = {frozenset((c.members.get(0), c.members.get(1)) for c in first)}
-    out = [first]
+        return out
+    seen = {frozenset((c.members[0], c.members[1]) for c in first)}
     for pairs in matchings:
         if frozenset(pairs) in seen:
             continue
         seen.add(frozenset(pairs))
         found = [_triangulate_group(cams, people, {0: a, 1: b}, config) for a, b in pairs]
         if all(c is not None for c in found) and len(found) >= len(first):
-            out.append(sorted(_merge_close(cams, people, found, config), key=lambda c: -c.size))
+            found = sorted(_merge_close(cams, people, found, config), key=lambda c: -c.size)
+            out.append(Hypothesis(people=found, ray_m=ray(found)))
     return out

@@ -21,10 +21,11 @@ IDs are 1, 2, ... in the order the tracks start (of the tracks kept).  :func:`ch
 
 Where a frame's detections may be paired into people in several ways (2 views,
 :func:`~semvol_cli.geometry.people.frame_hypotheses`), :func:`choose_hypotheses` first picks one per frame:
-the sequence of least total change over the take (Viterbi over the frames; the change from one frame's
-people to the next's is the least-cost assignment of their median joint distances, a person left
-unmatched costing ``max_jump_m``), so that a pairing the two views cannot refute in a frame is decided by
-the frames before and after it, where it can be told.
+the sequence of least total cost over the take (Viterbi over the frames): how well each frame's pairs
+meet (the sum of their ray distances) plus the change from one frame's people to the next's (the
+least-cost assignment of their median joint distances, a person left unmatched costing
+``max_jump_m``), so that a pairing the two views cannot refute in a frame is decided by the frames
+before and after it, where it can be told.
 """
 
 from __future__ import annotations
@@ -36,7 +37,7 @@ import numpy as np
 from scipy.optimize import linear_sum_assignment
 
 from semvol_cli.errors import ConfigError, NoSubjectError, ParameterError
-from semvol_cli.geometry.people import PersonCandidate, pose_distance
+from semvol_cli.geometry.people import Hypothesis, PersonCandidate, pose_distance
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
 __all__ = ["PeopleTracks", "TrackingConfig", "check_subject", "choose_hypotheses", "choose_subject", "track_people",
@@ -228,19 +229,22 @@ def _change(a: Sequence[PersonCandidate], b: Sequence[PersonCandidate], penalty:
     return float(cost[rows, cols].sum()) + penalty * (len(a) + len(b) - 2 * len(rows))
 
 
-def choose_hypotheses(options: Sequence[Sequence[Sequence[PersonCandidate]]], config: TrackingConfig | None = None,
+def choose_hypotheses(options: Sequence[Sequence[Hypothesis]], config: TrackingConfig | None = None,
                       *, prefer_first_m: float = 1e-3) -> tuple[list[list[PersonCandidate]], int]:
-    """One hypothesis per frame: the sequence of least total change over the take (module notes).
+    """One hypothesis per frame: the sequence of least total cost over the take (module notes).
+
+    The cost of a sequence is the sum over its frames of each hypothesis's ``ray_m`` (how well its
+    pairs meet) and over consecutive frames with people of the change between them (:func:`_change`).
 
     Parameters
     ----------
-    options : sequence of sequence of sequence of PersonCandidate
+    options : sequence of sequence of Hypothesis
         ``T`` frames, each with its hypotheses (:func:`~semvol_cli.geometry.people.frame_hypotheses`:
-        the first is :func:`~semvol_cli.geometry.people.associate_frame`'s), each a list of people.
+        the first is :func:`~semvol_cli.geometry.people.associate_frame`'s).
     config : TrackingConfig, optional
         ``max_jump_m`` is the cost of a person left unmatched between two frames.
     prefer_first_m : float
-        Cost (metres) of each hypothesis other than the first: the first where the take cannot tell.
+        Cost (metres) of each hypothesis other than the first: the first where nothing else tells.
 
     Returns
     -------
@@ -250,24 +254,29 @@ def choose_hypotheses(options: Sequence[Sequence[Sequence[PersonCandidate]]], co
         Frames where another hypothesis than the first was chosen.
     """
     config = config or TrackingConfig()
-    frames = [list(o[0]) if o else [] for o in options]
-    steps = [t for t, o in enumerate(options) if len(o) and any(len(h) for h in o)]
+    frames = [list(o[0].people) if o else [] for o in options]
+    steps = [t for t, o in enumerate(options) if any(h.people for h in o)]
     if not any(len(options[t]) > 1 for t in steps):
         return frames, 0
-    total = [np.array([prefer_first_m * (h > 0) for h in range(len(options[steps[0]]))])]
+
+    def own(t: int) -> np.ndarray:
+        return np.array([h.ray_m + prefer_first_m * (k > 0) for k, h in enumerate(options[t])])
+
+    total = [own(steps[0])]
     back: list[np.ndarray] = []
     for prev, t in zip(steps, steps[1:], strict=False):
-        change = np.array([[_change(a, b, config.max_jump_m) for b in options[t]] for a in options[prev]])
+        change = np.array([[_change(a.people, b.people, config.max_jump_m) for b in options[t]]
+                           for a in options[prev]])
         through = total[-1][:, None] + change
         back.append(np.argmin(through, axis=0))
-        total.append(through.min(axis=0) + prefer_first_m * (np.arange(len(options[t])) > 0))
+        total.append(through.min(axis=0) + own(t))
     pick = [int(np.argmin(total[-1]))]
     for b in reversed(back):
         pick.append(int(b[pick[-1]]))
     pick.reverse()
-    for t, h in zip(steps, pick, strict=True):
-        frames[t] = list(options[t][h])
-    return frames, sum(h > 0 for h in pick)
+    for t, k in zip(steps, pick, strict=True):
+        frames[t] = list(options[t][k].people)
+    return frames, sum(k > 0 for k in pick)
 
 
 def track_people(frames: Sequence[Sequence[PersonCandidate]], *, views: int,

@@ -21,6 +21,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
+from dataclasses import replace
 from pathlib import Path
 from typing import Any
 
@@ -97,8 +98,9 @@ def find_people(rig: Rig, people: Sequence[Sequence[np.ndarray]], *, association
     for views in people:
         hypotheses = frame_hypotheses(list(rig), views, association)
         if room is not None:
-            inside = [[c for c in h if room.contains(where_is(c.joints))] for h in hypotheses]
-            outside += len(hypotheses[0]) - len(inside[0])
+            inside = [replace(h, people=[c for c in h.people if room.contains(where_is(c.joints))])
+                      for h in hypotheses]
+            outside += len(hypotheses[0].people) - len(inside[0].people)
             hypotheses = inside
         options.append(hypotheses)
     if outside:

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from semvol_cli.errors import ConfigError, NoSubjectError
-from semvol_cli.geometry.people import PersonCandidate, associate_frame, frame_hypotheses
+from semvol_cli.geometry.people import Hypothesis, PersonCandidate, associate_frame, frame_hypotheses
 from semvol_cli.geometry.people_tracking import (
     PeopleTracks,
     TrackingConfig,
@@ -183,17 +183,25 @@ def _person(x: float) -> PersonCandidate:
     return PersonCandidate(members={0: 0, 1: 0}, joints=joints, error_px={0: 0.0, 1: 0.0}, size=1.0)
 
 
-def test_choose_hypotheses_takes_the_sequence_of_least_change():
-    steady = [[[_person(0.0), _person(1.0)]], [[_person(0.05), _person(1.05)]], [[_person(0.1), _person(1.1)]]]
+def _one(*people: PersonCandidate, ray_m: float = 0.1) -> Hypothesis:
+    return Hypothesis(people=list(people), ray_m=ray_m)
+
+
+def test_choose_hypotheses_takes_the_sequence_of_least_cost():
+    steady = [[_one(_person(0.0), _person(1.0))], [_one(_person(0.05), _person(1.05))],
+              [_one(_person(0.1), _person(1.1))]]
     frames, changed = choose_hypotheses(steady)
     assert changed == 0 and [len(f) for f in frames] == [2, 2, 2]
-    ghost = [_person(3.0), _person(-2.0)]  # the first pairing of frame 1: two people far from both
+    ghost = _one(_person(3.0), _person(-2.0), ray_m=0.05)  # frame 1's first pairing: far from both, meets better
     options = [steady[0], [ghost, steady[1][0]], [], steady[2]]  # frame 2 has nobody
     frames, changed = choose_hypotheses(options)
-    assert changed == 1 and frames[1] is not ghost and frames[1][0].joints[0, 0] == 0.05 and frames[2] == []
-    # where the take cannot tell (one frame), the first hypothesis
+    assert changed == 1 and frames[1][0].joints[0, 0] == 0.05 and frames[2] == []
+    # where the take cannot tell (one frame), the pairing that meets best
     frames, changed = choose_hypotheses([[ghost, steady[1][0]]])
     assert changed == 0 and frames[0][0].joints[0, 0] == 3.0
+    # a steady alternative that meets worse in every frame loses to the first (a bystander's crossed pair)
+    other = [[h[0], _one(*h[0].people[:1], _person(2.0), ray_m=0.2)] for h in steady]
+    assert choose_hypotheses(other)[1] == 0
 
 
 def test_frame_hypotheses_are_one_beyond_two_views():
