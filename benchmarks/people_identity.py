@@ -26,7 +26,8 @@ and the default single-person path on each person alone, and prints per output:
   person's (the median over the joints it has: the hips may be hidden), 0 being issue 21's target, and
   changes of the nearest person along the take;
 * MPJPE against its person's truth, that person's MPJPE alone (same noise, nobody else), and the ratio
-  (issue 21's targets: 1.2x for the subject, 1.3x for each person of ``--people all``).
+  (issue 21's targets: 1.2x for the subject, 1.3x for each person of ``--people all``); the same on the
+  joints both have (``shared``: a joint the other person hides is missing from the first, not an error).
 
 ``--stress`` runs the tracker alone (``find_people``, no rendering) on :func:`~semvol_cli.synth.people.crossing_walk`
 takes where the people pass closer (0.4 m down to through each other), 2 and 4 cameras (:func:`stress`).
@@ -145,15 +146,20 @@ def _triangulate(keypoints: Path, calibration: Path, out: Path, views: tuple[str
     return [out], None
 
 
-def score(csv: Path, truth: np.ndarray, alone: list[float]) -> dict:
-    """:func:`identity` of ``csv``, its MPJPE to its person's truth, that person's MPJPE ``alone`` and the ratio."""
+def score(csv: Path, truth: np.ndarray, alone: list[np.ndarray]) -> dict:
+    """:func:`identity` of ``csv``, its MPJPE to its person's truth, that person's MPJPE alone (``alone``:
+    each person's (T, 26, 3) joints triangulated alone) and the ratio; also both on the joints the two
+    have (``shared``: a joint hidden by the other person is missing from the first)."""
     joints = read_joints_csv(csv)[1]
     row = identity(joints, truth)
     summary = json.loads(summary_path(csv).read_text(encoding="utf-8"))
     row["ambiguous_frames"] = len(summary.get("person", {}).get("ambiguous_frames", []))
     own = row["person"] - 1
-    got = _mpjpe(joints, truth[own])
-    return {**row, "mpjpe_mm": round(got, 1), "alone_mm": round(alone[own], 1), "ratio": round(got / alone[own], 3)}
+    got, ref = _mpjpe(joints, truth[own]), _mpjpe(alone[own], truth[own])
+    both = np.isfinite(joints).all(axis=-1) & np.isfinite(alone[own]).all(axis=-1)
+    shared = [_mpjpe(np.where(both[..., None], j, np.nan), truth[own]) for j in (joints, alone[own])]
+    return {**row, "mpjpe_mm": round(got, 1), "alone_mm": round(ref, 1), "ratio": round(got / ref, 3),
+            "shared_mm": [round(v, 1) for v in shared], "shared_ratio": round(shared[0] / shared[1], 3)}
 
 
 def run_views(work: Path, calibration: Path, truth: np.ndarray, views: tuple[str, ...]) -> dict:
@@ -162,8 +168,8 @@ def run_views(work: Path, calibration: Path, truth: np.ndarray, views: tuple[str
     alone, rows = [], {}
     for n in range(truth.shape[0]):
         (path,), _ = _triangulate(work / f"alone{n + 1}", calibration, work / "tri" / f"alone{n + 1}_{tag}.csv", views)
-        alone.append(_mpjpe(read_joints_csv(path)[1], truth[n]))
-        rows[f"alone {n + 1}"] = identity(read_joints_csv(path)[1], truth[n:n + 1])["frames_kept"]
+        alone.append(read_joints_csv(path)[1])
+        rows[f"alone {n + 1}"] = identity(alone[-1], truth[n:n + 1])["frames_kept"]
     paths, err = _triangulate(work / "two", calibration, work / "tri" / f"all_{tag}.csv", views, "--people", "all")
     rows["people all"] = [score(p, truth, alone) for p in paths] if err is None else err
     for rule in ("largest", "centre"):
