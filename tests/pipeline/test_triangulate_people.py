@@ -15,7 +15,12 @@ from semvol_cli.io.calibration import write_calibration
 from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.joints import N_JOINTS
 from semvol_cli.pipeline.triangulate_files import triangulate_keypoint_files
-from semvol_cli.pipeline.triangulate_people import person_keypoints, person_path, triangulate_people_files
+from semvol_cli.pipeline.triangulate_people import (
+    find_people,
+    person_keypoints,
+    person_path,
+    triangulate_people_files,
+)
 from semvol_cli.synth.people import crossing_walk, detect_people
 from semvol_cli.synth.rigs import ring_rig
 from semvol_cli.testing import write_openpose_take
@@ -110,3 +115,18 @@ def test_each_person_has_its_sides_resolved_on_its_own(tmp_path):
     results = triangulate_people_files(RIG, tmp_path / "pose", tmp_path / "j.csv", people="all", resolve_sides=True)
     for n, result in enumerate(results):
         assert _mpjpe(read_joints_csv(result.path)[1], truth[:, n]) < 0.012  # 30 % of the detections swapped
+
+
+def test_find_people_pairs_two_views_as_the_frames_around_them(caplog):
+    """Two people of one height, two cameras 90 degrees apart at their mid-height (crossed pairs meet as
+    well as true ones in many frames): exactly the two people, each track one person's detections."""
+    full = ring_rig(4, radius=4.0, size=(320, 180), height=1.0)
+    rig = full.subset(full.names[:2])
+    take = detect_people(rig, crossing_walk(40, separation_m=0.7, length_m=2.4, scale=1.0), seed=1, noise_px=3.0)
+    with caplog.at_level(logging.INFO, logger="semvol_cli.pipeline.triangulate_people"):
+        tracks = find_people(rig, take.detections)
+    assert len(tracks.ids) == 2 and tracks.present.sum(axis=0).min() >= 38  # each frame's first pairing: 4 tracks
+    for i in range(2):
+        who = {int(take.identity[t][v][d]) for t in range(40) for v, d in enumerate(tracks.members[t, i]) if d >= 0}
+        assert len(who) == 1
+    assert "paired as the frames around them" in caplog.text
