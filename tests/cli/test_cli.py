@@ -17,6 +17,8 @@ from semvol_cli.io.stores import open_store
 from semvol_cli.testing import edited_store, one_line_error
 from semvol_cli.testing import run_cli as run
 
+ROOT = Path(__file__).resolve().parents[2]
+
 
 @pytest.fixture(scope="module")
 def capture(tmp_path_factory) -> Path:
@@ -147,6 +149,16 @@ def test_export_mesh(stores, tmp_path, fmt):
     assert mesh.bounds[0][2] < 0.5 and 1.4 < mesh.bounds[1][2] < 2.1
 
 
+def _pin_demo():
+    """``tools/pin_demo.py`` imported as a module (the tools are not part of the package)."""
+    import importlib.util
+
+    spec = importlib.util.spec_from_file_location("pin_demo_script", ROOT / "tools" / "pin_demo.py")
+    module = importlib.util.module_from_spec(spec)
+    spec.loader.exec_module(module)
+    return module
+
+
 def test_demo_checks_cams_first_a_failed_demo_leaves_no_folder_and_a_demo_overwrites_its_own(tmp_path, monkeypatch):
     demo = tmp_path / "demo"
     for bad in ("0", "1", "9"):
@@ -174,6 +186,13 @@ def test_demo_checks_cams_first_a_failed_demo_leaves_no_folder_and_a_demo_overwr
         assert len(list((demo / "meshes_refined").glob("*.obj"))) == 30
         body = sorted((demo / "meshes_body").glob("*.obj"))
         assert len(body) == 30 and trimesh.load(body[0], force="mesh").is_watertight
+        # the pin (tools/pin_demo.py): a change that is not meant to move the demo's output does not
+        pin = _pin_demo()
+        expected = json.loads(pin.PIN.read_text())
+        got = pin.demo_pin(demo)
+        assert got["frames"] == expected["frames"]
+        np.testing.assert_allclose(joints, np.asarray(expected["joints"]), rtol=0, atol=1e-6)
+        assert got["vertices"] == expected["vertices"]
     assert "pass --overwrite" in one_line_error(run("demo", "-o", demo))  # its own folder: only with --overwrite
     r = run("demo", "-o", demo, "--overwrite", "--cams", "2")  # the same folder again
     assert r.exit_code == 0, r.output
