@@ -191,7 +191,8 @@ def test_demo_checks_cams_first_a_failed_demo_leaves_no_folder_and_a_demo_overwr
         expected = json.loads(pin.PIN.read_text())
         got = pin.demo_pin(demo)
         assert got["frames"] == expected["frames"]
-        np.testing.assert_allclose(joints, np.asarray(expected["joints"]), rtol=0, atol=1e-6)
+        # the CSV holds micrometres: a change of 1e-7 m may flip its last digit, hence 1.5e-6
+        np.testing.assert_allclose(joints, np.asarray(expected["joints"]), rtol=0, atol=1.5e-6)
         assert got["vertices"] == expected["vertices"]
     assert "pass --overwrite" in one_line_error(run("demo", "-o", demo))  # its own folder: only with --overwrite
     r = run("demo", "-o", demo, "--overwrite", "--cams", "2")  # the same folder again
