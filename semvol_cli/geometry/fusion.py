@@ -51,8 +51,8 @@ from semvol_cli.geometry.joint_filters import runs as segments
 from semvol_cli.joints import SIDE_CHAINS
 
 __all__ = ["AUTO", "FUSION_SIDES", "PRIOR_SIDE_CHAINS", "FusionConfig", "PriorWeightEstimate", "consistent_rays",
-           "correct_prior", "estimate_prior_weight", "fill_gaps", "fuse_joints", "lone_ray_weights", "ray_distances",
-           "segments", "smooth_joints", "trusted_joints", "usable_rays"]
+           "correct_prior", "estimate_prior_weight", "fill_gaps", "fuse_joints", "gaussian_nearest", "lone_ray_weights",
+           "ray_distances", "segments", "smooth_joints", "trusted_joints", "usable_rays"]
 
 #: ``FusionConfig.prior_weight`` meaning "estimate it per take" (:func:`estimate_prior_weight`)
 AUTO = "auto"
@@ -524,12 +524,44 @@ def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
         raise ParameterError(f"sigma_frames must be >= 0 (got {sigma_frames})")
     if sigma_frames == 0:
         return out
-    from scipy.ndimage import gaussian_filter1d  # ~0.6 s to import: only when smoothing
-
     present = np.all(np.isfinite(joints), axis=(1, 2))
     half = max(1, int(np.ceil(3.0 * sigma_frames)))
     for s0, s1 in segments(present):
-        out[s0:s1] = gaussian_filter1d(joints[s0:s1], float(sigma_frames), axis=0, mode="nearest", radius=half)
+        out[s0:s1] = gaussian_nearest(joints[s0:s1], float(sigma_frames), half)
+    return out
+
+
+def gaussian_nearest(x: np.ndarray, sigma: float, radius: int) -> np.ndarray:
+    """Gaussian low-pass along axis 0 with the edge values repeated beyond the ends.
+
+    What ``scipy.ndimage.gaussian_filter1d(x, sigma, axis=0, mode="nearest", radius=radius)`` computes,
+    in numpy (scipy.ndimage costs 0.2 s CPU to import): weights ``exp(-k^2 / (2 sigma^2))`` for
+    ``k = -radius..radius``, normalised to sum 1, summed as scipy sums a symmetric kernel (the centre, then
+    each pair ``x[t - k] + x[t + k]`` for k = 1, 2, ...), so that the two agree to the last bit or so
+    (tests/geometry/test_fusion.py holds them to 1e-12).
+
+    Parameters
+    ----------
+    x : (T, ...) float64 ndarray
+    sigma : float
+        Standard deviation, samples (> 0).
+    radius : int
+        Half-width of the kernel, samples (>= 1).
+
+    Returns
+    -------
+    (T, ...) float64 ndarray
+    """
+    x = np.asarray(x, dtype=np.float64)
+    k = np.arange(-radius, radius + 1, dtype=np.float64)
+    w = np.exp(-0.5 / (sigma * sigma) * k * k)
+    w /= w.sum()
+    t = x.shape[0]
+    idx = np.clip(np.arange(-radius, t + radius), 0, t - 1)
+    padded = x[idx]
+    out = w[radius] * padded[radius:radius + t]
+    for j in range(1, radius + 1):
+        out = out + w[radius + j] * (padded[radius + j:radius + j + t] + padded[radius - j:radius - j + t])
     return out
 
 

@@ -23,7 +23,7 @@ from semvol_cli.geometry.rig import Rig
 from semvol_cli.volume.grid import VoxelGrid
 from semvol_cli.volume.pvh import PVHBuilder, PVHConfig
 
-__all__ = ["SearchBox", "SubjectLocator"]
+__all__ = ["SearchBox", "SubjectLocator", "label_26"]
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -126,7 +126,6 @@ class SubjectLocator:
             One occupancy matte per camera (uint8 x 255 or float32).
         """
         import cv2
-        from skimage.measure import label
 
         first = [im if im.ndim == 2 else np.ascontiguousarray(im[..., 0]) for im in images]
         small = []
@@ -145,7 +144,7 @@ class SubjectLocator:
         mask = occ >= self.threshold
         if not mask.any():
             return None
-        labels, n = label(mask, connectivity=3, return_num=True)
+        labels, n = label_26(mask)
         mass = np.bincount(labels.ravel(), weights=occ.ravel(), minlength=n + 1)
         mass[0] = 0.0
         best = int(np.argmax(mass))
@@ -156,3 +155,77 @@ class SubjectLocator:
         idx = np.stack([i, j, k], axis=1).astype(np.float64)
         centre_idx = (idx * w[:, None]).sum(axis=0) / w.sum()
         return self.grid.origin + centre_idx * self.grid.voxel_size
+
+
+def label_26(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """The 26-connected components of a 3-d mask, numbered as ``skimage.measure.label(mask, connectivity=3)``
+    numbers them (1, 2, ... in the raster order of each one's first voxel; 0 outside the mask).
+
+    Within the box of the mask's voxels, each z slice's 8-connected regions come from OpenCV and the
+    regions of neighbouring slices that touch (a voxel and one of the 9 below it) are joined (minimum
+    label over the touching pairs, pointer jumping): no scikit-image, whose ``measure.label`` imports
+    scipy.ndimage and scipy.spatial (0.23 s CPU). The same labels as scikit-image's (tested).
+
+    Parameters
+    ----------
+    mask : (nz, ny, nx) bool ndarray
+
+    Returns
+    -------
+    labels : (nz, ny, nx) int32 ndarray
+    count : int
+    """
+    mask = np.asarray(mask, dtype=bool)
+    out = np.zeros(mask.shape, dtype=np.int32)
+    if not mask.any():
+        return out, 0
+    # the box of the mask's voxels (raster order within it is the whole array's)
+    box = tuple(slice(int(np.flatnonzero(a)[0]), int(np.flatnonzero(a)[-1]) + 1)
+                for a in (mask.any(axis=(1, 2)), mask.any(axis=(0, 2)), mask.any(axis=(0, 1))))
+    out[box], count = _label_box(np.ascontiguousarray(mask[box]))
+    return out, count
+
+
+def _label_box(mask: np.ndarray) -> tuple[np.ndarray, int]:
+    """:func:`label_26` of a mask with at least one voxel."""
+    import cv2
+
+    nz, ny, nx = mask.shape
+    lab = np.zeros(mask.shape, dtype=np.int32)
+    count = 0
+    for z in range(nz):
+        n, plane = cv2.connectedComponents(mask[z].view(np.uint8), connectivity=8, ltype=cv2.CV_32S)
+        lab[z] = np.where(plane > 0, plane + count, 0)
+        count += n - 1
+    below = np.pad(lab[1:], ((0, 0), (1, 1), (1, 1)))
+    pairs = []
+    for dy in range(3):
+        for dx in range(3):
+            a, b = lab[:-1], below[:, dy:dy + ny, dx:dx + nx]
+            touch = (a > 0) & (b > 0)
+            pairs.append(np.stack([a[touch], b[touch]]))
+    roots = _join(count, np.unique(np.concatenate(pairs, axis=1), axis=1))
+    flat = roots[lab].ravel()
+    inside = np.flatnonzero(flat)
+    uniq, first = np.unique(flat[inside], return_index=True)
+    number = np.zeros(count + 1, dtype=np.int32)
+    number[uniq[np.argsort(first)]] = np.arange(1, len(uniq) + 1, dtype=np.int32)
+    return number[roots][lab], len(uniq)
+
+
+def _join(count: int, pairs: np.ndarray) -> np.ndarray:
+    """Root (the smallest member) of each of the labels 0..count, where the ``(2, P)`` pairs join labels:
+    minimum propagation over the pairs and pointer jumping until nothing changes."""
+    root = np.arange(count + 1)
+    i, j = pairs
+    while True:
+        low = np.minimum(root[i], root[j])
+        new = root.copy()
+        np.minimum.at(new, i, low)
+        np.minimum.at(new, j, low)
+        new = new[new]
+        while not np.array_equal(new, new[new]):
+            new = new[new]
+        if np.array_equal(new, root):
+            return root
+        root = new

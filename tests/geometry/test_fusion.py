@@ -15,6 +15,7 @@ from semvol_cli.geometry.fusion import (
     estimate_prior_weight,
     fill_gaps,
     fuse_joints,
+    gaussian_nearest,
     lone_ray_weights,
     ray_distances,
     segments,
@@ -125,6 +126,23 @@ def test_smoothing_keeps_constant_and_linear_tracks_and_lowers_noise():
     noisy = line + np.random.default_rng(0).normal(scale=0.02, size=line.shape)
     assert np.abs(smooth_joints(noisy, 2.0) - line).mean() < 0.6 * np.abs(noisy - line).mean()
     np.testing.assert_array_equal(smooth_joints(noisy, 0.0), noisy)
+
+
+def test_gaussian_nearest_is_scipys_gaussian_filter1d():
+    from scipy.ndimage import gaussian_filter1d
+
+    rng = np.random.default_rng(3)
+    for t in (1, 2, 5, 30):
+        for sigma in (0.4, 2.01, 6.0):  # 6.0: a kernel wider than the short tracks
+            radius = max(1, int(np.ceil(3.0 * sigma)))
+            x = rng.normal(size=(t, 4, 3))
+            want = gaussian_filter1d(x, sigma, axis=0, mode="nearest", radius=radius)
+            np.testing.assert_allclose(gaussian_nearest(x, sigma, radius), want, rtol=0, atol=1e-12)
+    # known answer: an impulse gives the normalised kernel back
+    w = np.exp(-0.5 * np.arange(-2, 3) ** 2.0)
+    impulse = np.zeros((9, 1, 1))
+    impulse[4] = 1.0
+    np.testing.assert_allclose(gaussian_nearest(impulse, 1.0, 2)[2:7, 0, 0], w / w.sum(), atol=1e-15)
 
 
 def test_smoothing_does_not_cross_absent_frames():

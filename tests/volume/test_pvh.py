@@ -9,7 +9,7 @@ from semvol_cli.errors import ShapeError
 from semvol_cli.geometry.camera import Camera
 from semvol_cli.testing import camera_ring as ring
 from semvol_cli.volume.grid import GridConfig, VoxelGrid
-from semvol_cli.volume.locate import SearchBox, SubjectLocator
+from semvol_cli.volume.locate import SearchBox, SubjectLocator, label_26
 from semvol_cli.volume.pvh import (
     Combine,
     Outside,
@@ -201,3 +201,29 @@ def test_remap_of_a_map_taller_than_opencv_takes_is_the_same_as_in_pieces():
     x, y = pix[..., 0].copy(), pix[..., 1].copy()
     np.testing.assert_array_equal(_remap(table, x, y, interpolation=cv2.INTER_LINEAR,
                                          borderMode=cv2.BORDER_CONSTANT, borderValue=0), want)
+
+
+def test_label_26_joins_diagonal_neighbours_across_slices_and_numbers_in_raster_order():
+    mask = np.zeros((4, 5, 5), bool)
+    mask[3, 0, 4] = True  # first in raster order of nothing: a later component
+    mask[1, 1, 1] = mask[2, 2, 2] = True  # corner neighbours across slices: one component
+    mask[0, 4, 0] = True  # first voxel in raster order: label 1
+    mask[1, 4, 4] = mask[3, 4, 4] = True  # a slice apart: two components
+    labels, n = label_26(mask)
+    assert n == 5
+    assert labels[0, 4, 0] == 1 and labels[1, 1, 1] == labels[2, 2, 2] == 2
+    assert labels[1, 4, 4] == 3 and labels[3, 0, 4] == 4 and labels[3, 4, 4] == 5
+    assert label_26(np.zeros((2, 3, 4), bool))[1] == 0
+
+
+def test_label_26_is_skimages_connectivity_3_labelling():
+    from skimage.measure import label
+
+    rng = np.random.default_rng(5)
+    for shape in ((1, 6, 7), (5, 1, 9), (9, 8, 7), (16, 20, 18)):
+        for share in (0.03, 0.2, 0.4, 1.0):
+            mask = rng.random(shape) < share
+            want, n = label(mask, connectivity=3, return_num=True)
+            got, m = label_26(mask)
+            assert m == n
+            np.testing.assert_array_equal(got, want)
