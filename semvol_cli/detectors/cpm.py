@@ -304,15 +304,32 @@ class CPMPredictor:
         -------
         CropResult
         """
-        check_shape("image", image, (None, None, 3))
-        h, w = image.shape[:2]
-        if box is None:
-            box = (0.0, 0.0, w - 1.0, h - 1.0)
-            cx, cy, side = square_box(box, margin=0.0)
-        else:
-            cx, cy, side = square_box(box, margin=self.config.margin)
-        a = crop_transform(cx, cy, side, self.config.input_size)
-        maps = self.maps(self.crop(image, a)[None])[0]
+        return self.predict_boxes([image], [box])[0]
+
+    def predict_boxes(self, images: Sequence[np.ndarray], boxes: Sequence[Sequence[float] | None]) -> list[CropResult]:
+        """:meth:`predict_box` of each image and box, the crops in one network pass.
+
+        A batch of crops gives the maps of one crop at a time to within a few 1e-7 (the convolutions
+        sum in another order): ``docs/performance.md`` (fast path, sixth step) measures what that moves.
+        """
+        transforms, crops = [], []
+        for image, box in zip(images, boxes, strict=True):
+            check_shape("image", image, (None, None, 3))
+            h, w = image.shape[:2]
+            if box is None:
+                cx, cy, side = square_box((0.0, 0.0, w - 1.0, h - 1.0), margin=0.0)
+            else:
+                cx, cy, side = square_box(box, margin=self.config.margin)
+            transforms.append(crop_transform(cx, cy, side, self.config.input_size))
+            crops.append(self.crop(image, transforms[-1]))
+        if not crops:
+            return []
+        maps = self.maps(np.stack(crops))
+        return [self._decoded(m, a, image.shape[:2]) for m, a, image in zip(maps, transforms, images, strict=True)]
+
+    def _decoded(self, maps: np.ndarray, a: np.ndarray, shape: tuple[int, int]) -> CropResult:
+        """A crop's ``(26, m, m)`` maps -> its :class:`CropResult` in a ``shape`` ``(h, w)`` frame."""
+        h, w = shape
         if self.separate_sides:
             maps = separate_merged_sides(maps).maps
         kp = decode_peaks(maps)
@@ -325,18 +342,33 @@ class CPMPredictor:
 
     def predict(self, image: np.ndarray, matte: np.ndarray | None = None) -> CropResult:
         """Keypoints of the subject: crop by the matte, else two passes (module docstring)."""
-        if matte is not None:
-            check_shape("matte", matte, image.shape[:2])
-            box = matte_box(matte)
-            return self.predict_box(image, box)
-        first = self.predict_box(image, None)
+        return self.predict_many([image], [matte])[0]
+
+    def predict_many(self, images: Sequence[np.ndarray], mattes: Sequence[np.ndarray | None]) -> list[CropResult]:
+        """:meth:`predict` of each image with its matte (or None), every first pass in one network pass
+        and every second pass in another (:meth:`predict_boxes`)."""
+        boxes = []
+        for image, matte in zip(images, mattes, strict=True):
+            if matte is not None:
+                check_shape("matte", matte, image.shape[:2])
+            boxes.append(None if matte is None else matte_box(matte))
+        results = self.predict_boxes(images, boxes)
+        again = [i for i, m in enumerate(mattes) if m is None and self._keypoint_box(results[i]) is not None]
+        for i, res in zip(again, self.predict_boxes([images[i] for i in again],
+                                                    [self._keypoint_box(results[i]) for i in again]), strict=True):
+            results[i] = res
+        return results
+
+    @staticmethod
+    def _keypoint_box(first: CropResult) -> tuple[float, float, float, float] | None:
+        """The box of a first pass's confident keypoints, grown (None with fewer than 4)."""
         kp = first.keypoints
         ok = kp[:, 2] >= BOX_MIN_CONF
         if ok.sum() < 4:
-            return first
+            return None
         lo, hi = kp[ok, :2].min(axis=0), kp[ok, :2].max(axis=0)
         g = KEYPOINT_BOX_GROWTH * float(max(hi - lo))
-        return self.predict_box(image, (lo[0] - g, lo[1] - g, hi[0] + g, hi[1] + g))
+        return lo[0] - g, lo[1] - g, hi[0] + g, hi[1] + g
 
     def frame_beliefs(self, result: CropResult, size: tuple[int, int]) -> np.ndarray:
         """Resample a crop's maps onto a grid covering the frame (zero outside the crop).
@@ -413,18 +445,26 @@ class CPMDetector:
     def detect(self, frame: np.ndarray | None, *, camera: str, index: int,
                matte: np.ndarray | None = None) -> Detection:
         """Keypoints (26, 3) and belief maps of the subject in ``frame`` (``(H, W, 3) uint8`` BGR)."""
+        return self.detect_many([frame], cameras=[camera], index=index, mattes=[matte])[0]
+
+    def detect_many(self, frames: Sequence[np.ndarray | None], *, cameras: Sequence[str], index: int,
+                    mattes: Sequence[np.ndarray | None]) -> list[Detection]:
+        """:meth:`detect` of frame ``index`` in each camera, the crops in one network pass
+        (:meth:`CPMPredictor.predict_many`)."""
         if self.predictor is None:
-            self.prepare(cameras=[camera], sizes={}, frames=[index])
-        if frame is None:
+            self.prepare(cameras=list(cameras), sizes={}, frames=[index])
+        if any(frame is None for frame in frames):
             raise ConfigError("the cpm detector needs the frames")
-        image = np.asarray(frame)
-        if image.ndim == 2:
-            image = cv2.cvtColor(image, cv2.COLOR_GRAY2BGR)
-        res = self.predictor.predict(image, matte)
-        h, w = image.shape[:2]
-        beliefs = self.predictor.frame_beliefs(res, (w, h)) if self.beliefs else None
-        found = bool(np.any(res.keypoints[:, 2] >= BOX_MIN_CONF))
-        return Detection(keypoints=res.keypoints.astype(np.float32), beliefs=beliefs, people=int(found), dropped=0)
+        images = [np.asarray(f) for f in frames]
+        images = [cv2.cvtColor(im, cv2.COLOR_GRAY2BGR) if im.ndim == 2 else im for im in images]
+        out = []
+        for image, res in zip(images, self.predictor.predict_many(images, list(mattes)), strict=True):
+            h, w = image.shape[:2]
+            beliefs = self.predictor.frame_beliefs(res, (w, h)) if self.beliefs else None
+            found = bool(np.any(res.keypoints[:, 2] >= BOX_MIN_CONF))
+            out.append(Detection(keypoints=res.keypoints.astype(np.float32), beliefs=beliefs, people=int(found),
+                                 dropped=0))
+        return out
 
     @property
     def sides(self) -> str:

@@ -365,10 +365,13 @@ def _label_frame(job: _LabelJob, t: int, f: int, images: Sequence[np.ndarray | N
     config = job.config
     with stage("read stores"):
         frame_mattes = job.mattes.read_frame(f) if job.mattes else {}
-    for c, (n, image) in enumerate(zip(job.names, images, strict=True)):
+    mattes = [frame_mattes.get(n) for n in job.names]
+    many = getattr(job.backend, "detect_many", None)  # a backend that batches a frame's views
+    dets = many(list(images), cameras=job.names, index=f, mattes=mattes) if many is not None else [
+        job.backend.detect(image, camera=n, index=f, matte=m) for n, image, m in zip(job.names, images, mattes,
+                                                                                   strict=True)]
+    for c, (n, image, matte, det) in enumerate(zip(job.names, images, mattes, dets, strict=True)):
         w, h = job.sizes[n]
-        matte = frame_mattes.get(n)
-        det = job.backend.detect(image, camera=n, index=f, matte=matte)
         kp, lab, maps = _label_one(det, (w, h), matte, sigma_rel=config.sigma_rel,
                                    min_belief=config.min_belief, limbs=config.limbs, scale=job.scale)
         job.keypoints[t, c] = kp

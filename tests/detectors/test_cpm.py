@@ -442,3 +442,37 @@ def test_train_labeller_checks_the_files_it_writes_beside_the_weights(tmp_path):
     out = one_line_error(runner.invoke(app, ["train-labeller", str(tmp_path), "-o", str(tmp_path / "x.pt"),
                                              "--overwrite"]))
     assert "x.json is a folder" in out
+
+
+def test_a_frames_views_in_one_network_pass_give_the_keypoints_of_one_view_at_a_time():
+    """detect_many batches the crops (one pass with mattes; the first and second passes without): the
+    packaged cpm on the bundled example gives the keypoints and maps of detect, within float noise."""
+    from semvol_cli.io.capture import load_capture
+
+    det = CPMDetector(beliefs=True)
+    with load_capture(EXAMPLE) as cap:
+        names = list(cap.names[:3])
+        images = [cap.read(n, 4) for n in names]
+    h, w = images[0].shape[:2]
+    matte = np.zeros((h, w), np.float32)
+    matte[h // 5:h - 5, w // 3:2 * w // 3] = 1.0
+    mattes = [matte, None, None]
+    one = [det.detect(im, camera=n, index=4, matte=m) for n, im, m in zip(names, images, mattes, strict=True)]
+    calls: list[int] = []
+    forward = det.predictor.model.forward
+
+    def counting(x):
+        calls.append(x.shape[0])
+        return forward(x)
+
+    det.predictor.model.forward = counting
+    many = det.detect_many(images, cameras=names, index=4, mattes=mattes)
+    second = sum(CPMPredictor._keypoint_box(det.predictor.predict_box(im, None)) is not None for im in images[1:])
+    assert calls[:2] == [3, second] and second >= 1  # the first passes together, then the second ones
+    # measured: with the matte (one pass) 2e-5 px and 1e-6 in the maps; without, the first pass's
+    # keypoints move the second pass's crop a little: 1e-3 px, 1e-4 in the maps
+    for a, b, tol in zip(one, many, (1e-4, 5e-3, 5e-3), strict=True):
+        assert a.people == b.people and np.array_equal(np.isnan(a.keypoints), np.isnan(b.keypoints))
+        np.testing.assert_allclose(b.keypoints, a.keypoints, atol=tol)
+        np.testing.assert_allclose(b.beliefs, a.beliefs, atol=tol / 10 if tol < 1e-3 else 5e-4)
+    assert det.detect_many([], cameras=[], index=4, mattes=[]) == []
