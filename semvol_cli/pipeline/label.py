@@ -536,14 +536,7 @@ def _resolve_store_sides(capture: Capture, names: Sequence[str], keypoints: np.n
     cams = [capture.rig[n] for n in names]
     res = resolve_sides(cams, keypoints)
     keypoints[:] = res.keypoints.astype(np.float32)
-    t_idx, c_idx = np.nonzero(res.swaps.any(axis=2))
-    for t, c in zip(t_idx.tolist(), c_idx.tolist(), strict=True):
-        perm = swap_permutation(res.swaps[t, c])
-        lut = np.arange(256, dtype=np.uint8)
-        lut[1:N_JOINTS + 1] = (perm + 1).astype(np.uint8)
-        lab_arr[t, c] = lut[np.asarray(lab_arr[t, c])]
-        if bel_arr is not None:
-            bel_arr[t, c] = np.asarray(bel_arr[t, c])[perm]
+    _swap_stored(res.swaps, lab_arr, bel_arr)
     score = res.handedness
     info = {"resolved": True, "chains": list(res.chains),
             "swapped_view_frames": {k: round(float(res.swaps[..., i].mean()), 4) for i, k in enumerate(res.chains)},
@@ -553,6 +546,26 @@ def _resolve_store_sides(capture: Capture, names: Sequence[str], keypoints: np.n
     log.info("labels: sides resolved over %d cameras; swapped %s of the view-frames", len(names),
              ", ".join(f"{k} {100 * v:.0f} %" for k, v in info["swapped_view_frames"].items()))
     return info
+
+
+def _swap_stored(swaps: np.ndarray, lab_arr: Any, bel_arr: Any) -> None:
+    """Exchange the sides of the stored labels (and beliefs) of every view-frame with a ``(T, C, chains)``
+    swap: the labels LABEL_BLOCK frames per zarr read and write (one call per view-frame cost 5.6 ms a frame
+    of the example), the belief maps (large) a view-frame at a time."""
+    swapped = swaps.any(axis=2)
+    for t0 in range(0, swapped.shape[0], LABEL_BLOCK):
+        t1 = min(t0 + LABEL_BLOCK, swapped.shape[0])
+        if not swapped[t0:t1].any():
+            continue
+        block = np.asarray(lab_arr[t0:t1])
+        for t, c in zip(*np.nonzero(swapped[t0:t1]), strict=True):
+            perm = swap_permutation(swaps[t0 + t, c])
+            lut = np.arange(256, dtype=np.uint8)
+            lut[1:N_JOINTS + 1] = (perm + 1).astype(np.uint8)
+            block[t, c] = lut[block[t, c]]
+            if bel_arr is not None:
+                bel_arr[t0 + t, c] = np.asarray(bel_arr[t0 + t, c])[perm]
+        lab_arr[t0:t1] = block
 
 
 def _label_one(det: Detection, size: tuple[int, int], matte: np.ndarray | None, *,

@@ -16,7 +16,7 @@ import pytest
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.joints import JOINT_NAMES, SIDE_CHAINS
-from semvol_cli.pipeline.label import swap_permutation, write_label_store
+from semvol_cli.pipeline.label import LABEL_BLOCK, _swap_stored, swap_permutation, write_label_store
 from semvol_cli.pipeline.labellers import GroundTruthDetector
 
 J = {n: i for i, n in enumerate(JOINT_NAMES)}
@@ -186,3 +186,22 @@ def test_triangulate_resolves_the_sides_of_a_kept_store(stores, captures, tmp_pa
         frames, joints = read_joints_csv(out)
         errs[flag] = np.nanmax(np.linalg.norm(joints - truth[frames], axis=-1))
     assert errs[True] < 1e-3 < 0.05 < errs[False]
+
+
+def test_stored_sides_are_swapped_block_by_block_as_view_frame_by_view_frame():
+    """_swap_stored reads and writes the labels LABEL_BLOCK frames at a time: the same labels and
+    beliefs as exchanging each swapped view-frame alone, across block edges and in untouched blocks."""
+    rng = np.random.default_rng(2)
+    t_count = 2 * LABEL_BLOCK + 3
+    swaps = rng.random((t_count, 3, 2)) < 0.3
+    swaps[LABEL_BLOCK:2 * LABEL_BLOCK] = False  # a block with nothing to swap
+    labels = rng.integers(0, len(JOINT_NAMES) + 1, (t_count, 3, 5, 6)).astype(np.uint8)
+    beliefs = rng.random((t_count, 3, len(JOINT_NAMES), 2, 2)).astype(np.float16)
+    want_lab, want_bel = labels.copy(), beliefs.copy()
+    for t, c in zip(*np.nonzero(swaps.any(axis=2)), strict=True):
+        perm = swap_permutation(swaps[t, c])
+        want_lab[t, c] = np.where(labels[t, c] > 0, perm[np.maximum(labels[t, c], 1) - 1] + 1, 0)
+        want_bel[t, c] = beliefs[t, c][perm]
+    _swap_stored(swaps, labels, beliefs)
+    np.testing.assert_array_equal(labels, want_lab)
+    np.testing.assert_array_equal(beliefs, want_bel)
