@@ -24,6 +24,10 @@ global setting (restored after each pass): one 64-px crop is far too small a job
 on a loaded 2-core machine two OpenMP threads ran it about 20 times slower than one (47 s against
 2 s for 720 crops). Thread counts do not change the maps (measured bit for bit).
 
+:meth:`CPMDetector.detect_many` (what the label stage calls for a frame's views) runs their crops
+through the network in one pass, their second passes in another: 2 crops at once cost 60 % of two
+single passes; the maps agree with one crop at a time to about 1e-6 (docs/performance.md, sixth step).
+
 Weights files (``torch.save`` of a dict, read with ``weights_only=True``)::
 
     {"format": 1, "kind": "semvol-cpm", "config": CPMConfig.to_dict(), "state_dict": ...,
