@@ -12,8 +12,10 @@ take) has no 3D ground truth. This script measures what can be measured:
    neighbouring cameras (each start view, i.e. every pair around the ring, or ``--starts``) and of
    all 4, made as ``semvol infer CAPTURE`` makes it (mattes with the default options and an
    estimated clean plate, the PVH on the model's grid with its PVH options) but from one mattes
-   store of the 4 cameras shared by all the view sets (``tests/benchmarks/test_pose2sim_agreement.py``
-   checks that this gives the same PVH as :func:`semvol_cli.pipeline.infer.build_capture_pvh`);
+   store of the 4 cameras shared by all the view sets, and where a model's labeller labels the
+   views, their plates estimated again with its detections left out, as ``infer`` does
+   (``tests/benchmarks/test_pose2sim_agreement.py`` checks that this gives the same PVH as
+   :func:`semvol_cli.pipeline.infer.build_capture_pvh`);
 4. **report**: per camera, the median and 90th percentile reprojection error (px) of our joints
    (after the LSTM, ``joints``) against the confident detections (confidence > ``--min-conf``) on
    the joints that BODY_25B measures directly (the others are derived from them by the import and
@@ -173,6 +175,7 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
     from semvol_cli.pipeline.label import write_label_store
     from semvol_cli.pipeline.labellers import make_labeller
     from semvol_cli.pipeline.mattes import write_mattes_store
+    from semvol_cli.pipeline.plates import read_plate_guide
     from semvol_cli.pipeline.pvh import PVHStoreConfig, build_pvh_store
     from semvol_cli.pipeline.triangulate import summary_path, triangulate_label_store
 
@@ -219,9 +222,18 @@ def prepare_stores(cap, work: Path, *, loaded, sets: Sequence[ViewSet], keypoint
             step(f"labels {labeller} {vs.name}", own, "labels", ("mattes",), lambda p, vs=vs: write_label_store(
                 cap, mattes, p, backend=make_labeller(labeller, capture_root=cap.root), cameras=list(vs.views),
                 overwrite=True))
-        step(f"pvh {vs.name}", pvh[vs.name], "pvh", ("mattes", f"labels {labeller} {vs.name}"),
-             lambda p, vs=vs, own=own: build_pvh_store(
-                 cap.rig, mattes, p, PVHStoreConfig(
+        carved = mattes
+        if own is not None and any(not cap.has_clean_plate(v) for v in vs.views):
+            # as infer does without --labels: the plates estimated again, the labeller's performer left out
+            carved = work / f"mattes_guided_{labeller}_{vs.tag}.zarr"
+            step(f"mattes guided {vs.name}", carved, "mattes", (f"labels {labeller} {vs.name}",),
+                 lambda p, vs=vs, own=own: write_mattes_store(
+                     cap, p, config=MatteConfig(), cameras=list(vs.views), overwrite=True,
+                     plate_guide=read_plate_guide(own, cap, list(vs.views))))
+        step(f"pvh {vs.name}", pvh[vs.name], "pvh", ("mattes", f"labels {labeller} {vs.name}",
+                                                      f"mattes guided {vs.name}"),
+             lambda p, vs=vs, own=own, carved=carved: build_pvh_store(
+                 cap.rig, carved, p, PVHStoreConfig(
                      views=vs.views, grid_config=grid, pvh_config=pvh_cfg, labels_path=own, semantic=semantic,
                      labels_from_keypoints=own is not None and model_reads_keypoints(loaded)),
                  capture_path=str(cap.root), overwrite=True))
