@@ -153,12 +153,17 @@ def test_demo_checks_cams_first_a_failed_demo_leaves_no_folder_and_a_demo_overwr
         r = run("demo", "-o", demo, "--cams", bad)
         assert r.exit_code == 1 and f"--cams {bad}" in r.output and not demo.exists()
 
+    held = []
+
     def fail(*args, **kwargs):
+        held.append(sorted(p.name for p in demo.iterdir()))
         raise KeyboardInterrupt
 
-    monkeypatch.setattr("semvol_cli.cli.demo._demo_network", fail)
-    r = run("demo", "-o", demo)  # interrupted after the mattes, PVHs and meshes
-    assert r.exit_code != 0 and not demo.exists()
+    # interrupted after the mattes, where the PVHs would start (the PVHs and meshes are not made:
+    # the folder already holds a finished mattes store, which the failed demo must take away)
+    monkeypatch.setattr("semvol_cli.cli.demo._demo_pvh", fail)
+    r = run("demo", "-o", demo)
+    assert r.exit_code != 0 and not demo.exists() and held == [["mattes.zarr"]]
     monkeypatch.undo()
     # where the failed demo was, the whole demo (--cams 2 by default)
     r = run("demo", "-o", demo)

@@ -22,10 +22,18 @@ MPJPE_BOUND_MM = 150.0
 FUSED_BOUND_MM = 80.0
 
 
-def test_infer_without_model_writes_26_joints_near_the_truth(tmp_path):
-    r = run("infer", EXAMPLE, "-o", tmp_path / "result.zarr", "--cams", "2")
+@pytest.fixture(scope="module")
+def default_result(tmp_path_factory) -> Path:
+    """``semvol infer`` of the example with every option at its default (2 views, fused, sides from
+    the network), made once and read by the tests below (read only)."""
+    out = tmp_path_factory.mktemp("default_infer") / "result.zarr"
+    r = run("infer", EXAMPLE, "-o", out)
     assert r.exit_code == 0, r.output
-    r = run("export-joints", tmp_path / "result.zarr", "-o", tmp_path / "joints.csv")
+    return out
+
+
+def test_infer_without_model_writes_26_joints_near_the_truth(default_result, tmp_path):
+    r = run("export-joints", default_result, "-o", tmp_path / "joints.csv")
     assert r.exit_code == 0, r.output
     frames, joints = read_joints_csv(tmp_path / "joints.csv")
     true_frames, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
@@ -44,15 +52,13 @@ def _mpjpe_mm(joints: np.ndarray, truth: np.ndarray) -> float:
     return float(1000 * np.linalg.norm(joints - truth, axis=-1).mean())
 
 
-def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off(tmp_path):
+def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off(default_result, tmp_path):
     import zarr
 
     from semvol_cli.io.stores import semvol_attrs
 
     _, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
-    r = run("infer", EXAMPLE, "-o", tmp_path / "fused.zarr")
-    assert r.exit_code == 0, r.output
-    g = zarr.open_group(str(tmp_path / "fused.zarr"), mode="r")
+    g = zarr.open_group(str(default_result), mode="r")
     record = semvol_attrs(g)["fusion"]
     assert record["applied"] is True and record["views"] == ["cam_01", "cam_02"] and record["detector"] == "cpm"
     assert record["low_agreement"] is False  # the cpm suits these (synthetic) frames: no warning
@@ -73,7 +79,7 @@ def test_the_fusion_with_the_detections_lowers_the_error_and_can_be_switched_off
     k = zarr.open_group(str(tmp_path / "nofill.zarr"), mode="r")
     assert semvol_attrs(k)["fusion"]["gap_fill"] == {"applied": False}
     assert fused < _mpjpe_mm(k["joints"][:], truth) - 0.1
-    r = run("export-joints", tmp_path / "fused.zarr", "-o", tmp_path / "lstm.csv", "--joints", "lstm")
+    r = run("export-joints", default_result, "-o", tmp_path / "lstm.csv", "--joints", "lstm")
     assert r.exit_code == 0, r.output
     np.testing.assert_allclose(read_joints_csv(tmp_path / "lstm.csv")[1], g["joints_lstm"][:], atol=1e-6)
 
@@ -111,7 +117,7 @@ def test_quarter_turn_tta_averages_the_network(tmp_path):
     assert r.exit_code == 1 and "--fuse-sides 'mirror'" in r.output and not (tmp_path / "bad.zarr").exists()
 
 
-def test_the_network_decides_which_limb_is_which_where_two_views_cannot(tmp_path):
+def test_the_network_decides_which_limb_is_which_where_two_views_cannot(default_result, tmp_path):
     """The default (``--fuse-sides prior``) lets the network's joints choose each chain's sides where
     the 2 views cannot (docs/model.md), and is never worse than the labels' own sides. The pairs
     model of 2026-12-20 exchanged some of the example's arm frames and landed nearer the truth; the
@@ -121,15 +127,15 @@ def test_the_network_decides_which_limb_is_which_where_two_views_cannot(tmp_path
     from semvol_cli.io.stores import semvol_attrs
 
     _, truth = read_joints_csv(EXAMPLE / "joints3d.csv")
+    r = run("infer", EXAMPLE, "-o", tmp_path / "labels.zarr", "--fuse-sides", "labels")
+    assert r.exit_code == 0, r.output
     errors = {}
-    for sides in ("prior", "labels"):
-        r = run("infer", EXAMPLE, "-o", tmp_path / f"{sides}.zarr", "--fuse-sides", sides)
-        assert r.exit_code == 0, r.output
-        g = zarr.open_group(str(tmp_path / f"{sides}.zarr"), mode="r")
+    for sides, store in (("prior", default_result), ("labels", tmp_path / "labels.zarr")):  # prior: the default
+        g = zarr.open_group(str(store), mode="r")
         record = semvol_attrs(g)["fusion"]["sides"]
         assert record["mode"] == sides and record["applied"] is (sides == "prior")
         errors[sides] = _mpjpe_mm(g["joints"][:], truth)
-    prior = semvol_attrs(zarr.open_group(str(tmp_path / "prior.zarr"), mode="r"))["fusion"]["sides"]
+    prior = semvol_attrs(zarr.open_group(str(default_result), mode="r"))["fusion"]["sides"]
     assert prior["chains"] == ["legs", "arms"] and prior["frames_changed"][0] == 0
     if prior["frames_changed"][1]:
         assert errors["prior"] < errors["labels"] - 0.5, errors

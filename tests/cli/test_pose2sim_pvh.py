@@ -32,11 +32,9 @@ def read_trc(path: Path) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def pvh(tmp_path_factory):
-    out = tmp_path_factory.mktemp("p2s")
-    r = runner.invoke(app, ["mattes", str(DEMO), "-o", str(out / "m.zarr"), "--frames", "0:100:33"])
-    assert r.exit_code == 0, r.output
-    r = runner.invoke(app, ["build-pvh", str(DEMO), "--mattes", str(out / "m.zarr"), "--cams", "4",
+def pvh(pose2sim_mattes, tmp_path_factory):
+    out = tmp_path_factory.mktemp("p2s")  # the mattes of frames 0:100:33, shared with test_pose2sim_semantic.py
+    r = runner.invoke(app, ["build-pvh", str(DEMO), "--mattes", str(pose2sim_mattes), "--cams", "4",
                             "-o", str(out / "pvh.zarr")])
     assert r.exit_code == 0, r.output
     return out

@@ -13,6 +13,7 @@ from typer.testing import CliRunner
 from semvol_cli.cli import app
 from semvol_cli.io.stores import open_store
 from semvol_cli.joints import JOINT_GROUPS
+from tests.cli.conftest import DEMO_FRAMES
 
 SHARED = Path(__file__).resolve().parents[2].parent / "shared" / "pose2sim-demo"
 DEMO = SHARED / "Demo_SinglePerson"
@@ -69,11 +70,11 @@ def group_distance(names, m, group: str, pts: np.ndarray) -> np.ndarray:
 
 
 @pytest.fixture(scope="module")
-def semantic_pvh(tmp_path_factory) -> Path:
-    out = tmp_path_factory.mktemp("p2s_semantic")
-    run("mattes", DEMO, "-o", out / "m.zarr", "--frames", FRAMES)
+def semantic_pvh(pose2sim_mattes, tmp_path_factory) -> Path:
+    out = tmp_path_factory.mktemp("p2s_semantic")  # the mattes of FRAMES, shared with test_pose2sim_pvh.py
+    assert FRAMES == DEMO_FRAMES
     run("label", DEMO, "--keypoints", POSE, "--frames", FRAMES, "-o", out / "labels.zarr")
-    run("build-pvh", DEMO, "--mattes", out / "m.zarr", "--labels", out / "labels.zarr", "--semantic", "parts",
+    run("build-pvh", DEMO, "--mattes", pose2sim_mattes, "--labels", out / "labels.zarr", "--semantic", "parts",
         "--cams", "4", "-o", out / "pvh.zarr")
     return out
 

@@ -23,13 +23,14 @@ from semvol_cli.volume.pvh import (
 def segment_distance(rays_o, rays_d, p0, p1):
     """Smallest distance between rays (origin o, unit dir d) and the segment p0-p1."""
     # sample the segment densely: exact enough at test resolutions
+    # a sample at offset r from the origin is at |r|^2 - a^2 squared from its closest ray point,
+    # a = max(d . r, 0) along the ray: one (N,) pass per sample, no (N, S, 3) temporaries
     ts = np.linspace(0.0, 1.0, 64)
-    pts = p0[None] + ts[:, None] * (p1 - p0)[None]  # (S, 3)
-    rel = pts[None, :, :] - rays_o[None, None, :]  # (1, S, 3)
-    along = np.einsum("nd,msd->nms", rays_d, rel)[:, 0]  # (N, S)
-    along = np.maximum(along, 0.0)
-    closest = rays_o[None, None] + along[..., None] * rays_d[:, None, :]
-    return np.linalg.norm(closest - pts[None], axis=-1).min(axis=1)
+    best = np.full(len(rays_d), np.inf)
+    for r in p0[None] + ts[:, None] * (p1 - p0)[None] - rays_o[None]:  # (3,) each
+        along = np.maximum(rays_d @ r, 0.0)
+        np.minimum(best, r @ r - along * along, out=best)
+    return np.sqrt(np.maximum(best, 0.0))
 
 
 def capsule_mask(cam: Camera, p0, p1, radius):
