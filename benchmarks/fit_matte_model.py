@@ -35,7 +35,7 @@ from semvol_cli.geometry.camera import held_camera
 from semvol_cli.imaging.people_mask import capsule_footprint
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
-from semvol_cli.io.stores import open_store, semvol_attrs
+from semvol_cli.io.stores import open_typed
 from semvol_cli.training.motion_library import MotionLibrary
 from semvol_cli.training.stream import SampleMaker, StreamConfig
 
@@ -61,10 +61,10 @@ def matte_stats(matte: np.ndarray, camera, joints: np.ndarray) -> dict[str, floa
 
 
 def real_stats(capture: Path, mattes: Path, joints_csv: Path) -> list[dict[str, float]]:
-    cap = load_capture(capture)
-    g = open_store(mattes, stage="mattes")
-    attrs = semvol_attrs(g)
-    cams = list(attrs["cameras"])
+    """The statistics of every view-frame of a mattes store whose frame has all of ``joints_csv``'s joints."""
+    with load_capture(capture) as cap:
+        rig = cap.rig
+    g, meta = open_typed(mattes, "mattes")
     frames, joints = read_joints_csv(joints_csv)
     by_frame = {int(f): j for f, j in zip(frames, joints, strict=True)}
     m = g["matte"]
@@ -72,10 +72,10 @@ def real_stats(capture: Path, mattes: Path, joints_csv: Path) -> list[dict[str, 
     for t, f in enumerate(np.asarray(g["frame_index"][:])):
         if int(f) not in by_frame or not np.isfinite(by_frame[int(f)]).all():
             continue
-        for c, name in enumerate(cams):
-            mat = np.asarray(m[t, c], dtype=np.float32) / 255.0
-            cam = held_camera(cap.rig[name], (mat.shape[1], mat.shape[0]))
-            s = matte_stats(mat, cam, by_frame[int(f)])
+        for c, name in enumerate(meta.cameras):
+            w, h = meta.held_size(name)  # the store pads smaller images and may hold reduced mattes
+            mat = np.asarray(m[t, c, :h, :w], dtype=np.float32) / 255.0
+            s = matte_stats(mat, held_camera(rig[name], (w, h)), by_frame[int(f)])
             if s is not None:
                 rows.append(s)
     return rows
