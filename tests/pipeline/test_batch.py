@@ -104,23 +104,29 @@ def test_a_failing_take_is_reported_and_the_others_finish(session, client, tmp_p
 
 def test_a_worker_killed_mid_take_costs_only_its_task(session, client, serial, tmp_path):
     pids = client.run(os.getpid)
-    killed = []
+    killed, failures = [], []
 
     def kill_a_busy_worker():
-        deadline = time.monotonic() + 120
-        while time.monotonic() < deadline and not killed:
-            busy = [addr for addr, keys in client.processing().items() if keys]
-            if busy:
-                time.sleep(1.0)  # inside the take by now
-                if client.processing().get(busy[0]):  # and still in it
-                    os.kill(pids[busy[0]], signal.SIGKILL)
-                    killed.append(busy[0])
-            time.sleep(0.05)
+        # the worker is killed once its take has begun writing and not yet finished (its folder exists, its
+        # record does not): a take of a tenth of a second is still caught, and none is killed once done
+        try:
+            deadline = time.monotonic() + 120
+            while time.monotonic() < deadline and not killed:
+                for addr, keys in client.processing().items():
+                    names = [str(key).rsplit("-", 1)[-1] for key in keys]
+                    if any((tmp_path / n).is_dir() and not (tmp_path / n / batch_mod.RECORD).exists() for n in names):
+                        os.kill(pids[addr], signal.SIGKILL)
+                        killed.append(addr)
+                        break
+                time.sleep(0.005)
+        except Exception as exc:  # noqa: BLE001 - reported by the test, never left to a later one
+            failures.append(exc)
 
     thread = threading.Thread(target=kill_a_busy_worker, daemon=True)
     thread.start()
     summary = run_batch(session / "good", tmp_path, config=CONFIG, client=client)
     thread.join(timeout=5)
+    assert not failures, failures
     assert killed, "no worker was busy to kill"
     assert [r.status for r in summary.results] == [DONE, DONE]
     for name in ("take_a", "take_b"):
