@@ -2,7 +2,7 @@
 
 For each capture folder (made with settings training never used: held-out performers, body and
 scene seeds, lighting) and each model, runs ``semvol infer CAPTURE --cams N --start-view V`` for
-the view sets below, and scores the network alone (``joints_raw``, ``joints_lstm``) and the
+the view sets below, and scores the network alone (``joints_raw``, ``joints_lstm``, ``joints_refined``) and the
 default fused output (``joints``) against ``joints3d.csv``; the baseline is ``semvol triangulate``
 of the built-in detector's labels of the same views, labelled alone (``semvol label --views``: their
 left and right resolved over those views, as ``infer`` resolves its own; before 2026-12-23 night the
@@ -14,8 +14,8 @@ writes ``results.json``.
 View sets: 8-camera rigs get 2 neighbouring views from two start views, 4 views and all 8; 4-camera
 rigs 2 neighbouring views from two start views and all 4.
 
-Run: ``python benchmarks/heldout_eval.py CAPTURE... -o OUT [--model NAME=PATH ...]``
-(the packaged default model when none is given).
+Run: ``python benchmarks/heldout_eval.py CAPTURE... -o OUT [--model NAME=PATH ...] [--refiner PATH]``
+(the packaged default model and refiner when none is given; ``--refiner none``: without one).
 """
 
 from __future__ import annotations
@@ -94,7 +94,7 @@ def _all_camera_sides(cap: Path, work: Path, cams: int, start: str, truth: dict[
     return _summ(_errors(oj, of, truth))
 
 
-def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]:
+def evaluate_capture(cap: Path, models: dict[str, str], out: Path, refiner: str | None = None) -> list[dict]:
     work = out / cap.name
     work.mkdir(parents=True, exist_ok=True)
     frames, joints = read_joints_csv(cap / "joints3d.csv")
@@ -109,7 +109,8 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
         for name, model in models.items():
             res = work / f"{name}_{cams}_{start}.zarr"
             if not res.exists():
-                _semvol("infer", cap, "--cams", cams, "--start-view", start, "--model", model, "-o", res)
+                extra = () if refiner is None else ("--no-refine",) if refiner == "none" else ("--refiner", refiner)
+                _semvol("infer", cap, "--cams", cams, "--start-view", start, "--model", model, *extra, "-o", res)
             results[name] = res
         views = list(semvol_attrs(open_store(next(iter(results.values())), stage="result"))["cameras"])
         base, tri_by_frame = _triangulation(cap, work, views, n_cams, truth)
@@ -119,12 +120,16 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
             fi = np.asarray(g["frame_index"][:])
             row = {"capture": cap.name, "model": name, "cams": cams, "start": start, "views": views,
                    "triangulate": base, "triangulate_all_camera_sides": all_sides}
-            for key in ("joints_raw", "joints_lstm", "joints"):
+            for key in ("joints_raw", "joints_lstm", "joints_refined", "joints"):
+                if key not in g:  # a store from before the joint refiner: its LSTM's
+                    row[key] = row["joints_lstm"]
+                    continue
                 row[key] = _summ(_errors(np.asarray(g[key][:]), fi, truth))
                 row[key]["on_triangulated_mm"] = _on_triangulated(np.asarray(g[key][:]), fi, tri_by_frame, truth)
             rows.append(row)
             print(f"{cap.name} {name} {cams} cams from {start}: raw {row['joints_raw']['mpjpe_mm']:.1f}, lstm "
-                  f"{row['joints_lstm']['mpjpe_mm']:.1f}, fused {row['joints']['mpjpe_mm']:.1f}, triangulate "
+                  f"{row['joints_lstm']['mpjpe_mm']:.1f}, refined {row['joints_refined']['mpjpe_mm']:.1f}, fused "
+                  f"{row['joints']['mpjpe_mm']:.1f}, triangulate "
                   f"{base['mpjpe_mm']:.1f} mm ({100 * base['missing']:.0f} % missing; on its joint-frames the network "
                   f"{row['joints_lstm']['on_triangulated_mm']:.1f}, fused {row['joints']['on_triangulated_mm']:.1f}); "
                   f"triangulated from labels with all {n_cams} cameras' sides {all_sides['mpjpe_mm']:.1f}", flush=True)
@@ -132,24 +137,26 @@ def evaluate_capture(cap: Path, models: dict[str, str], out: Path) -> list[dict]
 
 
 def table(rows: list[dict], model: str) -> str:
-    lines = [f"### {model}", "", "| capture | cams | start | network (raw) | network (LSTM) | fused (default) | "
-             "triangulate | tri. missing | fused where tri. has | tri., all cameras' sides |",
-             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|"]
+    lines = [f"### {model}", "", "| capture | cams | start | network (raw) | network (LSTM) | network (refined) | "
+             "fused (default) | triangulate | tri. missing | fused where tri. has | tri., all cameras' sides |",
+             "|---|---:|---|---:|---:|---:|---:|---:|---:|---:|---:|"]
     for r in rows:
         if r["model"] != model:
             continue
         lines.append(f"| {r['capture']} | {r['cams']} | {r['start']} | {r['joints_raw']['mpjpe_mm']:.1f} | "
-                     f"{r['joints_lstm']['mpjpe_mm']:.1f} | {r['joints']['mpjpe_mm']:.1f} | "
+                     f"{r['joints_lstm']['mpjpe_mm']:.1f} | {r['joints_refined']['mpjpe_mm']:.1f} | "
+                     f"{r['joints']['mpjpe_mm']:.1f} | "
                      f"{r['triangulate']['mpjpe_mm']:.1f} | {100 * r['triangulate']['missing']:.0f} % | "
                      f"{r['joints']['on_triangulated_mm']:.1f} | {r['triangulate_all_camera_sides']['mpjpe_mm']:.1f} |")
     for cams in sorted({r["cams"] for r in rows}):
         sel = [r for r in rows if r["model"] == model and r["cams"] == cams]
         if sel:
-            m = {k: np.mean([r[k]["mpjpe_mm"] for r in sel]) for k in ("joints_raw", "joints_lstm", "joints",
-                                                                      "triangulate")}
+            m = {k: np.mean([r[k]["mpjpe_mm"] for r in sel]) for k in ("joints_raw", "joints_lstm", "joints_refined",
+                                                                      "joints", "triangulate")}
             on = np.mean([r["joints"]["on_triangulated_mm"] for r in sel])
             sides = np.mean([r["triangulate_all_camera_sides"]["mpjpe_mm"] for r in sel])
             lines.append(f"| **mean, {cams} cams** | {cams} | | {m['joints_raw']:.1f} | {m['joints_lstm']:.1f} | "
+                         f"{m['joints_refined']:.1f} | "
                          f"{m['joints']:.1f} | {m['triangulate']:.1f} | | {on:.1f} | {sides:.1f} |")
     return "\n".join(lines)
 
@@ -159,6 +166,7 @@ def main() -> None:
     ap.add_argument("captures", type=Path, nargs="+")
     ap.add_argument("-o", "--output", type=Path, required=True)
     ap.add_argument("--model", action="append", default=[], help="NAME=PATH (repeat)")
+    ap.add_argument("--refiner", default=None, help="refiner file for infer --refiner (none: --no-refine)")
     args = ap.parse_args()
     root = Path(__file__).resolve().parents[1]
     models = dict(m.split("=", 1) for m in args.model) or {
@@ -166,7 +174,7 @@ def main() -> None:
     args.output.mkdir(parents=True, exist_ok=True)
     rows = []
     for cap in args.captures:
-        rows += evaluate_capture(cap, models, args.output)
+        rows += evaluate_capture(cap, models, args.output, args.refiner)
     (args.output / "results.json").write_text(json.dumps(rows, indent=1))
     for name in models:
         print()

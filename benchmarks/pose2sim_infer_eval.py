@@ -62,13 +62,14 @@ def main() -> None:
         g = open_store(res, stage="result")
         fi = np.asarray(g["frame_index"][:])
         row = {"start": start}
-        for key in ("joints_raw", "joints_lstm", "joints"):
-            j = np.asarray(g[key][:])[:, measured]
+        for key in ("joints_raw", "joints_lstm", "joints_refined", "joints"):
+            j = np.asarray(g[key if key in g else "joints_lstm"][:])[:, measured]
             d = [np.linalg.norm(j[i] - ref[int(f)], axis=-1) for i, f in enumerate(fi) if int(f) in ref]
             row[key] = float(np.nanmean(np.stack(d))) * 1000
         row["evaluate_2d"] = json.loads((ev / "metrics.json").read_text())
         rows.append(row)
-        print(f"{start}+next: network raw {row['joints_raw']:.1f} mm, LSTM {row['joints_lstm']:.1f} mm, fused "
+        print(f"{start}+next: network raw {row['joints_raw']:.1f} mm, LSTM {row['joints_lstm']:.1f} mm, refined "
+              f"{row['joints_refined']:.1f} mm, fused "
               f"{row['joints']:.1f} mm from the 4-view triangulation", flush=True)
     (args.output / "results.json").write_text(json.dumps(rows, indent=1))
 

@@ -63,7 +63,7 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
           calibration: str | Path | None = None, fusion: FusionConfig | None = FusionConfig(), tta: int = 1,
           labels: str | Path | None = None, matte_side: int | str = "auto", max_memory: float | None = None,
           subject_joints: str | Path | None = None, other_joints: Sequence[str | Path] = (),
-          overwrite: bool = False, progress: Progress = no_progress) -> InferResult:
+          refine: bool | str | Path = True, overwrite: bool = False, progress: Progress = no_progress) -> InferResult:
     """``semvol infer``: a capture folder (or a PVH store) and a trained model -> a result store.
 
     Parameters
@@ -100,6 +100,9 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
         With several people in view: the subject's joints CSV and the other people's (``semvol
         triangulate --people all``); the others are cleared from the mattes (``--subject-joints``,
         ``--other-joints``; docs/pvh.md, "Several people").
+    refine : bool or path
+        The joint refiner (``joints_refined``, the fusion's start): True the packaged one, a path a
+        refiner file (``--refiner``), False none (``--no-refine``).
     overwrite : bool
         Replace an existing result store.
     progress : callable
@@ -157,7 +160,8 @@ def _infer_request(capture: str | Path, output: str | Path, people: tuple[Path, 
                         labels=_path(o["labels"]), overwrite=o["overwrite"], matte_side=o["matte_side"],
                         budget=MemoryBudget.from_option(o["max_memory"]),
                         exclude=PeopleExclusion.from_options(_path(o["subject_joints"]),
-                                                             [Path(p) for p in o["other_joints"]]), people=people)
+                                                             [Path(p) for p in o["other_joints"]]), people=people,
+                        refine=o.get("refine", True) if isinstance(o.get("refine", True), bool) else Path(o["refine"]))
 
 
 def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", shape: str | None = None,
@@ -204,8 +208,9 @@ def export_joints(store: str | Path, output: str | Path, *, joints: str = "final
         A result store (`infer`).
     output : path
         The file to write; its suffix picks the format unless ``format`` is given.
-    joints : {"final", "lstm", "raw"}
-        Fused with the 2D detections (default), the network's after the LSTM, or per frame.
+    joints : {"final", "refined", "lstm", "raw"}
+        Fused with the 2D detections (default), the network's after the LSTM and the joint refiner,
+        after the LSTM, or per frame.
     fps : float, optional
         Frame rate of a TRC, C3D or BVH (default: the capture's).
     markers : str

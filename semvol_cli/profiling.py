@@ -25,7 +25,7 @@ T = TypeVar("T")
 
 #: the stage names the pipeline uses, in pipeline order (the table's rows)
 STAGES = ("load model", "read+decode", "clean plates", "mattes", "detector/labels", "read stores", "pvh",
-          "network", "lstm", "fusion", "mesh", "write", "cleanup")
+          "network", "lstm", "refine", "fusion", "mesh", "write", "cleanup")
 
 
 @dataclass

@@ -27,6 +27,7 @@ from semvol_cli.cli import (
     synth,
     train,
     train_labeller,
+    train_refiner,
     triangulate,
 )
 from semvol_cli.cli._common import force_progress
@@ -60,8 +61,8 @@ def _root(
     force_progress(True if progress else None)  # each command line anew (tests run several in one process)
 
 
-for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train, infer,
-               export_joints, evaluate, evaluate_2d, batch, check):
+for module in (inspect, mattes, build_pvh, export_mesh, demo, label, triangulate, synth, train_labeller, train,
+               train_refiner, infer, export_joints, evaluate, evaluate_2d, batch, check):
     module.register(app)
 
 

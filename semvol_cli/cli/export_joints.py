@@ -18,9 +18,9 @@ def register(app: typer.Typer) -> None:
 def export_joints(
     store: Annotated[Path, typer.Argument(help="A result store from `semvol infer`.")],
     output: Annotated[Path, typer.Option("--output", "-o", help="File to write (joints.csv, .trc, .c3d or .bvh).")],
-    joints: Annotated[str, typer.Option("--joints", help="final (fused with the 2D detections, the default), lstm "
-                                        "(the network's after the LSTM) or raw (per frame, before the "
-                                        "LSTM).")] = "final",
+    joints: Annotated[str, typer.Option("--joints", help="final (fused with the 2D detections, the default), refined "
+                                        "(the network's after the LSTM and the joint refiner), lstm (after the "
+                                        "LSTM) or raw (per frame, before the LSTM).")] = "final",
     raw: Annotated[bool, typer.Option("--raw", help="Same as --joints raw.")] = False,
     format: Annotated[str | None, typer.Option("--format", "-f", help="csv (CONTRACT §3), trc (OpenSim, Y up), c3d "
                                                "or bvh (skeleton rotations); default: the file's suffix.")] = None,

@@ -60,6 +60,12 @@ def infer(
     lone_ray_m: Annotated[float, typer.Option("--lone-ray-m", help="There, the one detection ray "
                                               "nearest that corrected joint counts if it passes within this many "
                                               "metres of it (0: off).")] = 0.3,
+    refine: Annotated[bool, typer.Option("--refine/--no-refine", help="Place the network's joints again on fine "
+                                         "local grids from the views' detection rays with the packaged joint "
+                                         "refiner (the result's `joints_refined`; the fusion starts from them). "
+                                         "docs/model.md, \"The joint refiner\".")] = True,
+    refiner: Annotated[Path | None, typer.Option("--refiner", help="A refiner file of `semvol train-refiner` to "
+                                                 "use instead of the packaged one.")] = None,
     tta: Annotated[int, typer.Option("--tta", help="Test-time augmentation: average the network over this many "
                                      "quarter turns of the input about the vertical (1 to 4; N times the "
                                      "network's time).")] = 1,
@@ -99,7 +105,8 @@ def infer(
         device=device, calibration=calibration, fuse=fuse, fuse_weight=fuse_weight, fuse_agree=fuse_agree,
         smooth_s=smooth_s, fuse_sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m, tta=tta,
         labels=labels, overwrite=overwrite, matte_side=matte_side, max_memory=max_memory,
-        subject_joints=subject_joints, other_joints=other_joints or [], people_joints=people_joints or [])
+        subject_joints=subject_joints, other_joints=other_joints or [], people_joints=people_joints or [],
+        refine=refine, refiner=refiner)
     if not people_joints:
         run_infer(request, progress=progress_bar)
         return

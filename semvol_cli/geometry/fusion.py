@@ -502,7 +502,7 @@ def estimate_prior_weight(prior: np.ndarray, centres: np.ndarray, directions: np
                                samples=samples, fallback=False)
 
 
-def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
+def smooth_joints(joints: np.ndarray, sigma_frames: float, *, ends: str = "hold") -> np.ndarray:
     """Centred Gaussian smoothing of each joint's track, run by run of finite frames.
 
     Parameters
@@ -510,8 +510,11 @@ def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
     joints : (T, J, 3) ndarray
         NaN where absent; a frame counts as present where all its joints are finite.
     sigma_frames : float
-        Standard deviation in frames (0: a copy). The ends of a run are padded with their edge
-        values, so a run's first and last frames keep their level.
+        Standard deviation in frames (0: a copy).
+    ends : {"hold", "line"}
+        How a run is continued beyond its ends: ``hold`` repeats the edge values (a run's first and
+        last frames keep their level, and a joint moving steadily lags there); ``line`` mirrors the
+        track through the edge value (``2 x[0] - x[k]``), so that a steady motion passes unchanged.
 
     Returns
     -------
@@ -524,10 +527,19 @@ def smooth_joints(joints: np.ndarray, sigma_frames: float) -> np.ndarray:
         raise ParameterError(f"sigma_frames must be >= 0 (got {sigma_frames})")
     if sigma_frames == 0:
         return out
+    if ends not in ("hold", "line"):
+        raise ParameterError(f"ends {ends!r}: choose hold or line")
     present = np.all(np.isfinite(joints), axis=(1, 2))
     half = max(1, int(np.ceil(3.0 * sigma_frames)))
     for s0, s1 in segments(present):
-        out[s0:s1] = gaussian_nearest(joints[s0:s1], float(sigma_frames), half)
+        run = joints[s0:s1]
+        if ends == "hold" or len(run) < 2:
+            out[s0:s1] = gaussian_nearest(run, float(sigma_frames), half)
+            continue
+        k = np.minimum(np.arange(1, half + 1), len(run) - 1)
+        before, after = 2.0 * run[0] - run[k[::-1]], 2.0 * run[-1] - run[len(run) - 1 - k]
+        padded = np.concatenate([before, run, after])
+        out[s0:s1] = gaussian_nearest(padded, float(sigma_frames), half)[half:half + len(run)]
     return out
 
 

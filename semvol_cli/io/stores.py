@@ -433,9 +433,10 @@ def open_typed(path: Path, kind: str | Sequence[str], **options: Any) -> tuple[A
 
 
 #: per-frame arrays whose trailing shape is fixed: (name, trailing shape; -1 any, "cameras" the store's count)
-_TRAILING = {"joints": (26, 3), "joints_raw": (26, 3), "joints_lstm": (26, 3), "origin": (3,),
-             "keypoints": ("cameras", 26, 3), "present": ()}
-_PER_FRAME = ("present", "origin", "joints", "joints_raw", "joints_lstm", "volume", "pvh", "keypoints", "matte")
+_TRAILING = {"joints": (26, 3), "joints_raw": (26, 3), "joints_lstm": (26, 3), "joints_refined": (26, 3),
+             "origin": (3,), "keypoints": ("cameras", 26, 3), "present": ()}
+_PER_FRAME = ("present", "origin", "joints", "joints_raw", "joints_lstm", "joints_refined", "volume", "pvh",
+              "keypoints", "matte")
 
 
 def _shape(metadata: dict[str, Any]) -> tuple[int, ...]:

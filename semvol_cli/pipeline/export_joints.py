@@ -86,7 +86,7 @@ def write_joints_file(out: Path, frames: np.ndarray, joints: np.ndarray, *, form
     JOINT_WRITERS[format](Path(out), np.asarray(frames), np.asarray(joints, dtype=np.float64), float(fps or 0),
                           markers)
 #: ``--joints`` choices and the result store's array of each
-JOINT_KINDS = {"final": "joints", "lstm": "joints_lstm", "raw": "joints_raw"}
+JOINT_KINDS = {"final": "joints", "refined": "joints_refined", "lstm": "joints_lstm", "raw": "joints_raw"}
 
 
 def result_joints(group: Any, which: str = "final") -> tuple[np.ndarray, np.ndarray]:
@@ -101,8 +101,14 @@ def result_joints(group: Any, which: str = "final") -> tuple[np.ndarray, np.ndar
     """
     if which not in JOINT_KINDS:
         raise ConfigError(f"--joints {which!r}: choose {', '.join(JOINT_KINDS)}")
-    name = lstm_joints_name(group) if which == "lstm" else JOINT_KINDS[which]
-    return np.asarray(group["frame_index"][:]), np.asarray(group[name][:])
+    return np.asarray(group["frame_index"][:]), np.asarray(group[_array_of(group, which)][:])
+
+
+def _array_of(group: Any, which: str) -> str:
+    """The array of ``--joints which``; a store from before the refiner gives its LSTM's for ``refined``."""
+    if which == "lstm" or (which == "refined" and "joints_refined" not in group):
+        return lstm_joints_name(group)
+    return JOINT_KINDS[which]
 
 
 def export_joints(store: Path, out: Path, *, which: str = "final", format: str | None = None,
@@ -115,8 +121,9 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str |
         A ``result`` store (`semvol infer`).
     out : Path
         The file to write.
-    which : {"final", "lstm", "raw"}
-        ``joints`` (fused with the 2D detections where `semvol infer` did), ``joints_lstm`` (the
+    which : {"final", "refined", "lstm", "raw"}
+        ``joints`` (fused with the 2D detections where `semvol infer` did), ``joints_refined`` (the
+        network's after the LSTM and the joint refiner), ``joints_lstm`` (the
         network's after the LSTM; ``joints`` of a store from before the fusion) or ``joints_raw``
         (per frame, from the bottleneck).
     format : str, optional
@@ -143,7 +150,7 @@ def export_joints(store: Path, out: Path, *, which: str = "final", format: str |
     check_output_path(out, overwrite=overwrite, folder=False, replaces=tuple(f".{f}" for f in JOINT_FORMATS),
                       within=[meta.capture])
     frames, joints = result_joints(g, which)
-    name = lstm_joints_name(g) if which == "lstm" else JOINT_KINDS[which]
+    name = _array_of(g, which)
     if frames.size and not np.isfinite(joints).any():
         log.warning("%s has no %s joints in any of its %d frames (no subject found, or a damaged store): the "
                     "file's fields are empty", store, which, len(frames))

@@ -41,7 +41,7 @@ import numpy as np
 import torch
 
 from semvol_cli.errors import ModelFileError, NoSubjectError, StoreError
-from semvol_cli.geometry.fusion import FusionConfig, segments
+from semvol_cli.geometry.fusion import FusionConfig, segments, smooth_joints
 from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.codecs import array_options, create_unit_volume
@@ -51,7 +51,13 @@ from semvol_cli.io.stores import create_store, lstm_joints_name, open_typed, rec
 from semvol_cli.models import build_model, denormalize_joints, quarter_turn_average, smooth_sequence
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.models.inference import inference_generator
-from semvol_cli.pipeline.fuse import check_labels_views, fuse_with_labels, labels_for_fusion
+from semvol_cli.pipeline.fuse import (
+    ASSUMED_FPS,
+    check_labels_views,
+    detection_rays,
+    fuse_with_labels,
+    labels_for_fusion,
+)
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
 from semvol_cli.pipeline.mattes import write_mattes_store
@@ -81,6 +87,10 @@ log = logging.getLogger(__name__)
 #: the packaged default model (``cpu`` preset, occupancy + ``parts`` input; docs/training.md,
 #: "The shipped default model")
 DEFAULT_MODEL = Path(__file__).resolve().parents[1] / "data" / "models" / "volumetric_default.pt"
+#: the packaged joint refiner (:mod:`semvol_cli.models.refiner`), used by default where it exists
+DEFAULT_REFINER = DEFAULT_MODEL.with_name("refiner_default.pt")
+#: Gaussian smoothing of the refined joints' tracks, standard deviation in seconds (the fusion's default)
+REFINED_SMOOTH_S = 0.067
 #: frames run through the generator at once (on 2 CPU threads the default model's forward took 99, 86 and
 #: 84 CPU ms/frame in batches of 16, 32 and 64; the joints move by float rounding only, < 1e-6 m)
 CHUNK = 32
@@ -397,7 +407,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                 fps: float | None = None, advance: Callable[[int], None] | None = None,
                 fusion: FusionConfig | None = FusionConfig(), labels: Path | None = None,
                 rig: Rig | None = None, calibration: Path | None = None, turns: int = 1,
-                budget: MemoryBudget | None = None) -> InferResult:
+                budget: MemoryBudget | None = None, refine: bool | Path = True) -> InferResult:
     """Run the model on every frame of a PVH store and write a result store (module notes).
 
     Parameters
@@ -430,8 +440,14 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         The memory the run may take (default: a share of the available memory): on the CPU the
         generator takes fewer frames at once to fit (:func:`network_memory_bytes`), and a model whose
         one frame does not fit is refused before any frame runs.
+    refine : bool or Path
+        Place the LSTM's joints again from the views' detection rays with the joint refiner
+        (:mod:`semvol_cli.models.refiner`): True, the packaged one where it exists; a path, that
+        refiner file; False, not (``joints_refined`` is then the LSTM's). The fusion starts from
+        the refined joints.
     """
     turns = check_quarter_turns(turns, name="--tta")
+    refiner = _load_refiner(refine)
 
     src, block = open_typed(pvh_path, "pvh", arrays=("pvh",))
     net = loaded.model
@@ -493,13 +509,17 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                     advance(b1 - b0)
         with stage("lstm"):
             raw, smooth = _world_joints(loaded, norm, origin, present, vs, res)
+        with stage("refine"):
+            refined, refine_record = _refined_joints(refiner, smooth, frames, block, labels=labels, rig=rig,
+                                                     calibration=calibration, fps=fps)
         with stage("fusion"):
-            final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
+            final, record = _final_joints(refined, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
                                           calibration=calibration)
-        g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record}
+        g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record, "refiner": refine_record}
         with stage("write"):
             _write_frame_arrays(g, (("joints_raw", raw, ("t", "joint", "xyz")),
                                     ("joints_lstm", smooth, ("t", "joint", "xyz")),
+                                    ("joints_refined", refined, ("t", "joint", "xyz")),
                                     ("joints", final, ("t", "joint", "xyz")),
                                     ("origin", origin, ("t", "xyz")), ("present", present, ("t",)),
                                     ("frame_index", frames, ("t",))))
@@ -532,6 +552,51 @@ def _world_joints(loaded: LoadedModel, norm: np.ndarray, origin: np.ndarray, pre
         raw[s0:s1] = denormalize_joints(torch.from_numpy(norm[s0:s1]), seg_o, vs, res).numpy()
     net.temporal.float().to(loaded.device)
     return raw, smooth
+
+
+def _load_refiner(refine: bool | Path) -> tuple[Any, Path] | None:
+    """The refiner ``infer_store``'s ``refine`` asks for, and its file (None: no refinement)."""
+    if refine is False:
+        return None
+    path = DEFAULT_REFINER if refine is True else Path(refine)
+    if refine is True and not path.is_file():
+        return None
+    from semvol_cli.training.refine_train import load_refiner
+
+    return load_refiner(path)[0], path
+
+
+def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames: np.ndarray, block: PVHMeta, *,
+                    labels: Path | None, rig: Rig | None, calibration: Path | None = None,
+                    fps: float | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+    """``joints_refined`` of the result store (the LSTM's where no refiner or no detections) and its record.
+
+    The refiner places each frame's joints on its own; its tracks are then smoothed with a Gaussian of
+    :data:`REFINED_SMOOTH_S` seconds (at ``fps``, else :data:`~semvol_cli.pipeline.fuse.ASSUMED_FPS`),
+    continued as straight lines beyond a run's ends (a steady motion is not held back there).
+    """
+    if refiner is None:
+        return smooth, {"applied": False, "reason": "no refiner (--no-refine, or none packaged)"}
+    labels = Path(labels) if labels is not None else labels_for_fusion(block)
+    if labels is None:
+        return smooth, {"applied": False, "reason": "no labels store"}
+    if rig is None:
+        rig = _recorded_rig(block, required=False, calibration=calibration)
+        if rig is None:
+            return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
+    from semvol_cli.models.refiner import refine_sequence
+
+    model, path = refiner
+    rays = detection_rays(labels, rig=rig, views=list(block.cameras), frames=frames)
+    refined = refine_sequence(model, smooth, rays.centres, rays.directions, rays.keypoints[..., 2])
+    step = float(np.median(np.diff(frames))) if len(frames) > 1 else 1.0
+    sigma = REFINED_SMOOTH_S * float(fps or ASSUMED_FPS) / max(step, 1.0)
+    refined = smooth_joints(refined, sigma, ends="line")
+    moved = np.linalg.norm(refined - smooth, axis=-1)
+    log.info("joints refined from the rays of %s (%s): moved %.0f mm on average", labels, ", ".join(rays.views),
+             float(np.nanmean(moved)) * 1000 if np.isfinite(moved).any() else 0.0)
+    return refined, {"applied": True, "path": str(path), "views": list(rays.views), "labels": str(labels),
+                     "smooth_frames": round(sigma, 3)}
 
 
 def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: PVHMeta, *, fusion: FusionConfig | None,

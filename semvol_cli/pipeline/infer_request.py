@@ -68,6 +68,7 @@ class InferRequest:
     calibration). Made, it has checked the output path (first), ``tta`` and ``matte_side``.
     ``people`` (``--people-joints``) holds every person's joints CSV: :func:`run_infer_people` writes
     one result store per person (:func:`person_requests`), ``output`` names them and is not itself written.
+    ``refine`` is True for the packaged joint refiner, a path for a refiner file, False for none.
     """
 
     input: Path
@@ -87,6 +88,7 @@ class InferRequest:
     budget: MemoryBudget = field(default_factory=MemoryBudget.from_option)
     exclude: PeopleExclusion | None = None
     people: tuple[Path, ...] = ()
+    refine: bool | Path = True
 
     def __post_init__(self) -> None:
         if self.people and self.exclude is not None:
@@ -105,10 +107,17 @@ class InferRequest:
                      fuse_sides: str, gap_fill_s: float, lone_ray_m: float, tta: int, labels: Path | None,
                      overwrite: bool, matte_side: int | str = AUTO_SIDE, max_memory: float | None = None,
                      subject_joints: Path | None = None, other_joints: Sequence[Path] = (),
-                     people_joints: Sequence[Path] = ()) -> InferRequest:
+                     people_joints: Sequence[Path] = (), refine: bool = True,
+                     refiner: Path | None = None) -> InferRequest:
         """Parse and check the option values (each error names its flag)."""
         if fuse_sides not in FUSION_SIDES:
             raise ConfigError(f"--fuse-sides {fuse_sides!r}: choose {' or '.join(FUSION_SIDES)}")
+        if refiner is not None and not refine:
+            raise ConfigError("--refiner with --no-refine: give one of them")
+        if refiner is not None:
+            from semvol_cli.training.refine_train import load_refiner
+
+            load_refiner(Path(refiner))  # a missing or foreign file refused before any stage runs
         fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
                                sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)
         return cls(input=input, output=output, model=model, device=device, calibration=calibration, cams=cams,
@@ -116,7 +125,8 @@ class InferRequest:
                    overwrite=overwrite, matte_side=parse_matte_side(matte_side),
                    budget=MemoryBudget.from_option(max_memory),
                    exclude=PeopleExclusion.from_options(subject_joints, other_joints),
-                   people=tuple(Path(p) for p in people_joints))
+                   people=tuple(Path(p) for p in people_joints),
+                   refine=Path(refiner) if refiner is not None else bool(refine))
 
 
 def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -136,7 +146,8 @@ def _infer_pvh_store(request: InferRequest, loaded: LoadedModel, progress: Progr
     with progress("infer", n) as advance:
         return infer_store(request.input, request.output, loaded=loaded, overwrite=request.overwrite,
                            advance=advance, fusion=request.fusion, labels=request.labels,
-                           calibration=request.calibration, turns=request.tta, budget=request.budget)
+                           calibration=request.calibration, turns=request.tta, budget=request.budget,
+                           refine=request.refine)
 
 
 def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progress) -> InferResult:
@@ -165,7 +176,7 @@ def _infer_capture(request: InferRequest, loaded: LoadedModel, progress: Progres
             with progress("infer", n) as advance:
                 return infer_store(pvh, output, loaded=loaded, overwrite=request.overwrite, fps=fps,
                                    advance=advance, fusion=fusion, labels=labels or (made if made.exists() else None),
-                                   rig=cap.rig, turns=request.tta, budget=request.budget)
+                                   rig=cap.rig, turns=request.tta, budget=request.budget, refine=request.refine)
 
 
 def _matte_side(option: int | str, cap: Capture, cams: list[Camera], voxel_m: float) -> int:

@@ -34,6 +34,7 @@ samples to a torch ``DataLoader`` from worker processes.
 from __future__ import annotations
 
 import logging
+from collections.abc import Callable
 from dataclasses import dataclass, field, replace
 from types import SimpleNamespace
 from typing import Any
@@ -391,29 +392,43 @@ class SampleMaker:
             labels.append(lab)
         return mattes, labels
 
-    def _try(self, rng: np.random.Generator, index: int) -> Sample | None:
-        c = self.config
-        body = self._body(rng)
-        motion, info = self._motion(rng)
-        posed = retarget(body, motion)
-        # place: the window's first hips at a random stage point, a random heading
+    def _placement(self, rng: np.random.Generator, posed) -> Callable[[np.ndarray], np.ndarray]:
+        """The map of a posed window's points (metres, (..., 3)) onto the stage: its first hips to a random
+        stage point, turned to a random heading."""
         rot = _yaw(rng.uniform(0, 2 * np.pi))
         hips0 = posed.joints26[0, 0].copy()
-        r, a = c.stage_m * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
+        r, a = self.config.stage_m * np.sqrt(rng.random()), rng.uniform(0, 2 * np.pi)
         place = np.array([r * np.cos(a), r * np.sin(a), 0.0])
 
         def moved(p: np.ndarray) -> np.ndarray:
-            q = (p - np.array([hips0[0], hips0[1], 0.0])) @ rot.T
-            return q + place
+            return (p - np.array([hips0[0], hips0[1], 0.0])) @ rot.T + place
 
+        return moved
+
+    def _scene(self, rng: np.random.Generator) -> SimpleNamespace | None:
+        """A window's body, motion, placement, rig and input views (None where a view misses the performer)."""
+        body = self._body(rng)
+        motion, info = self._motion(rng)
+        posed = retarget(body, motion)
+        moved = self._placement(rng, posed)
         joints = moved(posed.joints26)
-        rig, layout = random_rig(rng, c.rig, target=np.array([0.0, 0.0, 1.0]))
+        rig, layout = random_rig(rng, self.config.rig, target=np.array([0.0, 0.0, 1.0]))
         views = self._views(rng, rig)
         # every input view sees the performer's hips and head in every frame
         for cam in views:
             pix, depth = cam.project(joints[:, [0, 4]])
             if (depth <= 0.3).any() or not cam.in_image(pix).all():
                 return None
+        return SimpleNamespace(body=body, info=info, posed=posed, moved=moved, joints=joints, rig=rig, layout=layout,
+                               views=views)
+
+    def _try(self, rng: np.random.Generator, index: int) -> Sample | None:
+        c = self.config
+        scene = self._scene(rng)
+        if scene is None:
+            return None
+        body, info, posed, moved, joints = scene.body, scene.info, scene.posed, scene.moved, scene.joints
+        rig, layout, views = scene.rig, scene.layout, scene.views
         grid_cfg = c.grid_config
         centre = joints[:, 0].mean(axis=0)
         work = self._working_views(views, centre)
