@@ -44,6 +44,7 @@ def main() -> None:
     ap.add_argument("-o", "--output", type=Path, required=True)
     ap.add_argument("--model", required=True)
     ap.add_argument("--frames", default="0:100")
+    ap.add_argument("--refiner", default=None, help="refiner file for infer --refiner (none: --no-refine)")
     ap.add_argument("--starts", default="cam01,cam02,cam03,cam04")
     args = ap.parse_args()
     args.output.mkdir(parents=True, exist_ok=True)
@@ -54,8 +55,10 @@ def main() -> None:
     for start in args.starts.split(","):
         res = args.output / f"result_{start}.zarr"
         if not res.exists():
+            extra = () if args.refiner is None else ("--no-refine",) if args.refiner == "none" else (
+                "--refiner", args.refiner)
             _semvol("infer", args.capture, "--cams", 2, "--start-view", start, "--labels", args.labels, "--frames",
-                    args.frames, "--model", args.model, "-o", res)
+                    args.frames, "--model", args.model, *extra, "-o", res)
         ev = args.output / f"evaluate_2d_{start}"
         if not ev.exists():
             _semvol("evaluate-2d", res, "--labels", args.labels, "-o", ev, "--no-plots")

@@ -101,7 +101,7 @@ def infer(capture: str | Path, output: str | Path, *, model: str | Path | None =
         triangulate --people all``); the others are cleared from the mattes (``--subject-joints``,
         ``--other-joints``; docs/pvh.md, "Several people").
     refine : bool or path
-        The joint refiner (``joints_refined``, the fusion's start): True the packaged one, a path a
+        The joint refiner (``joints_refined``): True the packaged one, a path a
         refiner file (``--refiner``), False none (``--no-refine``).
     overwrite : bool
         Replace an existing result store.

@@ -62,7 +62,8 @@ def infer(
                                               "metres of it (0: off).")] = 0.3,
     refine: Annotated[bool, typer.Option("--refine/--no-refine", help="Place the network's joints again on fine "
                                          "local grids from the views' detection rays with the packaged joint "
-                                         "refiner (the result's `joints_refined`; the fusion starts from them). "
+                                         "refiner (the result's `joints_refined`, the network's best; the fused "
+                                         "`joints` do not depend on it). "
                                          "docs/model.md, \"The joint refiner\".")] = True,
     refiner: Annotated[Path | None, typer.Option("--refiner", help="A refiner file of `semvol train-refiner` to "
                                                  "use instead of the packaged one.")] = None,

@@ -7,6 +7,9 @@ Store layout (format 1, stage ``"result"``)::
                                             uint8 255 p (:mod:`semvol_cli.io.codecs`; older stores float32)
       joints_raw   (t, 26, 3) float64       joints read from the bottleneck, world metres
       joints_lstm  (t, 26, 3) float64       the same after the temporal LSTM (causal window T)
+      joints_refined (t, 26, 3) float64     joints_lstm placed again from the views' detection rays by the
+                                            joint refiner (:mod:`semvol_cli.models.refiner`), smoothed;
+                                            joints_lstm where there is no refiner or no detections
       joints       (t, 26, 3) float64       the final joints: joints_lstm fused with the views' 2D
                                             detections and smoothed (:mod:`semvol_cli.pipeline.fuse`),
                                             or joints_lstm itself where there are none
@@ -14,7 +17,8 @@ Store layout (format 1, stage ``"result"``)::
       present      (t,) bool
       frame_index  (t,) int64
       attrs["semvol"]: the PVH store's (channel_names, voxel_size_m, grid_shape, cameras, ...) plus
-                       model {path, config, phases_done}, source_pvh, fps, fusion {applied, ...}
+                       model {path, config, phases_done}, source_pvh, fps, fusion {applied, ...},
+                       refiner {applied, path, views, labels, smooth_frames} or {applied: false, reason}
 
 Absent frames keep zeros and NaN joints; the LSTM smooths each run of consecutive present frames
 on its own. The fusion reads the labels store the PVH's semantic channels were made from (or the
@@ -444,7 +448,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         Place the LSTM's joints again from the views' detection rays with the joint refiner
         (:mod:`semvol_cli.models.refiner`): True, the packaged one where it exists; a path, that
         refiner file; False, not (``joints_refined`` is then the LSTM's). The fusion starts from
-        the refined joints.
+        the LSTM's joints either way (from the refined ones it was 0.4-0.8 mm worse, docs/model.md).
     """
     turns = check_quarter_turns(turns, name="--tta")
     refiner = _load_refiner(refine)
@@ -513,7 +517,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
             refined, refine_record = _refined_joints(refiner, smooth, frames, block, labels=labels, rig=rig,
                                                      calibration=calibration, fps=fps)
         with stage("fusion"):
-            final, record = _final_joints(refined, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
+            final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
                                           calibration=calibration)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record, "refiner": refine_record}
         with stage("write"):

@@ -97,7 +97,7 @@ def test_a_refiner_of_the_rays_crossing_brings_the_joints_to_exact_detections(ru
     lstm, refined = np.asarray(g["joints_lstm"][:]), np.asarray(g["joints_refined"][:])
     assert np.isfinite(refined).all() and not np.array_equal(refined, lstm)
     np.testing.assert_array_equal(lstm, np.asarray(run["off"]["joints_lstm"][:]))  # the network is unchanged
-    assert not np.array_equal(np.asarray(g["joints"][:]), np.asarray(run["off"]["joints"][:]))  # fused from it
+    np.testing.assert_array_equal(np.asarray(g["joints"][:]), np.asarray(run["off"]["joints"][:]))  # fused from LSTM
     labels = _exact_labels(run, tmp_path / "exact.zarr")
     infer_store(run["pvh"], tmp_path / "exact_result.zarr", loaded=run["loaded"], rig=run["rig"], labels=labels,
                 refine=run["refiner"], fusion=None)
