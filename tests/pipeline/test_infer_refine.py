@@ -17,7 +17,7 @@ from semvol_cli.io.joints_csv import read_joints_csv
 from semvol_cli.io.stores import open_store
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.models.refiner import JointRefiner, RefinerConfig, RefinerStage
-from semvol_cli.pipeline.infer import DEFAULT_MODEL, build_capture_pvh, infer_store, load_trained
+from semvol_cli.pipeline.infer import DEFAULT_MODEL, DEFAULT_REFINER, build_capture_pvh, infer_store, load_trained
 from semvol_cli.testing import edited_store
 from semvol_cli.training.refine_train import save_refiner
 
@@ -123,3 +123,18 @@ def test_moving_one_views_detection_of_a_joint_moves_that_joint(run, tmp_path):
     assert shift[:, j].min() > 0.01  # the joint follows its ray (6 px: several cm at the example's 4-5 m)
     others = np.delete(shift, j, axis=1)
     assert others.max() < 1e-6
+
+
+def test_the_packaged_refiner_brings_the_example_to_exact_detections_and_beats_the_lstm_on_the_cpms(run, tmp_path):
+    if not DEFAULT_REFINER.is_file():
+        pytest.skip("no packaged refiner")
+    labels = _exact_labels(run, tmp_path / "exact_labels.zarr")
+    for name, lab in (("exact", labels), ("cpm", run["work"] / "labels.zarr")):
+        infer_store(run["pvh"], tmp_path / f"{name}_result.zarr", loaded=run["loaded"], rig=run["rig"], labels=lab,
+                    fusion=None)
+    exact = np.asarray(open_store(tmp_path / "exact_result.zarr", stage="result")["joints_refined"][:])
+    cpm = open_store(tmp_path / "cpm_result.zarr", stage="result")
+    lstm = np.asarray(cpm["joints_lstm"][:])
+    # measured 2026-12-24 on these 6 frames: LSTM 64 mm; the packaged refiner (see docs/model.md)
+    assert _mpjpe(exact) < 0.4 * _mpjpe(lstm), (_mpjpe(exact), _mpjpe(lstm))
+    assert _mpjpe(np.asarray(cpm["joints_refined"][:])) < _mpjpe(lstm)
