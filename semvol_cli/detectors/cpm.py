@@ -9,15 +9,21 @@ Per image:
 2. **Crop**: a square centred on the box, of side ``(1 + 2 margin)`` times its longer side
    (``margin`` 0.15), resized to ``input_size`` (64 px by default) by one affine warp; outside
    the image it is padded with black.
-3. **Network** -> 26 joint maps on the ``input_size / 4`` grid; left and right maps that peak
-   at the same place are pulled apart
+3. **Network** -> 26 joint maps on the ``input_size / 4`` grid.  With the flip test
+   (``flip_test``, :data:`DEFAULT_FLIP_TEST`) the crop also runs mirrored, in the same pass, and
+   its maps, mirrored back with Left and Right swapped, are averaged with the direct ones
+   (:func:`~semvol_cli.detectors.cpm_model.flip_merged_maps`).  Left and right maps that peak at
+   the same place are then pulled apart
    (:func:`~semvol_cli.imaging.side_peaks.separate_merged_sides`).
-4. **Keypoints**: each map's peak refined by a parabola per axis
-   (:func:`~semvol_cli.detectors.cpm_model.decode_peaks`), mapped back to full-frame pixels;
+4. **Keypoints**: each map's peak refined to sub-cell (``decoder``, :data:`DEFAULT_DECODER`;
+   :func:`~semvol_cli.detectors.cpm_model.decode_peaks`), mapped back to full-frame pixels;
    confidence = the peak value in [0, 1].  A peak that falls outside the frame is reported
    missing.
-5. **Belief maps** resampled (bilinearly) from the crop to a frame-covering grid whose cell is at
-   most half a map cell, and zero outside the crop.
+5. **Belief maps** resampled (bilinearly) from the same maps as the keypoints to a frame-covering
+   grid whose cell is at most half a map cell, and zero outside the crop.
+
+``benchmarks/cpm_precision.py`` measures the flip test and the decoders (docs/labels.md, "Flip
+test and sub-cell decoding").
 
 The network passes run on :data:`INFERENCE_THREADS` torch thread(s) by default, whatever torch's
 global setting (restored after each pass): one 64-px crop is far too small a job to share, and
@@ -52,17 +58,27 @@ import numpy as np
 import torch
 
 from semvol_cli.detectors import Detection
-from semvol_cli.detectors.cpm_model import CPM, STRIDE, CPMConfig, decode_peaks, normalise_images
-from semvol_cli.errors import ConfigError, ModelFileError, check_shape
+from semvol_cli.detectors.cpm_model import (
+    CPM,
+    DECODERS,
+    STRIDE,
+    CPMConfig,
+    decode_peaks,
+    flip_merged_maps,
+    normalise_images,
+)
+from semvol_cli.errors import ConfigError, ModelFileError, ParameterError, check_shape
 from semvol_cli.imaging.side_peaks import separate_merged_sides
 from semvol_cli.io.atomic import atomic_file
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.joints import N_JOINTS
 
 __all__ = [
-    "BOX_MIN_CONF", "CPMDetector", "CPMPredictor", "CropResult", "DEFAULT_WEIGHTS", "INFERENCE_THREADS",
+    "BOX_MIN_CONF", "CPMDetector", "CPMPredictor", "CropResult", "DEFAULT_DECODER", "DEFAULT_FLIP_TEST",
+    "DEFAULT_WEIGHTS", "INFERENCE_THREADS",
     "KEYPOINT_BOX_GROWTH", "MATTE_BOX_GROWTH", "MATTE_BOX_MIN_SHARE", "PACKAGED_NAME", "WEIGHTS_FORMAT",
-    "WeightsError", "crop_transform", "load_cpm", "matte_box", "save_cpm", "square_box", "torch_threads",
+    "WeightsError", "crop_transform", "frame_keypoints", "load_cpm", "matte_box", "save_cpm", "square_box",
+    "torch_threads",
 ]
 
 log = logging.getLogger(__name__)
@@ -84,6 +100,10 @@ BOX_MIN_CONF = 0.3
 KEYPOINT_BOX_GROWTH = 0.05
 #: torch threads of the inference passes by default (module notes)
 INFERENCE_THREADS = 1
+#: whether crops also run mirrored by default (:class:`CPMPredictor` ``flip_test``; docs/labels.md measures it)
+DEFAULT_FLIP_TEST = False
+#: sub-cell decoder of the peaks by default (:func:`~semvol_cli.detectors.cpm_model.decode_peaks`)
+DEFAULT_DECODER = "parabola"
 _TRAIN_HINT = ("train one with `semvol train-labeller DATASET -o cpm.pt` on a `semvol synth dataset` "
                "and pass it with --model")
 
@@ -243,6 +263,36 @@ def _invert(a: np.ndarray) -> np.ndarray:
     return cv2.invertAffineTransform(a)
 
 
+def frame_keypoints(maps: np.ndarray, transform: np.ndarray, shape: tuple[int, int], *,
+                    decoder: str = DEFAULT_DECODER) -> np.ndarray:
+    """Keypoints in full-frame pixels of a crop's maps.
+
+    Parameters
+    ----------
+    maps : (26, m, m) ndarray
+        The crop's joint maps (as decoded: after any side separation).
+    transform : (2, 3) ndarray
+        Full-frame -> crop pixels (:func:`crop_transform`).
+    shape : (int, int)
+        The frame's ``(h, w)``.
+    decoder : str
+        See :func:`~semvol_cli.detectors.cpm_model.decode_peaks`.
+
+    Returns
+    -------
+    (26, 3) float64 ndarray
+        ``x, y`` and the peak value; ``NaN, NaN, 0`` where a map is empty or its peak lies outside the frame.
+    """
+    h, w = shape
+    kp = decode_peaks(maps, decoder=decoder)
+    inv = _invert(transform)
+    xy = kp[:, :2] @ inv[:, :2].T + inv[:, 2]
+    out = np.column_stack([xy, kp[:, 2]])
+    outside = ~((xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] <= h - 0.5))
+    out[outside] = (np.nan, np.nan, 0.0)
+    return out
+
+
 @dataclass(frozen=True, kw_only=True)
 class CropResult:
     """One forward pass on one crop.
@@ -274,13 +324,24 @@ class CPMPredictor:
     separate_sides : bool
         Pull apart left and right maps that peak at the same place
         (:func:`~semvol_cli.imaging.side_peaks.separate_merged_sides`) before decoding.
+    flip_test : bool
+        Run every crop mirrored too, in the same network pass, and average its maps, mirrored back
+        with Left and Right swapped, with the direct ones
+        (:func:`~semvol_cli.detectors.cpm_model.flip_merged_maps`); twice the crops.
+    decoder : {"parabola", "taylor", "dark", "softargmax"}
+        Sub-cell refinement of the peaks (:func:`~semvol_cli.detectors.cpm_model.decode_peaks`).
     """
 
-    def __init__(self, model: CPM, *, threads: int | None = INFERENCE_THREADS, separate_sides: bool = True) -> None:
+    def __init__(self, model: CPM, *, threads: int | None = INFERENCE_THREADS, separate_sides: bool = True,
+                 flip_test: bool = DEFAULT_FLIP_TEST, decoder: str = DEFAULT_DECODER) -> None:
+        if decoder not in DECODERS:
+            raise ParameterError(f"decoder={decoder!r}: choose one of {', '.join(DECODERS)}")
         self.model = model.eval()
         self.config: CPMConfig = model.config
         self.threads = threads
         self.separate_sides = bool(separate_sides)
+        self.flip_test = bool(flip_test)
+        self.decoder = decoder
 
     def crop(self, image: np.ndarray, transform: np.ndarray) -> np.ndarray:
         """The ``(S, S, 3) uint8`` crop of ``image`` under ``transform`` (black padding)."""
@@ -290,10 +351,16 @@ class CPMPredictor:
 
     @torch.inference_mode()
     def maps(self, crops: np.ndarray) -> np.ndarray:
-        """Final-stage joint maps of ``(N, S, S, 3) uint8`` crops -> ``(N, 26, m, m)`` float32 in [0, 1]."""
+        """Final-stage joint maps of ``(N, S, S, 3) uint8`` crops -> ``(N, 26, m, m)`` float32 in [0, 1]
+        (with ``flip_test``, the crops and their mirror images in one pass, merged)."""
+        crops = np.asarray(crops)
+        n = len(crops)
+        if self.flip_test:
+            crops = np.concatenate([crops, crops[:, :, ::-1]])
         with torch_threads(self.threads):
             out = self.model(normalise_images(crops))[-1][:, :N_JOINTS]
-        return out.clamp_(0.0, 1.0).numpy()
+        maps = out.clamp_(0.0, 1.0).numpy()
+        return flip_merged_maps(maps[:n], maps[n:]) if self.flip_test else maps
 
     def predict_box(self, image: np.ndarray, box: Sequence[float] | None) -> CropResult:
         """One pass on the crop around ``box`` (``x0, y0, x1, y1``; None: the whole image).
@@ -333,16 +400,9 @@ class CPMPredictor:
 
     def _decoded(self, maps: np.ndarray, a: np.ndarray, shape: tuple[int, int]) -> CropResult:
         """A crop's ``(26, m, m)`` maps -> its :class:`CropResult` in a ``shape`` ``(h, w)`` frame."""
-        h, w = shape
         if self.separate_sides:
             maps = separate_merged_sides(maps).maps
-        kp = decode_peaks(maps)
-        inv = _invert(a)
-        xy = kp[:, :2] @ inv[:, :2].T + inv[:, 2]
-        out = np.column_stack([xy, kp[:, 2]])
-        outside = ~((xy[:, 0] >= -0.5) & (xy[:, 0] <= w - 0.5) & (xy[:, 1] >= -0.5) & (xy[:, 1] <= h - 0.5))
-        out[outside] = (np.nan, np.nan, 0.0)
-        return CropResult(keypoints=out, maps=maps, transform=a)
+        return CropResult(keypoints=frame_keypoints(maps, a, shape, decoder=self.decoder), maps=maps, transform=a)
 
     def predict(self, image: np.ndarray, matte: np.ndarray | None = None) -> CropResult:
         """Keypoints of the subject: crop by the matte, else two passes (module docstring)."""
@@ -421,7 +481,7 @@ class CPMDetector:
     beliefs : bool
         Return the belief maps too (the label stage then takes the labels from them, the paper's
         Eq. 1); only the keypoints otherwise (the stage renders maps from them).
-    separate_sides : bool
+    separate_sides, flip_test, decoder
         See :class:`CPMPredictor`.
     """
 
@@ -429,11 +489,16 @@ class CPMDetector:
     needs_frames = True
 
     def __init__(self, *, model: Path | None = None, threads: int | None = INFERENCE_THREADS,
-                 beliefs: bool = True, separate_sides: bool = True) -> None:
+                 beliefs: bool = True, separate_sides: bool = True, flip_test: bool = DEFAULT_FLIP_TEST,
+                 decoder: str = DEFAULT_DECODER) -> None:
+        if decoder not in DECODERS:
+            raise ParameterError(f"decoder={decoder!r}: choose one of {', '.join(DECODERS)}")
         self.model_path = None if model is None else Path(model)
         self.threads = threads
         self.beliefs = bool(beliefs)
         self.separate_sides = bool(separate_sides)
+        self.flip_test = bool(flip_test)
+        self.decoder = decoder
         self.predictor: CPMPredictor | None = None
         self.meta: dict[str, Any] = {}
 
@@ -442,7 +507,8 @@ class CPMDetector:
         """Load the weights (once)."""
         if self.predictor is None:
             model, self.meta = load_cpm(self.model_path)
-            self.predictor = CPMPredictor(model, threads=self.threads, separate_sides=self.separate_sides)
+            self.predictor = CPMPredictor(model, threads=self.threads, separate_sides=self.separate_sides,
+                                          flip_test=self.flip_test, decoder=self.decoder)
             log.info("cpm: %s (input %d px, %d stages)", self.meta["path"], model.config.input_size,
                      model.config.stages)
 
@@ -479,7 +545,8 @@ class CPMDetector:
     def describe(self) -> dict[str, Any]:
         d: dict[str, Any] = {"name": self.name, "sides": self.sides, "model": self.meta.get("recorded"),
                              "sha256": self.meta.get("sha256"), "beliefs": self.beliefs,
-                             "separate_sides": self.separate_sides}
+                             "separate_sides": self.separate_sides, "flip_test": self.flip_test,
+                             "decoder": self.decoder}
         if self.predictor is not None:
             d["config"] = self.predictor.config.to_dict()
         for k in ("trained", "val_pck"):

@@ -26,14 +26,15 @@ from typing import Any
 
 import numpy as np
 import torch
+from scipy import ndimage
 from torch import nn
 
-from semvol_cli.errors import ConfigError, ShapeError, check_shape
+from semvol_cli.errors import ConfigError, ParameterError, ShapeError, check_shape
 from semvol_cli.joints import MIRROR, N_JOINTS, SIDE_CHAINS
 
 __all__ = [
-    "CPM", "CPMConfig", "FLIP_PERMUTATION", "SIDES", "STRIDE", "cpm_loss", "decode_peaks", "image_sides",
-    "normalise_images",
+    "CPM", "CPMConfig", "DARK_SMOOTH_CELLS", "DECODERS", "FLIP_PERMUTATION", "SIDES", "SOFTARGMAX_RADIUS", "STRIDE",
+    "cpm_loss", "decode_peaks", "flip_merged_maps", "image_sides", "normalise_images",
 ]
 
 #: output stride of the network (crop pixels per map cell)
@@ -238,6 +239,33 @@ def normalise_images(crops: np.ndarray) -> torch.Tensor:
     return t.div_(255.0).sub_(0.5)
 
 
+def flip_merged_maps(direct: np.ndarray, mirrored: np.ndarray) -> np.ndarray:
+    """Average the maps of crops with those of the same crops mirrored left to right (flip test).
+
+    The mirrored crop's maps are mirrored back (map columns reversed: cell ``i`` of an ``m``-cell
+    row of the mirrored crop lies where cell ``m - 1 - i`` of the crop does) and their Left and
+    Right channels swapped (:data:`FLIP_PERMUTATION`).  The swap holds for both
+    :class:`CPMConfig` ``sides``: in a mirror the performer's left limb looks like a right one
+    (``"body"``), and the chain lying more to the image's right lies more to its left
+    (``"image"``).  A network that mirrors exactly with its input (``f(flip x) = flip(f(x))`` with
+    the sides swapped) returns ``direct`` unchanged.
+
+    Parameters
+    ----------
+    direct, mirrored : (N, 26, m, m) ndarray
+        Joint maps of the crops and of the crops mirrored (``crop[:, :, ::-1]``).
+
+    Returns
+    -------
+    (N, 26, m, m) ndarray
+        Of ``direct``'s dtype.
+    """
+    check_shape("direct", direct, (None, N_JOINTS, None, None))
+    check_shape("mirrored", mirrored, direct.shape)
+    back = np.asarray(mirrored)[:, list(FLIP_PERMUTATION), :, ::-1]
+    return (0.5 * (np.asarray(direct) + back)).astype(np.asarray(direct).dtype)
+
+
 def cpm_loss(outputs: Sequence[torch.Tensor], target: torch.Tensor) -> torch.Tensor:
     """Intermediate supervision: the sum over stages of the mean squared error to ``target``.
 
@@ -253,32 +281,86 @@ def cpm_loss(outputs: Sequence[torch.Tensor], target: torch.Tensor) -> torch.Ten
     return sum(torch.mean((o - target) ** 2) for o in outputs)
 
 
-def decode_peaks(maps: np.ndarray) -> np.ndarray:
-    """Peaks of the joint maps, refined to sub-cell by a parabola per axis, in crop pixels.
+#: sub-cell decoders of :func:`decode_peaks`
+DECODERS = ("parabola", "taylor", "dark", "softargmax")
+#: Gaussian sigma (map cells) with which the ``"dark"`` decoder smooths a map before its Taylor step
+#: (about the targets' own sigma, 3.75 px / 4 of the packaged weights)
+DARK_SMOOTH_CELLS = 1.0
+#: half width (cells) of the window of the ``"softargmax"`` decoder
+SOFTARGMAX_RADIUS = 2
+_LOG_FLOOR = 1e-6
+
+
+def decode_peaks(maps: np.ndarray, *, decoder: str = "parabola") -> np.ndarray:
+    """Peaks of the joint maps, refined to sub-cell, in crop pixels.
+
+    Each map's argmax cell is refined by
+
+    * ``"parabola"``: a parabola through the cell and its two neighbours, per axis (the step is at
+      most half a cell);
+    * ``"taylor"``: the map's logarithm expanded to second order at the argmax (gradient and
+      Hessian, cross term included, by central differences) and one Newton step ``-H^-1 g`` (at
+      most one cell per axis) to its stationary point.  A Gaussian's logarithm is a quadratic, so
+      on a Gaussian blob the step is exact where the parabola on the values is biased towards the
+      cell centre;
+    * ``"dark"``: ``"taylor"`` on the map smoothed first by a Gaussian of :data:`DARK_SMOOTH_CELLS`
+      cells, from the smoothed map's argmax (distribution-aware decoding: the smoothing damps
+      the noise of a network's maps, and widens their non-Gaussian parts too);
+    * ``"softargmax"``: the centroid of the map's values in the ``(2r + 1)^2`` window
+      (:data:`SOFTARGMAX_RADIUS`) around the argmax, less the window's smallest value.
 
     Parameters
     ----------
     maps : (26, h, w) ndarray
         Joint belief maps on the output grid (cell ``i`` at crop pixel ``(i + 0.5) * 4 - 0.5``).
+    decoder : {"parabola", "taylor", "dark", "softargmax"}
 
     Returns
     -------
     (26, 3) float64 ndarray
-        ``x, y`` in crop pixels and the peak value clipped to [0, 1]; ``NaN, NaN, 0`` where a map
-        has no positive value.
+        ``x, y`` in crop pixels and the peak value (of the maps as given) clipped to [0, 1];
+        ``NaN, NaN, 0`` where a map has no positive value.
+
+    Raises
+    ------
+    ParameterError
+        For an unknown ``decoder``.
     """
     b = np.asarray(maps, dtype=np.float64)
     check_shape("maps", b, (N_JOINTS, None, None))
+    if decoder not in DECODERS:
+        raise ParameterError(f"decoder={decoder!r}: choose one of {', '.join(DECODERS)}")
+    v = b.reshape(N_JOINTS, -1).max(axis=1)
+    if decoder in ("taylor", "dark"):
+        pos = _taylor_cells(b, DARK_SMOOTH_CELLS if decoder == "dark" else 0.0)
+    elif decoder == "softargmax":
+        pos = _softargmax_cells(b, SOFTARGMAX_RADIUS)
+    else:
+        pos = _parabola_cells(b)
+    out = np.empty((N_JOINTS, 3))
+    out[:, :2] = (pos + 0.5) * STRIDE - 0.5
+    out[:, 2] = np.clip(v, 0.0, 1.0)
+    out[~(v > 0)] = (np.nan, np.nan, 0.0)
+    return out
+
+
+def _argmax_cells(b: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
+    """Column and row of each ``(J, h, w)`` map's argmax."""
+    idx = np.argmax(b.reshape(len(b), -1), axis=1)
+    ys, xs = np.divmod(idx, b.shape[2])
+    return xs, ys
+
+
+def _parabola_cells(b: np.ndarray) -> np.ndarray:
+    """``(J, 2)`` argmax cells refined by a parabola per axis."""
     _, h, w = b.shape
-    flat = b.reshape(N_JOINTS, -1)
-    idx = np.argmax(flat, axis=1)
-    ys, xs = np.divmod(idx, w)
-    j = np.arange(N_JOINTS)
-    v = flat[j, idx]
+    xs, ys = _argmax_cells(b)
+    j = np.arange(len(b))
+    v = b[j, ys, xs]
     pos = np.stack([xs, ys], axis=1).astype(np.float64)
     for axis, (c, n) in enumerate(((xs, w), (ys, h))):
         inner = (c > 0) & (c < n - 1)
-        lo, hi = np.zeros(N_JOINTS), np.zeros(N_JOINTS)
+        lo, hi = np.zeros(len(b)), np.zeros(len(b))
         if axis == 0:
             lo[inner] = b[j[inner], ys[inner], xs[inner] - 1]
             hi[inner] = b[j[inner], ys[inner], xs[inner] + 1]
@@ -288,8 +370,48 @@ def decode_peaks(maps: np.ndarray) -> np.ndarray:
         den = lo - 2 * v + hi
         ok = inner & (den < 0)
         pos[ok, axis] += np.clip(0.5 * (lo[ok] - hi[ok]) / den[ok], -0.5, 0.5)
-    out = np.empty((N_JOINTS, 3))
-    out[:, :2] = (pos + 0.5) * STRIDE - 0.5
-    out[:, 2] = np.clip(v, 0.0, 1.0)
-    out[~(v > 0)] = (np.nan, np.nan, 0.0)
-    return out
+    return pos
+
+
+def _taylor_cells(b: np.ndarray, smooth: float) -> np.ndarray:
+    """``(J, 2)`` stationary points of the log of the maps (smoothed by ``smooth`` cells) near their argmax."""
+    sm = ndimage.gaussian_filter(b, sigma=(0.0, smooth, smooth), mode="constant") if smooth > 0 else b
+    lg = np.log(np.maximum(sm, _LOG_FLOOR * np.maximum(sm.max(axis=(1, 2), keepdims=True), _LOG_FLOOR)))
+    _, h, w = b.shape
+    xs, ys = _argmax_cells(sm)
+    pos = np.stack([xs, ys], axis=1).astype(np.float64)
+    inner = (xs > 0) & (xs < w - 1) & (ys > 0) & (ys < h - 1)
+    j = np.flatnonzero(inner)
+    x, y = xs[j], ys[j]
+
+    def at(dx: int, dy: int) -> np.ndarray:
+        return lg[j, y + dy, x + dx]
+
+    gx, gy = 0.5 * (at(1, 0) - at(-1, 0)), 0.5 * (at(0, 1) - at(0, -1))
+    hxx = at(1, 0) - 2.0 * at(0, 0) + at(-1, 0)
+    hyy = at(0, 1) - 2.0 * at(0, 0) + at(0, -1)
+    hxy = 0.25 * (at(1, 1) - at(-1, 1) - at(1, -1) + at(-1, -1))
+    det = hxx * hyy - hxy * hxy
+    ok = (det > 0) & (hxx < 0)  # a maximum: the Hessian negative definite
+    safe = np.where(ok, det, 1.0)
+    step = np.stack([-(hyy * gx - hxy * gy) / safe, -(hxx * gy - hxy * gx) / safe], axis=1)
+    pos[j[ok]] += np.clip(step[ok], -1.0, 1.0)
+    return pos
+
+
+def _softargmax_cells(b: np.ndarray, radius: int) -> np.ndarray:
+    """``(J, 2)`` centroids of the ``(2 radius + 1)^2`` windows around the argmax (less their minimum)."""
+    _, h, w = b.shape
+    xs, ys = _argmax_cells(b)
+    pos = np.empty((len(b), 2))
+    for k, (x, y) in enumerate(zip(xs, ys, strict=True)):
+        y0, y1, x0, x1 = max(0, y - radius), min(h, y + radius + 1), max(0, x - radius), min(w, x + radius + 1)
+        win = b[k, y0:y1, x0:x1]
+        wt = win - win.min()
+        total = wt.sum()
+        if not total > 0:
+            pos[k] = x, y
+            continue
+        gy, gx = np.mgrid[y0:y1, x0:x1]
+        pos[k] = (wt * gx).sum() / total, (wt * gy).sum() / total
+    return pos

@@ -259,7 +259,7 @@ def test_predictor_keypoints_follow_the_map_peaks_back_to_the_frame():
     a = np.vstack([res.transform, [0, 0, 1]])
     fin = np.isfinite(res.keypoints[:, :2]).all(axis=1)
     crop_xy = (a @ np.column_stack([res.keypoints[fin, :2], np.ones(fin.sum())]).T).T[:, :2]
-    assert np.allclose(crop_xy, decode_peaks(res.maps)[fin, :2], atol=1e-6)
+    assert np.allclose(crop_xy, decode_peaks(res.maps, decoder=pred.decoder)[fin, :2], atol=1e-6)
 
 
 def test_network_passes_run_on_their_own_thread_count_and_leave_torchs_alone(tmp_path):
@@ -468,7 +468,9 @@ def test_a_frames_views_in_one_network_pass_give_the_keypoints_of_one_view_at_a_
     det.predictor.model.forward = counting
     many = det.detect_many(images, cameras=names, index=4, mattes=mattes)
     second = sum(CPMPredictor._keypoint_box(det.predictor.predict_box(im, None)) is not None for im in images[1:])
-    assert calls[:2] == [3, second] and second >= 1  # the first passes together, then the second ones
+    per_view = 2 if det.flip_test else 1  # a crop and its mirror image
+    # the first passes together, then the second ones
+    assert calls[:2] == [3 * per_view, second * per_view] and second >= 1
     # measured: with the matte (one pass) 2e-5 px and 1e-6 in the maps; without, the first pass's
     # keypoints move the second pass's crop a little: 1e-3 px, 1e-4 in the maps
     for a, b, tol in zip(one, many, (1e-4, 5e-3, 5e-3), strict=True):
