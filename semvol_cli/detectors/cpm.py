@@ -101,9 +101,9 @@ KEYPOINT_BOX_GROWTH = 0.05
 #: torch threads of the inference passes by default (module notes)
 INFERENCE_THREADS = 1
 #: whether crops also run mirrored by default (:class:`CPMPredictor` ``flip_test``; docs/labels.md measures it)
-DEFAULT_FLIP_TEST = False
+DEFAULT_FLIP_TEST = True
 #: sub-cell decoder of the peaks by default (:func:`~semvol_cli.detectors.cpm_model.decode_peaks`)
-DEFAULT_DECODER = "parabola"
+DEFAULT_DECODER = "taylor"
 _TRAIN_HINT = ("train one with `semvol train-labeller DATASET -o cpm.pt` on a `semvol synth dataset` "
                "and pass it with --model")
 

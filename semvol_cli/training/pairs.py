@@ -362,6 +362,13 @@ def _reusable(path: Path, config: PairsConfig) -> bool:
         if now is not None and now != made_with:
             raise StoreError(f"{path} holds pairs labelled by other cpm weights (sha256 {made_with[:12]}, the "
                              f"packaged ones are {now[:12]}); use another --pairs folder or delete it")
+        labels = block.pvh.get("labels") or {}
+        # stores of a semvol before the flip test and the decoders were labelled without them
+        made = labels.get("flip_test", False), labels.get("decoder", "parabola")
+        if made != (cpm.DEFAULT_FLIP_TEST, cpm.DEFAULT_DECODER):
+            raise StoreError(f"{path} holds pairs labelled by the cpm with flip_test={made[0]}, decoder={made[1]} "
+                             f"(the cpm now runs flip_test={cpm.DEFAULT_FLIP_TEST}, decoder={cpm.DEFAULT_DECODER}); "
+                             "use another --pairs folder or delete it")
     return True
 
 

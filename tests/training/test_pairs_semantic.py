@@ -210,3 +210,18 @@ def test_a_cached_store_labelled_by_other_cpm_weights_is_refused(dual, capture, 
         build_pairs([capture], dual.parent, config=DUAL)
     monkeypatch.undo()
     assert build_pairs([capture], dual.parent, config=DUAL).reused == 1
+
+
+def test_a_cached_store_labelled_with_other_cpm_test_time_options_is_refused(dual, capture, monkeypatch):
+    """Pairs labelled before the cpm's flip test (or with another decoder) are not reused under it."""
+    import semvol_cli.detectors.cpm as cpm
+
+    monkeypatch.setattr(cpm, "DEFAULT_FLIP_TEST", not cpm.DEFAULT_FLIP_TEST)
+    with pytest.raises(StoreError, match=f"flip_test={not cpm.DEFAULT_FLIP_TEST}, decoder"):
+        build_pairs([capture], dual.parent, config=DUAL)
+    monkeypatch.undo()
+    monkeypatch.setattr(cpm, "DEFAULT_DECODER", "softargmax")
+    with pytest.raises(StoreError, match="decoder=softargmax"):
+        build_pairs([capture], dual.parent, config=DUAL)
+    monkeypatch.undo()
+    assert build_pairs([capture], dual.parent, config=DUAL).reused == 1
