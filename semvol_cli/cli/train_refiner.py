@@ -43,7 +43,8 @@ def train_refiner(
     """Train the joint refiner that `semvol infer` runs after the network (docs/model.md, "The joint refiner")."""
     import torch
 
-    from semvol_cli.training.refine_train import RefineTrainOptions, load_refiner
+    from semvol_cli.io.refiner_file import load_refiner
+    from semvol_cli.training.refine_train import RefineTrainOptions
     from semvol_cli.training.refine_train import train_refiner as run
 
     if resume and init_from is not None:

@@ -50,11 +50,13 @@ from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.codecs import array_options, create_unit_volume
 from semvol_cli.io.model_file import MODEL_FILE, read_model_file
+from semvol_cli.io.refiner_file import load_refiner
 from semvol_cli.io.schema import PVHMeta
 from semvol_cli.io.stores import create_store, lstm_joints_name, open_typed, recorded_path
 from semvol_cli.models import build_model, denormalize_joints, quarter_turn_average, smooth_sequence
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.models.inference import inference_generator
+from semvol_cli.models.refiner import refine_sequence
 from semvol_cli.pipeline.fuse import (
     ASSUMED_FPS,
     check_labels_views,
@@ -565,8 +567,6 @@ def _load_refiner(refine: bool | Path) -> tuple[Any, Path] | None:
     path = DEFAULT_REFINER if refine is True else Path(refine)
     if refine is True and not path.is_file():
         return None
-    from semvol_cli.training.refine_train import load_refiner
-
     return load_refiner(path)[0], path
 
 
@@ -588,8 +588,6 @@ def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames
         rig = _recorded_rig(block, required=False, calibration=calibration)
         if rig is None:
             return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
-    from semvol_cli.models.refiner import refine_sequence
-
     model, path = refiner
     rays = detection_rays(labels, rig=rig, views=list(block.cameras), frames=frames)
     refined = refine_sequence(model, smooth, rays.centres, rays.directions, rays.keypoints[..., 2])

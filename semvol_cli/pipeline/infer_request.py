@@ -19,6 +19,7 @@ from semvol_cli.geometry.fusion import AUTO, FUSION_SIDES, FusionConfig
 from semvol_cli.geometry.sanity import rig_target
 from semvol_cli.io.atomic import output_lock, work_dir
 from semvol_cli.io.capture import Capture, load_capture
+from semvol_cli.io.refiner_file import load_refiner
 from semvol_cli.io.stores import check_output_path, open_typed
 from semvol_cli.models.augment import check_quarter_turns
 from semvol_cli.pipeline.fuse import check_labels_views
@@ -115,8 +116,6 @@ class InferRequest:
         if refiner is not None and not refine:
             raise ConfigError("--refiner with --no-refine: give one of them")
         if refiner is not None:
-            from semvol_cli.training.refine_train import load_refiner
-
             load_refiner(Path(refiner))  # a missing or foreign file refused before any stage runs
         fusion = (FusionConfig(prior_weight=parse_fuse_weight(fuse_weight), agree_m=fuse_agree, smooth_s=smooth_s,
                                sides=fuse_sides, gap_fill_s=gap_fill_s, lone_ray_m=lone_ray_m) if fuse else None)

@@ -25,8 +25,9 @@ from typing import Any
 import numpy as np
 import torch
 
-from semvol_cli.errors import ModelFileError, ParameterError
+from semvol_cli.errors import ParameterError
 from semvol_cli.io.atomic import atomic_file
+from semvol_cli.io.refiner_file import KIND, load_refiner, save_refiner
 from semvol_cli.io.torch_files import read_torch_file
 from semvol_cli.models.refiner import JointRefiner, RefinerConfig
 from semvol_cli.synth.random_rig import RigRanges
@@ -37,10 +38,7 @@ from semvol_cli.training.stream import StreamConfig
 
 log = logging.getLogger(__name__)
 
-__all__ = ["RefineTrainOptions", "load_refiner", "save_refiner", "train_refiner"]
-
-KIND = "semvol-refiner"
-
+__all__ = ["RefineTrainOptions", "train_refiner"]
 
 @dataclass(frozen=True, kw_only=True)
 class RefineTrainOptions:
@@ -102,34 +100,6 @@ class RefineTrainOptions:
             raise ParameterError(f"train-refiner: minutes={self.minutes}, batch={self.batch}, window={self.window}"
                                  f", lr={self.lr} and val_every={self.val_every} must be > 0, val_windows="
                                  f"{self.val_windows} >= 2", "minutes")
-
-
-def save_refiner(path: Path, model: JointRefiner, *, meta: dict[str, Any] | None = None) -> None:
-    """Write refiner weights (``torch.save`` of ``{"format", "kind", "config", "state_dict", "meta"}``)."""
-    data = {"format": 1, "kind": KIND, "config": model.config.to_dict(),
-            "state_dict": {k: v.detach().cpu() for k, v in model.state_dict().items()}, "meta": meta or {}}
-    with atomic_file(Path(path)) as tmp:
-        torch.save(data, tmp)
-
-
-def load_refiner(path: Path) -> tuple[JointRefiner, dict[str, Any]]:
-    """A refiner and its ``meta`` from a file of :func:`save_refiner`.
-
-    Raises
-    ------
-    ModelFileError
-        If the file is missing, unreadable or not a refiner's.
-    """
-    data = read_torch_file(path, kinds=(KIND,), what="a semvol refiner file",
-                           fix="give a file written by `semvol train-refiner`")
-    model = JointRefiner(RefinerConfig.from_dict(data["config"]))
-    try:
-        model.load_state_dict(data["state_dict"])
-    except RuntimeError as exc:
-        raise ModelFileError(f"{path}: its weights do not fit its config ({str(exc).splitlines()[0]}); "
-                             "write it again with `semvol train-refiner`") from None
-    model.eval()
-    return model, dict(data.get("meta") or {})
 
 
 def _tensors(batch: dict[str, np.ndarray]) -> dict[str, torch.Tensor]:

@@ -4,8 +4,8 @@ from __future__ import annotations
 
 from pathlib import Path
 
+from semvol_cli.io.refiner_file import load_refiner
 from semvol_cli.testing import one_line_error, run_cli
-from semvol_cli.training.refine_train import load_refiner
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
 

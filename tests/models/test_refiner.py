@@ -11,6 +11,7 @@ import pytest
 import torch
 
 from semvol_cli.errors import ModelFileError, ParameterError, ShapeError
+from semvol_cli.io.refiner_file import load_refiner, save_refiner
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.models.refiner import (
     EVIDENCE_CHANNELS,
@@ -22,7 +23,7 @@ from semvol_cli.models.refiner import (
     ray_evidence,
     refine_sequence,
 )
-from semvol_cli.training.refine_train import RefineTrainOptions, load_refiner, save_refiner, train_refiner
+from semvol_cli.training.refine_train import RefineTrainOptions, train_refiner
 
 MOTION = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "motion"
 

@@ -14,12 +14,12 @@ import torch
 
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints_csv import read_joints_csv
+from semvol_cli.io.refiner_file import save_refiner
 from semvol_cli.io.stores import open_store
 from semvol_cli.joints import JOINT_NAMES
 from semvol_cli.models.refiner import JointRefiner, RefinerConfig, RefinerStage
 from semvol_cli.pipeline.infer import DEFAULT_MODEL, DEFAULT_REFINER, build_capture_pvh, infer_store, load_trained
 from semvol_cli.testing import edited_store
-from semvol_cli.training.refine_train import save_refiner
 
 EXAMPLE = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "example_capture"
 FRAMES = 6
