@@ -161,7 +161,7 @@ def _infer_request(capture: str | Path, output: str | Path, people: tuple[Path, 
                         budget=MemoryBudget.from_option(o["max_memory"]),
                         exclude=PeopleExclusion.from_options(_path(o["subject_joints"]),
                                                              [Path(p) for p in o["other_joints"]]), people=people,
-                        refine=o.get("refine", True) if isinstance(o.get("refine", True), bool) else Path(o["refine"]))
+                        refine=o["refine"] if isinstance(o["refine"], bool) else Path(o["refine"]))
 
 
 def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", shape: str | None = None,

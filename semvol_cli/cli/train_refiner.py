@@ -10,9 +10,6 @@ import typer
 from semvol_cli.cli._common import console, handle_errors, progress_bar
 from semvol_cli.errors import ConfigError
 
-#: the packaged clip: what the refiner trains on when no ``--mocap`` folder is given
-PACKAGED_MOTION = Path(__file__).resolve().parents[1] / "data" / "motion"
-
 
 def register(app: typer.Typer) -> None:
     app.command("train-refiner")(train_refiner)
@@ -43,6 +40,7 @@ def train_refiner(
     """Train the joint refiner that `semvol infer` runs after the network (docs/model.md, "The joint refiner")."""
     import torch
 
+    from semvol_cli.cli.train_stream import PACKAGED_MOTION  # the same packaged clip as train --stream
     from semvol_cli.io.refiner_file import load_refiner
     from semvol_cli.training.refine_train import RefineTrainOptions
     from semvol_cli.training.refine_train import train_refiner as run

@@ -263,6 +263,11 @@ def _invert(a: np.ndarray) -> np.ndarray:
     return cv2.invertAffineTransform(a)
 
 
+def _check_decoder(decoder: str) -> None:
+    if decoder not in DECODERS:
+        raise ParameterError(f"decoder={decoder!r}: choose one of {', '.join(DECODERS)}")
+
+
 def frame_keypoints(maps: np.ndarray, transform: np.ndarray, shape: tuple[int, int], *,
                     decoder: str = DEFAULT_DECODER) -> np.ndarray:
     """Keypoints in full-frame pixels of a crop's maps.
@@ -334,8 +339,7 @@ class CPMPredictor:
 
     def __init__(self, model: CPM, *, threads: int | None = INFERENCE_THREADS, separate_sides: bool = True,
                  flip_test: bool = DEFAULT_FLIP_TEST, decoder: str = DEFAULT_DECODER) -> None:
-        if decoder not in DECODERS:
-            raise ParameterError(f"decoder={decoder!r}: choose one of {', '.join(DECODERS)}")
+        _check_decoder(decoder)
         self.model = model.eval()
         self.config: CPMConfig = model.config
         self.threads = threads
@@ -491,8 +495,7 @@ class CPMDetector:
     def __init__(self, *, model: Path | None = None, threads: int | None = INFERENCE_THREADS,
                  beliefs: bool = True, separate_sides: bool = True, flip_test: bool = DEFAULT_FLIP_TEST,
                  decoder: str = DEFAULT_DECODER) -> None:
-        if decoder not in DECODERS:
-            raise ParameterError(f"decoder={decoder!r}: choose one of {', '.join(DECODERS)}")
+        _check_decoder(decoder)
         self.model_path = None if model is None else Path(model)
         self.threads = threads
         self.beliefs = bool(beliefs)

@@ -27,6 +27,7 @@ from __future__ import annotations
 from dataclasses import asdict, dataclass
 from typing import Any
 
+import numpy as np
 import torch
 from torch import nn
 
@@ -279,23 +280,21 @@ def refine_sequence(model: JointRefiner, joints, centres, directions, conf, *, c
     -------
     (T, 26, 3) float64 ndarray
     """
-    import numpy as np
-
     joints = np.asarray(joints, dtype=np.float64)
-    t = joints.shape[0]
+    centres, directions = np.asarray(centres, dtype=np.float32), np.asarray(directions, dtype=np.float32)
+    conf = np.nan_to_num(np.asarray(conf, dtype=np.float32), nan=0.0)
+    t, v = joints.shape[0], centres.shape[0]
     check_shape("joints", joints, (None, N_JOINTS, 3))
-    v = np.asarray(centres).shape[0]
-    check_shape("centres", np.asarray(centres), (v, 3))
-    check_shape("directions", np.asarray(directions), (t, v, N_JOINTS, 3))
-    check_shape("conf", np.asarray(conf), (t, v, N_JOINTS))
+    check_shape("centres", centres, (v, 3))
+    check_shape("directions", directions, (t, v, N_JOINTS, 3))
+    check_shape("conf", conf, (t, v, N_JOINTS))
     out = joints.copy()
     ok = np.flatnonzero(np.isfinite(joints).all(axis=(1, 2)))
     model.eval()
-    cen = torch.as_tensor(np.asarray(centres), dtype=torch.float32)
+    cen = torch.from_numpy(centres)
     for i in range(0, len(ok), chunk):
         sel = ok[i:i + chunk]
-        j = torch.as_tensor(joints[sel], dtype=torch.float32)
-        d = torch.as_tensor(np.asarray(directions)[sel], dtype=torch.float32)
-        c = torch.as_tensor(np.nan_to_num(np.asarray(conf)[sel], nan=0.0), dtype=torch.float32)
-        out[sel] = model(j, cen.expand(len(sel), -1, -1), d, c)[-1].double().numpy()
+        j = torch.from_numpy(joints[sel].astype(np.float32))
+        out[sel] = model(j, cen.expand(len(sel), -1, -1), torch.from_numpy(directions[sel]),
+                         torch.from_numpy(conf[sel]))[-1].double().numpy()
     return out

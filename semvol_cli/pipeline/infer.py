@@ -515,12 +515,13 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                     advance(b1 - b0)
         with stage("lstm"):
             raw, smooth = _world_joints(loaded, norm, origin, present, vs, res)
+        # the labels store and the calibration that the refiner and the fusion read, found once for both
+        detections = (None if refiner is None and fusion is None else
+                      _detections(block, labels=labels, rig=rig, calibration=calibration, required=fusion is not None))
         with stage("refine"):
-            refined, refine_record = _refined_joints(refiner, smooth, frames, block, labels=labels, rig=rig,
-                                                     calibration=calibration, fps=fps)
+            refined, refine_record = _refined_joints(refiner, smooth, frames, block, detections, fps=fps)
         with stage("fusion"):
-            final, record = _final_joints(smooth, frames, block, fusion=fusion, labels=labels, rig=rig, fps=fps,
-                                          calibration=calibration)
+            final, record = _final_joints(smooth, frames, block, fusion=fusion, detections=detections, fps=fps)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record, "refiner": refine_record}
         with stage("write"):
             _write_frame_arrays(g, (("joints_raw", raw, ("t", "joint", "xyz")),
@@ -571,24 +572,39 @@ def _load_refiner(refine: bool | Path) -> tuple[Any, Path] | None:
     return load_refiner(path)[0].to(memory_format=torch.channels_last_3d), path
 
 
-def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames: np.ndarray, block: PVHMeta, *,
-                    labels: Path | None, rig: Rig | None, calibration: Path | None = None,
+def _detections(block: PVHMeta, *, labels: Path | None, rig: Rig | None, calibration: Path | None,
+                required: bool) -> tuple[Path | None, Rig | None, str | None]:
+    """The labels store (the given one, else the one the PVH's channels were made from) and the capture's
+    calibration that the refiner and the fusion read, and why they cannot be used (None if they can).
+
+    Where ``required`` and the user gave the labels or the calibration file, a missing calibration raises
+    (:func:`_recorded_rig`)."""
+    given = labels is not None
+    labels = Path(labels) if given else labels_for_fusion(block)
+    if labels is None:
+        return None, rig, "no labels store"
+    if rig is None:
+        rig = _recorded_rig(block, required=required and (given or calibration is not None), calibration=calibration)
+        if rig is None:
+            return labels, None, "the capture's calibration was not found"
+    return labels, rig, None
+
+
+def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames: np.ndarray, block: PVHMeta,
+                    detections: tuple[Path | None, Rig | None, str | None] | None, *,
                     fps: float | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """``joints_refined`` of the result store (the LSTM's where no refiner or no detections) and its record.
 
-    The refiner places each frame's joints on its own; its tracks are then smoothed with a Gaussian of
-    :data:`REFINED_SMOOTH_S` seconds (at ``fps``, else :data:`~semvol_cli.pipeline.fuse.ASSUMED_FPS`),
-    continued as straight lines beyond a run's ends (a steady motion is not held back there).
+    ``detections``: :func:`_detections`' answer. The refiner places each frame's joints on its own; its tracks
+    are then smoothed with a Gaussian of :data:`REFINED_SMOOTH_S` seconds (at ``fps``, else
+    :data:`~semvol_cli.pipeline.fuse.ASSUMED_FPS`), continued as straight lines beyond a run's ends (a steady
+    motion is not held back there).
     """
-    if refiner is None:
+    if refiner is None or detections is None:
         return smooth, {"applied": False, "reason": "no refiner (--no-refine, or none packaged)"}
-    labels = Path(labels) if labels is not None else labels_for_fusion(block)
-    if labels is None:
-        return smooth, {"applied": False, "reason": "no labels store"}
-    if rig is None:
-        rig = _recorded_rig(block, required=False, calibration=calibration)
-        if rig is None:
-            return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
+    labels, rig, reason = detections
+    if reason is not None:
+        return smooth, {"applied": False, "reason": reason}
     model, path = refiner
     rays = detection_rays(labels, rig=rig, views=list(block.cameras), frames=frames)
     refined = refine_sequence(model, smooth, rays.centres, rays.directions, rays.keypoints[..., 2])
@@ -603,21 +619,17 @@ def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames
 
 
 def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: PVHMeta, *, fusion: FusionConfig | None,
-                  labels: Path | None, rig: Rig | None, fps: float | None,
-                  calibration: Path | None = None) -> tuple[np.ndarray, dict[str, Any]]:
-    """``joints`` of the result store and the ``fusion`` record of its attrs."""
-    if fusion is None:
+                  detections: tuple[Path | None, Rig | None, str | None] | None,
+                  fps: float | None) -> tuple[np.ndarray, dict[str, Any]]:
+    """``joints`` of the result store and the ``fusion`` record of its attrs (``detections``: :func:`_detections`')."""
+    if fusion is None or detections is None:
         log.info("joints: the LSTM's (fusion with the 2D detections switched off)")
         return smooth, {"applied": False, "reason": "switched off (--no-fuse)"}
-    given = labels is not None
-    labels = Path(labels) if given else labels_for_fusion(block)
+    labels, rig, reason = detections
     if labels is None:
         log.info("joints: the LSTM's (the PVH records no 2D detections to fuse with; pass --labels LABELS)")
-        return smooth, {"applied": False, "reason": "no labels store"}
-    if rig is None:
-        rig = _recorded_rig(block, required=given or calibration is not None, calibration=calibration)
-        if rig is None:
-            return smooth, {"applied": False, "reason": "the capture's calibration was not found"}
+    if reason is not None:
+        return smooth, {"applied": False, "reason": reason}
     views = list(block.cameras)
     res = fuse_with_labels(smooth, frames, labels=labels, rig=rig, views=views, config=fusion, fps=fps)
     return res.joints, {"applied": True, **res.record}

@@ -20,11 +20,10 @@ from typing import Any
 import numpy as np
 
 from semvol_cli.errors import ParameterError
-from semvol_cli.imaging.joint_maps import person_scale_px
 from semvol_cli.joints import N_JOINTS
 from semvol_cli.training.detector_noise import corrupt_keypoints
 from semvol_cli.training.motion_library import MotionLibrary
-from semvol_cli.training.stream import _LEG_SWAP_FROM, SampleMaker, StreamConfig, leg_swap_index
+from semvol_cli.training.stream import SampleMaker, StreamConfig, leg_swap_index, view_truth
 
 __all__ = ["EstimateNoise", "RefineSampleMaker", "collate_refine"]
 
@@ -143,21 +142,15 @@ class RefineSampleMaker(SampleMaker):
             return None
         joints, views, info, layout = scene.joints, scene.views, scene.info, scene.layout
         joint_set = c.detector.draw_joint_set(rng)
-        order = None
-        if rng.random() < c.leg_swap:
-            w = np.asarray(c.leg_swap_from, dtype=float)
-            order = leg_swap_index(_LEG_SWAP_FROM[int(rng.choice(3, p=w / w.sum()))])
+        order, _ = self._leg_swap(rng)
         t_count, v_count = joints.shape[0], len(views)
         directions = np.zeros((t_count, v_count, N_JOINTS, 3), dtype=np.float32)
         conf = np.zeros((t_count, v_count, N_JOINTS), dtype=np.float32)
         for t in range(t_count):
-            seen = joints[t] if order is None else joints[t][order]
             for v, cam in enumerate(views):
-                pix, depth = cam.project(seen)
-                truth = np.where((depth > 0.1)[:, None], pix, np.nan)
-                size_px = person_scale_px(np.concatenate([truth, np.ones((N_JOINTS, 1))], axis=1))
+                truth, size_px, visible = view_truth(cam, joints[t], order)
                 kp = corrupt_keypoints(truth, rng, c.detector, person_px=size_px, joint_set=joint_set,
-                                       visible=cam.in_image(pix, depth))
+                                       visible=visible)
                 ok = np.isfinite(kp[:, :2]).all(1) & (kp[:, 2] > 0)
                 if ok.any():
                     directions[t, v, ok] = cam.keypoint_rays(kp[ok, :2])

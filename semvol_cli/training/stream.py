@@ -60,7 +60,7 @@ from semvol_cli.volume.semantic import SemanticConfig, SemanticPVHBuilder
 
 log = logging.getLogger(__name__)
 
-__all__ = ["Sample", "SampleMaker", "StreamConfig", "leg_swap_index"]
+__all__ = ["Sample", "SampleMaker", "StreamConfig", "leg_swap_index", "view_truth"]
 
 _MIRROR = np.diag([-1.0, 1.0, 1.0])
 
@@ -287,6 +287,32 @@ def leg_swap_index(start: str) -> np.ndarray:
     return idx
 
 
+def view_truth(cam: Camera, joints: np.ndarray, order: np.ndarray | None = None
+               ) -> tuple[np.ndarray, float, np.ndarray]:
+    """One view's true 2D joints, as a detector with joint order ``order`` (None: the true one) sees them.
+
+    Parameters
+    ----------
+    cam : Camera
+    joints : (26, 3) ndarray
+        World metres.
+    order : (26,) int ndarray, optional
+
+    Returns
+    -------
+    truth : (26, 2) ndarray
+        Pixels; NaN behind the camera.
+    person_px : float
+        The person's size in the image (:func:`~semvol_cli.imaging.joint_maps.person_scale_px`).
+    visible : (26,) bool ndarray
+        Joints in front of the camera and inside the image.
+    """
+    pix, depth = cam.project(joints if order is None else joints[order])
+    truth = np.where((depth > 0.1)[:, None], pix, np.nan)
+    size_px = person_scale_px(np.concatenate([truth, np.ones((len(truth), 1))], axis=1))
+    return truth, size_px, cam.in_image(pix, depth)
+
+
 def _yaw(angle: float) -> np.ndarray:
     return rotation_about(np.array([0.0, 0.0, 1.0]), angle)
 
@@ -381,16 +407,22 @@ class SampleMaker:
         for cam in work:
             mask = silhouette(cam, proxy, self.proxy_faces)
             extra = silhouette(cam, other, self.proxy_faces) if other is not None else None
-            pix, depth = cam.project(joints if order is None else joints[order])
-            truth = np.where((depth > 0.1)[:, None], pix, np.nan)
-            size_px = person_scale_px(np.concatenate([truth, np.ones((26, 1))], axis=1))
+            truth, size_px, visible = view_truth(cam, joints, order)
             matte = corrupt_matte(mask, rng, c.matte, person_px=size_px, keypoints=truth, extra=extra)
-            kp = corrupt_keypoints(truth, rng, c.detector, person_px=size_px, joint_set=joint_set,
-                                   visible=cam.in_image(pix, depth))
+            kp = corrupt_keypoints(truth, rng, c.detector, person_px=size_px, joint_set=joint_set, visible=visible)
             lab, _ = keypoint_labels(kp, cam.size, matte=matte)
             mattes.append(matte)
             labels.append(lab)
         return mattes, labels
+
+    def _leg_swap(self, rng: np.random.Generator) -> tuple[np.ndarray | None, str | None]:
+        """Whether a window's detections have the legs exchanged (``StreamConfig.leg_swap``) and from which
+        joint down: the detector's joint order (:func:`leg_swap_index`) and the start, or ``(None, None)``."""
+        if rng.random() >= self.config.leg_swap:
+            return None, None
+        weights = np.asarray(self.config.leg_swap_from, dtype=float)
+        start = _LEG_SWAP_FROM[int(rng.choice(3, p=weights / weights.sum()))]
+        return leg_swap_index(start), start
 
     def _placement(self, rng: np.random.Generator, posed) -> Callable[[np.ndarray], np.ndarray]:
         """The map of a posed window's points (metres, (..., 3)) onto the stage: its first hips to a random
@@ -437,13 +469,8 @@ class SampleMaker:
             d, b = rng.uniform(0.9, 2.5), rng.uniform(0, 2 * np.pi)
             bystander = (np.array([d * np.cos(b), d * np.sin(b), 0.0]), _yaw(rng.uniform(0, 2 * np.pi)))
         joint_set = c.detector.draw_joint_set(rng)
-        order, swap_from = None, None
         # drawn apart from ``rng``: the other draws of a sample are those of a stream without leg swaps
-        side_rng = np.random.default_rng([self.seed, int(index), _LEG_SWAP_STREAM])
-        if side_rng.random() < c.leg_swap:
-            weights = np.asarray(c.leg_swap_from, dtype=float)
-            swap_from = _LEG_SWAP_FROM[int(side_rng.choice(3, p=weights / weights.sum()))]
-            order = leg_swap_index(swap_from)
+        order, swap_from = self._leg_swap(np.random.default_rng([self.seed, int(index), _LEG_SWAP_STREAM]))
         rig_work = type(rig)(cameras=tuple(work), source=rig.source)
         locator = SubjectLocator(work, SearchBox.around_rig(rig_work), config=c.pvh)
         builder = SemanticPVHBuilder(work, c.pvh, c.semantic)
