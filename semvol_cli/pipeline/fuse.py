@@ -11,7 +11,7 @@ from __future__ import annotations
 
 import logging
 from collections.abc import Sequence
-from dataclasses import dataclass
+from dataclasses import dataclass, replace
 from pathlib import Path
 from typing import TYPE_CHECKING, Any
 
@@ -39,7 +39,7 @@ if TYPE_CHECKING:
     from semvol_cli.geometry.rig import Rig
 
 __all__ = ["LOW_AGREEMENT_SHARE", "DetectionRays", "FusionResult", "check_labels_views", "detection_rays",
-           "frame_step", "fuse_with_labels", "labels_for_fusion"]
+           "frame_step", "fuse_with_labels", "labels_for_fusion", "sided_rays"]
 
 log = logging.getLogger(__name__)
 
@@ -131,6 +131,19 @@ def detection_rays(labels: Path, *, rig: Rig, views: Sequence[str], frames: np.n
                          directions=directions, meta=meta)
 
 
+def sided_rays(rays: DetectionRays, prior: np.ndarray, *, rig: Rig,
+               config: FusionConfig | None = None) -> tuple[DetectionRays, dict[str, Any]]:
+    """``rays`` with the limb chains the network's joints ``prior`` (``(T, 26, 3)``, world metres)
+    exchange in some views, as the fusion reads them (``FusionConfig.sides``: :func:`_prior_sides`),
+    and the record of what was done. The joint refiner reads the same rays (docs/model.md)."""
+    config = config or FusionConfig()
+    sides, swaps = _prior_sides(config, rays.meta, rig, rays.views, rays.keypoints, prior)
+    if swaps is None:
+        return rays, sides
+    return replace(rays, keypoints=apply_swaps(rays.keypoints, swaps),
+                   directions=apply_swaps(rays.directions, swaps)), sides
+
+
 def _prior_sides(config: FusionConfig, meta: LabelsMeta, rig: Rig, views: Sequence[str],
                  keypoints: np.ndarray, prior: np.ndarray) -> tuple[dict[str, Any], np.ndarray | None]:
     """``FusionConfig.sides == "prior"``: the network's joints choose the views' arms
@@ -188,13 +201,10 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     check_shape("prior", prior, (None, N_JOINTS, 3))
     frames = np.asarray(frames)
     check_shape("frames", frames, (prior.shape[0],))
-    rays = detection_rays(labels, rig=rig, views=views, frames=frames)
+    rays, sides = sided_rays(detection_rays(labels, rig=rig, views=views, frames=frames), prior, rig=rig,
+                             config=config)
     used, centres, directions, meta = rays.views, rays.centres, rays.directions, rays.meta
-    keypoints = rays.keypoints
-    sides, swaps = _prior_sides(config, meta, rig, used, keypoints, prior)
-    if swaps is not None:
-        keypoints, directions = apply_swaps(keypoints, swaps), apply_swaps(directions, swaps)
-    conf = keypoints[..., 2]
+    conf = rays.keypoints[..., 2]
     counted = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence,
                           agree_m=config.agree_m)
     weights = np.where(counted, conf, 0.0)

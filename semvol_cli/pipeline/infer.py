@@ -63,6 +63,7 @@ from semvol_cli.pipeline.fuse import (
     detection_rays,
     fuse_with_labels,
     labels_for_fusion,
+    sided_rays,
 )
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import DEFAULT_LABELLER, make_labeller
@@ -476,11 +477,7 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
     origin = np.asarray(src["origin"][:])
     frames = np.asarray(src["frame_index"][:])
     n = len(frames)
-    bad = np.flatnonzero(present & ~np.all(np.isfinite(origin), axis=-1))
-    if bad.size:
-        more = f" and {bad.size - 1} more" if bad.size > 1 else ""
-        raise StoreError(f"{pvh_path}: the grid origin of frame {int(frames[bad[0]])}{more} is not finite; the "
-                         "store is damaged: build it again with `semvol build-pvh`")
+    _check_origins(Path(pvh_path), present, origin, frames)
     vs = block.voxel_size_m
     attrs = block.stage_attrs() | {"channel_names": [names[i] for i in reads][:cfg.out_channels],
                     "source_pvh": recorded_path(pvh_path), "fps": fps,
@@ -519,7 +516,8 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
         detections = (None if refiner is None and fusion is None else
                       _detections(block, labels=labels, rig=rig, calibration=calibration, required=fusion is not None))
         with stage("refine"):
-            refined, refine_record = _refined_joints(refiner, smooth, frames, block, detections, fps=fps)
+            refined, refine_record = _refined_joints(refiner, smooth, frames, block, detections, fusion=fusion,
+                                                     fps=fps)
         with stage("fusion"):
             final, record = _final_joints(smooth, frames, block, fusion=fusion, detections=detections, fps=fps)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record, "refiner": refine_record}
@@ -532,6 +530,15 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                                     ("frame_index", frames, ("t",))))
     log.info("read %s (%d frames, %d with a subject); wrote %s", pvh_path, n, int(present.sum()), out)
     return InferResult(path=Path(out), frames=n, present=int(present.sum()))
+
+
+def _check_origins(pvh_path: Path, present: np.ndarray, origin: np.ndarray, frames: np.ndarray) -> None:
+    """A :class:`StoreError` if a present frame's ``(3,)`` grid origin (of ``(t, 3)``) is not finite."""
+    bad = np.flatnonzero(present & ~np.all(np.isfinite(origin), axis=-1))
+    if bad.size:
+        more = f" and {bad.size - 1} more" if bad.size > 1 else ""
+        raise StoreError(f"{pvh_path}: the grid origin of frame {int(frames[bad[0]])}{more} is not finite; the "
+                         "store is damaged: build it again with `semvol build-pvh`")
 
 
 def _write_frame_arrays(group: Any, arrays: Sequence[tuple[str, np.ndarray, tuple[str, ...]]]) -> None:
@@ -592,10 +599,12 @@ def _detections(block: PVHMeta, *, labels: Path | None, rig: Rig | None, calibra
 
 def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames: np.ndarray, block: PVHMeta,
                     detections: tuple[Path | None, Rig | None, str | None] | None, *,
-                    fps: float | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+                    fusion: FusionConfig | None = None, fps: float | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """``joints_refined`` of the result store (the LSTM's where no refiner or no detections) and its record.
 
-    ``detections``: :func:`_detections`' answer. The refiner places each frame's joints on its own; its tracks
+    ``detections``: :func:`_detections`' answer; ``fusion``: the fusion's configuration, whose ``sides`` decide
+    the views' limb chains the refiner reads as the fusion does (default when None). The refiner places each
+    frame's joints on its own; its tracks
     are then smoothed with a Gaussian of :data:`REFINED_SMOOTH_S` seconds (at ``fps``, else
     :data:`~semvol_cli.pipeline.fuse.ASSUMED_FPS`), continued as straight lines beyond a run's ends (a steady
     motion is not held back there).
@@ -606,7 +615,9 @@ def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames
     if reason is not None:
         return smooth, {"applied": False, "reason": reason}
     model, path = refiner
-    rays = detection_rays(labels, rig=rig, views=list(block.cameras), frames=frames)
+    # the views' limb chains that the LSTM's joints exchange, as the fusion reads them (2-view renders 70.4 -> 69.3 mm)
+    rays, sides = sided_rays(detection_rays(labels, rig=rig, views=list(block.cameras), frames=frames), smooth,
+                             rig=rig, config=fusion)
     refined = refine_sequence(model, smooth, rays.centres, rays.directions, rays.keypoints[..., 2])
     step = float(np.median(np.diff(frames))) if len(frames) > 1 else 1.0
     sigma = REFINED_SMOOTH_S * float(fps or ASSUMED_FPS) / max(step, 1.0)
@@ -615,7 +626,7 @@ def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames
     log.info("joints refined from the rays of %s (%s): moved %.0f mm on average", labels, ", ".join(rays.views),
              float(np.nanmean(moved)) * 1000 if np.isfinite(moved).any() else 0.0)
     return refined, {"applied": True, "path": str(path), "views": list(rays.views), "labels": str(labels),
-                     "smooth_frames": round(sigma, 3)}
+                     "smooth_frames": round(sigma, 3), "sides": sides}
 
 
 def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: PVHMeta, *, fusion: FusionConfig | None,

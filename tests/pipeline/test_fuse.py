@@ -109,3 +109,35 @@ def test_the_network_decides_the_legs_sides_where_every_view_has_them_exchanged(
     assert record["sides"]["decided"] == ["arms", "legs"] and record["sides"]["applied"]
     assert apart > 100 and kept > 0.3 * apart  # the fusion with the wrong legs lands between the legs or beyond
     assert fixed < 25.0 and fixed < 0.25 * kept, (fixed, kept)
+
+
+def test_sided_rays_undo_a_views_exchanged_arms_where_the_labellers_sides_are_image_ordered(tmp_path):
+    """The rays the refiner and the fusion read: one view's arms exchanged come back where the store's
+    detector orders its sides by the image (the cpm's), and are left as they are where it names the body's."""
+    from semvol_cli.joints import SIDE_CHAINS
+    from semvol_cli.pipeline.fuse import detection_rays, sided_rays
+
+    labels, frames, truth = _truth_labels(tmp_path)
+    with load_capture(EXAMPLE, frames=slice(0, 1)) as cap:
+        rig = cap.rig
+    exact = detection_rays(labels, rig=rig, views=VIEWS, frames=frames)
+    g = zarr.open_group(str(labels), mode="r+")
+    kp = np.asarray(g["keypoints"][:])
+    left, right = (list(c) for c in SIDE_CHAINS["arms"])
+    kp[:, 1, left + right] = kp[:, 1, right + left]  # cam_02's arms exchanged
+    g["keypoints"][:] = kp
+    prior = truth + np.random.default_rng(2).normal(0, 0.02, truth.shape)
+    for detector, undone in (("body", False), ("image", True)):
+        attrs = dict(g.attrs["semvol"])
+        attrs["sides"] = dict(attrs.get("sides") or {}) | {"detector": detector}
+        g.attrs["semvol"] = attrs
+        record_manifest(Path(labels))
+        rays = detection_rays(labels, rig=rig, views=VIEWS, frames=frames)
+        out, record = sided_rays(rays, prior, rig=rig)
+        assert record["applied"] is undone
+        if undone:
+            assert record["frames_changed"][list(SIDE_CHAINS).index("arms")] == len(frames)
+            np.testing.assert_allclose(out.keypoints, exact.keypoints)
+            np.testing.assert_allclose(out.directions, exact.directions, atol=1e-12)
+        else:
+            assert out is rays

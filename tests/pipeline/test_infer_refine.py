@@ -94,6 +94,7 @@ def test_a_refiner_of_the_rays_crossing_brings_the_joints_to_exact_detections(ru
     g = run["on"]
     record = g.attrs["semvol"]["refiner"]
     assert record["applied"] is True and record["views"] == ["cam_01", "cam_02"]
+    assert record["sides"]["applied"] and record["sides"]["decided"] == ["arms"]  # the cpm's: as the fusion reads them
     lstm, refined = np.asarray(g["joints_lstm"][:]), np.asarray(g["joints_refined"][:])
     assert np.isfinite(refined).all() and not np.array_equal(refined, lstm)
     np.testing.assert_array_equal(lstm, np.asarray(run["off"]["joints_lstm"][:]))  # the network is unchanged
