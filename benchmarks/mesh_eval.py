@@ -6,7 +6,9 @@ For each capture folder with a ground-truth occupancy (``ground_truth/occupancy.
 --grid-like``), both resampled onto the result's grids, and prints, per capture and mesh option set:
 
 * volume MSE of the refined volume and of the 2-camera PVH against the all-camera PVH, and
-  their ratio (issue 18's target: refined ≤ 25 % of the input's);
+  their ratio (issue 18's target: refined ≤ 25 % of the input's); and, per voxel of the result's
+  grids, the MSE of every volume (the capsule body of the joints box-averaged onto the grids) against
+  the all-camera PVH and against the true occupancy;
 * for meshes of the refined volume, of the capsule body around the result's joints
   (``export-mesh --shape body``, 2 cm voxels), of the 2-camera PVH and of the all-camera PVH
   (marching cubes at 0.5 as ``semvol export-mesh`` does): pieces, the largest piece's share of the enclosed volume,
@@ -69,6 +71,32 @@ def _resample(volume: np.ndarray, src: VoxelGrid, dst: VoxelGrid) -> np.ndarray:
     idx = (world - src.origin) / src.voxel_size  # (x, y, z) voxel coordinates of src
     coords = np.stack([idx[..., 2], idx[..., 1], idx[..., 0]])
     return map_coordinates(volume.astype(np.float32), coords, order=1, mode="constant", cval=0.0)
+
+
+def _box_mean(volume: np.ndarray, src: VoxelGrid, dst: VoxelGrid, sub: int = 3) -> np.ndarray:
+    """``volume`` on ``src`` averaged over each voxel of ``dst`` (``sub``³ trilinear samples per voxel,
+    0 outside): the occupied share of each of ``dst``'s voxels, as a PVH or the true occupancy holds it."""
+    fine = VoxelGrid(origin=dst.origin - dst.voxel_size * (sub - 1) / (2 * sub), voxel_size=dst.voxel_size / sub,
+                     shape=tuple(n * sub for n in dst.shape))
+    v = _resample(volume, src, fine)
+    nz, ny, nx = dst.shape
+    return v.reshape(nz, sub, ny, sub, nx, sub).mean(axis=(1, 3, 5))
+
+
+def _volume_mses(vols: dict[str, list], radii: np.ndarray) -> dict[str, dict[str, float]]:
+    """Mean squared error (occupancy fractions, per voxel of the result's grids) of each volume kind
+    against the all-camera PVH and against the true occupancy; the body shape box-averaged onto the grids."""
+    errs: dict[str, dict[str, list]] = {k: {"pvh_all": [], "truth": []} for k in KINDS}
+    for t, grid in enumerate(vols["grid"]):
+        true_vol, true_grid = vols["truth"][t]
+        truth = _box_mean(true_vol, true_grid, grid, sub=2)
+        made = body_occupancy(vols["joints"][t], radii)
+        on_grid = {"refined": vols["refined"][t], "pvh2": vols["pvh2"][t], "pvh_all": vols["pvh_all"][t],
+                   "body": np.zeros_like(truth) if made is None else _box_mean(made[0], made[1], grid)}
+        for k, v in on_grid.items():
+            errs[k]["pvh_all"].append(float(np.mean((v - vols["pvh_all"][t]) ** 2)))
+            errs[k]["truth"].append(float(np.mean((v - truth) ** 2)))
+    return {k: {ref: float(np.mean(e)) for ref, e in d.items()} for k, d in errs.items()}
 
 
 def _surface_distance(a, b, rng: np.random.Generator) -> float:
@@ -139,6 +167,7 @@ def evaluate(cap: Path, result: Path, mattes: Path | None, step: int) -> dict:
     row["mse_ratio"] = row["mse_refined"] / row["mse_pvh2"]
     body = BodyModel.default()
     radii = bone_radii(body.rest_joints26, body.vertices) * size_scale(np.stack(vols["joints"]), body.rest_joints26)
+    row["volume_mse"] = _volume_mses(vols, radii)
     for name, config in OPTION_SETS.items():
         stats: dict[str, list] = {k: [] for k in KINDS}
         for t in range(0, len(vols["frames"]), step):
@@ -168,6 +197,20 @@ def _print(rows: list[dict]) -> None:
     for r in rows:
         print(f"| {r['capture']} | {r['frames']} | {r['mse_refined']:.4f} | {r['mse_pvh2']:.4f} | "
               f"{r['mse_ratio']:.2f} |")
+    print()
+    print("| capture | MSE vs all-camera PVH: refined / body / 2-camera PVH | MSE vs true occupancy: refined / body / "
+          "2-camera PVH / all-camera PVH |")
+    print("|---|---|---|")
+    for r in rows:
+        m = r["volume_mse"]
+        print(f"| {r['capture']} | {m['refined']['pvh_all']:.4f} / {m['body']['pvh_all']:.4f} / "
+              f"{m['pvh2']['pvh_all']:.4f} | {m['refined']['truth']:.4f} / {m['body']['truth']:.4f} / "
+              f"{m['pvh2']['truth']:.4f} / {m['pvh_all']['truth']:.4f} |")
+    for ref in ("pvh_all", "truth"):
+        means = {k: np.mean([r["volume_mse"][k][ref] for r in rows]) for k in KINDS}
+        print(f"mean MSE vs {ref}: " + ", ".join(f"{k} {v:.4f}" for k, v in means.items()) +
+              f"; refined / 2-camera PVH {means['refined'] / means['pvh2']:.2f}, body / 2-camera PVH "
+              f"{means['body'] / means['pvh2']:.2f}")
     for name in OPTION_SETS:
         for k in KINDS:
             vals = [r[name][k] for r in rows if k in r[name]]

@@ -32,3 +32,18 @@ def test_surface_distance_and_height_of_concentric_spheres():
     split = mesh_eval._mesh_stats(two, inner, rng)
     share = outer.volume / (outer.volume + trimesh.creation.icosphere(radius=0.1).volume)
     assert split["pieces"] == 2 and abs(split["largest_share"] - share) < 1e-6
+
+
+def test_box_mean_gives_the_occupied_share_of_each_coarse_voxel():
+    """A fine half-space (x < 0.3 m, 1 cm voxels) averaged onto 0.1 m voxels: full, empty, and the
+    voxel the plane cuts in half holds 0.5."""
+    mesh_eval = import_script("mesh_eval.py")
+    fine = VoxelGrid(origin=np.full(3, -0.1), voxel_size=0.01, shape=(80, 80, 80))
+    x = fine.origin[0] + fine.voxel_size * np.arange(80)
+    vol = np.broadcast_to((x < 0.295).astype(np.float32), (80, 80, 80)).copy()  # (z, y, x)
+    coarse = VoxelGrid(origin=np.zeros(3), voxel_size=0.1, shape=(4, 4, 5))
+    out = mesh_eval._box_mean(vol, fine, coarse, sub=4)
+    assert out.shape == (4, 4, 5)
+    np.testing.assert_allclose(out[..., :3], 1.0, atol=1e-6)   # voxels centred at x 0, 0.1, 0.2
+    np.testing.assert_allclose(out[..., 3], 0.5, atol=0.02)    # [0.25, 0.35): the plane at 0.3 halves it
+    np.testing.assert_allclose(out[..., 4], 0.0, atol=1e-6)
