@@ -33,21 +33,25 @@ import tempfile
 from pathlib import Path
 
 import numpy as np
+import trimesh
 from scipy.ndimage import map_coordinates
 from scipy.spatial import cKDTree
 
 from semvol_cli.io.stores import open_store, semvol_attrs
 from semvol_cli.synth.body import BodyModel
+from semvol_cli.synth.ground_truth import occupancy_of
 from semvol_cli.volume.body_shape import body_occupancy, bone_radii, size_scale
 from semvol_cli.volume.grid import VoxelGrid
 from semvol_cli.volume.mesh import MeshConfig, extract_mesh
+from semvol_cli.volume.skinned_body import skinned_vertices
 
 #: the option sets compared: export-mesh's defaults, and the recommended body-shape options
 OPTION_SETS = {"default": MeshConfig(),
                "upsample2_largest_smooth10": MeshConfig(upsample=2, largest=True, smooth_iterations=10)}
 #: the volumes compared: the network's refined volume, the capsule body of the result's joints
-#: (``export-mesh --shape body``), the 2-camera PVH and the all-camera PVH
-KINDS = ("refined", "body", "pvh2", "pvh_all")
+#: (``export-mesh --shape body``), the body model's surface posed by them (``--shape skinned``),
+#: the 2-camera PVH and the all-camera PVH
+KINDS = ("refined", "body", "skinned", "pvh2", "pvh_all")
 POINTS = 4000
 
 
@@ -83,6 +87,13 @@ def _box_mean(volume: np.ndarray, src: VoxelGrid, dst: VoxelGrid, sub: int = 3) 
     return v.reshape(nz, sub, ny, sub, nx, sub).mean(axis=(1, 3, 5))
 
 
+def _skinned(vols: dict[str, list], scale: float) -> tuple[np.ndarray, np.ndarray]:
+    """The body model at the take's size posed by the result's joints: (T, V, 3) vertices, (F, 3) faces."""
+    body = BodyModel.default()
+    body = body.shaped(body.height * scale)
+    return skinned_vertices(np.stack(vols["joints"]), body), body.faces
+
+
 def _volume_mses(vols: dict[str, list], radii: np.ndarray) -> dict[str, dict[str, float]]:
     """Mean squared error (occupancy fractions, per voxel of the result's grids) of each volume kind
     against the all-camera PVH and against the true occupancy; the body shape box-averaged onto the grids."""
@@ -92,7 +103,8 @@ def _volume_mses(vols: dict[str, list], radii: np.ndarray) -> dict[str, dict[str
         truth = _box_mean(true_vol, true_grid, grid, sub=2)
         made = body_occupancy(vols["joints"][t], radii)
         on_grid = {"refined": vols["refined"][t], "pvh2": vols["pvh2"][t], "pvh_all": vols["pvh_all"][t],
-                   "body": np.zeros_like(truth) if made is None else _box_mean(made[0], made[1], grid)}
+                   "body": np.zeros_like(truth) if made is None else _box_mean(made[0], made[1], grid),
+                   "skinned": occupancy_of(vols["skinned"][0][t], vols["skinned"][1], grid, supersample=3)}
         for k, v in on_grid.items():
             errs[k]["pvh_all"].append(float(np.mean((v - vols["pvh_all"][t]) ** 2)))
             errs[k]["truth"].append(float(np.mean((v - truth) ** 2)))
@@ -167,6 +179,7 @@ def evaluate(cap: Path, result: Path, mattes: Path | None, step: int) -> dict:
     row["mse_ratio"] = row["mse_refined"] / row["mse_pvh2"]
     body = BodyModel.default()
     radii = bone_radii(body.rest_joints26, body.vertices) * size_scale(np.stack(vols["joints"]), body.rest_joints26)
+    vols["skinned"] = _skinned(vols, size_scale(np.stack(vols["joints"]), body.rest_joints26))
     row["volume_mse"] = _volume_mses(vols, radii)
     for name, config in OPTION_SETS.items():
         stats: dict[str, list] = {k: [] for k in KINDS}
@@ -176,6 +189,10 @@ def evaluate(cap: Path, result: Path, mattes: Path | None, step: int) -> dict:
             if truth is None:
                 continue
             for k in stats:
+                if k == "skinned":
+                    stats[k].append(_mesh_stats(trimesh.Trimesh(vols[k][0][t], vols[k][1], process=False), truth,
+                                                rng))
+                    continue
                 made = body_occupancy(vols["joints"][t], radii) if k == "body" else (vols[k][t], vols["grid"][t])
                 mesh = None if made is None else extract_mesh(made[0], made[1], config)
                 stats[k].append(_mesh_stats(mesh, truth, rng))
@@ -198,19 +215,17 @@ def _print(rows: list[dict]) -> None:
         print(f"| {r['capture']} | {r['frames']} | {r['mse_refined']:.4f} | {r['mse_pvh2']:.4f} | "
               f"{r['mse_ratio']:.2f} |")
     print()
-    print("| capture | MSE vs all-camera PVH: refined / body / 2-camera PVH | MSE vs true occupancy: refined / body / "
-          "2-camera PVH / all-camera PVH |")
+    print("| capture | MSE vs all-camera PVH: " + " / ".join(KINDS[:-1]) + " | MSE vs true occupancy: "
+          + " / ".join(KINDS) + " |")
     print("|---|---|---|")
     for r in rows:
         m = r["volume_mse"]
-        print(f"| {r['capture']} | {m['refined']['pvh_all']:.4f} / {m['body']['pvh_all']:.4f} / "
-              f"{m['pvh2']['pvh_all']:.4f} | {m['refined']['truth']:.4f} / {m['body']['truth']:.4f} / "
-              f"{m['pvh2']['truth']:.4f} / {m['pvh_all']['truth']:.4f} |")
+        print(f"| {r['capture']} | " + " / ".join(f"{m[k]['pvh_all']:.4f}" for k in KINDS[:-1]) + " | "
+              + " / ".join(f"{m[k]['truth']:.4f}" for k in KINDS) + " |")
     for ref in ("pvh_all", "truth"):
         means = {k: np.mean([r["volume_mse"][k][ref] for r in rows]) for k in KINDS}
         print(f"mean MSE vs {ref}: " + ", ".join(f"{k} {v:.4f}" for k, v in means.items()) +
-              f"; refined / 2-camera PVH {means['refined'] / means['pvh2']:.2f}, body / 2-camera PVH "
-              f"{means['body'] / means['pvh2']:.2f}")
+              "; over the 2-camera PVH's: " + ", ".join(f"{k} {means[k] / means['pvh2']:.2f}" for k in KINDS))
     for name in OPTION_SETS:
         for k in KINDS:
             vals = [r[name][k] for r in rows if k in r[name]]

@@ -32,8 +32,10 @@ def export_mesh(
     frames: Annotated[str | None, typer.Option("--frames", help="START:STOP[:STEP] of the store's entries.")] = None,
     shape: Annotated[str | None, typer.Option("--shape", help="volume: mesh the store's volume; body (result "
                                                               "stores): the body model's girths around the joints, "
-                                                              "one watertight piece. Default: body for results, "
-                                                              "volume for PVH stores.")] = None,
+                                                              "one watertight piece; skinned (result stores): the "
+                                                              "body model's own surface posed by the joints. "
+                                                              "Default: body for results, volume for PVH "
+                                                              "stores.")] = None,
     body_voxel: Annotated[float, typer.Option("--body-voxel", help="--shape body: voxel edge in metres "
                                                                    "(0.005-0.1).")] = 0.02,
     overwrite: OverwriteOpt = False,

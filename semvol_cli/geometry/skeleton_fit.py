@@ -30,7 +30,8 @@ from semvol_cli.errors import NoSubjectError, check_shape
 from semvol_cli.geometry.joint_bounds import bone_lengths
 from semvol_cli.joints import BONES26, JOINT_NAMES, N_JOINTS
 
-__all__ = ["SKELETON_NAMES", "SKELETON_PARENTS", "SkeletonMotion", "fit_skeleton", "forward_kinematics"]
+__all__ = ["SKELETON_NAMES", "SKELETON_PARENTS", "SkeletonMotion", "fit_skeleton", "forward_kinematics",
+           "global_rotations"]
 
 #: the roots inserted at a joint with several children: (name, joint it sits at, child it carries)
 _ROOTS = (("LeftUpLegRoot", "Hips", "LeftUpLeg"), ("RightUpLegRoot", "Hips", "RightUpLeg"),
@@ -164,17 +165,22 @@ def fit_skeleton(joints: np.ndarray, rest: np.ndarray) -> SkeletonMotion:
     return SkeletonMotion(offsets=offsets, root=root, local=local)
 
 
-def forward_kinematics(motion: SkeletonMotion) -> np.ndarray:
-    """(T, J, 3) skeleton joint positions of a motion, metres (the 26 joints first)."""
+def global_rotations(motion: SkeletonMotion) -> np.ndarray:
+    """(T, J, 3, 3) each skeleton joint's rotation from the rest pose in the world (the product of the
+    local rotations from the root): it carries the rest offsets of the joint's children."""
     t_count, n = motion.local.shape[:2]
-    pos = np.zeros((t_count, n, 3))
     world = np.zeros((t_count, n, 3, 3))
     for j in _ORDER:
         p = SKELETON_PARENTS[j]
-        if p < 0:
-            world[:, j] = motion.local[:, j]
-            pos[:, j] = motion.root
-        else:
-            world[:, j] = world[:, p] @ motion.local[:, j]
-            pos[:, j] = pos[:, p] + np.einsum("tij,j->ti", world[:, p], motion.offsets[j])
+        world[:, j] = motion.local[:, j] if p < 0 else world[:, p] @ motion.local[:, j]
+    return world
+
+
+def forward_kinematics(motion: SkeletonMotion) -> np.ndarray:
+    """(T, J, 3) skeleton joint positions of a motion, metres (the 26 joints first)."""
+    world = global_rotations(motion)
+    pos = np.zeros(world.shape[:3])
+    for j in _ORDER:
+        p = SKELETON_PARENTS[j]
+        pos[:, j] = motion.root if p < 0 else pos[:, p] + np.einsum("tij,j->ti", world[:, p], motion.offsets[j])
     return pos

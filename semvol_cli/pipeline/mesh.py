@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 
-from semvol_cli.errors import ConfigError, StoreError
+from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
 from semvol_cli.io.stores import check_output_path, open_store, open_typed
@@ -19,7 +19,8 @@ from semvol_cli.pipeline.selection import parse_frames
 from semvol_cli.profiling import stage
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.volume.body_shape import BodyShapeConfig, body_occupancy, bone_radii, size_scale
-from semvol_cli.volume.mesh import MeshConfig, extract_mesh, extract_surface, needs_trimesh
+from semvol_cli.volume.mesh import MeshConfig, Surface, extract_mesh, extract_surface, needs_trimesh
+from semvol_cli.volume.skinned_body import SkinnedBody
 
 __all__ = ["MeshExportResult", "SHAPES", "export_mesh_frames", "export_meshes", "VOLUME_STAGES"]
 
@@ -28,8 +29,9 @@ log = logging.getLogger(__name__)
 #: stores that hold per-frame volumes in a ``pvh``-shaped array, and that array's name
 VOLUME_STAGES = {"pvh": "pvh", "result": "volume"}
 #: what ``export-mesh --shape`` meshes: the store's volume, or (result stores) the capsule body
-#: around the joints (:mod:`semvol_cli.volume.body_shape`)
-SHAPES = ("volume", "body")
+#: around the joints (:mod:`semvol_cli.volume.body_shape`) or the body model's surface posed by
+#: them (:mod:`semvol_cli.volume.skinned_body`)
+SHAPES = ("volume", "body", "skinned")
 
 
 class _BodyShape:
@@ -100,11 +102,14 @@ def export_meshes(
     shape = shape or ("body" if kind == "result" else "volume")
     if shape not in SHAPES:
         raise ConfigError(f"--shape {shape!r}: choose {' or '.join(SHAPES)}")
-    if shape == "body" and kind != "result":
-        raise StoreError(f"--shape body needs a result store (`semvol infer`), and {store} is a "
+    if shape != "volume" and kind != "result":
+        raise StoreError(f"--shape {shape} needs a result store (`semvol infer`), and {store} is a "
                          f"{kind!r} store; mesh its volume with --shape volume")
-    if shape == "body" and channel is not None:
+    if shape != "volume" and channel is not None:
         raise ConfigError("--channel meshes a channel of the volume: give it with --shape volume")
+    if shape == "skinned" and (config or MeshConfig()) != MeshConfig():
+        raise ConfigError("--shape skinned writes the body model's own surface: --level, --smooth, --decimate, "
+                          "--upsample and --largest apply to the other shapes only")
     group = open_store(store, stage=kind, arrays=(VOLUME_STAGES[kind],))
     arr = group[VOLUME_STAGES[kind]]
     names = list(stored.channel_names)
@@ -123,7 +128,8 @@ def export_meshes(
     check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
     written: list[Path] = []
     skipped: list[int] = []
-    mesher = _BodyMesher(group, pos, body or BodyShapeConfig(), store) if shape == "body" else None
+    mesher = (_BodyMesher(group, pos, body or BodyShapeConfig(), store) if shape == "body" else
+              _SkinnedMesher(group, pos, store, fmt) if shape == "skinned" else None)
     extract = _extractor(fmt, config)
     with atomic_dir(out_dir) as tmp:
         for p in pos:
@@ -163,7 +169,7 @@ def export_meshes(
                 "written": [p.name for p in written], "skipped_frames": skipped}
         (tmp / "export-mesh.json").write_text(json.dumps(meta, indent=2))
     log.info("read %s (%d frames, %s); wrote %d %s meshes to %s%s", store, len(pos),
-             "the capsule body of its joints" if mesher else f"channel {ch!r}",
+             mesher.described if mesher else f"channel {ch!r}",
              len(written), fmt.upper(), out_dir, f", {len(skipped)} frames empty" if skipped else "")
     return MeshExportResult(path=out_dir, written=tuple(written), skipped=tuple(skipped))
 
@@ -190,14 +196,20 @@ def _extractor(fmt: str, config: MeshConfig) -> Callable:
     return extract_surface if fmt == "obj" and not needs_trimesh(config) else extract_mesh
 
 
+def _result_joints(group, store: Path) -> tuple[np.ndarray, np.ndarray]:
+    """A result store's ``(t, 26, 3)`` joints and ``(t,)`` present flags (a StoreError without joints)."""
+    if "joints" not in group:
+        raise StoreError(f"{store} has no joints array; make it again with `semvol infer`")
+    return np.asarray(group["joints"][:], dtype=np.float64), np.asarray(group["present"][:])
+
+
 class _BodyMesher:
     """Meshes of the capsule body around a result store's joints (``export-mesh --shape body``)."""
 
+    described = "the capsule body of its joints"
+
     def __init__(self, group, positions: Sequence[int], config: BodyShapeConfig, store: Path) -> None:
-        if "joints" not in group:
-            raise StoreError(f"{store} has no joints array; make it again with `semvol infer`")
-        self.joints = np.asarray(group["joints"][:], dtype=np.float64)
-        self.present = np.asarray(group["present"][:])
+        self.joints, self.present = _result_joints(group, store)
         self.shape = _BodyShape(self.joints[list(positions)], config)
 
     def mesh(self, p: int, config: MeshConfig, extract: Callable = extract_mesh):
@@ -213,3 +225,37 @@ class _BodyMesher:
         return {"voxel_m": self.shape.config.voxel_m, "size_scale": round(self.shape.scale, 4),
                 "radii_m": [round(float(r), 4) for r in self.shape.radii],
                 "note": "capsules of the body model's girths around the result's joints (volume/body_shape.py)"}
+
+
+class _SkinnedMesher:
+    """The body model's surface posed by a result store's joints (``export-mesh --shape skinned``): the
+    rig fitted over the whole take (its tracks are continuous), the body at the selected frames' size."""
+
+    described = "the body model posed by its joints"
+
+    def __init__(self, group, positions: Sequence[int], store: Path, fmt: str) -> None:
+        joints, present = _result_joints(group, store)
+        rest = BodyModel.default()
+        self.scale = size_scale(joints[list(positions)], rest.rest_joints26)
+        self.present = present & np.isfinite(joints).any(axis=(1, 2))
+        try:
+            self.posed = SkinnedBody(np.where(self.present[:, None, None], joints, np.nan),
+                                     rest.shaped(rest.height * self.scale))
+        except NoSubjectError as exc:
+            raise NoSubjectError(f"{store}: {exc}; no body to pose (see `semvol inspect {store}`)") from exc
+        self.fmt = fmt
+
+    def mesh(self, p: int, config: MeshConfig, extract: Callable = extract_mesh):
+        if not self.present[p]:
+            return None
+        surface = Surface(vertices=self.posed.vertices(p), faces=np.asarray(self.posed.faces, dtype=np.int64))
+        if self.fmt == "obj":
+            return surface
+        import trimesh  # inner import: trimesh costs 0.3 s and only the PLY writer needs a trimesh object
+
+        return trimesh.Trimesh(surface.vertices, surface.faces, process=False)
+
+    def record(self) -> dict:
+        return {"size_scale": round(self.scale, 4), "height_m": round(float(self.posed.body.height), 4),
+                "vertices": int(self.posed.body.n_body),
+                "note": "the body model's surface posed by the result's joints (volume/skinned_body.py)"}

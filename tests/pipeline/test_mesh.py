@@ -74,3 +74,25 @@ def test_the_volume_is_still_meshed_on_request_and_body_needs_a_result(stores, t
     assert "--shape 'capsules'" in msg
     msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "d", "--body-voxel", "0.5"))
     assert "voxel" in msg
+
+
+def test_skinned_is_the_body_models_own_surface_where_the_joints_are_its_rest_skeleton(stores, tmp_path):
+    """The known store's joints are the body model's rest skeleton moved by (1, 2, 0): the skinned mesh is
+    the body model's mesh moved there, vertex for vertex, in both formats; options of the other shapes refused."""
+    body = BodyModel.default()
+    true = body.vertices + np.array([1.0, 2.0, 0.0])
+    for fmt in ("obj", "ply"):
+        r = run("export-mesh", stores["known"], "-o", tmp_path / fmt, "--shape", "skinned", "--format", fmt)
+        assert r.exit_code == 0, r.output
+        meta = json.loads((tmp_path / fmt / "export-mesh.json").read_text())
+        assert meta["shape"] == "skinned" and meta["body"]["size_scale"] == pytest.approx(1.0)
+        files = sorted((tmp_path / fmt).glob(f"*.{fmt}"))
+        assert len(files) == 2
+        mesh = trimesh.load(files[1], force="mesh", process=False)
+        assert mesh.is_watertight and len(mesh.faces) == len(body.faces)
+        np.testing.assert_allclose(mesh.vertices, true, atol=1e-6)
+    msg = one_line_error(run("export-mesh", stores["known"], "-o", tmp_path / "s", "--shape", "skinned",
+                             "--smooth", "3"))
+    assert "--shape skinned" in msg and "--smooth" in msg and not (tmp_path / "s").exists()
+    msg = one_line_error(run("export-mesh", stores["pvh"], "-o", tmp_path / "p", "--shape", "skinned"))
+    assert "needs a result store" in msg
