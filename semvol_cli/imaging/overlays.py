@@ -1,4 +1,4 @@
-"""Preview images: joint labels colour-coded over a frame, with the keypoints and the skeleton."""
+"""Preview images: joint labels colour-coded over a frame, with the keypoints and the skeleton; a mesh over a frame."""
 
 from __future__ import annotations
 
@@ -9,7 +9,7 @@ from semvol_cli.errors import check_shape
 from semvol_cli.imaging.joint_sets import BONES26
 from semvol_cli.joints import JOINT_NAMES, N_JOINTS
 
-__all__ = ["JOINT_COLOURS", "draw_labels", "montage"]
+__all__ = ["JOINT_COLOURS", "draw_labels", "draw_mesh", "montage"]
 
 
 def _palette() -> np.ndarray:
@@ -103,3 +103,55 @@ def montage(images: list[np.ndarray], *, height: int | None = None) -> np.ndarra
     row = [cv2.resize(im, (max(1, round(im.shape[1] * h / im.shape[0])), h),
                       interpolation=cv2.INTER_AREA) for im in images]
     return np.concatenate(row, axis=1)
+
+
+def draw_mesh(frame: np.ndarray, vertices: np.ndarray, faces: np.ndarray, camera, *,
+              colour: tuple[int, int, int] = (80, 160, 255), alpha: float = 0.6) -> np.ndarray:
+    """A triangle mesh drawn over a frame as its camera sees it: each face filled far to near (the
+    painter's order of their centres' depths), shaded by how squarely it faces the camera.
+
+    Parameters
+    ----------
+    frame : (H, W, 3) uint8 ndarray
+        BGR image of ``camera``.
+    vertices : (V, 3) ndarray
+        World metres.
+    faces : (F, 3) int ndarray
+    camera : Camera
+        Projects with its lens distortion (:meth:`~semvol_cli.geometry.camera.Camera.project`).
+    colour : (3,) int
+        BGR of a face seen square on (darker as it turns away).
+    alpha : float
+        Opacity of the mesh over the frame, in [0, 1].
+
+    Returns
+    -------
+    (H, W, 3) uint8 ndarray
+        A new image; faces behind the camera are left out.
+    """
+    check_shape("frame", frame, (None, None, 3))
+    vertices = np.asarray(vertices, dtype=np.float64)
+    check_shape("vertices", vertices, (None, 3))
+    faces = np.asarray(faces, dtype=np.int64)
+    check_shape("faces", faces, (None, 3))
+    if not 0.0 <= alpha <= 1.0:
+        raise ValueError(f"alpha {alpha}: give an opacity in [0, 1]")
+    pix, depth = camera.project(vertices)
+    tri = vertices[faces]  # (F, 3, 3)
+    normal = np.cross(tri[:, 1] - tri[:, 0], tri[:, 2] - tri[:, 0])
+    normal /= np.maximum(np.linalg.norm(normal, axis=-1, keepdims=True), 1e-12)
+    view = tri.mean(axis=1) - camera.center
+    view /= np.maximum(np.linalg.norm(view, axis=-1, keepdims=True), 1e-12)
+    shade = 0.25 + 0.75 * np.abs((normal * view).sum(-1))
+    ok = (depth[faces] > 0).all(axis=1) & np.isfinite(pix[faces]).all(axis=(1, 2))
+    layer, mask = frame.copy(), np.zeros(frame.shape[:2], dtype=np.uint8)
+    base = np.asarray(colour, dtype=np.float64)
+    for f in np.flatnonzero(ok)[np.argsort(-depth[faces[ok]].mean(axis=1))]:
+        poly = np.round(pix[faces[f]]).astype(np.int32)
+        c = tuple(int(round(x)) for x in base * shade[f])
+        cv2.fillConvexPoly(layer, poly, c, lineType=cv2.LINE_AA)
+        cv2.fillConvexPoly(mask, poly, 255)
+    out = frame.copy()
+    on = mask > 0
+    out[on] = np.round((1.0 - alpha) * frame[on] + alpha * layer[on]).astype(np.uint8)
+    return out
