@@ -154,6 +154,40 @@ def ray_evidence(points: torch.Tensor, centres: torch.Tensor, directions: torch.
     return ev * conf[..., None]
 
 
+def grid_ray_evidence(centre: torch.Tensor, offsets: torch.Tensor, centres: torch.Tensor, directions: torch.Tensor,
+                      conf: torch.Tensor, sigma_m: float) -> torch.Tensor:
+    """:func:`ray_evidence` at the points ``centre + offsets`` of one grid per joint, without the
+    ``(B, V, J, P, 3)`` intermediates.
+
+    With ``w0`` a grid centre less the camera centre and ``d`` the unit ray, the part of ``w0``
+    across the ray is ``a = d x (w0 x d)``, and a grid point ``o`` away lies
+    ``|a|² + 2 a . o + |o|² - (o . d)²`` (squared) from the ray (``a . d = 0``) and ``w0 . d + o . d``
+    along it: three ``(J, 3) x (3, P)`` products, every term of the size of the grid, not of the
+    camera's distance (no cancellation in float32).
+
+    Parameters
+    ----------
+    centre : (B, J, 3) tensor
+        Grid centres, world metres.
+    offsets : (P, 3) tensor
+        The grid's points about its centre, metres.
+    centres, directions, conf, sigma_m
+        As for :func:`ray_evidence`.
+
+    Returns
+    -------
+    (B, V, J, P) tensor
+        As :func:`ray_evidence` of ``centre[:, :, None] + offsets``.
+    """
+    w0 = centre[:, None] - centres[:, :, None, :]  # (B, V, J, 3)
+    along0 = (w0 * directions).sum(-1, keepdim=True)  # (B, V, J, 1)
+    a = torch.linalg.cross(directions, torch.linalg.cross(w0, directions))  # across the ray, as accurate as |w0 x d|
+    od = directions @ offsets.t()  # (B, V, J, P)
+    perp2 = (a.square().sum(-1, keepdim=True) + 2.0 * (a @ offsets.t()) + offsets.square().sum(-1) - od.square())
+    ev = torch.exp(-perp2.clamp_min(0.0) / (2.0 * sigma_m * sigma_m)) * ((along0 + od) > 0)
+    return ev * conf[..., None]
+
+
 def pooled(ev: torch.Tensor, detected: torch.Tensor) -> torch.Tensor:
     """``(B, V, J, P)`` evidence -> ``(B, 3, J, P)``: largest, second largest, mean over detecting views."""
     if ev.shape[1] >= 2:
@@ -189,20 +223,23 @@ class _StageNet(nn.Module):
                 conf: torch.Tensor, mirror: list[int]) -> torch.Tensor:
         b, j = centre.shape[:2]
         n = self.stage.points
-        pts = centre[:, :, None, :] + self.offsets  # (B, J, P, 3)
+        p = self.offsets.shape[0]
         detected = conf > 0
-        own = pooled(ray_evidence(pts, centres, directions, conf, self.stage.sigma_m), detected)
-        other = pooled(ray_evidence(pts, centres, directions[:, :, mirror], conf[:, :, mirror], self.stage.sigma_m),
-                       detected[:, :, mirror])
+        sigma = self.stage.sigma_m
+        own = pooled(grid_ray_evidence(centre, self.offsets, centres, directions, conf, sigma), detected)
+        other = pooled(grid_ray_evidence(centre, self.offsets, centres, directions[:, :, mirror], conf[:, :, mirror],
+                                         sigma), detected[:, :, mirror])
         feats = [own, other, self.prior.expand(b, 1, j, -1)]
         if self.count_channel:
             count = (detected.float().sum(1) / 4.0).clamp(max=1.0)  # (B, J): views that detected it, / 4
-            feats.append(count[:, None, :, None].expand(b, 1, j, pts.shape[2]))
+            feats.append(count[:, None, :, None].expand(b, 1, j, p))
         if self.embedding is not None:
-            e = self.embedding.weight.t()[None, :, :, None].expand(b, -1, -1, pts.shape[2])
+            e = self.embedding.weight.t()[None, :, :, None].expand(b, -1, -1, p)
             feats.append(e)
-        x = torch.cat(feats, dim=1)  # (B, C, J, P)
-        x = x.permute(0, 2, 1, 3).reshape(b * j, x.shape[1], n, n, n)
+        # (B, J, P, C) in one copy: the (B J, C, n, n, n) view of it is channels-last, as the loaded
+        # refiner's convolutions take it (docs/performance.md)
+        x = torch.cat([f.permute(0, 2, 3, 1) for f in feats], dim=-1)
+        x = x.reshape(b * j, n, n, n, x.shape[-1]).permute(0, 4, 1, 2, 3)
         score = self.body(x).reshape(b, j, -1)
         weights = torch.softmax(score, dim=-1)
         return centre + weights @ self.offsets

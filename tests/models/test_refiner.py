@@ -18,6 +18,7 @@ from semvol_cli.models.refiner import (
     JointRefiner,
     RefinerConfig,
     RefinerStage,
+    grid_ray_evidence,
     mirror_index,
     pooled,
     ray_evidence,
@@ -43,6 +44,31 @@ def test_evidence_is_the_gaussian_of_the_distance_to_the_ray():
     expect = 0.8 * torch.exp(-d ** 2 / (2 * 0.05 ** 2))
     torch.testing.assert_close(ev[0, 0, 0, :3], expect)
     assert ev[0, 0, 0, 3] == 0
+
+
+def test_the_grid_form_of_the_evidence_is_the_evidence_at_the_grids_points():
+    """What the stages compute (no (B, V, J, P, 3) intermediates) against the definition, in float64
+    exactly and in float32 as closely as the definition itself comes to float64."""
+    g = torch.Generator().manual_seed(0)
+    b, v, j = 3, 3, 26
+    centre = torch.randn(b, j, 3, generator=g, dtype=torch.float64) * 0.5 + torch.tensor([0.0, 0.0, 1.0],
+                                                                                          dtype=torch.float64)
+    ax = (torch.arange(7, dtype=torch.float64) - 3.0) * 0.015
+    zz, yy, xx = torch.meshgrid(ax, ax, ax, indexing="ij")
+    offsets = torch.stack([xx, yy, zz], -1).reshape(-1, 3)
+    cams = torch.tensor([[5.0, 0.0, 1.5], [0.0, 6.0, 2.0], [-4.0, -4.0, 1.0]], dtype=torch.float64).expand(b, -1, -1)
+    d = centre[:, None] + torch.randn(b, v, j, 3, generator=g, dtype=torch.float64) * 0.015 - cams[:, :, None]
+    d = d / d.norm(dim=-1, keepdim=True)
+    d[0, 1, 4] = -d[0, 1, 4]  # a ray pointing away: its joint's grid is behind that camera
+    conf = torch.rand(b, v, j, generator=g, dtype=torch.float64)
+    exact = ray_evidence(centre[:, :, None] + offsets, cams, d, conf, sigma_m=0.0225)
+    torch.testing.assert_close(grid_ray_evidence(centre, offsets, cams, d, conf, sigma_m=0.0225), exact,
+                               rtol=0, atol=1e-12)
+    assert exact[0, 1, 4].max() == 0 and exact.max() > 0.5
+    f32 = [x.float() for x in (centre, offsets, cams, d, conf)]
+    new = grid_ray_evidence(*f32, sigma_m=0.0225).double()
+    old = ray_evidence(f32[0][:, :, None] + f32[1], *f32[2:], sigma_m=0.0225).double()
+    assert (new - exact).abs().max() < 3 * (old - exact).abs().max() + 1e-6
 
 
 def test_pooled_views_are_largest_second_and_mean_of_the_detecting():
