@@ -38,6 +38,10 @@ def export_mesh(
                                                               "stores.")] = None,
     body_voxel: Annotated[float, typer.Option("--body-voxel", help="--shape body: voxel edge in metres "
                                                                    "(0.005-0.1).")] = 0.02,
+    point_cache: Annotated[bool, typer.Option("--point-cache", help="--shape skinned: also meshes.pc2, every "
+                                                                    "frame's vertices in one point cache (Blender's "
+                                                                    "Mesh Cache modifier on a frame's OBJ imported "
+                                                                    "with its vertex order).")] = False,
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Extract a surface per frame by marching cubes, in world metres (CONTRACT §5)."""
@@ -47,4 +51,5 @@ def export_mesh(
 
     cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate, upsample=upsample, largest=largest)
     export_mesh_frames(store, output, progress=progress_bar, frames=frames, format=format, channel=channel,
-                       config=cfg, shape=shape, body=BodyShapeConfig(voxel_m=body_voxel), overwrite=overwrite)
+                       config=cfg, shape=shape, body=BodyShapeConfig(voxel_m=body_voxel), overwrite=overwrite,
+                       point_cache=point_cache)

@@ -12,7 +12,7 @@ import numpy as np
 
 from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.io.atomic import atomic_dir
-from semvol_cli.io.meshes import MESH_FORMATS, write_mesh
+from semvol_cli.io.meshes import MESH_FORMATS, PointCacheWriter, write_mesh
 from semvol_cli.io.stores import check_output_path, open_store, open_typed
 from semvol_cli.pipeline.pvh import Progress, read_grid
 from semvol_cli.pipeline.selection import parse_frames
@@ -22,7 +22,7 @@ from semvol_cli.volume.body_shape import BodyShapeConfig, body_occupancy, bone_r
 from semvol_cli.volume.mesh import MeshConfig, Surface, extract_mesh, extract_surface, needs_trimesh
 from semvol_cli.volume.skinned_body import SkinnedBody
 
-__all__ = ["MeshExportResult", "SHAPES", "export_mesh_frames", "export_meshes", "VOLUME_STAGES"]
+__all__ = ["MeshExportResult", "POINT_CACHE", "SHAPES", "export_mesh_frames", "export_meshes", "VOLUME_STAGES"]
 
 log = logging.getLogger(__name__)
 
@@ -32,6 +32,8 @@ VOLUME_STAGES = {"pvh": "pvh", "result": "volume"}
 #: around the joints (:mod:`semvol_cli.volume.body_shape`) or the body model's surface posed by
 #: them (:mod:`semvol_cli.volume.skinned_body`)
 SHAPES = ("volume", "body", "skinned")
+#: the point cache ``export-mesh --shape skinned --point-cache`` writes beside the meshes
+POINT_CACHE = "meshes.pc2"
 
 
 class _BodyShape:
@@ -66,6 +68,7 @@ def export_meshes(
     advance: Callable[[int], None] | None = None,
     shape: str | None = None,
     body: BodyShapeConfig | None = None,
+    point_cache: bool = False,
 ) -> MeshExportResult:
     """Marching-cubes meshes of one channel of a volume store, one file per frame.
 
@@ -92,6 +95,9 @@ def export_meshes(
         watertight piece with the limbs attached. Default: ``body`` for result stores, ``volume``
         for PVH stores.
     body : BodyShapeConfig, optional
+    point_cache : bool
+        With ``shape="skinned"``: also :data:`POINT_CACHE`, every selected frame's vertices in one PC2
+        file (a frame without a subject holds the last pose), for the per-frame meshes' vertex order.
     """
     config = config or MeshConfig()
     fmt = format.lower()
@@ -99,17 +105,7 @@ def export_meshes(
         raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}")
     group, stored = open_typed(store, tuple(VOLUME_STAGES))
     kind = stored.KIND
-    shape = shape or ("body" if kind == "result" else "volume")
-    if shape not in SHAPES:
-        raise ConfigError(f"--shape {shape!r}: choose {' or '.join(SHAPES)}")
-    if shape != "volume" and kind != "result":
-        raise StoreError(f"--shape {shape} needs a result store (`semvol infer`), and {store} is a "
-                         f"{kind!r} store; mesh its volume with --shape volume")
-    if shape != "volume" and channel is not None:
-        raise ConfigError("--channel meshes a channel of the volume: give it with --shape volume")
-    if shape == "skinned" and (config or MeshConfig()) != MeshConfig():
-        raise ConfigError("--shape skinned writes the body model's own surface: --level, --smooth, --decimate, "
-                          "--upsample and --largest apply to the other shapes only")
+    shape = _chosen_shape(shape, kind, store, channel=channel, config=config, point_cache=point_cache)
     group = open_store(store, stage=kind, arrays=(VOLUME_STAGES[kind],))
     arr = group[VOLUME_STAGES[kind]]
     names = list(stored.channel_names)
@@ -132,6 +128,8 @@ def export_meshes(
               _SkinnedMesher(group, pos, store, fmt) if shape == "skinned" else None)
     extract = _extractor(fmt, config)
     with atomic_dir(out_dir) as tmp:
+        if point_cache and pos:
+            mesher.start_cache(tmp / POINT_CACHE, frame_index[pos])
         for p in pos:
             f = int(frame_index[p])
             mesh = None
@@ -163,6 +161,8 @@ def export_meshes(
             raise StoreError(f"{store}: no frame has anything at level {config.level:g} of {ch!r} (every frame "
                              f"{'has no subject' if not present[pos].any() else 'is empty there'}); no mesh written"
                              + ("" if not out_dir.exists() else f" and {out_dir} left as it was"))
+        if point_cache and pos:
+            mesher.finish_cache()
         meta = {"source": str(store), "source_stage": kind, "shape": shape,
                 "channel": None if mesher else ch, "format": fmt, "mesh": config.to_dict(),
                 "body": mesher.record() if mesher else None, "units": "metres, world frame of the calibration (Z up)",
@@ -174,10 +174,30 @@ def export_meshes(
     return MeshExportResult(path=out_dir, written=tuple(written), skipped=tuple(skipped))
 
 
+def _chosen_shape(shape: str | None, kind: str, store: Path, *, channel: str | None, config: MeshConfig,
+                  point_cache: bool) -> str:
+    """``export_meshes``' shape (its default for the store's ``kind``), refused with the options it cannot take."""
+    shape = shape or ("body" if kind == "result" else "volume")
+    if shape not in SHAPES:
+        raise ConfigError(f"--shape {shape!r}: choose {' or '.join(SHAPES)}")
+    if shape != "volume" and kind != "result":
+        raise StoreError(f"--shape {shape} needs a result store (`semvol infer`), and {store} is a "
+                         f"{kind!r} store; mesh its volume with --shape volume")
+    if shape != "volume" and channel is not None:
+        raise ConfigError("--channel meshes a channel of the volume: give it with --shape volume")
+    if point_cache and shape != "skinned":
+        raise ConfigError("--point-cache needs --shape skinned: only the skinned body keeps its vertices from "
+                          "frame to frame")
+    if shape == "skinned" and config != MeshConfig():
+        raise ConfigError("--shape skinned writes the body model's own surface: --level, --smooth, --decimate, "
+                          "--upsample and --largest apply to the other shapes only")
+    return shape
+
+
 def export_mesh_frames(store: Path, out_dir: Path, *, progress: Progress, frames: str | None = None,
                        format: str = "obj", channel: str | None = None, config: MeshConfig | None = None,
                        shape: str | None = None, body: BodyShapeConfig | None = None,
-                       overwrite: bool = False) -> MeshExportResult:
+                       overwrite: bool = False, point_cache: bool = False) -> MeshExportResult:
     """``semvol export-mesh``: the output path checked before the store is read, then
     :func:`export_meshes` of the store's entries ``frames`` (``START:STOP[:STEP]`` text; all by
     default) under ``progress("export-mesh", count)``. The other parameters are :func:`export_meshes`'s.
@@ -187,7 +207,7 @@ def export_mesh_frames(store: Path, out_dir: Path, *, progress: Progress, frames
     positions = parse_frames(frames, group["frame_index"].shape[0])
     with progress("export-mesh", len(positions)) as advance:
         return export_meshes(store, out_dir, format=format, channel=channel, config=config, positions=positions,
-                             overwrite=overwrite, advance=advance, shape=shape, body=body)
+                             overwrite=overwrite, advance=advance, shape=shape, body=body, point_cache=point_cache)
 
 
 def _extractor(fmt: str, config: MeshConfig) -> Callable:
@@ -244,8 +264,21 @@ class _SkinnedMesher:
         except NoSubjectError as exc:
             raise NoSubjectError(f"{store}: {exc}; no body to pose (see `semvol inspect {store}`)") from exc
         self.fmt = fmt
+        self.cache: PointCacheWriter | None = None
+
+    def start_cache(self, path: Path, frames: np.ndarray) -> None:
+        """Write every frame :meth:`mesh` is asked for into a PC2 point cache at ``path`` (take ``frames``)."""
+        step = float(np.median(np.diff(frames))) if len(frames) > 1 else 1.0
+        self.cache = PointCacheWriter(path, points=self.posed.body.n_body, samples=len(frames),
+                                      start_frame=float(frames[0]), frame_step=max(step, 1.0))
+
+    def finish_cache(self) -> None:
+        if self.cache is not None:
+            self.cache.close()
 
     def mesh(self, p: int, config: MeshConfig, extract: Callable = extract_mesh):
+        if self.cache is not None:  # every frame has a sample: one without a subject holds the last pose
+            self.cache.write(self.posed.vertices(p))
         if not self.present[p]:
             return None
         surface = Surface(vertices=self.posed.vertices(p), faces=np.asarray(self.posed.faces, dtype=np.int64))
@@ -258,4 +291,5 @@ class _SkinnedMesher:
     def record(self) -> dict:
         return {"size_scale": round(self.scale, 4), "height_m": round(float(self.posed.body.height), 4),
                 "vertices": int(self.posed.body.n_body),
+                "point_cache": None if self.cache is None else self.cache.path.name,
                 "note": "the body model's surface posed by the result's joints (volume/skinned_body.py)"}

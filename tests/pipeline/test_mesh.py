@@ -96,3 +96,19 @@ def test_skinned_is_the_body_models_own_surface_where_the_joints_are_its_rest_sk
     assert "--shape skinned" in msg and "--smooth" in msg and not (tmp_path / "s").exists()
     msg = one_line_error(run("export-mesh", stores["pvh"], "-o", tmp_path / "p", "--shape", "skinned"))
     assert "needs a result store" in msg
+
+
+def test_the_point_cache_holds_every_frames_skinned_vertices_in_the_meshes_order(stores, tmp_path):
+    from semvol_cli.io.meshes import read_point_cache
+
+    r = run("export-mesh", stores["result"], "-o", tmp_path / "pc", "--shape", "skinned", "--point-cache")
+    assert r.exit_code == 0, r.output
+    cache, start, step = read_point_cache(tmp_path / "pc" / "meshes.pc2")
+    meta = json.loads((tmp_path / "pc" / "export-mesh.json").read_text())
+    assert meta["body"]["point_cache"] == "meshes.pc2" and (start, step) == (0.0, 1.0)
+    files = sorted((tmp_path / "pc").glob("*.obj"))
+    assert cache.shape == (len(files), BodyModel.default().n_body, 3) == (2, 13380, 3)
+    for t, f in enumerate(files):
+        np.testing.assert_allclose(trimesh.load(f, force="mesh", process=False).vertices, cache[t], atol=1e-6)
+    msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "x", "--point-cache"))
+    assert "--point-cache needs --shape skinned" in msg and not (tmp_path / "x").exists()
