@@ -247,7 +247,8 @@ def write_mattes_store(
         fidx = g.create_array("frame_index", shape=(t_count,), chunks=(max(t_count, 1),),
                               dtype="int64", fill_value=-1, dimension_names=("t",), **array_options())
         iters = [capture.iter_frames(n, frames) for n in names]
-        buf = np.zeros((len(names), hmax, wmax), dtype=np.uint8)
+        # frames matted into a block and written together: one store write per block, not per frame
+        buf = np.zeros((_block_frames(len(names) * hmax * wmax), len(names), hmax, wmax), dtype=np.uint8)
         # the next frames decoded in a reader thread while these are matted and written
         reader = closing(prefetched(zip(*iters, strict=False), close=iters))
         with reader as decoded:
@@ -263,23 +264,40 @@ def write_mattes_store(
     return MattesResult(path=Path(out), frames=t_count, cameras=tuple(names), estimated_plates=est)
 
 
+#: bytes of mattes held before they are written (a block of frames, at least one)
+WRITE_BLOCK_BYTES = 32 << 20
+
+
+def _block_frames(frame_bytes: int) -> int:
+    """Frames of ``frame_bytes`` (all cameras) in a write block: up to 16, within :data:`WRITE_BLOCK_BYTES`."""
+    return int(max(1, min(16, WRITE_BLOCK_BYTES // max(frame_bytes, 1))))
+
+
 def _matte_frames(decoded: Iterable, names: Sequence[str], plates: dict[str, ReducedMatte], rig: dict[str, Camera],
                   exclude: PeopleExclusion | None, buf: np.ndarray, arr, advance: Callable[[int], None] | None) -> int:
-    """Matte each decoded frame of every camera (``(index, image)`` per camera) into ``buf`` and write it as
-    entry ``t`` of the store's array ``arr``; returns the frames done."""
-    done = 0
-    for t, items in enumerate(decoded):
+    """Matte each decoded frame of every camera (``(index, image)`` per camera) into the block ``buf``
+    (``(k, cameras, h, w)``) and write each full block, and the last, as the store array ``arr``'s entries
+    from ``t``; returns the frames done."""
+    done, held = 0, 0
+    for items in decoded:
         with stage("mattes"):
+            buf[held] = 0
             for c, (n, (f, frame)) in enumerate(zip(names, items, strict=True)):
                 m = quantize_matte(plates[n].reduced(frame))
                 if exclude is not None:
                     m = exclude.apply(f, rig[n], m)
-                buf[c, : m.shape[0], : m.shape[1]] = m
-        with stage("write"):
-            arr[t] = buf
+                buf[held, c, : m.shape[0], : m.shape[1]] = m
+        held += 1
         done += 1
+        if held == len(buf):
+            with stage("write"):
+                arr[done - held:done] = buf
+            held = 0
         if advance:
             advance(1)
+    if held:
+        with stage("write"):
+            arr[done - held:done] = buf[:held]
     return done
 
 

@@ -8,6 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
+import zarr
 
 from semvol_cli.errors import ConfigError
 from semvol_cli.geometry.camera import Camera
@@ -76,3 +77,24 @@ def test_parse_matte_side(text, want):
 def test_parse_matte_side_refuses_in_one_line(text):
     with pytest.raises(ConfigError, match=r"--matte-side .*give auto"):
         parse_matte_side(text)
+
+
+def test_mattes_written_in_blocks_of_frames_are_the_frame_by_frame_ones(tmp_path, monkeypatch):
+    """Blocks of 16 (all 12 frames at once), of 5 (the last one short) and of 1 frame give the same store."""
+    import semvol_cli.pipeline.mattes as mattes_mod
+    from semvol_cli.imaging.mattes import MatteConfig
+    from semvol_cli.pipeline.mattes import write_mattes_store
+
+    frame_bytes = 8 * 180 * 320  # the example's 8 cameras at 320 x 180
+    stores = {}
+    for frames_a_block in (16, 5, 1):
+        monkeypatch.setattr(mattes_mod, "WRITE_BLOCK_BYTES", frames_a_block * frame_bytes)
+        assert mattes_mod._block_frames(frame_bytes) == frames_a_block
+        with load_capture(EXAMPLE, frames=slice(0, 12)) as cap:
+            write_mattes_store(cap, tmp_path / f"m{frames_a_block}.zarr", config=MatteConfig())
+        stores[frames_a_block] = zarr.open_group(str(tmp_path / f"m{frames_a_block}.zarr"), mode="r")
+    one = np.asarray(stores[1]["matte"][:])
+    assert one.shape == (12, 8, 180, 320) and one.any(axis=(1, 2, 3)).all()
+    for k in (16, 5):
+        np.testing.assert_array_equal(np.asarray(stores[k]["matte"][:]), one)
+        np.testing.assert_array_equal(np.asarray(stores[k]["frame_index"][:]), np.arange(12))
