@@ -166,7 +166,7 @@ def _infer_request(capture: str | Path, output: str | Path, people: tuple[Path, 
 
 def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", shape: str | None = None,
                 channel: str | None = None, mesh: MeshConfig | None = None, body: BodyShapeConfig | None = None,
-                frames: str | None = None, overwrite: bool = False,
+                frames: str | None = None, overwrite: bool = False, point_cache: bool = False,
                 progress: Progress = no_progress) -> MeshExportResult:
     """``semvol export-mesh``: one mesh file per frame of a result (or PVH) store, world metres.
 
@@ -177,9 +177,9 @@ def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", s
     output : path
         The folder to write, ``frame_<index:06d>.<format>`` and ``export-mesh.json``.
     format : {"obj", "ply"}
-    shape : {"body", "volume"}, optional
-        ``body`` (result stores' default): one watertight body around the joints; ``volume``: the
-        store's volume by marching cubes.
+    shape : {"body", "skinned", "volume"}, optional
+        ``body`` (result stores' default): one watertight body around the joints; ``skinned``: the
+        body model's own surface posed by the joints; ``volume``: the store's volume by marching cubes.
     channel : str, optional
         With ``shape="volume"``: the channel to mesh (the first, occupancy, by default).
     mesh : MeshConfig, optional
@@ -188,6 +188,8 @@ def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", s
         The body's voxel edge (metres).
     frames : str, optional
         ``"START:STOP[:STEP]"`` of the store's entries (all by default).
+    point_cache : bool
+        With ``shape="skinned"``: also ``meshes.pc2``, every frame's vertices in one PC2 point cache.
 
     Returns
     -------
@@ -195,7 +197,8 @@ def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", s
         ``path`` (the folder), ``written`` (the mesh files) and ``skipped`` (frames with nothing to mesh).
     """
     return export_mesh_frames(Path(store), Path(output), progress=progress, frames=frames, format=format,
-                              channel=channel, config=mesh, shape=shape, body=body, overwrite=overwrite)
+                              channel=channel, config=mesh, shape=shape, body=body, overwrite=overwrite,
+                              point_cache=point_cache)
 
 
 def export_joints(store: str | Path, output: str | Path, *, joints: str = "final", format: str | None = None,
