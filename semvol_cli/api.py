@@ -167,7 +167,7 @@ def _infer_request(capture: str | Path, output: str | Path, people: tuple[Path, 
 def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", shape: str | None = None,
                 channel: str | None = None, mesh: MeshConfig | None = None, body: BodyShapeConfig | None = None,
                 frames: str | None = None, overwrite: bool = False, point_cache: bool = False,
-                progress: Progress = no_progress) -> MeshExportResult:
+                joints: str = "final", progress: Progress = no_progress) -> MeshExportResult:
     """``semvol export-mesh``: one mesh file per frame of a result (or PVH) store, world metres.
 
     Parameters
@@ -190,6 +190,8 @@ def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", s
         ``"START:STOP[:STEP]"`` of the store's entries (all by default).
     point_cache : bool
         With ``shape="skinned"``: also ``meshes.pc2``, every frame's vertices in one PC2 point cache.
+    joints : {"final", "refined", "lstm", "raw"}
+        The result's joints the body shapes are made of (as :func:`export_joints`).
 
     Returns
     -------
@@ -198,7 +200,7 @@ def export_mesh(store: str | Path, output: str | Path, *, format: str = "obj", s
     """
     return export_mesh_frames(Path(store), Path(output), progress=progress, frames=frames, format=format,
                               channel=channel, config=mesh, shape=shape, body=body, overwrite=overwrite,
-                              point_cache=point_cache)
+                              point_cache=point_cache, joints=joints)
 
 
 def export_joints(store: str | Path, output: str | Path, *, joints: str = "final", format: str | None = None,

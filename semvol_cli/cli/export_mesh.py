@@ -42,6 +42,8 @@ def export_mesh(
                                                                     "frame's vertices in one point cache (Blender's "
                                                                     "Mesh Cache modifier on a frame's OBJ imported "
                                                                     "with its vertex order).")] = False,
+    joints: Annotated[str, typer.Option("--joints", help="--shape body or skinned: the result's joints to shape: "
+                                        "final (the default), refined, lstm or raw (as export-joints).")] = "final",
     overwrite: OverwriteOpt = False,
 ) -> None:
     """Extract a surface per frame by marching cubes, in world metres (CONTRACT §5)."""
@@ -52,4 +54,4 @@ def export_mesh(
     cfg = MeshConfig(level=level, smooth_iterations=smooth, decimate=decimate, upsample=upsample, largest=largest)
     export_mesh_frames(store, output, progress=progress_bar, frames=frames, format=format, channel=channel,
                        config=cfg, shape=shape, body=BodyShapeConfig(voxel_m=body_voxel), overwrite=overwrite,
-                       point_cache=point_cache)
+                       point_cache=point_cache, joints=joints)

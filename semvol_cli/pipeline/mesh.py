@@ -14,6 +14,7 @@ from semvol_cli.errors import ConfigError, NoSubjectError, StoreError
 from semvol_cli.io.atomic import atomic_dir
 from semvol_cli.io.meshes import MESH_FORMATS, PointCacheWriter, write_mesh
 from semvol_cli.io.stores import check_output_path, open_store, open_typed
+from semvol_cli.pipeline.export_joints import result_joints
 from semvol_cli.pipeline.pvh import Progress, read_grid
 from semvol_cli.pipeline.selection import parse_frames
 from semvol_cli.profiling import stage
@@ -69,6 +70,7 @@ def export_meshes(
     shape: str | None = None,
     body: BodyShapeConfig | None = None,
     point_cache: bool = False,
+    joints: str = "final",
 ) -> MeshExportResult:
     """Marching-cubes meshes of one channel of a volume store, one file per frame.
 
@@ -98,6 +100,8 @@ def export_meshes(
     point_cache : bool
         With ``shape="skinned"``: also :data:`POINT_CACHE`, every selected frame's vertices in one PC2
         file (a frame without a subject holds the last pose), for the per-frame meshes' vertex order.
+    joints : {"final", "refined", "lstm", "raw"}
+        The result's joints the body shapes are made of (``semvol export-joints --joints``).
     """
     config = config or MeshConfig()
     fmt = format.lower()
@@ -105,7 +109,7 @@ def export_meshes(
         raise ConfigError(f"unknown mesh format {format!r}; supported: {', '.join(MESH_FORMATS)}")
     group, stored = open_typed(store, tuple(VOLUME_STAGES))
     kind = stored.KIND
-    shape = _chosen_shape(shape, kind, store, channel=channel, config=config, point_cache=point_cache)
+    shape = _chosen_shape(shape, kind, store, channel=channel, config=config, point_cache=point_cache, joints=joints)
     group = open_store(store, stage=kind, arrays=(VOLUME_STAGES[kind],))
     arr = group[VOLUME_STAGES[kind]]
     names = list(stored.channel_names)
@@ -124,8 +128,8 @@ def export_meshes(
     check_output_path(out_dir, overwrite=overwrite, folder=True, replaces="meshes", inputs=(store,))
     written: list[Path] = []
     skipped: list[int] = []
-    mesher = (_BodyMesher(group, pos, body or BodyShapeConfig(), store) if shape == "body" else
-              _SkinnedMesher(group, pos, store, fmt) if shape == "skinned" else None)
+    mesher = (_BodyMesher(group, pos, body or BodyShapeConfig(), store, joints) if shape == "body" else
+              _SkinnedMesher(group, pos, store, fmt, joints) if shape == "skinned" else None)
     extract = _extractor(fmt, config)
     with atomic_dir(out_dir) as tmp:
         if point_cache and pos:
@@ -175,7 +179,7 @@ def export_meshes(
 
 
 def _chosen_shape(shape: str | None, kind: str, store: Path, *, channel: str | None, config: MeshConfig,
-                  point_cache: bool) -> str:
+                  point_cache: bool, joints: str = "final") -> str:
     """``export_meshes``' shape (its default for the store's ``kind``), refused with the options it cannot take."""
     shape = shape or ("body" if kind == "result" else "volume")
     if shape not in SHAPES:
@@ -185,6 +189,9 @@ def _chosen_shape(shape: str | None, kind: str, store: Path, *, channel: str | N
                          f"{kind!r} store; mesh its volume with --shape volume")
     if shape != "volume" and channel is not None:
         raise ConfigError("--channel meshes a channel of the volume: give it with --shape volume")
+    if joints != "final" and shape == "volume":
+        raise ConfigError(f"--joints {joints} chooses the joints of the body shapes: give it with --shape body or "
+                          "skinned")
     if point_cache and shape != "skinned":
         raise ConfigError("--point-cache needs --shape skinned: only the skinned body keeps its vertices from "
                           "frame to frame")
@@ -197,7 +204,7 @@ def _chosen_shape(shape: str | None, kind: str, store: Path, *, channel: str | N
 def export_mesh_frames(store: Path, out_dir: Path, *, progress: Progress, frames: str | None = None,
                        format: str = "obj", channel: str | None = None, config: MeshConfig | None = None,
                        shape: str | None = None, body: BodyShapeConfig | None = None,
-                       overwrite: bool = False, point_cache: bool = False) -> MeshExportResult:
+                       overwrite: bool = False, point_cache: bool = False, joints: str = "final") -> MeshExportResult:
     """``semvol export-mesh``: the output path checked before the store is read, then
     :func:`export_meshes` of the store's entries ``frames`` (``START:STOP[:STEP]`` text; all by
     default) under ``progress("export-mesh", count)``. The other parameters are :func:`export_meshes`'s.
@@ -207,7 +214,8 @@ def export_mesh_frames(store: Path, out_dir: Path, *, progress: Progress, frames
     positions = parse_frames(frames, group["frame_index"].shape[0])
     with progress("export-mesh", len(positions)) as advance:
         return export_meshes(store, out_dir, format=format, channel=channel, config=config, positions=positions,
-                             overwrite=overwrite, advance=advance, shape=shape, body=body, point_cache=point_cache)
+                             overwrite=overwrite, advance=advance, shape=shape, body=body, point_cache=point_cache,
+                             joints=joints)
 
 
 def _extractor(fmt: str, config: MeshConfig) -> Callable:
@@ -216,11 +224,12 @@ def _extractor(fmt: str, config: MeshConfig) -> Callable:
     return extract_surface if fmt == "obj" and not needs_trimesh(config) else extract_mesh
 
 
-def _result_joints(group, store: Path) -> tuple[np.ndarray, np.ndarray]:
-    """A result store's ``(t, 26, 3)`` joints and ``(t,)`` present flags (a StoreError without joints)."""
+def _result_joints(group, store: Path, which: str) -> tuple[np.ndarray, np.ndarray]:
+    """A result store's ``(t, 26, 3)`` joints of ``--joints which`` (:data:`~semvol_cli.pipeline.export_joints.
+    JOINT_KINDS`) and its ``(t,)`` present flags (a StoreError without joints)."""
     if "joints" not in group:
         raise StoreError(f"{store} has no joints array; make it again with `semvol infer`")
-    return np.asarray(group["joints"][:], dtype=np.float64), np.asarray(group["present"][:])
+    return np.asarray(result_joints(group, which)[1], dtype=np.float64), np.asarray(group["present"][:])
 
 
 class _BodyMesher:
@@ -228,8 +237,9 @@ class _BodyMesher:
 
     described = "the capsule body of its joints"
 
-    def __init__(self, group, positions: Sequence[int], config: BodyShapeConfig, store: Path) -> None:
-        self.joints, self.present = _result_joints(group, store)
+    def __init__(self, group, positions: Sequence[int], config: BodyShapeConfig, store: Path, which: str) -> None:
+        self.joints, self.present = _result_joints(group, store, which)
+        self.which = which
         self.shape = _BodyShape(self.joints[list(positions)], config)
 
     def mesh(self, p: int, config: MeshConfig, extract: Callable = extract_mesh):
@@ -242,7 +252,7 @@ class _BodyMesher:
         return extract(made[0], made[1], config)
 
     def record(self) -> dict:
-        return {"voxel_m": self.shape.config.voxel_m, "size_scale": round(self.shape.scale, 4),
+        return {"joints": self.which, "voxel_m": self.shape.config.voxel_m, "size_scale": round(self.shape.scale, 4),
                 "radii_m": [round(float(r), 4) for r in self.shape.radii],
                 "note": "capsules of the body model's girths around the result's joints (volume/body_shape.py)"}
 
@@ -253,8 +263,9 @@ class _SkinnedMesher:
 
     described = "the body model posed by its joints"
 
-    def __init__(self, group, positions: Sequence[int], store: Path, fmt: str) -> None:
-        joints, present = _result_joints(group, store)
+    def __init__(self, group, positions: Sequence[int], store: Path, fmt: str, which: str) -> None:
+        joints, present = _result_joints(group, store, which)
+        self.which = which
         rest = BodyModel.default()
         self.scale = size_scale(joints[list(positions)], rest.rest_joints26)
         self.present = present & np.isfinite(joints).any(axis=(1, 2))
@@ -289,7 +300,8 @@ class _SkinnedMesher:
         return trimesh.Trimesh(surface.vertices, surface.faces, process=False)
 
     def record(self) -> dict:
-        return {"size_scale": round(self.scale, 4), "height_m": round(float(self.posed.body.height), 4),
+        return {"joints": self.which, "size_scale": round(self.scale, 4),
+                "height_m": round(float(self.posed.body.height), 4),
                 "vertices": int(self.posed.body.n_body),
                 "point_cache": None if self.cache is None else self.cache.path.name,
                 "note": "the body model's surface posed by the result's joints (volume/skinned_body.py)"}

@@ -112,3 +112,26 @@ def test_the_point_cache_holds_every_frames_skinned_vertices_in_the_meshes_order
         np.testing.assert_allclose(trimesh.load(f, force="mesh", process=False).vertices, cache[t], atol=1e-6)
     msg = one_line_error(run("export-mesh", stores["result"], "-o", tmp_path / "x", "--point-cache"))
     assert "--point-cache needs --shape skinned" in msg and not (tmp_path / "x").exists()
+
+
+def test_the_body_shapes_take_the_joints_asked_for(stores, tmp_path):
+    """``--joints refined``: the known store's refined joints are its rest skeleton moved by (-1, 0, 0.5)
+    (its final joints by (1, 2, 0)): the skinned mesh follows the refined ones; refused for the volume."""
+    body = BodyModel.default()
+    shutil.copytree(stores["known"], tmp_path / "two.zarr")
+    with edited_store(tmp_path / "two.zarr") as g:
+        g["joints_refined"][:] = np.stack([body.rest_joints26 + np.array([-1.0, 0.0, 0.5])] * g["joints"].shape[0])
+    r = run("export-mesh", tmp_path / "two.zarr", "-o", tmp_path / "r", "--shape", "skinned", "--joints", "refined")
+    assert r.exit_code == 0, r.output
+    assert json.loads((tmp_path / "r" / "export-mesh.json").read_text())["body"]["joints"] == "refined"
+    mesh = trimesh.load(sorted((tmp_path / "r").glob("*.obj"))[0], force="mesh", process=False)
+    np.testing.assert_allclose(mesh.vertices, body.vertices + np.array([-1.0, 0.0, 0.5]), atol=1e-6)
+    r = run("export-mesh", tmp_path / "two.zarr", "-o", tmp_path / "b", "--joints", "refined")  # capsules
+    assert r.exit_code == 0, r.output
+    capsules = trimesh.load(sorted((tmp_path / "b").glob("*.obj"))[0], force="mesh")
+    assert abs(capsules.bounds[:, 0].mean() - (body.vertices[:, 0].mean() - 1.0)) < 0.1
+    msg = one_line_error(run("export-mesh", tmp_path / "two.zarr", "-o", tmp_path / "v", "--shape", "volume",
+                             "--joints", "refined"))
+    assert "--joints refined" in msg and "--shape body or skinned" in msg
+    msg = one_line_error(run("export-mesh", tmp_path / "two.zarr", "-o", tmp_path / "w", "--joints", "best"))
+    assert "--joints 'best'" in msg
