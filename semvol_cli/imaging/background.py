@@ -124,30 +124,42 @@ def estimate_clean_plate(frames: Iterable[np.ndarray], *, masks: Sequence[np.nda
         stack.append(frame)
     if not stack:
         raise ShapeError("clean plate: no frame given")
-    plate = _median(stack)
-    if masks is not None:
-        masks = _checked_masks(masks, len(stack), stack[0].shape[:2])
-        _masked_median(stack, masks, plate)
-        held = np.logical_and.reduce(masks, axis=0)
-        if held.any() and not held.all():
-            plate = cv2.inpaint(plate, held.astype(np.uint8), _INPAINT_RADIUS, cv2.INPAINT_TELEA)
+    if masks is None:
+        return _median(stack)
+    masks = _checked_masks(masks, len(stack), stack[0].shape[:2])
+    held = np.logical_and.reduce(masks, axis=0)
+    # the plain median only where every frame is masked (cv2.inpaint starts from it there), the masked median
+    # elsewhere from the frames with a mask (a frame masked everywhere adds no sample)
+    plate = _median(stack, where=held)
+    drawn = [i for i, m in enumerate(masks) if not m.all()]
+    _masked_median([stack[i] for i in drawn], masks[drawn], plate)
+    if held.any() and not held.all():
+        plate = cv2.inpaint(plate, held.astype(np.uint8), _INPAINT_RADIUS, cv2.INPAINT_TELEA)
     return plate
 
 
-def _median(stack: list[np.ndarray]) -> np.ndarray:
-    """Per-pixel, per-channel median of equal-shaped uint8 frames (:func:`estimate_clean_plate`)."""
+def _median(stack: list[np.ndarray], *, where: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel, per-channel median of equal-shaped uint8 frames (:func:`estimate_clean_plate`);
+    with ``where`` ((H, W) bool), only within each block's columns that hold a pixel of it (the rest
+    are left unset)."""
     n = len(stack)
-    h = stack[0].shape[0]
+    h, w = stack[0].shape[:2]
     plate = np.empty_like(stack[0])
     lo, hi = (n - 1) // 2, n // 2
     for top in range(0, h, _ROWS_PER_BLOCK):
-        block = np.stack([f[top:top + _ROWS_PER_BLOCK] for f in stack])  # (n, b, W, 3) uint8
+        rows, cols = slice(top, top + _ROWS_PER_BLOCK), slice(0, w)
+        if where is not None:
+            used = np.flatnonzero(where[rows].any(axis=0))
+            if used.size == 0:
+                continue
+            cols = slice(int(used[0]), int(used[-1]) + 1)
+        block = np.stack([f[rows, cols] for f in stack])  # (n, b, w, 3) uint8
         part = np.partition(block, (lo, hi) if hi != lo else lo, axis=0)
         if hi == lo:
-            plate[top:top + _ROWS_PER_BLOCK] = part[lo]
+            plate[rows, cols] = part[lo]
         else:
             total = part[lo].astype(np.uint16) + part[hi].astype(np.uint16) + 1
-            plate[top:top + _ROWS_PER_BLOCK] = (total // 2).astype(np.uint8)
+            plate[rows, cols] = (total // 2).astype(np.uint8)
     return plate
 
 
@@ -169,6 +181,8 @@ def _checked_masks(masks: Sequence[np.ndarray | None], n: int, shape: tuple[int,
 def _masked_median(stack: list[np.ndarray], masks: np.ndarray, plate: np.ndarray) -> None:
     """Replace ``plate``'s pixels that some frame leaves unmasked by their median over those frames
     (the mean of the two middle values, rounded half up, for an even count)."""
+    if not stack:
+        return
     h = stack[0].shape[0]
     for top in range(0, h, _ROWS_PER_BLOCK):
         rows = slice(top, top + _ROWS_PER_BLOCK)

@@ -152,6 +152,47 @@ def test_masked_median_of_an_even_count_rounds_half_up_and_a_frame_without_mask_
         estimate_clean_plate([a, b, c], masks=[no, np.zeros((3, 4), bool), no])
 
 
+def _reference_plate(frames: list[np.ndarray], masks: list[np.ndarray | None]) -> np.ndarray:
+    """What :func:`estimate_clean_plate` is defined to give, pixel by pixel: numpy's (masked) median of the
+    frames that leave a pixel free, rounded half up; where none does, the plain median of all frames,
+    then inpainted there."""
+    import cv2
+
+    stack = np.stack(frames).astype(float)  # (n, H, W, 3)
+    covered = np.stack([np.ones(frames[0].shape[:2], bool) if m is None else m for m in masks])
+    hidden = np.broadcast_to(covered[..., None], stack.shape)
+    free = np.ma.median(np.ma.masked_array(stack, mask=hidden), axis=0).filled(np.nan)
+    plain = np.median(stack, axis=0)
+    held = covered.all(axis=0)
+    plate = np.floor(np.where(held[..., None], plain, free) + 0.5).astype(np.uint8)
+    if held.any() and not held.all():
+        plate = cv2.inpaint(plate, held.astype(np.uint8), 5, cv2.INPAINT_TELEA)
+    return plate
+
+
+@pytest.mark.parametrize("count", [7, 8])
+def test_the_masked_median_over_row_blocks_equals_the_per_pixel_definition(count: int) -> None:
+    # 180 rows (blocks of 64): a corner covered in every frame (held: the plain median of all frames, which
+    # cv2.inpaint reads at the top and left edges), a performer free in some frames, a patch covered in one
+    # frame, pixels never covered; frames without a detection (left out of the masked median)
+    rng = np.random.default_rng(count)
+    frames = [rng.integers(0, 256, (180, 70, 3), dtype=np.uint8) for _ in range(count)]
+    masks: list[np.ndarray | None] = []
+    for k in range(count):
+        if k % 3 == 2:
+            masks.append(None)
+            continue
+        m = np.zeros((180, 70), bool)
+        m[70:100, 5 + 4 * k:25 + 4 * k] = True  # moves: free in some frames
+        m[0:30, 0:25] = True  # covered in every frame with a detection
+        masks.append(m)
+    masks[0][140:150, 10:20] = True  # and in one frame only
+    np.testing.assert_array_equal(estimate_clean_plate(frames, masks=masks), _reference_plate(frames, masks))
+    every = [np.ones((180, 70), bool)] + [None] * (count - 1)  # nothing known anywhere: the plain median
+    np.testing.assert_array_equal(estimate_clean_plate(frames, masks=every), estimate_clean_plate(frames))
+    np.testing.assert_array_equal(estimate_clean_plate(frames, masks=every), _reference_plate(frames, every))
+
+
 def _standing(scale: float = 100.0) -> np.ndarray:
     """(26, 3) keypoints of a figure standing upright, ``scale`` px tall, centred at (160, 120)."""
     kp = np.zeros((N_JOINTS, 3))
