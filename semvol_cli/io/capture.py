@@ -15,10 +15,11 @@ frame sources' names. Frames are decoded lazily, one at a time.
 
 from __future__ import annotations
 
+import hashlib
 import logging
 import math
 import tomllib
-from collections.abc import Callable, Iterator, Mapping
+from collections.abc import Callable, Iterator, Mapping, Sequence
 from dataclasses import dataclass, field
 from pathlib import Path
 from types import MappingProxyType
@@ -184,6 +185,7 @@ class Capture:
     backgrounds: Mapping[str, Path]
     calibration: Path | None = None
     _plates: dict[str, np.ndarray] = field(default_factory=dict, repr=False, compare=False)
+    _masked_plates: dict[tuple[str, range, str], np.ndarray] = field(default_factory=dict, repr=False, compare=False)
 
     @property
     def names(self) -> tuple[str, ...]:
@@ -282,6 +284,30 @@ class Capture:
             plate = estimate_clean_plate(f for _, f in self.iter_frames(name, sample))
         self._plates[name] = plate
         return plate
+
+    def masked_plate(self, name: str, frames: range, masks: Sequence[np.ndarray | None]) -> np.ndarray:
+        """Clean plate of camera ``name`` estimated from ``frames`` with each frame's ``masks`` left
+        out (:func:`~semvol_cli.imaging.background.estimate_clean_plate`), ``(H, W, 3) uint8`` BGR.
+
+        Cached by camera, frames and the masks' pixels: another view set whose detections draw the
+        same masks (the same performer, its sides labelled the other way) reuses it.
+
+        Parameters
+        ----------
+        name : str
+        frames : range
+            Absolute frame indices with a positive step (:meth:`iter_frames`).
+        masks : sequence of (H, W) bool ndarray or None
+            One per frame of ``frames``.
+        """
+        digest = hashlib.sha256()
+        for m in masks:
+            digest.update(b"-" if m is None else np.packbits(np.asarray(m, dtype=bool)).tobytes() + b"+")
+        key = (name, frames, digest.hexdigest())
+        if key not in self._masked_plates:
+            self._masked_plates[key] = estimate_clean_plate((f for _, f in self.iter_frames(name, frames)),
+                                                            masks=masks)
+        return self._masked_plates[key]
 
     def close(self) -> None:
         """Release every frame source."""

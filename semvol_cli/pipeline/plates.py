@@ -23,7 +23,6 @@ from semvol_cli.errors import StoreError
 from semvol_cli.imaging.background import (
     DEFAULT_PLATE_FRAMES,
     SubjectMaskConfig,
-    estimate_clean_plate,
     plate_sample_frames,
     subject_mask,
 )
@@ -122,15 +121,12 @@ def guided_plate(capture: Capture, name: str, guide: PlateGuide, *, max_frames: 
                          "(`semvol label`) or leave the option out")
     sample = plate_sample_frames(range(int(held.min()), int(held.max()) + 1), max_frames)
     row = {int(f): i for i, f in enumerate(guide.frames)}
-    frames, masks = [], []
-    for index, frame in capture.iter_frames(name, sample):
-        frames.append(frame)
-        i = row.get(int(index))
-        masks.append(None if i is None else subject_mask(guide.keypoints[name][i], size, config=config))
-    plate = estimate_clean_plate(frames, masks=masks)
+    masks = [None if row.get(index) is None else subject_mask(guide.keypoints[name][row[index]], size, config=config)
+             for index in sample]
+    plate = capture.masked_plate(name, sample, masks)
     drawn = [m for m in masks if m is not None]
     held_share = float(np.logical_and.reduce(drawn).mean()) if drawn else 1.0  # a frame without one: all covered
     log.info("clean plate of %s: the temporal median of %d frames with the performer's detections of %s left out "
              "(%d frames had one); %.1f %% of the image was covered in every frame and is filled from around it",
-             name, len(frames), recorded_path(guide.path), len(drawn), 100 * held_share)
-    return GuidedPlate(plate=plate, frames=len(frames), masked_frames=len(drawn), held_share=held_share)
+             name, len(sample), recorded_path(guide.path), len(drawn), 100 * held_share)
+    return GuidedPlate(plate=plate, frames=len(sample), masked_frames=len(drawn), held_share=held_share)

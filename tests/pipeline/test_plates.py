@@ -15,7 +15,7 @@ from semvol_cli.imaging.mattes import MatteConfig
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.joints2d_csv import read_joints2d_csv
 from semvol_cli.io.stores import open_store, semvol_attrs
-from semvol_cli.joints import N_JOINTS
+from semvol_cli.joints import MIRROR, N_JOINTS
 from semvol_cli.pipeline.label import write_label_store
 from semvol_cli.pipeline.labellers import GroundTruthDetector
 from semvol_cli.pipeline.mattes import write_mattes_store
@@ -77,6 +77,23 @@ def test_the_guided_plate_is_the_room_where_the_plain_median_keeps_the_performer
             assert err_guided < 0.1 * err_plain, (cam, err_plain, err_guided)
             assert guided.frames == len(SOURCE_FRAMES) and guided.masked_frames == len(SOURCE_FRAMES)
             assert guided.held_share == 0.0  # the walk leaves the stance: no pixel is covered in all 12 frames
+
+
+def test_a_guide_drawing_the_same_masks_reuses_the_plate_and_other_detections_make_their_own(still_take):
+    guide = _guide()
+    swapped = PlateGuide(path=Path("swapped"), frames=guide.frames,  # the sides labelled the other way round
+                         keypoints={c: kp[:, list(MIRROR)] for c, kp in guide.keypoints.items()})
+    moved = PlateGuide(path=Path("moved"), frames=guide.frames,
+                       keypoints={c: kp + [6.0, 0.0, 0.0] for c, kp in guide.keypoints.items()})
+    with load_capture(still_take) as cap:
+        first = guided_plate(cap, "cam_01", guide)
+        assert guided_plate(cap, "cam_01", swapped).plate is first.plate  # the same masks: not estimated again
+        other = guided_plate(cap, "cam_01", moved).plate
+        assert guided_plate(cap, "cam_02", guide).plate is not first.plate
+    with load_capture(still_take) as fresh:  # what each guide gives on its own
+        np.testing.assert_array_equal(guided_plate(fresh, "cam_01", moved).plate, other)
+        np.testing.assert_array_equal(guided_plate(fresh, "cam_01", swapped).plate, first.plate)
+    assert not np.array_equal(other, first.plate)
 
 
 def test_mattes_guided_by_the_detections_hold_the_still_performer(still_take, tmp_path):
