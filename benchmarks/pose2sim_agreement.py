@@ -70,6 +70,8 @@ OPENPOSE_COLOUR = (0, 215, 255)
 TRIANGULATION_COLOUR = (40, 170, 40)
 OURS_ALL_COLOUR = (40, 40, 220)
 OURS_PAIR_COLOUR = (200, 60, 200)
+#: zlib level of the overlay PNGs (9 takes 6 times as long for files 2 % smaller)
+OVERLAY_PNG_LEVEL = 6
 
 
 @dataclass(frozen=True, kw_only=True)
@@ -454,12 +456,12 @@ def write_overlays(cap, stores: Stores, out: Path, *, frame: int, pair: ViewSet 
         views.append(img)
         img = np.concatenate([img, legend_band(img.shape[1], entries, per_row=1)])
         path = out / f"overlay_{name}.png"
-        cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+        cv2.imwrite(str(path), img, [cv2.IMWRITE_PNG_COMPRESSION, OVERLAY_PNG_LEVEL])
         written.append(path)
     row = montage(views)
     row = np.concatenate([row, legend_band(row.shape[1], entries, per_row=len(entries))])
     path = out / "overlay_montage.png"
-    cv2.imwrite(str(path), row, [cv2.IMWRITE_PNG_COMPRESSION, 9])
+    cv2.imwrite(str(path), row, [cv2.IMWRITE_PNG_COMPRESSION, OVERLAY_PNG_LEVEL])
     written.append(path)
     return written
 
