@@ -468,6 +468,9 @@ class BodyModel:
         rest = self.vertices[idx]
         trans = heads - np.einsum("...bij,bj->...bi", g, self.rest_heads)
         mats = np.concatenate([g.reshape(*lead, n, 9), trans], axis=-1).reshape(-1, n, 12)
+        used = np.flatnonzero(w.any(axis=0))  # a few vertices (the feet) hang on a few bones: blend only those
+        if len(used) < n:
+            w, mats = w[:, used], mats[:, used]
         out = np.empty((len(mats), len(idx), 3))
         step = max(1, chunk_bytes // max(1, len(idx) * 12 * 8))
         for s in range(0, len(mats), step):

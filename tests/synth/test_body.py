@@ -112,6 +112,8 @@ def test_batch_matches_single_frames(body):
         np.testing.assert_allclose(heads[t], h, atol=1e-12)
     small = body.skin(rots, heads, vertex_indices=np.array([5, 77]), chunk_bytes=1)
     np.testing.assert_allclose(small, verts[:, [5, 77]], atol=1e-12)
+    feet = body.dominant_vertices(("LeftFoot", "RightFoot"))  # blended from their few bones alone
+    np.testing.assert_allclose(body.skin(rots, heads, vertex_indices=feet), verts[:, feet], atol=1e-12)
     j = joints26(heads, tails)
     assert j.shape == (3, 26, 3)
     np.testing.assert_allclose(j[:, JOINT_NAMES.index("HeadEnd")], tails[:, body.bone_index("Head")])
