@@ -20,6 +20,7 @@ the measurement.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -146,6 +147,7 @@ def _median(stack: list[np.ndarray], *, where: np.ndarray | None = None) -> np.n
     h, w = stack[0].shape[:2]
     plate = np.empty_like(stack[0])
     lo, hi = (n - 1) // 2, n // 2
+    network = _selection_network(n, (lo, hi))
     for top in range(0, h, _ROWS_PER_BLOCK):
         rows, cols = slice(top, top + _ROWS_PER_BLOCK), slice(0, w)
         if where is not None:
@@ -153,14 +155,42 @@ def _median(stack: list[np.ndarray], *, where: np.ndarray | None = None) -> np.n
             if used.size == 0:
                 continue
             cols = slice(int(used[0]), int(used[-1]) + 1)
-        block = np.stack([f[rows, cols] for f in stack])  # (n, b, w, 3) uint8
-        part = np.partition(block, (lo, hi) if hi != lo else lo, axis=0)
+        values = list(np.stack([f[rows, cols] for f in stack]))  # n (b, w, 3) uint8 images of a new array
+        for a, b in network:  # compare-exchange: values[a] <= values[b] after it
+            smaller = np.minimum(values[a], values[b])
+            np.maximum(values[a], values[b], out=values[b])
+            values[a] = smaller
         if hi == lo:
-            plate[rows, cols] = part[lo]
+            plate[rows, cols] = values[lo]
         else:
-            total = part[lo].astype(np.uint16) + part[hi].astype(np.uint16) + 1
+            total = values[lo].astype(np.uint16) + values[hi].astype(np.uint16) + 1
             plate[rows, cols] = (total // 2).astype(np.uint8)
     return plate
+
+
+@functools.cache
+def _selection_network(n: int, ranks: tuple[int, ...]) -> tuple[tuple[int, int], ...]:
+    """Compare-exchanges ``(a, b)``, ``a < b``, after which wires ``ranks`` of ``n`` hold those order statistics
+    (the ``ranks``-th smallest values, from 0): Batcher's odd-even merge sort of ``n`` wires, less the
+    comparisons whose outputs do not reach those wires. Elementwise ``np.minimum``/``np.maximum`` over whole
+    images, it selects the median many times faster than ``np.partition`` along the frames."""
+    pairs = []
+    p = 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    needed, kept = set(ranks), []
+    for a, b in reversed(pairs):
+        if a in needed or b in needed:
+            kept.append((a, b))
+            needed |= {a, b}
+    return tuple(reversed(kept))
 
 
 def _checked_masks(masks: Sequence[np.ndarray | None], n: int, shape: tuple[int, int]) -> np.ndarray:

@@ -72,6 +72,15 @@ def test_bad_frames() -> None:
         estimate_clean_plate([np.zeros((4, 4, 3), np.float32)])
 
 
+def test_the_median_of_any_count_of_frames_is_numpys_rounded_half_up() -> None:
+    # the median is selected by a comparison network made for each count: every count to 2 x 25 frames
+    rng = np.random.default_rng(3)
+    for count in range(1, 51):
+        frames = list(rng.integers(0, 256, (count, 70, 9, 3), dtype=np.uint8))
+        frames[0][:5] = frames[-1][:5]  # ties
+        want = np.floor(np.median(np.stack(frames).astype(float), axis=0) + 0.5).astype(np.uint8)
+        np.testing.assert_array_equal(estimate_clean_plate(frames), want, err_msg=f"{count} frames")
+
 def test_tall_frames_span_several_row_blocks() -> None:
     plate, frames, _ = moving_square_take(7)
     tall_plate = np.concatenate([plate] * 3, axis=0)  # 180 rows: blocks of 64 rows
