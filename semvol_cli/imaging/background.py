@@ -155,17 +155,23 @@ def _median(stack: list[np.ndarray], *, where: np.ndarray | None = None) -> np.n
             if used.size == 0:
                 continue
             cols = slice(int(used[0]), int(used[-1]) + 1)
-        values = list(np.stack([f[rows, cols] for f in stack]))  # n (b, w, 3) uint8 images of a new array
-        for a, b in network:  # compare-exchange: values[a] <= values[b] after it
-            smaller = np.minimum(values[a], values[b])
-            np.maximum(values[a], values[b], out=values[b])
-            values[a] = smaller
+        values = _compare_exchange(list(np.stack([f[rows, cols] for f in stack])), network)  # (b, w, 3) each
         if hi == lo:
             plate[rows, cols] = values[lo]
         else:
             total = values[lo].astype(np.uint16) + values[hi].astype(np.uint16) + 1
             plate[rows, cols] = (total // 2).astype(np.uint8)
     return plate
+
+
+def _compare_exchange(values: list[np.ndarray], network: Sequence[tuple[int, int]]) -> list[np.ndarray]:
+    """Apply a comparison network to equal-shaped arrays, elementwise: after each ``(a, b)``,
+    ``values[a] <= values[b]`` (the arrays are overwritten; returns the list)."""
+    for a, b in network:
+        smaller = np.minimum(values[a], values[b])
+        np.maximum(values[a], values[b], out=values[b])
+        values[a] = smaller
+    return values
 
 
 @functools.cache
@@ -222,7 +228,7 @@ def _masked_median(stack: list[np.ndarray], masks: np.ndarray, plate: np.ndarray
             continue
         block = np.stack([f[rows] for f in stack]).astype(np.uint16)  # (n, b, W, 3)
         block[~free] = np.iinfo(np.uint16).max  # masked samples sort last
-        block.sort(axis=0)
+        block = np.stack(_compare_exchange(list(block), _selection_network(len(stack), tuple(range(len(stack))))))
         c = np.maximum(count, 1)[None, ..., None]
         lo = np.take_along_axis(block, np.broadcast_to((c - 1) // 2, (1, *block.shape[1:])), axis=0)[0]
         hi = np.take_along_axis(block, np.broadcast_to(c // 2, (1, *block.shape[1:])), axis=0)[0]

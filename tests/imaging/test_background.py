@@ -179,7 +179,7 @@ def _reference_plate(frames: list[np.ndarray], masks: list[np.ndarray | None]) -
     return plate
 
 
-@pytest.mark.parametrize("count", [7, 8])
+@pytest.mark.parametrize("count", [2, 7, 8, 25])
 def test_the_masked_median_over_row_blocks_equals_the_per_pixel_definition(count: int) -> None:
     # 180 rows (blocks of 64): a corner covered in every frame (held: the plain median of all frames, which
     # cv2.inpaint reads at the top and left edges), a performer free in some frames, a patch covered in one
