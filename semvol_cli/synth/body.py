@@ -438,6 +438,7 @@ class BodyModel:
         heads: np.ndarray,
         *,
         vertex_indices: np.ndarray | None = None,
+        coordinate: int | None = None,
         chunk_bytes: int = 64 << 20,
     ) -> np.ndarray:
         """Linear-blend skinning.
@@ -450,12 +451,15 @@ class BodyModel:
             Posed bone heads from :meth:`fk`.
         vertex_indices : (K,) int ndarray, optional
             Skin only these body vertices (default: all ``n_body``).
+        coordinate : {0, 1, 2}, optional
+            Only this coordinate of the posed vertices (2: their heights), the same values in a
+            quarter of the time.
         chunk_bytes : int
             Memory bound of the intermediate (leading frames are processed in chunks).
 
         Returns
         -------
-        (..., K, 3) ndarray
+        (..., K, 3) ndarray, or (..., K) with ``coordinate``
             Posed vertices, metres.
         """
         g = np.asarray(global_rotations, dtype=np.float64)
@@ -471,14 +475,21 @@ class BodyModel:
         used = np.flatnonzero(w.any(axis=0))  # a few vertices (the feet) hang on a few bones: blend only those
         if len(used) < n:
             w, mats = w[:, used], mats[:, used]
-        out = np.empty((len(mats), len(idx), 3))
+        if coordinate is not None:  # its row of the blended rotation and its translation
+            if coordinate not in (0, 1, 2):
+                raise ParameterError(f"skin: coordinate={coordinate}; give 0, 1 or 2")
+            mats = mats[..., [3 * coordinate, 3 * coordinate + 1, 3 * coordinate + 2, 9 + coordinate]]
+        out = np.empty((len(mats), len(idx)) if coordinate is not None else (len(mats), len(idx), 3))
         step = max(1, chunk_bytes // max(1, len(idx) * 12 * 8))
         for s in range(0, len(mats), step):
             blended = w @ mats[s : s + step]
+            if coordinate is not None:
+                out[s : s + step] = np.einsum("tvj,vj->tv", blended[..., :3], rest) + blended[..., 3]
+                continue
             out[s : s + step] = (
                 np.einsum("tvij,vj->tvi", blended[..., :9].reshape(*blended.shape[:2], 3, 3), rest) + blended[..., 9:]
             )
-        return out.reshape(*lead, len(idx), 3)
+        return out.reshape(*lead, *out.shape[1:])
 
     def pose(
         self, global_rotations: np.ndarray, root_translation: np.ndarray

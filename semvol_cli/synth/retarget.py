@@ -259,7 +259,7 @@ def retarget(body: BodyModel, clip: ClipLike, *, contact_height: float = 0.04) -
     feet = body.dominant_vertices(FOOT_BONES["left"] + FOOT_BONES["right"])
     foot_min = np.empty(t)
     for s in range(0, t, 256):
-        foot_min[s : s + 256] = body.skin(g[s : s + 256], heads[s : s + 256], vertex_indices=feet)[..., 2].min(-1)
+        foot_min[s : s + 256] = body.skin(g[s : s + 256], heads[s : s + 256], vertex_indices=feet, coordinate=2).min(-1)
     ends = np.stack([(c_heads, c_tails)[e][:, BONE_NAMES.index(b), 2] for b, e in _FOOT_ENDS], axis=1)
     offsets, contact = _floor_offsets(foot_min, scale * ends.min(axis=1), scale * contact_height)
     trans[:, 2] += offsets

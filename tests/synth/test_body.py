@@ -114,6 +114,11 @@ def test_batch_matches_single_frames(body):
     np.testing.assert_allclose(small, verts[:, [5, 77]], atol=1e-12)
     feet = body.dominant_vertices(("LeftFoot", "RightFoot"))  # blended from their few bones alone
     np.testing.assert_allclose(body.skin(rots, heads, vertex_indices=feet), verts[:, feet], atol=1e-12)
+    for c in range(3):  # one coordinate alone (retarget's foot heights): the same floats
+        np.testing.assert_array_equal(body.skin(rots, heads, vertex_indices=feet, coordinate=c),
+                                      body.skin(rots, heads, vertex_indices=feet)[..., c])
+    with pytest.raises(ParameterError, match="coordinate=3"):
+        body.skin(rots, heads, coordinate=3)
     j = joints26(heads, tails)
     assert j.shape == (3, 26, 3)
     np.testing.assert_allclose(j[:, JOINT_NAMES.index("HeadEnd")], tails[:, body.bone_index("Head")])
