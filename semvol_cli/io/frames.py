@@ -17,6 +17,7 @@ import logging
 import os
 import re
 import stat
+import time
 from abc import ABC, abstractmethod
 from collections.abc import Iterator
 from pathlib import Path
@@ -55,6 +56,22 @@ _MAX_GRAB_AHEAD = 32
 _ESTIMATED_COUNT_SUFFIXES = (".mkv", ".webm")
 
 _TRAILING_INT = re.compile(r"^(.*?)(\d+)$")
+
+#: frame counts of the video files this process has checked, by (path, device, inode, size, mtime): a
+#: file opened again unchanged is not decoded to its end again (a video with one keyframe decodes all
+#: of it to reach its last frame)
+_CHECKED_COUNTS: dict[tuple[str, int, int, int, int], int] = {}
+#: a file written less long ago than this is checked at every opening (it may be written again within
+#: the file system's timestamp resolution)
+_SETTLED_NS = 2_000_000_000
+
+
+def _file_key(path: Path) -> tuple[str, int, int, int, int] | None:
+    """The key of :data:`_CHECKED_COUNTS` for ``path``; None for a file modified in the last 2 s."""
+    st = path.stat()
+    if time.time_ns() - st.st_mtime_ns < _SETTLED_NS:
+        return None
+    return (str(path.resolve()), st.st_dev, st.st_ino, st.st_size, st.st_mtime_ns)
 
 
 class FrameSource(ABC):
@@ -208,7 +225,8 @@ class VideoSource(FrameSource):
     Reading frames in increasing order decodes each frame once; a backward jump or a forward jump
     of more than 32 frames seeks. The frame count is the one in the container header (counted by
     decoding when the header has none, or when a Matroska/WebM estimate overshoots). Opening
-    checks that the last announced frame decodes, so a truncated file fails at once; a decode
+    checks that the last announced frame decodes, so a truncated file fails at once (once per process
+    for a file unchanged since: the count is kept by its path, inode, size and mtime); a decode
     that still ends before the announced count raises :class:`FrameReadError` saying at which
     frame it ended and that the file looks truncated.
 
@@ -248,20 +266,32 @@ class VideoSource(FrameSource):
         self._next = 1
         self._seeked = False
         self._fps = fps if np.isfinite(fps) and fps > 0 else None
+        key = _file_key(self.path)
+        if key is None:
+            self._count = self._checked_count(count)
+        else:
+            if key not in _CHECKED_COUNTS:
+                _CHECKED_COUNTS[key] = self._checked_count(count)
+            self._count = _CHECKED_COUNTS[key]
+
+    def _checked_count(self, count: int) -> int:
+        """The frame count, given the header's ``count``: checked by decoding the last frame (a truncated
+        file raises :class:`FrameReadError`), or counted by decoding where the header has none or
+        overestimates."""
         self._count = count
         if count <= 0:
-            self._count = self._count_by_decoding()
-            logger.info("%s: the header gives no frame count; decoded %d frames",
-                        self.path, self._count)
+            count = self._count_by_decoding()
+            logger.info("%s: the header gives no frame count; decoded %d frames", self.path, count)
         elif count > 1 and not self._last_frame_decodes():
             decoded = self._count_by_decoding()
             if self.path.suffix.lower() in _ESTIMATED_COUNT_SUFFIXES and decoded > 0:
                 # Matroska/WebM headers hold a duration, and the count is estimated from it
                 logger.info("%s: header estimates %d frames, %d decode", self.path, count, decoded)
-                self._count = decoded
+                count = decoded
             else:
                 self.close()
                 raise self._ended(decoded)
+        return count
 
     def _open(self) -> cv2.VideoCapture:
         self.close()

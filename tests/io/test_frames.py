@@ -126,6 +126,28 @@ def test_truncated_mp4_names_the_file(mp4: Path, tmp_path: Path) -> None:
         open_frame_source(cut)
 
 
+def test_an_unchanged_video_is_decoded_to_its_end_once_and_a_changed_or_new_one_at_every_opening(
+        tmp_path: Path, monkeypatch) -> None:
+    import os
+
+    checked, decodes = [], VideoSource._last_frame_decodes
+    monkeypatch.setattr(VideoSource, "_last_frame_decodes", lambda s: checked.append(s.path.name) or decodes(s))
+    old = write_video(tmp_path / "old.avi", 30, fourcc="MJPG")
+    os.utime(old, ns=(old.stat().st_atime_ns, old.stat().st_mtime_ns - 10**10))  # written 10 s ago
+    new = write_video(tmp_path / "new.avi", 30, fourcc="MJPG")  # just written: may be written again
+    for _ in range(3):
+        for path in (old, new):
+            src = open_frame_source(path)
+            last = frame_level(src.read(29))
+            assert src.frame_count == 30 and last == pytest.approx(frame_level(level_frame(29)), abs=3)
+            src.close()
+    assert checked == ["old.avi", "new.avi", "new.avi", "new.avi"]
+    data = old.read_bytes()
+    old.write_bytes(data[: int(len(data) * 0.6)])  # cut short in place, dated back again: checked again
+    os.utime(old, ns=(old.stat().st_atime_ns, old.stat().st_mtime_ns - 10**10))
+    with pytest.raises(FrameReadError, match=r"old\.avi: decoding ended at frame \d+ .*30 frames.*truncated"):
+        open_frame_source(old)
+
 @pytest.mark.parametrize("content", [b"", b"this is not a video\n" * 100])
 def test_garbage_video_is_refused(tmp_path: Path, content: bytes) -> None:
     bad = tmp_path / "cam09.mp4"
