@@ -1,6 +1,6 @@
 """``benchmarks/pose2sim_agreement.py``: its metrics on synthetic cameras, and its run on 3 frames of the
-real Pose2Sim demo (skipped where ``../shared/pose2sim-demo`` is absent; about 30 s, most of it the
-estimated clean plates)."""
+real Pose2Sim demo (skipped where ``../shared/pose2sim-demo`` is absent; about 40 s on the 2-core machine at a
+load of 4, most of it decoding the HD videos and inpainting the clean plates' pixels the performer always covers)."""
 
 from __future__ import annotations
 
@@ -27,7 +27,7 @@ _skip = pytest.mark.skipif(not (CAPTURE.is_dir() and POSE.is_dir()), reason="sha
 
 
 def needs_demo(test):
-    """Skipped without ``../shared/pose2sim-demo``; marked slow (the module's demo run takes about 30 s)."""
+    """Skipped without ``../shared/pose2sim-demo``; marked slow (the module's demo run takes about 40 s)."""
     return pytest.mark.slow(_skip(test))
 
 
