@@ -36,6 +36,7 @@ __all__ = [
     "VideoSource",
     "check_image_size",
     "check_regular_file",
+    "file_identity",
     "file_kind",
     "image_header_size",
     "open_frame_source",
@@ -66,8 +67,9 @@ _CHECKED_COUNTS: dict[tuple[str, int, int, int, int], int] = {}
 _SETTLED_NS = 2_000_000_000
 
 
-def _file_key(path: Path) -> tuple[str, int, int, int, int] | None:
-    """The key of :data:`_CHECKED_COUNTS` for ``path``; None for a file modified in the last 2 s."""
+def file_identity(path: Path) -> tuple[str, int, int, int, int] | None:
+    """``(resolved path, device, inode, size, mtime)`` of a file, to keep what was read from it while it
+    stays unchanged (:data:`_CHECKED_COUNTS`); None for a file modified in the last 2 s."""
     st = path.stat()
     if time.time_ns() - st.st_mtime_ns < _SETTLED_NS:
         return None
@@ -266,7 +268,7 @@ class VideoSource(FrameSource):
         self._next = 1
         self._seeked = False
         self._fps = fps if np.isfinite(fps) and fps > 0 else None
-        key = _file_key(self.path)
+        key = file_identity(self.path)
         if key is None:
             self._count = self._checked_count(count)
         else:

@@ -37,6 +37,7 @@ import numpy as np
 
 from semvol_cli import __version__
 from semvol_cli.errors import CaptureError, ConfigError, MotionError, OutputExistsError
+from semvol_cli.io.frames import file_identity
 from semvol_cli.io.stores import check_output_path
 from semvol_cli.io.toml_writer import write_toml_file
 from semvol_cli.pipeline.synth import write_synth_capture
@@ -305,7 +306,7 @@ def plan_dataset(out: Path, mocap: Path, *, preset: str = "small", seed: int = 0
     train = _take_in_turn([s for s in seqs if not s.held_out], p.train_sequences)
     test = _take_in_turn([s for s in seqs if s.held_out], p.test_sequences)
     used = [s for s in seqs if s in train or s in test]
-    lengths = {s.clip: _dataset_motion(load_motion, mocap / s.clip).n_frames for s in used}
+    lengths = {s.clip: _clip_frames(mocap / s.clip) for s in used}
     captures = []
     for qi, s in enumerate(used):
         subjects = SUBJECTS if s.held_out else TRAIN_SUBJECTS
@@ -363,6 +364,21 @@ def _dataset_motion(load_motion: Callable[..., Any], path: Path) -> Any:
                                 "a dataset reads the known schemes only: move the file out of --mocap, or render it "
                                 "alone with `semvol synth capture --bvh-map`")
         raise MotionError(text) from None
+
+
+#: frames of the clips planned in this process, at 30 fps, by :func:`~semvol_cli.io.frames.file_identity`: a plan
+#: made again (a resume, another preset of the same mocap) does not read its clips again
+_CLIP_FRAMES: dict[tuple[str, int, int, int, int], int] = {}
+
+
+def _clip_frames(path: Path) -> int:
+    """The clip's frame count at 30 fps (:func:`_dataset_motion`), kept while its file is unchanged."""
+    key = file_identity(path)
+    if key is None:
+        return _dataset_motion(load_motion, path).n_frames
+    if key not in _CLIP_FRAMES:
+        _CLIP_FRAMES[key] = _dataset_motion(load_motion, path).n_frames
+    return _CLIP_FRAMES[key]
 
 
 def _clip_loader(plan: DatasetPlan) -> Callable[[str], Any]:

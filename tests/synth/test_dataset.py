@@ -67,6 +67,32 @@ def test_the_hd_preset_is_the_compact_plan_at_twice_the_image_size(tmp_path, moc
         k: v for k, v in vars(compact.preset).items() if k not in ("name", "size")}
 
 
+def test_a_plan_made_again_reads_an_unchanged_clip_once_and_a_changed_one_again(tmp_path, monkeypatch):
+    import os
+
+    import semvol_cli.training.synth_dataset as sd
+
+    read, load = [], sd.load_motion
+    monkeypatch.setattr(sd, "load_motion", lambda path, **kw: read.append(Path(path).name) or load(path, **kw))
+    folder = tmp_path / "mocap"
+    folder.mkdir()
+    for name in ("a_walk.bvh", "b_walk.bvh"):
+        shutil.copy(DEFAULT_MOTION, folder / name)
+        st = (folder / name).stat()
+        os.utime(folder / name, ns=(st.st_atime_ns, st.st_mtime_ns - 10**10))  # written 10 s ago
+    first = plan_dataset(tmp_path / "a", folder, preset="small", seed=0)
+    assert sorted(read) == ["a_walk.bvh", "b_walk.bvh"]
+    again = plan_dataset(tmp_path / "b", folder, preset="small", seed=0)
+    assert len(read) == 2 and again.clip_frames == first.clip_frames and again.captures == first.captures
+    lines = DEFAULT_MOTION.read_text().splitlines()  # b: 100 frames fewer
+    header = lines.index("MOTION")
+    frames = int(lines[header + 1].split(":")[1])
+    body = lines[:header + 1] + [f"Frames: {frames - 100}"] + lines[header + 2:len(lines) - 100]
+    (folder / "b_walk.bvh").write_text("\n".join(body) + "\n")
+    changed = plan_dataset(tmp_path / "c", folder, preset="small", seed=0)
+    assert read[2:] == ["b_walk.bvh"]  # just written: read at every plan
+    assert changed.clip_frames["b_walk.bvh"] < first.clip_frames["b_walk.bvh"] == changed.clip_frames["a_walk.bvh"]
+
 def test_subjects_are_distinct(dataset):
     plan, _ = dataset
     heights = sorted(s["body_shape"]["height_m"] for s in plan.subjects)
