@@ -20,6 +20,7 @@ the measurement.
 
 from __future__ import annotations
 
+import functools
 from collections.abc import Iterable, Sequence
 from dataclasses import dataclass
 
@@ -124,31 +125,78 @@ def estimate_clean_plate(frames: Iterable[np.ndarray], *, masks: Sequence[np.nda
         stack.append(frame)
     if not stack:
         raise ShapeError("clean plate: no frame given")
-    plate = _median(stack)
-    if masks is not None:
-        masks = _checked_masks(masks, len(stack), stack[0].shape[:2])
-        _masked_median(stack, masks, plate)
-        held = np.logical_and.reduce(masks, axis=0)
-        if held.any() and not held.all():
-            plate = cv2.inpaint(plate, held.astype(np.uint8), _INPAINT_RADIUS, cv2.INPAINT_TELEA)
+    if masks is None:
+        return _median(stack)
+    masks = _checked_masks(masks, len(stack), stack[0].shape[:2])
+    held = np.logical_and.reduce(masks, axis=0)
+    # the plain median only where every frame is masked (cv2.inpaint starts from it there), the masked median
+    # elsewhere from the frames with a mask (a frame masked everywhere adds no sample)
+    plate = _median(stack, where=held)
+    drawn = [i for i, m in enumerate(masks) if not m.all()]
+    _masked_median([stack[i] for i in drawn], masks[drawn], plate)
+    if held.any() and not held.all():
+        plate = cv2.inpaint(plate, held.astype(np.uint8), _INPAINT_RADIUS, cv2.INPAINT_TELEA)
     return plate
 
 
-def _median(stack: list[np.ndarray]) -> np.ndarray:
-    """Per-pixel, per-channel median of equal-shaped uint8 frames (:func:`estimate_clean_plate`)."""
+def _median(stack: list[np.ndarray], *, where: np.ndarray | None = None) -> np.ndarray:
+    """Per-pixel, per-channel median of equal-shaped uint8 frames (:func:`estimate_clean_plate`);
+    with ``where`` ((H, W) bool), only within each block's columns that hold a pixel of it (the rest
+    are left unset)."""
     n = len(stack)
-    h = stack[0].shape[0]
+    h, w = stack[0].shape[:2]
     plate = np.empty_like(stack[0])
     lo, hi = (n - 1) // 2, n // 2
+    network = _selection_network(n, (lo, hi))
     for top in range(0, h, _ROWS_PER_BLOCK):
-        block = np.stack([f[top:top + _ROWS_PER_BLOCK] for f in stack])  # (n, b, W, 3) uint8
-        part = np.partition(block, (lo, hi) if hi != lo else lo, axis=0)
+        rows, cols = slice(top, top + _ROWS_PER_BLOCK), slice(0, w)
+        if where is not None:
+            used = np.flatnonzero(where[rows].any(axis=0))
+            if used.size == 0:
+                continue
+            cols = slice(int(used[0]), int(used[-1]) + 1)
+        values = _compare_exchange(list(np.stack([f[rows, cols] for f in stack])), network)  # (b, w, 3) each
         if hi == lo:
-            plate[top:top + _ROWS_PER_BLOCK] = part[lo]
+            plate[rows, cols] = values[lo]
         else:
-            total = part[lo].astype(np.uint16) + part[hi].astype(np.uint16) + 1
-            plate[top:top + _ROWS_PER_BLOCK] = (total // 2).astype(np.uint8)
+            total = values[lo].astype(np.uint16) + values[hi].astype(np.uint16) + 1
+            plate[rows, cols] = (total // 2).astype(np.uint8)
     return plate
+
+
+def _compare_exchange(values: list[np.ndarray], network: Sequence[tuple[int, int]]) -> list[np.ndarray]:
+    """Apply a comparison network to equal-shaped arrays, elementwise: after each ``(a, b)``,
+    ``values[a] <= values[b]`` (the arrays are overwritten; returns the list)."""
+    for a, b in network:
+        smaller = np.minimum(values[a], values[b])
+        np.maximum(values[a], values[b], out=values[b])
+        values[a] = smaller
+    return values
+
+
+@functools.cache
+def _selection_network(n: int, ranks: tuple[int, ...]) -> tuple[tuple[int, int], ...]:
+    """Compare-exchanges ``(a, b)``, ``a < b``, after which wires ``ranks`` of ``n`` hold those order statistics
+    (the ``ranks``-th smallest values, from 0): Batcher's odd-even merge sort of ``n`` wires, less the
+    comparisons whose outputs do not reach those wires. Elementwise ``np.minimum``/``np.maximum`` over whole
+    images, it selects the median many times faster than ``np.partition`` along the frames."""
+    pairs = []
+    p = 1
+    while p < n:
+        k = p
+        while k >= 1:
+            for j in range(k % p, n - k, 2 * k):
+                for i in range(min(k, n - j - k)):
+                    if (i + j) // (2 * p) == (i + j + k) // (2 * p):
+                        pairs.append((i + j, i + j + k))
+            k //= 2
+        p *= 2
+    needed, kept = set(ranks), []
+    for a, b in reversed(pairs):
+        if a in needed or b in needed:
+            kept.append((a, b))
+            needed |= {a, b}
+    return tuple(reversed(kept))
 
 
 def _checked_masks(masks: Sequence[np.ndarray | None], n: int, shape: tuple[int, int]) -> np.ndarray:
@@ -169,6 +217,8 @@ def _checked_masks(masks: Sequence[np.ndarray | None], n: int, shape: tuple[int,
 def _masked_median(stack: list[np.ndarray], masks: np.ndarray, plate: np.ndarray) -> None:
     """Replace ``plate``'s pixels that some frame leaves unmasked by their median over those frames
     (the mean of the two middle values, rounded half up, for an even count)."""
+    if not stack:
+        return
     h = stack[0].shape[0]
     for top in range(0, h, _ROWS_PER_BLOCK):
         rows = slice(top, top + _ROWS_PER_BLOCK)
@@ -178,7 +228,7 @@ def _masked_median(stack: list[np.ndarray], masks: np.ndarray, plate: np.ndarray
             continue
         block = np.stack([f[rows] for f in stack]).astype(np.uint16)  # (n, b, W, 3)
         block[~free] = np.iinfo(np.uint16).max  # masked samples sort last
-        block.sort(axis=0)
+        block = np.stack(_compare_exchange(list(block), _selection_network(len(stack), tuple(range(len(stack))))))
         c = np.maximum(count, 1)[None, ..., None]
         lo = np.take_along_axis(block, np.broadcast_to((c - 1) // 2, (1, *block.shape[1:])), axis=0)[0]
         hi = np.take_along_axis(block, np.broadcast_to(c // 2, (1, *block.shape[1:])), axis=0)[0]
