@@ -53,6 +53,9 @@ __all__ = ["MAX_EXHAUSTIVE", "MAX_PRIOR_VIEWS", "SideResolution", "apply_swaps",
 MAX_EXHAUSTIVE = 12
 #: views up to which :func:`prior_swaps` tries every assignment (2^C per frame and chain)
 MAX_PRIOR_VIEWS = 2
+#: frames triangulated at once by :func:`view_swaps` and :func:`resolve_sides`: with 2 views, resolve_sides took
+#: 16 kB a frame in one pass (64 MB for 4000 frames), 3.9 kB in blocks of 256 (16 MB: the take's own arrays)
+SIDES_BLOCK = 256
 _J = {n: i for i, n in enumerate(JOINT_NAMES)}
 #: joints whose left-right offset scores each chain's handedness
 _SCORE_PARTS = {"legs": ("UpLeg", "Leg"), "arms": ("Shoulder", "Arm")}
@@ -155,7 +158,7 @@ def _pair_costs(cameras: Sequence[Camera], kp: np.ndarray, scale: np.ndarray, ch
 
 
 def view_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, *, min_conf: float = 0.3,
-               clip: float = 0.2) -> np.ndarray:
+               clip: float = 0.2, block: int = SIDES_BLOCK) -> np.ndarray:
     """Step 1 (module docstring): per frame, the view swaps that make each chain consistent.
 
     Parameters
@@ -168,6 +171,9 @@ def view_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, *, min_conf: fl
         Detections below this confidence are ignored.
     clip : float
         Largest cost of one joint in a pair of views, as a fraction of the person's size.
+    block : int
+        Frames whose pairs of views are triangulated at once (each frame on its own: any block gives
+        the same swaps).
 
     Returns
     -------
@@ -175,13 +181,17 @@ def view_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, *, min_conf: fl
         Swaps relative to the first view (which is never swapped).
     """
     kp = _check(cameras, keypoints)
+    _check_block(block)
     t_count, c = kp.shape[:2]
     out = np.zeros((t_count, c, len(SIDE_CHAINS)), dtype=bool)
     if c < 2:
         return out
     scale = _person_scale(kp, min_conf)
+    pairs = list(combinations(range(c), 2))
     for k, chain in enumerate(SIDE_CHAINS.values()):
-        pairs, costs = _pair_costs(cameras, kp, scale, chain, min_conf=min_conf, clip=clip)
+        costs = np.concatenate([_pair_costs(cameras, kp[t0:t0 + block], scale[t0:t0 + block], chain,
+                                            min_conf=min_conf, clip=clip)[1]
+                                for t0 in range(0, max(t_count, 1), block)])
         if c <= MAX_EXHAUSTIVE:
             bits = np.array([(0,) + b for b in product((0, 1), repeat=c - 1)], dtype=np.int64)  # (A, C)
             xor = np.stack([bits[:, a] ^ bits[:, b] for a, b in pairs], axis=1)  # (A, P)
@@ -237,7 +247,17 @@ def handedness(joints: np.ndarray) -> np.ndarray:
     return out
 
 
-def _triangulate(cameras: Sequence[Camera], kp: np.ndarray, min_conf: float, threshold_px: float) -> np.ndarray:
+def _check_block(block: int) -> None:
+    if not (isinstance(block, int | np.integer) and block >= 1):
+        raise ParameterError(f"block={block!r}: give a number of frames >= 1")
+
+
+def _triangulate(cameras: Sequence[Camera], kp: np.ndarray, min_conf: float, threshold_px: float,
+                 block: int = SIDES_BLOCK) -> np.ndarray:
+    """(T, 26, 3) joints of ``(T, C, 26, 3)`` keypoints, ``block`` frames at a time (each point on its own)."""
+    if kp.shape[0] > block:
+        return np.concatenate([_triangulate(cameras, kp[t0:t0 + block], min_conf, threshold_px, block)
+                               for t0 in range(0, kp.shape[0], block)])
     t_count, c = kp.shape[:2]
     pix = kp[..., :2].transpose(1, 0, 2, 3).reshape(c, -1, 2)
     conf = kp[..., 2].transpose(1, 0, 2).reshape(c, -1)
@@ -273,7 +293,7 @@ def _viterbi(score: np.ndarray, jump_keep: np.ndarray, jump_swap: np.ndarray, sc
 
 def resolve_sides(cameras: Sequence[Camera], keypoints: np.ndarray, *, min_conf: float = 0.3,
                   clip: float = 0.2, threshold_px: float = 15.0, jump_scale_m: float = 0.1,
-                  temporal: bool = True) -> SideResolution:
+                  temporal: bool = True, block: int = SIDES_BLOCK) -> SideResolution:
     """Make the left and right limbs consistent across views and with the body (module docstring).
 
     Parameters
@@ -290,15 +310,18 @@ def resolve_sides(cameras: Sequence[Camera], keypoints: np.ndarray, *, min_conf:
         Metres of frame-to-frame jump of a chain that cost as much as a metre of handedness.
     temporal : bool
         Choose each frame's handedness along the Viterbi path (step 3); per frame otherwise.
+    block : int
+        Frames triangulated at once (steps 1 and 2; any block gives the same result, a block bounds
+        the memory on a long take).
 
     Returns
     -------
     SideResolution
     """
     kp = _check(cameras, keypoints)
-    swaps = view_swaps(cameras, kp, min_conf=min_conf, clip=clip)
+    swaps = view_swaps(cameras, kp, min_conf=min_conf, clip=clip, block=block)
     fixed = apply_swaps(kp, swaps)
-    joints = _triangulate(cameras, fixed, min_conf, threshold_px)
+    joints = _triangulate(cameras, fixed, min_conf, threshold_px, block)
     score = handedness(joints)
     flip = np.zeros(score.shape, dtype=bool)
     for k, (lefts, rights) in enumerate(SIDE_CHAINS.values()):

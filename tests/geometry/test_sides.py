@@ -351,3 +351,29 @@ def test_prior_swaps_decides_the_chains_asked_and_keeps_the_detections_within_th
         prior_swaps(cams, wrong, prior, chains=("tails",))
     with pytest.raises(ParameterError, match="margin_m"):
         prior_swaps(cams, wrong, prior, margin_m=-1.0)
+
+
+@pytest.mark.parametrize("n_cams", [2, 3, 8])
+def test_frames_triangulated_in_blocks_give_the_one_pass_result(walk, n_cams):
+    """``block`` (frames triangulated at once in steps 1 and 2, bounding their work arrays on a long take)
+    changes nothing: noisy detections, random swaps, unseen joints and a view missing in some frames."""
+    cams = rig(n_cams)
+    rng = np.random.default_rng(10 + n_cams)
+    kp = project(cams, np.concatenate([walk, walk[::-1], walk]))  # 36 frames, there and back
+    kp[..., :2] += rng.normal(0.0, 2.0, kp[..., :2].shape)
+    kp[..., 2] = rng.uniform(0.1, 1.0, kp.shape[:3])
+    kp[rng.random(kp.shape[:3]) < 0.1] = np.nan
+    kp[5:9, -1] = np.nan
+    wrong = apply_swaps(kp, rng.random((len(kp), n_cams, K)) < 0.4)
+    whole = resolve_sides(cams, wrong, block=len(kp))
+    steps = view_swaps(cams, wrong, block=len(kp))
+    assert whole.swaps.any() and not whole.swaps.all() and steps.any()
+    for block in (1, 5, 7):
+        part = resolve_sides(cams, wrong, block=block)
+        np.testing.assert_array_equal(part.swaps, whole.swaps)
+        np.testing.assert_array_equal(part.keypoints, whole.keypoints)
+        np.testing.assert_array_equal(part.handedness, whole.handedness)
+        np.testing.assert_array_equal(view_swaps(cams, wrong, block=block), steps)
+    for bad in (0, 2.5):
+        with pytest.raises(ParameterError, match=f"block={bad}"):
+            resolve_sides(cams, wrong, block=bad)
