@@ -344,7 +344,7 @@ def resolve_sides(cameras: Sequence[Camera], keypoints: np.ndarray, *, min_conf:
 
 def prior_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, prior: np.ndarray, *,
                 chains: Sequence[str] | None = None, min_conf: float = 0.3, clip_m: float = 0.3,
-                margin_m: float = 0.1, max_views: int = MAX_PRIOR_VIEWS) -> np.ndarray:
+                margin_m: float = 0.1, max_views: int = MAX_PRIOR_VIEWS, block: int = SIDES_BLOCK) -> np.ndarray:
     """Per frame and limb chain, the view swaps whose triangulation lies nearest a 3D prior.
 
     Where the views' own geometry cannot tell a swap (two cameras whose baseline runs along the
@@ -380,6 +380,9 @@ def prior_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, prior: np.ndar
         than the detections as they are.
     max_views : int
         Views up to which every assignment is tried.
+    block : int
+        Frames triangulated at once (each frame is decided on its own: any block gives the same swaps;
+        with 2 views one pass took 6.5 kB a frame, 26 MB for 4000 frames).
 
     Returns
     -------
@@ -387,6 +390,7 @@ def prior_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, prior: np.ndar
         Swaps to apply to ``keypoints`` (:func:`apply_swaps`).
     """
     kp = _check(cameras, keypoints)
+    _check_block(block)
     t_count, c = kp.shape[:2]
     prior = np.asarray(prior, dtype=np.float64)
     if prior.shape != (t_count, N_JOINTS, 3):
@@ -402,6 +406,10 @@ def prior_swaps(cameras: Sequence[Camera], keypoints: np.ndarray, prior: np.ndar
     out = np.zeros((t_count, c, len(SIDE_CHAINS)), dtype=bool)
     if c < 2 or t_count == 0:
         return out
+    if t_count > block:
+        return np.concatenate([prior_swaps(cameras, kp[t0:t0 + block], prior[t0:t0 + block], chains=chosen,
+                                           min_conf=min_conf, clip_m=clip_m, margin_m=margin_m, max_views=max_views,
+                                           block=block) for t0 in range(0, t_count, block)])
     cams = list(cameras)
     hypotheses = list(product((False, True), repeat=c)) if c <= max_views else [(False,) * c, (True,) * c]
     for k, (name, (lefts, rights)) in enumerate(SIDE_CHAINS.items()):

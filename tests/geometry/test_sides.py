@@ -353,20 +353,26 @@ def test_prior_swaps_decides_the_chains_asked_and_keeps_the_detections_within_th
         prior_swaps(cams, wrong, prior, margin_m=-1.0)
 
 
+def noisy_swapped(cams, walk, seed):
+    """(36, C, 26, 3) noisy detections of the walk there and back, chains swapped at random, unseen joints
+    and the last view missing in frames 5-8."""
+    rng = np.random.default_rng(seed)
+    kp = project(cams, np.concatenate([walk, walk[::-1], walk]))
+    kp[..., :2] += rng.normal(0.0, 2.0, kp[..., :2].shape)
+    kp[..., 2] = rng.uniform(0.1, 1.0, kp.shape[:3])
+    kp[rng.random(kp.shape[:3]) < 0.1] = np.nan
+    kp[5:9, -1] = np.nan
+    return apply_swaps(kp, rng.random((len(kp), len(cams), K)) < 0.4)
+
+
 @pytest.mark.parametrize("n_cams", [2, 3, 8])
 def test_frames_triangulated_in_blocks_give_the_one_pass_result(walk, n_cams):
     """``block`` (frames triangulated at once in steps 1 and 2, bounding their work arrays on a long take)
     changes nothing: noisy detections, random swaps, unseen joints and a view missing in some frames."""
     cams = rig(n_cams)
-    rng = np.random.default_rng(10 + n_cams)
-    kp = project(cams, np.concatenate([walk, walk[::-1], walk]))  # 36 frames, there and back
-    kp[..., :2] += rng.normal(0.0, 2.0, kp[..., :2].shape)
-    kp[..., 2] = rng.uniform(0.1, 1.0, kp.shape[:3])
-    kp[rng.random(kp.shape[:3]) < 0.1] = np.nan
-    kp[5:9, -1] = np.nan
-    wrong = apply_swaps(kp, rng.random((len(kp), n_cams, K)) < 0.4)
-    whole = resolve_sides(cams, wrong, block=len(kp))
-    steps = view_swaps(cams, wrong, block=len(kp))
+    wrong = noisy_swapped(cams, walk, 10 + n_cams)
+    whole = resolve_sides(cams, wrong, block=len(wrong))
+    steps = view_swaps(cams, wrong, block=len(wrong))
     assert whole.swaps.any() and not whole.swaps.all() and steps.any()
     for block in (1, 5, 7):
         part = resolve_sides(cams, wrong, block=block)
@@ -377,3 +383,17 @@ def test_frames_triangulated_in_blocks_give_the_one_pass_result(walk, n_cams):
     for bad in (0, 2.5):
         with pytest.raises(ParameterError, match=f"block={bad}"):
             resolve_sides(cams, wrong, block=bad)
+
+
+@pytest.mark.parametrize("n_cams", [2, 3])
+def test_prior_swaps_in_blocks_of_frames_give_the_one_pass_swaps(walk, n_cams):
+    cams = rig(n_cams)
+    wrong = noisy_swapped(cams, walk, 20 + n_cams)
+    prior = np.concatenate([walk, walk[::-1], walk]) + np.random.default_rng(n_cams).normal(0, 0.03, (36, N_JOINTS, 3))
+    prior[3:6, :4] = np.nan
+    whole = prior_swaps(cams, wrong, prior, block=len(wrong))
+    assert whole.any() and not whole.all()
+    for block in (1, 5, 7):
+        np.testing.assert_array_equal(prior_swaps(cams, wrong, prior, block=block), whole)
+    with pytest.raises(ParameterError, match="block=0"):
+        prior_swaps(cams, wrong, prior, block=0)
