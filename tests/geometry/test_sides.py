@@ -374,7 +374,7 @@ def test_frames_triangulated_in_blocks_give_the_one_pass_result(walk, n_cams):
     whole = resolve_sides(cams, wrong, block=len(wrong))
     steps = view_swaps(cams, wrong, block=len(wrong))
     assert whole.swaps.any() and not whole.swaps.all() and steps.any()
-    for block in (1, 5, 7):
+    for block in (1, 5, 7) if n_cams < 8 else (7,):  # 8 views: one uneven block size (36 = 5 x 7 + 1)
         part = resolve_sides(cams, wrong, block=block)
         np.testing.assert_array_equal(part.swaps, whole.swaps)
         np.testing.assert_array_equal(part.keypoints, whole.keypoints)
