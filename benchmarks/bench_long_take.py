@@ -15,12 +15,15 @@ fresh process under ``/usr/bin/time -v``.  As each stage's log line says it is d
 build-pvh, network + LSTM + refiner, fusion + the result's write: :data:`STAGE_ENDS`), the
 process's peak resident memory so far (``VmHWM``) is read and reset (``/proc/PID/clear_refs``), so
 that each stage has its own peak; the run's peak is the largest of them (the reset also resets the
-figure ``/usr/bin/time`` reports, which then covers the last stages only).  The table gives frames,
-wall s, frames/s, the peak RSS and each stage's (MB, 10^6 bytes), then each peak's growth per 1000
-frames (least squares over the runs) and the 3600-frame peak a straight line extrapolates to.
+figure ``/usr/bin/time`` reports, which then covers the last stages only).  A stage's peak is at least
+the resident memory it starts from: the fusion's includes what the network left allocated.  The
+table gives frames, wall s, frames/s, the peak RSS and each stage's (MB, 10^6 bytes), then each
+peak's growth per 1000 frames (least squares over the runs) and the 3600-frame peak a straight line
+extrapolates to.
 
 Run: ``python benchmarks/bench_long_take.py [--take /work/longtake/take3600] [--frames 300,900,3600]
-[--workers 2]`` (making the 3600-frame take once: about 10 min on 2 busy cores, 0.16 s a frame; later runs reuse it).
+[--workers 2]`` (making the 3600-frame take once: about 10 min on 2 busy cores, 0.16 s a frame; later
+runs reuse it).
 """
 
 from __future__ import annotations
