@@ -29,8 +29,8 @@ Everything goes into the output folder: ``results.md``, ``results.json``, ``over
 (one per camera), ``overlay_montage.png`` and ``cache/`` (the intermediate stores, keyed by the
 frames and, for the results, by the model file: a rerun reuses them and takes seconds).
 
-Run (100 frames: 1.6 minutes on the 2-core machine at a load of 1-4, half of it the mattes; a rerun from
-the cache 5 s)::
+Run (100 frames, the defaults: 7.5 minutes of wall, 8.5 of CPU, on the nearly idle 2-core machine with
+``OMP_NUM_THREADS=1``, 2026-12-24; a rerun from the cache takes seconds)::
 
     OMP_NUM_THREADS=1 nice -n 10 python benchmarks/pose2sim_agreement.py -o runs/pose2sim_agreement \
         [--frames 0:100] [--starts all|cam01,cam03|none] [--model model.pt] [--overlay-frame 50]
