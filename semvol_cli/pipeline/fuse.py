@@ -172,7 +172,8 @@ def _prior_sides(config: FusionConfig, meta: LabelsMeta, rig: Rig, views: Sequen
 
 
 def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig: Rig, views: Sequence[str],
-                     config: FusionConfig | None = None, fps: float | None = None) -> FusionResult:
+                     config: FusionConfig | None = None, fps: float | None = None,
+                     sided: tuple[DetectionRays, dict[str, Any]] | None = None) -> FusionResult:
     """Fuse the network's joints with the detections of ``views`` in a labels store.
 
     Parameters
@@ -190,6 +191,10 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     config : FusionConfig, optional
     fps : float, optional
         For ``config.smooth_s`` (default: the labels store's, else :data:`ASSUMED_FPS`).
+    sided : (DetectionRays, dict), optional
+        The store's rays of ``views`` at ``frames`` already read and sided, :func:`sided_rays` of this
+        ``prior`` and ``config`` (``semvol infer`` reads them once for the refiner and the fusion);
+        read here when None.
 
     Raises
     ------
@@ -201,8 +206,8 @@ def fuse_with_labels(prior: np.ndarray, frames: np.ndarray, *, labels: Path, rig
     check_shape("prior", prior, (None, N_JOINTS, 3))
     frames = np.asarray(frames)
     check_shape("frames", frames, (prior.shape[0],))
-    rays, sides = sided_rays(detection_rays(labels, rig=rig, views=views, frames=frames), prior, rig=rig,
-                             config=config)
+    rays, sides = sided or sided_rays(detection_rays(labels, rig=rig, views=views, frames=frames), prior, rig=rig,
+                                      config=config)
     used, centres, directions, meta = rays.views, rays.centres, rays.directions, rays.meta
     conf = rays.keypoints[..., 2]
     counted = usable_rays(prior, centres, directions, conf, min_confidence=config.min_confidence,

@@ -59,6 +59,7 @@ from semvol_cli.models.inference import inference_generator
 from semvol_cli.models.refiner import refine_sequence
 from semvol_cli.pipeline.fuse import (
     ASSUMED_FPS,
+    DetectionRays,
     check_labels_views,
     detection_rays,
     fuse_with_labels,
@@ -512,14 +513,14 @@ def infer_store(pvh_path: Path, out: Path, *, loaded: LoadedModel, overwrite: bo
                     advance(b1 - b0)
         with stage("lstm"):
             raw, smooth = _world_joints(loaded, norm, origin, present, vs, res)
-        # the labels store and the calibration that the refiner and the fusion read, found once for both
+        # the labels store's rays that the refiner and the fusion read, read and sided once for both
         detections = (None if refiner is None and fusion is None else
-                      _detections(block, labels=labels, rig=rig, calibration=calibration, required=fusion is not None))
+                      _detections(block, frames, smooth, labels=labels, rig=rig, calibration=calibration,
+                                  fusion=fusion))
         with stage("refine"):
-            refined, refine_record = _refined_joints(refiner, smooth, frames, block, detections, fusion=fusion,
-                                                     fps=fps)
+            refined, refine_record = _refined_joints(refiner, smooth, frames, detections, fps=fps)
         with stage("fusion"):
-            final, record = _final_joints(smooth, frames, block, fusion=fusion, detections=detections, fps=fps)
+            final, record = _final_joints(smooth, frames, fusion=fusion, detections=detections, fps=fps)
         g.attrs["semvol"] = {**dict(g.attrs["semvol"]), "fusion": record, "refiner": refine_record}
         with stage("write"):
             _write_frame_arrays(g, (("joints_raw", raw, ("t", "joint", "xyz")),
@@ -579,45 +580,56 @@ def _load_refiner(refine: bool | Path) -> tuple[Any, Path] | None:
     return load_refiner(path)[0].to(memory_format=torch.channels_last_3d), path
 
 
-def _detections(block: PVHMeta, *, labels: Path | None, rig: Rig | None, calibration: Path | None,
-                required: bool) -> tuple[Path | None, Rig | None, str | None]:
-    """The labels store (the given one, else the one the PVH's channels were made from) and the capture's
-    calibration that the refiner and the fusion read, and why they cannot be used (None if they can).
+@dataclass(frozen=True, kw_only=True)
+class _Detections:
+    """What the refiner and the fusion read, found once for both (:func:`_detections`)."""
 
-    Where ``required`` and the user gave the labels or the calibration file, a missing calibration raises
-    (:func:`_recorded_rig`)."""
+    labels: Path | None  # the labels store
+    rig: Rig | None = None  # the capture's calibration
+    reason: str | None = None  # why they cannot be used (None if they can)
+    rays: DetectionRays | None = None  # its rays of the result's views, sided by the LSTM's joints
+    sides: dict[str, Any] | None = None  # sided_rays' record
+
+
+def _detections(block: PVHMeta, frames: np.ndarray, prior: np.ndarray, *, labels: Path | None, rig: Rig | None,
+                calibration: Path | None, fusion: FusionConfig | None) -> _Detections:
+    """The labels store (the given one, else the one the PVH's channels were made from) and its rays of the
+    result's views at ``frames``, with the views' limb chains the ``(T, 26, 3)`` LSTM joints ``prior``
+    exchange exchanged (:func:`~semvol_cli.pipeline.fuse.sided_rays` by ``fusion``'s sides, the default's
+    without a fusion), read once for the refiner and the fusion; or why they cannot be used.
+
+    Where the fusion is on and the user gave the labels or the calibration file, a missing calibration
+    raises (:func:`_recorded_rig`)."""
     given = labels is not None
     labels = Path(labels) if given else labels_for_fusion(block)
     if labels is None:
-        return None, rig, "no labels store"
+        return _Detections(labels=None, reason="no labels store")
     if rig is None:
-        rig = _recorded_rig(block, required=required and (given or calibration is not None), calibration=calibration)
+        required = fusion is not None and (given or calibration is not None)
+        rig = _recorded_rig(block, required=required, calibration=calibration)
         if rig is None:
-            return labels, None, "the capture's calibration was not found"
-    return labels, rig, None
+            return _Detections(labels=labels, reason="the capture's calibration was not found")
+    rays, sides = sided_rays(detection_rays(labels, rig=rig, views=list(block.cameras), frames=frames), prior,
+                             rig=rig, config=fusion)
+    return _Detections(labels=labels, rig=rig, rays=rays, sides=sides)
 
 
-def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames: np.ndarray, block: PVHMeta,
-                    detections: tuple[Path | None, Rig | None, str | None] | None, *,
-                    fusion: FusionConfig | None = None, fps: float | None = None) -> tuple[np.ndarray, dict[str, Any]]:
+def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames: np.ndarray,
+                    detections: _Detections | None, *, fps: float | None = None) -> tuple[np.ndarray, dict[str, Any]]:
     """``joints_refined`` of the result store (the LSTM's where no refiner or no detections) and its record.
 
-    ``detections``: :func:`_detections`' answer; ``fusion``: the fusion's configuration, whose ``sides`` decide
-    the views' limb chains the refiner reads as the fusion does (default when None). The refiner places each
-    frame's joints on its own; its tracks
-    are then smoothed with a Gaussian of :data:`REFINED_SMOOTH_S` seconds (at ``fps``, else
-    :data:`~semvol_cli.pipeline.fuse.ASSUMED_FPS`), continued as straight lines beyond a run's ends (a steady
-    motion is not held back there).
+    ``detections``: :func:`_detections`' answer, whose rays have the views' limb chains the LSTM's joints
+    exchange exchanged as the fusion reads them (2-view renders 70.4 -> 69.3 mm). The refiner places each
+    frame's joints on its own; its tracks are then smoothed with a Gaussian of :data:`REFINED_SMOOTH_S`
+    seconds (at ``fps``, else :data:`~semvol_cli.pipeline.fuse.ASSUMED_FPS`), continued as straight lines
+    beyond a run's ends (a steady motion is not held back there).
     """
     if refiner is None or detections is None:
         return smooth, {"applied": False, "reason": "no refiner (--no-refine, or none packaged)"}
-    labels, rig, reason = detections
-    if reason is not None:
-        return smooth, {"applied": False, "reason": reason}
+    if detections.reason is not None:
+        return smooth, {"applied": False, "reason": detections.reason}
     model, path = refiner
-    # the views' limb chains that the LSTM's joints exchange, as the fusion reads them (2-view renders 70.4 -> 69.3 mm)
-    rays, sides = sided_rays(detection_rays(labels, rig=rig, views=list(block.cameras), frames=frames), smooth,
-                             rig=rig, config=fusion)
+    labels, rays = detections.labels, detections.rays
     refined = refine_sequence(model, smooth, rays.centres, rays.directions, rays.keypoints[..., 2])
     step = float(np.median(np.diff(frames))) if len(frames) > 1 else 1.0
     sigma = REFINED_SMOOTH_S * float(fps or ASSUMED_FPS) / max(step, 1.0)
@@ -626,23 +638,21 @@ def _refined_joints(refiner: tuple[Any, Path] | None, smooth: np.ndarray, frames
     log.info("joints refined from the rays of %s (%s): moved %.0f mm on average", labels, ", ".join(rays.views),
              float(np.nanmean(moved)) * 1000 if np.isfinite(moved).any() else 0.0)
     return refined, {"applied": True, "path": str(path), "views": list(rays.views), "labels": str(labels),
-                     "smooth_frames": round(sigma, 3), "sides": sides}
+                     "smooth_frames": round(sigma, 3), "sides": detections.sides}
 
 
-def _final_joints(smooth: np.ndarray, frames: np.ndarray, block: PVHMeta, *, fusion: FusionConfig | None,
-                  detections: tuple[Path | None, Rig | None, str | None] | None,
-                  fps: float | None) -> tuple[np.ndarray, dict[str, Any]]:
+def _final_joints(smooth: np.ndarray, frames: np.ndarray, *, fusion: FusionConfig | None,
+                  detections: _Detections | None, fps: float | None) -> tuple[np.ndarray, dict[str, Any]]:
     """``joints`` of the result store and the ``fusion`` record of its attrs (``detections``: :func:`_detections`')."""
     if fusion is None or detections is None:
         log.info("joints: the LSTM's (fusion with the 2D detections switched off)")
         return smooth, {"applied": False, "reason": "switched off (--no-fuse)"}
-    labels, rig, reason = detections
-    if labels is None:
+    if detections.labels is None:
         log.info("joints: the LSTM's (the PVH records no 2D detections to fuse with; pass --labels LABELS)")
-    if reason is not None:
-        return smooth, {"applied": False, "reason": reason}
-    views = list(block.cameras)
-    res = fuse_with_labels(smooth, frames, labels=labels, rig=rig, views=views, config=fusion, fps=fps)
+    if detections.reason is not None:
+        return smooth, {"applied": False, "reason": detections.reason}
+    res = fuse_with_labels(smooth, frames, labels=detections.labels, rig=detections.rig, views=detections.rays.views,
+                           config=fusion, fps=fps, sided=(detections.rays, detections.sides))
     return res.joints, {"applied": True, **res.record}
 
 
