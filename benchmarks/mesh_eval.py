@@ -43,7 +43,7 @@ from semvol_cli.synth.ground_truth import occupancy_of
 from semvol_cli.volume.body_shape import body_occupancy, bone_radii, size_scale
 from semvol_cli.volume.grid import VoxelGrid
 from semvol_cli.volume.mesh import MeshConfig, extract_mesh
-from semvol_cli.volume.skinned_body import skinned_vertices
+from semvol_cli.volume.skinned_body import performer_body, skinned_vertices
 
 #: the option sets compared: export-mesh's defaults, and the recommended body-shape options
 OPTION_SETS = {"default": MeshConfig(),
@@ -87,10 +87,9 @@ def _box_mean(volume: np.ndarray, src: VoxelGrid, dst: VoxelGrid, sub: int = 3) 
     return v.reshape(nz, sub, ny, sub, nx, sub).mean(axis=(1, 3, 5))
 
 
-def _skinned(vols: dict[str, list], scale: float) -> tuple[np.ndarray, np.ndarray]:
+def _skinned(vols: dict[str, list]) -> tuple[np.ndarray, np.ndarray]:
     """The body model at the take's size posed by the result's joints: (T, V, 3) vertices, (F, 3) faces."""
-    body = BodyModel.default()
-    body = body.shaped(body.height * scale)
+    body, _ = performer_body(BodyModel.default(), np.stack(vols["joints"]))
     return skinned_vertices(np.stack(vols["joints"]), body), body.faces
 
 
@@ -179,7 +178,7 @@ def evaluate(cap: Path, result: Path, mattes: Path | None, step: int) -> dict:
     row["mse_ratio"] = row["mse_refined"] / row["mse_pvh2"]
     body = BodyModel.default()
     radii = bone_radii(body.rest_joints26, body.vertices) * size_scale(np.stack(vols["joints"]), body.rest_joints26)
-    vols["skinned"] = _skinned(vols, size_scale(np.stack(vols["joints"]), body.rest_joints26))
+    vols["skinned"] = _skinned(vols)
     row["volume_mse"] = _volume_mses(vols, radii)
     for name, config in OPTION_SETS.items():
         stats: dict[str, list] = {k: [] for k in KINDS}

@@ -20,16 +20,16 @@ from semvol_cli.imaging.overlays import draw_mesh, montage
 from semvol_cli.io.capture import load_capture
 from semvol_cli.io.stores import open_store
 from semvol_cli.synth.body import BodyModel
-from semvol_cli.volume.body_shape import body_occupancy, bone_radii, size_scale
+from semvol_cli.volume.body_shape import body_occupancy, bone_radii
 from semvol_cli.volume.mesh import extract_surface
-from semvol_cli.volume.skinned_body import SkinnedBody
+from semvol_cli.volume.skinned_body import SkinnedBody, performer_body
 
 
 def _body(joints: np.ndarray, t: int, shape: str) -> tuple[np.ndarray, np.ndarray]:
     rest = BodyModel.default()
-    scale = size_scale(joints, rest.rest_joints26)
+    body, scale = performer_body(rest, joints)
     if shape == "skinned":
-        posed = SkinnedBody(joints, rest.shaped(rest.height * scale))
+        posed = SkinnedBody(joints, body)
         return posed.vertices(t), posed.faces
     made = body_occupancy(joints[t], bone_radii(rest.rest_joints26, rest.vertices) * scale)
     surface = extract_surface(*made)

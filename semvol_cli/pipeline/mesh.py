@@ -21,7 +21,7 @@ from semvol_cli.profiling import stage
 from semvol_cli.synth.body import BodyModel
 from semvol_cli.volume.body_shape import BodyShapeConfig, body_occupancy, bone_radii, size_scale
 from semvol_cli.volume.mesh import MeshConfig, Surface, extract_mesh, extract_surface, needs_trimesh
-from semvol_cli.volume.skinned_body import SkinnedBody
+from semvol_cli.volume.skinned_body import SkinnedBody, performer_body
 
 __all__ = ["MeshExportResult", "POINT_CACHE", "SHAPES", "export_mesh_frames", "export_meshes", "VOLUME_STAGES"]
 
@@ -266,12 +266,10 @@ class _SkinnedMesher:
     def __init__(self, group, positions: Sequence[int], store: Path, fmt: str, which: str) -> None:
         joints, present = _result_joints(group, store, which)
         self.which = which
-        rest = BodyModel.default()
-        self.scale = size_scale(joints[list(positions)], rest.rest_joints26)
+        body, self.scale = performer_body(BodyModel.default(), joints[list(positions)])
         self.present = present & np.isfinite(joints).any(axis=(1, 2))
         try:
-            self.posed = SkinnedBody(np.where(self.present[:, None, None], joints, np.nan),
-                                     rest.shaped(rest.height * self.scale))
+            self.posed = SkinnedBody(np.where(self.present[:, None, None], joints, np.nan), body)
         except NoSubjectError as exc:
             raise NoSubjectError(f"{store}: {exc}; no body to pose (see `semvol inspect {store}`)") from exc
         self.fmt = fmt
@@ -288,11 +286,12 @@ class _SkinnedMesher:
             self.cache.close()
 
     def mesh(self, p: int, config: MeshConfig, extract: Callable = extract_mesh):
+        vertices = self.posed.vertices(p)
         if self.cache is not None:  # every frame has a sample: one without a subject holds the last pose
-            self.cache.write(self.posed.vertices(p))
+            self.cache.write(vertices)
         if not self.present[p]:
             return None
-        surface = Surface(vertices=self.posed.vertices(p), faces=np.asarray(self.posed.faces, dtype=np.int64))
+        surface = Surface(vertices=vertices, faces=np.asarray(self.posed.faces, dtype=np.int64))
         if self.fmt == "obj":
             return surface
         import trimesh  # inner import: trimesh costs 0.3 s and only the PLY writer needs a trimesh object

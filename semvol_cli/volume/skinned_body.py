@@ -30,8 +30,9 @@ from semvol_cli.errors import ShapeError, check_shape
 from semvol_cli.geometry.skeleton_fit import SKELETON_NAMES, fit_skeleton, global_rotations
 from semvol_cli.io.body import BONE_NAMES
 from semvol_cli.joints import JOINTS26, N_JOINTS
+from semvol_cli.volume.body_shape import size_scale
 
-__all__ = ["SkinnedBody", "bone_carriers", "skinned_vertices"]
+__all__ = ["SkinnedBody", "bone_carriers", "performer_body", "skinned_vertices"]
 
 #: bones carried by one of the skeleton's inserted roots (the rig's hip and clavicle bones)
 _ROOT_CARRIED = {"LHipJoint": "LeftUpLegRoot", "RHipJoint": "RightUpLegRoot"}
@@ -51,6 +52,25 @@ def bone_carriers(parents) -> tuple[int, ...]:
         else:  # no joint of its own: it turns with its parent bone
             out.append(out[int(parents[b])])
     return tuple(out)
+
+
+def performer_body(body, joints: np.ndarray):
+    """``body`` made the performer's size (step 1 of the module docstring) and that size's scale.
+
+    Parameters
+    ----------
+    body : BodyModel
+        The rest body model (:meth:`~semvol_cli.synth.body.BodyModel.default`).
+    joints : (T, 26, 3) ndarray
+        The take's joints, world metres (NaN where missing).
+
+    Returns
+    -------
+    (BodyModel, float)
+        ``body.shaped`` to its height times :func:`~semvol_cli.volume.body_shape.size_scale`, and that scale.
+    """
+    scale = size_scale(joints, body.rest_joints26)
+    return body.shaped(body.height * scale), scale
 
 
 class SkinnedBody:

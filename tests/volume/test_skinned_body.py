@@ -13,7 +13,7 @@ from semvol_cli.io.body import BONE_NAMES
 from semvol_cli.synth.body import BodyModel, joints26, rotation_about
 from semvol_cli.synth.motion import load_motion
 from semvol_cli.synth.retarget import retarget
-from semvol_cli.volume.skinned_body import bone_carriers, skinned_vertices
+from semvol_cli.volume.skinned_body import bone_carriers, performer_body, skinned_vertices
 
 CLIP = Path(__file__).resolve().parents[2] / "semvol_cli" / "data" / "motion" / "02_01.bvh"
 
@@ -63,3 +63,8 @@ def test_bad_joints_are_refused(body):
     with pytest.raises(NoSubjectError):
         skinned_vertices(np.full((2, 26, 3), np.nan), body)
     assert skinned_vertices(np.zeros((0, 26, 3)), body).shape == (0, body.n_body, 3)
+
+
+def test_the_performers_body_is_the_body_model_at_the_skeletons_size(body):
+    shaped, scale = performer_body(body, 1.2 * (body.rest_joints26 - body.rest_joints26[0])[None])
+    assert scale == pytest.approx(1.2, rel=1e-6) and shaped.height == pytest.approx(1.2 * body.height, rel=1e-6)
