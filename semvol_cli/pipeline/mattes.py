@@ -281,7 +281,6 @@ def _matte_frames(decoded: Iterable, names: Sequence[str], plates: dict[str, Red
     done, held = 0, 0
     for items in decoded:
         with stage("mattes"):
-            buf[held] = 0
             for c, (n, (f, frame)) in enumerate(zip(names, items, strict=True)):
                 m = quantize_matte(plates[n].reduced(frame))
                 if exclude is not None:
